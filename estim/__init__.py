@@ -20,11 +20,12 @@ from estim.errors import (
     DatasetError,
     EstimError,
     GeometryError,
+    InsufficientDataError,
     InvalidInputError,
     ScenarioError,
 )
 from estim.geometry import Camera, Plane, StereoRig, triangulate, triangulation_covariance
-from estim.tracks import StereoTrack
+from estim.tracks import PointTrack, StereoTrack
 
 __version__ = "0.1.0"
 
@@ -40,8 +41,10 @@ __all__ = [
     "DatasetError",
     "EstimError",
     "GeometryError",
+    "InsufficientDataError",
     "InvalidInputError",
     "Plane",
+    "PointTrack",
     "ScenarioError",
     "StereoRig",
     "StereoTrack",

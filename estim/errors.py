@@ -32,6 +32,12 @@ class ScenarioError(EstimError, ValueError):
     """
 
 
+class InsufficientDataError(EstimError):
+    """Too few usable measurements to estimate anything yet (e.g. fewer frames than an
+    initialiser needs, or every detection missing). Loops over throws catch this one
+    and nothing broader: any other `EstimError` is a bug in the caller's arguments."""
+
+
 class DatasetError(EstimError):
     """A dataset file is truncated, mis-shaped, of a wrong schema version, or
     would overwrite an existing file."""
