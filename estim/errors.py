@@ -41,3 +41,13 @@ class InsufficientDataError(EstimError):
 class DatasetError(EstimError):
     """A dataset file is truncated, mis-shaped, of a wrong schema version, or
     would overwrite an existing file."""
+
+
+class OutputExistsError(DatasetError):
+    """An output file already exists and replacing it was not asked for
+    (``overwrite=True``; on the command line ``--force``). `path` is the file."""
+
+    def __init__(self, path: object, what: str = "output") -> None:
+        self.path = path
+        self.what = what
+        super().__init__(f"{what} {path} already exists; pass overwrite=True to replace it")

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from estim.errors import DatasetError, EstimError
+from estim.errors import DatasetError, EstimError, OutputExistsError
 from estim.geometry.camera import Camera, StereoRig
 from estim.io.npz import read_npz, write_npz
 from estim.tracks import StereoTrack
@@ -114,7 +114,7 @@ def save_dataset(dataset: Dataset, path: str | Path, *, overwrite: bool = False)
     """
     path = Path(path)
     if path.exists() and not overwrite:
-        raise DatasetError(f"{path} already exists; pass overwrite=True (CLI: --force) to replace it")
+        raise OutputExistsError(path, "dataset")
     throws = dataset.throws
     if not throws:
         raise DatasetError("a dataset needs at least one throw")
@@ -143,7 +143,7 @@ def save_dataset(dataset: Dataset, path: str | Path, *, overwrite: bool = False)
         "n_frames": lengths.pop(),
         "arrays": {k: {"shape": list(v.shape), "dtype": str(v.dtype)} for k, v in sorted(arrays.items())},
     })
-    return write_npz(path, arrays, meta, overwrite=True, what="dataset")
+    return write_npz(path, arrays, meta, overwrite=overwrite, what="dataset")
 
 
 # ---------------------------------------------------------------------- reading

@@ -50,7 +50,7 @@ def test_same_content_gives_identical_bytes(tmp_path, rig):
 def test_existing_file_is_not_overwritten(tmp_path, rig):
     path = tmp_path / "d.npz"
     path.write_bytes(b"precious")
-    with pytest.raises(estim.DatasetError, match="already exists.*--force"):
+    with pytest.raises(estim.DatasetError, match="already exists.*overwrite=True"):
         save_dataset(_dataset(rig), path)
     assert path.read_bytes() == b"precious"
     save_dataset(_dataset(rig), path, overwrite=True)
