@@ -24,7 +24,7 @@ from estim.errors import (
     InvalidInputError,
     ScenarioError,
 )
-from estim.geometry import Camera, Plane, StereoRig, triangulate, triangulation_covariance
+from estim.geometry import Camera, Plane, Rig, StereoRig, triangulate, triangulation_covariance
 from estim.tracks import PointTrack, StereoTrack
 
 __version__ = "0.1.0"
@@ -45,6 +45,7 @@ __all__ = [
     "InvalidInputError",
     "Plane",
     "PointTrack",
+    "Rig",
     "ScenarioError",
     "StereoRig",
     "StereoTrack",

@@ -311,37 +311,116 @@ class Camera:
 
 
 @dataclass(frozen=True, eq=False)
-class StereoRig:
-    """Two synchronised cameras. Pixel arrays of a rig have shape (N, 2, 2):
-    frame, camera (0 = `cam_a`, 1 = `cam_b`), (u, v)."""
+class Rig:
+    """N >= 1 synchronised, calibrated cameras.
 
-    cam_a: Camera
-    cam_b: Camera
+    Pixel arrays of a rig have shape (N, n, 2): frame, camera (the order of
+    `cameras`), (u, v); a camera that did not see the ball in a frame holds NaN.
+    Stacked Jacobians have rows (u_0, v_0, u_1, v_1, ...).
+
+    Parameters
+    ----------
+    cameras : sequence of Camera, length n >= 1
+        The cameras, each an `estim.Camera` with its own name (names identify
+        the cameras in recordings and files, so they must be distinct). With
+        two or more cameras their centres must not all coincide: depth would be
+        unobservable.
+    """
+
+    cameras: tuple[Camera, ...]
 
     def __post_init__(self) -> None:
-        for name in ("cam_a", "cam_b"):
-            if not isinstance(getattr(self, name), Camera):
-                raise InvalidInputError(f"StereoRig.{name} must be an estim.Camera, got {type(getattr(self, name)).__name__}")
-        if np.linalg.norm(self.cam_a.c_world - self.cam_b.c_world) < 1e-9:
-            raise GeometryError("StereoRig: both cameras have the same centre (zero baseline): depth is unobservable")
+        cams = self.cameras
+        if isinstance(cams, (Camera, str, bytes)) or not hasattr(cams, "__iter__"):
+            raise InvalidInputError(f"cameras must be a sequence of estim.Camera, got {type(cams).__name__}")
+        cams = tuple(cams)
+        if not cams:
+            raise InvalidInputError("cameras must hold at least one estim.Camera, got none")
+        for i, cam in enumerate(cams):
+            if not isinstance(cam, Camera):
+                raise InvalidInputError(f"cameras[{i}] must be an estim.Camera, got {type(cam).__name__}")
+        centres = np.array([cam.c_world for cam in cams])
+        if len(cams) >= 2 and np.linalg.norm(centres - centres[0], axis=1).max() < 1e-9:
+            raise GeometryError(f"{type(self).__name__}: all cameras have the same centre (zero baseline): "
+                                "depth is unobservable")
+        names = [cam.name for cam in cams]
+        if len(set(names)) != len(names):
+            raise InvalidInputError(f"camera names must be distinct (they identify the cameras), got {names}")
+        object.__setattr__(self, "cameras", cams)
 
     @property
-    def cameras(self) -> tuple[Camera, Camera]:
-        return (self.cam_a, self.cam_b)
+    def n_cameras(self) -> int:
+        """The number of cameras n."""
+        return len(self.cameras)
 
     @property
-    def baseline_m(self) -> float:
-        return float(np.linalg.norm(self.cam_a.c_world - self.cam_b.c_world))
+    def names(self) -> tuple[str, ...]:
+        """The cameras' names, in order."""
+        return tuple(cam.name for cam in self.cameras)
 
     def project(self, p_world: ArrayLike) -> FloatArray:
-        """World points (N, 3) to pixel pairs (N, 2, 2) [px]; NaN where behind a camera."""
+        """Project world points into every camera.
+
+        Parameters
+        ----------
+        p_world : array, shape (N, 3) or (3,)
+            Points in world [m]; NaN rows project to NaN.
+
+        Returns
+        -------
+        array, shape (N, n, 2) or (n, 2)
+            Pixels (u, v) [px] per camera (distorted where a camera has `dist`);
+            NaN where the point is behind a camera (see `Camera.project`).
+        """
         pts, single = as_points(p_world, "p_world", 3, allow_nan=True)
-        uv = np.stack([self.cam_a.project(pts), self.cam_b.project(pts)], axis=1)
+        uv = np.stack([cam.project(pts) for cam in self.cameras], axis=1)
         return uv[0] if single else uv
 
     def project_jacobian(self, p_world: ArrayLike) -> FloatArray:
-        """d(uv)/d(p_world) stacked over both cameras, shape (N, 4, 3) [px/m]:
-        rows (u_a, v_a, u_b, v_b)."""
+        """d(uv)/d(p_world) stacked over the cameras [px/m].
+
+        Returns
+        -------
+        array, shape (N, 2n, 3) or (2n, 3)
+            Rows (u_0, v_0, u_1, v_1, ...); NaN rows for a camera the point is behind.
+        """
         pts, single = as_points(p_world, "p_world", 3, allow_nan=True)
-        jac = np.concatenate([self.cam_a.project_jacobian(pts), self.cam_b.project_jacobian(pts)], axis=1)
+        jac = np.concatenate([cam.project_jacobian(pts) for cam in self.cameras], axis=1)
         return jac[0] if single else jac
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({', '.join(repr(cam) for cam in self.cameras)})"
+
+
+class StereoRig(Rig):
+    """Two synchronised cameras: the n = 2 `Rig`. Pixel arrays of a rig have shape
+    (N, 2, 2): frame, camera (0 = `cam_a`, 1 = `cam_b`), (u, v).
+
+    Parameters
+    ----------
+    cam_a, cam_b : Camera
+        The two cameras; their centres must differ (a non-zero baseline).
+    """
+
+    def __init__(self, cam_a: Camera, cam_b: Camera) -> None:
+        for name, cam in (("cam_a", cam_a), ("cam_b", cam_b)):
+            if not isinstance(cam, Camera):
+                raise InvalidInputError(f"StereoRig.{name} must be an estim.Camera, got {type(cam).__name__}")
+        if np.linalg.norm(cam_a.c_world - cam_b.c_world) < 1e-9:
+            raise GeometryError("StereoRig: both cameras have the same centre (zero baseline): depth is unobservable")
+        super().__init__((cam_a, cam_b))
+
+    @property
+    def cam_a(self) -> Camera:
+        """Camera 0."""
+        return self.cameras[0]
+
+    @property
+    def cam_b(self) -> Camera:
+        """Camera 1."""
+        return self.cameras[1]
+
+    @property
+    def baseline_m(self) -> float:
+        """Distance between the two camera centres [m]."""
+        return float(np.linalg.norm(self.cam_a.c_world - self.cam_b.c_world))
