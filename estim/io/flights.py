@@ -1,0 +1,291 @@
+"""Real measured ball flights: the 125 Hz table-tennis shots and their published predictors.
+
+The files (``datasets/table_tennis_125hz/``, MIT licence, see its README) are in a
+table frame in millimetres on the cameras' clock. `load_table_tennis` reads and
+validates them and returns `estim.PointTrack`s in metres and seconds (same frame,
+same clock), with the published predictors' per-shot crossing errors and latencies.
+
+Every malformed file raises `estim.errors.DatasetError` naming the file, the row
+and the field.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from estim.errors import DatasetError
+from estim.tracks import PointTrack
+from estim.typing import FloatArray
+from estim.validation import readonly_copy
+
+MM = 1e-3  # [m / mm]
+PREDICTORS = ("Physics-only", "Hybrid-GP", "End-to-End GP")
+STATUSES = ("ok", "no_z_e_crossing_after_bounce", "no_bounce")
+CORNERS = ("top_left", "top_right", "bottom_right", "bottom_left")
+
+_HEADERS = {
+    "trajectories.csv": ["shot_id", "t_s", "x_mm", "y_mm", "z_mm"],
+    "shot_index.csv": ["shot_id", "n_frames", "used_in_evaluation", "cv_fold"],
+    "table_corners.csv": ["corner", "x_mm", "y_mm", "z_mm"],
+    "crossing_errors.csv": ["shot_id", "cv_fold", "predictor", "status", "crossing_t_s", "error_mm"],
+    "paired_bootstrap_ci.csv": ["predictor_a", "predictor_b", "n_paired_shots", "median_diff_mm",
+                                "ci95_low_mm", "ci95_high_mm"],
+    "latency.csv": ["shot_id", "cv_fold", "predictor", "latency_ms"],
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Shot:
+    """One measured flight.
+
+    Attributes
+    ----------
+    shot_id : str
+        ``shot_0000`` ... ``shot_0166``.
+    track : PointTrack
+        Ball centres [m] in the table frame, times [s] on the data's clock; missing
+        frames are absent rows (the data set drops them), so use ``track.t_s``.
+    used_in_evaluation : bool
+        False for the one shot the source left out (shot_0138).
+    cv_fold : int or None
+        Cross-validation fold 0-4 of the source's protocol (None when not evaluated).
+    """
+
+    shot_id: str
+    track: PointTrack
+    used_in_evaluation: bool
+    cv_fold: int | None
+
+    @property
+    def n_frames(self) -> int:
+        return self.track.n_frames
+
+
+@dataclass(frozen=True)
+class PublishedScore:
+    """One (shot, predictor) row of ``crossing_errors.csv`` with its ``latency.csv`` entry.
+
+    ``crossing_t_s`` and ``error_mm`` are NaN unless ``status == "ok"``.
+    """
+
+    shot_id: str
+    cv_fold: int
+    predictor: str
+    status: str
+    crossing_t_s: float
+    error_mm: float
+    latency_ms: float
+
+
+@dataclass(frozen=True)
+class PublishedComparison:
+    """One row of ``paired_bootstrap_ci.csv``: error(a) - error(b) on the shots both scored."""
+
+    predictor_a: str
+    predictor_b: str
+    n_paired_shots: int
+    median_diff_mm: float
+    ci95_low_mm: float
+    ci95_high_mm: float
+
+
+@dataclass(frozen=True, eq=False)
+class TableTennisFlights:
+    """The whole data set, validated.
+
+    Attributes
+    ----------
+    shots : tuple of Shot
+        All 167 shots in ``shot_index.csv`` order.
+    corners_m : array, shape (4, 3)
+        Table-surface corners [m] in the table frame, in `CORNERS` order.
+    scores : tuple of PublishedScore
+        The published predictors' crossing errors and latencies (166 shots x 3).
+    comparisons : tuple of PublishedComparison
+        The published paired bootstrap confidence intervals.
+    root : Path
+        The folder the files were read from.
+    """
+
+    shots: tuple[Shot, ...]
+    corners_m: FloatArray
+    scores: tuple[PublishedScore, ...]
+    comparisons: tuple[PublishedComparison, ...]
+    root: Path
+
+    def shot(self, shot_id: str) -> Shot:
+        for s in self.shots:
+            if s.shot_id == shot_id:
+                return s
+        raise DatasetError(f"no shot {shot_id!r} in {self.root}")
+
+    @property
+    def evaluated(self) -> tuple[Shot, ...]:
+        """The shots of the source's cross-validation (166)."""
+        return tuple(s for s in self.shots if s.used_in_evaluation)
+
+    def scores_of(self, predictor: str) -> dict[str, PublishedScore]:
+        """shot_id -> the published row of `predictor`."""
+        if predictor not in PREDICTORS:
+            raise DatasetError(f"predictor must be one of {PREDICTORS}, got {predictor!r}")
+        return {s.shot_id: s for s in self.scores if s.predictor == predictor}
+
+    def __repr__(self) -> str:
+        n_rows = sum(s.n_frames for s in self.shots)
+        return (f"TableTennisFlights({len(self.shots)} shots, {n_rows} frames, "
+                f"{len(self.evaluated)} evaluated, from {self.root})")
+
+
+def default_root() -> Path:
+    """Where the data set lives: ``estim/flights/data`` (a link to ``datasets/table_tennis_125hz``
+    in a source tree, a copy in an installed wheel)."""
+    return Path(__file__).resolve().parent.parent / "flights" / "data"
+
+
+def _read_csv(root: Path, name: str) -> list[dict[str, str]]:
+    path = root / name
+    if not path.is_file():
+        raise DatasetError(f"{path} is missing")
+    with path.open(newline="", encoding="utf-8") as f:
+        reader = csv.reader(f)
+        try:
+            header = next(reader)
+        except StopIteration:
+            raise DatasetError(f"{path} is empty") from None
+        if header != _HEADERS[name]:
+            raise DatasetError(f"{path}: header {header} != expected {_HEADERS[name]}")
+        rows = []
+        for line_no, row in enumerate(reader, start=2):
+            if len(row) != len(header):
+                raise DatasetError(f"{path}, line {line_no}: {len(row)} fields, expected {len(header)}")
+            rows.append(dict(zip(header, row, strict=True)) | {"_where": f"{path.name}, line {line_no}"})
+    return rows
+
+
+def _number(row: dict[str, str], field: str, *, empty_ok: bool = False) -> float:
+    text = row[field].strip()
+    if text == "" and empty_ok:
+        return math.nan
+    try:
+        value = float(text)
+    except ValueError:
+        raise DatasetError(f"{row['_where']}: {field} = {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise DatasetError(f"{row['_where']}: {field} = {text!r} is not finite")
+    return value
+
+
+def _fold(row: dict[str, str], *, empty_ok: bool) -> int | None:
+    text = row["cv_fold"].strip()
+    if text == "" and empty_ok:
+        return None
+    if text not in {"0", "1", "2", "3", "4"}:
+        raise DatasetError(f"{row['_where']}: cv_fold = {text!r} is not one of 0..4")
+    return int(text)
+
+
+def load_table_tennis(root: str | Path | None = None) -> TableTennisFlights:
+    """Read and validate the table-tennis data set.
+
+    Parameters
+    ----------
+    root : path or None
+        Folder holding the CSV files; None = the copy shipped with estim (`default_root`).
+
+    Returns
+    -------
+    TableTennisFlights
+
+    Raises
+    ------
+    DatasetError
+        A file is missing, has a wrong header, a non-numeric or non-finite cell, a shot
+        whose row count differs from ``n_frames``, times that do not increase, an unknown
+        fold, predictor or status, or published rows that disagree with the shot index.
+    """
+    root = default_root() if root is None else Path(root)
+    if not root.is_dir():
+        raise DatasetError(f"data folder {root} does not exist")
+
+    index = _read_csv(root, "shot_index.csv")
+    meta: dict[str, tuple[int, bool, int | None]] = {}
+    for row in index:
+        sid = row["shot_id"]
+        if sid in meta:
+            raise DatasetError(f"{row['_where']}: shot_id {sid!r} listed twice")
+        n = _number(row, "n_frames")
+        if n != int(n) or n < 2:
+            raise DatasetError(f"{row['_where']}: n_frames = {row['n_frames']!r} is not an integer >= 2")
+        used_text = row["used_in_evaluation"].strip()
+        if used_text not in {"True", "False"}:
+            raise DatasetError(f"{row['_where']}: used_in_evaluation = {used_text!r} is not True/False")
+        used = used_text == "True"
+        fold = _fold(row, empty_ok=not used)
+        meta[sid] = (int(n), used, fold)
+
+    traj = _read_csv(root, "trajectories.csv")
+    per_shot: dict[str, list[tuple[float, float, float, float]]] = {sid: [] for sid in meta}
+    for row in traj:
+        sid = row["shot_id"]
+        if sid not in per_shot:
+            raise DatasetError(f"{row['_where']}: shot_id {sid!r} is not in shot_index.csv")
+        per_shot[sid].append(tuple(_number(row, f) for f in ("t_s", "x_mm", "y_mm", "z_mm")))
+
+    shots = []
+    for sid, (n, used, fold) in meta.items():
+        rows = np.array(per_shot[sid], dtype=np.float64).reshape(-1, 4)
+        if rows.shape[0] != n:
+            raise DatasetError(f"trajectories.csv: {sid} has {rows.shape[0]} rows but shot_index.csv says n_frames = {n}")
+        if not (np.diff(rows[:, 0]) > 0).all():
+            raise DatasetError(f"trajectories.csv: t_s of {sid} does not strictly increase")
+        shots.append(Shot(sid, PointTrack(rows[:, 0], rows[:, 1:] * MM), used, fold))
+
+    corner_rows = _read_csv(root, "table_corners.csv")
+    names = [r["corner"] for r in corner_rows]
+    if sorted(names) != sorted(CORNERS):
+        raise DatasetError(f"table_corners.csv: corners {names} != {list(CORNERS)}")
+    by_name = {r["corner"]: r for r in corner_rows}
+    corners = np.array([[_number(by_name[c], f) for f in ("x_mm", "y_mm", "z_mm")] for c in CORNERS]) * MM
+
+    errors = _read_csv(root, "crossing_errors.csv")
+    latency = _read_csv(root, "latency.csv")
+    if len(errors) != len(latency):
+        raise DatasetError(f"crossing_errors.csv has {len(errors)} rows but latency.csv has {len(latency)}")
+    scores = []
+    for e, lat in zip(errors, latency, strict=True):
+        key = (e["shot_id"], e["cv_fold"], e["predictor"])
+        if key != (lat["shot_id"], lat["cv_fold"], lat["predictor"]):
+            raise DatasetError(f"{lat['_where']}: key {key} differs from {e['_where']}")
+        sid = e["shot_id"]
+        if sid not in meta or not meta[sid][1]:
+            raise DatasetError(f"{e['_where']}: {sid!r} is not an evaluated shot of shot_index.csv")
+        fold = _fold(e, empty_ok=False)
+        if fold != meta[sid][2]:
+            raise DatasetError(f"{e['_where']}: cv_fold {fold} != {meta[sid][2]} in shot_index.csv")
+        if e["predictor"] not in PREDICTORS:
+            raise DatasetError(f"{e['_where']}: predictor {e['predictor']!r} not one of {PREDICTORS}")
+        status = e["status"]
+        if status not in STATUSES:
+            raise DatasetError(f"{e['_where']}: status {status!r} not one of {STATUSES}")
+        ok = status == "ok"
+        t_c, err = _number(e, "crossing_t_s", empty_ok=not ok), _number(e, "error_mm", empty_ok=not ok)
+        if not ok and not (math.isnan(t_c) and math.isnan(err)):
+            raise DatasetError(f"{e['_where']}: status {status!r} but crossing_t_s/error_mm are given")
+        scores.append(PublishedScore(sid, fold, e["predictor"], status, t_c, err, _number(lat, "latency_ms")))
+
+    comparisons = []
+    for r in _read_csv(root, "paired_bootstrap_ci.csv"):
+        for f in ("predictor_a", "predictor_b"):
+            if r[f] not in PREDICTORS:
+                raise DatasetError(f"{r['_where']}: {f} {r[f]!r} not one of {PREDICTORS}")
+        n_pairs = _number(r, "n_paired_shots")
+        comparisons.append(PublishedComparison(
+            r["predictor_a"], r["predictor_b"], int(n_pairs),
+            *(_number(r, f) for f in ("median_diff_mm", "ci95_low_mm", "ci95_high_mm"))))
+
+    return TableTennisFlights(tuple(shots), readonly_copy(corners), tuple(scores), tuple(comparisons), root)
