@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from estim.ballistic.models import BallisticModel
+from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.errors import GeometryError
 from estim.geometry.plane import Plane
 from estim.typing import FloatArray
@@ -91,17 +91,18 @@ def _first_root_gravity(x: FloatArray, plane: Plane, g: float, tau_min: float) -
     return roots[0]
 
 
-def _first_root_drag(x: FloatArray, plane: Plane, model: BallisticModel, k: float, tau_min: float) -> float:
+def _first_root_numeric(x_aug: FloatArray, plane: Plane, model: BallisticModel, layout: ParamLayout,
+                        tau_min: float) -> float:
     """First sign change of the signed distance along the RK4 trajectory, refined by Brent."""
     def dist(tau: float) -> float:
-        return float(plane.signed_distance(model.propagate(x, tau, k)[:3]))
+        return float(plane.signed_distance(model.propagate_state(x_aug, tau, layout)[:3]))
 
     step = 0.02
     a = tau_min
-    xa = model.propagate(x, a, k) if a != 0.0 else np.array(x, float)
+    xa = model.propagate_state(x_aug, a, layout) if a != 0.0 else np.array(x_aug, float)
     fa = float(plane.signed_distance(xa[:3]))
     while a < MAX_HORIZON_S:
-        xb = model.propagate(xa, step, k)
+        xb = model.propagate_state(xa, step, layout)
         fb = float(plane.signed_distance(xb[:3]))
         if fa == 0.0:
             return a
@@ -126,12 +127,13 @@ def crossing_of_state(
     Parameters
     ----------
     model : BallisticModel
-        Gravity and drag. When `mean` has 7 entries the 7th is the drag constant
-        k [1/m] (estimated; `model.drag_k_per_m` is then ignored).
+        Gravity, drag and spin. An augmented `mean` (7, 9 or 10 entries,
+        `ParamLayout`) holds estimated k and/or omega, which then replace the
+        model's; an estimated k is clipped at 0 for the prediction.
     t0_s : float
         Time of the state [s].
-    mean : array, shape (6,) or (7,)
-        [p_world, v_world(, k)].
+    mean : array, shape (6,), (7,), (9,) or (10,)
+        [p_world, v_world(, k)(, omega)].
     cov : array, shape matching `mean`
         Its covariance.
     plane : Plane
@@ -144,27 +146,25 @@ def crossing_of_state(
     GeometryError
         If the trajectory does not cross the plane, or only grazes it.
     """
-    mean = np.asarray(mean, dtype=np.float64)
+    mean = np.array(mean, dtype=np.float64)
     cov = np.asarray(cov, dtype=np.float64)
-    with_k = mean.shape[0] == 7
-    k = float(mean[6]) if with_k else model.drag_k_per_m
-    x = mean[:6]
+    layout = ParamLayout.of_dim(mean.shape[0])
+    if layout.drag:
+        mean[6] = max(mean[6], 0.0)
     tau_min = (t0_s if after_t_s is None else after_t_s) - t0_s
-    if k == 0.0 and not with_k:
-        tau = _first_root_gravity(x, plane, model.g_mps2, tau_min - 1e-12)
+    if layout.dim == 6 and model.is_linear:
+        tau = _first_root_gravity(mean, plane, model.g_mps2, tau_min - 1e-12)
     else:
-        tau = _first_root_drag(x, plane, model, max(k, 0.0), tau_min)
-    x_c, Phi, dk = model.propagate_with_jacobian(x, tau, max(k, 0.0))
+        tau = _first_root_numeric(mean, plane, model, layout, tau_min)
+    x_c, Phi = model.propagate_state_jacobian(mean, tau, layout)
     n = plane.normal
     n_v = float(n @ x_c[3:6])
     if abs(n_v) < 1e-9:
         raise GeometryError("the trajectory only grazes the plane (velocity parallel to it): the crossing is ill-defined")
-    dp = Phi[0:3]                                   # dp(tau)/dx, (3, 6)
-    if with_k:
-        dp = np.column_stack([dp, dk[0:3]])         # (3, 7)
+    dp = Phi[0:3]                                   # dp(tau)/dx_aug, (3, dim)
     dtau = -(n @ dp) / n_v                          # implicit function theorem
     dpc = dp + np.outer(x_c[3:6], dtau)             # dp_c/dx
-    J = np.vstack([dpc, dtau[None, :]])             # (4, 6|7)
+    J = np.vstack([dpc, dtau[None, :]])             # (4, dim)
     cov_pt = J @ cov @ J.T
     cov_pt = 0.5 * (cov_pt + cov_pt.T)
     return Crossing(t_s=t0_s + tau, p_world=x_c[0:3].copy(), v_world=x_c[3:6].copy(), cov_p=cov_pt[:3, :3].copy(),

@@ -1,8 +1,10 @@
 """`BallisticEstimate`: the value every ballistic estimator returns.
 
 An estimate is immutable: the state [p_world, v_world] at time `t_s` with its
-covariance, the model it was estimated with (gravity, drag), optionally the drag
-constant k when it was estimated, and diagnostics. `state_at` and `crossing`
+covariance, the model it was estimated with (gravity, drag, spin), the drag
+constant k and/or the spin omega when they were estimated (with the joint
+covariance `cov_full` of [p, v, (k), (omega)], see `models.ParamLayout`), and
+diagnostics. `state_at` and `crossing`
 propagate it through the model with first-order covariance.
 """
 
@@ -17,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from estim.ballistic.crossing import Crossing, crossing_of_state
-from estim.ballistic.models import BallisticModel
+from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.errors import InvalidInputError
 from estim.geometry.plane import Plane
 from estim.typing import FloatArray
@@ -39,20 +41,25 @@ class BallisticEstimate:
     cov : array, shape (6, 6)
         Its covariance.
     model : BallisticModel
-        Gravity and (fixed) drag used; when the drag constant was estimated,
-        `drag_k_per_m` and `cov_full` hold it.
+        Gravity, drag and spin used; what was estimated is in `drag_k_per_m`,
+        `spin_radps` and `cov_full`.
     drag_k_per_m : float or None
         Estimated drag constant k [1/m] (None when not estimated).
-    cov_full : array, shape (7, 7) or None
-        Joint covariance of [p, v, k] when k was estimated.
+    cov_full : array, shape (d, d) or None
+        Joint covariance of [p, v, (k), (omega)] when parameters were estimated
+        (d = 7, 9 or 10).
     t_first_s : float
         Time of the first frame the estimate used; `crossing` searches from here.
     n_frames : int
         Frames with at least one detection that were used.
     info : mapping
-        Diagnostics (e.g. "n_rejected", "iterations", "final_error", "nis_mean").
+        Diagnostics. Every backend sets "outliers_rejected" (measurements the
+        outlier policy refused or flagged) and "reinitialised" (restarts);
+        others e.g. "iterations", "final_error", "nis_mean".
     flags : tuple of str
-        Warnings that make the estimate doubtful (e.g. "few_frames", "one_camera_only").
+        Warnings that make the estimate doubtful (e.g. "few_frames", "outliers").
+    spin_radps : array, shape (3,) or None
+        Estimated spin omega in world [rad/s] (None when not estimated).
     """
 
     method: str
@@ -66,6 +73,7 @@ class BallisticEstimate:
     n_frames: int = 0
     info: Mapping[str, Any] = field(default_factory=dict)
     flags: tuple[str, ...] = ()
+    spin_radps: FloatArray | None = None
 
     def __post_init__(self) -> None:
         mean = readonly_copy(self.mean)
@@ -76,10 +84,16 @@ class BallisticEstimate:
             raise InvalidInputError(f"BallisticEstimate ({self.method}) has a non-finite mean or covariance")
         object.__setattr__(self, "mean", mean)
         object.__setattr__(self, "cov", cov)
+        if self.spin_radps is not None:
+            spin = readonly_copy(self.spin_radps)
+            if spin.shape != (3,) or not np.isfinite(spin).all():
+                raise InvalidInputError(f"spin_radps must be 3 finite numbers, got {self.spin_radps!r}")
+            object.__setattr__(self, "spin_radps", spin)
         if self.cov_full is not None:
             full = readonly_copy(self.cov_full)
-            if full.shape != (7, 7) or self.drag_k_per_m is None:
-                raise InvalidInputError("cov_full must be (7, 7) and comes with drag_k_per_m")
+            if full.shape != (self.layout.dim,) * 2 or self.layout.dim == 6:
+                raise InvalidInputError(f"cov_full must be ({self.layout.dim}, {self.layout.dim}) for the estimated "
+                                        f"parameters, got {full.shape}")
             object.__setattr__(self, "cov_full", full)
         object.__setattr__(self, "info", MappingProxyType(dict(self.info)))
         object.__setattr__(self, "flags", tuple(self.flags))
@@ -94,16 +108,27 @@ class BallisticEstimate:
         return self.mean[3:6]
 
     @property
+    def layout(self) -> ParamLayout:
+        """Which parameters were estimated (the augmented state's layout)."""
+        return ParamLayout(self.drag_k_per_m is not None, self.spin_radps is not None)
+
+    @property
     def effective_model(self) -> BallisticModel:
-        """The model with the estimated drag constant, if any."""
-        if self.drag_k_per_m is None:
-            return self.model
-        return self.model.with_drag(max(self.drag_k_per_m, 0.0))
+        """The model with the estimated drag constant (clipped at 0) and spin, if any."""
+        model = self.model
+        if self.drag_k_per_m is not None:
+            model = model.with_drag(max(self.drag_k_per_m, 0.0))
+        if self.spin_radps is not None:
+            model = model.with_spin(self.spin_radps)
+        return model
 
     def _augmented(self) -> tuple[FloatArray, FloatArray]:
-        if self.drag_k_per_m is None or self.cov_full is None:
+        """[p, v, (k), (omega)] and its covariance (the 6-state when nothing was estimated)."""
+        if self.cov_full is None:
             return self.mean, self.cov
-        return np.append(self.mean, self.drag_k_per_m), self.cov_full
+        parts = [self.mean] + ([[self.drag_k_per_m]] if self.drag_k_per_m is not None else []) \
+            + ([self.spin_radps] if self.spin_radps is not None else [])
+        return np.concatenate(parts), self.cov_full
 
     def state_at(self, t_s: float) -> tuple[FloatArray, FloatArray]:
         """Mean (6,) and covariance (6, 6) of [p, v] at `t_s` [s] (forward or back).
@@ -115,12 +140,14 @@ class BallisticEstimate:
         t = float(t_s)
         if not math.isfinite(t):
             raise InvalidInputError(f"t_s must be finite, got {t_s!r}")
-        model = self.effective_model
-        x_new, Phi, dk = model.propagate_with_jacobian(self.mean, t - self.t_s)
-        if self.cov_full is None:
-            return x_new, Phi @ self.cov @ Phi.T
-        J = np.column_stack([Phi, dk])
-        return x_new, J @ self.cov_full @ J.T
+        mean, cov = self._augmented()
+        layout = ParamLayout.of_dim(mean.shape[0])
+        if layout.drag:
+            mean = mean.copy()
+            mean[6] = max(mean[6], 0.0)
+        x_new, Phi = self.model.propagate_state_jacobian(mean, t - self.t_s, layout)
+        J = Phi[:6]
+        return x_new[:6], J @ cov @ J.T
 
     def crossing(self, plane: Plane, *, after_t_s: float | None = None) -> Crossing:
         """The first crossing of `plane` after `after_t_s` (default: the first frame used).
@@ -137,6 +164,9 @@ class BallisticEstimate:
         p, v = self.p_world, self.v_world
         s = np.sqrt(np.diag(self.cov))
         k = "" if self.drag_k_per_m is None else f", k = {self.drag_k_per_m:.4f} 1/m"
+        if self.spin_radps is not None:
+            w = self.spin_radps / (2 * np.pi)
+            k += f", spin = ({w[0]:.1f}, {w[1]:.1f}, {w[2]:.1f}) rev/s"
         flags = f", flags={list(self.flags)}" if self.flags else ""
         return (f"BallisticEstimate({self.method!r} at t = {self.t_s:.3f} s from {self.n_frames} frames: "
                 f"p = ({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) +- {1e3 * s[:3].max():.2f} mm, "

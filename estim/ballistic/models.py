@@ -1,14 +1,28 @@
-"""Ballistic motion models: the state [p, v] in world, gravity, optional quadratic drag.
+"""Ballistic motion models: gravity, quadratic drag and Magnus spin, with exact discrete Jacobians.
 
 State vector x = [p_world (3) [m], v_world (3) [m/s]]; gravity is (0, 0, -g).
+The acceleration (docs/sources.md, Achterhold et al. 2023 for the spin term) is
 
-- No drag (the thesis, eq. 4.7-4.9 of Lund 2002): exact propagation
+    a = -k |v| v + k_M (omega x v) - g e_z
+
+with the drag constant k = rho Cd A / (2 m) [1/m], the Magnus constant k_M
+(dimensionless, a constant of the ball) and the spin omega [rad/s], constant over
+a flight.
+
+- No drag and no spin (the thesis, eq. 4.7-4.9 of Lund 2002): exact propagation
   ``p(t+dt) = p + v dt - g dt^2/2 e_z``, ``v(t+dt) = v - g dt e_z``, i.e.
   ``x' = F(dt) x + u(dt)`` with the constant-velocity F.
-- Quadratic drag: ``a = -k |v| v - g e_z`` with ``k = rho Cd A / (2 m)`` [1/m],
-  integrated by classical RK4 in steps of at most `max_step_s`. The Jacobian
-  d x'/d x (and d x'/d k) is propagated through the same RK4 stages (forward-mode
-  differentiation of the integrator), so it is exact for the discrete map used.
+- Otherwise classical RK4 in steps of at most `max_step_s`. The Jacobian of the
+  discrete map is propagated through the same RK4 stages (forward-mode
+  differentiation of the integrator), so it is exact for the map the
+  estimators use.
+
+Estimated parameters. An estimator that estimates k and/or omega holds them in
+its state after [p, v]: the augmented state is x_aug = [p, v, (k), (omega)]
+(`ParamLayout`: 6, 7, 9 or 10 entries, in that order). Internally every
+propagation works on the full 10-vector z = [p, v, k, omega], the parameters
+not estimated taken from the model, and selects the rows and columns of the
+layout: one integrator and one Jacobian for every combination.
 
 Written by hand (not scipy.integrate): the Jacobian must be the derivative of
 exactly the map the estimators use, and it is called inside filter loops where
@@ -18,62 +32,214 @@ solve_ivp's overhead would dominate.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
 from estim.errors import InvalidInputError
-from estim.typing import FloatArray
+from estim.typing import ArrayLike, FloatArray
 
 STATE_DIM = 6
-DEFAULT_G = 9.82  # [m/s^2], the thesis's value
+FULL_DIM = 10          # [p, v, k, omega]
+DEFAULT_G = 9.82       # [m/s^2], the thesis's value
+DEFAULT_MAX_STEP_S = 0.015   # RK4 step bound: 2 steps per 30 ms frame; error ~1e-10 m for sport balls
 E_Z = np.array([0.0, 0.0, 1.0])
+_I3 = np.eye(3)
+
+
+def _skew(w: FloatArray) -> FloatArray:
+    """[w]x with [w]x v = w x v."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+@dataclass(frozen=True)
+class ParamLayout:
+    """Which physical parameters an estimator holds in its state after [p, v].
+
+    The augmented state is [p (3), v (3), k (1) if `drag`, omega (3) if `spin`].
+    """
+
+    drag: bool = False
+    spin: bool = False
+
+    @property
+    def dim(self) -> int:
+        return STATE_DIM + int(self.drag) + 3 * int(self.spin)
+
+    @cached_property
+    def full_index(self) -> np.ndarray:
+        """Indices of the augmented state's entries in the full [p, v, k, omega]."""
+        idx = list(range(6)) + ([6] if self.drag else []) + ([7, 8, 9] if self.spin else [])
+        return np.array(idx)
+
+    @property
+    def k_index(self) -> int | None:
+        return 6 if self.drag else None
+
+    @property
+    def spin_slice(self) -> slice | None:
+        return slice(6 + int(self.drag), 9 + int(self.drag)) if self.spin else None
+
+    @property
+    def suffix(self) -> str:
+        """The estimator-name suffix of this layout: "", "_drag", "_spin", "_drag_spin"."""
+        return ("_drag" if self.drag else "") + ("_spin" if self.spin else "")
+
+    @staticmethod
+    def of_dim(dim: int) -> ParamLayout:
+        """The layout of an augmented state of `dim` entries (6, 7, 9 or 10)."""
+        try:
+            return {6: ParamLayout(), 7: ParamLayout(True), 9: ParamLayout(False, True), 10: ParamLayout(True, True)}[dim]
+        except KeyError:
+            raise InvalidInputError(f"an augmented ballistic state has 6, 7, 9 or 10 entries, got {dim}") from None
+
+
+GRAVITY_LAYOUT = ParamLayout()
+DRAG_LAYOUT = ParamLayout(drag=True)
 
 
 @dataclass(frozen=True)
 class BallisticModel:
-    """Gravity `g_mps2` [m/s^2] and drag constant `drag_k_per_m` [1/m] (0 = no drag).
+    """Gravity `g_mps2` [m/s^2], drag constant `drag_k_per_m` [1/m] (0 = no drag), Magnus
+    constant `magnus_k` (dimensionless) and spin `spin_radps` (3,) [rad/s] in world.
 
-    `max_step_s` bounds the RK4 step used with drag.
+    `max_step_s` bounds the RK4 step used with drag or spin.
     """
 
     g_mps2: float = DEFAULT_G
     drag_k_per_m: float = 0.0
-    max_step_s: float = 0.005
+    max_step_s: float = DEFAULT_MAX_STEP_S
+    magnus_k: float = 0.0
+    spin_radps: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0))
 
     def __post_init__(self) -> None:
+        for name in ("g_mps2", "drag_k_per_m", "max_step_s", "magnus_k"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+                raise InvalidInputError(f"{name} must be a number, got {value!r}")
+            object.__setattr__(self, name, float(value))
         if not (math.isfinite(self.g_mps2) and self.g_mps2 >= 0.0):
             raise InvalidInputError(f"g_mps2 must be finite and >= 0, got {self.g_mps2!r}")
         if not (math.isfinite(self.drag_k_per_m) and self.drag_k_per_m >= 0.0):
             raise InvalidInputError(f"drag_k_per_m must be finite and >= 0, got {self.drag_k_per_m!r}")
         if not (math.isfinite(self.max_step_s) and self.max_step_s > 0.0):
             raise InvalidInputError(f"max_step_s must be > 0, got {self.max_step_s!r}")
+        if not (math.isfinite(self.magnus_k) and self.magnus_k >= 0.0):
+            raise InvalidInputError(f"magnus_k must be finite and >= 0, got {self.magnus_k!r}")
+        try:
+            w = np.asarray(self.spin_radps, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"spin_radps must be 3 numbers [rad/s], got {self.spin_radps!r}") from None
+        if w.shape != (3,) or not np.isfinite(w).all() or w.dtype == bool:
+            raise InvalidInputError(f"spin_radps must be 3 finite numbers [rad/s], got {self.spin_radps!r}")
+        object.__setattr__(self, "spin_radps", tuple(float(c) for c in w))
 
     @property
     def has_drag(self) -> bool:
         return self.drag_k_per_m > 0.0
 
     @property
+    def has_spin(self) -> bool:
+        return self.magnus_k > 0.0 and any(self.spin_radps)
+
+    @property
+    def is_linear(self) -> bool:
+        """Gravity only: the exact linear map x' = F x + u."""
+        return not (self.has_drag or self.has_spin)
+
+    @property
+    def spin_world(self) -> FloatArray:
+        return np.array(self.spin_radps)
+
+    @property
     def gravity_world(self) -> FloatArray:
         return np.array([0.0, 0.0, -self.g_mps2])
 
     def with_drag(self, drag_k_per_m: float) -> BallisticModel:
-        return BallisticModel(self.g_mps2, float(drag_k_per_m), self.max_step_s)
+        return BallisticModel(self.g_mps2, float(drag_k_per_m), self.max_step_s, self.magnus_k, self.spin_radps)
+
+    def with_spin(self, spin_radps: ArrayLike) -> BallisticModel:
+        return BallisticModel(self.g_mps2, self.drag_k_per_m, self.max_step_s, self.magnus_k,
+                              tuple(float(c) for c in np.asarray(spin_radps, dtype=np.float64)))
 
     # ------------------------------------------------------------------ accelerations
     def acceleration(self, v_world: FloatArray, drag_k_per_m: float | None = None) -> FloatArray:
-        """a = -k |v| v - g e_z [m/s^2] for velocities (..., 3)."""
+        """a = -k |v| v + k_M (omega x v) - g e_z [m/s^2] for velocities (..., 3)."""
         k = self.drag_k_per_m if drag_k_per_m is None else drag_k_per_m
         a = -k * np.linalg.norm(v_world, axis=-1, keepdims=True) * v_world
+        if self.has_spin:
+            a = a + self.magnus_k * np.cross(self.spin_world, v_world)
         return a + self.gravity_world
 
-    # ------------------------------------------------------------------ propagation
+    # ------------------------------------------------------------------ full state [p, v, k, omega]
+    def full_state(self, x_aug: FloatArray, layout: ParamLayout) -> FloatArray:
+        """[p, v, k, omega] (..., 10) from an augmented state, parameters not in it from the model."""
+        x_aug = np.asarray(x_aug, dtype=np.float64)
+        z = np.empty(x_aug.shape[:-1] + (FULL_DIM,))
+        z[..., :6] = x_aug[..., :6]
+        z[..., 6] = x_aug[..., layout.k_index] if layout.drag else self.drag_k_per_m
+        z[..., 7:10] = x_aug[..., layout.spin_slice] if layout.spin else self.spin_world
+        return z
+
+    def propagate_state(self, x_aug: FloatArray, dt_s: float, layout: ParamLayout = GRAVITY_LAYOUT) -> FloatArray:
+        """The augmented state (..., layout.dim) after `dt_s` [s] (parameters constant)."""
+        x_aug = np.asarray(x_aug, dtype=np.float64)
+        z = self.full_state(x_aug, layout)
+        if self._gravity_only(z):
+            out = x_aug.copy()
+            out[..., :6] = _propagate_gravity(x_aug[..., :6], dt_s, self.g_mps2)
+            return out
+        z_new = self._rk4(z, dt_s)
+        return z_new[..., layout.full_index]
+
+    def propagate_state_jacobian(self, x_aug: FloatArray, dt_s: float,
+                                 layout: ParamLayout = GRAVITY_LAYOUT) -> tuple[FloatArray, FloatArray]:
+        """(x_aug', d x_aug'/d x_aug) for one augmented state; exact for the discrete map."""
+        z = self.full_state(np.asarray(x_aug, dtype=np.float64), layout)
+        z_new, Phi = self._full_with_jacobian(z, float(dt_s))
+        idx = layout.full_index
+        return z_new[idx], Phi[np.ix_(idx, idx)]
+
+    def _gravity_only(self, z: FloatArray) -> bool:
+        return bool(np.all(z[..., 6] == 0.0) and (self.magnus_k == 0.0 or np.all(z[..., 7:10] == 0.0)))
+
+    def _full_with_jacobian(self, z: FloatArray, dt_s: float) -> tuple[FloatArray, FloatArray]:
+        if self._gravity_only(z):
+            # Exact drag-free map; the parameter columns have closed forms at k = 0, omega = 0.
+            Phi = np.eye(FULL_DIM)
+            Phi[:6, :6] = transition_matrix(dt_s)
+            Phi[:6, 6] = _drag_sensitivity_at_zero(z[:6], dt_s, self.g_mps2)
+            Phi[:6, 7:10] = _spin_sensitivity_at_zero(z[:6], dt_s, self.g_mps2, self.magnus_k)
+            z_new = z.copy()
+            z_new[:6] = _propagate_gravity(z[:6], dt_s, self.g_mps2)
+            return z_new, Phi
+        n_steps = max(1, math.ceil(abs(dt_s) / self.max_step_s - 1e-12))
+        h = dt_s / n_steps
+        Phi = np.eye(FULL_DIM)
+        for _ in range(n_steps):
+            z, Phi_step = _rk4_step_jac(z, h, self.g_mps2, self.magnus_k)
+            Phi = Phi_step @ Phi
+        return z, Phi
+
+    def _rk4(self, z: FloatArray, dt_s: float) -> FloatArray:
+        n_steps = max(1, math.ceil(abs(dt_s) / self.max_step_s - 1e-12))
+        h = dt_s / n_steps
+        for _ in range(n_steps):
+            z = _rk4_step(z, h, self.g_mps2, self.magnus_k)
+        return z
+
+    # ------------------------------------------------------------------ the [p, v] interface
     def propagate(self, x: FloatArray, dt_s: float, drag_k_per_m: float | None = None) -> FloatArray:
-        """The state after `dt_s` [s] (may be negative: backwards). x: (6,) or (N, 6)."""
-        k = self.drag_k_per_m if drag_k_per_m is None else drag_k_per_m
-        if k == 0.0:
-            return _propagate_gravity(x, dt_s, self.g_mps2)
-        return self._rk4(x, dt_s, k)[0]
+        """The state after `dt_s` [s] (may be negative: backwards). x: (6,) or (N, 6).
+
+        `drag_k_per_m` overrides the model's k (any sign: filters that hold k in
+        their state may pass it slightly below 0, see `_UkfBackend`)."""
+        if drag_k_per_m is None:
+            return self.propagate_state(x, dt_s)
+        x = np.asarray(x, dtype=np.float64)
+        aug = np.concatenate([x, np.full(x.shape[:-1] + (1,), float(drag_k_per_m))], axis=-1)
+        return self.propagate_state(aug, dt_s, DRAG_LAYOUT)[..., :6]
 
     def propagate_with_jacobian(
         self, x: FloatArray, dt_s: float, drag_k_per_m: float | None = None
@@ -81,33 +247,13 @@ class BallisticModel:
         """(x', dx'/dx (6, 6), dx'/dk (6,)) for one state x (6,).
 
         dx'/dk is the sensitivity to the drag constant, used by estimators that
-        hold k in their state. At k = 0 the map is the exact drag-free one and
-        dx'/dk has the closed form of `_drag_sensitivity_at_zero`.
+        hold k in their state. At k = 0 (and no spin) the map is the exact
+        drag-free one and dx'/dk has the closed form of `_drag_sensitivity_at_zero`.
         """
-        k = self.drag_k_per_m if drag_k_per_m is None else drag_k_per_m
-        if k == 0.0:
-            x = np.asarray(x, dtype=np.float64)
-            return (_propagate_gravity(x, dt_s, self.g_mps2), transition_matrix(dt_s),
-                    _drag_sensitivity_at_zero(x, dt_s, self.g_mps2))
-        x_new, F, dk = self._rk4(x, dt_s, k, with_jacobian=True)
-        return x_new, F, dk
-
-    def _rk4(self, x: FloatArray, dt_s: float, k: float, with_jacobian: bool = False):
-        n_steps = max(1, math.ceil(abs(dt_s) / self.max_step_s - 1e-12))
-        h = dt_s / n_steps
-        g = self.gravity_world
-        x = np.array(x, dtype=np.float64)
-        if not with_jacobian:
-            for _ in range(n_steps):
-                x = _rk4_step(x, h, k, g)
-            return x, None, None
-        Phi = np.eye(STATE_DIM)
-        dk = np.zeros(STATE_DIM)
-        for _ in range(n_steps):
-            x, Phi_step, dk_step = _rk4_step_jac(x, h, k, g)
-            Phi = Phi_step @ Phi
-            dk = Phi_step @ dk + dk_step
-        return x, Phi, dk
+        k = self.drag_k_per_m if drag_k_per_m is None else float(drag_k_per_m)
+        x_aug = np.append(np.asarray(x, dtype=np.float64), k)
+        x_new, Phi = self.propagate_state_jacobian(x_aug, dt_s, DRAG_LAYOUT)
+        return x_new[:6], Phi[:6, :6], Phi[:6, 6]
 
 
 def transition_matrix(dt_s: float) -> FloatArray:
@@ -125,17 +271,21 @@ def gravity_input(dt_s: float, g_mps2: float) -> FloatArray:
     return u
 
 
-def process_noise(dt_s: float, q_m2ps3: float) -> FloatArray:
+def process_noise(dt_s: float, q_m2ps3: float, dim: int = STATE_DIM) -> FloatArray:
     """Q(dt) of continuous white-noise acceleration with spectral density q [m^2/s^3] per axis.
 
-    Q = q [[dt^3/3 I, dt^2/2 I], [dt^2/2 I, dt I]] (the discretised Wiener-process
-    acceleration model; it covers small unmodelled accelerations such as drag or spin).
+    Q = q [[dt^3/3 I, dt^2/2 I], [dt^2/2 I, dt I]] on [p, v] (the discretised
+    Wiener-process acceleration model; it covers small unmodelled accelerations),
+    zero on the parameters of an augmented state of `dim` entries (constant over
+    a flight). The one place the process noise is written.
     """
     dt = abs(dt_s)
-    Q = np.zeros((STATE_DIM, STATE_DIM))
-    Q[0:3, 0:3] = dt**3 / 3.0 * np.eye(3)
-    Q[0:3, 3:6] = Q[3:6, 0:3] = dt**2 / 2.0 * np.eye(3)
-    Q[3:6, 3:6] = dt * np.eye(3)
+    Q = np.zeros((dim, dim))
+    if q_m2ps3 == 0.0:
+        return Q
+    Q[0:3, 0:3] = dt**3 / 3.0 * _I3
+    Q[0:3, 3:6] = Q[3:6, 0:3] = dt**2 / 2.0 * _I3
+    Q[3:6, 3:6] = dt * _I3
     return q_m2ps3 * Q
 
 
@@ -169,6 +319,21 @@ def _drag_sensitivity_at_zero(x: FloatArray, dt_s: float, g_mps2: float) -> Floa
     return out
 
 
+def _spin_sensitivity_at_zero(x: FloatArray, dt_s: float, g_mps2: float, magnus_k: float) -> FloatArray:
+    """dx(dt)/d omega (6, 3) at k = 0, omega = 0 along the parabola, in closed form.
+
+    s_v' = k_M d(omega x v)/d omega = -k_M [v(t)]x, so
+    s_v(T) = -k_M [int_0^T v dt]x = -k_M [v0 T - g T^2/2 e_z]x and
+    s_p(T) = -k_M [int_0^T (T - t) v dt]x = -k_M [v0 T^2/2 - g T^3/6 e_z]x.
+    """
+    T = float(dt_s)
+    v0 = x[3:6]
+    out = np.zeros((STATE_DIM, 3))
+    out[3:6] = -magnus_k * _skew(v0 * T - 0.5 * g_mps2 * T**2 * E_Z)
+    out[0:3] = -magnus_k * _skew(0.5 * v0 * T**2 - g_mps2 * T**3 / 6.0 * E_Z)
+    return out
+
+
 def _propagate_gravity(x: FloatArray, dt_s: float, g_mps2: float) -> FloatArray:
     x = np.asarray(x, dtype=np.float64)
     out = x.copy()
@@ -178,52 +343,59 @@ def _propagate_gravity(x: FloatArray, dt_s: float, g_mps2: float) -> FloatArray:
     return out
 
 
-def _deriv(x: FloatArray, k: float, g: FloatArray) -> FloatArray:
-    v = x[..., 3:6]
+def _deriv(z: FloatArray, g: float, magnus_k: float) -> FloatArray:
+    """dz/dt of the full state [p, v, k, omega] (..., 10): [v, a, 0, 0]."""
+    v = z[..., 3:6]
     speed = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.concatenate([v, -k * speed * v + g], axis=-1)
+    a = -z[..., 6:7] * speed * v
+    if magnus_k != 0.0:
+        a = a + magnus_k * np.cross(z[..., 7:10], v)
+    a[..., 2] -= g
+    out = np.zeros_like(z)
+    out[..., 0:3] = v
+    out[..., 3:6] = a
+    return out
 
 
-def _rk4_step(x: FloatArray, h: float, k: float, g: FloatArray) -> FloatArray:
-    k1 = _deriv(x, k, g)
-    k2 = _deriv(x + 0.5 * h * k1, k, g)
-    k3 = _deriv(x + 0.5 * h * k2, k, g)
-    k4 = _deriv(x + h * k3, k, g)
-    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+def _rk4_step(z: FloatArray, h: float, g: float, magnus_k: float) -> FloatArray:
+    k1 = _deriv(z, g, magnus_k)
+    k2 = _deriv(z + 0.5 * h * k1, g, magnus_k)
+    k3 = _deriv(z + 0.5 * h * k2, g, magnus_k)
+    k4 = _deriv(z + h * k3, g, magnus_k)
+    return z + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
-def _deriv_jac(x: FloatArray, k: float, g: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """f(x), df/dx (6, 6) and df/dk (6,) of the drag ODE at one state."""
-    v = x[3:6]
-    speed = float(np.linalg.norm(v))
-    f = np.concatenate([v, -k * speed * v + g])
-    A = np.zeros((6, 6))
-    A[0:3, 3:6] = np.eye(3)
+def _deriv_jac(z: FloatArray, g: float, magnus_k: float) -> tuple[FloatArray, FloatArray]:
+    """f(z) and df/dz (10, 10) of the full ODE at one state."""
+    v, k, w = z[3:6], z[6], z[7:10]
+    speed = float(np.sqrt(v @ v))
+    f = np.zeros(FULL_DIM)
+    f[0:3] = v
+    f[3:6] = -k * speed * v
+    A = np.zeros((FULL_DIM, FULL_DIM))
+    A[0:3, 3:6] = _I3
     if speed > 0.0:
-        # d(-k |v| v)/dv = -k (|v| I + v v^T / |v|)
-        A[3:6, 3:6] = -k * (speed * np.eye(3) + np.outer(v, v) / speed)
-    df_dk = np.concatenate([np.zeros(3), -speed * v])
-    return f, A, df_dk
+        A[3:6, 3:6] = -k * (speed * _I3 + np.outer(v, v) / speed)   # d(-k |v| v)/dv
+    A[3:6, 6] = -speed * v                                           # d(-k |v| v)/dk
+    if magnus_k != 0.0:
+        f[3:6] += magnus_k * np.cross(w, v)
+        A[3:6, 3:6] += magnus_k * _skew(w)                           # d(k_M w x v)/dv = k_M [w]x
+        A[3:6, 7:10] = -magnus_k * _skew(v)                          # d(k_M w x v)/dw = -k_M [v]x
+    f[5] -= g
+    return f, A
 
 
-def _rk4_step_jac(x: FloatArray, h: float, k: float, g: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """One RK4 step with its exact derivatives with respect to x and k."""
-    eye = np.eye(6)
-    f1, A1, b1 = _deriv_jac(x, k, g)
-    D1, e1 = A1, b1
-    x2 = x + 0.5 * h * f1
-    f2, A2, b2 = _deriv_jac(x2, k, g)
+def _rk4_step_jac(z: FloatArray, h: float, g: float, magnus_k: float) -> tuple[FloatArray, FloatArray]:
+    """One RK4 step with its exact derivative with respect to the full state."""
+    eye = np.eye(FULL_DIM)
+    f1, A1 = _deriv_jac(z, g, magnus_k)
+    D1 = A1
+    f2, A2 = _deriv_jac(z + 0.5 * h * f1, g, magnus_k)
     D2 = A2 @ (eye + 0.5 * h * D1)
-    e2 = A2 @ (0.5 * h * e1) + b2
-    x3 = x + 0.5 * h * f2
-    f3, A3, b3 = _deriv_jac(x3, k, g)
+    f3, A3 = _deriv_jac(z + 0.5 * h * f2, g, magnus_k)
     D3 = A3 @ (eye + 0.5 * h * D2)
-    e3 = A3 @ (0.5 * h * e2) + b3
-    x4 = x + h * f3
-    f4, A4, b4 = _deriv_jac(x4, k, g)
+    f4, A4 = _deriv_jac(z + h * f3, g, magnus_k)
     D4 = A4 @ (eye + h * D3)
-    e4 = A4 @ (h * e3) + b4
-    x_new = x + (h / 6.0) * (f1 + 2.0 * f2 + 2.0 * f3 + f4)
+    z_new = z + (h / 6.0) * (f1 + 2.0 * f2 + 2.0 * f3 + f4)
     Phi = eye + (h / 6.0) * (D1 + 2.0 * D2 + 2.0 * D3 + D4)
-    dk = (h / 6.0) * (e1 + 2.0 * e2 + 2.0 * e3 + e4)
-    return x_new, Phi, dk
+    return z_new, Phi
