@@ -1,10 +1,22 @@
-"""Argument checks shared by the public functions: shape, dtype and finiteness.
+"""Argument checks shared by the public functions: scalars, arrays, choices.
 
-Each helper converts its argument to a float64 array and raises
-`InvalidInputError` naming the argument and what was wrong with it.
+One rule for every public function: booleans are not numbers (``True`` is not a
+gain of 1), numpy scalars are numbers like Python's, strings are not numbers (no
+``"1.5"`` parsed behind the user's back), and complex values are refused. Each
+helper returns the clean value and raises `InvalidInputError` naming the
+argument (the name given, e.g. ``"sigma_px"`` or, from the CLI, ``"--sigma-px"``)
+and what was wrong: ``--sigma-px must be > 0, got -1``.
+
+The scalar checks (`as_int`, `as_float`, `as_bool`, `as_choice`) take a fast path
+for plain Python ``int``/``float``/``bool`` values so that hot loops can call them.
 """
 
 from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Collection
+from typing import Any
 
 import numpy as np
 
@@ -20,11 +32,46 @@ def readonly_copy(value: ArrayLike, dtype: type | None = np.float64) -> np.ndarr
     return arr
 
 
+_NUMERIC_KINDS = frozenset("iuf")
+
+
+def _bad_element(arr: np.ndarray) -> Any:
+    """The first element of an object array that is a bool, string, bytes or complex (or None if none is)."""
+    for v in arr.flat:
+        if isinstance(v, (bool, np.bool_, str, bytes, complex, np.complexfloating)):
+            return v
+    return None
+
+
 def to_float(value: ArrayLike, name: str) -> FloatArray:
-    """`value` as a float64 array, or `InvalidInputError` if it is not numeric."""
+    """`value` as a float64 array, or `InvalidInputError` if it is not numeric.
+
+    Integers and floats of any width are numbers; booleans, strings and complex
+    values are not (they raise, rather than turn into 1.0, a parsed number, or
+    a silently dropped imaginary part).
+    """
+    if type(value) is np.ndarray and value.dtype == np.float64:  # fast path
+        return value
     try:
-        return np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+        raw = np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged nested lists
+        raise InvalidInputError(f"{name} must be numeric, got {type(value).__name__}: {exc}") from None
+    kind = raw.dtype.kind
+    if kind in _NUMERIC_KINDS:
+        return raw.astype(np.float64, copy=False)
+    if kind == "b":
+        raise InvalidInputError(f"{name} must be numeric, got booleans ({_describe(value)})")
+    if kind == "c":
+        raise InvalidInputError(f"{name} must be real, got complex values ({_describe(value)})")
+    if kind in "USV":
+        raise InvalidInputError(f"{name} must be numeric, got text ({_describe(value)})")
+    if kind == "O":
+        bad = _bad_element(raw)
+        if bad is not None:
+            raise InvalidInputError(f"{name} must be numeric, holds {type(bad).__name__} {bad!r}")
+    try:
+        return np.asarray(raw, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
         raise InvalidInputError(f"{name} must be numeric, got {type(value).__name__}: {exc}") from None
 
 
@@ -64,11 +111,132 @@ def as_points(value: ArrayLike, name: str, dim: int, *, allow_nan: bool = False)
 
 
 def as_positive(value: float, name: str) -> float:
-    """A finite, strictly positive scalar."""
-    try:
+    """A finite, strictly positive scalar (a bool or a string is not one; see `as_float`)."""
+    if type(value) is float or type(value) is int:  # fast path
         x = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name} must be a number, got {value!r}") from None
-    if not np.isfinite(x) or x <= 0.0:
+    else:
+        try:
+            x = as_float(value, name, finite=False)
+        except InvalidInputError:
+            raise InvalidInputError(f"{name} must be a number, got {value!r}") from None
+    if not (math.isfinite(x) and x > 0.0):
         raise InvalidInputError(f"{name} must be finite and > 0, got {value!r}")
     return x
+
+
+# ---------------------------------------------------------------------- scalars
+def _describe(value: Any) -> str:
+    """`value` as a message shows it: ``-1`` for -1.0, ``nan``, ``'abc'``, ``True``."""
+    if isinstance(value, (bool, np.bool_)):
+        return repr(bool(value))
+    if isinstance(value, (float, np.floating)):
+        x = float(value)
+        if math.isfinite(x) and x.is_integer() and abs(x) < 1e15:
+            return str(int(x))
+        return repr(x)
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _is_bool(value: Any) -> bool:
+    return isinstance(value, (bool, np.bool_))
+
+
+def _check_range(x: float, value: Any, name: str, lo: float | None, hi: float | None, positive: bool) -> None:
+    if positive and not x > 0:
+        raise InvalidInputError(f"{name} must be > 0, got {_describe(value)}")
+    if lo is not None and not x >= lo:
+        raise InvalidInputError(f"{name} must be >= {_describe(lo)}, got {_describe(value)}")
+    if hi is not None and not x <= hi:
+        raise InvalidInputError(f"{name} must be <= {_describe(hi)}, got {_describe(value)}")
+
+
+def as_float(value: Any, name: str, *, min: float | None = None, max: float | None = None,  # noqa: A002
+             finite: bool = True, positive: bool = False) -> float:
+    """`value` as a Python float, checked.
+
+    Parameters
+    ----------
+    value : int, float or numpy real scalar (a 0-d or one-element array too)
+        Not a bool, string or complex.
+    name : str
+        The argument's name, for the message.
+    min, max : float, optional
+        Inclusive bounds.
+    finite : bool
+        Refuse NaN and inf (default). With False, NaN passes the bounds unchecked.
+    positive : bool
+        Require > 0.
+
+    Raises
+    ------
+    InvalidInputError
+        Naming `name`: ``sigma_px must be > 0, got -1``.
+    """
+    if type(value) is float or type(value) is int:  # fast path
+        x = float(value)
+    elif _is_bool(value):
+        raise InvalidInputError(f"{name} must be a number, got the boolean {bool(value)!r}")
+    elif isinstance(value, (numbers.Real, np.floating, np.integer)):
+        x = float(value)
+    elif isinstance(value, np.ndarray) and value.size == 1 and value.dtype.kind in _NUMERIC_KINDS:
+        x = float(value.reshape(()))
+    else:
+        raise InvalidInputError(f"{name} must be a number, got {type(value).__name__} {_describe(value)}")
+    if math.isnan(x) or math.isinf(x):
+        if finite:
+            raise InvalidInputError(f"{name} must be finite, got {_describe(value)}")
+        if math.isnan(x):
+            return x
+    _check_range(x, value, name, min, max, positive)
+    return x
+
+
+def as_int(value: Any, name: str, *, min: int | None = None, max: int | None = None) -> int:  # noqa: A002
+    """`value` as a Python int, checked.
+
+    Accepts Python and numpy integers, and floats with an integral value (``640.0``);
+    refuses bools, strings, and floats with a fraction (``320.5`` is not rounded).
+
+    Raises
+    ------
+    InvalidInputError
+        Naming `name`: ``--throws must be >= 1, got -1``.
+    """
+    if type(value) is int:  # fast path
+        n = value
+    elif _is_bool(value):
+        raise InvalidInputError(f"{name} must be an integer, got the boolean {bool(value)!r}")
+    elif isinstance(value, (int, np.integer)):
+        n = int(value)
+    elif isinstance(value, (float, np.floating)):
+        x = float(value)
+        if not (math.isfinite(x) and x.is_integer()):
+            raise InvalidInputError(f"{name} must be an integer, got {_describe(value)}")
+        n = int(x)
+    else:
+        raise InvalidInputError(f"{name} must be an integer, got {type(value).__name__} {_describe(value)}")
+    if min is not None and n < min:
+        raise InvalidInputError(f"{name} must be >= {min}, got {n}")
+    if max is not None and n > max:
+        raise InvalidInputError(f"{name} must be <= {max}, got {n}")
+    return n
+
+
+def as_bool(value: Any, name: str) -> bool:
+    """`value` as a bool: only ``True``/``False`` (or numpy's); ``1``, ``"yes"`` and ``None`` are refused."""
+    if value is True or value is False:  # fast path
+        return value
+    if isinstance(value, np.bool_):
+        return bool(value)
+    raise InvalidInputError(f"{name} must be True or False, got {type(value).__name__} {_describe(value)}")
+
+
+def as_choice(value: Any, name: str, choices: Collection[str]) -> str:
+    """`value` if it is one of the strings `choices`; otherwise `InvalidInputError` listing them."""
+    if isinstance(value, str) and value in choices:
+        return value
+    listed = ", ".join(repr(c) for c in choices)
+    raise InvalidInputError(f"{name} must be one of {listed}; got {_describe(value)}")
