@@ -25,7 +25,7 @@ from estim.errors import (
     ScenarioError,
 )
 from estim.geometry import Camera, Plane, Rig, StereoRig, triangulate, triangulation_covariance
-from estim.tracks import PointTrack, StereoTrack
+from estim.tracks import PixelTrack, PointTrack, StereoTrack
 
 __version__ = "0.1.0"
 
@@ -44,6 +44,7 @@ __all__ = [
     "InsufficientDataError",
     "InvalidInputError",
     "Plane",
+    "PixelTrack",
     "PointTrack",
     "Rig",
     "ScenarioError",

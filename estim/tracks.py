@@ -1,4 +1,5 @@
-"""Stereo detections of one ball over time: the input of every estimator."""
+"""Detections of one ball over time, the input of every estimator: pixels in n cameras
+(`PixelTrack`, `StereoTrack` for two) or 3-D points (`PointTrack`)."""
 
 from __future__ import annotations
 
@@ -12,16 +13,16 @@ from estim.validation import as_float_array, readonly_copy
 
 
 @dataclass(frozen=True, eq=False)
-class StereoTrack:
-    """Synchronised pixel detections from the two cameras of a `StereoRig`.
+class PixelTrack:
+    """Synchronised pixel detections from the n cameras of an `estim.Rig`.
 
     Parameters
     ----------
     t_s : array, shape (N,)
-        Frame times [s] from release, strictly increasing.
-    uv_px : array, shape (N, 2, 2)
-        Detections [px]: frame, camera (a, b), (u, v). A missing detection is
-        NaN in both coordinates; frames are never dropped.
+        Frame times [s], strictly increasing.
+    uv_px : array, shape (N, n, 2)
+        Detections [px]: frame, camera, (u, v). A missing detection is NaN in
+        both coordinates; frames are never dropped.
 
     Both arrays are copied and made read-only.
     """
@@ -31,7 +32,7 @@ class StereoTrack:
 
     def __post_init__(self) -> None:
         t = as_float_array(self.t_s, "t_s", (None,))
-        uv = as_float_array(self.uv_px, "uv_px", (t.shape[0], 2, 2), allow_nan=True)
+        uv = as_float_array(self.uv_px, "uv_px", (t.shape[0], self._n_cameras(), 2), allow_nan=True)
         if t.size > 1 and not (np.diff(t) > 0).all():
             i = int(np.flatnonzero(np.diff(t) <= 0)[0])
             raise InvalidInputError(f"t_s must be strictly increasing; t_s[{i + 1}] = {t[i + 1]} <= t_s[{i}] = {t[i]}")
@@ -39,11 +40,11 @@ class StereoTrack:
         if half.any():
             row, cam = np.argwhere(half)[0]
             raise InvalidInputError(f"uv_px[{row}, {cam}] has one NaN coordinate: a detection is missing as a whole or not at all")
-        t, uv = t.copy(), uv.copy()
-        t.setflags(write=False)
-        uv.setflags(write=False)
-        object.__setattr__(self, "t_s", t)
-        object.__setattr__(self, "uv_px", uv)
+        object.__setattr__(self, "t_s", readonly_copy(t))
+        object.__setattr__(self, "uv_px", readonly_copy(uv))
+
+    def _n_cameras(self) -> int | None:
+        return None
 
     def __len__(self) -> int:
         return self.t_s.shape[0]
@@ -53,28 +54,80 @@ class StereoTrack:
         return self.t_s.shape[0]
 
     @property
+    def n_cameras(self) -> int:
+        return self.uv_px.shape[1]
+
+    @property
     def detected(self) -> BoolArray:
-        """(N, 2): True where camera a / b detected the ball."""
+        """(N, n): True where each camera detected the ball."""
         return np.isfinite(self.uv_px).all(axis=2)
 
     @property
     def both_detected(self) -> BoolArray:
-        """(N,): True where both cameras detected the ball."""
+        """(N,): True where every camera detected the ball."""
         return self.detected.all(axis=1)
 
-    def head(self, n_frames: int) -> StereoTrack:
-        """The first `n_frames` frames (what a causal estimator has seen by then)."""
-        return StereoTrack(self.t_s[:n_frames], self.uv_px[:n_frames])
+    @property
+    def triangulable(self) -> BoolArray:
+        """(N,): True where at least two cameras detected the ball."""
+        return self.detected.sum(axis=1) >= 2
 
-    def select(self, frames: ArrayLike) -> StereoTrack:
+    def head(self, n_frames: int) -> PixelTrack:
+        """The first `n_frames` frames (what a causal estimator has seen by then)."""
+        n = _frame_count(n_frames)
+        return type(self)(self.t_s[:n], self.uv_px[:n])
+
+    def select(self, frames: ArrayLike) -> PixelTrack:
         """A track of the given frame indices or boolean mask."""
-        idx = np.asarray(frames)
-        return StereoTrack(self.t_s[idx], self.uv_px[idx])
+        idx = _frame_index(frames, self.n_frames)
+        return type(self)(self.t_s[idx], self.uv_px[idx])
 
     def __repr__(self) -> str:
         n = self.n_frames
         span = f"{self.t_s[0]:.3f}..{self.t_s[-1]:.3f} s" if n else "empty"
-        return f"StereoTrack({n} frames, {span}, both cameras detected in {int(self.both_detected.sum())})"
+        return (f"{type(self).__name__}({n} frames, {span}, {self.n_cameras} cameras, all cameras detected in "
+                f"{int(self.both_detected.sum())})")
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class StereoTrack(PixelTrack):
+    """Synchronised pixel detections from the two cameras of a `StereoRig`: the n = 2 `PixelTrack`.
+
+    Parameters
+    ----------
+    t_s : array, shape (N,)
+        Frame times [s] from release, strictly increasing.
+    uv_px : array, shape (N, 2, 2)
+        Detections [px]: frame, camera (a, b), (u, v). A missing detection is
+        NaN in both coordinates; frames are never dropped.
+    """
+
+    def _n_cameras(self) -> int | None:
+        return 2
+
+
+def _frame_count(n_frames: object) -> int:
+    if isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 0:
+        raise InvalidInputError(f"n_frames must be an integer >= 0, got {n_frames!r}")
+    return int(n_frames)
+
+
+def _frame_index(frames: ArrayLike, n: int) -> np.ndarray:
+    try:
+        idx = np.asarray(frames)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"frames must be indices or a boolean mask, got {type(frames).__name__}") from None
+    if idx.dtype == bool:
+        if idx.shape != (n,):
+            raise InvalidInputError(f"a boolean frames mask must have shape ({n},), got {idx.shape}")
+        return idx
+    if idx.size == 0:
+        return idx.astype(int)
+    if not np.issubdtype(idx.dtype, np.integer) or idx.ndim != 1:
+        raise InvalidInputError(f"frames must be a 1-D array of integer indices or a boolean mask, got {idx.dtype}")
+    if (idx >= n).any() or (idx < -n).any():
+        raise InvalidInputError(f"frames holds an index out of range for {n} frames")
+    return idx
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,12 +193,12 @@ class PointTrack:
 
     def head(self, n_frames: int) -> PointTrack:
         """The first `n_frames` frames."""
-        n = int(n_frames)
+        n = _frame_count(n_frames)
         return PointTrack(self.t_s[:n], self.p_world[:n], None if self.cov_world is None else self.cov_world[:n])
 
     def select(self, frames: ArrayLike) -> PointTrack:
         """A track of the given frame indices or boolean mask."""
-        idx = np.asarray(frames)
+        idx = _frame_index(frames, self.n_frames)
         return PointTrack(self.t_s[idx], self.p_world[idx], None if self.cov_world is None else self.cov_world[idx])
 
     def __repr__(self) -> str:
