@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import io
 import json
+import struct
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +26,7 @@ from estim.io.atomic import atomic_output
 
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # the earliest zip timestamp: no wall-clock in the bytes
 METADATA_MEMBER = "metadata"
+MAX_FILE_BYTES = 16 * 2**30  # [bytes] of arrays, inflated: what `read_npz` accepts unless told otherwise
 
 
 def write_npz(path: str | Path, arrays: dict[str, np.ndarray], metadata: dict[str, Any], *,
@@ -70,23 +73,75 @@ def write_npz(path: str | Path, arrays: dict[str, np.ndarray], metadata: dict[st
     return path
 
 
-def read_npz(path: str | Path, *, format_name: str, what: str = "file") -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """The arrays and the metadata of a file written by `write_npz` with ``metadata["format"] == format_name``."""
+def read_npz(path: str | Path, *, format_name: str, what: str = "file",
+             max_bytes: int = MAX_FILE_BYTES) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The arrays and the metadata of a file written by `write_npz` with ``metadata["format"] == format_name``.
+
+    Every way a file can be unreadable is a `DatasetError` naming the file: not a zip,
+    truncated, a bit flip (bad CRC or ``zlib.error``), a duplicate or foreign member, a
+    pickled or malformed array, metadata that is not a JSON object, another format, or
+    arrays declaring more than `max_bytes` in all (checked from the headers, before
+    anything is inflated).
+    """
     path = Path(path)
     if not path.is_file():
-        raise DatasetError(f"{path}: no such {what}")
+        raise DatasetError(f"{path}: no such {what}" if not path.exists() else f"{path} is not a {what} (a folder?)")
     try:
-        with np.load(path, allow_pickle=False) as npz:
-            members = {k: npz[k] for k in npz.files}
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
-        raise DatasetError(f"{path}: not a readable {what} (truncated or corrupt?): {exc}") from None
+        members = _read_members(path, max_bytes=max_bytes, what=what)
+    except DatasetError:
+        raise
+    except MemoryError:
+        raise DatasetError(f"{path}: too large to read into memory") from None
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError, IndexError, TypeError,
+            NotImplementedError, RuntimeError, OverflowError, struct.error, UnicodeDecodeError, SyntaxError) as exc:
+        raise DatasetError(f"{path}: not a readable {what} (truncated or corrupt?): {type(exc).__name__}: "
+                           f"{exc}") from None
     if METADATA_MEMBER not in members:
         raise DatasetError(f"{path}: no metadata member; not an estim {what}")
+    raw = members.pop(METADATA_MEMBER)
+    if raw.dtype != np.uint8 or raw.ndim != 1:
+        raise DatasetError(f"{path}: metadata member is not JSON bytes")
     try:
-        meta = json.loads(members.pop(METADATA_MEMBER).tobytes().decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        meta = json.loads(raw.tobytes().decode("utf-8"), parse_constant=_refuse_constant)
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
         raise DatasetError(f"{path}: metadata is not valid JSON: {exc}") from None
     if not isinstance(meta, dict) or meta.get("format") != format_name:
         found = meta.get("format") if isinstance(meta, dict) else None
         raise DatasetError(f"{path}: format is {found!r}, expected {format_name!r}")
     return members, meta
+
+
+def _refuse_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not JSON")
+
+
+def _read_members(path: Path, *, max_bytes: int, what: str) -> dict[str, np.ndarray]:
+    members: dict[str, np.ndarray] = {}
+    with zipfile.ZipFile(path) as zf:
+        infos = zf.infolist()
+        names = [info.filename for info in infos]
+        dupes = sorted({n for n in names if names.count(n) > 1})
+        if dupes:
+            raise DatasetError(f"{path}: member {dupes[0]!r} appears more than once; not a {what} estim wrote")
+        declared = sum(info.file_size for info in infos)
+        if declared > max_bytes:
+            raise DatasetError(f"{path}: declares {declared / 2**30:.1f} GiB of arrays, more than the "
+                               f"{max_bytes / 2**30:.1f} GiB this reader accepts")
+        for info in infos:
+            if not info.filename.endswith(".npy") or "/" in info.filename:
+                raise DatasetError(f"{path}: member {info.filename!r} is not an array; not a {what} estim wrote")
+            data = zf.read(info)  # inflates the whole member and checks its CRC
+            buf = io.BytesIO(data)
+            version = np.lib.format.read_magic(buf)
+            read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
+                np.lib.format.read_array_header_2_0
+            shape, _, dtype = read_header(buf)
+            if dtype.hasobject:
+                raise DatasetError(f"{path}: member {info.filename!r} holds Python objects; refused")
+            need = int(np.prod(shape, dtype=object)) * dtype.itemsize
+            if need != len(data) - buf.tell():
+                raise DatasetError(f"{path}: member {info.filename!r} declares {need} bytes of data but holds "
+                                   f"{len(data) - buf.tell()} (truncated or corrupt)")
+            buf.seek(0)
+            members[info.filename[:-4]] = np.lib.format.read_array(buf, allow_pickle=False)
+    return members
