@@ -20,11 +20,14 @@ from tqdm import tqdm
 import estim
 from estim.errors import InvalidInputError
 from estim.io import Dataset, Throw
+from estim.io.dataset import MAX_THROWS, MAX_TOTAL_FRAMES
+from estim.validation import as_bool, as_choice, as_int
 from sim.analytic import analytic_track, corrupt_track, track_from_images
 from sim.scenario import Scenario
 from sim.world import Flight, ThrowWorld
 
 MODES = ("render", "analytic")
+MAX_IMAGE_BYTES = 8 * 2**30  # [bytes] of rendered images `make_dataset` keeps in memory
 PHYSICS_HZ = 1000.0  # lowest physics rate; each camera frame is split into whole substeps
 _PACKAGES = ("estim", "numpy", "scipy", "pybullet", "gtsam", "filterpy", "rerun-sdk")
 
@@ -79,16 +82,39 @@ def simulate_throw(world: ThrowWorld, scenario: Scenario, rngs: ThrowRngs, mode:
                  images=flight.images if (mode == "render" and keep_images) else None)
 
 
+def check_generation(scenario: Scenario, seed: int, n_throws: int, mode: str | None = None,
+                     keep_images: bool = False, *, collect: bool = False) -> tuple[str, int, int, bool]:
+    """(mode, seed, n_throws, keep_images) checked before any simulation starts.
+
+    With `collect` (the throws are held in memory, as by `make_dataset`), the total
+    number of frames and of image bytes is limited too: a clear `InvalidInputError`
+    instead of a long silent run or a raw ``MemoryError``.
+    """
+    if not isinstance(scenario, Scenario):
+        raise InvalidInputError(f"scenario must be a Scenario (see sim.scenario.load_scenario), "
+                                f"got {type(scenario).__name__}")
+    mode = scenario.noise.mode if mode is None else as_choice(mode, "mode", MODES)
+    seed = as_int(seed, "seed", min=0)
+    n_throws = as_int(n_throws, "n_throws", min=1, max=MAX_THROWS)
+    keep_images = as_bool(keep_images, "keep_images")
+    if collect:
+        frames = n_throws * scenario.n_frames
+        if frames > MAX_TOTAL_FRAMES:
+            raise InvalidInputError(f"n_throws x n_frames = {n_throws:,} x {scenario.n_frames:,} = {frames:,} frames, "
+                                    f"more than the {MAX_TOTAL_FRAMES:,} a dataset holds")
+        if keep_images and mode == "render":
+            w, h = scenario.cameras[0].size_px
+            image_bytes = frames * 2 * w * h * 3
+            if image_bytes > MAX_IMAGE_BYTES:
+                raise InvalidInputError(f"keeping the images of {n_throws:,} throw(s) of {scenario.n_frames:,} frames "
+                                        f"needs {image_bytes / 2**30:.1f} GiB, more than {MAX_IMAGE_BYTES / 2**30:.0f} GiB")
+    return mode, seed, n_throws, keep_images
+
+
 def iter_throws(scenario: Scenario, seed: int, n_throws: int, mode: str | None = None,
                 keep_images: bool = False) -> Iterator[Throw]:
     """Simulate the throws one by one (for Monte-Carlo work without holding them all)."""
-    mode = mode or scenario.noise.mode
-    if mode not in MODES:
-        raise InvalidInputError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InvalidInputError(f"seed must be a non-negative integer, got {seed!r}")
-    if isinstance(n_throws, bool) or not isinstance(n_throws, (int, np.integer)) or n_throws < 1:
-        raise InvalidInputError(f"n_throws must be a positive integer, got {n_throws!r}")
+    mode, seed, n_throws, keep_images = check_generation(scenario, seed, n_throws, mode, keep_images)
     with ThrowWorld(scenario.ball, scenario.rig if mode == "render" else None, g_mps2=scenario.g_mps2,
                     min_physics_hz=PHYSICS_HZ, lighting=scenario.render.lighting) as world:
         for rngs in throw_rngs(int(seed), int(n_throws)):
@@ -120,7 +146,7 @@ def make_dataset(
     progress : bool
         Show a progress bar over throws.
     """
-    mode = mode or scenario.noise.mode
+    mode, seed, n_throws, keep_images = check_generation(scenario, seed, n_throws, mode, keep_images, collect=True)
     throws = list(tqdm(iter_throws(scenario, seed, n_throws, mode, keep_images), total=n_throws,
                        desc=f"{scenario.name} throws", unit="throw", disable=not progress or n_throws == 1))
     metadata = {

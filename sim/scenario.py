@@ -22,17 +22,33 @@ from typing import Any
 import numpy as np
 
 from estim import Camera, Plane, StereoRig
-from estim.errors import EstimError, ScenarioError
+from estim.errors import EstimError, InvalidInputError, ScenarioError
+from estim.io.dataset import MAX_FRAMES, MAX_IMAGE_SIDE_PX
 from estim.typing import FloatArray
+from estim.validation import as_float
 from sim.world import BallSpec
 
 SCHEMA_VERSION = 1
+_MAX_SCENARIO_BYTES = 1_000_000
+# Size limits (a clear error, not minutes of silence or a MemoryError); frames as in estim.io.dataset.
+MAX_FRAME_PERIOD_S = 10.0
+MAX_FLIGHT_S = 600.0  # [s] simulated per throw: 600,000 physics steps at 1 kHz
 _MODES = ("render", "analytic")
 _LIGHTING = ("flat", "lit")
 _DETECTION = ("exact", "tolerant")
 
 
 # ---------------------------------------------------------------------- field checks
+def _is_finite_number(value: Any) -> bool:
+    """An int or float (not a bool) that is finite as a float (a 400-digit TOML integer is not)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
 class _Table:
     """A TOML table with its dotted path, handing out checked fields."""
 
@@ -59,7 +75,7 @@ class _Table:
     def number(self, key: str, default: Any = ..., *, lo: float | None = None, lo_open: bool = False,
                hi: float | None = None) -> float:
         value = self.raw(key, default)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        if not _is_finite_number(value):
             raise self.error(key, f"must be a finite number, got {value!r}")
         if lo is not None and (value < lo or (lo_open and value == lo)):
             raise self.error(key, f"must be {'>' if lo_open else '>='} {lo:g}, got {value!r}")
@@ -67,11 +83,22 @@ class _Table:
             raise self.error(key, f"must be <= {hi:g}, got {value!r}")
         return float(value)
 
-    def integer(self, key: str, default: Any = ..., *, lo: int = 0) -> int:
+    def integer(self, key: str, default: Any = ..., *, lo: int = 0, hi: int | None = None) -> int:
         value = self.raw(key, default)
         if isinstance(value, bool) or not isinstance(value, int) or value < lo:
             raise self.error(key, f"must be an integer >= {lo}, got {value!r}")
+        if hi is not None and value > hi:
+            raise self.error(key, f"must be <= {hi:,}, got {value:,}")
         return value
+
+    def integers(self, key: str, n: int, *, lo: int, hi: int) -> tuple[int, ...]:
+        """A list of `n` integers in [lo, hi] (``320.5`` is refused, never truncated)."""
+        value = self.raw(key)
+        ok = isinstance(value, list) and len(value) == n and all(
+            isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi for v in value)
+        if not ok:
+            raise self.error(key, f"must be a list of {n} integers in {lo}..{hi:,}, got {value!r}")
+        return tuple(value)
 
     def string(self, key: str, default: Any = ..., *, choices: tuple[str, ...] | None = None) -> str:
         value = self.raw(key, default)
@@ -84,7 +111,7 @@ class _Table:
     def vector(self, key: str, n: int, default: Any = ..., *, lo: float | None = None) -> FloatArray:
         value = self.raw(key, default)
         ok = isinstance(value, list) and len(value) == n and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+            _is_finite_number(v) for v in value)
         if not ok:
             raise self.error(key, f"must be a list of {n} finite numbers, got {value!r}")
         arr = np.array(value, dtype=float)
@@ -96,7 +123,7 @@ class _Table:
         value = self.raw(key)
         ok = isinstance(value, list) and len(value) == rows and all(
             isinstance(r, list) and len(r) == cols and all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in r)
+                _is_finite_number(v) for v in r)
             for r in value)
         if not ok:
             raise self.error(key, f"must be a {rows}x{cols} list of lists of finite numbers")
@@ -207,18 +234,23 @@ class Scenario:
                    outlier_probability: float | None = None, mode: str | None = None) -> Scenario:
         """The same scenario with other detection noise (e.g. the thesis's throw at sigma 0.5 px)."""
         n = self.noise
+        if mode is not None and mode not in _MODES:
+            raise ScenarioError(f"mode must be one of {', '.join(_MODES)}, got {mode!r}")
+
+        def checked(value: float | None, name: str, current: float, hi: float | None) -> float:
+            if value is None:
+                return current
+            try:
+                return as_float(value, name, min=0.0, max=hi)
+            except InvalidInputError as exc:
+                raise ScenarioError(str(exc)) from None
+
         noise = NoiseParams(
             mode=n.mode if mode is None else mode,
-            sigma_px=n.sigma_px if sigma_px is None else float(sigma_px),
-            dropout_probability=n.dropout_probability if dropout_probability is None else float(dropout_probability),
-            outlier_probability=n.outlier_probability if outlier_probability is None else float(outlier_probability),
+            sigma_px=checked(sigma_px, "sigma_px", n.sigma_px, None),
+            dropout_probability=checked(dropout_probability, "dropout_probability", n.dropout_probability, 1.0),
+            outlier_probability=checked(outlier_probability, "outlier_probability", n.outlier_probability, 1.0),
         )
-        if noise.mode not in _MODES:
-            raise ScenarioError(f"mode must be one of {', '.join(_MODES)}, got {noise.mode!r}")
-        for name in ("sigma_px", "dropout_probability", "outlier_probability"):
-            v = getattr(noise, name)
-            if not math.isfinite(v) or v < 0 or (name != "sigma_px" and v > 1):
-                raise ScenarioError(f"{name} = {v!r} is out of range")
         return dataclasses.replace(self, noise=noise, name=f"{self.name}(sigma={noise.sigma_px:g}px)"
                                    if sigma_px is not None else self.name)
 
@@ -236,12 +268,26 @@ def builtin_scenarios() -> dict[str, Path]:
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load a built-in scenario by name (``"lund2002"``, ``"tennis"``) or any TOML file by path."""
+    """Load a built-in scenario by name (``"lund2002"``, ``"tennis"``) or any TOML file by path.
+
+    Raises
+    ------
+    ScenarioError
+        Unknown name, a missing or unreadable file, a file that is not a ``.toml``
+        (a dataset ``.npz`` given by mistake), not UTF-8, not TOML, or a bad field.
+    """
+    if isinstance(name_or_path, bool) or not isinstance(name_or_path, (str, Path)) or str(name_or_path) == "":
+        raise ScenarioError(f"a scenario is a built-in name or a .toml path, got {name_or_path!r}")
     candidate = Path(name_or_path)
     builtins = builtin_scenarios()
-    if candidate.suffix == ".toml" or candidate.exists():
+    if candidate.suffix.lower() == ".toml" or candidate.exists():
+        if candidate.is_dir():
+            raise ScenarioError(f"scenario {str(candidate)!r} is a folder, not a .toml file")
         if not candidate.is_file():
             raise ScenarioError(f"scenario file {str(candidate)!r} does not exist")
+        if candidate.suffix.lower() != ".toml":
+            hint = " (a dataset? scenarios are .toml files)" if candidate.suffix.lower() == ".npz" else ""
+            raise ScenarioError(f"scenario file {str(candidate)!r} is not a .toml file{hint}")
         path = candidate
     elif str(name_or_path) in builtins:
         path = builtins[str(name_or_path)]
@@ -249,9 +295,21 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         raise ScenarioError(f"unknown scenario {str(name_or_path)!r}; built-in ones are "
                             f"{', '.join(sorted(builtins))}, or give a path to a .toml file")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        if path.stat().st_size > _MAX_SCENARIO_BYTES:
+            raise ScenarioError(f"{path.name}: {path.stat().st_size:,} bytes; a scenario file is at most "
+                                f"{_MAX_SCENARIO_BYTES:,}")
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path.name}: not UTF-8 text (TOML files are UTF-8; re-save it as UTF-8): "
+                            f"byte {exc.start}") from None
+    except OSError as exc:
+        raise ScenarioError(f"cannot read scenario file {str(path)!r}: {exc.strerror or exc}") from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path.name}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{path.name}: not valid TOML: nested too deeply") from None
     return parse_scenario(data, source=path.name)
 
 
@@ -297,8 +355,11 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     t.finish()
 
     rate = top.table("camera_rate")
-    frame_period_s = rate.number("frame_period_s", lo=0.0, lo_open=True)
-    n_frames = rate.integer("n_frames", lo=1)
+    frame_period_s = rate.number("frame_period_s", lo=0.0, lo_open=True, hi=MAX_FRAME_PERIOD_S)
+    n_frames = rate.integer("n_frames", lo=1, hi=MAX_FRAMES)
+    if n_frames * frame_period_s > MAX_FLIGHT_S:
+        raise rate.error("n_frames", f"x frame_period_s is {n_frames * frame_period_s:,.0f} s of flight to simulate, "
+                                     f"more than {MAX_FLIGHT_S:,.0f} s")
     rate.finish()
 
     n = top.table("noise")
@@ -326,13 +387,13 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     for i, raw_cam in enumerate(cams_raw):
         ct = _Table(raw_cam, f"cameras[{i}]", source)
         cam_name = ct.string("name")
-        size = ct.vector("size_px", 2, lo=1)
+        size = ct.integers("size_px", 2, lo=1, hi=MAX_IMAGE_SIDE_PX)
         dist = ct.vector("dist", 5, None) if "dist" in raw_cam else None
         if "dist" not in raw_cam:
             ct.used.add("dist")
         try:
             cam = Camera.look_at(ct.matrix("K", 3, 3), ct.vector("position_m", 3), ct.vector("look_at_m", 3),
-                                 (int(size[0]), int(size[1])), dist=dist, name=cam_name)
+                                 size, dist=dist, name=cam_name)
         except EstimError as exc:
             raise ScenarioError(f"{source}: cameras[{i}] ({cam_name}) is not a valid camera: {exc}") from None
         ct.finish()

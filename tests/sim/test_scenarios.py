@@ -102,3 +102,54 @@ def test_unknown_scenario_and_bad_file(tmp_path):
         load_scenario(bad)
     with pytest.raises(estim.ScenarioError, match="does not exist"):
         load_scenario(tmp_path / "missing.toml")
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda d: d["camera_rate"].update(n_frames=10**7), r"camera_rate\.n_frames must be <= 100,000"),
+        (lambda d: d["camera_rate"].update(n_frames=10**15), r"camera_rate\.n_frames must be <= 100,000"),
+        (lambda d: d["camera_rate"].update(n_frames=90_000, frame_period_s=0.5), r"s of flight to simulate"),
+        (lambda d: d["camera_rate"].update(frame_period_s=1e300), r"frame_period_s must be <= 10"),
+        (lambda d: d["cameras"][0].update(size_px=[320.5, 240]), r"cameras\[0\]\.size_px must be a list of 2 integers"),
+        (lambda d: d["cameras"][0].update(size_px=[True, 240]), r"cameras\[0\]\.size_px must be a list of 2 integers"),
+        (lambda d: d["ball"].update(mass_kg=10**400), r"ball\.mass_kg must be a finite number"),
+        (lambda d: d["ball"].update(mass_kg="1"), r"ball\.mass_kg must be a finite number"),
+    ],
+)
+def test_size_limits_and_integer_fields(edit, message):
+    data = copy.deepcopy(_lund_dict())
+    edit(data)
+    with pytest.raises(estim.ScenarioError, match=message):
+        parse_scenario(data, source="lund2002.toml")
+
+
+def test_latin1_npz_folder_and_non_path_scenarios(tmp_path):
+    latin1 = tmp_path / "cafe.toml"
+    latin1.write_bytes(builtin_scenarios()["lund2002"].read_text().replace("lund2002", "caf\u00e9", 1)
+                       .encode("latin-1"))
+    with pytest.raises(estim.ScenarioError, match="cafe.toml: not UTF-8 text"):
+        load_scenario(latin1)
+    npz = tmp_path / "d.npz"
+    npz.write_bytes(b"PK\x03\x04 not a scenario")
+    with pytest.raises(estim.ScenarioError, match=r"is not a \.toml file \(a dataset\?"):
+        load_scenario(npz)
+    folder = tmp_path / "f.toml"
+    folder.mkdir()
+    with pytest.raises(estim.ScenarioError, match="is a folder"):
+        load_scenario(folder)
+    for bad in ("", None, 3, True):
+        with pytest.raises(estim.ScenarioError, match="a scenario is a built-in name or a .toml path"):
+            load_scenario(bad)
+
+
+def test_with_noise_checks_its_values():
+    s = load_scenario("lund2002")
+    assert s.with_noise(sigma_px=0.5).noise.sigma_px == 0.5
+    for kwargs, message in (({"sigma_px": -1.0}, "sigma_px must be >= 0, got -1"),
+                            ({"sigma_px": True}, "sigma_px must be a number, got the boolean True"),
+                            ({"dropout_probability": 2}, "dropout_probability must be <= 1, got 2"),
+                            ({"outlier_probability": float("nan")}, "outlier_probability must be finite"),
+                            ({"mode": "video"}, "mode must be one of")):
+        with pytest.raises(estim.ScenarioError, match=message):
+            s.with_noise(**kwargs)
