@@ -38,8 +38,9 @@ from typing import Any
 import numpy as np
 
 import estim
+from estim.ballistic import registry
 from estim.ballistic.crossing import crossing_of_state
-from estim.errors import EstimError, InvalidInputError
+from estim.errors import GeometryError, InvalidInputError
 from estim.typing import FloatArray
 from sim.analytic import analytic_track, track_from_images
 from sim.generate import throw_rngs
@@ -48,48 +49,19 @@ from sim.robot.model import ArmParameters
 from sim.scenario import Scenario
 from sim.world import ThrowWorld
 
-# The thesis's own method as an online estimator: re-run its regression on the
-# frames so far (it needs six).
-BATCH_ESTIMATORS = ("thesis", "lsq", "gtsam")
 EXTRA_TIME_S = 0.15  # keep simulating this long after the last frame or the crossing
 
 
 def best_estimator(scenario: Scenario) -> str:
-    """The default: the drag-aware UKF with drag, ISAM2 without."""
-    return "ukf_drag" if scenario.ball.drag_k_per_m > 0 else "isam2"
-
-
-class _Estimator:
-    """An online estimator by name: the `OnlineTracker` methods, "ukf_drag", or a batch
-    method re-run on the frames so far."""
-
-    def __init__(self, name: str, rig: estim.StereoRig, sigma_px: float, g: float) -> None:
-        self.name, self.rig, self.sigma_px, self.g = name, rig, sigma_px, g
-        self.t: list[float] = []
-        self.uv: list[FloatArray] = []
-        if name in BATCH_ESTIMATORS:
-            self.tracker = None
-        elif name == "ukf_drag":
-            self.tracker = estim.OnlineTracker(rig, "ukf", sigma_px=sigma_px, g=g, drag="estimate")
-        elif name in estim.ballistic.ONLINE_METHODS:
-            self.tracker = estim.OnlineTracker(rig, name, sigma_px=sigma_px, g=g)
-        else:
-            raise InvalidInputError(f"estimator must be one of {', '.join(catch_estimators())}, got {name!r}")
-
-    def update(self, t_s: float, uv: FloatArray) -> estim.BallisticEstimate | None:
-        if self.tracker is not None:
-            return self.tracker.update(t_s, uv)
-        self.t.append(t_s)
-        self.uv.append(uv)
-        try:
-            return estim.estimate_ballistic(self.rig, estim.StereoTrack(np.array(self.t), np.array(self.uv)),
-                                            self.name, sigma_px=self.sigma_px, g=self.g)
-        except EstimError:  # too few frames yet
-            return None
+    """The default estimator of the loop (`estim.ballistic.registry.best_estimator`): the
+    drag-aware UKF with drag, ISAM2 without."""
+    return registry.best_estimator(has_drag=scenario.ball.drag_k_per_m > 0).name
 
 
 def catch_estimators() -> tuple[str, ...]:
-    return (*estim.ballistic.ONLINE_METHODS, "ukf_drag", *BATCH_ESTIMATORS)
+    """Every registered estimator: online ones run as trackers, batch ones (the thesis's
+    method, gtsam, ...) are re-run on the frames so far (`registry.BatchTracker`)."""
+    return registry.names()
 
 
 @dataclass(frozen=True)
@@ -163,6 +135,7 @@ def run_catch(
     blind_after_frame: int | None = None,
     release: tuple[FloatArray, FloatArray] | None = None,
     keep_images: bool = False,
+    latency_s: float = 0.0,
 ) -> CatchResult:
     """Simulate one throw of `scenario` and the arm trying to catch it.
 
@@ -170,7 +143,7 @@ def run_catch(
     ----------
     scenario : Scenario
     estimator : str, optional
-        Online estimator name (`catch_estimators`); default `best_estimator`.
+        Estimator name (`catch_estimators`: every registered name); default `best_estimator`.
     seed, throw_index : int
         Throw `throw_index` of the seeded sequence (as `estim dataset make`).
     mode : {"render", "analytic"}
@@ -181,6 +154,9 @@ def run_catch(
         The cameras see nothing from this frame on (an occlusion test).
     release : (p0, v0), optional
         Override the release state (e.g. an unreachable throw).
+    latency_s : float
+        Processing latency [s]: the joints planned from frame k's prediction are
+        commanded at t_k + latency_s (at the first physics step from then on), not at t_k.
     """
     t_wall = time.perf_counter()
     name = estimator or best_estimator(scenario)
@@ -188,6 +164,8 @@ def run_catch(
         raise InvalidInputError(f"mode must be 'render' or 'analytic', got {mode!r}")
     if capture_radius_m is None:
         capture_radius_m = ArmParameters().cup_inner_radius_m - scenario.ball.radius_m
+    if not (math.isfinite(latency_s) and latency_s >= 0):
+        raise InvalidInputError(f"latency_s must be finite and >= 0, got {latency_s!r}")
     if not (math.isfinite(capture_radius_m) and capture_radius_m > 0):
         raise InvalidInputError(f"capture_radius_m must be > 0 (is the ball larger than the cup?), "
                                 f"got {capture_radius_m!r}")
@@ -196,13 +174,13 @@ def run_catch(
                                                                           np.asarray(release[1], float))
     rig, plane, period = scenario.rig, scenario.catch_plane, scenario.frame_period_s
     sigma_est = max(scenario.noise.sigma_px, 0.1)
-    est_online = _Estimator(name, rig, sigma_est, scenario.g_mps2)
-    thesis = _Estimator("thesis", rig, sigma_est, scenario.g_mps2)
+    est_online = registry.parse(name).make_tracker(rig, sigma_px=sigma_est, g=scenario.g_mps2)
+    thesis = registry.parse("thesis").make_tracker(rig, sigma_px=sigma_est, g=scenario.g_mps2)
     true_model = estim.BallisticModel(scenario.g_mps2, scenario.ball.drag_k_per_m)
     x0 = np.concatenate([p0, v0])
     try:
         truth = crossing_of_state(true_model, 0.0, x0, np.zeros((6, 6)), plane)
-    except EstimError:
+    except GeometryError:  # the throw never reaches the plane
         truth = None
     t_end = (scenario.n_frames - 1) * period
     if truth is not None:
@@ -218,7 +196,14 @@ def run_catch(
                     lighting=scenario.render.lighting) as world:
         arm = CatchingArm(world.client)
 
+        pending: list[tuple[float, FloatArray, FloatArray]] = []  # latent commands: (t due, q, target)
+        applied: list[FloatArray] = []
+
         def watch(t_s: float) -> None:
+            while pending and pending[0][0] <= t_s + 1e-9:  # a latent command falls due
+                _, q_due, target_due = pending.pop(0)
+                arm.command(q_due)
+                applied.append(target_due)
             arm.advance(world.dt_physics_s)  # the reference for the next physics step
             ball = world.client.getBasePositionAndOrientation(world.ball_id)[0]  # type: ignore[union-attr]
             cap, _ = arm.capture_point_world()
@@ -260,12 +245,12 @@ def run_catch(
                 if th is not None and truth is not None:
                     try:
                         thesis_err = float(np.linalg.norm(th.crossing(plane).p_world - truth.p_world))
-                    except EstimError:
+                    except GeometryError:  # its predicted path misses the plane
                         pass
                 if est is not None:
                     try:
                         c = est.crossing(plane)
-                    except EstimError:
+                    except GeometryError:  # the predicted path misses the plane
                         c = None
                     if c is not None:
                         pred, cov = c.p_world, c.cov_p
@@ -277,11 +262,15 @@ def run_catch(
                         approach = -c.v_world / np.linalg.norm(c.v_world)
                         ik = arm.inverse_kinematics(c.p_world, approach)
                         reachable_now = ik.reachable
-                        if ik.reachable:
+                        if ik.reachable and latency_s > 0:
+                            pending.append((t_k + latency_s, ik.q_rad, c.p_world.copy()))
+                        elif ik.reachable:
                             arm.command(ik.q_rad)
                             target = c.p_world.copy()
                         else:
                             last_ik_reason = ik.reason
+            if applied:
+                target = applied[-1]
             cap = arm.capture_point_world()[0]
             frames.append(FrameRecord(
                 frame=k, t_s=t_k, uv_px=uv, predicted_crossing=np.asarray(pred, float),
@@ -349,43 +338,34 @@ def frame_table(result: CatchResult) -> str:
     return "\n".join(lines)
 
 
-def record_catch(path: Path | None, scenario: Scenario, result: CatchResult, *, overwrite: bool = False,
-                 spawn: bool = False) -> Path | None:
-    """`out/catch.rrd`: images with detections, true and estimated trajectories with ellipsoids,
-    the predicted crossing over time, the arm's motion (links and capture point) and its target."""
-    import rerun as rr
-
+def record_catch(path: Path | None, scenario: Scenario, results: CatchResult | list[CatchResult], *,
+                 overwrite: bool = False, spawn: bool = False) -> Path | None:
+    """`out/catch.rrd`: one throw caught by each estimator of `results` (the same throw, one result per
+    estimator): images with detections, the true ball and crossing, each estimator's predicted crossing with
+    its 3-sigma ellipsoid (3-D and in the catch-plane view), its error, the thesis baseline's error, and the
+    arm each estimator drove (`estim.recording.write_catch_recording`)."""
     from estim import recording
 
-    rig = scenario.rig
-    rec = recording.new_recording("estim", f"catch-{scenario.name}-seed{result.seed}-{result.estimator}")
-    out = recording.open_outputs(rec, path, spawn=spawn, blueprint=recording.default_blueprint(rig),
-                                 overwrite=overwrite)
-    try:
-        recording.log_rig(rec, rig, plane=scenario.catch_plane)
-        n = scenario.n_frames
-        frames = result.frames
-        track = estim.StereoTrack(np.array([f.t_s for f in frames[:n]]), np.array([f.uv_px for f in frames[:n]]))
-        images = result.images if result.images is not None and len(result.images) == n else None
-        recording.log_stereo_track(rec, rig, track, images=images,
-                                   p_world_true=np.array([f.ball_world for f in frames[:n]]),
-                                   ball_radius_m=scenario.ball.radius_m)
-        rec.log("world/ball/true_crossing", rr.Points3D([result.true_crossing], radii=0.02, colors=(255, 255, 255)),
-                static=True)
-        recording.log_estimate_styles(rec, [result.estimator, "thesis"])
-        for f in frames:
-            recording.set_frame_time(rec, f.frame, f.t_s)
-            ok = np.isfinite(f.predicted_crossing).all()
-            recording.log_estimate(rec, result.estimator, f.frame, f.t_s, None, None,
-                                   crossing_p_world=f.predicted_crossing if ok else None,
-                                   crossing_cov_p=f.predicted_cov if ok else None,
-                                   crossing_error_m=f.crossing_error_m, color=recording.estimate_color(0))
-            rec.log(f"{recording.CROSSING_ERROR_ENTITY}/thesis",
-                    rr.Scalars([1e3 * f.thesis_error_m] if np.isfinite(f.thesis_error_m) else []))
-            rec.log("world/robot/links", rr.LineStrips3D([f.link_world], colors=(230, 120, 30), radii=0.03))
-            rec.log("world/robot/capture_point", rr.Points3D([f.capture_world], radii=0.06, colors=(40, 90, 220)))
-            rec.log("world/robot/target", rr.Points3D([f.target_world], radii=0.015, colors=(255, 0, 255)))
-            rec.log("plots/arm_to_target_mm", rr.Scalars([1e3 * f.arm_to_target_m]))
-    finally:
-        recording.finish(rec)
-    return out
+    results = [results] if isinstance(results, CatchResult) else list(results)
+    first, n = results[0], scenario.n_frames
+    track = estim.StereoTrack(np.array([f.t_s for f in first.frames[:n]]),
+                              np.array([f.uv_px for f in first.frames[:n]]))
+
+    def column(result: CatchResult, key: str) -> np.ndarray:
+        return np.array([getattr(f, key) for f in result.frames])
+
+    series, arms = [], {}
+    for r in results:
+        frames, t = column(r, "frame"), column(r, "t_s")
+        series.append(recording.EstimateSeries(r.estimator, frames, t, column(r, "crossing_error_m"),
+                                               column(r, "predicted_crossing"), column(r, "predicted_cov")))
+        arms[r.estimator] = recording.ArmSeries(frames, t, column(r, "link_world"), column(r, "capture_world"),
+                                                column(r, "target_world"), column(r, "arm_to_target_m"))
+    if "thesis" not in arms:  # the thesis baseline, run on the same frames: its error only
+        series.append(recording.EstimateSeries("thesis", column(first, "frame"), column(first, "t_s"),
+                                               column(first, "thesis_error_m")))
+    names = "-".join(r.estimator for r in results)
+    return recording.write_catch_recording(
+        path, scenario.rig, scenario.catch_plane, track, column(first, "ball_world")[:n], first.true_crossing,
+        series, images=first.images, capture_radius_m=first.capture_radius_m, ball_radius_m=scenario.ball.radius_m,
+        arms=arms, recording_id=f"catch-{scenario.name}-seed{first.seed}-{names}", overwrite=overwrite, spawn=spawn)

@@ -4,7 +4,7 @@
     estim dataset make SCENARIO --out FILE [--seed N] [--throws N] [--render | --analytic] [--images] [--force]
     estim dataset info FILE                           what a dataset file holds
     estim view FILE --rrd OUT.rrd [--spawn] [--force] a Rerun recording of a dataset
-    estim compare SCENARIO [--throws N] [--seed S] [--json OUT] [--rrd OUT]
+    estim compare SCENARIO [--throws N] [--seed S] [--estimators E,...] [--json OUT] [--rrd OUT]
                                                       every ballistic estimator vs truth and the bound
     estim bench sim [--json OUT]                      rendering, detection and triangulation speed
     estim bench estimators [--json OUT]               cost per update, batch smoothing growth
@@ -125,8 +125,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     if args.sigma_px is not None:
         scenario = scenario.with_noise(sigma_px=args.sigma_px)
-    result = compare(scenario, n_throws=args.throws, seed=args.seed, mode=args.mode, progress=not args.quiet,
-                     rrd=args.rrd, overwrite=args.force)
+    estimators = None
+    if args.estimators is not None:
+        from estim.ballistic import registry
+
+        estimators = [registry.parse(name.strip()) for name in args.estimators.split(",")]
+    result = compare(scenario, n_throws=args.throws, seed=args.seed, mode=args.mode, estimators=estimators,
+                     progress=not args.quiet, rrd=args.rrd, overwrite=args.force)
     print(result.table())
     if args.json is not None:
         write_json(result, args.json, overwrite=args.force)
@@ -251,14 +256,17 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--render", dest="mode", action="store_const", const="render")
     mode.add_argument("--analytic", dest="mode", action="store_const", const="analytic")
     cmp_.add_argument("--sigma-px", type=float, help="override the scenario's pixel noise [px]")
+    cmp_.add_argument("--estimators", help="estimator names <backend>[_drag][_spin], comma-separated (default: "
+                      "every one that fits the scenario)")
     cmp_.add_argument("--json", type=Path, help="write the results as JSON")
     cmp_.add_argument("--rrd", type=Path, help="write a Rerun recording of the first throw")
     cmp_.add_argument("--force", action="store_true", help="overwrite existing outputs")
     cmp_.add_argument("--quiet", action="store_true", help="no progress bar")
     catch = sub.add_parser("catch", help="catch a thrown ball: cameras, estimator, arm, in closed loop")
     catch.add_argument("--scenario", default="lund2002", help="built-in scenario name or .toml path")
-    catch.add_argument("--estimator", help="online estimator(s), comma-separated (default: the best for the "
-                       "scenario: isam2, or ukf_drag with drag)")
+    catch.add_argument("--estimator", help="estimator name(s) <backend>[_drag][_spin], comma-separated; batch ones "
+                       "are re-run on the frames so far (default: the best for the scenario: isam2, or ukf_drag "
+                       "with drag)")
     catch.add_argument("--seed", type=int, default=0)
     catch.add_argument("--throws", type=int, default=1, help="number of seeded throws (a Monte Carlo when > 1)")
     cmode = catch.add_mutually_exclusive_group()

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import rerun as rr
 
+import estim
 from sim.catch import record_catch, run_catch
 from sim.cli import main
 from sim.scenario import load_scenario, release_velocity
@@ -83,3 +84,21 @@ def test_cli_monte_carlo_json(tmp_path):
 def test_cli_bad_estimator(capsys):
     assert main(["catch", "--estimator", "crystal_ball"]) == 2
     assert "--estimator must be" in capsys.readouterr().err
+
+
+def test_catch_builds_its_estimators_from_the_registry():
+    from estim.ballistic import registry
+    from sim.catch import best_estimator, catch_estimators
+
+    assert catch_estimators() == registry.names()
+    assert best_estimator(load_scenario("tennis")) == "ukf_drag"
+    assert best_estimator(load_scenario("lund2002")) == "isam2"
+    with pytest.raises(estim.InvalidInputError, match="estimator must be one of"):
+        run_catch(load_scenario("lund2002"), "crystal_ball", mode="analytic")
+
+
+def test_a_batch_method_catches_when_re_run_on_the_frames_so_far():
+    r = run_catch(load_scenario("lund2002"), "lsq", mode="analytic")
+    assert r.estimator == "lsq" and r.caught, r.outcome
+    th = [f.thesis_error_m for f in r.frames[:20]]
+    assert np.isnan(th[:5]).all() and np.isfinite(th[5:16]).all()

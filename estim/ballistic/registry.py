@@ -1,0 +1,362 @@
+"""Estimators by name: one registry of specs, and the `Tracker` protocol every causal estimator follows.
+
+A name is ``<backend>[_drag][_spin]``. The backend is the algorithm:
+
+- batch (a whole track at once): "thesis", "lsq", "kf", "ekf", "ukf", "gtsam";
+- online (one frame at a time): "kf", "ekf", "ukf", "isam2", "fixed_lag".
+
+The suffix says which physical parameters the estimator ESTIMATES: the drag
+constant k [1/m] (``_drag``) and the spin vector omega [rad/s] (``_spin``).
+Known parameters are arguments (``drag=k``, ``spin=omega``), not part of the
+name. So "ukf_drag" is ``method="ukf", drag="estimate"``, and every
+``BallisticEstimate.method`` is a name that `parse` accepts back::
+
+    spec = registry.parse("ukf_drag")
+    tracker = spec.make_tracker(rig, sigma_px=0.5, g=9.81)
+    for t_s, uv_px in zip(track.t_s, track.uv_px):
+        est = tracker.update(t_s, uv_px)        # None until it can initialise
+    registry.parse(est.method) == spec
+
+A batch backend used causally (the thesis's method in the closed loop, or a
+smoother re-run on the frames so far) is the one adapter `BatchTracker`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from estim.ballistic.estimate import BallisticEstimate
+from estim.errors import InsufficientDataError, InvalidInputError
+from estim.typing import ArrayLike, FloatArray
+
+BATCH_BACKENDS = ("thesis", "lsq", "kf", "ekf", "ukf", "gtsam")
+ONLINE_BACKENDS = ("kf", "ekf", "ukf", "isam2", "fixed_lag")
+BACKENDS = ("thesis", "lsq", "kf", "ekf", "ukf", "gtsam", "isam2", "fixed_lag")
+PARAMETERS = ("drag", "spin")  # in the order their suffixes are written
+
+# What each backend can estimate beyond [p, v]. One row per backend: a backend
+# that learns to estimate a parameter gains it here, and its names appear.
+ESTIMABLE: Mapping[str, frozenset[str]] = MappingProxyType({
+    "thesis": frozenset(),
+    "lsq": frozenset(),
+    "kf": frozenset(),
+    "ekf": frozenset(),
+    "ukf": frozenset({"drag"}),
+    "gtsam": frozenset({"drag"}),
+    "isam2": frozenset(),
+    "fixed_lag": frozenset(),
+})
+
+
+@runtime_checkable
+class Tracker(Protocol):
+    """A causal estimator: fed one frame at a time, it knows only the frames so far.
+
+    ``update(t_s, z)`` adds the frame at time `t_s` [s] with its measurement `z`
+    (pixels (n_cams, 2) [px], NaN rows = not seen; or a point (3,) [m]) and
+    returns the estimate after it, or None while there are too few frames.
+    """
+
+    def update(self, t_s: float, z: ArrayLike) -> BallisticEstimate | None: ...
+
+    @property
+    def estimate(self) -> BallisticEstimate | None: ...
+
+    def reset(self) -> None: ...
+
+
+def _name_of(backend: str, estimate_drag: bool, estimate_spin: bool) -> str:
+    return backend + ("_drag" if estimate_drag else "") + ("_spin" if estimate_spin else "")
+
+
+def _split(name: str) -> tuple[str, bool, bool]:
+    """(backend, estimate_drag, estimate_spin) of a name, without checking capabilities."""
+    rest, spin = (name[: -len("_spin")], True) if name.endswith("_spin") else (name, False)
+    rest, drag = (rest[: -len("_drag")], True) if rest.endswith("_drag") else (rest, False)
+    return rest, drag, spin
+
+
+def _estimated(name: str) -> set[str]:
+    """The parameters a (split) name estimates."""
+    _, drag, spin = _split(name)
+    return {p for p, on in (("drag", drag), ("spin", spin)) if on}
+
+
+def names(online: bool | None = None) -> tuple[str, ...]:
+    """Every registered estimator name (online=True: those with an online backend; False: batch)."""
+    backends = BACKENDS if online is None else (ONLINE_BACKENDS if online else BATCH_BACKENDS)
+    out = []
+    for backend in backends:
+        for drag in (False, True):
+            for spin in (False, True):
+                name = _name_of(backend, drag, spin)
+                if _estimated(name) <= ESTIMABLE[backend]:
+                    out.append(name)
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class EstimatorSpec:
+    """One estimator: a backend, the parameters it estimates, and how it is run.
+
+    Attributes
+    ----------
+    name : str
+        ``<backend>[_drag][_spin]`` (module docstring); what its estimates carry as `method`.
+    backend : str
+        One of `BACKENDS`.
+    online : bool
+        Run as a causal `OnlineTracker` (True) or as a batch solve (False; used
+        causally it is re-run on the frames so far, `BatchTracker`).
+    estimate_drag, estimate_spin : bool
+        Whether the drag constant / the spin vector are estimated.
+    robust : {None, "huber", "cauchy"}
+        Robust kernel on the measurements, passed to the backend.
+
+    Build specs with `parse`; the constructor checks that the fields agree.
+    """
+
+    name: str
+    backend: str
+    online: bool
+    estimate_drag: bool
+    estimate_spin: bool
+    robust: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise InvalidInputError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
+        wanted = _estimated(_name_of(self.backend, self.estimate_drag, self.estimate_spin))
+        missing = wanted - ESTIMABLE[self.backend]
+        if missing:
+            able = [n for n in names() if missing <= _estimated(n)]
+            raise InvalidInputError(f"{self.backend!r} cannot estimate the {' and '.join(sorted(missing))}; "
+                                    f"estimators that can: {', '.join(able) or 'none yet'}")
+        if self.name != _name_of(self.backend, self.estimate_drag, self.estimate_spin):
+            raise InvalidInputError(f"name {self.name!r} does not match backend {self.backend!r} with "
+                                    f"estimate_drag={self.estimate_drag}, estimate_spin={self.estimate_spin} "
+                                    f"(that is {_name_of(self.backend, self.estimate_drag, self.estimate_spin)!r})")
+        modes = ONLINE_BACKENDS if self.online else BATCH_BACKENDS
+        if self.backend not in modes:
+            raise InvalidInputError(f"{self.backend!r} has no {'online' if self.online else 'batch'} form; "
+                                    f"{'online' if self.online else 'batch'} backends: {', '.join(modes)}")
+
+    # ------------------------------------------------------------------ arguments of the backends
+    def _options(self, sigma_px: float | None, g: float | None, drag: object, spin: object) -> dict[str, Any]:
+        """The keyword arguments of `estimate_ballistic` / `OnlineTracker` for this spec."""
+        if self.estimate_drag and drag is not None:
+            raise InvalidInputError(f"{self.name!r} estimates the drag constant; drag={drag!r} is for a known "
+                                    f"constant (use {_name_of(self.backend, False, self.estimate_spin)!r} with it)")
+        if self.estimate_spin and spin is not None:
+            raise InvalidInputError(f"{self.name!r} estimates the spin; spin={spin!r} is for a known spin "
+                                    f"(use {_name_of(self.backend, self.estimate_drag, False)!r} with it)")
+        opts: dict[str, Any] = {"drag": "estimate" if self.estimate_drag else drag}
+        if self.estimate_spin or spin is not None:  # only spin-aware backends take the argument
+            opts["spin"] = "estimate" if self.estimate_spin else spin
+        if sigma_px is not None:
+            opts["sigma_px"] = sigma_px
+        if g is not None:
+            opts["g"] = g
+        if self.robust is not None:
+            opts["robust"] = self.robust
+        return opts
+
+    def make_tracker(self, sensor: object, *, sigma_px: float | None = None, g: float | None = None,
+                     drag: float | None = None, spin: ArrayLike | None = None) -> Tracker:
+        """A fresh causal estimator of this spec.
+
+        Parameters
+        ----------
+        sensor : StereoRig, Rig or a sensor model
+            The first argument of `estimate_ballistic` / `OnlineTracker`.
+        sigma_px : float, optional
+            Pixel noise [px] (default: the backend's).
+        g : float, optional
+            Gravity [m/s^2] (default: the backend's, 9.82 as the thesis).
+        drag : float, optional
+            A KNOWN drag constant k [1/m]; not with a ``_drag`` spec, which estimates it.
+        spin : array, shape (3,), optional
+            A KNOWN spin omega [rad/s]; not with a ``_spin`` spec.
+
+        Returns
+        -------
+        Tracker
+            An `OnlineTracker` for an online spec, a `BatchTracker` for a batch one.
+        """
+        opts = self._options(sigma_px, g, drag, spin)
+        if self.online:
+            from estim.ballistic.api import OnlineTracker
+
+            return OnlineTracker(sensor, self.backend, **opts)  # type: ignore[arg-type,return-value]
+        return BatchTracker(self, sensor, opts)
+
+    def estimate(self, sensor: object, track: object, *, sigma_px: float | None = None, g: float | None = None,
+                 drag: float | None = None, spin: ArrayLike | None = None) -> BallisticEstimate:
+        """The estimate from a whole track (arguments as `make_tracker`).
+
+        A batch backend solves once (`estimate_ballistic`); an online-only backend
+        ("isam2", "fixed_lag") is fed the frames in order and gives its last estimate.
+
+        Raises
+        ------
+        InsufficientDataError
+            Too few frames for this estimator.
+        """
+        opts = self._options(sigma_px, g, drag, spin)
+        if self.backend in BATCH_BACKENDS:
+            from estim.ballistic.api import estimate_ballistic
+
+            return estimate_ballistic(sensor, track, self.backend, **opts)  # type: ignore[arg-type]
+        tracker = self.make_tracker(sensor, sigma_px=sigma_px, g=g, drag=drag, spin=spin)
+        est = None
+        for t_s, z in zip(*track_arrays(track)):
+            est = tracker.update(float(t_s), z)
+        if est is None:
+            raise InsufficientDataError(f"{self.name!r} could not initialise from the {len(track)} frame(s) "  # type: ignore[arg-type]
+                                        "of the track")
+        return est
+
+
+def parse(name: str, *, online: bool | None = None, robust: str | None = None) -> EstimatorSpec:
+    """The spec of an estimator name.
+
+    Parameters
+    ----------
+    name : str
+        ``<backend>[_drag][_spin]``, one of `names()`.
+    online : bool, optional
+        Run online (True) or batch (False). Default: online when the backend has
+        an online form ("kf", "ekf", "ukf", "isam2", "fixed_lag"), batch otherwise.
+    robust : {None, "huber", "cauchy"}, optional
+
+    Raises
+    ------
+    InvalidInputError
+        For a name that is not registered (the message lists the valid ones).
+    """
+    if not isinstance(name, str) or name not in names():
+        hint = ""
+        if isinstance(name, str) and name:
+            backend, drag, spin = _split(name)
+            if backend in BACKENDS:
+                missing = [p for p, on in (("drag", drag), ("spin", spin)) if on and p not in ESTIMABLE[backend]]
+                hint = f" ({backend!r} cannot estimate the {' and '.join(missing)})" if missing else ""
+        raise InvalidInputError(f"estimator must be one of {', '.join(names())}, got {name!r}{hint}")
+    backend, drag, spin = _split(name)
+    if online is None:
+        online = backend in ONLINE_BACKENDS
+    return EstimatorSpec(name, backend, bool(online), drag, spin, robust)
+
+
+def default_estimators(has_drag: bool, has_spin: bool = False) -> tuple[EstimatorSpec, ...]:
+    """The estimators `estim compare` runs: the baselines, the filters and the smoothers, and,
+    when the flight has drag (spin), every estimator that estimates it."""
+    specs = [parse(n) for n in ("thesis", "lsq", "kf", "ekf", "ukf", "gtsam", "isam2", "fixed_lag")]
+    present = {p for p, on in (("drag", has_drag), ("spin", has_spin)) if on}
+    specs += [parse(n) for n in names() if _estimated(n) and _estimated(n) <= present]
+    return tuple(specs)
+
+
+def best_estimator(has_drag: bool, has_spin: bool = False) -> EstimatorSpec:
+    """The default online estimator of the closed loop: ISAM2 for a drag-free flight, the UKF
+    estimating whatever the flight has (drag, spin) otherwise."""
+    if not (has_drag or has_spin):
+        return parse("isam2")
+    wanted = _name_of("ukf", has_drag, has_spin)
+    return parse(wanted if wanted in names() else "ukf_drag")
+
+
+# ---------------------------------------------------------------------- a batch method used causally
+def track_arrays(track: object) -> tuple[FloatArray, FloatArray]:
+    """(t_s (N,), z) of a track: z = `uv_px` (N, n_cams, 2) of a pixel track, `p_world` (N, 3) of a point track."""
+    z = getattr(track, "uv_px", None)
+    if z is None:
+        z = getattr(track, "p_world", None)
+    if z is None or not hasattr(track, "t_s"):
+        raise InvalidInputError(f"track must be a pixel or point track, got {type(track).__name__}")
+    return np.asarray(track.t_s, dtype=np.float64), np.asarray(z, dtype=np.float64)  # type: ignore[attr-defined]
+
+
+def _track_of(t_s: list[float], z: list[FloatArray]) -> object:
+    """The track type of the measurements: points (3,) or pixels (n_cams, 2)."""
+    from estim import tracks
+
+    t, zz = np.array(t_s), np.array(z)
+    if zz.ndim == 2:
+        return tracks.PointTrack(t, zz)
+    if zz.shape[1] == 2 or not hasattr(tracks, "PixelTrack"):
+        return tracks.StereoTrack(t, zz)
+    return tracks.PixelTrack(t, zz)  # N-camera rigs
+
+
+class BatchTracker:
+    """A batch estimator used causally: after each frame, re-run on the frames so far.
+
+    This is how the thesis's method runs in the closed loop (section 9 of Lund
+    2002 predicts after every frame from the frames seen so far). A frame without
+    any detection adds nothing a batch solve could use, so it returns the latest
+    estimate without re-solving.
+
+    Parameters
+    ----------
+    spec : EstimatorSpec
+        A batch spec (``spec.online`` False).
+    sensor : object
+        The first argument of `estimate_ballistic`.
+    options : mapping
+        Its keyword arguments (`EstimatorSpec.make_tracker` builds them).
+    """
+
+    def __init__(self, spec: EstimatorSpec, sensor: object, options: Mapping[str, Any]) -> None:
+        if spec.backend not in BATCH_BACKENDS:
+            raise InvalidInputError(f"BatchTracker needs a batch backend ({', '.join(BATCH_BACKENDS)}), "
+                                    f"got {spec.backend!r}")
+        self.spec, self.sensor, self._options = spec, sensor, dict(options)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every frame (a new throw)."""
+        self._t: list[float] = []
+        self._z: list[FloatArray] = []
+        self._estimate: BallisticEstimate | None = None
+
+    @property
+    def estimate(self) -> BallisticEstimate | None:
+        """The latest estimate (None while the frames so far are too few)."""
+        return self._estimate
+
+    @property
+    def n_frames(self) -> int:
+        return len(self._t)
+
+    def update(self, t_s: float, z: ArrayLike) -> BallisticEstimate | None:
+        """Add one frame: `t_s` [s], `z` pixels (n_cams, 2) [px] (NaN = not seen) or a point (3,) [m]."""
+        from estim.ballistic.api import estimate_ballistic
+
+        t = float(t_s)
+        if not math.isfinite(t):
+            raise InvalidInputError(f"t_s must be finite, got {t_s!r}")
+        if self._t and t <= self._t[-1]:
+            raise InvalidInputError(f"t_s must increase: got {t} after {self._t[-1]}")
+        zz = np.asarray(z, dtype=np.float64)
+        if self._z and zz.shape != self._z[0].shape:
+            raise InvalidInputError(f"z must have the shape of the earlier frames {self._z[0].shape}, got {zz.shape}")
+        self._t.append(t)
+        self._z.append(zz.copy())
+        if not np.isfinite(zz).any():
+            return self._estimate  # nothing new to solve with
+        try:
+            self._estimate = estimate_ballistic(self.sensor, _track_of(self._t, self._z),  # type: ignore[arg-type]
+                                                self.spec.backend, **self._options)
+        except InsufficientDataError:
+            self._estimate = None
+        return self._estimate
+
+    def __repr__(self) -> str:
+        return f"BatchTracker({self.spec.name!r}, {self.n_frames} frame(s), latest={self._estimate!r})"

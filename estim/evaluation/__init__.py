@@ -1,0 +1,38 @@
+"""Evaluating estimators: every estimator on the same throws, against the truth and the bound.
+
+`compare_estimators` runs `Contender`s (registry specs, with the constants they
+are given) causally on `TrueThrow`s and returns a `Comparison`; `causal` holds
+the frame-by-frame prediction loop, `results` the values and their JSON. The
+per-run statistics (RMSE, NEES and its chi-square interval, efficiency) are
+`estim.metrics`. Nothing here simulates: `sim.compare` makes the throws.
+"""
+
+from estim.evaluation.causal import CausalRun, Prediction, predict, run_causally
+from estim.evaluation.compare import (
+    THESIS_FIRST_SAMPLE,
+    Contender,
+    Setup,
+    TrueThrow,
+    compare_estimators,
+    default_contenders,
+    truth_crossing,
+)
+from estim.evaluation.results import Comparison, EstimatorResult, ThrowPredictions, write_json
+
+__all__ = [
+    "THESIS_FIRST_SAMPLE",
+    "CausalRun",
+    "Comparison",
+    "Contender",
+    "EstimatorResult",
+    "Prediction",
+    "Setup",
+    "ThrowPredictions",
+    "TrueThrow",
+    "compare_estimators",
+    "default_contenders",
+    "predict",
+    "run_causally",
+    "truth_crossing",
+    "write_json",
+]

@@ -1,0 +1,277 @@
+"""Every estimator on the same throws, against the truth and the Cramér-Rao bound.
+
+For each throw and each estimator, the crossing of the catch plane is predicted
+after every frame from the frames seen so far (the thesis's Fig. 9.6-9.7, for
+every method; `causal.run_causally`): online estimators are fed frame by
+frame, batch ones are re-run on the frames so far (`BatchTracker`). Reported
+per estimator (`EstimatorResult`): the RMS over throws of the crossing error
+after each frame, the final RMSE, the worst error from sample 6 on, the
+efficiency against the bound of the same frames, the average NEES of the final
+crossing (2 dof, in the plane; Bar-Shalom et al. 2001, ch. 5.4) with its 95 %
+interval, and the cost of one update.
+
+The throws come in as tracks with their true release state (`TrueThrow`):
+making them (simulation, rendering) is the caller's job.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from tqdm import tqdm
+
+from estim.ballistic import registry
+from estim.ballistic.crlb import crlb_crossing
+from estim.ballistic.crossing import Crossing, crossing_of_state
+from estim.ballistic.models import BallisticModel
+from estim.ballistic.registry import EstimatorSpec
+from estim.errors import InvalidInputError
+from estim.evaluation.causal import Prediction, run_causally
+from estim.evaluation.results import Comparison, EstimatorResult, ThrowPredictions
+from estim.geometry.plane import Plane
+from estim.metrics import chi2_mean_interval, in_plane, in_plane_covariance, nees
+from estim.typing import ArrayLike, FloatArray
+
+THESIS_FIRST_SAMPLE = 6  # predictions from sample 6 on (Lund 2002, section 9)
+
+
+@dataclass(frozen=True)
+class Setup:
+    """What every throw of a comparison shares.
+
+    Attributes
+    ----------
+    sensor : StereoRig, Rig or sensor model
+        The first argument of the estimators.
+    plane : Plane
+        The catch plane.
+    sigma_px : float
+        Pixel noise the estimators (and the bound) assume [px].
+    g_mps2 : float
+        Gravity [m/s^2], of the truth and of the estimators.
+    drag_k_per_m : float
+        The true drag constant [1/m] (the truth's crossing, the bound of drag-aware estimators).
+    frame_period_s : float
+        Camera frame period [s] (to express costs as a fraction of a frame).
+    """
+
+    sensor: object
+    plane: Plane
+    sigma_px: float
+    g_mps2: float
+    drag_k_per_m: float = 0.0
+    frame_period_s: float = 1.0 / 30.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.plane, Plane):
+            raise InvalidInputError(f"plane must be an estim.Plane, got {type(self.plane).__name__}")
+        for name in ("sigma_px", "frame_period_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise InvalidInputError(f"{name} must be finite and > 0, got {value!r}")
+        if not (math.isfinite(self.drag_k_per_m) and self.drag_k_per_m >= 0):
+            raise InvalidInputError(f"drag_k_per_m must be finite and >= 0, got {self.drag_k_per_m!r}")
+
+    @property
+    def true_model(self) -> BallisticModel:
+        return BallisticModel(self.g_mps2, self.drag_k_per_m)
+
+
+@dataclass(frozen=True)
+class TrueThrow:
+    """One throw: the detections and the true state [p_world, v_world] (6,) at `t_state_s`."""
+
+    track: object
+    state_true: FloatArray
+    t_state_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        x = np.asarray(self.state_true, dtype=np.float64)
+        if x.shape != (6,) or not np.isfinite(x).all():
+            raise InvalidInputError(f"state_true must be a finite (6,) [p_world, v_world], got shape {x.shape}")
+        object.__setattr__(self, "state_true", x)
+
+    @classmethod
+    def of(cls, throw: object) -> TrueThrow:
+        """From a recorded throw with `track`, `p0_world` and `v0_world` (`estim.io.Throw`)."""
+        return cls(throw.track, np.concatenate([throw.p0_world, throw.v0_world]))  # type: ignore[attr-defined]
+
+
+@dataclass(frozen=True)
+class Contender:
+    """One row of a comparison: its name, an estimator, and the physical constants it is GIVEN.
+
+    ``Contender("gtsam_known_drag", registry.parse("gtsam", online=False), drag=k)`` is the
+    batch smoother told the true drag constant; `drag` and `spin` are never estimated here
+    (that is the spec's name: "gtsam_drag").
+    """
+
+    name: str
+    spec: EstimatorSpec
+    drag: float | None = None
+    spin: ArrayLike | None = field(default=None)
+
+    @classmethod
+    def of(cls, estimator: Contender | EstimatorSpec | str) -> Contender:
+        """A contender from a spec or a name (the row takes the estimator's name), or itself."""
+        if isinstance(estimator, Contender):
+            return estimator
+        spec = estimator if isinstance(estimator, EstimatorSpec) else registry.parse(estimator)
+        return cls(spec.name, spec)
+
+    @property
+    def models_drag(self) -> bool:
+        """Whether the estimator's motion model has drag (given or estimated)."""
+        return self.spec.estimate_drag or self.drag is not None
+
+    def make_tracker(self, setup: Setup) -> registry.Tracker:
+        return self.spec.make_tracker(setup.sensor, sigma_px=setup.sigma_px, g=setup.g_mps2, drag=self.drag,
+                                      spin=self.spin)
+
+
+def default_contenders(drag_k_per_m: float = 0.0) -> tuple[Contender, ...]:
+    """`registry.default_estimators` for a flight with this drag, and (with drag) the batch
+    smoother given the true drag constant ("gtsam_known_drag")."""
+    rows = [Contender.of(s) for s in registry.default_estimators(has_drag=drag_k_per_m > 0)]
+    if drag_k_per_m > 0:
+        rows.append(Contender("gtsam_known_drag", registry.parse("gtsam"), drag=float(drag_k_per_m)))
+    return tuple(rows)
+
+
+@dataclass
+class _Accumulator:
+    errors_m: list[FloatArray] = field(default_factory=list)       # per throw: (N, 2) in-plane error
+    final_cov: list[FloatArray] = field(default_factory=list)      # per throw: (2, 2)
+    final_error: list[FloatArray] = field(default_factory=list)    # per throw: (2,)
+    bound_trace: list[float] = field(default_factory=list)
+    cost_s: list[float] = field(default_factory=list)
+    failures: int = 0
+
+
+def _cost_of_update(online: bool, update_s: FloatArray, initialised: np.ndarray, used: np.ndarray) -> float:
+    """Online: the median `update` once initialised; batch: the solve at the last frame with a detection."""
+    if online:
+        return float(np.median(update_s[initialised])) if initialised.any() else float("nan")
+    return float(update_s[used[-1]]) if used.size and initialised[used[-1]] else float("nan")
+
+
+def compare_estimators(
+    throws: Iterable[TrueThrow],
+    setup: Setup,
+    contenders: Sequence[Contender | EstimatorSpec | str] | None = None,
+    *,
+    scenario: str = "",
+    seed: int = 0,
+    mode: str = "",
+    n_throws: int | None = None,
+    progress: bool = False,
+) -> Comparison:
+    """Run every contender on every throw (module docstring).
+
+    Parameters
+    ----------
+    throws : iterable of TrueThrow
+    setup : Setup
+    contenders : sequence of Contender, EstimatorSpec or name, optional
+        Default `default_contenders(setup.drag_k_per_m)`.
+    scenario, seed, mode : labels of the comparison (what made the throws)
+    n_throws : int, optional
+        How many throws the iterable yields (for the progress bar).
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    Comparison
+        With the first throw's predictions in `first_throw`.
+    """
+    rows = [Contender.of(c) for c in (contenders if contenders is not None
+                                      else default_contenders(setup.drag_k_per_m))]
+    row_names = [r.name for r in rows]
+    if len(set(row_names)) != len(row_names):
+        raise InvalidInputError(f"contenders need distinct names, got {row_names}")
+    plane = setup.plane
+    acc = {r.name: _Accumulator() for r in rows}
+    first: ThrowPredictions | None = None
+    count = 0
+    n_frames = None
+    for throw in tqdm(throws, total=n_throws, desc=f"compare {scenario}".strip(), unit="throw", disable=not progress):
+        if not isinstance(throw, TrueThrow):
+            raise InvalidInputError(f"throws must be TrueThrow values, got {type(throw).__name__}")
+        count += 1
+        t_s, z = registry.track_arrays(throw.track)
+        if n_frames is None:
+            n_frames = len(t_s)
+        elif len(t_s) != n_frames:
+            raise InvalidInputError(f"every throw needs the same number of frames ({n_frames}), got {len(t_s)}")
+        truth = truth_crossing(setup, throw)
+        used = np.flatnonzero(np.isfinite(z).reshape(len(t_s), -1).any(axis=1))
+        bounds: dict[tuple[float, bool], float] = {}  # one bound per (drag model, k estimated), shared by rows
+        preds_of_throw: dict[str, tuple[Prediction | None, ...]] = {}
+        for row in rows:
+            a = acc[row.name]
+            run = run_causally(row.make_tracker(setup), t_s, z, plane)
+            preds_of_throw[row.name] = run.predictions
+            err = np.full((len(t_s), 2), np.nan)
+            for k, pred in enumerate(run.predictions):
+                if pred is not None and pred.crossing is not None:
+                    err[k] = in_plane(plane, pred.crossing.p_world - truth.p_world)
+            a.errors_m.append(err)
+            initialised = np.array([p is not None for p in run.predictions], dtype=bool)
+            a.cost_s.append(_cost_of_update(row.spec.online, run.update_s, initialised, used))
+            last = run.predictions[-1]
+            if last is None or last.crossing is None:
+                a.failures += 1
+                continue
+            a.final_error.append(err[-1])
+            a.final_cov.append(in_plane_covariance(plane, last.crossing.cov_p[None])[0])
+            key = (setup.drag_k_per_m if row.models_drag else 0.0, row.spec.estimate_drag)
+            if key not in bounds:
+                bound = crlb_crossing(setup.sensor, t_s, throw.state_true, setup.sigma_px, plane,  # type: ignore[arg-type]
+                                      g=setup.g_mps2, drag_k_per_m=key[0], estimate_drag=key[1],
+                                      detected=np.isfinite(z).all(axis=-1), t_state_s=throw.t_state_s)
+                bounds[key] = float(np.trace(bound.cov_p))
+            a.bound_trace.append(bounds[key])
+        if first is None:
+            first = ThrowPredictions(truth, preds_of_throw)
+    if count == 0:
+        raise InvalidInputError("throws is empty: a comparison needs at least one throw")
+    results = tuple(_summarise(row.name, acc[row.name], setup.frame_period_s, count) for row in rows)
+    return Comparison(scenario, int(seed), mode, count, results, first_throw=first)
+
+
+def _summarise(name: str, a: _Accumulator, frame_period_s: float, n_throws: int) -> EstimatorResult:
+    """The Monte-Carlo statistics of one row (`EstimatorResult`)."""
+    errs = np.stack(a.errors_m)                                   # (T, N, 2)
+    norms = np.linalg.norm(errs, axis=2)                          # (T, N), NaN where no prediction
+    counts = np.isfinite(norms).sum(axis=0)
+    sums = np.nansum(norms**2, axis=0)
+    per_frame = np.where(counts > 0, np.sqrt(sums / np.maximum(counts, 1)), np.nan)
+    from_6 = norms[:, THESIS_FIRST_SAMPLE - 1:]
+    max6 = float(np.nanmax(from_6)) if np.isfinite(from_6).any() else float("nan")
+    if a.final_error:
+        fe = np.array(a.final_error)
+        final_rmse = float(np.sqrt(np.mean(np.sum(fe**2, axis=1))))
+        bound_rms = float(np.sqrt(np.mean(a.bound_trace)))
+        nees_vals = nees(fe, np.array(a.final_cov))
+        interval = chi2_mean_interval(2, len(nees_vals))
+        nees_mean = float(nees_vals.mean())
+    else:
+        final_rmse = bound_rms = nees_mean = float("nan")
+        interval = (float("nan"), float("nan"))
+    costs = np.array(a.cost_s)
+    cost = float(np.nanmean(costs)) if np.isfinite(costs).any() else float("nan")
+    return EstimatorResult(
+        name=name, per_frame_rms_mm=1e3 * per_frame, final_rmse_mm=1e3 * final_rmse,
+        max_error_from_6_mm=1e3 * max6, bound_rms_mm=1e3 * bound_rms,
+        efficiency=final_rmse / bound_rms if bound_rms > 0 else float("nan"), nees_mean=nees_mean,
+        nees_interval=interval, cost_per_update_ms=1e3 * cost, frame_period_s=frame_period_s,
+        n_throws=n_throws, n_failed=a.failures)
+
+
+def truth_crossing(setup: Setup, throw: TrueThrow) -> Crossing:
+    """The true crossing of a throw (the model crossing of its true state)."""
+    return crossing_of_state(setup.true_model, throw.t_state_s, throw.state_true, np.zeros((6, 6)), setup.plane)
