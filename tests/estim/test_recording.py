@@ -11,7 +11,7 @@ import rerun as rr
 
 import estim
 from estim import recording
-from estim.errors import InvalidInputError
+from estim.errors import DatasetError, InvalidInputError, OutputExistsError
 
 K2 = [[456.2578, 0.0, 175.5991], [0.0, 485.4411, 113.8451], [0.0, 0.0, 1.0]]
 SIZE = (320, 240)
@@ -82,7 +82,7 @@ def _write(tmp_path: Path, rig, track, p, images=True, **kw) -> Path:
     path = tmp_path / "throw.rrd"
     rec = recording.new_recording("estim-test", recording_id="test-throw")
     recording.save_recording(rec, path, blueprint=recording.default_blueprint(rig), **kw)
-    recording.log_rig(rec, rig, plane=estim.Plane.x_equals(-3.0))
+    recording.log_rig(rec, rig, plane=estim.Plane.x_equals(-3.0), ground_size_m=4.0)
     recording.log_stereo_track(rec, rig, track, images=_images(track) if images else None,
                                p_world_true=p, ball_radius_m=0.03)
     recording.finish(rec)
@@ -114,7 +114,9 @@ def test_recording_entities_and_row_counts(tmp_path, rig, throw):
         assert temporal[f"/world/{cam}/image/detection"] == N_FRAMES
         assert temporal[f"/plots/pixels/{cam}/u"] == N_FRAMES
         assert temporal[f"/plots/pixels/{cam}/v"] == N_FRAMES
-    assert "/world/ball/true" not in static and "/world/ball/true_path" not in temporal
+    assert "/world/ball/true_path" not in temporal
+    for cam in ("cam2", "cam3"):
+        assert static[f"/world/{cam}/image/bounds"] == 1  # the image border, also without images
 
     # the stored transform is T_world_cam (camera -> world), the pinhole is K with RDF
     cam2 = rig.cam_a
@@ -149,7 +151,8 @@ def test_blueprint_is_stored(tmp_path, rig, throw):
             origins += batch.column("ViewBlueprint:space_origin").to_pylist()
             kinds += batch.column("ViewBlueprint:class_identifier").to_pylist()
     views = sorted(zip((o[0] for o in origins), (k[0] for k in kinds)))
-    assert views == [("plots", "TimeSeries"), ("world", "3D"), ("world/cam2/image", "2D"), ("world/cam3/image", "2D")]
+    assert views == [("plots/pixels", "TimeSeries"), ("world", "3D"), ("world/cam2/image", "2D"),
+                     ("world/cam3/image", "2D")]
 
 
 def test_nan_detections_are_empty_never_nan(tmp_path, rig, throw):
@@ -190,7 +193,7 @@ def test_existing_file_is_not_overwritten(tmp_path, rig, throw):
     path = tmp_path / "throw.rrd"
     path.write_bytes(b"keep me")
     rec = recording.new_recording()
-    with pytest.raises(InvalidInputError, match="throw.rrd"):
+    with pytest.raises(OutputExistsError, match="throw.rrd"):
         recording.save_recording(rec, path)
     assert path.read_bytes() == b"keep me"
     # with overwrite=True it is replaced by a valid recording
@@ -203,7 +206,7 @@ def test_bad_paths_and_inputs_raise(tmp_path, rig, throw):
     rec = recording.new_recording()
     with pytest.raises(InvalidInputError, match=r"\.rrd"):
         recording.save_recording(rec, tmp_path / "x.txt")
-    with pytest.raises(InvalidInputError, match="does not exist"):
+    with pytest.raises(DatasetError, match="does not exist"):
         recording.save_recording(rec, tmp_path / "missing" / "x.rrd")
     bad = estim.Camera(rig.cam_a.K, rig.cam_a.T_world_cam, SIZE, name="cam 2")
     with pytest.raises(InvalidInputError, match="entity path"):
@@ -220,13 +223,13 @@ def test_write_throw_recording_and_several_throws(tmp_path, rig, throw):
     track, p = throw
     one = recording.write_throw_recording(tmp_path / "one.rrd", rig, track, p_world_true=p, recording_id="one")
     assert _rows(one)[0]["/world/ball/true"] == N_FRAMES
-    with pytest.raises(InvalidInputError, match="already exists"):
+    with pytest.raises(OutputExistsError, match="already exists"):
         recording.write_throw_recording(one, rig, track)
 
     path = tmp_path / "many.rrd"
     rec = recording.new_recording(recording_id="many")
     recording.save_recording(rec, path, blueprint=recording.default_blueprint(rig))
-    recording.log_rig(rec, rig, ground_size_m=None)
+    recording.log_rig(rec, rig)
     for k in range(3):
         recording.log_stereo_track(rec, rig, track, p_world_true=p + [0.0, 0.1 * k, 0.0], throw=k)
     recording.finish(rec)
@@ -236,6 +239,8 @@ def test_write_throw_recording_and_several_throws(tmp_path, rig, throw):
     assert "/world/ball/true_path" not in static and "/world/ground" not in static
     throws = []
     for chunk in rr.chunk.RrdReader(path).stream().filter(content="/world/ball/true"):
+        if chunk.is_static:
+            continue  # the drawing style (radius, colour), once
         assert sorted(chunk.timeline_names) == ["frame", "throw", "time"]
         throws += chunk.to_record_batch().column("throw").to_pylist()
     assert sorted(set(throws)) == [0, 1, 2]

@@ -1,0 +1,182 @@
+"""Default layouts: what a recording shows when it is opened.
+
+Every 3-D view gets a default eye on the workspace (`workspace_eye`) and hides
+Rerun's own grid (the recording's ground grid is fitted to the workspace); the
+side panels start collapsed so that the views get the window. Pixels [px] and
+millimetres [mm] never share a plot.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+import rerun.blueprint as rrb
+
+from estim.geometry.camera import Camera, StereoRig
+from estim.recording.entities import (
+    ARM_ERROR_ENTITY,
+    CROSSING_ERROR_ENTITY,
+    JACNET_PLOTS_ENTITY,
+    PIXELS_ENTITY,
+    PLANE_VIEW_ENTITY,
+    PLOTS_ENTITY,
+    WORLD,
+    cameras_of,
+    image_entity,
+)
+from estim.typing import ArrayLike, FloatArray
+
+
+def workspace_eye(lo: ArrayLike, hi: ArrayLike, *, azimuth_deg: float = -60.0, elevation_deg: float = 28.0,
+                  distance_factor: float = 1.1) -> rrb.EyeControls3D:
+    """An orbital eye looking at the centre of the box [lo, hi] [m] from the side (azimuth from +x towards
+    +y, elevation above the floor), far enough that the whole box fits."""
+    lo_a, hi_a = np.asarray(lo, float), np.asarray(hi, float)
+    target = 0.5 * (lo_a + hi_a)
+    radius = 0.5 * float(np.linalg.norm(hi_a - lo_a))
+    az, el = np.deg2rad(azimuth_deg), np.deg2rad(elevation_deg)
+    direction = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    position = target + distance_factor * max(radius, 0.5) / np.tan(np.deg2rad(30.0)) * direction
+    return rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=position, look_target=target, eye_up=[0, 0, 1])
+
+
+def _world_view(name: str, eye: rrb.EyeControls3D | None, contents: Sequence[str] | str = "$origin/**"
+                ) -> rrb.Spatial3DView:
+    return rrb.Spatial3DView(origin=WORLD, name=name, contents=contents, line_grid=rrb.LineGrid3D(visible=False),
+                             eye_controls=eye)
+
+
+def _panels() -> list[object]:
+    return [rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+            rrb.TimePanel(state="collapsed")]
+
+
+def _eye(bounds: tuple[FloatArray, FloatArray] | None) -> rrb.EyeControls3D | None:
+    return None if bounds is None else workspace_eye(*bounds)
+
+
+def default_blueprint(rig_or_cameras: StereoRig | Iterable[Camera], *,
+                      bounds: tuple[FloatArray, FloatArray] | None = None) -> rrb.Blueprint:
+    """The layout of a throw (`estim view`, `write_throw_recording`): the 3-D workspace, one 2-D view per
+    camera image (``world/{cam}/image``) and the detections [px] (``plots/pixels``).
+
+    Parameters
+    ----------
+    rig_or_cameras : StereoRig or iterable of Camera
+        The cameras; their names give the entity paths.
+    bounds : (lo (3,), hi (3,)), optional
+        The workspace box [m] the 3-D eye looks at (`scene.workspace_bounds`).
+    """
+    cameras = cameras_of(rig_or_cameras)
+    image_views = [rrb.Spatial2DView(origin=image_entity(cam), name=cam.name) for cam in cameras]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            _world_view("workspace", _eye(bounds)),
+            rrb.Vertical(
+                rrb.Horizontal(*image_views),
+                rrb.TimeSeriesView(origin=PIXELS_ENTITY, name="detections [px]",
+                                   plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop)),
+            ),
+            column_shares=[3, 2],
+        ),
+        *_panels(),
+    )
+
+
+def catch_blueprint(
+    rig_or_cameras: StereoRig | Iterable[Camera],
+    *,
+    bounds: tuple[FloatArray, FloatArray] | None = None,
+    plane_view: tuple[ArrayLike, float] | None = None,
+    error_range_mm: float | None = 100.0,
+    arm: bool = False,
+) -> rrb.Blueprint:
+    """The layout of `estim catch` and `estim compare`: the 3-D workspace with the cameras' images under
+    it; the catch-plane view (y, z) [mm], the crossing error [mm] (and the arm's distance to its target,
+    in a tab) and the detections [px] on the right.
+
+    Parameters
+    ----------
+    bounds : (lo (3,), hi (3,)), optional
+        The workspace box [m] of the default 3-D eye.
+    plane_view : (centre (2,) [mm], half width [mm]), optional
+        What the catch-plane view frames (`estimates.log_plane_view` returns it).
+    error_range_mm : float or None
+        Upper end of the crossing-error axis [mm] (early frames are metres off); None: automatic.
+    arm : bool
+        Add the tab with the arm's distance to its target [mm] (``plots/arm_to_target_mm``).
+    """
+    cameras = cameras_of(rig_or_cameras)
+    image_views = [rrb.Spatial2DView(origin=image_entity(cam), name=cam.name) for cam in cameras]
+    if plane_view is not None:
+        centre, half = np.asarray(plane_view[0], float), float(plane_view[1])
+        bounds2d = rrb.VisualBounds2D(x_range=[centre[0] - half, centre[0] + half],
+                                      y_range=[centre[1] - half, centre[1] + half])
+    else:
+        bounds2d = None
+    plane = rrb.Spatial2DView(origin=PLANE_VIEW_ENTITY, name="catch plane (y, z) [mm], 3σ", visual_bounds=bounds2d)
+    axis = None if error_range_mm is None else rrb.ScalarAxis(range=(0.0, float(error_range_mm)))
+    errors = rrb.TimeSeriesView(origin=CROSSING_ERROR_ENTITY, name="crossing error [mm]", axis_y=axis,
+                                plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop))
+    mm_plots: rrb.View | rrb.Tabs = errors
+    if arm:
+        mm_plots = rrb.Tabs(errors, rrb.TimeSeriesView(origin=ARM_ERROR_ENTITY, name="arm to target [mm]",
+                                                       plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop)),
+                            active_tab=0)
+    pixels = rrb.TimeSeriesView(origin=PIXELS_ENTITY, name="detections [px]",
+                                plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop))
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(_world_view("workspace", _eye(bounds)), rrb.Horizontal(*image_views), row_shares=[3, 2]),
+            rrb.Vertical(plane, mm_plots, pixels, row_shares=[4, 3, 3]),
+            column_shares=[3, 2],
+        ),
+        *_panels(),
+    )
+
+
+def jacnet_blueprint(
+    rig_or_cameras: StereoRig | Iterable[Camera],
+    *,
+    fits: Sequence[str] = (),
+    runs: Sequence[str] = (),
+    bounds: tuple[FloatArray, FloatArray] | None = None,
+) -> rrb.Blueprint:
+    """Layout of a Jacobian-network recording: one tab per fit (the 3-D workcell and the two
+    images with that fit's Jacobian arrows and its positioning runs) and the log10 errors per
+    cycle, one plot per experiment.
+
+    Parameters
+    ----------
+    rig_or_cameras : the cameras whose images are shown (the unbumped pair)
+    fits : names of the fits (``finite_difference``, ``factor_graph``); one tab each
+    runs : experiment names (``table1``, ``bump``); one error plot each, every fit in its colour
+    bounds : the workcell box [m] of the default 3-D eye
+    """
+    cameras = cameras_of(rig_or_cameras)
+    tabs = []
+    for fit in fits or ("",):
+        hidden = [f"- {image_entity(cam)}/jacnet/J_{other}/**" for cam in cameras for other in fits if other != fit]
+        hidden += [f"- /world/jacnet/{run}_{other}/**" for run in runs for other in fits if other != fit]
+        hidden += [f"- {image_entity(cam)}/jacnet/{run}_{other}/**" for cam in cameras for run in runs
+                   for other in fits if other != fit]
+        images = [rrb.Spatial2DView(origin=image_entity(cam), name=f"{cam.name}: J columns, targets, paths",
+                                    contents=["$origin/**", *hidden]) for cam in cameras]
+        name = fit.replace("_", " ") if fit else "network"
+        tabs.append(rrb.Horizontal(
+            _world_view(f"workcell ({name})", _eye(bounds), contents=["$origin/**", *hidden,
+                                                                       *[f"- /world/{c}_bumped/**"
+                                                                         for c in (cam.name for cam in cameras)]]),
+            rrb.Vertical(*images),
+            column_shares=[1, 1], name=name))
+    plots = [rrb.TimeSeriesView(origin=f"{JACNET_PLOTS_ENTITY}/{run}", name=f"{run}: log10(error / px) per cycle",
+                                plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop))
+             for run in runs] or [rrb.TimeSeriesView(origin=JACNET_PLOTS_ENTITY, name="log10(error / px) per cycle")]
+    return rrb.Blueprint(
+        rrb.Vertical(rrb.Tabs(*tabs, active_tab=0), rrb.Horizontal(*plots), row_shares=[3, 1]),
+        *_panels(),
+    )
+
+
+__all__ = ["catch_blueprint", "default_blueprint", "jacnet_blueprint", "workspace_eye", "PLOTS_ENTITY"]
