@@ -22,19 +22,71 @@ corrupt dataset) print one line naming the problem and exit with status 2.
 from __future__ import annotations
 
 import argparse
-import json
+import contextlib
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from estim.errors import EstimError
+try:  # importing estim takes a second: Ctrl-C then is a clean exit too (nothing is written yet)
+    from estim.errors import EstimError, OutputExistsError
+    from estim.io.atomic import atomic_output, check_output_path, sigterm_raises, write_json_atomic
+    from estim.validation import as_float, as_int
+except KeyboardInterrupt:
+    sys.stderr.write("estim: interrupted\n")
+    raise SystemExit(130) from None
+
+# The outputs of the running command: each is written to a temporary file and published under its
+# name only when the command succeeds (see `_staged`); set by `main`.
+_OUTPUTS: contextlib.ExitStack | None = None
 
 
 def _refuse_to_overwrite(*paths: Path | None, force: bool) -> None:
-    """Outputs a user already has are replaced only with --force."""
+    """Before the run: each output's folder exists and is writable, it is not a folder, and a file
+    the user already has is replaced only with --force."""
     for out in paths:
-        if out is not None and out.exists() and not force:
-            raise EstimError(f"{out} already exists; add --force to overwrite it")
+        if out is not None:
+            check_output_path(out, overwrite=force)
+
+
+def _check_output(path: Path | None, flag: str, suffix: str, *, force: bool) -> None:
+    """`_refuse_to_overwrite` for one output, which must also end in `suffix`."""
+    if path is not None:
+        check_output_path(path, overwrite=force, suffix=suffix, what=flag)
+
+
+def _staged(path: Path | None, force: bool) -> Path | None:
+    """A fresh temporary name (not yet a file) for a writer of `path`, published as `path` only when
+    the command succeeds: --force replaces the old file only once the new one is whole, and an error
+    or Ctrl-C leaves nothing. The writer must be told overwrite=False (its target is new)."""
+    if path is None:
+        return None
+    if _OUTPUTS is None:
+        raise RuntimeError("_staged is for commands run through main()")
+    return _OUTPUTS.enter_context(atomic_output(path, overwrite=force, what=str(path), create=False))
+
+
+def _check_common_args(args: argparse.Namespace) -> None:
+    """The arguments several commands share, checked in CLI words before anything runs."""
+    from estim.io.dataset import MAX_THROWS
+
+    if getattr(args, "throws", None) is not None:
+        as_int(args.throws, "--throws", min=1, max=MAX_THROWS)
+    if getattr(args, "seed", None) is not None:
+        as_int(args.seed, "--seed", min=0)
+    if getattr(args, "sigma_px", None) is not None:
+        as_float(args.sigma_px, "--sigma-px", positive=True)
+    for name in ("estimator", "estimators"):
+        value = getattr(args, name, None)
+        if value is not None and any(not part.strip() for part in value.split(",")):
+            raise EstimError(f"--{name} must be one or more comma-separated names, got {value!r}")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the one-line error of every other user error: ``estim: error: ...``, status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        where = self.prog.removeprefix("estim").strip()
+        self.exit(2, f"estim: error: {where + ': ' if where else ''}{message} (see `{self.prog} --help`)\n")
 
 
 def _add_dataset_parser(sub: argparse._SubParsersAction) -> None:
@@ -73,8 +125,7 @@ def _cmd_dataset_make(args: argparse.Namespace) -> int:
     from sim.generate import make_dataset
     from sim.scenario import load_scenario
 
-    if args.out.exists() and not args.force:
-        raise DatasetError(f"{args.out} already exists; add --force to overwrite it")
+    _check_output(args.out, "--out", ".npz", force=args.force)
     scenario = load_scenario(args.scenario)
     mode = args.mode or scenario.noise.mode
     if args.images and mode != "render":
@@ -97,9 +148,9 @@ def _cmd_dataset_info(args: argparse.Namespace) -> int:
         print(f"  {cam}")
     first = ds.throws[0]
     detected = np.mean([t.track.detected.mean() for t in ds.throws])
-    print(f"  frames: {first.t_s.shape[0]} at {1 / np.diff(first.t_s).mean():.2f} Hz; "
-          f"detected {100 * detected:.1f} % of camera-frames")
-    print("  versions: " + ", ".join(f"{k} {v}" for k, v in sorted(ds.metadata.get("versions", {}).items())))
+    rate = f"{1 / np.diff(first.t_s).mean():.2f} Hz" if first.t_s.shape[0] > 1 else "one frame"
+    print(f"  frames: {first.t_s.shape[0]} at {rate}; detected {100 * detected:.1f} % of camera-frames")
+    print("  versions: " + (", ".join(f"{k} {v}" for k, v in sorted(ds.versions.items())) or "unknown"))
     return 0
 
 
@@ -107,21 +158,23 @@ def _cmd_view(args: argparse.Namespace) -> int:
     from estim.io import load_dataset
     from estim.recording import write_dataset_recording
 
-    ds = load_dataset(args.file)
     rrd = args.rrd
     if rrd is None and not args.spawn:
         raise EstimError("give --rrd OUT.rrd to write a recording, or --spawn to open the viewer (or both)")
-    path = write_dataset_recording(ds, rrd, overwrite=args.force, spawn=args.spawn)
+    _check_output(rrd, "--rrd", ".rrd", force=args.force)
+    ds = load_dataset(args.file)
+    path = write_dataset_recording(ds, _staged(rrd, args.force), overwrite=False, spawn=args.spawn)
     if path is not None:
-        print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB); open it with `rerun {path}`")
+        print(f"wrote {rrd} ({path.stat().st_size / 1024:.0f} KiB); open it with `rerun {rrd}`")
     return 0
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from sim.compare import compare, write_json
+    from sim.compare import compare
     from sim.scenario import load_scenario
 
-    _refuse_to_overwrite(args.json, args.rrd, force=args.force)
+    _check_output(args.json, "--json", ".json", force=args.force)
+    _check_output(args.rrd, "--rrd", ".rrd", force=args.force)
     scenario = load_scenario(args.scenario)
     if args.sigma_px is not None:
         scenario = scenario.with_noise(sigma_px=args.sigma_px)
@@ -131,10 +184,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
         estimators = [registry.parse(name.strip()) for name in args.estimators.split(",")]
     result = compare(scenario, n_throws=args.throws, seed=args.seed, mode=args.mode, estimators=estimators,
-                     progress=not args.quiet, rrd=args.rrd, overwrite=args.force)
+                     progress=not args.quiet, rrd=_staged(args.rrd, args.force), overwrite=False)
     print(result.table())
     if args.json is not None:
-        write_json(result, args.json, overwrite=args.force)
+        write_json_atomic(args.json, result.as_dict(), overwrite=args.force)
         print(f"wrote {args.json}")
     if args.rrd is not None:
         print(f"wrote {args.rrd}")
@@ -145,11 +198,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from sim import bench
 
     runners = {"sim": bench.run_sim_bench, "estimators": bench.run_estimator_bench, "jacnet": bench.run_jacnet_bench}
-    _refuse_to_overwrite(args.json, force=args.force)
+    _check_output(args.json, "--json", ".json", force=args.force)
     report = runners[args.bench_command](quick=args.quick)
     print(report.table())
     if args.json is not None:
-        args.json.write_text(json.dumps(report.as_dict(), indent=2))
+        write_json_atomic(args.json, report.as_dict(), overwrite=args.force)
         print(f"wrote {args.json}")
     return 0
 
@@ -161,9 +214,10 @@ def _cmd_catch(args: argparse.Namespace) -> int:
     from sim.catch import best_estimator, catch_estimators, frame_table, record_catch, run_catch
     from sim.scenario import load_scenario
 
-    _refuse_to_overwrite(args.json, args.rrd, force=args.force)
+    _check_output(args.json, "--json", ".json", force=args.force)
+    _check_output(args.rrd, "--rrd", ".rrd", force=args.force)
     scenario = load_scenario(args.scenario)
-    names = args.estimator.split(",") if args.estimator else [best_estimator(scenario)]
+    names = args.estimator.split(",") if args.estimator is not None else [best_estimator(scenario)]
     for name in names:
         if name not in catch_estimators():
             raise EstimError(f"--estimator must be one or more of {', '.join(catch_estimators())}, got {name!r}")
@@ -193,11 +247,11 @@ def _cmd_catch(args: argparse.Namespace) -> int:
                   f"the prediction inside the capture radius {np.median(firsts) if firsts else float('nan'):.0f}; "
                   f"wall time {ratio:.2f} x flight")
         if (args.rrd is not None or args.spawn) and name == names[0]:
-            record_catch(args.rrd, scenario, results[0], overwrite=args.force, spawn=args.spawn)
+            record_catch(_staged(args.rrd, args.force), scenario, results[0], overwrite=False, spawn=args.spawn)
             if args.rrd is not None:
                 print(f"wrote {args.rrd}; open it with `rerun {args.rrd}`")
     if args.json is not None:
-        args.json.write_text(json.dumps(report, indent=2))
+        write_json_atomic(args.json, report, overwrite=args.force)
         print(f"wrote {args.json}")
     return 0
 
@@ -205,16 +259,15 @@ def _cmd_catch(args: argparse.Namespace) -> int:
 def _cmd_jacnet(args: argparse.Namespace) -> int:
     from sim.jacnet_experiments import run_experiments
 
-    _refuse_to_overwrite(args.json, args.rrd, args.samples_out, force=args.force)
-    for out in (args.rrd, args.samples_out):
-        if out is not None and out.exists():
-            out.unlink()  # --force was given
+    _check_output(args.json, "--json", ".json", force=args.force)
+    _check_output(args.rrd, "--rrd", ".rrd", force=args.force)
+    _check_output(args.samples_out, "--samples-out", ".npz", force=args.force)
     report = run_experiments(args.fit, seed=args.seed, mode="render" if args.render else "analytic",
-                             scale_case=not args.quick, quick=args.quick, progress=not args.quiet, rrd=args.rrd,
-                             samples_out=args.samples_out)
+                             scale_case=not args.quick, quick=args.quick, progress=not args.quiet,
+                             rrd=_staged(args.rrd, args.force), samples_out=_staged(args.samples_out, args.force))
     print(report.table())
     if args.json is not None:
-        args.json.write_text(json.dumps(report.as_dict(), indent=2))
+        write_json_atomic(args.json, report.as_dict(), overwrite=args.force)
         print(f"wrote {args.json}")
     if args.rrd is not None:
         print(f"wrote {args.rrd}")
@@ -229,8 +282,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="estim", description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = _Parser(prog="estim", description=__doc__.split("\n\n")[0],
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("scenarios", help="list the built-in scenarios")
     _add_dataset_parser(sub)
@@ -311,14 +364,39 @@ _COMMANDS = {
 }
 
 
+def _cli_words(message: str) -> str:
+    """A library message in the words of the command line, on one line."""
+    message = message.replace("pass overwrite=True (CLI: --force)", "add --force")
+    message = message.replace("pass overwrite=True", "add --force").replace("overwrite=True", "--force")
+    return " ".join(line.strip() for line in message.splitlines() if line.strip())
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command. A user error prints one line ``estim: error: ...`` and returns 2; Ctrl-C
+    returns 130 and SIGTERM exits 143, both leaving no output half-written."""
+    global _OUTPUTS
     args = build_parser().parse_args(argv)
     sub = getattr(args, "dataset_command", None) or getattr(args, "bench_command", None)
     try:
-        return _COMMANDS[(args.command, sub)](args)
-    except EstimError as exc:
-        print(f"estim: error: {exc}", file=sys.stderr)
+        with sigterm_raises(), contextlib.ExitStack() as outputs:
+            _OUTPUTS = outputs
+            _check_common_args(args)
+            return _COMMANDS[(args.command, sub)](args)
+    except OutputExistsError as exc:
+        print(f"estim: error: {exc.path} already exists; add --force to overwrite it", file=sys.stderr)
         return 2
+    except EstimError as exc:
+        print(f"estim: error: {_cli_words(str(exc))}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("estim: interrupted; no output was left half-written", file=sys.stderr)
+        return 130
+    except OSError as exc:  # a disk full, a file vanished: the user's to fix, not a traceback
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"estim: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 2
+    finally:
+        _OUTPUTS = None
 
 
 if __name__ == "__main__":

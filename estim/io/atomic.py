@@ -184,10 +184,13 @@ def _publish(tmp: Path, out: Path, *, overwrite: bool, what: str) -> None:
 
 
 @contextlib.contextmanager
-def atomic_output(path: str | os.PathLike[str], *, overwrite: bool = False, what: str = "output") -> Iterator[Path]:
+def atomic_output(path: str | os.PathLike[str], *, overwrite: bool = False, what: str = "output",
+                  create: bool = True) -> Iterator[Path]:
     """Yield a unique temporary path next to `path`; publish it as `path` when the block succeeds.
 
-    The writer writes (and closes) the yielded file. On leaving the block normally the file
+    The writer writes (and closes) the yielded file; with ``create=False`` the yielded
+    name does not exist yet, for writers that refuse an existing file (the name is
+    still unique: it was reserved by ``mkstemp`` and released just before the yield). On leaving the block normally the file
     is fsync'ed and renamed to `path` (see the module docstring). On any exception,
     ``KeyboardInterrupt`` or SIGTERM it is removed and `path` is left as it was.
 
@@ -201,13 +204,16 @@ def atomic_output(path: str | os.PathLike[str], *, overwrite: bool = False, what
         the block runs.
     what : str
         What the file is, for the messages.
+    create : bool
+        Whether the yielded temporary file exists (empty) when the block starts.
 
     Raises
     ------
     OutputExistsError
         If `path` exists (before or after the block) and not `overwrite`.
     DatasetError
-        If the folder does not exist or cannot be written, or `path` is a folder.
+        If the folder does not exist or cannot be written, `path` is a folder, or the
+        block left no file to publish.
     """
     out = _as_path(path, what)
     if out.is_dir():
@@ -228,8 +234,12 @@ def atomic_output(path: str | os.PathLike[str], *, overwrite: bool = False, what
                 os.fchmod(fd, 0o666 & ~_umask())
         finally:
             os.close(fd)
+        if not create:
+            os.unlink(tmp)
         with sigterm_raises():
             yield tmp
+            if not tmp.is_file():
+                raise DatasetError(f"the writer of the {what} {out} left no file to publish")
             _fsync_path(tmp)
             _publish(tmp, out, overwrite=overwrite, what=what)
         _fsync_dir(out.parent)
