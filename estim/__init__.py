@@ -1,7 +1,7 @@
 """estim: probabilistic estimation for visual robot control.
 
-Camera models and triangulation (`estim.geometry`), stereo tracks
-(`estim.tracks`), ballistic estimation (`estim.ballistic`), metrics
+Camera models, rigs and triangulation (`estim.geometry`), pixel and point
+tracks (`estim.tracks`), ballistic estimation (`estim.ballistic`), metrics
 (`estim.metrics`), the network of Jacobians (`estim.jacnet`), dataset files
 (`estim.io`) and Rerun recordings (`estim.recording`). The most used names are
 re-exported here.
@@ -12,6 +12,8 @@ from estim.ballistic import (
     BallisticModel,
     Crossing,
     OnlineTracker,
+    PixelModel,
+    PointModel,
     crlb_crossing,
     estimate_ballistic,
 )
@@ -35,6 +37,8 @@ __all__ = [
     "Camera",
     "Crossing",
     "OnlineTracker",
+    "PixelModel",
+    "PointModel",
     "crlb_crossing",
     "estimate_ballistic",
     "ConvergenceError",

@@ -17,7 +17,7 @@ them (so the baseline is the thesis's) and flag estimates where the signs differ
 ("thesis_sign_assumption_violated"); the state then follows the angles.
 
 "lsq": one linear least-squares solve for (p0, v0) straight from all pixel
-equations. With P the 3x4 projection matrix and the ideal (undistorted) pixel
+equations of the n cameras (or, for 3-D points, the weighted linear fit). With P the 3x4 projection matrix and the ideal (undistorted) pixel
 (u, v), each coordinate gives one equation linear in the state, because
 ``X(t) = p0 + v0 t - g t^2/2 e_z`` is linear in (p0, v0):
 ``(P_1 - u P_3) . [X(t), 1] = 0`` and ``(P_2 - v P_3) . [X(t), 1] = 0``.
@@ -35,11 +35,15 @@ import math
 import numpy as np
 
 from estim.ballistic.estimate import BallisticEstimate
-from estim.ballistic.models import BallisticModel
-from estim.errors import GeometryError, InvalidInputError
-from estim.geometry.camera import StereoRig
+from estim.ballistic.gating import OutlierPolicy
+from estim.ballistic.init import fit_state
+from estim.ballistic.models import BallisticModel, ParamLayout
+from estim.ballistic.sensors import PixelModel, PointModel
+from estim.ballistic.sensors.base import chi2_gates
+from estim.errors import GeometryError, InsufficientDataError, InvalidInputError
+from estim.geometry.camera import Rig
 from estim.geometry.triangulation import triangulate, triangulation_covariance
-from estim.tracks import StereoTrack
+from estim.tracks import PixelTrack, PointTrack
 from estim.typing import FloatArray
 
 THESIS_MIN_SAMPLES = 6
@@ -77,57 +81,94 @@ def thesis_crossing(params: dict[str, float], x_plane_m: float, g_mps2: float) -
     return t_p, np.array([x_plane_m, y_p, z_p])
 
 
-def estimate_thesis(rig: StereoRig, track: StereoTrack, *, sigma_px: float = 0.5,
-                    model: BallisticModel | None = None, min_samples: int = THESIS_MIN_SAMPLES) -> BallisticEstimate:
+def estimate_thesis(sensor: PixelModel, track: PixelTrack, *, model: BallisticModel | None = None,
+                    min_samples: int = THESIS_MIN_SAMPLES, robust: str | None = None,
+                    policy: OutlierPolicy = OutlierPolicy()) -> BallisticEstimate:
     """The thesis's baseline: DLT per frame, eq. 8.7 regression, eq. 8.12-8.14 parameters.
 
-    The state is at t = 0 of the track's clock (the regression's time origin).
-    Its covariance propagates the first-order triangulation covariance of each
-    frame (for `sigma_px`) through the regression; the thesis itself gives none.
-    ``info`` holds the thesis's parameters (v, theta, phi, x0, y0, z0).
+    The regression's time origin is the first frame used (the thesis's clock
+    starts at release, where the two agree; a camera clock far from zero would
+    otherwise make [1, t] ill-conditioned). Its covariance propagates the
+    first-order triangulation covariance of each frame (for `sigma_px`) through
+    the regression; the thesis itself gives none. Points whose residual from the
+    fitted parabola fails the chi-square gate (3 dof, Mahalanobis in their own
+    covariance) are flagged "outliers", or, with `robust`, removed and the
+    regression repeated. ``info`` holds the thesis's parameters (v, theta, phi,
+    x0, y0, z0).
     """
     model = model or BallisticModel()
-    if model.has_drag:
-        raise InvalidInputError("the thesis's baseline has no drag model (drag must be None)")
+    if not model.is_linear:
+        raise InvalidInputError("the thesis's baseline has no drag or spin model")
+    rig = sensor.rig
     both = track.both_detected
     n = int(both.sum())
     if n < min_samples:
-        raise InvalidInputError(f"track has {n} frame(s) seen by both cameras; the thesis's regression needs at "
-                                f"least {min_samples} (section 8.2)")
-    t = track.t_s[both]
-    X = triangulate(rig, track.uv_px[both], method="dlt")           # eq. 7.4
-    theta = thesis_regression(t, X, model.g_mps2)                   # eq. 8.7
-    params = thesis_parameters(theta)                               # eq. 8.12-8.14
+        raise InsufficientDataError(f"track has {n} frame(s) seen by both cameras; the thesis's regression needs at "
+                                    f"least {min_samples} (section 8.2)")
+    t_all = track.t_s[both]
+    t0 = float(t_all[0])
+    X_all = triangulate(rig, track.uv_px[both], method="dlt", on_degenerate="nan")   # eq. 7.4
+    keep = np.isfinite(X_all).all(axis=1)
+    C_all = np.full((n, 3, 3), np.nan)
+    if keep.any():
+        C_all[keep] = triangulation_covariance(rig, X_all[keep], sensor.sigma_px, method="dlt",
+                                               uv_px=track.uv_px[both][keep])          # (n, 3, 3)
+    keep &= np.isfinite(C_all).all(axis=(1, 2))
+    gate3 = chi2_gates(policy.gate_probability, (3,))[3]
+    n_flagged = int((~keep).sum())
+    for _ in range(n):
+        if int(keep.sum()) < min_samples:
+            raise InsufficientDataError(f"{int(keep.sum())} consistent frame(s) left; the thesis's regression "
+                                        f"needs at least {min_samples}")
+        tau, X, C = t_all[keep] - t0, X_all[keep], C_all[keep]
+        theta = thesis_regression(tau, X, model.g_mps2)                                # eq. 8.7
+        fit = np.column_stack([np.ones_like(tau), tau]) @ theta
+        fit[:, 2] -= 0.5 * model.g_mps2 * tau**2
+        r = X - fit
+        d2 = np.einsum("ni,ni->n", r, np.linalg.solve(C, r[:, :, None])[:, :, 0])
+        bad = d2 > gate3
+        if not bad.any() or robust is None:
+            n_flagged += int(bad.sum())
+            break
+        worst = np.flatnonzero(keep)[int(np.argmax(np.where(bad, d2, -1.0)))]
+        keep[worst] = False                                   # remove the worst, fit again
+        n_flagged += 1
+    params = thesis_parameters(theta)                                                  # eq. 8.12-8.14
     v, th, ph = params["v"], params["theta"], params["phi"]
     v0 = np.array([-v * math.cos(th) * math.sin(ph), -v * math.cos(th) * math.cos(ph), v * math.sin(th)])
     flags = []
     if not np.allclose(v0, theta[1], atol=1e-9 * max(v, 1.0)):
         flags.append("thesis_sign_assumption_violated")
+    if n_flagged and robust is None:
+        flags.append("outliers")
     # Covariance: theta = (Phi^T Phi)^-1 Phi^T Y is linear in the triangulated points.
-    Phi = np.column_stack([np.ones_like(t), t])
+    Phi = np.column_stack([np.ones_like(tau), tau])
     Wt = np.linalg.solve(Phi.T @ Phi, Phi.T)                        # (2, n)
-    C = triangulation_covariance(rig, X, sigma_px, method="dlt", uv_px=track.uv_px[both])  # (n, 3, 3)
     cov = np.zeros((6, 6))
-    for k in range(n):
+    for k in range(tau.shape[0]):
         A = np.vstack([Wt[0, k] * np.eye(3), Wt[1, k] * np.eye(3)])
         cov += A @ C[k] @ A.T
     mean = np.concatenate([theta[0], v0])
-    return BallisticEstimate("thesis", 0.0, mean, cov, model, t_first_s=float(t[0]), n_frames=n,
-                             info=params | {"n_frames_both": n}, flags=tuple(flags))
+    info = params | {"n_frames_both": n, "outliers_rejected": n_flagged, "n_rejected": n_flagged, "reinitialised": 0}
+    return BallisticEstimate("thesis", t0, mean, cov, model, t_first_s=t0, n_frames=int(keep.sum()),
+                             info=info, flags=tuple(flags))
 
 
 # ---------------------------------------------------------------------- one linear solve
-def _pixel_equations(rig: StereoRig, track: StereoTrack, t_ref: float, g: float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Rows A (m, 6), right-hand sides b (m,), the frame time of each row, and P_3 per row."""
-    rows, rhs, times, p3s = [], [], [], []
+def _pixel_equations(rig: Rig, track: PixelTrack, use: FloatArray, t_ref: float,
+                     g: float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Rows A (m, 6), right-hand sides b (m,), the frame time of each row, P_3 per row, and the
+    (frame, camera) of each row, from the detections in `use` (N, n)."""
+    rows, rhs, times, p3s, who = [], [], [], [], []
     a_half = np.array([0.0, 0.0, -0.5 * g])
     for cam_idx, cam in enumerate(rig.cameras):
-        seen = track.detected[:, cam_idx]
+        seen = use[:, cam_idx]
         if not seen.any():
             continue
         P = cam.P
         uv = cam.undistort_px(track.uv_px[seen, cam_idx])
         dt = track.t_s[seen] - t_ref
+        frames = np.flatnonzero(seen)
         for coord in (0, 1):
             c = P[coord][None, :] - uv[:, coord][:, None] * P[2][None, :]     # (m, 4): P_i - u P_3
             rows.append(np.column_stack([c[:, :3], c[:, :3] * dt[:, None]]))
@@ -135,46 +176,110 @@ def _pixel_equations(rig: StereoRig, track: StereoTrack, t_ref: float, g: float)
             rhs.append(-(c[:, :3] @ a_half) * dt**2 - c[:, 3])
             times.append(dt)
             p3s.append(np.repeat(P[2][None, :], len(dt), axis=0))
-    return np.vstack(rows), np.concatenate(rhs), np.concatenate(times), np.vstack(p3s)
+            who.append(np.column_stack([frames, np.full(len(frames), cam_idx)]))
+    return np.vstack(rows), np.concatenate(rhs), np.concatenate(times), np.vstack(p3s), np.vstack(who)
 
 
-def estimate_lsq(rig: StereoRig, track: StereoTrack, *, sigma_px: float = 0.5,
-                 model: BallisticModel | None = None, reweight: bool = True) -> BallisticEstimate:
-    """One linear least-squares solve for (p0, v0) from all pixel equations (module docstring).
+def _solve_pixel_lsq(A: FloatArray, b: FloatArray, dt: FloatArray, p3: FloatArray, g: float,
+                     reweight: bool) -> tuple[FloatArray, FloatArray]:
+    """The (re-weighted) solution and each row's projective depth lambda."""
+    x = np.linalg.lstsq(A, b, rcond=None)[0]
+    if not reweight:
+        return x, np.ones(len(b))
+    a = np.array([0, 0, -0.5 * g])
+    X = x[None, :3] + x[None, 3:] * dt[:, None] + a * dt[:, None] ** 2
+    lam = np.einsum("ij,ij->i", p3[:, :3], X) + p3[:, 3]   # projective depth P_3 . [X, 1]
+    if (lam <= 0).any():
+        raise GeometryError("the 'lsq' solution puts the ball behind a camera; the track is inconsistent")
+    w = 1.0 / lam
+    x = np.linalg.lstsq(A * w[:, None], b * w, rcond=None)[0]
+    X = x[None, :3] + x[None, 3:] * dt[:, None] + a * dt[:, None] ** 2
+    return x, np.einsum("ij,ij->i", p3[:, :3], X) + p3[:, 3]
 
-    The state is at the first frame with a detection. Needs at least 6
-    independent pixel equations (3 stereo frames, or more with one camera).
+
+def estimate_lsq(sensor: PixelModel | PointModel, track: PixelTrack | PointTrack, *,
+                 model: BallisticModel | None = None, reweight: bool = True, robust: str | None = None,
+                 policy: OutlierPolicy = OutlierPolicy()) -> BallisticEstimate:
+    """One linear least-squares solve for (p0, v0) (module docstring), from pixels or points.
+
+    The state is at the first frame with a detection. Pixels need at least 6
+    independent equations (3 camera detections, one frame seen by two cameras).
+    Observations (a camera's pixel pair, or a point) whose residual fails the
+    chi-square gate are flagged "outliers", or, with `robust`, removed and the
+    solve repeated.
     """
     model = model or BallisticModel()
-    if model.has_drag:
-        raise InvalidInputError("the 'lsq' baseline is linear only without drag (drag must be None)")
-    seen = track.detected.any(axis=1)
-    n_eq = 2 * int(track.detected.sum())
-    if n_eq < 6 or track.both_detected.sum() < 1:
-        raise InvalidInputError(f"track has {int(track.detected.sum())} camera detection(s); 'lsq' needs at least "
-                                "3 (6 pixel equations), one of them a stereo pair")
+    if not model.is_linear:
+        raise InvalidInputError("the 'lsq' baseline is linear only without drag or spin")
+    if isinstance(sensor, PointModel):
+        return _estimate_lsq_points(sensor, track, model, robust, policy)
+    rig, sigma_px = sensor.rig, sensor.sigma_px
+    use = track.detected.copy()
+    seen = use.any(axis=1)
+    if 2 * int(use.sum()) < 6 or (use.sum(axis=1) >= 2).sum() < 1:
+        raise InsufficientDataError(f"track has {int(use.sum())} camera detection(s); 'lsq' needs at least 3 "
+                                    "(6 pixel equations), one frame seen by two cameras")
     t_ref = float(track.t_s[seen][0])
-    A, b, dt, p3 = _pixel_equations(rig, track, t_ref, model.g_mps2)
-    x = np.linalg.lstsq(A, b, rcond=None)[0]
-    lam = None
-    if reweight:
-        X = x[None, :3] + x[None, 3:] * dt[:, None] + np.array([0, 0, -0.5 * model.g_mps2]) * dt[:, None] ** 2
-        lam = np.einsum("ij,ij->i", p3[:, :3], X) + p3[:, 3]   # projective depth P_3 . [X, 1]
-        if (lam <= 0).any():
-            raise GeometryError("the 'lsq' solution puts the ball behind a camera; the track is inconsistent")
-        w = 1.0 / lam
-        x = np.linalg.lstsq(A * w[:, None], b * w, rcond=None)[0]
-        X = x[None, :3] + x[None, 3:] * dt[:, None] + np.array([0, 0, -0.5 * model.g_mps2]) * dt[:, None] ** 2
-        lam = np.einsum("ij,ij->i", p3[:, :3], X) + p3[:, 3]
-    else:
-        lam = np.ones(len(b))
+    gate2 = chi2_gates(policy.gate_probability, (2,))[2]
+    n_flagged = 0
+    while True:
+        A, b, dt, p3, who = _pixel_equations(rig, track, use, t_ref, model.g_mps2)
+        x, lam = _solve_pixel_lsq(A, b, dt, p3, model.g_mps2, reweight)
+        residual_px = (A @ x - b) / lam
+        d2 = np.zeros(use.shape)
+        np.add.at(d2, (who[:, 0], who[:, 1]), (residual_px / sigma_px) ** 2)
+        bad = use & (d2 > gate2)
+        if not bad.any() or robust is None:
+            n_flagged += int(bad.sum())
+            break
+        worst = np.unravel_index(int(np.argmax(np.where(bad, d2, -1.0))), d2.shape)
+        use[worst] = False
+        n_flagged += 1
+        if 2 * int(use.sum()) < 6:
+            raise InsufficientDataError("too few consistent detections left for 'lsq' after removing outliers")
     Aw = A / lam[:, None]
     info_matrix = Aw.T @ Aw
     if np.linalg.cond(info_matrix) > 1e14:
         raise GeometryError("the pixel equations do not determine the state (degenerate geometry)")
     cov = sigma_px**2 * np.linalg.inv(info_matrix)
-    residual_px = (A @ x - b) / lam
+    flags = (("few_frames",) if seen.sum() < THESIS_MIN_SAMPLES else ()) + \
+        (("outliers",) if n_flagged and robust is None else ())
     return BallisticEstimate("lsq", t_ref, x, 0.5 * (cov + cov.T), model, t_first_s=t_ref,
-                             n_frames=int(seen.sum()),
-                             info={"rms_residual_px": float(np.sqrt(np.mean(residual_px**2))), "n_equations": len(b)},
-                             flags=("few_frames",) if seen.sum() < THESIS_MIN_SAMPLES else ())
+                             n_frames=int(use.any(axis=1).sum()),
+                             info={"rms_residual_px": float(np.sqrt(np.mean(residual_px**2))), "n_equations": len(b),
+                                   "outliers_rejected": n_flagged, "n_rejected": n_flagged, "reinitialised": 0},
+                             flags=flags)
+
+
+def _estimate_lsq_points(sensor: PointModel, track: PointTrack, model: BallisticModel, robust: str | None,
+                         policy: OutlierPolicy) -> BallisticEstimate:
+    """The linear weighted least-squares fit of the parabola to 3-D points (eq. 4.7-4.9)."""
+    frames = [f for f in sensor.frames(track) if sensor.rows(f).all()]
+    if len(frames) < 2:
+        raise InsufficientDataError(f"track has {len(frames)} measured point(s); 'lsq' needs at least 2")
+    t = np.array([f.t_s for f in frames])
+    p = np.array([f.z for f in frames])
+    R = np.array([sensor.noise_cov(f, np.ones(3, bool)) for f in frames])
+    keep = np.ones(len(frames), bool)
+    gate3 = chi2_gates(policy.gate_probability, (3,))[3]
+    t_ref = float(t[0])
+    n_flagged = 0
+    while True:
+        W = np.linalg.inv(R[keep])
+        x, P, _ = fit_state(model, ParamLayout(), None, t[keep] - t_ref, p[keep], W)
+        pred = np.array([model.propagate_state(x, float(tau)) for tau in t - t_ref])[:, :3]
+        r = p - pred
+        d2 = np.einsum("ni,ni->n", r, np.linalg.solve(R, r[:, :, None])[:, :, 0])
+        bad = keep & (d2 > gate3)
+        if not bad.any() or robust is None:
+            n_flagged += int(bad.sum())
+            break
+        keep[int(np.argmax(np.where(bad, d2, -1.0)))] = False
+        n_flagged += 1
+        if keep.sum() < 2:
+            raise InsufficientDataError("too few consistent points left for 'lsq' after removing outliers")
+    flags = (("few_frames",) if keep.sum() < THESIS_MIN_SAMPLES else ()) + \
+        (("outliers",) if n_flagged and robust is None else ())
+    return BallisticEstimate("lsq", t_ref, x, P, model, t_first_s=t_ref, n_frames=int(keep.sum()),
+                             info={"outliers_rejected": n_flagged, "n_rejected": n_flagged, "reinitialised": 0},
+                             flags=flags)

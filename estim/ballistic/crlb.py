@@ -1,16 +1,17 @@
-"""The Cramér-Rao lower bound on the crossing, from the pixel measurements through the model.
+"""The Cramér-Rao lower bound on the crossing, from any sensor's measurements through the model.
 
-With the release state x0 (and, optionally, the drag constant k) as the unknown
-parameters theta, every detected pixel coordinate is
-``z = h(x(t_k; theta)) + noise``, noise ~ N(0, sigma^2). The Fisher information is
+With the state x0 (and, optionally, the drag constant k and the spin omega) as
+the unknown parameters theta, every measured row is
+``z = h(x(t_k; theta)) + noise``, noise ~ N(0, R_k). The Fisher information is
 
-    I(theta) = sum_k H_k^T H_k / sigma^2,    H_k = dh/dp (p_k) . dp_k/dtheta,
+    I(theta) = sum_k H_k^T R_k^-1 H_k,    H_k = dh/dp (p_k) . dp_k/dtheta,
 
-with dp_k/dtheta from the model's exact (RK4-differentiated) propagation.
-Any unbiased estimator of theta has covariance >= I^-1; the crossing is a smooth
-function of theta, so its bound is ``J I^-1 J^T`` with J the crossing Jacobian
-(the delta method of `crossing.py`). The bound is for the deterministic ballistic
-model: a smoother with (near) zero process noise can reach it.
+with dh/dp from the sensor model (`PixelModel`: the cameras' projection
+Jacobians; `PointModel`: the identity) and dp_k/dtheta from the model's exact
+(RK4-differentiated) propagation. Any unbiased estimator of theta has
+covariance >= I^-1; the crossing is a smooth function of theta, so its bound is
+``J I^-1 J^T`` with J the crossing Jacobian (the delta method of `crossing.py`).
+Priors of estimated parameters are not included: the bound is the data's.
 """
 
 from __future__ import annotations
@@ -18,79 +19,86 @@ from __future__ import annotations
 import numpy as np
 
 from estim.ballistic.crossing import Crossing, crossing_of_state
-from estim.ballistic.models import DEFAULT_G, BallisticModel
+from estim.ballistic.models import DEFAULT_G, BallisticModel, ParamLayout
+from estim.ballistic.sensors import PixelModel, SensorModel, as_sensor
+from estim.ballistic.sensors.base import Frame
 from estim.errors import GeometryError, InvalidInputError
-from estim.geometry.camera import StereoRig
 from estim.geometry.plane import Plane
 from estim.typing import ArrayLike, FloatArray
-from estim.validation import as_float_array, as_positive
+from estim.validation import as_float_array
 
 
 def fisher_information(
-    rig: StereoRig,
+    sensor: SensorModel,
     t_s: FloatArray,
     state_true: FloatArray,
-    sigma_px: float,
     model: BallisticModel,
+    layout: ParamLayout,
     *,
     t_state_s: float,
     detected: FloatArray,
-    estimate_drag: bool = False,
+    cov_world: FloatArray | None = None,
 ) -> FloatArray:
-    """I(theta), (6, 6) or (7, 7) with the drag constant last."""
-    dim = 7 if estimate_drag else 6
-    info = np.zeros((dim, dim))
-    cams = rig.cameras
+    """I(theta), (layout.dim, layout.dim), for the measured rows of each frame."""
+    info = np.zeros((layout.dim, layout.dim))
+    n_groups = len(sensor.groups)
     for k, t in enumerate(t_s):
-        if not detected[k].any():
+        mask = np.zeros(sensor.dim, bool)
+        for g, group in enumerate(sensor.groups):
+            mask[group] = detected[k] if n_groups == 1 else detected[k, g]
+        if not mask.any():
             continue
-        x_k, Phi, dk = model.propagate_with_jacobian(state_true, float(t - t_state_s))
-        dp = Phi[0:3] if not estimate_drag else np.column_stack([Phi[0:3], dk[0:3]])
-        for c, cam in enumerate(cams):
-            if not detected[k, c]:
-                continue
-            J = cam.project_jacobian(x_k[:3])  # (2, 3) [px/m]
-            if not np.isfinite(J).all():
-                raise GeometryError(f"the true ball is behind camera {cam.name} at t = {t:.3f} s; "
-                                    "mark that frame as not detected")
-            H = J @ dp
-            info += H.T @ H
-    return info / sigma_px**2
+        x_k, Phi = model.propagate_state_jacobian(state_true, float(t - t_state_s), layout)
+        J = sensor.jacobian(x_k[:3])[mask]
+        if not np.isfinite(J).all():
+            raise GeometryError(f"the true ball is behind a camera at t = {t:.3f} s; mark that frame as not detected")
+        H = J @ Phi[:3]
+        frame = Frame(float(t), np.zeros(3) if cov_world is None else np.zeros(3),
+                      None if cov_world is None else cov_world[k])
+        R = sensor.noise_cov(frame, mask)
+        info += H.T @ np.linalg.solve(R, H)
+    return info
 
 
 def crlb_crossing(
-    rig: StereoRig,
+    sensor: object,
     t_s: ArrayLike,
     state_true: ArrayLike,
-    sigma_px: float,
+    sigma_px: float | None,
     plane: Plane,
     g: float = DEFAULT_G,
     *,
     drag_k_per_m: float = 0.0,
     estimate_drag: bool = False,
+    spin_radps: ArrayLike | None = None,
+    magnus_k: float = 0.0,
+    estimate_spin: bool = False,
     detected: ArrayLike | None = None,
+    cov_world: ArrayLike | None = None,
     t_state_s: float | None = None,
 ) -> Crossing:
     """Lower bound on the covariance of the predicted crossing (point and time).
 
     Parameters
     ----------
-    rig : StereoRig
+    sensor : Rig, StereoRig, PixelModel or PointModel
     t_s : array, shape (N,)
         Frame times [s] of the measurements the estimator sees.
     state_true : array, shape (6,)
         True [p_world, v_world] at `t_state_s` (default ``t_s[0]``).
-    sigma_px : float
-        Pixel noise standard deviation [px].
+    sigma_px : float or None
+        Pixel noise standard deviation [px] for a rig (None for a sensor model).
     plane : Plane
     g : float
         Gravity [m/s^2].
-    drag_k_per_m : float
-        True drag constant k [1/m] of the model (0: no drag).
-    estimate_drag : bool
-        Count k as unknown too (the bound of drag-aware estimators that estimate it).
-    detected : array of bool, shape (N, 2), optional
-        Which camera saw the ball in which frame (dropouts carry no information).
+    drag_k_per_m, spin_radps, magnus_k : motion model
+        True drag constant [1/m], spin [rad/s] and the ball's Magnus constant.
+    estimate_drag, estimate_spin : bool
+        Count k / omega as unknown too (the bound of estimators that estimate them).
+    detected : array of bool, shape (N, n_cameras) or (N,) for points, optional
+        Which observation saw the ball in which frame (dropouts carry no information).
+    cov_world : array, shape (N, 3, 3), optional
+        Per-frame point covariances (`PointModel`).
 
     Returns
     -------
@@ -98,19 +106,28 @@ def crlb_crossing(
         The true crossing, with ``cov_p`` / ``var_t_s`` / ``cov_pt`` the
         Cramér-Rao bound.
     """
+    s = as_sensor(sensor, sigma_px)
     t = as_float_array(t_s, "t_s", (None,))
     x0 = as_float_array(state_true, "state_true", (6,))
-    sigma = as_positive(sigma_px, "sigma_px")
-    model = BallisticModel(g, drag_k_per_m)
-    mask = np.ones((t.shape[0], 2), bool) if detected is None else np.asarray(detected, dtype=bool)
-    if mask.shape != (t.shape[0], 2):
-        raise InvalidInputError(f"detected must have shape ({t.shape[0]}, 2), got {mask.shape}")
+    for name, flag in (("estimate_drag", estimate_drag), ("estimate_spin", estimate_spin)):
+        if not isinstance(flag, (bool, np.bool_)):
+            raise InvalidInputError(f"{name} must be True or False, got {flag!r}")
+    if not isinstance(plane, Plane):
+        raise InvalidInputError(f"plane must be an estim.Plane, got {type(plane).__name__}")
+    model = BallisticModel(g, drag_k_per_m, magnus_k=magnus_k,
+                           spin_radps=(0.0, 0.0, 0.0) if spin_radps is None else tuple(np.asarray(spin_radps, float)))
+    layout = ParamLayout(bool(estimate_drag), bool(estimate_spin))
+    shape = (t.shape[0], len(s.groups)) if isinstance(s, PixelModel) else (t.shape[0],)
+    mask = np.ones(shape, bool) if detected is None else np.asarray(detected, dtype=bool)
+    if mask.shape != shape:
+        raise InvalidInputError(f"detected must have shape {shape}, got {mask.shape}")
+    covs = None if cov_world is None else as_float_array(cov_world, "cov_world", (t.shape[0], 3, 3))
     t0 = float(t[0]) if t_state_s is None else float(t_state_s)
-    info = fisher_information(rig, t, x0, sigma, model, t_state_s=t0, detected=mask, estimate_drag=estimate_drag)
+    x_aug = model.full_state(x0, ParamLayout())[layout.full_index]
+    info = fisher_information(s, t, x_aug, model, layout, t_state_s=t0, detected=mask, cov_world=covs)
     if np.linalg.matrix_rank(info, tol=1e-9 * np.abs(info).max()) < info.shape[0]:
-        raise GeometryError(f"the {int(mask.sum())} detection(s) do not determine the state: "
+        raise GeometryError(f"the {int(mask.sum())} observation(s) do not determine the state: "
                             "the Fisher information is singular (too few frames?)")
     cov = np.linalg.inv(info)
     cov = 0.5 * (cov + cov.T)
-    mean = np.append(x0, drag_k_per_m) if estimate_drag else x0
-    return crossing_of_state(model, t0, mean, cov, plane, after_t_s=float(t[0]))
+    return crossing_of_state(model, t0, x_aug, cov, plane, after_t_s=float(t[0]))

@@ -1,0 +1,238 @@
+"""GTSAM factors of the ballistic dynamics, and graph utilities shared by batch and online smoothing.
+
+Variables (one pair per frame k with a measurement, `gtsam.symbol_shorthand`)::
+
+    P(k) : Point3  ball position in world [m]
+    V(k) : Vector3 ball velocity in world [m/s]
+    K(0) : double  drag constant k [1/m]          (only when estimated)
+    W(0) : Vector3 spin omega in world [rad/s]    (only when estimated)
+
+Measurement factors come from the sensor model (`PixelModel.gtsam_factors`:
+native projection factors; `PointModel.gtsam_factors`: a PriorFactorPoint3).
+
+Dynamics of the gravity-only model, native and linear. The exact discrete model
+is ``x(k+1) = F(dt) x(k) + u(dt) + w`` (eq. 4.7-4.9 of Lund 2002) with the
+white-noise-acceleration ``w ~ N(0, Q)``, ``Q = q [[dt^3/3 I, dt^2/2 I], [dt^2/2 I,
+dt I]]`` over ``(r_p, r_v) = (P(k+1) - P(k) - V(k) dt + g dt^2/2 e_z, V(k+1) - V(k)
++ g dt e_z)``. Q couples position and velocity, so it is whitened exactly by
+its block LDL^T with the velocity first::
+
+    r_v          ~ N(0, q dt I)                          (marginal)
+    r_p | r_v    ~ N(dt/2 r_v, q dt^3/12 I)               (conditional)
+    r_p - dt/2 r_v = P(k+1) - P(k) - dt/2 (V(k) + V(k+1)) (trapezoid rule; g cancels)
+
+The first term is a ``BetweenFactorVector(V(k), V(k+1), -g dt e_z)``; the second
+a 4-key ``JacobianFactor`` (built through ``GaussianConditional``, which takes
+any number of keys) wrapped in a ``LinearContainerFactor`` whose linearisation
+point is ZERO for all four keys: without that point the container treats the
+factor as acting on the update delta and its error is silently 0.
+
+Dynamics with drag or spin (known or estimated): one ``CustomFactor`` per step
+over (P(k), V(k), P(k+1), V(k+1)[, K(0)][, W(0)]) with the residual
+``[P(k+1); V(k+1)] - f(P(k), V(k); k, omega)``, f the RK4 map of
+`BallisticModel.propagate_state_jacobian` and its exact Jacobians, noise
+``Gaussian.Covariance(Q)``.
+
+Process noise q [m^2/s^3] models unmodelled accelerations; q = 0 gets the floor
+`Q_FLOOR_M2PS3` (1e-8 at the reference noise of the sensor, scaled with the
+sensor noise squared) that keeps the dynamics near-hard but factorisable. The
+floor's effect on the thesis throw's crossing is about 3e-5 mm (measured in the
+tests). With it gtsam's Cholesky-based ``Marginals`` reports an "indeterminate
+system", so every factorisation here is QR.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import K, P, V, W
+
+from estim.ballistic.models import BallisticModel, ParamLayout, process_noise
+from estim.ballistic.priors import DEFAULT_PRIOR, ParamPrior
+from estim.typing import FloatArray
+
+Q_FLOOR_M2PS3 = 1e-8     # process-noise floor that keeps q = 0 dynamics nearly hard [m^2/s^3] ...
+FLOOR_REFERENCE = {"px": 0.5, "m": 0.002}   # ... at these sensor noises; it scales with noise^2
+_E_Z = np.array([0.0, 0.0, 1.0])
+_I3 = np.eye(3)
+
+
+def q_effective(process_noise_q: float, noise_scale: float, unit: str) -> float:
+    """q with the floor [m^2/s^3].
+
+    The floor scales with the sensor noise squared (it is `Q_FLOOR_M2PS3` at
+    0.5 px, or 2 mm for points), so the weight of the dynamics relative to the
+    measurements is the same at every noise level: with very precise
+    measurements a fixed floor would start to bend the trajectory (6 um at
+    0.001 px), with noisy ones it would be needlessly stiff.
+    """
+    return process_noise_q + Q_FLOOR_M2PS3 * (noise_scale / FLOOR_REFERENCE[unit]) ** 2
+
+
+def _zero_point(keys_p: tuple[int, ...], keys_v: tuple[int, ...]) -> gtsam.Values:
+    """The zero linearisation point of a LinearContainerFactor (Point3 for P, Vector for V)."""
+    zero = gtsam.Values()
+    for key in keys_p:
+        zero.insertPoint3(key, np.zeros(3))
+    for key in keys_v:
+        zero.insert(key, np.zeros(3))
+    return zero
+
+
+def gravity_dynamics_factors(k0: int, k1: int, dt_s: float, g_mps2: float, q_m2ps3: float) -> list:
+    """The two native factors of one gravity-only step k0 -> k1 (module docstring).
+
+    Returns ``[BetweenFactorVector, LinearContainerFactor]``: the marginal of r_v
+    and the conditional of r_p given r_v of the exact white-noise-acceleration Q.
+    """
+    sigma_v = math.sqrt(q_m2ps3 * dt_s)                 # r_v ~ N(0, q dt I)
+    sigma_p = math.sqrt(q_m2ps3 * dt_s**3 / 12.0)       # r_p | r_v ~ N(dt/2 r_v, q dt^3/12 I)
+    # V(k1) - V(k0) = -g dt e_z (eq. 4.8, Lund 2002)
+    vel = gtsam.BetweenFactorVector(V(k0), V(k1), -g_mps2 * dt_s * _E_Z, gtsam.noiseModel.Isotropic.Sigma(3, sigma_v))
+    # P(k1) - P(k0) - dt/2 (V(k0) + V(k1)) = 0: r_p - dt/2 r_v, exact for constant gravity (eq. 4.7)
+    terms = [(P(k1), _I3), (P(k0), -_I3), (V(k0), -0.5 * dt_s * _I3), (V(k1), -0.5 * dt_s * _I3)]
+    conditional = gtsam.GaussianConditional(terms, 1, np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, sigma_p))
+    pos = gtsam.LinearContainerFactor(gtsam.JacobianFactor(conditional), _zero_point((P(k0), P(k1)), (V(k0), V(k1))))
+    return [vel, pos]
+
+
+def nonlinear_error_function(model: BallisticModel, dt_s: float, layout: ParamLayout) -> Callable:
+    """The residual of the drag / spin `CustomFactor` over (P(k), V(k), P(k+1), V(k+1)[, K(0)][, W(0)]).
+
+    ``e = [P(k+1); V(k+1)] - f([P(k); V(k); k; omega])`` (6,) [m, m/s]; Jacobians
+    ``-Phi[:, :3], -Phi[:, 3:6], [I; 0], [0; I], -Phi[:, params]``. gtsam whitens e.
+    """
+    top = np.vstack([_I3, np.zeros((3, 3))])
+    bottom = np.vstack([np.zeros((3, 3)), _I3])
+    k_idx, w_sl = layout.k_index, layout.spin_slice
+    n_keys = 4 + int(layout.drag) + int(layout.spin)
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> FloatArray:
+        keys = this.keys()
+        x0 = np.empty(layout.dim)
+        x0[:3] = values.atPoint3(keys[0])
+        x0[3:6] = values.atVector(keys[1])
+        j = 4
+        if layout.drag:
+            x0[k_idx] = values.atDouble(keys[j])
+            j += 1
+        if layout.spin:
+            x0[w_sl] = values.atVector(keys[j])
+        x1 = np.concatenate([values.atPoint3(keys[2]), values.atVector(keys[3])])
+        if jacobians is None:
+            return x1 - model.propagate_state(x0, dt_s, layout)[:6]
+        pred, Phi = model.propagate_state_jacobian(x0, dt_s, layout)
+        Phi = Phi[:6]
+        jacobians[0] = -Phi[:, 0:3]
+        jacobians[1] = -Phi[:, 3:6]
+        jacobians[2] = top
+        jacobians[3] = bottom
+        j = 4
+        if layout.drag:
+            jacobians[j] = -Phi[:, k_idx:k_idx + 1]
+            j += 1
+        if layout.spin:
+            jacobians[j] = -Phi[:, w_sl]
+        assert j + int(layout.spin) == n_keys
+        return x1 - pred[:6]
+
+    return error
+
+
+def dynamics_factors(k0: int, k1: int, dt_s: float, model: BallisticModel, layout: ParamLayout,
+                     q_m2ps3: float) -> list:
+    """The dynamics factors of one step k0 -> k1: native for gravity only, else one CustomFactor."""
+    if model.is_linear and layout.dim == 6:
+        return gravity_dynamics_factors(k0, k1, dt_s, model.g_mps2, q_m2ps3)
+    noise = gtsam.noiseModel.Gaussian.Covariance(process_noise(dt_s, q_m2ps3))
+    keys = [P(k0), V(k0), P(k1), V(k1)] + ([K(0)] if layout.drag else []) + ([W(0)] if layout.spin else [])
+    return [gtsam.CustomFactor(noise, keys, nonlinear_error_function(model, dt_s, layout))]
+
+
+def parameter_priors(layout: ParamLayout, prior: ParamPrior | None) -> list:
+    """Priors on K(0) and W(0) for the estimated parameters."""
+    prior = prior or DEFAULT_PRIOR
+    out = []
+    if layout.drag:
+        out.append(gtsam.PriorFactorDouble(K(0), prior.drag_mean_per_m,
+                                           gtsam.noiseModel.Isotropic.Sigma(1, prior.drag_std_per_m)))
+    if layout.spin:
+        out.append(gtsam.PriorFactorVector(W(0), np.array(prior.spin_mean_radps),
+                                           gtsam.noiseModel.Isotropic.Sigma(3, prior.spin_std_radps)))
+    return out
+
+
+def insert_parameters(values: gtsam.Values, x_aug: FloatArray, layout: ParamLayout) -> None:
+    if layout.drag:
+        values.insert(K(0), float(x_aug[layout.k_index]))
+    if layout.spin:
+        values.insert(W(0), np.array(x_aug[layout.spin_slice]))
+
+
+def insert_state(values: gtsam.Values, k: int, x: FloatArray) -> None:
+    values.insertPoint3(P(k), np.asarray(x[:3], dtype=np.float64))
+    values.insert(V(k), np.asarray(x[3:6], dtype=np.float64))
+
+
+def read_state(values_or_solver: object, k: int, layout: ParamLayout) -> FloatArray:
+    """[p, v, (k), (omega)] of frame k from gtsam Values or an incremental solver."""
+    if isinstance(values_or_solver, gtsam.Values):
+        v = values_or_solver
+        parts = [v.atPoint3(P(k)), v.atVector(V(k))]
+        if layout.drag:
+            parts.append([v.atDouble(K(0))])
+        if layout.spin:
+            parts.append(v.atVector(W(0)))
+    else:
+        s = values_or_solver
+        parts = [s.calculateEstimatePoint3(P(k)), s.calculateEstimateVector(V(k))]
+        if layout.drag:
+            parts.append([s.calculateEstimateDouble(K(0))])
+        if layout.spin:
+            parts.append(s.calculateEstimateVector(W(0)))
+    return np.concatenate([np.asarray(p, dtype=np.float64) for p in parts])
+
+
+def covariance_keys(k: int, layout: ParamLayout) -> list[int]:
+    """Keys of the augmented state of frame k, in the order [p, v, (k), (omega)]."""
+    return [P(k), V(k)] + ([K(0)] if layout.drag else []) + ([W(0)] if layout.spin else [])
+
+
+def key_dim(key: int) -> int:
+    return 1 if key == K(0) else 3
+
+
+def state_block(m_at: Callable[[int, int], FloatArray], keys: list[int]) -> FloatArray:
+    """Assemble a joint covariance from blocks m_at(key_i, key_j) in the order of `keys`."""
+    return np.block([[np.atleast_2d(m_at(a, b)) for b in keys] for a in keys])
+
+
+def joint_marginal_covariance(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, keys: list[int]) -> FloatArray:
+    """Joint marginal covariance of `keys` (blocks in that order) at `values`, by QR elimination.
+
+    ``gtsam.Marginals`` factorises by Cholesky (its Factorization argument is not
+    wrapped in Python) and reports the near-hard dynamics of the q floor as an
+    "indeterminate linear system"; the QR elimination of the linearised graph
+    onto `keys` (``marginalMultifrontalBayesNet(..., EliminateQR)``) is stable.
+    """
+    ordering = gtsam.Ordering(keys)
+    bn = graph.linearize(values).marginalMultifrontalBayesNet(ordering, gtsam.EliminateQR)
+    dims = {key: key_dim(key) for key in keys}
+    frontals: list[int] = []
+    for i in range(bn.size()):
+        conditional = bn.at(i)
+        n_rows, taken = conditional.R().shape[0], 0
+        for key in conditional.keys():          # frontal keys come first
+            if taken >= n_rows:
+                break
+            frontals.append(key)
+            taken += dims[key]
+    R, _ = bn.matrix()
+    offsets = np.cumsum([0] + [dims[key] for key in frontals])
+    perm = np.concatenate([np.arange(offsets[frontals.index(key)], offsets[frontals.index(key) + 1]) for key in keys])
+    R_inv = np.linalg.inv(R)
+    cov = R_inv @ R_inv.T
+    return cov[np.ix_(perm, perm)]

@@ -1,0 +1,249 @@
+"""The filterpy filters of the ballistic state, each wrapping one in-place filterpy object.
+
+- ``"kf"``: the linear `filterpy.kalman.KalmanFilter` on 3-D points: a measured
+  point, or a frame triangulated by `PixelModel.point` with its covariance
+  R_k = sigma^2 (J^T J)^-1. Gravity is part of the state, x = [p (3) [m], v (3)
+  [m/s], a_z (1) [m/s^2]] with a_z = -g held constant (zero variance), because
+  filterpy's `rts_smoother` ignores a control input B u. Needs the gravity-only
+  model (it is linear).
+- ``"ekf"``: `filterpy.kalman.ExtendedKalmanFilter` on the sensor's raw rows
+  (pixels or points): H, h(x), R of the measured rows only; the state is
+  predicted through `BallisticModel.propagate_state` and the covariance with
+  its exact Jacobian F.
+- ``"ukf"``: `filterpy.kalman.UnscentedKalmanFilter` (Van der Merwe's scaled
+  sigma points) on the raw rows, f = `BallisticModel.propagate_state` on all
+  sigma points at once.
+
+The state may be augmented with estimated parameters (`models.ParamLayout`):
+[p, v, (k), (omega)] for "ekf" and "ukf". A parameter is constant over a flight
+(no process noise) and k is not clipped at 0 inside the filter: a clipped map
+is flat in k below 0, so near k = 0 (a drag-free throw) the estimate of k would
+drift negative unopposed and the filter become overconfident (mean 7-dof NEES
+10.7 clipped, 7.4 unclipped, 30 drag-free throws). Estimates report k as
+estimated; their crossings and `effective_model` clip it at 0.
+
+Each backend has `predict(dt_s)`, `position()` (the predicted p and P_pp for the
+gate), `update(frame, rows)` and `state()`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+from estim.ballistic.models import BallisticModel, ParamLayout, process_noise, transition_matrix
+from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint
+from estim.typing import BoolArray, FloatArray
+
+# Van der Merwe's scaled sigma points: spread alpha sqrt(n + kappa) standard
+# deviations; beta = 2 is optimal for Gaussians. alpha = 0.5 keeps the central
+# weight moderate (W0 = 1 - 1/alpha^2 = -3) while staying local.
+UKF_ALPHA, UKF_BETA, UKF_KAPPA = 0.5, 2.0, 0.0
+
+
+def sym(P: FloatArray) -> FloatArray:
+    return 0.5 * (P + P.T)
+
+
+def nis_of(y: FloatArray, S: FloatArray) -> float:
+    """NIS = y^T S^-1 y; inf when the innovation or S is not finite."""
+    if not (np.isfinite(y).all() and np.isfinite(S).all()):
+        return math.inf
+    try:
+        value = float(y @ np.linalg.solve(S, y))
+    except np.linalg.LinAlgError:
+        return math.inf
+    return value if math.isfinite(value) else math.inf
+
+
+def _F7(dt_s: float) -> FloatArray:
+    """Transition of [p, v, a_z]: p' = p + v dt + a_z dt^2/2 e_z, v' = v + a_z dt e_z, a_z' = a_z."""
+    F = np.eye(7)
+    F[:6, :6] = transition_matrix(dt_s)
+    F[2, 6] = 0.5 * dt_s**2
+    F[5, 6] = dt_s
+    return F
+
+
+class KfBackend:
+    """Linear KF on 3-D points, state [p, v, a_z] (a_z = -g, zero variance)."""
+
+    def __init__(self, x0: FloatArray, P0: FloatArray, model: BallisticModel, q: float, sensor: SensorModel,
+                 record: bool) -> None:
+        kf = KalmanFilter(dim_x=7, dim_z=3)
+        kf.x = np.append(x0[:6], -model.g_mps2)
+        P = np.zeros((7, 7))
+        P[:6, :6] = P0[:6, :6]
+        kf.P = P
+        kf.H = np.hstack([np.eye(3), np.zeros((3, 4))])     # z = p
+        self._kf, self._q, self._sensor, self._record = kf, q, sensor, record
+        self.last_point: TriangulatedPoint | None = None
+        # RTS inputs: Fs[k], Qs[k] lead from step k-1 to k (filterpy's convention).
+        self.Xs: list[FloatArray] = [kf.x.copy()]
+        self.Ps: list[FloatArray] = [kf.P.copy()]
+        self.Fs: list[FloatArray] = [np.eye(7)]
+        self.Qs: list[FloatArray] = [np.zeros((7, 7))]
+
+    def state(self) -> tuple[FloatArray, FloatArray]:
+        return self._kf.x[:6], self._kf.P[:6, :6]
+
+    def position(self) -> tuple[FloatArray, FloatArray]:
+        return self._kf.x[:3], self._kf.P[:3, :3]
+
+    def predict(self, dt_s: float) -> None:
+        F = _F7(dt_s)
+        Q = np.zeros((7, 7))
+        Q[:6, :6] = process_noise(dt_s, self._q)
+        self._kf.predict(F=F, Q=Q)                           # x = F x; P = F P F^T + Q
+        self._F, self._Q = F, Q
+
+    def point(self, frame: Frame, rows: BoolArray) -> TriangulatedPoint | None:
+        """The frame's point from the gate-accepted rows (None: fewer than two cameras)."""
+        return self._sensor.point(frame, rows)
+
+    def update(self, frame: Frame, rows: BoolArray, point: TriangulatedPoint | None = None) -> float | None:
+        pt = point if point is not None else self.point(frame, rows)
+        if pt is None:
+            return None
+        kf = self._kf
+        nis = nis_of(pt.p_world - kf.x[:3], kf.P[:3, :3] + pt.R)   # y = z - H x, S = H P H^T + R
+        kf.update(pt.p_world, R=pt.R)                        # Joseph-form update (filterpy)
+        return nis
+
+    def end_step(self) -> None:
+        """Record the step for RTS smoothing (after predict and any update)."""
+        if self._record:
+            self.Xs.append(self._kf.x.copy())
+            self.Ps.append(self._kf.P.copy())
+            self.Fs.append(self._F)
+            self.Qs.append(self._Q)
+
+    def smoothed_first(self) -> tuple[FloatArray, FloatArray]:
+        """RTS-smoothed [p, v] (6,), (6, 6) at the first step (the filter's start)."""
+        Xs, Ps = np.array(self.Xs), np.array(self.Ps)
+        # a_z has zero variance, so the predicted covariances are singular in that
+        # row: the pseudoinverse is the exact inverse on the [p, v] block.
+        xs, Ps_s, _, _ = self._kf.rts_smoother(Xs, Ps, self.Fs, self.Qs, inv=np.linalg.pinv)
+        return xs[0, :6], sym(Ps_s[0, :6, :6])
+
+
+class _ModelEKF(ExtendedKalmanFilter):
+    """filterpy's EKF with the state predicted through the ballistic model.
+
+    `predict_x` is filterpy's documented extension point for a nonlinear
+    prediction; the covariance prediction P = F P F^T + Q stays filterpy's.
+    """
+
+    x_next: FloatArray
+
+    def predict_x(self, u: object = 0) -> None:
+        self.x = self.x_next
+
+
+class EkfBackend:
+    """EKF on the sensor's raw rows, state [p, v, (k), (omega)]."""
+
+    def __init__(self, x0: FloatArray, P0: FloatArray, model: BallisticModel, q: float, sensor: SensorModel,
+                 layout: ParamLayout) -> None:
+        ekf = _ModelEKF(dim_x=layout.dim, dim_z=sensor.dim)
+        ekf.x = np.array(x0, dtype=np.float64)
+        ekf.P = np.array(P0, dtype=np.float64)
+        self._ekf, self._model, self._q, self._sensor, self._layout = ekf, model, q, sensor, layout
+
+    def state(self) -> tuple[FloatArray, FloatArray]:
+        return self._ekf.x, self._ekf.P
+
+    def position(self) -> tuple[FloatArray, FloatArray]:
+        return self._ekf.x[:3], self._ekf.P[:3, :3]
+
+    def predict(self, dt_s: float) -> None:
+        ekf, model = self._ekf, self._model
+        if model.is_linear and self._layout.dim == 6:
+            ekf.x_next, ekf.F = model.propagate_state(ekf.x, dt_s), transition_matrix(dt_s)
+        else:
+            ekf.x_next, ekf.F = model.propagate_state_jacobian(ekf.x, dt_s, self._layout)  # RK4 and its Jacobian
+        ekf.Q = process_noise(dt_s, self._q, self._layout.dim)
+        ekf.predict()                                        # x = f(x); P = F P F^T + Q
+
+    def update(self, frame: Frame, rows: BoolArray) -> float | None:
+        ekf, sensor = self._ekf, self._sensor
+        z = sensor.flat(frame)[rows]
+        hx = sensor.h(ekf.x[:3])[rows]
+        H = np.zeros((z.shape[0], self._layout.dim))
+        H[:, :3] = sensor.jacobian(ekf.x[:3])[rows]
+        R = sensor.noise_cov(frame, rows)
+        nis = nis_of(z - hx, H @ ekf.P @ H.T + R)            # y = z - h(x), S = H P H^T + R
+        ekf.update(z, HJacobian=lambda _x: H, Hx=lambda _x: hx, R=R)
+        ekf.P = sym(ekf.P)
+        return nis
+
+
+class _BatchUKF(UnscentedKalmanFilter):
+    """filterpy's UKF with the sigma points propagated in one batch call.
+
+    `compute_process_sigmas` is the step filterpy runs before the unscented
+    transform of the prediction; the batch map is the same f on every point.
+    """
+
+    fx_batch: Callable[[FloatArray, float], FloatArray]
+
+    def compute_process_sigmas(self, dt, fx=None, **fx_args):  # noqa: D401 - filterpy's signature
+        sigmas = self.points_fn.sigma_points(self.x, self.P)
+        self.sigmas_f = self.fx_batch(sigmas, dt)
+
+
+class UkfBackend:
+    """UKF on the sensor's raw rows, state [p, v, (k), (omega)]."""
+
+    def __init__(self, x0: FloatArray, P0: FloatArray, model: BallisticModel, q: float, sensor: SensorModel,
+                 layout: ParamLayout) -> None:
+        n = layout.dim
+        points = MerweScaledSigmaPoints(n, alpha=UKF_ALPHA, beta=UKF_BETA, kappa=UKF_KAPPA)
+        ukf = _BatchUKF(dim_x=n, dim_z=sensor.dim, dt=0.0, hx=lambda x: sensor.h(x[:3]),
+                        fx=lambda x, dt: model.propagate_state(x, dt, layout), points=points)
+        ukf.fx_batch = lambda X, dt: model.propagate_state(X, dt, layout)
+        ukf.x = np.array(x0, dtype=np.float64)
+        ukf.P = np.array(P0, dtype=np.float64)
+        self._ukf, self._model, self._q, self._sensor, self._layout = ukf, model, q, sensor, layout
+
+    def state(self) -> tuple[FloatArray, FloatArray]:
+        return self._ukf.x, self._ukf.P
+
+    def position(self) -> tuple[FloatArray, FloatArray]:
+        return self._ukf.x[:3], self._ukf.P[:3, :3]
+
+    def predict(self, dt_s: float) -> None:
+        ukf = self._ukf
+        ukf.Q = process_noise(dt_s, self._q, self._layout.dim)
+        ukf.predict(dt=dt_s)                                 # unscented transform through f
+
+    def _hx_rows(self, rows: BoolArray) -> Callable[[FloatArray], FloatArray]:
+        """h(x) restricted to the measured rows, projecting all sigma points in one batch.
+
+        filterpy calls hx once per sigma point, in order; the batch projection
+        is looked up by position and used only when the point handed in is that
+        sigma point, so the result never depends on filterpy's loop order.
+        """
+        sigmas = self._ukf.sigmas_f
+        batch = self._sensor.h_batch(sigmas[:, :3])[:, rows]
+        state = {"i": 0}
+        h = self._sensor.h
+
+        def hx(x: FloatArray) -> FloatArray:
+            i = state["i"]
+            state["i"] = i + 1
+            if i < sigmas.shape[0] and np.array_equal(x, sigmas[i]):
+                return batch[i]
+            return h(x[:3])[rows]
+        return hx
+
+    def update(self, frame: Frame, rows: BoolArray) -> float | None:
+        ukf = self._ukf
+        z = self._sensor.flat(frame)[rows]
+        R = self._sensor.noise_cov(frame, rows)
+        ukf.update(z, R=R, hx=self._hx_rows(rows))          # S = sum W_c (Z - z)(Z - z)^T + R
+        ukf.P = sym(ukf.P)
+        return nis_of(ukf.y, ukf.S)                          # NIS = y^T S^-1 y

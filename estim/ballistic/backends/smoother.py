@@ -1,0 +1,343 @@
+"""GTSAM factor-graph smoothing of the ballistic state: batch LM (`estimate_gtsam`), ISAM2 and
+fixed-lag (`SmootherTracker`), for any sensor and motion model (factors: `factor_graph`).
+
+Batch: the initial trajectory comes from the shared consensus initialiser
+(`init.RobustInitialiser`) over the first frames, propagated through the model
+to every frame; then Levenberg-Marquardt (QR) to tight tolerances, and the joint
+marginal covariance of the last frame's state by QR elimination. With
+parameters estimated and q below `CONTINUATION_Q_M2PS3`, LM first solves with
+soft dynamics, then with the requested q (a handful of steps instead of ~40).
+Outliers: after the solve every observation's whitened residual is
+chi-square-tested (2 dof per camera, 3 per point); failures are flagged
+("outliers", info["outliers_rejected"]) and, with ``robust=`` given, removed and
+the graph solved again.
+
+Online: `SmootherTracker` is a `tracking.GatedTracker`: the consensus
+initialiser starts the graph from its inlier frames, and every later frame is
+gated against the prediction before its factors enter the graph, so an outlier
+never reaches ISAM2 (a robust kernel cannot save a state that already took one).
+One ``ISAM2`` or ``IncrementalFixedLagSmoother`` update per frame (QR,
+relinearisation threshold `RELINEARIZE_THRESHOLD`); covariance from ISAM2's
+``jointMarginalCovariance``. One Gauss-Newton step per frame leaves the newest
+state ~1e-5 m from the batch optimum; `refine` takes more. ISAM2 keeps the whole
+track; the fixed-lag smoother marginalises what is older than `lag_s`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import K, P, V, W
+
+from estim.ballistic.backends import factor_graph as fg
+from estim.ballistic.estimate import BallisticEstimate
+from estim.ballistic.gating import OutlierPolicy
+from estim.ballistic.init import InitResult, RobustInitialiser
+from estim.ballistic.models import BallisticModel, ParamLayout
+from estim.ballistic.priors import ParamPrior
+from estim.ballistic.sensors.base import ROBUST_KERNELS, Frame, SensorModel, chi2_gates
+from estim.ballistic.tracking import FEW_FRAMES, GatedTracker
+from estim.errors import InsufficientDataError, InvalidInputError
+from estim.typing import BoolArray, FloatArray
+
+RELINEARIZE_THRESHOLD = 1e-4   # ISAM2: relinearise variables whose delta exceeds this [m, m/s, 1/m, rad/s]
+LM_MAX_ITERATIONS = 100
+CONTINUATION_Q_M2PS3 = 0.1     # first-stage process noise when parameters are estimated [m^2/s^3]
+SMOOTHERS = ("isam2", "fixed_lag")
+
+
+def _check_robust(robust: object) -> None:
+    if robust not in ROBUST_KERNELS:
+        raise InvalidInputError(f"robust must be None, 'huber' or 'cauchy', got {robust!r}")
+
+
+def _levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
+                         relative_tol: float = 1e-12) -> tuple[gtsam.Values, int]:
+    """LM to tight tolerances (noise-free data converge to ~1e-12 m), QR linear solves."""
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(LM_MAX_ITERATIONS)
+    params.setRelativeErrorTol(relative_tol)
+    params.setAbsoluteErrorTol(1e-20)
+    params.setLinearSolverType("MULTIFRONTAL_QR")  # the stiff dynamics rows condition QR better than Cholesky
+    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, initial, params)
+    result = optimizer.optimize()
+    return result, int(optimizer.iterations())
+
+
+def initial_trajectory(sensor: SensorModel, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
+                       prior: ParamPrior | None, policy: OutlierPolicy) -> tuple[InitResult, int]:
+    """The consensus start over the track's first frames (sliding on until one agrees).
+
+    Returns the result and the number of points the initialiser refused.
+    Raises `InsufficientDataError` when no `policy.n_init_frames` frames agree.
+    """
+    init = RobustInitialiser(model, layout, prior, policy.n_init_frames, policy.init_window,
+                             policy.gate_probability)
+    for frame in frames:
+        if not sensor.rows(frame).any():
+            continue
+        init.add(frame.t_s, sensor.point(frame))
+        result = init.try_initialise()
+        if result is not None:
+            return result, init.n_refused
+    n_pts = sum(1 for f in frames if sensor.point(f) is not None)
+    raise InsufficientDataError(f"{len(frames)} frame(s), {n_pts} with a 3-D point: no {policy.n_init_frames} of "
+                                "them agree on a trajectory (gtsam needs them to start)")
+
+
+def estimate_gtsam(
+    sensor: SensorModel,
+    track: object,
+    *,
+    model: BallisticModel = BallisticModel(),
+    layout: ParamLayout = ParamLayout(),
+    prior: ParamPrior | None = None,
+    process_noise_q: float = 0.0,
+    robust: str | None = None,
+    policy: OutlierPolicy = OutlierPolicy(),
+) -> BallisticEstimate:
+    """Batch factor-graph smoothing of a whole track (Levenberg-Marquardt).
+
+    Parameters
+    ----------
+    sensor : SensorModel
+    track : PixelTrack or PointTrack
+        Frames with no measurement are skipped.
+    model, layout, prior
+        Motion model, estimated parameters and their priors.
+    process_noise_q : float
+        White acceleration noise density [m^2/s^3] (0: ballistic, with the floor).
+    robust : {None, "huber", "cauchy"}
+        Robust kernel on the measurement factors; observations whose residual
+        fails the gate are then removed and the graph solved again.
+    policy : OutlierPolicy
+
+    Returns
+    -------
+    BallisticEstimate
+        The smoothed state at the last used frame with its marginal covariance;
+        info {"iterations", "initial_error", "final_error", "n_factors",
+        "outliers_rejected", "reinitialised"}; flags "few_frames",
+        "not_converged", "outliers".
+    """
+    _check_robust(robust)
+    frames = [f for f in sensor.frames(track) if sensor.rows(f).any()]
+    start, n_refused = initial_trajectory(sensor, frames, model, layout, prior, policy)
+    q = fg.q_effective(process_noise_q, sensor.noise_scale(), sensor.noise_unit)
+    rows = [sensor.rows(f) for f in frames]
+    # Initial values: the consensus state carried to every frame through the model.
+    x_ref = start.x
+    xs = [model.propagate_state(x_ref, f.t_s - start.t_ref_s, layout) for f in frames]
+    gates = chi2_gates(policy.gate_probability, range(0, sensor.dim + 1))
+
+    def build(q_m2ps3: float, rows_used: list[BoolArray]) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
+        graph = gtsam.NonlinearFactorGraph()
+        values = gtsam.Values()
+        for f in fg.parameter_priors(layout, prior):
+            graph.add(f)
+        fg.insert_parameters(values, x_ref, layout)
+        for k, (frame, r) in enumerate(zip(frames, rows_used)):
+            if k > 0:
+                for f in fg.dynamics_factors(k - 1, k, frame.t_s - frames[k - 1].t_s, model, layout, q_m2ps3):
+                    graph.add(f)
+            for f in sensor.gtsam_factors(P(k), frame, r, robust):
+                graph.add(f)
+            fg.insert_state(values, k, xs[k])
+        return graph, values
+
+    def solve(rows_used: list[BoolArray], initial: gtsam.Values | None = None):
+        graph, values = build(q, rows_used)
+        initial = values if initial is None else initial
+        it = 0
+        if layout.dim > 6 and process_noise_q < CONTINUATION_Q_M2PS3 and initial is values:
+            # Continuation: with parameters free, the near-hard nonlinear dynamics make LM crawl
+            # (~40 damped steps); solving first with soft dynamics takes ~3 + 3 steps to the same optimum.
+            soft, _ = build(CONTINUATION_Q_M2PS3, rows_used)
+            initial, it = _levenberg_marquardt(soft, initial, relative_tol=1e-6)
+        result, more = _levenberg_marquardt(graph, initial)
+        return graph, values, result, it + more, more
+
+    graph, values, result, iterations, last = solve(rows)
+    # Residual test of every observation at the solution (one policy, batch side).
+    flagged = _inconsistent_observations(sensor, frames, rows, result, layout, gates)
+    n_flagged = sum(int(m.sum()) for m in flagged)
+    flags = []
+    if n_flagged and robust is not None:
+        kept = [r & ~m for r, m in zip(rows, flagged)]
+        graph, values, result, more_it, last = solve(kept, result)
+        iterations += more_it
+    elif n_flagged:
+        flags.append("outliers")
+    n = len(frames) - 1
+    keys = fg.covariance_keys(n, layout)
+    cov = fg.joint_marginal_covariance(graph, result, keys)
+    x = fg.read_state(result, n, layout)
+    if len(frames) < FEW_FRAMES:
+        flags.append("few_frames")
+    if last >= LM_MAX_ITERATIONS:
+        flags.append("not_converged")
+    n_obs_flagged = sum(int(m.sum()) // (2 if sensor.noise_unit == "px" else 3) for m in flagged)
+    info = {"iterations": iterations, "initial_error": float(graph.error(values)),
+            "final_error": float(graph.error(result)), "n_factors": int(graph.size()), "q_m2ps3": q,
+            "outliers_rejected": n_refused + start.n_outliers + n_obs_flagged, "reinitialised": 0,
+            "n_rejected": n_refused + start.n_outliers + n_obs_flagged}
+    return _estimate("gtsam" + layout.suffix, model, layout, frames[n].t_s, x, cov, frames[0].t_s, len(frames),
+                     info, tuple(flags))
+
+
+def _inconsistent_observations(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray],
+                               result: gtsam.Values, layout: ParamLayout, gates: dict[int, float]) -> list[BoolArray]:
+    """Rows of observations whose whitened residual at the solution fails the chi-square gate."""
+    out = []
+    for k, (frame, r) in enumerate(zip(frames, rows)):
+        bad = np.zeros_like(r)
+        p = result.atPoint3(P(k))
+        y = sensor.flat(frame) - sensor.h(p)
+        for g in sensor.groups:
+            if not r[g].all():
+                continue
+            m = np.zeros_like(r)
+            m[g] = True
+            R = sensor.noise_cov(frame, m)
+            try:
+                d2 = float(y[g] @ np.linalg.solve(R, y[g]))
+            except np.linalg.LinAlgError:
+                d2 = math.inf
+            if not d2 <= gates[len(g)]:
+                bad[g] = True
+        out.append(bad)
+    return out
+
+
+def _estimate(method: str, model: BallisticModel, layout: ParamLayout, t_s: float, x: FloatArray, cov: FloatArray,
+              t_first_s: float, n_frames: int, info: dict, flags: tuple[str, ...]) -> BallisticEstimate:
+    cov = 0.5 * (cov + cov.T)
+    return BallisticEstimate(method, t_s, x[:6], cov[:6, :6], model,
+                             drag_k_per_m=float(x[layout.k_index]) if layout.drag else None,
+                             cov_full=cov if layout.dim > 6 else None, t_first_s=t_first_s, n_frames=n_frames,
+                             info=info, flags=flags,
+                             spin_radps=np.array(x[layout.spin_slice]) if layout.spin else None)
+
+
+# ---------------------------------------------------------------------- online
+class SmootherTracker(GatedTracker):
+    """Causal factor-graph smoothing: one ISAM2 or fixed-lag update per frame.
+
+    Parameters
+    ----------
+    sensor : SensorModel
+    backend : {"isam2", "fixed_lag"}
+        ``gtsam.ISAM2`` keeps the whole graph (a full smoother, updated
+        incrementally); ``gtsam.IncrementalFixedLagSmoother`` marginalises
+        variables older than `lag_s`, bounding the cost per update.
+    model, layout, prior, process_noise_q, robust, policy
+        As in `estimate_gtsam`.
+    lag_s : float
+        Smoother lag [s] for "fixed_lag" (> 0).
+    """
+
+    def __init__(self, sensor: SensorModel, backend: str = "isam2", *, model: BallisticModel = BallisticModel(),
+                 layout: ParamLayout = ParamLayout(), prior: ParamPrior | None = None, process_noise_q: float = 0.0,
+                 robust: str | None = None, lag_s: float = 0.3, policy: OutlierPolicy = OutlierPolicy()) -> None:
+        if backend not in SMOOTHERS:
+            raise InvalidInputError(f"backend must be 'isam2' or 'fixed_lag', got {backend!r}")
+        _check_robust(robust)
+        if isinstance(lag_s, bool):
+            raise InvalidInputError(f"lag_s must be a number [s], got {lag_s!r}")
+        try:
+            lag = float(lag_s)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"lag_s must be a number [s], got {lag_s!r}") from None
+        if not (math.isfinite(lag) and lag > 0.0):
+            raise InvalidInputError(f"lag_s must be finite and > 0 [s], got {lag_s!r}")
+        self.backend, self.name, self.lag_s, self.robust = backend, backend + layout.suffix, lag, robust
+        self._q = fg.q_effective(float(process_noise_q), sensor.noise_scale(), sensor.noise_unit)
+        super().__init__(sensor, model, layout, prior, policy)
+
+    @property
+    def method(self) -> str:
+        return self.name
+
+    def _reset_backend(self) -> None:
+        params = gtsam.ISAM2Params()
+        params.setFactorization("QR")
+        params.setRelinearizeThreshold(RELINEARIZE_THRESHOLD)
+        params.relinearizeSkip = 1
+        self._solver = gtsam.ISAM2(params) if self.backend == "isam2" else \
+            gtsam.IncrementalFixedLagSmoother(self.lag_s, params)
+        self._k = -1                       # key index of the last frame in the graph
+        self._t_k: float | None = None
+        self._x_last: FloatArray | None = None
+
+    def _begin(self, result: InitResult, frames: list[Frame]) -> None:
+        graph = gtsam.NonlinearFactorGraph()
+        values = gtsam.Values()
+        stamps: dict[int, float] = {}
+        for f in fg.parameter_priors(self.layout, self.prior):
+            graph.add(f)
+        fg.insert_parameters(values, result.x, self.layout)
+        for i, frame in enumerate(frames):
+            if i > 0:
+                for f in fg.dynamics_factors(i - 1, i, frame.t_s - frames[i - 1].t_s, self.model, self.layout,
+                                             self._q):
+                    graph.add(f)
+            for f in self.sensor.gtsam_factors(P(i), frame, self.sensor.rows(frame), self.robust):
+                graph.add(f)
+            fg.insert_state(values, i, self.model.propagate_state(result.x, frame.t_s - result.t_ref_s, self.layout))
+            stamps[P(i)] = stamps[V(i)] = frame.t_s
+        self._solve(graph, values, stamps, len(frames) - 1, frames[-1].t_s)
+
+    def _predict_position(self, t_s: float) -> tuple[FloatArray, FloatArray]:
+        mean, cov = self._estimate.state_at(t_s)
+        return mean[:3], cov[:3, :3]
+
+    def _update(self, frame: Frame, rows: BoolArray, gate_nis: float) -> float | None:
+        k0, t0 = self._k, self._t_k
+        k = k0 + 1
+        graph = gtsam.NonlinearFactorGraph()
+        for f in fg.dynamics_factors(k0, k, frame.t_s - t0, self.model, self.layout, self._q):
+            graph.add(f)
+        for f in self.sensor.gtsam_factors(P(k), frame, rows, self.robust):
+            graph.add(f)
+        values = gtsam.Values()
+        fg.insert_state(values, k, self.model.propagate_state(self._x_last, frame.t_s - t0, self.layout))
+        self._solve(graph, values, {P(k): frame.t_s, V(k): frame.t_s}, k, frame.t_s)
+        return gate_nis
+
+    def _solve(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, stamps: dict[int, float],
+               k: int, t_s: float, force: bool = False) -> None:
+        """One solver update with the new factors and values; read back the state of frame k."""
+        if self.backend == "isam2":
+            self._solver.update(graph, values, force_relinearize=force)
+        else:
+            stamps = dict(stamps)
+            if self.layout.drag:
+                stamps[K(0)] = t_s         # keep the parameters inside the lag window
+            if self.layout.spin:
+                stamps[W(0)] = t_s
+            self._solver.update(graph, values, stamps)
+        self._x_last = fg.read_state(self._solver, k, self.layout)
+        self._k, self._t_k = k, t_s
+
+    def refine(self, iterations: int = 1) -> BallisticEstimate | None:
+        """Extra solver iterations without new data (relinearise and re-solve).
+
+        `update` takes one Gauss-Newton step per frame, so the newest states sit
+        at most one step from the batch optimum (micrometres); a refine after the
+        last frame brings ISAM2 onto the batch solution.
+        """
+        if not self._started:
+            return None
+        for _ in range(int(iterations)):
+            self._solve(gtsam.NonlinearFactorGraph(), gtsam.Values(), {}, self._k, self._t_k, force=True)
+        self._estimate = self._make_estimate()
+        return self._estimate
+
+    def _state(self) -> tuple[FloatArray, FloatArray, float, dict[str, Any]]:
+        keys = fg.covariance_keys(self._k, self.layout)
+        isam = self._solver if self.backend == "isam2" else self._solver.getISAM2()
+        cov = fg.state_block(isam.jointMarginalCovariance(keys).at, keys)
+        return self._x_last, cov, self._t_k, {"frame_key": self._k, "q_m2ps3": self._q}

@@ -1,0 +1,146 @@
+"""The one outlier policy of every ballistic backend.
+
+Gate: each new frame is tested against the prediction before any backend uses
+it. With the predicted position p^- and its covariance P_pp^-, the measured rows
+z of the frame have the innovation y = z - h(p^-) and S = H P_pp^- H^T + R
+(H = dh/dp at p^-); the frame passes when the normalised innovation squared
+NIS = y^T S^-1 y is within chi2.ppf(gate_probability, dof = len(z)). When it
+fails and the frame holds several independent observations (cameras), the
+observation with the largest NIS of its own is refused and the rest re-tested,
+until what is left passes or nothing is left: one wild camera costs that
+camera, not the frame.
+
+Restarts (`OutlierPolicy`): `max_refused_in_a_row` refused frames in a row mean
+the estimate, not the frames, is wrong (a confident, wrong filter refuses
+every later frame): the backend starts again from the latest frames through
+the initialiser. A gap of more than `max_gap_s` between measured frames is a new
+throw: the backend starts again from scratch.
+
+Every result reports `info["outliers_rejected"]` (observations refused here,
+plus points the initialiser refused) and `info["reinitialised"]` (restarts).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from estim.ballistic.init import DEFAULT_INIT_WINDOW, DEFAULT_N_INIT_FRAMES
+from estim.ballistic.sensors.base import Frame, SensorModel, chi2_gates
+from estim.errors import InvalidInputError
+from estim.typing import BoolArray, FloatArray
+
+DEFAULT_GATE_PROBABILITY = 0.9999
+
+
+@dataclass(frozen=True)
+class OutlierPolicy:
+    """How every backend treats doubtful measurements (module docstring).
+
+    Parameters
+    ----------
+    gate_probability : float
+        Of the chi-square gates, in (0, 1]; 1 disables gating.
+    max_refused_in_a_row : int
+        Refused frames in a row that make the backend start again (>= 1).
+    max_gap_s : float
+        A gap between measured frames longer than this [s] starts a new throw.
+    n_init_frames : int
+        Agreeing points the initialiser needs (>= 3).
+    init_window : int
+        Points the initialiser's consensus looks at.
+    """
+
+    gate_probability: float = DEFAULT_GATE_PROBABILITY
+    max_refused_in_a_row: int = 3
+    max_gap_s: float = 0.5
+    n_init_frames: int = DEFAULT_N_INIT_FRAMES
+    init_window: int = DEFAULT_INIT_WINDOW
+
+    def __post_init__(self) -> None:
+        p = self.gate_probability
+        if isinstance(p, bool) or not isinstance(p, (int, float, np.floating)) or not 0.0 < float(p) <= 1.0:
+            raise InvalidInputError(f"gate_probability must be in (0, 1] (1 = no gating), got {p!r}")
+        for name, low in (("max_refused_in_a_row", 1), ("n_init_frames", 3), ("init_window", 3)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+                raise InvalidInputError(f"{name} must be an integer >= {low}, got {v!r}")
+        g = self.max_gap_s
+        if isinstance(g, bool) or not isinstance(g, (int, float, np.floating)) or not (float(g) > 0.0):
+            raise InvalidInputError(f"max_gap_s must be > 0 [s] (inf: never), got {g!r}")
+        object.__setattr__(self, "gate_probability", float(p))
+        object.__setattr__(self, "max_gap_s", float(g))
+        object.__setattr__(self, "n_init_frames", int(self.n_init_frames))
+        object.__setattr__(self, "init_window", int(self.init_window))
+
+
+@dataclass(frozen=True, eq=False)
+class GateResult:
+    """Which rows of a frame passed (`rows`), their NIS and dof, and how many observations were refused."""
+
+    rows: BoolArray
+    nis: float
+    dof: int
+    n_refused: int
+
+    @property
+    def accepted(self) -> bool:
+        return self.dof > 0
+
+
+class Gate:
+    """The chi-square innovation gate of `OutlierPolicy` for one sensor model."""
+
+    def __init__(self, sensor: SensorModel, gate_probability: float) -> None:
+        self.sensor = sensor
+        self.gates = chi2_gates(gate_probability, range(0, sensor.dim + 1))
+
+    def check(self, frame: Frame, rows: BoolArray, p_pred: FloatArray, P_pp: FloatArray) -> GateResult:
+        """Gate the measured `rows` of `frame` against the predicted position p_pred (3,), cov P_pp (3, 3)."""
+        sensor = self.sensor
+        z = sensor.flat(frame)
+        hx = sensor.h(p_pred)
+        H = sensor.jacobian(p_pred)
+        R_full = sensor.noise_cov(frame, np.ones(sensor.dim, bool)) if _has_full_cov(frame, rows) else None
+        rows = rows.copy()
+        n_refused = 0
+        while rows.any():
+            nis = _nis(z[rows] - hx[rows], H[rows] @ P_pp @ H[rows].T + _R(sensor, frame, rows, R_full))
+            dof = int(rows.sum())
+            if nis <= self.gates[dof]:
+                return GateResult(rows, nis, dof, n_refused)
+            groups = [g for g in sensor.groups if rows[g].all()]
+            if len(groups) <= 1:
+                break
+            worst = max(groups, key=lambda g: _nis(z[g] - hx[g], H[g] @ P_pp @ H[g].T
+                                                   + _R(sensor, frame, _mask(sensor.dim, g), R_full)))
+            rows[worst] = False
+            n_refused += 1
+        return GateResult(np.zeros_like(rows), math.inf, 0, n_refused + 1)
+
+
+def _mask(dim: int, idx: np.ndarray) -> BoolArray:
+    m = np.zeros(dim, bool)
+    m[idx] = True
+    return m
+
+
+def _has_full_cov(frame: Frame, rows: BoolArray) -> bool:
+    return frame.cov is not None and bool(rows.all())
+
+
+def _R(sensor: SensorModel, frame: Frame, rows: BoolArray, R_full: FloatArray | None) -> FloatArray:
+    return R_full[np.ix_(rows, rows)] if R_full is not None else sensor.noise_cov(frame, rows)
+
+
+def _nis(y: FloatArray, S: FloatArray) -> float:
+    """NIS = y^T S^-1 y; inf when the innovation or S is not finite (e.g. behind a camera)."""
+    if not (np.isfinite(y).all() and np.isfinite(S).all()):
+        return math.inf
+    try:
+        value = float(y @ np.linalg.solve(S, y))
+    except np.linalg.LinAlgError:
+        return math.inf
+    return value if math.isfinite(value) else math.inf

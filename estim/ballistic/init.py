@@ -1,0 +1,228 @@
+"""The one initialiser of every ballistic backend: a minimal-set consensus over the first frames.
+
+Each frame that gives a 3-D point (`SensorModel.point`: a triangulation seen by
+two or more cameras, or a measured point) and whose internal consistency passes
+its chi-square gate enters a sliding window of the latest `window` points. Once
+it holds `n_init` points, every pair of them fixes a trajectory (two points
+and the model give [p, v] exactly: the minimal set), and every point of the
+window is tested against it with its Mahalanobis distance under
+R_i + J_i P_pair J_i^T (the point's noise plus the pair's own uncertainty
+carried to it). The pair with the most inliers (ties: the smallest sum of
+distances) wins; the state is then fitted by weighted least squares to its
+inliers, with the priors of the estimated parameters (`ParamPrior`), and the fit's
+chi-square (3 n - 6 dof) is gated. Outliers in the first frames therefore never
+reach a backend: one wild detection cannot bend the start the way it bends a
+plain least-squares start (RANSAC, Fischler & Bolles 1981; see docs/architecture.md).
+
+`fit_state` is the weighted least-squares fit itself (Gauss-Newton through the
+model's exact Jacobians; a single linear solve for the gravity-only model).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+from estim.ballistic.models import BallisticModel, ParamLayout
+from estim.ballistic.priors import DEFAULT_PRIOR, ParamPrior
+from estim.ballistic.sensors.base import TriangulatedPoint, chi2_gates
+from estim.typing import FloatArray
+
+DEFAULT_N_INIT_FRAMES = 3
+DEFAULT_INIT_WINDOW = 8
+GN_ITERATIONS = 10
+
+
+def _sym(P: FloatArray) -> FloatArray:
+    return 0.5 * (P + P.T)
+
+
+def fit_state(
+    model: BallisticModel,
+    layout: ParamLayout,
+    prior: ParamPrior | None,
+    tau_s: FloatArray,
+    p_world: FloatArray,
+    W: FloatArray,
+) -> tuple[FloatArray, FloatArray, float]:
+    """Weighted least-squares augmented state at tau = 0 from points.
+
+    Parameters
+    ----------
+    model : BallisticModel
+        Gravity, and the drag / spin used where `layout` does not estimate them.
+    layout : ParamLayout
+        The estimated parameters (their `prior` is part of the fit).
+    tau_s : array, shape (n,)
+        Point times relative to the reference time [s].
+    p_world : array, shape (n, 3)
+        Points [m].
+    W : array, shape (n, 3, 3)
+        Their information matrices R_i^-1 [1/m^2].
+
+    Returns
+    -------
+    x : array, shape (layout.dim,)
+    P : array, shape (layout.dim, layout.dim)
+        Inverse of the information sum_i J_i^T W_i J_i (+ the parameter prior).
+    chi2_fit : float
+        sum_i r_i^T W_i r_i at the solution (3n - 6 dof; the prior excluded).
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        When the points do not determine the state (callers treat it as a failed fit).
+    """
+    n = tau_s.shape[0]
+    # Drag-free model, linear in x: p_i + g tau_i^2 / 2 e_z = p + v tau_i (eq. 4.7-4.9, Lund 2002).
+    A = np.zeros((n, 3, 6))
+    A[:, :, :3] = np.eye(3)
+    A[:, :, 3:] = tau_s[:, None, None] * np.eye(3)
+    b = p_world.copy()
+    b[:, 2] += 0.5 * model.g_mps2 * tau_s**2
+    info = np.einsum("nki,nkl,nlj->ij", A, W, A)
+    x = np.linalg.solve(info, np.einsum("nki,nkl,nl->i", A, W, b))
+    if layout.dim == 6 and model.is_linear:
+        r = b - np.einsum("nki,i->nk", A, x)
+        return x, _sym(np.linalg.inv(info)), float(np.einsum("nk,nkl,nl->", r, W, r))
+    # Otherwise the map is nonlinear: Gauss-Newton from the drag-free solution.
+    prior = prior or DEFAULT_PRIOR
+    m0, C0 = prior.mean(layout), prior.cov(layout)
+    W0 = np.linalg.inv(C0) if C0.size else np.zeros((0, 0))
+    x = np.concatenate([x, m0])
+    dim = layout.dim
+    for _ in range(GN_ITERATIONS):
+        info = np.zeros((dim, dim))
+        grad = np.zeros(dim)
+        for i in range(n):
+            xi, Phi = model.propagate_state_jacobian(x, float(tau_s[i]), layout)
+            J = Phi[:3]
+            r = p_world[i] - xi[:3]
+            info += J.T @ W[i] @ J
+            grad += J.T @ W[i] @ r
+        info[6:, 6:] += W0                                      # parameter prior
+        grad[6:] += W0 @ (m0 - x[6:])
+        step = np.linalg.solve(info, grad)
+        x = x + step
+        if np.abs(step).max() < 1e-12:
+            break
+    r_all = np.array([p_world[i] - model.propagate_state(x, float(tau_s[i]), layout)[:3] for i in range(n)])
+    return x, _sym(np.linalg.inv(info)), float(np.einsum("nk,nkl,nl->", r_all, W, r_all))
+
+
+@dataclass(frozen=True, eq=False)
+class InitResult:
+    """A consensus start: the augmented state `x` (layout.dim,) and its covariance `P` at
+    `t_ref_s` (the last inlier's time), fitted to `inlier_times_s`; `n_outliers` window
+    points refused."""
+
+    x: FloatArray
+    P: FloatArray
+    t_ref_s: float
+    inlier_times_s: tuple[float, ...]
+    n_outliers: int
+    chi2_fit: float
+
+    @property
+    def t_first_s(self) -> float:
+        return self.inlier_times_s[0]
+
+
+class RobustInitialiser:
+    """Minimal-set consensus over a sliding window of points (module docstring).
+
+    Parameters
+    ----------
+    model, layout, prior
+        As for `fit_state`.
+    n_init : int
+        Inliers needed to start (>= 3: two fix [p, v], the third checks them).
+    window : int
+        Points kept (>= n_init); older ones slide out.
+    gate_probability : float
+        Of every chi-square gate (1 disables them).
+    """
+
+    def __init__(self, model: BallisticModel, layout: ParamLayout, prior: ParamPrior | None,
+                 n_init: int = DEFAULT_N_INIT_FRAMES, window: int = DEFAULT_INIT_WINDOW,
+                 gate_probability: float = 0.9999) -> None:
+        self.model, self.layout, self.prior = model, layout, prior
+        self.n_init, self.window = n_init, max(window, n_init)
+        self._gates = chi2_gates(gate_probability, range(0, 3 * self.window + 1))
+        self._points: list[tuple[float, TriangulatedPoint]] = []
+        self.n_refused = 0          # points refused on their own (inconsistent triangulation)
+
+    def reset(self) -> None:
+        self._points = []
+
+    def __len__(self) -> int:
+        return len(self._points)
+
+    def add(self, t_s: float, point: TriangulatedPoint | None) -> bool:
+        """Offer one frame's point; False (and counted) when it is inconsistent on its own."""
+        if point is None:
+            return False
+        if point.dof > 0 and point.chi2 > self._gates[point.dof]:
+            self.n_refused += 1
+            return False
+        self._points.append((float(t_s), point))
+        if len(self._points) > self.window:
+            self._points.pop(0)
+        return True
+
+    def try_initialise(self) -> InitResult | None:
+        """The consensus start, or None while the window has no `n_init` agreeing points."""
+        pts = self._points
+        if len(pts) < self.n_init:
+            return None
+        t = np.array([p[0] for p in pts])
+        p = np.array([p[1].p_world for p in pts])
+        R = np.array([p[1].R for p in pts])
+        W = np.linalg.inv(R)
+        gate3 = self._gates[3]
+        fixed = self._fixed_model()
+        best: tuple[int, float, np.ndarray] | None = None
+        for i, j in itertools.combinations(range(len(pts)), 2):
+            try:
+                x, P, _ = fit_state(fixed, ParamLayout(), None, t[[i, j]] - t[j], p[[i, j]], W[[i, j]])
+            except np.linalg.LinAlgError:
+                continue
+            d2 = np.empty(len(pts))
+            for m in range(len(pts)):
+                xm, Phi = fixed.propagate_state_jacobian(x, float(t[m] - t[j]), ParamLayout())
+                J = Phi[:3]
+                S = R[m] + J @ P @ J.T
+                r = p[m] - xm[:3]
+                d2[m] = float(r @ np.linalg.solve(S, r))
+            inliers = d2 <= gate3
+            score = (int(inliers.sum()), -float(d2[inliers].sum()))
+            if best is None or score > (best[0], best[1]):
+                best = (score[0], score[1], inliers)
+        if best is None or best[0] < self.n_init:
+            return None
+        inl = best[2]
+        t_in = t[inl]
+        t_ref = float(t_in[-1])
+        try:
+            x, P, chi2_fit = fit_state(self.model, self.layout, self.prior, t_in - t_ref, p[inl], W[inl])
+        except np.linalg.LinAlgError:
+            return None
+        dof = 3 * int(inl.sum()) - 6
+        if not (np.isfinite(x).all() and np.isfinite(P).all()) or chi2_fit > self._gates[dof]:
+            return None
+        self._points = []
+        return InitResult(x, P, t_ref, tuple(float(v) for v in t_in), int((~inl).sum()), chi2_fit)
+
+    def _fixed_model(self) -> BallisticModel:
+        """The model with the estimated parameters at their prior means (for the minimal sets)."""
+        model = self.model
+        if self.layout.dim == 6:
+            return model
+        prior = self.prior or DEFAULT_PRIOR
+        if self.layout.drag:
+            model = model.with_drag(max(prior.drag_mean_per_m, 0.0))
+        if self.layout.spin:
+            model = model.with_spin(prior.spin_mean_radps)
+        return model

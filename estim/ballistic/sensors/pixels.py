@@ -1,0 +1,302 @@
+"""`PixelModel`: the ball centre's pixels in the n cameras of a calibrated `estim.Rig`.
+
+A frame's measurement is z = (u_0, v_0, ..., u_{n-1}, v_{n-1}) [px] with i.i.d.
+N(0, sigma_px^2) noise per coordinate, R = sigma_px^2 I. A camera that missed the
+ball leaves its two rows out (`rows`). h(x) = `Rig.project` of the position and
+H = `Rig.project_jacobian` (distortion included); for a rig without lens
+distortion both are computed straight from the 3x4 matrices P (the same values,
+without the per-call argument checks: this is the filters' hot path).
+
+One frame seen by two or more cameras is a 3-D point (`point`): a linear start
+(the inhomogeneous DLT on undistorted pixels, Hartley & Zisserman 12.2) refined
+by Gauss-Newton on the reprojection error, with R = sigma^2 (J^T J)^-1 and the
+chi-square of the reprojection residual (2 n_seen - 3 dof).
+
+gtsam factors (`gtsam_factors`): one native ``TriangulationFactor`` per camera
+on a fixed camera built from the `estim.Camera` (``Pose3(T_world_cam)`` is the
+camera-to-world pose, OpenCV axes as in gtsam); its residual is
+``project(P(k)) - uv`` [px]. A camera without distortion gets ``Cal3_S2``; one
+with OpenCV distortion (k1, k2, p1, p2, k3) and k3 = 0 gets ``Cal3DS2`` (the same
+Brown-Conrady model in gtsam's parameter order). Cal3DS2 has no k3, so for
+k3 != 0 the pixel is undistorted with `Camera.undistort_px` and measured by a
+``Cal3_S2`` camera with the first-order noise of the undistorted pixel,
+``Sigma_u = sigma^2 J J^T`` with ``J = A D^-1 A^-1`` (A the 2x2 pixel block of K,
+D the distortion Jacobian at the undistorted point).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from estim.ballistic.sensors.base import Frame, TriangulatedPoint, robust_noise
+from estim.errors import InvalidInputError
+from estim.geometry import distortion
+from estim.geometry.camera import Camera, Rig
+from estim.tracks import PixelTrack
+from estim.typing import BoolArray, FloatArray
+from estim.validation import as_float_array, as_positive
+
+GN_MAX_ITERATIONS = 8
+GN_STEP_TOL_M = 1e-7   # quadratic convergence: a step of s metres leaves ~ s^2 / depth
+
+
+class PixelModel:
+    """Pixels of the ball centre in every camera of `rig`, noise `sigma_px` [px] per coordinate.
+
+    Parameters
+    ----------
+    rig : Rig
+        n >= 1 calibrated cameras (`StereoRig` is the n = 2 case).
+    sigma_px : float
+        Detection noise standard deviation per pixel coordinate [px].
+    """
+
+    def __init__(self, rig: Rig, sigma_px: float = 0.5) -> None:
+        if not isinstance(rig, Rig):
+            raise InvalidInputError(f"rig must be an estim.Rig or StereoRig, got {type(rig).__name__}")
+        if isinstance(sigma_px, bool):
+            raise InvalidInputError(f"sigma_px must be a number [px], got {sigma_px!r}")
+        self.rig = rig
+        self.sigma_px = as_positive(sigma_px, "sigma_px")
+        if not self.sigma_px > 1e-9:
+            raise InvalidInputError(f"sigma_px = {self.sigma_px:g} px is below 1e-9 px: the covariances underflow")
+        self.n_cameras = rig.n_cameras
+        self.noise_unit = "px"
+        self.dim = 2 * self.n_cameras
+        self.groups = tuple(np.array([2 * c, 2 * c + 1]) for c in range(self.n_cameras))
+        self._pinhole = all(cam.dist is None for cam in rig.cameras)
+        P = np.stack([cam.P for cam in rig.cameras])                  # (n, 3, 4), world -> pixels
+        self._P, self._M, self._m = P, P[:, :, :3].copy(), P[:, :, 3].copy()
+        self._gtsam_cameras: tuple | None = None
+        self._subsets: dict[tuple[int, ...], tuple[FloatArray, ...]] = {}
+
+    def __repr__(self) -> str:
+        return f"PixelModel({self.n_cameras} cameras {list(self.rig.names)}, sigma_px={self.sigma_px:g})"
+
+    def noise_scale(self) -> float:
+        return self.sigma_px
+
+    def track_kind(self) -> str:
+        return f"estim.PixelTrack of {self.n_cameras} cameras"
+
+    # ------------------------------------------------------------------ frames
+    def frames(self, track: Any) -> list[Frame]:
+        """The frames of a `PixelTrack` (or `StereoTrack`) of this rig's n cameras."""
+        if not isinstance(track, PixelTrack):
+            raise InvalidInputError(f"a PixelModel reads an estim.PixelTrack / StereoTrack, got {type(track).__name__}")
+        if track.n_cameras != self.n_cameras:
+            raise InvalidInputError(f"the track has {track.n_cameras} cameras, the rig {self.n_cameras}")
+        return [Frame(float(t), uv) for t, uv in zip(track.t_s, track.uv_px)]
+
+    def check_cov(self, cov: Any) -> None:
+        if cov is not None:
+            raise InvalidInputError("pixel measurements take no per-frame covariance (sigma_px is the model's)")
+
+    def check_frame(self, z: Any, cov: Any = None) -> FloatArray:
+        """One frame's pixels as (n, 2) float, checked (NaN rows = missed)."""
+        self.check_cov(cov)
+        uv = as_float_array(z, "uv_px", (self.n_cameras, 2), allow_nan=True)
+        half = np.isnan(uv).any(axis=1) & ~np.isnan(uv).all(axis=1)
+        if half.any():
+            raise InvalidInputError(f"uv_px[{int(np.flatnonzero(half)[0])}] has one NaN coordinate: a detection "
+                                    "is missing as a whole or not at all")
+        return uv
+
+    def rows(self, frame: Frame) -> BoolArray:
+        """Which of the 2n rows the frame measured."""
+        return np.isfinite(frame.z).reshape(self.dim)
+
+    def flat(self, frame: Frame) -> FloatArray:
+        return np.asarray(frame.z).reshape(self.dim)
+
+    # ------------------------------------------------------------------ h and H
+    def h(self, p_world: FloatArray) -> FloatArray:
+        """Pixels (2n,) [px] of a position (3,); NaN for a camera it is behind."""
+        if self._pinhole:
+            hom = self._M @ p_world + self._m                          # (n, 3): lambda (u, v, 1)
+            uv = hom[:, :2] / hom[:, 2:3]
+            uv[hom[:, 2] <= 0] = np.nan
+            return uv.reshape(self.dim)
+        return self.rig.project(p_world).reshape(self.dim)
+
+    def h_batch(self, p_world: FloatArray) -> FloatArray:
+        """Pixels (N, 2n) for positions (N, 3)."""
+        if self._pinhole:
+            hom = np.einsum("cij,nj->nci", self._M, p_world) + self._m[None]
+            uv = hom[..., :2] / hom[..., 2:3]
+            uv[hom[..., 2] <= 0] = np.nan
+            return uv.reshape(-1, self.dim)
+        return self.rig.project(p_world).reshape(-1, self.dim)
+
+    def jacobian(self, p_world: FloatArray) -> FloatArray:
+        """dh/dp (2n, 3) [px/m] at a position (3,)."""
+        if self._pinhole:
+            hom = self._M @ p_world + self._m
+            w = hom[:, 2:3]
+            uv = hom[:, :2] / w
+            # d(u, v)/dX = (P[:2, :3] - (u, v) P[2, :3]) / lambda
+            return ((self._M[:, :2, :] - uv[:, :, None] * self._M[:, 2:3, :]) / w[:, :, None]).reshape(self.dim, 3)
+        return self.rig.project_jacobian(p_world)
+
+    def noise_cov(self, frame: Frame, rows: BoolArray) -> FloatArray:
+        """R of the measured rows: sigma_px^2 I."""
+        return self.sigma_px**2 * np.eye(int(rows.sum()))
+
+    # ------------------------------------------------------------------ one frame as a point
+    def point(self, frame: Frame, rows: BoolArray | None = None) -> TriangulatedPoint | None:
+        """The frame triangulated from the cameras in `rows` (default: all that saw it).
+
+        None when fewer than two cameras are used, the rays are parallel, the
+        point lands behind a camera or Gauss-Newton does not converge.
+        """
+        rows = self.rows(frame) if rows is None else rows
+        cams = [c for c in range(self.n_cameras) if rows[2 * c] and rows[2 * c + 1]]
+        if len(cams) < 2:
+            return None
+        key = tuple(cams)
+        if key not in self._subsets:
+            c = list(key)
+            P = self._P[c]
+            self._subsets[key] = (P, P[:, :, :3].copy(), P[:, :, 3].copy(), P[:, :2, :3].copy(), P[:, 2:3, :3].copy())
+        sub = self._subsets[key]
+        uv = np.asarray(frame.z)[cams]
+        X = self._linear_point(cams, uv, sub[0])
+        if X is None:
+            return None
+        var = self.sigma_px**2
+        converged = False
+        for _ in range(GN_MAX_ITERATIONS):
+            uv_hat, J, depth = self._project_cams(cams, X, sub)
+            if not (depth > 0).all():
+                return None
+            r = (uv - uv_hat).reshape(-1)
+            try:
+                step = np.linalg.solve(J.T @ J, J.T @ r)                 # Gauss-Newton on |uv - project(X)|^2
+            except np.linalg.LinAlgError:
+                return None
+            X = X + step
+            if np.abs(step).max() < GN_STEP_TOL_M:
+                converged = True
+                break
+        uv_hat, J, depth = self._project_cams(cams, X, sub)
+        if not (converged and np.isfinite(X).all() and (depth > 0).all()):
+            return None
+        r = (uv - uv_hat).reshape(-1)
+        JtJ = J.T @ J
+        try:
+            R = var * np.linalg.inv(JtJ)                                  # cov = sigma^2 (J^T J)^-1 (Gauss-Markov)
+        except np.linalg.LinAlgError:
+            return None
+        if not np.isfinite(R).all() or np.linalg.cond(JtJ) > 1e14:
+            return None
+        return TriangulatedPoint(X, 0.5 * (R + R.T), float(r @ r) / var, 2 * len(cams) - 3)
+
+    def _linear_point(self, cams: list[int], uv: FloatArray, P: FloatArray) -> FloatArray | None:
+        """Inhomogeneous DLT on undistorted pixels: (u P_3 - P_1) X = 0, (v P_3 - P_2) X = 0."""
+        if not self._pinhole:
+            uv = np.stack([self.rig.cameras[c].undistort_px(uv[i]) for i, c in enumerate(cams)])
+        A = (uv[:, :, None] * P[:, 2:3, :] - P[:, :2, :]).reshape(-1, 4)
+        try:
+            X = np.linalg.solve(A[:, :3].T @ A[:, :3], -A[:, :3].T @ A[:, 3])
+        except np.linalg.LinAlgError:
+            return None
+        return X if np.isfinite(X).all() else None
+
+    def _project_cams(self, cams: list[int], X: FloatArray,
+                      sub: tuple[FloatArray, ...]) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Pixels (k, 2), Jacobian (2k, 3) and depth (k,) of X in the cameras `cams`."""
+        _, M, m, M12, M3 = sub
+        hom = M @ X + m
+        depth = hom[:, 2]
+        if self._pinhole:
+            w = hom[:, 2:3]
+            uv = hom[:, :2] / w
+            J = ((M12 - uv[:, :, None] * M3) / w[:, :, None]).reshape(-1, 3)
+            return uv, J, depth
+        cameras = [self.rig.cameras[c] for c in cams]
+        uv = np.stack([cam.project(X) for cam in cameras])
+        J = np.concatenate([cam.project_jacobian(X) for cam in cameras], axis=0)
+        return uv, J, depth
+
+    # ------------------------------------------------------------------ gtsam
+    def gtsam_factors(self, key: int, frame: Frame, rows: BoolArray, robust: str | None) -> list:
+        """One native projection factor on `key` (a Point3) per camera whose rows are in `rows`."""
+        import gtsam
+
+        if self._gtsam_cameras is None:
+            self._gtsam_cameras = tuple(gtsam_camera(cam) for cam in self.rig.cameras)
+            self._pixel_noise = robust_noise(gtsam.noiseModel.Isotropic.Sigma(2, self.sigma_px), robust)
+            self._pixel_noise_robust = robust
+        if self._pixel_noise_robust != robust:
+            self._pixel_noise = robust_noise(gtsam.noiseModel.Isotropic.Sigma(2, self.sigma_px), robust)
+            self._pixel_noise_robust = robust
+        out = []
+        for c, gcam in enumerate(self._gtsam_cameras):
+            if not (rows[2 * c] and rows[2 * c + 1]):
+                continue                                               # missed or refused: no factor
+            uv = np.asarray(frame.z[c], dtype=np.float64)
+            if gcam.undistort:
+                uv_u, cov = undistorted_measurement(gcam.source, uv, self.sigma_px)
+                noise = robust_noise(gtsam.noiseModel.Gaussian.Covariance(cov), robust)
+                out.append(gcam.factor_type(gcam.camera, uv_u, noise, key))
+            else:
+                out.append(gcam.factor_type(gcam.camera, uv, self._pixel_noise, key))
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class GtsamCamera:
+    """A fixed gtsam camera for one `estim.Camera`, and how its pixels are measured.
+
+    Attributes
+    ----------
+    camera : gtsam.PinholeCameraCal3_S2 or gtsam.PinholeCameraCal3DS2
+        Pose ``Pose3(T_world_cam)`` (camera to world) and calibration.
+    factor_type : type
+        ``TriangulationFactorCal3_S2`` or ``TriangulationFactorCal3DS2``.
+    undistort : bool
+        True for the k3 != 0 fallback (module docstring).
+    source : Camera
+    """
+
+    camera: object
+    factor_type: type
+    undistort: bool
+    source: Camera
+
+
+def gtsam_camera(cam: Camera) -> GtsamCamera:
+    """The native gtsam camera of an `estim.Camera` (see the module docstring)."""
+    import gtsam
+
+    if not isinstance(cam, Camera):
+        raise InvalidInputError(f"cam must be an estim.Camera, got {type(cam).__name__}")
+    Kc = cam.K
+    fx, s, cx, fy, cy = Kc[0, 0], Kc[0, 1], Kc[0, 2], Kc[1, 1], Kc[1, 2]
+    pose = gtsam.Pose3(np.array(cam.T_world_cam))
+    if cam.dist is not None and cam.dist[4] == 0.0:
+        k1, k2, p1, p2, _ = (float(c) for c in cam.dist)
+        cal = gtsam.Cal3DS2(fx, fy, s, cx, cy, k1, k2, p1, p2)
+        return GtsamCamera(gtsam.PinholeCameraCal3DS2(pose, cal), gtsam.TriangulationFactorCal3DS2, False, cam)
+    cal = gtsam.Cal3_S2(fx, fy, s, cx, cy)
+    return GtsamCamera(gtsam.PinholeCameraCal3_S2(pose, cal), gtsam.TriangulationFactorCal3_S2,
+                       cam.dist is not None, cam)
+
+
+def undistorted_measurement(cam: Camera, uv_px: FloatArray, sigma_px: float) -> tuple[FloatArray, FloatArray]:
+    """Undistorted pixel (2,) and its first-order covariance (2, 2) [px^2] (k3 != 0 fallback).
+
+    uv_d = A d(x) + c with x the undistorted normalised point, so
+    d uv_u / d uv_d = A D(x)^-1 A^-1 and Sigma_u = sigma^2 J J^T.
+    """
+    uv_u = cam.undistort_px(uv_px)
+    Kc = cam.K
+    y = (uv_u[1] - Kc[1, 2]) / Kc[1, 1]
+    x = (uv_u[0] - Kc[0, 2] - Kc[0, 1] * y) / Kc[0, 0]
+    D = distortion.distort_jacobian(np.array([[x, y]]), cam.dist)[0]
+    A = Kc[:2, :2]
+    J = A @ np.linalg.solve(D, np.linalg.inv(A))
+    return uv_u, sigma_px**2 * (J @ J.T)

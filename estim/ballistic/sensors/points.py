@@ -1,0 +1,101 @@
+"""`PointModel`: 3-D measurements of the ball centre (motion capture, a stereo front end, ...).
+
+z = p_world + noise, noise ~ N(0, R) with R the frame's own covariance when the
+`PointTrack` carries one, else sigma_m^2 I. h(x) = p, H = [I 0]. In a gtsam
+graph a point is a ``PriorFactorPoint3`` on the frame's position variable
+(exactly the factor of z = p + noise), whitened by R.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from estim.ballistic.sensors.base import Frame, TriangulatedPoint, robust_noise
+from estim.errors import InvalidInputError
+from estim.tracks import PointTrack
+from estim.typing import BoolArray, FloatArray
+from estim.validation import as_float_array, as_positive
+
+_I3 = np.eye(3)
+
+
+class PointModel:
+    """3-D point measurements with isotropic noise `sigma_m` [m] per axis (used when a
+    `PointTrack` holds no covariances)."""
+
+    dim = 3
+    noise_unit = "m"
+    groups = (np.array([0, 1, 2]),)
+
+    def __init__(self, sigma_m: float = 0.003) -> None:
+        if isinstance(sigma_m, bool):
+            raise InvalidInputError(f"sigma_m must be a number [m], got {sigma_m!r}")
+        self.sigma_m = as_positive(sigma_m, "sigma_m")
+        if not self.sigma_m > 1e-12:
+            raise InvalidInputError(f"sigma_m = {self.sigma_m:g} m is below 1e-12 m: the covariances underflow")
+        self._R = self.sigma_m**2 * _I3
+
+    def __repr__(self) -> str:
+        return f"PointModel(sigma_m={self.sigma_m:g})"
+
+    def noise_scale(self) -> float:
+        return self.sigma_m
+
+    def track_kind(self) -> str:
+        return "estim.PointTrack"
+
+    def frames(self, track: Any) -> list[Frame]:
+        if not isinstance(track, PointTrack):
+            raise InvalidInputError(f"a PointModel reads an estim.PointTrack, got {type(track).__name__}")
+        covs = track.cov_world if track.cov_world is not None else [None] * len(track)
+        return [Frame(float(t), p, c) for t, p, c in zip(track.t_s, track.p_world, covs)]
+
+    def check_frame(self, z: Any, cov: Any = None) -> FloatArray:
+        p = as_float_array(z, "p_world", (3,), allow_nan=True)
+        if np.isnan(p).any() and not np.isnan(p).all():
+            raise InvalidInputError("p_world is partly NaN: a point is missing as a whole or not at all")
+        return p
+
+    def check_cov(self, cov: Any) -> FloatArray | None:
+        if cov is None:
+            return None
+        c = as_float_array(cov, "cov_world", (3, 3))
+        if not np.allclose(c, c.T, rtol=1e-9, atol=1e-15) or np.linalg.eigvalsh(c)[0] <= 0:
+            raise InvalidInputError("cov_world must be symmetric positive definite")
+        return c
+
+    def rows(self, frame: Frame) -> BoolArray:
+        return np.isfinite(frame.z)
+
+    def flat(self, frame: Frame) -> FloatArray:
+        return np.asarray(frame.z)
+
+    def h(self, p_world: FloatArray) -> FloatArray:
+        return np.array(p_world[:3], dtype=np.float64)
+
+    def h_batch(self, p_world: FloatArray) -> FloatArray:
+        return np.array(p_world[:, :3], dtype=np.float64)
+
+    def jacobian(self, p_world: FloatArray) -> FloatArray:
+        return _I3.copy()
+
+    def noise_cov(self, frame: Frame, rows: BoolArray) -> FloatArray:
+        R = self._R if frame.cov is None else np.asarray(frame.cov)
+        return R[np.ix_(rows, rows)]
+
+    def point(self, frame: Frame, rows: BoolArray | None = None) -> TriangulatedPoint | None:
+        rows = self.rows(frame) if rows is None else rows
+        if not rows.all():
+            return None
+        return TriangulatedPoint(np.array(frame.z, dtype=np.float64), self.noise_cov(frame, rows), 0.0, 0)
+
+    def gtsam_factors(self, key: int, frame: Frame, rows: BoolArray, robust: str | None) -> list:
+        """``PriorFactorPoint3(P(k), z, R)``: the factor of z = p + noise."""
+        import gtsam
+
+        if not rows.all():
+            return []
+        noise = robust_noise(gtsam.noiseModel.Gaussian.Covariance(self.noise_cov(frame, rows)), robust)
+        return [gtsam.PriorFactorPoint3(key, np.asarray(frame.z, dtype=np.float64), noise)]

@@ -1,0 +1,255 @@
+"""`GatedTracker`: the causal driver every online backend shares, so none can break the policy.
+
+A tracker is fed one frame at a time. Before it has a state, each frame goes to
+the `RobustInitialiser`; once that finds a consensus the backend starts from it
+(`_begin`). After that every frame is predicted (`_predict_position`), gated
+(`gating.Gate`) and, for the rows that pass, handed to the backend (`_update`).
+Refused runs and time gaps restart it (`gating.OutlierPolicy`). The backends
+(filters in `backends/filter_tracker.py`, smoothers in `backends/smoother.py`)
+only implement those hooks and `_state`.
+
+Every estimate carries info["outliers_rejected"], info["reinitialised"],
+info["n_missing"], info["n_updates"] and info["nis_mean"].
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from estim.ballistic.estimate import BallisticEstimate
+from estim.ballistic.gating import Gate, OutlierPolicy
+from estim.ballistic.init import InitResult, RobustInitialiser
+from estim.ballistic.models import BallisticModel, ParamLayout
+from estim.ballistic.priors import ParamPrior
+from estim.ballistic.sensors.base import Frame, SensorModel
+from estim.errors import InvalidInputError
+from estim.typing import BoolArray, FloatArray
+
+FEW_FRAMES = 6   # fewer frames than the thesis's minimum (section 8.2) -> flag "few_frames"
+
+
+class GatedTracker:
+    """Initialiser, gate and restarts around a backend (module docstring).
+
+    Subclasses implement `_begin(result, frames)`, `_predict_position(t_s)`,
+    `_update(frame, rows, gate_nis)`, `_skip(t_s)` and `_state()`.
+    """
+
+    name: str
+
+    def __init__(self, sensor: SensorModel, model: BallisticModel, layout: ParamLayout,
+                 prior: ParamPrior | None, policy: OutlierPolicy) -> None:
+        self.sensor, self.model, self.layout, self.prior, self.policy = sensor, model, layout, prior, policy
+        self._gate = Gate(sensor, policy.gate_probability)
+        self._point_gates = self._gate.gates
+        self._allow_restarts = True
+        self.reset()
+
+    # ------------------------------------------------------------------ public
+    def reset(self) -> None:
+        """Forget everything: the next frame starts a new track."""
+        self._initialiser = RobustInitialiser(self.model, self.layout, self.prior, self.policy.n_init_frames,
+                                              self.policy.init_window, self.policy.gate_probability)
+        self._window: list[Frame] = []          # frames offered to the initialiser (or kept for a restart)
+        self._started = False
+        self._t_last: float | None = None
+        self._t_last_measured: float | None = None
+        self._t_first: float | None = None
+        self._n_outliers = 0
+        self._n_reinitialised = 0
+        self._refused_in_a_row = 0
+        self._n_missing = 0
+        self._n_used = 0
+        self._nis: list[float] = []
+        self._estimate: BallisticEstimate | None = None
+        self._reset_backend()
+
+    @property
+    def estimate(self) -> BallisticEstimate | None:
+        """The estimate after the latest frame (None before initialisation)."""
+        return self._estimate
+
+    @property
+    def initialised(self) -> bool:
+        return self._started
+
+    @property
+    def n_rejected(self) -> int:
+        """Observations refused so far (gate and initialiser)."""
+        return self._n_outliers + self._initialiser.n_refused
+
+    @property
+    def nis(self) -> tuple[float, ...]:
+        """NIS of every accepted update, in order."""
+        return tuple(self._nis)
+
+    def update(self, t_s: Any, z: Any, cov: Any = None) -> BallisticEstimate | None:
+        """Feed one frame and return the estimate after it (None until initialised).
+
+        Parameters
+        ----------
+        t_s : float
+            Frame time [s], strictly after the previous frame's.
+        z : array
+            The frame's measurement: (n, 2) pixels [px] for a `PixelModel` (NaN
+            rows: a camera missed), (3,) point [m] for a `PointModel`.
+        cov : array, shape (3, 3), optional
+            The point's covariance [m^2] (`PointModel` only).
+        """
+        if isinstance(t_s, bool):
+            raise InvalidInputError(f"t_s must be a number [s], got {t_s!r}")
+        try:
+            t = float(t_s)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"t_s must be a number [s], got {t_s!r}") from None
+        if not math.isfinite(t):
+            raise InvalidInputError(f"t_s must be finite, got {t_s!r}")
+        if self._t_last is not None and t <= self._t_last:
+            raise InvalidInputError(f"t_s must increase strictly between updates: got {t} after {self._t_last}")
+        return self.step(Frame(t, self.sensor.check_frame(z), self.sensor.check_cov(cov)))
+
+    def step(self, frame: Frame) -> BallisticEstimate | None:
+        """`update` for a frame that is already checked (batch drivers)."""
+        t = frame.t_s
+        self._t_last = t
+        rows = self.sensor.rows(frame)
+        if not rows.any():
+            self._n_missing += 1
+            if self._started:
+                self._skip(t)
+            return self._estimate
+        if (self._started and self._allow_restarts and self._t_last_measured is not None
+                and t - self._t_last_measured > self.policy.max_gap_s):
+            self._new_throw()                                 # a gap: a new throw begins
+        self._t_last_measured = t
+        if not self._started:
+            self._offer(frame)
+            return self._estimate
+        p, P_pp = self._predict_position(t)
+        gate = self._gate.check(frame, rows, p, P_pp)
+        self._n_outliers += gate.n_refused
+        nis = self._update(frame, gate.rows, gate.nis) if gate.accepted else None
+        self._end_frame()
+        self._remember(frame)
+        if nis is not None:
+            self._refused_in_a_row = 0
+            self._n_used += 1
+            self._nis.append(float(nis))
+        elif not gate.accepted:
+            self._refused_in_a_row += 1
+            if self._refused_in_a_row >= self.policy.max_refused_in_a_row and self._reinitialise():
+                return self._estimate
+        self._estimate = self._make_estimate()
+        return self._estimate
+
+    # ------------------------------------------------------------------ policy
+    def _offer(self, frame: Frame) -> None:
+        if self._initialiser.add(frame.t_s, self.sensor.point(frame)):
+            self._window.append(frame)
+            self._window = self._window[-self.policy.init_window:]
+        result = self._initialiser.try_initialise()
+        if result is not None:
+            self._start(result)
+
+    def _start(self, result: InitResult) -> None:
+        times = set(result.inlier_times_s)
+        frames = [f for f in self._window if f.t_s in times]
+        self._n_outliers += result.n_outliers
+        self._window = []
+        self._t_first = result.t_first_s
+        self._n_used = len(frames)
+        self._refused_in_a_row = 0
+        self._started = True
+        self._begin(result, frames)
+        self._estimate = self._make_estimate()
+
+    def _remember(self, frame: Frame) -> None:
+        """Keep the latest frames for a restart."""
+        self._window = (self._window + [frame])[-self.policy.init_window:]
+
+    def _reinitialise(self) -> bool:
+        """Start again from the latest frames after `max_refused_in_a_row` refused ones.
+
+        A gate that refuses every frame means the estimate, not the frames, is
+        wrong (e.g. biased detections got in earlier and made it confident and
+        off); without this it would never accept a measurement again. The old
+        state is kept when the latest frames do not agree either.
+        """
+        if not self._allow_restarts:
+            return False
+        trial = RobustInitialiser(self.model, self.layout, self.prior, self.policy.n_init_frames,
+                                  self.policy.init_window, self.policy.gate_probability)
+        frames = []
+        for f in self._window:
+            if trial.add(f.t_s, self.sensor.point(f)):
+                frames.append(f)
+        result = trial.try_initialise()
+        if result is None:
+            return False
+        self._n_reinitialised += 1
+        self._reset_backend()
+        self._window = frames
+        self._start(result)
+        return True
+
+    def _new_throw(self) -> None:
+        """A new throw after a gap: start from scratch, keeping the counters."""
+        self._n_reinitialised += 1
+        self._reset_backend()
+        self._initialiser.reset()
+        self._window = []
+        self._started = False
+        self._estimate = None
+        self._refused_in_a_row = 0
+
+    # ------------------------------------------------------------------ estimates
+    def _info(self) -> dict[str, Any]:
+        outliers = self.n_rejected
+        return {"outliers_rejected": outliers, "n_rejected": outliers, "reinitialised": self._n_reinitialised,
+                "nis_mean": float(np.mean(self._nis)) if self._nis else math.nan, "n_updates": len(self._nis),
+                "n_missing": self._n_missing, "gate_probability": self.policy.gate_probability}
+
+    def _make_estimate(self, *, smoothed: bool = False) -> BallisticEstimate:
+        x, P, t, extra = self._state()
+        return self._estimate_of(x, P, t, extra, smoothed=smoothed)
+
+    def _estimate_of(self, x: FloatArray, P: FloatArray, t: float, extra: dict[str, Any], *,
+                     smoothed: bool = False) -> BallisticEstimate:
+        layout = self.layout
+        info = self._info() | extra | {"smoothed": smoothed}
+        flags = ("few_frames",) if self._n_used < FEW_FRAMES else ()
+        if self._n_reinitialised:
+            flags += ("reinitialised",)
+        P = 0.5 * (P + P.T)
+        k = float(x[6]) if layout.drag else None
+        spin = np.array(x[layout.spin_slice]) if layout.spin else None
+        return BallisticEstimate(method=self.name, t_s=t, mean=x[:6], cov=P[:6, :6], model=self.model,
+                                 drag_k_per_m=k, cov_full=P if layout.dim > 6 else None,
+                                 t_first_s=float(self._t_first), n_frames=self._n_used, info=info, flags=flags,
+                                 spin_radps=spin)
+
+    # ------------------------------------------------------------------ backend hooks
+    def _reset_backend(self) -> None:
+        raise NotImplementedError
+
+    def _begin(self, result: InitResult, frames: list[Frame]) -> None:
+        raise NotImplementedError
+
+    def _predict_position(self, t_s: float) -> tuple[FloatArray, FloatArray]:
+        raise NotImplementedError
+
+    def _update(self, frame: Frame, rows: BoolArray, gate_nis: float) -> float | None:
+        """Use the gate-passed `rows`; return the update's NIS, or None if nothing was used."""
+        raise NotImplementedError
+
+    def _end_frame(self) -> None:
+        """After a measured frame was gated (and used, if it passed)."""
+
+    def _skip(self, t_s: float) -> None:
+        """A frame with no measurement (filters predict through it)."""
+
+    def _state(self) -> tuple[FloatArray, FloatArray, float, dict[str, Any]]:
+        raise NotImplementedError
