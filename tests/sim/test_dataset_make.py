@@ -98,7 +98,7 @@ def test_view_writes_a_recording_that_reads_back(tmp_path):
     rows: dict[str, int] = {}
     for chunk in reader.stream():
         rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
-    assert rows["/world/ball/true"] == 20
+    assert rows["/world/ball/true"] >= 20  # 20 positions (+ the static style row of estim.recording)
     for cam in ("cam2", "cam3"):
         assert rows[f"/world/{cam}/image/detection"] == 20
         assert rows[f"/world/{cam}/image"] >= 20  # 20 images + the static pinhole
