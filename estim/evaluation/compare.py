@@ -17,8 +17,8 @@ making them (simulation, rendering) is the caller's job.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from tqdm import tqdm
@@ -141,14 +141,30 @@ def default_contenders(drag_k_per_m: float = 0.0) -> tuple[Contender, ...]:
     return tuple(rows)
 
 
-@dataclass
-class _Accumulator:
-    errors_m: list[FloatArray] = field(default_factory=list)       # per throw: (N, 2) in-plane error
-    final_cov: list[FloatArray] = field(default_factory=list)      # per throw: (2, 2)
-    final_error: list[FloatArray] = field(default_factory=list)    # per throw: (2,)
-    bound_trace: list[float] = field(default_factory=list)
-    cost_s: list[float] = field(default_factory=list)
-    failures: int = 0
+@dataclass(frozen=True)
+class RowOutcome:
+    """One contender on one throw: what the statistics of a comparison are made of.
+
+    Attributes
+    ----------
+    error_m : array, shape (N, 2)
+        In-plane crossing error predicted after each frame [m]; NaN where none.
+    cost_s : float
+        Online: median `update` once initialised; batch: the solve at the last
+        frame with a detection [s] (NaN if it never gave an estimate).
+    final_cov_m2 : array, shape (2, 2) or None
+        In-plane covariance of the final crossing (None: no final crossing).
+    bound_trace_m2 : float
+        Trace of the Cramér-Rao bound of the crossing point (NaN: no final crossing).
+    predictions : tuple of (Prediction or None), or None
+        Kept only when asked (`evaluate_throw(keep_predictions=True)`).
+    """
+
+    error_m: FloatArray
+    cost_s: float
+    final_cov_m2: FloatArray | None
+    bound_trace_m2: float
+    predictions: tuple[Prediction | None, ...] | None = None
 
 
 def _cost_of_update(online: bool, update_s: FloatArray, initialised: np.ndarray, used: np.ndarray) -> float:
@@ -156,6 +172,53 @@ def _cost_of_update(online: bool, update_s: FloatArray, initialised: np.ndarray,
     if online:
         return float(np.median(update_s[initialised])) if initialised.any() else float("nan")
     return float(update_s[used[-1]]) if used.size and initialised[used[-1]] else float("nan")
+
+
+def _rows(contenders: Sequence[Contender | EstimatorSpec | str] | None, setup: Setup) -> list[Contender]:
+    rows = [Contender.of(c) for c in (contenders if contenders is not None
+                                      else default_contenders(setup.drag_k_per_m))]
+    names = [r.name for r in rows]
+    if len(set(names)) != len(names):
+        raise InvalidInputError(f"contenders need distinct names, got {names}")
+    return rows
+
+
+def evaluate_throw(throw: TrueThrow, setup: Setup, contenders: Sequence[Contender | EstimatorSpec | str] | None = None,
+                   *, keep_predictions: bool = False) -> dict[str, RowOutcome]:
+    """Every contender on one throw (depends on nothing else: throws can be evaluated anywhere, in any order).
+
+    The bound is computed once per (drag modelled, drag estimated) pair and shared by the rows.
+    """
+    if not isinstance(throw, TrueThrow):
+        raise InvalidInputError(f"throws must be TrueThrow values, got {type(throw).__name__}")
+    rows = _rows(contenders, setup)
+    plane = setup.plane
+    t_s, z = registry.track_arrays(throw.track)
+    truth = truth_crossing(setup, throw)
+    used = np.flatnonzero(np.isfinite(z).reshape(len(t_s), -1).any(axis=1))
+    bounds: dict[tuple[float, bool], float] = {}
+    out: dict[str, RowOutcome] = {}
+    for row in rows:
+        run = run_causally(row.make_tracker(setup), t_s, z, plane)
+        err = np.full((len(t_s), 2), np.nan)
+        for k, pred in enumerate(run.predictions):
+            if pred is not None and pred.crossing is not None:
+                err[k] = in_plane(plane, pred.crossing.p_world - truth.p_world)
+        initialised = np.array([p is not None for p in run.predictions], dtype=bool)
+        cost = _cost_of_update(row.spec.online, run.update_s, initialised, used)
+        last = run.predictions[-1]
+        final_cov, bound_trace = None, float("nan")
+        if last is not None and last.crossing is not None:
+            final_cov = in_plane_covariance(plane, last.crossing.cov_p[None])[0]
+            key = (setup.drag_k_per_m if row.models_drag else 0.0, row.spec.estimate_drag)
+            if key not in bounds:
+                bound = crlb_crossing(setup.sensor, t_s, throw.state_true, setup.sigma_px, plane,  # type: ignore[arg-type]
+                                      g=setup.g_mps2, drag_k_per_m=key[0], estimate_drag=key[1],
+                                      detected=np.isfinite(z).all(axis=-1), t_state_s=throw.t_state_s)
+                bounds[key] = float(np.trace(bound.cov_p))
+            bound_trace = bounds[key]
+        out[row.name] = RowOutcome(err, cost, final_cov, bound_trace, run.predictions if keep_predictions else None)
+    return out
 
 
 def compare_estimators(
@@ -188,88 +251,61 @@ def compare_estimators(
     Comparison
         With the first throw's predictions in `first_throw`.
     """
-    rows = [Contender.of(c) for c in (contenders if contenders is not None
-                                      else default_contenders(setup.drag_k_per_m))]
-    row_names = [r.name for r in rows]
-    if len(set(row_names)) != len(row_names):
-        raise InvalidInputError(f"contenders need distinct names, got {row_names}")
-    plane = setup.plane
-    acc = {r.name: _Accumulator() for r in rows}
+    rows = _rows(contenders, setup)
+    outcomes: list[dict[str, RowOutcome]] = []
     first: ThrowPredictions | None = None
-    count = 0
-    n_frames = None
     for throw in tqdm(throws, total=n_throws, desc=f"compare {scenario}".strip(), unit="throw", disable=not progress):
-        if not isinstance(throw, TrueThrow):
-            raise InvalidInputError(f"throws must be TrueThrow values, got {type(throw).__name__}")
-        count += 1
-        t_s, z = registry.track_arrays(throw.track)
-        if n_frames is None:
-            n_frames = len(t_s)
-        elif len(t_s) != n_frames:
-            raise InvalidInputError(f"every throw needs the same number of frames ({n_frames}), got {len(t_s)}")
-        truth = truth_crossing(setup, throw)
-        used = np.flatnonzero(np.isfinite(z).reshape(len(t_s), -1).any(axis=1))
-        bounds: dict[tuple[float, bool], float] = {}  # one bound per (drag model, k estimated), shared by rows
-        preds_of_throw: dict[str, tuple[Prediction | None, ...]] = {}
-        for row in rows:
-            a = acc[row.name]
-            run = run_causally(row.make_tracker(setup), t_s, z, plane)
-            preds_of_throw[row.name] = run.predictions
-            err = np.full((len(t_s), 2), np.nan)
-            for k, pred in enumerate(run.predictions):
-                if pred is not None and pred.crossing is not None:
-                    err[k] = in_plane(plane, pred.crossing.p_world - truth.p_world)
-            a.errors_m.append(err)
-            initialised = np.array([p is not None for p in run.predictions], dtype=bool)
-            a.cost_s.append(_cost_of_update(row.spec.online, run.update_s, initialised, used))
-            last = run.predictions[-1]
-            if last is None or last.crossing is None:
-                a.failures += 1
-                continue
-            a.final_error.append(err[-1])
-            a.final_cov.append(in_plane_covariance(plane, last.crossing.cov_p[None])[0])
-            key = (setup.drag_k_per_m if row.models_drag else 0.0, row.spec.estimate_drag)
-            if key not in bounds:
-                bound = crlb_crossing(setup.sensor, t_s, throw.state_true, setup.sigma_px, plane,  # type: ignore[arg-type]
-                                      g=setup.g_mps2, drag_k_per_m=key[0], estimate_drag=key[1],
-                                      detected=np.isfinite(z).all(axis=-1), t_state_s=throw.t_state_s)
-                bounds[key] = float(np.trace(bound.cov_p))
-            a.bound_trace.append(bounds[key])
+        outcome = evaluate_throw(throw, setup, rows, keep_predictions=first is None)
         if first is None:
-            first = ThrowPredictions(truth, preds_of_throw)
-    if count == 0:
+            first = ThrowPredictions(truth_crossing(setup, throw),
+                                     {name: o.predictions for name, o in outcome.items()})  # type: ignore[misc]
+            outcome = {name: replace(o, predictions=None) for name, o in outcome.items()}
+        outcomes.append(outcome)
+    return summarise(outcomes, setup, rows, scenario=scenario, seed=seed, mode=mode, first_throw=first)
+
+
+def summarise(outcomes: Sequence[Mapping[str, RowOutcome]], setup: Setup,
+              contenders: Sequence[Contender | EstimatorSpec | str] | None = None, *, scenario: str = "",
+              seed: int = 0, mode: str = "", first_throw: ThrowPredictions | None = None) -> Comparison:
+    """The Monte-Carlo statistics of per-throw outcomes (`evaluate_throw`, in throw order)."""
+    rows = _rows(contenders, setup)
+    if not outcomes:
         raise InvalidInputError("throws is empty: a comparison needs at least one throw")
-    results = tuple(_summarise(row.name, acc[row.name], setup.frame_period_s, count) for row in rows)
-    return Comparison(scenario, int(seed), mode, count, results, first_throw=first)
+    n_frames = {o[rows[0].name].error_m.shape[0] for o in outcomes}
+    if len(n_frames) != 1:
+        raise InvalidInputError(f"every throw needs the same number of frames, got {sorted(n_frames)}")
+    results = tuple(_summarise(row.name, [o[row.name] for o in outcomes], setup.frame_period_s) for row in rows)
+    return Comparison(scenario, int(seed), mode, len(outcomes), results, first_throw=first_throw)
 
 
-def _summarise(name: str, a: _Accumulator, frame_period_s: float, n_throws: int) -> EstimatorResult:
-    """The Monte-Carlo statistics of one row (`EstimatorResult`)."""
-    errs = np.stack(a.errors_m)                                   # (T, N, 2)
+def _summarise(name: str, outcomes: list[RowOutcome], frame_period_s: float) -> EstimatorResult:
+    """The statistics of one row over the throws (`EstimatorResult`)."""
+    errs = np.stack([o.error_m for o in outcomes])                # (T, N, 2)
     norms = np.linalg.norm(errs, axis=2)                          # (T, N), NaN where no prediction
     counts = np.isfinite(norms).sum(axis=0)
     sums = np.nansum(norms**2, axis=0)
     per_frame = np.where(counts > 0, np.sqrt(sums / np.maximum(counts, 1)), np.nan)
     from_6 = norms[:, THESIS_FIRST_SAMPLE - 1:]
     max6 = float(np.nanmax(from_6)) if np.isfinite(from_6).any() else float("nan")
-    if a.final_error:
-        fe = np.array(a.final_error)
+    done = [o for o in outcomes if o.final_cov_m2 is not None]
+    if done:
+        fe = np.array([o.error_m[-1] for o in done])
         final_rmse = float(np.sqrt(np.mean(np.sum(fe**2, axis=1))))
-        bound_rms = float(np.sqrt(np.mean(a.bound_trace)))
-        nees_vals = nees(fe, np.array(a.final_cov))
+        bound_rms = float(np.sqrt(np.mean([o.bound_trace_m2 for o in done])))
+        nees_vals = nees(fe, np.array([o.final_cov_m2 for o in done]))
         interval = chi2_mean_interval(2, len(nees_vals))
         nees_mean = float(nees_vals.mean())
     else:
         final_rmse = bound_rms = nees_mean = float("nan")
         interval = (float("nan"), float("nan"))
-    costs = np.array(a.cost_s)
+    costs = np.array([o.cost_s for o in outcomes])
     cost = float(np.nanmean(costs)) if np.isfinite(costs).any() else float("nan")
     return EstimatorResult(
         name=name, per_frame_rms_mm=1e3 * per_frame, final_rmse_mm=1e3 * final_rmse,
         max_error_from_6_mm=1e3 * max6, bound_rms_mm=1e3 * bound_rms,
         efficiency=final_rmse / bound_rms if bound_rms > 0 else float("nan"), nees_mean=nees_mean,
         nees_interval=interval, cost_per_update_ms=1e3 * cost, frame_period_s=frame_period_s,
-        n_throws=n_throws, n_failed=a.failures)
+        n_throws=len(outcomes), n_failed=len(outcomes) - len(done))
 
 
 def truth_crossing(setup: Setup, throw: TrueThrow) -> Crossing:

@@ -65,10 +65,11 @@ def test_recording_reads_back(lund_result, tmp_path):
     for chunk in rr.chunk.RrdReader(path).stream():
         rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
     n = len(lund_result.frames)
-    assert rows["/world/robot/links"] == n and rows["/world/robot/capture_point"] == n
-    assert rows["/world/estimates/isam2/crossing"] == n
+    # one row per frame, plus the static style of each entity
+    assert rows["/world/robot/isam2/links"] == n + 1 and rows["/world/robot/isam2/capture_point"] == n + 1
+    assert rows["/world/estimates/isam2/crossing"] == n + 1
     assert rows["/world/cam2/image"] >= 20 and rows["/world/cam3/image/detection"] == 20
-    assert rows["/world/ball/true"] == 20
+    assert rows["/world/ball/true"] == 20 + 1
 
 
 def test_cli_monte_carlo_json(tmp_path):

@@ -38,12 +38,16 @@ def test_per_frame_errors_are_the_estimators_on_the_frames_so_far(rig, setup):
     throws = _throws(rig, 2, seed=4)
     result = compare_estimators(throws, setup, ["thesis", "gtsam"])
     truths = [crossing_of_state(setup.true_model, 0.0, th.state_true, np.zeros((6, 6)), PLANE) for th in throws]
-    for name, first in (("thesis", 6), ("gtsam", 2)):
+    for name in ("thesis", "gtsam"):
         norms = np.full((2, 20), np.nan)
         for i, th in enumerate(throws):
-            for k in range(first - 1, 20):
-                est = estim.estimate_ballistic(rig, th.track.head(k + 1), name, sigma_px=0.5, g=9.82)
+            for k in range(20):
+                try:
+                    est = estim.estimate_ballistic(rig, th.track.head(k + 1), name, sigma_px=0.5, g=9.82)
+                except estim.InsufficientDataError:
+                    continue
                 norms[i, k] = np.linalg.norm(in_plane(PLANE, est.crossing(PLANE).p_world - truths[i].p_world))
+        assert np.isnan(norms[:, :5]).all() if name == "thesis" else np.isfinite(norms[:, 3:]).all()
         r = result.result(name)
         np.testing.assert_allclose(r.per_frame_rms_mm, 1e3 * np.sqrt(np.mean(norms**2, axis=0)), rtol=1e-9)
         assert r.final_rmse_mm == pytest.approx(1e3 * np.sqrt(np.mean(norms[:, -1] ** 2)), rel=1e-9)
@@ -107,3 +111,19 @@ def test_run_causally_times_every_update_and_reuses_unchanged_estimates(rig):
     assert run.update_s.shape == (20,) and (run.update_s > 0).all()
     assert run.predictions[0] is None and run.predictions[10] is run.predictions[9]
     assert run.predictions[11].estimate is not run.predictions[10].estimate
+
+
+def test_throws_evaluated_apart_summarise_to_the_same_comparison(rig, setup):
+    """`evaluate_throw` depends only on its throw: evaluated in any order (or on other workers),
+    the summary is the comparison's."""
+    from estim.evaluation import evaluate_throw, summarise
+
+    throws = _throws(rig, 3, seed=9)
+    names = ["lsq", "kf", "isam2"]
+    whole = compare_estimators(throws, setup, names)
+    apart = [evaluate_throw(th, setup, names) for th in reversed(throws)][::-1]
+    assert summarise(apart, setup, names).as_dict()["estimators"].keys() == whole.as_dict()["estimators"].keys()
+    for a, b in zip(summarise(apart, setup, names).results, whole.results):
+        np.testing.assert_allclose(a.per_frame_rms_mm, b.per_frame_rms_mm, rtol=1e-12)
+        assert (a.final_rmse_mm, a.bound_rms_mm, a.nees_mean) == pytest.approx(
+            (b.final_rmse_mm, b.bound_rms_mm, b.nees_mean), rel=1e-12)
