@@ -6,8 +6,10 @@ open-loop from the nearest node (eq. 13, sign corrected: q = q0 + J0 (c - c0)) a
 then refined by modified-Newton visual feedback with the fixed J0.
 
 Modules: `samples` (GridSamples), `fit` (finite differences | GTSAM factor graph),
-`network` (JacobianNetwork, its inverse, files), `position` (feedback positioning),
-`analytic` (a smooth SCARA + stereo plant for tests), `bench` (timing helpers).
+`network` (JacobianNetwork, its inverse, files), `lookup` (the single-point nearest-node
+grid), `position` (feedback positioning), `learning` (LearningNetwork: Broyden updates,
+node insertion, bump detection), `analytic` (a smooth SCARA + stereo plant for tests),
+`bench` (timing helpers).
 
 Example::
 
@@ -18,6 +20,7 @@ Example::
 """
 
 from estim.jacnet.fit import FitReport
+from estim.jacnet.learning import LearningEvents, LearningNetwork, LearningOptions
 from estim.jacnet.network import JacobianNetwork, MotorVisualNetwork
 from estim.jacnet.position import PositioningResult, position
 from estim.jacnet.samples import GridSamples, load_samples, save_samples
@@ -28,6 +31,9 @@ __all__ = [
     "load_samples",
     "save_samples",
     "JacobianNetwork",
+    "LearningEvents",
+    "LearningNetwork",
+    "LearningOptions",
     "MotorVisualNetwork",
     "PositioningResult",
     "position",

@@ -1,7 +1,7 @@
 """A smooth analytic plant for tests and benchmarks of the Jacobian network.
 
-A SCARA-like arm in the spirit of the UMI RT100 of Valencia 1996 (DESIGN.md section
-2.2): a prismatic vertical axis and two revolute joints (shoulder, elbow) in the
+A SCARA-like arm in the spirit of the UMI RT100 of Valencia 1996 (docs/sources.md):
+a prismatic vertical axis and two revolute joints (shoulder, elbow) in the
 horizontal plane. Its end point is seen by two non-aligned pinhole cameras
 (`estim.Camera`, optionally distorted). Motor coordinates are
 
@@ -51,7 +51,7 @@ class ScaraPlant:
     Parameters
     ----------
     cam_left, cam_right : Camera
-        The two cameras (world frame, z up; DESIGN.md section 4).
+        The two cameras (world frame, z up).
     l1_m, l2_m : float
         Upper-arm and forearm lengths [m].
     base_world : array, shape (3,)
@@ -217,7 +217,7 @@ class ScaraPlant:
     def true_jacobian(self, q: ArrayLike) -> FloatArray:
         """The exact network Jacobian ``J = dq/dc = (dc/dq)^+`` (N, 3, dv) [motor unit per px].
 
-        Equals the paper's ``J = J_q^-1 J_c^+`` (DESIGN.md section 2.2).
+        Equals the paper's ``J = J_q^-1 J_c^+`` (docs/sources.md).
         """
         qq, single = as_points(q, "q", 3)
         J = np.linalg.pinv(self.visual_jacobian(qq))

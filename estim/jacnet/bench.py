@@ -1,9 +1,10 @@
-"""Timing helpers for ``estim bench jacnet`` (DESIGN.md section 7 targets).
+"""Timing helpers for ``estim bench jacnet``.
 
 Nothing here asserts a time: the functions measure and return numbers, for a CLI
-or a notebook to report. Targets: lookup + one Newton step <= 20 us per query at
-680 nodes and <= 40 us at ~43,500 nodes; factor-graph fit of 680 nodes <= 0.5 s;
-<= 80 bytes per node.
+or a notebook to report. Targets: lookup + one Newton step <= 10 us per query at
+680 nodes and <= 15 us at ~43,500 nodes; factor-graph fit <= 0.2 s at 680 nodes
+and <= 20 s at ~43,500; <= 80 bytes per node. The single-query path uses the
+cell grid of `estim.jacnet.lookup`, built once per network (``index_build_s``).
 
 Cases, both on `estim.jacnet.analytic.ScaraPlant`:
 
@@ -84,10 +85,13 @@ def time_query(
 
     The "measurement" of the Newton step is the target plus 1 px noise (the plant's
     own cost is not the network's). Returns the best of `repeats` runs for the
-    single-query fast path (``single_us``), the same through the validated public
-    `motor_for` (``public_single_us``), and the batch path (``batch_us`` per target).
+    single-query fast path (``single_us``; the one-off build of its lookup grid: ``index_build_s``), the same
+    through the validated public `motor_for` (``public_single_us``), and the batch path (``batch_us`` per target).
     """
     targets = np.ascontiguousarray(targets, dtype=np.float64)
+    t0 = time.perf_counter()
+    net._cell_index()  # built once per network, on the first single query; timed apart
+    index_build_s = time.perf_counter() - t0
     measured = targets + rng.standard_normal(targets.shape)
     rows = list(zip(targets, measured))
     J = net.node_J
@@ -111,7 +115,7 @@ def time_query(
         best_batch = min(best_batch, time.perf_counter() - t0)
     n = len(rows)
     return {"single_us": 1e6 * best_single / n, "public_single_us": 1e6 * best_public / n,
-            "batch_us": 1e6 * best_batch / n}
+            "batch_us": 1e6 * best_batch / n, "index_build_s": index_build_s}
 
 
 def time_fit(samples: GridSamples, method: str = "factor_graph", repeats: int = 1) -> tuple[JacobianNetwork, float]:

@@ -21,14 +21,19 @@ Two methods, both returning node arrays ``(c, q, J)`` with shapes (N, dv),
     elimination). The measured visual coordinates are treated as known (they
     anchor the nodes); the unknowns of node i are
 
-    * ``q_i`` (key ``Q(i)``, dm): the motor point whose image is exactly the
+    * ``q_i`` (dm): the motor point whose image is exactly the
       measured c_i, i.e. ``q_i = f^-1(c_i)``; and
-    * ``j_i = vec(J_i)`` (key ``J(i)``, dm*dv, row-major), so that
-      ``J_i dc = (I_dm kron dc^T) j_i``.
+    * ``j_i = vec(J_i)`` (dm*dv, row-major), so that
+      ``J_i dc = (I_dm kron dc^T) j_i``,
+
+    stacked into one GTSAM variable per node, ``x_i = [q_i; j_i]`` (key ``X(i)``,
+    dm + dm*dv): one key per node and one factor per neighbour pair (links 3. and
+    smoothness 4. stacked) keep the elimination's bookkeeping small; it solves the
+    same least-squares problem as separate q and J keys, about twice as fast.
 
     Every factor is linear in these, so the problem is solved exactly in one
     elimination. The factors, each whitened by its noise (whitening done here;
-    the Python JacobianFactor only takes diagonal noise, DESIGN.md section 6):
+    the Python JacobianFactor only takes diagonal noise):
 
     1. node prior, one per node: ``q_i^meas - q_i = e``,
        ``e ~ N(0, S_i)``, ``S_i = diag(sigma_q^2) + sigma_px^2 Jp_i Jp_i^T``
@@ -71,26 +76,32 @@ Two methods, both returning node arrays ``(c, q, J)`` with shapes (N, dv),
     with the link and smoothness factors as the remainder; linear in the number of
     nodes per iteration and equal to the direct solution to ~1e-9 relative, but its
     iteration count grows with the grid (measured: 0.28 s at 680 nodes, 15 s at
-    5,440; multifrontal 0.15 s and 21 s). ``"tiled"``: overlapping tiles of the grid
-    (``tile`` nodes per axis plus ``tile_margin`` on each side), each solved
-    multifrontally on its own, keeping every tile's core nodes; linear in the
-    number of nodes and needs ``grid_index``. An approximation of the global solve
-    (the margin nodes carry the neighbours' information into the core).
+    5,440; multifrontal 0.15 s and 21 s, both before the stacked keys). ``"tiled"``:
+    tiles of the grid (``tile`` nodes per axis, overlapping by ``tile_margin``
+    nodes on each side), each solved multifrontally on its own, keeping every
+    tile's core nodes; linear in the number of nodes and needs ``grid_index``. An
+    approximation of the global solve: a tile's border nodes miss the links to
+    the next tile (the margin nodes, if any, carry them in). All tiles share one
+    set of weights: sigma_q from all the probes, sigma_link and sigma_smooth from
+    the refining loop on 4 tiles spread over the grid; each tile is then solved
+    once. Measured on the 43,520-node case (2-core machine under load): tile 6,
+    margin 0: 24 s, median Jacobian error 0.112; tile 4, margin 1: 76 s, 0.095;
+    per-node finite differences 0.37. The default is tile 6, margin 0.
     ``"auto"``: multifrontal up to 5000 nodes, then tiled (or subgraph without a
     grid index).
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import J as J_KEY
-from gtsam.symbol_shorthand import Q as Q_KEY
+from gtsam.symbol_shorthand import X as X_KEY
 from scipy.spatial import cKDTree
 
-from estim.errors import InvalidInputError
+from estim.errors import InsufficientDataError, InvalidInputError
 from estim.jacnet.samples import GridSamples, IntArray
 from estim.typing import ArrayLike, FloatArray
 
@@ -104,6 +115,7 @@ __all__ = [
 
 
 _AUTO_DIRECT_MAX_NODES = 5000
+_TILED_WEIGHT_TILES = 4  # tiles on which solver='tiled' estimates the shared link / smoothness weights
 
 
 @dataclass(frozen=True)
@@ -274,66 +286,63 @@ def _solve_graph(
 ) -> tuple[FloatArray, FloatArray, int]:
     n, k, dv, dm = samples.n_nodes, samples.n_probes, samples.dim_visual, samples.dim_motor
     nj = dm * dv
+    nx = dm + nj  # one variable per node: x_i = [q_i; vec(J_i)]
     c, q_meas, pq = samples.node_c_px, samples.node_q, samples.probe_q
-    graph = gtsam.GaussianFactorGraph()
-    units: dict[int, gtsam.noiseModel.Base] = {}
-
-    def unit(rows: int) -> gtsam.noiseModel.Base:
-        if rows not in units:
-            units[rows] = gtsam.noiseModel.Unit.Create(rows)
-        return units[rows]
 
     # 1.+2. node prior and probes, whitened by S_i = diag(sigma_q^2) + sigma_px^2 Jp Jp^T.
     S = np.einsum("nij,nkj->nik", J_pilot, J_pilot) * sigma_px**2 + np.diag(sigma_q**2)
     W = np.linalg.inv(np.linalg.cholesky(S))  # (N, dm, dm): whitening L^-1
-    A_q = np.tile(W, (1, k + 1, 1))  # (N, (K+1) dm, dm)
-    A_J = np.zeros((n, k + 1, dm, nj))
-    A_J[:, 1:] = W[:, None] @ _kron_rows(samples.delta_c_px, dm)  # q_i + J_i dc_k = q_k
-    A_J = A_J.reshape(n, (k + 1) * dm, nj)
+    A = np.zeros((n, k + 1, dm, nx))
+    A[:, :, :, :dm] = W[:, None]  # q_i
+    A[:, 1:, :, dm:] = W[:, None] @ _kron_rows(samples.delta_c_px, dm)  # q_i + J_i dc_k = q_k
+    A = A.reshape(n, (k + 1) * dm, nx)
     b = np.einsum("nij,nkj->nki", W, np.concatenate([q_meas[:, None], pq], axis=1)).reshape(n, (k + 1) * dm)
-    model = unit((k + 1) * dm)
-    node_graph = graph  # factors 1.+2. (the subgraph preconditioner); links go to `graph` below
+    model = gtsam.noiseModel.Unit.Create((k + 1) * dm)
+    node_graph = gtsam.GaussianFactorGraph()  # factors 1.+2. (block diagonal: the subgraph preconditioner)
     for i in range(n):
-        node_graph.add(gtsam.JacobianFactor(Q_KEY(i), A_q[i], J_KEY(i), A_J[i], b[i], model))
+        node_graph.add(gtsam.JacobianFactor(X_KEY(i), A[i], b[i], model))
+    graph = gtsam.GaussianFactorGraph() if solver == "subgraph" else node_graph
 
-    # 3. first-order consistency, both directions: q_j - q_i - J_i (c_j - c_i) = r.
-    if solver == "subgraph":
-        graph = gtsam.GaussianFactorGraph()
+    # 3.+4. per neighbour pair one factor on (x_i, x_j), rows: the forward link
+    # q_j - q_i - J_i (c_j - c_i) = r, the backward link q_i - q_j - J_j (c_i - c_j) = r,
+    # and the smoothness j_i - j_j = s, each whitened by its sigma.
     if edges.shape[0]:
-        inv_link = 1.0 / sigma_link
-        I_link = np.diag(inv_link)
-        zeros_m = np.zeros(dm)
-        dcs = c[edges[:, 1]] - c[edges[:, 0]]  # (E, dv)
-        K_fw = -_kron_rows(dcs, dm) * inv_link[None, :, None]  # for J_i with dc = c_j - c_i
-        model_m = unit(dm)
-        inv_s = 1.0 / sigma_smooth
-        I_s, mI_s = np.diag(inv_s), -np.diag(inv_s)
-        zeros_j = np.zeros(nj)
-        model_j = unit(nj)
+        n_e, rows = edges.shape[0], 2 * dm + nj
+        inv_link, inv_s = np.diag(1.0 / sigma_link), np.diag(1.0 / sigma_smooth)
+        kron = _kron_rows(c[edges[:, 1]] - c[edges[:, 0]], dm) * (1.0 / sigma_link)[None, :, None]
+        A_i, A_j = np.zeros((n_e, rows, nx)), np.zeros((n_e, rows, nx))
+        A_i[:, :dm, :dm], A_j[:, :dm, :dm], A_i[:, :dm, dm:] = -inv_link, inv_link, -kron
+        A_i[:, dm:2 * dm, :dm], A_j[:, dm:2 * dm, :dm], A_j[:, dm:2 * dm, dm:] = inv_link, -inv_link, kron
+        A_i[:, 2 * dm:, dm:], A_j[:, 2 * dm:, dm:] = inv_s, -inv_s
+        zeros, model_e = np.zeros(rows), gtsam.noiseModel.Unit.Create(rows)
         for e, (i, j) in enumerate(edges.tolist()):
-            qi, qj = Q_KEY(i), Q_KEY(j)
-            graph.add(gtsam.JacobianFactor(qj, I_link, qi, -I_link, J_KEY(i), K_fw[e], zeros_m, model_m))
-            graph.add(gtsam.JacobianFactor(qi, I_link, qj, -I_link, J_KEY(j), -K_fw[e], zeros_m, model_m))
-            # 4. smoothness j_i - j_j = s.
-            graph.add(gtsam.JacobianFactor(J_KEY(i), I_s, J_KEY(j), mI_s, zeros_j, model_j))
+            graph.add(gtsam.JacobianFactor(X_KEY(i), A_i[e], X_KEY(j), A_j[e], zeros, model_e))
 
-    if solver == "subgraph":
-        params = gtsam.SubgraphSolverParameters()
-        params.maxIterations = 1000
-        params.epsilon_rel = 1e-10
-        params.epsilon_abs = 1e-14
-        ordering = gtsam.Ordering.ColamdGaussianFactorGraph(node_graph)
-        solution = gtsam.SubgraphSolver(node_graph, graph, params, ordering).optimize()
-        n_total = int(node_graph.size() + graph.size())
-    else:
-        solution = graph.optimize()
-        n_total = int(graph.size())
-    q = np.empty((n, dm))
-    J = np.empty((n, nj))
+    try:
+        if solver == "subgraph":
+            params = gtsam.SubgraphSolverParameters()
+            params.maxIterations = 1000
+            params.epsilon_rel = 1e-10
+            params.epsilon_abs = 1e-14
+            ordering = gtsam.Ordering.ColamdGaussianFactorGraph(node_graph)
+            solution = gtsam.SubgraphSolver(node_graph, graph, params, ordering).optimize()
+            n_total = int(node_graph.size() + graph.size())
+        else:
+            solution = graph.optimize()
+            n_total = int(graph.size())
+    except RuntimeError as exc:  # gtsam's IndeterminantLinearSystemException
+        if "ndetermin" not in str(exc):
+            raise
+        near = re.search(r"Symbol: x(\d+)", str(exc))
+        where = f"near node {near.group(1)}" if near else "at some node"
+        raise InsufficientDataError(
+            f"the factor graph is too poorly conditioned to solve ({where}): the probes of a node nearly fail "
+            f"to span the {dm} motor directions in the image (nearly collinear or repeated probes), so its "
+            "Jacobian is undetermined; re-measure that node or use method='finite_difference'") from None
+    x = np.empty((n, nx))
     for i in range(n):
-        q[i] = solution.at(Q_KEY(i))
-        J[i] = solution.at(J_KEY(i))
-    return q, J.reshape(n, dm, dv), n_total
+        x[i] = solution.at(X_KEY(i))
+    return x[:, :dm], x[:, dm:].reshape(n, dm, dv), n_total
 
 
 def _fit_tiled(
@@ -357,20 +366,43 @@ def _fit_tiled(
     rel = gi - gi.min(axis=0)
     block = rel // int(tile)
     n, dm, dv = samples.n_nodes, samples.dim_motor, samples.dim_visual
-    q, J = np.empty((n, dm)), np.empty((n, dm, dv))
-    n_factors = n_edges = 0
-    for b in np.unique(block, axis=0):
-        core = np.all(block == b, axis=1)
+    blocks = np.unique(block, axis=0)
+
+    def tile_members(b: IntArray) -> tuple[IntArray, FloatArray]:
         lo, hi = b * int(tile) - int(tile_margin), (b + 1) * int(tile) - 1 + int(tile_margin)
         members = np.nonzero(np.all((rel >= lo) & (rel <= hi), axis=1))[0]
+        return members, np.all(block[members] == b, axis=1)
+
+    n_sampled = 0
+    if sigma_link is None or sigma_smooth is None:
+        # One set of weights for every tile: estimated with the refining loop on a few tiles spread
+        # over the grid (their mean squares pooled), then each tile is solved once with them.
+        n_sampled = min(_TILED_WEIGHT_TILES, len(blocks))
+        picks = blocks[np.linspace(0, len(blocks) - 1, n_sampled).round().astype(int)]
+        links, smooths = [], []
+        for b in picks:
+            members, _ = tile_members(b)
+            rep = fit_factor_graph(samples.subset(members), sigma_px=sigma_px, sigma_q=sigma_q,
+                                   sigma_link=sigma_link, sigma_smooth=sigma_smooth, n_refine=n_refine,
+                                   solver="multifrontal")[3]
+            links.append(rep.sigma_link)
+            smooths.append(rep.sigma_smooth)
+        if sigma_link is None:
+            sigma_link = np.sqrt(np.mean(np.square(links), axis=0))
+        if sigma_smooth is None:
+            sigma_smooth = np.sqrt(np.mean(np.square(smooths), axis=0))
+    q, J = np.empty((n, dm)), np.empty((n, dm, dv))
+    n_factors = n_edges = 0
+    for b in blocks:
+        members, keep = tile_members(b)
         _, q_t, J_t, rep = fit_factor_graph(samples.subset(members), sigma_px=sigma_px, sigma_q=sigma_q,
-                                            sigma_link=sigma_link, sigma_smooth=sigma_smooth, n_refine=n_refine,
+                                            sigma_link=sigma_link, sigma_smooth=sigma_smooth, n_refine=0,
                                             solver="multifrontal")
-        keep = core[members]
         q[members[keep]], J[members[keep]] = q_t[keep], J_t[keep]
         n_factors += rep.n_factors
         n_edges += rep.n_edges
-    report = FitReport("factor_graph", n_factors, n_edges, tuple(np.asarray(sigma_q).tolist()), (), (),
+    report = FitReport("factor_graph", n_factors, n_edges, tuple(np.asarray(sigma_q).tolist()),
+                       tuple(np.asarray(sigma_link).tolist()), tuple(np.asarray(sigma_smooth).tolist()),
                        int(n_refine), "tiled")
     return np.array(samples.node_c_px), q, J, report
 
@@ -394,7 +426,7 @@ def fit_factor_graph(
     n_refine: int = 1,
     solver: str = "auto",
     tile: int = 6,
-    tile_margin: int = 1,
+    tile_margin: int = 0,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FitReport]:
     """Fit all nodes in one GTSAM linear batch solve (model and weights: module docstring).
 

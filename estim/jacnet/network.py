@@ -1,6 +1,6 @@
 """The network of Jacobians: stored nodes (c_i, q_i, J_i) and the open-loop map c -> q.
 
-Valencia 1996 (DESIGN.md section 2.2) stores, per node i, the visual coordinates
+Valencia 1996 (docs/sources.md) stores, per node i, the visual coordinates
 c_i [px], the motor coordinates q_i [motor units] and the visuo-motor Jacobian
 ``J_i = J_q^-1 J_c^+`` (dm x dv, motor units per pixel; from data ``J = dQ dC^+``).
 A visual target c is reached open-loop from the nearest node 0 by
@@ -40,9 +40,10 @@ from scipy.spatial import cKDTree
 from estim.errors import DatasetError, InvalidInputError
 from estim.io.npz import read_npz, write_npz
 from estim.jacnet.fit import FitReport, fit_factor_graph, fit_finite_difference
+from estim.jacnet.lookup import CellIndex
 from estim.jacnet.samples import GridSamples
 from estim.typing import ArrayLike, FloatArray, NDArray
-from estim.validation import as_float_array, as_points, readonly_copy
+from estim.validation import as_float_array, as_int, as_points, readonly_copy
 
 __all__ = ["JacobianNetwork", "MotorVisualNetwork"]
 
@@ -87,6 +88,8 @@ class JacobianNetwork:
     report: FitReport | None = None
     _tree: cKDTree = field(init=False, repr=False)
     _radius_px: FloatArray = field(init=False, repr=False)
+    _cells: CellIndex | None = field(init=False, repr=False, default=None)
+    _offset_q: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         c = as_float_array(self.node_c_px, "node_c_px", (None, None))
@@ -101,6 +104,9 @@ class JacobianNetwork:
         object.__setattr__(self, "node_J", readonly_copy(J))
         object.__setattr__(self, "_tree", cKDTree(self.node_c_px))
         object.__setattr__(self, "_radius_px", readonly_copy(_local_radius(self.node_c_px, 2 * dm)))
+        # eq. 13 as an affine map per node: q = (q_i - J_i c_i) + J_i c
+        object.__setattr__(self, "_offset_q", readonly_copy(self.node_q - np.einsum("nav,nv->na", self.node_J,
+                                                                                    self.node_c_px)))
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -242,9 +248,7 @@ class JacobianNetwork:
             idx, d = np.asarray(idx, dtype=np.int64), np.asarray(d, dtype=np.float64)
         elif metric == "motor":
             H = self._motor_metric(motor_metric)
-            if int(k_candidates) != k_candidates or k_candidates < 1:
-                raise InvalidInputError(f"k_candidates must be a positive integer, got {k_candidates!r}")
-            k = min(int(k_candidates), self.n_nodes)
+            k = min(as_int(k_candidates, "k_candidates", min=1), self.n_nodes)
             _, cand = self._tree.query(c, k=k)
             cand = np.asarray(cand, dtype=np.int64).reshape(c.shape[0], k)
             dq = np.einsum("mkav,mkv->mka", self.node_J[cand], c[:, None, :] - self.node_c_px[cand])  # J_i (c - c_i)
@@ -298,15 +302,25 @@ class JacobianNetwork:
         q = self.node_q[idx] + np.einsum("mav,mv->ma", self.node_J[idx], c - self.node_c_px[idx])
         return q[0] if single else q
 
+    def _cell_index(self) -> CellIndex:
+        """The single-point lookup grid (`estim.jacnet.lookup`), built on first use."""
+        if self._cells is None:
+            object.__setattr__(self, "_cells", CellIndex(self.node_c_px, self._tree))
+        return self._cells  # type: ignore[return-value]
+
     def _lookup_one(self, c: FloatArray) -> tuple[int, float]:
         """Fast path, no validation: nearest node index and distance [px] of one float64 (dv,) target."""
-        d, i = self._tree.query(c)
-        return int(i), float(d)
+        i = self._cell_index().nearest(c)
+        return i, float(np.linalg.norm(c - self.node_c_px[i]))
 
     def _motor_for_one(self, c: FloatArray) -> tuple[FloatArray, int]:
-        """Fast path, no validation: eq. 13 for one float64 (dv,) target; returns (q, node index)."""
-        _, i = self._tree.query(c)
-        return self.node_q[i] + self.node_J[i] @ (c - self.node_c_px[i]), int(i)  # eq. 13, sign corrected
+        """Fast path, no validation: eq. 13 for one float64 (dv,) target; returns (q, node index).
+
+        ``q = (q0 - J0 c0) + J0 c``: eq. 13 (sign corrected) with the node's
+        offset precomputed; the nearest node comes from `estim.jacnet.lookup`.
+        """
+        i = (self._cells or self._cell_index()).nearest(c)
+        return self._offset_q[i] + self.node_J[i] @ c, i
 
     # ------------------------------------------------------------------ inversion
     def inverse(self) -> MotorVisualNetwork:

@@ -1,6 +1,6 @@
 """Visual positioning with a network of Jacobians: open loop, then modified Newton.
 
-Valencia 1996, section 3 (DESIGN.md section 2.2): find the node 0 nearest to the
+Valencia 1996, section 3 (docs/sources.md): find the node 0 nearest to the
 visual target c*, move open-loop to ``q = q0 + J0 (c* - c0)`` (eq. 13, sign
 corrected), measure c, then repeat the modified Newton correction with the FIXED
 Jacobian J0 of that node,
@@ -38,7 +38,7 @@ import numpy as np
 from estim.errors import InvalidInputError
 from estim.jacnet.network import JacobianNetwork
 from estim.typing import ArrayLike, FloatArray
-from estim.validation import as_float_array, as_positive
+from estim.validation import as_float_array, as_int, as_positive
 
 __all__ = ["PositioningResult", "position"]
 
@@ -90,7 +90,12 @@ class PositioningResult:
 
 
 def _measure(plant: Plant, q: FloatArray, dv: int) -> FloatArray:
-    c = np.asarray(plant(q.copy()), dtype=np.float64)
+    out = plant(q.copy())
+    try:
+        c = np.asarray(out, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"plant must return numeric visual coordinates, got {type(out).__name__} "
+                                f"{str(out)[:60]!r} for q = {q.tolist()}") from None
     if c.shape != (dv,):
         raise InvalidInputError(f"plant must return visual coordinates of shape ({dv},), got {c.shape}")
     if np.isinf(c).any():
@@ -135,8 +140,7 @@ def position(
         raise InvalidInputError(f"plant must be callable q -> c, got {type(plant).__name__}")
     target = as_float_array(target_c_px, "target_c_px", (net.dim_visual,))
     tol = as_positive(tol_px, "tol_px")
-    if int(max_cycles) != max_cycles or max_cycles < 0:
-        raise InvalidInputError(f"max_cycles must be a non-negative integer, got {max_cycles!r}")
+    max_cycles = as_int(max_cycles, "max_cycles", min=0)
     q, node = net._motor_for_one(target)  # eq. 13 (Valencia 1996), sign corrected
     dist = float(np.linalg.norm(target - net.node_c_px[node]))
     limit = float(net.local_radius_px[node]) if max_extrapolation_px is None else as_positive(

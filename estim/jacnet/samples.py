@@ -1,6 +1,6 @@
 """Measured grid samples: the raw material of a network of Jacobians.
 
-Valencia 1996 (DESIGN.md section 2.2) measures, at each node i of a grid, the
+Valencia 1996 (docs/sources.md) measures, at each node i of a grid, the
 visual coordinates c_i [px] and motor coordinates q_i [motor units] of the arm's
 end point, then K small probe moves around it (they used +15 mm along x, y, z;
 central +-h probes give O(h^2) Jacobians). `GridSamples` holds exactly that, with

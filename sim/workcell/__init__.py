@@ -1,4 +1,4 @@
-"""The pybullet workcell of the network of Jacobians (Valencia 1996, section 4; DESIGN.md section 2.2).
+"""The pybullet workcell of the network of Jacobians (Valencia 1996, section 4; docs/sources.md).
 
 A SCARA-type arm in the spirit of the UMI RT100 (`sim/assets/rt100/rt100.urdf`:
 a 0.9 m vertical column, 0.35 m upper arm and forearm, wrist yaw) carries two

@@ -367,7 +367,7 @@ class ArmBody:
     Parameters
     ----------
     client : BulletClient
-        The world's client (one per world, DIRECT mode; DESIGN.md section 6).
+        The world's client (one per world, DIRECT mode).
     urdf_path : path
         The arm's URDF.
     base_world : array, shape (3,)

@@ -1,7 +1,7 @@
 """The workcell: a pybullet world with the arm, a table, two distorted cameras and the LEDs.
 
-Valencia 1996, section 4 (DESIGN.md section 2.2). One `Workcell` owns one
-pybullet client (DIRECT, its start-up chatter silenced; DESIGN.md section 6).
+Valencia 1996, section 4 (docs/sources.md). One `Workcell` owns one
+pybullet client (DIRECT, its start-up chatter silenced).
 It moves the arm (`move`: the commanded joints plus a fresh repeatability draw)
 and observes the end point (`observe`) in one of two modes:
 

@@ -14,5 +14,5 @@ def test_bench_helpers_report_numbers():
     assert fit_s > 0
     rng = np.random.default_rng(1)
     t = bench.time_query(net, bench.random_targets(case, 20, rng), rng, repeats=1)
-    assert set(t) == {"single_us", "public_single_us", "batch_us"} and all(v > 0 for v in t.values())
+    assert set(t) == {"single_us", "public_single_us", "batch_us", "index_build_s"} and all(v > 0 for v in t.values())
     assert 0 < np.median(bench.jacobian_errors(case, net)) < 0.5

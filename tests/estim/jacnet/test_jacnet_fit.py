@@ -82,8 +82,8 @@ def test_factor_graph_beats_finite_differences_under_noise(plant, noisy):
     assert e_q_fg < 0.8 * e_q_meas, (e_q_meas, e_q_fg)
     rep = fg.report
     assert rep.method == "factor_graph" and rep.solver == "multifrontal" and rep.n_edges == 1779
-    # 680 node factors + 2 links and 1 smoothness factor per edge
-    assert rep.n_factors == 680 + 3 * 1779
+    # 680 node factors + one factor per edge (both links and the smoothness, stacked)
+    assert rep.n_factors == 680 + 1779
     # sigma_q estimated from the probe residuals, close to the truth
     np.testing.assert_allclose(rep.sigma_q, SIGMA_Q, rtol=0.3)
 

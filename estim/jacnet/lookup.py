@@ -1,0 +1,143 @@
+"""Exact nearest-node lookup of one visual point in a few microseconds: a uniform grid of cells.
+
+`JacobianNetwork`'s single-target path (`position`, the benchmark's "lookup +
+one Newton step") asked `scipy.spatial.cKDTree.query` for one point at a time;
+most of that call's ~10 us is Python-level argument handling, not the search.
+`CellIndex` answers the same question exactly with a handful of Python
+operations: the nodes' bounding box is cut into cubic cells (edge `cell_px`,
+half the median node spacing by default), and each cell stores the few nodes
+that can be nearest to some point inside it.
+
+Candidates of a cell
+    Let m be the node nearest to the cell's centre. Another node n can be the
+    nearest node of a point p of the cell only if p lies on n's side of the
+    bisector plane of m and n, ``(p - (m + n)/2) . (n - m) > 0``. The left side is
+    linear in p, so its maximum over the cell is exact:
+    ``(centre - (m + n)/2) . (n - m) + (cell_px / 2) |n - m|_1``. A cell keeps m and
+    every n, among the centre's `k_candidates` nearest nodes, for which that
+    maximum is positive. If even the last of those k passes the test, the cell
+    might miss a candidate and is marked for the k-d tree (as are points outside
+    the box). The answer is therefore always the true nearest node (ties aside).
+
+Build cost: one vectorised k-d tree query over all cells (about 8 N / fill
+cells, N nodes): milliseconds at 680 nodes, about a second at 43,500; it is
+built on the first single-point query and kept.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from estim.errors import InvalidInputError
+from estim.typing import FloatArray
+
+__all__ = ["CellIndex"]
+
+_FALLBACK = -1
+
+
+class CellIndex:
+    """Exact nearest neighbour of single points among fixed nodes (module docstring).
+
+    Parameters
+    ----------
+    points : array, shape (N, d)
+        The nodes [px].
+    tree : cKDTree
+        A k-d tree of the same points (used to build, and for the fallback).
+    cell_px : float, optional
+        Cell edge [px]; default half the median nearest-neighbour spacing,
+        enlarged if the box would need more than `max_cells` cells.
+    k_candidates : int
+        Nodes examined per cell when building (default 12).
+    max_cells : int, optional
+        Upper bound on the number of cells (default ``max(4096, 32 N)``).
+    """
+
+    def __init__(self, points: FloatArray, tree: cKDTree, cell_px: float | None = None, k_candidates: int = 12,
+                 max_cells: int | None = None) -> None:
+        pts = np.asarray(points, dtype=np.float64)
+        n, d = pts.shape
+        self._tree = tree
+        self._points = pts
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        if cell_px is None:
+            if n > 1:
+                spacing = float(np.median(tree.query(pts, k=2)[0][:, 1]))
+            else:
+                spacing = 1.0
+            cell_px = max(0.5 * spacing, 1e-9)
+        cell = float(cell_px)
+        if not (math.isfinite(cell) and cell > 0):
+            raise InvalidInputError(f"cell_px must be finite and > 0, got {cell_px!r}")
+        max_cells = max(4096, 32 * n) if max_cells is None else int(max_cells)
+        ext = np.maximum(hi - lo, 1e-9)
+        while np.prod(np.ceil(ext / cell) + 1) > max_cells:
+            cell *= 1.25
+        shape = (np.ceil(ext / cell) + 1).astype(np.int64)
+        self.cell_px = cell
+        self.shape = tuple(int(s) for s in shape)
+        self._lo = tuple(float(v) for v in lo)
+        self._inv = 1.0 / cell
+        self._strides = tuple(int(v) for v in np.cumprod(np.concatenate([[1], shape[::-1][:-1]]))[::-1])
+        n_cells = int(np.prod(shape))
+        # cell centres, C order (last axis fastest), matching self._strides
+        axes = [lo[a] + (np.arange(shape[a]) + 0.5) * cell for a in range(d)]
+        centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(n_cells, d)
+        k = min(int(k_candidates), n)
+        _, nn = tree.query(centres, k=k)
+        nn = np.asarray(nn, dtype=np.int64).reshape(n_cells, k)
+        m = pts[nn[:, 0]]  # nearest node to each centre
+        other = pts[nn]  # (C, k, d)
+        diff = other - m[:, None, :]  # n - m
+        mid = 0.5 * (other + m[:, None, :])
+        # exact maximum over the cell of (p - (m + n)/2) . (n - m) (module docstring)
+        highest = np.einsum("ckd,ckd->ck", centres[:, None, :] - mid, diff) + 0.5 * cell * np.abs(diff).sum(axis=2)
+        keep = highest > 0.0
+        keep[:, 0] = True
+        counts = keep.sum(axis=1)
+        fallback = keep[:, -1] & (k > 1) & (k < n)
+        counts[fallback] = _FALLBACK
+        starts = np.zeros(n_cells, dtype=np.int64)
+        ok = ~fallback
+        starts[ok] = np.concatenate([[0], np.cumsum(counts[ok])[:-1]]) if ok.any() else []
+        self._starts = starts.tolist()
+        self._counts = counts.tolist()
+        self._cands = nn[ok][keep[ok]].tolist()
+        self._coords = [tuple(p) for p in pts.tolist()]
+        self.n_fallback = int(fallback.sum())
+
+    @property
+    def n_cells(self) -> int:
+        return len(self._counts)
+
+    def nearest(self, c: FloatArray) -> int:
+        """Index of the node nearest to one point `c` (d,) (float64, no validation)."""
+        x = c.tolist()
+        lo, inv, shape, strides = self._lo, self._inv, self.shape, self._strides
+        key = 0
+        for a in range(len(x)):
+            t = (x[a] - lo[a]) * inv
+            if not 0.0 <= t < shape[a]:
+                return int(self._tree.query(c)[1])
+            key += int(t) * strides[a]
+        count = self._counts[key]
+        start = self._starts[key]
+        if count == 1:
+            return self._cands[start]
+        if count == _FALLBACK:
+            return int(self._tree.query(c)[1])
+        best, best_d2 = -1, math.inf
+        coords = self._coords
+        for i in self._cands[start:start + count]:
+            p = coords[i]
+            d2 = 0.0
+            for a in range(len(x)):
+                e = x[a] - p[a]
+                d2 += e * e
+            if d2 < best_d2:
+                best, best_d2 = i, d2
+        return best
