@@ -43,7 +43,7 @@ import numpy as np
 
 from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
-from estim.ballistic.models import DEFAULT_G, BallisticModel, ParamLayout
+from estim.ballistic.models import DEFAULT_G, BallisticModel, ParamLayout, check_process_noise
 from estim.ballistic.priors import ParamPrior
 from estim.ballistic.sensors import PixelModel, PointModel, SensorModel, as_sensor
 from estim.errors import InvalidInputError
@@ -126,11 +126,7 @@ def _motion(method: str, allowed: tuple[str, ...], g: object, drag: object, spin
 
 
 def _check_q(process_noise_q: object, backend: str) -> float:
-    if isinstance(process_noise_q, bool) or not isinstance(process_noise_q, (int, float, np.floating, np.integer)):
-        raise InvalidInputError(f"process_noise_q must be a number [m^2/s^3], got {process_noise_q!r}")
-    q = float(process_noise_q)
-    if not (math.isfinite(q) and q >= 0.0):
-        raise InvalidInputError(f"process_noise_q must be finite and >= 0 [m^2/s^3], got {process_noise_q!r}")
+    q = check_process_noise(process_noise_q)
     if q > 0 and backend in ("thesis", "lsq"):
         raise InvalidInputError(f"method {backend!r} is a deterministic fit and takes no process noise; "
                                 "use kf, ekf, ukf or gtsam")

@@ -38,7 +38,7 @@ from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.init import fit_state
 from estim.ballistic.models import BallisticModel, ParamLayout
-from estim.ballistic.sensors import PixelModel, PointModel
+from estim.ballistic.sensors import PixelModel, PointModel, as_sensor
 from estim.ballistic.sensors.base import chi2_gates
 from estim.errors import GeometryError, InsufficientDataError, InvalidInputError
 from estim.geometry.camera import Rig
@@ -81,7 +81,8 @@ def thesis_crossing(params: dict[str, float], x_plane_m: float, g_mps2: float) -
     return t_p, np.array([x_plane_m, y_p, z_p])
 
 
-def estimate_thesis(sensor: PixelModel, track: PixelTrack, *, model: BallisticModel | None = None,
+def estimate_thesis(sensor: PixelModel | Rig, track: PixelTrack, *, sigma_px: float | None = None,
+                    model: BallisticModel | None = None,
                     min_samples: int = THESIS_MIN_SAMPLES, robust: str | None = None,
                     policy: OutlierPolicy = OutlierPolicy()) -> BallisticEstimate:
     """The thesis's baseline: DLT per frame, eq. 8.7 regression, eq. 8.12-8.14 parameters.
@@ -99,6 +100,7 @@ def estimate_thesis(sensor: PixelModel, track: PixelTrack, *, model: BallisticMo
     model = model or BallisticModel()
     if not model.is_linear:
         raise InvalidInputError("the thesis's baseline has no drag or spin model")
+    sensor = as_sensor(sensor, sigma_px)
     rig = sensor.rig
     both = track.both_detected
     n = int(both.sum())
@@ -197,8 +199,8 @@ def _solve_pixel_lsq(A: FloatArray, b: FloatArray, dt: FloatArray, p3: FloatArra
     return x, np.einsum("ij,ij->i", p3[:, :3], X) + p3[:, 3]
 
 
-def estimate_lsq(sensor: PixelModel | PointModel, track: PixelTrack | PointTrack, *,
-                 model: BallisticModel | None = None, reweight: bool = True, robust: str | None = None,
+def estimate_lsq(sensor: PixelModel | PointModel | Rig, track: PixelTrack | PointTrack, *,
+                 sigma_px: float | None = None, model: BallisticModel | None = None, reweight: bool = True, robust: str | None = None,
                  policy: OutlierPolicy = OutlierPolicy()) -> BallisticEstimate:
     """One linear least-squares solve for (p0, v0) (module docstring), from pixels or points.
 
@@ -211,6 +213,7 @@ def estimate_lsq(sensor: PixelModel | PointModel, track: PixelTrack | PointTrack
     model = model or BallisticModel()
     if not model.is_linear:
         raise InvalidInputError("the 'lsq' baseline is linear only without drag or spin")
+    sensor = as_sensor(sensor, sigma_px)
     if isinstance(sensor, PointModel):
         return _estimate_lsq_points(sensor, track, model, robust, policy)
     rig, sigma_px = sensor.rig, sensor.sigma_px

@@ -28,6 +28,7 @@ import numpy as np
 from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.priors import DEFAULT_PRIOR, ParamPrior
 from estim.ballistic.sensors.base import TriangulatedPoint, chi2_gates
+from estim.errors import InsufficientDataError
 from estim.typing import FloatArray
 
 DEFAULT_N_INIT_FRAMES = 3
@@ -110,6 +111,14 @@ def fit_state(
             break
     r_all = np.array([p_world[i] - model.propagate_state(x, float(tau_s[i]), layout)[:3] for i in range(n)])
     return x, _sym(np.linalg.inv(info)), float(np.einsum("nk,nkl,nl->", r_all, W, r_all))
+
+
+def insufficient_data(name: str, frames: list, sensor: object, n_init: int) -> InsufficientDataError:
+    """The error of a backend that never found `n_init` agreeing points in a track."""
+    n_pts = sum(1 for f in frames if sensor.point(f) is not None)
+    what = " (every detection is missing)" if not any(sensor.rows(f).any() for f in frames) else ""
+    return InsufficientDataError(f"track has {n_pts} frame(s) with a 3-D point (seen by two or more cameras, or "
+                                 f"measured){what}; the {name} needs at least {n_init} that agree on a trajectory")
 
 
 @dataclass(frozen=True, eq=False)

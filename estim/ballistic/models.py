@@ -289,6 +289,16 @@ def process_noise(dt_s: float, q_m2ps3: float, dim: int = STATE_DIM) -> FloatArr
     return q_m2ps3 * Q
 
 
+def check_process_noise(process_noise_q: object) -> float:
+    """`process_noise_q` as a float q >= 0 [m^2/s^3], or `InvalidInputError`."""
+    if isinstance(process_noise_q, bool) or not isinstance(process_noise_q, (int, float, np.floating, np.integer)):
+        raise InvalidInputError(f"process_noise_q must be a number [m^2/s^3], got {process_noise_q!r}")
+    q = float(process_noise_q)
+    if not (math.isfinite(q) and q >= 0.0):
+        raise InvalidInputError(f"process_noise_q must be finite and >= 0 [m^2/s^3], got {process_noise_q!r}")
+    return q
+
+
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
 
 

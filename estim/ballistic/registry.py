@@ -31,27 +31,21 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from estim.ballistic.api import BATCH_METHODS, ESTIMATES_PARAMETERS, ONLINE_METHODS
 from estim.ballistic.estimate import BallisticEstimate
 from estim.errors import InsufficientDataError, InvalidInputError
 from estim.typing import ArrayLike, FloatArray
 
-BATCH_BACKENDS = ("thesis", "lsq", "kf", "ekf", "ukf", "gtsam")
-ONLINE_BACKENDS = ("kf", "ekf", "ukf", "isam2", "fixed_lag")
-BACKENDS = ("thesis", "lsq", "kf", "ekf", "ukf", "gtsam", "isam2", "fixed_lag")
+BATCH_BACKENDS: tuple[str, ...] = BATCH_METHODS
+ONLINE_BACKENDS: tuple[str, ...] = ONLINE_METHODS
+BACKENDS = tuple(dict.fromkeys(BATCH_BACKENDS + ONLINE_BACKENDS))
 PARAMETERS = ("drag", "spin")  # in the order their suffixes are written
 
-# What each backend can estimate beyond [p, v]. One row per backend: a backend
-# that learns to estimate a parameter gains it here, and its names appear.
+# What each backend can estimate beyond [p, v], from the backends' own list
+# (`api.ESTIMATES_PARAMETERS`): a backend that learns to estimate a parameter
+# gains its names here without another edit.
 ESTIMABLE: Mapping[str, frozenset[str]] = MappingProxyType({
-    "thesis": frozenset(),
-    "lsq": frozenset(),
-    "kf": frozenset(),
-    "ekf": frozenset(),
-    "ukf": frozenset({"drag"}),
-    "gtsam": frozenset({"drag"}),
-    "isam2": frozenset(),
-    "fixed_lag": frozenset(),
-})
+    b: frozenset(PARAMETERS) if b in ESTIMATES_PARAMETERS else frozenset() for b in BACKENDS})
 
 
 @runtime_checkable
@@ -148,7 +142,8 @@ class EstimatorSpec:
                                     f"{'online' if self.online else 'batch'} backends: {', '.join(modes)}")
 
     # ------------------------------------------------------------------ arguments of the backends
-    def _options(self, sigma_px: float | None, g: float | None, drag: object, spin: object) -> dict[str, Any]:
+    def _options(self, sigma_px: float | None, g: float | None, drag: object, spin: object,
+                 magnus_k: float | None) -> dict[str, Any]:
         """The keyword arguments of `estimate_ballistic` / `OnlineTracker` for this spec."""
         if self.estimate_drag and drag is not None:
             raise InvalidInputError(f"{self.name!r} estimates the drag constant; drag={drag!r} is for a known "
@@ -157,8 +152,10 @@ class EstimatorSpec:
             raise InvalidInputError(f"{self.name!r} estimates the spin; spin={spin!r} is for a known spin "
                                     f"(use {_name_of(self.backend, self.estimate_drag, False)!r} with it)")
         opts: dict[str, Any] = {"drag": "estimate" if self.estimate_drag else drag}
-        if self.estimate_spin or spin is not None:  # only spin-aware backends take the argument
+        if self.estimate_spin or spin is not None:
             opts["spin"] = "estimate" if self.estimate_spin else spin
+            if magnus_k is not None:  # the ball's Magnus constant: only where spin is modelled
+                opts["magnus_k"] = magnus_k
         if sigma_px is not None:
             opts["sigma_px"] = sigma_px
         if g is not None:
@@ -168,7 +165,8 @@ class EstimatorSpec:
         return opts
 
     def make_tracker(self, sensor: object, *, sigma_px: float | None = None, g: float | None = None,
-                     drag: float | None = None, spin: ArrayLike | None = None) -> Tracker:
+                     drag: float | None = None, spin: ArrayLike | None = None,
+                     magnus_k: float | None = None) -> Tracker:
         """A fresh causal estimator of this spec.
 
         Parameters
@@ -183,13 +181,15 @@ class EstimatorSpec:
             A KNOWN drag constant k [1/m]; not with a ``_drag`` spec, which estimates it.
         spin : array, shape (3,), optional
             A KNOWN spin omega [rad/s]; not with a ``_spin`` spec.
+        magnus_k : float, optional
+            The ball's Magnus constant k_M, used where spin is modelled (known or estimated).
 
         Returns
         -------
         Tracker
             An `OnlineTracker` for an online spec, a `BatchTracker` for a batch one.
         """
-        opts = self._options(sigma_px, g, drag, spin)
+        opts = self._options(sigma_px, g, drag, spin, magnus_k)
         if self.online:
             from estim.ballistic.api import OnlineTracker
 
@@ -197,7 +197,8 @@ class EstimatorSpec:
         return BatchTracker(self, sensor, opts)
 
     def estimate(self, sensor: object, track: object, *, sigma_px: float | None = None, g: float | None = None,
-                 drag: float | None = None, spin: ArrayLike | None = None) -> BallisticEstimate:
+                 drag: float | None = None, spin: ArrayLike | None = None,
+                 magnus_k: float | None = None) -> BallisticEstimate:
         """The estimate from a whole track (arguments as `make_tracker`).
 
         A batch backend solves once (`estimate_ballistic`); an online-only backend
@@ -208,12 +209,12 @@ class EstimatorSpec:
         InsufficientDataError
             Too few frames for this estimator.
         """
-        opts = self._options(sigma_px, g, drag, spin)
+        opts = self._options(sigma_px, g, drag, spin, magnus_k)
         if self.backend in BATCH_BACKENDS:
             from estim.ballistic.api import estimate_ballistic
 
             return estimate_ballistic(sensor, track, self.backend, **opts)  # type: ignore[arg-type]
-        tracker = self.make_tracker(sensor, sigma_px=sigma_px, g=g, drag=drag, spin=spin)
+        tracker = self.make_tracker(sensor, sigma_px=sigma_px, g=g, drag=drag, spin=spin, magnus_k=magnus_k)
         est = None
         for t_s, z in zip(*track_arrays(track)):
             est = tracker.update(float(t_s), z)
@@ -255,11 +256,20 @@ def parse(name: str, *, online: bool | None = None, robust: str | None = None) -
 
 
 def default_estimators(has_drag: bool, has_spin: bool = False) -> tuple[EstimatorSpec, ...]:
-    """The estimators `estim compare` runs: the baselines, the filters and the smoothers, and,
-    when the flight has drag (spin), every estimator that estimates it."""
+    """The estimators `estim compare` runs on a flight.
+
+    The baselines, filters and smoothers of the thesis's model; when the flight has
+    drag and/or spin, every backend that can estimate them, estimating exactly what the
+    flight has (e.g. "isam2_drag"); and with spin and drag, the spin-blind drag
+    estimators beside them (the bias of ignoring the spin).
+    """
     specs = [parse(n) for n in ("thesis", "lsq", "kf", "ekf", "ukf", "gtsam", "isam2", "fixed_lag")]
-    present = {p for p, on in (("drag", has_drag), ("spin", has_spin)) if on}
-    specs += [parse(n) for n in names() if _estimated(n) and _estimated(n) <= present]
+    if not (has_drag or has_spin):
+        return tuple(specs)
+    full = [_name_of(b, has_drag, has_spin) for b in BACKENDS]
+    specs += [parse(n) for n in names() if n in full]
+    if has_drag and has_spin:
+        specs += [parse(n) for n in names() if n in [_name_of(b, True, False) for b in BACKENDS]]
     return tuple(specs)
 
 

@@ -53,14 +53,14 @@ class GatedTracker:
         """Forget everything: the next frame starts a new track."""
         self._initialiser = RobustInitialiser(self.model, self.layout, self.prior, self.policy.n_init_frames,
                                               self.policy.init_window, self.policy.gate_probability)
-        self._window: list[Frame] = []          # frames offered to the initialiser (or kept for a restart)
+        self._window: list[Frame] = []          # frames offered to the initialiser
+        self._refused: list[Frame] = []         # the current run of refused frames (a restart starts from them)
         self._started = False
         self._t_last: float | None = None
         self._t_last_measured: float | None = None
         self._t_first: float | None = None
         self._n_outliers = 0
         self._n_reinitialised = 0
-        self._refused_in_a_row = 0
         self._n_missing = 0
         self._n_used = 0
         self._nis: list[float] = []
@@ -120,6 +120,7 @@ class GatedTracker:
             self._n_missing += 1
             if self._started:
                 self._skip(t)
+                self._estimate = self._make_estimate()
             return self._estimate
         if (self._started and self._allow_restarts and self._t_last_measured is not None
                 and t - self._t_last_measured > self.policy.max_gap_s):
@@ -133,14 +134,13 @@ class GatedTracker:
         self._n_outliers += gate.n_refused
         nis = self._update(frame, gate.rows, gate.nis) if gate.accepted else None
         self._end_frame()
-        self._remember(frame)
         if nis is not None:
-            self._refused_in_a_row = 0
+            self._refused = []
             self._n_used += 1
             self._nis.append(float(nis))
         elif not gate.accepted:
-            self._refused_in_a_row += 1
-            if self._refused_in_a_row >= self.policy.max_refused_in_a_row and self._reinitialise():
+            self._refused.append(frame)
+            if len(self._refused) >= self.policy.max_refused_in_a_row and self._reinitialise():
                 return self._estimate
         self._estimate = self._make_estimate()
         return self._estimate
@@ -161,17 +161,13 @@ class GatedTracker:
         self._window = []
         self._t_first = result.t_first_s
         self._n_used = len(frames)
-        self._refused_in_a_row = 0
+        self._refused = []
         self._started = True
         self._begin(result, frames)
         self._estimate = self._make_estimate()
 
-    def _remember(self, frame: Frame) -> None:
-        """Keep the latest frames for a restart."""
-        self._window = (self._window + [frame])[-self.policy.init_window:]
-
     def _reinitialise(self) -> bool:
-        """Start again from the latest frames after `max_refused_in_a_row` refused ones.
+        """Start again from the refused frames after `max_refused_in_a_row` of them in a row.
 
         A gate that refuses every frame means the estimate, not the frames, is
         wrong (e.g. biased detections got in earlier and made it confident and
@@ -183,7 +179,7 @@ class GatedTracker:
         trial = RobustInitialiser(self.model, self.layout, self.prior, self.policy.n_init_frames,
                                   self.policy.init_window, self.policy.gate_probability)
         frames = []
-        for f in self._window:
+        for f in self._refused:
             if trial.add(f.t_s, self.sensor.point(f)):
                 frames.append(f)
         result = trial.try_initialise()
@@ -201,9 +197,9 @@ class GatedTracker:
         self._reset_backend()
         self._initialiser.reset()
         self._window = []
+        self._refused = []
         self._started = False
         self._estimate = None
-        self._refused_in_a_row = 0
 
     # ------------------------------------------------------------------ estimates
     def _info(self) -> dict[str, Any]:
@@ -249,7 +245,7 @@ class GatedTracker:
         """After a measured frame was gated (and used, if it passed)."""
 
     def _skip(self, t_s: float) -> None:
-        """A frame with no measurement (filters predict through it)."""
+        """A frame with no measurement (filters predict through it; smoothers keep their last state)."""
 
     def _state(self) -> tuple[FloatArray, FloatArray, float, dict[str, Any]]:
         raise NotImplementedError

@@ -15,12 +15,12 @@ from typing import Any
 from estim.ballistic.backends.kalman import EkfBackend, KfBackend, UkfBackend
 from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
-from estim.ballistic.init import InitResult
-from estim.ballistic.models import BallisticModel, ParamLayout
+from estim.ballistic.init import InitResult, insufficient_data
+from estim.ballistic.models import BallisticModel, ParamLayout, check_process_noise
 from estim.ballistic.priors import ParamPrior
 from estim.ballistic.sensors.base import Frame, SensorModel
 from estim.ballistic.tracking import GatedTracker
-from estim.errors import InsufficientDataError, InvalidInputError
+from estim.errors import InvalidInputError
 from estim.typing import BoolArray, FloatArray
 
 FILTERS = ("kf", "ekf", "ukf")
@@ -56,7 +56,7 @@ class FilterTracker(GatedTracker):
             raise InvalidInputError("the 'kf' is linear: it takes neither drag nor spin; use 'ekf' or 'ukf'")
         self.backend = backend
         self.name = backend + layout.suffix
-        self._q = float(process_noise_q)
+        self._q = check_process_noise(process_noise_q)
         self._record = False
         super().__init__(sensor, model, layout, prior, policy)
 
@@ -85,6 +85,11 @@ class FilterTracker(GatedTracker):
 
     def _update(self, frame: Frame, rows: BoolArray, gate_nis: float) -> float | None:
         return self._filter.update(frame, rows)
+
+    def _skip(self, t_s: float) -> None:
+        """A frame with no detection: the filter is predicted through it."""
+        self._predict_position(t_s)
+        self._end_frame()
 
     def _end_frame(self) -> None:
         if isinstance(self._filter, KfBackend):
@@ -151,8 +156,7 @@ def estimate_filter(
     for frame in frames:
         tracker.step(frame)
     if tracker.estimate is None:
-        raise InsufficientDataError(f"the {tracker.name} could not initialise: {len(frames)} frame(s), of which no "
-                                    f"{policy.n_init_frames} give agreeing 3-D points ({tracker.n_rejected} refused)")
+        raise insufficient_data(tracker.name, frames, sensor, policy.n_init_frames)
     if do_smooth:
         return tracker.smoothed_estimate()
     return tracker.estimate

@@ -35,12 +35,12 @@ from gtsam.symbol_shorthand import K, P, V, W
 from estim.ballistic.backends import factor_graph as fg
 from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
-from estim.ballistic.init import InitResult, RobustInitialiser
-from estim.ballistic.models import BallisticModel, ParamLayout
+from estim.ballistic.init import InitResult, RobustInitialiser, insufficient_data
+from estim.ballistic.models import BallisticModel, ParamLayout, check_process_noise
 from estim.ballistic.priors import ParamPrior
 from estim.ballistic.sensors.base import ROBUST_KERNELS, Frame, SensorModel, chi2_gates
 from estim.ballistic.tracking import FEW_FRAMES, GatedTracker
-from estim.errors import InsufficientDataError, InvalidInputError
+from estim.errors import InvalidInputError
 from estim.typing import BoolArray, FloatArray
 
 RELINEARIZE_THRESHOLD = 1e-4   # ISAM2: relinearise variables whose delta exceeds this [m, m/s, 1/m, rad/s]
@@ -83,9 +83,7 @@ def initial_trajectory(sensor: SensorModel, frames: list[Frame], model: Ballisti
         result = init.try_initialise()
         if result is not None:
             return result, init.n_refused
-    n_pts = sum(1 for f in frames if sensor.point(f) is not None)
-    raise InsufficientDataError(f"{len(frames)} frame(s), {n_pts} with a 3-D point: no {policy.n_init_frames} of "
-                                "them agree on a trajectory (gtsam needs them to start)")
+    raise insufficient_data("gtsam" + layout.suffix, frames, sensor, policy.n_init_frames)
 
 
 def estimate_gtsam(
@@ -124,6 +122,7 @@ def estimate_gtsam(
         "not_converged", "outliers".
     """
     _check_robust(robust)
+    process_noise_q = check_process_noise(process_noise_q)
     frames = [f for f in sensor.frames(track) if sensor.rows(f).any()]
     start, n_refused = initial_trajectory(sensor, frames, model, layout, prior, policy)
     q = fg.q_effective(process_noise_q, sensor.noise_scale(), sensor.noise_unit)
@@ -254,7 +253,7 @@ class SmootherTracker(GatedTracker):
         if not (math.isfinite(lag) and lag > 0.0):
             raise InvalidInputError(f"lag_s must be finite and > 0 [s], got {lag_s!r}")
         self.backend, self.name, self.lag_s, self.robust = backend, backend + layout.suffix, lag, robust
-        self._q = fg.q_effective(float(process_noise_q), sensor.noise_scale(), sensor.noise_unit)
+        self._q = fg.q_effective(check_process_noise(process_noise_q), sensor.noise_scale(), sensor.noise_unit)
         super().__init__(sensor, model, layout, prior, policy)
 
     @property

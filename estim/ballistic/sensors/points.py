@@ -48,7 +48,7 @@ class PointModel:
 
     def frames(self, track: Any) -> list[Frame]:
         if not isinstance(track, PointTrack):
-            raise InvalidInputError(f"a PointModel reads an estim.PointTrack, got {type(track).__name__}")
+            raise InvalidInputError(f"track must be an estim.PointTrack for a PointModel, got {type(track).__name__}")
         covs = track.cov_world if track.cov_world is not None else [None] * len(track)
         return [Frame(float(t), p, c) for t, p, c in zip(track.t_s, track.p_world, covs)]
 

@@ -51,14 +51,14 @@ def test_gtsam_is_efficient_and_consistent(rig):
 @pytest.mark.parametrize("method", ["thesis", "lsq", "kf", "ekf", "ukf", "gtsam"])
 def test_all_nan_track_is_a_clear_error(rig, method):
     nan = estim.StereoTrack(T, np.full((20, 2, 2), np.nan))
-    with pytest.raises(estim.InvalidInputError, match="track has 0"):
+    with pytest.raises(estim.InsufficientDataError, match="track has 0"):
         estim.estimate_ballistic(rig, nan, method)
 
 
 @pytest.mark.parametrize("method", ["thesis", "kf", "ekf", "ukf", "gtsam"])
 def test_too_few_frames_is_a_clear_error(rig, method):
     track = _track(rig, 0.5, np.random.default_rng(0)).head(2 if method != "gtsam" else 1)
-    with pytest.raises(estim.InvalidInputError, match="needs at least"):
+    with pytest.raises(estim.InsufficientDataError, match="needs at least"):
         estim.estimate_ballistic(rig, track, method)
 
 
@@ -74,7 +74,7 @@ def test_ball_behind_one_camera(rig):
     track = estim.StereoTrack(T, rig_bad.project(p))
     assert not track.detected[:, 1].any()
     for method in ("kf", "gtsam", "thesis"):
-        with pytest.raises(estim.InvalidInputError, match="seen by both cameras"):
+        with pytest.raises(estim.InsufficientDataError, match="seen by both cameras|with a 3-D point"):
             estim.estimate_ballistic(rig_bad, track, method)
 
 
@@ -96,10 +96,14 @@ def test_methods_swap_with_one_argument(rig):
     ("kwargs", "message"),
     [
         ({"method": "magic"}, "method must be one of"),
+        ({"method": "ukf_drag", "drag": 0.02}, "estimates the drag constant"),
+        ({"method": "kf_spin"}, "cannot estimate"),
         ({"sigma_px": 0.0}, "sigma_px must be finite and > 0"),
-        ({"method": "kf", "drag": 0.02}, "linear and has no drag model"),
-        ({"method": "ekf", "drag": "estimate"}, "cannot estimate the drag constant"),
-        ({"method": "ukf", "robust": "huber"}, "robust='huber' is a GTSAM option"),
+        ({"method": "kf", "drag": 0.02}, "linear and has no drag"),
+        ({"method": "lsq", "drag": "estimate"}, "cannot estimate the drag constant"),
+        ({"method": "ukf", "spin": "estimate"}, "magnus_k"),
+        ({"method": "lsq", "process_noise_q": 1.0}, "takes no process noise"),
+        ({"method": "ukf", "robust": "huber"}, "robust='huber' is for gtsam"),
         ({"method": "gtsam", "drag": "lots"}, "drag must be None"),
     ],
 )

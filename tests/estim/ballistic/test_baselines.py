@@ -81,11 +81,11 @@ def test_lsq_beats_or_matches_thesis(rig):
 
 
 def test_too_few_frames(rig):
-    with pytest.raises(estim.InvalidInputError, match="needs at least 6"):
+    with pytest.raises(estim.InsufficientDataError, match="needs at least 6"):
         estimate_thesis(rig, _track(rig).head(5))
     track = _track(rig)
     nan = estim.StereoTrack(track.t_s, np.full_like(track.uv_px, np.nan))
-    with pytest.raises(estim.InvalidInputError, match="'lsq' needs at least"):
+    with pytest.raises(estim.InsufficientDataError, match="'lsq' needs at least"):
         estimate_lsq(rig, nan)
 
 

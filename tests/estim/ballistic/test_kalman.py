@@ -8,19 +8,38 @@ from scipy.stats import chi2
 
 import estim
 from estim.ballistic.crossing import crossing_of_state
-from estim.ballistic.kalman import (
-    FilterTracker,
-    _PinholeTriangulator,
-    _triangulate_frames,
-    estimate_filter,
-)
-from estim.ballistic.models import BallisticModel
+from estim.ballistic.backends import filter_tracker
+from estim.ballistic.gating import OutlierPolicy
+from estim.ballistic.models import BallisticModel, ParamLayout
+from estim.ballistic.priors import ParamPrior
+from estim.ballistic.sensors import PixelModel
+from estim.ballistic.sensors.base import Frame
 from estim.errors import InvalidInputError
 from sim.scenario import load_scenario
 from tests.conftest import thesis_throw
 
 G = 9.82
 T_S = np.arange(20) * 0.03
+
+
+def _backend(method: str) -> tuple[str, ParamLayout]:
+    return (method[:-5], ParamLayout(drag=True)) if method.endswith("_drag") else (method, ParamLayout())
+
+
+def estimate_filter(rig, track, method, *, sigma_px=0.5, smooth=True, model=None, process_noise_q=0.0,
+                    gate_probability=0.9999):
+    """The backend over a whole track, with the old test-facing arguments."""
+    backend, layout = _backend(method)
+    return filter_tracker.estimate_filter(PixelModel(rig, sigma_px), track, backend, model=model or BallisticModel(G),
+                                          layout=layout, process_noise_q=process_noise_q,
+                                          policy=OutlierPolicy(gate_probability=gate_probability), smooth=smooth)
+
+
+def FilterTracker(rig, method, *, sigma_px=0.5, drag_prior=None):  # noqa: N802 - stands for the class
+    backend, layout = _backend(method)
+    prior = None if drag_prior is None else ParamPrior(*drag_prior)
+    return filter_tracker.FilterTracker(PixelModel(rig, sigma_px), backend, model=BallisticModel(G), layout=layout,
+                                        prior=prior)
 PLANE = estim.Plane.x_equals(-3.0)
 SPEED, THETA, PHI = 7.5, np.deg2rad(30.0), np.arctan(4.0)
 V0 = SPEED * np.array([-np.cos(THETA) * np.sin(PHI), -np.cos(THETA) * np.cos(PHI), np.sin(THETA)])
@@ -111,17 +130,20 @@ def test_drag_ukf_on_a_drag_free_throw_stays_within_its_covariance(lund_rig, uv_
     assert np.linalg.norm(est.crossing(PLANE).p_world - true_crossing()) < 1e-3
 
 
-def test_pinhole_triangulator_matches_estim_triangulate(lund_rig):
+def test_frame_point_matches_estim_triangulate(lund_rig):
+    """PixelModel.point (the filters' per-frame triangulation) = estim.triangulate("optimal") + its covariance."""
     rng = np.random.default_rng(5)
     p = thesis_throw(T_S, G)
     uv = lund_rig.project(p) + rng.normal(0.0, 0.5, (20, 2, 2))
-    ref = _triangulate_frames(lund_rig, uv, 0.5)
-    fast = _PinholeTriangulator(lund_rig, 0.5)
+    ref = estim.triangulate(lund_rig, uv, method="optimal")
+    ref_cov = estim.triangulation_covariance(lund_rig, ref, 0.5)
+    model = PixelModel(lund_rig, 0.5)
     for i in range(20):
-        f = fast(uv[i])
-        np.testing.assert_allclose(f.p_world, ref[i].p_world, atol=1e-9)
-        np.testing.assert_allclose(f.R, ref[i].R, rtol=1e-6)
-        assert f.chi2_reprojection == pytest.approx(ref[i].chi2_reprojection, rel=1e-6, abs=1e-9)
+        f = model.point(Frame(float(T_S[i]), uv[i]))
+        np.testing.assert_allclose(f.p_world, ref[i], atol=1e-8)
+        np.testing.assert_allclose(f.R, ref_cov[i], rtol=1e-5)
+        r = (uv[i] - lund_rig.project(f.p_world)).ravel()
+        assert f.dof == 1 and f.chi2 == pytest.approx(r @ r / 0.25, rel=1e-6, abs=1e-9)
 
 
 def test_smoothed_kf_without_process_noise_is_the_final_state_carried_back(lund_rig, uv_true):
@@ -329,36 +351,36 @@ def test_an_outlier_in_the_init_window_slides_the_window(lund_rig, uv_true, meth
     uv[1] = lund_rig.project(thesis_throw(T_S[1:2], G) + [0.05, 0.0, 0.0])[0]
     tracker = FilterTracker(lund_rig, method)
     out = [tracker.update(t, pair) for t, pair in zip(T_S, uv)]
-    # windows {0, 1, 2} and {1, 2, 3} fail the fit's chi-square; {2, 3, 4} starts the filter
-    assert all(e is None for e in out[:4]) and out[4] is not None
-    assert tracker.n_rejected == 2 and out[4].t_first_s == T_S[2]
+    # the consensus of frames 0-3 is {0, 2, 3}: the filter starts at frame 3 without frame 1
+    assert all(e is None for e in out[:3]) and out[3] is not None
+    assert tracker.n_rejected == 1 and out[3].t_first_s == T_S[0] and out[3].n_frames == 3
     est = tracker.estimate
     truth = thesis_state(np.array([T_S[-1]]))[0]
     if method == "kf":
         np.testing.assert_allclose(est.mean, truth, atol=1e-6)
     else:
         assert np.linalg.norm(est.mean[:3] - truth[:3]) < 0.02
-    assert est.n_frames == 18
+    assert est.n_frames == 19 and est.info["outliers_rejected"] == 1
 
 
 # ---------------------------------------------------------------------- errors
 def test_too_few_frames_and_all_nan_give_clear_errors(lund_rig, uv_true):
     uv = uv_true[:5].copy()
     uv[[0, 2, 4], 1] = np.nan
-    with pytest.raises(InvalidInputError, match=r"2 frame\(s\) seen by both cameras; the ekf needs at least 3"):
+    with pytest.raises(estim.InsufficientDataError, match=r"2 frame\(s\) with a 3-D point.*the ekf needs at least 3"):
         estimate_filter(lund_rig, estim.StereoTrack(T_S[:5], uv), "ekf")
-    with pytest.raises(InvalidInputError, match=r"0 frame\(s\) .*every detection is missing"):
+    with pytest.raises(estim.InsufficientDataError, match=r"0 frame\(s\) .*every detection is missing"):
         estimate_filter(lund_rig, estim.StereoTrack(T_S, np.full((20, 2, 2), np.nan)), "kf")
     bad = uv_true[:4].copy()
     bad[1, 0] += 40.0                                    # two frames whose rays disagree: 2 good ones left
     bad[2, 1] -= 40.0
-    with pytest.raises(InvalidInputError, match="could not initialise"):
+    with pytest.raises(estim.InsufficientDataError, match="needs at least 3 that agree"):
         estimate_filter(lund_rig, estim.StereoTrack(T_S[:4], bad), "ukf")
 
 
 def test_bad_arguments(lund_rig, uv_true):
     track = estim.StereoTrack(T_S, uv_true)
-    with pytest.raises(InvalidInputError, match="method"):
+    with pytest.raises(InvalidInputError, match="backend must be one of"):
         estimate_filter(lund_rig, track, "pf")
     with pytest.raises(InvalidInputError, match="sigma_px"):
         estimate_filter(lund_rig, track, "kf", sigma_px=0.0)
@@ -372,10 +394,10 @@ def test_bad_arguments(lund_rig, uv_true):
         estimate_filter(lund_rig, uv_true, "kf")
     with pytest.raises(InvalidInputError, match="rig"):
         FilterTracker("rig", "kf")
-    with pytest.raises(InvalidInputError, match="drag_prior"):
+    with pytest.raises(InvalidInputError, match="standard deviations must be > 0"):
         FilterTracker(lund_rig, "ukf_drag", drag_prior=(0.02, 0.0))
     tracker = FilterTracker(lund_rig, "kf")
-    with pytest.raises(InvalidInputError, match="uv_pair_px"):
+    with pytest.raises(InvalidInputError, match="uv_px must have shape"):
         tracker.update(0.0, uv_true[0, 0])
     tracker.update(0.0, uv_true[0])
     with pytest.raises(InvalidInputError, match="increase"):
@@ -385,10 +407,9 @@ def test_bad_arguments(lund_rig, uv_true):
 
 
 def test_tracker_recovers_when_its_gate_rejects_everything(rig):
-    """Biased detections (a ball cut by the image border) made the ukf confident and wrong, and
-    its gate then refused every later frame; three rejections in a row restart it."""
-    from estim.ballistic.kalman import FilterTracker
-
+    """Biased detections (a ball cut by the image border) once made the ukf confident and wrong, and
+    its gate then refused every later frame. Gated per camera, the biased camera is refused and the
+    other one kept; the filter stays on the throw."""
     t = np.arange(20) * 0.03
     p = thesis_throw(t)
     uv = rig.project(p)
@@ -396,9 +417,29 @@ def test_tracker_recovers_when_its_gate_rejects_everything(rig):
     tracker = FilterTracker(rig, "ukf", sigma_px=0.1)
     ests = [tracker.update(ti, u) for ti, u in zip(t, uv)]
     final = ests[-1]
-    assert "reinitialised" in final.flags
+    assert final.info["outliers_rejected"] >= 1
     c = final.crossing(estim.Plane.x_equals(-3.0))
     truth = estim.ballistic.crossing.crossing_of_state(estim.BallisticModel(), 0.0,
                                                        np.array([0, 0, 1, -6.30126038, -1.57531509, 3.75]),
                                                        np.zeros((6, 6)), estim.Plane.x_equals(-3.0))
     assert np.linalg.norm(c.p_world - truth.p_world) < 1e-3
+
+
+@pytest.mark.parametrize("method", ["kf", "ukf"])
+def test_tracker_restarts_on_a_jump_and_on_a_new_throw(rig, method):
+    """A jump the gate refuses three times in a row restarts from those frames; a 2 s gap is a new throw."""
+    t = np.arange(20) * 0.03
+    p = thesis_throw(t)
+    p[10:] += np.array([0.0, 0.3, 0.0])                  # the ball 'teleports' 30 cm: a different trajectory
+    tracker = FilterTracker(rig, method, sigma_px=0.5)
+    rng = np.random.default_rng(4)
+    for ti, u in zip(t, rig.project(p) + rng.normal(0, 0.5, (20, 2, 2))):
+        est = tracker.update(ti, u)
+    assert est.info["reinitialised"] == 1 and "reinitialised" in est.flags
+    assert np.linalg.norm(est.p_world - p[-1]) < 3.0 * np.sqrt(np.trace(est.cov[:3, :3]))
+    t2 = t + t[-1] + 2.0                                 # the next throw, 2 s later
+    for ti, u in zip(t2, rig.project(thesis_throw(t)) + rng.normal(0, 0.5, (20, 2, 2))):
+        est = tracker.update(ti, u)
+    assert est.info["reinitialised"] == 2
+    assert np.linalg.norm(est.p_world - thesis_throw(t)[-1]) < 3.0 * np.sqrt(np.trace(est.cov[:3, :3]))
+    assert est.t_first_s == pytest.approx(t2[0])
