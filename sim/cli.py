@@ -89,6 +89,19 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"estim: error: {where + ': ' if where else ''}{message} (see `{self.prog} --help`)\n")
 
 
+def _add_executor_options(p: argparse.ArgumentParser) -> None:
+    """--workers / --scheduler: where the throws run (`estim.parallel`); never changes a result."""
+    p.add_argument("--workers", type=int, help="run on a Dask LocalCluster of N worker processes "
+                   "(default 1: a plain loop, no Dask)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster, e.g. tcp://host:8786")
+
+
+def _executor(args: argparse.Namespace):  # noqa: ANN202 (an estim.parallel.ExecutorSpec)
+    from estim.parallel import executor_from_cli
+
+    return executor_from_cli(args.workers, args.scheduler)
+
+
 def _add_dataset_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("dataset", help="make or inspect dataset files")
     dsub = p.add_subparsers(dest="dataset_command", required=True)
@@ -105,6 +118,7 @@ def _add_dataset_parser(sub: argparse._SubParsersAction) -> None:
     make.add_argument("--images", action="store_true", help="store the rendered images (with --render)")
     make.add_argument("--force", action="store_true", help="overwrite an existing output file")
     make.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_executor_options(make)
     info = dsub.add_parser("info", help="print what a dataset file holds")
     info.add_argument("file", type=Path)
 
@@ -131,7 +145,7 @@ def _cmd_dataset_make(args: argparse.Namespace) -> int:
     if args.images and mode != "render":
         raise DatasetError("--images needs rendered detections (--render)")
     ds = make_dataset(scenario, seed=args.seed, n_throws=args.throws, mode=mode, keep_images=args.images,
-                      progress=not args.quiet)
+                      progress=not args.quiet, executor=_executor(args))
     path = save_dataset(ds, args.out, overwrite=args.force)
     print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB): {ds}")
     return 0
@@ -209,9 +223,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def _cmd_catch(args: argparse.Namespace) -> int:
     import numpy as np
-    from tqdm import tqdm
 
-    from sim.catch import best_estimator, catch_estimators, frame_table, record_catch, run_catch
+    from sim.catch import best_estimator, catch_estimators, frame_table, record_catch
+    from sim.catch_runs import run_catches
     from sim.scenario import load_scenario
 
     _check_output(args.json, "--json", ".json", force=args.force)
@@ -225,14 +239,15 @@ def _cmd_catch(args: argparse.Namespace) -> int:
     if args.throws < 1:
         raise EstimError(f"--throws must be >= 1, got {args.throws}")
     report: dict = {"scenario": scenario.name, "seed": args.seed, "mode": mode, "throws": {}, "catch_rate": {}}
+    recorded = []  # the first throw of each estimator
+    runs = run_catches(scenario, names, args.throws, seed=args.seed, mode=mode, executor=_executor(args),
+                       progress=args.throws > 1 and not args.quiet, keep_first_images=args.rrd is not None or args.spawn)
     for name in names:
-        results = []
-        for i in tqdm(range(args.throws), desc=f"catch {scenario.name} with {name}", unit="throw",
-                      disable=args.throws == 1 or args.quiet):
-            results.append(run_catch(scenario, name, seed=args.seed, throw_index=i, mode=mode,
-                                     keep_images=(args.rrd is not None or args.spawn) and i == 0
-                                     and mode == "render"))
-        report["throws"][name] = [r.as_dict() for r in results]
+        results = runs[name]
+        # wall times are measurements, not results: printed, not in the JSON (identical for any --workers)
+        report["throws"][name] = [{k: v for k, v in r.as_dict().items() if k != "wall_time_s"} for r in results]
+        report["catch_rate"][name] = float(np.mean([r.caught for r in results]))  # also for one throw
+        recorded.append(results[0])
         if args.throws == 1:
             r = results[0]
             print(f"{scenario}; estimator {name}, {mode} detections")
@@ -242,14 +257,15 @@ def _cmd_catch(args: argparse.Namespace) -> int:
             firsts = [r.first_frame_within_radius for r in results if r.first_frame_within_radius is not None]
             ratio = np.mean([r.wall_time_s / r.flight_time_s for r in results])
             outcomes = {o: sum(r.outcome == o for r in results) for o in ("caught", "missed", "unreachable", "lost")}
-            report["catch_rate"][name] = float(np.mean(caught))
             print(f"{name:10s} catch rate {100 * np.mean(caught):5.1f} % ({outcomes}); median first frame with "
                   f"the prediction inside the capture radius {np.median(firsts) if firsts else float('nan'):.0f}; "
                   f"wall time {ratio:.2f} x flight")
-        if (args.rrd is not None or args.spawn) and name == names[0]:
-            record_catch(_staged(args.rrd, args.force), scenario, results[0], overwrite=False, spawn=args.spawn)
-            if args.rrd is not None:
-                print(f"wrote {args.rrd}; open it with `rerun {args.rrd}`")
+    if args.rrd is not None or args.spawn:  # every estimator asked for, on the first throw
+        from estim.recording import viewer_hint
+
+        record_catch(_staged(args.rrd, args.force), scenario, recorded, overwrite=False, spawn=args.spawn)
+        if args.rrd is not None:
+            print(f"wrote {args.rrd}; open it with `{viewer_hint(args.rrd)}`")
     if args.json is not None:
         write_json_atomic(args.json, report, overwrite=args.force)
         print(f"wrote {args.json}")
@@ -271,6 +287,42 @@ def _cmd_jacnet(args: argparse.Namespace) -> int:
         print(f"wrote {args.json}")
     if args.rrd is not None:
         print(f"wrote {args.rrd}")
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    import time
+
+    from sim.scenario import load_scenario
+    from sim.sweep import PARAMETERS, run_sweep, write_outputs
+
+    outputs = {"--csv": (args.csv, ".csv"), "--png": (args.png, ".png"), "--rrd": (args.rrd, ".rrd"),
+               "--json": (args.json, ".json")}
+    for flag, (path, suffix) in outputs.items():
+        _check_output(path, flag, suffix, force=args.force)
+    grid: dict[str, list[float]] = {}
+    for spec in args.vary:
+        name, sep, values = spec.partition("=")
+        if not sep or name not in PARAMETERS:
+            raise EstimError(f"--vary must be NAME=V1,V2,... with NAME one of {', '.join(PARAMETERS)}, got {spec!r}")
+        try:
+            grid[name] = [float(v) for v in values.split(",")]
+        except ValueError:
+            raise EstimError(f"--vary {name}: values must be comma-separated numbers, got {values!r}") from None
+    scenario = load_scenario(args.scenario)
+    t0 = time.perf_counter()
+    result = run_sweep(scenario, grid, args.throws, estimator=args.estimator, seed=args.seed,
+                       mode=args.mode or "analytic", executor=_executor(args), progress=not args.quiet)
+    wall_s = time.perf_counter() - t0
+    print(result.table())
+    n = len(result.points) * result.n_throws
+    print(f"{len(result.points)} points x {result.n_throws} throws = {n} throws in {wall_s:.1f} s wall time")
+    write_outputs(result, csv_path=args.csv, png_path=args.png, rrd_path=args.rrd, overwrite=args.force)
+    if args.json is not None:
+        write_json_atomic(args.json, result.as_dict(), overwrite=args.force)
+    for path, _ in outputs.values():
+        if path is not None:
+            print(f"wrote {path}")
     return 0
 
 
@@ -332,6 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
     catch.add_argument("--spawn", action="store_true", help="open the Rerun viewer")
     catch.add_argument("--force", action="store_true", help="overwrite existing outputs")
     catch.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_executor_options(catch)
     jac = sub.add_parser("jacnet", help="the network of Jacobians: Tables I and II, camera bump, storage, scale")
     jac.add_argument("--fit", default="both", choices=("finite_difference", "factor_graph", "both"))
     jac.add_argument("--seed", type=int, default=0)
@@ -343,6 +396,25 @@ def build_parser() -> argparse.ArgumentParser:
     jac.add_argument("--samples-out", type=Path, help="write the measured grid samples (.npz)")
     jac.add_argument("--force", action="store_true", help="overwrite existing outputs")
     jac.add_argument("--quiet", action="store_true", help="no progress bars")
+    sweep = sub.add_parser("sweep", help="catch rate and crossing RMSE against one or two design parameters")
+    sweep.add_argument("scenario", help="built-in scenario name or a .toml path")
+    sweep.add_argument("--vary", action="append", required=True, metavar="NAME=V1,V2,...",
+                       help="a swept parameter and its values (once or twice): sigma_px, rate_hz, baseline_m, "
+                       "latency_s, outlier_probability")
+    sweep.add_argument("--throws", type=int, default=50, help="seeded throws per grid point (default 50)")
+    sweep.add_argument("--seed", type=int, default=0)
+    sweep.add_argument("--estimator", help="online estimator (default: the best for the scenario)")
+    smode = sweep.add_mutually_exclusive_group()
+    smode.add_argument("--render", dest="mode", action="store_const", const="render")
+    smode.add_argument("--analytic", dest="mode", action="store_const", const="analytic",
+                       help="projected detections with the scenario's noise (default)")
+    sweep.add_argument("--csv", type=Path, help="write one row per grid point")
+    sweep.add_argument("--png", type=Path, help="write the figure (confidence bands: Wilson, bootstrap)")
+    sweep.add_argument("--rrd", type=Path, help="write a Rerun recording of the curves")
+    sweep.add_argument("--json", type=Path, help="write the points as JSON")
+    sweep.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    sweep.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_executor_options(sweep)
     demo = sub.add_parser("demo", help="the main job: `estim catch` of lund2002 with its recording in out/")
     demo.add_argument("--out-dir", type=Path, default=Path("out"), help="where to write (default ./out; rewritten)")
     demo.add_argument("--spawn", action="store_true", help="open the Rerun viewer")
@@ -360,6 +432,7 @@ _COMMANDS = {
     ("compare", None): _cmd_compare,
     ("catch", None): _cmd_catch,
     ("jacnet", None): _cmd_jacnet,
+    ("sweep", None): _cmd_sweep,
     ("demo", None): _cmd_demo,
 }
 

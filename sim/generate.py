@@ -8,10 +8,11 @@ scenario and seed give byte-identical files.
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
 import math
 import platform
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +22,7 @@ import estim
 from estim.errors import InvalidInputError
 from estim.io import Dataset, Throw
 from estim.io.dataset import MAX_THROWS, MAX_TOTAL_FRAMES
+from estim.parallel import ExecutorSpec, parallel_map
 from estim.validation import as_bool, as_choice, as_int
 from sim.analytic import analytic_track, corrupt_track, track_from_images
 from sim.scenario import Scenario
@@ -112,13 +114,24 @@ def check_generation(scenario: Scenario, seed: int, n_throws: int, mode: str | N
 
 
 def iter_throws(scenario: Scenario, seed: int, n_throws: int, mode: str | None = None,
-                keep_images: bool = False) -> Iterator[Throw]:
-    """Simulate the throws one by one (for Monte-Carlo work without holding them all)."""
+                keep_images: bool = False, throw_indices: Sequence[int] | None = None) -> Iterator[Throw]:
+    """Simulate the throws one by one (for Monte-Carlo work without holding them all).
+
+    `throw_indices` (each in ``0 .. n_throws - 1``) picks a subset, e.g. one task's share
+    of a parallel run; a throw is the same whichever subset it is made in.
+    """
     mode, seed, n_throws, keep_images = check_generation(scenario, seed, n_throws, mode, keep_images)
     with ThrowWorld(scenario.ball, scenario.rig if mode == "render" else None, g_mps2=scenario.g_mps2,
                     min_physics_hz=PHYSICS_HZ, lighting=scenario.render.lighting) as world:
-        for rngs in throw_rngs(int(seed), int(n_throws)):
-            yield simulate_throw(world, scenario, rngs, mode, keep_images)
+        all_rngs = throw_rngs(int(seed), int(n_throws))
+        for i in range(n_throws) if throw_indices is None else throw_indices:
+            yield simulate_throw(world, scenario, all_rngs[i], mode, keep_images)
+
+
+def _throw_batch(scenario: Scenario, seed: int, n_throws: int, mode: str, keep_images: bool,
+                 throw_indices: list[int]) -> list[Throw]:
+    """One task of a parallel `make_dataset`: some throws, in one pybullet world made on the worker."""
+    return list(iter_throws(scenario, seed, n_throws, mode, keep_images, throw_indices=throw_indices))
 
 
 def make_dataset(
@@ -129,6 +142,7 @@ def make_dataset(
     *,
     keep_images: bool = False,
     progress: bool | Callable[[int], None] = False,
+    executor: ExecutorSpec = None,
 ) -> Dataset:
     """Simulate `n_throws` throws of `scenario` and collect them in a `Dataset`.
 
@@ -145,10 +159,19 @@ def make_dataset(
         Store the rendered images in the dataset (render mode only).
     progress : bool
         Show a progress bar over throws.
+    executor : ExecutorSpec
+        Where the throws are simulated (`estim.parallel`): None, a number of workers,
+        a scheduler address, a `dask.distributed.Client` or a `concurrent.futures.Executor`.
+        Each task makes its own pybullet world; the file's bytes are the same either way.
     """
     mode, seed, n_throws, keep_images = check_generation(scenario, seed, n_throws, mode, keep_images, collect=True)
-    throws = list(tqdm(iter_throws(scenario, seed, n_throws, mode, keep_images), total=n_throws,
-                       desc=f"{scenario.name} throws", unit="throw", disable=not progress or n_throws == 1))
+    if executor is None:
+        throws = list(tqdm(iter_throws(scenario, seed, n_throws, mode, keep_images), total=n_throws,
+                           desc=f"{scenario.name} throws", unit="throw", disable=not progress or n_throws == 1))
+    else:
+        throws = parallel_map(functools.partial(_throw_batch, scenario, seed, n_throws, mode, keep_images),
+                              range(n_throws), executor=executor, batched=True, progress=bool(progress),
+                              desc=f"{scenario.name} throws", unit="throw")
     metadata = {
         "scenario": {"name": scenario.name, "source": scenario.source, "content": scenario.raw},
         "seed": int(seed),

@@ -1,0 +1,453 @@
+"""Design sweeps: catch rate and crossing RMSE against one or two parameters of a scenario.
+
+A sweep varies one or two of
+
+==========================  =========================================================
+``sigma_px``                pixel noise of the detections [px]
+``rate_hz``                 camera frame rate [Hz]; the observation window (the time
+                            of the last frame) is kept, so faster cameras take more frames
+``baseline_m``              distance between the two camera centres [m]; both move along
+                            the line joining them, symmetrically, and are re-aimed at the
+                            point their optical axis passed nearest the other camera's axis
+``latency_s``               processing latency [s]: the arm acts on a frame's prediction
+                            this long after the frame (`sim.catch.run_catch`)
+``outlier_probability``     probability that a detection is an outlier
+==========================  =========================================================
+
+and runs the same seeded throws ``0 .. n - 1`` at every grid point (common random
+numbers: the points differ only by the parameter, which makes their differences
+far less noisy than independent throws would). Every throw is one task of
+`estim.parallel.parallel_map`, so the sweep runs serially or on Dask with the same
+result.
+
+Per point: the catch rate with its 95 % Wilson score interval (Wilson 1927; Brown,
+Cai and DasGupta 2001 recommend it over the normal interval for rates near 0 or 1),
+and the RMSE of the estimator's final predicted crossing (from the last camera frame
+before the ball reaches the catch plane: later frames may see it in the cup) against
+the true one, with a 95 % percentile-bootstrap interval over the
+throws (Efron and Tibshirani 1993, ch. 13; resampled with a generator seeded by the
+sweep's seed and the point's index, so the interval is reproducible). Latency
+delays the arm, not the estimate: it changes the catch rate, not the RMSE.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import dataclasses
+import functools
+import io
+import itertools
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from estim import Camera
+from estim.errors import InvalidInputError
+from estim.io.atomic import atomic_output, check_output_path
+from estim.parallel import ExecutorSpec, parallel_map
+from estim.typing import FloatArray
+from sim.catch import best_estimator, catch_estimators, run_catch
+from sim.scenario import Scenario
+
+PARAMETERS: dict[str, str] = {
+    "sigma_px": "pixel noise sigma [px]",
+    "rate_hz": "frame rate [Hz]",
+    "baseline_m": "camera baseline [m]",
+    "latency_s": "processing latency [s]",
+    "outlier_probability": "outlier probability",
+}
+Z_95 = 1.959963984540054  # the standard normal's 97.5 % quantile
+N_BOOTSTRAP = 2000
+OUTCOMES = ("caught", "missed", "unreachable", "lost")
+
+
+# ---------------------------------------------------------------------- statistics
+def wilson_interval(k: int, n: int, z: float = Z_95) -> tuple[float, float]:
+    """The Wilson score interval of a rate k / n (Wilson 1927, eq. for the score test inverted).
+
+    ``(p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)`` with p = k / n.
+    """
+    if n < 1 or not 0 <= k <= n:
+        raise InvalidInputError(f"wilson_interval needs 0 <= k <= n and n >= 1, got k={k}, n={n}")
+    p = k / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def bootstrap_rmse_interval(errors_m: FloatArray, rng: np.random.Generator, n_boot: int = N_BOOTSTRAP,
+                            level: float = 0.95) -> tuple[float, float]:
+    """Percentile-bootstrap interval of the RMSE of `errors_m` (N,) [m]: resample the
+    throws with replacement `n_boot` times and take the RMSE's (1 -+ level)/2 quantiles."""
+    e = np.asarray(errors_m, dtype=np.float64)
+    if e.ndim != 1 or e.size == 0 or not np.isfinite(e).all():
+        raise InvalidInputError("errors_m must be a non-empty (N,) array of finite errors")
+    idx = rng.integers(0, e.size, size=(n_boot, e.size))
+    rmses = np.sqrt(np.mean(e[idx] ** 2, axis=1))
+    lo, hi = np.quantile(rmses, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
+
+
+# ---------------------------------------------------------------------- scenario variants
+def _convergence_points(cam_a: Camera, cam_b: Camera) -> tuple[FloatArray, FloatArray]:
+    """On each optical axis, the point nearest the other axis (3 m ahead if they are parallel)."""
+    ca, cb = cam_a.c_world, cam_b.c_world
+    da, db = cam_a.T_world_cam[:3, 2], cam_b.T_world_cam[:3, 2]
+    w = ca - cb
+    b, d, e = da @ db, da @ w, db @ w
+    denom = 1.0 - b * b
+    if denom < 1e-9:
+        return ca + 3.0 * da, cb + 3.0 * db
+    s, t = (b * e - d) / denom, (e - b * d) / denom  # closest points of two lines
+    return ca + s * da, cb + t * db
+
+
+def with_baseline(scenario: Scenario, baseline_m: float) -> Scenario:
+    """The scenario with its two cameras `baseline_m` apart (the module docstring)."""
+    if not (math.isfinite(baseline_m) and baseline_m > 0):
+        raise InvalidInputError(f"baseline_m must be finite and > 0, got {baseline_m!r}")
+    cam_a, cam_b = scenario.cameras[:2]
+    mid = 0.5 * (cam_a.c_world + cam_b.c_world)
+    half = 0.5 * baseline_m * (cam_b.c_world - cam_a.c_world) / np.linalg.norm(cam_b.c_world - cam_a.c_world)
+    aim_a, aim_b = _convergence_points(cam_a, cam_b)
+    moved = tuple(Camera.look_at(cam.K, centre, aim, cam.size_px, dist=cam.dist, name=cam.name)
+                  for cam, centre, aim in ((cam_a, mid - half, aim_a), (cam_b, mid + half, aim_b)))
+    return dataclasses.replace(scenario, cameras=moved + tuple(scenario.cameras[2:]))
+
+
+def with_rate(scenario: Scenario, rate_hz: float) -> Scenario:
+    """The scenario at `rate_hz`, keeping the time of its last frame."""
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise InvalidInputError(f"rate_hz must be finite and > 0, got {rate_hz!r}")
+    window_s = (scenario.n_frames - 1) * scenario.frame_period_s
+    n_frames = max(2, int(math.floor(window_s * rate_hz + 1e-9)) + 1)
+    return dataclasses.replace(scenario, frame_period_s=1.0 / rate_hz, n_frames=n_frames)
+
+
+def apply_parameters(scenario: Scenario, values: Mapping[str, float]) -> tuple[Scenario, float]:
+    """The scenario at one grid point and the point's latency [s] (0 unless swept)."""
+    latency_s = 0.0
+    for name, value in values.items():
+        if name == "sigma_px":
+            scenario = scenario.with_noise(sigma_px=value)
+        elif name == "outlier_probability":
+            scenario = scenario.with_noise(outlier_probability=value)
+        elif name == "rate_hz":
+            scenario = with_rate(scenario, value)
+        elif name == "baseline_m":
+            scenario = with_baseline(scenario, value)
+        elif name == "latency_s":
+            if not (math.isfinite(value) and value >= 0):
+                raise InvalidInputError(f"latency_s must be finite and >= 0, got {value!r}")
+            latency_s = float(value)
+        else:
+            raise InvalidInputError(f"sweep parameter must be one of {', '.join(PARAMETERS)}, got {name!r}")
+    return scenario, latency_s
+
+
+# ---------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class ThrowSummary:
+    """What a sweep keeps of one throw (computed on the worker, so little travels back)."""
+
+    outcome: str
+    final_error_m: float  # the last predicted crossing before the true crossing vs the truth [m]; NaN if none
+
+
+@dataclass(frozen=True)
+class SweepPoint:
+    """One grid point: its parameter values and the statistics of its throws."""
+
+    values: tuple[float, ...]
+    n_throws: int
+    outcomes: tuple[tuple[str, int], ...]    # (outcome, count) in `OUTCOMES` order
+    catch_rate: float
+    catch_rate_ci: tuple[float, float]       # 95 % Wilson
+    n_predicted: int                         # throws with a final prediction (the RMSE's sample)
+    crossing_rmse_m: float                   # NaN when n_predicted == 0
+    crossing_rmse_ci_m: tuple[float, float]  # 95 % percentile bootstrap
+
+    @property
+    def n_caught(self) -> int:
+        return dict(self.outcomes)["caught"]
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """A finished sweep; `points` in grid order (the last parameter varies fastest)."""
+
+    scenario: str
+    estimator: str
+    seed: int
+    mode: str
+    n_throws: int
+    parameters: tuple[str, ...]
+    grids: tuple[tuple[float, ...], ...]
+    points: tuple[SweepPoint, ...]
+
+    def rows(self) -> list[dict[str, Any]]:
+        """One dict per point: the CSV's rows (rates as fractions, RMSE in mm)."""
+        out = []
+        for p in self.points:
+            row: dict[str, Any] = dict(zip(self.parameters, p.values))
+            row.update(n_throws=p.n_throws, caught=p.n_caught, catch_rate=p.catch_rate,
+                       catch_rate_lo=p.catch_rate_ci[0], catch_rate_hi=p.catch_rate_ci[1],
+                       n_predicted=p.n_predicted, crossing_rmse_mm=1e3 * p.crossing_rmse_m,
+                       crossing_rmse_lo_mm=1e3 * p.crossing_rmse_ci_m[0],
+                       crossing_rmse_hi_mm=1e3 * p.crossing_rmse_ci_m[1])
+            row.update({o: n for o, n in p.outcomes if o != "caught"})
+            out.append(row)
+        return out
+
+    def csv_text(self) -> str:
+        buf = io.StringIO()
+        rows = self.rows()
+        writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: repr(v) if isinstance(v, float) else v for k, v in row.items()})
+        return buf.getvalue()
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"scenario": self.scenario, "estimator": self.estimator, "seed": self.seed, "mode": self.mode,
+                "n_throws": self.n_throws, "parameters": list(self.parameters),
+                "grids": [list(g) for g in self.grids], "points": self.rows()}
+
+    def table(self) -> str:
+        head = " ".join(f"{p:>19s}" for p in self.parameters)
+        lines = [f"sweep of {self.scenario} with {self.estimator}, {self.n_throws} throws per point "
+                 f"(seed {self.seed}, {self.mode})",
+                 f"{head} {'catch rate [95 % CI]':>26s} {'crossing RMSE [95 % CI]':>30s}"]
+        for p in self.points:
+            vals = " ".join(f"{v:19.4g}" for v in p.values)
+            rate = f"{100 * p.catch_rate:5.1f} % [{100 * p.catch_rate_ci[0]:5.1f}, {100 * p.catch_rate_ci[1]:5.1f}]"
+            rmse = (f"{1e3 * p.crossing_rmse_m:7.2f} mm [{1e3 * p.crossing_rmse_ci_m[0]:6.2f}, "
+                    f"{1e3 * p.crossing_rmse_ci_m[1]:6.2f}]" if p.n_predicted else "-")
+            lines.append(f"{vals} {rate:>26s} {rmse:>30s}")
+        return "\n".join(lines)
+
+
+def _summarise(point_index: int, values: tuple[float, ...], summaries: Sequence[ThrowSummary],
+               seed: int) -> SweepPoint:
+    n = len(summaries)
+    counts = tuple((o, sum(s.outcome == o for s in summaries)) for o in OUTCOMES)
+    caught = dict(counts)["caught"]
+    errors = np.array([s.final_error_m for s in summaries if math.isfinite(s.final_error_m)])
+    if errors.size:
+        rmse = float(np.sqrt(np.mean(errors**2)))
+        rng = np.random.default_rng(np.random.SeedSequence([seed, point_index]))
+        ci = bootstrap_rmse_interval(errors, rng)
+    else:
+        rmse, ci = math.nan, (math.nan, math.nan)
+    return SweepPoint(values=values, n_throws=n, outcomes=counts, catch_rate=caught / n,
+                      catch_rate_ci=wilson_interval(caught, n), n_predicted=int(errors.size),
+                      crossing_rmse_m=rmse, crossing_rmse_ci_m=ci)
+
+
+# ---------------------------------------------------------------------- the sweep
+def _sweep_throw(scenario: Scenario, parameters: tuple[str, ...], estimator: str, seed: int, mode: str,
+                 item: tuple[tuple[float, ...], int]) -> ThrowSummary:
+    """One task item (on a worker): throw `i` of the scenario at one grid point."""
+    values, throw_index = item
+    variant, latency_s = apply_parameters(scenario, dict(zip(parameters, values)))
+    r = run_catch(variant, estimator, seed=seed, throw_index=throw_index, mode=mode, latency_s=latency_s)
+    # the last prediction before the ball reaches the catch plane: later frames may see it in the cup
+    finite = [f.crossing_error_m for f in r.frames[:variant.n_frames]
+              if f.t_s < r.t_true_crossing_s and math.isfinite(f.crossing_error_m)]
+    return ThrowSummary(outcome=r.outcome, final_error_m=finite[-1] if finite else math.nan)
+
+
+def run_sweep(
+    scenario: Scenario,
+    grid: Mapping[str, Sequence[float]],
+    n_throws: int,
+    *,
+    estimator: str | None = None,
+    seed: int = 0,
+    mode: str = "analytic",
+    executor: ExecutorSpec = None,
+    progress: bool = False,
+) -> SweepResult:
+    """Catch rate and crossing RMSE at every point of a one- or two-parameter grid.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The base scenario; each point changes only the swept parameters.
+    grid : mapping
+        One or two names of `PARAMETERS` -> their values (each a non-empty sequence).
+    n_throws : int
+        Throws per point (the same seeded throws at every point).
+    estimator : str, optional
+        `sim.catch.catch_estimators` name; default `best_estimator(scenario)`.
+    seed : int
+    mode : {"analytic", "render"}
+    executor : ExecutorSpec
+        Where the throws run (`estim.parallel`); one throw per task.
+    progress : bool
+        One bar over all ``points * n_throws`` throws.
+    """
+    if not isinstance(grid, Mapping) or not 1 <= len(grid) <= 2:
+        raise InvalidInputError(f"grid must map one or two sweep parameters to values, got {grid!r}")
+    parameters = tuple(grid)
+    grids: list[tuple[float, ...]] = []
+    for name in parameters:
+        if name not in PARAMETERS:
+            raise InvalidInputError(f"grid: sweep parameter must be one of {', '.join(PARAMETERS)}, got {name!r}")
+        values = tuple(float(v) for v in grid[name])
+        if not values or not all(math.isfinite(v) for v in values):
+            raise InvalidInputError(f"grid[{name!r}] must be a non-empty sequence of finite numbers, got {values!r}")
+        grids.append(values)
+    if isinstance(n_throws, bool) or not isinstance(n_throws, int) or n_throws < 1:
+        raise InvalidInputError(f"n_throws must be an integer >= 1, got {n_throws!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise InvalidInputError(f"seed must be a non-negative integer, got {seed!r}")
+    if mode not in ("analytic", "render"):
+        raise InvalidInputError(f"mode must be 'analytic' or 'render', got {mode!r}")
+    name = estimator or best_estimator(scenario)
+    if name not in catch_estimators():
+        raise InvalidInputError(f"estimator must be one of {', '.join(catch_estimators())}, got {name!r}")
+    points = list(itertools.product(*grids))
+    for values in points:  # every variant is valid before any work starts
+        apply_parameters(scenario, dict(zip(parameters, values)))
+    items = [(values, i) for values in points for i in range(n_throws)]
+    fn = functools.partial(_sweep_throw, scenario, parameters, name, seed, mode)
+    summaries = parallel_map(fn, items, executor=executor, chunk_size=1, progress=progress,
+                             desc=f"sweep {scenario.name} over {' x '.join(parameters)}", unit="throw")
+    out = tuple(_summarise(j, values, summaries[j * n_throws:(j + 1) * n_throws], seed)
+                for j, values in enumerate(points))
+    return SweepResult(scenario=scenario.name, estimator=name, seed=seed, mode=mode, n_throws=n_throws,
+                       parameters=parameters, grids=tuple(grids), points=out)
+
+
+# ---------------------------------------------------------------------- outputs
+def _axis_scale(name: str) -> tuple[float, str]:
+    """Display factor and label of a parameter (latency in ms)."""
+    if name == "latency_s":
+        return 1e3, "processing latency [ms]"
+    return 1.0, PARAMETERS[name]
+
+
+def sweep_figure(result: SweepResult) -> Any:
+    """A matplotlib figure: catch rate (Wilson band) and crossing RMSE (bootstrap band)
+    against the first parameter, one line per value of the second."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    fig, (ax_rate, ax_rmse) = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+    sx, xlabel = _axis_scale(result.parameters[0])
+    x = np.array(result.grids[0]) * sx
+    series: list[tuple[str | None, list[SweepPoint]]]
+    if len(result.parameters) == 1:
+        series = [(None, list(result.points))]
+    else:
+        s2, label2 = _axis_scale(result.parameters[1])
+        n2 = len(result.grids[1])
+        series = [(f"{v * s2:g}", [result.points[i * n2 + j] for i in range(len(result.grids[0]))])
+                  for j, v in enumerate(result.grids[1])]
+    colors = plt.cm.viridis(np.linspace(0.0, 0.9, len(series)))
+    for (label, pts), color in zip(series, colors):
+        rate = np.array([100 * p.catch_rate for p in pts])
+        lo, hi = (np.array([100 * p.catch_rate_ci[k] for p in pts]) for k in (0, 1))
+        ax_rate.plot(x, rate, "o-", color=color, label=label)
+        ax_rate.fill_between(x, lo, hi, color=color, alpha=0.15)
+        rmse = np.array([1e3 * p.crossing_rmse_m for p in pts])
+        rlo, rhi = (np.array([1e3 * p.crossing_rmse_ci_m[k] for p in pts]) for k in (0, 1))
+        ax_rmse.plot(x, rmse, "o-", color=color, label=label)
+        ax_rmse.fill_between(x, rlo, rhi, color=color, alpha=0.15)
+    log_x = x.min() > 0 and x.max() / x.min() >= 8
+    for ax in (ax_rate, ax_rmse):
+        ax.set_xlabel(xlabel)
+        ax.grid(True, alpha=0.3)
+        if log_x:
+            ax.set_xscale("log", base=2)
+            ax.set_xticks(x, [f"{v:g}" for v in x])
+    ax_rate.set_ylabel("catch rate [%] (95 % Wilson interval)")
+    ax_rate.set_ylim(min(100.0, max(0.0, ax_rate.get_ylim()[0])), 100.5)
+    ax_rmse.set_ylabel("final crossing RMSE [mm] (95 % bootstrap)")
+    if log_x:
+        ax_rmse.set_yscale("log")
+    if len(result.parameters) == 2:
+        ax_rate.legend(title=label2, fontsize=8, title_fontsize=8, loc="lower left")
+    fig.suptitle(f"{result.scenario}: {result.estimator}, {result.n_throws} seeded throws per point "
+                 f"({result.mode} detections)", fontsize=10)
+    return fig
+
+
+def log_sweep(result: SweepResult, path: Path, *, png: bytes | None = None) -> Path:
+    """Write a Rerun recording of the sweep to `path` (.rrd): per line of the figure, the
+    catch rate [%] and its interval, and the RMSE [mm], as time series over the first
+    parameter's index (timeline ``<parameter>_index``); the CSV as a text document; the
+    figure as an image when `png` is given."""
+    import rerun as rr
+
+    rec = rr.RecordingStream("estim", recording_id=f"sweep-{result.scenario}-seed{result.seed}",
+                             make_default=False, make_thread_default=False, send_properties=False)
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
+    rec.save(path)
+    try:
+        timeline = f"{result.parameters[0]}_index"
+        n2 = len(result.grids[1]) if len(result.parameters) == 2 else 1
+        for j in range(n2):
+            line = "all" if n2 == 1 else f"{result.parameters[1]}={result.grids[1][j]:g}"
+            rec.log(f"sweep/catch_rate_pct/{line}", rr.SeriesLines(names=f"catch rate {line}"), static=True)
+            rec.log(f"sweep/crossing_rmse_mm/{line}", rr.SeriesLines(names=f"RMSE {line}"), static=True)
+            for i in range(len(result.grids[0])):
+                p = result.points[i * n2 + j]
+                rec.set_time(timeline, sequence=i)
+                rec.log(f"sweep/catch_rate_pct/{line}", rr.Scalars([100 * p.catch_rate]))
+                rec.log(f"sweep/catch_rate_ci_pct/{line}",
+                        rr.Scalars([100 * p.catch_rate_ci[0], 100 * p.catch_rate_ci[1]]))
+                if p.n_predicted:
+                    rec.log(f"sweep/crossing_rmse_mm/{line}", rr.Scalars([1e3 * p.crossing_rmse_m]))
+        rec.log("sweep/table", rr.TextDocument(result.csv_text(), media_type="text/plain"), static=True)
+        if png is not None:
+            rec.log("sweep/figure", rr.EncodedImage(contents=png, media_type="image/png"), static=True)
+    finally:
+        rec.flush()
+        rec.disconnect()
+    return path
+
+
+def write_outputs(result: SweepResult, *, csv_path: Path | None = None, png_path: Path | None = None,
+                  rrd_path: Path | None = None, overwrite: bool = False) -> list[Path]:
+    """Write the CSV, the figure (PNG) and the Rerun recording that were asked for.
+
+    Every target is checked first (`estim.io.atomic.check_output_path`: an existing
+    file without `overwrite` raises `OutputExistsError`, a missing folder or a wrong
+    suffix `DatasetError`), then each is written to a temporary file and all are
+    published together when every one is complete: an error or Ctrl-C leaves none.
+    """
+    targets = [(path, what, suffix) for path, what, suffix in
+               ((csv_path, "sweep CSV", ".csv"), (png_path, "sweep figure", ".png"),
+                (rrd_path, "sweep recording", ".rrd")) if path is not None]
+    for path, what, suffix in targets:
+        check_output_path(path, overwrite=overwrite, suffix=suffix, what=what)
+    png = None
+    if png_path is not None or rrd_path is not None:
+        import matplotlib.pyplot as plt
+
+        fig = sweep_figure(result)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=110)
+        plt.close(fig)
+        png = buf.getvalue()
+    with contextlib.ExitStack() as stack:
+        tmp = {what: stack.enter_context(atomic_output(path, overwrite=overwrite, what=what))
+               for path, what, _ in targets}
+        if csv_path is not None:
+            tmp["sweep CSV"].write_text(result.csv_text())
+        if png_path is not None:
+            tmp["sweep figure"].write_bytes(png)  # type: ignore[arg-type]
+        if rrd_path is not None:
+            log_sweep(result, tmp["sweep recording"], png=png)
+    return [Path(path) for path, _, _ in targets]

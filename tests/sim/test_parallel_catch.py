@@ -1,0 +1,133 @@
+"""The catch Monte Carlo and dataset making on a real Dask LocalCluster (2 worker processes):
+the same JSON and the same dataset bytes as a plain loop, for any chunking, also when a
+worker process is killed in the middle of the run."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from estim.io import save_dataset
+from sim.catch_runs import run_catches
+from sim.cli import main
+from sim.generate import make_dataset
+from sim.scenario import load_scenario
+
+N_THROWS = 3
+
+
+def _json_of(results) -> str:
+    """The per-throw JSON `estim catch` writes (timings are not results: left out)."""
+    rows = []
+    for r in results:
+        d = r.as_dict()
+        d.pop("wall_time_s")
+        rows.append(d)
+    return json.dumps(rows)
+
+
+@pytest.fixture(scope="module")
+def tennis():
+    return load_scenario("tennis")
+
+
+@pytest.fixture(scope="module")
+def serial(tennis):
+    return run_catches(tennis, ["ukf_drag"], N_THROWS, seed=3, mode="analytic", progress=False)["ukf_drag"]
+
+
+@pytest.fixture(scope="module")
+def client():
+    from distributed import Client, LocalCluster
+
+    from estim.parallel import BLAS_ENV
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      env=dict(BLAS_ENV)) as cluster, Client(cluster, set_as_default=False) as c:
+        yield c
+
+
+@pytest.mark.parametrize("chunk_size", [1, 2])
+def test_catches_on_two_workers_equal_the_plain_loop(tennis, serial, client, chunk_size):
+    got = run_catches(tennis, ["ukf_drag"], N_THROWS, seed=3, mode="analytic", executor=client,
+                      chunk_size=chunk_size, progress=False)["ukf_drag"]
+    assert _json_of(got) == _json_of(serial)
+    for a, b in zip(got, serial):  # every frame too, bit for bit
+        np.testing.assert_array_equal([f.predicted_crossing for f in a.frames],
+                                      [f.predicted_crossing for f in b.frames])
+        np.testing.assert_array_equal([f.uv_px for f in a.frames], [f.uv_px for f in b.frames])
+
+
+def test_several_estimators_keep_their_order(tennis, client):
+    names = ["ekf", "ukf_drag"]
+    got = run_catches(tennis, names, 1, seed=3, mode="analytic", executor=client, progress=False)
+    assert list(got) == names
+    assert [r.estimator for r in got["ekf"]] == ["ekf"] and [r.estimator for r in got["ukf_drag"]] == ["ukf_drag"]
+    assert _json_of(got["ukf_drag"]) == _json_of(serial[:1])
+
+
+def test_dataset_bytes_equal_for_any_split(tennis, client, tmp_path):
+    n = 7
+    files = []
+    for k, executor in enumerate([None, client]):
+        ds = make_dataset(tennis, seed=5, n_throws=n, mode="analytic", executor=executor)
+        files.append(save_dataset(ds, tmp_path / f"d{k}.npz").read_bytes())
+    assert files[0] == files[1]
+
+
+def test_a_killed_worker_is_retried_and_the_result_is_the_same(tennis, serial, client):
+    """SIGKILL one worker process while it runs a throw: the scheduler runs its throws again
+    elsewhere (the nanny restarts the process) and the results are those of the plain loop."""
+    out: dict = {}
+
+    def run() -> None:
+        try:
+            out["results"] = run_catches(tennis, ["ukf_drag"], N_THROWS, seed=3, mode="analytic", executor=client,
+                                         chunk_size=1, progress=False)["ukf_drag"]
+        except BaseException as exc:  # noqa: BLE001 (re-raised below)
+            out["error"] = exc
+
+    pids = client.run(os.getpid)
+    thread = threading.Thread(target=run)
+    thread.start()
+    victim = None
+    deadline = time.monotonic() + 60
+    while victim is None and time.monotonic() < deadline:
+        busy = [addr for addr, keys in client.processing().items() if keys]
+        if busy:
+            time.sleep(0.2)  # inside the throw, not before it
+            victim = busy[0]
+        else:
+            time.sleep(0.02)
+    assert victim is not None, "no worker ever ran a throw"
+    os.kill(pids[victim], signal.SIGKILL)
+    thread.join(120)
+    assert not thread.is_alive()
+    if "error" in out:
+        raise out["error"]
+    assert victim not in client.scheduler_info()["workers"]  # it really died
+    assert _json_of(out["results"]) == _json_of(serial)
+
+
+def test_cli_json_is_identical_on_one_and_two_workers(tmp_path):
+    outs = []
+    for workers in ("1", "2"):
+        path = tmp_path / f"catch{workers}.json"
+        assert main(["catch", "--scenario", "tennis", "--throws", "2", "--seed", "1", "--analytic", "--quiet",
+                     "--workers", workers, "--json", str(path)]) == 0
+        outs.append(path.read_bytes())
+    assert outs[0] == outs[1]
+    report = json.loads(outs[0])
+    assert len(report["throws"]["ukf_drag"]) == 2 and 0 <= report["catch_rate"]["ukf_drag"] <= 1
+
+
+def test_workers_and_scheduler_together_are_refused(tmp_path, capsys):
+    assert main(["catch", "--scenario", "tennis", "--throws", "2", "--workers", "2", "--scheduler",
+                 "tcp://127.0.0.1:9"]) == 2
+    assert "not both" in capsys.readouterr().err
