@@ -48,36 +48,62 @@ class Setup:
         The first argument of the estimators.
     plane : Plane
         The catch plane.
-    sigma_px : float
-        Pixel noise the estimators (and the bound) assume [px].
+    sigma_px : float or None
+        Pixel noise the estimators (and the bound) assume [px]; None for a sensor
+        model, which carries its own noise.
     g_mps2 : float
         Gravity [m/s^2], of the truth and of the estimators.
     drag_k_per_m : float
         The true drag constant [1/m] (the truth's crossing, the bound of drag-aware estimators).
     frame_period_s : float
         Camera frame period [s] (to express costs as a fraction of a frame).
+    spin_radps : array, shape (3,), optional
+        The true spin omega in world [rad/s] (None: no spin).
+    magnus_k : float
+        The ball's Magnus constant k_M (known to every spin-aware estimator).
     """
 
     sensor: object
     plane: Plane
-    sigma_px: float
+    sigma_px: float | None
     g_mps2: float
     drag_k_per_m: float = 0.0
     frame_period_s: float = 1.0 / 30.0
+    spin_radps: tuple[float, float, float] | None = None
+    magnus_k: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.plane, Plane):
             raise InvalidInputError(f"plane must be an estim.Plane, got {type(self.plane).__name__}")
         for name in ("sigma_px", "frame_period_s"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            if name == "sigma_px" and value is None:
+                continue
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise InvalidInputError(f"{name} must be finite and > 0, got {value!r}")
-        if not (math.isfinite(self.drag_k_per_m) and self.drag_k_per_m >= 0):
-            raise InvalidInputError(f"drag_k_per_m must be finite and >= 0, got {self.drag_k_per_m!r}")
+        for name in ("drag_k_per_m", "magnus_k"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise InvalidInputError(f"{name} must be finite and >= 0, got {value!r}")
+        if self.spin_radps is not None:
+            w = np.asarray(self.spin_radps, dtype=np.float64)
+            if w.shape != (3,) or not np.isfinite(w).all():
+                raise InvalidInputError(f"spin_radps must be 3 finite numbers [rad/s], got {self.spin_radps!r}")
+            if self.magnus_k <= 0:
+                raise InvalidInputError("a spinning flight needs the ball's Magnus constant magnus_k > 0")
+            object.__setattr__(self, "spin_radps", tuple(float(c) for c in w))
+
+    @property
+    def has_spin(self) -> bool:
+        return self.spin_radps is not None and any(self.spin_radps)
 
     @property
     def true_model(self) -> BallisticModel:
-        return BallisticModel(self.g_mps2, self.drag_k_per_m)
+        """The motion model of the truth (gravity, drag, spin)."""
+        if not self.has_spin:
+            return BallisticModel(self.g_mps2, self.drag_k_per_m)
+        return BallisticModel(self.g_mps2, self.drag_k_per_m, magnus_k=self.magnus_k,
+                              spin_radps=self.spin_radps)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
@@ -127,17 +153,26 @@ class Contender:
         """Whether the estimator's motion model has drag (given or estimated)."""
         return self.spec.estimate_drag or self.drag is not None
 
+    @property
+    def models_spin(self) -> bool:
+        """Whether the estimator's motion model has spin (given or estimated)."""
+        return self.spec.estimate_spin or self.spin is not None
+
     def make_tracker(self, setup: Setup) -> registry.Tracker:
         return self.spec.make_tracker(setup.sensor, sigma_px=setup.sigma_px, g=setup.g_mps2, drag=self.drag,
-                                      spin=self.spin)
+                                      spin=self.spin, magnus_k=setup.magnus_k if self.models_spin else None)
 
 
-def default_contenders(drag_k_per_m: float = 0.0) -> tuple[Contender, ...]:
-    """`registry.default_estimators` for a flight with this drag, and (with drag) the batch
-    smoother given the true drag constant ("gtsam_known_drag")."""
-    rows = [Contender.of(s) for s in registry.default_estimators(has_drag=drag_k_per_m > 0)]
-    if drag_k_per_m > 0:
-        rows.append(Contender("gtsam_known_drag", registry.parse("gtsam"), drag=float(drag_k_per_m)))
+def default_contenders(drag_k_per_m: float = 0.0, spin_radps: ArrayLike | None = None) -> tuple[Contender, ...]:
+    """`registry.default_estimators` for a flight with this drag and spin, and (with either) the
+    batch smoother given the true constants ("gtsam_known_drag", "gtsam_known_spin", ...)."""
+    has_drag = drag_k_per_m > 0
+    has_spin = spin_radps is not None and bool(np.any(np.asarray(spin_radps, dtype=np.float64)))
+    rows = [Contender.of(s) for s in registry.default_estimators(has_drag=has_drag, has_spin=has_spin)]
+    if has_drag or has_spin:
+        name = "gtsam_known" + ("_drag" if has_drag else "") + ("_spin" if has_spin else "")
+        rows.append(Contender(name, registry.parse("gtsam"), drag=float(drag_k_per_m) if has_drag else None,
+                              spin=tuple(np.asarray(spin_radps, dtype=np.float64)) if has_spin else None))
     return tuple(rows)
 
 
@@ -176,7 +211,7 @@ def _cost_of_update(online: bool, update_s: FloatArray, initialised: np.ndarray,
 
 def _rows(contenders: Sequence[Contender | EstimatorSpec | str] | None, setup: Setup) -> list[Contender]:
     rows = [Contender.of(c) for c in (contenders if contenders is not None
-                                      else default_contenders(setup.drag_k_per_m))]
+                                      else default_contenders(setup.drag_k_per_m, setup.spin_radps))]
     names = [r.name for r in rows]
     if len(set(names)) != len(names):
         raise InvalidInputError(f"contenders need distinct names, got {names}")
@@ -196,7 +231,7 @@ def evaluate_throw(throw: TrueThrow, setup: Setup, contenders: Sequence[Contende
     t_s, z = registry.track_arrays(throw.track)
     truth = truth_crossing(setup, throw)
     used = np.flatnonzero(np.isfinite(z).reshape(len(t_s), -1).any(axis=1))
-    bounds: dict[tuple[float, bool], float] = {}
+    bounds: dict[tuple[float, bool, tuple[float, float, float] | None, bool], float] = {}
     out: dict[str, RowOutcome] = {}
     for row in rows:
         run = run_causally(row.make_tracker(setup), t_s, z, plane)
@@ -210,11 +245,16 @@ def evaluate_throw(throw: TrueThrow, setup: Setup, contenders: Sequence[Contende
         final_cov, bound_trace = None, float("nan")
         if last is not None and last.crossing is not None:
             final_cov = in_plane_covariance(plane, last.crossing.cov_p[None])[0]
-            key = (setup.drag_k_per_m if row.models_drag else 0.0, row.spec.estimate_drag)
+            # the bound of the estimator's own motion model on the true trajectory
+            spin = (setup.spin_radps or (0.0, 0.0, 0.0)) if row.models_spin else None
+            key = (setup.drag_k_per_m if row.models_drag else 0.0, row.spec.estimate_drag, spin,
+                   row.spec.estimate_spin)
             if key not in bounds:
-                bound = crlb_crossing(setup.sensor, t_s, throw.state_true, setup.sigma_px, plane,  # type: ignore[arg-type]
+                bound = crlb_crossing(setup.sensor, t_s, throw.state_true, setup.sigma_px, plane,
                                       g=setup.g_mps2, drag_k_per_m=key[0], estimate_drag=key[1],
-                                      detected=np.isfinite(z).all(axis=-1), t_state_s=throw.t_state_s)
+                                      spin_radps=spin, magnus_k=setup.magnus_k if spin is not None else 0.0,
+                                      estimate_spin=key[3], detected=np.isfinite(z).all(axis=-1),
+                                      t_state_s=throw.t_state_s)
                 bounds[key] = float(np.trace(bound.cov_p))
             bound_trace = bounds[key]
         out[row.name] = RowOutcome(err, cost, final_cov, bound_trace, run.predictions if keep_predictions else None)
@@ -239,7 +279,7 @@ def compare_estimators(
     throws : iterable of TrueThrow
     setup : Setup
     contenders : sequence of Contender, EstimatorSpec or name, optional
-        Default `default_contenders(setup.drag_k_per_m)`.
+        Default `default_contenders(setup.drag_k_per_m, setup.spin_radps)`.
     scenario, seed, mode : labels of the comparison (what made the throws)
     n_throws : int, optional
         How many throws the iterable yields (for the progress bar).

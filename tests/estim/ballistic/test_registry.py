@@ -13,6 +13,12 @@ from estim.errors import InvalidInputError
 
 T = np.arange(20) * 0.03
 X0 = np.array([0.0, 0.0, 1.0, -6.30126038, -1.57531509, 3.75])  # the thesis throw (eq. 4.7-4.9)
+MAGNUS_K = 1.5e-3  # a ball constant, given to every spin-aware estimator
+
+
+def _ball(spec):
+    """The ball's constants a spec needs (the Magnus constant where it models spin)."""
+    return {"magnus_k": MAGNUS_K} if spec.estimate_spin else {}
 
 
 @pytest.fixture(scope="module")
@@ -33,35 +39,29 @@ def test_names_follow_backend_and_estimated_parameters():
 
 
 @pytest.mark.parametrize("name", registry.names())
-def test_every_name_round_trips_through_its_estimates(rig, track, name):
-    """The estimate's `method` is the name it was asked for, and parses back to the same spec
-    (batch solve and causal tracker alike)."""
+def test_every_name_round_trips(rig, track, name):
+    """The estimate's `method` is the name it was asked for (batch solve and causal tracker alike),
+    parses back to the same spec, and is accepted unchanged as `method=` (DESIGN §5.1)."""
     spec = registry.parse(name)
-    est = spec.estimate(rig, track, sigma_px=0.5)
-    tracker = spec.make_tracker(rig, sigma_px=0.5)
-    for t_s, uv in zip(track.t_s, track.uv_px):
+    est = spec.estimate(rig, track, sigma_px=0.5, **_ball(spec))
+    tracker = spec.make_tracker(rig, sigma_px=0.5, **_ball(spec))
+    short = track.head(8)
+    for t_s, uv in zip(short.t_s, short.uv_px):
         causal = tracker.update(t_s, uv)
     assert est.method == name and causal.method == name
     assert registry.parse(est.method) == spec
-
-
-@pytest.mark.parametrize("name", registry.names())
-def test_method_names_pass_back_into_the_api(rig, track, name):
-    """`est.method` is accepted unchanged as `method=` (DESIGN §5.1)."""
-    spec = registry.parse(name)
-    est = spec.estimate(rig, track, sigma_px=0.5)
     if spec.backend in registry.BATCH_BACKENDS:
-        again = estim.estimate_ballistic(rig, track, method=est.method, sigma_px=0.5)
+        again = estim.estimate_ballistic(rig, track, method=est.method, sigma_px=0.5, **_ball(spec))
         np.testing.assert_allclose(again.mean, est.mean, rtol=1e-9, atol=1e-12)
-    if spec.backend in registry.ONLINE_BACKENDS:
-        tracker = estim.OnlineTracker(rig, method=est.method, sigma_px=0.5)
-        for t_s, uv in zip(track.t_s, track.uv_px):
-            tracker.update(t_s, uv)
-        assert tracker.estimate.method == est.method
+    else:
+        online = estim.OnlineTracker(rig, method=est.method, sigma_px=0.5, **_ball(spec))
+        for t_s, uv in zip(short.t_s, short.uv_px):
+            online.update(t_s, uv)
+        assert online.estimate.method == est.method
 
 
-@pytest.mark.parametrize("bad", ["", "crystal_ball", "GTSAM", "isam2_drag", "gtsam_drag_drag", "thesis_spin",
-                                 "_drag", None, 3])
+@pytest.mark.parametrize("bad", ["", "crystal_ball", "GTSAM", "lsq_drag", "gtsam_drag_drag", "thesis_spin",
+                                 "ukf_spin_drag", "_drag", None, 3])
 def test_bad_names_list_the_valid_ones(bad):
     with pytest.raises(InvalidInputError, match="estimator must be one of thesis, lsq") as err:
         registry.parse(bad)
@@ -82,16 +82,22 @@ def test_inconsistent_specs_and_modes_are_refused():
 def test_known_and_estimated_parameters_do_not_mix(rig):
     with pytest.raises(InvalidInputError, match="estimates the drag constant"):
         registry.parse("ukf_drag").make_tracker(rig, sigma_px=0.5, drag=0.01)
+    with pytest.raises(InvalidInputError, match="estimates the spin"):
+        registry.parse("isam2_spin").make_tracker(rig, sigma_px=0.5, spin=(0.0, 10.0, 0.0), magnus_k=MAGNUS_K)
 
 
 def test_defaults_of_compare_and_catch():
     plain = [s.name for s in registry.default_estimators(has_drag=False)]
     assert plain == ["thesis", "lsq", "kf", "ekf", "ukf", "gtsam", "isam2", "fixed_lag"]
     with_drag = [s.name for s in registry.default_estimators(has_drag=True)]
-    assert with_drag[:8] == plain and {"ukf_drag", "gtsam_drag"} <= set(with_drag[8:])
-    assert all(s.estimate_drag for s in registry.default_estimators(has_drag=True)[8:])
+    assert with_drag[:8] == plain and {"ukf_drag", "gtsam_drag", "isam2_drag"} <= set(with_drag[8:])
+    assert all(s.estimate_drag and not s.estimate_spin for s in registry.default_estimators(has_drag=True)[8:])
+    both = registry.default_estimators(has_drag=True, has_spin=True)[8:]
+    assert {"ukf_drag_spin", "gtsam_drag_spin", "ukf_drag"} <= {s.name for s in both}  # + the spin-blind
+    assert not any(s.estimate_spin for s in registry.default_estimators(has_drag=True)[8:])
     assert registry.best_estimator(has_drag=False).name == "isam2"
-    assert registry.best_estimator(has_drag=True).name.startswith("ukf_drag")
+    assert registry.best_estimator(has_drag=True).name == "ukf_drag"
+    assert registry.best_estimator(has_drag=True, has_spin=True).name == "ukf_drag_spin"
 
 
 @pytest.mark.parametrize("name", ["thesis", "lsq", "gtsam"])

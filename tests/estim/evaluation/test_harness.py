@@ -127,3 +127,23 @@ def test_throws_evaluated_apart_summarise_to_the_same_comparison(rig, setup):
         np.testing.assert_allclose(a.per_frame_rms_mm, b.per_frame_rms_mm, rtol=1e-12)
         assert (a.final_rmse_mm, a.bound_rms_mm, a.nees_mean) == pytest.approx(
             (b.final_rmse_mm, b.bound_rms_mm, b.nees_mean), rel=1e-12)
+
+
+def test_spin_flights_compare_the_spin_aware_and_the_spin_blind(rig):
+    """Topspin on the thesis throw: the UKF told the spin against the spin-blind one, each with the
+    bound of its own model on the true (spinning) trajectory; the spin-blind one is biased."""
+    omega, k_m = (0.0, 150.0, 0.0), 1.5e-3  # ~24 rev/s about y
+    setup = Setup(rig, PLANE, sigma_px=0.5, g_mps2=9.82, spin_radps=omega, magnus_k=k_m, frame_period_s=0.03)
+    model = setup.true_model
+    rng = np.random.default_rng(12)
+    throws = []
+    for _ in range(3):
+        p = np.array([model.propagate_state(X0, t)[:3] for t in T])
+        throws.append(TrueThrow(estim.StereoTrack(T, rig.project(p) + rng.normal(scale=0.5, size=(20, 2, 2))), X0))
+    rows = [Contender("ukf_known_spin", registry.parse("ukf"), spin=omega), Contender.of("ukf")]
+    result = compare_estimators(throws, setup, rows)
+    aware, blind = result.result("ukf_known_spin"), result.result("ukf")
+    assert aware.n_failed == 0 and aware.efficiency < 2.0
+    assert blind.final_rmse_mm > 3 * aware.final_rmse_mm
+    with pytest.raises(InvalidInputError, match="magnus_k"):
+        Setup(rig, PLANE, sigma_px=0.5, g_mps2=9.82, spin_radps=omega)
