@@ -66,7 +66,7 @@ def compare(
     kept: list[Throw] = []
 
     def throws() -> Iterator[TrueThrow]:
-        for throw in iter_throws(scenario, seed, n_throws, mode):
+        for throw in iter_throws(scenario, seed, n_throws, mode, keep_images=rrd is not None and mode == "render"):
             if not kept:
                 kept.append(throw)
             yield TrueThrow.of(throw)
@@ -81,34 +81,27 @@ def compare(
 
 def _record(path: Path, scenario: Scenario, specs: list[Contender], throw: Throw,
             preds: dict[str, list[Prediction | None]], truth: Crossing, *, overwrite: bool) -> None:
-    """The first throw: images and detections, the truth, and per estimator after every frame its
-    ball position with the 3-sigma ellipsoid, its predicted crossing with ellipsoid, and the error."""
-    import rerun as rr
-
+    """The first throw: images (when rendered) and detections, the truth, and per estimator after every
+    frame its ball position and predicted crossing with their 3-sigma ellipsoids, in 3-D and in the
+    catch-plane view, and its crossing error (`estim.recording.write_catch_recording`)."""
     from estim import recording
+    from sim.robot.model import ArmParameters
 
-    rig = scenario.rig
-    rec = recording.new_recording("estim", f"compare-{scenario.name}")
-    recording.save_recording(rec, path, blueprint=recording.default_blueprint(rig), overwrite=overwrite)
-    try:
-        recording.log_rig(rec, rig, plane=scenario.catch_plane)
-        recording.log_stereo_track(rec, rig, throw.track, images=throw.images, p_world_true=throw.p_world_true,
-                                   ball_radius_m=scenario.ball.radius_m)
-        rec.log("world/ball/true_crossing", rr.Points3D([truth.p_world], radii=0.02, colors=(255, 255, 255)),
-                static=True)
-        recording.log_estimate_styles(rec, [s.name for s in specs])
-        for i, spec in enumerate(specs):
-            for k, pred in enumerate(preds[spec.name]):
-                t_k = float(throw.t_s[k])
-                p = cov = c = None
-                if pred is not None:
-                    mean, cov6 = pred.estimate.state_at(t_k)
-                    p, cov, c = mean[:3], cov6[:3, :3], pred.crossing
-                recording.log_estimate(
-                    rec, spec.name, k, t_k, p, cov,
-                    crossing_p_world=None if c is None else c.p_world,
-                    crossing_cov_p=None if c is None else c.cov_p,
-                    crossing_error_m=None if c is None else float(np.linalg.norm(c.p_world - truth.p_world)),
-                    color=recording.estimate_color(i))
-    finally:
-        recording.finish(rec)
+    n = throw.t_s.shape[0]
+    frames = np.arange(n)
+    series = []
+    for spec in specs:
+        p, cov, c, c_cov = np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan), np.full((n, 3), np.nan), \
+            np.full((n, 3, 3), np.nan)
+        for k, pred in enumerate(preds[spec.name]):
+            if pred is not None:
+                mean, cov6 = pred.estimate.state_at(float(throw.t_s[k]))
+                p[k], cov[k] = mean[:3], cov6[:3, :3]
+                if pred.crossing is not None:
+                    c[k], c_cov[k] = pred.crossing.p_world, pred.crossing.cov_p
+        series.append(recording.EstimateSeries(spec.name, frames, throw.t_s,
+                                               np.linalg.norm(c - truth.p_world, axis=1), c, c_cov, p, cov))
+    recording.write_catch_recording(path, scenario.rig, scenario.catch_plane, throw.track, throw.p_world_true,
+                                    truth.p_world, series, images=throw.images, ball_radius_m=scenario.ball.radius_m,
+                                    capture_radius_m=ArmParameters().cup_inner_radius_m - scenario.ball.radius_m,
+                                    recording_id=f"compare-{scenario.name}", overwrite=overwrite)

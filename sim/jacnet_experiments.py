@@ -720,11 +720,10 @@ def run_experiments(
         if rrd is not None:
             from estim import recording
 
-            rec = recording.new_recording("estim", f"jacnet-seed{seed}")
             cams = (*cell.cameras, *_renamed(bumped_cell.cameras, "_bumped"))
-            recording.save_recording(rec, rrd, blueprint=recording.jacnet_blueprint(cams))
-            recording.log_rig(rec, cams, ground_size_m=2.0, image_plane_distance_m=0.1)
-            recording.log_jacnet_nodes(rec, cell.cameras, m.samples.node_c_px, m.node_p_world)
+            rec = recording.JacnetRecorder.open(rrd, cams, cell.cameras, m.samples.node_c_px, m.node_p_world,
+                                                fits=fits, experiments=("table1", "bump"),
+                                                recording_id=f"jacnet-seed{seed}")
         results = []
         for method in fits:
             t0 = time.perf_counter()
@@ -732,26 +731,26 @@ def run_experiments(
             fit_s = time.perf_counter() - t0
             log_table = log_bump = None
             if rec is not None:
-                from estim import recording
-
                 # a motor step that moves the tool about 2 cm: column 2 cm, joints 2 cm / 0.35 m
-                recording.log_jacnet_jacobians(rec, cell.cameras, net.node_c_px, net.node_J, method,
-                                               motor_step=(0.02, 0.02 / 0.35, 0.02 / 0.35), motor_names=_MOTOR_NAMES)
-                log_table = _logger(rec, cell.cameras, f"table1_{method}")
-                log_bump = _logger(rec, _renamed(bumped_cell.cameras, "_bumped"), f"bump_{method}")
+                rec.log_jacobians(cell.cameras, net.node_c_px, net.node_J, method,
+                                  motor_step=(0.02, 0.02 / 0.35, 0.02 / 0.35), motor_names=_MOTOR_NAMES)
+                log_table = rec.positioning_logger(cell.cameras, "table1", method)
+                log_bump = rec.positioning_logger(_renamed(bumped_cell.cameras, "_bumped"), "bump", method)
             plant = WorkcellPlant(cell, mode, np.random.default_rng([seed, 1]))
             table = _table(net, plant, points, targets, central, progress, f"Table I ({method})", log_table)
             bump_plant = WorkcellPlant(bumped_cell, mode, np.random.default_rng([seed, 4]))
             bump = _bump(net, bump_plant, bump_p, bump_c, bump_shift, bump_deg, -bump_deg, PAPER["bump_tol_px"], 10,
                          progress, f"camera bump ({method})", log_bump)
             results.append(FitResult(method, fit_s, net, table, bump, _file_bytes(net)))
+    except BaseException:
+        if rec is not None:
+            rec.abort()  # no half-written recording
+        raise
     finally:
         cell.close()
         bumped_cell.close()
         if rec is not None:
-            from estim import recording
-
-            recording.finish(rec)
+            rec.finish()  # the error plots, then the file (a no-op after abort)
     scale_result = _scale_case(fits, seed, progress) if scale_case and not quick else None
     notes = [f"measured in {mode} mode"]
     if mode == "analytic":
@@ -776,13 +775,3 @@ def run_experiments(
 
 def _renamed(cameras: tuple[Camera, ...], suffix: str) -> tuple[Camera, ...]:
     return tuple(Camera(c.K, c.T_world_cam, c.size_px, c.dist, c.name + suffix) for c in cameras)
-
-
-def _logger(rec: Any, cameras: tuple[Camera, ...], run: str
-            ) -> Callable[[int, FloatArray, FloatArray, FloatArray, FloatArray], None]:
-    from estim import recording
-
-    def log(i: int, target: FloatArray, c: FloatArray, p: FloatArray, point: FloatArray) -> None:
-        recording.log_jacnet_positioning(rec, cameras, i, target, c, p_world=p, target_p_world=point, run=run)
-
-    return log

@@ -28,8 +28,8 @@ from estim.recording.entities import (
 from estim.typing import ArrayLike, FloatArray
 
 
-def workspace_eye(lo: ArrayLike, hi: ArrayLike, *, azimuth_deg: float = -60.0, elevation_deg: float = 28.0,
-                  distance_factor: float = 1.1) -> rrb.EyeControls3D:
+def workspace_eye(lo: ArrayLike, hi: ArrayLike, *, azimuth_deg: float = -70.0, elevation_deg: float = 25.0,
+                  distance_factor: float = 0.8) -> rrb.EyeControls3D:
     """An orbital eye looking at the centre of the box [lo, hi] [m] from the side (azimuth from +x towards
     +y, elevation above the floor), far enough that the whole box fits."""
     lo_a, hi_a = np.asarray(lo, float), np.asarray(hi, float)
@@ -37,7 +37,7 @@ def workspace_eye(lo: ArrayLike, hi: ArrayLike, *, azimuth_deg: float = -60.0, e
     radius = 0.5 * float(np.linalg.norm(hi_a - lo_a))
     az, el = np.deg2rad(azimuth_deg), np.deg2rad(elevation_deg)
     direction = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-    position = target + distance_factor * max(radius, 0.5) / np.tan(np.deg2rad(30.0)) * direction
+    position = target + distance_factor * max(radius, 0.5) / np.tan(np.deg2rad(37.5)) * direction
     return rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=position, look_target=target, eye_up=[0, 0, 1])
 
 
@@ -89,6 +89,7 @@ def catch_blueprint(
     *,
     bounds: tuple[FloatArray, FloatArray] | None = None,
     plane_view: tuple[ArrayLike, float] | None = None,
+    zoom_half_width_mm: float | None = None,
     error_range_mm: float | None = 100.0,
     arm: bool = False,
 ) -> rrb.Blueprint:
@@ -102,6 +103,8 @@ def catch_blueprint(
         The workspace box [m] of the default 3-D eye.
     plane_view : (centre (2,) [mm], half width [mm]), optional
         What the catch-plane view frames (`estimates.log_plane_view` returns it).
+    zoom_half_width_mm : float, optional
+        Half width of a second, zoomed catch-plane view beside it [mm] (needs `plane_view`).
     error_range_mm : float or None
         Upper end of the crossing-error axis [mm] (early frames are metres off); None: automatic.
     arm : bool
@@ -109,13 +112,21 @@ def catch_blueprint(
     """
     cameras = cameras_of(rig_or_cameras)
     image_views = [rrb.Spatial2DView(origin=image_entity(cam), name=cam.name) for cam in cameras]
-    if plane_view is not None:
-        centre, half = np.asarray(plane_view[0], float), float(plane_view[1])
-        bounds2d = rrb.VisualBounds2D(x_range=[centre[0] - half, centre[0] + half],
-                                      y_range=[centre[1] - half, centre[1] + half])
-    else:
-        bounds2d = None
-    plane = rrb.Spatial2DView(origin=PLANE_VIEW_ENTITY, name="catch plane (y, z) [mm], 3σ", visual_bounds=bounds2d)
+    def framed(half: float) -> rrb.VisualBounds2D | None:
+        if plane_view is None:
+            return None
+        centre = np.asarray(plane_view[0], float)
+        return rrb.VisualBounds2D(x_range=[centre[0] - half, centre[0] + half],
+                                  y_range=[centre[1] - half, centre[1] + half])
+
+    grid, zoom_grid = f"- /{PLANE_VIEW_ENTITY}/grid/**", f"- /{PLANE_VIEW_ENTITY}/zoom_grid/**"
+    plane: rrb.View | rrb.Horizontal = rrb.Spatial2DView(
+        origin=PLANE_VIEW_ENTITY, name="catch plane (y, z) mm, 3σ", contents=["$origin/**", zoom_grid],
+        visual_bounds=framed(float(plane_view[1]) if plane_view is not None else 0.0))
+    if plane_view is not None and zoom_half_width_mm is not None:
+        zoom = rrb.Spatial2DView(origin=PLANE_VIEW_ENTITY, name=f"zoom ±{zoom_half_width_mm:g} mm",
+                                 contents=["$origin/**", grid], visual_bounds=framed(float(zoom_half_width_mm)))
+        plane = rrb.Horizontal(plane, zoom)
     axis = None if error_range_mm is None else rrb.ScalarAxis(range=(0.0, float(error_range_mm)))
     errors = rrb.TimeSeriesView(origin=CROSSING_ERROR_ENTITY, name="crossing error [mm]", axis_y=axis,
                                 plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop))
@@ -161,14 +172,14 @@ def jacnet_blueprint(
         hidden += [f"- /world/jacnet/{run}_{other}/**" for run in runs for other in fits if other != fit]
         hidden += [f"- {image_entity(cam)}/jacnet/{run}_{other}/**" for cam in cameras for run in runs
                    for other in fits if other != fit]
-        images = [rrb.Spatial2DView(origin=image_entity(cam), name=f"{cam.name}: J columns, targets, paths",
+        images = [rrb.Spatial2DView(origin=image_entity(cam), name=f"{cam.name}: J columns, targets, c",
                                     contents=["$origin/**", *hidden]) for cam in cameras]
         name = fit.replace("_", " ") if fit else "network"
         tabs.append(rrb.Horizontal(
             _world_view(f"workcell ({name})", _eye(bounds), contents=["$origin/**", *hidden,
                                                                        *[f"- /world/{c}_bumped/**"
                                                                          for c in (cam.name for cam in cameras)]]),
-            rrb.Vertical(*images),
+            rrb.Grid(*images, grid_columns=2),
             column_shares=[1, 1], name=name))
     plots = [rrb.TimeSeriesView(origin=f"{JACNET_PLOTS_ENTITY}/{run}", name=f"{run}: log10(error / px) per cycle",
                                 plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop))

@@ -74,6 +74,15 @@ def ellipse_points(center: ArrayLike, cov: ArrayLike, n_sigma: float = 3.0, n: i
     return c[None] + unit @ V.T
 
 
+def _ellipses(centers: FloatArray, covs: FloatArray, n_sigma: float, n: int = 48) -> FloatArray:
+    """`ellipse_points` of M centres (M, 2) and covariances (M, 2, 2) at once: (M, n + 1, 2)."""
+    w, V = np.linalg.eigh(0.5 * (covs + np.swapaxes(covs, 1, 2)))
+    a = np.linspace(0.0, 2.0 * np.pi, n + 1)
+    unit = np.stack([np.cos(a), np.sin(a)], axis=1)                     # (n + 1, 2)
+    scaled = unit[None] * (n_sigma * np.sqrt(np.clip(w, 0.0, None)))[:, None, :]
+    return centers[:, None, :] + np.einsum("mkj,mij->mki", scaled, V)
+
+
 @dataclass(frozen=True)
 class EstimateSeries:
     """One estimator's output after each frame, as plain arrays (NaN where it had nothing yet).
@@ -122,14 +131,19 @@ class EstimateSeries:
 
 
 def _ellipsoid_columns(p: FloatArray, cov: FloatArray | None, n_sigma: float) -> tuple[FloatArray, ...]:
-    ok = np.isfinite(p).all(axis=1) & (np.ones(p.shape[0], bool) if cov is None
-                                       else np.isfinite(cov).all(axis=(1, 2)))
-    halves, quats = [], []
-    for k in np.flatnonzero(ok):
-        h, q = covariance_ellipsoid(cov[k], n_sigma)  # type: ignore[index]
-        halves.append(h)
-        quats.append(q)
-    return ok, np.array(halves).reshape(-1, 3), np.array(quats).reshape(-1, 4)
+    """Rows with a finite point and covariance, and their ellipsoids' half sizes (M, 3) and quaternions (M, 4)
+    (`covariance_ellipsoid`, all rows at once)."""
+    from scipy.spatial.transform import Rotation
+
+    ok = np.isfinite(p).all(axis=1)
+    if cov is not None:
+        ok &= np.isfinite(cov).all(axis=(1, 2))
+    if cov is None or not ok.any():
+        return ok, np.zeros((0, 3)), np.zeros((0, 4))
+    c = cov[ok]
+    w, V = np.linalg.eigh(0.5 * (c + np.swapaxes(c, 1, 2)))
+    V[np.linalg.det(V) < 0, :, 0] *= -1.0
+    return ok, n_sigma * np.sqrt(np.clip(w, 0.0, None)), Rotation.from_matrix(V).as_quat()
 
 
 def _log_points_with_ellipsoids(rec: rr.RecordingStream, entity: str, series: EstimateSeries, p: FloatArray,
@@ -213,45 +227,76 @@ def _log_plane_estimates(rec: rr.RecordingStream, plane: Plane, series: Estimate
         return
     cov = _plane_cov_mm2(plane, np.nan_to_num(series.crossing_cov_p, nan=0.0))
     ok = seen & np.isfinite(series.crossing_cov_p).all(axis=(1, 2))
-    strips = [ellipse_points(uv[k], cov[k], n_sigma) for k in np.flatnonzero(ok)]
+    strips = list(_ellipses(uv[ok], cov[ok], n_sigma))
     rec.send_columns(f"{entity}/ellipse", indexes=index,
                      columns=rr.LineStrips2D.columns(strips=strips).partition(ok.astype(np.int64)))
     rec.log(f"{entity}/ellipse", rr.LineStrips2D.from_fields(radii=rr.Radius.ui_points(1.0), colors=color),
             static=True)
 
 
-def log_plane_view(rec: rr.RecordingStream, plane: Plane, true_crossing_world: ArrayLike, *,
-                   capture_radius_m: float | None = None, half_width_mm: float | None = None,
-                   grid_mm: float = 10.0) -> tuple[FloatArray, float]:
-    """The static parts of the catch-plane view: a grid, the true crossing (a cross-hair that leaves the
-    estimates visible) and the capture circle. Returns the view's centre (2,) [mm] and half width [mm]
-    (for `blueprints.catch_blueprint`)."""
-    centre = plane_view_mm(plane, as_float_array(true_crossing_world, "true_crossing_world", (3,)))[0]
-    radius_mm = None if capture_radius_m is None else 1e3 * as_positive(capture_radius_m, "capture_radius_m")
-    half = half_width_mm if half_width_mm is not None else max(2.5 * (radius_mm or 20.0), 40.0)
-    grid = as_positive(grid_mm, "grid_mm")
-    reach = 3.0 * half
+def plane_view_half_width_mm(capture_radius_m: float | None) -> float:
+    """Half width [mm] of the catch-plane view: the capture circle with room around it."""
+    return max(2.5 * 1e3 * capture_radius_m, 40.0) if capture_radius_m is not None else 50.0
+
+
+def zoom_half_width_mm(estimates: Sequence[EstimateSeries], first_frame: int = 5) -> float:
+    """Half width [mm] of the zoomed catch-plane view: 1.5 x the 90th percentile of the crossing errors
+    from `first_frame` on, rounded up to 1, 2 or 5 x 10^k mm (at least 2 mm)."""
+    errors = np.concatenate([1e3 * s.crossing_error_m[s.frames >= first_frame] for s in estimates]
+                            + [np.zeros(0)])
+    errors = errors[np.isfinite(errors)]
+    want = max(1.5 * float(np.percentile(errors, 90)) if errors.size else 2.0, 2.0)
+    return nice_ceil(want)
+
+
+def nice_ceil(x: float) -> float:
+    """The smallest of 1, 2, 5 x 10^k that is >= x (x > 0)."""
+    k = 10.0 ** np.floor(np.log10(x))
+    return float(next(m * k for m in (1.0, 2.0, 5.0, 10.0) if m * k >= x * (1 - 1e-12)))
+
+
+def _grid(rec: rr.RecordingStream, entity: str, centre: FloatArray, reach: float, grid: float) -> None:
     lo = np.floor((centre - reach) / grid) * grid
     hi = np.ceil((centre + reach) / grid) * grid
     strips = [[[x, lo[1]], [x, hi[1]]] for x in np.arange(lo[0], hi[0] + 0.5 * grid, grid)]
     strips += [[[lo[0], y], [hi[0], y]] for y in np.arange(lo[1], hi[1] + 0.5 * grid, grid)]
-    rec.log(f"{PLANE_VIEW_ENTITY}/grid", rr.LineStrips2D(strips, radii=rr.Radius.ui_points(0.5),
-                                                         colors=PLANE_GRID_COLOR), static=True)
+    rec.log(entity, rr.LineStrips2D(strips, radii=rr.Radius.ui_points(0.5), colors=PLANE_GRID_COLOR), static=True)
+
+
+def log_plane_view(rec: rr.RecordingStream, plane: Plane, true_crossing_world: ArrayLike, *,
+                   capture_radius_m: float | None = None, half_width_mm: float | None = None,
+                   grid_mm: float = 10.0, zoom_half_width_mm: float | None = None) -> tuple[FloatArray, float]:
+    """The static parts of the catch-plane views: a grid (``catch_plane/grid``; a finer one at
+    ``catch_plane/zoom_grid`` for the zoomed view, given its half width), the true crossing (a
+    cross-hair that leaves the estimates visible) and the capture circle. Returns the view's
+    centre (2,) [mm] and half width [mm] (for `blueprints.catch_blueprint`)."""
+    centre = plane_view_mm(plane, as_float_array(true_crossing_world, "true_crossing_world", (3,)))[0]
+    radius_mm = None if capture_radius_m is None else 1e3 * as_positive(capture_radius_m, "capture_radius_m")
+    half = half_width_mm if half_width_mm is not None else plane_view_half_width_mm(capture_radius_m)
+    grid = as_positive(grid_mm, "grid_mm")
+    _grid(rec, f"{PLANE_VIEW_ENTITY}/grid", centre, 3.0 * half, grid)
     a, b = centre[0], -centre[1]
+    circle = f", ring: capture {radius_mm:.0f} mm" if radius_mm is not None else ""
     rec.log(f"{PLANE_VIEW_ENTITY}/grid/label", rr.Points2D(
-        [[centre[0] - 0.95 * half, centre[1] - 0.9 * half]], radii=0.0,
-        labels=[f"{grid:g} mm grid, +z up; truth at ({a:.1f}, {b:.1f}) mm"], colors=(200, 200, 200),
+        [[centre[0], centre[1] - 0.85 * half], [centre[0], centre[1] + 0.85 * half]], radii=0.0,
+        labels=[f"{grid:g} mm grid{circle}", f"truth + ({a:.1f}, {b:.1f})"], colors=(200, 200, 200),
         show_labels=True), static=True)
+    if zoom_half_width_mm is not None:
+        zoom = as_positive(zoom_half_width_mm, "zoom_half_width_mm")
+        fine = nice_ceil(zoom / 5.0)
+        _grid(rec, f"{PLANE_VIEW_ENTITY}/zoom_grid", centre, 3.0 * zoom, fine)
+        rec.log(f"{PLANE_VIEW_ENTITY}/zoom_grid/label", rr.Points2D(
+            [[centre[0], centre[1] - 0.85 * zoom]], radii=0.0,
+            labels=[f"{fine:g} mm grid around the truth"], colors=(200, 200, 200), show_labels=True), static=True)
     c = 0.25 * half
     rec.log(f"{PLANE_VIEW_ENTITY}/truth", rr.LineStrips2D(
         [[centre - [c, 0], centre + [c, 0]], [centre - [0, c], centre + [0, c]]],
         radii=rr.Radius.ui_points(1.0), colors=TRUTH_COLOR), static=True)
     if radius_mm is not None:
         ang = np.linspace(0.0, 2.0 * np.pi, 97)
-        circle = centre[None] + radius_mm * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        ring = centre[None] + radius_mm * np.stack([np.cos(ang), np.sin(ang)], axis=1)
         rec.log(f"{PLANE_VIEW_ENTITY}/capture", rr.LineStrips2D(
-            [circle], radii=rr.Radius.ui_points(1.0), colors=CAPTURE_COLOR,
-            labels=[f"capture radius {radius_mm:.0f} mm"], show_labels=True), static=True)
+            [ring], radii=rr.Radius.ui_points(1.0), colors=CAPTURE_COLOR), static=True)
     return centre, float(half)
 
 

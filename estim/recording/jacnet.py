@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
+from pathlib import Path
 
 import numpy as np
 import rerun as rr
@@ -159,8 +160,8 @@ def log_jacnet_jacobians(
                     rr.Arrows2D(origins=origins[:, i], vectors=tips[:, i] - origins[:, i],
                                 colors=MOTOR_COLORS[a % len(MOTOR_COLORS)], radii=rr.Radius.ui_points(0.75)),
                     static=True)
-    for cam in cameras:
-        anchor = np.array([[10.0, 14.0 + 16.0 * a] for a in range(dm)])
+    for cam in cameras:  # below the image, one row per axis
+        anchor = np.array([[0.05 * cam.width, cam.height * (1.08 + 0.09 * a)] for a in range(dm)])
         rec.log(f"{image_entity(cam)}/jacnet/legend",
                 rr.Points2D(anchor, radii=rr.Radius.ui_points(4.0),
                             colors=[MOTOR_COLORS[a % len(MOTOR_COLORS)] for a in range(dm)],
@@ -263,17 +264,83 @@ def log_jacnet_errors(rec: rr.RecordingStream, experiment: str, fit: str, errors
 
 
 class JacnetRecorder:
-    """Collects the positioning runs of each (experiment, fit) and logs them; `close` logs the error plots.
+    """A Jacobian-network recording: collects the positioning runs of each (experiment, fit) and logs
+    them; `close` logs the error plots, `finish` also publishes the file (`abort` removes it).
 
-    >>> recorder = JacnetRecorder(rec)                                  # doctest: +SKIP
-    >>> log = recorder.positioning_logger(cameras, "table1", "factor_graph")
+    >>> recorder = JacnetRecorder.open("jacnet.rrd", cameras, shown, node_c, node_p,
+    ...                                fits=("factor_graph",), experiments=("table1", "bump"))  # doctest: +SKIP
+    >>> recorder.log_jacobians(shown, node_c, node_J, "factor_graph")
+    >>> log = recorder.positioning_logger(shown, "table1", "factor_graph")
     >>> log(i, target_c, c, p, point)   # once per logged target
-    >>> recorder.close()                # the log10-error series
+    >>> recorder.finish()               # the log10-error series, then the file
     """
 
     def __init__(self, rec: rr.RecordingStream) -> None:
         self.rec = rec
         self._errors: dict[tuple[str, str], list[FloatArray]] = defaultdict(list)
+        self._done = False
+
+    @classmethod
+    def open(
+        cls,
+        path: str | Path | None,
+        cameras: StereoRig | Iterable[Camera],
+        node_cameras: StereoRig | Iterable[Camera],
+        node_c_px: ArrayLike,
+        node_p_world: ArrayLike | None = None,
+        *,
+        fits: Sequence[str] = (),
+        experiments: Sequence[str] = (),
+        recording_id: str | None = None,
+        overwrite: bool = False,
+        spawn: bool = False,
+    ) -> JacnetRecorder:
+        """Open the outputs with `blueprints.jacnet_blueprint` (one tab per fit) and log the static scene:
+        every camera of `cameras` (with their image bounds), a ground grid fitted to the nodes, and
+        the nodes (in 3-D and in the images of `node_cameras`)."""
+        from estim.recording.blueprints import jacnet_blueprint
+        from estim.recording.scene import log_ground_grid, log_rig, workspace_bounds
+        from estim.recording.streams import new_recording, open_outputs
+
+        all_cams = cameras_of(cameras)
+        p = None if node_p_world is None else as_float_array(node_p_world, "node_p_world", (None, 3))
+        bounds = workspace_bounds(p, margin_m=0.15) if p is not None else None
+        rec = new_recording("estim", recording_id)
+        open_outputs(rec, path, spawn=spawn, overwrite=overwrite,
+                     blueprint=jacnet_blueprint(all_cams, fits=fits, runs=experiments, bounds=bounds))
+        recorder = cls(rec)
+        try:
+            log_rig(rec, all_cams, image_plane_distance_m=0.1)
+            if bounds is not None:
+                log_ground_grid(rec, (bounds[0][0], bounds[1][0]), (bounds[0][1], bounds[1][1]), 0.1)
+            log_jacnet_nodes(rec, node_cameras, node_c_px, p)
+        except BaseException:
+            recorder.abort()
+            raise
+        return recorder
+
+    def log_jacobians(self, rig_or_cameras: StereoRig | Iterable[Camera], node_c_px: ArrayLike, node_J: ArrayLike,
+                      fit: str, **kw: object) -> None:
+        """`log_jacnet_jacobians` on this recording."""
+        log_jacnet_jacobians(self.rec, rig_or_cameras, node_c_px, node_J, fit, **kw)  # type: ignore[arg-type]
+
+    def finish(self) -> None:
+        """Log the error series, then flush and publish the file (once; nothing after `abort`)."""
+        from estim.recording.streams import finish
+
+        if self._done:
+            return
+        self._done = True
+        self.close()
+        finish(self.rec)
+
+    def abort(self) -> None:
+        """Stop after an error: nothing is published."""
+        from estim.recording.streams import abort
+
+        if not self._done:
+            self._done = True
+            abort(self.rec)
 
     def positioning_logger(self, rig_or_cameras: StereoRig | Iterable[Camera], experiment: str, fit: str):  # noqa: ANN201
         """A function ``log(i, target_c_px, c_px, p_world, target_p_world)`` for one experiment and fit."""

@@ -193,7 +193,7 @@ def open_outputs(
         tmp = stack.enter_context(atomic_output(out, overwrite=overwrite, what="recording"))
     url = error = None
     if spawn:
-        if not _listening(port) and (error := _no_display_reason()) is None:
+        if _listening(port) or (error := _no_display_reason()) is None:  # rr.spawn reuses a listening viewer
             try:
                 rr.spawn(port=port, connect=False, recording=rec, executable_path=viewer_executable(),
                          hide_welcome_screen=True)

@@ -22,7 +22,14 @@ from estim.geometry.plane import Plane
 from estim.io.dataset import Dataset
 from estim.recording.blueprints import catch_blueprint, default_blueprint
 from estim.recording.entities import ARM_ERROR_ENTITY, ROBOT_ENTITY, check_name, time_columns
-from estim.recording.estimates import EstimateSeries, log_estimate_series, log_plane_view
+from estim.recording.estimates import (
+    EstimateSeries,
+    log_estimate_series,
+    log_plane_view,
+    plane_view_half_width_mm,
+    plane_view_mm,
+    zoom_half_width_mm,
+)
 from estim.recording.scene import log_ground_grid, log_rig, log_stereo_track, log_true_crossing, workspace_bounds
 from estim.recording.series import log_scalar_series
 from estim.recording.streams import recording_to
@@ -244,10 +251,11 @@ def write_catch_recording(
     bounds = workspace_bounds(*(cam.c_world for cam in rig.cameras), p_true, crossing, *links)
     with recording_to(path, spawn=spawn, overwrite=overwrite, application_id=application_id,
                       recording_id=recording_id, blueprint=_catch_layout(rig, plane, crossing, capture_radius_m,
-                                                                         bounds, arm=bool(arms))) as rec:
+                                                                         bounds, estimates, arm=bool(arms))) as rec:
         _log_scene(rec, rig, plane, crossing, bounds)
         log_true_crossing(rec, plane, crossing, capture_radius_m=capture_radius_m)
-        log_plane_view(rec, plane, crossing, capture_radius_m=capture_radius_m)
+        log_plane_view(rec, plane, crossing, capture_radius_m=capture_radius_m,
+                       zoom_half_width_mm=zoom_half_width_mm(estimates))
         log_stereo_track(rec, rig, track, images=_images_or_none(images, n), p_world_true=p_true,
                          ball_radius_m=ball_radius_m)
         for series in estimates:
@@ -258,9 +266,10 @@ def write_catch_recording(
 
 
 def _catch_layout(rig: StereoRig, plane: Plane, crossing: FloatArray, capture_radius_m: float | None,
-                  bounds: tuple[FloatArray, FloatArray], *, arm: bool) -> object:
-    from estim.recording.estimates import plane_view_mm
-
+                  bounds: tuple[FloatArray, FloatArray], estimates: Sequence[EstimateSeries], *,
+                  arm: bool) -> object:
     centre = plane_view_mm(plane, crossing)[0]
-    half = max(2.5 * 1e3 * capture_radius_m, 40.0) if capture_radius_m is not None else 50.0
-    return catch_blueprint(rig, bounds=bounds, plane_view=(centre, half), arm=arm)
+    zoom = zoom_half_width_mm(estimates)
+    # the error axis: the zoom's scale, so that the converged estimators are told apart (early frames run off)
+    return catch_blueprint(rig, bounds=bounds, plane_view=(centre, plane_view_half_width_mm(capture_radius_m)),
+                           zoom_half_width_mm=zoom, error_range_mm=2.0 * zoom, arm=arm)
