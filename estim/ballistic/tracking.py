@@ -118,8 +118,7 @@ class GatedTracker:
         rows = self.sensor.rows(frame)
         if not rows.any():
             self._n_missing += 1
-            if self._started:
-                self._skip(t)
+            if self._started and self._skip(t):
                 self._estimate = self._make_estimate()
             return self._estimate
         if (self._started and self._allow_restarts and self._t_last_measured is not None
@@ -244,8 +243,10 @@ class GatedTracker:
     def _end_frame(self) -> None:
         """After a measured frame was gated (and used, if it passed)."""
 
-    def _skip(self, t_s: float) -> None:
-        """A frame with no measurement (filters predict through it; smoothers keep their last state)."""
+    def _skip(self, t_s: float) -> bool:
+        """A frame with no measurement: True when the state moved to `t_s` (filters predict
+        through it), False when it stays at the last used frame (smoothers)."""
+        return False
 
     def _state(self) -> tuple[FloatArray, FloatArray, float, dict[str, Any]]:
         raise NotImplementedError

@@ -86,10 +86,11 @@ class FilterTracker(GatedTracker):
     def _update(self, frame: Frame, rows: BoolArray, gate_nis: float) -> float | None:
         return self._filter.update(frame, rows)
 
-    def _skip(self, t_s: float) -> None:
+    def _skip(self, t_s: float) -> bool:
         """A frame with no detection: the filter is predicted through it."""
         self._predict_position(t_s)
         self._end_frame()
+        return True
 
     def _end_frame(self) -> None:
         if isinstance(self._filter, KfBackend):

@@ -10,16 +10,12 @@ from gtsam.symbol_shorthand import K, P, V
 from scipy.stats import chi2
 
 import estim
-from estim.ballistic.models import BallisticModel, process_noise
-from estim.ballistic.smoother import (
-    Q_FLOOR_M2PS3,
-    SmootherTracker,
-    _undistorted_measurement,
-    drag_dynamics_factor,
-    estimate_gtsam,
-    gravity_dynamics_factors,
-    gtsam_camera,
-)
+from estim.ballistic.backends import factor_graph, smoother
+from estim.ballistic.backends.factor_graph import Q_FLOOR_M2PS3, gravity_dynamics_factors
+from estim.ballistic.models import BallisticModel, ParamLayout, process_noise
+from estim.ballistic.sensors import PixelModel
+from estim.ballistic.sensors.pixels import gtsam_camera
+from estim.ballistic.sensors.pixels import undistorted_measurement as _undistorted_measurement
 from estim.errors import InvalidInputError
 from tests.conftest import thesis_throw
 
@@ -30,6 +26,24 @@ V0 = np.array([-7.5 * np.cos(np.pi / 6) * np.sin(np.arctan(4.0)),
                -7.5 * np.cos(np.pi / 6) * np.cos(np.arctan(4.0)), 7.5 * np.sin(np.pi / 6)])
 X0 = np.concatenate([[0.0, 0.0, 1.0], V0])
 GRAVITY = BallisticModel(G)
+
+
+def estimate_gtsam(rig, track, *, sigma_px=0.5, model=GRAVITY, process_noise_q=0.0, robust=None,
+                   estimate_drag=False):
+    """The batch backend with the old test-facing arguments."""
+    return smoother.estimate_gtsam(PixelModel(rig, sigma_px), track, model=model,
+                                   layout=ParamLayout(drag=estimate_drag), process_noise_q=process_noise_q,
+                                   robust=robust)
+
+
+def SmootherTracker(rig, method="isam2", *, sigma_px=0.5, model=GRAVITY, estimate_drag=False, lag_s=0.3,  # noqa: N802
+                    robust=None):
+    return smoother.SmootherTracker(PixelModel(rig, sigma_px), method, model=model,
+                                    layout=ParamLayout(drag=estimate_drag), lag_s=lag_s, robust=robust)
+
+
+def drag_dynamics_factor(k0, k1, dt_s, model, q, estimate_drag):
+    return factor_graph.dynamics_factors(k0, k1, dt_s, model, ParamLayout(drag=estimate_drag), q)[0]
 
 
 def _states(x0: np.ndarray, t_s: np.ndarray, model: BallisticModel = GRAVITY) -> np.ndarray:
@@ -337,7 +351,9 @@ def test_thirty_percent_dropouts(rig, method):
             est = estimate_gtsam(rig, track, model=GRAVITY)
         else:
             est = _run_tracker(rig, track, method, model=GRAVITY)[1][-1]
-        assert est.t_s == pytest.approx(T20[used[-1]]) and est.n_frames == used.size
+        assert est.t_s == pytest.approx(T20[used[-1]])
+        # batch uses every frame; a tracker only those from its consensus start on
+        assert est.n_frames == used.size if method == "batch" else est.n_frames <= used.size
         nees.append(_nees(est, _states(x0, [est.t_s])[0]))
     assert np.mean(nees) < _chi2_band(30)[1] * 1.2
 
@@ -393,13 +409,14 @@ def test_trackers_are_causal_and_wait_for_two_stereo_frames(rig):
         ta, tb = SmootherTracker(rig, method, model=GRAVITY), SmootherTracker(rig, method, model=GRAVITY)
         for i in range(20):
             ea, eb = ta.update(T20[i], a[i]), tb.update(T20[i], b[i])
-            if i < 2:
-                assert ea is None and eb is None and ta.estimate is None   # frames 1, 2 are the stereo ones
+            if i < 3:
+                # frame 0 is one camera (no 3-D point): the consensus needs frames 1, 2, 3
+                assert ea is None and eb is None and ta.estimate is None
                 continue
             if i < 10:
                 np.testing.assert_array_equal(ea.mean, eb.mean)
                 np.testing.assert_array_equal(ea.cov, eb.cov)
-            assert ea.t_s == T20[i] and ea.t_first_s == 0.0
+            assert ea.t_s == T20[i] and ea.t_first_s == T20[1]
         assert not np.allclose(ta.estimate.mean, tb.estimate.mean)
         # a frame without any detection changes nothing
         before = ta.estimate
@@ -419,14 +436,14 @@ def test_bad_input_is_rejected(rig):
         estimate_gtsam(rig, track.uv_px)
     with pytest.raises(InvalidInputError, match="rig must be"):
         estimate_gtsam(rig.cam_a, track)
-    with pytest.raises(InvalidInputError, match="method"):
+    with pytest.raises(InvalidInputError, match="backend must be"):
         SmootherTracker(rig, "kf")
     with pytest.raises(InvalidInputError, match="lag_s"):
         SmootherTracker(rig, "fixed_lag", lag_s=0.0)
     with pytest.raises(InvalidInputError, match="sigma_px"):
         SmootherTracker(rig, sigma_px=-1.0)
     tr = SmootherTracker(rig)
-    with pytest.raises(InvalidInputError, match=r"uv_pair_px must have shape \(2, 2\)"):
+    with pytest.raises(InvalidInputError, match=r"uv_px must have shape \(2, 2\)"):
         tr.update(0.0, np.zeros(4))
     tr.update(0.0, track.uv_px[0])
     with pytest.raises(InvalidInputError, match="t_s must increase"):
@@ -439,6 +456,6 @@ def test_too_few_stereo_frames(rig, n_both):
     uv[n_both:, 1] = np.nan                    # camera b sees only the first n_both frames
     if n_both == 0:
         uv[:] = np.nan
-    with pytest.raises(InvalidInputError, match=f"track has {n_both} frame\\(s\\) seen by both cameras; gtsam needs "
-                                                "at least 2"):
+    with pytest.raises(estim.InsufficientDataError, match=f"track has {n_both} frame\\(s\\) with a 3-D point.*the "
+                                                         "gtsam needs at least 3"):
         estimate_gtsam(rig, estim.StereoTrack(T20, uv))
