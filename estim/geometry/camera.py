@@ -22,11 +22,16 @@ import numpy as np
 from estim.errors import GeometryError, InvalidInputError
 from estim.geometry import distortion
 from estim.typing import ArrayLike, BoolArray, FloatArray
-from estim.validation import as_float_array, as_points, readonly_copy
+from estim.validation import as_float, as_float_array, as_int, as_points, readonly_copy, to_float
 
 # OpenGL camera axes (x right, y up, looking along -z) to OpenCV axes
 # (x right, y down, looking along +z): R_cv = R_gl @ diag(1, -1, -1).
 _GL_TO_CV = np.diag([1.0, -1.0, -1.0])
+
+# How far from orthonormal a printed rotation may be for `Camera.from_opengl_pose`
+# to replace it by the nearest rotation: max |R^T R - I| (the thesis's eq. 4.10,
+# printed to 4 decimals, is orthonormal to ~1e-4).
+OPENGL_POSE_ORTHONORMAL_TOL = 1e-3
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,12 +72,12 @@ class Camera:
             raise InvalidInputError(f"T_world_cam's last row must be [0, 0, 0, 1], got {T[3].tolist()}")
         if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
             raise InvalidInputError("T_world_cam's rotation block is not a proper rotation (R^T R != I or det R < 0)")
-        try:
-            w, h = (int(s) for s in self.size_px)
-        except (TypeError, ValueError):
-            raise InvalidInputError(f"size_px must be (width, height), got {self.size_px!r}") from None
-        if w <= 0 or h <= 0 or (w, h) != tuple(self.size_px):
-            raise InvalidInputError(f"size_px must be two positive integers (width, height), got {self.size_px!r}")
+        size = self.size_px
+        if isinstance(size, (str, bytes)) or not hasattr(size, "__len__") or len(size) != 2:
+            raise InvalidInputError(f"size_px must be (width, height), got {size!r}")
+        w, h = (as_int(v, f"size_px[{i}]", min=1) for i, v in enumerate(size))
+        if not isinstance(self.name, str):
+            raise InvalidInputError(f"name must be a string, got {type(self.name).__name__} {self.name!r}")
         dist = None
         if self.dist is not None:
             dist = as_float_array(self.dist, "dist", (5,))
@@ -95,12 +100,30 @@ class Camera:
         ``Rt`` is 3x4 or 4x4; its rotation columns are the camera's axes in world
         with the camera looking along -z and y up; its last column is the camera
         position. Converted once: R_cv = R_gl diag(1, -1, -1).
+
+        Printed poses are rounded (eq. 4.10 has 4 decimals, so its R is
+        orthonormal only to ~1e-4): a rotation block with max |R^T R - I| up to
+        `OPENGL_POSE_ORTHONORMAL_TOL` (1e-3) is replaced by the nearest rotation
+        (the orthogonal polar factor U V^T of its SVD, which is the closest in the
+        Frobenius norm); beyond that, or with det R < 0, it is refused.
         """
-        Rt = np.asarray(Rt, dtype=np.float64)
+        Rt = to_float(Rt, "Rt")
         if Rt.shape not in ((3, 4), (4, 4)):
             raise InvalidInputError(f"Rt must have shape (3, 4) or (4, 4), got {Rt.shape}")
+        if not np.isfinite(Rt).all():
+            raise InvalidInputError("Rt holds NaN or inf")
+        if Rt.shape == (4, 4) and not np.allclose(Rt[3], [0, 0, 0, 1]):
+            raise InvalidInputError(f"Rt's last row must be [0, 0, 0, 1], got {Rt[3].tolist()}")
+        R = Rt[:3, :3]
+        off = float(np.abs(R.T @ R - np.eye(3)).max())
+        if off > OPENGL_POSE_ORTHONORMAL_TOL or np.linalg.det(R) <= 0:
+            raise InvalidInputError(
+                f"Rt's rotation block is not a rotation: max |R^T R - I| = {off:.2g} (at most "
+                f"{OPENGL_POSE_ORTHONORMAL_TOL:g} is rounded to the nearest rotation), det R = {np.linalg.det(R):.4g}"
+            )
+        U, _, Vt = np.linalg.svd(R)
         T = np.eye(4)
-        T[:3, :3] = Rt[:3, :3] @ _GL_TO_CV
+        T[:3, :3] = (U @ Vt) @ _GL_TO_CV
         T[:3, 3] = Rt[:3, 3]
         return cls(K, T, size_px, dist, name)
 
@@ -248,9 +271,27 @@ class Camera:
         """
         uv, single = as_points(uv_px, "uv_px", 2, allow_nan=True)
         if self.dist is not None:
-            xy = distortion.undistort(self._normalised_from_pixels(uv), self.dist)
+            xy = distortion.undistort(self._normalised_from_pixels(uv), self.dist, r2_max=self._r2_max)
             uv = self._pixels_from_normalised(xy)
         return uv[0] if single else uv
+
+    def normalised_undistorted(self, uv_px: FloatArray) -> tuple[FloatArray, FloatArray, BoolArray]:
+        """Measured pixels (N, 2) to undistorted normalised coordinates, without raising.
+
+        Returns
+        -------
+        x, y : arrays, shape (N,)
+            (X/Z, Y/Z) of the ray [-]; NaN where missing or where the pixel has no
+            preimage inside the unfolded lens region.
+        failed : bool array, shape (N,)
+            True for finite pixels whose undistortion failed that way.
+        """
+        K = self.K
+        y = (uv_px[:, 1] - K[1, 2]) / K[1, 1]
+        x = (uv_px[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+        if self.dist is None:
+            return x, y, np.zeros(x.shape, dtype=bool)
+        return distortion.undistort_xy(x, y, self.dist, self._r2_max)
 
     def distort_px(self, uv_undistorted_px: ArrayLike) -> FloatArray:
         """Ideal pinhole pixels (N, 2) to distorted pixels (N, 2); identity without `dist`."""
@@ -271,7 +312,14 @@ class Camera:
     def back_project(self, uv_px: ArrayLike, depth_m: ArrayLike) -> FloatArray:
         """World points at camera-frame depth Z = `depth_m` [m] seen at pixels `uv_px`."""
         uv, single = as_points(uv_px, "uv_px", 2, allow_nan=True)
-        depth = np.broadcast_to(np.asarray(depth_m, dtype=np.float64), (uv.shape[0],))
+        depth = to_float(depth_m, "depth_m")
+        try:
+            depth = np.broadcast_to(depth, (uv.shape[0],))
+        except ValueError:
+            raise InvalidInputError(f"depth_m must be a scalar or hold one depth per pixel ({uv.shape[0]}), "
+                                    f"got shape {depth.shape}") from None
+        if not np.isfinite(depth).all():
+            raise InvalidInputError("depth_m holds NaN or inf")
         xy = self._normalised_from_pixels(self.undistort_px(uv))
         p_cam = np.column_stack([xy, np.ones(len(xy))]) * depth[:, None]
         p_world = p_cam @ self._R_cam_world + self._c_world
@@ -284,6 +332,7 @@ class Camera:
         integers). NaN pixels are outside.
         """
         uv, single = as_points(uv_px, "uv_px", 2, allow_nan=True)
+        margin_px = as_float(margin_px, "margin_px")
         lo = -0.5 + margin_px
         with np.errstate(invalid="ignore"):
             inside = (

@@ -8,7 +8,7 @@ import numpy as np
 
 from estim.errors import InvalidInputError
 from estim.typing import ArrayLike, FloatArray
-from estim.validation import as_float_array
+from estim.validation import as_float, as_float_array, to_float
 
 
 @dataclass(frozen=True, eq=False)
@@ -25,9 +25,13 @@ class Plane:
     def __post_init__(self) -> None:
         point = as_float_array(self.point, "point", (3,))
         normal = as_float_array(self.normal, "normal", (3,))
-        norm = np.linalg.norm(normal)
-        if norm < 1e-12:
+        scale = float(np.abs(normal).max())
+        if not scale > 0.0:
             raise InvalidInputError("Plane.normal must be non-zero")
+        normal = normal / scale            # first to max |n_i| = 1: the norm of (1e200, 1e200, 0) overflows
+        norm = float(np.linalg.norm(normal))
+        if scale * norm < 1e-12:
+            raise InvalidInputError(f"Plane.normal must be non-zero, got length {scale * norm:.3g}")
         point, normal = point.copy(), normal / norm
         point.setflags(write=False)
         normal.setflags(write=False)
@@ -37,7 +41,7 @@ class Plane:
     @classmethod
     def x_equals(cls, x_m: float) -> Plane:
         """The plane x = `x_m`, normal +x (the thesis's catch plane is x = -3 m)."""
-        return cls((float(x_m), 0.0, 0.0), (1.0, 0.0, 0.0))
+        return cls((as_float(x_m, "x_m"), 0.0, 0.0), (1.0, 0.0, 0.0))
 
     def basis(self) -> FloatArray:
         """Two orthonormal in-plane directions, shape (3, 2) (columns), right-handed with the normal.
@@ -53,6 +57,8 @@ class Plane:
         return np.column_stack([e1, e2])
 
     def signed_distance(self, p_world: ArrayLike) -> FloatArray:
-        """Signed distance [m] of points (N, 3) or (3,) to the plane."""
-        p = np.asarray(p_world, dtype=np.float64)
+        """Signed distance [m] of points (N, 3) or (3,) to the plane; NaN for NaN points."""
+        p = to_float(p_world, "p_world")
+        if p.ndim not in (1, 2) or p.shape[-1] != 3:
+            raise InvalidInputError(f"p_world must have shape (3,) or (N, 3), got {p.shape}")
         return (p - self.point) @ self.normal

@@ -1,8 +1,22 @@
-"""Two-view triangulation: the thesis's linear solve and the reprojection-optimal point.
+"""Triangulation for a rig of any number of cameras.
 
-Input pixels are what the cameras measure (distorted when a camera has `dist`);
-both methods account for the distortion. Rows where either camera's detection
-is missing (NaN) give a NaN point.
+Three methods, all taking what the cameras measure (distorted pixels when a
+camera has `dist`; the distortion is accounted for):
+
+- ``"linear"``: the homogeneous linear DLT (Hartley & Zisserman 2003, sec. 12.2),
+  any n >= 2 cameras, the method of ``cv2.triangulatePoints``;
+- ``"optimal"``: the point minimising the squared reprojection error in every
+  camera that saw it (Gauss-Newton from the linear point), any n >= 2;
+- ``"dlt"``: the thesis's linear solve (eq. 7.3-7.4, Lund 2002), with the two
+  projective depths as unknowns; two cameras only.
+
+Pixel arrays have shape (N, n, 2): point, camera (the rig's order), (u, v). A
+camera that did not see a point holds NaN there and is left out of that point's
+solution; a point seen by fewer than two cameras cannot be triangulated.
+
+Everything is computed element by element over the points (a few dozen vector
+operations per camera and iteration, no per-point Python and no batched LAPACK
+call), which is what makes the batch cheap.
 """
 
 from __future__ import annotations
@@ -12,22 +26,260 @@ from typing import Literal
 import numpy as np
 
 from estim.errors import GeometryError, InvalidInputError
-from estim.geometry.camera import StereoRig
-from estim.typing import ArrayLike, FloatArray
-from estim.validation import as_float_array, as_positive, to_float
+from estim.geometry import distortion
+from estim.geometry.camera import Rig
+from estim.typing import ArrayLike, BoolArray, FloatArray
+from estim.validation import as_choice, as_float, as_float_array, as_positive, to_float
 
-Method = Literal["dlt", "optimal"]
+Method = Literal["linear", "optimal", "dlt"]
+METHODS = ("linear", "optimal", "dlt")
+_OPTIMAL_MAX_ITER = 10
+_OPTIMAL_STEP_TOL_M = 1e-9           # [m] Gauss-Newton stops when every step is below this
+_LINEAR_REFINEMENTS = 2              # inverse-iteration steps from the inhomogeneous start
+_BLOCK = 8192                        # points per block (see `triangulate`)
 
 
-def _as_pixel_pairs(uv_px: ArrayLike) -> tuple[FloatArray, bool]:
-    arr = to_float(uv_px, "uv_px")
-    single = arr.shape == (2, 2)
-    arr = as_float_array(arr[None] if single else arr, "uv_px", (None, 2, 2), allow_nan=True)
+# ---------------------------------------------------------------------- input
+def _check_rig(rig: object) -> Rig:
+    if not isinstance(rig, Rig):
+        raise InvalidInputError(f"rig must be an estim.Rig (or StereoRig), got {type(rig).__name__}")
+    return rig
+
+
+def _as_pixels(rig: Rig, uv_px: ArrayLike, name: str = "uv_px") -> tuple[FloatArray, bool]:
+    """(N, n, 2) pixels of the rig's n cameras (or one point (n, 2)); the batch and whether it was single."""
+    arr = to_float(uv_px, name)
+    n = rig.n_cameras
+    single = arr.ndim == 2
+    arr = as_float_array(arr[None] if single else arr, name, (None, n, 2), allow_nan=True)
+    half_nan = np.isnan(arr[..., 0]) != np.isnan(arr[..., 1])
+    if half_nan.any():
+        row, cam = np.argwhere(half_nan)[0]
+        raise InvalidInputError(f"{name}[{row}, {cam}] has one NaN coordinate: a detection is missing "
+                                "as a whole or not at all")
     return arr, single
 
 
-def triangulate_dlt(rig: StereoRig, uv_px: FloatArray) -> FloatArray:
-    """The thesis's linear triangulation (eq. 7.3-7.4, Lund 2002).
+class _Views:
+    """The undistorted normalised coordinates (x, y) = (X/Z, Y/Z) of every detection,
+    shape (n, N) each (camera-major: one contiguous row per camera); NaN where a
+    camera did not see the point or its pixel has no preimage in the unfolded lens
+    region (`failed`)."""
+
+    def __init__(self, rig: Rig, uv: FloatArray) -> None:
+        n_pts, n_cams = uv.shape[:2]
+        self.x = np.empty((n_cams, n_pts))
+        self.y = np.empty((n_cams, n_pts))
+        self.failed = np.zeros((n_cams, n_pts), dtype=bool)
+        for i, cam in enumerate(rig.cameras):
+            self.x[i], self.y[i], self.failed[i] = cam.normalised_undistorted(uv[:, i])
+        self.seen = np.isfinite(self.x)                          # (n, N)
+        self.count = self.seen.sum(axis=0)
+
+
+def _sym3_inverse(a00, a01, a02, a11, a12, a22):
+    """Inverse of symmetric 3x3 matrices given by their 6 entries (arrays), by the adjugate."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):   # singular rows: flagged by the caller
+        c00 = a11 * a22 - a12 * a12
+        c01 = a02 * a12 - a01 * a22
+        c02 = a01 * a12 - a02 * a11
+        c11 = a00 * a22 - a02 * a02
+        c12 = a01 * a02 - a00 * a12
+        c22 = a00 * a11 - a01 * a01
+        inv_det = 1.0 / (a00 * c00 + a01 * c01 + a02 * c02)
+        return c00 * inv_det, c01 * inv_det, c02 * inv_det, c11 * inv_det, c12 * inv_det, c22 * inv_det
+
+
+def _sym3_apply(inv, b0, b1, b2):
+    i00, i01, i02, i11, i12, i22 = inv
+    with np.errstate(invalid="ignore", over="ignore"):
+        return (i00 * b0 + i01 * b1 + i02 * b2, i01 * b0 + i11 * b1 + i12 * b2, i02 * b0 + i12 * b1 + i22 * b2)
+
+
+# ---------------------------------------------------------------------- linear
+def _world_normalisation(rig: Rig) -> tuple[FloatArray, float]:
+    """Centre and scale of the camera centres: the solve runs in coordinates
+    p' = (p - centre) / scale, where the homogeneous system is well conditioned
+    however far the world origin is (the data normalisation of H&Z sec. 4.4.4)."""
+    centres = np.array([cam.c_world for cam in rig.cameras])
+    centre = centres.mean(axis=0)
+    spread = float(np.linalg.norm(centres - centre, axis=1).mean())
+    return centre, spread if spread > 0 else 1.0
+
+
+# entries (r, c) of the symmetric 4x4 M kept, in row-major order of the 4x4
+_SYM4 = (0, 1, 2, 3, 5, 6, 7, 10, 11, 15)
+
+
+def triangulate_linear(rig: Rig, views: _Views) -> FloatArray:
+    """Homogeneous linear triangulation (Hartley & Zisserman 2003, sec. 12.2).
+
+    Each camera i that saw the point gives two rows of A X = 0 for the homogeneous
+    point X (H&Z eq. 12.1, in pixels as cv2.triangulatePoints writes them)::
+
+        u p3^T - p1^T,   v p3^T - p2^T           (p_k^T the rows of P_i = K_i [R_i | t_i])
+
+    with (u, v) the undistorted pixel; X is the unit vector minimising |A X|, the
+    smallest eigenvector of M = A^T A (4x4). M is accumulated for all points at
+    once as sum_i [(u^2 + v^2) C_i - u D_i - v E_i + F_i] with C = p3 p3^T,
+    D = p3 p1^T + p1 p3^T, E = p3 p2^T + p2 p3^T, F = p1 p1^T + p2 p2^T (one
+    matrix product). Its smallest eigenvector is found by inverse iteration from
+    the inhomogeneous solution (X_4 = 1), by block elimination on the 3x3 block:
+    M is nearly singular (its smallest eigenvalue is the squared algebraic
+    residual), so each step gains the ratio of its two smallest eigenvalues and
+    two steps reach rounding. World coordinates are centred on and scaled by the
+    camera centres first (`_world_normalisation`), and all P_i share one scale,
+    which leaves the pixel weighting of cv2's equations unchanged.
+
+    Returns
+    -------
+    array, shape (N, 3)
+        Points in world [m]; NaN where fewer than two cameras saw the point.
+    """
+    centre, scale = _world_normalisation(rig)
+    T = np.eye(4)
+    T[:3, :3] *= scale
+    T[:3, 3] = centre
+    n_pts = views.x.shape[1]
+    f_ref = float(np.mean([cam.K[0, 0] for cam in rig.cameras]))
+    M = [0.0] * 10                                                 # the entries _SYM4 of M, arrays (N,)
+    for i, cam in enumerate(rig.cameras):
+        K = cam.K
+        P = K @ cam.T_cam_world[:3, :] @ T / f_ref            # P_i in normalised world, rows ~1
+        p1, p2, p3 = P
+        C, D, E, F = (m.reshape(16)[list(_SYM4)].tolist() for m in (
+            np.outer(p3, p3), np.outer(p3, p1) + np.outer(p1, p3),
+            np.outer(p3, p2) + np.outer(p2, p3), np.outer(p1, p1) + np.outer(p2, p2)))
+        seen = views.seen[i]
+        all_seen = bool(seen.all())
+        x = views.x[i] if all_seen else np.where(seen, views.x[i], 0.0)
+        y = views.y[i] if all_seen else np.where(seen, views.y[i], 0.0)
+        w = 1.0 if all_seen else seen.astype(np.float64)
+        u = (K[0, 0] * x + K[0, 1] * y + K[0, 2]) * w            # undistorted pixels, 0 where unseen
+        v = (K[1, 1] * y + K[1, 2]) * w
+        q = u * u + v * v
+        for e in range(10):
+            # element by element rather than one matrix product: BLAS on (10, 4n) x (4n, N)
+            # is slower than this under load (thread contention) and no faster when idle
+            M[e] = M[e] + (q * C[e] - u * D[e] - v * E[e] + w * F[e])
+    a00, a01, a02, b0, a11, a12, b1, a22, b2, c = M
+    inv = _sym3_inverse(a00, a01, a02, a11, a12, a22)
+    # inhomogeneous start X = [x; 1]: x = -A^-1 b
+    l0, l1, l2 = _sym3_apply(inv, -b0, -b1, -b2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        schur = c + b0 * l0 + b1 * l1 + b2 * l2                  # c - b^T A^-1 b >= 0
+        x0, x1, x2 = l0, l1, l2
+        for _ in range(_LINEAR_REFINEMENTS):
+            # one inverse-iteration step M [y; eta] = [x; 1], by block elimination:
+            # z = A^-1 x, eta = (1 - b^T z) / schur, y = z + x_ls eta; the new point is y / eta
+            z0, z1, z2 = _sym3_apply(inv, x0, x1, x2)
+            inv_eta = schur / (1.0 - (b0 * z0 + b1 * z1 + b2 * z2))
+            x0, x1, x2 = l0 + z0 * inv_eta, l1 + z1 * inv_eta, l2 + z2 * inv_eta
+    p = np.empty((n_pts, 3))
+    p[:, 0] = x0 * scale + centre[0]
+    p[:, 1] = x1 * scale + centre[1]
+    p[:, 2] = x2 * scale + centre[2]
+    p[views.count < 2] = np.nan
+    return p
+
+
+# ---------------------------------------------------------------------- optimal
+class _CameraConstants:
+    """A camera's numbers as Python floats, for the element-by-element kernels."""
+
+    def __init__(self, cam) -> None:
+        self.R = [[float(v) for v in row] for row in cam.R_cam_world]
+        self.c = [float(v) for v in cam.c_world]
+        K = cam.K
+        self.fx, self.s, self.cx, self.fy, self.cy = (float(K[0, 0]), float(K[0, 1]), float(K[0, 2]),
+                                                      float(K[1, 1]), float(K[1, 2]))
+        self.dist = None if cam.dist is None else tuple(float(v) for v in cam.dist)
+
+
+def _gn_terms(k: _CameraConstants, X0, X1, X2, mu, mv, w):
+    """One camera's contribution to J^T J (6 entries) and J^T r (3) at world points
+    (X0, X1, X2); residuals r = project(X) - (mu, mv), weighted by w (0 = unseen)."""
+    R = k.R
+    d0, d1, d2 = X0 - k.c[0], X1 - k.c[1], X2 - k.c[2]
+    pz = R[2][0] * d0 + R[2][1] * d1 + R[2][2] * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        iz = w / pz                                  # weight folded into 1/Z: unseen rows vanish
+    x = (R[0][0] * d0 + R[0][1] * d1 + R[0][2] * d2) / pz
+    y = (R[1][0] * d0 + R[1][1] * d1 + R[1][2] * d2) / pz
+    if k.dist is None:
+        xd, yd = x, y
+        a00, a01, a10, a11 = k.fx * iz, k.s * iz, None, k.fy * iz
+    else:
+        xd, yd, g00, g01, g10, g11 = distortion.distort_jacobian_xy(x, y, k.dist)
+        a00 = (k.fx * g00 + k.s * g10) * iz           # d(u, v)/d(x, y) = K22 J_dist, times 1/Z
+        a01 = (k.fx * g01 + k.s * g11) * iz
+        a10 = k.fy * g10 * iz
+        a11 = k.fy * g11 * iz
+    ru = w * (k.fx * xd + k.s * yd + k.cx - mu)
+    rv = w * (k.fy * yd + k.cy - mv)
+    # d(x, y)/d(p_cam) = [[1, 0, -x], [0, 1, -y]] / Z, then d(p_cam)/d(X) = R
+    bu = -(a00 * x + a01 * y)
+    ju0 = a00 * R[0][0] + a01 * R[1][0] + bu * R[2][0]
+    ju1 = a00 * R[0][1] + a01 * R[1][1] + bu * R[2][1]
+    ju2 = a00 * R[0][2] + a01 * R[1][2] + bu * R[2][2]
+    if a10 is None:
+        bv = -a11 * y
+        jv0 = a11 * R[1][0] + bv * R[2][0]
+        jv1 = a11 * R[1][1] + bv * R[2][1]
+        jv2 = a11 * R[1][2] + bv * R[2][2]
+    else:
+        bv = -(a10 * x + a11 * y)
+        jv0 = a10 * R[0][0] + a11 * R[1][0] + bv * R[2][0]
+        jv1 = a10 * R[0][1] + a11 * R[1][1] + bv * R[2][1]
+        jv2 = a10 * R[0][2] + a11 * R[1][2] + bv * R[2][2]
+    return (ju0 * ju0 + jv0 * jv0, ju0 * ju1 + jv0 * jv1, ju0 * ju2 + jv0 * jv2,
+            ju1 * ju1 + jv1 * jv1, ju1 * ju2 + jv1 * jv2, ju2 * ju2 + jv2 * jv2,
+            ju0 * ru + jv0 * rv, ju1 * ru + jv1 * rv, ju2 * ru + jv2 * rv)
+
+
+def triangulate_optimal(rig: Rig, uv: FloatArray, views: _Views, start: FloatArray) -> FloatArray:
+    """The point minimising sum_i |project_i(X) - uv_i|^2 over the cameras that saw it.
+
+    Gauss-Newton from the linear point: each step solves the 3x3 normal equations
+    (J^T J) dX = -J^T r with the analytic projection Jacobian (through the
+    distortion), for all points at once, element by element. The linear start
+    is within a fraction of the noise of the optimum and the cost is nearly
+    quadratic there: each step shrinks the error by ~1e-3 with noise (exactly
+    quadratically without), so it stops when every step is below 1e-9 m (the
+    error left is ~1e-12 m), after 3 steps for sigma = 0.5 px; at most 10.
+    """
+    p = start.copy()
+    ok = np.isfinite(p).all(axis=1)
+    if not ok.any():
+        return p
+    X0, X1, X2 = p[ok, 0].copy(), p[ok, 1].copy(), p[ok, 2].copy()
+    consts = [_CameraConstants(cam) for cam in rig.cameras]
+    meas = []
+    for i in range(rig.n_cameras):
+        seen = views.seen[i, ok]
+        meas.append((np.where(seen, uv[ok, i, 0], 0.0), np.where(seen, uv[ok, i, 1], 0.0), seen.astype(np.float64)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for _ in range(_OPTIMAL_MAX_ITER):
+            acc = None
+            for k, (mu, mv, w) in zip(consts, meas):
+                terms = _gn_terms(k, X0, X1, X2, mu, mv, w)
+                acc = terms if acc is None else tuple(a + t for a, t in zip(acc, terms))
+            h00, h01, h02, h11, h12, h22, g0, g1, g2 = acc
+            s0, s1, s2 = _sym3_apply(_sym3_inverse(h00, h01, h02, h11, h12, h22), g0, g1, g2)
+            X0 -= s0
+            X1 -= s1
+            X2 -= s2
+            done = (np.abs(s0) <= _OPTIMAL_STEP_TOL_M) & (np.abs(s1) <= _OPTIMAL_STEP_TOL_M) \
+                & (np.abs(s2) <= _OPTIMAL_STEP_TOL_M)
+            if done.all():
+                break
+    p[ok, 0], p[ok, 1], p[ok, 2] = X0, X1, X2
+    return p
+
+
+# ---------------------------------------------------------------------- dlt
+def triangulate_dlt(rig: Rig, views: _Views) -> FloatArray:
+    """The thesis's linear triangulation (eq. 7.3-7.4, Lund 2002); two cameras.
 
     With H = P the 3x4 projection matrix of a camera, each view gives
     lambda [u, v, 1]^T = H [X, Y, Z, 1]^T: three equations linear in the five
@@ -35,18 +287,19 @@ def triangulate_dlt(rig: StereoRig, uv_px: FloatArray) -> FloatArray:
     solved in the least-squares sense with the pseudoinverse (eq. 7.4).
     Pixels are undistorted first, as H describes the ideal pinhole.
     """
-    n = uv_px.shape[0]
-    valid = np.isfinite(uv_px).all(axis=(1, 2))
+    n = views.x.shape[1]
+    valid = views.count == 2
     out = np.full((n, 3), np.nan)
     if not valid.any():
         return out
-    uv = uv_px[valid]
-    m = uv.shape[0]
+    m = int(valid.sum())
     A = np.zeros((m, 6, 5))
     b = np.zeros((m, 6))
     for view, cam in enumerate(rig.cameras):
         H = cam.P
-        uv_ideal = cam.undistort_px(uv[:, view])
+        K = cam.K
+        x, y = views.x[view, valid], views.y[view, valid]
+        uv_ideal = np.column_stack([K[0, 0] * x + K[0, 1] * y + K[0, 2], K[1, 1] * y + K[1, 2]])
         rows = slice(3 * view, 3 * view + 3)
         # eq. 7.3: H[:, :3] X - lambda [u, v, 1] = -H[:, 3]
         A[:, rows, :3] = H[:, :3]
@@ -69,97 +322,103 @@ def triangulate_dlt(rig: StereoRig, uv_px: FloatArray) -> FloatArray:
     return out
 
 
-def triangulate_optimal(rig: StereoRig, uv_px: FloatArray, *, iterations: int = 5) -> FloatArray:
-    """The point minimising the squared reprojection error in both images.
-
-    Starts from the linear solution and takes a few Gauss-Newton steps on
-    sum_views |project(X) - uv|^2 with the analytic projection Jacobian. For
-    two views the cost is nearly quadratic near the optimum, so 3-5 steps reach
-    machine precision.
-    """
-    X = triangulate_dlt(rig, uv_px)
-    valid = np.isfinite(X).all(axis=1)
-    if not valid.any():
-        return X
-    x = X[valid]
-    meas = uv_px[valid].reshape(-1, 4)
-    for _ in range(iterations):
-        residual = rig.project(x).reshape(-1, 4) - meas
-        J = rig.project_jacobian(x)  # (m, 4, 3)
-        if not np.isfinite(J).all():
-            break  # a point went behind a camera; handled by the depth check
-        JtJ = np.einsum("nki,nkj->nij", J, J)
-        Jtr = np.einsum("nki,nk->ni", J, residual)
-        step = np.linalg.solve(JtJ, Jtr[..., None])[..., 0]
-        x = x - step
-        if np.abs(step).max() < 1e-12:
-            break
-    X[valid] = x
-    return X
-
-
-def _check_geometry(rig: StereoRig, uv_px: FloatArray, X: FloatArray, min_angle_rad: float) -> dict[int, str]:
-    """Flag rows whose rays are (near) parallel or whose point lies behind a camera."""
-    valid = np.isfinite(uv_px).all(axis=(1, 2))
-    bad_reason: dict[int, str] = {}
-    if valid.any():
-        idx = np.flatnonzero(valid)
-        d_a = rig.cam_a.ray_world(uv_px[idx, 0])
-        d_b = rig.cam_b.ray_world(uv_px[idx, 1])
-        angle = np.arccos(np.clip(np.abs(np.einsum("ni,ni->n", d_a, d_b)), 0.0, 1.0))
-        for i in idx[angle < min_angle_rad]:
-            bad_reason.setdefault(int(i), "the two viewing rays are parallel (angle below "
+# ---------------------------------------------------------------------- checks
+def _degenerate_rows(rig: Rig, views: _Views, X: FloatArray, min_angle_rad: float) -> dict[int, str]:
+    """Rows that cannot be triangulated, with the reason: fewer than two cameras,
+    a pixel outside the invertible lens region, rays all (near) parallel, or a
+    point behind a camera that saw it."""
+    reason: dict[int, str] = {}
+    if views.failed.any():
+        for j, i in np.argwhere(views.failed):
+            reason.setdefault(int(i), f"the pixel of camera {j} ({rig.cameras[j].name}) lies outside the region "
+                                      "where its lens model is invertible")
+    enough = views.count >= 2
+    if not enough.all():
+        for i in np.flatnonzero(~enough):
+            reason.setdefault(int(i), f"it was seen by {int(views.count[i])} camera(s); at least two are needed")
+    if not enough.any():
+        return reason
+    # the widest angle between any two of the rays that saw the point: parallel
+    # when even that one has sin^2 < sin^2(min_angle_rad)
+    rays = []
+    for i, cam in enumerate(rig.cameras):
+        Rt = cam.R_cam_world                     # d_world = R^T [x, y, 1]
+        x, y = views.x[i], views.y[i]
+        rays.append(tuple(Rt[0, c] * x + Rt[1, c] * y + Rt[2, c] for c in range(3)))
+    sin2_max = np.zeros(views.x.shape[1])
+    with np.errstate(invalid="ignore"):
+        for a in range(rig.n_cameras):
+            for b in range(a + 1, rig.n_cameras):
+                (a0, a1, a2), (b0, b1, b2) = rays[a], rays[b]
+                c0, c1, c2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+                sin2 = (c0 * c0 + c1 * c1 + c2 * c2) / ((a0 * a0 + a1 * a1 + a2 * a2) * (b0 * b0 + b1 * b1 + b2 * b2))
+                sin2_max = np.fmax(sin2_max, np.where(views.seen[a] & views.seen[b], sin2, 0.0))
+        parallel = enough & (sin2_max < np.sin(min_angle_rad) ** 2)
+        behind = enough & ~np.isfinite(X).all(axis=1)
+        for k, cam in enumerate(rig.cameras):
+            r, c = cam.R_cam_world[2], cam.c_world
+            depth = r[0] * (X[:, 0] - c[0]) + r[1] * (X[:, 1] - c[1]) + r[2] * (X[:, 2] - c[2])
+            behind |= views.seen[k] & ~(depth > 0)
+    for i in np.flatnonzero(parallel):
+        reason.setdefault(int(i), "the viewing rays are parallel (angle below "
                                   f"{min_angle_rad:g} rad): the depth is unobservable")
-        behind = (rig.cam_a.depth(X[idx]) <= 0) | (rig.cam_b.depth(X[idx]) <= 0) | ~np.isfinite(X[idx]).all(axis=1)
-        for i in idx[behind]:
-            bad_reason.setdefault(int(i), "the triangulated point lies behind a camera (the rays diverge)")
-    return bad_reason
+    for i in np.flatnonzero(behind & enough):
+        reason.setdefault(int(i), "the triangulated point lies behind a camera (the rays diverge)")
+    return reason
 
 
+# ---------------------------------------------------------------------- public
 def triangulate(
-    rig: StereoRig,
+    rig: Rig,
     uv_px: ArrayLike,
     method: Method = "dlt",
     *,
     min_angle_rad: float = 1e-6,
     on_degenerate: Literal["raise", "nan"] = "raise",
 ) -> FloatArray:
-    """Triangulate pixel pairs of a stereo rig.
+    """Triangulate the detections of a rig.
 
     Parameters
     ----------
-    rig : StereoRig
-    uv_px : array, shape (N, 2, 2) or (2, 2)
-        Measured pixels [px]: frame, camera (a, b), (u, v). NaN = missing; such
-        rows return NaN.
-    method : {"dlt", "optimal"}
-        "dlt": the thesis's linear pseudoinverse solve (eq. 7.4);
-        "optimal": minimum reprojection error (Gauss-Newton from the DLT point).
+    rig : Rig
+        n >= 2 cameras (a `StereoRig` for "dlt").
+    uv_px : array, shape (N, n, 2) or (n, 2)
+        Measured pixels [px]: point, camera, (u, v). NaN = the camera did not
+        see the point; it is left out of that point's solution.
+    method : {"dlt", "linear", "optimal"}
+        "linear": homogeneous linear DLT (Hartley & Zisserman sec. 12.2), any n;
+        "optimal": minimum reprojection error (Gauss-Newton from "linear"), any n;
+        "dlt": the thesis's pseudoinverse solve (eq. 7.4), two cameras only.
     min_angle_rad : float
-        Rays closer to parallel than this are degenerate.
+        Rays closer to parallel than this, in [0, pi/2], are degenerate.
     on_degenerate : {"raise", "nan"}
-        What to do with rows whose rays are parallel or meet behind a camera:
-        raise `GeometryError` naming the first such row, or return NaN there.
+        What to do with rows that cannot be triangulated (seen by fewer than two
+        cameras, rays parallel or meeting behind a camera, a pixel outside the
+        invertible lens region): raise `GeometryError` naming the first such row,
+        or return NaN there.
 
     Returns
     -------
     array, shape (N, 3) or (3,)
         Points in world [m].
     """
-    if not isinstance(rig, StereoRig):
-        raise InvalidInputError(f"rig must be an estim.StereoRig, got {type(rig).__name__}")
-    uv, single = _as_pixel_pairs(uv_px)
-    half_nan = np.isnan(uv).any(axis=2) & ~np.isnan(uv).all(axis=2)
-    if half_nan.any():
-        row, cam = np.argwhere(half_nan)[0]
-        raise InvalidInputError(f"uv_px[{row}, {cam}] has one NaN coordinate: a detection is missing as a whole or not at all")
-    if method == "dlt":
-        X = triangulate_dlt(rig, uv)
-    elif method == "optimal":
-        X = triangulate_optimal(rig, uv)
-    else:
-        raise InvalidInputError(f"method must be 'dlt' or 'optimal', got {method!r}")
-    bad = _check_geometry(rig, uv, X, min_angle_rad)
+    rig = _check_rig(rig)
+    method = as_choice(method, "method", METHODS)
+    on_degenerate = as_choice(on_degenerate, "on_degenerate", ("raise", "nan"))
+    min_angle_rad = as_float(min_angle_rad, "min_angle_rad", min=0.0, max=np.pi / 2)
+    if method == "dlt" and rig.n_cameras != 2:
+        raise InvalidInputError(f"method='dlt' (the thesis's eq. 7.4) is for two cameras; this rig has "
+                                f"{rig.n_cameras}: use 'linear' or 'optimal'")
+    uv, single = _as_pixels(rig, uv_px)
+    X = np.empty((uv.shape[0], 3))
+    bad: dict[int, str] = {}
+    for start in range(0, uv.shape[0], _BLOCK):
+        # blocks of points stay in the CPU's cache between the vector operations
+        block = uv[start:start + _BLOCK]
+        views = _Views(rig, block)
+        X[start:start + _BLOCK] = Xb = _solve(rig, block, views, method)
+        for row, text in _degenerate_rows(rig, views, Xb, min_angle_rad).items():
+            bad[start + row] = text
     if bad:
         if on_degenerate == "raise":
             row = min(bad)
@@ -168,56 +427,101 @@ def triangulate(
     return X[0] if single else X
 
 
+def _solve(rig: Rig, uv: FloatArray, views: _Views, method: str) -> FloatArray:
+    if method == "dlt":
+        return triangulate_dlt(rig, views)
+    X = triangulate_linear(rig, views)
+    if method == "optimal":
+        X = triangulate_optimal(rig, uv, views, X)
+    return X
+
+
+def _visible_mask(rig: Rig, visible: ArrayLike | None, uv: FloatArray) -> BoolArray:
+    if visible is None:
+        return np.isfinite(uv).all(axis=2)
+    raw = np.asarray(visible)
+    if raw.dtype != np.bool_:
+        raise InvalidInputError(f"visible must be a boolean array, got dtype {raw.dtype}")
+    if raw.ndim == 1 and uv.shape[0] == 1:
+        raw = raw[None]
+    if raw.shape != uv.shape[:2]:
+        raise InvalidInputError(f"visible must have shape (N, n) = {uv.shape[:2]}, got {raw.shape}")
+    return raw & np.isfinite(uv).all(axis=2)
+
+
 def triangulation_covariance(
-    rig: StereoRig, p_world: ArrayLike, sigma_px: float, *, method: Method = "optimal",
-    uv_px: ArrayLike | None = None,
+    rig: Rig, p_world: ArrayLike, sigma_px: float, *, method: Method = "optimal",
+    uv_px: ArrayLike | None = None, visible: ArrayLike | None = None,
 ) -> FloatArray:
     """First-order covariance of triangulated points for isotropic pixel noise.
 
-    "optimal": with J the (4, 3) Jacobian of both projections at the point and
-    independent pixel noise of standard deviation `sigma_px`, the
+    "optimal": with J the (2k, 3) Jacobian of the k projections that saw the
+    point and independent pixel noise of standard deviation `sigma_px`, the
     reprojection-optimal estimate has cov = sigma^2 (J^T J)^-1 (Gauss-Markov).
 
-    "dlt": the linear solve of eq. 7.4 is not the optimal estimator and its
-    error is larger (its equations weight the pixels by the unknown depths);
-    its covariance is sigma^2 G G^T with G = dX/d(uv) (3, 4) of the DLT solution,
-    taken by central differences at the measured pixels `uv_px` (or at the
-    projections of `p_world` when not given).
+    "linear" and "dlt": the linear solves are not the optimal estimator and
+    their error is larger (their equations weight the pixels by the unknown
+    depths); their covariance is sigma^2 G G^T with G = dX/d(uv) (3, 2k) of the
+    solution, taken by central differences at the measured pixels `uv_px` (or at
+    the projections of `p_world` when not given).
+
+    Parameters
+    ----------
+    rig : Rig
+    p_world : array, shape (N, 3) or (3,)
+        The points [m]; NaN rows give NaN.
+    sigma_px : float
+        Pixel noise standard deviation [px], > 0.
+    method : {"optimal", "linear", "dlt"}
+    uv_px : array, shape (N, n, 2) or (n, 2), optional
+        The measured pixels ("linear", "dlt"); NaN for cameras that did not see a point.
+    visible : bool array, shape (N, n) or (n,), optional
+        Which cameras saw each point; default: those where the point projects to
+        a finite pixel (in front of the camera and inside its lens region) and,
+        with `uv_px`, whose pixel is not NaN.
 
     Returns
     -------
     array, shape (N, 3, 3) or (3, 3)
-        [m^2]; NaN for NaN points.
+        [m^2]; NaN for NaN points and for points seen by fewer than two cameras.
     """
+    rig = _check_rig(rig)
     sigma = as_positive(sigma_px, "sigma_px")
+    method = as_choice(method, "method", METHODS)
+    if method == "dlt" and rig.n_cameras != 2:
+        raise InvalidInputError(f"method='dlt' is for two cameras; this rig has {rig.n_cameras}")
     pts = to_float(p_world, "p_world")
     single = pts.ndim == 1
     pts = as_float_array(pts[None] if single else pts, "p_world", (None, 3), allow_nan=True)
-    cov = np.full((pts.shape[0], 3, 3), np.nan)
-    ok = np.isfinite(pts).all(axis=1)
-    if method == "optimal":
-        if ok.any():
-            J = rig.project_jacobian(pts[ok])
-            JtJ = np.einsum("nki,nkj->nij", J, J)
-            cov[ok] = sigma**2 * np.linalg.inv(JtJ)
-    elif method == "dlt":
-        if uv_px is None:
-            uv = rig.project(pts)
-        else:
-            uv, _ = _as_pixel_pairs(uv_px)
-            if uv.shape[0] != pts.shape[0]:
-                raise InvalidInputError(f"uv_px has {uv.shape[0]} rows but p_world has {pts.shape[0]}")
-        ok &= np.isfinite(uv).all(axis=(1, 2))
-        if ok.any():
-            base = uv[ok]
-            h = 1e-4  # [px]; the DLT solution is smooth in the pixels
-            G = np.empty((base.shape[0], 3, 4))
-            for j in range(4):
-                d = np.zeros(4)
-                d[j] = h
-                d = d.reshape(2, 2)
-                G[:, :, j] = (triangulate_dlt(rig, base + d) - triangulate_dlt(rig, base - d)) / (2 * h)
-            cov[ok] = sigma**2 * np.einsum("nij,nkj->nik", G, G)
+    n_pts, n_cams = pts.shape[0], rig.n_cameras
+    if uv_px is None:
+        uv = rig.project(pts).reshape(n_pts, n_cams, 2)
     else:
-        raise InvalidInputError(f"method must be 'dlt' or 'optimal', got {method!r}")
+        uv, _ = _as_pixels(rig, uv_px)
+        if uv.shape[0] != n_pts:
+            raise InvalidInputError(f"uv_px has {uv.shape[0]} rows but p_world has {n_pts}")
+    seen = _visible_mask(rig, visible, uv)
+    cov = np.full((n_pts, 3, 3), np.nan)
+    ok = np.isfinite(pts).all(axis=1) & (seen.sum(axis=1) >= 2)
+    if not ok.any():
+        return cov[0] if single else cov
+    if method == "optimal":
+        J = rig.project_jacobian(pts[ok]).reshape(-1, n_cams, 2, 3)
+        J = np.where(seen[ok][:, :, None, None], J, 0.0).reshape(-1, 2 * n_cams, 3)
+        JtJ = np.einsum("nki,nkj->nij", J, J)
+        cov[ok] = sigma**2 * np.linalg.inv(JtJ)
+    else:
+        base = np.where(seen[ok][..., None], uv[ok], np.nan)
+        h = 1e-4  # [px]; the linear solutions are smooth in the pixels
+        G = np.zeros((base.shape[0], 3, n_cams, 2))
+        for cam in range(n_cams):
+            for coord in range(2):
+                d = np.zeros((n_cams, 2))
+                d[cam, coord] = h
+                plus, minus = base + d, base - d
+                Xp = _solve(rig, plus, _Views(rig, plus), method)
+                Xm = _solve(rig, minus, _Views(rig, minus), method)
+                G[:, :, cam, coord] = np.where(seen[ok][:, cam, None], (Xp - Xm) / (2 * h), 0.0)
+        G = G.reshape(-1, 3, 2 * n_cams)
+        cov[ok] = sigma**2 * np.einsum("nij,nkj->nik", G, G)
     return cov[0] if single else cov
