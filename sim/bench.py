@@ -175,10 +175,17 @@ def run_estimator_bench(quick: bool = False) -> BenchReport:
 # ---------------------------------------------------------------------- Jacobian network
 def run_jacnet_bench(quick: bool = False) -> BenchReport:
     """Lookup + one Newton step, fits and storage of the network of Jacobians (estim.jacnet.bench)."""
+    import sys
+
+    from tqdm import tqdm
+
     from estim.jacnet import bench as jb
 
     cases = ("paper",) if quick else ("paper", "industrial")
-    results = jb.run(cases=cases, n_queries=500 if quick else 2000)
+    results = {}
+    # one case at a time with a bar (the industrial case takes about a minute: measure, fit twice, query)
+    for name in tqdm(cases, desc="bench jacnet (industrial case ~1 min)", unit="case", file=sys.stderr):
+        results.update(jb.run(cases=(name,), n_queries=500 if quick else 2000))
     rows = []
     targets = {"paper": 20.0, "industrial": 40.0}
     for name, r in results.items():

@@ -179,7 +179,9 @@ def _cmd_view(args: argparse.Namespace) -> int:
     ds = load_dataset(args.file)
     path = write_dataset_recording(ds, _staged(rrd, args.force), overwrite=False, spawn=args.spawn)
     if path is not None:
-        print(f"wrote {rrd} ({path.stat().st_size / 1024:.0f} KiB); open it with `rerun {rrd}`")
+        from estim.recording import viewer_hint
+
+        print(f"wrote {rrd} ({path.stat().st_size / 1024:.0f} KiB); open it with `{viewer_hint(rrd)}`")
     return 0
 
 
@@ -204,7 +206,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         write_json_atomic(args.json, result.as_dict(), overwrite=args.force)
         print(f"wrote {args.json}")
     if args.rrd is not None:
-        print(f"wrote {args.rrd}")
+        from estim.recording import viewer_hint
+
+        print(f"wrote {args.rrd}; open it with `{viewer_hint(args.rrd)}`")
     return 0
 
 
@@ -286,7 +290,9 @@ def _cmd_jacnet(args: argparse.Namespace) -> int:
         write_json_atomic(args.json, report.as_dict(), overwrite=args.force)
         print(f"wrote {args.json}")
     if args.rrd is not None:
-        print(f"wrote {args.rrd}")
+        from estim.recording import viewer_hint
+
+        print(f"wrote {args.rrd}; open it with `{viewer_hint(args.rrd)}`")
     return 0
 
 
