@@ -9,6 +9,7 @@
     estim bench sim [--json OUT]                      rendering, detection and triangulation speed
     estim bench estimators [--json OUT]               cost per update, batch smoothing growth
     estim bench jacnet [--json OUT]                   Jacobian-network lookup, fit and storage
+    estim bench geometry [--json OUT]                 camera model and triangulation vs OpenCV
     estim catch [--scenario S] [--estimator E] [--seed N] [--throws N] [--json OUT] [--rrd OUT] [--spawn]
                                                       the closed loop: catch a thrown ball with the arm
     estim jacnet [--fit F] [--seed N] [--render] [--quick] [--json OUT] [--rrd OUT]
@@ -216,6 +217,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from sim import bench
 
     runners = {"sim": bench.run_sim_bench, "estimators": bench.run_estimator_bench, "jacnet": bench.run_jacnet_bench}
+    if args.bench_command == "geometry":
+        from sim.bench_geometry import run_geometry_bench
+
+        runners["geometry"] = run_geometry_bench
     _check_output(args.json, "--json", ".json", force=args.force)
     report = runners[args.bench_command](quick=args.quick)
     print(report.table())
@@ -354,7 +359,8 @@ def build_parser() -> argparse.ArgumentParser:
     bsub = bench.add_subparsers(dest="bench_command", required=True)
     for name, text in (("sim", "rendering, analytic detection and triangulation throughput"),
                        ("estimators", "ballistic estimators: cost per update and batch smoothing growth"),
-                       ("jacnet", "Jacobian network: lookup + Newton step, fits, storage")):
+                       ("jacnet", "Jacobian network: lookup + Newton step, fits, storage"),
+                       ("geometry", "projection, undistortion and triangulation against OpenCV")):
         b = bsub.add_parser(name, help=text)
         b.add_argument("--json", type=Path, help="also write the numbers as JSON")
         b.add_argument("--force", action="store_true", help="overwrite an existing --json file")
@@ -435,6 +441,7 @@ _COMMANDS = {
     ("bench", "sim"): _cmd_bench,
     ("bench", "estimators"): _cmd_bench,
     ("bench", "jacnet"): _cmd_bench,
+    ("bench", "geometry"): _cmd_bench,
     ("compare", None): _cmd_compare,
     ("catch", None): _cmd_catch,
     ("jacnet", None): _cmd_jacnet,
