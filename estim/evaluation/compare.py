@@ -17,6 +17,7 @@ making them (simulation, rendering) is the caller's job.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -191,6 +192,8 @@ class RowOutcome:
         In-plane covariance of the final crossing (None: no final crossing).
     bound_trace_m2 : float
         Trace of the Cramér-Rao bound of the crossing point (NaN: no final crossing).
+    run_s : float
+        Wall time of the whole causal run: every update and every crossing predicted [s].
     predictions : tuple of (Prediction or None), or None
         Kept only when asked (`evaluate_throw(keep_predictions=True)`).
     """
@@ -199,6 +202,7 @@ class RowOutcome:
     cost_s: float
     final_cov_m2: FloatArray | None
     bound_trace_m2: float
+    run_s: float = float("nan")
     predictions: tuple[Prediction | None, ...] | None = None
 
 
@@ -234,7 +238,9 @@ def evaluate_throw(throw: TrueThrow, setup: Setup, contenders: Sequence[Contende
     bounds: dict[tuple[float, bool, tuple[float, float, float] | None, bool], float] = {}
     out: dict[str, RowOutcome] = {}
     for row in rows:
+        t_run = time.perf_counter()
         run = run_causally(row.make_tracker(setup), t_s, z, plane)
+        run_s = time.perf_counter() - t_run
         err = np.full((len(t_s), 2), np.nan)
         for k, pred in enumerate(run.predictions):
             if pred is not None and pred.crossing is not None:
@@ -257,7 +263,8 @@ def evaluate_throw(throw: TrueThrow, setup: Setup, contenders: Sequence[Contende
                                       t_state_s=throw.t_state_s)
                 bounds[key] = float(np.trace(bound.cov_p))
             bound_trace = bounds[key]
-        out[row.name] = RowOutcome(err, cost, final_cov, bound_trace, run.predictions if keep_predictions else None)
+        out[row.name] = RowOutcome(err, cost, final_cov, bound_trace, run_s,
+                                   run.predictions if keep_predictions else None)
     return out
 
 
@@ -345,7 +352,8 @@ def _summarise(name: str, outcomes: list[RowOutcome], frame_period_s: float) -> 
         max_error_from_6_mm=1e3 * max6, bound_rms_mm=1e3 * bound_rms,
         efficiency=final_rmse / bound_rms if bound_rms > 0 else float("nan"), nees_mean=nees_mean,
         nees_interval=interval, cost_per_update_ms=1e3 * cost, frame_period_s=frame_period_s,
-        n_throws=len(outcomes), n_failed=len(outcomes) - len(done))
+        n_throws=len(outcomes), n_failed=len(outcomes) - len(done),
+        run_s_per_throw=float(np.mean([o.run_s for o in outcomes])))
 
 
 def truth_crossing(setup: Setup, throw: TrueThrow) -> Crossing:

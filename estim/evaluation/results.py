@@ -45,6 +45,9 @@ class EstimatorResult:
     frame_period_s : float
     n_throws, n_failed : int
         Throws, and throws with no final crossing.
+    run_s_per_throw : float
+        Wall time of its causal run on one throw (all updates and predicted crossings) [s]:
+        where the time of a comparison goes.
     """
 
     name: str
@@ -59,6 +62,7 @@ class EstimatorResult:
     frame_period_s: float
     n_throws: int
     n_failed: int
+    run_s_per_throw: float = float("nan")
 
     @property
     def cost_fraction_of_frame(self) -> float:
@@ -71,7 +75,7 @@ class EstimatorResult:
             "bound_rms_mm": self.bound_rms_mm, "efficiency": self.efficiency,
             "nees_mean": self.nees_mean, "nees_95_interval": list(self.nees_interval),
             "cost_per_update_ms": self.cost_per_update_ms, "cost_fraction_of_frame": self.cost_fraction_of_frame,
-            "n_throws": self.n_throws, "n_failed": self.n_failed,
+            "n_throws": self.n_throws, "n_failed": self.n_failed, "run_s_per_throw": self.run_s_per_throw,
         }
 
 

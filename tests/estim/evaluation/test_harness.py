@@ -147,3 +147,11 @@ def test_spin_flights_compare_the_spin_aware_and_the_spin_blind(rig):
     assert blind.final_rmse_mm > 3 * aware.final_rmse_mm
     with pytest.raises(InvalidInputError, match="magnus_k"):
         Setup(rig, PLANE, sigma_px=0.5, g_mps2=9.82, spin_radps=omega)
+
+
+def test_the_json_says_where_the_time_goes(rig, setup):
+    result = compare_estimators(_throws(rig, 1, seed=3), setup, ["kf", "gtsam"])
+    rows = result.as_dict()["estimators"]
+    assert all(r["run_s_per_throw"] > 0 for r in rows.values())
+    # a batch method re-run on the frames so far costs more than its one final solve
+    assert rows["gtsam"]["run_s_per_throw"] > 5e-3 * rows["gtsam"]["cost_per_update_ms"]
