@@ -39,10 +39,13 @@ def _skew(v: FloatArray) -> FloatArray:
 def acceleration(v: FloatArray, k_per_m: FloatArray, omega_radps: FloatArray,
                  k_magnus: float = K_MAGNUS, g: float = G_MPS2) -> FloatArray:
     """Eq. (1) for a batch: v (B, 3) [m/s], k (B,) [1/m], omega (B, 3) [rad/s] -> (B, 3) [m/s^2]."""
-    speed = np.linalg.norm(v, axis=-1, keepdims=True)
-    a = -k_per_m[..., None] * speed * v + k_magnus * np.cross(omega_radps, v)
-    a[..., 2] -= g
-    return a
+    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
+    wx, wy, wz = omega_radps[..., 0], omega_radps[..., 1], omega_radps[..., 2]
+    ks = k_per_m * np.sqrt(vx * vx + vy * vy + vz * vz)
+    # written out (numpy's cross and norm cost more than the arithmetic at these sizes)
+    return np.stack([-ks * vx + k_magnus * (wy * vz - wz * vy),
+                     -ks * vy + k_magnus * (wz * vx - wx * vz),
+                     -ks * vz + k_magnus * (wx * vy - wy * vx) - g], axis=-1)
 
 
 def acceleration_jacobians(v: FloatArray, k_per_m: FloatArray, omega_radps: FloatArray,
@@ -101,7 +104,10 @@ def propagate(s0: FloatArray, theta: FloatArray, t_rel_s: FloatArray, *, max_ste
 
     Parameters
     ----------
-    s0 : (B, 6) initial states;  theta : (B, 4);  t_rel_s : (T,) non-decreasing times [s] >= 0
+    s0 : (B, 6) initial states;  theta : (B, 4)
+    t_rel_s : (T,) or (B, T) output times [s] relative to s0, visited in order; they may go
+        backwards (negative spans integrate back in time). Repeating a time (span 0) pads a
+        member with fewer frames.
     max_step_s : RK4 step bound [s]; each interval between output times is split evenly.
     sensitivities : also return ds(t)/d(s0, theta), (B, T, 6, 10).
 
@@ -112,19 +118,21 @@ def propagate(s0: FloatArray, theta: FloatArray, t_rel_s: FloatArray, *, max_ste
     s = np.array(s0, dtype=np.float64)
     th = np.asarray(theta, dtype=np.float64)
     b = s.shape[0]
+    t_all = np.broadcast_to(np.asarray(t_rel_s, dtype=np.float64), (b, np.shape(t_rel_s)[-1]))
     phi = None
     if sensitivities:
         phi = np.zeros((b, N_STATE, N_STATE + N_THETA))
         phi[:, :, :N_STATE] = np.eye(N_STATE)
-    out = np.empty((b, len(t_rel_s), N_STATE))
-    out_phi = np.empty((b, len(t_rel_s), N_STATE, N_STATE + N_THETA)) if sensitivities else None
-    t_now = 0.0
-    for i, t_next in enumerate(np.asarray(t_rel_s, dtype=np.float64)):
-        span = t_next - t_now
-        n = int(np.ceil(span / max_step_s - 1e-9)) if span > 0 else 0
+    n_out = t_all.shape[1]
+    out = np.empty((b, n_out, N_STATE))
+    out_phi = np.empty((b, n_out, N_STATE, N_STATE + N_THETA)) if sensitivities else None
+    t_now = np.zeros(b)
+    for i in range(n_out):
+        span = t_all[:, i] - t_now
+        n = int(np.ceil(np.abs(span).max() / max_step_s - 1e-9))
         for _ in range(n):
             s, phi = rk4_step(s, th, span / n, phi, k_magnus, g)
-        t_now = t_next
+        t_now = t_all[:, i]
         out[:, i] = s
         if sensitivities:
             out_phi[:, i] = phi

@@ -1,0 +1,96 @@
+"""Second stage of the empirical Bayes: how window fits of training shots miss.
+
+The population prior (`FlightPriors.learn`) describes the drag and spin of **whole**
+flights. A fit to the first few frames of a flight, even under that prior, sees a ball
+that does not quite follow eq. 1 of `motion` with constant parameters: on the training
+shots of the data set its topspin comes out about 70 rad/s short on average (shot frame),
+and its Laplace covariance is too small for the real misses. Both are measured on the
+**training shots only**, by predicting each of them from its own first `n_frames` with
+the first-stage priors:
+
+- ``theta_offset_b``: the mean of (whole-flight theta - window-fit theta) in the shot frame;
+- ``cov_scale``: the factor on the fit's covariance that makes the 95 % region of the
+  predicted crossing (x, y) hold on 95 % of the training shots, found by bisection on the
+  crossing covariance split into its estimate and bounce parts (one unscented propagation).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.stats import chi2
+
+from estim.flights.bounce import bounce_frame
+from estim.flights.events import MeasuredEvents
+from estim.flights.predictor import N_X, fit_map_lm, propagate_crossings, window
+from estim.flights.priors import FlightPriors
+from estim.flights.whole_flight import WholeFlightFit
+from estim.tracks import PointTrack
+
+CHI2_95_2D = float(chi2.ppf(0.95, 2))
+
+
+def _theta_b(x: np.ndarray) -> np.ndarray:
+    to_b = np.swapaxes(bounce_frame(x[:, 3:6]), -1, -2)
+    return np.c_[x[:, 6], np.einsum("bij,bj->bi", to_b, x[:, 7:])]
+
+
+def coverage_d2(preds, events: Sequence[MeasuredEvents]) -> np.ndarray:
+    """Squared Mahalanobis distances (n,) of measured crossings (x, y) under the predicted ones
+    (NaN where either is missing). The crossing height is fixed, so the region is 2-D."""
+    out = np.full(len(events), np.nan)
+    for i, (pr, ev) in enumerate(zip(preds, events, strict=True)):
+        if pr.status == "ok" and ev.status == "ok":
+            d = (pr.p_world - ev.crossing_p_world)[:2]
+            out[i] = float(d @ np.linalg.solve(pr.cov_p[:2, :2], d))
+    return out
+
+
+def calibrate(priors: FlightPriors, tracks: Sequence[PointTrack], fits: Sequence[WholeFlightFit],
+              events: Sequence[MeasuredEvents], n_frames: int) -> FlightPriors:
+    """`priors` with ``theta_offset_b`` and ``cov_scale`` measured on these training shots."""
+    wins = [window(tr, n_frames) for tr in tracks]
+    keep = [i for i, (t, _) in enumerate(wins) if t.shape[0] == n_frames]
+    xs, covs = fit_map_lm([(wins[i][0] - wins[i][0][0], wins[i][1]) for i in keep], priors)
+    x_whole = np.array([fits[i].x_in for i in keep])
+    offset = np.mean(_theta_b(x_whole) - _theta_b(xs), axis=0)
+    if not priors.config.spin:
+        offset[1:] = 0.0
+    stage = dataclasses.replace(priors, theta_offset_b=offset, cov_scale=1.0)
+    xs_c = stage.corrected(xs)
+    t_ref = [wins[i][0][0] for i in keep]
+    ev = [events[i] for i in keep]
+
+    # one unscented propagation at scale 1; the crossing covariance at scale c is then
+    # c C_est + C_bounce (exact where the flight is linear in the sigma points' spread)
+    preds = propagate_crossings(t_ref, xs_c, covs, stage)
+    n = N_X + 3
+    est = np.r_[np.arange(1, N_X + 1), np.arange(n + 1, n + N_X + 1)]
+    bnc = np.r_[np.arange(N_X + 1, n + 1), np.arange(n + N_X + 1, 2 * n + 1)]
+    parts, dev_meas = [], []
+    for pr, e in zip(preds, ev, strict=True):
+        if pr.status != "ok" or e.status != "ok":
+            continue
+        pc = pr.rollout.p_cross[1:, :2]
+        ok = np.isfinite(pc).all(axis=1)  # a sigma point that never crosses is left out, as there
+        dev = np.where(ok[:, None], pc - pc[ok].mean(axis=0), 0.0)  # centred as `propagate_crossings` does
+        m = max(int(ok.sum()), 1)
+        c_est = dev[est - 1].T @ dev[est - 1] / m
+        c_bnc = dev[bnc - 1].T @ dev[bnc - 1] / m
+        parts.append((c_est, c_bnc))
+        dev_meas.append(pr.p_world[:2] - e.crossing_p_world[:2])
+
+    def coverage(scale: float) -> float:
+        d2 = [d @ np.linalg.solve(scale * ce + cb, d) for (ce, cb), d in zip(parts, dev_meas, strict=True)]
+        return float(np.mean(np.array(d2) <= CHI2_95_2D))
+
+    lo, hi = 0.1, 100.0
+    for _ in range(30):  # bisection on log(scale): coverage grows with the scale
+        mid = float(np.sqrt(lo * hi))
+        if coverage(mid) < 0.95:
+            lo = mid
+        else:
+            hi = mid
+    return dataclasses.replace(stage, cov_scale=hi)

@@ -1,0 +1,309 @@
+"""Predict where a real flight crosses a height after its first bounce, with a covariance.
+
+From the first ``n_frames`` of a shot:
+
+1. **MAP fit** of x = (p0, v0, k, omega) at the first frame under the training shots' priors
+   (`FlightPriors`): minimise
+
+       sum_i || (p(t_i; x) - z_i) / sigma_i ||^2 + || L^-1 (theta - mu_world) ||^2        (1)
+
+   with p(t; x) the drag + Magnus flight (`motion`, eq. 1), sigma_i the learned noise of
+   frame i, and (mu, L L^T) the population prior of theta = (k, omega) rotated into the
+   world by the shot's heading. Backends: ``"gtsam"`` (a factor graph over P(0), V(0),
+   K(0), W(0) solved by Levenberg-Marquardt; covariance from the Hessian of the
+   linearised graph), ``"lm"`` (the same objective for all shots at once, vectorised,
+   used by the fast paths) and ``"ukf"`` (a filterpy unscented Kalman filter over the
+   frames, started from the same prior).
+2. **Unscented propagation** of the estimate's Gaussian, joined with the bounce map's
+   residual noise (`LinearBounce.cov_v_out`), through the flight, the bounce on the table
+   plane and on to the rising crossing of ``z_cross_m`` (`rollout`); the point prediction
+   is the rollout of the mean, the covariance that of the sigma points (Julier & Uhlmann
+   2004, symmetric set, 2n points).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+from gtsam.symbol_shorthand import K, P, V, W
+
+from estim.errors import InsufficientDataError, InvalidInputError
+from estim.flights.batch_lm import batch_lm
+from estim.flights.events import CROSSING_Z_M
+from estim.flights.motion import N_STATE, propagate, rk4_step
+from estim.flights.priors import FlightPriors
+from estim.flights.rollout import Rollout, rollout
+from estim.tracks import PointTrack
+from estim.typing import FloatArray
+from estim.validation import readonly_copy
+
+BACKENDS = ("gtsam", "lm", "ukf")
+N_X = 10
+UKF_Q_ACCEL = 0.3  # UKF process noise: white acceleration density [m/s^2 / sqrt(Hz)]
+
+
+@dataclass(frozen=True, eq=False)
+class CrossingPrediction:
+    """A predicted crossing (times on the track's clock).
+
+    Attributes
+    ----------
+    status : ``ok`` or ``no_predicted_crossing`` (the mean flight never rises through the height)
+    t_s : float, time of the crossing [s];  var_t_s : its variance [s^2]
+    p_world : (3,) crossing point [m];  cov_p : (3, 3) its covariance [m^2]
+    t_bounce_s, p_bounce : the predicted first bounce [s], (3,) [m]
+    t_ref_s : time [s] of the estimated state `x`;  x : (10,) (p, v, k, omega);  cov_x : (10, 10)
+    backend : the MAP backend;  n_frames : frames used;  rollout : the sigma points' `Rollout`
+        (member 0 is the mean, with the drawn path)
+    """
+
+    status: str
+    t_s: float
+    var_t_s: float
+    p_world: FloatArray
+    cov_p: FloatArray
+    t_bounce_s: float
+    p_bounce: FloatArray
+    t_ref_s: float
+    x: FloatArray
+    cov_x: FloatArray
+    backend: str
+    n_frames: int
+    rollout: Rollout
+
+
+def window(track: PointTrack, n_frames: int) -> tuple[FloatArray, FloatArray]:
+    """Times (n,) [s] and points (n, 3) [m] of the measured rows among the first `n_frames`."""
+    if n_frames < 4:
+        raise InvalidInputError(f"n_frames must be >= 4, got {n_frames}")
+    head = track.head(n_frames)
+    ok = head.detected
+    if ok.sum() < 4:
+        raise InsufficientDataError(f"the first {n_frames} frames hold {int(ok.sum())} measured points; need >= 4")
+    return head.t_s[ok], head.p_world[ok]
+
+
+def initial_guess(t_rel: FloatArray, p: FloatArray, priors: FlightPriors) -> FloatArray:
+    """(10,) start of the fit: p0, v0 of a quadratic through the window, theta at the prior mean."""
+    c = np.polyfit(t_rel, p, 2)
+    mean_w, _ = priors.theta_prior_world(c[1])
+    return np.r_[c[2], c[1], mean_w]
+
+
+def _map_residuals(x: FloatArray, t_rel: FloatArray, p: FloatArray, sigma: FloatArray, mean_w: FloatArray,
+                   l_inv: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Whitened residuals of eq. (1) and their Jacobian for a batch: x (B, 10) -> (B, 3n + 4), (B, 3n + 4, 10)."""
+    b = x.shape[0]
+    s, phi = propagate(x[:, :N_STATE], x[:, N_STATE:], t_rel, sensitivities=True, max_step_s=0.0081)
+    r_meas = ((s[..., :3] - p) / sigma).reshape(b, -1)
+    j_meas = (phi[..., :3, :] / sigma[..., None]).reshape(b, -1, N_X)
+    r_prior = np.einsum("bij,bj->bi", l_inv, x[:, N_STATE:] - mean_w)
+    j_prior = np.zeros((b, 4, N_X))
+    j_prior[:, :, N_STATE:] = l_inv
+    return np.concatenate([r_meas, r_prior], 1), np.concatenate([j_meas, j_prior], 1)
+
+
+def fit_map_lm(windows: Sequence[tuple[FloatArray, FloatArray]], priors: FlightPriors) -> tuple[FloatArray, FloatArray]:
+    """Eq. (1) for many shots at once: windows of (t_rel (n,), p (n, 3)) of equal n.
+
+    Returns x (B, 10) at each window's first frame and the Laplace covariances (B, 10, 10)."""
+    t_rel = np.array([w[0] for w in windows])
+    p = np.array([w[1] for w in windows])
+    if t_rel.ndim != 2:
+        raise InvalidInputError("fit_map_lm needs windows with the same number of measured frames")
+    sigma = np.broadcast_to(priors.sigma_for(t_rel.shape[1]), p.shape)
+    x0 = np.array([initial_guess(t, q, priors) for t, q in zip(t_rel, p, strict=True)])
+    means, l_invs = [], []
+    for x in x0:
+        m, c = priors.theta_prior_world(x[3:6])
+        means.append(m)
+        l_invs.append(np.linalg.inv(np.linalg.cholesky(c)))
+    mean_w, l_inv = np.array(means), np.array(l_invs)
+    sol = batch_lm(lambda x: _map_residuals(x, t_rel, p, sigma, mean_w, l_inv), x0, max_iterations=40)
+    jtj = np.einsum("bmi,bmj->bij", sol.jacobian, sol.jacobian)
+    return sol.x, np.linalg.inv(jtj)
+
+
+def _measurement_factor(t_rel: FloatArray, p: FloatArray, sigma: FloatArray) -> gtsam.CustomFactor:
+    """All window frames on (P(0), V(0), K(0), W(0)): e = p(t_i; x) - z_i, (3n,) [m]."""
+    noise = gtsam.noiseModel.Diagonal.Sigmas(sigma.ravel())
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> FloatArray:
+        x = np.r_[values.atPoint3(P(0)), values.atVector(V(0)), values.atDouble(K(0)), values.atVector(W(0))]
+        s, phi = propagate(x[None, :N_STATE], x[None, N_STATE:], t_rel, sensitivities=jacobians is not None,
+                           max_step_s=0.0081)
+        if jacobians is not None:
+            j = phi[0, :, :3, :].reshape(-1, N_X)
+            jacobians[0], jacobians[1] = j[:, 0:3], j[:, 3:6]
+            jacobians[2], jacobians[3] = j[:, 6:7], j[:, 7:10]
+        return (s[0, :, :3] - p).ravel()
+
+    return gtsam.CustomFactor(noise, [P(0), V(0), K(0), W(0)], error)
+
+
+def _prior_factor(mean_w: FloatArray, cov_w: FloatArray) -> gtsam.CustomFactor:
+    """The population prior on (K(0), W(0)): e = theta - mu_world, noise N(0, cov_world)."""
+    noise = gtsam.noiseModel.Gaussian.Covariance(cov_w)
+    j_k = np.array([[1.0], [0.0], [0.0], [0.0]])
+    j_w = np.vstack([np.zeros((1, 3)), np.eye(3)])
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> FloatArray:
+        if jacobians is not None:
+            jacobians[0], jacobians[1] = j_k, j_w
+        return np.r_[values.atDouble(K(0)), values.atVector(W(0))] - mean_w
+
+    return gtsam.CustomFactor(noise, [K(0), W(0)], error)
+
+
+def fit_map_gtsam(t_rel: FloatArray, p: FloatArray, priors: FlightPriors) -> tuple[FloatArray, FloatArray]:
+    """Eq. (1) for one shot as a GTSAM factor graph; x (10,) and its covariance (10, 10)."""
+    x0 = initial_guess(t_rel, p, priors)
+    mean_w, cov_w = priors.theta_prior_world(x0[3:6])
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(_measurement_factor(t_rel, p, priors.sigma_for(t_rel.shape[0])))
+    graph.add(_prior_factor(mean_w, cov_w))
+    initial = gtsam.Values()
+    initial.insert(P(0), x0[:3])
+    initial.insert(V(0), x0[3:6])
+    initial.insert(K(0), float(x0[6]))
+    initial.insert(W(0), x0[7:])
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(40)
+    params.setRelativeErrorTol(1e-10)
+    params.setAbsoluteErrorTol(1e-12)
+    result = gtsam.LevenbergMarquardtOptimizer(graph, initial, params).optimize()
+    x = np.r_[result.atPoint3(P(0)), result.atVector(V(0)), result.atDouble(K(0)), result.atVector(W(0))]
+    ordering = gtsam.Ordering()
+    for key in (P(0), V(0), K(0), W(0)):
+        ordering.push_back(key)
+    hessian, _ = graph.linearize(result).hessian(ordering)
+    return x, np.linalg.inv(hessian)
+
+
+def fit_ukf(t_s: FloatArray, p: FloatArray, priors: FlightPriors) -> tuple[float, FloatArray, FloatArray]:
+    """A filterpy UKF over the window (state (p, v, k, omega), constant theta); returns the
+    time [s] of the last frame, the filtered state (10,) there and its covariance."""
+    t_rel = t_s - t_s[0]
+    x0 = initial_guess(t_rel, p, priors)
+    mean_w, cov_w = priors.theta_prior_world(x0[3:6])
+    sigma = priors.sigma_for(t_s.shape[0])
+    points = MerweScaledSigmaPoints(N_X, alpha=0.3, beta=2.0, kappa=3.0 - N_X)
+
+    def fx(x: FloatArray, dt: float) -> FloatArray:
+        s, _ = rk4_step(x[None, :N_STATE], x[None, N_STATE:], dt)
+        return np.r_[s[0], x[N_STATE:]]
+
+    ukf = UnscentedKalmanFilter(N_X, 3, 0.0, lambda x: x[:3], fx, points)
+    ukf.x = np.r_[p[0], x0[3:6], mean_w]
+    # the start: the first frame's point, the window's velocity (loose), the population prior on theta
+    ukf.P = np.zeros((N_X, N_X))
+    ukf.P[:3, :3] = np.diag(sigma[0] ** 2)
+    ukf.P[3:6, 3:6] = np.eye(3) * 0.5 ** 2
+    ukf.P[6:, 6:] = cov_w
+    ukf.R = np.diag(sigma[0] ** 2)
+    for i in range(1, t_s.shape[0]):
+        dt = float(t_s[i] - t_s[i - 1])
+        q = np.zeros((N_X, N_X))
+        qa = UKF_Q_ACCEL ** 2
+        # white-acceleration Q per axis: [[dt^3/3, dt^2/2], [dt^2/2, dt]] q
+        for a in range(3):
+            q[a, a], q[a, a + 3], q[a + 3, a], q[a + 3, a + 3] = qa * dt ** 3 / 3, qa * dt ** 2 / 2, qa * dt ** 2 / 2, qa * dt
+        ukf.predict(dt=dt, Q=q)
+        ukf.update(p[i], R=np.diag(sigma[i] ** 2))
+    return float(t_s[-1]), ukf.x.copy(), 0.5 * (ukf.P + ukf.P.T)
+
+
+def sigma_points(x: FloatArray, cov_x: FloatArray, cov_bounce_v: FloatArray, cov_scale: float = 1.0) -> FloatArray:
+    """The symmetric unscented set (1 + 2n, n) of (x, bounce-frame velocity noise), n = 13.
+
+    Row 0 is the mean; rows 1..2n are mean +- columns of sqrt(n C), C the joint covariance
+    (`cov_scale` times the estimate's covariance, and the bounce map's residual covariance);
+    rows 1..10 and 14..23 move the estimate only, the others the bounce noise only."""
+    n_aug = N_X + 3
+    root = np.zeros((n_aug, n_aug))
+    # the two blocks are independent: their square roots are the columns (estimate first)
+    for sl, c in ((slice(0, N_X), cov_scale * 0.5 * (cov_x + cov_x.T)), (slice(N_X, n_aug), cov_bounce_v)):
+        evals, evecs = np.linalg.eigh(c)
+        root[sl, sl] = evecs * np.sqrt(np.clip(evals, 0.0, None) * n_aug)
+    mean = np.r_[x, np.zeros(3)]
+    return np.vstack([mean, mean + root.T, mean - root.T])
+
+
+def propagate_crossings(t_ref_s: Sequence[float], xs: FloatArray, covs: FloatArray, priors: FlightPriors, *,
+                        z_cross_m: float = CROSSING_Z_M, backend: str = "gtsam", n_frames: int = 0,
+                        keep_path: bool = False) -> list[CrossingPrediction]:
+    """Step 2 for B estimates at once: one rollout of all their sigma points.
+
+    Parameters
+    ----------
+    t_ref_s : (B,) times [s] of the estimates;  xs : (B, 10);  covs : (B, 10, 10)
+    """
+    pts = np.concatenate([sigma_points(x, c, priors.bounce.cov_v_out, priors.cov_scale)
+                          for x, c in zip(xs, covs, strict=True)])
+    n_pts = 2 * (N_X + 3) + 1
+    ro_all = rollout(pts[:, :N_STATE], pts[:, N_STATE:N_X], priors.table, priors.bounce, z_cross_m=z_cross_m,
+                     k_out_per_m=np.full(pts.shape[0], priors.k_out_per_m), bounce_noise_v=pts[:, N_X:],
+                     keep_path=keep_path)
+    out = []
+    for i, t_ref in enumerate(t_ref_s):
+        sl = slice(i * n_pts, (i + 1) * n_pts)
+        ro = Rollout(*(None if v is None else v[sl] for v in (ro_all.t_bounce_s, ro_all.p_bounce, ro_all.v_in,
+                                                               ro_all.v_out, ro_all.t_cross_s, ro_all.p_cross,
+                                                               ro_all.v_cross)),
+                     ro_all.path_t_s, None if ro_all.path is None else ro_all.path[sl])
+        x, cov_x, t_ref = xs[i], covs[i], float(t_ref)
+        if not np.isfinite(ro.t_cross_s[0]):
+            nan3 = np.full(3, np.nan)
+            out.append(CrossingPrediction("no_predicted_crossing", np.nan, np.nan, nan3, np.full((3, 3), np.nan),
+                                          float(t_ref + ro.t_bounce_s[0]), ro.p_bounce[0], t_ref, readonly_copy(x),
+                                          readonly_copy(cov_x), backend, n_frames, ro))
+            continue
+        ok = np.isfinite(ro.t_cross_s[1:])  # a sigma point that never crosses is left out
+        y = np.c_[ro.p_cross[1:], ro.t_cross_s[1:]][ok]
+        dev = y - y.mean(0)
+        cov_y = dev.T @ dev / max(y.shape[0], 1)
+        out.append(CrossingPrediction("ok", float(t_ref + ro.t_cross_s[0]), float(cov_y[3, 3]),
+                                      readonly_copy(ro.p_cross[0]), readonly_copy(cov_y[:3, :3]),
+                                      float(t_ref + ro.t_bounce_s[0]), readonly_copy(ro.p_bounce[0]), t_ref,
+                                      readonly_copy(x), readonly_copy(cov_x), backend, n_frames, ro))
+    return out
+
+
+def predict_crossing(track: PointTrack, priors: FlightPriors, *, n_frames: int = 20, backend: str = "gtsam",
+                     z_cross_m: float = CROSSING_Z_M, keep_path: bool = False) -> CrossingPrediction:
+    """Predict the rising crossing of `z_cross_m` after the first bounce from the first `n_frames`.
+
+    Parameters
+    ----------
+    track : PointTrack in the table frame [m], any clock [s]
+    priors : FlightPriors learned on other shots
+    n_frames : frames (rows) of the track the prediction may see
+    backend : ``"gtsam"`` | ``"lm"`` | ``"ukf"``
+    """
+    if backend not in BACKENDS:
+        raise InvalidInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    t_s, p = window(track, n_frames)
+    if backend == "ukf":
+        t_ref, x, cov_x = fit_ukf(t_s, p, priors)
+    elif backend == "gtsam":
+        t_ref = float(t_s[0])
+        x, cov_x = fit_map_gtsam(t_s - t_ref, p, priors)
+    else:
+        t_ref = float(t_s[0])
+        xs, covs = fit_map_lm([(t_s - t_ref, p)], priors)
+        x, cov_x = xs[0], covs[0]
+    x = priors.corrected(x)
+    return propagate_crossings([t_ref], x[None], cov_x[None], priors, z_cross_m=z_cross_m, backend=backend,
+                               n_frames=n_frames, keep_path=keep_path)[0]
+
+
+def timed_predict(track: PointTrack, priors: FlightPriors, **kwargs) -> tuple[CrossingPrediction, float]:
+    """`predict_crossing` and its wall time [s] (the latency of one prediction call)."""
+    t0 = time.perf_counter()
+    pred = predict_crossing(track, priors, **kwargs)
+    return pred, time.perf_counter() - t0

@@ -1,0 +1,160 @@
+"""Population priors learned from training shots' whole flights (empirical Bayes).
+
+From the whole-flight fits (`whole_flight.fit_whole_flights`) of the **training shots
+only**, `FlightPriors.learn` estimates
+
+- the population distribution of drag and spin, Gaussian in the shot frame (e_t along the
+  first frame's horizontal velocity, e_s = e_z x e_t, e_z), where topspin is one sign for
+  every heading: theta_b = (k, omega_t, omega_s, omega_z), mean and covariance;
+- the measurement noise per frame index and axis: the RMS residual of the whole-flight fits
+  at that frame (the first frames, near the hitting player, are several times noisier);
+- the table's contact plane (`TableSurface.fit` of the bounce points);
+- the bounce map and its residual covariance (`LinearBounce.fit`);
+- the drag after the bounce (mean of the outgoing fits).
+
+`ModelConfig` switches parts off for the ablations. Nothing else goes in, so the priors
+of a test fold depend on its training shots alone (tested by removing and perturbing the
+test fold's shots).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from estim.errors import InsufficientDataError, InvalidInputError
+from estim.flights.bounce import LinearBounce, bounce_frame
+from estim.flights.motion import BALL_RADIUS_M
+from estim.flights.table import TableSurface
+from estim.flights.whole_flight import WholeFlightFit
+from estim.typing import FloatArray
+from estim.validation import readonly_copy
+
+N_NOISE_FRAMES = 40  # frame indices with their own noise level; later frames share the last one
+FLAT_SPIN_SIGMA_RADPS = 1.0e4  # "no priors": spin effectively free
+FLAT_K_SIGMA = 10.0  # "no priors": drag effectively free [1/m]
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """What the predictor models (the ablations switch one part off each).
+
+    priors : population priors on drag and spin and per-frame noise (False: the window's
+        frames alone decide drag and spin, maximum likelihood, one noise level)
+    spin : Magnus force in flight and spin in the bounce map (False: drag only)
+    table_fit : contact plane fitted to training bounces (False: level table at z = 0)
+    calibrate : the window-fit correction and covariance scale of `estim.flights.calibration`
+        (False: the MAP estimate and its Laplace covariance as they are)
+    """
+
+    priors: bool = True
+    spin: bool = True
+    table_fit: bool = True
+    calibrate: bool = True
+
+    @property
+    def name(self) -> str:
+        parts = [p for p, on in (("no priors", self.priors), ("drag only", self.spin),
+                                 ("no table fit", self.table_fit), ("no calibration", self.calibrate)) if not on]
+        return ", ".join(parts) if parts else "full"
+
+
+ABLATIONS = {
+    "full": ModelConfig(),
+    "no priors": ModelConfig(priors=False),
+    "drag only": ModelConfig(spin=False),
+    "no table fit": ModelConfig(table_fit=False),
+    "no calibration": ModelConfig(calibrate=False),
+}
+
+
+@dataclass(frozen=True, eq=False)
+class FlightPriors:
+    """Everything a test shot's prediction learns from other shots.
+
+    Attributes
+    ----------
+    theta_mean : (4,) prior mean of (k [1/m], omega_t, omega_s, omega_z [rad/s]) in the shot frame
+    theta_cov : (4, 4) its covariance
+    sigma_m : (N_NOISE_FRAMES, 3) measurement noise std [m] by frame index and axis
+    table : TableSurface;  bounce : LinearBounce;  k_out_per_m : drag after the bounce [1/m]
+    config : ModelConfig;  shot_ids : the training shots they were learned from
+    theta_offset_b : (4,) correction added to a window fit's theta, in its shot frame
+        (`estim.flights.calibration`; zero until calibrated)
+    cov_scale : factor on the window fit's covariance before propagation (1 until calibrated)
+    """
+
+    theta_mean: FloatArray
+    theta_cov: FloatArray
+    sigma_m: FloatArray
+    table: TableSurface
+    bounce: LinearBounce
+    k_out_per_m: float
+    config: ModelConfig
+    shot_ids: tuple[str, ...]
+    theta_offset_b: FloatArray = field(default_factory=lambda: np.zeros(4))
+    cov_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("theta_mean", "theta_cov", "sigma_m", "theta_offset_b"):
+            object.__setattr__(self, name, readonly_copy(getattr(self, name)))
+
+    def sigma_for(self, n_frames: int) -> FloatArray:
+        """(n_frames, 3) noise std [m] of frames 0 .. n_frames - 1."""
+        idx = np.minimum(np.arange(n_frames), self.sigma_m.shape[0] - 1)
+        return self.sigma_m[idx]
+
+    def theta_prior_world(self, v0: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Prior mean (4,) and covariance (4, 4) of (k, omega) in world for a shot whose first
+        velocity is `v0` (3,) (theta_world = blockdiag(1, R) theta_b)."""
+        rot = np.eye(4)
+        rot[1:, 1:] = bounce_frame(np.asarray(v0, dtype=np.float64)[None])[0]
+        return rot @ self.theta_mean, rot @ self.theta_cov @ rot.T
+
+    def corrected(self, x: FloatArray) -> FloatArray:
+        """Window-fit states (..., 10) with `theta_offset_b` added (rotated by each one's heading)."""
+        x = np.array(x, dtype=np.float64)
+        rot = bounce_frame(x[..., 3:6])
+        x[..., 6] += self.theta_offset_b[0]
+        x[..., 7:] += np.einsum("...ij,j->...i", rot, self.theta_offset_b[1:])
+        return x
+
+    @classmethod
+    def learn(cls, fits: Sequence[WholeFlightFit], shot_ids: Sequence[str],
+              config: ModelConfig = ModelConfig()) -> FlightPriors:
+        """Empirical-Bayes priors from training shots' whole-flight fits (>= 10 shots)."""
+        if len(fits) != len(shot_ids):
+            raise InvalidInputError(f"fits ({len(fits)}) and shot_ids ({len(shot_ids)}) differ in length")
+        if len(fits) < 10:
+            raise InsufficientDataError(f"priors need >= 10 training shots, got {len(fits)}")
+        x_in = np.array([f.x_in for f in fits])
+        to_b = np.swapaxes(bounce_frame(x_in[:, 3:6]), -1, -2)
+        theta_b = np.c_[x_in[:, 6], np.einsum("bij,bj->bi", to_b, x_in[:, 7:])]
+        mean, cov = theta_b.mean(0), np.cov(theta_b.T)
+        omega_in = np.array([f.omega_in for f in fits])
+        omega_out = np.array([f.omega_out for f in fits])
+        if not config.spin:
+            mean[1:] = 0.0
+            cov[1:, :] = 0.0
+            cov[:, 1:] = 0.0
+            cov[1:, 1:] = np.eye(3) * 1e-6  # spin pinned at zero
+            omega_in = np.zeros_like(omega_in)
+            omega_out = np.zeros_like(omega_out)
+        if not config.priors:
+            mean = mean.copy()
+            cov = np.diag([FLAT_K_SIGMA ** 2] + ([FLAT_SPIN_SIGMA_RADPS ** 2] * 3 if config.spin else [1e-6] * 3))
+        # noise per frame index: RMS residual of the whole flights at that index
+        res = [f.residual_in_m for f in fits]
+        sigma = np.empty((N_NOISE_FRAMES, 3))
+        for i in range(N_NOISE_FRAMES):
+            rows = np.array([r[i] for r in res if r.shape[0] > i])
+            sigma[i] = np.sqrt(np.mean(rows ** 2, axis=0)) if rows.shape[0] >= 5 else sigma[i - 1]
+        if not config.priors:
+            all_res = np.concatenate(res)
+            sigma[:] = np.sqrt(np.mean(all_res ** 2, axis=0))
+        table = TableSurface.fit([f.p_bounce for f in fits]) if config.table_fit else TableSurface.level(BALL_RADIUS_M)
+        bounce = LinearBounce.fit([f.v_in for f in fits], omega_in, [f.v_out for f in fits], omega_out, ridge=1e-2)
+        k_out = float(np.mean([f.x_out[6] for f in fits]))
+        return cls(mean, cov, sigma, table, bounce, k_out, config, tuple(shot_ids))

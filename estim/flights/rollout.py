@@ -1,0 +1,138 @@
+"""A batch of flights rolled out through the first bounce to the rising crossing of a height.
+
+Each member flies freely (`motion.rk4_step`, eq. 1 of `motion`) until its ball centre meets
+the table's contact plane going down; the impact time inside the RK4 step is found by
+Newton's method on the gap along the cubic Hermite through the step's end states (exact
+for a parabola); the bounce map turns (v, omega) in to (v, omega) out; the flight goes
+on to the first time z rises through `z_cross_m`, located the same way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from estim.flights.bounce import LinearBounce
+from estim.flights.motion import G_MPS2, K_MAGNUS, rk4_step
+from estim.flights.table import TableSurface
+from estim.typing import FloatArray
+
+ROLLOUT_STEP_S = 0.008
+
+
+@dataclass(frozen=True, eq=False)
+class Rollout:
+    """Events of a batch of B flights; times [s] are relative to the start states.
+
+    NaN marks an event that did not happen before ``t_max_s``.
+
+    Attributes
+    ----------
+    t_bounce_s : (B,);  p_bounce : (B, 3);  v_in, v_out : (B, 3)
+    t_cross_s : (B,);  p_cross : (B, 3);  v_cross : (B, 3)
+    path_t_s : (S,) and path : (B, S, 3): positions at every step (for drawing), or None
+    """
+
+    t_bounce_s: FloatArray
+    p_bounce: FloatArray
+    v_in: FloatArray
+    v_out: FloatArray
+    t_cross_s: FloatArray
+    p_cross: FloatArray
+    v_cross: FloatArray
+    path_t_s: FloatArray | None
+    path: FloatArray | None
+
+
+def _hermite(s0: FloatArray, s1: FloatArray, a0: FloatArray, a1: FloatArray, h: float, f: FloatArray):
+    """Position and velocity at fraction f of a step from the cubic Hermite through (p, v) at both ends."""
+    p0, v0, p1, v1 = s0[:, :3], s0[:, 3:], s1[:, :3], s1[:, 3:]
+    f = f[:, None]
+    h00, h10, h01, h11 = 2 * f**3 - 3 * f**2 + 1, f**3 - 2 * f**2 + f, -2 * f**3 + 3 * f**2, f**3 - f**2
+    d00, d10, d01, d11 = 6 * f**2 - 6 * f, 3 * f**2 - 4 * f + 1, -6 * f**2 + 6 * f, 3 * f**2 - 2 * f
+    p = h00 * p0 + h10 * h * v0 + h01 * p1 + h11 * h * v1
+    v = (d00 * p0 + d10 * h * v0 + d01 * p1 + d11 * h * v1) / h
+    return p, v
+
+
+def _locate(s0: FloatArray, s1: FloatArray, h: float, level: FloatArray, grad_xy: FloatArray,
+            iterations: int = 6) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Fraction f in [0, 1] of a step where z - grad_xy . (x, y) = level, and (p, v) there.
+
+    The flight inside the step is the cubic Hermite through its end states (exact for a
+    parabola, O(h^4) otherwise); the root by Newton's method from the linear guess."""
+    g0 = s0[:, 2] - s0[:, :2] @ grad_xy - level
+    g1 = s1[:, 2] - s1[:, :2] @ grad_xy - level
+    f = np.clip(g0 / np.where(g0 != g1, g0 - g1, 1.0), 0.0, 1.0)
+    for _ in range(iterations):
+        p, v = _hermite(s0, s1, None, None, h, f)
+        g = p[:, 2] - p[:, :2] @ grad_xy - level
+        dg = (v[:, 2] - v[:, :2] @ grad_xy) * h
+        f = np.clip(f - g / np.where(np.abs(dg) > 1e-12, dg, 1e-12), 0.0, 1.0)
+    p, v = _hermite(s0, s1, None, None, h, f)
+    return f, p, v
+
+
+def rollout(s0: FloatArray, theta: FloatArray, table: TableSurface, bounce: LinearBounce, *,
+            z_cross_m: float, t_max_s: float = 1.0, k_out_per_m: FloatArray | None = None,
+            bounce_noise_v: FloatArray | None = None, step_s: float = ROLLOUT_STEP_S, keep_path: bool = False,
+            k_magnus: float = K_MAGNUS, g: float = G_MPS2) -> Rollout:
+    """Fly B states through their first bounce to the rising crossing of `z_cross_m`.
+
+    Parameters
+    ----------
+    s0 : (B, 6) [p, v] at time 0 [m, m/s];  theta : (B, 4) (k [1/m], omega [rad/s]) before the bounce
+    table, bounce : the contact plane and the bounce map
+    k_out_per_m : (B,) drag after the bounce (default: the same as before)
+    bounce_noise_v : (B, 3) bounce-frame velocity noise added at the bounce (sigma points)
+    """
+    s = np.array(s0, dtype=np.float64)
+    th = np.array(theta, dtype=np.float64)
+    b = s.shape[0]
+    k_out = th[:, 0].copy() if k_out_per_m is None else np.asarray(k_out_per_m, dtype=np.float64)
+    phase = np.zeros(b, dtype=int)  # 0 before the bounce, 1 after it, 2 crossed, 3 never will
+    nan3 = np.full((b, 3), np.nan)
+    t_b, p_b, v_in, v_out = np.full(b, np.nan), nan3.copy(), nan3.copy(), nan3.copy()
+    t_c, p_c, v_c = np.full(b, np.nan), nan3.copy(), nan3.copy()
+    n_steps = int(np.ceil(t_max_s / step_s))
+    path = np.empty((b, n_steps + 1, 3)) if keep_path else None
+    if keep_path:
+        path[:, 0] = s[:, :3]
+    grad = np.asarray(table.coef[1:], dtype=np.float64)
+    flat = np.zeros(2)
+    for i in range(n_steps):
+        t0 = i * step_s
+        live = phase < 2
+        if not live.any():
+            if keep_path:
+                path[:, i + 1:] = path[:, i:i + 1]
+            break
+        s_new, _ = rk4_step(s, th, step_s, None, k_magnus, g)
+        hit = (phase == 0) & (table.gap(s_new[:, :3]) <= 0.0) & (s_new[:, 5] < 0.0)
+        if hit.any():
+            idx = np.flatnonzero(hit)
+            f, p_hit, v_hit = _locate(s[idx], s_new[idx], step_s, np.full(idx.size, table.coef[0]), grad)
+            t_b[idx], p_b[idx], v_in[idx] = t0 + f * step_s, p_hit, v_hit
+            noise = None if bounce_noise_v is None else bounce_noise_v[idx]
+            vo, wo = bounce.apply(v_hit, th[idx, 1:], noise)
+            v_out[idx] = vo
+            th[idx, 0], th[idx, 1:] = k_out[idx], wo
+            s_after, _ = rk4_step(np.c_[p_hit, vo], th[idx], (1.0 - f) * step_s, None, k_magnus, g)
+            s_new[idx] = s_after
+            phase[idx] = 1
+        up = (phase == 1) & ~hit & (s[:, 2] < z_cross_m) & (s_new[:, 2] >= z_cross_m) & (s_new[:, 5] > 0.0)
+        if up.any():
+            idx = np.flatnonzero(up)
+            f, p_up, v_up = _locate(s[idx], s_new[idx], step_s, np.full(idx.size, z_cross_m), flat)
+            t_c[idx], p_c[idx], v_c[idx] = t0 + f * step_s, p_up, v_up
+            phase[idx] = 2
+        # hopeless: far below the table before a bounce, or falling below the height after it
+        lost = ((phase == 0) & (s_new[:, 2] < table.coef[0] - 0.5)) | \
+               ((phase == 1) & ~hit & (s_new[:, 5] < 0.0) & (s_new[:, 2] < z_cross_m))
+        s = np.where(live[:, None], s_new, s)
+        phase[lost & live] = 3
+        if keep_path:
+            path[:, i + 1] = s[:, :3]
+    path_t = np.arange(n_steps + 1) * step_s if keep_path else None
+    return Rollout(t_b, p_b, v_in, v_out, t_c, p_c, v_c, path_t, path)

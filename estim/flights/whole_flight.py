@@ -1,0 +1,167 @@
+"""Whole-flight fits of measured shots: what the priors are learned from.
+
+Each shot is cut at its first bounce (`events.first_bounce_index`). The frames before it
+and the frames after it are fitted separately with the drag + Magnus model
+(`motion`, eq. 1), all shots at once (`batch_lm`). The bounce is where the two fitted
+flights meet: the time where their heights agree, between the last frame before and the
+first frame after the lowest one. There the incoming and outgoing velocities are read
+off, with the spin before and after: the samples of the bounce map.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from estim.errors import InsufficientDataError
+from estim.flights.batch_lm import batch_lm
+from estim.flights.events import first_bounce_index
+from estim.flights.motion import N_STATE, N_THETA, propagate
+from estim.tracks import PointTrack
+from estim.typing import FloatArray
+
+N_PARAM = N_STATE + N_THETA
+FIT_SIGMA_M = 0.002  # whitening of the position residuals in the whole-flight fits [m]
+K_REG = (0.13, 0.08)  # weak regularisation of drag in the whole-flight fits: mean, sigma [1/m]
+SPIN_REG_RADPS = 800.0  # weak regularisation of each spin component [rad/s]
+MAX_FRAMES_AFTER = 25  # frames after the bounce used for the outgoing flight
+
+
+@dataclass(frozen=True)
+class WholeFlightFit:
+    """One shot's fitted flight before and after its first bounce.
+
+    Attributes
+    ----------
+    x_in : (10,) [p (3), v (3), k, omega (3)] at ``t_in_s`` (the shot's first frame) [m, m/s, 1/m, rad/s]
+    x_out : (10,) the same at ``t_out_s`` (the first frame after the lowest one)
+    t_bounce_s : time [s] of the bounce;  p_bounce : (3,) ball centre there [m]
+    v_in, v_out : (3,) velocities [m/s] just before / after;  omega_in, omega_out : (3,) spins [rad/s]
+    residual_in_m, residual_out_m : (n, 3) measured minus fitted positions [m]
+    """
+
+    t_in_s: float
+    x_in: FloatArray
+    t_out_s: float
+    x_out: FloatArray
+    t_bounce_s: float
+    p_bounce: FloatArray
+    v_in: FloatArray
+    v_out: FloatArray
+    omega_in: FloatArray
+    omega_out: FloatArray
+    residual_in_m: FloatArray
+    residual_out_m: FloatArray
+
+
+def _initial(t_rel: FloatArray, p: FloatArray, n: int) -> FloatArray:
+    """p, v at t_rel = 0 from a quadratic through the first `n` frames; drag and spin at their means."""
+    m = min(n, t_rel.shape[0])
+    c = np.polyfit(t_rel[:m], p[:m], 2)
+    return np.r_[c[2], c[1], K_REG[0], 0.0, 0.0, 0.0]
+
+
+def fit_segments(t_rel: FloatArray, p_m: FloatArray, mask: FloatArray, x0: FloatArray,
+                 max_iterations: int = 40) -> FloatArray:
+    """Fit many free flights at once.
+
+    Parameters
+    ----------
+    t_rel : (B, T) frame times [s] relative to each member's reference time (padded by repeats)
+    p_m : (B, T, 3) measured positions [m];  mask : (B, T) 1 where a frame counts, 0 for padding
+    x0 : (B, 10) starting parameters [p, v, k, omega] at the reference time
+
+    Returns
+    -------
+    (B, 10) parameters minimising the whitened residuals plus the weak drag/spin regularisation.
+    """
+    w = mask[..., None] / FIT_SIGMA_M
+    b = x0.shape[0]
+    prior_sigma = np.r_[K_REG[1], [SPIN_REG_RADPS] * 3]
+    prior_mean = np.r_[K_REG[0], 0.0, 0.0, 0.0]
+
+    def fun(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        s, phi = propagate(x[:, :N_STATE], x[:, N_STATE:], t_rel, sensitivities=True, max_step_s=0.0081)
+        r_meas = ((s[..., :3] - p_m) * w).reshape(b, -1)
+        j_meas = (phi[..., :3, :] * w[..., None]).reshape(b, -1, N_PARAM)
+        r_prior = (x[:, N_STATE:] - prior_mean) / prior_sigma
+        j_prior = np.zeros((b, N_THETA, N_PARAM))
+        j_prior[:, np.arange(N_THETA), N_STATE + np.arange(N_THETA)] = 1.0 / prior_sigma
+        return np.concatenate([r_meas, r_prior], 1), np.concatenate([j_meas, j_prior], 1)
+
+    return batch_lm(fun, x0, max_iterations=max_iterations).x
+
+
+def _pad(rows: Sequence[tuple[FloatArray, FloatArray]]) -> tuple[FloatArray, FloatArray, FloatArray]:
+    n = max(t.shape[0] for t, _ in rows)
+    t_out = np.empty((len(rows), n))
+    p_out = np.zeros((len(rows), n, 3))
+    mask = np.zeros((len(rows), n))
+    for i, (t, p) in enumerate(rows):
+        k = t.shape[0]
+        t_out[i, :k], t_out[i, k:] = t, t[-1]
+        p_out[i, :k] = p
+        mask[i, :k] = 1.0
+    return t_out, p_out, mask
+
+
+def fit_whole_flights(tracks: Sequence[PointTrack]) -> list[WholeFlightFit]:
+    """Fit every track's flight before and after its first bounce (all tracks at once).
+
+    Raises
+    ------
+    InsufficientDataError
+        A track has no first bounce (`events.first_bounce_index` is -1).
+    """
+    pre, post, refs = [], [], []
+    for i, tr in enumerate(tracks):
+        ok = tr.detected
+        t, p = tr.t_s[ok], tr.p_world[ok]
+        ib = first_bounce_index(p[:, 2])
+        if ib < 0:
+            raise InsufficientDataError(f"tracks[{i}] has no first bounce to fit around")
+        t_pre, p_pre = t[:ib], p[:ib]
+        t_post, p_post = t[ib + 1: ib + 1 + MAX_FRAMES_AFTER], p[ib + 1: ib + 1 + MAX_FRAMES_AFTER]
+        pre.append((t_pre - t_pre[0], p_pre))
+        post.append((t_post - t_post[0], p_post))
+        refs.append((t_pre[0], t_post[0], t[ib - 1], t[ib + 1], t[ib], p[ib]))
+    tp, pp, mp = _pad(pre)
+    tq, pq, mq = _pad(post)
+    x_in = fit_segments(tp, pp, mp, np.array([_initial(t, p, 12) for t, p in pre]))
+    x_out = fit_segments(tq, pq, mq, np.array([_initial(t, p, 8) for t, p in post]))
+
+    # the bounce: where the two fitted flights have the same height, on a 0.25 ms grid
+    n_grid = 129
+    frac = np.linspace(0.0, 1.0, n_grid)
+    t_lo = np.array([r[2] for r in refs])
+    t_hi = np.array([r[3] for r in refs])
+    grid = t_lo[:, None] + frac[None, :] * (t_hi - t_lo)[:, None]
+    s_in, _ = propagate(x_in[:, :N_STATE], x_in[:, N_STATE:], grid - np.array([r[0] for r in refs])[:, None],
+                        max_step_s=0.002)
+    # the outgoing fit is integrated backwards from its first frame
+    s_out, _ = propagate(x_out[:, :N_STATE], x_out[:, N_STATE:],
+                         (grid - np.array([r[1] for r in refs])[:, None])[:, ::-1], max_step_s=0.002)
+    s_out = s_out[:, ::-1]
+    gap = s_in[..., 2] - s_out[..., 2]
+    fits = []
+    for i in range(len(tracks)):
+        # first grid point where the incoming flight is below the outgoing one
+        below = np.flatnonzero(gap[i] <= 0.0)
+        j = int(below[0]) if below.size else int(np.argmin(np.abs(gap[i])))
+        if 0 < j and below.size:
+            w = gap[i, j - 1] / (gap[i, j - 1] - gap[i, j])
+            st_in = s_in[i, j - 1] + w * (s_in[i, j] - s_in[i, j - 1])
+            st_out = s_out[i, j - 1] + w * (s_out[i, j] - s_out[i, j - 1])
+            t_b = grid[i, j - 1] + w * (grid[i, j] - grid[i, j - 1])
+        else:
+            st_in, st_out, t_b = s_in[i, j], s_out[i, j], grid[i, j]
+        res_in = pp[i, mp[i] > 0] - propagate(x_in[i:i + 1, :N_STATE], x_in[i:i + 1, N_STATE:],
+                                              tp[i, mp[i] > 0])[0][0, :, :3]
+        res_out = pq[i, mq[i] > 0] - propagate(x_out[i:i + 1, :N_STATE], x_out[i:i + 1, N_STATE:],
+                                               tq[i, mq[i] > 0])[0][0, :, :3]
+        fits.append(WholeFlightFit(
+            float(refs[i][0]), x_in[i], float(refs[i][1]), x_out[i], float(t_b),
+            0.5 * (st_in[:3] + st_out[:3]), st_in[3:], st_out[3:], x_in[i, 7:], x_out[i, 7:], res_in, res_out))
+    return fits
