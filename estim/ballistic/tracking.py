@@ -146,7 +146,11 @@ class GatedTracker:
 
     # ------------------------------------------------------------------ policy
     def _offer(self, frame: Frame) -> None:
-        if self._initialiser.add(frame.t_s, self.sensor.point(frame)):
+        point = self.sensor.point(frame)
+        rows = self.sensor.rows(frame)
+        if point is None and sum(bool(rows[g].all()) for g in self.sensor.groups) >= 2:
+            self._n_outliers += 1               # seen by two or more cameras, yet no consistent point
+        if self._initialiser.add(frame.t_s, point):
             self._window.append(frame)
             self._window = self._window[-self.policy.init_window:]
         result = self._initialiser.try_initialise()
