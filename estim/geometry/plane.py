@@ -13,7 +13,8 @@ from estim.validation import as_float, as_float_array, to_float
 
 @dataclass(frozen=True, eq=False)
 class Plane:
-    """The plane through `point` [m] with unit `normal` (normalised on construction).
+    """The plane through `point` [m] with unit `normal` (any non-zero finite vector,
+    normalised on construction).
 
     The ball "crosses" it when its signed distance changes sign; the side the
     normal points to is positive.
@@ -28,11 +29,10 @@ class Plane:
         scale = float(np.abs(normal).max())
         if not scale > 0.0:
             raise InvalidInputError("Plane.normal must be non-zero")
-        normal = normal / scale            # first to max |n_i| = 1: the norm of (1e200, 1e200, 0) overflows
-        norm = float(np.linalg.norm(normal))
-        if scale * norm < 1e-12:
-            raise InvalidInputError(f"Plane.normal must be non-zero, got length {scale * norm:.3g}")
-        point, normal = point.copy(), normal / norm
+        # scaled to max |n_i| = 1 before normalising: the norm of (1e200, 1e200, 0)
+        # overflows and that of (1e-200, 0, 0) underflows
+        normal = normal / scale
+        point, normal = point.copy(), normal / np.linalg.norm(normal)
         point.setflags(write=False)
         normal.setflags(write=False)
         object.__setattr__(self, "point", point)

@@ -29,7 +29,7 @@ from estim.errors import GeometryError, InvalidInputError
 from estim.geometry import distortion
 from estim.geometry.camera import Rig
 from estim.typing import ArrayLike, BoolArray, FloatArray
-from estim.validation import as_choice, as_float, as_float_array, as_positive, to_float
+from estim.validation import as_choice, as_float, as_float_array, to_float
 
 Method = Literal["linear", "optimal", "dlt"]
 METHODS = ("linear", "optimal", "dlt")
@@ -37,6 +37,7 @@ _OPTIMAL_MAX_ITER = 10
 _OPTIMAL_STEP_TOL_M = 1e-9           # [m] Gauss-Newton stops when every step is below this
 _LINEAR_REFINEMENTS = 2              # inverse-iteration steps from the inhomogeneous start
 _BLOCK = 8192                        # points per block (see `triangulate`)
+_SIGMA_MIN_PX, _SIGMA_MAX_PX = 1e-100, 1e100   # sigma^2 and the covariance stay representable
 
 
 # ---------------------------------------------------------------------- input
@@ -483,10 +484,19 @@ def triangulation_covariance(
     Returns
     -------
     array, shape (N, 3, 3) or (3, 3)
-        [m^2]; NaN for NaN points and for points seen by fewer than two cameras.
+        [m^2]; NaN for NaN points (missing).
+
+    Raises
+    ------
+    GeometryError
+        Naming the first (finite) point seen by fewer than two cameras: its
+        depth is unobservable.
+    InvalidInputError
+        For bad arguments; `sigma_px` must lie in [1e-100, 1e100] px, where its
+        square (and the covariance) neither underflows to 0 nor overflows.
     """
     rig = _check_rig(rig)
-    sigma = as_positive(sigma_px, "sigma_px")
+    sigma = as_float(sigma_px, "sigma_px", min=_SIGMA_MIN_PX, max=_SIGMA_MAX_PX)
     method = as_choice(method, "method", METHODS)
     if method == "dlt" and rig.n_cameras != 2:
         raise InvalidInputError(f"method='dlt' is for two cameras; this rig has {rig.n_cameras}")
@@ -502,7 +512,13 @@ def triangulation_covariance(
             raise InvalidInputError(f"uv_px has {uv.shape[0]} rows but p_world has {n_pts}")
     seen = _visible_mask(rig, visible, uv)
     cov = np.full((n_pts, 3, 3), np.nan)
-    ok = np.isfinite(pts).all(axis=1) & (seen.sum(axis=1) >= 2)
+    finite = np.isfinite(pts).all(axis=1)
+    few = finite & (seen.sum(axis=1) < 2)
+    if few.any():
+        row = int(np.flatnonzero(few)[0])
+        raise GeometryError(f"p_world[{row}] is seen by {int(seen[row].sum())} camera(s) (in front of the camera "
+                            "and, with `visible` or `uv_px`, detected); at least two are needed for a covariance")
+    ok = finite
     if not ok.any():
         return cov[0] if single else cov
     if method == "optimal":

@@ -159,8 +159,11 @@ def test_three_camera_covariance_matches_monte_carlo_and_shrinks(rig4):
     cov2 = estim.triangulation_covariance(rig3, p, sigma, visible=[True, True, False])
     np.testing.assert_allclose(cov2, estim.triangulation_covariance(estim.Rig(rig3.cameras[:2]), p, sigma))
     assert np.trace(cov) < np.trace(cov2)
-    # one camera: depth unobservable, NaN
-    assert np.isnan(estim.triangulation_covariance(rig3, p, sigma, visible=[True, False, False])).all()
+    # one camera: depth unobservable
+    with pytest.raises(estim.GeometryError, match=r"p_world\[0\] is seen by 1 camera"):
+        estim.triangulation_covariance(rig3, p, sigma, visible=[True, False, False])
+    # missing points stay NaN
+    assert np.isnan(estim.triangulation_covariance(rig3, np.full((1, 3), np.nan), sigma)).all()
 
 
 @pytest.mark.parametrize("method", ["linear", "dlt"])
@@ -260,6 +263,8 @@ def test_rig_of_the_wrong_kind(rig):
         ({"sigma_px": "0.5"}, "sigma_px"),
         ({"sigma_px": True}, "sigma_px"),
         ({"sigma_px": None}, "sigma_px"),
+        ({"sigma_px": 1e-200}, "sigma_px"),
+        ({"sigma_px": float("inf")}, "sigma_px"),
         ({"p_world": "abc"}, "p_world"),
         ({"p_world": None}, "p_world"),
         ({"p_world": np.zeros((2, 2))}, "p_world"),
