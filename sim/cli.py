@@ -198,8 +198,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     estimators = None
     if args.estimators is not None:
         from estim.ballistic import registry
+        from sim.compare import default_estimators
 
-        estimators = [registry.parse(name.strip()) for name in args.estimators.split(",")]
+        rows = {row.name: row for row in default_estimators(scenario)}  # e.g. "gtsam_known_drag"
+        estimators = [rows.get(name.strip()) or registry.parse(name.strip()) for name in args.estimators.split(",")]
     result = compare(scenario, n_throws=args.throws, seed=args.seed, mode=args.mode, estimators=estimators,
                      progress=not args.quiet, rrd=_staged(args.rrd, args.force), overwrite=False)
     print(result.table())
@@ -373,8 +375,8 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--render", dest="mode", action="store_const", const="render")
     mode.add_argument("--analytic", dest="mode", action="store_const", const="analytic")
     cmp_.add_argument("--sigma-px", type=float, help="override the scenario's pixel noise [px]")
-    cmp_.add_argument("--estimators", help="estimator names <backend>[_drag][_spin], comma-separated (default: "
-                      "every one that fits the scenario)")
+    cmp_.add_argument("--estimators", help="estimator names <backend>[_drag][_spin] or rows of the default table "
+                      "(e.g. gtsam_known_drag), comma-separated (default: every one that fits the scenario)")
     cmp_.add_argument("--json", type=Path, help="write the results as JSON")
     cmp_.add_argument("--rrd", type=Path, help="write a Rerun recording of the first throw")
     cmp_.add_argument("--force", action="store_true", help="overwrite existing outputs")

@@ -31,7 +31,13 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from estim.ballistic.api import BATCH_METHODS, ESTIMATES_PARAMETERS, ONLINE_METHODS
+from estim.ballistic.api import (
+    BATCH_METHODS,
+    ESTIMATES_PARAMETERS,
+    ONLINE_METHODS,
+    OnlineTracker,
+    estimate_ballistic,
+)
 from estim.ballistic.estimate import BallisticEstimate
 from estim.errors import InsufficientDataError, InvalidInputError
 from estim.typing import ArrayLike, FloatArray
@@ -151,11 +157,13 @@ class EstimatorSpec:
         if self.estimate_spin and spin is not None:
             raise InvalidInputError(f"{self.name!r} estimates the spin; spin={spin!r} is for a known spin "
                                     f"(use {_name_of(self.backend, self.estimate_drag, False)!r} with it)")
-        opts: dict[str, Any] = {"drag": "estimate" if self.estimate_drag else drag}
-        if self.estimate_spin or spin is not None:
-            opts["spin"] = "estimate" if self.estimate_spin else spin
-            if magnus_k is not None:  # the ball's Magnus constant: only where spin is modelled
-                opts["magnus_k"] = magnus_k
+        opts: dict[str, Any] = {}  # the name says what is estimated; the known constants go as arguments
+        if drag is not None:
+            opts["drag"] = drag
+        if spin is not None:
+            opts["spin"] = spin
+        if magnus_k is not None and (self.estimate_spin or spin is not None):
+            opts["magnus_k"] = magnus_k  # the ball's Magnus constant: only where spin is modelled
         if sigma_px is not None:
             opts["sigma_px"] = sigma_px
         if g is not None:
@@ -191,9 +199,7 @@ class EstimatorSpec:
         """
         opts = self._options(sigma_px, g, drag, spin, magnus_k)
         if self.online:
-            from estim.ballistic.api import OnlineTracker
-
-            return OnlineTracker(sensor, self.backend, **opts)  # type: ignore[arg-type,return-value]
+            return OnlineTracker(sensor, self.name, **opts)  # type: ignore[return-value]
         return BatchTracker(self, sensor, opts)
 
     def estimate(self, sensor: object, track: object, *, sigma_px: float | None = None, g: float | None = None,
@@ -211,16 +217,14 @@ class EstimatorSpec:
         """
         opts = self._options(sigma_px, g, drag, spin, magnus_k)
         if self.backend in BATCH_BACKENDS:
-            from estim.ballistic.api import estimate_ballistic
-
-            return estimate_ballistic(sensor, track, self.backend, **opts)  # type: ignore[arg-type]
+            return estimate_ballistic(sensor, track, self.name, **opts)
         tracker = self.make_tracker(sensor, sigma_px=sigma_px, g=g, drag=drag, spin=spin, magnus_k=magnus_k)
         est = None
         for t_s, z in zip(*track_arrays(track)):
             est = tracker.update(float(t_s), z)
         if est is None:
-            raise InsufficientDataError(f"{self.name!r} could not initialise from the {len(track)} frame(s) "  # type: ignore[arg-type]
-                                        "of the track")
+            n_frames = len(track_arrays(track)[0])
+            raise InsufficientDataError(f"{self.name!r} could not initialise from the {n_frames} frame(s) of the track")
         return est
 
 
@@ -347,8 +351,6 @@ class BatchTracker:
 
     def update(self, t_s: float, z: ArrayLike) -> BallisticEstimate | None:
         """Add one frame: `t_s` [s], `z` pixels (n_cams, 2) [px] (NaN = not seen) or a point (3,) [m]."""
-        from estim.ballistic.api import estimate_ballistic
-
         t = float(t_s)
         if not math.isfinite(t):
             raise InvalidInputError(f"t_s must be finite, got {t_s!r}")
@@ -362,8 +364,8 @@ class BatchTracker:
         if not np.isfinite(zz).any():
             return self._estimate  # nothing new to solve with
         try:
-            self._estimate = estimate_ballistic(self.sensor, _track_of(self._t, self._z),  # type: ignore[arg-type]
-                                                self.spec.backend, **self._options)
+            self._estimate = estimate_ballistic(self.sensor, _track_of(self._t, self._z), self.spec.name,
+                                                **self._options)
         except InsufficientDataError:
             self._estimate = None
         return self._estimate

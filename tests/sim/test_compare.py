@@ -55,10 +55,10 @@ def test_small_comparison_reports_every_estimator(tmp_path):
     assert r["gtsam"].per_frame_rms_mm[-1] < r["gtsam"].per_frame_rms_mm[5]
     assert "gtsam" in result.table()
     rows = _rows(tmp_path / "c.rrd")
-    for name in ("thesis", "gtsam", "ukf"):
-        assert rows[f"/world/estimates/{name}/crossing"] == 20
-        assert rows[f"/plots/crossing_error_mm/{name}"] == 20 + 1  # + the static line style
-    assert rows["/world/estimates/gtsam/ball/cov"] == 20
+    for name in ("thesis", "gtsam", "ukf"):  # one row per frame + the entity's static style
+        assert rows[f"/world/estimates/{name}/crossing"] == 20 + 1
+        assert rows[f"/plots/crossing_error_mm/{name}"] == 20 + 1
+    assert rows["/world/estimates/gtsam/ball/cov"] == 20 + 1
 
 
 def test_cli_writes_json_and_refuses_to_overwrite(tmp_path, capsys):
@@ -74,9 +74,9 @@ def test_cli_writes_json_and_refuses_to_overwrite(tmp_path, capsys):
 
 def test_cli_runs_the_estimators_it_is_given(tmp_path):
     out = tmp_path / "c.json"
-    assert main(["compare", "lund2002", "--throws", "1", "--quiet", "--estimators", "thesis,ukf",
+    assert main(["compare", "tennis", "--throws", "1", "--quiet", "--estimators", "thesis,ukf_drag,gtsam_known_drag",
                  "--json", str(out)]) == 0
-    assert list(json.loads(out.read_text())["estimators"]) == ["thesis", "ukf"]
+    assert list(json.loads(out.read_text())["estimators"]) == ["thesis", "ukf_drag", "gtsam_known_drag"]
 
 
 @pytest.mark.parametrize("bad", [["--throws", "0"], ["--sigma-px", "-1"], ["--estimators", "crystal_ball"],
