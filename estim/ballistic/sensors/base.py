@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -95,10 +97,18 @@ def as_sensor(sensor_or_rig: object, sigma_px: float | None) -> SensorModel:
 
 
 def chi2_gates(probability: float, dofs: range | tuple[int, ...]) -> dict[int, float]:
-    """chi2.ppf(probability, d) for each d (inf when probability >= 1: no gating)."""
+    """chi2.ppf(probability, d) for each d (inf when probability >= 1: no gating; 0 dof: 0)."""
+    return {d: _chi2_ppf(float(probability), int(d)) for d in dofs}
+
+
+@functools.lru_cache(maxsize=512)
+def _chi2_ppf(probability: float, dof: int) -> float:
+    """Cached: scipy's ppf costs ~0.3 ms a call, and every tracker needs a few dozen."""
     from scipy.stats import chi2
 
-    return {d: (np.inf if probability >= 1.0 else float(chi2.ppf(probability, d))) for d in dofs}
+    if probability >= 1.0:
+        return math.inf
+    return float(chi2.ppf(probability, dof)) if dof > 0 else 0.0
 
 
 HUBER_K = 1.345          # whitened units (multiples of sigma); 95 % Gaussian efficiency

@@ -40,7 +40,20 @@ from estim.typing import BoolArray, FloatArray
 from estim.validation import as_float_array, as_positive
 
 GN_MAX_ITERATIONS = 8
-GN_STEP_TOL_M = 1e-7   # quadratic convergence: a step of s metres leaves ~ s^2 / depth
+GN_STEP_TOL_M = 1e-6   # quadratic convergence: a step of s metres leaves ~ s^2 / depth, here ~1e-12 m
+
+
+def _inv3(A: FloatArray) -> FloatArray | None:
+    """Inverse of a symmetric 3x3 matrix by its cofactors, in scalar arithmetic (numpy's inv
+    costs ~10 us per call on one small matrix; this is the per-frame hot path of the point
+    filters). None when it is singular to working precision."""
+    (a, b, c), (_, d, e), (_, _, f) = A.tolist()
+    c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+    c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+    det = a * c00 + b * c01 + c * c02
+    if not abs(det) > 1e-13 * max(abs(a), abs(d), abs(f)) ** 3:
+        return None
+    return np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]]) / det
 
 
 class PixelModel:
@@ -170,28 +183,21 @@ class PixelModel:
         converged = False
         for _ in range(GN_MAX_ITERATIONS):
             uv_hat, J, depth = self._project_cams(cams, X, sub)
-            if not (depth > 0).all():
+            if not (depth.min() > 0):
                 return None
             r = (uv - uv_hat).reshape(-1)
-            try:
-                step = np.linalg.solve(J.T @ J, J.T @ r)                 # Gauss-Newton on |uv - project(X)|^2
-            except np.linalg.LinAlgError:
+            JtJ_inv = _inv3(J.T @ J)
+            if JtJ_inv is None:
                 return None
+            step = JtJ_inv @ (J.T @ r)                                   # Gauss-Newton on |uv - project(X)|^2
             X = X + step
             if np.abs(step).max() < GN_STEP_TOL_M:
                 converged = True
                 break
-        uv_hat, J, depth = self._project_cams(cams, X, sub)
-        if not (converged and np.isfinite(X).all() and (depth > 0).all()):
+        if not (converged and np.isfinite(X).all()):
             return None
-        r = (uv - uv_hat).reshape(-1)
-        JtJ = J.T @ J
-        try:
-            R = var * np.linalg.inv(JtJ)                                  # cov = sigma^2 (J^T J)^-1 (Gauss-Markov)
-        except np.linalg.LinAlgError:
-            return None
-        if not np.isfinite(R).all() or np.linalg.cond(JtJ) > 1e14:
-            return None
+        r = r - J @ step                                                 # the residual after the step, to 2nd order
+        R = var * JtJ_inv                                                # cov = sigma^2 (J^T J)^-1 (Gauss-Markov)
         return TriangulatedPoint(X, 0.5 * (R + R.T), float(r @ r) / var, 2 * len(cams) - 3)
 
     def _linear_point(self, cams: list[int], uv: FloatArray, P: FloatArray) -> FloatArray | None:
