@@ -30,10 +30,11 @@ N_THETA = 4  # k, omega_x, omega_y, omega_z
 
 def _skew(v: FloatArray) -> FloatArray:
     """(..., 3) -> (..., 3, 3) cross-product matrices: skew(a) @ b = a x b."""
-    z = np.zeros(v.shape[:-1])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
-                     np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+    out = np.zeros(v.shape + (3,))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
 
 
 def acceleration(v: FloatArray, k_per_m: FloatArray, omega_radps: FloatArray,
@@ -43,9 +44,11 @@ def acceleration(v: FloatArray, k_per_m: FloatArray, omega_radps: FloatArray,
     wx, wy, wz = omega_radps[..., 0], omega_radps[..., 1], omega_radps[..., 2]
     ks = k_per_m * np.sqrt(vx * vx + vy * vy + vz * vz)
     # written out (numpy's cross and norm cost more than the arithmetic at these sizes)
-    return np.stack([-ks * vx + k_magnus * (wy * vz - wz * vy),
-                     -ks * vy + k_magnus * (wz * vx - wx * vz),
-                     -ks * vz + k_magnus * (wx * vy - wy * vx) - g], axis=-1)
+    a = np.empty(v.shape)
+    a[..., 0] = -ks * vx + k_magnus * (wy * vz - wz * vy)
+    a[..., 1] = -ks * vy + k_magnus * (wz * vx - wx * vz)
+    a[..., 2] = -ks * vz + k_magnus * (wx * vy - wy * vx) - g
+    return a
 
 
 def acceleration_jacobians(v: FloatArray, k_per_m: FloatArray, omega_radps: FloatArray,
@@ -54,7 +57,7 @@ def acceleration_jacobians(v: FloatArray, k_per_m: FloatArray, omega_radps: Floa
 
     da/dv = -k (|v| I + v v^T / |v|) + k_M [omega]x ;  da/dk = -|v| v ;  da/domega = -k_M [v]x
     """
-    speed = np.linalg.norm(v, axis=-1)
+    speed = np.sqrt(np.einsum("...i,...i->...", v, v))
     safe = np.maximum(speed, 1e-12)
     outer = v[..., :, None] * v[..., None, :] / safe[..., None, None]
     da_dv = -k_per_m[..., None, None] * (speed[..., None, None] * np.eye(3) + outer) + k_magnus * _skew(omega_radps)
@@ -64,7 +67,9 @@ def acceleration_jacobians(v: FloatArray, k_per_m: FloatArray, omega_radps: Floa
 
 def _rhs(s: FloatArray, phi: FloatArray | None, theta: FloatArray, k_magnus: float, g: float):
     v = s[:, 3:]
-    ds = np.concatenate([v, acceleration(v, theta[:, 0], theta[:, 1:], k_magnus, g)], axis=1)
+    ds = np.empty_like(s)
+    ds[:, :3] = v
+    ds[:, 3:] = acceleration(v, theta[:, 0], theta[:, 1:], k_magnus, g)
     if phi is None:
         return ds, None
     da_dv, da_dth = acceleration_jacobians(v, theta[:, 0], theta[:, 1:], k_magnus)

@@ -213,7 +213,8 @@ def fit_ukf(t_s: FloatArray, p: FloatArray, priors: FlightPriors) -> tuple[float
         # white-acceleration Q per axis: [[dt^3/3, dt^2/2], [dt^2/2, dt]] q
         for a in range(3):
             q[a, a], q[a, a + 3], q[a + 3, a], q[a + 3, a + 3] = qa * dt ** 3 / 3, qa * dt ** 2 / 2, qa * dt ** 2 / 2, qa * dt
-        ukf.predict(dt=dt, Q=q)
+        ukf.Q = q
+        ukf.predict(dt=dt)
         ukf.update(p[i], R=np.diag(sigma[i] ** 2))
     return float(t_s[-1]), ukf.x.copy(), 0.5 * (ukf.P + ukf.P.T)
 

@@ -1,0 +1,27 @@
+"""Real ball flights: drag, Magnus spin, a bounce on a fitted table, priors learned from other shots.
+
+The table-tennis benchmark (``estim flights table-tennis``): 167 real shots at 125 Hz
+(`estim.io.flights`), predicted from their first frames past the first bounce to the rising
+crossing of z = 250 mm, beside three published predictors.
+
+Modules, one job each: `motion` (eq. of flight, RK4, sensitivities), `table` (contact
+plane), `bounce` (the bounce map), `rollout` (a batch through the bounce to the crossing),
+`events` (bounce and crossing of a measured flight), `batch_lm` (many small solves at once),
+`whole_flight` (fits of training shots), `priors` (empirical Bayes), `calibration` (how
+window fits miss), `predictor` (MAP in GTSAM / vectorised LM / filterpy UKF, unscented
+propagation), `benchmark` (5-fold CV, scores, JSON), `recording` (Rerun).
+"""
+
+from estim.flights.benchmark import (BenchmarkResult, Prepared, format_report, prepare, run_ablations,
+                                     run_benchmark, to_json)
+from estim.flights.bounce import LinearBounce
+from estim.flights.events import CROSSING_Z_M, measured_events
+from estim.flights.predictor import CrossingPrediction, predict_crossing
+from estim.flights.priors import ABLATIONS, FlightPriors, ModelConfig
+from estim.flights.table import TableSurface
+
+__all__ = [
+    "ABLATIONS", "CROSSING_Z_M", "BenchmarkResult", "CrossingPrediction", "FlightPriors", "LinearBounce",
+    "ModelConfig", "Prepared", "TableSurface", "format_report", "measured_events", "predict_crossing", "prepare",
+    "run_ablations", "run_benchmark", "to_json",
+]
