@@ -1,6 +1,6 @@
 """Pinhole cameras in OpenCV conventions, with optional Brown-Conrady distortion.
 
-Frames (DESIGN.md section 4): world is right-handed with z up; the camera frame
+Frames (docs/conventions.md): world is right-handed with z up; the camera frame
 has x right, y down, z forward. ``T_world_cam`` maps camera points to world:
 ``p_world = T_world_cam @ p_cam``. Pixels have their origin at the top-left
 pixel's centre, u right, v down.
@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from estim.errors import GeometryError, InvalidInputError
+from estim.errors import ConvergenceError, GeometryError, InvalidInputError
 from estim.geometry import distortion
 from estim.typing import ArrayLike, BoolArray, FloatArray
 from estim.validation import as_float, as_float_array, as_int, as_points, readonly_copy, to_float
@@ -271,8 +271,15 @@ class Camera:
         """
         uv, single = as_points(uv_px, "uv_px", 2, allow_nan=True)
         if self.dist is not None:
-            xy = distortion.undistort(self._normalised_from_pixels(uv), self.dist, r2_max=self._r2_max)
-            uv = self._pixels_from_normalised(xy)
+            x, y, failed = self.normalised_undistorted(uv)
+            if failed.any():
+                bad = int(np.flatnonzero(failed)[0])
+                raise ConvergenceError(f"undistortion failed for uv_px[{bad}] = {uv[bad].tolist()}: it lies outside "
+                                       "the region where the distortion model is invertible")
+            K = self.K
+            uv = np.empty_like(uv)
+            uv[:, 0] = K[0, 0] * x + K[0, 1] * y + K[0, 2]
+            uv[:, 1] = K[1, 1] * y + K[1, 2]
         return uv[0] if single else uv
 
     def normalised_undistorted(self, uv_px: FloatArray) -> tuple[FloatArray, FloatArray, BoolArray]:

@@ -404,6 +404,8 @@ def triangulate(
         Points in world [m].
     """
     rig = _check_rig(rig)
+    if rig.n_cameras < 2:
+        raise InvalidInputError(f"triangulation needs a rig of at least two cameras, got {rig.n_cameras}")
     method = as_choice(method, "method", METHODS)
     on_degenerate = as_choice(on_degenerate, "on_degenerate", ("raise", "nan"))
     min_angle_rad = as_float(min_angle_rad, "min_angle_rad", min=0.0, max=np.pi / 2)

@@ -65,7 +65,7 @@ def test_undistortion_refuses_pixels_without_an_unfolded_preimage():
     cam = estim.Camera(K2, np.eye(4), (320, 240), dist=(-0.3, 0.0, 0.0, 0.0, 0.0))
     # r_d peaks at 2/3 r_fold (k1 = -0.3: r_fold^2 = 1/0.9): farther pixels have no preimage
     far = cam._pixels_from_normalised(np.array([[1.0, 0.0]]))
-    with pytest.raises(estim.ConvergenceError, match="point 0"):
+    with pytest.raises(estim.ConvergenceError, match=r"uv_px\[0\]"):
         cam.undistort_px(far)
     T_b = np.eye(4)
     T_b[0, 3] = 1.0

@@ -279,3 +279,14 @@ def test_bad_covariance_arguments(rig, kwargs, message):
     args = {"p_world": np.array([-2.0, -0.5, 1.4]), "sigma_px": 0.5} | kwargs
     with pytest.raises(estim.InvalidInputError, match=message):
         estim.triangulation_covariance(rig, **args)
+
+
+def test_one_camera_rig_cannot_triangulate(rig):
+    with pytest.raises(estim.InvalidInputError, match="at least two cameras"):
+        estim.triangulate(estim.Rig([rig.cam_a]), np.zeros((1, 1, 2)), "linear")
+
+
+def test_empty_and_single_inputs(rig):
+    assert estim.triangulate(rig, np.zeros((0, 2, 2)), "optimal").shape == (0, 3)
+    p = np.array([-2.0, -0.6, 1.35])
+    np.testing.assert_allclose(estim.triangulate(rig, rig.project(p), "linear"), p, atol=1e-9)
