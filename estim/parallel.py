@@ -109,7 +109,7 @@ def _start_local_cluster(n_workers: int) -> Client:
 
     from distributed import Client, LocalCluster
 
-    cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None,
+    cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                            silence_logs=logging.ERROR, env=dict(BLAS_ENV))
     return Client(cluster, set_as_default=False)
 

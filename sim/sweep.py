@@ -23,8 +23,9 @@ result.
 Per point: the catch rate with its 95 % Wilson score interval (Wilson 1927; Brown,
 Cai and DasGupta 2001 recommend it over the normal interval for rates near 0 or 1),
 and the RMSE of the estimator's final predicted crossing (from the last camera frame
-before the ball reaches the catch plane: later frames may see it in the cup) against
-the true one, with a 95 % percentile-bootstrap interval over the
+with the ball still `PLANE_CLEARANCE_M` = 0.2 m before the catch plane: nearer, it may
+touch the cup, and what the cameras see then depends on where the arm is) against the
+true one, with a 95 % percentile-bootstrap interval over the
 throws (Efron and Tibshirani 1993, ch. 13; resampled with a generator seeded by the
 sweep's seed and the point's index, so the interval is reproducible). Latency
 delays the arm, not the estimate: it changes the catch rate, not the RMSE.
@@ -64,6 +65,7 @@ PARAMETERS: dict[str, str] = {
 Z_95 = 1.959963984540054  # the standard normal's 97.5 % quantile
 N_BOOTSTRAP = 2000
 OUTCOMES = ("caught", "missed", "unreachable", "lost")
+PLANE_CLEARANCE_M = 0.2  # the RMSE's prediction: from the last frame with the ball this far from the plane
 
 
 # ---------------------------------------------------------------------- statistics
@@ -157,7 +159,7 @@ class ThrowSummary:
     """What a sweep keeps of one throw (computed on the worker, so little travels back)."""
 
     outcome: str
-    final_error_m: float  # the last predicted crossing before the true crossing vs the truth [m]; NaN if none
+    final_error_m: float  # the last predicted crossing (module docstring) vs the truth [m]; NaN if none
 
 
 @dataclass(frozen=True)
@@ -257,9 +259,12 @@ def _sweep_throw(scenario: Scenario, parameters: tuple[str, ...], estimator: str
     values, throw_index = item
     variant, latency_s = apply_parameters(scenario, dict(zip(parameters, values)))
     r = run_catch(variant, estimator, seed=seed, throw_index=throw_index, mode=mode, latency_s=latency_s)
-    # the last prediction before the ball reaches the catch plane: later frames may see it in the cup
+    # the last prediction while the ball is still PLANE_CLEARANCE_M from the catch plane: nearer, it
+    # may touch the cup (where the arm is, and so the latency, changes what the cameras see next)
+    plane = variant.catch_plane
     finite = [f.crossing_error_m for f in r.frames[:variant.n_frames]
-              if f.t_s < r.t_true_crossing_s and math.isfinite(f.crossing_error_m)]
+              if math.isfinite(f.crossing_error_m) and np.isfinite(f.ball_world).all()
+              and abs(float(plane.signed_distance(f.ball_world))) >= PLANE_CLEARANCE_M]
     return ThrowSummary(outcome=r.outcome, final_error_m=finite[-1] if finite else math.nan)
 
 
@@ -384,28 +389,46 @@ def sweep_figure(result: SweepResult) -> Any:
 
 def log_sweep(result: SweepResult, path: Path, *, png: bytes | None = None) -> Path:
     """Write a Rerun recording of the sweep to `path` (.rrd): per line of the figure, the
-    catch rate [%] and its interval, and the RMSE [mm], as time series over the first
-    parameter's index (timeline ``<parameter>_index``); the CSV as a text document; the
-    figure as an image when `png` is given."""
+    catch rate [%] with its 95 % interval (``.../ci95``) and the RMSE [mm], as time series
+    over the first parameter's index (timeline ``<parameter>_index``); the CSV as a text
+    document; the figure as an image when `png` is given; a blueprint that shows all four."""
+    import matplotlib
     import rerun as rr
+    import rerun.blueprint as rrb
 
     rec = rr.RecordingStream("estim", recording_id=f"sweep-{result.scenario}-seed{result.seed}",
                              make_default=False, make_thread_default=False, send_properties=False)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
-    rec.save(path)
+    timeline = f"{result.parameters[0]}_index"
+    blueprint = rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(rrb.TimeSeriesView(origin="sweep/catch_rate_pct", name=f"catch rate [%] vs {timeline}"),
+                         rrb.TimeSeriesView(origin="sweep/crossing_rmse_mm", name=f"crossing RMSE [mm] vs {timeline}")),
+            rrb.Vertical(rrb.Spatial2DView(origin="sweep/figure", name="figure (95 % intervals)"),
+                         rrb.TextDocumentView(origin="sweep/table", name="table (CSV)")),
+        ),
+        collapse_panels=True,
+    )
+    rec.save(path, default_blueprint=blueprint)
     try:
-        timeline = f"{result.parameters[0]}_index"
         n2 = len(result.grids[1]) if len(result.parameters) == 2 else 1
+        colors = matplotlib.colormaps["viridis"](np.linspace(0.0, 0.9, n2))[:, :3]
         for j in range(n2):
             line = "all" if n2 == 1 else f"{result.parameters[1]}={result.grids[1][j]:g}"
-            rec.log(f"sweep/catch_rate_pct/{line}", rr.SeriesLines(names=f"catch rate {line}"), static=True)
-            rec.log(f"sweep/crossing_rmse_mm/{line}", rr.SeriesLines(names=f"RMSE {line}"), static=True)
+            rgb = tuple(int(255 * c) for c in colors[j])
+            rec.log(f"sweep/catch_rate_pct/{line}", rr.SeriesLines(names=f"catch rate, {line}", colors=rgb, widths=2),
+                    static=True)
+            rec.log(f"sweep/catch_rate_pct/{line}/ci95", rr.SeriesLines(names=[f"{line} 95 % low", f"{line} 95 % high"],
+                                                                         colors=[rgb, rgb], widths=[0.5, 0.5]),
+                    static=True)
+            rec.log(f"sweep/crossing_rmse_mm/{line}", rr.SeriesLines(names=f"RMSE, {line}", colors=rgb, widths=2),
+                    static=True)
             for i in range(len(result.grids[0])):
                 p = result.points[i * n2 + j]
                 rec.set_time(timeline, sequence=i)
                 rec.log(f"sweep/catch_rate_pct/{line}", rr.Scalars([100 * p.catch_rate]))
-                rec.log(f"sweep/catch_rate_ci_pct/{line}",
+                rec.log(f"sweep/catch_rate_pct/{line}/ci95",
                         rr.Scalars([100 * p.catch_rate_ci[0], 100 * p.catch_rate_ci[1]]))
                 if p.n_predicted:
                     rec.log(f"sweep/crossing_rmse_mm/{line}", rr.Scalars([1e3 * p.crossing_rmse_m]))

@@ -131,3 +131,32 @@ def test_workers_and_scheduler_together_are_refused(tmp_path, capsys):
     assert main(["catch", "--scenario", "tennis", "--throws", "2", "--workers", "2", "--scheduler",
                  "tcp://127.0.0.1:9"]) == 2
     assert "not both" in capsys.readouterr().err
+
+
+def test_ctrl_c_on_a_cli_run_leaves_no_output_and_no_worker(tmp_path):
+    """SIGINT to `estim catch --workers 2` in the middle of the run: exit status 130, no JSON,
+    and the LocalCluster's worker processes are gone."""
+    import subprocess
+    import sys
+
+    import psutil
+
+    out = tmp_path / "catch.json"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "sim.cli", "catch", "--scenario", "tennis", "--throws", "40",
+                             "--analytic", "--workers", "2", "--json", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, text=True)
+    workers: list[psutil.Process] = []
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and proc.poll() is None:  # until both workers are up and throwing
+        workers = [p for p in psutil.Process(proc.pid).children(recursive=True) if "python" in p.name().lower()]
+        if len(workers) >= 2:
+            break
+        time.sleep(0.2)
+    time.sleep(5.0)  # inside the run
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err[-2000:]
+    assert not out.exists() and not list(tmp_path.iterdir())
+    gone, alive = psutil.wait_procs(workers, timeout=15)
+    assert not alive, f"worker processes left running: {alive}"
