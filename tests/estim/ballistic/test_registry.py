@@ -164,3 +164,20 @@ def test_online_only_backends_estimate_a_whole_track(rig, track):
     assert est.method == "fixed_lag" and est.n_frames == 20
     with pytest.raises(estim.InsufficientDataError):
         registry.parse("isam2").estimate(rig, track.head(1), sigma_px=0.5)
+
+
+def test_batch_tracker_takes_points_and_n_camera_pixels(rig):
+    """The frames so far become the sensor's own track type: 3-D points, or pixels of 3 cameras."""
+    p = np.array([estim.BallisticModel().propagate(X0, t)[:3] for t in T])
+    rng = np.random.default_rng(8)
+    points = estim.PointTrack(T, p + rng.normal(scale=0.003, size=p.shape))
+    sensor = estim.PointModel(sigma_m=0.003)
+    K = np.array([[200.0, 0.0, 160.0], [0.0, 200.0, 120.0], [0.0, 0.0, 1.0]])
+    rig3 = estim.Rig([rig.cam_a, rig.cam_b, estim.Camera.look_at(K, (-1.5, -6.0, 2.0), (-1.7, -0.4, 1.2), (320, 240))])
+    pixels = estim.PixelTrack(T, rig3.project(p) + rng.normal(scale=0.5, size=(20, 3, 2)))
+    for sens, track, opts in ((sensor, points, {}), (rig3, pixels, {"sigma_px": 0.5})):
+        tracker = registry.parse("gtsam").make_tracker(sens, **opts)
+        for t_s, z in zip(*registry.track_arrays(track.head(10))):
+            est = tracker.update(t_s, z)
+        ref = estim.estimate_ballistic(sens, track.head(10), "gtsam", **opts)
+        np.testing.assert_allclose(est.mean, ref.mean, rtol=0, atol=1e-12)

@@ -155,3 +155,43 @@ def test_the_json_says_where_the_time_goes(rig, setup):
     assert all(r["run_s_per_throw"] > 0 for r in rows.values())
     # a batch method re-run on the frames so far costs more than its one final solve
     assert rows["gtsam"]["run_s_per_throw"] > 5e-3 * rows["gtsam"]["cost_per_update_ms"]
+
+
+def _point_throws(n, seed, sigma_m):
+    rng = np.random.default_rng(seed)
+    model = estim.BallisticModel(9.82)
+    out = []
+    for _ in range(n):
+        x0 = X0 + np.concatenate([rng.normal(scale=0.02, size=3), rng.normal(scale=0.1, size=3)])
+        p = np.array([model.propagate(x0, t)[:3] for t in T]) + rng.normal(scale=sigma_m, size=(20, 3))
+        out.append(TrueThrow(estim.PointTrack(T, p), x0))
+    return out
+
+
+def test_three_d_points_compare_like_pixels():
+    """3-D point detections (sigma 3 mm) through the same harness: the linear-Gaussian limit, where
+    the RTS smoother, batch GTSAM and ISAM2 give the same crossing, near the bound."""
+    setup = Setup(estim.PointModel(sigma_m=0.003), PLANE, sigma_px=None, g_mps2=9.82, frame_period_s=0.03)
+    result = compare_estimators(_point_throws(8, seed=5, sigma_m=0.003), setup, ["kf", "gtsam", "isam2"])
+    kf, gtsam, isam2 = (result.result(n) for n in ("kf", "gtsam", "isam2"))
+    assert gtsam.final_rmse_mm == pytest.approx(kf.final_rmse_mm, rel=1e-4)
+    assert isam2.final_rmse_mm == pytest.approx(kf.final_rmse_mm, rel=1e-4)
+    assert 0.5 < kf.efficiency < 1.6 and kf.n_failed == 0
+    assert np.isfinite(kf.per_frame_rms_mm[2:]).all()
+
+
+def test_three_cameras_compare_like_two(rig):
+    """A third camera (a wide one beside the throw) through the same harness: a smaller bound than
+    the stereo rig's."""
+    K = np.array([[200.0, 0.0, 160.0], [0.0, 200.0, 120.0], [0.0, 0.0, 1.0]])
+    side = estim.Camera.look_at(K, (-1.5, -6.0, 2.0), (-1.7, -0.4, 1.2), (320, 240), name="side")
+    rig3 = estim.Rig([rig.cam_a, rig.cam_b, side])
+    rng = np.random.default_rng(21)
+    throws = []
+    for _ in range(3):
+        p = np.array([estim.BallisticModel(9.82).propagate(X0, t)[:3] for t in T])
+        throws.append(TrueThrow(estim.PixelTrack(T, rig3.project(p) + rng.normal(scale=0.5, size=(20, 3, 2))), X0))
+    three = compare_estimators(throws, Setup(rig3, PLANE, sigma_px=0.5, g_mps2=9.82), ["ukf", "isam2"])
+    two = compare_estimators(_throws(rig, 1, seed=0), Setup(rig, PLANE, sigma_px=0.5, g_mps2=9.82), ["ukf"])
+    assert three.result("ukf").bound_rms_mm < two.result("ukf").bound_rms_mm
+    assert all(r.n_failed == 0 and r.efficiency < 2.0 for r in three.results)
