@@ -29,7 +29,7 @@ from estim.typing import ArrayLike, FloatArray
 
 
 def workspace_eye(lo: ArrayLike, hi: ArrayLike, *, azimuth_deg: float = -70.0, elevation_deg: float = 25.0,
-                  distance_factor: float = 0.8) -> rrb.EyeControls3D:
+                  distance_factor: float = 0.9) -> rrb.EyeControls3D:
     """An orbital eye looking at the centre of the box [lo, hi] [m] from the side (azimuth from +x towards
     +y, elevation above the floor), far enough that the whole box fits."""
     lo_a, hi_a = np.asarray(lo, float), np.asarray(hi, float)
@@ -72,12 +72,10 @@ def default_blueprint(rig_or_cameras: StereoRig | Iterable[Camera], *,
     image_views = [rrb.Spatial2DView(origin=image_entity(cam), name=cam.name) for cam in cameras]
     return rrb.Blueprint(
         rrb.Horizontal(
-            _world_view("workspace", _eye(bounds)),
-            rrb.Vertical(
-                rrb.Horizontal(*image_views),
-                rrb.TimeSeriesView(origin=PIXELS_ENTITY, name="detections [px]",
-                                   plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop)),
-            ),
+            # the 3-D view wide (its field of view is vertical), the images under it
+            rrb.Vertical(_world_view("workspace", _eye(bounds)), rrb.Horizontal(*image_views), row_shares=[3, 2]),
+            rrb.TimeSeriesView(origin=PIXELS_ENTITY, name="detections [px]",
+                               plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop)),
             column_shares=[3, 2],
         ),
         *_panels(),
