@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: venv demo test test-fast bench clean
+.PHONY: venv demo test test-fast bench screenshots clean
 
 venv: $(STAMP)
 
@@ -27,6 +27,10 @@ test-fast: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/estim bench sim
+
+# The pictures of docs/ and the README (about 2 minutes; needs `apt-get install -y mesa-vulkan-drivers`).
+screenshots: $(STAMP)
+	XDG_CONFIG_HOME=$(CURDIR)/.venv/xdg $(BIN)/python tools/screenshots.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info out .pytest_cache .hypothesis
