@@ -14,6 +14,8 @@
                                                       the closed loop: catch a thrown ball with the arm
     estim jacnet [--fit F] [--seed N] [--render] [--quick] [--json OUT] [--rrd OUT]
                                                       the network of Jacobians: the paper's Tables I, II, bump
+    estim flights table-tennis [--frames N] [--backend B] [--ablations] [--json OUT] [--rrd OUT]
+                                                      real flights: 5-fold CV against the published predictors
     estim demo [--out-dir out]                        the main job: `estim catch` of lund2002 into out/
 
 Errors the user can fix (a bad scenario field, an existing output file, a
@@ -339,6 +341,32 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_flights(args: argparse.Namespace) -> int:
+    from estim.flights.benchmark import format_report, prepare, run_ablations, run_benchmark, to_json
+    from estim.io.flights import load_table_tennis
+    from estim.parallel import executor_scope
+
+    as_int(args.frames, "--frames", min=4, max=60)
+    _check_output(args.json, "--json", ".json", force=args.force)
+    _check_output(args.rrd, "--rrd", ".rrd", force=args.force)
+    data = load_table_tennis(args.data)
+    prep = prepare(data)
+    with executor_scope(_executor(args)) as executor:  # one cluster for the benchmark and the ablations
+        result = run_benchmark(prep, n_frames=args.frames, backend=args.backend, executor=executor)
+        ablations = run_ablations(prep, n_frames=args.frames, executor=executor) if args.ablations else None
+    print(format_report(result, ablations))
+    if args.json is not None:
+        write_json_atomic(args.json, to_json(result, ablations), overwrite=args.force)
+        print(f"wrote {args.json}")
+    if args.rrd is not None:
+        from estim.flights.recording import write_flights_recording
+        from estim.recording import viewer_hint
+
+        path = write_flights_recording(_staged(args.rrd, args.force), data, result)
+        print(f"wrote {args.rrd} ({path.stat().st_size / 1024:.0f} KiB); {viewer_hint(args.rrd)}")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     out = args.out_dir
     out.mkdir(parents=True, exist_ok=True)
@@ -429,6 +457,18 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--force", action="store_true", help="overwrite existing outputs")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_executor_options(sweep)
+    flights = sub.add_parser("flights", help="real measured flights: the table-tennis benchmark (5-fold CV)")
+    flights.add_argument("dataset", choices=("table-tennis",), help="the data set (table-tennis: 167 shots, 125 Hz)")
+    flights.add_argument("--frames", type=int, default=20, help="frames each prediction sees (default 20)")
+    flights.add_argument("--backend", default="gtsam", choices=("gtsam", "lm", "ukf"),
+                         help="MAP fit: GTSAM factor graph (default), vectorised LM (fast), or filterpy UKF")
+    flights.add_argument("--ablations", action="store_true",
+                         help="also run no priors / drag only / no table fit / no calibration (vectorised LM)")
+    flights.add_argument("--data", type=Path, help="folder of the CSV files (default: the copy shipped with estim)")
+    flights.add_argument("--json", type=Path, help="write per-shot predictions and the summary as JSON")
+    flights.add_argument("--rrd", type=Path, help="write a Rerun recording of every test shot")
+    flights.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    _add_executor_options(flights)
     demo = sub.add_parser("demo", help="the main job: `estim catch` of lund2002 with its recording in out/")
     demo.add_argument("--out-dir", type=Path, default=Path("out"), help="where to write (default ./out; rewritten)")
     demo.add_argument("--spawn", action="store_true", help="open the Rerun viewer")
@@ -448,6 +488,7 @@ _COMMANDS = {
     ("catch", None): _cmd_catch,
     ("jacnet", None): _cmd_jacnet,
     ("sweep", None): _cmd_sweep,
+    ("flights", None): _cmd_flights,
     ("demo", None): _cmd_demo,
 }
 

@@ -25,6 +25,7 @@ priors read only the fits of the other folds' shots.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -39,6 +40,7 @@ from estim.flights.predictor import (BACKENDS, CrossingPrediction, fit_map_lm, p
 from estim.flights.priors import ABLATIONS, FlightPriors, ModelConfig
 from estim.flights.whole_flight import WholeFlightFit, fit_whole_flights
 from estim.io.flights import PREDICTORS, Shot, TableTennisFlights
+from estim.parallel import ExecutorSpec, executor_scope, parallel_map
 
 N_FOLDS = 5
 N_BOOTSTRAP = 10_000
@@ -130,49 +132,60 @@ def _score(shot: Shot, ev: MeasuredEvents, fit: WholeFlightFit | None, pred: Cro
 
 
 def run_benchmark(prep: Prepared, *, n_frames: int = 20, backend: str = "gtsam",
-                  config: ModelConfig = ModelConfig(), folds: Sequence[int] = range(N_FOLDS)) -> BenchmarkResult:
+                  config: ModelConfig = ModelConfig(), folds: Sequence[int] = range(N_FOLDS),
+                  executor: ExecutorSpec = None) -> BenchmarkResult:
     """The 5-fold cross-validation of `predict_crossing` on the prepared shots.
 
     ``backend="lm"`` fits all of a fold's shots in one vectorised solve (the fast path;
     its latency is the fold's time divided by its shots); ``"gtsam"`` and ``"ukf"`` call
-    `predict_crossing` once per shot and time each call.
+    `predict_crossing` once per shot and time each call. Each fold is one task of
+    `estim.parallel.parallel_map` on `executor` (None: a plain loop); a fold depends only
+    on the prepared shots, so the predictions are the same on any executor (the
+    latencies are measured where the fold ran).
     """
     if backend not in BACKENDS:
         raise InvalidInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
     t_start = time.perf_counter()
-    results: list[ShotResult] = []
-    all_priors = []
-    for fold in folds:
-        priors = learn_fold_priors(prep, fold, n_frames, config)
-        all_priors.append(priors)
-        test = [i for i, s in enumerate(prep.shots) if s.cv_fold == fold]
-        if backend == "lm":
-            t0 = time.perf_counter()
-            wins = [window(prep.shots[i].track, n_frames) for i in test]
-            sizes = {w[0].shape[0] for w in wins}
-            preds: list[CrossingPrediction | None] = [None] * len(test)
-            for size in sorted(sizes):  # one vectorised solve per window length (frames may be missing)
-                idx = [j for j, w in enumerate(wins) if w[0].shape[0] == size]
-                xs, covs = fit_map_lm([(wins[j][0] - wins[j][0][0], wins[j][1]) for j in idx], priors)
-                ps = propagate_crossings([wins[j][0][0] for j in idx], priors.corrected(xs), covs, priors,
-                                         backend=backend, n_frames=n_frames)
-                for j, p in zip(idx, ps, strict=True):
-                    preds[j] = p
-            lat = [1e3 * (time.perf_counter() - t0) / len(test)] * len(test)
-        else:
-            preds, lat = [], []
-            for i in test:
-                t0 = time.perf_counter()
-                preds.append(predict_crossing(prep.shots[i].track, priors, n_frames=n_frames, backend=backend))
-                lat.append(1e3 * (time.perf_counter() - t0))
-        for j, i in enumerate(test):
-            s = prep.shots[i]
-            results.append(_score(s, prep.events[i], prep.fits.get(s.shot_id), preds[j], lat[j]))
+    runs = parallel_map(functools.partial(_run_fold, prep, n_frames, backend, config), list(folds),
+                        executor=executor, chunk_size=1)
+    all_priors = [priors for priors, _ in runs]
+    results = [r for _, fold_results in runs for r in fold_results]
     order = {s.shot_id: k for k, s in enumerate(prep.shots)}
     results.sort(key=lambda r: order[r.shot_id])
     wall = time.perf_counter() - t_start
     return BenchmarkResult(n_frames, backend, config, tuple(results), tuple(all_priors), wall,
                            summarize(results, prep.data, backend=backend, n_frames=n_frames, wall_s=wall))
+
+
+def _run_fold(prep: Prepared, n_frames: int, backend: str, config: ModelConfig,
+              fold: int) -> tuple[FlightPriors, list[ShotResult]]:
+    """One fold of `run_benchmark` (one task when run on an executor): its priors and its test shots."""
+    results: list[ShotResult] = []
+    priors = learn_fold_priors(prep, fold, n_frames, config)
+    test = [i for i, s in enumerate(prep.shots) if s.cv_fold == fold]
+    if backend == "lm":
+        t0 = time.perf_counter()
+        wins = [window(prep.shots[i].track, n_frames) for i in test]
+        sizes = {w[0].shape[0] for w in wins}
+        preds: list[CrossingPrediction | None] = [None] * len(test)
+        for size in sorted(sizes):  # one vectorised solve per window length (frames may be missing)
+            idx = [j for j, w in enumerate(wins) if w[0].shape[0] == size]
+            xs, covs = fit_map_lm([(wins[j][0] - wins[j][0][0], wins[j][1]) for j in idx], priors)
+            ps = propagate_crossings([wins[j][0][0] for j in idx], priors.corrected(xs), covs, priors,
+                                     backend=backend, n_frames=n_frames)
+            for j, p in zip(idx, ps, strict=True):
+                preds[j] = p
+        lat = [1e3 * (time.perf_counter() - t0) / len(test)] * len(test)
+    else:
+        preds, lat = [], []
+        for i in test:
+            t0 = time.perf_counter()
+            preds.append(predict_crossing(prep.shots[i].track, priors, n_frames=n_frames, backend=backend))
+            lat.append(1e3 * (time.perf_counter() - t0))
+    for j, i in enumerate(test):
+        s = prep.shots[i]
+        results.append(_score(s, prep.events[i], prep.fits.get(s.shot_id), preds[j], lat[j]))
+    return priors, results
 
 
 def paired_bootstrap(a: np.ndarray, b: np.ndarray, rng: np.random.Generator,
@@ -258,9 +271,11 @@ def to_json(result: BenchmarkResult, ablations: dict[str, BenchmarkResult] | Non
 
 
 def run_ablations(prep: Prepared, *, n_frames: int = 20, backend: str = "lm",
-                  names: Sequence[str] = tuple(ABLATIONS)) -> dict[str, BenchmarkResult]:
-    """`run_benchmark` once per `ABLATIONS` entry."""
-    return {name: run_benchmark(prep, n_frames=n_frames, backend=backend, config=ABLATIONS[name]) for name in names}
+                  names: Sequence[str] = tuple(ABLATIONS), executor: ExecutorSpec = None) -> dict[str, BenchmarkResult]:
+    """`run_benchmark` once per `ABLATIONS` entry (on one cluster when `executor` starts one)."""
+    with executor_scope(executor) as ex:
+        return {name: run_benchmark(prep, n_frames=n_frames, backend=backend, config=ABLATIONS[name], executor=ex)
+                for name in names}
 
 
 def _fmt(x: float | None, digits: int = 1) -> str:

@@ -105,11 +105,16 @@ class LinearBounce:
         f = features(np.einsum("bij,bj->bi", to_b, vi), np.einsum("bij,bj->bi", to_b, wi), radius_m)
         y_v = np.einsum("bij,bj->bi", to_b, vo)
         y_w = radius_m * np.einsum("bij,bj->bi", to_b, wo)
-        reg = np.diag(np.r_[0, 0, 0, ridge, ridge, ridge, 0] * n * np.maximum(f.var(0), 1e-6))
-        gram = f.T @ f + reg
-        a_v = np.linalg.solve(gram, f.T @ y_v).T
-        a_w = np.linalg.solve(gram, f.T @ y_w).T
-        dof = max(n - N_FEATURES, 1)
+        # v_s is zero in the bounce frame by its definition: its column is not fitted (left zero)
+        cols = np.array([0, 2, 3, 4, 5, 6])
+        fc = f[:, cols]
+        reg = np.diag(np.r_[0, 0, ridge, ridge, ridge, 0] * n * np.maximum(fc.var(0), 1e-6))
+        gram = fc.T @ fc + reg
+        a_v = np.zeros((3, N_FEATURES))
+        a_w = np.zeros((3, N_FEATURES))
+        a_v[:, cols] = np.linalg.solve(gram, fc.T @ y_v).T
+        a_w[:, cols] = np.linalg.solve(gram, fc.T @ y_w).T
+        dof = max(n - cols.size, 1)
         e_v, e_w = y_v - f @ a_v.T, y_w - f @ a_w.T
         return cls(a_v, a_w, e_v.T @ e_v / dof, e_w.T @ e_w / dof, radius_m)
 

@@ -42,12 +42,13 @@ N_RINGS = 24
 
 def flights_blueprint() -> rrb.Blueprint:
     """The 3-D table view beside the per-shot errors."""
-    eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=[3.2, -2.6, 2.0], look_target=[0.0, 0.0, 0.2],
+    eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=[2.3, -2.0, 1.3], look_target=[0.0, 0.0, 0.15],
                             eye_up=[0, 0, 1])
     view = rrb.Spatial3DView(origin="world", name="flight, prediction and 3-sigma tube (table frame, m)",
                              line_grid=rrb.LineGrid3D(visible=False), eye_controls=eye)
     errors = rrb.TimeSeriesView(origin="errors", name="errors per shot (mm)")
-    return rrb.Blueprint(rrb.Horizontal(view, errors, column_shares=[3, 1]), collapse_panels=False)
+    return rrb.Blueprint(rrb.Horizontal(view, errors, column_shares=[3, 1]), rrb.BlueprintPanel(state="collapsed"),
+                         rrb.SelectionPanel(state="collapsed"), rrb.TimePanel(state="collapsed"))
 
 
 def _ring(center: FloatArray, cov: FloatArray, direction: FloatArray, n: int = 32) -> FloatArray:
@@ -106,9 +107,9 @@ def log_shot(rec: rr.RecordingStream, step: int, data: TableTennisFlights, shot:
     rec.set_time(SHOT_TIMELINE, sequence=step)
     track = data.shot(shot.shot_id).track
     pred = shot.prediction
-    rec.log("world/measured", rr.Points3D(track.p_world, colors=[MEASURED_COLOR], radii=0.006))
+    rec.log("world/measured", rr.Points3D(track.p_world, colors=[MEASURED_COLOR], radii=rr.Radius.ui_points(3.0)))
     n_used = pred.n_frames if pred is not None else 0
-    rec.log("world/window", rr.Points3D(track.p_world[:n_used], colors=[WINDOW_COLOR], radii=0.009))
+    rec.log("world/window", rr.Points3D(track.p_world[:n_used], colors=[WINDOW_COLOR], radii=rr.Radius.ui_points(4.5)))
     if shot.events.bounce_index >= 0:
         rec.log("world/measured_bounce", rr.Points3D([track.p_world[shot.events.bounce_index]],
                                                      colors=[MEASURED_EVENT_COLOR], radii=0.014))
