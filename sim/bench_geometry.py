@@ -153,7 +153,8 @@ def run_geometry_bench(quick: bool = False) -> BenchReport:
                              "us/point", f"RMSE {err:.2f} mm ({m} points)"))
         rows.append(BenchRow("triangulate optimal: cv2.correctMatches RMSE", err, "mm"))
     else:
-        rows.append(BenchRow("cv2 rows skipped", 0.0, "-", "OpenCV is not installed (pip install opencv-python-headless)"))
+        rows.append(BenchRow("cv2 rows skipped", 0.0, "-",
+                             "OpenCV is not installed (pip install opencv-python-headless)"))
 
     # 4. three cameras: ours only (cv2.triangulatePoints takes two views)
     cam_c = estim.Camera.look_at(rig.cam_a.K, (-2.0, 3.5, 3.0), (-2.2, -0.5, 1.3), rig.cam_a.size_px, name="cam4")
@@ -164,7 +165,8 @@ def run_geometry_bench(quick: bool = False) -> BenchReport:
         t = _best_of(lambda m=method: estim.triangulate(rig3, uv3, m, on_degenerate="nan"), repeats)
         X = estim.triangulate(rig3, uv3, method, on_degenerate="nan")
         err = float(1e3 * np.sqrt(np.nanmean(np.sum((X - p3) ** 2, axis=1))))
-        rows.append(BenchRow(f"triangulate {method!r}, 3 cameras: estim", 1e6 * t / n, "us/point", f"RMSE {err:.2f} mm"))
+        rows.append(BenchRow(f"triangulate {method!r}, 3 cameras: estim", 1e6 * t / n, "us/point",
+                             f"RMSE {err:.2f} mm"))
 
     machine = {"cpu": platform.processor() or platform.machine(), "cores": str(os.cpu_count()),
                "python": platform.python_version(), "estim": estim.__version__,

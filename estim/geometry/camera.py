@@ -65,7 +65,8 @@ class Camera:
         K = as_float_array(self.K, "K", (3, 3))
         if not (K[0, 0] > 0 and K[1, 1] > 0 and np.allclose(K[1, 0], 0) and np.allclose(K[2], [0, 0, 1])
                 and np.allclose(K[2, :2], 0)):
-            raise InvalidInputError(f"K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, got {K.tolist()}")
+            raise InvalidInputError(f"K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, "
+                                    f"got {K.tolist()}")
         T = as_float_array(self.T_world_cam, "T_world_cam", (4, 4))
         R = T[:3, :3]
         if not np.allclose(T[3], [0, 0, 0, 1]):

@@ -27,7 +27,8 @@ def test_every_row_is_measured(report):
     for want in ("project with distortion: estim", "project with distortion: cv2.projectPoints",
                  "undistort: estim (Newton)", "undistort: cv2.undistortPoints (default)",
                  "triangulate 'linear': estim", "triangulate 'optimal': estim", "triangulate 'dlt': estim",
-                 "triangulate linear: cv2.triangulatePoints", "triangulate optimal: cv2.correctMatches + triangulatePoints",
+                 "triangulate linear: cv2.triangulatePoints",
+                 "triangulate optimal: cv2.correctMatches + triangulatePoints",
                  "triangulate 'optimal', 3 cameras: estim"):
         assert want in names
     assert all(r.value > 0 for r in report.rows)

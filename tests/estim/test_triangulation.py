@@ -184,7 +184,8 @@ def test_points_seen_by_fewer_than_two_cameras(rig):
         estim.triangulate(rig, uv, "linear")
     for method in METHODS:
         X = estim.triangulate(rig, uv, method, on_degenerate="nan")
-        assert np.isnan(X[[2, 4]]).all() and np.abs(np.delete(X, [2, 4], axis=0) - np.delete(p, [2, 4], axis=0)).max() < 1e-9
+        assert np.isnan(X[[2, 4]]).all()
+        assert np.abs(np.delete(X, [2, 4], axis=0) - np.delete(p, [2, 4], axis=0)).max() < 1e-9
 
 
 def test_half_nan_detection_is_rejected(rig):
