@@ -181,3 +181,17 @@ def test_batch_tracker_takes_points_and_n_camera_pixels(rig):
             est = tracker.update(t_s, z)
         ref = estim.estimate_ballistic(sens, track.head(10), "gtsam", **opts)
         np.testing.assert_allclose(est.mean, ref.mean, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", registry.names(online=False))
+def test_too_few_frames_is_insufficient_data_not_an_error(rig, track, name):
+    """The frames so far may not yet determine the state (here camera b misses frame 1, so frames
+    0-1 give 6 pixel equations of rank 5): every batch backend says so with
+    `InsufficientDataError` (BatchTracker then returns None), never with another error."""
+    spec = registry.parse(name, online=False)
+    uv = track.uv_px.copy()
+    uv[1, 1] = np.nan
+    tracker = spec.make_tracker(rig, sigma_px=0.5, **_ball(spec))
+    for k in range(4):
+        tracker.update(track.t_s[k], uv[k])
+    assert tracker.update(track.t_s[4], uv[4]) is not None or name == "thesis"

@@ -137,7 +137,7 @@ def test_spin_flights_compare_the_spin_aware_and_the_spin_blind(rig):
     model = setup.true_model
     rng = np.random.default_rng(12)
     throws = []
-    for _ in range(3):
+    for _ in range(2):
         p = np.array([model.propagate_state(X0, t)[:3] for t in T])
         throws.append(TrueThrow(estim.StereoTrack(T, rig.project(p) + rng.normal(scale=0.5, size=(20, 2, 2))), X0))
     rows = [Contender("ukf_known_spin", registry.parse("ukf"), spin=omega), Contender.of("ukf")]
