@@ -71,8 +71,8 @@ def distort_jacobian_xy(x: FloatArray, y: FloatArray, dist: FloatArray) -> tuple
     Returns
     -------
     xd, yd, j00, j01, j10, j11 : arrays shaped like x
-        j01 = d x_d / d y, j10 = d y_d / d x (equal: the map is a gradient field
-        only in the radial part, but both tangential cross terms are 2 p1 x + 2 p2 y).
+        j01 = d x_d / d y and j10 = d y_d / d x; they are equal for this model
+        (2 x y d(radial)/d(r^2) + 2 p1 x + 2 p2 y).
     """
     k1, k2, p1, p2, k3 = (float(c) for c in dist)
     r2 = x * x + y * y
