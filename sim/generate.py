@@ -109,7 +109,8 @@ def check_generation(scenario: Scenario, seed: int, n_throws: int, mode: str | N
             image_bytes = frames * 2 * w * h * 3
             if image_bytes > MAX_IMAGE_BYTES:
                 raise InvalidInputError(f"keeping the images of {n_throws:,} throw(s) of {scenario.n_frames:,} frames "
-                                        f"needs {image_bytes / 2**30:.1f} GiB, more than {MAX_IMAGE_BYTES / 2**30:.0f} GiB")
+                                        f"needs {image_bytes / 2**30:.1f} GiB, more than "
+                                        f"{MAX_IMAGE_BYTES / 2**30:.0f} GiB")
     return mode, seed, n_throws, keep_images
 
 

@@ -190,7 +190,8 @@ def atomic_output(path: str | os.PathLike[str], *, overwrite: bool = False, what
 
     The writer writes (and closes) the yielded file; with ``create=False`` the yielded
     name does not exist yet, for writers that refuse an existing file (the name is
-    still unique: it was reserved by ``mkstemp`` and released just before the yield). On leaving the block normally the file
+    still unique: it was reserved by ``mkstemp`` and released just before the yield).
+    On leaving the block normally the file
     is fsync'ed and renamed to `path` (see the module docstring). On any exception,
     ``KeyboardInterrupt`` or SIGTERM it is removed and `path` is left as it was.
 

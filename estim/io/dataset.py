@@ -256,7 +256,8 @@ def _validate(members: dict[str, np.ndarray], meta: dict[str, Any], where: str
         raise _fail(where, f"array 'images' has shape {images.shape} and dtype {images.dtype}, expected "
                            f"({n_throws}, {n_frames}, 2, H, W, 3) uint8")
     if "images" in meta and meta["images"] != (images is not None):
-        raise _fail(where, f"metadata 'images' is {meta['images']!r} but the file {'has' if images is not None else 'has no'} images")
+        has = "has" if images is not None else "has no"
+        raise _fail(where, f"metadata 'images' is {meta['images']!r} but the file {has} images")
     try:
         cams = [camera_from_dict(d) for d in meta["cameras"]]
         rig = StereoRig(cams[0], cams[1])

@@ -10,7 +10,7 @@ from hypothesis.extra import numpy as hnp
 
 import estim
 from tests.conftest import K2, K3, TARGET_CAM2, TARGET_CAM3
-from tests.fuzz._common import all_finite, arrays_like, fuzz_settings, nasty_floats, nasty_scalars, outcome
+from tests.fuzz._common import all_finite, arrays_like, fuzz_settings, nasty_scalars, outcome
 
 
 def _is_bool(v) -> bool:
@@ -76,7 +76,8 @@ def test_camera_methods(count_case, rig, p, uv, depth, dist):
 
 @fuzz_settings(60)
 @given(position=arrays_like((3,), st.floats(-5, 5)), target=arrays_like((3,), st.floats(-5, 5)),
-       up=st.one_of(st.just((0.0, 0.0, 1.0)), arrays_like((3,), st.floats(-1, 1))), size=st.tuples(size_values, size_values))
+       up=st.one_of(st.just((0.0, 0.0, 1.0)), arrays_like((3,), st.floats(-1, 1))),
+       size=st.tuples(size_values, size_values))
 def test_look_at(count_case, position, target, up, size):
     count_case()
     ok, cam = outcome(estim.Camera.look_at, K2, position, target, size, up)
@@ -86,7 +87,8 @@ def test_look_at(count_case, position, target, up, size):
 
 
 @fuzz_settings(60)
-@given(noise=hnp.arrays(np.float64, (3, 4), elements=st.floats(-1e-3, 1e-3)), scale=st.sampled_from([1e-5, 1e-4, 1e-2, 1.0]))
+@given(noise=hnp.arrays(np.float64, (3, 4), elements=st.floats(-1e-3, 1e-3)),
+       scale=st.sampled_from([1e-5, 1e-4, 1e-2, 1.0]))
 def test_from_opengl_pose_near_rotation(count_case, noise, scale):
     """A printed pose (rounded R) is the nearest rotation within a tolerance, else a clear error."""
     count_case()

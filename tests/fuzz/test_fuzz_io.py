@@ -126,7 +126,8 @@ META_PATHS = [("schema_version",), ("format",), ("n_throws",), ("n_frames",), ("
 
 
 @fuzz_settings(200)
-@given(where=st.sampled_from(META_PATHS), value=json_values, extra_member=st.sampled_from([None, "t_s", "x", "metadata"]))
+@given(where=st.sampled_from(META_PATHS), value=json_values,
+       extra_member=st.sampled_from([None, "t_s", "x", "metadata"]))
 def test_edited_metadata(count_case, tmp_path_factory, dataset_bytes, where, value, extra_member):
     count_case()
     with zipfile.ZipFile(io.BytesIO(dataset_bytes)) as zf:
