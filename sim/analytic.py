@@ -2,8 +2,8 @@
 
 `analytic_track` is the fast mode: the ball's centre is projected with the
 camera model and corrupted by seeded noise, dropouts and outliers. Its output
-has the same form as `track_from_images` (render + detect): a `StereoTrack`
-with NaN where a camera did not see the ball. `corrupt_track` applies the
+has the same form as `track_from_images` (render + detect): a `PixelTrack`
+(a `StereoTrack` for two cameras) with NaN where a camera did not see the ball. `corrupt_track` applies the
 same corruption (steps 2-4 below) to any track, e.g. rendered centroids.
 
 Order of operations per camera and frame (every random draw is made for
@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from estim import Camera, StereoRig, StereoTrack
+from estim import Camera, PixelTrack, Rig, StereoTrack
 from estim.errors import InvalidInputError
 from estim.typing import ArrayLike, FloatArray, NDArray
 from estim.validation import as_float_array
@@ -62,6 +62,20 @@ def visible_projection(camera: Camera, p_world: FloatArray) -> FloatArray:
     return uv
 
 
+def pixel_track(t_s: ArrayLike, uv_px: ArrayLike) -> PixelTrack:
+    """The track of detections uv_px (N, n, 2): a `StereoTrack` for n = 2, a `PixelTrack` otherwise."""
+    uv = np.asarray(uv_px)
+    if uv.ndim == 3 and uv.shape[1] == 2:
+        return StereoTrack(t_s, uv_px)
+    return PixelTrack(t_s, uv_px)
+
+
+def _check_rig(rig: object) -> Rig:
+    if not isinstance(rig, Rig):
+        raise InvalidInputError(f"rig must be an estim.Rig (or StereoRig), got {type(rig).__name__}")
+    return rig
+
+
 def _check_positions(p_world: ArrayLike, t_s: ArrayLike) -> tuple[FloatArray, FloatArray]:
     t = as_float_array(t_s, "t_s", (None,))
     p = as_float_array(p_world, "p_world", (t.shape[0], 3), allow_nan=True)
@@ -73,7 +87,7 @@ def _check_positions(p_world: ArrayLike, t_s: ArrayLike) -> tuple[FloatArray, Fl
 
 
 def analytic_track(
-    rig: StereoRig,
+    rig: Rig,
     p_world: ArrayLike,
     t_s: ArrayLike,
     rng: np.random.Generator,
@@ -81,13 +95,13 @@ def analytic_track(
     sigma_px: float = 0.0,
     dropout_probability: float = 0.0,
     outlier_probability: float = 0.0,
-) -> StereoTrack:
-    """Synthetic stereo detections of the ball centre, with seeded corruption.
+) -> PixelTrack:
+    """Synthetic detections of the ball centre in every camera of a rig, with seeded corruption.
 
     Parameters
     ----------
-    rig : StereoRig
-        The two cameras.
+    rig : Rig
+        The n cameras (a `StereoRig` for two).
     p_world : array, shape (N, 3)
         True ball centres in world [m]; a row of NaN is a frame without the
         ball (e.g. after it reached the ground), detected nowhere.
@@ -102,44 +116,44 @@ def analytic_track(
 
     Returns
     -------
-    StereoTrack
-        uv_px (N, 2, 2), NaN where a camera has no detection.
+    PixelTrack
+        uv_px (N, n, 2), NaN where a camera has no detection (a `StereoTrack` for n = 2).
     """
-    if not isinstance(rig, StereoRig):
-        raise InvalidInputError(f"rig must be an estim.StereoRig, got {type(rig).__name__}")
+    rig = _check_rig(rig)
     p, t = _check_positions(p_world, t_s)
-    uv = np.stack([visible_projection(cam, p) for cam in rig.cameras], axis=1)  # (N, 2, 2)
-    return corrupt_track(StereoTrack(t, uv), rig, rng, sigma_px=sigma_px, dropout_probability=dropout_probability,
+    uv = np.stack([visible_projection(cam, p) for cam in rig.cameras], axis=1)  # (N, n, 2)
+    return corrupt_track(pixel_track(t, uv), rig, rng, sigma_px=sigma_px, dropout_probability=dropout_probability,
                          outlier_probability=outlier_probability)
 
 
 def corrupt_track(
-    track: StereoTrack,
-    rig: StereoRig,
+    track: PixelTrack,
+    rig: Rig,
     rng: np.random.Generator,
     *,
     sigma_px: float = 0.0,
     dropout_probability: float = 0.0,
     outlier_probability: float = 0.0,
-) -> StereoTrack:
+) -> PixelTrack:
     """Steps 2-4 of the module docstring applied to an existing track (a new track is returned).
 
     Parameters
     ----------
-    track : StereoTrack
-        Clean detections (analytic projections or rendered centroids).
-    rig : StereoRig
+    track : PixelTrack
+        Clean detections (analytic projections or rendered centroids) in the n cameras of `rig`.
+    rig : Rig
         The cameras (their image sizes bound the outliers).
     rng : numpy.random.Generator
-        The only source of randomness; draws (N, 2, 2) normals, then (N, 2),
-        (N, 2, 2) and (N, 2) uniforms, whatever is visible.
+        The only source of randomness; draws (N, n, 2) normals, then (N, n),
+        (N, n, 2) and (N, n) uniforms, whatever is visible.
     sigma_px, dropout_probability, outlier_probability : float
         As in `analytic_track`.
     """
-    if not isinstance(track, StereoTrack):
-        raise InvalidInputError(f"track must be an estim.StereoTrack, got {type(track).__name__}")
-    if not isinstance(rig, StereoRig):
-        raise InvalidInputError(f"rig must be an estim.StereoRig, got {type(rig).__name__}")
+    if not isinstance(track, PixelTrack):
+        raise InvalidInputError(f"track must be an estim.PixelTrack, got {type(track).__name__}")
+    rig = _check_rig(rig)
+    if track.n_cameras != rig.n_cameras:
+        raise InvalidInputError(f"track has {track.n_cameras} cameras but rig has {rig.n_cameras}")
     if not isinstance(rng, np.random.Generator):
         raise InvalidInputError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     sigma = float(sigma_px)
@@ -148,29 +162,29 @@ def corrupt_track(
     p_drop = _probability(dropout_probability, "dropout_probability")
     p_out = _probability(outlier_probability, "outlier_probability")
 
-    n = track.n_frames
-    noise = rng.standard_normal((n, 2, 2))
-    outlier_draw = rng.random((n, 2))
-    outlier_unit = rng.random((n, 2, 2))
-    dropout_draw = rng.random((n, 2))
+    n, n_cams = track.n_frames, rig.n_cameras
+    noise = rng.standard_normal((n, n_cams, 2))
+    outlier_draw = rng.random((n, n_cams))
+    outlier_unit = rng.random((n, n_cams, 2))
+    dropout_draw = rng.random((n, n_cams))
 
     uv = track.uv_px + sigma * noise  # NaN (not visible) stays NaN
-    size = np.array([cam.size_px for cam in rig.cameras], dtype=np.float64)  # (2, 2): camera, (W, H)
+    size = np.array([cam.size_px for cam in rig.cameras], dtype=np.float64)  # (n, 2): camera, (W, H)
     outlier_uv = -0.5 + outlier_unit * size[None, :, :]  # uniform over [-0.5, W - 0.5] x [-0.5, H - 0.5]
     is_outlier = track.detected & (outlier_draw < p_out)
     uv = np.where(is_outlier[..., None], outlier_uv, uv)
     uv[dropout_draw < p_drop] = np.nan
-    return StereoTrack(track.t_s, uv)
+    return pixel_track(track.t_s, uv)
 
 
 def check_images(images: object, n_frames: int | None = None) -> NDArray[np.uint8]:
-    """Return `images` if it is an (N, 2, H, W, 3) uint8 array (N = `n_frames` if given)."""
+    """Return `images` if it is an (N, n, H, W, 3) uint8 array of n >= 1 cameras (N = `n_frames` if given)."""
     if not isinstance(images, np.ndarray):
-        raise InvalidInputError(f"images must be a numpy array (N, 2, H, W, 3) of uint8, got {type(images).__name__}")
+        raise InvalidInputError(f"images must be a numpy array (N, n, H, W, 3) of uint8, got {type(images).__name__}")
     if images.dtype != np.uint8:
         raise InvalidInputError(f"images must have dtype uint8, got {images.dtype}")
-    if images.ndim != 5 or images.shape[1] != 2 or images.shape[4] != 3:
-        raise InvalidInputError(f"images must have shape (N, 2, H, W, 3), got {images.shape}")
+    if images.ndim != 5 or images.shape[1] < 1 or images.shape[4] != 3:
+        raise InvalidInputError(f"images must have shape (N, n, H, W, 3), got {images.shape}")
     if n_frames is not None and images.shape[0] != n_frames:
         raise InvalidInputError(f"images has {images.shape[0]} frames but t_s has {n_frames}")
     return images
@@ -184,13 +198,13 @@ def track_from_images(
     mode: DetectionMode = "exact",
     min_area_px: int = 1,
     predicted_uv_px: ArrayLike | None = None,
-) -> StereoTrack:
-    """Detect the ball in rendered stereo images.
+) -> PixelTrack:
+    """Detect the ball in the rendered images of n cameras.
 
     Parameters
     ----------
-    images : array of uint8, shape (N, 2, H, W, 3)
-        RGB frames of cameras a and b (e.g. `Flight.images`).
+    images : array of uint8, shape (N, n, H, W, 3)
+        RGB frames of the n cameras, in the rig's order (e.g. `Flight.images`).
     t_s : array, shape (N,)
         Frame times [s].
     ball_rgb : (int, int, int)
@@ -199,25 +213,26 @@ def track_from_images(
         Colour test (`sim.detect`): eq. 6.1 (Lund 2002) or hue-based.
     min_area_px : int
         Smallest blob accepted [px].
-    predicted_uv_px : array, shape (N, 2, 2), optional
+    predicted_uv_px : array, shape (N, n, 2), optional
         Where the ball is expected; the blob nearest to it is taken (NaN rows:
         the largest). Without it the largest blob is taken.
 
     Returns
     -------
-    StereoTrack
-        Blob centroids [px]; NaN where nothing was found.
+    PixelTrack
+        Blob centroids [px] (N, n, 2); NaN where nothing was found (a `StereoTrack` for n = 2).
     """
     t = as_float_array(t_s, "t_s", (None,))
     imgs = check_images(images, t.shape[0])
+    n_cams = imgs.shape[1]
     pred = None
     if predicted_uv_px is not None:
-        pred = as_float_array(predicted_uv_px, "predicted_uv_px", (t.shape[0], 2, 2), allow_nan=True)
-    uv = np.full((t.shape[0], 2, 2), np.nan)
+        pred = as_float_array(predicted_uv_px, "predicted_uv_px", (t.shape[0], n_cams, 2), allow_nan=True)
+    uv = np.full((t.shape[0], n_cams, 2), np.nan)
     for k in range(t.shape[0]):  # one detection per frame and camera
-        for cam in range(2):
+        for cam in range(n_cams):
             image = check_image(imgs[k, cam], f"images[{k}, {cam}]")
             uv[k, cam] = detect_ball(image, ball_rgb, mode, min_area_px=min_area_px,
                                      predicted_uv_px=None if pred is None else pred[k, cam])
-    return StereoTrack(t, uv)
+    return pixel_track(t, uv)
 

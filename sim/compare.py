@@ -35,17 +35,33 @@ from sim.scenario import Scenario
 __all__ = ["Comparison", "Contender", "compare", "default_estimators", "setup_of", "write_json"]
 
 
+def _spin_of(scenario: Scenario) -> tuple[float, float, float] | None:
+    """The scenario's mean spin [rad/s] when its ball spins and feels it (None otherwise)."""
+    if not (scenario.throw.has_spin and scenario.ball.magnus_k > 0):
+        return None
+    return tuple(float(c) for c in scenario.throw.spin_radps)  # type: ignore[return-value]
+
+
+STEREO_ONLY_BACKENDS = ("thesis",)  # the thesis's method is stereo-pixel only
+
+
 def default_estimators(scenario: Scenario) -> tuple[Contender, ...]:
-    """The rows `estim compare` runs on `scenario` (`estim.evaluation.default_contenders`)."""
-    return default_contenders(scenario.ball.drag_k_per_m)
+    """The rows `estim compare` runs on `scenario` (`estim.evaluation.default_contenders`): with spin,
+    the spin-aware estimators beside the spin-blind ones; without the stereo-only thesis method
+    on a rig of other than two cameras."""
+    rows = default_contenders(scenario.ball.drag_k_per_m, _spin_of(scenario))
+    if len(scenario.cameras) != 2:
+        rows = tuple(r for r in rows if r.spec.backend not in STEREO_ONLY_BACKENDS)
+    return rows
 
 
 def setup_of(scenario: Scenario) -> Setup:
-    """What the estimators of a comparison share on `scenario`."""
+    """What the estimators of a comparison share on `scenario` (the ball's Magnus constant included)."""
     return Setup(sensor=scenario.rig, plane=scenario.catch_plane,
                  sigma_px=max(scenario.noise.sigma_px, 0.1),  # noise-free scenarios still need a positive sigma
                  g_mps2=scenario.g_mps2, drag_k_per_m=scenario.ball.drag_k_per_m,
-                 frame_period_s=scenario.frame_period_s)
+                 frame_period_s=scenario.frame_period_s, spin_radps=_spin_of(scenario),
+                 magnus_k=scenario.ball.magnus_k)
 
 
 def compare(

@@ -1,4 +1,4 @@
-"""Make datasets of stereo throws from a scenario: pybullet physics, then rendered or analytic detections.
+"""Make datasets of throws seen by n cameras from a scenario: pybullet physics, then rendered or analytic detections.
 
 Randomness: one `numpy.random.SeedSequence(seed)` is spawned into one child per
 throw, and each child into (release, detections). Throw i therefore depends only
@@ -66,7 +66,9 @@ def simulate_throw(world: ThrowWorld, scenario: Scenario, rngs: ThrowRngs, mode:
                    keep_images: bool) -> Throw:
     """One throw of `scenario` in `world`: release, physics, detections."""
     p0, v0 = scenario.throw.sample(rngs.release)
-    flight: Flight = world.throw(p0, v0, scenario.frame_period_s, scenario.n_frames, render=(mode == "render"))
+    spin = scenario.throw.sample_spin(rngs.release)  # draws only when the spin has a spread
+    flight: Flight = world.throw(p0, v0, scenario.frame_period_s, scenario.n_frames, render=(mode == "render"),
+                                 spin_radps=spin)
     noise = scenario.noise
     if mode == "render":
         track = track_from_images(flight.images, flight.t_s, scenario.ball.rgb, mode=scenario.render.detection)
@@ -81,7 +83,7 @@ def simulate_throw(world: ThrowWorld, scenario: Scenario, rngs: ThrowRngs, mode:
                                outlier_probability=noise.outlier_probability)
     return Throw(t_s=flight.t_s, uv_px=track.uv_px, p_world_true=flight.p_world, v_world_true=flight.v_world,
                  p0_world=np.asarray(p0, float), v0_world=np.asarray(v0, float),
-                 images=flight.images if (mode == "render" and keep_images) else None)
+                 images=flight.images if (mode == "render" and keep_images) else None, spin_radps=spin)
 
 
 def check_generation(scenario: Scenario, seed: int, n_throws: int, mode: str | None = None,
@@ -106,7 +108,7 @@ def check_generation(scenario: Scenario, seed: int, n_throws: int, mode: str | N
                                     f"more than the {MAX_TOTAL_FRAMES:,} a dataset holds")
         if keep_images and mode == "render":
             w, h = scenario.cameras[0].size_px
-            image_bytes = frames * 2 * w * h * 3
+            image_bytes = frames * len(scenario.cameras) * w * h * 3
             if image_bytes > MAX_IMAGE_BYTES:
                 raise InvalidInputError(f"keeping the images of {n_throws:,} throw(s) of {scenario.n_frames:,} frames "
                                         f"needs {image_bytes / 2**30:.1f} GiB, more than "

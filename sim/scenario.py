@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from estim import Camera, Plane, StereoRig
+from estim import Camera, Plane, Rig, StereoRig
 from estim.errors import EstimError, InvalidInputError, ScenarioError
 from estim.io.dataset import MAX_FRAMES, MAX_IMAGE_SIDE_PX
 from estim.typing import FloatArray
@@ -33,6 +33,7 @@ _MAX_SCENARIO_BYTES = 1_000_000
 # Size limits (a clear error, not minutes of silence or a MemoryError); frames as in estim.io.dataset.
 MAX_FRAME_PERIOD_S = 10.0
 MAX_FLIGHT_S = 600.0  # [s] simulated per throw: 600,000 physics steps at 1 kHz
+MAX_CAMERAS = 16      # [[cameras]] tables in a scenario
 _MODES = ("render", "analytic")
 _LIGHTING = ("flat", "lit")
 _DETECTION = ("exact", "tolerant")
@@ -150,7 +151,9 @@ class ThrowDistribution:
     """The nominal release and, optionally, the spread of random throws around it.
 
     Each of p0 (per axis), speed, elevation and azimuth is drawn independently
-    from a normal distribution truncated at 3 standard deviations.
+    from a normal distribution truncated at 3 standard deviations; so is each
+    axis of the spin (`sample_spin`, drawn after the release, and only when it
+    has a spread, so that spin-free scenarios draw exactly what they drew before).
     """
 
     p0_m: FloatArray
@@ -161,10 +164,24 @@ class ThrowDistribution:
     speed_std_mps: float
     elevation_std_rad: float
     azimuth_std_rad: float
+    spin_radps: FloatArray = dataclasses.field(default_factory=lambda: np.zeros(3))
+    spin_std_radps: FloatArray = dataclasses.field(default_factory=lambda: np.zeros(3))
 
     @property
     def is_random(self) -> bool:
-        return bool(self.p0_std_m.any() or self.speed_std_mps or self.elevation_std_rad or self.azimuth_std_rad)
+        return bool(self.p0_std_m.any() or self.speed_std_mps or self.elevation_std_rad or self.azimuth_std_rad
+                    or self.spin_std_radps.any())
+
+    @property
+    def has_spin(self) -> bool:
+        """Whether the ball spins (a non-zero mean spin or a spread of it)."""
+        return bool(self.spin_radps.any() or self.spin_std_radps.any())
+
+    def sample_spin(self, rng: np.random.Generator) -> FloatArray:
+        """One throw's spin omega (3,) [rad/s] in world; draws from `rng` only when the spin has a spread."""
+        if not self.spin_std_radps.any():
+            return self.spin_radps.copy()
+        return self.spin_radps + self.spin_std_radps * np.clip(rng.standard_normal(3), -3.0, 3.0)
 
     def nominal(self) -> tuple[FloatArray, FloatArray]:
         """The nominal release (p0 [m], v0 [m/s]) in world."""
@@ -218,8 +235,11 @@ class Scenario:
     raw: dict[str, Any]
 
     @property
-    def rig(self) -> StereoRig:
-        return StereoRig(self.cameras[0], self.cameras[1])
+    def rig(self) -> Rig:
+        """The cameras: a `StereoRig` for two, an `estim.Rig` otherwise."""
+        if len(self.cameras) == 2:
+            return StereoRig(self.cameras[0], self.cameras[1])
+        return Rig(self.cameras)
 
     @property
     def frame_times_s(self) -> FloatArray:
@@ -336,6 +356,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
         rgb=tuple(int(v) for v in rgb_arr),  # type: ignore[arg-type]
         drag_coefficient=b.number("drag_coefficient", 0.0, lo=0.0),
         air_density_kgpm3=b.number("air_density_kgpm3", 1.2, lo=0.0),
+        magnus_k=b.number("magnus_k", 0.0, lo=0.0),
     )
     b.finish()
 
@@ -350,7 +371,11 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
         speed_std_mps=spread.number("speed_std_mps", 0.0, lo=0.0),
         elevation_std_rad=math.radians(spread.number("elevation_std_deg", 0.0, lo=0.0)),
         azimuth_std_rad=math.radians(spread.number("azimuth_std_deg", 0.0, lo=0.0)),
+        spin_radps=2.0 * math.pi * t.vector("spin_rps", 3, [0.0, 0.0, 0.0]),
+        spin_std_radps=2.0 * math.pi * spread.vector("spin_std_rps", 3, [0.0, 0.0, 0.0], lo=0.0),
     )
+    if throw.has_spin and ball.magnus_k == 0.0:
+        raise t.error("spin_rps", "needs ball.magnus_k > 0: without the Magnus constant the spin has no effect")
     spread.finish()
     t.finish()
 
@@ -381,8 +406,9 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     c.finish()
 
     cams_raw = top.raw("cameras")
-    if not isinstance(cams_raw, list) or len(cams_raw) != 2:
-        raise top.error("cameras", f"must be exactly two [[cameras]] tables, got {len(cams_raw) if isinstance(cams_raw, list) else cams_raw!r}")
+    if not isinstance(cams_raw, list) or not 2 <= len(cams_raw) <= MAX_CAMERAS:
+        raise top.error("cameras", f"must be 2 to {MAX_CAMERAS} [[cameras]] tables, got "
+                                   f"{len(cams_raw) if isinstance(cams_raw, list) else cams_raw!r}")
     cameras = []
     for i, raw_cam in enumerate(cams_raw):
         ct = _Table(raw_cam, f"cameras[{i}]", source)
@@ -398,11 +424,13 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
             raise ScenarioError(f"{source}: cameras[{i}] ({cam_name}) is not a valid camera: {exc}") from None
         ct.finish()
         cameras.append(cam)
-    if cameras[0].name == cameras[1].name:
-        raise top.error("cameras", f"must have distinct names, both are {cameras[0].name!r}")
+    names = [cam.name for cam in cameras]
+    repeated = sorted({nm for nm in names if names.count(nm) > 1})
+    if repeated:
+        raise top.error("cameras", f"must have distinct names, {repeated[0]!r} is used more than once")
     top.finish()
     try:
-        StereoRig(cameras[0], cameras[1])
+        StereoRig(cameras[0], cameras[1]) if len(cameras) == 2 else Rig(tuple(cameras))
     except EstimError as exc:
         raise ScenarioError(f"{source}: cameras: {exc}") from None
 

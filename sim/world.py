@@ -22,6 +22,17 @@ Bullet does not hold; it is extrapolated as ``v_n ~ w_n + a_{n-1} dt / 2``
 orders of magnitude below the 0.1 mm budget (the tests check it against
 scipy's ``solve_ivp`` at rtol 1e-10).
 
+Spin (Magnus force)
+-------------------
+A ball spinning at omega [rad/s] (world frame, constant over the flight: the
+spin decays over seconds, a flight lasts < 1 s) feels the Magnus force
+``F_M = m k_M (omega x v)`` with the dimensionless ball constant k_M
+(`BallSpec.magnus_k`; the model of `estim.BallisticModel`, docs/sources.md).
+It is applied like the drag, with `applyExternalForce` before every physics
+step at the extrapolated velocity ``v_n``; the ball's own rotation in Bullet is
+left at zero (a smooth sphere in free flight: the rotation changes nothing but
+this force, which Bullet does not model).
+
 Ground contact
 --------------
 The flight ends at the first physics step after which the ball's lowest point
@@ -45,7 +56,7 @@ with c_output_silenced():
     import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
-from estim import Camera, StereoRig
+from estim import Camera, Rig
 from estim.errors import InvalidInputError
 from estim.typing import ArrayLike, BoolArray, FloatArray, NDArray
 from estim.validation import as_float_array, as_positive
@@ -74,7 +85,7 @@ def _check_rgb(rgb: object, name: str) -> tuple[int, int, int]:
 
 @dataclass(frozen=True)
 class BallSpec:
-    """A ball: size, mass, colour and quadratic air drag.
+    """A ball: size, mass, colour, quadratic air drag and the Magnus constant.
 
     Parameters
     ----------
@@ -88,6 +99,11 @@ class BallSpec:
         Drag coefficient Cd [-], >= 0; 0 means no drag (the thesis).
     air_density_kgpm3 : float
         Air density rho [kg/m^3], > 0.
+    magnus_k : float
+        Magnus constant k_M [-], >= 0: a ball spinning at omega [rad/s] feels the
+        acceleration ``k_M (omega x v)``, i.e. ``F_M = m k_M (omega x v)``; 0 means
+        spin has no effect. About 1.2e-3 for a tennis ball
+        (``datasets/scenarios/tennis_topspin.toml`` derives it).
     """
 
     diameter_m: float
@@ -95,6 +111,7 @@ class BallSpec:
     rgb: tuple[int, int, int] = (0, 127, 0)
     drag_coefficient: float = 0.0
     air_density_kgpm3: float = 1.2
+    magnus_k: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "diameter_m", as_positive(self.diameter_m, "BallSpec.diameter_m"))
@@ -105,6 +122,10 @@ class BallSpec:
         if not math.isfinite(cd) or cd < 0.0:
             raise InvalidInputError(f"BallSpec.drag_coefficient must be finite and >= 0, got {self.drag_coefficient!r}")
         object.__setattr__(self, "drag_coefficient", cd)
+        km = float(self.magnus_k)
+        if not math.isfinite(km) or km < 0.0:
+            raise InvalidInputError(f"BallSpec.magnus_k must be finite and >= 0, got {self.magnus_k!r}")
+        object.__setattr__(self, "magnus_k", km)
 
     @classmethod
     def lund2002(cls) -> BallSpec:
@@ -136,6 +157,10 @@ class BallSpec:
     def drag_force_n(self, v_world: FloatArray) -> FloatArray:
         """Quadratic drag F = -1/2 rho Cd A |v| v [N] for a velocity (3,) [m/s] in world."""
         return -0.5 * self.air_density_kgpm3 * self.drag_coefficient * self.area_m2 * np.linalg.norm(v_world) * v_world
+
+    def magnus_force_n(self, spin_radps: FloatArray, v_world: FloatArray) -> FloatArray:
+        """Magnus force F_M = m k_M (omega x v) [N] for a spin omega (3,) [rad/s] and velocity (3,) [m/s] in world."""
+        return self.mass_kg * self.magnus_k * np.cross(spin_radps, v_world)
 
 
 @dataclass(frozen=True, eq=False)
@@ -201,12 +226,12 @@ class Flight:
 
 
 def _camera_views(
-    cameras: StereoRig | Camera | CameraView | Sequence[Camera | CameraView] | None, near_m: float, far_m: float
+    cameras: Rig | Camera | CameraView | Sequence[Camera | CameraView] | None, near_m: float, far_m: float
 ) -> tuple[CameraView, ...]:
     """One `CameraView` per camera (Cameras get the default rendering set-up)."""
     if cameras is None:
         return ()
-    if isinstance(cameras, StereoRig):
+    if isinstance(cameras, Rig):
         items: tuple[object, ...] = cameras.cameras
     elif isinstance(cameras, (Camera, CameraView)):
         items = (cameras,)
@@ -228,13 +253,13 @@ def _camera_views(
 
 
 class ThrowWorld:
-    """A pybullet world for throws: ground plane, one ball, gravity, optional drag, cameras.
+    """A pybullet world for throws: ground plane, one ball, gravity, optional drag and spin, cameras.
 
     Parameters
     ----------
     ball : BallSpec
         The ball to throw (a scenario's `ball` is one).
-    cameras : StereoRig, Camera, CameraView or a sequence of Camera / CameraView, optional
+    cameras : Rig (StereoRig), Camera, CameraView or a sequence of Camera / CameraView, optional
         Cameras that render each frame (all of one image size). Pass a
         `sim.render.CameraView` to choose how a distorted camera is rendered.
     g_mps2 : float
@@ -253,7 +278,7 @@ class ThrowWorld:
     def __init__(
         self,
         ball: BallSpec | object,
-        cameras: StereoRig | Camera | CameraView | Sequence[Camera | CameraView] | None = None,
+        cameras: Rig | Camera | CameraView | Sequence[Camera | CameraView] | None = None,
         *,
         g_mps2: float = 9.82,
         min_physics_hz: float = 1000.0,
@@ -274,6 +299,8 @@ class ThrowWorld:
         self.client.setGravity(0.0, 0.0, -self.g_mps2)
         self.ground_id = self._add_ground()
         self.ball_id = self._add_ball()
+        self._spin = np.zeros(3)
+        self._spinning = False
 
     # ------------------------------------------------------------------ set-up
     def _add_ground(self) -> int:
@@ -324,12 +351,16 @@ class ThrowWorld:
         period = as_positive(frame_period_s, "frame_period_s")
         return max(1, math.ceil(self.min_physics_hz * period - 1e-9))
 
+    def _air_force_n(self, v_world: FloatArray) -> FloatArray:
+        """Drag plus Magnus force [N] at velocity `v_world` [m/s] (zero in still air without spin)."""
+        force = self.ball.drag_force_n(v_world) if self.ball.drag_coefficient > 0.0 else np.zeros(3)
+        if self._spinning:
+            force = force + self.ball.magnus_force_n(self._spin, v_world)
+        return force
+
     def _acceleration(self, v_world: FloatArray) -> FloatArray:
-        """Gravity plus drag acceleration [m/s^2] at velocity `v_world` [m/s]."""
-        a = np.array([0.0, 0.0, -self.g_mps2])
-        if self.ball.drag_coefficient > 0.0:
-            a += self.ball.drag_force_n(v_world) / self.ball.mass_kg
-        return a
+        """Gravity plus drag and Magnus acceleration [m/s^2] at velocity `v_world` [m/s]."""
+        return np.array([0.0, 0.0, -self.g_mps2]) + self._air_force_n(v_world) / self.ball.mass_kg
 
     def throw(
         self,
@@ -339,6 +370,7 @@ class ThrowWorld:
         n_frames: int,
         *,
         render: bool = True,
+        spin_radps: ArrayLike | None = None,
     ) -> Flight:
         """Release the ball at t = 0 and sample it at frames t_k = k * `frame_period_s`.
 
@@ -354,6 +386,9 @@ class ThrowWorld:
             Number of frames, the first at release (t = 0).
         render : bool
             Render every frame with the world's cameras (ignored without cameras).
+        spin_radps : array, shape (3,), optional
+            The ball's spin omega [rad/s] in world, constant over the flight (the
+            Magnus force ``m k_M (omega x v)``, module docstring); None: no spin.
 
         Returns
         -------
@@ -362,7 +397,7 @@ class ThrowWorld:
         """
         if isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 1:
             raise InvalidInputError(f"n_frames must be a positive integer, got {n_frames!r}")
-        state = self.release(p0_world, v0_world, frame_period_s)
+        state = self.release(p0_world, v0_world, frame_period_s, spin_radps=spin_radps)
         n = int(n_frames)
         p_out = np.full((n, 3), np.nan)
         v_out = np.full((n, 3), np.nan)
@@ -379,14 +414,17 @@ class ThrowWorld:
                       t_ground_s=self._t_ground, images=images, substeps=self._substeps, dt_physics_s=self._dt)
 
     # ------------------------------------------------------------------ frame-by-frame stepping
-    def release(self, p0_world: ArrayLike, v0_world: ArrayLike, frame_period_s: float) -> BallState:
+    def release(self, p0_world: ArrayLike, v0_world: ArrayLike, frame_period_s: float, *,
+                spin_radps: ArrayLike | None = None) -> BallState:
         """Put the ball at its release state (t = 0) for `advance_frame` to step it frame by frame.
 
         `throw` is release + advance_frame; closed loops (a robot acting between
-        frames, `sim.catch`) call the two themselves.
+        frames, `sim.catch`) call the two themselves. `spin_radps` (3,) [rad/s] in
+        world is the ball's spin over this flight (None: none), as in `throw`.
         """
         p0 = as_float_array(p0_world, "p0_world", (3,))
         v0 = as_float_array(v0_world, "v0_world", (3,))
+        spin = np.zeros(3) if spin_radps is None else as_float_array(spin_radps, "spin_radps", (3,))
         if p0[2] <= self.ball.radius_m:
             raise InvalidInputError(f"p0_world must be above the ground (z > radius {self.ball.radius_m} m), "
                                     f"got z = {p0[2]}")
@@ -394,6 +432,8 @@ class ThrowWorld:
         self._dt = frame_period_s / self._substeps
         self._frame = 0
         self._t_ground = math.nan
+        self._spin = spin
+        self._spinning = bool(self.ball.magnus_k > 0.0 and spin.any())
         c = self._client()
         c.setPhysicsEngineParameter(fixedTimeStep=self._dt, numSubSteps=0)
         # Leapfrog start: Bullet holds the staggered velocity w_0 = v(0) - a(0) dt/2.
@@ -451,12 +491,12 @@ class ThrowWorld:
         """Advance one frame; return (1-based substep that reached the ground or None, last acceleration)."""
         c = self._client()
         t_frame_start = (self._frame - 1) * substeps * dt
-        drag = self.ball.drag_coefficient > 0.0
+        air = self.ball.drag_coefficient > 0.0 or self._spinning
         for i in range(1, substeps + 1):
-            if drag:
+            if air:
                 w = np.asarray(c.getBaseVelocity(self.ball_id)[0])
-                # Drag at the step's start v(t_n) ~ w_n + a_{n-1} dt/2 (O(dt^2), see the module docstring).
-                force = self.ball.drag_force_n(w + 0.5 * dt * a_prev)
+                # Drag and Magnus at the step's start v(t_n) ~ w_n + a_{n-1} dt/2 (O(dt^2), module docstring).
+                force = self._air_force_n(w + 0.5 * dt * a_prev)
                 c.applyExternalForce(self.ball_id, -1, force.tolist(), c.getBasePositionAndOrientation(self.ball_id)[0],
                                      pybullet.WORLD_FRAME)
                 a_prev = np.array([0.0, 0.0, -self.g_mps2]) + force / self.ball.mass_kg

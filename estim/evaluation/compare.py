@@ -109,22 +109,35 @@ class Setup:
 
 @dataclass(frozen=True)
 class TrueThrow:
-    """One throw: the detections and the true state [p_world, v_world] (6,) at `t_state_s`."""
+    """One throw: the detections and the true state [p_world, v_world] (6,) at `t_state_s`.
+
+    `spin_radps` (3,) [rad/s] is this throw's true spin when it differs from throw to
+    throw (None: the `Setup`'s); it sets the truth's crossing and the bound.
+    """
 
     track: object
     state_true: FloatArray
     t_state_s: float = 0.0
+    spin_radps: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         x = np.asarray(self.state_true, dtype=np.float64)
         if x.shape != (6,) or not np.isfinite(x).all():
             raise InvalidInputError(f"state_true must be a finite (6,) [p_world, v_world], got shape {x.shape}")
         object.__setattr__(self, "state_true", x)
+        if self.spin_radps is not None:
+            w = np.asarray(self.spin_radps, dtype=np.float64)
+            if w.shape != (3,) or not np.isfinite(w).all():
+                raise InvalidInputError(f"spin_radps must be 3 finite numbers [rad/s], got {self.spin_radps!r}")
+            object.__setattr__(self, "spin_radps", tuple(float(c) for c in w))
 
     @classmethod
     def of(cls, throw: object) -> TrueThrow:
-        """From a recorded throw with `track`, `p0_world` and `v0_world` (`estim.io.Throw`)."""
-        return cls(throw.track, np.concatenate([throw.p0_world, throw.v0_world]))  # type: ignore[attr-defined]
+        """From a recorded throw with `track`, `p0_world`, `v0_world` and `spin_radps` (`estim.io.Throw`)."""
+        spin = getattr(throw, "spin_radps", None)
+        spin = None if spin is None or not np.any(spin) else tuple(np.asarray(spin, dtype=np.float64))
+        return cls(throw.track, np.concatenate([throw.p0_world, throw.v0_world]),  # type: ignore[attr-defined]
+                   spin_radps=spin)
 
 
 @dataclass(frozen=True)
@@ -252,7 +265,7 @@ def evaluate_throw(throw: TrueThrow, setup: Setup, contenders: Sequence[Contende
         if last is not None and last.crossing is not None:
             final_cov = in_plane_covariance(plane, last.crossing.cov_p[None])[0]
             # the bound of the estimator's own motion model on the true trajectory
-            spin = (setup.spin_radps or (0.0, 0.0, 0.0)) if row.models_spin else None
+            spin = (throw.spin_radps or setup.spin_radps or (0.0, 0.0, 0.0)) if row.models_spin else None
             key = (setup.drag_k_per_m if row.models_drag else 0.0, row.spec.estimate_drag, spin,
                    row.spec.estimate_spin)
             if key not in bounds:
@@ -357,5 +370,8 @@ def _summarise(name: str, outcomes: list[RowOutcome], frame_period_s: float) -> 
 
 
 def truth_crossing(setup: Setup, throw: TrueThrow) -> Crossing:
-    """The true crossing of a throw (the model crossing of its true state)."""
-    return crossing_of_state(setup.true_model, throw.t_state_s, throw.state_true, np.zeros((6, 6)), setup.plane)
+    """The true crossing of a throw (the model crossing of its true state, with its own spin if it has one)."""
+    model = setup.true_model
+    if throw.spin_radps is not None:
+        model = replace(setup, spin_radps=throw.spin_radps).true_model
+    return crossing_of_state(model, throw.t_state_s, throw.state_true, np.zeros((6, 6)), setup.plane)

@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 
 from estim.errors import DatasetError, EstimError, InvalidInputError, OutputExistsError
-from estim.geometry.camera import Camera, StereoRig
+from estim.geometry.camera import Camera, Rig, StereoRig
 from estim.io.npz import read_npz, write_npz
-from estim.tracks import StereoTrack
+from estim.tracks import PixelTrack, StereoTrack
 from estim.typing import FloatArray, NDArray
 from estim.validation import as_int, to_float
 
@@ -32,6 +32,17 @@ MAX_FRAMES = 100_000
 MAX_THROWS = 100_000
 MAX_TOTAL_FRAMES = 10_000_000
 MAX_IMAGE_SIDE_PX = 16_384
+MAX_CAMERAS = 16
+
+
+def rig_of(cameras: tuple[Camera, ...] | list[Camera]) -> Rig:
+    """The rig of n cameras: a `StereoRig` for two, an `estim.Rig` otherwise."""
+    return StereoRig(cameras[0], cameras[1]) if len(cameras) == 2 else Rig(tuple(cameras))
+
+
+def pixel_track(t_s: FloatArray, uv_px: FloatArray) -> PixelTrack:
+    """The track of detections uv_px (N, n, 2): a `StereoTrack` for n = 2, a `PixelTrack` otherwise."""
+    return StereoTrack(t_s, uv_px) if np.ndim(uv_px) == 3 and np.shape(uv_px)[1] == 2 else PixelTrack(t_s, uv_px)
 
 
 @dataclass(frozen=True, eq=False)
@@ -42,14 +53,17 @@ class Throw:
     ----------
     t_s : array, shape (N,)
         Frame times [s] from release.
-    uv_px : array, shape (N, 2, 2)
-        Detections [px] (frame, camera, (u, v)); NaN = missing.
+    uv_px : array, shape (N, n, 2)
+        Detections [px] (frame, camera, (u, v)) of the n cameras of the rig; NaN = missing.
     p_world_true, v_world_true : array, shape (N, 3)
         Simulated ball position [m] and velocity [m/s] at the frame times.
     p0_world, v0_world : array, shape (3,)
         Release state [m], [m/s].
-    images : array, shape (N, 2, H, W, 3), uint8, optional
+    images : array, shape (N, n, H, W, 3), uint8, optional
         The rendered frames, when the dataset was made with images.
+    spin_radps : array, shape (3,)
+        The ball's true spin omega [rad/s] in world, constant over the flight
+        (zero for a ball without spin; stored only when some throw spins).
     """
 
     t_s: FloatArray
@@ -59,10 +73,12 @@ class Throw:
     p0_world: FloatArray
     v0_world: FloatArray
     images: NDArray[np.uint8] | None = None
+    spin_radps: FloatArray = field(default_factory=lambda: np.zeros(3))
 
     @property
-    def track(self) -> StereoTrack:
-        return StereoTrack(self.t_s, self.uv_px)
+    def track(self) -> PixelTrack:
+        """The detections: a `StereoTrack` for two cameras, a `PixelTrack` for n."""
+        return pixel_track(self.t_s, self.uv_px)
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,13 +91,14 @@ class Dataset:
     still prints (`save_dataset` refuses to write it, see `validate_metadata`).
     """
 
-    rig: StereoRig
+    rig: Rig
     throws: tuple[Throw, ...]
     metadata: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.rig, StereoRig):
-            raise InvalidInputError(f"rig must be a StereoRig, got {type(self.rig).__name__}")
+        if not isinstance(self.rig, Rig):
+            raise InvalidInputError(f"rig must be an estim.Rig (a StereoRig for two cameras), "
+                                    f"got {type(self.rig).__name__}")
         if isinstance(self.throws, (str, bytes)) or not hasattr(self.throws, "__iter__"):
             raise InvalidInputError(f"throws must be a sequence of Throw, got {type(self.throws).__name__}")
         throws = tuple(self.throws)
@@ -187,7 +204,7 @@ def validate_metadata(meta: dict[str, Any], where: str = "dataset") -> tuple[int
         beyond `MAX_THROWS`, `MAX_FRAMES`, `MAX_TOTAL_FRAMES`; a `scenario` that is
         not an object with a string `name`; a `seed` that is not a non-negative
         integer; a `mode` that is not a string; `versions` not an object of strings;
-        `cameras` not a list of two objects.
+        `cameras` not a list of 2 to `MAX_CAMERAS` objects.
     """
     version = meta.get("schema_version")
     if not _is_int(version) or version != SCHEMA_VERSION:
@@ -219,18 +236,20 @@ def validate_metadata(meta: dict[str, Any], where: str = "dataset") -> tuple[int
                                  or not all(isinstance(v, str) for v in versions.values())):
         raise _fail(where, f"metadata 'versions' must be an object of strings or null, got {versions!r:.80}")
     cameras = meta.get("cameras")
-    if not isinstance(cameras, list) or len(cameras) != 2 or not all(isinstance(c, dict) for c in cameras):
-        raise _fail(where, "metadata 'cameras' is malformed: it must be a list of two camera objects")
+    if (not isinstance(cameras, list) or not 2 <= len(cameras) <= MAX_CAMERAS
+            or not all(isinstance(c, dict) for c in cameras)):
+        raise _fail(where, f"metadata 'cameras' is malformed: it must be a list of 2 to {MAX_CAMERAS} camera objects")
     return n_throws, n_frames
 
 
 def _validate(members: dict[str, np.ndarray], meta: dict[str, Any], where: str
-              ) -> tuple[StereoRig, tuple[Throw, ...]]:
+              ) -> tuple[Rig, tuple[Throw, ...]]:
     """The rig and throws of a dataset's arrays and metadata, every field checked (load and save alike)."""
     n_throws, n_frames = validate_metadata(meta, where)
+    n_cams = len(meta["cameras"])
     expected = {
         "t_s": (n_throws, n_frames),
-        "uv_px": (n_throws, n_frames, 2, 2),
+        "uv_px": (n_throws, n_frames, n_cams, 2),
         "p_world_true": (n_throws, n_frames, 3),
         "v_world_true": (n_throws, n_frames, 3),
         "p0_world": (n_throws, 3),
@@ -242,25 +261,31 @@ def _validate(members: dict[str, np.ndarray], meta: dict[str, Any], where: str
         if members[key].shape != shape or members[key].dtype != np.float64:
             raise _fail(where, f"array {key!r} has shape {members[key].shape} and dtype {members[key].dtype}, "
                                f"expected {shape} float64")
-    unknown = sorted(set(members) - set(expected) - {"images"})
+    unknown = sorted(set(members) - set(expected) - {"images", "spin_radps"})
     if unknown:
         raise _fail(where, f"array {unknown[0]!r} is not part of a dataset")
-    for key in ("p_world_true", "v_world_true", "p0_world", "v0_world"):
+    spin = members.get("spin_radps")  # optional: only datasets with spinning balls hold it
+    if spin is not None and (spin.shape != (n_throws, 3) or spin.dtype != np.float64):
+        raise _fail(where, f"array 'spin_radps' has shape {spin.shape} and dtype {spin.dtype}, "
+                           f"expected {(n_throws, 3)} float64")
+    for key in ("p_world_true", "v_world_true", "p0_world", "v0_world", "spin_radps"):
+        if key not in members:
+            continue
         bad = ~np.isfinite(members[key])
         if bad.any():
             idx = tuple(int(i) for i in np.argwhere(bad)[0])
             raise _fail(where, f"array {key!r} holds NaN or inf (first at throw {idx[0]}, index {idx[1:]})")
     images = members.get("images")
-    if images is not None and (images.dtype != np.uint8 or images.ndim != 6 or images.shape[:3] != (n_throws, n_frames, 2)
-                               or images.shape[-1] != 3):
+    if images is not None and (images.dtype != np.uint8 or images.ndim != 6
+                               or images.shape[:3] != (n_throws, n_frames, n_cams) or images.shape[-1] != 3):
         raise _fail(where, f"array 'images' has shape {images.shape} and dtype {images.dtype}, expected "
-                           f"({n_throws}, {n_frames}, 2, H, W, 3) uint8")
+                           f"({n_throws}, {n_frames}, {n_cams}, H, W, 3) uint8")
     if "images" in meta and meta["images"] != (images is not None):
         has = "has" if images is not None else "has no"
         raise _fail(where, f"metadata 'images' is {meta['images']!r} but the file {has} images")
     try:
         cams = [camera_from_dict(d) for d in meta["cameras"]]
-        rig = StereoRig(cams[0], cams[1])
+        rig = rig_of(cams)
     except EstimError as exc:
         raise _fail(where, f"metadata 'cameras' is invalid: {exc}") from None
     if images is not None:
@@ -272,12 +297,13 @@ def _validate(members: dict[str, np.ndarray], meta: dict[str, Any], where: str
     throws = tuple(
         Throw(t_s=members["t_s"][i], uv_px=members["uv_px"][i], p_world_true=members["p_world_true"][i],
               v_world_true=members["v_world_true"][i], p0_world=members["p0_world"][i],
-              v0_world=members["v0_world"][i], images=None if images is None else images[i])
+              v0_world=members["v0_world"][i], images=None if images is None else images[i],
+              spin_radps=np.zeros(3) if spin is None else spin[i])
         for i in range(n_throws)
     )
     for i, th in enumerate(throws):
         try:
-            StereoTrack(th.t_s, th.uv_px)  # validates times (finite, increasing) and detections (no inf)
+            pixel_track(th.t_s, th.uv_px)  # validates times (finite, increasing) and detections (no inf)
         except EstimError as exc:
             raise _fail(where, f"throw {i}: {exc}") from None
     return rig, throws
@@ -285,16 +311,17 @@ def _validate(members: dict[str, np.ndarray], meta: dict[str, Any], where: str
 
 # ---------------------------------------------------------------------- writing
 _FIELDS = {"t_s": (None,), "uv_px": (None, 2, 2), "p_world_true": (None, 3), "v_world_true": (None, 3),
-           "p0_world": (3,), "v0_world": (3,)}
+           "p0_world": (3,), "v0_world": (3,), "spin_radps": (3,)}
 
 
-def _throw_arrays(throws: tuple[Throw, ...], where: str) -> dict[str, np.ndarray]:
+def _throw_arrays(throws: tuple[Throw, ...], where: str, n_cams: int = 2) -> dict[str, np.ndarray]:
     """The throws' fields stacked, each checked per throw (a clear message before any stacking error)."""
     n_frames = None
-    columns: dict[str, list[np.ndarray]] = {k: [] for k in _FIELDS}
+    fields = dict(_FIELDS, uv_px=(None, n_cams, 2))
+    columns: dict[str, list[np.ndarray]] = {k: [] for k in fields}
     images: list[np.ndarray] = []
     for i, th in enumerate(throws):
-        for key, shape in _FIELDS.items():
+        for key, shape in fields.items():
             try:
                 arr = to_float(getattr(th, key), key)
             except EstimError as exc:
@@ -313,6 +340,8 @@ def _throw_arrays(throws: tuple[Throw, ...], where: str) -> dict[str, np.ndarray
     if images and len(images) != len(throws):
         raise _fail(where, "either every throw has images or none has")
     arrays = {k: np.stack(v).astype(np.float64, copy=False) for k, v in columns.items()}
+    if not arrays["spin_radps"].any():
+        del arrays["spin_radps"]  # spin-free datasets keep the bytes they had before spin existed
     if images:
         if len({img.shape for img in images}) != 1:
             raise _fail(where, f"the throws' images have different shapes: {sorted({img.shape for img in images})}")
@@ -351,7 +380,7 @@ def save_dataset(dataset: Dataset, path: str | Path, *, overwrite: bool = False)
         raise _fail(where, "a dataset needs at least one throw")
     if len(throws) > MAX_THROWS:
         raise _fail(where, f"{len(throws)} throws, more than the limit of {MAX_THROWS}")
-    arrays = _throw_arrays(throws, where)
+    arrays = _throw_arrays(throws, where, dataset.rig.n_cameras)
     meta = dict(dataset.metadata)
     meta.update({
         "format": FORMAT_NAME,

@@ -155,7 +155,7 @@ def test_bad_image_stacks_are_refused():
     with pytest.raises(InvalidInputError, match="images"):
         track_from_images(np.zeros((2, 2, 4, 4, 3), dtype=np.float32), t, (0, 127, 0))
     with pytest.raises(InvalidInputError, match="images"):
-        track_from_images(np.zeros((2, 3, 4, 4, 3), dtype=np.uint8), t, (0, 127, 0))
+        track_from_images(np.zeros((2, 0, 4, 4, 3), dtype=np.uint8), t, (0, 127, 0))  # no camera (3 is fine)
     with pytest.raises(InvalidInputError, match="images"):
         track_from_images(np.zeros((3, 2, 4, 4, 3), dtype=np.uint8), t, (0, 127, 0))
     with pytest.raises(InvalidInputError, match="predicted_uv_px"):

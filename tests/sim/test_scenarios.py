@@ -79,7 +79,7 @@ def _lund_dict():
         (lambda d: d["camera_rate"].update(n_frames=2.5), r"camera_rate\.n_frames must be an integer"),
         (lambda d: d["cameras"][1].update(K=[[1, 0], [0, 1]]), r"cameras\[1\]\.K must be a 3x3"),
         (lambda d: d["cameras"][0].update(position_m=[1, 2]), r"cameras\[0\]\.position_m must be a list of 3"),
-        (lambda d: d["cameras"].pop(), r"cameras must be exactly two"),
+        (lambda d: d["cameras"].pop(), r"cameras must be 2 to 16 \[\[cameras\]\] tables, got 1"),
         (lambda d: d["cameras"][1].update(name="cam2"), r"cameras must have distinct names"),
         (lambda d: d["cameras"][1].update(position_m=[1.0, -0.5, 1.1]), r"zero baseline"),
         (lambda d: d.update(schema=7), r"schema is 7"),
