@@ -9,6 +9,7 @@ import pytest
 import rerun as rr
 
 from estim.errors import InvalidInputError
+from estim import recording
 from estim.recording import jacnet_image_points
 from sim.jacnet_experiments import PAPER, box_centres, bumped_cameras, central_half, run_experiments
 from sim.workcell import GridSpec, default_cameras
@@ -112,19 +113,22 @@ def test_recording_reads_back(report, rrd_path):
     assert rrd_path.stat().st_size > 0
     stream = rr.chunk.RrdReader(rrd_path).stream()
 
-    def rows(content: str) -> int:
-        return sum(c.num_rows for c in rr.chunk.RrdReader(rrd_path).stream().filter(content=content))
+    def rows(content: str) -> int:  # temporal rows (the drawing style is one static row besides)
+        return sum(c.num_rows for c in rr.chunk.RrdReader(rrd_path).stream().filter(content=content)
+                   if not c.is_static)
 
     assert stream is not None
-    assert rows("/world/jacnet/nodes") >= 1
-    assert rows("/world/left/image/jacnet/nodes") >= 1
+    data = recording.entity_data_rows(rrd_path)
+    assert data["/world/jacnet/nodes"] >= 1
+    assert data["/world/left/image/jacnet/nodes"] >= 1
     for fit in ("finite_difference", "factor_graph"):
         for motor in ("column", "shoulder", "elbow"):
-            assert rows(f"/world/right/image/jacnet/J_{fit}/{motor}") >= 1
+            assert data[f"/world/right/image/jacnet/J_{fit}/{motor}"] >= 1
         # 5 logged Table I runs, 3 measurements each, on the cycle timeline
         assert rows(f"/world/jacnet/table1_{fit}/0/tool") == 3
         assert rows(f"/world/left/image/jacnet/table1_{fit}/4/c") == 3
-        assert rows(f"/plots/jacnet/table1_{fit}/error_px/2") == 3
+        # the log10 errors per cycle over the logged runs: median and worst
+        assert rows(f"/plots/jacnet/table1/{fit}/median") == 3 and rows(f"/plots/jacnet/table1/{fit}/worst") == 3
         cycles = report.fit(fit).bump.cycles
         assert rows(f"/world/jacnet/bump_{fit}/0/tool") == cycles[0] + 1
         assert rows(f"/world/left_bumped/image/jacnet/bump_{fit}/0/c") == cycles[0] + 1
