@@ -92,7 +92,6 @@ from estim.recording.scene import (
 from estim.recording.series import log_pixel_series, log_scalar_series
 from estim.recording.streams import (
     DEFAULT_VIEWER_PORT,
-    ViewerWarning,
     abort,
     check_recording_path,
     finish,
@@ -117,7 +116,7 @@ __all__ = [
     "ESTIMATES_ENTITY", "FRAME_TIMELINE", "GROUND_ENTITY", "JACNET_ENTITY", "JACNET_PLOTS_ENTITY", "PIXELS_ENTITY",
     "PLANE_ENTITY", "PLANE_VIEW_ENTITY", "PLOTS_ENTITY", "ROBOT_ENTITY", "THROW_TIMELINE", "TIME_TIMELINE",
     "TRUE_BALL_ENTITY", "TRUE_CROSSING_ENTITY", "WORLD",
-    "ArmSeries", "EstimateSeries", "JacnetRecorder", "ViewInfo", "ViewerWarning",
+    "ArmSeries", "EstimateSeries", "JacnetRecorder", "ViewInfo",
     "abort", "blueprint_views", "catch_blueprint", "check_recording_path", "circle_in_plane", "covariance_ellipsoid",
     "default_blueprint", "ellipse_points", "entity_data_rows", "estimate_color", "estimator_color", "finish",
     "fit_color", "jacnet_blueprint", "jacnet_image_points", "log_arm", "log_estimate", "log_estimate_series",

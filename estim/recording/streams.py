@@ -14,10 +14,10 @@ global recording, which estim never creates, and silently does nothing.
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import socket
 import sys
-import warnings
 import weakref
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -32,8 +32,7 @@ from estim.io.atomic import atomic_output, check_output_path
 DEFAULT_VIEWER_PORT = 9876
 
 
-class ViewerWarning(UserWarning):
-    """A viewer was asked for but could not be opened or reached; the ``.rrd`` file was written."""
+_log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -170,7 +169,7 @@ def open_outputs(
     otherwise the shipped ``rerun`` binary is started there. With both a file and
     the viewer, the stream is tee'd to a `rerun.FileSink` and a `rerun.GrpcSink`.
     Where no viewer can open (no display and none listening), the file is still
-    written and a `ViewerWarning` says so (without a file that is an `EstimError`).
+    written and a warning is logged (``estim.recording.streams``; without a file it is an `EstimError`).
 
     Returns
     -------
@@ -220,11 +219,8 @@ def finish(rec: rr.RecordingStream) -> None:
     After this the ``.rrd`` file is complete and can be read; `rec` must not be used
     for logging any more.
 
-    Warns
-    -----
-    ViewerWarning
-        If a viewer was asked for but could not be reached; the file, if any, is
-        written completely all the same.
+    A viewer that was asked for but could not be reached is logged as a warning; the file,
+    if any, is written completely all the same.
 
     Raises
     ------
@@ -243,8 +239,7 @@ def finish(rec: rr.RecordingStream) -> None:
     if problem is not None:
         if outputs is None or outputs.path is None:
             raise EstimError(f"the Rerun viewer could not be reached: {problem}")
-        warnings.warn(f"the Rerun viewer could not be reached ({problem}); {outputs.path} was written "
-                      f"completely: open it with `{viewer_hint(outputs.path)}`", ViewerWarning, stacklevel=2)
+        _log.warning("the Rerun viewer could not be reached (%s); the recording file is written completely", problem)
 
 
 def abort(rec: rr.RecordingStream) -> None:

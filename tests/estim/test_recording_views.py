@@ -217,14 +217,15 @@ def test_spawn_streams_to_the_viewer(tmp_path, rig, throw, no_display, headless_
         assert recording.entity_data_rows(path) == got  # the file and the viewer got the same
 
 
-def test_spawn_without_a_viewer_still_writes_the_file(tmp_path, rig, throw, no_display):
+def test_spawn_without_a_viewer_still_writes_the_file(tmp_path, rig, throw, no_display, caplog):
     port = _free_port()  # nobody listens, and no display to open a window on
     t0 = time.perf_counter()
     rec = recording.new_recording()
     path = recording.open_outputs(rec, tmp_path / "x.rrd", spawn=True, port=port)
     recording.log_rig(rec, rig)
-    with pytest.warns(recording.ViewerWarning, match="no display"):
+    with caplog.at_level("WARNING", logger="estim.recording.streams"):
         recording.finish(rec)
+    assert "no display" in caplog.text and "written completely" in caplog.text
     assert time.perf_counter() - t0 < 5.0  # no 12 s of connection retries
     assert recording.entity_data_rows(path)["/world/cam2"] == 1
     with pytest.raises(EstimError, match="cannot open the Rerun viewer"):
@@ -240,6 +241,9 @@ def test_catch_with_spawn_and_no_viewer_writes_json_and_recording(tmp_path):
          "--rrd", str(tmp_path / "c.rrd"), "--json", str(tmp_path / "c.json")],
         capture_output=True, text=True, env=env, timeout=240)
     assert out.returncode == 0, out.stderr
+    with socket.socket() as s:
+        if s.connect_ex(("127.0.0.1", recording.DEFAULT_VIEWER_PORT)) != 0:  # no viewer of someone else's there
+            assert "the Rerun viewer could not be reached" in out.stderr
     import json
 
     report = json.loads((tmp_path / "c.json").read_text())
