@@ -42,7 +42,7 @@ from estim.ballistic import registry
 from estim.ballistic.crossing import crossing_of_state
 from estim.errors import GeometryError, InvalidInputError
 from estim.typing import FloatArray
-from sim.analytic import analytic_track, track_from_images
+from sim.analytic import analytic_track, pixel_track, track_from_images
 from sim.generate import throw_rngs
 from sim.robot.arm import CatchingArm
 from sim.robot.model import ArmParameters
@@ -54,8 +54,9 @@ EXTRA_TIME_S = 0.15  # keep simulating this long after the last frame or the cro
 
 def best_estimator(scenario: Scenario) -> str:
     """The default estimator of the loop (`estim.ballistic.registry.best_estimator`): the
-    drag-aware UKF with drag, ISAM2 without."""
-    return registry.best_estimator(has_drag=scenario.ball.drag_k_per_m > 0).name
+    UKF estimating the drag (and the spin, when the ball spins), ISAM2 without either."""
+    spins = scenario.throw.has_spin and scenario.ball.magnus_k > 0
+    return registry.best_estimator(has_drag=scenario.ball.drag_k_per_m > 0, has_spin=spins).name
 
 
 def catch_estimators() -> tuple[str, ...]:
@@ -172,11 +173,17 @@ def run_catch(
     rngs = throw_rngs(int(seed), int(throw_index) + 1)[int(throw_index)]
     p0, v0 = scenario.throw.sample(rngs.release) if release is None else (np.asarray(release[0], float),
                                                                           np.asarray(release[1], float))
+    spin = scenario.throw.sample_spin(rngs.release) if release is None else scenario.throw.spin_radps.copy()
     rig, plane, period = scenario.rig, scenario.catch_plane, scenario.frame_period_s
     sigma_est = max(scenario.noise.sigma_px, 0.1)
-    est_online = registry.parse(name).make_tracker(rig, sigma_px=sigma_est, g=scenario.g_mps2)
-    thesis = registry.parse("thesis").make_tracker(rig, sigma_px=sigma_est, g=scenario.g_mps2)
-    true_model = estim.BallisticModel(scenario.g_mps2, scenario.ball.drag_k_per_m)
+    spec = registry.parse(name)
+    est_online = spec.make_tracker(rig, sigma_px=sigma_est, g=scenario.g_mps2,
+                                   magnus_k=scenario.ball.magnus_k if spec.estimate_spin else None)
+    # the thesis baseline is stereo only: no baseline error on other rigs
+    thesis = (registry.parse("thesis").make_tracker(rig, sigma_px=sigma_est, g=scenario.g_mps2)
+              if rig.n_cameras == 2 else None)
+    true_model = estim.BallisticModel(scenario.g_mps2, scenario.ball.drag_k_per_m, magnus_k=scenario.ball.magnus_k,
+                                      spin_radps=tuple(float(c) for c in spin))  # type: ignore[arg-type]
     x0 = np.concatenate([p0, v0])
     try:
         truth = crossing_of_state(true_model, 0.0, x0, np.zeros((6, 6)), plane)
@@ -214,7 +221,7 @@ def run_catch(
             limit_excess[0] = max(limit_excess[0], float(chk.position_excess_rad.max()),
                                   float(chk.velocity_excess_radps.max()))
 
-        state = world.release(p0, v0, period)
+        state = world.release(p0, v0, period, spin_radps=spin)
         target = arm.capture_point_world()[0]
         reachable_now = True
         last_ik_reason = ""
@@ -222,7 +229,7 @@ def run_catch(
         while True:
             t_k = k * period
             seen = k < scenario.n_frames and (blind_after_frame is None or k < blind_after_frame)
-            uv = np.full((2, 2), np.nan)
+            uv = np.full((rig.n_cameras, 2), np.nan)
             if seen and state.in_flight:
                 if mode == "render":
                     imgs = world.render_frame()
@@ -241,7 +248,7 @@ def run_catch(
             err = thesis_err = math.nan
             if k < scenario.n_frames:
                 est = est_online.update(t_k, uv)
-                th = thesis.update(t_k, uv)
+                th = thesis.update(t_k, uv) if thesis is not None else None
                 if th is not None and truth is not None:
                     try:
                         thesis_err = float(np.linalg.norm(th.crossing(plane).p_world - truth.p_world))
@@ -315,7 +322,7 @@ def frame_table(result: CatchResult) -> str:
     for f in result.frames:
         if not np.isfinite(f.uv_px).any() and not np.isfinite(f.predicted_crossing).all() and f.frame > 0:
             continue  # after the last camera frame
-        seen = "".join("ab"[i] if np.isfinite(f.uv_px[i]).all() else "-" for i in range(2))
+        seen = "".join(chr(ord("a") + i) if np.isfinite(f.uv_px[i]).all() else "-" for i in range(len(f.uv_px)))
         if np.isfinite(f.predicted_crossing).all():
             pc = f"({f.predicted_crossing[1]:+.4f}, {f.predicted_crossing[2]:+.4f})"
             sig = f"{1e3 * math.sqrt(max(np.trace(f.predicted_cov), 0.0)):6.2f}mm"
@@ -348,8 +355,7 @@ def record_catch(path: Path | None, scenario: Scenario, results: CatchResult | l
 
     results = [results] if isinstance(results, CatchResult) else list(results)
     first, n = results[0], scenario.n_frames
-    track = estim.StereoTrack(np.array([f.t_s for f in first.frames[:n]]),
-                              np.array([f.uv_px for f in first.frames[:n]]))
+    track = pixel_track(np.array([f.t_s for f in first.frames[:n]]), np.array([f.uv_px for f in first.frames[:n]]))
 
     def column(result: CatchResult, key: str) -> np.ndarray:
         return np.array([getattr(f, key) for f in result.frames])
@@ -366,6 +372,6 @@ def record_catch(path: Path | None, scenario: Scenario, results: CatchResult | l
                                                column(first, "thesis_error_m")))
     names = "-".join(r.estimator for r in results)
     return recording.write_catch_recording(
-        path, scenario.rig, scenario.catch_plane, track, column(first, "ball_world")[:n], first.true_crossing,
+        path, scenario.rig if len(scenario.cameras) == 2 else scenario.cameras, scenario.catch_plane, track, column(first, "ball_world")[:n], first.true_crossing,
         series, images=first.images, capture_radius_m=first.capture_radius_m, ball_radius_m=scenario.ball.radius_m,
         arms=arms, recording_id=f"catch-{scenario.name}-seed{first.seed}-{names}", overwrite=overwrite, spawn=spawn)
