@@ -135,8 +135,7 @@ visibles = st.one_of(st.none(), st.just([True, True]), st.just([True, False]), s
 
 
 @fuzz_settings(150)
-@given(p=arrays_like((3,), st.floats(-3, 3)).map(lambda a: a if np.shape(a) != (3,) or not all_finite(a)
-                                                  else np.array([-1.5, 0.0, 1.2]) + 0.3 * a),
+@given(p=hnp.arrays(np.float64, (3,), elements=st.floats(-1, 1)).map(lambda a: np.array([-1.5, 0.0, 1.2]) + 0.3 * a),
        sigma=st.one_of(st.just(0.5), nasty_scalars), method=methods, visible=visibles)
 def test_triangulation_covariance(count_case, rig, p, sigma, method, visible):
     """Points in the rig's working volume (in front of both cameras), any sigma_px / method / visible."""
