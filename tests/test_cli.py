@@ -148,3 +148,23 @@ def test_read_only_folder_is_refused_before_the_run(work, capsys):
         assert main(["compare", "lund2002", "--json", "ro/x.json"]) == 2
     finally:
         ro.chmod(0o755)
+
+
+def _sys_is_unwritable() -> bool:
+    try:
+        open("/sys/.estim-probe", "w").close()  # noqa: SIM115
+    except OSError:
+        return True
+    os.unlink("/sys/.estim-probe")
+    return False
+
+
+@pytest.mark.skipif(not os.path.isdir("/sys") or not _sys_is_unwritable(), reason="needs an unwritable /sys")
+def test_unwritable_folder_is_refused_before_the_run_also_as_root(work, capsys):
+    """sysfs refuses new files even to root: the same check as a read-only folder, on any Linux."""
+    for argv, flag in ((["dataset", "make", "tennis", "--out", "/sys/x.npz"], "--out"),
+                       (["compare", "lund2002", "--json", "/sys/x.json"], "--json"),
+                       (["view", str(LUND), "--rrd", "/sys/x.rrd"], "--rrd")):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith(f"estim: error: cannot write the {flag} /sys/x.") and "in /sys" in err, err
