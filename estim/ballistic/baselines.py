@@ -243,7 +243,8 @@ def estimate_lsq(sensor: PixelModel | PointModel | Rig, track: PixelTrack | Poin
     Aw = A / lam[:, None]
     info_matrix = Aw.T @ Aw
     if np.linalg.cond(info_matrix) > 1e14:
-        raise GeometryError("the pixel equations do not determine the state (degenerate geometry)")
+        raise InsufficientDataError(f"the {len(b)} pixel equations do not determine the 6 state parameters "
+                                    "(too few frames, or a degenerate geometry)")
     cov = sigma_px**2 * np.linalg.inv(info_matrix)
     flags = (("few_frames",) if seen.sum() < THESIS_MIN_SAMPLES else ()) + \
         (("outliers",) if n_flagged and robust is None else ())

@@ -11,7 +11,8 @@ Jacobians; `PointModel`: the identity) and dp_k/dtheta from the model's exact
 (RK4-differentiated) propagation. Any unbiased estimator of theta has
 covariance >= I^-1; the crossing is a smooth function of theta, so its bound is
 ``J I^-1 J^T`` with J the crossing Jacobian (the delta method of `crossing.py`).
-Priors of estimated parameters are not included: the bound is the data's.
+With `prior`, the prior's information on the estimated parameters is added
+(the Bayesian Cramér-Rao bound of an estimator that uses that prior).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 
 from estim.ballistic.crossing import Crossing, crossing_of_state
 from estim.ballistic.models import DEFAULT_G, BallisticModel, ParamLayout
+from estim.ballistic.priors import ParamPrior
 from estim.ballistic.sensors import PixelModel, SensorModel, as_sensor
 from estim.ballistic.sensors.base import Frame
 from estim.errors import GeometryError, InvalidInputError
@@ -76,6 +78,7 @@ def crlb_crossing(
     detected: ArrayLike | None = None,
     cov_world: ArrayLike | None = None,
     t_state_s: float | None = None,
+    prior: ParamPrior | None = None,
 ) -> Crossing:
     """Lower bound on the covariance of the predicted crossing (point and time).
 
@@ -99,6 +102,11 @@ def crlb_crossing(
         Which observation saw the ball in which frame (dropouts carry no information).
     cov_world : array, shape (N, 3, 3), optional
         Per-frame point covariances (`PointModel`).
+    prior : ParamPrior, optional
+        Add the information of the estimated parameters' prior (the Bayesian
+        bound of an estimator that uses that prior). Without it the bound is the
+        data's alone, which for spin over a short flight is often singular: the
+        component of omega along v does not act on the ball.
 
     Returns
     -------
@@ -125,6 +133,12 @@ def crlb_crossing(
     t0 = float(t[0]) if t_state_s is None else float(t_state_s)
     x_aug = model.full_state(x0, ParamLayout())[layout.full_index]
     info = fisher_information(s, t, x_aug, model, layout, t_state_s=t0, detected=mask, cov_world=covs)
+    if prior is not None:
+        if not isinstance(prior, ParamPrior):
+            raise InvalidInputError(f"prior must be an estim.ballistic.ParamPrior, got {type(prior).__name__}")
+        C0 = prior.cov(layout)
+        if C0.size:
+            info[6:, 6:] += np.linalg.inv(C0)
     if np.linalg.matrix_rank(info, tol=1e-9 * np.abs(info).max()) < info.shape[0]:
         raise GeometryError(f"the {int(mask.sum())} observation(s) do not determine the state: "
                             "the Fisher information is singular (too few frames?)")

@@ -201,6 +201,22 @@ class BallisticModel:
         idx = layout.full_index
         return z_new[idx], Phi[np.ix_(idx, idx)]
 
+    def propagate_state_jacobian_batch(self, x_aug: FloatArray, dt_s: FloatArray,
+                                       layout: ParamLayout = GRAVITY_LAYOUT) -> tuple[FloatArray, FloatArray]:
+        """`propagate_state_jacobian` for M states (M, layout.dim) over their own dt_s (M,) in one
+        vectorised pass: ((M, dim), (M, dim, dim)). The same RK4 map and exact Jacobian; every
+        state takes the step count of the longest dt (the step bound still holds for each)."""
+        z = self.full_state(np.asarray(x_aug, dtype=np.float64), layout)
+        dt = np.asarray(dt_s, dtype=np.float64)
+        n_steps = max(1, math.ceil(float(np.abs(dt).max()) / self.max_step_s - 1e-12))
+        h = dt / n_steps
+        Phi = np.broadcast_to(np.eye(FULL_DIM), (z.shape[0], FULL_DIM, FULL_DIM)).copy()
+        for _ in range(n_steps):
+            z, Phi_step = _rk4_step_jac_batch(z, h, self.g_mps2, self.magnus_k)
+            Phi = Phi_step @ Phi
+        idx = layout.full_index
+        return z[:, idx], Phi[:, idx][:, :, idx]
+
     def _gravity_only(self, z: FloatArray) -> bool:
         return bool(np.all(z[..., 6] == 0.0) and (self.magnus_k == 0.0 or np.all(z[..., 7:10] == 0.0)))
 
@@ -408,4 +424,52 @@ def _rk4_step_jac(z: FloatArray, h: float, g: float, magnus_k: float) -> tuple[F
     D4 = A4 @ (eye + h * D3)
     z_new = z + (h / 6.0) * (f1 + 2.0 * f2 + 2.0 * f3 + f4)
     Phi = eye + (h / 6.0) * (D1 + 2.0 * D2 + 2.0 * D3 + D4)
+    return z_new, Phi
+
+
+def _skew_batch(w: FloatArray) -> FloatArray:
+    """[w]x for w (M, 3): (M, 3, 3)."""
+    S = np.zeros(w.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -w[..., 2], w[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = w[..., 2], -w[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -w[..., 1], w[..., 0]
+    return S
+
+
+def _deriv_jac_batch(z: FloatArray, g: float, magnus_k: float) -> tuple[FloatArray, FloatArray]:
+    """`_deriv_jac` for M states at once: f (M, 10) and df/dz (M, 10, 10)."""
+    v, k, w = z[:, 3:6], z[:, 6], z[:, 7:10]
+    speed = np.sqrt(np.einsum("mi,mi->m", v, v))
+    f = np.zeros_like(z)
+    f[:, 0:3] = v
+    f[:, 3:6] = -(k * speed)[:, None] * v
+    A = np.zeros((z.shape[0], FULL_DIM, FULL_DIM))
+    A[:, 0:3, 3:6] = _I3
+    safe = np.where(speed > 0.0, speed, 1.0)
+    outer = v[:, :, None] * v[:, None, :] / safe[:, None, None]
+    A[:, 3:6, 3:6] = -k[:, None, None] * (speed[:, None, None] * _I3 + outer)   # d(-k |v| v)/dv
+    A[:, 3:6, 6] = -speed[:, None] * v                                          # d(-k |v| v)/dk
+    if magnus_k != 0.0:
+        f[:, 3:6] += magnus_k * np.cross(w, v)
+        A[:, 3:6, 3:6] += magnus_k * _skew_batch(w)                             # k_M [w]x
+        A[:, 3:6, 7:10] = -magnus_k * _skew_batch(v)                            # -k_M [v]x
+    f[:, 5] -= g
+    return f, A
+
+
+def _rk4_step_jac_batch(z: FloatArray, h: FloatArray, g: float, magnus_k: float) -> tuple[FloatArray, FloatArray]:
+    """`_rk4_step_jac` for M states with their own steps h (M,)."""
+    eye = np.eye(FULL_DIM)
+    hh = h[:, None]
+    h3 = h[:, None, None]
+    f1, A1 = _deriv_jac_batch(z, g, magnus_k)
+    D1 = A1
+    f2, A2 = _deriv_jac_batch(z + 0.5 * hh * f1, g, magnus_k)
+    D2 = A2 @ (eye + 0.5 * h3 * D1)
+    f3, A3 = _deriv_jac_batch(z + 0.5 * hh * f2, g, magnus_k)
+    D3 = A3 @ (eye + 0.5 * h3 * D2)
+    f4, A4 = _deriv_jac_batch(z + hh * f3, g, magnus_k)
+    D4 = A4 @ (eye + h3 * D3)
+    z_new = z + (hh / 6.0) * (f1 + 2.0 * f2 + 2.0 * f3 + f4)
+    Phi = eye + (h3 / 6.0) * (D1 + 2.0 * D2 + 2.0 * D3 + D4)
     return z_new, Phi

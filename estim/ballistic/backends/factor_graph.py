@@ -152,6 +152,81 @@ def dynamics_factors(k0: int, k1: int, dt_s: float, model: BallisticModel, layou
     return [gtsam.CustomFactor(noise, keys, nonlinear_error_function(model, dt_s, layout))]
 
 
+CHUNK_STEPS = 16   # steps per vectorised dynamics factor in batch graphs
+
+
+def chunked_dynamics_factor(k0: int, dts_s: FloatArray, model: BallisticModel, layout: ParamLayout,
+                            q_m2ps3: float) -> gtsam.CustomFactor:
+    """One CustomFactor for the M = len(dts_s) consecutive steps k0 -> k0 + M (drag / spin models).
+
+    The same residuals as M `dynamics_factors`, ``e_j = [P(j+1); V(j+1)] - f(P(j), V(j); k, omega)``,
+    whitened by the inverse Cholesky factor of each Q_j and stacked (6M,), with one
+    vectorised RK4 pass (`BallisticModel.propagate_state_jacobian_batch`) per
+    linearisation: each Python factor call costs about as much as one step's, so
+    a batch graph of N steps makes N / M calls instead of N. The exact problem
+    is unchanged (a block-diagonal noise, whitened here, is what M factors add up to).
+    """
+    dts = np.asarray(dts_s, dtype=np.float64)
+    M = dts.shape[0]
+    L_inv = np.array([np.linalg.inv(np.linalg.cholesky(process_noise(dt, q_m2ps3))) for dt in dts])   # (M, 6, 6)
+    keys = [key for j in range(M + 1) for key in (P(k0 + j), V(k0 + j))]
+    keys += ([K(0)] if layout.drag else []) + ([W(0)] if layout.spin else [])
+    k_idx, w_sl, dim = layout.k_index, layout.spin_slice, layout.dim
+    n_state_keys = 2 * (M + 1)
+    top = np.vstack([_I3, np.zeros((3, 3))])
+    bottom = np.vstack([np.zeros((3, 3)), _I3])
+    Lt, Lb = L_inv @ top, L_inv @ bottom                    # (M, 6, 3): whitened d e_j / d P(j+1), V(j+1)
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> FloatArray:
+        X = np.empty((M + 1, 6))
+        for j in range(M + 1):
+            X[j, :3] = values.atPoint3(keys[2 * j])
+            X[j, 3:] = values.atVector(keys[2 * j + 1])
+        x0 = np.empty((M, dim))
+        x0[:, :6] = X[:-1]
+        i = n_state_keys
+        if layout.drag:
+            x0[:, k_idx] = values.atDouble(keys[i])
+            i += 1
+        if layout.spin:
+            x0[:, w_sl] = values.atVector(keys[i])
+        pred, Phi = model.propagate_state_jacobian_batch(x0, dts, layout)
+        e = np.einsum("mij,mj->mi", L_inv, X[1:] - pred[:, :6]).reshape(-1)
+        if jacobians is not None:
+            LPhi = L_inv @ Phi[:, :6, :]                     # (M, 6, dim): whitened d f_j / d x_aug(j)
+            for j in range(M + 1):
+                Jp = np.zeros((6 * M, 3))
+                Jv = np.zeros((6 * M, 3))
+                if j >= 1:                                   # x(j) is the 'next' state of step j-1
+                    Jp[6 * (j - 1):6 * j] = Lt[j - 1]
+                    Jv[6 * (j - 1):6 * j] = Lb[j - 1]
+                if j < M:                                    # x(j) starts step j
+                    Jp[6 * j:6 * (j + 1)] = -LPhi[j, :, 0:3]
+                    Jv[6 * j:6 * (j + 1)] = -LPhi[j, :, 3:6]
+                jacobians[2 * j] = Jp
+                jacobians[2 * j + 1] = Jv
+            i = n_state_keys
+            if layout.drag:
+                jacobians[i] = -LPhi[:, :, k_idx].reshape(6 * M, 1)
+                i += 1
+            if layout.spin:
+                jacobians[i] = -LPhi[:, :, w_sl].reshape(6 * M, 3)
+        return e
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(6 * M), keys, error)
+
+
+def batch_dynamics_factors(dts_s: FloatArray, model: BallisticModel, layout: ParamLayout, q_m2ps3: float,
+                           chunk: int | None = None) -> list:
+    """The dynamics of a whole batch graph over frames 0..N (N = len(dts_s) steps)."""
+    chunk = CHUNK_STEPS if chunk is None else chunk
+    if model.is_linear and layout.dim == 6:
+        return [f for k, dt in enumerate(dts_s) for f in gravity_dynamics_factors(k, k + 1, float(dt), model.g_mps2,
+                                                                                   q_m2ps3)]
+    return [chunked_dynamics_factor(k, dts_s[k:k + chunk], model, layout, q_m2ps3)
+            for k in range(0, len(dts_s), chunk)]
+
+
 def parameter_priors(layout: ParamLayout, prior: ParamPrior | None) -> list:
     """Priors on K(0) and W(0) for the estimated parameters."""
     prior = prior or DEFAULT_PRIOR

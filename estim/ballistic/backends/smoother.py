@@ -129,7 +129,7 @@ def estimate_gtsam(
     rows = [sensor.rows(f) for f in frames]
     # Initial values: the consensus state carried to every frame through the model.
     x_ref = start.x
-    xs = [model.propagate_state(x_ref, f.t_s - start.t_ref_s, layout) for f in frames]
+    xs = _carried(model, layout, x_ref, start.t_ref_s, np.array([f.t_s for f in frames]))
     gates = chi2_gates(policy.gate_probability, range(0, sensor.dim + 1))
 
     def build(q_m2ps3: float, rows_used: list[BoolArray]) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
@@ -138,10 +138,9 @@ def estimate_gtsam(
         for f in fg.parameter_priors(layout, prior):
             graph.add(f)
         fg.insert_parameters(values, x_ref, layout)
+        for f in fg.batch_dynamics_factors(np.diff([fr.t_s for fr in frames]), model, layout, q_m2ps3):
+            graph.add(f)
         for k, (frame, r) in enumerate(zip(frames, rows_used)):
-            if k > 0:
-                for f in fg.dynamics_factors(k - 1, k, frame.t_s - frames[k - 1].t_s, model, layout, q_m2ps3):
-                    graph.add(f)
             for f in sensor.gtsam_factors(P(k), frame, r, robust):
                 graph.add(f)
             fg.insert_state(values, k, xs[k])
@@ -185,6 +184,23 @@ def estimate_gtsam(
             "n_rejected": n_refused + start.n_outliers + n_obs_flagged}
     return _estimate("gtsam" + layout.suffix, model, layout, frames[n].t_s, x, cov, frames[0].t_s, len(frames),
                      info, tuple(flags))
+
+
+def _carried(model: BallisticModel, layout: ParamLayout, x_ref: FloatArray, t_ref_s: float,
+             t_s: FloatArray) -> list[FloatArray]:
+    """The state x_ref at t_ref_s carried to every time in t_s, frame to frame (not each from t_ref)."""
+    out: list[FloatArray | None] = [None] * len(t_s)
+    i0 = int(np.searchsorted(t_s, t_ref_s))
+    i0 = min(i0, len(t_s) - 1)
+    x, t = x_ref, t_ref_s
+    for i in range(i0, len(t_s)):
+        x, t = model.propagate_state(x, t_s[i] - t, layout), t_s[i]
+        out[i] = x
+    x, t = out[i0], t_s[i0]
+    for i in range(i0 - 1, -1, -1):
+        x, t = model.propagate_state(x, t_s[i] - t, layout), t_s[i]
+        out[i] = x
+    return out  # type: ignore[return-value]
 
 
 def _inconsistent_observations(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray],

@@ -459,3 +459,32 @@ def test_too_few_stereo_frames(rig, n_both):
     with pytest.raises(estim.InsufficientDataError, match=f"track has {n_both} frame\\(s\\) with a 3-D point.*the "
                                                          "gtsam needs at least 3"):
         estimate_gtsam(rig, estim.StereoTrack(T20, uv))
+
+
+@pytest.mark.parametrize("layout", [ParamLayout(), ParamLayout(True), ParamLayout(True, True)])
+def test_chunked_dynamics_factor_is_the_sum_of_single_steps(layout):
+    """The vectorised batch factor has the error and the (whitened) Jacobian of its M single-step factors."""
+    model = BallisticModel(G, 0.0204, magnus_k=1.2e-3, spin_radps=(-150.0, 40.0, 0.0))
+    dts = np.array([0.03, 0.03, 0.02, 0.035])
+    q = 1e-3
+    rng = np.random.default_rng(3)
+    values = gtsam.Values()
+    x = np.concatenate([X0, ([0.025] if layout.drag else []) + ([-160.0, 30.0, 5.0] if layout.spin else [])])
+    factor_graph.insert_parameters(values, x, layout)
+    xs = [x]
+    for dt in dts:
+        xs.append(model.propagate_state(xs[-1], dt, layout) + np.r_[rng.normal(0, 1e-3, 6), np.zeros(layout.dim - 6)])
+    for k, xk in enumerate(xs):
+        factor_graph.insert_state(values, k, xk)
+    chunk = factor_graph.chunked_dynamics_factor(0, dts, model, layout, q)
+    singles = [f for k, dt in enumerate(dts) for f in factor_graph.dynamics_factors(k, k + 1, dt, model, layout, q)]
+    if not (model.is_linear and layout.dim == 6):
+        assert chunk.error(values) == pytest.approx(sum(f.error(values) for f in singles), rel=1e-9)
+        g1 = gtsam.NonlinearFactorGraph()
+        g1.add(chunk)
+        g2 = gtsam.NonlinearFactorGraph()
+        for f in singles:
+            g2.add(f)
+        H1 = g1.linearize(values).hessian()[0]
+        H2 = g2.linearize(values).hessian()[0]
+        np.testing.assert_allclose(H1, H2, rtol=1e-7, atol=1e-9 * np.abs(H2).max())
