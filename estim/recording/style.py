@@ -58,10 +58,23 @@ TARGET_COLOR: Color = (255, 40, 40)
 TOOL_COLOR: Color = (0, 200, 100)
 
 
+def _shade(color: Color, towards: int, amount: float) -> Color:
+    return tuple(int(round((1 - amount) * c + amount * towards)) for c in color)  # type: ignore[return-value]
+
+
 def estimator_color(name: str) -> Color:
-    """The fixed colour of estimator `name` (a name outside the palette gets a stable extra colour)."""
+    """The fixed colour of estimator `name`.
+
+    The palette's names have their own colours; a registry variant ``<backend>_drag``,
+    ``_spin`` or ``_drag_spin`` of a backend in the palette gets the backend's hue, lighter
+    (drag), darker (spin) or much lighter (both); any other name a stable extra colour.
+    """
     if name in ESTIMATOR_COLORS:
         return ESTIMATOR_COLORS[name]
+    for suffix, towards, amount in (("_drag_spin", 255, 0.6), ("_drag", 255, 0.35), ("_spin", 0, 0.35)):
+        base = name.removesuffix(suffix)
+        if base != name and base in ESTIMATOR_COLORS:
+            return _shade(ESTIMATOR_COLORS[base], towards, amount)
     return _EXTRA_COLORS[zlib.crc32(name.encode()) % len(_EXTRA_COLORS)]
 
 
