@@ -14,6 +14,10 @@
                                                       the closed loop: catch a thrown ball with the arm
     estim jacnet [--fit F] [--seed N] [--render] [--quick] [--json OUT] [--rrd OUT]
                                                       the network of Jacobians: the paper's Tables I, II, bump
+    estim jacnet tower [--blocks N] [--runs R] [--seed S] [--json OUT] [--rrd OUT] [--force]
+                                                      towers of blocks from vision alone (pixels, motor counts)
+    estim jacnet learn [--positionings N] [--seed S] [--json OUT]
+                                                      the learning network against the fixed one after a bump
     estim flights table-tennis [--frames N] [--backend B] [--ablations] [--json OUT] [--rrd OUT]
                                                       real flights: 5-fold CV against the published predictors
     estim demo [--out-dir out]                        the main job: `estim catch` of lund2002 into out/
@@ -305,6 +309,45 @@ def _cmd_jacnet(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_jacnet_tower(args: argparse.Namespace) -> int:
+    from sim.workcell.tower import run_towers
+    from sim.workcell.tower_recording import TowerRecorder
+
+    as_int(args.blocks, "--blocks", min=2, max=8)
+    as_int(args.runs, "--runs", min=1, max=1000)
+    _check_output(args.json, "--json", ".json", force=args.force)
+    _check_output(args.rrd, "--rrd", ".rrd", force=args.force)
+    recorder = TowerRecorder(_staged(args.rrd, args.force)) if args.rrd is not None else None
+    try:
+        report = run_towers(args.blocks, args.runs, args.seed, progress=not args.quiet,
+                            recorder_factory=None if recorder is None else (lambda k: recorder if k == 0 else None))
+    finally:
+        if recorder is not None:
+            recorder.finish()
+    print(report.table())
+    if args.json is not None:
+        write_json_atomic(args.json, report.as_dict(), overwrite=args.force)
+        print(f"wrote {args.json}")
+    if args.rrd is not None:
+        from estim.recording import viewer_hint
+
+        print(f"wrote {args.rrd}; open it with `{viewer_hint(args.rrd)}`")
+    return 0
+
+
+def _cmd_jacnet_learn(args: argparse.Namespace) -> int:
+    from sim.workcell.learning_run import run_learning
+
+    as_int(args.positionings, "--positionings", min=1, max=10000)
+    _check_output(args.json, "--json", ".json", force=args.force)
+    report = run_learning(seed=args.seed, n_positionings=args.positionings)
+    print(report.table())
+    if args.json is not None:
+        write_json_atomic(args.json, report.as_dict(), overwrite=args.force)
+        print(f"wrote {args.json}")
+    return 0
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
     import time
 
@@ -438,6 +481,20 @@ def build_parser() -> argparse.ArgumentParser:
     jac.add_argument("--samples-out", type=Path, help="write the measured grid samples (.npz)")
     jac.add_argument("--force", action="store_true", help="overwrite existing outputs")
     jac.add_argument("--quiet", action="store_true", help="no progress bars")
+    jsub = jac.add_subparsers(dest="jacnet_command")
+    tower = jsub.add_parser("tower", help="towers of blocks built from vision alone (Valencia 1996, section 5)")
+    tower.add_argument("--blocks", type=int, default=4, help="blocks per tower (default 4)")
+    tower.add_argument("--runs", type=int, default=5, help="seeded towers (default 5)")
+    tower.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    tower.add_argument("--json", type=Path, help="write the runs as JSON")
+    tower.add_argument("--rrd", type=Path, help="write a Rerun recording of the first tower")
+    tower.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    tower.add_argument("--quiet", action="store_true", help="no progress lines")
+    learn = jsub.add_parser("learn", help="learning on against off after the paper's camera bump")
+    learn.add_argument("--positionings", type=int, default=60, help="targets after the bump (default 60)")
+    learn.add_argument("--seed", type=int, default=0)
+    learn.add_argument("--json", type=Path, help="write both curves as JSON")
+    learn.add_argument("--force", action="store_true", help="overwrite existing outputs")
     sweep = sub.add_parser("sweep", help="catch rate and crossing RMSE against one or two design parameters")
     sweep.add_argument("scenario", help="built-in scenario name or a .toml path")
     sweep.add_argument("--vary", action="append", required=True, metavar="NAME=V1,V2,...",
@@ -487,6 +544,8 @@ _COMMANDS = {
     ("compare", None): _cmd_compare,
     ("catch", None): _cmd_catch,
     ("jacnet", None): _cmd_jacnet,
+    ("jacnet", "tower"): _cmd_jacnet_tower,
+    ("jacnet", "learn"): _cmd_jacnet_learn,
     ("sweep", None): _cmd_sweep,
     ("flights", None): _cmd_flights,
     ("demo", None): _cmd_demo,
@@ -505,7 +564,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     returns 130 and SIGTERM exits 143, both leaving no output half-written."""
     global _OUTPUTS
     args = build_parser().parse_args(argv)
-    sub = getattr(args, "dataset_command", None) or getattr(args, "bench_command", None)
+    sub = (getattr(args, "dataset_command", None) or getattr(args, "bench_command", None)
+           or getattr(args, "jacnet_command", None))
     try:
         with sigterm_raises(), contextlib.ExitStack() as outputs:
             _OUTPUTS = outputs

@@ -98,6 +98,20 @@ class LearningComparison:
     seed: int
     wall_s: float
 
+    def table(self) -> str:
+        """Both curves summarised (mean cycles to `tol_px` over windows of positionings)."""
+        lines = [f"Learning after a {self.bump_deg:g} deg camera bump (yaw and pitch), cycles to {self.tol_px:g} px"]
+        for c in (self.off, self.on):
+            d = c.as_dict()
+            first = c.cycles[:10].mean()
+            upto50 = c.cycles[:50]
+            lines.append(f"learning {'on ' if c.learn else 'off'}: mean {d['mean_cycles']:.2f} (first 10: {first:.2f}, "
+                         f"positionings 26-50: {upto50[25:].mean() if upto50.size > 25 else float('nan'):.2f}), "
+                         f"max {d['max_cycles_used']}, all converged: {d['all_converged']}, "
+                         f"nodes at the end {c.n_nodes_end}, bump detected at positioning {c.bump_detected_at}")
+        lines.append(f"wall {self.wall_s:.1f} s")
+        return "\n".join(lines)
+
     def as_dict(self) -> dict[str, Any]:
         return {"bump_deg": self.bump_deg, "tol_px": self.tol_px, "max_cycles": self.max_cycles, "seed": self.seed,
                 "wall_s": self.wall_s, "off": self.off.as_dict(), "on": self.on.as_dict()}

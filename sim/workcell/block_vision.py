@@ -1,0 +1,206 @@
+"""Finding blocks in one camera image: a fixed threshold, blobs, the hull, the vertical axis, the edge A-B.
+
+Valencia 1996, section 5 (`docs/sources.md`): the blocks are found by a fixed
+threshold (white blocks, black table), as blobs; the vertical axis of a block's
+image is taken through the centre of its convex hull (the paper: "moments or the
+convex hull's centre"; the hull's centre is not moved by the gripper's rod and
+pad, which cut holes into a held block's blob), and the visual target is that
+axis' horizontal coordinate at the height of the block's top (the blob's top
+row). The block's orientation in the image is the slope of the edge A-B of a
+polygon fitted to the blob: A is the hull's top-most vertex (the far top corner
+of the box), B one of its two neighbours on the simplified hull (the two edges
+from A are the two horizontal directions of the box's top). Each edge's angle is
+refined by a total-least-squares line through the blob's boundary pixels along
+the middle of the edge (the corners' anti-aliasing left out).
+
+`find_blocks` works on a whole image or on a window of it (`offset_uv_px`: the
+window's top-left pixel); blobs that touch the window's border are returned with
+``cut=True`` (their hull may continue outside), so that the caller can widen
+the window.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import ConvexHull, QhullError
+
+from estim.errors import InvalidInputError
+from estim.typing import FloatArray, NDArray
+from sim.detect import check_image
+
+__all__ = ["BlockBlob", "find_blocks", "wrap_line_angle"]
+
+_EIGHT = np.ones((3, 3), dtype=bool)
+
+
+def wrap_line_angle(a: float | FloatArray) -> float | FloatArray:
+    """An image line's angle wrapped to (-pi/2, pi/2] [rad] (lines have no direction)."""
+    return np.pi / 2 - np.mod(np.pi / 2 - np.asarray(a), np.pi)
+
+
+def _simplify(poly: FloatArray, tol: float) -> FloatArray:
+    """Douglas-Peucker on a closed polygon (M, 2): vertices farther than `tol` [px] from the simplified outline."""
+    if poly.shape[0] <= 3:
+        return poly
+    # split at the two mutually farthest vertices, simplify both chains
+    d = np.linalg.norm(poly[:, None] - poly[None], axis=2)
+    i, j = np.unravel_index(np.argmax(d), d.shape)
+    i, j = min(i, j), max(i, j)
+
+    def chain(pts: FloatArray) -> list[int]:
+        keep = [0, pts.shape[0] - 1]
+        stack = [(0, pts.shape[0] - 1)]
+        while stack:
+            a, b = stack.pop()
+            if b <= a + 1:
+                continue
+            ab = pts[b] - pts[a]
+            n = np.array([-ab[1], ab[0]]) / max(np.linalg.norm(ab), 1e-12)
+            dist = np.abs((pts[a + 1:b] - pts[a]) @ n)
+            k = int(np.argmax(dist))
+            if dist[k] > tol:
+                m = a + 1 + k
+                keep.append(m)
+                stack += [(a, m), (m, b)]
+        return sorted(keep)
+
+    first = poly[i:j + 1]
+    second = np.concatenate([poly[j:], poly[:i + 1]])
+    k1 = [i + k for k in chain(first)]
+    k2 = [(j + k) % poly.shape[0] for k in chain(second)]
+    idx = list(dict.fromkeys(k1 + k2[1:-1]))
+    return poly[np.array(idx)]
+
+
+def _polygon_centroid(poly: FloatArray) -> FloatArray:
+    x, y = poly[:, 0], poly[:, 1]
+    x1, y1 = np.roll(x, -1), np.roll(y, -1)
+    cross = x * y1 - x1 * y
+    area = cross.sum() / 2.0
+    if abs(area) < 1e-9:
+        return poly.mean(axis=0)
+    return np.array([((x + x1) * cross).sum(), ((y + y1) * cross).sum()]) / (6.0 * area)
+
+
+@dataclass(frozen=True, eq=False)
+class BlockBlob:
+    """One block as one camera sees it (pixel coordinates of the full image).
+
+    Attributes
+    ----------
+    centre_uv_px : array (2,)
+        Centre of the convex hull [px]: its u is the block's vertical axis.
+    top_v_px : float
+        The blob's top row [px] (the block's top in the image).
+    hull_uv_px : array (M, 2)
+        The simplified hull polygon [px], counter-clockwise in (u, v).
+    edge_angles_rad : array (2,)
+        Angles of the two edges from the top vertex A, wrapped to (-pi/2, pi/2] [rad].
+    area_px : int
+    bbox_px : (u0, v0, u1, v1)
+        Inclusive pixel bounds.
+    cut : bool
+        The blob touches the border of the image or window it was found in.
+    """
+
+    centre_uv_px: FloatArray
+    top_v_px: float
+    hull_uv_px: FloatArray
+    edge_angles_rad: FloatArray
+    area_px: int
+    bbox_px: tuple[int, int, int, int]
+    cut: bool
+
+    @property
+    def target_uv_px(self) -> FloatArray:
+        """The paper's visual target: the axis' u at the block's top v [px], (2,)."""
+        return np.array([self.centre_uv_px[0], self.top_v_px])
+
+    def edge_nearest(self, angle_rad: float) -> float:
+        """Of the two edge angles, the one closest (modulo pi) to `angle_rad` [rad]."""
+        d = np.abs(wrap_line_angle(self.edge_angles_rad - angle_rad))
+        return float(self.edge_angles_rad[int(np.argmin(d))])
+
+
+def _edge_angle(boundary_uv: FloatArray, a: FloatArray, b: FloatArray) -> float:
+    ab = b - a
+    length = float(np.linalg.norm(ab))
+    t = (boundary_uv - a) @ ab / length**2
+    n = np.array([-ab[1], ab[0]]) / length
+    near = (t > 0.15) & (t < 0.85) & (np.abs((boundary_uv - a) @ n) < 1.5)
+    pts = boundary_uv[near]
+    if pts.shape[0] < 4:
+        return float(wrap_line_angle(math.atan2(ab[1], ab[0])))
+    centred = pts - pts.mean(axis=0)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)  # total least squares: the principal direction
+    d = vt[0]
+    return float(wrap_line_angle(math.atan2(d[1], d[0])))
+
+
+def find_blocks(
+    image: NDArray[np.uint8],
+    *,
+    threshold: int = 200,
+    min_area_px: int = 40,
+    offset_uv_px: tuple[int, int] = (0, 0),
+    top_rows: int | None = None,
+) -> tuple[BlockBlob, ...]:
+    """White blobs of a camera image (module docstring), largest first.
+
+    Parameters
+    ----------
+    image : uint8 array (H, W, 3)
+        An RGB image, or a window of one.
+    threshold : int
+        A pixel is a block pixel iff all three channels are >= this [0..255].
+    min_area_px : int
+        Smaller blobs are ignored [px].
+    offset_uv_px : (int, int)
+        Pixel (u, v) of the image's top-left corner in the full image.
+    top_rows : int, optional
+        For a stack of blocks: the hull (centre, edges) of each blob's top `top_rows`
+        rows only, i.e. of the top block when `top_rows` is one block's height in the image.
+    """
+    img = check_image(image, "image")
+    if isinstance(threshold, bool) or not (0 < float(threshold) <= 255):
+        raise InvalidInputError(f"threshold must lie in (0, 255], got {threshold!r}")
+    mask = img.min(axis=2) >= threshold  # the fixed threshold (white on black)
+    labels, n = ndimage.label(mask, structure=_EIGHT)
+    if n == 0:
+        return ()
+    h, w = mask.shape
+    off = np.array(offset_uv_px, dtype=np.float64)
+    boundary = mask & ~ndimage.binary_erosion(mask, structure=_EIGHT)
+    out = []
+    for k, sl in enumerate(ndimage.find_objects(labels), start=1):
+        rows, cols = sl
+        sub = labels[sl] == k
+        area = int(sub.sum())
+        if area < min_area_px:
+            continue
+        if top_rows is not None and sub.shape[0] > top_rows:
+            sub = sub.copy()
+            sub[int(top_rows):] = False  # the top block of a stack
+        vv, uu = np.nonzero(sub & boundary[sl])
+        pts = np.column_stack([uu + cols.start, vv + rows.start]).astype(np.float64)
+        try:
+            hull = ConvexHull(pts)
+        except QhullError:
+            continue
+        poly = _simplify(pts[hull.vertices], 1.0)
+        top = int(np.argmin(poly[:, 1]))
+        a = poly[top]
+        angles = np.array([_edge_angle(pts, a, poly[(top - 1) % len(poly)]),
+                           _edge_angle(pts, a, poly[(top + 1) % len(poly)])])
+        cut = rows.start == 0 or cols.start == 0 or rows.stop == h or cols.stop == w
+        out.append(BlockBlob(
+            centre_uv_px=_polygon_centroid(pts[hull.vertices]) + off, top_v_px=float(rows.start) + off[1],
+            hull_uv_px=poly + off, edge_angles_rad=angles, area_px=area,
+            bbox_px=(int(cols.start + off[0]), int(rows.start + off[1]), int(cols.stop - 1 + off[0]),
+                     int(rows.stop - 1 + off[1])), cut=bool(cut)))
+    out.sort(key=lambda b: -b.area_px)
+    return tuple(out)

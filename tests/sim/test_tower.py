@@ -1,0 +1,129 @@
+"""The tower of blocks (Valencia 1996, section 5): gripper, block detection, wrist alignment, a whole tower."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial import ConvexHull
+
+from sim.cli import main
+from sim.workcell import Workcell
+from sim.workcell.block_vision import find_blocks, wrap_line_angle
+from sim.workcell.blocks import GRIPPER_URDF, BlockScene
+from sim.workcell.measure import GridSpec
+
+COARSE = GridSpec(shape=(3, 9, 4), spacing_m=0.1, origin_world=(0.25, -0.4, 0.05))
+
+
+@pytest.fixture()
+def scene():
+    with Workcell(urdf_path=str(GRIPPER_URDF)) as cell:
+        yield BlockScene(cell, 3, np.random.default_rng(3))
+
+
+def _hover_over(scene: BlockScene, k: int, height_m: float, yaw: float = math.pi / 2) -> np.ndarray:
+    """Test set-up only (truth): the end point `height_m` above block k's top."""
+    cell = scene.cell
+    p = scene.block_poses()[k]
+    cell.gripper_yaw_rad = yaw
+    q = cell.geometry.inverse_kinematics(np.array([p[0], p[1], 2 * p[2] + height_m]), yaw)
+    cell.set_joints(cell.command(q))
+    return q
+
+
+def test_the_grasp_holds_a_lifted_block_and_release_drops_it(scene):
+    cell = scene.cell
+    q = _hover_over(scene, 0, 0.05)
+    assert scene.grasp() is None  # nothing touched: no grasp
+    while scene.touching() is None:  # down 0.5 mm at a time until the pad touches
+        q[0] -= 0.0005
+        cell.set_joints(cell.command(q))
+    block = scene.grasp()
+    assert block == scene.block_ids[0]
+    z0 = scene.block_poses()[0, 2]
+    q[0] += 0.1
+    cell.set_joints(cell.command(q))
+    scene.follow()
+    scene.settle(1.0)  # a second of gravity: the constraint holds it
+    assert scene.block_poses()[0, 2] == pytest.approx(z0 + 0.1, abs=0.002)
+    assert scene.pad_gap_m(block) < 0.002
+    scene.release()
+    assert scene.block_poses()[0, 2] == pytest.approx(scene.spec.height_m / 2, abs=0.001)  # back on the table
+
+
+def test_block_detection_finds_the_true_blob_centres_within_a_pixel(scene):
+    cell = scene.cell
+    cell.set_joints(cell.command(np.array([0.45, -1.9, 1.2])))  # the arm out of the way
+    from sim.workcell.tower import _Eyes
+
+    eyes = _Eyes(cell)
+    half = np.array(scene.spec.half_extents_m)
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+    for k, (x, y, z, yaw) in enumerate(scene.block_poses()):
+        R = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]])
+        pts = corners @ R.T + [x, y, z]
+        for i, cam in enumerate(cell.cameras):
+            uv = cam.project(pts)  # distortion included
+            hull = uv[ConvexHull(uv).vertices]
+            xs, ys = hull[:, 0], hull[:, 1]
+            x1, y1 = np.roll(xs, -1), np.roll(ys, -1)
+            cr = xs * y1 - x1 * ys
+            true_c = np.array([((xs + x1) * cr).sum(), ((ys + y1) * cr).sum()]) / (3.0 * cr.sum())
+            box = tuple(int(v) for v in (*np.floor(uv.min(axis=0)), *np.ceil(uv.max(axis=0))))
+            found = eyes.blobs_near(i, box, margin=15)
+            blob = min(found, key=lambda b: np.linalg.norm(b.centre_uv_px - true_c))
+            assert np.linalg.norm(blob.centre_uv_px - true_c) < 1.0, (k, i, blob.centre_uv_px, true_c)
+            assert abs(blob.top_v_px - uv[:, 1].min()) < 2.0  # a sharp corner: the threshold trims its tip
+
+
+def test_led_line_and_block_edge_alignment_converges(scene):
+    from sim.workcell.measure import WorkcellPlant
+    from sim.workcell.tower import _Eyes, _Task
+
+    cell = scene.cell
+    task = _Task.__new__(_Task)  # the wrist loop alone, on this scene (it uses pixels and the wrist only)
+    task.cell, task.scene, task.eyes, task.recorder, task.cycles = cell, scene, _Eyes(cell), None, []
+    task.rng = np.random.default_rng(0)
+    task.plant = WorkcellPlant(cell, "rendered", task.rng)
+    cell.set_joints(cell.command(np.array([0.45, -1.9, 1.2])))
+    images = task.eyes.full()
+    k = 1
+    pose = scene.block_poses()[k]
+    top = np.array([pose[0], pose[1], 2 * pose[2]])
+    pair = [min(find_blocks(images[i]), key=lambda b: np.linalg.norm(b.centre_uv_px - cam.project(top)))
+            for i, cam in enumerate(cell.cameras)]  # block k's blobs (test set-up: truth picks them)
+    q = _hover_over(scene, k, 0.03)
+    yaw = task.align_wrist(q, (pair[0], pair[1]))
+    led = task.led_angles()
+    errs = [abs(math.degrees(float(wrap_line_angle(led[i] - pair[i].edge_nearest(float(led[i])))))) for i in (0, 1)]
+    assert max(errs) < 3.0, errs  # each image within a few degrees (perspective), their mean matched
+    world = (yaw - pose[3] + math.pi / 4) % (math.pi / 2) - math.pi / 4  # LED line against the block's edge
+    assert abs(math.degrees(world)) < 3.0
+
+
+@pytest.mark.slow
+def test_a_tower_of_three_blocks_from_pixels_and_motor_counts():
+    from sim.workcell.tower import build_tower, measure_network
+
+    tn = measure_network(0, COARSE)
+    run = build_tower(3, 1, network=tn)
+    assert run.completed, run.failure
+    assert len(run.offset_mm) == 2 and max(run.offset_mm) < 6.0 and max(run.yaw_deg) < 6.0, run
+    assert all(c <= 6 for c in run.cycles)
+
+
+@pytest.mark.slow
+def test_cli_jacnet_tower_writes_the_json_keys_and_refuses_to_overwrite(tmp_path, capsys):
+    out = tmp_path / "tower.json"
+    assert main(["jacnet", "tower", "--blocks", "2", "--runs", "1", "--seed", "2", "--json", str(out),
+                 "--quiet"]) == 0
+    d = json.loads(out.read_text())
+    assert set(d) >= {"runs", "completion_rate"}
+    assert set(d["runs"][0]) >= {"seed", "completed", "blocks", "offset_mm", "yaw_deg"}
+    assert d["runs"][0]["blocks"] == 2 and len(d["runs"][0]["offset_mm"]) <= 1
+    assert main(["jacnet", "tower", "--runs", "1", "--json", str(out)]) == 2  # exists, no --force
+    assert "already exists" in capsys.readouterr().err
+    assert main(["jacnet", "tower", "--blocks", "1", "--json", str(tmp_path / "x.json")]) == 2
