@@ -125,5 +125,5 @@ __all__ = [
     "log_plane_view", "log_rig", "log_scalar_series", "log_stereo_track", "log_trajectory", "log_true_crossing",
     "log_true_trajectory", "new_recording", "open_outputs", "plane_view_mm", "recording_to", "save_recording",
     "set_frame_time", "view_entities", "viewer_executable", "viewer_hint", "workspace_bounds",
-    "write_catch_recording", "write_dataset_recording", "write_throw_recording",
+    "workspace_eye", "write_catch_recording", "write_dataset_recording", "write_throw_recording",
 ]
