@@ -11,7 +11,9 @@ trajectory matches the model to micrometres, `sim/world.py`).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterator, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -23,13 +25,19 @@ from estim.evaluation import (
     Contender,
     Prediction,
     Setup,
+    ThrowPredictions,
     TrueThrow,
     compare_estimators,
     default_contenders,
+    evaluate_throw,
+    summarise,
+    truth_crossing,
     write_json,
 )
+from estim.evaluation.compare import RowOutcome
+from estim.parallel import ExecutorSpec, parallel_map
 from estim.io import Throw
-from sim.generate import iter_throws
+from sim.generate import check_generation, iter_throws
 from sim.scenario import Scenario
 
 __all__ = ["Comparison", "Contender", "compare", "default_estimators", "setup_of", "write_json"]
@@ -74,11 +82,20 @@ def compare(
     progress: bool = True,
     rrd: Path | None = None,
     overwrite: bool = False,
+    executor: ExecutorSpec = None,
 ) -> Comparison:
     """Simulate `n_throws` seeded throws and compare `estimators` on them (default
-    `default_estimators`); optionally log the first throw to a Rerun recording."""
+    `default_estimators`); optionally log the first throw to a Rerun recording.
+
+    With an `executor` (`estim.parallel`: a number of workers, a scheduler address, a
+    `dask.distributed.Client` or a `concurrent.futures.Executor`) each task simulates
+    some throws in its own pybullet world and evaluates them there (`evaluate_throw`
+    depends only on its throw); the statistics are those of the plain loop (only the
+    measured costs differ)."""
     rows = [Contender.of(e) for e in (estimators if estimators is not None else default_estimators(scenario))]
     mode = mode or scenario.noise.mode
+    if executor is not None:
+        return _compare_on(executor, scenario, rows, n_throws, seed, mode, progress, rrd, overwrite)
     kept: list[Throw] = []
 
     def throws() -> Iterator[TrueThrow]:
@@ -92,6 +109,34 @@ def compare(
     if rrd is not None and comparison.first_throw is not None:
         first = comparison.first_throw
         _record(rrd, scenario, rows, kept[0], dict(first.predictions), first.truth, overwrite=overwrite)
+    return comparison
+
+
+def _evaluate_throws(scenario: Scenario, seed: int, n_throws: int, mode: str, rows: list[Contender],
+                     throw_indices: list[int]) -> list[dict[str, RowOutcome]]:
+    """One task of `compare` on an executor: throws `throw_indices` simulated in one world made on the
+    worker, every contender on each (throw 0 keeps its predictions, for the recording)."""
+    setup = setup_of(scenario)
+    return [evaluate_throw(TrueThrow.of(throw), setup, rows, keep_predictions=i == 0)
+            for i, throw in zip(throw_indices, iter_throws(scenario, seed, n_throws, mode, throw_indices=throw_indices))]
+
+
+def _compare_on(executor: ExecutorSpec, scenario: Scenario, rows: list[Contender], n_throws: int, seed: int,
+                mode: str, progress: bool, rrd: Path | None, overwrite: bool) -> Comparison:
+    """`compare` with the throws spread over `executor` (in throw order, so the statistics are the same)."""
+    setup = setup_of(scenario)
+    check_generation(scenario, seed, n_throws, mode)
+    outcomes = parallel_map(functools.partial(_evaluate_throws, scenario, seed, n_throws, mode, rows),
+                            range(n_throws), executor=executor, batched=True, progress=progress,
+                            desc=f"compare {scenario.name}", unit="throw")
+    throw0 = next(iter_throws(scenario, seed, n_throws, mode, keep_images=rrd is not None and mode == "render",
+                              throw_indices=[0]))
+    first = ThrowPredictions(truth_crossing(setup, TrueThrow.of(throw0)),
+                             {name: o.predictions for name, o in outcomes[0].items()})  # type: ignore[misc]
+    outcomes[0] = {name: replace(o, predictions=None) for name, o in outcomes[0].items()}
+    comparison = summarise(outcomes, setup, rows, scenario=scenario.name, seed=seed, mode=mode, first_throw=first)
+    if rrd is not None:
+        _record(rrd, scenario, rows, throw0, dict(first.predictions), first.truth, overwrite=overwrite)
     return comparison
 
 

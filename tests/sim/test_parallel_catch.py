@@ -160,3 +160,25 @@ def test_ctrl_c_on_a_cli_run_leaves_no_output_and_no_worker(tmp_path):
     assert not out.exists() and not list(tmp_path.iterdir())
     gone, alive = psutil.wait_procs(workers, timeout=15)
     assert not alive, f"worker processes left running: {alive}"
+
+
+def _without_timings(d):
+    """A comparison's JSON less what is measured, not computed (costs and run times)."""
+    if isinstance(d, dict):
+        return {k: _without_timings(v) for k, v in d.items() if not k.startswith(("cost_", "run_s"))}
+    if isinstance(d, list):
+        return [_without_timings(v) for v in d]
+    return d
+
+
+def test_compare_on_two_workers_equals_the_plain_loop(client):
+    from sim.compare import compare
+
+    lund = load_scenario("lund2002")
+    a = compare(lund, n_throws=3, seed=4, mode="analytic", progress=False)
+    b = compare(lund, n_throws=3, seed=4, mode="analytic", progress=False, executor=client)
+    assert json.dumps(_without_timings(a.as_dict())) == json.dumps(_without_timings(b.as_dict()))
+    assert a.first_throw is not None and b.first_throw is not None
+    for name, preds in a.first_throw.predictions.items():  # the recorded throw's predictions too
+        got = b.first_throw.predictions[name]
+        assert [p is None for p in preds] == [p is None for p in got]
