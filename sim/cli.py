@@ -209,7 +209,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         rows = {row.name: row for row in default_estimators(scenario)}  # e.g. "gtsam_known_drag"
         estimators = [rows.get(name.strip()) or registry.parse(name.strip()) for name in args.estimators.split(",")]
     result = compare(scenario, n_throws=args.throws, seed=args.seed, mode=args.mode, estimators=estimators,
-                     progress=not args.quiet, rrd=_staged(args.rrd, args.force), overwrite=False)
+                     progress=not args.quiet, rrd=_staged(args.rrd, args.force), overwrite=False,
+                     executor=_executor(args))
     print(result.table())
     if args.json is not None:
         write_json_atomic(args.json, result.as_dict(), overwrite=args.force)
@@ -452,6 +453,7 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--rrd", type=Path, help="write a Rerun recording of the first throw")
     cmp_.add_argument("--force", action="store_true", help="overwrite existing outputs")
     cmp_.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_executor_options(cmp_)
     catch = sub.add_parser("catch", help="catch a thrown ball: cameras, estimator, arm, in closed loop")
     catch.add_argument("--scenario", default="lund2002", help="built-in scenario name or .toml path")
     catch.add_argument("--estimator", help="estimator name(s) <backend>[_drag][_spin], comma-separated; batch ones "
