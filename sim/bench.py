@@ -121,55 +121,11 @@ def run_sim_bench(quick: bool = False) -> BenchReport:
 
 
 # ---------------------------------------------------------------------- estimators
-def _thesis_track(rig: estim.StereoRig, n_frames: int, duration_s: float, sigma_px: float,
-                  rng: np.random.Generator) -> estim.StereoTrack:
-    """The thesis throw sampled at n_frames over `duration_s`, projected with pixel noise."""
-    from estim.ballistic.models import BallisticModel
-
-    x0 = np.array([0.0, 0.0, 1.0, -6.30126038, -1.57531509, 3.75])
-    t = np.linspace(0.0, duration_s, n_frames)
-    p = np.array([BallisticModel().propagate(x0, ti)[:3] for ti in t])
-    return analytic_track(rig, p, t, rng, sigma_px=sigma_px)
-
-
 def run_estimator_bench(quick: bool = False) -> BenchReport:
-    """Cost of one online update per method (fraction of the 30 ms frame), and batch smoothing growth."""
-    scenario = load_scenario("lund2002")
-    rig = scenario.rig
-    period = scenario.frame_period_s
-    rng = np.random.default_rng(0)
-    n_tracks = 2 if quick else 10
-    tracks = [_thesis_track(rig, 20, 0.57, 0.5, rng) for _ in range(n_tracks)]
-    targets = {"kf": 0.005, "ekf": None, "ukf": 0.03, "isam2": 0.03, "fixed_lag": 0.03}
-    rows = []
-    for method, target in targets.items():
-        costs = []
-        for track in tracks:
-            tracker = estim.OnlineTracker(rig, method, sigma_px=0.5)
-            for t, uv in zip(track.t_s, track.uv_px):
-                t0 = time.perf_counter()
-                est = tracker.update(t, uv)
-                dt = time.perf_counter() - t0
-                if est is not None:  # initialisation steps are not updates
-                    costs.append(dt)
-        c = float(np.median(costs))
-        note = f"= {c / period:.4f} of the 30 ms frame" + (f" (target <= {target})" if target else "")
-        rows.append(BenchRow(f"online update {method!r}", 1e6 * c, "us/update", note))
-    sizes = (20, 200) if quick else (20, 200, 2000)
-    for method in ("kf", "gtsam"):
-        per_frame = []
-        for n in sizes:
-            track = _thesis_track(rig, n, 0.57, 0.5, np.random.default_rng(n))
-            t_solve = _best_of(lambda tr=track, m=method: estim.estimate_ballistic(rig, tr, m, sigma_px=0.5),
-                               1 if (quick or n >= 2000) else 3)
-            per_frame.append(t_solve / n)
-            rows.append(BenchRow(f"batch {method!r}, {n} frames", 1e3 * t_solve, "ms",
-                                 f"{1e6 * t_solve / n:.1f} us per frame"))
-        growth = per_frame[-1] / per_frame[0]
-        rows.append(BenchRow(f"batch {method!r} cost per frame, {sizes[-1]} vs {sizes[0]} frames", growth, "x",
-                             "1.0 = linear growth"))
-    machine = {"cpu": platform.processor() or platform.machine(), "cores": str(os.cpu_count())}
-    return BenchReport(tuple(rows), machine, title="estim bench estimators")
+    """`estim bench estimators` (sim/bench_estimators.py)."""
+    from sim.bench_estimators import run_estimator_bench as run
+
+    return run(quick)
 
 
 # ---------------------------------------------------------------------- Jacobian network

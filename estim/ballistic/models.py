@@ -196,7 +196,20 @@ class BallisticModel:
     def propagate_state_jacobian(self, x_aug: FloatArray, dt_s: float,
                                  layout: ParamLayout = GRAVITY_LAYOUT) -> tuple[FloatArray, FloatArray]:
         """(x_aug', d x_aug'/d x_aug) for one augmented state; exact for the discrete map."""
-        z = self.full_state(np.asarray(x_aug, dtype=np.float64), layout)
+        x_aug = np.asarray(x_aug, dtype=np.float64)
+        z = self.full_state(x_aug, layout)
+        if self._gravity_only(z):
+            # Exact drag-free map; the parameter columns have closed forms at k = 0, omega = 0.
+            dim = layout.dim
+            Phi = np.eye(dim)
+            Phi[:6, :6] = transition_matrix(dt_s)
+            if layout.drag:
+                Phi[:6, 6] = _drag_sensitivity_at_zero(z[:6], dt_s, self.g_mps2)
+            if layout.spin:
+                Phi[:6, layout.spin_slice] = _spin_sensitivity_at_zero(z[:6], dt_s, self.g_mps2, self.magnus_k)
+            out = x_aug.copy()
+            out[:6] = _propagate_gravity(x_aug[:6], dt_s, self.g_mps2)
+            return out, Phi
         z_new, Phi = self._full_with_jacobian(z, float(dt_s))
         idx = layout.full_index
         return z_new[idx], Phi[np.ix_(idx, idx)]
@@ -221,15 +234,6 @@ class BallisticModel:
         return bool(np.all(z[..., 6] == 0.0) and (self.magnus_k == 0.0 or np.all(z[..., 7:10] == 0.0)))
 
     def _full_with_jacobian(self, z: FloatArray, dt_s: float) -> tuple[FloatArray, FloatArray]:
-        if self._gravity_only(z):
-            # Exact drag-free map; the parameter columns have closed forms at k = 0, omega = 0.
-            Phi = np.eye(FULL_DIM)
-            Phi[:6, :6] = transition_matrix(dt_s)
-            Phi[:6, 6] = _drag_sensitivity_at_zero(z[:6], dt_s, self.g_mps2)
-            Phi[:6, 7:10] = _spin_sensitivity_at_zero(z[:6], dt_s, self.g_mps2, self.magnus_k)
-            z_new = z.copy()
-            z_new[:6] = _propagate_gravity(z[:6], dt_s, self.g_mps2)
-            return z_new, Phi
         n_steps = max(1, math.ceil(abs(dt_s) / self.max_step_s - 1e-12))
         h = dt_s / n_steps
         Phi = np.eye(FULL_DIM)

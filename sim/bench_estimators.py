@@ -1,0 +1,174 @@
+"""`estim bench estimators`: cost per update of every online estimator, batch growth, and the peers.
+
+Measured here, never asserted in tests. Inputs: the thesis throw on the
+lund2002 rig, 30 ms frames, sigma 0.5 px (what the issue's figures use). Rows:
+
+- the median cost of one online update (after initialisation) per estimator,
+  against the targets of docs/results.md (kf <= 60 us, ukf, isam2, fixed_lag
+  <= 250 us, drag-estimating <= 1.5 ms);
+- the same linear Kalman filter done with filterpy alone on the same
+  triangulated points (what our kf adds: the gate, the triangulation, the
+  estimate value), and pykalman's filter_update, when installed;
+- batch smoothing of one 20-frame throw (kf/RTS, gtsam; pykalman's smoother),
+  and its growth with 20 / 200 / 2000 frames, drag estimated too;
+- the efficiency of gtsam and kf on 3-D points (sigma 3 mm): crossing RMSE over
+  the Cramér-Rao bound of the same frames.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+
+import numpy as np
+from tqdm import tqdm
+
+import estim
+from estim.ballistic.crossing import crossing_of_state
+from sim.bench import BenchReport, BenchRow, _best_of
+from sim.scenario import load_scenario
+
+X0 = np.array([0.0, 0.0, 1.0, -6.30126038, -1.57531509, 3.75])
+PLANE = estim.Plane.x_equals(-3.0)
+ONLINE_TARGETS_US = {"kf": 60.0, "ekf": None, "ukf": 250.0, "isam2": 250.0, "fixed_lag": 250.0,
+                     "ukf_drag": 1500.0, "isam2_drag": 1500.0, "fixed_lag_drag": 1500.0}
+
+
+def _tracks(rig: estim.Rig, n_tracks: int, n_frames: int, duration_s: float, model: estim.BallisticModel,
+            rng: np.random.Generator) -> tuple[np.ndarray, list[np.ndarray]]:
+    t = np.linspace(0.0, duration_s, n_frames)
+    p = np.array([model.propagate(X0, ti)[:3] for ti in t])
+    uv = rig.project(p)
+    return t, [uv + rng.normal(0.0, 0.5, uv.shape) for _ in range(n_tracks)]
+
+
+def _online_costs(rig: estim.Rig, method: str, t: np.ndarray, tracks: list[np.ndarray]) -> float:
+    costs = []
+    for uv in tracks:
+        tracker = estim.OnlineTracker(rig, method, sigma_px=0.5)
+        started = False
+        for ti, z in zip(t, uv):
+            t0 = time.perf_counter()
+            est = tracker.update(ti, z)
+            dt = time.perf_counter() - t0
+            if started:
+                costs.append(dt)
+            started = est is not None      # the first estimate is the initialisation, not an update
+    return float(np.median(costs))
+
+
+def _filterpy_alone(rig: estim.Rig, t: np.ndarray, tracks: list[np.ndarray]) -> float:
+    """filterpy's KalmanFilter [p, v, a_z] predict + update on the same points, triangulated beforehand."""
+    from filterpy.kalman import KalmanFilter
+
+    from estim.ballistic.backends.kalman import _F7
+
+    sensor = estim.PixelModel(rig, 0.5)
+    from estim.ballistic.sensors import Frame
+
+    costs = []
+    for uv in tracks:
+        pts = [sensor.point(Frame(float(ti), z)) for ti, z in zip(t, uv)]
+        kf = KalmanFilter(dim_x=7, dim_z=3)
+        kf.x = np.r_[pts[0].p_world, X0[3:], -9.82]
+        kf.P = np.diag([1e-4] * 3 + [1e-2] * 3 + [0.0])
+        kf.H = np.hstack([np.eye(3), np.zeros((3, 4))])
+        Q = np.zeros((7, 7))
+        for k in range(1, len(t)):
+            t0 = time.perf_counter()
+            kf.predict(F=_F7(t[k] - t[k - 1]), Q=Q)
+            kf.update(pts[k].p_world, R=pts[k].R)
+            costs.append(time.perf_counter() - t0)
+    return float(np.median(costs))
+
+
+def _pykalman(t: np.ndarray, points: np.ndarray, R: np.ndarray) -> tuple[float, float] | None:
+    """pykalman: (filter_update per step [s], smooth of the whole throw [s]), or None if not installed."""
+    try:
+        from pykalman import KalmanFilter
+    except ImportError:
+        return None
+    from estim.ballistic.backends.kalman import _F7
+
+    F = _F7(float(t[1] - t[0]))
+    H = np.hstack([np.eye(3), np.zeros((3, 4))])
+    kf = KalmanFilter(transition_matrices=F, observation_matrices=H, transition_covariance=np.eye(7) * 1e-12,
+                      observation_covariance=R, initial_state_mean=np.r_[points[0], X0[3:], -9.82],
+                      initial_state_covariance=np.diag([1e-4] * 3 + [1e-2] * 3 + [1e-12]))
+    mean, cov = kf.initial_state_mean, kf.initial_state_covariance
+    costs = []
+    for z in points[1:]:
+        t0 = time.perf_counter()
+        mean, cov = kf.filter_update(mean, cov, z)
+        costs.append(time.perf_counter() - t0)
+    smooth = _best_of(lambda: kf.smooth(points), 3)
+    return float(np.median(costs)), smooth
+
+
+def _point_efficiency(methods: tuple[str, ...], n_throws: int, rng: np.random.Generator) -> dict[str, float]:
+    """Crossing RMSE / Cramér-Rao bound on 3-D points with sigma 3 mm (20 frames)."""
+    model = estim.BallisticModel()
+    t = np.arange(20) * 0.03
+    sensor = estim.PointModel(0.003)
+    truth = crossing_of_state(model, 0.0, X0, np.zeros((6, 6)), PLANE)
+    bound = estim.crlb_crossing(sensor, t, X0, None, PLANE, t_state_s=0.0)
+    p = np.array([model.propagate(X0, ti)[:3] for ti in t])
+    err = {m: [] for m in methods}
+    for _ in range(n_throws):
+        track = estim.PointTrack(t, p + rng.normal(0.0, 0.003, p.shape))
+        for m in methods:
+            c = estim.estimate_ballistic(sensor, track, m).crossing(PLANE)
+            err[m].append(np.sum((c.p_world - truth.p_world)[1:] ** 2))
+    return {m: float(np.sqrt(np.mean(e)) / np.sqrt(np.trace(bound.cov_p))) for m, e in err.items()}
+
+
+def run_estimator_bench(quick: bool = False) -> BenchReport:
+    """The rows of the module docstring (`quick`: fewer tracks, no 2000-frame solves)."""
+    rig = load_scenario("lund2002").rig
+    rng = np.random.default_rng(0)
+    gravity = estim.BallisticModel()
+    t, tracks = _tracks(rig, 3 if quick else 10, 20, 0.57, gravity, rng)
+    rows = []
+    steps = list(ONLINE_TARGETS_US.items())
+    for method, target in tqdm(steps, desc="bench estimators: online updates", unit="estimator"):
+        c = _online_costs(rig, method, t, tracks)
+        note = f"= {c / 0.03:.4f} of the 30 ms frame" + (f"; target <= {target:g} us" if target else "")
+        rows.append(BenchRow(f"online update {method!r}", 1e6 * c, "us/update", note))
+    kf_us = next(r.value for r in rows if r.name == "online update 'kf'")
+    alone = _filterpy_alone(rig, t, tracks)
+    rows.append(BenchRow("filterpy KalmanFilter alone (same points)", 1e6 * alone, "us/update",
+                         f"ours / filterpy alone = {kf_us / (1e6 * alone):.2f} (target <= 1.5)"))
+    sensor = estim.PixelModel(rig, 0.5)
+    from estim.ballistic.sensors import Frame
+
+    pts = [sensor.point(Frame(float(ti), z)) for ti, z in zip(t, tracks[0])]
+    pyk = _pykalman(t, np.array([q.p_world for q in pts]), pts[len(pts) // 2].R)
+    if pyk is None:
+        rows.append(BenchRow("pykalman filter_update", float("nan"), "us/update", "not installed (pip install pykalman)"))
+    else:
+        rows.append(BenchRow("pykalman filter_update (same points)", 1e6 * pyk[0], "us/update"))
+        rows.append(BenchRow("pykalman smooth, one 20-frame throw", 1e3 * pyk[1], "ms"))
+    track = estim.StereoTrack(t, tracks[0])
+    for method in ("kf", "gtsam"):
+        c = _best_of(lambda m=method: estim.estimate_ballistic(rig, track, m), 3 if quick else 7)
+        rows.append(BenchRow(f"batch {method!r}, one 20-frame throw", 1e3 * c, "ms", "target <= 1.5 ms"))
+    sizes = (20, 200) if quick else (20, 200, 2000)
+    drag_model = estim.BallisticModel(9.82, 0.0204)
+    for method, model in (("kf", gravity), ("gtsam", gravity), ("gtsam_drag", drag_model)):
+        per_frame = []
+        for n in tqdm(sizes, desc=f"bench estimators: batch {method}", unit="size"):
+            tn, (uv,) = _tracks(rig, 1, n, 0.57, model, np.random.default_rng(n))
+            tr = estim.StereoTrack(tn, uv)
+            c = _best_of(lambda m=method, tr=tr: estim.estimate_ballistic(rig, tr, m), 1 if n >= 200 else 3)
+            per_frame.append(c / n)
+            target = " (target <= 3 s)" if method == "gtsam_drag" and n == 2000 else ""
+            rows.append(BenchRow(f"batch {method!r}, {n} frames", c, "s", f"{1e6 * c / n:.0f} us per frame{target}"))
+        rows.append(BenchRow(f"batch {method!r} cost per frame, {sizes[-1]} vs {sizes[0]} frames",
+                             per_frame[-1] / per_frame[0], "x", "1.0 = linear growth"))
+    eff = _point_efficiency(("gtsam", "kf"), 30 if quick else 200, np.random.default_rng(7))
+    for m, e in eff.items():
+        rows.append(BenchRow(f"3-D points sigma 3 mm: {m!r} crossing RMSE / bound", e, "x", "target <= 1.05"))
+    machine = {"cpu": platform.processor() or platform.machine(), "cores": str(os.cpu_count()),
+               "load_1min": f"{os.getloadavg()[0]:.2f}"}
+    return BenchReport(tuple(rows), machine, title="estim bench estimators")
