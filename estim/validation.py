@@ -112,8 +112,8 @@ def as_points(value: ArrayLike, name: str, dim: int, *, allow_nan: bool = False)
 
 def as_positive(value: float, name: str) -> float:
     """A finite, strictly positive scalar (a bool or a string is not one; see `as_float`)."""
-    if type(value) is float or type(value) is int:  # fast path
-        x = float(value)
+    if type(value) is float:  # fast path
+        x = value
     else:
         try:
             x = as_float(value, name, finite=False)
@@ -135,7 +135,8 @@ def _describe(value: Any) -> str:
             return str(int(x))
         return repr(x)
     if isinstance(value, (int, np.integer)):
-        return str(int(value))
+        text = str(int(value))
+        return text if len(text) <= 20 else f"{text[:6]}... ({len(text.lstrip('-'))} digits)"
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
 
@@ -175,12 +176,15 @@ def as_float(value: Any, name: str, *, min: float | None = None, max: float | No
     InvalidInputError
         Naming `name`: ``sigma_px must be > 0, got -1``.
     """
-    if type(value) is float or type(value) is int:  # fast path
-        x = float(value)
+    if type(value) is float:  # fast path
+        x = value
     elif _is_bool(value):
         raise InvalidInputError(f"{name} must be a number, got the boolean {bool(value)!r}")
     elif isinstance(value, (numbers.Real, np.floating, np.integer)):
-        x = float(value)
+        try:
+            x = float(value)
+        except OverflowError:  # a 400-digit int: beyond every float
+            x = math.inf if value > 0 else -math.inf
     elif isinstance(value, np.ndarray) and value.size == 1 and value.dtype.kind in _NUMERIC_KINDS:
         x = float(value.reshape(()))
     else:

@@ -194,3 +194,20 @@ def test_point_track(count_case, t, p, cov):
     ok, track = outcome(estim.PointTrack, t, p, cov)
     if ok:
         assert all_finite(track.t_s)
+
+
+@fuzz_settings(80)
+@given(position_b=arrays_like((3,), st.floats(-3, 3)), name_b=st.sampled_from(["cam3", "cam2", "", 3]),
+       other=st.sampled_from(["camera", None, "cam", 3.0, (1, 2)]), target=arrays_like((3,), st.floats(-3, 3)))
+def test_stereo_rig(count_case, rig, position_b, name_b, other, target):
+    """Rigs of a camera and anything: the library's error, or a rig that projects and triangulates."""
+    count_case()
+    ok, cam_b = outcome(estim.Camera.look_at, K3, position_b, target, (320, 240), name=name_b)
+    b = cam_b if ok else rig.cam_b
+    ok, r = outcome(estim.StereoRig, rig.cam_a, b if other == "camera" else other)
+    if ok:
+        assert isinstance(r, estim.StereoRig) and r.cam_a.name != r.cam_b.name
+        assert np.linalg.norm(r.cam_a.c_world - r.cam_b.c_world) > 0
+        ok, uv = outcome(r.project, np.array([-1.5, 0.0, 1.2]))
+        if ok and all_finite(uv):
+            outcome(estim.triangulate, r, uv)
