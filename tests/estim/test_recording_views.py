@@ -87,11 +87,35 @@ def test_catch_recording_views_are_there_and_not_empty(tmp_path, rig, throw):
     for cam in ("cam2", "cam3"):  # images whenever frames were rendered, and the image bounds
         assert shown[cam][f"/world/{cam}/image"] == N + 1  # N images + the pinhole
         assert shown[cam][f"/world/{cam}/image/bounds"] == 1
+    # the 3-D view: one grid (Rerun's own hidden, ours fitted to the workspace) and an eye looking at the throw
+    (bp,) = rr.chunk.RrdReader(path).blueprints()
+    props = {}
+    for chunk in rr.chunk.RrdReader(path).stream(store=bp):
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if name.startswith(("LineGrid3D:", "EyeControls3D:")):
+                props[name] = batch.column(name).to_pylist()[-1][0]
+    assert props["LineGrid3D:visible"] is False
+    lo, hi = recording.workspace_bounds(rig.cam_a.c_world, rig.cam_b.c_world, throw[1])
+    assert np.all(np.asarray(props["EyeControls3D:look_target"]) > lo) and np.all(
+        np.asarray(props["EyeControls3D:look_target"]) < hi)
+    ground = _static_rows(path, "/world/ground")
+    assert np.ptp(ground[:, 0]) < 7.0 and np.ptp(ground[:, 1]) < 4.0  # the workspace, not a 10 m floor
     # px and mm never share a plot
     for view in views.values():
         if view.kind == "TimeSeries":
             units = {e.split("/")[2] for e in shown[view.name]}
             assert len(units) == 1, (view.name, units)
+
+
+def _static_rows(path: Path, entity: str) -> np.ndarray:
+    """Every point of the static LineStrips3D of `entity`, (M, 3)."""
+    points = []
+    for chunk in rr.chunk.RrdReader(path).stream().filter(content=entity):
+        if chunk.is_static and chunk.entity_path == entity:
+            for row in chunk.to_record_batch().column("LineStrips3D:strips").to_pylist():
+                points += [p for strip in row for p in strip]
+    return np.array(points)
 
 
 def _static_color(path: Path, entity: str) -> list:
