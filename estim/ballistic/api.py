@@ -56,13 +56,19 @@ DragOption = float | str | None
 SpinOption = ArrayLike | str | None
 
 
+def split_name(name: str) -> tuple[str, bool, bool]:
+    """(backend, estimates drag, estimates spin) of ``<backend>[_drag][_spin]``, unchecked."""
+    rest, spin = (name[:-5], True) if name.endswith("_spin") else (name, False)
+    rest, drag = (rest[:-5], True) if rest.endswith("_drag") else (rest, False)
+    return rest, drag, spin
+
+
 def parse_method(method: object, allowed: tuple[str, ...]) -> tuple[str, bool, bool]:
     """(backend, estimates drag, estimates spin) of a method name ``<backend>[_drag][_spin]``."""
     if not isinstance(method, str) or not method:
         raise InvalidInputError(f"method must be a name such as {', '.join(allowed)} (with _drag / _spin suffixes "
                                 f"where the backend estimates them), got {method!r}")
-    rest, spin = (method[:-5], True) if method.endswith("_spin") else (method, False)
-    rest, drag = (rest[:-5], True) if rest.endswith("_drag") else (rest, False)
+    rest, drag, spin = split_name(method)
     if rest not in allowed:
         raise InvalidInputError(f"method must be one of {', '.join(allowed)} (with _drag / _spin suffixes where the "
                                 f"backend estimates them), got {method!r}")

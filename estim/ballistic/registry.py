@@ -36,6 +36,7 @@ from estim.ballistic.api import (
     ESTIMATES_PARAMETERS,
     ONLINE_METHODS,
     OnlineTracker,
+    split_name,
     estimate_ballistic,
 )
 from estim.ballistic.estimate import BallisticEstimate
@@ -77,9 +78,7 @@ def _name_of(backend: str, estimate_drag: bool, estimate_spin: bool) -> str:
 
 def _split(name: str) -> tuple[str, bool, bool]:
     """(backend, estimate_drag, estimate_spin) of a name, without checking capabilities."""
-    rest, spin = (name[: -len("_spin")], True) if name.endswith("_spin") else (name, False)
-    rest, drag = (rest[: -len("_drag")], True) if rest.endswith("_drag") else (rest, False)
-    return rest, drag, spin
+    return split_name(name)
 
 
 def _estimated(name: str) -> set[str]:
