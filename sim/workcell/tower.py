@@ -292,7 +292,14 @@ class _Task:
                 continue
             w1 = w0 - math.copysign(min(0.1, abs(e0)), e0)
             for _ in range(12):
-                e1 = error(w1, both)
+                for _ in range(4):  # the LEDs merged at w1 (their line at a camera): back off towards w0
+                    try:
+                        e1 = error(w1, both)
+                        break
+                    except TaskFailed:
+                        w1 = 0.5 * (w0 + w1)
+                else:
+                    raise TaskFailed("the LEDs merge in a camera near this wrist angle")
                 if abs(e1) < math.radians(tol_deg if both else 1.0):
                     break
                 slope = (e1 - e0) / (w1 - w0) if w1 != w0 else 1.0
@@ -351,7 +358,7 @@ def build_tower(
     spec: BlockSpec | None = None,
     hover_px: float = 30.0,
     place_hover_px: float = 40.0,
-    centre_tol_px: float = 0.3,
+    centre_tol_px: float = 0.5,
     recorder: Any = None,
     keep_snapshots: bool = False,
 ) -> TowerRun:

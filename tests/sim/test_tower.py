@@ -127,3 +127,16 @@ def test_cli_jacnet_tower_writes_the_json_keys_and_refuses_to_overwrite(tmp_path
     assert main(["jacnet", "tower", "--runs", "1", "--json", str(out)]) == 2  # exists, no --force
     assert "already exists" in capsys.readouterr().err
     assert main(["jacnet", "tower", "--blocks", "1", "--json", str(tmp_path / "x.json")]) == 2
+
+
+def test_the_camera_turning_loop_centres_the_tip():
+    from sim.workcell.pantilt import centre_on_tip, narrow_cameras
+
+    base = narrow_cameras()
+    with Workcell(cameras=base) as cell:
+        for p in ([0.3, -0.25, 0.1], [0.42, 0.3, 0.3]):  # off the narrow cameras' start views
+            q = cell.geometry.inverse_kinematics(np.array(p), cell.gripper_yaw_rad)
+            cell.set_joints(cell.command(q))
+            c = centre_on_tip(cell, base, tol_px=0.5)
+            assert np.all(np.linalg.norm(c.offset_px, axis=1) < 0.5), c
+            assert c.turns <= 20 and np.abs(c.angles_rad).max() > 0.01  # it did turn
