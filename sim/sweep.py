@@ -28,7 +28,8 @@ touch the cup, and what the cameras see then depends on where the arm is) agains
 true one, with a 95 % percentile-bootstrap interval over the
 throws (Efron and Tibshirani 1993, ch. 13; resampled with a generator seeded by the
 sweep's seed and the point's index, so the interval is reproducible). Latency
-delays the arm, not the estimate: it changes the catch rate, not the RMSE.
+delays the arm, not the estimate: it changes the catch rate; the RMSE moves only
+where the ball touches the arm before the clearance (seen at 4 px, by under 2 %).
 """
 
 from __future__ import annotations
@@ -194,15 +195,14 @@ class SweepResult:
     points: tuple[SweepPoint, ...]
 
     def rows(self) -> list[dict[str, Any]]:
-        """One dict per point: the CSV's rows (rates as fractions, RMSE in mm)."""
+        """One dict per point: the CSV's rows (rates as fractions, RMSE in m)."""
         out = []
         for p in self.points:
             row: dict[str, Any] = dict(zip(self.parameters, p.values))
             row.update(n_throws=p.n_throws, caught=p.n_caught, catch_rate=p.catch_rate,
                        catch_rate_lo=p.catch_rate_ci[0], catch_rate_hi=p.catch_rate_ci[1],
-                       n_predicted=p.n_predicted, crossing_rmse_mm=1e3 * p.crossing_rmse_m,
-                       crossing_rmse_lo_mm=1e3 * p.crossing_rmse_ci_m[0],
-                       crossing_rmse_hi_mm=1e3 * p.crossing_rmse_ci_m[1])
+                       n_predicted=p.n_predicted, crossing_rmse_m=p.crossing_rmse_m,
+                       crossing_rmse_lo_m=p.crossing_rmse_ci_m[0], crossing_rmse_hi_m=p.crossing_rmse_ci_m[1])
             row.update({o: n for o, n in p.outcomes if o != "caught"})
             out.append(row)
         return out
@@ -220,6 +220,26 @@ class SweepResult:
         return {"scenario": self.scenario, "estimator": self.estimator, "seed": self.seed, "mode": self.mode,
                 "n_throws": self.n_throws, "parameters": list(self.parameters),
                 "grids": [list(g) for g in self.grids], "points": self.rows()}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> SweepResult:
+        """The result `as_dict` wrote (e.g. ``estim sweep --json``), to re-plot it without re-running."""
+        try:
+            parameters = tuple(data["parameters"])
+            points = []
+            for row in data["points"]:
+                outcomes = tuple((o, int(row["caught"] if o == "caught" else row[o])) for o in OUTCOMES)
+                points.append(SweepPoint(
+                    values=tuple(float(row[p]) for p in parameters), n_throws=int(row["n_throws"]), outcomes=outcomes,
+                    catch_rate=float(row["catch_rate"]),
+                    catch_rate_ci=(float(row["catch_rate_lo"]), float(row["catch_rate_hi"])),
+                    n_predicted=int(row["n_predicted"]), crossing_rmse_m=float(row["crossing_rmse_m"]),
+                    crossing_rmse_ci_m=(float(row["crossing_rmse_lo_m"]), float(row["crossing_rmse_hi_m"]))))
+            return cls(scenario=str(data["scenario"]), estimator=str(data["estimator"]), seed=int(data["seed"]),
+                       mode=str(data["mode"]), n_throws=int(data["n_throws"]), parameters=parameters,
+                       grids=tuple(tuple(float(v) for v in g) for g in data["grids"]), points=tuple(points))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InvalidInputError(f"not a sweep's JSON: {type(exc).__name__}: {exc}") from None
 
     def table(self) -> str:
         head = " ".join(f"{p:>19s}" for p in self.parameters)
@@ -340,12 +360,14 @@ def _axis_scale(name: str) -> tuple[float, str]:
 
 
 def sweep_figure(result: SweepResult) -> Any:
-    """A matplotlib figure: catch rate (Wilson band) and crossing RMSE (bootstrap band)
-    against the first parameter, one line per value of the second."""
+    """A matplotlib figure: catch rate (95 % Wilson intervals) and crossing RMSE (95 % bootstrap
+    intervals) against the first parameter, one line per value of the second (drawn side by
+    side, slightly apart, so that the intervals do not hide each other)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter, NullFormatter
 
     fig, (ax_rate, ax_rmse) = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
     sx, xlabel = _axis_scale(result.parameters[0])
@@ -358,31 +380,38 @@ def sweep_figure(result: SweepResult) -> Any:
         n2 = len(result.grids[1])
         series = [(f"{v * s2:g}", [result.points[i * n2 + j] for i in range(len(result.grids[0]))])
                   for j, v in enumerate(result.grids[1])]
-    colors = plt.cm.viridis(np.linspace(0.0, 0.9, len(series)))
-    for (label, pts), color in zip(series, colors):
-        rate = np.array([100 * p.catch_rate for p in pts])
-        lo, hi = (np.array([100 * p.catch_rate_ci[k] for p in pts]) for k in (0, 1))
-        ax_rate.plot(x, rate, "o-", color=color, label=label)
-        ax_rate.fill_between(x, lo, hi, color=color, alpha=0.15)
-        rmse = np.array([1e3 * p.crossing_rmse_m for p in pts])
-        rlo, rhi = (np.array([1e3 * p.crossing_rmse_ci_m[k] for p in pts]) for k in (0, 1))
-        ax_rmse.plot(x, rmse, "o-", color=color, label=label)
-        ax_rmse.fill_between(x, rlo, rhi, color=color, alpha=0.15)
     log_x = x.min() > 0 and x.max() / x.min() >= 8
+    step = float(np.min(np.diff(np.sort(x)))) if x.size > 1 else 1.0
+    colors = plt.cm.viridis(np.linspace(0.0, 0.9, len(series)))
+    for k, ((label, pts), color) in enumerate(zip(series, colors)):
+        off = (k - (len(series) - 1) / 2) * 0.05  # the dodge: in octaves on a log axis, in steps otherwise
+        xk = x * 2.0**off if log_x else x + off * step
+        rate = np.array([100 * p.catch_rate for p in pts])
+        lo, hi = (np.array([100 * p.catch_rate_ci[i] for p in pts]) for i in (0, 1))
+        ax_rate.errorbar(xk, rate, yerr=[rate - lo, hi - rate], fmt="o-", color=color, ms=4, lw=1.5, capsize=3,
+                         label=label)
+        rmse = np.array([1e3 * p.crossing_rmse_m for p in pts])
+        rlo, rhi = (np.array([1e3 * p.crossing_rmse_ci_m[i] for p in pts]) for i in (0, 1))
+        ax_rmse.errorbar(xk, rmse, yerr=[rmse - rlo, rhi - rmse], fmt="o-", color=color, ms=4, lw=1.5, capsize=3,
+                         label=label)
+    plain = FuncFormatter(lambda v, _: f"{v:g}")
     for ax in (ax_rate, ax_rmse):
         ax.set_xlabel(xlabel)
         ax.grid(True, alpha=0.3)
         if log_x:
             ax.set_xscale("log", base=2)
             ax.set_xticks(x, [f"{v:g}" for v in x])
-    ax_rate.set_ylabel("catch rate [%] (95 % Wilson interval)")
-    ax_rate.set_ylim(min(100.0, max(0.0, ax_rate.get_ylim()[0])), 100.5)
-    ax_rmse.set_ylabel("final crossing RMSE [mm] (95 % bootstrap)")
+            ax.xaxis.set_minor_formatter(NullFormatter())
+    ax_rate.set_ylabel("catch rate [%]  (95 % Wilson interval)")
+    ax_rate.set_ylim(min(100.0, max(0.0, ax_rate.get_ylim()[0])), 101.0)
+    ax_rmse.set_ylabel("final crossing RMSE [mm]  (95 % bootstrap interval)")
     if log_x:
         ax_rmse.set_yscale("log")
+        ax_rmse.yaxis.set_major_formatter(plain)
+        ax_rmse.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: f"{v:g}" if f"{v:g}"[0] in "25" else ""))
     if len(result.parameters) == 2:
         ax_rate.legend(title=label2, fontsize=8, title_fontsize=8, loc="lower left")
-    fig.suptitle(f"{result.scenario}: {result.estimator}, {result.n_throws} seeded throws per point "
+    fig.suptitle(f"{result.scenario}: {result.estimator}, the same {result.n_throws} seeded throws at every point "
                  f"({result.mode} detections)", fontsize=10)
     return fig
 
@@ -390,7 +419,7 @@ def sweep_figure(result: SweepResult) -> Any:
 def log_sweep(result: SweepResult, path: Path, *, png: bytes | None = None) -> Path:
     """Write a Rerun recording of the sweep to `path` (.rrd): per line of the figure, the
     catch rate [%] with its 95 % interval (``.../ci95``) and the RMSE [mm], as time series
-    over the first parameter's index (timeline ``<parameter>_index``); the CSV as a text
+    over the first parameter's index (timeline ``<parameter>_index``); the table as a text
     document; the figure as an image when `png` is given; a blueprint that shows all four."""
     import matplotlib
     import rerun as rr
@@ -406,7 +435,7 @@ def log_sweep(result: SweepResult, path: Path, *, png: bytes | None = None) -> P
             rrb.Vertical(rrb.TimeSeriesView(origin="sweep/catch_rate_pct", name=f"catch rate [%] vs {timeline}"),
                          rrb.TimeSeriesView(origin="sweep/crossing_rmse_mm", name=f"crossing RMSE [mm] vs {timeline}")),
             rrb.Vertical(rrb.Spatial2DView(origin="sweep/figure", name="figure (95 % intervals)"),
-                         rrb.TextDocumentView(origin="sweep/table", name="table (CSV)")),
+                         rrb.TextDocumentView(origin="sweep/table", name="table")),
         ),
         collapse_panels=True,
     )
@@ -432,7 +461,7 @@ def log_sweep(result: SweepResult, path: Path, *, png: bytes | None = None) -> P
                         rr.Scalars([100 * p.catch_rate_ci[0], 100 * p.catch_rate_ci[1]]))
                 if p.n_predicted:
                     rec.log(f"sweep/crossing_rmse_mm/{line}", rr.Scalars([1e3 * p.crossing_rmse_m]))
-        rec.log("sweep/table", rr.TextDocument(result.csv_text(), media_type="text/plain"), static=True)
+        rec.log("sweep/table", rr.TextDocument(result.table(), media_type="text/plain"), static=True)
         if png is not None:
             rec.log("sweep/figure", rr.EncodedImage(contents=png, media_type="image/png"), static=True)
     finally:

@@ -164,3 +164,12 @@ def test_cli_sweep(tmp_path, capsys):
     assert "1 points x 1 throws" in capsys.readouterr().out
     assert main(["sweep", "tennis", "--vary", "gain=1,2"]) == 2
     assert "--vary" in capsys.readouterr().err
+
+
+def test_json_round_trip_replots_without_rerunning(serial_sweep, tmp_path):
+    from sim.sweep import SweepResult
+
+    back = SweepResult.from_dict(json.loads(json.dumps(serial_sweep.as_dict())))
+    assert back.csv_text() == serial_sweep.csv_text()
+    with pytest.raises(InvalidInputError, match="not a sweep"):
+        SweepResult.from_dict({"parameters": ["sigma_px"]})
