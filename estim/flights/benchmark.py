@@ -295,7 +295,8 @@ def format_report(result: BenchmarkResult, ablations: dict[str, BenchmarkResult]
                  f"{_fmt(s['latency_ms']['median']):>10s}")
     for name, pub in s["published"].items():
         pe, pp = pub["error_mm"], pub["paired"]
-        ci = f"{_fmt(pp['median_diff_mm']):>6s} [{_fmt(pp['ci95_low_mm'])}, {_fmt(pp['ci95_high_mm'])}] n={pp['n_paired_shots']}"
+        ci = (f"{_fmt(pp['median_diff_mm']):>6s} [{_fmt(pp['ci95_low_mm'])}, {_fmt(pp['ci95_high_mm'])}] "
+              f"n={pp['n_paired_shots']}")
         lines.append(f"{name:16s} {_fmt(pe['median']):>7s} {_fmt(pe['mean']):>7s} {_fmt(pe['p90']):>7s}   {ci:34s} "
                      f"{_fmt(pub['latency_ms']['median']):>10s}")
     lines.append("(paired: error(estim) - error(published) on the shots both scored; negative = estim better)")

@@ -58,6 +58,8 @@ def calibrate(priors: FlightPriors, tracks: Sequence[PointTrack], fits: Sequence
     offset = np.mean(_theta_b(x_whole) - _theta_b(xs), axis=0)
     if not priors.config.spin:
         offset[1:] = 0.0
+    if not priors.config.priors:
+        offset[:] = 0.0  # "no priors": nothing learned about drag and spin reaches the fit
     stage = dataclasses.replace(priors, theta_offset_b=offset, cov_scale=1.0)
     xs_c = stage.corrected(xs)
     t_ref = [wins[i][0][0] for i in keep]

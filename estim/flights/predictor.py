@@ -212,7 +212,8 @@ def fit_ukf(t_s: FloatArray, p: FloatArray, priors: FlightPriors) -> tuple[float
         qa = UKF_Q_ACCEL ** 2
         # white-acceleration Q per axis: [[dt^3/3, dt^2/2], [dt^2/2, dt]] q
         for a in range(3):
-            q[a, a], q[a, a + 3], q[a + 3, a], q[a + 3, a + 3] = qa * dt ** 3 / 3, qa * dt ** 2 / 2, qa * dt ** 2 / 2, qa * dt
+            q[a, a], q[a + 3, a + 3] = qa * dt ** 3 / 3, qa * dt
+            q[a, a + 3] = q[a + 3, a] = qa * dt ** 2 / 2
         ukf.Q = q
         ukf.predict(dt=dt)
         ukf.update(p[i], R=np.diag(sigma[i] ** 2))

@@ -7,7 +7,8 @@ only**, `FlightPriors.learn` estimates
   first frame's horizontal velocity, e_s = e_z x e_t, e_z), where topspin is one sign for
   every heading: theta_b = (k, omega_t, omega_s, omega_z), mean and covariance;
 - the measurement noise per frame index and axis: the RMS residual of the whole-flight fits
-  at that frame (the first frames, near the hitting player, are several times noisier);
+  at that frame (the first frames, near the hitting player, are several times noisier),
+  inflated for the residuals' lag-1 autocorrelation;
 - the table's contact plane (`TableSurface.fit` of the bounce points);
 - the bounce map and its residual covariance (`LinearBounce.fit`);
 - the drag after the bounce (mean of the outgoing fits).
@@ -70,6 +71,16 @@ ABLATIONS = {
 }
 
 
+def _lag1_autocorrelation(residuals: Sequence[FloatArray]) -> float:
+    """Pooled lag-1 autocorrelation of per-shot residual series (n_i, 3), clipped to [0, 0.9]."""
+    num = den = 0.0
+    for r in residuals:
+        d = r - r.mean(axis=0)
+        num += float(np.sum(d[1:] * d[:-1]))
+        den += float(np.sum(d * d))
+    return float(np.clip(num / den, 0.0, 0.9)) if den > 0 else 0.0
+
+
 @dataclass(frozen=True, eq=False)
 class FlightPriors:
     """Everything a test shot's prediction learns from other shots.
@@ -84,6 +95,8 @@ class FlightPriors:
     theta_offset_b : (4,) correction added to a window fit's theta, in its shot frame
         (`estim.flights.calibration`; zero until calibrated)
     cov_scale : factor on the window fit's covariance before propagation (1 until calibrated)
+    noise_lag1 : lag-1 autocorrelation of the residuals (pooled over shots and axes); `sigma_m`
+        includes its inflation sqrt((1 + rho) / (1 - rho))
     """
 
     theta_mean: FloatArray
@@ -96,6 +109,7 @@ class FlightPriors:
     shot_ids: tuple[str, ...]
     theta_offset_b: FloatArray = field(default_factory=lambda: np.zeros(4))
     cov_scale: float = 1.0
+    noise_lag1: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("theta_mean", "theta_cov", "sigma_m", "theta_offset_b"):
@@ -151,10 +165,17 @@ class FlightPriors:
         for i in range(N_NOISE_FRAMES):
             rows = np.array([r[i] for r in res if r.shape[0] > i])
             sigma[i] = np.sqrt(np.mean(rows ** 2, axis=0)) if rows.shape[0] >= 5 else sigma[i - 1]
+        # the residuals of neighbouring frames are correlated (lag-1 rho ~ 0.25 on this data): an
+        # AR(1) error carries (1 - rho) / (1 + rho) of the information of white noise of the same
+        # variance (the long-run variance of the mean), so the white-noise fit uses sigma inflated by
+        # sqrt((1 + rho) / (1 - rho))
+        rho = _lag1_autocorrelation(res)
+        sigma *= np.sqrt((1.0 + rho) / (1.0 - rho))
         if not config.priors:
             all_res = np.concatenate(res)
             sigma[:] = np.sqrt(np.mean(all_res ** 2, axis=0))
+            rho = 0.0
         table = TableSurface.fit([f.p_bounce for f in fits]) if config.table_fit else TableSurface.level(BALL_RADIUS_M)
         bounce = LinearBounce.fit([f.v_in for f in fits], omega_in, [f.v_out for f in fits], omega_out, ridge=1e-2)
         k_out = float(np.mean([f.x_out[6] for f in fits]))
-        return cls(mean, cov, sigma, table, bounce, k_out, config, tuple(shot_ids))
+        return cls(mean, cov, sigma, table, bounce, k_out, config, tuple(shot_ids), noise_lag1=float(rho))

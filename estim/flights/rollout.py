@@ -101,6 +101,20 @@ def rollout(s0: FloatArray, theta: FloatArray, table: TableSurface, bounce: Line
         path[:, 0] = s[:, :3]
     grad = np.asarray(table.coef[1:], dtype=np.float64)
     flat = np.zeros(2)
+    with np.errstate(over="ignore", invalid="ignore"):
+        # a sigma point far out in a wide prior (the "no priors" ablation) may overflow: it
+        # then never bounces or crosses, and is left out like any member that does not cross
+        _fly(s, th, k_out, phase, table, bounce, bounce_noise_v, z_cross_m, step_s, n_steps, grad, flat, path,
+             (t_b, p_b, v_in, v_out, t_c, p_c, v_c), k_magnus, g)
+    path_t = np.arange(n_steps + 1) * step_s if keep_path else None
+    return Rollout(t_b, p_b, v_in, v_out, t_c, p_c, v_c, path_t, path)
+
+
+def _fly(s, th, k_out, phase, table, bounce, bounce_noise_v, z_cross_m, step_s, n_steps, grad, flat, path, events,
+         k_magnus, g) -> None:
+    """The stepping loop of `rollout`; writes the events into the arrays of `events` in place."""
+    t_b, p_b, v_in, v_out, t_c, p_c, v_c = events
+    keep_path = path is not None
     for i in range(n_steps):
         t0 = i * step_s
         live = phase < 2
@@ -127,12 +141,10 @@ def rollout(s0: FloatArray, theta: FloatArray, table: TableSurface, bounce: Line
             f, p_up, v_up = _locate(s[idx], s_new[idx], step_s, np.full(idx.size, z_cross_m), flat)
             t_c[idx], p_c[idx], v_c[idx] = t0 + f * step_s, p_up, v_up
             phase[idx] = 2
-        # hopeless: far below the table before a bounce, or falling below the height after it
-        lost = ((phase == 0) & (s_new[:, 2] < table.coef[0] - 0.5)) | \
+        # hopeless: far below the table before a bounce, falling below the height after it, or overflowed
+        lost = ((phase == 0) & (s_new[:, 2] < table.coef[0] - 0.5)) | ~np.isfinite(s_new).all(axis=1) | \
                ((phase == 1) & ~hit & (s_new[:, 5] < 0.0) & (s_new[:, 2] < z_cross_m))
         s = np.where(live[:, None], s_new, s)
         phase[lost & live] = 3
         if keep_path:
             path[:, i + 1] = s[:, :3]
-    path_t = np.arange(n_steps + 1) * step_s if keep_path else None
-    return Rollout(t_b, p_b, v_in, v_out, t_c, p_c, v_c, path_t, path)

@@ -240,7 +240,8 @@ def load_table_tennis(root: str | Path | None = None) -> TableTennisFlights:
     for sid, (n, used, fold) in meta.items():
         rows = np.array(per_shot[sid], dtype=np.float64).reshape(-1, 4)
         if rows.shape[0] != n:
-            raise DatasetError(f"trajectories.csv: {sid} has {rows.shape[0]} rows but shot_index.csv says n_frames = {n}")
+            raise DatasetError(f"trajectories.csv: {sid} has {rows.shape[0]} rows but shot_index.csv says "
+                               f"n_frames = {n}")
         if not (np.diff(rows[:, 0]) > 0).all():
             raise DatasetError(f"trajectories.csv: t_s of {sid} does not strictly increase")
         shots.append(Shot(sid, PointTrack(rows[:, 0], rows[:, 1:] * MM), used, fold))

@@ -81,7 +81,8 @@ def _broken_copy(tmp_path: Path, name: str, edit) -> Path:
     ("trajectories.csv", lambda s: s.replace("225.27", "inf", 1), "not finite"),
     ("shot_index.csv", lambda s: s.replace("shot_0000,95,True,3", "shot_0000,95,True,7"), "cv_fold"),
     ("crossing_errors.csv", lambda s: s.replace(",ok,", ",good,", 1), "status"),
-    ("crossing_errors.csv", lambda s: s.replace("shot_0165,0,Physics-only,ok,1821.8313,124.57", "shot_0165,0,Physics-only,no_bounce,1821.8313,124.57", 1), "given"),
+    ("crossing_errors.csv", lambda s: s.replace("Physics-only,ok,1821.8313", "Physics-only,no_bounce,1821.8313", 1),
+     "given"),
     ("latency.csv", lambda s: s.replace("shot_0165,0,Hybrid-GP", "shot_0165,1,Hybrid-GP", 1), "key"),
     ("table_corners.csv", lambda s: s.replace("top_left", "top", 1), "corners"),
 ])
