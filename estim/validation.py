@@ -118,9 +118,10 @@ def as_positive(value: float, name: str) -> float:
         try:
             x = as_float(value, name, finite=False)
         except InvalidInputError:
-            raise InvalidInputError(f"{name} must be a number, got {value!r}") from None
+            raise InvalidInputError(f"{name} must be a number, got {_describe(value)}") from None
     if not (math.isfinite(x) and x > 0.0):
-        raise InvalidInputError(f"{name} must be finite and > 0, got {value!r}")
+        shown = _describe(value) if isinstance(value, (int, np.integer)) else repr(value)
+        raise InvalidInputError(f"{name} must be finite and > 0, got {shown}")
     return x
 
 
