@@ -413,7 +413,12 @@ def _cmd_flights(args: argparse.Namespace) -> int:
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     out = args.out_dir
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise EstimError(f"--out-dir {out} is a file, not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise EstimError(f"--out-dir {out}: cannot make the folder: {exc.strerror or exc}") from None
     argv = ["--scenario", "lund2002", "--rrd", str(out / "catch.rrd"), "--json", str(out / "catch.json"), "--force"]
     return _cmd_catch(build_parser().parse_args(["catch", *argv] + (["--spawn"] if args.spawn else [])))
 
