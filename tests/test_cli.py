@@ -62,6 +62,7 @@ CASES = [
     (["bench", "sim", "--json", "nodir/x.json"], "folder nodir of the --json nodir/x.json does not exist"),
     (["jacnet", "--samples-out", "s.txt"], "--samples-out s.txt must end in .npz"),
     (["jacnet", "--rrd", "afile/j.rrd"], "is not a folder"),
+    (["demo", "--out-dir", "afile"], "--out-dir afile is a file, not a folder"),
 ]
 
 
