@@ -240,13 +240,16 @@ def plane_view_half_width_mm(capture_radius_m: float | None) -> float:
 
 
 def zoom_half_width_mm(estimates: Sequence[EstimateSeries], first_frame: int = 5) -> float:
-    """Half width [mm] of the zoomed catch-plane view: 1.5 x the 90th percentile of the crossing errors
-    from `first_frame` on, rounded up to 1, 2 or 5 x 10^k mm (at least 2 mm)."""
-    errors = np.concatenate([1e3 * s.crossing_error_m[s.frames >= first_frame] for s in estimates]
-                            + [np.zeros(0)])
-    errors = errors[np.isfinite(errors)]
-    want = max(1.5 * float(np.percentile(errors, 90)) if errors.size else 2.0, 2.0)
-    return nice_ceil(want)
+    """Half width [mm] of the zoomed catch-plane view: 4 x the best estimator's median crossing error
+    from `first_frame` on (the view is for telling the good ones apart; the others are framed by the
+    capture-ring view), rounded up to 1, 2 or 5 x 10^k mm, at least 2 mm."""
+    typical = []
+    for s in estimates:
+        e = 1e3 * s.crossing_error_m[s.frames >= first_frame]
+        e = e[np.isfinite(e)]
+        if e.size:
+            typical.append(float(np.median(e)))
+    return nice_ceil(max(4.0 * min(typical) if typical else 2.0, 2.0))
 
 
 def nice_ceil(x: float) -> float:
