@@ -44,6 +44,7 @@ from estim.errors import InvalidInputError
 from estim.typing import BoolArray, FloatArray
 
 RELINEARIZE_THRESHOLD = 1e-4   # ISAM2: relinearise variables whose delta exceeds this [m, m/s, 1/m, rad/s]
+NONLINEAR_RELINEARIZE_SKIP = 10   # ISAM2 updates between relinearisations with drag or spin
 LM_MAX_ITERATIONS = 100
 CONTINUATION_Q_M2PS3 = 0.1     # first-stage process noise when parameters are estimated [m^2/s^3]
 SMOOTHERS = ("isam2", "fixed_lag")
@@ -280,7 +281,13 @@ class SmootherTracker(GatedTracker):
         params = gtsam.ISAM2Params()
         params.setFactorization("QR")
         params.setRelinearizeThreshold(RELINEARIZE_THRESHOLD)
-        params.relinearizeSkip = 1
+        # With drag or spin every Python dynamics factor that touches an estimated parameter is
+        # relinearised whenever that parameter moves (every frame, early on): 20 factors of
+        # ~0.3 ms each. Relinearising every NONLINEAR_RELINEARIZE_SKIP updates instead costs
+        # 7x less and moves the crossing by < 0.05 mm against the batch optimum (measured on
+        # tennis-drag throws; the step of each update is still a full Gauss-Newton step).
+        linear = self.model.is_linear and self.layout.dim == 6
+        params.relinearizeSkip = 1 if linear else NONLINEAR_RELINEARIZE_SKIP
         self._solver = gtsam.ISAM2(params) if self.backend == "isam2" else \
             gtsam.IncrementalFixedLagSmoother(self.lag_s, params)
         self._k = -1                       # key index of the last frame in the graph
