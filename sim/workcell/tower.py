@@ -236,6 +236,15 @@ class _Task:
                 return np.array(r.q), np.array(r.c_px)
         raise TaskFailed(f"LEDs not seen while positioning ({self.plant.last_reason})")
 
+    def measure_seen(self, q: FloatArray) -> FloatArray:
+        """`measure`, turning the wrist (end point on its axis: it stays) if the LEDs merge in a camera."""
+        for yaw in (self.cell.gripper_yaw_rad, math.pi / 2, math.pi / 2 + 0.5, math.pi / 2 - 0.5):
+            self.cell.gripper_yaw_rad = yaw
+            c = self.measure(q)
+            if np.isfinite(c).all():
+                return c
+        raise TaskFailed(f"LEDs not seen ({self.plant.last_reason})")
+
     def park(self) -> None:
         self.move(PARK_Q)
 
@@ -254,6 +263,9 @@ class _Task:
         LEDs merge in a camera on the way (the line pointing at it), the other edge of the square top.
         """
         self.measure(q)
+        if self.plant.last_observation is None or not self.plant.last_observation.visible:
+            self.cell.gripper_yaw_rad = math.pi / 2  # the LEDs merged at the current wrist angle
+            self.measure(q)
         start_yaw = self.cell.gripper_yaw_rad
         led0 = self.led_angles()
         first = edges[0].edge_nearest(float(led0[0]))
@@ -285,9 +297,18 @@ class _Task:
                 edge_right.append(right.edge_nearest(float(led[1])))
             return 0.5 * (e_l + float(wrap_line_angle(led[1] - edge_right[0])))
 
+        left_only = None
         for both in (False, True):
+            if both:
+                left_only = cell.gripper_yaw_rad
             w0 = cell.gripper_yaw_rad
-            e0 = error(w0, both)
+            try:
+                e0 = error(w0, both)
+            except TaskFailed:
+                if both:  # the aligned LED line points at the right camera: the left image alone decides
+                    cell.gripper_yaw_rad = left_only
+                    return left_only
+                raise
             if abs(e0) < math.radians(tol_deg if both else 1.0):
                 continue
             w1 = w0 - math.copysign(min(0.1, abs(e0)), e0)
@@ -299,6 +320,9 @@ class _Task:
                     except TaskFailed:
                         w1 = 0.5 * (w0 + w1)
                 else:
+                    if both:  # as above: keep the left image's alignment
+                        cell.gripper_yaw_rad = left_only
+                        return left_only
                     raise TaskFailed("the LEDs merge in a camera near this wrist angle")
                 if abs(e1) < math.radians(tol_deg if both else 1.0):
                     break
@@ -432,7 +456,7 @@ def build_tower(
             task.align_wrist(q, tower)
             stage = "centring"
             for _ in range(6):
-                c_led = task.measure(q)
+                c_led = task.measure_seen(q)
                 led_uv = np.stack([d.uv_px for d in task.plant.last_observation.detections])
                 found = [task.eyes.blobs_near(i, _union_bbox(tower[i].bbox_px, (int(led_uv[i][0]) - 5,
                                                  int(led_uv[i][1]) - 5, int(led_uv[i][0]) + 5,
@@ -447,11 +471,11 @@ def build_tower(
             # The cameras look down, so a fixed (u_left, u_right) is a slightly tilted line, not a vertical
             # one: going down by the column drifts the held block across the tower's axis. Touch, measure
             # the LEDs' drift over the descent, lift 3 mm and correct for it, then go down again.
-            c_top = task.measure(q)
+            c_top = task.measure_seen(q)
             q_top = q.copy()
             touch = lambda: task.scene.gap_between_m(held, tower_ids[-1]) <= 0.0015  # noqa: E731
             q = task.descend_until(q, touch)
-            c_contact = task.measure(q)
+            c_contact = task.measure_seen(q)
             drop = float(q_top[0] - q[0])  # motor units (column)
             drift = (c_contact - c_top)[:2]
             # at contact the held block's centre is one block height above the tower's: its axis is where
@@ -459,7 +483,7 @@ def build_tower(
             h = task.scene.spec.height_m  # the block height in column units (the column is in metres)
             want = drift * (h / max(drop, 1e-6)) - drift
             q[0] += 0.003
-            q, _ = task.goto(task.measure(q) + np.array([want[0], want[1], 0.0]), tol_px=0.3, max_cycles=4)
+            q, _ = task.goto(task.measure_seen(q) + np.array([want[0], want[1], 0.0]), tol_px=0.3, max_cycles=4)
             task.align_wrist(q, tower)  # again, the LED line now 5 cm over the tower's top edge
             q = task.descend_until(q, touch)
             task.scene.release()
