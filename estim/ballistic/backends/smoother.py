@@ -190,6 +190,13 @@ def estimate_gtsam(
 def _carried(model: BallisticModel, layout: ParamLayout, x_ref: FloatArray, t_ref_s: float,
              t_s: FloatArray) -> list[FloatArray]:
     """The state x_ref at t_ref_s carried to every time in t_s, frame to frame (not each from t_ref)."""
+    if model.is_linear and layout.dim == 6:                              # closed form, all at once
+        dt = (t_s - t_ref_s)[:, None]
+        x = np.repeat(np.asarray(x_ref, dtype=np.float64)[None], len(t_s), axis=0)
+        x[:, :3] += dt * x[:, 3:6]
+        x[:, 2] -= 0.5 * model.g_mps2 * dt[:, 0] ** 2
+        x[:, 5] -= model.g_mps2 * dt[:, 0]
+        return list(x)
     out: list[FloatArray | None] = [None] * len(t_s)
     i0 = int(np.searchsorted(t_s, t_ref_s))
     i0 = min(i0, len(t_s) - 1)
@@ -207,23 +214,14 @@ def _carried(model: BallisticModel, layout: ParamLayout, x_ref: FloatArray, t_re
 def _inconsistent_observations(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray],
                                result: gtsam.Values, layout: ParamLayout, gates: dict[int, float]) -> list[BoolArray]:
     """Rows of observations whose whitened residual at the solution fails the chi-square gate."""
+    p = np.array([result.atPoint3(P(k)) for k in range(len(frames))])
+    d2 = sensor.residual_chi2(frames, p)                                 # (N, n_groups)
     out = []
-    for k, (frame, r) in enumerate(zip(frames, rows)):
+    for k, r in enumerate(rows):
         bad = np.zeros_like(r)
-        p = result.atPoint3(P(k))
-        y = sensor.flat(frame) - sensor.h(p)
-        for g in sensor.groups:
-            if not r[g].all():
-                continue
-            m = np.zeros_like(r)
-            m[g] = True
-            R = sensor.noise_cov(frame, m)
-            try:
-                d2 = float(y[g] @ np.linalg.solve(R, y[g]))
-            except np.linalg.LinAlgError:
-                d2 = math.inf
-            if not d2 <= gates[len(g)]:
-                bad[g] = True
+        for g, group in enumerate(sensor.groups):
+            if r[group].all() and not d2[k, g] <= gates[len(group)]:
+                bad[group] = True
         out.append(bad)
     return out
 

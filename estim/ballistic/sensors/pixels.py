@@ -158,6 +158,12 @@ class PixelModel:
         """R of the measured rows: sigma_px^2 I."""
         return self.sigma_px**2 * np.eye(int(rows.sum()))
 
+    def residual_chi2(self, frames: list[Frame], p_world: FloatArray) -> FloatArray:
+        """Per frame and camera, |uv - h(p)|^2 / sigma^2 (n_frames, n) (NaN where missed)."""
+        z = np.stack([f.z for f in frames])                              # (N, n, 2)
+        h = self.h_batch(np.asarray(p_world)).reshape(z.shape)
+        return ((z - h) ** 2).sum(axis=2) / self.sigma_px**2
+
     # ------------------------------------------------------------------ one frame as a point
     def point(self, frame: Frame, rows: BoolArray | None = None) -> TriangulatedPoint | None:
         """The frame triangulated from the cameras in `rows` (default: all that saw it).

@@ -85,6 +85,13 @@ class PointModel:
         R = self._R if frame.cov is None else np.asarray(frame.cov)
         return R[np.ix_(rows, rows)]
 
+    def residual_chi2(self, frames: list[Frame], p_world: FloatArray) -> FloatArray:
+        """Per frame, (z - p)^T R^-1 (z - p) (n_frames, 1) (NaN where missed)."""
+        y = np.stack([f.z for f in frames]) - np.asarray(p_world)
+        R = np.stack([self._R if f.cov is None else np.asarray(f.cov) for f in frames])
+        return np.einsum("ni,ni->n", y, np.linalg.solve(R, np.nan_to_num(y)[:, :, None])[:, :, 0])[:, None] \
+            + np.where(np.isnan(y).any(axis=1), np.nan, 0.0)[:, None]
+
     def point(self, frame: Frame, rows: BoolArray | None = None) -> TriangulatedPoint | None:
         rows = self.rows(frame) if rows is None else rows
         if not rows.all():
