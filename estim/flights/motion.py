@@ -1,6 +1,6 @@
 """Flight of a spinning ball with quadratic drag and the Magnus force, integrated by RK4.
 
-Acceleration (Achterhold et al. 2023, eq. 1; docs/ conventions: z up):
+Acceleration (Achterhold et al. 2023, eq. 1; z up as in docs/conventions.md):
 
     a(v) = -k |v| v + k_M (omega x v) - g e_z                         (1)
 
