@@ -32,7 +32,7 @@ import numpy as np
 import rerun as rr
 
 from estim.errors import InvalidInputError
-from estim.geometry.camera import Camera, StereoRig
+from estim.geometry.camera import Camera, Rig, StereoRig
 from estim.typing import ArrayLike, FloatArray
 
 FRAME_TIMELINE = "frame"
@@ -61,7 +61,7 @@ _ENTITY_RE = re.compile(r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
 
 def cameras_of(rig_or_cameras: StereoRig | Iterable[Camera]) -> tuple[Camera, ...]:
     """The cameras of a rig or an iterable of cameras, checked for entity-safe, unique names."""
-    if isinstance(rig_or_cameras, StereoRig):
+    if isinstance(rig_or_cameras, Rig):  # a StereoRig or a rig of n cameras
         cameras = rig_or_cameras.cameras
     elif isinstance(rig_or_cameras, Camera):
         cameras = (rig_or_cameras,)

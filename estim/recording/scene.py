@@ -8,7 +8,7 @@ import numpy as np
 import rerun as rr
 
 from estim.errors import InvalidInputError
-from estim.geometry.camera import Camera, StereoRig
+from estim.geometry.camera import Camera, Rig, StereoRig
 from estim.geometry.plane import Plane
 from estim.recording.entities import (
     FRAME_TIMELINE,
@@ -43,7 +43,7 @@ from estim.recording.style import (
     PLANE_EDGE_COLOR,
     TRUTH_COLOR,
 )
-from estim.tracks import StereoTrack
+from estim.tracks import PixelTrack, StereoTrack
 from estim.typing import ArrayLike, FloatArray
 from estim.validation import as_float_array, as_positive
 
@@ -434,10 +434,11 @@ def log_stereo_track(
     """
     from estim.recording.series import log_pixel_series
 
-    if not isinstance(rig, StereoRig):
-        raise InvalidInputError(f"rig must be an estim.StereoRig, got {type(rig).__name__}")
-    if not isinstance(track, StereoTrack):
-        raise InvalidInputError(f"track must be an estim.StereoTrack, got {type(track).__name__}")
+    if not isinstance(rig, Rig):
+        raise InvalidInputError(f"rig must be an estim.Rig (a StereoRig for two cameras), got {type(rig).__name__}")
+    if not isinstance(track, PixelTrack) or track.n_cameras != rig.n_cameras:
+        raise InvalidInputError(f"track must be an estim.PixelTrack of the rig's {rig.n_cameras} cameras, "
+                                f"got {track!r}")
     n = track.n_frames
     for name, value in (("images", images), ("candidates_px", candidates_px)):
         if value is not None and len(value) != n:

@@ -11,7 +11,7 @@ from estim.errors import InvalidInputError
 from estim.geometry.camera import Camera, StereoRig
 from estim.recording.entities import cameras_of, check_entity, pixel_entity, time_columns
 from estim.recording.style import camera_series_color
-from estim.tracks import StereoTrack
+from estim.tracks import PixelTrack, StereoTrack
 from estim.typing import ArrayLike
 from estim.validation import as_float_array
 
@@ -74,8 +74,9 @@ def log_pixel_series(
     none of them an estimator's.
     """
     cameras = cameras_of(rig_or_cameras)
-    if not isinstance(track, StereoTrack):
-        raise InvalidInputError(f"track must be an estim.StereoTrack, got {type(track).__name__}")
+    if not isinstance(track, PixelTrack):
+        raise InvalidInputError(f"track must be an estim.PixelTrack (a StereoTrack for two cameras), "
+                                f"got {type(track).__name__}")
     if len(cameras) != track.uv_px.shape[1]:
         raise InvalidInputError(f"track has {track.uv_px.shape[1]} cameras, the rig {len(cameras)}")
     frames = np.arange(track.n_frames)

@@ -73,6 +73,18 @@ def test_three_camera_datasets_analytic_and_rendered_round_trip(tmp_path):
     assert np.linalg.norm(est.state_at(0.0)[0][:3] - back.throws[0].p0_world) < 0.02
 
 
+def test_a_three_camera_dataset_is_viewed_with_every_camera(tmp_path):
+    from estim.recording import write_dataset_recording
+    from estim.recording.readback import blueprint_views, entity_data_rows
+
+    ds = make_dataset(load_scenario("lund2002_3cam"), seed=0, n_throws=1, mode="analytic")
+    path = write_dataset_recording(ds, tmp_path / "three.rrd")
+    rows = entity_data_rows(path)
+    for cam in ("cam2", "cam3", "cam4"):
+        assert rows.get(f"/world/{cam}/image/detection", 0) > 0 and rows.get(f"/plots/pixels/{cam}/u", 0) > 0
+    assert {"cam2", "cam3", "cam4"} <= {v.name for v in blueprint_views(path)}
+
+
 def test_a_one_camera_scenario_is_refused():
     data = copy.deepcopy(load_scenario("lund2002_3cam").raw)
     data["cameras"] = data["cameras"][:1]
