@@ -24,9 +24,11 @@ items, and then the output is the same for 1, 2 or N workers and any chunking.
 
 **Workers.** BLAS threads are pinned to one per worker: a LocalCluster's worker
 processes start with ``OMP_NUM_THREADS`` / ``OPENBLAS_NUM_THREADS`` /
-``MKL_NUM_THREADS`` = 1, and every task runs under `threadpoolctl` limits of one
-thread (which also covers an external scheduler or executor). Objects that must
-not be pickled (a pybullet client) are created inside the task.
+``MKL_NUM_THREADS`` = 1 (and without Dask's 10 ms profiler), and every task that runs
+in another process than the caller's sets `threadpoolctl` limits of one thread there
+(which also covers an external scheduler or a process pool; a thread pool of the
+caller's process is left alone). Objects that must not be pickled (a pybullet
+client) are created inside the task.
 
 **Faults.** A worker that dies has its tasks run again on another worker by the
 Dask scheduler (up to ``distributed.scheduler.allowed-failures`` times, 3 by
@@ -64,6 +66,13 @@ CONNECT_TIMEOUT_S = 10.0
 
 BLAS_ENV: dict[str, str] = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 """The environment of every LocalCluster worker process: one BLAS thread each."""
+
+LOCAL_CLUSTER_CONFIG: dict[str, object] = {
+    "distributed.worker.profile.enabled": False,  # a stack sampler every 10 ms in each worker
+    "distributed.admin.system-monitor.interval": "2s",  # the client's process hosts the scheduler and nannies
+    "distributed.admin.system-monitor.gil.enabled": False,
+}
+"""Dask settings of a LocalCluster started here: no profiler or fast monitors taking CPU from the throws."""
 
 
 def _is_dask_client(obj: object) -> bool:
@@ -107,10 +116,12 @@ def executor_from_cli(workers: int | None, scheduler: str | None) -> ExecutorSpe
 def _start_local_cluster(n_workers: int) -> Client:
     import logging
 
+    import dask
     from distributed import Client, LocalCluster
 
-    cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=logging.ERROR, env=dict(BLAS_ENV))
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):  # the nannies hand it to their (re)started workers
+        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               silence_logs=logging.ERROR, env=dict(BLAS_ENV))
     return Client(cluster, set_as_default=False)
 
 

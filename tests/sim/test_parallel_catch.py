@@ -64,7 +64,7 @@ def test_catches_on_two_workers_equal_the_plain_loop(tennis, serial, client, chu
         np.testing.assert_array_equal([f.uv_px for f in a.frames], [f.uv_px for f in b.frames])
 
 
-def test_several_estimators_keep_their_order(tennis, client):
+def test_several_estimators_keep_their_order(tennis, serial, client):
     names = ["ekf", "ukf_drag"]
     got = run_catches(tennis, names, 1, seed=3, mode="analytic", executor=client, progress=False)
     assert list(got) == names
