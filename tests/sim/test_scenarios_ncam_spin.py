@@ -177,14 +177,16 @@ def test_compare_lund2002_3cam_runs(capsys):
     assert all(name in out for name in ("gtsam", "isam2", "ukf")) and "thesis" not in out
 
 
-@pytest.mark.xfail(strict=True, reason="estim/ballistic/baselines.py: lsq on ONE frame of a 3-camera rig raises "
-                                       "GeometryError instead of InsufficientDataError, which ends the causal run")
 def test_compare_lund2002_3cam_runs_with_the_default_estimators(capsys):
     assert main(["compare", "lund2002_3cam", "--throws", "3", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert all(f"\n{name} " in out for name in ("lsq", "kf", "ekf", "ukf", "gtsam", "isam2", "fixed_lag"))
+    assert "thesis" not in out  # stereo only
 
 
 @pytest.mark.xfail(strict=True, reason="estim/ballistic/crlb.py: the rank test of the Fisher information is not "
-                                       "scale-invariant and calls the spin-estimating bound singular")
+                                       "scale-invariant (tol relative to max|info|) and calls the spin-estimating "
+                                       "bound singular; scaled by its diagonal the matrix is well conditioned")
 def test_compare_tennis_topspin_runs(capsys):
     assert main(["compare", "tennis_topspin", "--throws", "3", "--quiet"]) == 0
     out = capsys.readouterr().out
