@@ -129,10 +129,15 @@ class GatedTracker:
             self._offer(frame)
             return self._estimate
         p, P_pp = self._predict_position(t)
+        if not (np.isfinite(p).all() and np.isfinite(P_pp).all()):
+            return self._numerical_restart(frame)
         gate = self._gate.check(frame, rows, p, P_pp)
         self._n_outliers += gate.n_refused
         nis = self._update(frame, gate.rows, gate.nis) if gate.accepted else None
         self._end_frame()
+        x, P, _, _ = self._state()
+        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+            return self._numerical_restart(frame)
         if nis is not None:
             self._refused = []
             self._n_used += 1
@@ -203,6 +208,13 @@ class GatedTracker:
         self._refused = []
         self._started = False
         self._estimate = None
+
+    def _numerical_restart(self, frame: Frame) -> BallisticEstimate | None:
+        """The backend's state became non-finite (e.g. a filter fed a noise far beyond its model):
+        start again from this frame on, as after a gap, rather than return a broken estimate."""
+        self._new_throw()
+        self._offer(frame)
+        return self._estimate
 
     # ------------------------------------------------------------------ estimates
     def _info(self) -> dict[str, Any]:

@@ -107,11 +107,6 @@ def test_online_tracker_updates(count_case, rig, uv_true, method, sigma, updates
     _online_run(rig, uv_true, method, sigma, updates)
 
 
-@pytest.mark.xfail(strict=True, reason="lead (estim.ballistic): (1) OnlineTracker(rig, 'ukf', sigma_px=181.0) on the thesis "
-                   "frames: one update raises InvalidInputError 'non-finite mean or covariance' and leaves the filter "
-                   "poisoned, the next update(0.12, ...) raises ValueError 'array must not contain infs or NaNs'; "
-                   "(2) OnlineTracker(rig, 'isam2', sigma_px=6.7e153) raises OverflowError, not an EstimError "
-                   "(sigma_px needs a documented upper bound). Remove this mark when fixed.")
 @fuzz_settings(40)
 @given(method=st.sampled_from(ONLINE), sigma=nasty_scalars)
 def test_online_tracker_sigma(count_case, rig, uv_true, method, sigma):

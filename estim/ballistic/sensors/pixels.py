@@ -39,6 +39,7 @@ from estim.tracks import PixelTrack
 from estim.typing import BoolArray, FloatArray
 from estim.validation import as_float_array, as_positive
 
+MAX_SIGMA_PX = 1e4     # a detection noise larger than any image carries no information
 GN_MAX_ITERATIONS = 8
 GN_STEP_TOL_M = 1e-6   # quadratic convergence: a step of s metres leaves ~ s^2 / depth, here ~1e-12 m
 
@@ -74,8 +75,9 @@ class PixelModel:
             raise InvalidInputError(f"sigma_px must be a number [px], got {sigma_px!r}")
         self.rig = rig
         self.sigma_px = as_positive(sigma_px, "sigma_px")
-        if not self.sigma_px > 1e-9:
-            raise InvalidInputError(f"sigma_px = {self.sigma_px:g} px is below 1e-9 px: the covariances underflow")
+        if not 1e-9 <= self.sigma_px <= MAX_SIGMA_PX:
+            raise InvalidInputError(f"sigma_px must be in [1e-9, {MAX_SIGMA_PX:g}] px (a pixel noise beyond the "
+                                    f"image is no measurement), got {sigma_px!r}")
         self.n_cameras = rig.n_cameras
         self.noise_unit = "px"
         self.dim = 2 * self.n_cameras

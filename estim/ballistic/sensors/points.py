@@ -33,8 +33,8 @@ class PointModel:
         if isinstance(sigma_m, bool):
             raise InvalidInputError(f"sigma_m must be a number [m], got {sigma_m!r}")
         self.sigma_m = as_positive(sigma_m, "sigma_m")
-        if not self.sigma_m > 1e-12:
-            raise InvalidInputError(f"sigma_m = {self.sigma_m:g} m is below 1e-12 m: the covariances underflow")
+        if not 1e-12 <= self.sigma_m <= 1e3:
+            raise InvalidInputError(f"sigma_m must be in [1e-12, 1e3] m, got {sigma_m!r}")
         self._R = self.sigma_m**2 * _I3
 
     def __repr__(self) -> str:
