@@ -74,7 +74,7 @@ class FrameRecord:
 
     frame: int
     t_s: float
-    uv_px: FloatArray                   # (2, 2) detections, NaN = missed
+    uv_px: FloatArray                   # (n_cameras, 2) detections, NaN = missed
     predicted_crossing: FloatArray      # (3,) [m]
     predicted_cov: FloatArray           # (3, 3) [m^2]
     crossing_error_m: float

@@ -191,3 +191,16 @@ def test_compare_tennis_topspin_runs(capsys):
     assert main(["compare", "tennis_topspin", "--throws", "3", "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "ukf_drag_spin" in out and "ukf_drag " in out
+
+
+# ---------------------------------------------------------------------- estim catch
+@pytest.mark.parametrize("name, estimator", [("lund2002_3cam", "isam2"), ("tennis_topspin", "ukf_drag_spin")])
+def test_the_arm_catches_a_throw_of_the_new_scenarios(name, estimator):
+    from sim.catch import best_estimator, frame_table, run_catch
+
+    s = load_scenario(name)
+    assert best_estimator(s) == estimator  # the spin-aware UKF for a spinning ball
+    r = run_catch(s, seed=2, mode="analytic")
+    assert r.estimator == estimator and r.caught, (r.outcome, r.closest_approach_m)
+    assert r.frames[0].uv_px.shape == (len(s.cameras), 2)
+    assert "abc" in frame_table(r) if len(s.cameras) == 3 else "ab" in frame_table(r)
