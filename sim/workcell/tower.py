@@ -60,6 +60,10 @@ from sim.workcell.measure import GridSpec, WorkcellPlant, measure_grid
 __all__ = ["TableMap", "TowerNetwork", "TowerReport", "TowerRun", "build_tower", "measure_network", "run_towers"]
 
 _S3 = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0], [0, 0.5, 0, 0.5]])  # (u_l, v_l, u_r, v_r) -> (u_l, u_r, mean v)
+#: Gain on the first-order drift correction of the descent onto the tower. Measured (seeds 6 and 11,
+#: 5 placements): gain 0 left 3.1-16 mm offsets, gain 1 2.4-9.2 mm, gain 2 1.1-7.0 mm: the linear
+#: model of the drift under-corrects by about half (the blob centres are not the blocks' centres).
+_DRIFT_GAIN = 2.0
 #: Fixed motor counts where the arm hides no block from either camera (column [m], shoulder, elbow [rad]).
 PARK_Q = np.array([0.45, -1.9, 1.2])
 
@@ -482,6 +486,7 @@ def build_tower(
             # the tower's axis continues upwards, i.e. drift x (block height / drop) from the start
             h = task.scene.spec.height_m  # the block height in column units (the column is in metres)
             want = drift * (h / max(drop, 1e-6)) - drift
+            want = _DRIFT_GAIN * want
             q[0] += 0.003
             q, _ = task.goto(task.measure_seen(q) + np.array([want[0], want[1], 0.0]), tol_px=0.3, max_cycles=4)
             task.align_wrist(q, tower)  # again, the LED line now 5 cm over the tower's top edge
