@@ -145,7 +145,8 @@ def run_estimator_bench(quick: bool = False) -> BenchReport:
     pts = [sensor.point(Frame(float(ti), z)) for ti, z in zip(t, tracks[0])]
     pyk = _pykalman(t, np.array([q.p_world for q in pts]), pts[len(pts) // 2].R)
     if pyk is None:
-        rows.append(BenchRow("pykalman filter_update", float("nan"), "us/update", "not installed (pip install pykalman)"))
+        rows.append(BenchRow("pykalman filter_update", float("nan"), "us/update",
+                             "not installed (pip install pykalman)"))
     else:
         rows.append(BenchRow("pykalman filter_update (same points)", 1e6 * pyk[0], "us/update"))
         rows.append(BenchRow("pykalman smooth, one 20-frame throw", 1e3 * pyk[1], "ms"))

@@ -17,7 +17,8 @@ them (so the baseline is the thesis's) and flag estimates where the signs differ
 ("thesis_sign_assumption_violated"); the state then follows the angles.
 
 "lsq": one linear least-squares solve for (p0, v0) straight from all pixel
-equations of the n cameras (or, for 3-D points, the weighted linear fit). With P the 3x4 projection matrix and the ideal (undistorted) pixel
+equations of the n cameras (or, for 3-D points, the weighted linear fit).
+With P the 3x4 projection matrix and the ideal (undistorted) pixel
 (u, v), each coordinate gives one equation linear in the state, because
 ``X(t) = p0 + v0 t - g t^2/2 e_z`` is linear in (p0, v0):
 ``(P_1 - u P_3) . [X(t), 1] = 0`` and ``(P_2 - v P_3) . [X(t), 1] = 0``.
@@ -200,7 +201,8 @@ def _solve_pixel_lsq(A: FloatArray, b: FloatArray, dt: FloatArray, p3: FloatArra
 
 
 def estimate_lsq(sensor: PixelModel | PointModel | Rig, track: PixelTrack | PointTrack, *,
-                 sigma_px: float | None = None, model: BallisticModel | None = None, reweight: bool = True, robust: str | None = None,
+                 sigma_px: float | None = None, model: BallisticModel | None = None, reweight: bool = True,
+                 robust: str | None = None,
                  policy: OutlierPolicy = OutlierPolicy()) -> BallisticEstimate:
     """One linear least-squares solve for (p0, v0) (module docstring), from pixels or points.
 

@@ -160,7 +160,8 @@ def crossing_of_state(
     n = plane.normal
     n_v = float(n @ x_c[3:6])
     if abs(n_v) < 1e-9:
-        raise GeometryError("the trajectory only grazes the plane (velocity parallel to it): the crossing is ill-defined")
+        raise GeometryError("the trajectory only grazes the plane (velocity parallel to it): "
+                            "the crossing is ill-defined")
     dp = Phi[0:3]                                   # dp(tau)/dx_aug, (3, dim)
     dtau = -(n @ dp) / n_v                          # implicit function theorem
     dpc = dp + np.outer(x_c[3:6], dtau)             # dp_c/dx

@@ -90,7 +90,8 @@ class ParamLayout:
     def of_dim(dim: int) -> ParamLayout:
         """The layout of an augmented state of `dim` entries (6, 7, 9 or 10)."""
         try:
-            return {6: ParamLayout(), 7: ParamLayout(True), 9: ParamLayout(False, True), 10: ParamLayout(True, True)}[dim]
+            return {6: ParamLayout(), 7: ParamLayout(True), 9: ParamLayout(False, True),
+                    10: ParamLayout(True, True)}[dim]
         except KeyError:
             raise InvalidInputError(f"an augmented ballistic state has 6, 7, 9 or 10 entries, got {dim}") from None
 

@@ -36,8 +36,8 @@ from estim.ballistic.api import (
     ESTIMATES_PARAMETERS,
     ONLINE_METHODS,
     OnlineTracker,
-    split_name,
     estimate_ballistic,
+    split_name,
 )
 from estim.ballistic.estimate import BallisticEstimate
 from estim.errors import InsufficientDataError, InvalidInputError

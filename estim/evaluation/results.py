@@ -5,7 +5,6 @@ The JSON keys of `Comparison.as_dict` are what `estim compare --json` writes.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,8 +13,8 @@ from typing import Any
 import numpy as np
 
 from estim.ballistic.crossing import Crossing
-from estim.errors import OutputExistsError
 from estim.evaluation.causal import Prediction
+from estim.io.atomic import write_json_atomic
 from estim.typing import FloatArray
 
 
@@ -125,8 +124,5 @@ class Comparison:
 
 
 def write_json(comparison: Comparison, path: Path, overwrite: bool = False) -> None:
-    """`comparison.as_dict()` as JSON; an existing file only with `overwrite`."""
-    path = Path(path)
-    if path.exists() and not overwrite:
-        raise OutputExistsError(path, "comparison")
-    path.write_text(json.dumps(comparison.as_dict(), indent=2))
+    """`comparison.as_dict()` as JSON, written atomically; an existing file only with `overwrite`."""
+    write_json_atomic(path, comparison.as_dict(), overwrite=overwrite, what="comparison")

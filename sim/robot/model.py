@@ -517,8 +517,9 @@ def urdf_xml(params: ArmParameters | None = None) -> str:
 
 def write_urdf(path: str | Path = URDF_PATH, params: ArmParameters | None = None) -> Path:
     """Write `urdf_xml(params)` to `path` (default: the shipped asset) and return the path."""
+    from estim.io.atomic import write_text_atomic
+
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(urdf_xml(params), encoding="utf-8")
-    return out
+    return write_text_atomic(out, urdf_xml(params), overwrite=True, what="URDF")
 

@@ -101,7 +101,8 @@ class PixelModel:
     def frames(self, track: Any) -> list[Frame]:
         """The frames of a `PixelTrack` (or `StereoTrack`) of this rig's n cameras."""
         if not isinstance(track, PixelTrack):
-            raise InvalidInputError(f"track must be an estim.PixelTrack / StereoTrack for a PixelModel, got {type(track).__name__}")
+            raise InvalidInputError("track must be an estim.PixelTrack / StereoTrack for a PixelModel, "
+                                    f"got {type(track).__name__}")
         if track.n_cameras != self.n_cameras:
             raise InvalidInputError(f"the track has {track.n_cameras} cameras, the rig {self.n_cameras}")
         return [Frame(float(t), uv) for t, uv in zip(track.t_s, track.uv_px)]

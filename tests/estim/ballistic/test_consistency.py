@@ -13,7 +13,6 @@ import pytest
 from scipy.stats import chi2
 
 import estim
-from tests.conftest import K2
 
 T = np.arange(20) * 0.03
 N_RUNS = 40

@@ -7,8 +7,8 @@ import pytest
 from scipy.stats import chi2
 
 import estim
-from estim.ballistic.crossing import crossing_of_state
 from estim.ballistic.backends import filter_tracker
+from estim.ballistic.crossing import crossing_of_state
 from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.priors import ParamPrior

@@ -10,7 +10,7 @@ from gtsam.symbol_shorthand import P
 
 import estim
 from estim.ballistic.sensors import Frame, PixelModel, PointModel
-from tests.conftest import K2, thesis_throw
+from tests.conftest import thesis_throw
 
 T = np.arange(20) * 0.03
 X0 = np.array([0.0, 0.0, 1.0, -6.30126038, -1.57531509, 3.75])
