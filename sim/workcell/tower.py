@@ -211,6 +211,7 @@ class _Task:
         self.eyes = _Eyes(self.cell)
         self.plant = WorkcellPlant(self.cell, "rendered", self.rng)
         self.cycles: list[int] = []
+        self.aligned_failures = 0
         self.recorder = recorder
         self.step = 0
 
@@ -285,6 +286,18 @@ class _Task:
             except TaskFailed:
                 continue
         raise TaskFailed("the LED line could not be aligned with the block's edge in both images")
+
+    def try_align(self, q: FloatArray, edges: tuple[BlockBlob, BlockBlob]) -> bool:
+        """`align_wrist`, or, where no wrist angle shows the LED line to both cameras near the edge's slope,
+        the wrist as it was (the block is then placed with that yaw error, which the report shows)."""
+        yaw = self.cell.gripper_yaw_rad
+        try:
+            self.align_wrist(q, edges)
+            return True
+        except TaskFailed:
+            self.cell.gripper_yaw_rad = yaw
+            self.aligned_failures += 1
+            return False
 
     def _servo_wrist(self, q: FloatArray, edge_left: float, right: BlockBlob, tol_deg: float) -> float:
         cell = self.cell
@@ -442,12 +455,12 @@ def build_tower(
             stage = "pick"
             task.cell.gripper_yaw_rad = math.pi / 2
             q, _ = task.goto(_visual(block, hover_px))
-            task.align_wrist(q, block)
+            task.try_align(q, block)
             touching = lambda: task.scene.touching() is not None  # noqa: E731
             q = task.descend_until(q, touching)
             # align again just above the block (the LED line 2 cm over its edge: little perspective between them)
             q[0] += 0.005
-            task.align_wrist(q, block)
+            task.try_align(q, block)
             q = task.descend_until(q, touching)
             held = task.scene.grasp()
             if held is None:
@@ -457,7 +470,7 @@ def build_tower(
             # ---- place
             stage = "place"
             q, c_led = task.goto(_visual(tower, place_hover_px))
-            task.align_wrist(q, tower)
+            task.try_align(q, tower)
             stage = "centring"
             for _ in range(6):
                 c_led = task.measure_seen(q)
@@ -489,7 +502,7 @@ def build_tower(
             want = _DRIFT_GAIN * want
             q[0] += 0.003
             q, _ = task.goto(task.measure_seen(q) + np.array([want[0], want[1], 0.0]), tol_px=0.3, max_cycles=4)
-            task.align_wrist(q, tower)  # again, the LED line now 5 cm over the tower's top edge
+            task.try_align(q, tower)  # again, the LED line now 5 cm over the tower's top edge
             q = task.descend_until(q, touch)
             task.scene.release()
             q[0] += 0.1
