@@ -367,11 +367,11 @@ def record_catch(path: Path | None, scenario: Scenario, results: CatchResult | l
                                                column(r, "predicted_crossing"), column(r, "predicted_cov")))
         arms[r.estimator] = recording.ArmSeries(frames, t, column(r, "link_world"), column(r, "capture_world"),
                                                 column(r, "target_world"), column(r, "arm_to_target_m"))
-    if "thesis" not in arms:  # the thesis baseline, run on the same frames: its error only
+    if "thesis" not in arms and len(scenario.cameras) == 2:  # the thesis baseline (stereo only): its error only
         series.append(recording.EstimateSeries("thesis", column(first, "frame"), column(first, "t_s"),
                                                column(first, "thesis_error_m")))
     names = "-".join(r.estimator for r in results)
     return recording.write_catch_recording(
-        path, scenario.rig if len(scenario.cameras) == 2 else scenario.cameras, scenario.catch_plane, track, column(first, "ball_world")[:n], first.true_crossing,
+        path, scenario.rig, scenario.catch_plane, track, column(first, "ball_world")[:n], first.true_crossing,
         series, images=first.images, capture_radius_m=first.capture_radius_m, ball_radius_m=scenario.ball.radius_m,
         arms=arms, recording_id=f"catch-{scenario.name}-seed{first.seed}-{names}", overwrite=overwrite, spawn=spawn)
