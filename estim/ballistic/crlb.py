@@ -139,7 +139,10 @@ def crlb_crossing(
         C0 = prior.cov(layout)
         if C0.size:
             info[6:, 6:] += np.linalg.inv(C0)
-    if np.linalg.matrix_rank(info, tol=1e-9 * np.abs(info).max()) < info.shape[0]:
+    # Rank on the diagonally scaled information: positions (~1e7 per m^2) and spin (~1e-3 per
+    # (rad/s)^2) differ by ten orders of magnitude, which an absolute tolerance calls singular.
+    d = np.sqrt(np.clip(np.diag(info), 0.0, None))
+    if not (d > 0).all() or np.linalg.matrix_rank(info / np.outer(d, d), tol=1e-9) < info.shape[0]:
         raise GeometryError(f"the {int(mask.sum())} observation(s) do not determine the state: "
                             "the Fisher information is singular (too few frames?)")
     cov = np.linalg.inv(info)

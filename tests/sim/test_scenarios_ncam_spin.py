@@ -184,9 +184,6 @@ def test_compare_lund2002_3cam_runs_with_the_default_estimators(capsys):
     assert "thesis" not in out  # stereo only
 
 
-@pytest.mark.xfail(strict=True, reason="estim/ballistic/crlb.py: the rank test of the Fisher information is not "
-                                       "scale-invariant (tol relative to max|info|) and calls the spin-estimating "
-                                       "bound singular; scaled by its diagonal the matrix is well conditioned")
 def test_compare_tennis_topspin_runs(capsys):
     assert main(["compare", "tennis_topspin", "--throws", "3", "--quiet"]) == 0
     out = capsys.readouterr().out
