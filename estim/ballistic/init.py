@@ -95,21 +95,20 @@ def fit_state(
     x = np.concatenate([x, m0])
     dim = layout.dim
     for _ in range(GN_ITERATIONS):
-        info = np.zeros((dim, dim))
-        grad = np.zeros(dim)
-        for i in range(n):
-            xi, Phi = model.propagate_state_jacobian(x, float(tau_s[i]), layout)
-            J = Phi[:3]
-            r = p_world[i] - xi[:3]
-            info += J.T @ W[i] @ J
-            grad += J.T @ W[i] @ r
+        # all points in one vectorised propagation (the same RK4 map and exact Jacobian)
+        xi, Phi = model.propagate_state_jacobian_batch(np.repeat(x[None], n, axis=0), tau_s, layout)
+        J = Phi[:, :3, :]                                       # (n, 3, dim)
+        r = p_world - xi[:, :3]
+        WJ = W @ J
+        info = np.einsum("nki,nkj->ij", J, WJ)
+        grad = np.einsum("nki,nk->i", WJ, r)
         info[6:, 6:] += W0                                      # parameter prior
         grad[6:] += W0 @ (m0 - x[6:])
         step = np.linalg.solve(info, grad)
         x = x + step
-        if np.abs(step).max() < 1e-12:
+        if np.abs(step).max() < 1e-10:           # [m, m/s, 1/m, rad/s]: far below any noise
             break
-    r_all = np.array([p_world[i] - model.propagate_state(x, float(tau_s[i]), layout)[:3] for i in range(n)])
+    r_all = p_world - model.propagate_state_jacobian_batch(np.repeat(x[None], n, axis=0), tau_s, layout)[0][:, :3]
     return x, _sym(np.linalg.inv(info)), float(np.einsum("nk,nkl,nl->", r_all, W, r_all))
 
 
