@@ -3,7 +3,7 @@
 The thesis placed its cameras by "orientating them and adjusting the focal
 length" until both saw the whole trajectory (Lund 2002, section 2.2), but the
 orientations it prints (eq. 4.10-4.11) do not keep the throw inside camera 3's
-image under any axis convention we tried (DESIGN.md section 2.1). We keep the
+image under any axis convention we tried (docs/sources.md, Lund 2002). We keep the
 printed positions and intrinsics and choose the orientation here instead: the
 look-at target that maximises the smallest distance from the ball's image disc
 to the image border over all samples. The result is written into the scenario

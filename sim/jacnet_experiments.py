@@ -1,6 +1,6 @@
 """The experiments of Valencia 1996 (network of Jacobians) in the workcell: `estim jacnet`.
 
-DESIGN.md section 2.2; the paper's section 5. `run_experiments` measures the
+docs/sources.md (Valencia 1996); the paper's section 5. `run_experiments` measures the
 paper's 5 x 17 x 8 grid in `sim.workcell` (analytic mode by default: projected
 LED centres plus pixel noise; ``mode="rendered"`` differences rendered LED-on /
 LED-off images, about 50x slower: 4-5 minutes), fits the network with finite differences
@@ -89,7 +89,7 @@ __all__ = [
     "run_experiments",
 ]
 
-#: The paper's numbers (Valencia 1996, section 5; DESIGN.md section 2.2).
+#: The paper's numbers (Valencia 1996, section 5; docs/sources.md).
 PAPER: dict[str, Any] = {
     "n_points": 513,
     "table1_mean_mm": (3.41, 2.71, 2.55),

@@ -3,8 +3,8 @@
 Pinhole
 -------
 The OpenGL view matrix is the world-to-camera transform in OpenGL axes,
-``V = diag(1, -1, -1, 1) T_cam_world`` (R_gl = R_cv diag(1, -1, -1), DESIGN.md
-section 4). The projection matrix maps camera points to normalised device
+``V = diag(1, -1, -1, 1) T_cam_world`` (R_gl = R_cv diag(1, -1, -1),
+docs/conventions.md). The projection matrix maps camera points to normalised device
 coordinates so that, with pixel centres at integers (the image spans
 u in [-0.5, W - 0.5]),
 
@@ -15,7 +15,7 @@ TinyRenderer's rasteriser samples each pixel half a pixel off that ideal, by
 (+0.5, -0.5) px in (u, v). Shifting the principal point by
 `TINY_RENDERER_PP_SHIFT_PX` = (-0.5, +0.5) px cancels it (mean residual
 <= 0.03 px, max 0.2 px from pixel quantisation). Against the common
-"naive" formula ``x_ndc = 2 u / W - 1`` this is DESIGN.md's (0, +1) px shift.
+"naive" formula ``x_ndc = 2 u / W - 1`` this is the (0, +1) px shift of docs/libraries.md.
 
 Lens distortion
 ---------------

@@ -5,8 +5,8 @@ global pybullet state), so several worlds can live side by side. The client is
 public (`world.client`) so that later additions (a robot arm) load into the
 same world.
 
-Integration (DESIGN.md section 6)
----------------------------------
+Integration (docs/libraries.md)
+-------------------------------
 Bullet integrates semi-implicit (symplectic) Euler, ``v += a dt; p += v dt``.
 Started with the true release velocity this shifts a parabola by
 ``g dt t / 2`` (12 mm at 0.6 s for 240 Hz). We start it instead with the
@@ -129,7 +129,7 @@ class BallSpec:
 
     @classmethod
     def lund2002(cls) -> BallSpec:
-        """The thesis ball: 6 cm, pure green (0, 127, 0), no drag (DESIGN.md 2.1).
+        """The thesis ball: 6 cm, pure green (0, 127, 0), no drag (docs/sources.md, Lund 2002).
 
         The thesis gives no mass; 57 g is used, and without drag it does not matter.
         """

@@ -1,4 +1,4 @@
-"""Shared fixtures: the thesis's cameras (DESIGN.md section 2.1) and a throw."""
+"""Shared fixtures: the thesis's cameras (docs/sources.md, Lund 2002) and a throw."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ K3 = np.array([[629.6043, 0, 194.6277], [0, 657.8963, 152.6292], [0, 0, 1]])
 
 @pytest.fixture(autouse=True)
 def _rerun_config_in_tmp(tmp_path_factory, monkeypatch):
-    # The rerun CLI writes ~/.config/rerun on first use (DESIGN.md section 6).
+    # The rerun CLI writes ~/.config/rerun on first use (docs/libraries.md).
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path_factory.getbasetemp() / "xdg"))
 
 

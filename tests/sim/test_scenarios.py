@@ -29,7 +29,7 @@ def test_lund2002_is_the_thesis_throw():
 
 
 def test_lund2002_samples_stay_inside_both_images_with_10px_margin():
-    """The re-aimed cameras (DESIGN.md 2.1) see the whole 6 cm ball disc >= 10 px inside the border."""
+    """The re-aimed cameras (docs/sources.md, Lund 2002) see the whole 6 cm ball disc >= 10 px inside the border."""
     s = load_scenario("lund2002")
     p = thesis_throw(s.frame_times_s)
     for cam in s.cameras:

@@ -17,7 +17,7 @@ PLANE = Plane.x_equals(-3.0)
 
 
 def test_nominal_thesis_crossing():
-    """DESIGN.md 2.1: t_p ~ 0.476 s, crossing ~ (-3, -0.75, 1.672) m."""
+    """docs/sources.md (Lund 2002): t_p ~ 0.476 s, crossing ~ (-3, -0.75, 1.672) m."""
     c = crossing_of_state(BallisticModel(9.82), 0.0, X0, np.zeros((6, 6)), PLANE)
     assert c.t_s == pytest.approx(3.0 / 6.30126038, rel=1e-12)
     np.testing.assert_allclose(c.p_world, [-3.0, -0.75, 1.672], atol=2e-3)

@@ -41,7 +41,7 @@ def test_names_follow_backend_and_estimated_parameters():
 @pytest.mark.parametrize("name", registry.names())
 def test_every_name_round_trips(rig, track, name):
     """The estimate's `method` is the name it was asked for (batch solve and causal tracker alike),
-    parses back to the same spec, and is accepted unchanged as `method=` (DESIGN §5.1)."""
+    parses back to the same spec, and is accepted unchanged as `method=` (docs/architecture.md, Public API)."""
     spec = registry.parse(name)
     est = spec.estimate(rig, track, sigma_px=0.5, **_ball(spec))
     tracker = spec.make_tracker(rig, sigma_px=0.5, **_ball(spec))

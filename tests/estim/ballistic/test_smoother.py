@@ -142,7 +142,7 @@ def test_gravity_dynamics_factors_are_the_exact_whitened_q():
 
 
 def test_linear_container_without_zero_point_is_silently_wrong():
-    """The pitfall of DESIGN.md section 6, pinned: no linearisation point -> error 0 at any values."""
+    """The pitfall of docs/libraries.md (GTSAM), pinned: no linearisation point -> error 0 at any values."""
     dt, i3 = 0.03, np.eye(3)
     ours = gravity_dynamics_factors(0, 1, dt, G, 1.0)[1]
     conditional = gtsam.GaussianConditional([(P(1), i3), (P(0), -i3), (V(0), -dt / 2 * i3), (V(1), -dt / 2 * i3)], 1,
@@ -195,7 +195,7 @@ def test_noise_free_thesis_throw_is_recovered(rig, method):
     assert est.t_s == pytest.approx(T20[-1]) and est.t_first_s == 0.0 and est.n_frames == 20
     np.testing.assert_allclose(est.mean, truth, atol=1e-6)
     assert _crossing_error(est, X0) < 1e-6
-    np.testing.assert_allclose(est.crossing(PLANE).p_world, [-3.0, -0.75, 1.672], atol=2e-3)  # DESIGN.md 2.1
+    np.testing.assert_allclose(est.crossing(PLANE).p_world, [-3.0, -0.75, 1.672], atol=2e-3)  # docs/sources.md
 
 
 def test_noise_free_distorted_rig_is_recovered(distorted_rig):
