@@ -312,8 +312,11 @@ class _Task:
                 return e_l
             if not edge_right:
                 edge_right.append(right.edge_nearest(float(led[1])))
-            return 0.5 * (e_l + float(wrap_line_angle(led[1] - edge_right[0])))
+            e_r = float(wrap_line_angle(led[1] - edge_right[0]))
+            last[:] = [e_l, e_r]
+            return 0.5 * (e_l + e_r)
 
+        last: list[float] = []
         left_only = None
         for both in (False, True):
             if both:
@@ -348,6 +351,10 @@ class _Task:
                     slope = 1.0
                 step = float(np.clip(-e1 / slope, -0.6, 0.6))
                 w0, e0, w1 = w1, e1, w1 + step
+        # the two images disagree by far more than perspective does (the right image's edge was the
+        # other side of the square): the left image's alignment is the better one
+        if left_only is not None and last and abs(last[0] - last[1]) > math.radians(8.0):
+            cell.gripper_yaw_rad = left_only
         return cell.gripper_yaw_rad
 
     def descend_until(self, q: FloatArray, touching: Any, max_m: float = 0.3, step_m: float = 0.0005) -> FloatArray:
