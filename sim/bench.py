@@ -143,14 +143,14 @@ def run_jacnet_bench(quick: bool = False) -> BenchReport:
     for name in tqdm(cases, desc="bench jacnet (industrial case ~1 min)", unit="case", file=sys.stderr):
         results.update(jb.run(cases=(name,), n_queries=500 if quick else 2000))
     rows = []
-    targets = {"paper": 20.0, "industrial": 40.0}
+    targets = {"paper": 10.0, "industrial": 15.0}   # issue 13 (were 20 / 40 us)
     for name, r in results.items():
         label = f"{name} ({r['n_nodes']} nodes)"
         rows += [
             BenchRow(f"{label}: lookup + Newton step", r["single_us"], "us/query", f"target <= {targets[name]:.0f} us"),
             BenchRow(f"{label}: same through public motor_for", r["public_single_us"], "us/query"),
             BenchRow(f"{label}: batch of targets", r["batch_us"], "us/target"),
-            BenchRow(f"{label}: factor-graph fit", r["fit_fg_s"], "s", "target <= 0.5 s" if name == "paper" else ""),
+            BenchRow(f"{label}: factor-graph fit", r["fit_fg_s"], "s", "target <= 0.2 s" if name == "paper" else "target <= 20 s"),
             BenchRow(f"{label}: finite-difference fit", r["fit_fd_s"], "s"),
             BenchRow(f"{label}: median Jacobian error, FD", 100 * r["median_J_err_fd"], "%"),
             BenchRow(f"{label}: median Jacobian error, factor graph", 100 * r["median_J_err_fg"], "%"),
