@@ -31,15 +31,13 @@ class PixelTrack:
     uv_px: FloatArray
 
     def __post_init__(self) -> None:
-        t = as_float_array(self.t_s, "t_s", (None,))
+        t = _frame_times(self.t_s)
         uv = as_float_array(self.uv_px, "uv_px", (t.shape[0], self._n_cameras(), 2), allow_nan=True)
-        if t.size > 1 and not (np.diff(t) > 0).all():
-            i = int(np.flatnonzero(np.diff(t) <= 0)[0])
-            raise InvalidInputError(f"t_s must be strictly increasing; t_s[{i + 1}] = {t[i + 1]} <= t_s[{i}] = {t[i]}")
         half = np.isnan(uv).any(axis=2) & ~np.isnan(uv).all(axis=2)
         if half.any():
             row, cam = np.argwhere(half)[0]
-            raise InvalidInputError(f"uv_px[{row}, {cam}] has one NaN coordinate: a detection is missing as a whole or not at all")
+            raise InvalidInputError(f"uv_px[{row}, {cam}] has one NaN coordinate: a detection is missing as a whole "
+                                    "or not at all")
         object.__setattr__(self, "t_s", readonly_copy(t))
         object.__setattr__(self, "uv_px", readonly_copy(uv))
 
@@ -106,6 +104,15 @@ class StereoTrack(PixelTrack):
         return 2
 
 
+def _frame_times(t_s: ArrayLike) -> FloatArray:
+    """Frame times (N,) [s], finite and strictly increasing."""
+    t = as_float_array(t_s, "t_s", (None,))
+    if t.size > 1 and not (np.diff(t) > 0).all():
+        i = int(np.flatnonzero(np.diff(t) <= 0)[0])
+        raise InvalidInputError(f"t_s must be strictly increasing; t_s[{i + 1}] = {t[i + 1]} <= t_s[{i}] = {t[i]}")
+    return t
+
+
 def _frame_count(n_frames: object) -> int:
     if isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 0:
         raise InvalidInputError(f"n_frames must be an integer >= 0, got {n_frames!r}")
@@ -152,11 +159,8 @@ class PointTrack:
     cov_world: FloatArray | None = None
 
     def __post_init__(self) -> None:
-        t = as_float_array(self.t_s, "t_s", (None,))
+        t = _frame_times(self.t_s)
         p = as_float_array(self.p_world, "p_world", (t.shape[0], 3), allow_nan=True)
-        if t.size > 1 and not (np.diff(t) > 0).all():
-            i = int(np.flatnonzero(np.diff(t) <= 0)[0])
-            raise InvalidInputError(f"t_s must be strictly increasing; t_s[{i + 1}] = {t[i + 1]} <= t_s[{i}] = {t[i]}")
         part = np.isnan(p).any(axis=1) & ~np.isnan(p).all(axis=1)
         if part.any():
             raise InvalidInputError(f"p_world[{int(np.flatnonzero(part)[0])}] is partly NaN: a point is missing "

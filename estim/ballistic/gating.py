@@ -107,14 +107,14 @@ class Gate:
         rows = rows.copy()
         n_refused = 0
         while rows.any():
-            nis = _nis(z[rows] - hx[rows], H[rows] @ P_pp @ H[rows].T + _R(sensor, frame, rows, R_full))
+            value = nis(z[rows] - hx[rows], H[rows] @ P_pp @ H[rows].T + _R(sensor, frame, rows, R_full))
             dof = int(rows.sum())
-            if nis <= self.gates[dof]:
-                return GateResult(rows, nis, dof, n_refused)
+            if value <= self.gates[dof]:
+                return GateResult(rows, value, dof, n_refused)
             groups = [g for g in sensor.groups if rows[g].all()]
             if len(groups) <= 1:
                 break
-            worst = max(groups, key=lambda g: _nis(z[g] - hx[g], H[g] @ P_pp @ H[g].T
+            worst = max(groups, key=lambda g: nis(z[g] - hx[g], H[g] @ P_pp @ H[g].T
                                                    + _R(sensor, frame, _mask(sensor.dim, g), R_full)))
             rows[worst] = False
             n_refused += 1
@@ -135,7 +135,7 @@ def _R(sensor: SensorModel, frame: Frame, rows: BoolArray, R_full: FloatArray | 
     return R_full[np.ix_(rows, rows)] if R_full is not None else sensor.noise_cov(frame, rows)
 
 
-def _nis(y: FloatArray, S: FloatArray) -> float:
+def nis(y: FloatArray, S: FloatArray) -> float:
     """NIS = y^T S^-1 y; inf when the innovation or S is not finite (e.g. behind a camera)."""
     if not (np.isfinite(y).all() and np.isfinite(S).all()):
         return math.inf

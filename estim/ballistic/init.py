@@ -93,7 +93,6 @@ def fit_state(
     m0, C0 = prior.mean(layout), prior.cov(layout)
     W0 = np.linalg.inv(C0) if C0.size else np.zeros((0, 0))
     x = np.concatenate([x, m0])
-    dim = layout.dim
     for _ in range(GN_ITERATIONS):
         # all points in one vectorised propagation (the same RK4 map and exact Jacobian)
         xi, Phi = model.propagate_state_jacobian_batch(np.repeat(x[None], n, axis=0), tau_s, layout)

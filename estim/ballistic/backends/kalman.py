@@ -28,12 +28,12 @@ gate), `update(frame, rows)` and `state()`.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 
+from estim.ballistic.gating import nis
 from estim.ballistic.models import BallisticModel, ParamLayout, process_noise, transition_matrix
 from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint
 from estim.typing import BoolArray, FloatArray
@@ -46,17 +46,6 @@ UKF_ALPHA, UKF_BETA, UKF_KAPPA = 0.5, 2.0, 0.0
 
 def sym(P: FloatArray) -> FloatArray:
     return 0.5 * (P + P.T)
-
-
-def nis_of(y: FloatArray, S: FloatArray) -> float:
-    """NIS = y^T S^-1 y; inf when the innovation or S is not finite."""
-    if not (np.isfinite(y).all() and np.isfinite(S).all()):
-        return math.inf
-    try:
-        value = float(y @ np.linalg.solve(S, y))
-    except np.linalg.LinAlgError:
-        return math.inf
-    return value if math.isfinite(value) else math.inf
 
 
 def _F7(dt_s: float) -> FloatArray:
@@ -109,9 +98,9 @@ class KfBackend:
         if pt is None:
             return None
         kf = self._kf
-        nis = nis_of(pt.p_world - kf.x[:3], kf.P[:3, :3] + pt.R)   # y = z - H x, S = H P H^T + R
+        value = nis(pt.p_world - kf.x[:3], kf.P[:3, :3] + pt.R)   # y = z - H x, S = H P H^T + R
         kf.update(pt.p_world, R=pt.R)                        # Joseph-form update (filterpy)
-        return nis
+        return value
 
     def end_step(self) -> None:
         """Record the step for RTS smoothing (after predict and any update)."""
@@ -175,10 +164,10 @@ class EkfBackend:
         H = np.zeros((z.shape[0], self._layout.dim))
         H[:, :3] = sensor.jacobian(ekf.x[:3])[rows]
         R = sensor.noise_cov(frame, rows)
-        nis = nis_of(z - hx, H @ ekf.P @ H.T + R)            # y = z - h(x), S = H P H^T + R
+        value = nis(z - hx, H @ ekf.P @ H.T + R)            # y = z - h(x), S = H P H^T + R
         ekf.update(z, HJacobian=lambda _x: H, Hx=lambda _x: hx, R=R)
         ekf.P = sym(ekf.P)
-        return nis
+        return value
 
 
 class _BatchUKF(UnscentedKalmanFilter):
@@ -246,4 +235,4 @@ class UkfBackend:
         R = self._sensor.noise_cov(frame, rows)
         ukf.update(z, R=R, hx=self._hx_rows(rows))          # S = sum W_c (Z - z)(Z - z)^T + R
         ukf.P = sym(ukf.P)
-        return nis_of(ukf.y, ukf.S)                          # NIS = y^T S^-1 y
+        return nis(ukf.y, ukf.S)                          # NIS = y^T S^-1 y
