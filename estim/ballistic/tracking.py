@@ -135,7 +135,7 @@ class GatedTracker:
         self._n_outliers += gate.n_refused
         nis = self._update(frame, gate.rows, gate.nis) if gate.accepted else None
         self._end_frame()
-        x, P, _, _ = self._state()
+        x, P, t_state, extra = self._state()                 # read once: a smoother's marginal is not free
         if not (np.isfinite(x).all() and np.isfinite(P).all()):
             return self._numerical_restart(frame)
         if nis is not None:
@@ -146,7 +146,7 @@ class GatedTracker:
             self._refused.append(frame)
             if len(self._refused) >= self.policy.max_refused_in_a_row and self._reinitialise():
                 return self._estimate
-        self._estimate = self._make_estimate()
+        self._estimate = self._estimate_of(x, P, t_state, extra)
         return self._estimate
 
     # ------------------------------------------------------------------ policy
