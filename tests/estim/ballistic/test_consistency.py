@@ -8,6 +8,8 @@ be near the Cramér-Rao bound of its own model.
 
 from __future__ import annotations
 
+import zlib
+
 import numpy as np
 import pytest
 from scipy.stats import chi2
@@ -55,7 +57,7 @@ CASES = [
 @pytest.mark.parametrize(("sensor_name", "method", "motion"), CASES,
                          ids=[f"{s}-{m}-{'spin' if 'spin' in kw else 'g'}" for s, m, kw in CASES])
 def test_nees_inside_the_chi_square_interval(rig, sensor_name, method, motion):
-    rng = np.random.default_rng(abs(hash((sensor_name, method))) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{sensor_name}-{method}".encode()))   # not hash(): salted per run
     spinning = "spin" in motion
     k_true = 0.0204 if motion.get("drag") == "estimate" else 0.0
     truth_model = estim.BallisticModel(9.82, k_true, magnus_k=MAGNUS_K if spinning else 0.0,
