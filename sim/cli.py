@@ -212,14 +212,19 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                      progress=not args.quiet, rrd=_staged(args.rrd, args.force), overwrite=False,
                      executor=_executor(args))
     print(result.table())
+    _report_outputs(args, result.as_dict())
+    return 0
+
+
+def _report_outputs(args: argparse.Namespace, as_json: object) -> None:
+    """Write --json (atomically, `as_json`) and say where --json and --rrd went."""
     if args.json is not None:
-        write_json_atomic(args.json, result.as_dict(), overwrite=args.force)
+        write_json_atomic(args.json, as_json, overwrite=args.force)
         print(f"wrote {args.json}")
     if args.rrd is not None:
         from estim.recording import viewer_hint
 
         print(f"wrote {args.rrd}; open it with `{viewer_hint(args.rrd)}`")
-    return 0
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -300,13 +305,7 @@ def _cmd_jacnet(args: argparse.Namespace) -> int:
                              scale_case=not args.quick, quick=args.quick, progress=not args.quiet,
                              rrd=_staged(args.rrd, args.force), samples_out=_staged(args.samples_out, args.force))
     print(report.table())
-    if args.json is not None:
-        write_json_atomic(args.json, report.as_dict(), overwrite=args.force)
-        print(f"wrote {args.json}")
-    if args.rrd is not None:
-        from estim.recording import viewer_hint
-
-        print(f"wrote {args.rrd}; open it with `{viewer_hint(args.rrd)}`")
+    _report_outputs(args, report.as_dict())
     return 0
 
 
@@ -326,13 +325,7 @@ def _cmd_jacnet_tower(args: argparse.Namespace) -> int:
         if recorder is not None:
             recorder.finish()
     print(report.table())
-    if args.json is not None:
-        write_json_atomic(args.json, report.as_dict(), overwrite=args.force)
-        print(f"wrote {args.json}")
-    if args.rrd is not None:
-        from estim.recording import viewer_hint
-
-        print(f"wrote {args.rrd}; open it with `{viewer_hint(args.rrd)}`")
+    _report_outputs(args, report.as_dict())
     return 0
 
 
