@@ -98,6 +98,32 @@ class BallisticEstimate:
         object.__setattr__(self, "info", MappingProxyType(dict(self.info)))
         object.__setattr__(self, "flags", tuple(self.flags))
 
+    @classmethod
+    def _of_checked(cls, method: str, t_s: float, mean: FloatArray, cov: FloatArray, model: BallisticModel,
+                    drag_k_per_m: float | None, cov_full: FloatArray | None, t_first_s: float, n_frames: int,
+                    info: dict[str, Any], flags: tuple[str, ...],
+                    spin_radps: FloatArray | None) -> BallisticEstimate:
+        """An estimate from values the caller has already checked (finite arrays of the
+        right shapes, a fresh `info` dict): what `__post_init__` would store, without its
+        checks. The online trackers make one per frame, where the checks cost as much
+        as the filter update."""
+        est = object.__new__(cls)
+        put = object.__setattr__
+        for name, value in (("mean", mean), ("cov", cov), ("cov_full", cov_full), ("spin_radps", spin_radps)):
+            if value is not None:
+                value = np.array(value, dtype=np.float64)
+                value.flags.writeable = False
+            put(est, name, value)
+        put(est, "method", method)
+        put(est, "t_s", t_s)
+        put(est, "model", model)
+        put(est, "drag_k_per_m", drag_k_per_m)
+        put(est, "t_first_s", t_first_s)
+        put(est, "n_frames", n_frames)
+        put(est, "info", MappingProxyType(info))
+        put(est, "flags", flags)
+        return est
+
     # ------------------------------------------------------------------ derived values
     @property
     def p_world(self) -> FloatArray:

@@ -10,6 +10,16 @@ observation with the largest NIS of its own is refused and the rest re-tested,
 until what is left passes or nothing is left: one wild camera costs that
 camera, not the frame.
 
+The same test in point space (`Gate.check_point`), for backends that use the
+frame as a triangulated point X^ with covariance R_X (the linear "kf"): the
+pixel NIS splits exactly, for a linear h, into the point's innovation and the
+triangulation's own residual,
+    y^T S^-1 y = (X^ - p^-)^T (P_pp^- + R_X)^-1 (X^ - p^-) + chi2_reprojection,
+with 3 + (2n - 3) = 2n dof (for a nonlinear h it agrees to first order). The
+triangulation is needed for the update anyway, so the frame is gated for the
+cost of one 3x3 solve; a frame that fails it goes through the pixel gate above,
+which finds the camera to refuse.
+
 Restarts (`OutlierPolicy`): `max_refused_in_a_row` refused frames in a row mean
 the estimate, not the frames, is wrong (a confident, wrong filter refuses
 every later frame): the backend starts again from the latest frames through
@@ -28,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from estim.ballistic.init import DEFAULT_INIT_WINDOW, DEFAULT_N_INIT_FRAMES
-from estim.ballistic.sensors.base import Frame, SensorModel, chi2_gates
+from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint, chi2_gates, inv3_sym
 from estim.errors import InvalidInputError
 from estim.typing import BoolArray, FloatArray
 
@@ -119,6 +129,29 @@ class Gate:
             rows[worst] = False
             n_refused += 1
         return GateResult(np.zeros_like(rows), math.inf, 0, n_refused + 1)
+
+
+    def check_point(self, point: TriangulatedPoint, rows: BoolArray, p_pred: FloatArray,
+                    P_pp: FloatArray) -> GateResult | None:
+        """The gate in point space (module docstring) for the frame's `rows` triangulated
+        as `point`; None when the frame fails it (then `check` decides which rows go)."""
+        value = nis3(point.p_world - p_pred, P_pp + point.R) + point.chi2
+        dof = 3 + point.dof
+        return GateResult(rows, value, dof, 0) if value <= self.gates[dof] else None
+
+
+def nis3(y: FloatArray, S: FloatArray) -> float:
+    """`nis` of a 3-vector, with S inverted in scalar arithmetic (numpy's solve plus
+    the finiteness checks cost ~6 us; this runs on every frame of the point filter)."""
+    y0, y1, y2 = y.tolist()
+    (a, b, c), (_, d, e), (_, _, f) = S.tolist()
+    inv = inv3_sym(a, b, c, d, e, f)
+    if inv is None:
+        return math.inf
+    i00, i01, i02, i11, i12, i22 = inv
+    value = (i00 * y0 * y0 + i11 * y1 * y1 + i22 * y2 * y2
+             + 2.0 * (i01 * y0 * y1 + i02 * y0 * y2 + i12 * y1 * y2))
+    return value if math.isfinite(value) and value >= 0.0 else math.inf
 
 
 def _mask(dim: int, idx: np.ndarray) -> BoolArray:

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from estim.ballistic.estimate import BallisticEstimate
-from estim.ballistic.gating import Gate, OutlierPolicy
+from estim.ballistic.gating import Gate, GateResult, OutlierPolicy
 from estim.ballistic.init import InitResult, RobustInitialiser
 from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.priors import ParamPrior
@@ -64,6 +64,7 @@ class GatedTracker:
         self._n_missing = 0
         self._n_used = 0
         self._nis: list[float] = []
+        self._nis_sum = 0.0
         self._estimate: BallisticEstimate | None = None
         self._reset_backend()
 
@@ -131,7 +132,7 @@ class GatedTracker:
         p, P_pp = self._predict_position(t)
         if not (np.isfinite(p).all() and np.isfinite(P_pp).all()):
             return self._numerical_restart(frame)
-        gate = self._gate.check(frame, rows, p, P_pp)
+        gate = self._gate_frame(frame, rows, p, P_pp)
         self._n_outliers += gate.n_refused
         nis = self._update(frame, gate.rows, gate.nis) if gate.accepted else None
         self._end_frame()
@@ -142,6 +143,7 @@ class GatedTracker:
             self._refused = []
             self._n_used += 1
             self._nis.append(float(nis))
+            self._nis_sum += self._nis[-1]
         elif not gate.accepted:
             self._refused.append(frame)
             if len(self._refused) >= self.policy.max_refused_in_a_row and self._reinitialise():
@@ -220,27 +222,31 @@ class GatedTracker:
     def _info(self) -> dict[str, Any]:
         outliers = self.n_rejected
         return {"outliers_rejected": outliers, "n_rejected": outliers, "reinitialised": self._n_reinitialised,
-                "nis_mean": float(np.mean(self._nis)) if self._nis else math.nan, "n_updates": len(self._nis),
+                "nis_mean": self._nis_sum / len(self._nis) if self._nis else math.nan, "n_updates": len(self._nis),
                 "n_missing": self._n_missing, "gate_probability": self.policy.gate_probability}
 
     def _make_estimate(self, *, smoothed: bool = False) -> BallisticEstimate:
         x, P, t, extra = self._state()
+        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+            raise InvalidInputError(f"{self.name}: the state became non-finite (NaN or inf)")
         return self._estimate_of(x, P, t, extra, smoothed=smoothed)
 
     def _estimate_of(self, x: FloatArray, P: FloatArray, t: float, extra: dict[str, Any], *,
                      smoothed: bool = False) -> BallisticEstimate:
+        """The estimate of a finite state x, P (the callers check it)."""
         layout = self.layout
-        info = self._info() | extra | {"smoothed": smoothed}
+        info = self._info()
+        info.update(extra)
+        info["smoothed"] = smoothed
         flags = ("few_frames",) if self._n_used < FEW_FRAMES else ()
         if self._n_reinitialised:
             flags += ("reinitialised",)
         P = 0.5 * (P + P.T)
         k = float(x[6]) if layout.drag else None
-        spin = np.array(x[layout.spin_slice]) if layout.spin else None
-        return BallisticEstimate(method=self.name, t_s=t, mean=x[:6], cov=P[:6, :6], model=self.model,
-                                 drag_k_per_m=k, cov_full=P if layout.dim > 6 else None,
-                                 t_first_s=float(self._t_first), n_frames=self._n_used, info=info, flags=flags,
-                                 spin_radps=spin)
+        spin = x[layout.spin_slice] if layout.spin else None
+        return BallisticEstimate._of_checked(self.name, float(t), x[:6], P[:6, :6], self.model, k,
+                                             P if layout.dim > 6 else None, float(self._t_first), self._n_used,
+                                             info, flags, spin)
 
     # ------------------------------------------------------------------ backend hooks
     def _reset_backend(self) -> None:
@@ -251,6 +257,10 @@ class GatedTracker:
 
     def _predict_position(self, t_s: float) -> tuple[FloatArray, FloatArray]:
         raise NotImplementedError
+
+    def _gate_frame(self, frame: Frame, rows: BoolArray, p: FloatArray, P_pp: FloatArray) -> GateResult:
+        """Gate the frame against the predicted position (override to gate in another space)."""
+        return self._gate.check(frame, rows, p, P_pp)
 
     def _update(self, frame: Frame, rows: BoolArray, gate_nis: float) -> float | None:
         """Use the gate-passed `rows`; return the update's NIS, or None if nothing was used."""

@@ -12,9 +12,11 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from estim.ballistic.backends.kalman import EkfBackend, KfBackend, UkfBackend
 from estim.ballistic.estimate import BallisticEstimate
-from estim.ballistic.gating import OutlierPolicy
+from estim.ballistic.gating import GateResult, OutlierPolicy
 from estim.ballistic.init import InitResult, insufficient_data
 from estim.ballistic.models import BallisticModel, ParamLayout, check_process_noise
 from estim.ballistic.priors import ParamPrior
@@ -66,6 +68,7 @@ class FilterTracker(GatedTracker):
 
     def _reset_backend(self) -> None:
         self._filter: KfBackend | EkfBackend | UkfBackend | None = None
+        self._gated_point = None
         self._t_state: float | None = None
 
     def _begin(self, result: InitResult, frames: list[Frame]) -> None:
@@ -83,7 +86,22 @@ class FilterTracker(GatedTracker):
         self._t_state = t_s
         return self._filter.position()
 
+    def _gate_frame(self, frame: Frame, rows: BoolArray, p: FloatArray, P_pp: FloatArray) -> GateResult:
+        """The "kf" uses the frame as a triangulated point: gate it in point space first
+        (`Gate.check_point`), and keep the point for the update."""
+        self._gated_point = None
+        if self.backend == "kf":
+            point = self.sensor.point(frame, rows)
+            if point is not None:
+                gate = self._gate.check_point(point, rows, p, P_pp)
+                if gate is not None:
+                    self._gated_point = point
+                    return gate
+        return self._gate.check(frame, rows, p, P_pp)
+
     def _update(self, frame: Frame, rows: BoolArray, gate_nis: float) -> float | None:
+        if self._gated_point is not None:
+            return self._filter.update(frame, rows, self._gated_point)
         return self._filter.update(frame, rows)
 
     def _skip(self, t_s: float) -> bool:
@@ -104,6 +122,8 @@ class FilterTracker(GatedTracker):
         """RTS-smoothed state at the first frame used ("kf" run with recording on)."""
         assert isinstance(self._filter, KfBackend) and self._record
         x, P = self._filter.smoothed_first()
+        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+            raise InvalidInputError(f"{self.name}: the smoothed state is non-finite (NaN or inf)")
         at_start = self._estimate_of(x, P, self._filter_start, {}, smoothed=True)
         # Back from the filter's start (the last init frame) to the first init
         # frame through the model; the init fit assumed no process noise there.

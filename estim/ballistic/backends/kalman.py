@@ -33,7 +33,7 @@ from collections.abc import Callable
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-from estim.ballistic.gating import nis
+from estim.ballistic.gating import nis, nis3
 from estim.ballistic.models import BallisticModel, ParamLayout, process_noise, transition_matrix
 from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint
 from estim.typing import BoolArray, FloatArray
@@ -69,6 +69,7 @@ class KfBackend:
         kf.P = P
         kf.H = np.hstack([np.eye(3), np.zeros((3, 4))])     # z = p
         self._kf, self._q, self._sensor, self._record = kf, q, sensor, record
+        self._dt_cached: float | None = None
         self.last_point: TriangulatedPoint | None = None
         # RTS inputs: Fs[k], Qs[k] lead from step k-1 to k (filterpy's convention).
         self.Xs: list[FloatArray] = [kf.x.copy()]
@@ -83,11 +84,13 @@ class KfBackend:
         return self._kf.x[:3], self._kf.P[:3, :3]
 
     def predict(self, dt_s: float) -> None:
-        F = _F7(dt_s)
-        Q = np.zeros((7, 7))
-        Q[:6, :6] = process_noise(dt_s, self._q)
-        self._kf.predict(F=F, Q=Q)                           # x = F x; P = F P F^T + Q
-        self._F, self._Q = F, Q
+        if dt_s != self._dt_cached:                          # frames mostly come at one rate: build F, Q once
+            F = _F7(dt_s)
+            Q = np.zeros((7, 7))
+            Q[:6, :6] = process_noise(dt_s, self._q)
+            F.flags.writeable = Q.flags.writeable = False    # shared by the recorded RTS steps
+            self._dt_cached, self._F, self._Q = dt_s, F, Q
+        self._kf.predict(F=self._F, Q=self._Q)               # x = F x; P = F P F^T + Q
 
     def point(self, frame: Frame, rows: BoolArray) -> TriangulatedPoint | None:
         """The frame's point from the gate-accepted rows (None: fewer than two cameras)."""
@@ -98,7 +101,7 @@ class KfBackend:
         if pt is None:
             return None
         kf = self._kf
-        value = nis(pt.p_world - kf.x[:3], kf.P[:3, :3] + pt.R)   # y = z - H x, S = H P H^T + R
+        value = nis3(pt.p_world - kf.x[:3], kf.P[:3, :3] + pt.R)  # y = z - H x, S = H P H^T + R
         kf.update(pt.p_world, R=pt.R)                        # Joseph-form update (filterpy)
         return value
 

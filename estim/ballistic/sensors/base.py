@@ -46,6 +46,22 @@ class TriangulatedPoint:
     dof: int
 
 
+def inv3_sym(a: float, b: float, c: float, d: float, e: float,
+             f: float) -> tuple[float, float, float, float, float, float] | None:
+    """Inverse of the symmetric 3x3 matrix [[a, b, c], [b, d, e], [c, e, f]] by its cofactors,
+    as its six distinct entries (same order); None when it is singular to working precision.
+
+    Written out in scalar arithmetic: numpy's inv/solve cost ~5-10 us per call on one
+    small matrix, and this is the per-frame hot path of the point filters."""
+    c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+    c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+    det = a * c00 + b * c01 + c * c02
+    if not abs(det) > 1e-13 * max(abs(a), abs(d), abs(f)) ** 3:
+        return None
+    r = 1.0 / det
+    return c00 * r, c01 * r, c02 * r, c11 * r, c12 * r, c22 * r
+
+
 @runtime_checkable
 class SensorModel(Protocol):
     """A measurement model z = h(p_world) + noise on the ball centre p_world.

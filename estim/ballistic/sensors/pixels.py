@@ -26,12 +26,13 @@ D the distortion Jacobian at the undistorted point).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from estim.ballistic.sensors.base import Frame, TriangulatedPoint, robust_noise
+from estim.ballistic.sensors.base import Frame, TriangulatedPoint, inv3_sym, robust_noise
 from estim.errors import InvalidInputError
 from estim.geometry import distortion
 from estim.geometry.camera import Camera, Rig
@@ -41,20 +42,17 @@ from estim.validation import as_float_array, as_positive
 
 MAX_SIGMA_PX = 1e4     # a detection noise larger than any image carries no information
 GN_MAX_ITERATIONS = 8
-GN_STEP_TOL_M = 1e-6   # quadratic convergence: a step of s metres leaves ~ s^2 / depth, here ~1e-12 m
+GN_STEP_TOL_M = 1e-3   # quadratic convergence: a step of s metres leaves ~ s^2 / depth, here <= ~3e-7 m
 
 
 def _inv3(A: FloatArray) -> FloatArray | None:
-    """Inverse of a symmetric 3x3 matrix by its cofactors, in scalar arithmetic (numpy's inv
-    costs ~10 us per call on one small matrix; this is the per-frame hot path of the point
-    filters). None when it is singular to working precision."""
+    """`_inv3_scalar` of a symmetric (3, 3) array, as an array."""
     (a, b, c), (_, d, e), (_, _, f) = A.tolist()
-    c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
-    c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
-    det = a * c00 + b * c01 + c * c02
-    if not abs(det) > 1e-13 * max(abs(a), abs(d), abs(f)) ** 3:
+    inv = inv3_sym(a, b, c, d, e, f)
+    if inv is None:
         return None
-    return np.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]]) / det
+    i00, i01, i02, i11, i12, i22 = inv
+    return np.array([[i00, i01, i02], [i01, i11, i12], [i02, i12, i22]])
 
 
 class PixelModel:
@@ -85,6 +83,7 @@ class PixelModel:
         self._pinhole = all(cam.dist is None for cam in rig.cameras)
         P = np.stack([cam.P for cam in rig.cameras])                  # (n, 3, 4), world -> pixels
         self._P, self._M, self._m = P, P[:, :, :3].copy(), P[:, :, 3].copy()
+        self._P_floats = [tuple(cam_P.ravel().tolist()) for cam_P in P]  # the 12 entries of each P, row-major
         self._gtsam_cameras: tuple | None = None
         self._subsets: dict[tuple[int, ...], tuple[FloatArray, ...]] = {}
 
@@ -114,8 +113,19 @@ class PixelModel:
     def check_frame(self, z: Any, cov: Any = None) -> FloatArray:
         """One frame's pixels as (n, 2) float, checked (NaN rows = missed)."""
         self.check_cov(cov)
-        uv = as_float_array(z, "uv_px", (self.n_cameras, 2), allow_nan=True)
-        half = np.isnan(uv).any(axis=1) & ~np.isnan(uv).all(axis=1)
+        if type(z) is np.ndarray and z.dtype == np.float64 and z.shape == (self.n_cameras, 2):
+            uv = z.copy()                                              # fast path: already the right array
+            nan = np.isnan(uv)
+            if not nan.any():
+                if np.isinf(uv).any():
+                    raise InvalidInputError("uv_px holds inf values")
+                return uv
+        else:
+            uv = as_float_array(z, "uv_px", (self.n_cameras, 2), allow_nan=True)
+            nan = np.isnan(uv)
+        if np.isinf(uv).any():
+            raise InvalidInputError("uv_px holds inf values")
+        half = nan.any(axis=1) & ~nan.all(axis=1)
         if half.any():
             raise InvalidInputError(f"uv_px[{int(np.flatnonzero(half)[0])}] has one NaN coordinate: a detection "
                                     "is missing as a whole or not at all")
@@ -178,6 +188,8 @@ class PixelModel:
         cams = [c for c in range(self.n_cameras) if rows[2 * c] and rows[2 * c + 1]]
         if len(cams) < 2:
             return None
+        if self._pinhole:
+            return self._point_pinhole(cams, np.asarray(frame.z).tolist())
         key = tuple(cams)
         if key not in self._subsets:
             c = list(key)
@@ -208,6 +220,72 @@ class PixelModel:
         r = r - J @ step                                                 # the residual after the step, to 2nd order
         R = var * JtJ_inv                                                # cov = sigma^2 (J^T J)^-1 (Gauss-Markov)
         return TriangulatedPoint(X, 0.5 * (R + R.T), float(r @ r) / var, 2 * len(cams) - 3)
+
+    def _point_pinhole(self, cams: list[int], uv: list[list[float]]) -> TriangulatedPoint | None:
+        """`point` for cameras without distortion, in scalar arithmetic.
+
+        The same steps as the general path below (linear start, Gauss-Newton,
+        R = sigma^2 (J^T J)^-1), written out for the 2-3 cameras of a frame:
+        numpy's per-call cost (~1 us per operation on arrays of 3-12 numbers)
+        made this 4x slower, and it runs on every frame of every point filter.
+        """
+        Ps = [self._P_floats[c] for c in cams]
+        obs = [uv[c] for c in cams]
+        # Linear start: rows a = u P_3 - P_1 and b = v P_3 - P_2 of the inhomogeneous
+        # DLT (H&Z 12.2), solved by its normal equations (A^T A) X = -A^T a_4.
+        n00 = n01 = n02 = n11 = n12 = n22 = g0 = g1 = g2 = 0.0
+        for P, (u, v) in zip(Ps, obs):
+            for w, o in ((u, 0), (v, 4)):
+                a0, a1, a2, a3 = w * P[8] - P[o], w * P[9] - P[o + 1], w * P[10] - P[o + 2], w * P[11] - P[o + 3]
+                n00 += a0 * a0; n01 += a0 * a1; n02 += a0 * a2; n11 += a1 * a1; n12 += a1 * a2; n22 += a2 * a2
+                g0 -= a0 * a3; g1 -= a1 * a3; g2 -= a2 * a3
+        inv = inv3_sym(n00, n01, n02, n11, n12, n22)
+        if inv is None:
+            return None
+        i00, i01, i02, i11, i12, i22 = inv
+        x = i00 * g0 + i01 * g1 + i02 * g2
+        y = i01 * g0 + i11 * g1 + i12 * g2
+        z = i02 * g0 + i12 * g1 + i22 * g2
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            return None
+        var = self.sigma_px**2
+        for _ in range(GN_MAX_ITERATIONS):
+            # Gauss-Newton on |uv - project(X)|^2: J^T J and J^T r summed over the cameras.
+            n00 = n01 = n02 = n11 = n12 = n22 = g0 = g1 = g2 = rr = 0.0
+            for P, (u, v) in zip(Ps, obs):
+                hu = P[0] * x + P[1] * y + P[2] * z + P[3]
+                hv = P[4] * x + P[5] * y + P[6] * z + P[7]
+                w = P[8] * x + P[9] * y + P[10] * z + P[11]
+                if not w > 0.0:
+                    return None                                          # behind this camera
+                pu, pv = hu / w, hv / w
+                ru, rv = u - pu, v - pv
+                # d(u, v)/dX = (P[:2, :3] - (u, v) P[2, :3]) / lambda
+                j0, j1, j2 = (P[0] - pu * P[8]) / w, (P[1] - pu * P[9]) / w, (P[2] - pu * P[10]) / w
+                k0, k1, k2 = (P[4] - pv * P[8]) / w, (P[5] - pv * P[9]) / w, (P[6] - pv * P[10]) / w
+                n00 += j0 * j0 + k0 * k0; n01 += j0 * j1 + k0 * k1; n02 += j0 * j2 + k0 * k2
+                n11 += j1 * j1 + k1 * k1; n12 += j1 * j2 + k1 * k2; n22 += j2 * j2 + k2 * k2
+                g0 += j0 * ru + k0 * rv; g1 += j1 * ru + k1 * rv; g2 += j2 * ru + k2 * rv
+                rr += ru * ru + rv * rv
+            inv = inv3_sym(n00, n01, n02, n11, n12, n22)
+            if inv is None:
+                return None
+            i00, i01, i02, i11, i12, i22 = inv
+            s0 = i00 * g0 + i01 * g1 + i02 * g2
+            s1 = i01 * g0 + i11 * g1 + i12 * g2
+            s2 = i02 * g0 + i12 * g1 + i22 * g2
+            x, y, z = x + s0, y + s1, z + s2
+            if max(abs(s0), abs(s1), abs(s2)) < GN_STEP_TOL_M:
+                break
+        else:
+            return None                                                  # no convergence
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            return None
+        # The residual after the step, to 2nd order: |r - J s|^2 = r^T r - s^T J^T r.
+        chi2 = max(rr - (s0 * g0 + s1 * g1 + s2 * g2), 0.0) / var
+        R = np.array([[i00, i01, i02], [i01, i11, i12], [i02, i12, i22]])
+        R *= var                                                         # cov = sigma^2 (J^T J)^-1 (Gauss-Markov)
+        return TriangulatedPoint(np.array([x, y, z]), R, chi2, 2 * len(cams) - 3)
 
     def _linear_point(self, cams: list[int], uv: FloatArray, P: FloatArray) -> FloatArray | None:
         """Inhomogeneous DLT on undistorted pixels: (u P_3 - P_1) X = 0, (v P_3 - P_2) X = 0."""

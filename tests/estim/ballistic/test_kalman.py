@@ -140,8 +140,12 @@ def test_frame_point_matches_estim_triangulate(lund_rig):
     model = PixelModel(lund_rig, 0.5)
     for i in range(20):
         f = model.point(Frame(float(T_S[i]), uv[i]))
-        np.testing.assert_allclose(f.p_world, ref[i], atol=1e-8)
-        np.testing.assert_allclose(f.R, ref_cov[i], rtol=1e-5)
+        # Gauss-Newton stops after a step below GN_STEP_TOL_M (1 mm), leaving <~ 3e-7 m of the
+        # optimum: ~1e-4 of the point's own sigma (~1 mm here).
+        np.testing.assert_allclose(f.p_world, ref[i], atol=1e-6)
+        # R comes from J at the last Gauss-Newton iterate, ~0.1 mm from the optimum (one
+        # step when it is below GN_STEP_TOL_M): the same covariance to ~1e-4.
+        np.testing.assert_allclose(f.R, ref_cov[i], rtol=1e-3, atol=1e-3 * np.abs(ref_cov[i]).max())
         r = (uv[i] - lund_rig.project(f.p_world)).ravel()
         assert f.dof == 1 and f.chi2 == pytest.approx(r @ r / 0.25, rel=1e-6, abs=1e-9)
 
