@@ -111,9 +111,12 @@ class Gate:
         """Gate the measured `rows` of `frame` against the predicted position p_pred (3,), cov P_pp (3, 3)."""
         sensor = self.sensor
         z = sensor.flat(frame)
-        hx = sensor.h(p_pred)
-        H = sensor.jacobian(p_pred)
+        hx, H = sensor.h_and_jacobian(p_pred)
         R_full = sensor.noise_cov(frame, np.ones(sensor.dim, bool)) if _has_full_cov(frame, rows) else None
+        if R_full is None and rows.all():                     # the common case, without the index copies
+            value = nis(z - hx, H @ P_pp @ H.T + sensor.noise_cov(frame, rows))
+            if value <= self.gates[sensor.dim]:
+                return GateResult(rows, value, sensor.dim, 0)
         rows = rows.copy()
         n_refused = 0
         while rows.any():

@@ -178,6 +178,9 @@ class _BatchUKF(UnscentedKalmanFilter):
 
     `compute_process_sigmas` is the step filterpy runs before the unscented
     transform of the prediction; the batch map is the same f on every point.
+    `cross_variance` is filterpy's P_xz = sum_i W_c,i (X_i - x)(Z_i - z)^T as one
+    matrix product instead of a Python loop of outer products (the state's and
+    the pixels' residuals are plain differences here, as filterpy's defaults).
     """
 
     fx_batch: Callable[[FloatArray, float], FloatArray]
@@ -185,6 +188,9 @@ class _BatchUKF(UnscentedKalmanFilter):
     def compute_process_sigmas(self, dt, fx=None, **fx_args):  # noqa: D401 - filterpy's signature
         sigmas = self.points_fn.sigma_points(self.x, self.P)
         self.sigmas_f = self.fx_batch(sigmas, dt)
+
+    def cross_variance(self, x, z, sigmas_f, sigmas_h):  # noqa: D401 - filterpy's signature
+        return ((sigmas_f - x) * self.Wc[:, None]).T @ (sigmas_h - z)
 
 
 class UkfBackend:
@@ -221,15 +227,15 @@ class UkfBackend:
         """
         sigmas = self._ukf.sigmas_f
         batch = self._sensor.h_batch(sigmas[:, :3])[:, rows]
-        state = {"i": 0}
+        # Keyed by the sigma point's bytes: equal bytes are equal values (a NaN or a -0.0
+        # that misses the table is projected on its own), and ~0.3 us against ~3 us for
+        # np.array_equal per point.
+        table = {sigma.tobytes(): h_i for sigma, h_i in zip(sigmas, batch)}
         h = self._sensor.h
 
         def hx(x: FloatArray) -> FloatArray:
-            i = state["i"]
-            state["i"] = i + 1
-            if i < sigmas.shape[0] and np.array_equal(x, sigmas[i]):
-                return batch[i]
-            return h(x[:3])[rows]
+            found = table.get(x.tobytes())
+            return found if found is not None else h(x[:3])[rows]
         return hx
 
     def update(self, frame: Frame, rows: BoolArray) -> float | None:

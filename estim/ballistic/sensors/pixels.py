@@ -167,8 +167,19 @@ class PixelModel:
             return ((self._M[:, :2, :] - uv[:, :, None] * self._M[:, 2:3, :]) / w[:, :, None]).reshape(self.dim, 3)
         return self.rig.project_jacobian(p_world)
 
+    def h_and_jacobian(self, p_world: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """`h` and `jacobian` at one position, sharing the projection (the gate's hot path)."""
+        if not self._pinhole:
+            return self.h(p_world), self.jacobian(p_world)
+        hom = self._M @ p_world + self._m
+        w = hom[:, 2:3]
+        uv = hom[:, :2] / w
+        H = ((self._M[:, :2, :] - uv[:, :, None] * self._M[:, 2:3, :]) / w[:, :, None]).reshape(self.dim, 3)
+        uv[hom[:, 2] <= 0] = np.nan
+        return uv.reshape(self.dim), H
+
     def noise_cov(self, frame: Frame, rows: BoolArray) -> FloatArray:
-        """R of the measured rows: sigma_px^2 I."""
+        """R of the measured rows: sigma_px^2 I (a fresh array)."""
         return self.sigma_px**2 * np.eye(int(rows.sum()))
 
     def residual_chi2(self, frames: list[Frame], p_world: FloatArray) -> FloatArray:

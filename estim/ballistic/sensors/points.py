@@ -81,6 +81,9 @@ class PointModel:
     def jacobian(self, p_world: FloatArray) -> FloatArray:
         return _I3.copy()
 
+    def h_and_jacobian(self, p_world: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return self.h(p_world), self.jacobian(p_world)
+
     def noise_cov(self, frame: Frame, rows: BoolArray) -> FloatArray:
         R = self._R if frame.cov is None else np.asarray(frame.cov)
         return R[np.ix_(rows, rows)]
