@@ -12,7 +12,7 @@
     estim bench geometry [--json OUT]                 camera model and triangulation vs OpenCV
     estim catch [--scenario S] [--estimator E] [--seed N] [--throws N] [--json OUT] [--rrd OUT] [--spawn]
                                                       the closed loop: catch a thrown ball with the arm
-    estim jacnet [--fit F] [--seed N] [--render] [--quick] [--json OUT] [--rrd OUT]
+    estim jacnet [--fit F] [--seed N] [--render] [--quick] [--workers N] [--json OUT] [--rrd OUT]
                                                       the network of Jacobians: the paper's Tables I, II, bump
     estim jacnet tower [--blocks N] [--runs R] [--seed S] [--json OUT] [--rrd OUT] [--force]
                                                       towers of blocks from vision alone (pixels, motor counts)
@@ -301,11 +301,14 @@ def _cmd_jacnet(args: argparse.Namespace) -> int:
     _check_output(args.json, "--json", ".json", force=args.force)
     _check_output(args.rrd, "--rrd", ".rrd", force=args.force)
     _check_output(args.samples_out, "--samples-out", ".npz", force=args.force)
+    executor = _executor(args)
     report = run_experiments(args.fit, seed=args.seed, mode="render" if args.render else "analytic",
                              scale_case=not args.quick, quick=args.quick, progress=not args.quiet,
-                             rrd=_staged(args.rrd, args.force), samples_out=_staged(args.samples_out, args.force))
+                             rrd=_staged(args.rrd, args.force), samples_out=_staged(args.samples_out, args.force),
+                             executor=executor)
     print(report.table())
-    _report_outputs(args, report.as_dict())
+    # wall times are measurements, not results: printed, not in the JSON (identical for any --workers)
+    _report_outputs(args, report.as_dict(timings=False))
     return 0
 
 
@@ -476,11 +479,12 @@ def build_parser() -> argparse.ArgumentParser:
     jac.add_argument("--render", action="store_true", help="measure with rendered LED images (slow) instead of "
                      "projected ones")
     jac.add_argument("--quick", action="store_true", help="skip the 43,500-node scale case")
-    jac.add_argument("--json", type=Path, help="write the tables as JSON")
+    jac.add_argument("--json", type=Path, help="write the tables as JSON (without the wall times, which are printed)")
     jac.add_argument("--rrd", type=Path, help="write a Rerun recording (nodes, Jacobians, positioning)")
     jac.add_argument("--samples-out", type=Path, help="write the measured grid samples (.npz)")
     jac.add_argument("--force", action="store_true", help="overwrite existing outputs")
     jac.add_argument("--quiet", action="store_true", help="no progress bars")
+    _add_executor_options(jac)  # the grid measurement and the Table I / bump runs
     jsub = jac.add_subparsers(dest="jacnet_command")
     tower = jsub.add_parser("tower", help="towers of blocks built from vision alone (Valencia 1996, section 5)")
     tower.add_argument("--blocks", type=int, default=4, help="blocks per tower (default 4)")

@@ -56,6 +56,7 @@ runs (Table I and bump) cycle by cycle on the ``cycle`` timeline
 
 from __future__ import annotations
 
+import functools
 import math
 import tempfile
 import time
@@ -70,14 +71,17 @@ from tqdm import tqdm
 
 from estim import Camera
 from estim.errors import InvalidInputError
-from estim.jacnet import JacobianNetwork, position
+from estim.jacnet import JacobianNetwork, PositioningResult, position
 from estim.jacnet import bench as jacnet_bench
+from estim.parallel import ExecutorSpec, check_executor, executor_scope, parallel_map
 from estim.typing import FloatArray, NDArray
 from estim.jacnet.samples import save_samples
 from sim.workcell import GridSpec, Workcell, WorkcellPlant, measure_grid, mm_per_px
+from sim.workcell.measure import item_rng
 
 __all__ = [
     "PAPER",
+    "TIMING_KEYS",
     "BumpResult",
     "ErrorTable",
     "FitResult",
@@ -111,6 +115,9 @@ FITS = ("finite_difference", "factor_graph")
 _NEVER_TOL_PX = 1e-9
 _TABLE_CYCLES = 2
 _N_LOGGED_RUNS = 5
+_BUMP_MAX_CYCLES = 10
+#: Wall times in `JacnetReport.as_dict` (top level, per fit, scale case): measurements, not results.
+TIMING_KEYS = ("measure_s", "elapsed_s", "fit_s", "query_us")
 _MOTOR_NAMES = ("column", "shoulder", "elbow")
 
 
@@ -371,8 +378,10 @@ class JacnetReport:
                 self.scale.total_bytes < PAPER["scale_total_bytes"])
         return out
 
-    def as_dict(self) -> dict[str, Any]:
-        return {
+    def as_dict(self, timings: bool = True) -> dict[str, Any]:
+        """JSON-ready; ``timings=False`` leaves out every wall time (`TIMING_KEYS`): what is left
+        is the same for any executor and chunking (what ``estim jacnet --json`` writes)."""
+        out = {
             "seed": self.seed, "mode": self.mode, "grid_shape": list(self.grid_shape), "n_nodes": self.n_nodes,
             "n_box_centres": self.fits[0].table.n_points if self.fits else 0, "mm_per_px": self.mm_per_px,
             "measure_s": self.measure_s, "elapsed_s": self.elapsed_s,
@@ -381,6 +390,11 @@ class JacnetReport:
             "scale": None if self.scale is None else self.scale.as_dict(),
             "checks": self.checks(), "notes": list(self.notes),
         }
+        if not timings:
+            for d in (out, *out["fits"].values(), out["scale"] or {}):
+                for key in TIMING_KEYS:
+                    d.pop(key, None)
+        return out
 
     def table(self) -> str:
         """The report as text: Tables I and II beside the paper, bump, storage, scale, checks."""
@@ -533,18 +547,56 @@ def _padded(rows: list[FloatArray], n: int, width: int) -> FloatArray:
 
 
 # ---------------------------------------------------------------------- experiments
-def _table(
-    net: JacobianNetwork, plant: WorkcellPlant, points: FloatArray, targets: FloatArray, central: NDArray[np.bool_],
-    progress: bool, desc: str, log: Callable[[int, FloatArray, FloatArray, FloatArray, FloatArray], None] | None,
-) -> ErrorTable:
+@dataclass(frozen=True, eq=False)
+class _Run:
+    """One positioning run: every measurement c (k, dv) [px], the true landed tool positions p (k, 3) [m]
+    after each move, and `position`'s result."""
+
+    c: FloatArray
+    p: FloatArray
+    result: PositioningResult
+
+
+def _run_one(cell: Workcell, net: JacobianNetwork, mode: str, seed: tuple[int, ...], tol_px: float,
+             max_cycles: int, item: tuple[int, FloatArray]) -> _Run:
+    """Run `index` of a seeded series: ``position`` to `target` in `cell`, with its own generator
+    ``item_rng(seed, index)`` for the repeatability and pixel noise."""
+    index, target = item
+    tracked = _workcell_tracker(WorkcellPlant(cell, mode, item_rng(seed, index)))
+    r = position(net, target, tracked, tol_px=tol_px, max_cycles=max_cycles)
+    dv = target.shape[0]
+    return _Run(np.asarray(tracked.c, dtype=np.float64).reshape(-1, dv),
+                np.asarray(tracked.p, dtype=np.float64).reshape(-1, 3), r)
+
+
+def _runs_task(make_cell: Callable[[], Workcell], net: JacobianNetwork, mode: str, seed: tuple[int, ...],
+               tol_px: float, max_cycles: int, chunk: list[tuple[int, FloatArray]]) -> list[_Run]:
+    """One task (on a worker): a workcell of its own, built here and never pickled, and the chunk's runs."""
+    with make_cell() as cell:
+        return [_run_one(cell, net, mode, seed, tol_px, max_cycles, item) for item in chunk]
+
+
+def _runs(ex: Any, cell: Workcell, make_cell: Callable[[], Workcell], net: JacobianNetwork, mode: str,
+          seed: tuple[int, ...], targets: FloatArray, tol_px: float, max_cycles: int, chunk_size: int | None,
+          progress: bool, desc: str) -> list[_Run]:
+    """Run i positions to ``targets[i]`` drawing from ``item_rng(seed, i)``: here in `cell` (`ex` None), or on
+    the resolved executor `ex`, each task in a workcell built by `make_cell`; the same runs either way."""
+    items = [(i, np.asarray(targets[i], dtype=np.float64)) for i in range(targets.shape[0])]
+    if ex is None:
+        return [_run_one(cell, net, mode, seed, tol_px, max_cycles, item)
+                for item in tqdm(items, desc=desc, unit="point", disable=not progress)]
+    task = functools.partial(_runs_task, make_cell, net, mode, seed, float(tol_px), int(max_cycles))
+    return parallel_map(task, items, executor=ex, chunk_size=chunk_size, batched=True, progress=progress,
+                        desc=desc, unit="point")
+
+
+def _table(runs: list[_Run], points: FloatArray, targets: FloatArray, central: NDArray[np.bool_],
+           log: Callable[[int, FloatArray, FloatArray, FloatArray, FloatArray], None] | None) -> ErrorTable:
     n = _TABLE_CYCLES + 1
-    tracked = _workcell_tracker(plant)
     e_mm, e_px, e_l1 = (np.full((points.shape[0], n), np.nan) for _ in range(3))
-    for i in tqdm(range(points.shape[0]), desc=desc, unit="point", disable=not progress):
-        tracked.reset()
-        position(net, targets[i], tracked, tol_px=_NEVER_TOL_PX, max_cycles=_TABLE_CYCLES)
-        c = _padded(tracked.c, n, targets.shape[1])
-        p = _padded(tracked.p, n, 3)
+    for i, run in enumerate(runs):
+        c = _padded(list(run.c), n, targets.shape[1])
+        p = _padded(list(run.p), n, 3)
         e_mm[i] = 1e3 * np.linalg.norm(p - points[i], axis=1)
         e_px[i] = np.linalg.norm(c - targets[i], axis=1)
         e_l1[i] = np.abs(c - targets[i]).sum(axis=1)
@@ -553,26 +605,22 @@ def _table(
     return ErrorTable(points, central, e_mm, e_px, e_l1)
 
 
-def _bump(
-    net: JacobianNetwork, plant: WorkcellPlant, points: FloatArray, targets: FloatArray, shift_px: FloatArray,
-    yaw_deg: float, pitch_deg: float, tol_px: float, max_cycles: int, progress: bool, desc: str,
-    log: Callable[[int, FloatArray, FloatArray, FloatArray, FloatArray], None] | None,
-) -> BumpResult:
-    tracked = _workcell_tracker(plant)
+def _bump(runs: list[_Run], points: FloatArray, targets: FloatArray, shift_px: FloatArray, yaw_deg: float,
+          pitch_deg: float, tol_px: float, max_cycles: int,
+          log: Callable[[int, FloatArray, FloatArray, FloatArray, FloatArray], None] | None) -> BumpResult:
     m = points.shape[0]
     cycles = np.zeros(m, dtype=np.int64)
     converged = np.zeros(m, dtype=bool)
     outside = np.zeros(m, dtype=bool)
     fin_px, fin_l1, fin_mm = (np.full(m, np.nan) for _ in range(3))
-    for i in tqdm(range(m), desc=desc, unit="point", disable=not progress):
-        tracked.reset()
-        r = position(net, targets[i], tracked, tol_px=tol_px, max_cycles=max_cycles)
+    for i, run in enumerate(runs):
+        r = run.result
         cycles[i], converged[i], outside[i] = r.cycles, r.converged, r.outside_region
         fin_px[i] = r.final_error_px
         fin_l1[i] = float(np.abs(r.c_px - targets[i]).sum())
-        fin_mm[i] = 1e3 * float(np.linalg.norm(tracked.p[-1] - points[i]))
+        fin_mm[i] = 1e3 * float(np.linalg.norm(run.p[-1] - points[i]))
         if log is not None and i < _N_LOGGED_RUNS:
-            log(i, targets[i], np.asarray(tracked.c), np.asarray(tracked.p), points[i])
+            log(i, targets[i], run.c, run.p, points[i])
     return BumpResult(float(yaw_deg), float(pitch_deg), points, shift_px, cycles, converged, fin_px, fin_l1, fin_mm,
                       outside, float(tol_px), int(max_cycles))
 
@@ -652,6 +700,8 @@ def run_experiments(
     rrd: str | Path | None = None,
     bump_deg: float = 10.0,
     samples_out: str | Path | None = None,
+    executor: ExecutorSpec = None,
+    chunk_size: int | None = None,
 ) -> JacnetReport:
     """Run the paper's experiments (module docstring) and return the report.
 
@@ -659,7 +709,11 @@ def run_experiments(
     ----------
     fit : {"factor_graph", "finite_difference", "both"}
     seed : int
-        Seeds every draw (measurement noise, plants, bump points, scale case).
+        Seeds every draw (measurement noise, plants, bump points, scale case). Node i
+        of the grid draws from ``default_rng([seed, 0, i])``, Table I run i (both fits
+        alike) from ``default_rng([seed, 1, i])`` and bump run i from
+        ``default_rng([seed, 4, i])`` (`sim.workcell.measure.item_rng`): the report is
+        the same for any `executor` and any `chunk_size`.
     samples_out : path, optional
         Also write the measured grid (`estim.jacnet.save_samples`); an existing
         file is not replaced.
@@ -677,6 +731,14 @@ def run_experiments(
         Write a Rerun recording there (``.rrd``; must not exist).
     bump_deg : float
         Camera bump in yaw and in pitch [deg].
+    executor : ExecutorSpec
+        Where the grid's nodes and the Table I and bump runs go (`estim.parallel`):
+        None (a plain loop here), a number of workers (a Dask LocalCluster, one for
+        the whole run), a scheduler address, a `dask.distributed.Client` or a
+        `concurrent.futures.Executor`. Each task builds its own workcell (pybullet
+        client); the fits and the scale case run here.
+    chunk_size : int, optional
+        Nodes or runs per task (default: `estim.parallel.parallel_map`'s, at most 64).
 
     Returns
     -------
@@ -695,54 +757,67 @@ def run_experiments(
         raise InvalidInputError(f"mode must be 'analytic' or 'rendered', got {mode!r}")
     if int(n_bump_points) != n_bump_points or n_bump_points < 1:
         raise InvalidInputError(f"n_bump_points must be a positive integer, got {n_bump_points!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InvalidInputError(f"seed must be a non-negative integer, got {seed!r}")
+    seed = int(seed)
+    check_executor(executor)
+    if chunk_size is not None and (isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1):
+        raise InvalidInputError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
     grid = GridSpec()
     rec = None
-    cell = Workcell()
-    bumped_cell = Workcell(bumped_cameras(cell.cameras, bump_deg, -bump_deg), repeatability=cell.repeatability,
-                           sigma_px=cell.sigma_px)
+    # picklable recipes of the two workcells: each task on a worker builds its own
+    make_cell: Callable[[], Workcell] = functools.partial(Workcell)
+    cell = make_cell()
+    make_bumped: Callable[[], Workcell] = functools.partial(
+        Workcell, bumped_cameras(cell.cameras, bump_deg, -bump_deg), repeatability=cell.repeatability,
+        sigma_px=cell.sigma_px)
+    bumped_cell = make_bumped()
     try:
-        t0 = time.perf_counter()
-        m = measure_grid(cell, grid, mode, rng=np.random.default_rng([seed, 0]),  # type: ignore[arg-type]
-                         progress=progress)
-        measure_s = time.perf_counter() - t0
-        if samples_out is not None:  # the measured grid as a file (truth kept apart, never in the samples)
-            save_samples(m.samples, samples_out, truth={"node_p_world": m.node_p_world,
-                                                        "probe_p_world": m.probe_p_world},
-                         metadata={"workcell_mode": mode, "seed": int(seed), "grid_shape": list(grid.shape)})
-        points = box_centres(grid)
-        central = central_half(points, grid)
-        targets = _seen_at(cell, points)
-        seen = np.isfinite(targets).all(axis=1)
-        points, targets, central = points[seen], targets[seen], central[seen]
-        scale = float(np.median([mm_per_px(cam, points) for cam in cell.cameras]))
-        bump_p, bump_c, bump_shift = _bump_points(cell, bumped_cell, grid, int(n_bump_points),
-                                                  np.random.default_rng([seed, 2]))
-        if rrd is not None:
-            from estim import recording
-
-            cams = (*cell.cameras, *_renamed(bumped_cell.cameras, "_bumped"))
-            rec = recording.JacnetRecorder.open(rrd, cams, cell.cameras, m.samples.node_c_px, m.node_p_world,
-                                                fits=fits, experiments=("table1", "bump"),
-                                                recording_id=f"jacnet-seed{seed}")
-        results = []
-        for method in fits:
+        with executor_scope(executor) as ex:  # one cluster for the grid and every run
             t0 = time.perf_counter()
-            net = JacobianNetwork.fit(m.samples, method=method)
-            fit_s = time.perf_counter() - t0
-            log_table = log_bump = None
-            if rec is not None:
-                # a motor step that moves the tool about 2 cm: column 2 cm, joints 2 cm / 0.35 m
-                rec.log_jacobians(cell.cameras, net.node_c_px, net.node_J, method,
-                                  motor_step=(0.02, 0.02 / 0.35, 0.02 / 0.35), motor_names=_MOTOR_NAMES)
-                log_table = rec.positioning_logger(cell.cameras, "table1", method)
-                log_bump = rec.positioning_logger(_renamed(bumped_cell.cameras, "_bumped"), "bump", method)
-            plant = WorkcellPlant(cell, mode, np.random.default_rng([seed, 1]))
-            table = _table(net, plant, points, targets, central, progress, f"Table I ({method})", log_table)
-            bump_plant = WorkcellPlant(bumped_cell, mode, np.random.default_rng([seed, 4]))
-            bump = _bump(net, bump_plant, bump_p, bump_c, bump_shift, bump_deg, -bump_deg, PAPER["bump_tol_px"], 10,
-                         progress, f"camera bump ({method})", log_bump)
-            results.append(FitResult(method, fit_s, net, table, bump, _file_bytes(net)))
-    except BaseException:
+            m = measure_grid(cell if ex is None else make_cell, grid, mode, seed=(seed, 0),  # type: ignore[arg-type]
+                             executor=ex, chunk_size=chunk_size, progress=progress)
+            measure_s = time.perf_counter() - t0
+            if samples_out is not None:  # the measured grid as a file (truth kept apart, never in the samples)
+                save_samples(m.samples, samples_out, truth={"node_p_world": m.node_p_world,
+                                                            "probe_p_world": m.probe_p_world},
+                             metadata={"workcell_mode": mode, "seed": int(seed), "grid_shape": list(grid.shape)})
+            points = box_centres(grid)
+            central = central_half(points, grid)
+            targets = _seen_at(cell, points)
+            seen = np.isfinite(targets).all(axis=1)
+            points, targets, central = points[seen], targets[seen], central[seen]
+            scale = float(np.median([mm_per_px(cam, points) for cam in cell.cameras]))
+            bump_p, bump_c, bump_shift = _bump_points(cell, bumped_cell, grid, int(n_bump_points),
+                                                      np.random.default_rng([seed, 2]))
+            if rrd is not None:
+                from estim import recording
+
+                cams = (*cell.cameras, *_renamed(bumped_cell.cameras, "_bumped"))
+                rec = recording.JacnetRecorder.open(rrd, cams, cell.cameras, m.samples.node_c_px, m.node_p_world,
+                                                    fits=fits, experiments=("table1", "bump"),
+                                                    recording_id=f"jacnet-seed{seed}")
+            results = []
+            for method in fits:
+                t0 = time.perf_counter()
+                net = JacobianNetwork.fit(m.samples, method=method)
+                fit_s = time.perf_counter() - t0
+                log_table = log_bump = None
+                if rec is not None:
+                    # a motor step that moves the tool about 2 cm: column 2 cm, joints 2 cm / 0.35 m
+                    rec.log_jacobians(cell.cameras, net.node_c_px, net.node_J, method,
+                                      motor_step=(0.02, 0.02 / 0.35, 0.02 / 0.35), motor_names=_MOTOR_NAMES)
+                    log_table = rec.positioning_logger(cell.cameras, "table1", method)
+                    log_bump = rec.positioning_logger(_renamed(bumped_cell.cameras, "_bumped"), "bump", method)
+                runs = _runs(ex, cell, make_cell, net, mode, (seed, 1), targets, _NEVER_TOL_PX, _TABLE_CYCLES,
+                             chunk_size, progress, f"Table I ({method})")
+                table = _table(runs, points, targets, central, log_table)
+                runs = _runs(ex, bumped_cell, make_bumped, net, mode, (seed, 4), bump_c, PAPER["bump_tol_px"],
+                             _BUMP_MAX_CYCLES, chunk_size, progress, f"camera bump ({method})")
+                bump = _bump(runs, bump_p, bump_c, bump_shift, bump_deg, -bump_deg, PAPER["bump_tol_px"],
+                             _BUMP_MAX_CYCLES, log_bump)
+                results.append(FitResult(method, fit_s, net, table, bump, _file_bytes(net)))
+    except BaseException:  # also Ctrl-C: the cluster's work is cancelled, one started here closed
         if rec is not None:
             rec.abort()  # no half-written recording
         raise
