@@ -100,7 +100,7 @@ def time_query(
         t0 = time.perf_counter()
         for c, c_meas in rows:
             q, i = net._motor_for_one(c)
-            q = q + J[i] @ (c - c_meas)  # one modified-Newton correction
+            q = net._newton_one(q, i, c, c_meas)  # one modified-Newton correction, q + J_i (c - c_meas)
         best_single = min(best_single, time.perf_counter() - t0)
         t0 = time.perf_counter()
         for c, c_meas in rows:

@@ -1,4 +1,4 @@
-"""Exact nearest-node lookup of one visual point in a few microseconds: a uniform grid of cells.
+"""Exact nearest-node lookup of one visual point in about a microsecond: a uniform grid of cells.
 
 `JacobianNetwork`'s single-target path (`position`, the benchmark's "lookup +
 one Newton step") asked `scipy.spatial.cKDTree.query` for one point at a time;
@@ -19,6 +19,16 @@ Candidates of a cell
     might miss a candidate and is marked for the k-d tree (as are points outside
     the box). The answer is therefore always the true nearest node (ties aside).
 
+Layout (why it is plain Python, not numpy)
+    A query touches a handful of numbers, where each numpy call on a tiny array
+    costs about a microsecond of dispatch; Python float arithmetic costs tens of
+    nanoseconds per operation. So a query converts its point once (`tolist`) and
+    then only indexes: the cell table is one `array.array` of int32 codes (4 bytes
+    a cell: code >= 0 is the cell's only candidate node, -1 sends the point to the
+    k-d tree, -2 - m names the m-th tuple of several candidates, each candidate
+    stored with its coordinates, ``(node, x, y, z)``). Three dimensions (the
+    paper's dv = 3) have an unrolled path; other dimensions a generic loop.
+
 Build cost: one vectorised k-d tree query over all cells (about 8 N / fill
 cells, N nodes): milliseconds at 680 nodes, about a second at 43,500; it is
 built on the first single-point query and kept.
@@ -27,6 +37,7 @@ built on the first single-point query and kept.
 from __future__ import annotations
 
 import math
+from array import array
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -63,6 +74,7 @@ class CellIndex:
         n, d = pts.shape
         self._tree = tree
         self._points = pts
+        self.dim = d
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         if cell_px is None:
             if n > 1:
@@ -100,44 +112,68 @@ class CellIndex:
         keep[:, 0] = True
         counts = keep.sum(axis=1)
         fallback = keep[:, -1] & (k > 1) & (k < n)
-        counts[fallback] = _FALLBACK
-        starts = np.zeros(n_cells, dtype=np.int64)
-        ok = ~fallback
-        starts[ok] = np.concatenate([[0], np.cumsum(counts[ok])[:-1]]) if ok.any() else []
-        self._starts = starts.tolist()
-        self._counts = counts.tolist()
-        self._cands = nn[ok][keep[ok]].tolist()
-        self._coords = [tuple(p) for p in pts.tolist()]
+        code = nn[:, 0].copy()
+        code[fallback] = _FALLBACK
+        multi = np.nonzero((counts > 1) & ~fallback)[0]
+        # several candidates: ((node, x, y, ...), ...), one shared tuple per node and per distinct
+        # candidate set (neighbouring cells mostly share theirs), so the table stays small
+        self._points_list = pts.tolist()
+        node = [(j, *p) for j, p in enumerate(self._points_list)]
+        cand = np.where(keep[multi], nn[multi], -1)
+        sets, slot = np.unique(cand, axis=0, return_inverse=True) if multi.size else (cand, np.zeros(0, np.int64))
+        self._multi: list[tuple[tuple, ...]] = [tuple(node[j] for j in row if j >= 0) for row in sets.tolist()]
+        code[multi] = -2 - np.asarray(slot).reshape(-1)
+        self._code = array("i", code.astype(np.int32).tobytes())
+        self._p3 = (*self._lo, self._inv, *self.shape, *self._strides[:2]) if d == 3 else None
         self.n_fallback = int(fallback.sum())
+        self.n_multi = int(multi.size)
 
     @property
     def n_cells(self) -> int:
-        return len(self._counts)
+        return len(self._code)
 
     def nearest(self, c: FloatArray) -> int:
-        """Index of the node nearest to one point `c` (d,) (float64, no validation)."""
-        x = c.tolist()
+        """Index of the node nearest to one point `c` (d,) (float64 array, no validation)."""
+        return self.nearest_list(c.tolist())
+
+    def nearest_list(self, x: list[float]) -> int:
+        """Index of the node nearest to one point given as a list of d floats (no validation)."""
+        p3 = self._p3
+        if p3 is not None:  # d = 3, unrolled
+            lo0, lo1, lo2, inv, s0, s1, s2, st0, st1 = p3
+            x0, x1, x2 = x
+            t0, t1, t2 = (x0 - lo0) * inv, (x1 - lo1) * inv, (x2 - lo2) * inv
+            if 0.0 <= t0 < s0 and 0.0 <= t1 < s1 and 0.0 <= t2 < s2:
+                code = self._code[int(t0) * st0 + int(t1) * st1 + int(t2)]
+                if code >= 0:
+                    return code
+                if code != _FALLBACK:
+                    best, best_d2 = -1, math.inf
+                    for i, a, b, c in self._multi[-2 - code]:
+                        e0, e1, e2 = x0 - a, x1 - b, x2 - c
+                        d2 = e0 * e0 + e1 * e1 + e2 * e2
+                        if d2 < best_d2:
+                            best, best_d2 = i, d2
+                    return best
+            return int(self._tree.query(x)[1])
         lo, inv, shape, strides = self._lo, self._inv, self.shape, self._strides
         key = 0
         for a in range(len(x)):
             t = (x[a] - lo[a]) * inv
             if not 0.0 <= t < shape[a]:
-                return int(self._tree.query(c)[1])
+                return int(self._tree.query(x)[1])
             key += int(t) * strides[a]
-        count = self._counts[key]
-        start = self._starts[key]
-        if count == 1:
-            return self._cands[start]
-        if count == _FALLBACK:
-            return int(self._tree.query(c)[1])
+        code = self._code[key]
+        if code >= 0:
+            return code
+        if code == _FALLBACK:
+            return int(self._tree.query(x)[1])
         best, best_d2 = -1, math.inf
-        coords = self._coords
-        for i in self._cands[start:start + count]:
-            p = coords[i]
+        for cand in self._multi[-2 - code]:
             d2 = 0.0
             for a in range(len(x)):
-                e = x[a] - p[a]
+                e = x[a] - cand[a + 1]
                 d2 += e * e
             if d2 < best_d2:
-                best, best_d2 = i, d2
+                best, best_d2 = cand[0], d2
         return best

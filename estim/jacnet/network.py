@@ -31,6 +31,7 @@ Storage
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -90,6 +91,7 @@ class JacobianNetwork:
     _radius_px: FloatArray = field(init=False, repr=False)
     _cells: CellIndex | None = field(init=False, repr=False, default=None)
     _offset_q: FloatArray = field(init=False, repr=False)
+    _rows3: list[tuple[float, ...]] | None = field(init=False, repr=False, default=None)
 
     def __post_init__(self) -> None:
         c = as_float_array(self.node_c_px, "node_c_px", (None, None))
@@ -242,6 +244,8 @@ class JacobianNetwork:
         distance : array, shape (M,) (or a float)
             [px] for "euclidean", [motor units] for "motor".
         """
+        if metric == "euclidean" and self._is_plain_point(c_px):
+            return self._lookup_one(c_px)  # type: ignore[arg-type,return-value]
         c, single = as_points(c_px, "c_px", self.dim_visual)
         if metric == "euclidean":
             d, idx = self._tree.query(c)
@@ -296,31 +300,80 @@ class JacobianNetwork:
         array, shape (M, dm) or (dm,)
             ``q = q0 + J0 (c - c0)`` [motor units] from each target's nearest node.
         """
+        if metric == "euclidean" and self._is_plain_point(c_px):
+            return self._motor_for_one(c_px)[0]  # type: ignore[arg-type]
         c, single = as_points(c_px, "c_px", self.dim_visual)
         idx, _ = self.nearest(c, metric, motor_metric=motor_metric, k_candidates=k_candidates)
         # eq. 13 (Valencia 1996), sign corrected: q = q0 + J0 (c - c0)
         q = self.node_q[idx] + np.einsum("mav,mv->ma", self.node_J[idx], c - self.node_c_px[idx])
         return q[0] if single else q
 
+    def _is_plain_point(self, c_px: object) -> bool:
+        """The already-valid common case of one target: a finite float64 array of shape (dv,).
+
+        Checked in well under a microsecond (the sum of the coordinates is finite only if
+        every one is; an overflowing sum just takes the full `as_points` check).
+        Anything else goes through `as_points`, which names what is wrong.
+        """
+        return (type(c_px) is np.ndarray and c_px.dtype == np.float64  # type: ignore[union-attr]
+                and c_px.shape == (self.node_c_px.shape[1],)  # type: ignore[union-attr]
+                and math.isfinite(sum(c_px.tolist())))  # type: ignore[union-attr]
+
     def _cell_index(self) -> CellIndex:
         """The single-point lookup grid (`estim.jacnet.lookup`), built on first use."""
         if self._cells is None:
-            object.__setattr__(self, "_cells", CellIndex(self.node_c_px, self._tree))
+            cells = CellIndex(self.node_c_px, self._tree)
+            if self.dim_visual == 3 and self.dim_motor == 3:
+                # per node (q0 - J0 c0, J0 row-major) as Python floats, for the unrolled 3 x 3 kernels
+                rows = np.concatenate([self._offset_q, self.node_J.reshape(self.n_nodes, 9)], axis=1)
+                object.__setattr__(self, "_rows3", [tuple(r) for r in rows.tolist()])
+            object.__setattr__(self, "_cells", cells)
         return self._cells  # type: ignore[return-value]
 
     def _lookup_one(self, c: FloatArray) -> tuple[int, float]:
         """Fast path, no validation: nearest node index and distance [px] of one float64 (dv,) target."""
-        i = self._cell_index().nearest(c)
-        return i, float(np.linalg.norm(c - self.node_c_px[i]))
+        x = c.tolist()
+        i = self._cell_index().nearest_list(x)
+        return i, math.dist(x, self._cells._points_list[i])  # type: ignore[union-attr]
 
+    # The single-target kernels below work on Python floats, not numpy: for dv = dm = 3 a
+    # 3 x 3 product is nine multiplications, tens of nanoseconds each in Python, where every
+    # numpy call on a 3-vector (indexing, subtraction, matmul, addition) costs about a
+    # microsecond of dispatch. Other dimensions use numpy.
     def _motor_for_one(self, c: FloatArray) -> tuple[FloatArray, int]:
         """Fast path, no validation: eq. 13 for one float64 (dv,) target; returns (q, node index).
 
         ``q = (q0 - J0 c0) + J0 c``: eq. 13 (sign corrected) with the node's
         offset precomputed; the nearest node comes from `estim.jacnet.lookup`.
         """
-        i = (self._cells or self._cell_index()).nearest(c)
-        return self._offset_q[i] + self.node_J[i] @ c, i
+        x = c.tolist()
+        i = (self._cells or self._cell_index()).nearest_list(x)
+        rows = self._rows3
+        if rows is None:
+            return self._offset_q[i] + self.node_J[i] @ c, i
+        o0, o1, o2, j0, j1, j2, j3, j4, j5, j6, j7, j8 = rows[i]
+        x0, x1, x2 = x
+        return np.array([o0 + j0 * x0 + j1 * x1 + j2 * x2, o1 + j3 * x0 + j4 * x1 + j5 * x2,
+                         o2 + j6 * x0 + j7 * x1 + j8 * x2]), i
+
+    def _newton_one(self, q: FloatArray, i: int, target: FloatArray, measured: FloatArray) -> FloatArray:
+        """Fast path, no validation: one modified-Newton correction ``q + J_i (target - measured)``.
+
+        The Valencia 1996 (section 3) step with the fixed Jacobian of node `i`; all
+        arguments float64 arrays, (dm,), (dv,), (dv,). Returns a new array.
+        """
+        if self._cells is None:
+            self._cell_index()
+        rows = self._rows3
+        if rows is None:
+            return q + self.node_J[i] @ (target - measured)
+        _, _, _, j0, j1, j2, j3, j4, j5, j6, j7, j8 = rows[i]
+        t0, t1, t2 = target.tolist()
+        m0, m1, m2 = measured.tolist()
+        e0, e1, e2 = t0 - m0, t1 - m1, t2 - m2
+        q0, q1, q2 = q.tolist()
+        return np.array([q0 + j0 * e0 + j1 * e1 + j2 * e2, q1 + j3 * e0 + j4 * e1 + j5 * e2,
+                         q2 + j6 * e0 + j7 * e1 + j8 * e2])
 
     # ------------------------------------------------------------------ inversion
     def inverse(self) -> MotorVisualNetwork:
