@@ -10,6 +10,9 @@ Variables (one pair per frame k with a measurement, `gtsam.symbol_shorthand`)::
 Measurement factors come from the sensor model (`PixelModel.gtsam_factors`:
 native projection factors; `PointModel.gtsam_factors`: a PriorFactorPoint3).
 
+The online graphs (`StateFactors`, at the end) hold one Vector6 per frame instead,
+X(k) = [p; v], with each frame's rows linearised at its prediction.
+
 Dynamics of the gravity-only model, native and linear. The exact discrete model
 is ``x(k+1) = F(dt) x(k) + u(dt) + w`` (eq. 4.7-4.9 of Lund 2002) with the
 white-noise-acceleration ``w ~ N(0, Q)``, ``Q = q [[dt^3/3 I, dt^2/2 I], [dt^2/2 I,
@@ -48,10 +51,11 @@ from collections.abc import Callable
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import K, P, V, W
+from gtsam.symbol_shorthand import K, P, V, W, X
 
 from estim.ballistic.models import BallisticModel, ParamLayout, process_noise
 from estim.ballistic.priors import DEFAULT_PRIOR, ParamPrior
+from estim.ballistic.sensors.base import robust_noise
 from estim.typing import FloatArray
 
 Q_FLOOR_M2PS3 = 1e-8     # process-noise floor that keeps q = 0 dynamics nearly hard [m^2/s^3] ...
@@ -311,3 +315,183 @@ def joint_marginal_covariance(graph: gtsam.NonlinearFactorGraph, values: gtsam.V
     R_inv = np.linalg.inv(R)
     cov = R_inv @ R_inv.T
     return cov[np.ix_(perm, perm)]
+
+
+# ---------------------------------------------------------------------- online graphs: one Vector6 per frame
+# The online smoothers (`smoother.SmootherTracker`) hold one variable X(k) = [p; v] per frame and
+# take each frame as one factor that is linear in X(k) (module docstring of `smoother`): the
+# gravity-only graph is then linear, ISAM2 solves it exactly without relinearising, and the
+# marginal of the newest state is one 6x6 block of the root clique.
+
+def whitened_gravity_step(dt_s: float, g_mps2: float, q_m2ps3: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(A1, A0, b) of the whitened gravity step X(k+1) = F X(k) + u + w, w ~ N(0, Q(dt)):
+    ``A1 X(k+1) + A0 X(k) - b ~ N(0, I6)``.
+
+    The rows are the block LDL^T whitening of the module docstring: (r_p - dt/2 r_v) / sigma_p
+    (the trapezoid rule, g cancels) and r_v / sigma_v, exact for constant gravity.
+    """
+    sp = math.sqrt(q_m2ps3 * dt_s**3 / 12.0)
+    sv = math.sqrt(q_m2ps3 * dt_s)
+    A1 = np.zeros((6, 6))
+    A0 = np.zeros((6, 6))
+    h = 0.5 * dt_s / sp
+    for i in range(3):
+        A1[i, i], A1[i, 3 + i], A1[3 + i, 3 + i] = 1.0 / sp, -h, 1.0 / sv
+        A0[i, i], A0[i, 3 + i], A0[3 + i, 3 + i] = -1.0 / sp, -h, -1.0 / sv
+    b = np.zeros(6)
+    b[5] = -g_mps2 * dt_s / sv                       # V(k+1) - V(k) = -g dt e_z (eq. 4.8, Lund 2002)
+    return A1, A0, b
+
+
+def state_error_function(model: BallisticModel, dt_s: float, layout: ParamLayout) -> Callable:
+    """The residual of the drag / spin `CustomFactor` over (X(k), X(k+1)[, K(0)][, W(0)]).
+
+    ``e = X(k+1) - f([X(k); k; omega])`` (6,) [m, m/s] with f the RK4 map; Jacobians
+    ``-Phi[:6, :6], I6, -Phi[:6, params]``. gtsam whitens e by Q.
+    """
+    k_idx, w_sl = layout.k_index, layout.spin_slice
+    eye6 = np.eye(6)
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> FloatArray:
+        keys = this.keys()
+        x0 = np.empty(layout.dim)
+        x0[:6] = values.atVector(keys[0])
+        j = 2
+        if layout.drag:
+            x0[k_idx] = values.atDouble(keys[j])
+            j += 1
+        if layout.spin:
+            x0[w_sl] = values.atVector(keys[j])
+        x1 = values.atVector(keys[1])
+        if jacobians is None:
+            return x1 - model.propagate_state(x0, dt_s, layout)[:6]
+        pred, Phi = model.propagate_state_jacobian(x0, dt_s, layout)
+        jacobians[0] = -Phi[:6, :6]
+        jacobians[1] = eye6
+        j = 2
+        if layout.drag:
+            jacobians[j] = -Phi[:6, k_idx:k_idx + 1]
+            j += 1
+        if layout.spin:
+            jacobians[j] = -Phi[:6, w_sl]
+        return x1 - pred[:6]
+
+    return error
+
+
+class StateFactors:
+    """Factors of the online graphs over X(k) = [p; v] (Vector6), for one motion model and sensor.
+
+    `dynamics(k0, k1, dt)`: gravity only, a ``JacobianFactor`` of the whitened exact step
+    (`whitened_gravity_step`) in a ``LinearContainerFactor`` linearised at zero (the
+    pitfall of the module docstring); with drag or spin a ``CustomFactor`` with
+    `state_error_function`. The whitened matrices are cached per dt (frames come at a
+    fixed rate).
+
+    `measurement(k, frame, rows, x_at)`: the frame's measured rows linearised at the state
+    `x_at` (the prediction, as an EKF update: z - h(p^-) = H (p - p^-) + noise, H = dh/dp at p^-),
+    whitened by R^-1/2 (``S = R^-1/2 H``, ``c = R^-1/2 (z - h(p^-))``), as one
+    ``PriorFactorVector`` on X(k) whose noise is the 6x6 square-root information
+    ``[[S, 0], [0, 0]]`` (S on the position, nothing on the velocity; ``smart=False`` keeps
+    the zero rows) and whose mean solves ``S (mean - p^-) = c``. More than three rows are
+    first reduced to three by QR (``|S d - c|^2 = |R3 d - Q^T c|^2`` plus a constant). The
+    linearisation error is second order in |p - p^-|: the online estimate sits ~1e-5 m from
+    the batch optimum of the pixel factors on the thesis throw, as ISAM2 with projection
+    factors and one Gauss-Newton step per frame did (`SmootherTracker.refine` relinearises).
+    (A frame's triangulated point in its place is also exact to first order, but it is
+    linearised at the triangulation, ~5 mm off in depth: 0.3 mm, 0.06 sigma, from the
+    optimum on the same throw.)
+
+    The measurement factor and the gravity step are linear in X(k): gtsam's error and
+    Jacobians of them are exact wherever it linearises.
+    """
+
+    def __init__(self, sensor: object, model: BallisticModel, layout: ParamLayout, q_m2ps3: float,
+                 robust: str | None) -> None:
+        self.sensor, self.model, self.layout, self.q, self.robust = sensor, model, layout, q_m2ps3, robust
+        self.linear = model.is_linear and layout.dim == 6
+        self._steps: dict[float, tuple] = {}
+        self._extra_keys = ([K(0)] if layout.drag else []) + ([W(0)] if layout.spin else [])
+        self._unit6 = gtsam.noiseModel.Unit.Create(6)
+
+    def dynamics(self, k0: int, k1: int, dt_s: float) -> gtsam.NonlinearFactor:
+        step = self._steps.get(dt_s)
+        if step is None:
+            if len(self._steps) > 64:
+                self._steps.clear()
+            if self.linear:
+                step = whitened_gravity_step(dt_s, self.model.g_mps2, self.q)
+            else:
+                step = (gtsam.noiseModel.Gaussian.Covariance(process_noise(dt_s, self.q)),
+                        state_error_function(self.model, dt_s, self.layout))
+            self._steps[dt_s] = step
+        if self.linear:
+            A1, A0, b = step
+            zero = gtsam.Values()
+            zero.insert(X(k0), _ZERO6)
+            zero.insert(X(k1), _ZERO6)
+            return gtsam.LinearContainerFactor(gtsam.JacobianFactor(X(k1), A1, X(k0), A0, b, self._unit6), zero)
+        noise, error = step
+        return gtsam.CustomFactor(noise, [X(k0), X(k1)] + self._extra_keys, error)
+
+    def measurement(self, k: int, frame: object, rows: np.ndarray, x_at: FloatArray) -> gtsam.NonlinearFactor | None:
+        """The factor of the frame's `rows` on X(k), linearised at the state `x_at` (class docstring);
+        None when h or H is not finite there (the position is behind a camera)."""
+        sensor = self.sensor
+        p = np.asarray(x_at[:3], dtype=np.float64)
+        h, H = sensor.h(p)[rows], sensor.jacobian(p)[rows]
+        if not (np.isfinite(h).all() and np.isfinite(H).all()):
+            return None
+        R = sensor.noise_cov(frame, rows)
+        d = np.diagonal(R)
+        if np.count_nonzero(R) == d.shape[0]:                # diagonal R (pixels): R^-1/2 = diag(d^-1/2)
+            w = 1.0 / np.sqrt(d)
+            S, c = w[:, None] * H, w * (sensor.flat(frame)[rows] - h)
+        else:
+            W = np.linalg.inv(np.linalg.cholesky(R))
+            S, c = W @ H, W @ (sensor.flat(frame)[rows] - h)
+        S6 = np.zeros((6, 6))
+        mean = np.zeros(6)
+        m = S.shape[0]
+        try:
+            if m >= 3:                                       # |S d - c|^2 = |R3 d - Q^T c|^2 + const
+                if m > 3:
+                    Qm, S = np.linalg.qr(S)
+                    c = Qm.T @ c
+                S6[:3, :3] = S
+                mean[:3] = p + np.linalg.solve(S, c)
+            else:                                            # one camera: S^+ = S^T (S S^T)^-1
+                S6[:m, :3] = S
+                mean[:3] = p + S.T @ np.linalg.solve(S @ S.T, c)
+        except np.linalg.LinAlgError:
+            return None                                      # degenerate rays at x_at
+        noise = robust_noise(gtsam.noiseModel.Gaussian.SqrtInformation(S6, False), self.robust)
+        return gtsam.PriorFactorVector(X(k), mean, noise)
+
+    def keys(self, k: int) -> list[int]:
+        """Keys of the augmented state of frame k, in the order [x, (k), (omega)]."""
+        return [X(k)] + self._extra_keys
+
+
+_ZERO6 = np.zeros(6)
+
+
+def insert_online_state(values: gtsam.Values, k: int, x: FloatArray) -> None:
+    values.insert(X(k), np.asarray(x[:6], dtype=np.float64))
+
+
+def read_online_state(solver: object, k: int, layout: ParamLayout) -> FloatArray:
+    """[p, v, (k), (omega)] of frame k from an ISAM2 / fixed-lag solver of an online graph."""
+    x = solver.calculateEstimateVector(X(k))
+    if layout.dim == 6:
+        return np.asarray(x, dtype=np.float64)
+    parts = [x]
+    if layout.drag:
+        parts.append([solver.calculateEstimateDouble(K(0))])
+    if layout.spin:
+        parts.append(solver.calculateEstimateVector(W(0)))
+    return np.concatenate([np.asarray(p, dtype=np.float64) for p in parts])
+
+
+def online_key_dim(key: int) -> int:
+    return 1 if key == K(0) else (3 if key == W(0) else 6)

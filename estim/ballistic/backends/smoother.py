@@ -16,11 +16,16 @@ Online: `SmootherTracker` is a `tracking.GatedTracker`: the consensus
 initialiser starts the graph from its inlier frames, and every later frame is
 gated against the prediction before its factors enter the graph, so an outlier
 never reaches ISAM2 (a robust kernel cannot save a state that already took one).
-One ``ISAM2`` or ``IncrementalFixedLagSmoother`` update per frame (QR,
-relinearisation threshold `RELINEARIZE_THRESHOLD`); covariance from ISAM2's
-``jointMarginalCovariance``. One Gauss-Newton step per frame leaves the newest
-state ~1e-5 m from the batch optimum; `refine` takes more. ISAM2 keeps the whole
-track; the fixed-lag smoother marginalises what is older than `lag_s`.
+Its graph holds one Vector6 X(k) = [p; v] per frame (`factor_graph.StateFactors`):
+each frame's measured rows enter as one factor linear in X(k), linearised at the
+prediction; the gravity step is one linear factor, drag and spin one Python factor.
+The gravity-only graph is linear: ISAM2 (QR) solves it exactly without
+relinearising, and the marginal covariance of the newest state is one 6x6 block of
+the root clique. After `REFINE_AT_FRAMES` frames the older frames are linearised
+again at their estimates; the newest state then sits within ~1e-5 m (0.004 sigma)
+of the batch optimum of the pixel factors on the frames so far, and `refine`
+brings it onto it. ISAM2 keeps the whole track; the fixed-lag smoother
+marginalises what is older than `lag_s`.
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ from typing import Any
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import K, P, V, W
+from gtsam.symbol_shorthand import K, P, W, X
 
 from estim.ballistic.backends import factor_graph as fg
 from estim.ballistic.estimate import BallisticEstimate
@@ -47,6 +52,10 @@ RELINEARIZE_THRESHOLD = 1e-4   # ISAM2: relinearise variables whose delta exceed
 NONLINEAR_RELINEARIZE_SKIP = 10   # ISAM2 updates between relinearisations with drag or spin
 LM_MAX_ITERATIONS = 100
 CONTINUATION_Q_M2PS3 = 0.1     # first-stage process noise when parameters are estimated [m^2/s^3]
+# Online: after this many frames of a track, every frame is linearised again at its estimate
+# (`SmootherTracker.refine_measurements`). The early frames were linearised at predictions a few mm
+# off; later predictions are good to ~0.1 mm. 1.5x apart: on average < 3 rebuilt factors per frame.
+REFINE_AT_FRAMES = frozenset(round(6 * 1.5**i) for i in range(6))      # 6, 9, 14, 20, 30, 46
 SMOOTHERS = ("isam2", "fixed_lag")
 
 
@@ -278,19 +287,29 @@ class SmootherTracker(GatedTracker):
     def _reset_backend(self) -> None:
         params = gtsam.ISAM2Params()
         params.setFactorization("QR")
-        params.setRelinearizeThreshold(RELINEARIZE_THRESHOLD)
-        # With drag or spin every Python dynamics factor that touches an estimated parameter is
-        # relinearised whenever that parameter moves (every frame, early on): 20 factors of
-        # ~0.3 ms each. Relinearising every NONLINEAR_RELINEARIZE_SKIP updates instead costs
-        # 7x less and moves the crossing by < 0.05 mm against the batch optimum (measured on
-        # tennis-drag throws; the step of each update is still a full Gauss-Newton step).
-        linear = self.model.is_linear and self.layout.dim == 6
-        params.relinearizeSkip = 1 if linear else NONLINEAR_RELINEARIZE_SKIP
+        self._factors = fg.StateFactors(self.sensor, self.model, self.layout, self._q, self.robust)
+        if self._factors.linear and self.robust is None:
+            # Every factor is linear in the X(k) (gravity, frames as points or rows linearised at
+            # the prediction): ISAM2 solves the graph exactly, and relinearising would change nothing.
+            params.enableRelinearization = False
+        else:
+            params.setRelinearizeThreshold(RELINEARIZE_THRESHOLD)
+            # With drag or spin every Python dynamics factor that touches an estimated parameter is
+            # relinearised whenever that parameter moves (every frame, early on). Relinearising every
+            # NONLINEAR_RELINEARIZE_SKIP updates instead costs 7x less and moves the crossing by
+            # < 0.05 mm against the batch optimum (measured on tennis-drag throws; the step of each
+            # update is still a full Gauss-Newton step). A robust kernel alone re-weights every update.
+            params.relinearizeSkip = 1 if self._factors.linear else NONLINEAR_RELINEARIZE_SKIP
         self._solver = gtsam.ISAM2(params) if self.backend == "isam2" else \
             gtsam.IncrementalFixedLagSmoother(self.lag_s, params)
+        self._isam = self._solver if self.backend == "isam2" else self._solver.getISAM2()
         self._k = -1                       # key index of the last frame in the graph
         self._t_k: float | None = None
         self._x_last: FloatArray | None = None
+        self._P_last: FloatArray | None = None
+        self._x_pred: FloatArray | None = None
+        self._t_pred: float | None = None
+        self._measured: dict[int, tuple[Frame, BoolArray, int]] = {}   # k -> frame, rows, factor index
 
     def _begin(self, result: InitResult, frames: list[Frame]) -> None:
         graph = gtsam.NonlinearFactorGraph()
@@ -299,65 +318,131 @@ class SmootherTracker(GatedTracker):
         for f in fg.parameter_priors(self.layout, self.prior):
             graph.add(f)
         fg.insert_parameters(values, result.x, self.layout)
+        measured = []
         for i, frame in enumerate(frames):
             if i > 0:
-                for f in fg.dynamics_factors(i - 1, i, frame.t_s - frames[i - 1].t_s, self.model, self.layout,
-                                             self._q):
-                    graph.add(f)
-            for f in self.sensor.gtsam_factors(P(i), frame, self.sensor.rows(frame), self.robust):
+                graph.add(self._factors.dynamics(i - 1, i, frame.t_s - frames[i - 1].t_s))
+            x = self.model.propagate_state(result.x, frame.t_s - result.t_ref_s, self.layout)
+            rows = self.sensor.rows(frame)
+            f = self._factors.measurement(i, frame, rows, x)
+            if f is not None:
+                measured.append((i, frame, rows, graph.size()))
                 graph.add(f)
-            fg.insert_state(values, i, self.model.propagate_state(result.x, frame.t_s - result.t_ref_s, self.layout))
-            stamps[P(i)] = stamps[V(i)] = frame.t_s
-        self._solve(graph, values, stamps, len(frames) - 1, frames[-1].t_s)
+            fg.insert_online_state(values, i, x)
+            stamps[X(i)] = frame.t_s
+        new = self._solve(graph, values, stamps, len(frames) - 1, frames[-1].t_s)
+        self._measured = {i: (frame, rows, new[j]) for i, frame, rows, j in measured}
+        # The consensus start is a few mm off: linearise its frames again at the solution.
+        self.refine_measurements()
 
     def _predict_position(self, t_s: float) -> tuple[FloatArray, FloatArray]:
-        mean, cov = self._estimate.state_at(t_s)
-        return mean[:3], cov[:3, :3]
+        """The state carried to t_s (kept as the next frame's initial value) and its position covariance."""
+        dt = t_s - self._t_k
+        x, P_ = self._x_last, self._P_last
+        if self._factors.linear:              # closed form of the exact gravity step (eq. 4.7-4.9, Lund 2002)
+            x_pred = x.copy()
+            x_pred[:3] += dt * x[3:6]
+            x_pred[2] -= 0.5 * self.model.g_mps2 * dt * dt
+            x_pred[5] -= self.model.g_mps2 * dt
+            P_pp = P_[:3, :3] + dt * (P_[:3, 3:6] + P_[3:6, :3]) + (dt * dt) * P_[3:6, 3:6]
+        else:
+            mean = x.copy()
+            if self.layout.drag:
+                mean[6] = max(mean[6], 0.0)     # as BallisticEstimate.state_at
+            x_pred, Phi = self.model.propagate_state_jacobian(mean, dt, self.layout)
+            J = Phi[:3]
+            P_pp = J @ P_ @ J.T
+        self._x_pred, self._t_pred = x_pred, t_s
+        return x_pred[:3], P_pp
 
     def _update(self, frame: Frame, rows: BoolArray, gate_nis: float) -> float | None:
         k0, t0 = self._k, self._t_k
         k = k0 + 1
+        if self._t_pred == frame.t_s:
+            x_pred = self._x_pred
+        else:
+            x_pred = self.model.propagate_state(self._x_last, frame.t_s - t0, self.layout)
+        factor = self._factors.measurement(k, frame, rows, x_pred)
+        if factor is None:
+            return None
         graph = gtsam.NonlinearFactorGraph()
-        for f in fg.dynamics_factors(k0, k, frame.t_s - t0, self.model, self.layout, self._q):
-            graph.add(f)
-        for f in self.sensor.gtsam_factors(P(k), frame, rows, self.robust):
-            graph.add(f)
+        graph.add(self._factors.dynamics(k0, k, frame.t_s - t0))
+        graph.add(factor)
+        # At REFINE_AT_FRAMES the older frames are linearised again, in the same update (gravity
+        # only: with drag or spin that update would relinearise the Python dynamics factors too).
+        again, remove = self._relinearised(graph) if k + 1 in REFINE_AT_FRAMES and self._factors.linear \
+            else ([], [])
         values = gtsam.Values()
-        fg.insert_state(values, k, self.model.propagate_state(self._x_last, frame.t_s - t0, self.layout))
-        self._solve(graph, values, {P(k): frame.t_s, V(k): frame.t_s}, k, frame.t_s)
+        fg.insert_online_state(values, k, x_pred)
+        new = self._solve(graph, values, {X(k): frame.t_s}, k, frame.t_s, remove=remove)
+        self._measured[k] = (frame, rows, new[1])
+        self._renumber(again, new[2:])
         return gate_nis
 
     def _solve(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, stamps: dict[int, float],
-               k: int, t_s: float, force: bool = False) -> None:
-        """One solver update with the new factors and values; read back the state of frame k."""
+               k: int, t_s: float, force: bool = False, remove: list[int] | None = None) -> list[int]:
+        """One solver update with the new factors and values (and without the factors `remove`);
+        read back the state of frame k. Returns the indices of the new factors."""
+        remove = remove or []
         if self.backend == "isam2":
-            self._solver.update(graph, values, force_relinearize=force)
+            result = self._solver.update(graph, values, remove, force_relinearize=force)
         else:
             stamps = dict(stamps)
             if self.layout.drag:
                 stamps[K(0)] = t_s         # keep the parameters inside the lag window
             if self.layout.spin:
                 stamps[W(0)] = t_s
-            self._solver.update(graph, values, stamps)
-        self._x_last = fg.read_state(self._solver, k, self.layout)
+            self._solver.update(graph, values, stamps, remove)
+            result = self._solver.getISAM2Result()
+        self._x_last = fg.read_online_state(self._isam, k, self.layout)
         self._k, self._t_k = k, t_s
+        return list(result.getNewFactorsIndices())
+
+    def _relinearised(self, graph: gtsam.NonlinearFactorGraph) -> tuple[list[int], list[int]]:
+        """Add to `graph` every frame's measurement factor still in the solver, linearised
+        again at the current estimate. Returns the frames (in order) and the old factors' indices."""
+        isam = self._isam
+        self._measured = {k: m for k, m in self._measured.items() if isam.valueExists(X(k))}
+        frames, remove = [], []
+        for k, (frame, rows, index) in self._measured.items():
+            f = self._factors.measurement(k, frame, rows, isam.calculateEstimateVector(X(k)))
+            if f is not None:
+                frames.append(k)
+                remove.append(index)
+                graph.add(f)
+        return frames, remove
+
+    def _renumber(self, frames: list[int], indices: list[int]) -> None:
+        for k, index in zip(frames, indices):
+            frame, rows, _ = self._measured[k]
+            self._measured[k] = (frame, rows, index)
+
+    def refine_measurements(self, force: bool = False) -> None:
+        """Every frame's measurement factor linearised again at the current estimate; with
+        `force`, the nonlinear dynamics relinearised too (then it is a Gauss-Newton step)."""
+        graph = gtsam.NonlinearFactorGraph()
+        frames, remove = self._relinearised(graph)
+        self._renumber(frames, self._solve(graph, gtsam.Values(), {}, self._k, self._t_k, force, remove))
 
     def refine(self, iterations: int = 1) -> BallisticEstimate | None:
-        """Extra solver iterations without new data (relinearise and re-solve).
+        """Gauss-Newton iterations without new data (`refine_measurements`).
 
-        `update` takes one Gauss-Newton step per frame, so the newest states sit
-        at most one step from the batch optimum (micrometres); a refine after the
-        last frame brings ISAM2 onto the batch solution.
+        `update` linearises each new frame at its prediction, so the newest states
+        sit ~1e-5 m from the batch optimum of the pixel factors; a refine after the
+        last frame brings ISAM2 onto it (quadratic convergence).
         """
         if not self._started:
             return None
         for _ in range(int(iterations)):
-            self._solve(gtsam.NonlinearFactorGraph(), gtsam.Values(), {}, self._k, self._t_k, force=True)
+            self.refine_measurements(force=True)
         self._estimate = self._make_estimate()
         return self._estimate
 
     def _state(self) -> tuple[FloatArray, FloatArray, float, dict[str, Any]]:
-        keys = fg.covariance_keys(self._k, self.layout)
-        isam = self._solver if self.backend == "isam2" else self._solver.getISAM2()
-        cov = fg.state_block(isam.jointMarginalCovariance(keys).at, keys)
+        if self.layout.dim == 6:
+            cov = self._isam.marginalCovariance(X(self._k))        # the root clique's 6x6 block
+        else:
+            keys = self._factors.keys(self._k)
+            cov = fg.state_block(self._isam.jointMarginalCovariance(keys).at, keys)
+        self._P_last = cov
         return self._x_last, cov, self._t_k, {"frame_key": self._k, "q_m2ps3": self._q}

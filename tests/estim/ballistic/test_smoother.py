@@ -6,7 +6,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 import pytest
-from gtsam.symbol_shorthand import K, P, V
+from gtsam.symbol_shorthand import K, P, V, X
 from scipy.stats import chi2
 
 import estim
@@ -178,6 +178,79 @@ def test_drag_factor_jacobians_match_finite_differences(estimate_drag):
         num.append((factor.whitenedError(values_of(z + e)) - factor.whitenedError(values_of(z - e))) / (2 * h))
     np.testing.assert_allclose(A, np.column_stack(num), rtol=1e-6, atol=1e-6 * np.abs(A).max())
     np.testing.assert_allclose(-b, factor.whitenedError(values_of(z)), rtol=1e-10)
+
+
+# ---------------------------------------------------------------------- online factors over X(k) = [p; v]
+def _x_values(xs, extra=None):
+    values = gtsam.Values()
+    for k, x in enumerate(xs):
+        values.insert(X(k), np.asarray(x[:6], dtype=float))
+    if extra is not None:
+        values.insert(K(0), float(extra))
+    return values
+
+
+def test_online_gravity_step_is_the_exact_whitened_q(rig):
+    dt, q = 0.03, 0.7
+    factors = factor_graph.StateFactors(PixelModel(rig, 0.5), GRAVITY, ParamLayout(), q, None)
+    f = factors.dynamics(0, 1, dt)
+    x1 = GRAVITY.propagate(X0, dt)
+    assert f.error(_x_values([X0, x1])) == pytest.approx(0.0, abs=1e-20)
+    Q_inv = np.linalg.inv(process_noise(dt, q))
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        d0, d1 = rng.normal(0, 1e-3, 6), rng.normal(0, 1e-3, 6)
+        r = (x1 + d1) - GRAVITY.propagate(X0 + d0, dt)
+        assert f.error(_x_values([X0 + d0, x1 + d1])) == pytest.approx(0.5 * r @ Q_inv @ r, rel=1e-9)
+
+
+@pytest.mark.parametrize("estimate_drag", [False, True])
+def test_online_drag_step_jacobians_match_finite_differences(rig, estimate_drag):
+    dt, k = 0.03, 0.0204
+    model = BallisticModel(G, k)
+    f = factor_graph.StateFactors(PixelModel(rig, 0.5), model, ParamLayout(drag=estimate_drag), 1e-3,
+                                  None).dynamics(0, 1, dt)
+    x1 = model.propagate(X0, dt) + 1e-3
+
+    def values_of(z):
+        return _x_values([z[:6], z[6:12]], z[12] if estimate_drag else None)
+
+    z = np.concatenate([X0, x1] + ([[k]] if estimate_drag else []))
+    A, b = f.linearize(values_of(z)).jacobian()        # whitened, columns x0 x1 (k)
+    h = 1e-6
+    num = [(f.whitenedError(values_of(z + h * e)) - f.whitenedError(values_of(z - h * e))) / (2 * h)
+           for e in np.eye(z.size)]
+    np.testing.assert_allclose(A, np.column_stack(num), rtol=1e-6, atol=1e-6 * np.abs(A).max())
+    np.testing.assert_allclose(-b, f.whitenedError(values_of(z)), rtol=1e-10)
+    # the same residual as the batch graphs' single-step factor over (P, V)
+    single = drag_dynamics_factor(0, 1, dt, model, 1e-3, estimate_drag)
+    pv = _pv_values(z[:6], z[6:12])
+    if estimate_drag:
+        pv.insert(K(0), z[12])
+    assert f.error(values_of(z)) == pytest.approx(single.error(pv), rel=1e-12)
+
+
+@pytest.mark.parametrize("cams", [(0,), (0, 1)])
+def test_online_measurement_is_the_frame_linearised_at_the_prediction(rig, cams):
+    """Hessian H^T R^-1 H on the position, nothing on the velocity; gradient -H^T R^-1 (z - h(p^-))."""
+    sensor = PixelModel(rig, 0.5)
+    x_pred = _states(X0, T20)[7]
+    uv = rig.project(x_pred[:3] + np.array([2e-3, -1e-3, 3e-3])).reshape(2, 2)
+    uv[[c for c in range(2) if c not in cams]] = np.nan
+    frame = estim.ballistic.sensors.Frame(0.21, uv)
+    rows = sensor.rows(frame)
+    f = factor_graph.StateFactors(sensor, GRAVITY, ParamLayout(), 1e-8, None).measurement(0, frame, rows, x_pred)
+    H = sensor.jacobian(x_pred[:3])[rows]
+    y = sensor.flat(frame)[rows] - sensor.h(x_pred[:3])[rows]
+    A, b = f.linearize(_x_values([x_pred])).jacobian()        # whitened: |A dx - b|^2
+    info, grad = A.T @ A, A.T @ b
+    expected = np.zeros((6, 6))
+    expected[:3, :3] = H.T @ H / 0.25
+    np.testing.assert_allclose(info, expected, rtol=1e-10, atol=1e-12 * np.abs(expected).max())
+    np.testing.assert_allclose(grad[:3], H.T @ y / 0.25, rtol=1e-9)
+    np.testing.assert_allclose(grad[3:], 0.0, atol=1e-12)
+    if len(cams) == 1:                                # two rows: the error is the whitened innovation
+        assert 2 * f.error(_x_values([x_pred])) == pytest.approx(y @ y / 0.25, rel=1e-9)
 
 
 # ---------------------------------------------------------------------- exactness
@@ -387,15 +460,24 @@ def test_drag_online_tracker_estimates_k(rig):
 
 # ---------------------------------------------------------------------- online = batch, causality
 def test_isam2_after_last_frame_equals_batch(rig):
+    """Online = batch on the frames so far: each frame is linearised at its prediction (the older
+    ones again after 6, 9, 14, 20 frames), and `refine` relinearises all of them."""
     track = _track(rig, X0, sigma_px=0.5, rng=np.random.default_rng(31))
-    batch = estimate_gtsam(rig, track, model=GRAVITY)
     tracker, out = _run_tracker(rig, track, "isam2", model=GRAVITY)
-    np.testing.assert_allclose(out[-1].mean[:3], batch.mean[:3], atol=1e-5)  # one GN step per frame
-    np.testing.assert_allclose(out[-1].mean[3:], batch.mean[3:], atol=3e-5)
+    batch = {n: estimate_gtsam(rig, estim.StereoTrack(T20[:n], track.uv_px[:n]), model=GRAVITY) for n in (17, 19, 20)}
+    assert 20 in smoother.REFINE_AT_FRAMES and not {17, 18, 19} & smoother.REFINE_AT_FRAMES
+    for n, atol_p, atol_v in ((20, 2e-6, 5e-6), (17, 3e-5, 6e-5)):   # refined at it; 3 frames after
+        np.testing.assert_allclose(out[n - 1].mean[:3], batch[n].mean[:3], atol=atol_p)
+        np.testing.assert_allclose(out[n - 1].mean[3:], batch[n].mean[3:], atol=atol_v)
+        assert np.abs(out[n - 1].mean[:3] - batch[n].mean[:3]).max() < 0.01 * np.sqrt(batch[n].cov[0, 0])
+    tracker = SmootherTracker(rig, "isam2", model=GRAVITY)
+    for t, uv in zip(track.t_s[:19], track.uv_px[:19]):
+        est = tracker.update(t, uv)
+    assert np.abs(est.mean[:3] - batch[19].mean[:3]).max() > 1e-7          # not yet on the optimum
     refined = tracker.refine(2)
-    np.testing.assert_allclose(refined.mean[:3], batch.mean[:3], atol=2e-6)
-    np.testing.assert_allclose(refined.mean[3:], batch.mean[3:], atol=5e-6)
-    np.testing.assert_allclose(refined.cov, batch.cov, rtol=1e-4, atol=1e-11)
+    np.testing.assert_allclose(refined.mean[:3], batch[19].mean[:3], atol=2e-6)
+    np.testing.assert_allclose(refined.mean[3:], batch[19].mean[3:], atol=5e-6)
+    np.testing.assert_allclose(refined.cov, batch[19].cov, rtol=1e-4, atol=1e-11)
 
 
 def test_trackers_are_causal_and_wait_for_two_stereo_frames(rig):
