@@ -116,6 +116,7 @@ __all__ = [
 
 _AUTO_DIRECT_MAX_NODES = 5000
 _TILED_WEIGHT_TILES = 4  # tiles on which solver='tiled' estimates the shared link / smoothness weights
+_TILE_BATCH_NODES = 4096  # solver='tiled': tiles solved together in one GTSAM graph, up to this many keys
 
 
 @dataclass(frozen=True)
@@ -274,6 +275,94 @@ def _kron_rows(dc: FloatArray, dm: int) -> FloatArray:
     return np.einsum("ab,...v->...abv", eye, dc).reshape(*dc.shape[:-1], dm, dm * dc.shape[-1])
 
 
+def _node_blocks(
+    samples: GridSamples, nodes: IntArray | None, J_pilot: FloatArray, sigma_px: float, sigma_q: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Factors 1.+2. of `nodes` (all if None), whitened: A (n, (K+1) dm, nx) and b (n, (K+1) dm)."""
+    sel = slice(None) if nodes is None else nodes
+    dc, q_meas, pq, Jp = samples.delta_c_px[sel], samples.node_q[sel], samples.probe_q[sel], J_pilot[sel]
+    n, k, dm = dc.shape[0], dc.shape[1], q_meas.shape[1]
+    nx = dm + dm * dc.shape[2]  # one variable per node: x_i = [q_i; vec(J_i)]
+    # node prior and probes, whitened by S_i = diag(sigma_q^2) + sigma_px^2 Jp Jp^T
+    S = np.einsum("nij,nkj->nik", Jp, Jp) * sigma_px**2 + np.diag(sigma_q**2)
+    W = np.linalg.inv(np.linalg.cholesky(S))  # (n, dm, dm): whitening L^-1
+    A = np.zeros((n, k + 1, dm, nx))
+    A[:, :, :, :dm] = W[:, None]  # q_i
+    A[:, 1:, :, dm:] = W[:, None] @ _kron_rows(dc, dm)  # q_i + J_i dc_k = q_k
+    b = np.einsum("nij,nkj->nki", W, np.concatenate([q_meas[:, None], pq], axis=1))
+    return A.reshape(n, (k + 1) * dm, nx), b.reshape(n, (k + 1) * dm)
+
+
+def _edge_blocks(
+    c: FloatArray, edges: IntArray, sigma_link: FloatArray, sigma_smooth: FloatArray, dm: int
+) -> tuple[FloatArray, FloatArray]:
+    """Factors 3.+4. per neighbour pair (i, j), whitened: the blocks A_i, A_j (E, 2 dm + dm dv, nx).
+
+    Rows: the forward link q_j - q_i - J_i (c_j - c_i) = r, the backward link
+    q_i - q_j - J_j (c_i - c_j) = r, and the smoothness j_i - j_j = s, each divided by its sigma.
+    """
+    nj = sigma_smooth.size
+    n_e, rows, nx = edges.shape[0], 2 * dm + nj, dm + nj
+    inv_link, inv_s = np.diag(1.0 / sigma_link), np.diag(1.0 / sigma_smooth)
+    kron = _kron_rows(c[edges[:, 1]] - c[edges[:, 0]], dm) * (1.0 / sigma_link)[None, :, None]
+    A_i, A_j = np.zeros((n_e, rows, nx)), np.zeros((n_e, rows, nx))
+    A_i[:, :dm, :dm], A_j[:, :dm, :dm], A_i[:, :dm, dm:] = -inv_link, inv_link, -kron
+    A_i[:, dm:2 * dm, :dm], A_j[:, dm:2 * dm, :dm], A_j[:, dm:2 * dm, dm:] = inv_link, -inv_link, kron
+    A_i[:, 2 * dm:, dm:], A_j[:, 2 * dm:, dm:] = inv_s, -inv_s
+    return A_i, A_j
+
+
+def _node_graph(A: FloatArray, b: FloatArray, keys: list[int]) -> gtsam.GaussianFactorGraph:
+    """One GTSAM factor per node (1.+2.); built once per fit and shared by every solve of it."""
+    graph = gtsam.GaussianFactorGraph()
+    model = gtsam.noiseModel.Unit.Create(A.shape[1])
+    for key, a, bb in zip(keys, A, b):
+        graph.add(gtsam.JacobianFactor(key, a, bb, model))
+    return graph
+
+
+def _add_edges(graph: gtsam.GaussianFactorGraph, keys: list[int], edges: IntArray, A_i: FloatArray,
+               A_j: FloatArray) -> None:
+    if not edges.shape[0]:
+        return
+    zeros, model = np.zeros(A_i.shape[1]), gtsam.noiseModel.Unit.Create(A_i.shape[1])
+    for (i, j), a_i, a_j in zip(edges.tolist(), A_i, A_j):
+        graph.add(gtsam.JacobianFactor(keys[i], a_i, keys[j], a_j, zeros, model))
+
+
+def _poorly_conditioned(exc: RuntimeError, dm: int, names: IntArray | None = None) -> InsufficientDataError:
+    """gtsam's IndeterminantLinearSystemException as estim's error, naming the node."""
+    near = re.search(r"Symbol: x(\d+)", str(exc))
+    if near and names is not None:
+        where = f"near node {int(names[int(near.group(1))])}"
+    else:
+        where = f"near node {near.group(1)}" if near else "at some node"
+    return InsufficientDataError(
+        f"the factor graph is too poorly conditioned to solve ({where}): the probes of a node nearly fail "
+        f"to span the {dm} motor directions in the image (nearly collinear or repeated probes), so its "
+        "Jacobian is undetermined; re-measure that node or use method='finite_difference'")
+
+
+def _optimize(graph: gtsam.GaussianFactorGraph, ordering: gtsam.Ordering | None, n: int, nx: int, dm: int,
+              names: IntArray | None = None) -> tuple[FloatArray, gtsam.Ordering]:
+    """Multifrontal solve of a linear graph (keys X(0..n-1)); returns x (n, nx) and the ordering used.
+
+    The graph is linear (module docstring), so one elimination is the exact least-squares
+    solution: no relinearisation, no iterations. The COLAMD ordering depends only on the
+    graph's structure, so the refining re-solves, which change only weights, reuse it.
+    """
+    try:
+        if ordering is None:
+            ordering = gtsam.Ordering.ColamdGaussianFactorGraph(graph)
+        solution = graph.optimize(ordering)
+    except RuntimeError as exc:  # gtsam's IndeterminantLinearSystemException
+        if "ndetermin" not in str(exc):
+            raise
+        raise _poorly_conditioned(exc, dm, names) from None
+    # VectorValues.vector() stacks the variables in key order, X(0), X(1), ...
+    return np.asarray(solution.vector()).reshape(n, nx), ordering
+
+
 def _solve_graph(
     samples: GridSamples,
     edges: IntArray,
@@ -283,66 +372,81 @@ def _solve_graph(
     sigma_link: FloatArray,
     sigma_smooth: FloatArray,
     solver: str,
+    cache: dict | None = None,
 ) -> tuple[FloatArray, FloatArray, int]:
-    n, k, dv, dm = samples.n_nodes, samples.n_probes, samples.dim_visual, samples.dim_motor
-    nj = dm * dv
-    nx = dm + nj  # one variable per node: x_i = [q_i; vec(J_i)]
-    c, q_meas, pq = samples.node_c_px, samples.node_q, samples.probe_q
+    """One solve of the whole graph. `cache` (a dict kept by the caller across the refining
+    re-solves) holds what does not depend on sigma_link / sigma_smooth: the node factors and
+    the elimination ordering."""
+    n, dv, dm = samples.n_nodes, samples.dim_visual, samples.dim_motor
+    nx = dm + dm * dv
+    cache = {} if cache is None else cache
+    if "node_graph" not in cache:
+        cache["keys"] = [X_KEY(i) for i in range(n)]
+        A, b = _node_blocks(samples, None, J_pilot, sigma_px, sigma_q)
+        cache["node_graph"] = _node_graph(A, b, cache["keys"])
+    keys, node_graph = cache["keys"], cache["node_graph"]
+    A_i, A_j = _edge_blocks(samples.node_c_px, edges, sigma_link, sigma_smooth, dm)
+    graph = gtsam.GaussianFactorGraph()
+    if solver != "subgraph":  # the subgraph solver takes the node factors as its own preconditioner graph
+        graph.push_back(node_graph)
+    _add_edges(graph, keys, edges, A_i, A_j)
 
-    # 1.+2. node prior and probes, whitened by S_i = diag(sigma_q^2) + sigma_px^2 Jp Jp^T.
-    S = np.einsum("nij,nkj->nik", J_pilot, J_pilot) * sigma_px**2 + np.diag(sigma_q**2)
-    W = np.linalg.inv(np.linalg.cholesky(S))  # (N, dm, dm): whitening L^-1
-    A = np.zeros((n, k + 1, dm, nx))
-    A[:, :, :, :dm] = W[:, None]  # q_i
-    A[:, 1:, :, dm:] = W[:, None] @ _kron_rows(samples.delta_c_px, dm)  # q_i + J_i dc_k = q_k
-    A = A.reshape(n, (k + 1) * dm, nx)
-    b = np.einsum("nij,nkj->nki", W, np.concatenate([q_meas[:, None], pq], axis=1)).reshape(n, (k + 1) * dm)
-    model = gtsam.noiseModel.Unit.Create((k + 1) * dm)
-    node_graph = gtsam.GaussianFactorGraph()  # factors 1.+2. (block diagonal: the subgraph preconditioner)
-    for i in range(n):
-        node_graph.add(gtsam.JacobianFactor(X_KEY(i), A[i], b[i], model))
-    graph = gtsam.GaussianFactorGraph() if solver == "subgraph" else node_graph
-
-    # 3.+4. per neighbour pair one factor on (x_i, x_j), rows: the forward link
-    # q_j - q_i - J_i (c_j - c_i) = r, the backward link q_i - q_j - J_j (c_i - c_j) = r,
-    # and the smoothness j_i - j_j = s, each whitened by its sigma.
-    if edges.shape[0]:
-        n_e, rows = edges.shape[0], 2 * dm + nj
-        inv_link, inv_s = np.diag(1.0 / sigma_link), np.diag(1.0 / sigma_smooth)
-        kron = _kron_rows(c[edges[:, 1]] - c[edges[:, 0]], dm) * (1.0 / sigma_link)[None, :, None]
-        A_i, A_j = np.zeros((n_e, rows, nx)), np.zeros((n_e, rows, nx))
-        A_i[:, :dm, :dm], A_j[:, :dm, :dm], A_i[:, :dm, dm:] = -inv_link, inv_link, -kron
-        A_i[:, dm:2 * dm, :dm], A_j[:, dm:2 * dm, :dm], A_j[:, dm:2 * dm, dm:] = inv_link, -inv_link, kron
-        A_i[:, 2 * dm:, dm:], A_j[:, 2 * dm:, dm:] = inv_s, -inv_s
-        zeros, model_e = np.zeros(rows), gtsam.noiseModel.Unit.Create(rows)
-        for e, (i, j) in enumerate(edges.tolist()):
-            graph.add(gtsam.JacobianFactor(X_KEY(i), A_i[e], X_KEY(j), A_j[e], zeros, model_e))
-
-    try:
-        if solver == "subgraph":
-            params = gtsam.SubgraphSolverParameters()
-            params.maxIterations = 1000
-            params.epsilon_rel = 1e-10
-            params.epsilon_abs = 1e-14
-            ordering = gtsam.Ordering.ColamdGaussianFactorGraph(node_graph)
-            solution = gtsam.SubgraphSolver(node_graph, graph, params, ordering).optimize()
-            n_total = int(node_graph.size() + graph.size())
-        else:
-            solution = graph.optimize()
-            n_total = int(graph.size())
-    except RuntimeError as exc:  # gtsam's IndeterminantLinearSystemException
-        if "ndetermin" not in str(exc):
-            raise
-        near = re.search(r"Symbol: x(\d+)", str(exc))
-        where = f"near node {near.group(1)}" if near else "at some node"
-        raise InsufficientDataError(
-            f"the factor graph is too poorly conditioned to solve ({where}): the probes of a node nearly fail "
-            f"to span the {dm} motor directions in the image (nearly collinear or repeated probes), so its "
-            "Jacobian is undetermined; re-measure that node or use method='finite_difference'") from None
-    x = np.empty((n, nx))
-    for i in range(n):
-        x[i] = solution.at(X_KEY(i))
+    if solver == "subgraph":
+        params = gtsam.SubgraphSolverParameters()
+        params.maxIterations = 1000
+        params.epsilon_rel = 1e-10
+        params.epsilon_abs = 1e-14
+        if "ordering" not in cache:
+            cache["ordering"] = gtsam.Ordering.ColamdGaussianFactorGraph(node_graph)
+        try:
+            solution = gtsam.SubgraphSolver(node_graph, graph, params, cache["ordering"]).optimize()
+        except RuntimeError as exc:
+            if "ndetermin" not in str(exc):
+                raise
+            raise _poorly_conditioned(exc, dm) from None
+        x = np.asarray(solution.vector()).reshape(n, nx)
+        n_total = int(node_graph.size() + graph.size())
+    else:
+        x, cache["ordering"] = _optimize(graph, cache.get("ordering"), n, nx, dm)
+        n_total = int(graph.size())
     return x[:, :dm], x[:, dm:].reshape(n, dm, dv), n_total
+
+
+def _tile_members(rel: IntArray, tile: int, margin: int) -> tuple[IntArray, IntArray, IntArray, IntArray]:
+    """Tiles of the grid and their members (nodes within `margin` of the tile's core box).
+
+    Returns ``blocks`` (T, 3) the tiles' block coordinates (sorted), ``starts`` (T + 1,)
+    offsets into ``members`` (node indices, ascending within each tile) and ``core``
+    (bool per member: the node's own tile).
+    """
+    block = rel // tile
+    blocks, own = np.unique(block, axis=0, return_inverse=True)
+    own = np.asarray(own).reshape(-1)
+    reach = -(-margin // tile) if margin else 0  # tiles a node's margin can reach, per axis
+    ext = block.max(axis=0) + 1
+    code_of = {tuple(b): t for t, b in enumerate(blocks.tolist())}
+    tiles, nodes = [], []
+    offsets = np.stack(np.meshgrid(*[np.arange(-reach, reach + 1)] * rel.shape[1], indexing="ij"),
+                       axis=-1).reshape(-1, rel.shape[1])
+    for off in offsets:
+        b = block + off
+        inside = np.all((b >= 0) & (b < ext), axis=1)
+        lo, hi = b * tile - margin, (b + 1) * tile - 1 + margin
+        inside &= np.all((rel >= lo) & (rel <= hi), axis=1)
+        idx = np.nonzero(inside)[0]
+        if not off.any():
+            tiles.append(own[idx])
+        else:  # a block coordinate holding no node of its own is no tile
+            t = np.array([code_of.get(tuple(v), -1) for v in b[idx].tolist()], dtype=np.int64)
+            idx, t = idx[t >= 0], t[t >= 0]
+            tiles.append(t)
+        nodes.append(idx)
+    tile_id, members = np.concatenate(tiles), np.concatenate(nodes)
+    order = np.lexsort((members, tile_id))
+    tile_id, members = tile_id[order], members[order]
+    starts = np.searchsorted(tile_id, np.arange(len(blocks) + 1))
+    core = own[members] == tile_id
+    return blocks, starts, members, core
 
 
 def _fit_tiled(
@@ -354,53 +458,81 @@ def _fit_tiled(
     n_refine: int,
     tile: int,
     tile_margin: int,
+    J_pilot: FloatArray | None = None,
+    edges: IntArray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FitReport]:
     if samples.grid_index is None:
         raise InvalidInputError("solver='tiled' needs samples.grid_index")
     if int(tile) != tile or tile < 1 or int(tile_margin) != tile_margin or tile_margin < 0:
         raise InvalidInputError(f"tile must be >= 1 and tile_margin >= 0 integers, got {tile!r}, {tile_margin!r}")
-    if sigma_q is None:  # one global estimate, shared by every tile (link / smoothness: per tile)
+    tile, tile_margin = int(tile), int(tile_margin)
+    if J_pilot is None:
         J_pilot = finite_difference_jacobians(samples.delta_c_px, samples.delta_q)
+    if sigma_q is None:  # one global estimate, shared by every tile
         sigma_q = _estimate_sigma_q(samples, J_pilot, sigma_px)
+    if edges is None:
+        edges = neighbour_edges(samples)
     gi = samples.grid_index
     rel = gi - gi.min(axis=0)
-    block = rel // int(tile)
     n, dm, dv = samples.n_nodes, samples.dim_motor, samples.dim_visual
-    blocks = np.unique(block, axis=0)
+    nx = dm + dm * dv
+    blocks, starts, members, core = _tile_members(rel, tile, tile_margin)
+    n_tiles = len(blocks)
 
-    def tile_members(b: IntArray) -> tuple[IntArray, FloatArray]:
-        lo, hi = b * int(tile) - int(tile_margin), (b + 1) * int(tile) - 1 + int(tile_margin)
-        members = np.nonzero(np.all((rel >= lo) & (rel <= hi), axis=1))[0]
-        return members, np.all(block[members] == b, axis=1)
-
-    n_sampled = 0
     if sigma_link is None or sigma_smooth is None:
         # One set of weights for every tile: estimated with the refining loop on a few tiles spread
         # over the grid (their mean squares pooled), then each tile is solved once with them.
-        n_sampled = min(_TILED_WEIGHT_TILES, len(blocks))
-        picks = blocks[np.linspace(0, len(blocks) - 1, n_sampled).round().astype(int)]
+        n_sampled = min(_TILED_WEIGHT_TILES, n_tiles)
         links, smooths = [], []
-        for b in picks:
-            members, _ = tile_members(b)
-            rep = fit_factor_graph(samples.subset(members), sigma_px=sigma_px, sigma_q=sigma_q,
-                                   sigma_link=sigma_link, sigma_smooth=sigma_smooth, n_refine=n_refine,
-                                   solver="multifrontal")[3]
+        for t in np.linspace(0, n_tiles - 1, n_sampled).round().astype(int):
+            rep = fit_factor_graph(samples.subset(members[starts[t]:starts[t + 1]]), sigma_px=sigma_px,
+                                   sigma_q=sigma_q, sigma_link=sigma_link, sigma_smooth=sigma_smooth,
+                                   n_refine=n_refine, solver="multifrontal")[3]
             links.append(rep.sigma_link)
             smooths.append(rep.sigma_smooth)
         if sigma_link is None:
             sigma_link = np.sqrt(np.mean(np.square(links), axis=0))
         if sigma_smooth is None:
             sigma_smooth = np.sqrt(np.mean(np.square(smooths), axis=0))
+
+    # Every tile is its own least-squares problem, but many go into one GTSAM graph (disjoint
+    # components, each tile with its own keys: its elimination is exactly the tile's own), which
+    # spares the per-tile Python set-up; batches of about _TILE_BATCH_NODES keep memory bounded.
+    # A tile's edges: the grid's neighbour pairs with both nodes among its members.
+    pos = np.full(n, -1, dtype=np.int64)
+    e_start = np.searchsorted(edges[:, 0], np.arange(n + 1)) if edges.shape[0] else np.zeros(n + 1, np.int64)
+    c = samples.node_c_px
     q, J = np.empty((n, dm)), np.empty((n, dm, dv))
     n_factors = n_edges = 0
-    for b in blocks:
-        members, keep = tile_members(b)
-        _, q_t, J_t, rep = fit_factor_graph(samples.subset(members), sigma_px=sigma_px, sigma_q=sigma_q,
-                                            sigma_link=sigma_link, sigma_smooth=sigma_smooth, n_refine=0,
-                                            solver="multifrontal")
-        q[members[keep]], J[members[keep]] = q_t[keep], J_t[keep]
-        n_factors += rep.n_factors
-        n_edges += rep.n_edges
+    t0 = 0
+    while t0 < n_tiles:
+        t1 = t0 + 1
+        while t1 < n_tiles and starts[t1 + 1] - starts[t0] <= _TILE_BATCH_NODES:
+            t1 += 1
+        mem = members[starts[t0]:starts[t1]]  # batch positions -> nodes
+        local_edges = []
+        for t in range(t0, t1):
+            lo, hi = starts[t] - starts[t0], starts[t + 1] - starts[t0]
+            m_t = mem[lo:hi]
+            pos[m_t] = np.arange(lo, hi)
+            cnt = e_start[m_t + 1] - e_start[m_t]
+            e_idx = np.repeat(e_start[m_t] - np.cumsum(cnt) + cnt, cnt) + np.arange(cnt.sum())
+            pi, pj = pos[edges[e_idx, 0]], pos[edges[e_idx, 1]]
+            ok = pj >= 0
+            local_edges.append(np.column_stack([pi[ok], pj[ok]]))
+            pos[m_t] = -1
+        le = np.concatenate(local_edges) if local_edges else np.zeros((0, 2), np.int64)
+        keys = [X_KEY(p) for p in range(mem.size)]
+        A, b = _node_blocks(samples, mem, J_pilot, sigma_px, sigma_q)
+        graph = _node_graph(A, b, keys)
+        A_i, A_j = _edge_blocks(c[mem], le, sigma_link, sigma_smooth, dm)
+        _add_edges(graph, keys, le, A_i, A_j)
+        x, _ = _optimize(graph, None, mem.size, nx, dm, names=mem)
+        keep = core[starts[t0]:starts[t1]]
+        q[mem[keep]], J[mem[keep]] = x[keep, :dm], x[keep, dm:].reshape(-1, dm, dv)
+        n_factors += int(graph.size())
+        n_edges += int(le.shape[0])
+        t0 = t1
     report = FitReport("factor_graph", n_factors, n_edges, tuple(np.asarray(sigma_q).tolist()),
                        tuple(np.asarray(sigma_link).tolist()), tuple(np.asarray(sigma_smooth).tolist()),
                        int(n_refine), "tiled")
@@ -489,17 +621,18 @@ def fit_factor_graph(
         else:
             solver = "subgraph" if samples.grid_index is None else "tiled"
     if solver == "tiled":
-        return _fit_tiled(samples, sp, sq, sl_user, ss_user, n_refine, tile, tile_margin)
+        return _fit_tiled(samples, sp, sq, sl_user, ss_user, n_refine, tile, tile_margin, J_pilot, edges)
     q, J = np.array(samples.node_q), J_pilot
     n_factors = 0
     sl, ss = sl_user, ss_user
+    cache: dict = {}  # node factors and ordering, shared by the refining re-solves
     for _ in range(int(n_refine) + 1):
         if sl_user is None:
             sl = _rms_floor(_link_residuals(c, q, J, edges), 0, q_scale)
         if ss_user is None:
             dJ = (J[edges[:, 0]] - J[edges[:, 1]]).reshape(-1, dm * dv)
             ss = _rms_floor(dJ, 0, J_scale)
-        q, J, n_factors = _solve_graph(samples, edges, J_pilot, sp, sq, sl, ss, solver)
+        q, J, n_factors = _solve_graph(samples, edges, J_pilot, sp, sq, sl, ss, solver, cache)
     report = FitReport("factor_graph", n_factors, int(edges.shape[0]), tuple(sq.tolist()), tuple(sl.tolist()),
                        tuple(ss.tolist()), int(n_refine), solver)
     return c, q, J, report
