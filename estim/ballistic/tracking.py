@@ -65,13 +65,26 @@ class GatedTracker:
         self._n_used = 0
         self._nis: list[float] = []
         self._nis_sum = 0.0
-        self._estimate: BallisticEstimate | None = None
+        self._pending: tuple | None = None      # what the latest estimate is made of, until it is asked for
+        self._estimate = None
         self._reset_backend()
 
     @property
     def estimate(self) -> BallisticEstimate | None:
         """The estimate after the latest frame (None before initialisation)."""
         return self._estimate
+
+    @property
+    def _estimate(self) -> BallisticEstimate | None:
+        if self._pending is not None:
+            self._estimate_value = self._build_estimate(*self._pending)
+            self._pending = None
+        return self._estimate_value
+
+    @_estimate.setter
+    def _estimate(self, value: BallisticEstimate | None) -> None:
+        self._pending = None
+        self._estimate_value = value
 
     @property
     def initialised(self) -> bool:
@@ -113,32 +126,43 @@ class GatedTracker:
         return self.step(Frame(t, self.sensor.check_frame(z), self.sensor.check_cov(cov)))
 
     def step(self, frame: Frame) -> BallisticEstimate | None:
-        """`update` for a frame that is already checked (batch drivers)."""
+        """`update` for a frame that is already checked."""
+        self.advance(frame)
+        return self._estimate
+
+    def advance(self, frame: Frame) -> None:
+        """`step` without building the estimate value (batch drivers read `estimate` once, at
+        the end: the value of every frame is built only when asked for)."""
         t = frame.t_s
         self._t_last = t
         rows = self.sensor.rows(frame)
         if not rows.any():
             self._n_missing += 1
             if self._started and self._skip(t):
-                self._estimate = self._make_estimate()
-            return self._estimate
+                x, P, t_state, extra = self._state()
+                if not (np.isfinite(x).all() and np.isfinite(P).all()):
+                    raise InvalidInputError(f"{self.name}: the state became non-finite (NaN or inf)")
+                self._defer_estimate(x, P, t_state, extra)
+            return
         if (self._started and self._allow_restarts and self._t_last_measured is not None
                 and t - self._t_last_measured > self.policy.max_gap_s):
             self._new_throw()                                 # a gap: a new throw begins
         self._t_last_measured = t
         if not self._started:
             self._offer(frame)
-            return self._estimate
+            return
         p, P_pp = self._predict_position(t)
         if not (np.isfinite(p).all() and np.isfinite(P_pp).all()):
-            return self._numerical_restart(frame)
+            self._numerical_restart(frame)
+            return
         gate = self._gate_frame(frame, rows, p, P_pp)
         self._n_outliers += gate.n_refused
         nis = self._update(frame, gate.rows, gate.nis) if gate.accepted else None
         self._end_frame()
         x, P, t_state, extra = self._state()                 # read once: a smoother's marginal is not free
         if not (np.isfinite(x).all() and np.isfinite(P).all()):
-            return self._numerical_restart(frame)
+            self._numerical_restart(frame)
+            return
         if nis is not None:
             self._refused = []
             self._n_used += 1
@@ -147,9 +171,8 @@ class GatedTracker:
         elif not gate.accepted:
             self._refused.append(frame)
             if len(self._refused) >= self.policy.max_refused_in_a_row and self._reinitialise():
-                return self._estimate
-        self._estimate = self._estimate_of(x, P, t_state, extra)
-        return self._estimate
+                return
+        self._defer_estimate(x, P, t_state, extra)
 
     # ------------------------------------------------------------------ policy
     def _offer(self, frame: Frame) -> None:
@@ -234,19 +257,34 @@ class GatedTracker:
     def _estimate_of(self, x: FloatArray, P: FloatArray, t: float, extra: dict[str, Any], *,
                      smoothed: bool = False) -> BallisticEstimate:
         """The estimate of a finite state x, P (the callers check it)."""
-        layout = self.layout
+        return self._build_estimate(*self._snapshot(x, P, t, extra, smoothed))
+
+    def _defer_estimate(self, x: FloatArray, P: FloatArray, t: float, extra: dict[str, Any]) -> None:
+        """Keep what the estimate of this frame is made of; `_estimate` builds it when asked.
+
+        x and P may be the backend's own arrays: the filterpy filters and the
+        smoothers replace theirs on every step instead of writing into them.
+        """
+        self._pending = self._snapshot(x, P, t, extra, False)
+
+    def _snapshot(self, x: FloatArray, P: FloatArray, t: float, extra: dict[str, Any],
+                  smoothed: bool) -> tuple:
         info = self._info()
         info.update(extra)
         info["smoothed"] = smoothed
         flags = ("few_frames",) if self._n_used < FEW_FRAMES else ()
         if self._n_reinitialised:
             flags += ("reinitialised",)
+        return x, P, float(t), info, flags, self._n_used, float(self._t_first)
+
+    def _build_estimate(self, x: FloatArray, P: FloatArray, t: float, info: dict[str, Any], flags: tuple[str, ...],
+                        n_used: int, t_first: float) -> BallisticEstimate:
+        layout = self.layout
         P = 0.5 * (P + P.T)
         k = float(x[6]) if layout.drag else None
         spin = x[layout.spin_slice] if layout.spin else None
-        return BallisticEstimate._of_checked(self.name, float(t), x[:6], P[:6, :6], self.model, k,
-                                             P if layout.dim > 6 else None, float(self._t_first), self._n_used,
-                                             info, flags, spin)
+        return BallisticEstimate._of_checked(self.name, t, x[:6], P[:6, :6], self.model, k,
+                                             P if layout.dim > 6 else None, t_first, n_used, info, flags, spin)
 
     # ------------------------------------------------------------------ backend hooks
     def _reset_backend(self) -> None:

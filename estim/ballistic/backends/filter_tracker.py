@@ -175,7 +175,7 @@ def estimate_filter(
     tracker._record = do_smooth
     tracker._allow_restarts = not do_smooth
     for frame in frames:
-        tracker.step(frame)
+        tracker.advance(frame)
     if tracker.estimate is None:
         raise insufficient_data(tracker.name, frames, sensor, policy.n_init_frames)
     if do_smooth:

@@ -57,6 +57,23 @@ def _F7(dt_s: float) -> FloatArray:
     return F
 
 
+def _inv_pv_block(P: FloatArray) -> FloatArray:
+    """The pseudoinverse of a predicted [p, v, a_z] covariance, for the RTS gain.
+
+    a_z has zero variance, so its row and column of P are zero: P = [[A, 0], [0, 0]]
+    and its pseudoinverse is exactly [[A^-1, 0], [0, 0]], one 6x6 inverse instead of
+    the SVD of `np.linalg.pinv`. A singular A falls back to the pseudoinverse.
+    """
+    out = np.zeros_like(P)
+    try:
+        out[:6, :6] = np.linalg.inv(P[:6, :6])
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(P)
+    if np.any(P[6]) or not np.isfinite(out).all():
+        return np.linalg.pinv(P)
+    return out
+
+
 class KfBackend:
     """Linear KF on 3-D points, state [p, v, a_z] (a_z = -g, zero variance)."""
 
@@ -116,9 +133,7 @@ class KfBackend:
     def smoothed_first(self) -> tuple[FloatArray, FloatArray]:
         """RTS-smoothed [p, v] (6,), (6, 6) at the first step (the filter's start)."""
         Xs, Ps = np.array(self.Xs), np.array(self.Ps)
-        # a_z has zero variance, so the predicted covariances are singular in that
-        # row: the pseudoinverse is the exact inverse on the [p, v] block.
-        xs, Ps_s, _, _ = self._kf.rts_smoother(Xs, Ps, self.Fs, self.Qs, inv=np.linalg.pinv)
+        xs, Ps_s, _, _ = self._kf.rts_smoother(Xs, Ps, self.Fs, self.Qs, inv=_inv_pv_block)
         return xs[0, :6], sym(Ps_s[0, :6, :6])
 
 
