@@ -100,8 +100,8 @@ class FilterTracker(GatedTracker):
         return self._gate.check(frame, rows, p, P_pp)
 
     def _update(self, frame: Frame, rows: BoolArray, gate_nis: float) -> float | None:
-        if self._gated_point is not None:
-            return self._filter.update(frame, rows, self._gated_point)
+        if self._gated_point is not None:                    # the gate's NIS is the point's plus its own chi2
+            return self._filter.update(frame, rows, self._gated_point, gate_nis - self._gated_point.chi2)
         return self._filter.update(frame, rows)
 
     def _skip(self, t_s: float) -> bool:

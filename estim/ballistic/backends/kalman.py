@@ -113,12 +113,16 @@ class KfBackend:
         """The frame's point from the gate-accepted rows (None: fewer than two cameras)."""
         return self._sensor.point(frame, rows)
 
-    def update(self, frame: Frame, rows: BoolArray, point: TriangulatedPoint | None = None) -> float | None:
+    def update(self, frame: Frame, rows: BoolArray, point: TriangulatedPoint | None = None,
+               point_nis: float | None = None) -> float | None:
+        """Update with the frame's point (given, or triangulated from `rows`); return its NIS
+        (`point_nis` when the caller has it already, as the point-space gate does)."""
         pt = point if point is not None else self.point(frame, rows)
         if pt is None:
             return None
         kf = self._kf
-        value = nis3(pt.p_world - kf.x[:3], kf.P[:3, :3] + pt.R)  # y = z - H x, S = H P H^T + R
+        value = point_nis if point_nis is not None else \
+            nis3(pt.p_world - kf.x[:3], kf.P[:3, :3] + pt.R)          # y = z - H x, S = H P H^T + R
         kf.update(pt.p_world, R=pt.R)                        # Joseph-form update (filterpy)
         return value
 
