@@ -170,13 +170,19 @@ def finite_difference_jacobians(delta_c_px: FloatArray, delta_q: FloatArray) -> 
         Least-squares Jacobians [motor units / px]; dC^+ is truncated to rank dm
         (its dm largest singular values).
     """
+    return _finite_differences(delta_c_px, delta_q)[0]
+
+
+def _finite_differences(delta_c_px: FloatArray, delta_q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """`finite_difference_jacobians` and the kept right singular vectors of dC, Vt (N, dm, K)
+    (`_estimate_sigma_q` needs them too: one batched SVD serves both)."""
     dm = delta_q.shape[2]
     dC = np.swapaxes(delta_c_px, 1, 2)  # (N, dv, K)
     dQ = np.swapaxes(delta_q, 1, 2)  # (N, dm, K)
     U, s, Vt = np.linalg.svd(dC, full_matrices=False)  # U (N,dv,r), s (N,r), Vt (N,r,K)
     U, s, Vt = U[:, :, :dm], s[:, :dm], Vt[:, :dm, :]
     dC_pinv = np.swapaxes(Vt, 1, 2) @ (np.swapaxes(U, 1, 2) / s[:, :, None])  # (N, K, dv), rank dm
-    return dQ @ dC_pinv  # J = dQ dC^+
+    return dQ @ dC_pinv, Vt  # J = dQ dC^+
 
 
 def fit_finite_difference(samples: GridSamples) -> tuple[FloatArray, FloatArray, FloatArray, FitReport]:
@@ -247,14 +253,18 @@ def _rms_floor(x: FloatArray, axis: int, scale: FloatArray) -> FloatArray:
     return np.maximum(rms, 1e-9 * np.maximum(scale, 1e-300))
 
 
-def _estimate_sigma_q(samples: GridSamples, J: FloatArray, sigma_px: float) -> FloatArray:
-    """Repeatability per motor coordinate from the pilot probe residuals (see module docstring)."""
+def _estimate_sigma_q(samples: GridSamples, J: FloatArray, sigma_px: float,
+                      Vr: FloatArray | None = None) -> FloatArray:
+    """Repeatability per motor coordinate from the pilot probe residuals (see module docstring).
+
+    `Vr` (N, dm, K): the pilot's right singular vectors of dC (`_finite_differences`), if at hand.
+    """
     dC = np.swapaxes(samples.delta_c_px, 1, 2)  # (N, dv, K)
     dQ = np.swapaxes(samples.delta_q, 1, 2)  # (N, dm, K)
     dm, k = dQ.shape[1], dQ.shape[2]
     resid = dQ - J @ dC  # (N, dm, K)
-    _, _, Vt = np.linalg.svd(dC, full_matrices=False)
-    Vr = Vt[:, :dm, :]
+    if Vr is None:
+        Vr = np.linalg.svd(dC, full_matrices=False)[2][:, :dm, :]
     P = np.eye(k) - np.swapaxes(Vr, 1, 2) @ Vr  # projector on the residual space, (N, K, K)
     # Noise of probe k: e_qk - e_qi - J (e_ck - e_ci): covariance v (I + 1 1^T) per motor coordinate.
     dof = np.trace(P, axis1=1, axis2=2) + P.sum(axis=(1, 2))  # tr(P (I + 11^T))
@@ -293,23 +303,25 @@ def _node_blocks(
     return A.reshape(n, (k + 1) * dm, nx), b.reshape(n, (k + 1) * dm)
 
 
-def _edge_blocks(
-    c: FloatArray, edges: IntArray, sigma_link: FloatArray, sigma_smooth: FloatArray, dm: int
-) -> tuple[FloatArray, FloatArray]:
-    """Factors 3.+4. per neighbour pair (i, j), whitened: the blocks A_i, A_j (E, 2 dm + dm dv, nx).
+def _edge_blocks(c: FloatArray, edges: IntArray, dm: int, nj: int) -> tuple[FloatArray, FloatArray]:
+    """Factors 3.+4. per neighbour pair (i, j), not whitened: the blocks A_i, A_j (E, 2 dm + nj, nx).
 
     Rows: the forward link q_j - q_i - J_i (c_j - c_i) = r, the backward link
-    q_i - q_j - J_j (c_i - c_j) = r, and the smoothness j_i - j_j = s, each divided by its sigma.
+    q_i - q_j - J_j (c_i - c_j) = r, and the smoothness j_i - j_j = s. Their sigmas
+    (sigma_link, sigma_link, sigma_smooth) go into the factors' diagonal noise model, so that
+    a refining re-solve only swaps the model (`_edge_model`), not the factors.
     """
-    nj = sigma_smooth.size
     n_e, rows, nx = edges.shape[0], 2 * dm + nj, dm + nj
-    inv_link, inv_s = np.diag(1.0 / sigma_link), np.diag(1.0 / sigma_smooth)
-    kron = _kron_rows(c[edges[:, 1]] - c[edges[:, 0]], dm) * (1.0 / sigma_link)[None, :, None]
+    eye, kron = np.eye(dm), _kron_rows(c[edges[:, 1]] - c[edges[:, 0]], dm)
     A_i, A_j = np.zeros((n_e, rows, nx)), np.zeros((n_e, rows, nx))
-    A_i[:, :dm, :dm], A_j[:, :dm, :dm], A_i[:, :dm, dm:] = -inv_link, inv_link, -kron
-    A_i[:, dm:2 * dm, :dm], A_j[:, dm:2 * dm, :dm], A_j[:, dm:2 * dm, dm:] = inv_link, -inv_link, kron
-    A_i[:, 2 * dm:, dm:], A_j[:, 2 * dm:, dm:] = inv_s, -inv_s
+    A_i[:, :dm, :dm], A_j[:, :dm, :dm], A_i[:, :dm, dm:] = -eye, eye, -kron
+    A_i[:, dm:2 * dm, :dm], A_j[:, dm:2 * dm, :dm], A_j[:, dm:2 * dm, dm:] = eye, -eye, kron
+    A_i[:, 2 * dm:, dm:], A_j[:, 2 * dm:, dm:] = np.eye(nj), -np.eye(nj)
     return A_i, A_j
+
+
+def _edge_sigmas(sigma_link: FloatArray, sigma_smooth: FloatArray) -> FloatArray:
+    return np.concatenate([sigma_link, sigma_link, sigma_smooth])
 
 
 def _node_graph(A: FloatArray, b: FloatArray, keys: list[int]) -> gtsam.GaussianFactorGraph:
@@ -321,13 +333,11 @@ def _node_graph(A: FloatArray, b: FloatArray, keys: list[int]) -> gtsam.Gaussian
     return graph
 
 
-def _add_edges(graph: gtsam.GaussianFactorGraph, keys: list[int], edges: IntArray, A_i: FloatArray,
-               A_j: FloatArray) -> None:
-    if not edges.shape[0]:
-        return
-    zeros, model = np.zeros(A_i.shape[1]), gtsam.noiseModel.Unit.Create(A_i.shape[1])
-    for (i, j), a_i, a_j in zip(edges.tolist(), A_i, A_j):
-        graph.add(gtsam.JacobianFactor(keys[i], a_i, keys[j], a_j, zeros, model))
+def _edge_factors(keys: list[int], edges: IntArray, A_i: FloatArray, A_j: FloatArray,
+                  sigmas: FloatArray) -> list[gtsam.JacobianFactor]:
+    zeros, model = np.zeros(A_i.shape[1]), gtsam.noiseModel.Diagonal.Sigmas(sigmas)
+    return [gtsam.JacobianFactor(keys[i], a_i, keys[j], a_j, zeros, model)
+            for (i, j), a_i, a_j in zip(edges.tolist(), A_i, A_j)]
 
 
 def _poorly_conditioned(exc: RuntimeError, dm: int, names: IntArray | None = None) -> InsufficientDataError:
@@ -385,11 +395,18 @@ def _solve_graph(
         A, b = _node_blocks(samples, None, J_pilot, sigma_px, sigma_q)
         cache["node_graph"] = _node_graph(A, b, cache["keys"])
     keys, node_graph = cache["keys"], cache["node_graph"]
-    A_i, A_j = _edge_blocks(samples.node_c_px, edges, sigma_link, sigma_smooth, dm)
+    sigmas = _edge_sigmas(sigma_link, sigma_smooth)
+    if "edge_factors" not in cache:
+        A_i, A_j = _edge_blocks(samples.node_c_px, edges, dm, dm * dv)
+        cache["edge_factors"] = _edge_factors(keys, edges, A_i, A_j, sigmas)
+    else:  # a refining re-solve: same factors, new weights
+        for factor in cache["edge_factors"]:
+            factor.setModel(False, sigmas)
     graph = gtsam.GaussianFactorGraph()
     if solver != "subgraph":  # the subgraph solver takes the node factors as its own preconditioner graph
         graph.push_back(node_graph)
-    _add_edges(graph, keys, edges, A_i, A_j)
+    for factor in cache["edge_factors"]:
+        graph.add(factor)
 
     if solver == "subgraph":
         params = gtsam.SubgraphSolverParameters()
@@ -525,8 +542,9 @@ def _fit_tiled(
         keys = [X_KEY(p) for p in range(mem.size)]
         A, b = _node_blocks(samples, mem, J_pilot, sigma_px, sigma_q)
         graph = _node_graph(A, b, keys)
-        A_i, A_j = _edge_blocks(c[mem], le, sigma_link, sigma_smooth, dm)
-        _add_edges(graph, keys, le, A_i, A_j)
+        A_i, A_j = _edge_blocks(c[mem], le, dm, dm * dv)
+        for factor in _edge_factors(keys, le, A_i, A_j, _edge_sigmas(sigma_link, sigma_smooth)):
+            graph.add(factor)
         x, _ = _optimize(graph, None, mem.size, nx, dm, names=mem)
         keep = core[starts[t0]:starts[t1]]
         q[mem[keep]], J[mem[keep]] = x[keep, :dm], x[keep, dm:].reshape(-1, dm, dv)
@@ -606,9 +624,9 @@ def fit_factor_graph(
     ss_user = _sigma_vector(sigma_smooth, dm * dv, "sigma_smooth", "dm*dv")
 
     c = np.array(samples.node_c_px)
-    J_pilot = finite_difference_jacobians(samples.delta_c_px, samples.delta_q)
+    J_pilot, Vr = _finite_differences(samples.delta_c_px, samples.delta_q)
     if sq is None:
-        sq = _estimate_sigma_q(samples, J_pilot, sp)
+        sq = _estimate_sigma_q(samples, J_pilot, sp, Vr)
     edges = neighbour_edges(samples, k_neighbours)
     q_scale = np.sqrt(np.mean(samples.delta_q**2, axis=(0, 1)))
     J_scale = np.sqrt(np.mean(J_pilot.reshape(-1, dm * dv) ** 2, axis=0))
