@@ -82,6 +82,15 @@ def default_blueprint(rig_or_cameras: StereoRig | Iterable[Camera], *,
     )
 
 
+LEGEND_MAX_ROWS = 7
+"""Estimators one crossing-error plot holds before its legend covers the lines (`catch_blueprint`)."""
+
+
+def _has_parameters(name: str) -> bool:
+    """Whether an estimator's name says it models drag or spin (``<backend>[_drag][_spin]``, ``gtsam_known_drag``)."""
+    return "drag" in name or "spin" in name
+
+
 def catch_blueprint(
     rig_or_cameras: StereoRig | Iterable[Camera],
     *,
@@ -90,6 +99,7 @@ def catch_blueprint(
     zoom_half_width_mm: float | None = None,
     error_range_mm: float | None = 100.0,
     arm: bool = False,
+    estimators: Sequence[str] = (),
 ) -> rrb.Blueprint:
     """The layout of `estim catch` and `estim compare`: the 3-D workspace with the cameras' images under
     it; the catch-plane view (y, z) [mm], the crossing error [mm] (and the arm's distance to its target,
@@ -107,6 +117,11 @@ def catch_blueprint(
         Upper end of the crossing-error axis [mm] (early frames are metres off); None: automatic.
     arm : bool
         Add the tab with the arm's distance to its target [mm] (``plots/arm_to_target_mm``).
+    estimators : names of the estimators recorded
+        More than `LEGEND_MAX_ROWS` of them: the crossing error is split in one plot for the
+        gravity-only estimators and one for those with drag or spin, each taller, with its
+        legend over the early frames (whose errors run off the axis) instead of over the
+        converged ones; a legend of 14 names covered most of one plot.
     """
     cameras = cameras_of(rig_or_cameras)
     image_views = [rrb.Spatial2DView(origin=image_entity(cam), name=cam.name) for cam in cameras]
@@ -126,9 +141,22 @@ def catch_blueprint(
                                  contents=["$origin/**", grid], visual_bounds=framed(float(zoom_half_width_mm)))
         plane = rrb.Horizontal(plane, zoom)
     axis = None if error_range_mm is None else rrb.ScalarAxis(range=(0.0, float(error_range_mm)))
-    errors = rrb.TimeSeriesView(origin=CROSSING_ERROR_ENTITY, name="crossing error [mm]", axis_y=axis,
-                                plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop))
-    mm_plots: rrb.View | rrb.Tabs = errors
+    names = list(estimators)
+    shares = [4, 3, 3]
+    errors: rrb.View | rrb.Vertical
+    if len(names) > LEGEND_MAX_ROWS:
+        groups = {"gravity only": [n for n in names if not _has_parameters(n)],
+                  "drag or spin": [n for n in names if _has_parameters(n)]}
+        views = [rrb.TimeSeriesView(origin=CROSSING_ERROR_ENTITY, name=f"crossing error [mm]: {label}",
+                                    contents=[f"$origin/{n}" for n in group], axis_y=axis,
+                                    plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop))
+                 for label, group in groups.items() if group]
+        errors = rrb.Vertical(*views) if len(views) > 1 else views[0]
+        shares = [3, 5, 2]
+    else:
+        errors = rrb.TimeSeriesView(origin=CROSSING_ERROR_ENTITY, name="crossing error [mm]", axis_y=axis,
+                                    plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop))
+    mm_plots: rrb.View | rrb.Vertical | rrb.Tabs = errors
     if arm:
         mm_plots = rrb.Tabs(errors, rrb.TimeSeriesView(origin=ARM_ERROR_ENTITY, name="arm to target [mm]",
                                                        plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop)),
@@ -138,7 +166,7 @@ def catch_blueprint(
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(_world_view("workspace", _eye(bounds)), rrb.Horizontal(*image_views), row_shares=[3, 2]),
-            rrb.Vertical(plane, mm_plots, pixels, row_shares=[4, 3, 3]),
+            rrb.Vertical(plane, mm_plots, pixels, row_shares=shares),
             column_shares=[3, 2],
         ),
         *_panels(),

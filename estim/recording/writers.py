@@ -272,4 +272,5 @@ def _catch_layout(rig: StereoRig, plane: Plane, crossing: FloatArray, capture_ra
     zoom = zoom_half_width_mm(estimates)
     # the error axis: the zoom's scale, so that the converged estimators are told apart (early frames run off)
     return catch_blueprint(rig, bounds=bounds, plane_view=(centre, plane_view_half_width_mm(capture_radius_m)),
-                           zoom_half_width_mm=zoom, error_range_mm=2.0 * zoom, arm=arm)
+                           zoom_half_width_mm=zoom, error_range_mm=2.0 * zoom, arm=arm,
+                           estimators=[s.name for s in estimates])

@@ -141,6 +141,24 @@ def test_one_colour_per_estimator_in_every_view(tmp_path, rig, throw):
     assert recording.estimator_color("isam2") == recording.estimate_color("isam2")
 
 
+def test_many_estimators_share_out_the_crossing_error_plots(tmp_path, rig, throw):
+    """14 estimators (the tennis compare): one plot per model family, together holding each name once."""
+    track, p = throw
+    crossing = np.array([-3.0, -0.75, 1.67])
+    names = ["thesis", "lsq", "kf", "ekf", "ukf", "gtsam", "isam2", "fixed_lag", "ekf_drag", "ukf_drag",
+             "gtsam_drag", "isam2_drag", "fixed_lag_drag", "gtsam_known_drag"]
+    series = [_series(n, crossing, track.t_s, 1e-4 * i) for i, n in enumerate(names)]
+    path = recording.write_catch_recording(tmp_path / "many.rrd", rig, PLANE, track, p, crossing, series,
+                                           capture_radius_m=0.03, ball_radius_m=0.03, recording_id="many")
+    plots = [v for v in recording.blueprint_views(path) if v.name.startswith("crossing error")]
+    assert sorted(v.name for v in plots) == ["crossing error [mm]: drag or spin", "crossing error [mm]: gravity only"]
+    shown = sorted(q.rsplit("/", 1)[1] for v in plots for q in v.contents)
+    assert shown == sorted(names)
+    assert all(len(v.contents) <= 8 for v in plots)
+    few = recording.blueprint_views(_catch_file(tmp_path, rig, throw, images=False))
+    assert [v.name for v in few if v.name.startswith("crossing error")] == ["crossing error [mm]"]
+
+
 def test_dataset_view_and_jacnet_views_are_not_empty(tmp_path, rig, throw):
     track, p = throw
     one = recording.write_throw_recording(tmp_path / "one.rrd", rig, track, p_world_true=p, plane=PLANE)
