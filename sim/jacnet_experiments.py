@@ -48,6 +48,15 @@ Scale case
     poses in pybullet is needlessly slow). Fit and query times, storage, and
     positioning errors at random points (noise-free plant).
 
+Seeds and workers
+    Node i of the grid, Table I run i and bump run i each draw their noise from
+    their own generator, ``default_rng([seed, stream, i])`` (streams 0, 1, 4;
+    `sim.workcell.measure.item_rng`; both fits see the same runs' noise), so
+    ``executor=`` (``estim jacnet --workers N`` / ``--scheduler``) runs them as
+    batches on Dask, each task in a workcell (pybullet client) built on the worker,
+    and the report less its wall times (``as_dict(timings=False)``, what ``--json``
+    writes) is the same for 1, 2 or N workers and any ``chunk_size``.
+
 Rerun (``rrd=path``): the cameras, the nodes in 3-D and in each image, every
 node's Jacobian as image arrows per motor axis and fit, and a few positioning
 runs (Table I and bump) cycle by cycle on the ``cycle`` timeline
@@ -73,7 +82,7 @@ from estim import Camera
 from estim.errors import InvalidInputError
 from estim.jacnet import JacobianNetwork, PositioningResult, position
 from estim.jacnet import bench as jacnet_bench
-from estim.parallel import ExecutorSpec, check_executor, executor_scope, parallel_map
+from estim.parallel import ExecutorSpec, check_executor, executor_scope, n_workers, parallel_map
 from estim.typing import FloatArray, NDArray
 from estim.jacnet.samples import save_samples
 from sim.workcell import GridSpec, Workcell, WorkcellPlant, measure_grid, mm_per_px
@@ -812,8 +821,11 @@ def run_experiments(
                 runs = _runs(ex, cell, make_cell, net, mode, (seed, 1), targets, _NEVER_TOL_PX, _TABLE_CYCLES,
                              chunk_size, progress, f"Table I ({method})")
                 table = _table(runs, points, targets, central, log_table)
+                # 25 short runs: one task per worker (a task builds a workcell, ~25 ms)
+                bump_chunk = chunk_size if chunk_size is not None or ex is None else math.ceil(
+                    bump_c.shape[0] / n_workers(ex))
                 runs = _runs(ex, bumped_cell, make_bumped, net, mode, (seed, 4), bump_c, PAPER["bump_tol_px"],
-                             _BUMP_MAX_CYCLES, chunk_size, progress, f"camera bump ({method})")
+                             _BUMP_MAX_CYCLES, bump_chunk, progress, f"camera bump ({method})")
                 bump = _bump(runs, bump_p, bump_c, bump_shift, bump_deg, -bump_deg, PAPER["bump_tol_px"],
                              _BUMP_MAX_CYCLES, log_bump)
                 results.append(FitResult(method, fit_s, net, table, bump, _file_bytes(net)))

@@ -23,7 +23,7 @@ def client():
 
     from estim.parallel import BLAS_ENV
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
                       env=dict(BLAS_ENV)) as cluster, Client(cluster, set_as_default=False) as c:
         yield c
 
