@@ -191,19 +191,7 @@ class RobustInitialiser:
         gate3 = self._gates[3]
         fixed = self._fixed_model()
         best: tuple[int, float, np.ndarray] | None = None
-        for i, j in itertools.combinations(range(len(pts)), 2):
-            try:
-                x, P, _ = fit_state(fixed, ParamLayout(), None, t[[i, j]] - t[j], p[[i, j]], W[[i, j]])
-            except np.linalg.LinAlgError:
-                continue
-            d2 = np.empty(len(pts))
-            for m in range(len(pts)):
-                xm, Phi = fixed.propagate_state_jacobian(x, float(t[m] - t[j]), ParamLayout())
-                J = Phi[:3]
-                S = R[m] + J @ P @ J.T
-                r = p[m] - xm[:3]
-                d2[m] = float(r @ np.linalg.solve(S, r))
-            inliers = d2 <= gate3
+        for inliers, d2 in self._pair_tests(fixed, t, p, R, W):
             score = (int(inliers.sum()), -float(d2[inliers].sum()))
             if best is None or score > (best[0], best[1]):
                 best = (score[0], score[1], inliers)
@@ -221,6 +209,59 @@ class RobustInitialiser:
             return None
         self._points = []
         return InitResult(x, P, t_ref, tuple(float(v) for v in t_in), int((~inl).sum()), chi2_fit)
+
+    def _pair_tests(self, fixed: BallisticModel, t: FloatArray, p: FloatArray, R: FloatArray,
+                    W: FloatArray) -> list[tuple[np.ndarray, FloatArray]]:
+        """For every pair (i, j) of the window, in `itertools.combinations` order: the trajectory
+        through the two points and each point's Mahalanobis distance to it (module docstring),
+        as (inliers, d2). Pairs whose fit is singular are left out."""
+        n = len(t)
+        gate3 = self._gates[3]
+        pairs = list(itertools.combinations(range(n), 2))
+        out = []
+        if fixed.is_linear:
+            # Gravity only: the pair fit is one linear solve and the carried state is closed form,
+            # p_m = p + v tau_m - g tau_m^2 / 2 e_z with J_m = [I, tau_m I]: all pairs at once.
+            ii = np.array([a for a, _ in pairs])
+            jj = np.array([b for _, b in pairs])
+            tau = t[None, :] - t[jj][:, None]                                # (n_pairs, n): time from point j
+            A = np.zeros((len(pairs), n, 3, 6))
+            A[..., :3] = np.eye(3)
+            A[..., 3:] = tau[..., None, None] * np.eye(3)
+            b = np.broadcast_to(p, (len(pairs), n, 3)).copy()
+            b[..., 2] += 0.5 * fixed.g_mps2 * tau**2
+            sel = np.zeros((len(pairs), n), bool)
+            sel[np.arange(len(pairs)), ii] = True
+            sel[np.arange(len(pairs)), jj] = True
+            WA = np.einsum("mkl,qmlj->qmkj", W, A) * sel[..., None, None]
+            info = np.einsum("qmki,qmkj->qij", A, WA)
+            rhs = np.einsum("qmki,qmk->qi", WA, b)
+            ok = np.linalg.slogdet(info)[0] != 0.0
+            good = np.flatnonzero(ok)
+            if good.size == 0:
+                return []
+            P = np.linalg.inv(info[good])
+            x = np.einsum("qij,qj->qi", P, rhs[good])
+            r = b[good] - np.einsum("qmkj,qj->qmk", A[good], x)              # p_m - carried state
+            S = R[None] + np.einsum("qmki,qij,qmlj->qmkl", A[good], P, A[good])
+            d2 = np.einsum("qmk,qmk->qm", r, np.linalg.solve(S, r[..., None])[..., 0])
+            full = np.full((len(pairs), n), np.inf)
+            full[good] = d2
+            for q in good:
+                out.append((full[q] <= gate3, full[q]))
+            return out
+        for i, j in pairs:
+            try:
+                x, P, _ = fit_state(fixed, ParamLayout(), None, t[[i, j]] - t[j], p[[i, j]], W[[i, j]])
+            except np.linalg.LinAlgError:
+                continue
+            xm, Phi = fixed.propagate_state_jacobian_batch(np.repeat(x[None], n, axis=0), t - t[j], ParamLayout())
+            J = Phi[:, :3, :]
+            S = R + np.einsum("mki,ij,mlj->mkl", J, P, J)
+            r = p - xm[:, :3]
+            d2 = np.einsum("mk,mk->m", r, np.linalg.solve(S, r[..., None])[..., 0])
+            out.append((d2 <= gate3, d2))
+        return out
 
     def _fixed_model(self) -> BallisticModel:
         """The model with the estimated parameters at their prior means (for the minimal sets)."""

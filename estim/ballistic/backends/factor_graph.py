@@ -24,11 +24,12 @@ its block LDL^T with the velocity first::
     r_p | r_v    ~ N(dt/2 r_v, q dt^3/12 I)               (conditional)
     r_p - dt/2 r_v = P(k+1) - P(k) - dt/2 (V(k) + V(k+1)) (trapezoid rule; g cancels)
 
-The first term is a ``BetweenFactorVector(V(k), V(k+1), -g dt e_z)``; the second
-a 4-key ``JacobianFactor`` (built through ``GaussianConditional``, which takes
-any number of keys) wrapped in a ``LinearContainerFactor`` whose linearisation
-point is ZERO for all four keys: without that point the container treats the
-factor as acting on the update delta and its error is silently 0.
+Both rows are linear in the four states: whitened (``/ sigma_p``, ``/ sigma_v``), the
+steps of `GRAVITY_CHUNK_STEPS` consecutive frames are one ``JacobianFactor`` (built
+through ``GaussianConditional``, which takes any number of keys) wrapped in a
+``LinearContainerFactor`` whose linearisation point is ZERO for all its keys: without
+that point the container treats the factor as acting on the update delta and its
+error is silently 0.
 
 Dynamics with drag or spin (known or estimated): one ``CustomFactor`` per step
 over (P(k), V(k), P(k+1), V(k+1)[, K(0)][, W(0)]) with the residual
@@ -87,20 +88,39 @@ def _zero_point(keys_p: tuple[int, ...], keys_v: tuple[int, ...]) -> gtsam.Value
 
 
 def gravity_dynamics_factors(k0: int, k1: int, dt_s: float, g_mps2: float, q_m2ps3: float) -> list:
-    """The two native factors of one gravity-only step k0 -> k1 (module docstring).
+    """The native factor of one gravity-only step k0 -> k1 (module docstring): ``[LinearContainerFactor]``."""
+    return [gravity_chunk_factor([k0, k1], [dt_s], g_mps2, q_m2ps3)]
 
-    Returns ``[BetweenFactorVector, LinearContainerFactor]``: the marginal of r_v
-    and the conditional of r_p given r_v of the exact white-noise-acceleration Q.
+
+GRAVITY_CHUNK_STEPS = 4   # gravity steps per linear factor in batch graphs (measured: the build
+                          # costs ~3x less than one factor per step, the elimination the same)
+
+
+def gravity_chunk_factor(ks: list[int], dts_s: FloatArray, g_mps2: float, q_m2ps3: float) -> gtsam.LinearContainerFactor:
+    """The M = len(dts_s) gravity steps between the frames ks[0], ..., ks[M] as ONE linear factor.
+
+    Each step's two rows of the module docstring, whitened, ``(r_p - dt/2 r_v) / sigma_p`` and
+    ``r_v / sigma_v`` (`whitened_gravity_step`), stacked (6M rows) in a ``JacobianFactor``
+    built through ``GaussianConditional`` (which takes any number of keys) and wrapped in a
+    ``LinearContainerFactor`` linearised at ZERO: without that point the container treats the
+    factor as acting on the update delta and its error is silently 0.
     """
-    sigma_v = math.sqrt(q_m2ps3 * dt_s)                 # r_v ~ N(0, q dt I)
-    sigma_p = math.sqrt(q_m2ps3 * dt_s**3 / 12.0)       # r_p | r_v ~ N(dt/2 r_v, q dt^3/12 I)
-    # V(k1) - V(k0) = -g dt e_z (eq. 4.8, Lund 2002)
-    vel = gtsam.BetweenFactorVector(V(k0), V(k1), -g_mps2 * dt_s * _E_Z, gtsam.noiseModel.Isotropic.Sigma(3, sigma_v))
-    # P(k1) - P(k0) - dt/2 (V(k0) + V(k1)) = 0: r_p - dt/2 r_v, exact for constant gravity (eq. 4.7)
-    terms = [(P(k1), _I3), (P(k0), -_I3), (V(k0), -0.5 * dt_s * _I3), (V(k1), -0.5 * dt_s * _I3)]
-    conditional = gtsam.GaussianConditional(terms, 1, np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, sigma_p))
-    pos = gtsam.LinearContainerFactor(gtsam.JacobianFactor(conditional), _zero_point((P(k0), P(k1)), (V(k0), V(k1))))
-    return [vel, pos]
+    M = len(dts_s)
+    rows = 6 * M
+    blocks = {}
+    b = np.zeros(rows)
+    for j, dt in enumerate(dts_s):
+        A1, A0, bj = whitened_gravity_step(float(dt), g_mps2, q_m2ps3)
+        for key, A, col in ((P(ks[j + 1]), A1, 0), (V(ks[j + 1]), A1, 3), (P(ks[j]), A0, 0), (V(ks[j]), A0, 3)):
+            if key not in blocks:
+                blocks[key] = np.zeros((rows, 3))
+            blocks[key][6 * j:6 * j + 6] = A[:, col:col + 3]
+        b[6 * j:6 * j + 6] = bj
+    keys = [key for k in reversed(ks) for key in (P(k), V(k))]     # the later states are the frontals
+    conditional = gtsam.GaussianConditional([(key, blocks[key]) for key in keys], 2 * M, b,
+                                            gtsam.noiseModel.Unit.Create(rows))
+    return gtsam.LinearContainerFactor(gtsam.JacobianFactor(conditional), _zero_point(tuple(P(k) for k in ks),
+                                                                                      tuple(V(k) for k in ks)))
 
 
 def nonlinear_error_function(model: BallisticModel, dt_s: float, layout: ParamLayout) -> Callable:
@@ -223,10 +243,11 @@ def chunked_dynamics_factor(k0: int, dts_s: FloatArray, model: BallisticModel, l
 def batch_dynamics_factors(dts_s: FloatArray, model: BallisticModel, layout: ParamLayout, q_m2ps3: float,
                            chunk: int | None = None) -> list:
     """The dynamics of a whole batch graph over frames 0..N (N = len(dts_s) steps)."""
-    chunk = CHUNK_STEPS if chunk is None else chunk
     if model.is_linear and layout.dim == 6:
-        return [f for k, dt in enumerate(dts_s) for f in gravity_dynamics_factors(k, k + 1, float(dt), model.g_mps2,
-                                                                                   q_m2ps3)]
+        m = GRAVITY_CHUNK_STEPS if chunk is None else chunk
+        return [gravity_chunk_factor(list(range(k, min(k + m, len(dts_s)) + 1)), dts_s[k:k + m], model.g_mps2, q_m2ps3)
+                for k in range(0, len(dts_s), m)]
+    chunk = CHUNK_STEPS if chunk is None else chunk
     return [chunked_dynamics_factor(k, dts_s[k:k + chunk], model, layout, q_m2ps3)
             for k in range(0, len(dts_s), chunk)]
 
@@ -393,8 +414,9 @@ class StateFactors:
     whitened by R^-1/2 (``S = R^-1/2 H``, ``c = R^-1/2 (z - h(p^-))``), as one
     ``PriorFactorVector`` on X(k) whose noise is the 6x6 square-root information
     ``[[S, 0], [0, 0]]`` (S on the position, nothing on the velocity; ``smart=False`` keeps
-    the zero rows) and whose mean solves ``S (mean - p^-) = c``. More than three rows are
-    first reduced to three by QR (``|S d - c|^2 = |R3 d - Q^T c|^2`` plus a constant). The
+    the zero rows) and whose mean solves ``S (mean - p^-) = c``. Three rows or more are
+    first reduced to the three of the information form, ``U^T U = H^T R^-1 H`` and
+    ``mean = p^- + (H^T R^-1 H)^-1 H^T R^-1 (z - h(p^-))`` (the same quadratic up to a constant). The
     linearisation error is second order in |p - p^-|: the online estimate sits ~1e-5 m from
     the batch optimum of the pixel factors on the thesis throw, as ISAM2 with projection
     factors and one Gauss-Newton step per frame did (`SmootherTracker.refine` relinearises).
@@ -436,35 +458,34 @@ class StateFactors:
 
     def measurement(self, k: int, frame: object, rows: np.ndarray, x_at: FloatArray) -> gtsam.NonlinearFactor | None:
         """The factor of the frame's `rows` on X(k), linearised at the state `x_at` (class docstring);
-        None when h or H is not finite there (the position is behind a camera)."""
+        None when h or H is not finite there (the position is behind a camera) or the rows do not
+        fix the position they should (parallel rays)."""
         sensor = self.sensor
         p = np.asarray(x_at[:3], dtype=np.float64)
         h, H = sensor.h(p)[rows], sensor.jacobian(p)[rows]
         if not (np.isfinite(h).all() and np.isfinite(H).all()):
             return None
         R = sensor.noise_cov(frame, rows)
+        y = sensor.flat(frame)[rows] - h
         d = np.diagonal(R)
-        if np.count_nonzero(R) == d.shape[0]:                # diagonal R (pixels): R^-1/2 = diag(d^-1/2)
-            w = 1.0 / np.sqrt(d)
-            S, c = w[:, None] * H, w * (sensor.flat(frame)[rows] - h)
-        else:
-            W = np.linalg.inv(np.linalg.cholesky(R))
-            S, c = W @ H, W @ (sensor.flat(frame)[rows] - h)
+        diagonal = np.count_nonzero(R) == d.shape[0]
         S6 = np.zeros((6, 6))
         mean = np.zeros(6)
-        m = S.shape[0]
-        try:
-            if m >= 3:                                       # |S d - c|^2 = |R3 d - Q^T c|^2 + const
-                if m > 3:
-                    Qm, S = np.linalg.qr(S)
-                    c = Qm.T @ c
-                S6[:3, :3] = S
-                mean[:3] = p + np.linalg.solve(S, c)
-            else:                                            # one camera: S^+ = S^T (S S^T)^-1
-                S6[:m, :3] = S
-                mean[:3] = p + S.T @ np.linalg.solve(S @ S.T, c)
-        except np.linalg.LinAlgError:
-            return None                                      # degenerate rays at x_at
+        if y.shape[0] < 3:                                   # one camera: S = R^-1/2 H, mean p + S^+ c
+            W = np.diag(1.0 / np.sqrt(d)) if diagonal else np.linalg.inv(np.linalg.cholesky(R))
+            S, c = W @ H, W @ y
+            SSt = S @ S.T
+            if not abs(np.linalg.det(SSt)) > 0.0:
+                return None
+            S6[:S.shape[0], :3] = S
+            mean[:3] = p + S.T @ np.linalg.solve(SSt, c)
+        else:                                                # information form: U^T U = H^T R^-1 H
+            HtRinv = (H / d[:, None]).T if diagonal else np.linalg.solve(R, H).T
+            U = _cholesky3_upper(HtRinv @ H)
+            if U is None:
+                return None
+            S6[:3, :3] = U
+            mean[:3] = p + _solve_upper3(U, HtRinv @ y)
         noise = robust_noise(gtsam.noiseModel.Gaussian.SqrtInformation(S6, False), self.robust)
         return gtsam.PriorFactorVector(X(k), mean, noise)
 
@@ -474,6 +495,39 @@ class StateFactors:
 
 
 _ZERO6 = np.zeros(6)
+
+
+def _cholesky3_upper(A: FloatArray) -> FloatArray | None:
+    """Upper U with U^T U = A for a symmetric 3x3 A, in scalar arithmetic (numpy's costs ~10 us
+    a call here; this runs for every frame of the online smoothers); None unless A is positive
+    definite to working precision."""
+    (a, b, c), (_, d, e), (_, _, f) = A.tolist()
+    if not a > 0.0:
+        return None
+    u00 = math.sqrt(a)
+    u01, u02 = b / u00, c / u00
+    s11 = d - u01 * u01
+    if not s11 > 1e-12 * d:
+        return None
+    u11 = math.sqrt(s11)
+    u12 = (e - u01 * u02) / u11
+    s22 = f - u02 * u02 - u12 * u12
+    if not s22 > 1e-12 * f:
+        return None
+    return np.array([[u00, u01, u02], [0.0, u11, u12], [0.0, 0.0, math.sqrt(s22)]])
+
+
+def _solve_upper3(U: FloatArray, g: FloatArray) -> FloatArray:
+    """x with U^T U x = g (U upper triangular 3x3): forward then back substitution."""
+    (u00, u01, u02), (_, u11, u12), (_, _, u22) = U.tolist()
+    g0, g1, g2 = g.tolist()
+    w0 = g0 / u00
+    w1 = (g1 - u01 * w0) / u11
+    w2 = (g2 - u02 * w0 - u12 * w1) / u22
+    x2 = w2 / u22
+    x1 = (w1 - u12 * x2) / u11
+    x0 = (w0 - u01 * x1 - u02 * x2) / u00
+    return np.array([x0, x1, x2])
 
 
 def insert_online_state(values: gtsam.Values, k: int, x: FloatArray) -> None:

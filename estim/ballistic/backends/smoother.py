@@ -51,6 +51,8 @@ from estim.typing import BoolArray, FloatArray
 RELINEARIZE_THRESHOLD = 1e-4   # ISAM2: relinearise variables whose delta exceeds this [m, m/s, 1/m, rad/s]
 NONLINEAR_RELINEARIZE_SKIP = 10   # ISAM2 updates between relinearisations with drag or spin
 LM_MAX_ITERATIONS = 100
+GN_MAX_ITERATIONS = 10
+GN_RELATIVE_TOL = 1e-9        # Gauss-Newton stops when the error falls by less (the state is then ~1e-10 m off)
 CONTINUATION_Q_M2PS3 = 0.1     # first-stage process noise when parameters are estimated [m^2/s^3]
 # Online: after this many frames of a track, every frame is linearised again at its estimate
 # (`SmootherTracker.refine_measurements`). The early frames were linearised at predictions a few mm
@@ -75,6 +77,34 @@ def _levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Value
     optimizer = gtsam.LevenbergMarquardtOptimizer(graph, initial, params)
     result = optimizer.optimize()
     return result, int(optimizer.iterations())
+
+
+def _solve_graph(graph: gtsam.NonlinearFactorGraph,
+                 initial: gtsam.Values) -> tuple[gtsam.Values, int, float, float, bool]:
+    """Gauss-Newton (QR) from `initial`, or Levenberg-Marquardt where GN does not converge.
+
+    From the consensus start GN takes 3-4 steps where LM takes as many, each ~2x dearer (the
+    damped system). GN has no safeguard: when its error ends above the start's, or is not
+    finite, or it runs out of iterations (a wild detection far from the start, or a poor
+    start with drag), LM solves from the same start. Returns (values, iterations,
+    initial error, final error).
+    """
+    params = gtsam.GaussNewtonParams()
+    params.setMaxIterations(GN_MAX_ITERATIONS)
+    params.setRelativeErrorTol(GN_RELATIVE_TOL)
+    params.setAbsoluteErrorTol(1e-20)
+    params.setLinearSolverType("MULTIFRONTAL_QR")
+    optimizer = gtsam.GaussNewtonOptimizer(graph, initial, params)
+    e0 = float(optimizer.error())
+    try:
+        result = optimizer.optimize()
+        e1, it = float(optimizer.error()), int(optimizer.iterations())
+        if math.isfinite(e1) and e1 <= e0 and it < GN_MAX_ITERATIONS:
+            return result, it, e0, e1, True
+    except RuntimeError:             # an indeterminate linear system on the way
+        it = GN_MAX_ITERATIONS
+    result, more = _levenberg_marquardt(graph, initial)
+    return result, it + more, e0, float(graph.error(result)), more < LM_MAX_ITERATIONS
 
 
 def initial_trajectory(sensor: SensorModel, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
@@ -165,17 +195,19 @@ def estimate_gtsam(
             # (~40 damped steps); solving first with soft dynamics takes ~3 + 3 steps to the same optimum.
             soft, _ = build(CONTINUATION_Q_M2PS3, rows_used)
             initial, it = _levenberg_marquardt(soft, initial, relative_tol=1e-6)
-        result, more = _levenberg_marquardt(graph, initial)
-        return graph, values, result, it + more, more
+        result, more, e0, e1, converged = _solve_graph(graph, initial)
+        errors["initial"], errors["final"] = (e0 if initial is values else float(graph.error(values))), e1
+        return graph, values, result, it + more, converged
 
-    graph, values, result, iterations, last = solve(rows)
+    errors: dict[str, float] = {}
+    graph, values, result, iterations, converged = solve(rows)
     # Residual test of every observation at the solution (one policy, batch side).
     flagged = _inconsistent_observations(sensor, frames, rows, result, layout, gates)
     n_flagged = sum(int(m.sum()) for m in flagged)
     flags = []
     if n_flagged and robust is not None:
         kept = [r & ~m for r, m in zip(rows, flagged)]
-        graph, values, result, more_it, last = solve(kept, result)
+        graph, values, result, more_it, converged = solve(kept, result)
         iterations += more_it
     elif n_flagged:
         flags.append("outliers")
@@ -185,11 +217,11 @@ def estimate_gtsam(
     x = fg.read_state(result, n, layout)
     if len(frames) < FEW_FRAMES:
         flags.append("few_frames")
-    if last >= LM_MAX_ITERATIONS:
+    if not converged:
         flags.append("not_converged")
     n_obs_flagged = sum(int(m.sum()) // (2 if sensor.noise_unit == "px" else 3) for m in flagged)
-    info = {"iterations": iterations, "initial_error": float(graph.error(values)),
-            "final_error": float(graph.error(result)), "n_factors": int(graph.size()), "q_m2ps3": q,
+    info = {"iterations": iterations, "initial_error": errors["initial"],
+            "final_error": errors["final"], "n_factors": int(graph.size()), "q_m2ps3": q,
             "outliers_rejected": n_refused + start.n_outliers + n_obs_flagged, "reinitialised": 0,
             "n_rejected": n_refused + start.n_outliers + n_obs_flagged}
     return _estimate("gtsam" + layout.suffix, model, layout, frames[n].t_s, x, cov, frames[0].t_s, len(frames),
@@ -225,14 +257,14 @@ def _inconsistent_observations(sensor: SensorModel, frames: list[Frame], rows: l
     """Rows of observations whose whitened residual at the solution fails the chi-square gate."""
     p = np.array([result.atPoint3(P(k)) for k in range(len(frames))])
     d2 = sensor.residual_chi2(frames, p)                                 # (N, n_groups)
-    out = []
-    for k, r in enumerate(rows):
-        bad = np.zeros_like(r)
-        for g, group in enumerate(sensor.groups):
-            if r[group].all() and not d2[k, g] <= gates[len(group)]:
-                bad[group] = True
-        out.append(bad)
-    return out
+    used = np.array(rows)                                                # (N, dim)
+    bad = np.zeros_like(used)
+    for g, group in enumerate(sensor.groups):
+        full = used[:, group].all(axis=1)
+        fails = full & ~(d2[:, g] <= gates[len(group)])
+        if fails.any():
+            bad[np.ix_(fails, group)] = True
+    return list(bad)
 
 
 def _estimate(method: str, model: BallisticModel, layout: ParamLayout, t_s: float, x: FloatArray, cov: FloatArray,

@@ -144,7 +144,7 @@ def test_gravity_dynamics_factors_are_the_exact_whitened_q():
 def test_linear_container_without_zero_point_is_silently_wrong():
     """The pitfall of docs/libraries.md (GTSAM), pinned: no linearisation point -> error 0 at any values."""
     dt, i3 = 0.03, np.eye(3)
-    ours = gravity_dynamics_factors(0, 1, dt, G, 1.0)[1]
+    ours = gravity_dynamics_factors(0, 1, dt, G, 1.0)[0]
     conditional = gtsam.GaussianConditional([(P(1), i3), (P(0), -i3), (V(0), -dt / 2 * i3), (V(1), -dt / 2 * i3)], 1,
                                             np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, 1e-3))
     bare = gtsam.LinearContainerFactor(gtsam.JacobianFactor(conditional))
@@ -541,6 +541,26 @@ def test_too_few_stereo_frames(rig, n_both):
     with pytest.raises(estim.InsufficientDataError, match=f"track has {n_both} frame\\(s\\) with a 3-D point.*the "
                                                          "gtsam needs at least 3"):
         estimate_gtsam(rig, estim.StereoTrack(T20, uv))
+
+
+def test_gravity_chunk_factor_is_the_sum_of_single_steps():
+    dts = np.array([0.03, 0.03, 0.02, 0.035, 0.03])
+    q = 1e-3
+    rng = np.random.default_rng(5)
+    values = gtsam.Values()
+    xs = [X0]
+    for dt in dts:
+        xs.append(GRAVITY.propagate(xs[-1], dt) + rng.normal(0, 1e-3, 6))
+    for k, xk in enumerate(xs):
+        factor_graph.insert_state(values, k, xk)
+    singles = [f for k, dt in enumerate(dts) for f in gravity_dynamics_factors(k, k + 1, dt, G, q)]
+    chunks = factor_graph.batch_dynamics_factors(dts, GRAVITY, ParamLayout(), q, chunk=3)
+    assert len(chunks) == 2
+    Q_inv = [np.linalg.inv(process_noise(dt, q)) for dt in dts]
+    expected = sum(0.5 * r @ Qi @ r for r, Qi in ((xs[k + 1] - GRAVITY.propagate(xs[k], dt), Q_inv[k])
+                                                   for k, dt in enumerate(dts)))
+    assert sum(f.error(values) for f in chunks) == pytest.approx(expected, rel=1e-9)
+    assert sum(f.error(values) for f in singles) == pytest.approx(expected, rel=1e-9)
 
 
 @pytest.mark.parametrize("layout", [ParamLayout(), ParamLayout(True), ParamLayout(True, True)])
