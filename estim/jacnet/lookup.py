@@ -16,8 +16,10 @@ Candidates of a cell
     ``(centre - (m + n)/2) . (n - m) + (cell_px / 2) |n - m|_1``. A cell keeps m and
     every n, among the centre's `k_candidates` nearest nodes, for which that
     maximum is positive. If even the last of those k passes the test, the cell
-    might miss a candidate and is marked for the k-d tree (as are points outside
-    the box). The answer is therefore always the true nearest node (ties aside).
+    might miss a candidate: it is examined again with 4x as many (up to
+    `max_candidates`), and only if that still does not settle it is it marked for the
+    k-d tree (as are points outside the box). The answer is therefore always the true
+    nearest node (ties aside).
 
 Layout (why it is plain Python, not numpy)
     A query touches a handful of numbers, where each numpy call on a tiny array
@@ -43,11 +45,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from estim.errors import InvalidInputError
-from estim.typing import FloatArray
+from estim.typing import BoolArray, FloatArray, NDArray
 
 __all__ = ["CellIndex"]
 
 _FALLBACK = -1
+_MAX_CANDIDATES = 192  # most nodes examined for one cell when building
 
 
 class CellIndex:
@@ -66,10 +69,13 @@ class CellIndex:
         Nodes examined per cell when building (default 12).
     max_cells : int, optional
         Upper bound on the number of cells (default ``max(4096, 32 N)``).
+    max_candidates : int
+        Where `k_candidates` do not settle a cell, it is asked again with 4x as many,
+        up to this many (default 192); a cell still unsettled is left to the k-d tree.
     """
 
     def __init__(self, points: FloatArray, tree: cKDTree, cell_px: float | None = None, k_candidates: int = 12,
-                 max_cells: int | None = None) -> None:
+                 max_cells: int | None = None, max_candidates: int = _MAX_CANDIDATES) -> None:
         pts = np.asarray(points, dtype=np.float64)
         n, d = pts.shape
         self._tree = tree
@@ -100,8 +106,47 @@ class CellIndex:
         axes = [lo[a] + (np.arange(shape[a]) + 0.5) * cell for a in range(d)]
         centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(n_cells, d)
         k = min(int(k_candidates), n)
-        _, nn = tree.query(centres, k=k)
-        nn = np.asarray(nn, dtype=np.int64).reshape(n_cells, k)
+        nn, keep = self._candidates(pts, centres, k, cell)
+        code = nn[:, 0].copy()
+        # a cell whose k-th candidate still passes might miss one: ask again with 4x the
+        # candidates, for those cells only (a few percent), so that the k-d tree is needed
+        # at query time only outside the box
+        fallback = keep[:, -1] & (k > 1) & (k < n)
+        cand_rows: list[np.ndarray] = []
+        cand_cells: list[np.ndarray] = []
+        for_cells = np.arange(n_cells)
+        while True:
+            multi = np.nonzero((keep.sum(axis=1) > 1) & ~fallback)[0]
+            cand_cells.append(for_cells[multi])
+            cand_rows.append(np.where(keep[multi], nn[multi], -1))
+            if not fallback.any() or k >= min(n, max_candidates):
+                break
+            for_cells = for_cells[fallback]
+            k = min(4 * k, n, max(max_candidates, k))
+            nn, keep = self._candidates(pts, centres[for_cells], k, cell)
+            fallback = keep[:, -1] & (k < n)
+        code[for_cells[fallback]] = _FALLBACK
+        # several candidates: ((node, x, y, ...), ...), one shared tuple per node and per distinct
+        # candidate set (neighbouring cells mostly share theirs), so the table stays small
+        self._points_list = pts.tolist()
+        node = [(j, *p) for j, p in enumerate(self._points_list)]
+        self._multi: list[tuple[tuple, ...]] = []
+        for cells_r, rows in zip(cand_cells, cand_rows):
+            if not cells_r.size:
+                continue
+            sets, slot = np.unique(rows, axis=0, return_inverse=True)
+            code[cells_r] = -2 - len(self._multi) - np.asarray(slot).reshape(-1)
+            self._multi += [tuple(node[j] for j in row if j >= 0) for row in sets.tolist()]
+        self._code = array("i", code.astype(np.int32).tobytes())
+        self._p3 = (*self._lo, self._inv, *self.shape, *self._strides[:2]) if d == 3 else None
+        self.n_fallback = int(np.count_nonzero(code == _FALLBACK))
+        self.n_multi = int(np.count_nonzero(code <= -2))
+
+    def _candidates(self, pts: FloatArray, centres: FloatArray, k: int,
+                    cell: float) -> tuple[NDArray[np.int64], BoolArray]:
+        """The `k` nodes nearest to each cell centre (C, k) and which of them the cell keeps (C, k)."""
+        _, nn = self._tree.query(centres, k=k)
+        nn = np.asarray(nn, dtype=np.int64).reshape(centres.shape[0], k)
         m = pts[nn[:, 0]]  # nearest node to each centre
         other = pts[nn]  # (C, k, d)
         diff = other - m[:, None, :]  # n - m
@@ -110,23 +155,7 @@ class CellIndex:
         highest = np.einsum("ckd,ckd->ck", centres[:, None, :] - mid, diff) + 0.5 * cell * np.abs(diff).sum(axis=2)
         keep = highest > 0.0
         keep[:, 0] = True
-        counts = keep.sum(axis=1)
-        fallback = keep[:, -1] & (k > 1) & (k < n)
-        code = nn[:, 0].copy()
-        code[fallback] = _FALLBACK
-        multi = np.nonzero((counts > 1) & ~fallback)[0]
-        # several candidates: ((node, x, y, ...), ...), one shared tuple per node and per distinct
-        # candidate set (neighbouring cells mostly share theirs), so the table stays small
-        self._points_list = pts.tolist()
-        node = [(j, *p) for j, p in enumerate(self._points_list)]
-        cand = np.where(keep[multi], nn[multi], -1)
-        sets, slot = np.unique(cand, axis=0, return_inverse=True) if multi.size else (cand, np.zeros(0, np.int64))
-        self._multi: list[tuple[tuple, ...]] = [tuple(node[j] for j in row if j >= 0) for row in sets.tolist()]
-        code[multi] = -2 - np.asarray(slot).reshape(-1)
-        self._code = array("i", code.astype(np.int32).tobytes())
-        self._p3 = (*self._lo, self._inv, *self.shape, *self._strides[:2]) if d == 3 else None
-        self.n_fallback = int(fallback.sum())
-        self.n_multi = int(multi.size)
+        return nn, keep
 
     @property
     def n_cells(self) -> int:

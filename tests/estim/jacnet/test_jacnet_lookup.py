@@ -36,11 +36,15 @@ def test_cell_index_on_a_coarse_grid_uses_the_fallback_and_is_still_exact():
     rng = np.random.default_rng(2)
     pts = rng.random((300, 3)) * 100
     tree = cKDTree(pts)
-    idx = CellIndex(pts, tree, cell_px=30.0, k_candidates=3)  # few candidates: many cells fall back
+    idx = CellIndex(pts, tree, cell_px=30.0, k_candidates=3, max_candidates=3)  # few candidates: many fall back
     assert idx.n_fallback > 0
     q = rng.random((2000, 3)) * 100
     got = np.array([idx.nearest(p) for p in q])
     np.testing.assert_array_equal(got, tree.query(q)[1])
+    # the same cells asked again with more candidates: none left to the k-d tree, still exact
+    grown = CellIndex(pts, tree, cell_px=30.0, k_candidates=3)
+    assert grown.n_fallback < idx.n_fallback and grown.n_multi > idx.n_multi
+    np.testing.assert_array_equal([grown.nearest(p) for p in q], tree.query(q)[1])
 
 
 def test_fast_path_matches_public_motor_for(net):
