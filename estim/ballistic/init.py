@@ -224,28 +224,29 @@ class RobustInitialiser:
             # p_m = p + v tau_m - g tau_m^2 / 2 e_z with J_m = [I, tau_m I]: all pairs at once.
             ii = np.array([a for a, _ in pairs])
             jj = np.array([b for _, b in pairs])
+            nq = len(pairs)
             tau = t[None, :] - t[jj][:, None]                                # (n_pairs, n): time from point j
-            A = np.zeros((len(pairs), n, 3, 6))
+            A = np.zeros((nq, n, 3, 6))
             A[..., :3] = np.eye(3)
             A[..., 3:] = tau[..., None, None] * np.eye(3)
-            b = np.broadcast_to(p, (len(pairs), n, 3)).copy()
+            b = np.broadcast_to(p, (nq, n, 3)).copy()
             b[..., 2] += 0.5 * fixed.g_mps2 * tau**2
-            sel = np.zeros((len(pairs), n), bool)
-            sel[np.arange(len(pairs)), ii] = True
-            sel[np.arange(len(pairs)), jj] = True
-            WA = np.einsum("mkl,qmlj->qmkj", W, A) * sel[..., None, None]
-            info = np.einsum("qmki,qmkj->qij", A, WA)
-            rhs = np.einsum("qmki,qmk->qi", WA, b)
-            ok = np.linalg.slogdet(info)[0] != 0.0
-            good = np.flatnonzero(ok)
+            At = A.swapaxes(-1, -2)                                          # (n_pairs, n, 6, 3)
+            AtW = At @ W[None]
+            q_idx = np.arange(nq)
+            pick = np.stack([ii, jj], axis=1)                                # the pair's own two points
+            info = (AtW[q_idx[:, None], pick] @ A[q_idx[:, None], pick]).sum(axis=1)
+            rhs = (AtW[q_idx[:, None], pick] @ b[q_idx[:, None], pick][..., None]).sum(axis=1)[..., 0]
+            good = np.flatnonzero(np.linalg.slogdet(info)[0] != 0.0)
             if good.size == 0:
                 return []
-            P = np.linalg.inv(info[good])
-            x = np.einsum("qij,qj->qi", P, rhs[good])
-            r = b[good] - np.einsum("qmkj,qj->qmk", A[good], x)              # p_m - carried state
-            S = R[None] + np.einsum("qmki,qij,qmlj->qmkl", A[good], P, A[good])
-            d2 = np.einsum("qmk,qmk->qm", r, np.linalg.solve(S, r[..., None])[..., 0])
-            full = np.full((len(pairs), n), np.inf)
+            P = np.linalg.inv(info[good])                                    # (g, 6, 6)
+            x = (P @ rhs[good][..., None])[..., 0]
+            Ag = A[good]
+            r = b[good] - (Ag @ x[:, None, :, None])[..., 0]                  # p_m - carried state
+            S = R[None] + Ag @ P[:, None] @ Ag.swapaxes(-1, -2)
+            d2 = (r * np.linalg.solve(S, r[..., None])[..., 0]).sum(axis=-1)
+            full = np.full((nq, n), np.inf)
             full[good] = d2
             for q in good:
                 out.append((full[q] <= gate3, full[q]))

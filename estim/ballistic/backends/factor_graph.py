@@ -47,6 +47,7 @@ system", so every factorisation here is QR.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 
@@ -80,10 +81,11 @@ def q_effective(process_noise_q: float, noise_scale: float, unit: str) -> float:
 def _zero_point(keys_p: tuple[int, ...], keys_v: tuple[int, ...]) -> gtsam.Values:
     """The zero linearisation point of a LinearContainerFactor (Point3 for P, Vector for V)."""
     zero = gtsam.Values()
+    z3 = np.zeros(3)
     for key in keys_p:
-        zero.insertPoint3(key, np.zeros(3))
+        zero.insertPoint3(key, z3)
     for key in keys_v:
-        zero.insert(key, np.zeros(3))
+        zero.insert(key, z3)
     return zero
 
 
@@ -107,20 +109,25 @@ def gravity_chunk_factor(ks: list[int], dts_s: FloatArray, g_mps2: float, q_m2ps
     """
     M = len(dts_s)
     rows = 6 * M
-    blocks = {}
+    Ab = np.zeros((rows, 6 * (M + 1)))                  # columns: the states of ks[0], ..., ks[M]
     b = np.zeros(rows)
     for j, dt in enumerate(dts_s):
-        A1, A0, bj = whitened_gravity_step(float(dt), g_mps2, q_m2ps3)
-        for key, A, col in ((P(ks[j + 1]), A1, 0), (V(ks[j + 1]), A1, 3), (P(ks[j]), A0, 0), (V(ks[j]), A0, 3)):
-            if key not in blocks:
-                blocks[key] = np.zeros((rows, 3))
-            blocks[key][6 * j:6 * j + 6] = A[:, col:col + 3]
+        A1, A0, bj = _whitened_gravity_step_cached(float(dt), g_mps2, q_m2ps3)
+        Ab[6 * j:6 * j + 6, 6 * j:6 * j + 6] = A0
+        Ab[6 * j:6 * j + 6, 6 * j + 6:6 * j + 12] = A1
         b[6 * j:6 * j + 6] = bj
-    keys = [key for k in reversed(ks) for key in (P(k), V(k))]     # the later states are the frontals
-    conditional = gtsam.GaussianConditional([(key, blocks[key]) for key in keys], 2 * M, b,
-                                            gtsam.noiseModel.Unit.Create(rows))
+    terms = []
+    for i in range(M, -1, -1):                          # the later states are the frontals
+        terms.append((P(ks[i]), Ab[:, 6 * i:6 * i + 3]))
+        terms.append((V(ks[i]), Ab[:, 6 * i + 3:6 * i + 6]))
+    conditional = gtsam.GaussianConditional(terms, 2 * M, b, gtsam.noiseModel.Unit.Create(rows))
     return gtsam.LinearContainerFactor(gtsam.JacobianFactor(conditional), _zero_point(tuple(P(k) for k in ks),
                                                                                       tuple(V(k) for k in ks)))
+
+
+@functools.lru_cache(maxsize=256)
+def _whitened_gravity_step_cached(dt_s: float, g_mps2: float, q_m2ps3: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    return whitened_gravity_step(dt_s, g_mps2, q_m2ps3)
 
 
 def nonlinear_error_function(model: BallisticModel, dt_s: float, layout: ParamLayout) -> Callable:

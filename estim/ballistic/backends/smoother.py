@@ -35,7 +35,7 @@ from typing import Any
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import K, P, W, X
+from gtsam.symbol_shorthand import K, P, V, W, X
 
 from estim.ballistic.backends import factor_graph as fg
 from estim.ballistic.estimate import BallisticEstimate
@@ -79,32 +79,72 @@ def _levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Value
     return result, int(optimizer.iterations())
 
 
-def _solve_graph(graph: gtsam.NonlinearFactorGraph,
-                 initial: gtsam.Values) -> tuple[gtsam.Values, int, float, float, bool]:
-    """Gauss-Newton (QR) from `initial`, or Levenberg-Marquardt where GN does not converge.
+def _solve_graph(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
+                 ordering: gtsam.Ordering) -> tuple[gtsam.Values, int, float, float, bool, object]:
+    """Gauss-Newton (QR, the elimination `ordering`) from `initial`, or Levenberg-Marquardt where
+    GN does not converge.
 
     From the consensus start GN takes 3-4 steps where LM takes as many, each ~2x dearer (the
-    damped system). GN has no safeguard: when its error ends above the start's, or is not
-    finite, or it runs out of iterations (a wild detection far from the start, or a poor
-    start with drag), LM solves from the same start. Returns (values, iterations,
-    initial error, final error).
+    damped system). GN has no safeguard: when a step raises the error, or it is not finite,
+    or GN runs out of iterations (a wild detection far from the start, a poor start with
+    drag), LM solves from the same start. Returns (values, iterations, initial error, final
+    error, converged, the Bayes tree of the last GN step or None): the last step is below
+    the convergence tolerance, so that tree, linearised one step before the solution, gives
+    its covariance (`_root_covariance`) without another elimination.
     """
-    params = gtsam.GaussNewtonParams()
-    params.setMaxIterations(GN_MAX_ITERATIONS)
-    params.setRelativeErrorTol(GN_RELATIVE_TOL)
-    params.setAbsoluteErrorTol(1e-20)
-    params.setLinearSolverType("MULTIFRONTAL_QR")
-    optimizer = gtsam.GaussNewtonOptimizer(graph, initial, params)
-    e0 = float(optimizer.error())
+    values = initial
+    e0 = e = float(graph.error(values))
     try:
-        result = optimizer.optimize()
-        e1, it = float(optimizer.error()), int(optimizer.iterations())
-        if math.isfinite(e1) and e1 <= e0 and it < GN_MAX_ITERATIONS:
-            return result, it, e0, e1, True
+        for it in range(1, GN_MAX_ITERATIONS + 1):
+            tree = graph.linearize(values).eliminateMultifrontal(ordering, gtsam.EliminateQR)
+            trial = values.retract(tree.optimize())
+            e_new = float(graph.error(trial))
+            if not (math.isfinite(e_new) and e_new <= e * (1.0 + 1e-12) + 1e-300):
+                break
+            values = trial
+            if e - e_new <= GN_RELATIVE_TOL * e:
+                return values, it, e0, e_new, True, tree
+            e = e_new
     except RuntimeError:             # an indeterminate linear system on the way
         it = GN_MAX_ITERATIONS
     result, more = _levenberg_marquardt(graph, initial)
-    return result, it + more, e0, float(graph.error(result)), more < LM_MAX_ITERATIONS
+    return result, it + more, e0, float(graph.error(result)), more < LM_MAX_ITERATIONS, None
+
+
+def _root_covariance(tree: object, keys: list[int]) -> FloatArray | None:
+    """Joint covariance of `keys` (blocks in that order) when they are all frontal in the root
+    clique of a QR Bayes tree: the root is N(., (R^T R)^-1) with R its frontal block. None otherwise."""
+    roots = tree.roots()
+    if len(roots) != 1:
+        return None
+    conditional = roots[0].conditional()
+    R = conditional.R()
+    frontal, offsets, at = [], {}, 0
+    for key in conditional.keys():
+        if at >= R.shape[0]:
+            break
+        offsets[key] = at
+        at += fg.key_dim(key)
+        frontal.append(key)
+    if not set(keys) <= set(frontal):
+        return None
+    idx = np.concatenate([np.arange(offsets[key], offsets[key] + fg.key_dim(key)) for key in keys])
+    R_inv = np.linalg.inv(R)
+    return (R_inv @ R_inv.T)[np.ix_(idx, idx)]
+
+
+def _chain_ordering(n_frames: int, layout: ParamLayout) -> gtsam.Ordering:
+    """P(0), V(0), ..., P(n-1), V(n-1), then the parameters: the last frame's state and the
+    parameters end in the root clique."""
+    ordering = gtsam.Ordering()
+    for k in range(n_frames):
+        ordering.push_back(P(k))
+        ordering.push_back(V(k))
+    if layout.drag:
+        ordering.push_back(K(0))
+    if layout.spin:
+        ordering.push_back(W(0))
+    return ordering
 
 
 def initial_trajectory(sensor: SensorModel, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
@@ -195,11 +235,14 @@ def estimate_gtsam(
             # (~40 damped steps); solving first with soft dynamics takes ~3 + 3 steps to the same optimum.
             soft, _ = build(CONTINUATION_Q_M2PS3, rows_used)
             initial, it = _levenberg_marquardt(soft, initial, relative_tol=1e-6)
-        result, more, e0, e1, converged = _solve_graph(graph, initial)
+        result, more, e0, e1, converged, tree = _solve_graph(graph, initial, ordering)
         errors["initial"], errors["final"] = (e0 if initial is values else float(graph.error(values))), e1
+        trees["last"] = tree
         return graph, values, result, it + more, converged
 
     errors: dict[str, float] = {}
+    trees: dict[str, object] = {}
+    ordering = _chain_ordering(len(frames), layout)
     graph, values, result, iterations, converged = solve(rows)
     # Residual test of every observation at the solution (one policy, batch side).
     flagged = _inconsistent_observations(sensor, frames, rows, result, layout, gates)
@@ -213,7 +256,9 @@ def estimate_gtsam(
         flags.append("outliers")
     n = len(frames) - 1
     keys = fg.covariance_keys(n, layout)
-    cov = fg.joint_marginal_covariance(graph, result, keys)
+    cov = _root_covariance(trees["last"], keys) if trees["last"] is not None else None
+    if cov is None:
+        cov = fg.joint_marginal_covariance(graph, result, keys)
     x = fg.read_state(result, n, layout)
     if len(frames) < FEW_FRAMES:
         flags.append("few_frames")
