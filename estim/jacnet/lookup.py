@@ -18,7 +18,8 @@ Candidates of a cell
     maximum is positive. If even the last of those k passes the test, the cell
     might miss a candidate: it is examined again with 4x as many (up to
     `max_candidates`), and only if that still does not settle it is it marked for the
-    k-d tree (as are points outside the box). The answer is therefore always the true
+    k-d tree (as are points outside the box, and cells farther from every node than
+    about a grid step: outside the network). The answer is therefore always the true
     nearest node (ties aside).
 
 Layout (why it is plain Python, not numpy)
@@ -31,9 +32,13 @@ Layout (why it is plain Python, not numpy)
     stored with its coordinates, ``(node, x, y, z)``). Three dimensions (the
     paper's dv = 3) have an unrolled path; other dimensions a generic loop.
 
-Build cost: one vectorised k-d tree query over all cells (about 8 N / fill
-cells, N nodes): milliseconds at 680 nodes, about a second at 43,500; it is
-built on the first single-point query and kept.
+Build cost: a bounded nearest-node query over all cells (at most 32 N cells, N
+nodes), then a k-nearest query for the cells near the nodes (a quarter of them
+on the industrial bench grid): tens of milliseconds at 680 nodes, about 6 s of
+CPU at 43,520 on the loaded 2-core machine (was about 40 s when every cell of
+the box was queried). It is built on the first single-point query and kept;
+memory about 1 kB per node (the cell codes, 4 bytes a cell, and the shared
+candidate sets).
 """
 
 from __future__ import annotations
@@ -105,16 +110,27 @@ class CellIndex:
         # cell centres, C order (last axis fastest), matching self._strides
         axes = [lo[a] + (np.arange(shape[a]) + 0.5) * cell for a in range(d)]
         centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(n_cells, d)
+        # Only cells near the nodes get candidates: a point farther than `reach` from every
+        # node lies outside the network (and such cells, most of the box, would cost most of
+        # the build); they go to the k-d tree. reach: the largest distance from a node to its
+        # (2 d)-th nearest (about the longest grid step, see JacobianNetwork.local_radius_px)
+        # plus half a cell diagonal, so that no point within that distance of a node is missed.
+        if n > 2 * d:
+            reach = float(tree.query(pts, k=2 * d + 1)[0][:, -1].max()) + 0.5 * cell * math.sqrt(d)
+        else:
+            reach = math.inf
+        near = np.nonzero(np.isfinite(tree.query(centres, k=1, distance_upper_bound=reach)[0]))[0]
+        code = np.full(n_cells, _FALLBACK, dtype=np.int64)
         k = min(int(k_candidates), n)
-        nn, keep = self._candidates(pts, centres, k, cell)
-        code = nn[:, 0].copy()
+        nn, keep = self._candidates(pts, centres[near], k, cell)
+        code[near] = nn[:, 0]
         # a cell whose k-th candidate still passes might miss one: ask again with 4x the
         # candidates, for those cells only (a few percent), so that the k-d tree is needed
-        # at query time only outside the box
+        # at query time only far from the nodes
         fallback = keep[:, -1] & (k > 1) & (k < n)
         cand_rows: list[np.ndarray] = []
         cand_cells: list[np.ndarray] = []
-        for_cells = np.arange(n_cells)
+        for_cells = near
         while True:
             multi = np.nonzero((keep.sum(axis=1) > 1) & ~fallback)[0]
             cand_cells.append(for_cells[multi])
