@@ -146,13 +146,12 @@ def position(
     limit = float(net.local_radius_px[node]) if max_extrapolation_px is None else as_positive(
         max_extrapolation_px, "max_extrapolation_px")
     flags: set[str] = {"outside_region"} if dist > limit else set()
-    J0 = net.node_J[node]
 
     c = _measure(plant, q, net.dim_visual)
     errors = [float(np.linalg.norm(target - c))]
     cycles = 0
     while not np.isnan(errors[-1]) and errors[-1] >= tol and cycles < int(max_cycles):
-        q = q + J0 @ (target - c)  # modified Newton with the fixed J0 (section 3)
+        q = net._newton_one(q, node, target, c)  # modified Newton, q + J0 (c* - c), fixed J0 (section 3)
         c = _measure(plant, q, net.dim_visual)
         errors.append(float(np.linalg.norm(target - c)))
         cycles += 1
