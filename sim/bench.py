@@ -148,9 +148,11 @@ def run_jacnet_bench(quick: bool = False) -> BenchReport:
         label = f"{name} ({r['n_nodes']} nodes)"
         rows += [
             BenchRow(f"{label}: lookup + Newton step", r["single_us"], "us/query", f"target <= {targets[name]:.0f} us"),
+            BenchRow(f"{label}: same, CPU time", r["single_cpu_us"], "us/query", "less inflated by load"),
             BenchRow(f"{label}: same through public motor_for", r["public_single_us"], "us/query"),
             BenchRow(f"{label}: batch of targets", r["batch_us"], "us/target"),
             BenchRow(f"{label}: factor-graph fit", r["fit_fg_s"], "s", "target <= 0.2 s" if name == "paper" else "target <= 20 s"),
+            BenchRow(f"{label}: factor-graph fit, CPU time", r["fit_fg_cpu_s"], "s", "less inflated by load"),
             BenchRow(f"{label}: finite-difference fit", r["fit_fd_s"], "s"),
             BenchRow(f"{label}: median Jacobian error, FD", 100 * r["median_J_err_fd"], "%"),
             BenchRow(f"{label}: median Jacobian error, factor graph", 100 * r["median_J_err_fg"], "%"),

@@ -85,7 +85,8 @@ def time_query(
 
     The "measurement" of the Newton step is the target plus 1 px noise (the plant's
     own cost is not the network's). Returns the best of `repeats` runs for the
-    single-query fast path (``single_us``; the one-off build of its lookup grid: ``index_build_s``), the same
+    single-query fast path (``single_us``, wall; ``single_cpu_us``, the process's CPU time, which a
+    loaded machine inflates less; the one-off build of its lookup grid: ``index_build_s``), the same
     through the validated public `motor_for` (``public_single_us``), and the batch path (``batch_us`` per target).
     """
     targets = np.ascontiguousarray(targets, dtype=np.float64)
@@ -95,13 +96,14 @@ def time_query(
     measured = targets + rng.standard_normal(targets.shape)
     rows = list(zip(targets, measured))
     J = net.node_J
-    best_single = best_public = best_batch = np.inf
+    best_single = best_public = best_batch = best_cpu = np.inf
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for c, c_meas in rows:
             q, i = net._motor_for_one(c)
             q = net._newton_one(q, i, c, c_meas)  # one modified-Newton correction, q + J_i (c - c_meas)
         best_single = min(best_single, time.perf_counter() - t0)
+        best_cpu = min(best_cpu, time.process_time() - c0)
         t0 = time.perf_counter()
         for c, c_meas in rows:
             q = net.motor_for(c)
@@ -114,18 +116,27 @@ def time_query(
         q = q + np.einsum("mav,mv->ma", J[idx], targets - measured)
         best_batch = min(best_batch, time.perf_counter() - t0)
     n = len(rows)
-    return {"single_us": 1e6 * best_single / n, "public_single_us": 1e6 * best_public / n,
-            "batch_us": 1e6 * best_batch / n, "index_build_s": index_build_s}
+    return {"single_us": 1e6 * best_single / n, "single_cpu_us": 1e6 * best_cpu / n,
+            "public_single_us": 1e6 * best_public / n, "batch_us": 1e6 * best_batch / n,
+            "index_build_s": index_build_s}
 
 
-def time_fit(samples: GridSamples, method: str = "factor_graph", repeats: int = 1) -> tuple[JacobianNetwork, float]:
-    """Fit and return the network and the best wall time of `repeats` fits [s]."""
-    best, net = np.inf, None
+def time_fit(samples: GridSamples, method: str = "factor_graph", repeats: int = 1,
+             cpu: dict[str, float] | None = None) -> tuple[JacobianNetwork, float]:
+    """Fit and return the network and the best wall time of `repeats` fits [s].
+
+    `cpu`, if given, receives ``cpu["best_s"]``: the least CPU time (`time.process_time`)
+    of the fits, which a loaded machine inflates less than the wall time.
+    """
+    best, best_cpu, net = np.inf, np.inf, None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         net = JacobianNetwork.fit(samples, method=method)
         best = min(best, time.perf_counter() - t0)
+        best_cpu = min(best_cpu, time.process_time() - c0)
     assert net is not None
+    if cpu is not None:
+        cpu["best_s"] = best_cpu
     return net, best
 
 
@@ -143,7 +154,8 @@ def run(cases: tuple[str, ...] = ("paper", "industrial"), n_queries: int = 2000,
     -------
     dict
         Per case: ``n_nodes``, ``measure_s`` (generating the samples),
-        ``fit_fd_s``, ``fit_fg_s``, ``median_J_err_fd``, ``median_J_err_fg``,
+        ``fit_fd_s``, ``fit_fg_s`` (wall), ``fit_fg_cpu_s`` (CPU time of the same
+        fits), ``median_J_err_fd``, ``median_J_err_fg``,
         ``bytes_per_node``, and the `time_query` numbers of the factor-graph
         network.
     """
@@ -156,12 +168,14 @@ def run(cases: tuple[str, ...] = ("paper", "industrial"), n_queries: int = 2000,
         # best of 3 where a fit takes well under a second (the least disturbed run)
         repeats = 3 if case.samples.n_nodes <= 5000 else 1
         net_fd, fit_fd_s = time_fit(case.samples, "finite_difference", repeats=repeats)
-        net_fg, fit_fg_s = time_fit(case.samples, "factor_graph", repeats=repeats)
+        fg_cpu: dict[str, float] = {}
+        net_fg, fit_fg_s = time_fit(case.samples, "factor_graph", repeats=repeats, cpu=fg_cpu)
         res = {
             "n_nodes": case.samples.n_nodes,
             "measure_s": measure_s,
             "fit_fd_s": fit_fd_s,
             "fit_fg_s": fit_fg_s,
+            "fit_fg_cpu_s": fg_cpu["best_s"],
             "fg_solver": net_fg.report.solver if net_fg.report else "",
             "median_J_err_fd": float(np.median(jacobian_errors(case, net_fd))),
             "median_J_err_fg": float(np.median(jacobian_errors(case, net_fg))),
