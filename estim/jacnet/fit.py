@@ -70,8 +70,8 @@ Two methods, both returning node arrays ``(c, q, J)`` with shapes (N, dv),
     without it, the `k_neighbours` nearest nodes in visual space (symmetrised).
 
     Solvers: ``"multifrontal"`` is ``graph.optimize()`` (COLAMD ordering, Cholesky);
-    its fill-in grows like a 3-D grid's separators (~0.15 s at 680 nodes, far too
-    slow at 43,500). ``"subgraph"`` is `gtsam.SubgraphSolver`: conjugate gradients
+    its fill-in grows like a 3-D grid's separators (~0.07 s of CPU per solve at 680
+    nodes, far too slow at 43,500). ``"subgraph"`` is `gtsam.SubgraphSolver`: conjugate gradients
     preconditioned by the node factors 1.+2. (block diagonal, eliminated exactly),
     with the link and smoothness factors as the remainder; linear in the number of
     nodes per iteration and equal to the direct solution to ~1e-9 relative, but its
@@ -84,11 +84,28 @@ Two methods, both returning node arrays ``(c, q, J)`` with shapes (N, dv),
     the next tile (the margin nodes, if any, carry them in). All tiles share one
     set of weights: sigma_q from all the probes, sigma_link and sigma_smooth from
     the refining loop on 4 tiles spread over the grid; each tile is then solved
-    once. Measured on the 43,520-node case (2-core machine under load): tile 6,
-    margin 0: 24 s, median Jacobian error 0.112; tile 4, margin 1: 76 s, 0.095;
+    once. The tiles are disjoint least-squares problems, so many of them (up to
+    4096 keys) go into one GTSAM graph, each tile with its own keys: one
+    elimination per batch gives every tile its own exact solution, without a
+    Python set-up per tile. Measured on the 43,520-node case (2-core machine under
+    load): tile 6, margin 0: 24 s before batching, about 4 s of CPU after, median
+    Jacobian error 0.112; tile 4, margin 1: 76 s, 0.095 (before batching);
     per-node finite differences 0.37. The default is tile 6, margin 0.
     ``"auto"``: multifrontal up to 5000 nodes, then tiled (or subgraph without a
     grid index).
+
+Cost (what the time goes to)
+    Every factor is linear, so each solve is one elimination and one
+    back-substitution, with no relinearisation or iterations. The node factors,
+    the edge factors and the COLAMD ordering are built once per fit; the refining
+    re-solve changes only the edge weights, which are the edge factors' diagonal
+    noise model, so it swaps that model and reuses the rest. What is left is
+    GTSAM's dense elimination itself: at 680 nodes, two eliminations of 8,160
+    unknowns (12 per node) with the fill of a 5 x 17 x 8 grid (COLAMD gave the
+    least fill of COLAMD, METIS, nested dissection and constrained orderings
+    tried), about 70 ms of CPU each on the 2-core machine, most of it in Eigen's
+    matrix-product kernel, against about 25 ms for building the graph, the pilot
+    and the network.
 """
 
 from __future__ import annotations
