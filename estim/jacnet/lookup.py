@@ -1,4 +1,4 @@
-"""Exact nearest-node lookup of one visual point in about a microsecond: a uniform grid of cells.
+"""Exact nearest-node lookup of one visual point in a microsecond or two: a uniform grid of cells.
 
 `JacobianNetwork`'s single-target path (`position`, the benchmark's "lookup +
 one Newton step") asked `scipy.spatial.cKDTree.query` for one point at a time;

@@ -91,3 +91,16 @@ def test_failed_save_samples_leaves_no_stray_file(tmp_path):
     with pytest.raises(EstimError):
         save_samples(s, tmp_path / "s.npz", metadata={"x": float("nan")})  # NaN metadata is refused
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("n_visual", [3, 4])
+def test_newton_kernel_is_the_modified_newton_step(n_visual):
+    # the float kernel (dv = dm = 3) and the numpy one (other dv) both give q + J_i (c* - c)
+    net = JacobianNetwork.fit(measure_grid(ScaraPlant.default(n_visual=n_visual), shape=(3, 5, 3)))
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        i = int(rng.integers(net.n_nodes))
+        q, t, m = rng.normal(size=3), rng.normal(0, 50, n_visual), rng.normal(0, 50, n_visual)
+        got = net._newton_one(q, i, t, m)
+        np.testing.assert_allclose(got, q + net.node_J[i] @ (t - m), rtol=0, atol=1e-12)
+        assert got is not q and got.shape == (3,)
