@@ -251,6 +251,10 @@ class RobustInitialiser:
             for q in good:
                 out.append((full[q] <= gate3, full[q]))
             return out
+        try:
+            return self._pair_tests_nonlinear(fixed, t, p, R, W, pairs)
+        except np.linalg.LinAlgError:
+            pass                                 # a singular pair: one at a time below, skipping it
         for i, j in pairs:
             try:
                 x, P, _ = fit_state(fixed, ParamLayout(), None, t[[i, j]] - t[j], p[[i, j]], W[[i, j]])
@@ -263,6 +267,45 @@ class RobustInitialiser:
             d2 = np.einsum("mk,mk->m", r, np.linalg.solve(S, r[..., None])[..., 0])
             out.append((d2 <= gate3, d2))
         return out
+
+    def _pair_tests_nonlinear(self, fixed: BallisticModel, t: FloatArray, p: FloatArray, R: FloatArray,
+                              W: FloatArray, pairs: list[tuple[int, int]]) -> list[tuple[np.ndarray, FloatArray]]:
+        """`_pair_tests` with drag or spin at their prior means: `fit_state`'s Gauss-Newton for all
+        pairs at once (each pair's two points in one vectorised propagation per step), then
+        every point against every pair's trajectory in one more. Raises LinAlgError when
+        any pair is singular (the caller then takes them one at a time)."""
+        n, nq = len(t), len(pairs)
+        layout = ParamLayout()
+        pick = np.array(pairs)                                               # (n_pairs, 2)
+        tau2 = (t[pick] - t[pick[:, 1]][:, None]).reshape(-1)                # time from the pair's point j
+        p2, W2 = p[pick], W[pick]                                            # (n_pairs, 2, 3[, 3])
+        # Drag-free start: p_i + g tau_i^2 / 2 e_z = p + v tau_i (as `fit_state`).
+        A = np.zeros((nq, 2, 3, 6))
+        A[..., :3] = np.eye(3)
+        A[..., 3:] = tau2.reshape(nq, 2)[..., None, None] * np.eye(3)
+        b = p2.copy()
+        b[..., 2] += 0.5 * fixed.g_mps2 * tau2.reshape(nq, 2) ** 2
+        AtW = A.swapaxes(-1, -2) @ W2
+        x = np.linalg.solve((AtW @ A).sum(axis=1), (AtW @ b[..., None]).sum(axis=1))[..., 0]
+        for _ in range(GN_ITERATIONS):
+            xi, Phi = fixed.propagate_state_jacobian_batch(np.repeat(x, 2, axis=0), tau2, layout)
+            J = Phi[:, :3, :].reshape(nq, 2, 3, 6)
+            r = p2 - xi[:, :3].reshape(nq, 2, 3)
+            JtW = J.swapaxes(-1, -2) @ W2
+            info = (JtW @ J).sum(axis=1)
+            step = np.linalg.solve(info, (JtW @ r[..., None]).sum(axis=1))[..., 0]
+            x = x + step
+            if np.abs(step).max() < 1e-10:
+                break
+        P = np.linalg.inv(info)
+        tau = (t[None, :] - t[pick[:, 1]][:, None]).reshape(-1)              # every point from each pair
+        xm, Phi = fixed.propagate_state_jacobian_batch(np.repeat(x, n, axis=0), tau, layout)
+        J = Phi[:, :3, :].reshape(nq, n, 3, 6)
+        S = R[None] + J @ P[:, None] @ J.swapaxes(-1, -2)
+        r = p[None] - xm[:, :3].reshape(nq, n, 3)
+        d2 = (r * np.linalg.solve(S, r[..., None])[..., 0]).sum(axis=-1)
+        gate3 = self._gates[3]
+        return [(d2[q] <= gate3, d2[q]) for q in range(nq)]
 
     def _fixed_model(self) -> BallisticModel:
         """The model with the estimated parameters at their prior means (for the minimal sets)."""

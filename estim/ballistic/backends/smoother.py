@@ -58,6 +58,7 @@ CONTINUATION_Q_M2PS3 = 0.1     # first-stage process noise when parameters are e
 # (`SmootherTracker.refine_measurements`). The early frames were linearised at predictions a few mm
 # off; later predictions are good to ~0.1 mm. 1.5x apart: on average < 3 rebuilt factors per frame.
 REFINE_AT_FRAMES = frozenset(round(6 * 1.5**i) for i in range(6))      # 6, 9, 14, 20, 30, 46
+BATCH_CARRY_SPAN_S = 2.0        # batch start carried in one vectorised pass up to this span [s]
 SMOOTHERS = ("isam2", "fixed_lag")
 
 
@@ -79,36 +80,56 @@ def _levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Value
     return result, int(optimizer.iterations())
 
 
-def _solve_graph(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
-                 ordering: gtsam.Ordering) -> tuple[gtsam.Values, int, float, float, bool, object]:
-    """Gauss-Newton (QR, the elimination `ordering`) from `initial`, or Levenberg-Marquardt where
-    GN does not converge.
+def _gauss_newton(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
+                  ordering: gtsam.Ordering) -> tuple[gtsam.Values, int, float, object] | None:
+    """Gauss-Newton (QR, the elimination `ordering`) from `initial`: (values, iterations, final
+    error, the Bayes tree of the last step), or None when it fails.
 
-    From the consensus start GN takes 3-4 steps where LM takes as many, each ~2x dearer (the
-    damped system). GN has no safeguard: when a step raises the error, or it is not finite,
-    or GN runs out of iterations (a wild detection far from the start, a poor start with
-    drag), LM solves from the same start. Returns (values, iterations, initial error, final
-    error, converged, the Bayes tree of the last GN step or None): the last step is below
-    the convergence tolerance, so that tree, linearised one step before the solution, gives
-    its covariance (`_root_covariance`) without another elimination.
+    GN has no safeguard: a step may raise the error (with drag estimated the first step from
+    the consensus start often overshoots, and the second lands on the optimum). It fails when
+    the error is not finite, or GN runs out of iterations, or it converges above the start's
+    error (a wild detection far from the start, a poor start). The last step is below the convergence tolerance, so its Bayes tree, linearised
+    one step before the solution, gives the solution's covariance (`_root_covariance`)
+    without another elimination.
     """
     values = initial
     e0 = e = float(graph.error(values))
     try:
         for it in range(1, GN_MAX_ITERATIONS + 1):
             tree = graph.linearize(values).eliminateMultifrontal(ordering, gtsam.EliminateQR)
-            trial = values.retract(tree.optimize())
-            e_new = float(graph.error(trial))
-            if not (math.isfinite(e_new) and e_new <= e * (1.0 + 1e-12) + 1e-300):
-                break
-            values = trial
-            if e - e_new <= GN_RELATIVE_TOL * e:
-                return values, it, e0, e_new, True, tree
+            values = values.retract(tree.optimize())
+            e_new = float(graph.error(values))
+            if not math.isfinite(e_new):
+                return None
+            if 0.0 <= e - e_new <= GN_RELATIVE_TOL * e:
+                return (values, it, e_new, tree) if e_new <= e0 else None
             e = e_new
     except RuntimeError:             # an indeterminate linear system on the way
-        it = GN_MAX_ITERATIONS
-    result, more = _levenberg_marquardt(graph, initial)
-    return result, it + more, e0, float(graph.error(result)), more < LM_MAX_ITERATIONS, None
+        return None
+    return None
+
+
+def _solve_graph(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, ordering: gtsam.Ordering,
+                 soft: Any = None) -> tuple[gtsam.Values, int, float, bool, object]:
+    """Gauss-Newton from `initial`; where it fails, Levenberg-Marquardt (after LM on the `soft`
+    graph, when given: the continuation of the module docstring; `soft` builds it).
+
+    From the consensus start GN takes 3-4 steps where LM takes as many, each ~2x dearer (the
+    damped system); with drag estimated, GN takes ~5 steps on the near-hard dynamics where LM
+    needs the soft graph first (~6 + 3 damped steps). Returns (values, iterations, final
+    error, converged, the Bayes tree of the last GN step or None).
+    """
+    gn = _gauss_newton(graph, initial, ordering)
+    if gn is not None:
+        values, it, e1, tree = gn
+        return values, it, e1, True, tree
+    it = GN_MAX_ITERATIONS
+    start = initial
+    if soft is not None:
+        start, more = _levenberg_marquardt(soft(), initial, relative_tol=1e-6)
+        it += more
+    result, more = _levenberg_marquardt(graph, start)
+    return result, it + more, float(graph.error(result)), more < LM_MAX_ITERATIONS, None
 
 
 def _root_covariance(tree: object, keys: list[int]) -> FloatArray | None:
@@ -229,16 +250,16 @@ def estimate_gtsam(
     def solve(rows_used: list[BoolArray], initial: gtsam.Values | None = None):
         graph, values = build(q, rows_used)
         initial = values if initial is None else initial
-        it = 0
+        soft = None
         if layout.dim > 6 and process_noise_q < CONTINUATION_Q_M2PS3 and initial is values:
-            # Continuation: with parameters free, the near-hard nonlinear dynamics make LM crawl
-            # (~40 damped steps); solving first with soft dynamics takes ~3 + 3 steps to the same optimum.
-            soft, _ = build(CONTINUATION_Q_M2PS3, rows_used)
-            initial, it = _levenberg_marquardt(soft, initial, relative_tol=1e-6)
-        result, more, e0, e1, converged, tree = _solve_graph(graph, initial, ordering)
-        errors["initial"], errors["final"] = (e0 if initial is values else float(graph.error(values))), e1
+            # Continuation, should GN fail: with parameters free, the near-hard nonlinear dynamics make
+            # LM crawl (~40 damped steps); solving first with soft dynamics takes ~3 + 3 steps.
+            def soft() -> gtsam.NonlinearFactorGraph:
+                return build(CONTINUATION_Q_M2PS3, rows_used)[0]
+        result, iterations, e1, converged, tree = _solve_graph(graph, initial, ordering, soft)
+        errors["initial"], errors["final"] = float(graph.error(values)), e1
         trees["last"] = tree
-        return graph, values, result, it + more, converged
+        return graph, values, result, iterations, converged
 
     errors: dict[str, float] = {}
     trees: dict[str, object] = {}
@@ -275,7 +296,7 @@ def estimate_gtsam(
 
 def _carried(model: BallisticModel, layout: ParamLayout, x_ref: FloatArray, t_ref_s: float,
              t_s: FloatArray) -> list[FloatArray]:
-    """The state x_ref at t_ref_s carried to every time in t_s, frame to frame (not each from t_ref)."""
+    """The state x_ref at t_ref_s carried to every time in t_s (the initial values of a batch graph)."""
     if model.is_linear and layout.dim == 6:                              # closed form, all at once
         dt = (t_s - t_ref_s)[:, None]
         x = np.repeat(np.asarray(x_ref, dtype=np.float64)[None], len(t_s), axis=0)
@@ -283,9 +304,14 @@ def _carried(model: BallisticModel, layout: ParamLayout, x_ref: FloatArray, t_re
         x[:, 2] -= 0.5 * model.g_mps2 * dt[:, 0] ** 2
         x[:, 5] -= model.g_mps2 * dt[:, 0]
         return list(x)
-    out: list[FloatArray | None] = [None] * len(t_s)
-    i0 = int(np.searchsorted(t_s, t_ref_s))
-    i0 = min(i0, len(t_s) - 1)
+    tau = np.asarray(t_s, dtype=np.float64) - t_ref_s
+    if np.abs(tau).max() <= BATCH_CARRY_SPAN_S:
+        # With drag or spin: every frame from t_ref in one vectorised RK4 pass (each takes the
+        # step count of the longest span: the bound on the step holds for all).
+        x = np.repeat(np.asarray(x_ref, dtype=np.float64)[None], len(t_s), axis=0)
+        return list(model.propagate_state_jacobian_batch(x, tau, layout)[0])
+    out: list[FloatArray | None] = [None] * len(t_s)                    # long tracks: frame to frame
+    i0 = min(int(np.searchsorted(t_s, t_ref_s)), len(t_s) - 1)
     x, t = x_ref, t_ref_s
     for i in range(i0, len(t_s)):
         x, t = model.propagate_state(x, t_s[i] - t, layout), t_s[i]
