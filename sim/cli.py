@@ -312,10 +312,19 @@ def _cmd_jacnet(args: argparse.Namespace) -> int:
     return 0
 
 
+def _no_executor_for(args: argparse.Namespace, command: str) -> None:
+    """`estim jacnet`'s --workers / --scheduler are its grid's and runs'; refuse them before a subcommand
+    that runs in this process, instead of ignoring them."""
+    if args.workers is not None or args.scheduler is not None:
+        raise EstimError(f"--workers / --scheduler apply to `estim jacnet` (the grid measurement and the "
+                         f"Table I runs), not to `estim jacnet {command}`, which runs in this process")
+
+
 def _cmd_jacnet_tower(args: argparse.Namespace) -> int:
     from sim.workcell.tower import run_towers
     from sim.workcell.tower_recording import TowerRecorder
 
+    _no_executor_for(args, "tower")
     as_int(args.blocks, "--blocks", min=2, max=8)
     as_int(args.runs, "--runs", min=1, max=1000)
     _check_output(args.json, "--json", ".json", force=args.force)
@@ -335,6 +344,7 @@ def _cmd_jacnet_tower(args: argparse.Namespace) -> int:
 def _cmd_jacnet_learn(args: argparse.Namespace) -> int:
     from sim.workcell.learning_run import run_learning
 
+    _no_executor_for(args, "learn")
     as_int(args.positionings, "--positionings", min=1, max=10000)
     _check_output(args.json, "--json", ".json", force=args.force)
     report = run_learning(seed=args.seed, n_positionings=args.positionings)

@@ -116,3 +116,12 @@ def test_cli_refuses_bad_workers(value, words, tmp_path, capsys):
 def test_cli_refuses_workers_and_scheduler_together(capsys):
     assert main(["jacnet", "--quick", "--quiet", "--workers", "2", "--scheduler", "tcp://127.0.0.1:9"]) == 2
     assert "not both" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", [["tower", "--runs", "1"], ["learn", "--positionings", "1"]])
+def test_cli_refuses_workers_for_the_subcommands_that_run_here(command, tmp_path, capsys):
+    out = tmp_path / "t.json"
+    assert main(["jacnet", "--workers", "2", *command, "--json", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("estim: error: ") and f"not to `estim jacnet {command[0]}`" in err, err
+    assert not out.exists()
