@@ -93,10 +93,9 @@ def _first_root_gravity(x: FloatArray, plane: Plane, g: float, tau_min: float) -
 
 def _first_root_numeric(x_aug: FloatArray, plane: Plane, model: BallisticModel, layout: ParamLayout,
                         tau_min: float) -> float:
-    """First sign change of the signed distance along the RK4 trajectory, refined by Brent."""
-    def dist(tau: float) -> float:
-        return float(plane.signed_distance(model.propagate_state(x_aug, tau, layout)[:3]))
-
+    """First sign change of the signed distance along the RK4 trajectory, refined by Brent
+    (each trial propagates from the start of the bracket, not from tau = 0: a few RK4 steps
+    instead of all of them, on the same trajectory)."""
     step = 0.02
     a = tau_min
     xa = model.propagate_state(x_aug, a, layout) if a != 0.0 else np.array(x_aug, float)
@@ -107,7 +106,12 @@ def _first_root_numeric(x_aug: FloatArray, plane: Plane, model: BallisticModel, 
         if fa == 0.0:
             return a
         if fa * fb <= 0.0:
-            return brentq(dist, a, a + step, xtol=1e-13, rtol=1e-13)
+            x0 = xa
+
+            def dist(s: float) -> float:
+                return float(plane.signed_distance(model.propagate_state(x0, s, layout)[:3]))
+
+            return a + brentq(dist, 0.0, step, xtol=1e-13, rtol=1e-13)
         a, xa, fa = a + step, xb, fb
     raise GeometryError("the predicted trajectory never crosses the plane within "
                         f"{MAX_HORIZON_S:g} s (point {plane.point.tolist()}, normal {plane.normal.tolist()})")
