@@ -137,3 +137,16 @@ def test_tiled_solver_matches_global_solve(plant):
     s_free = GridSamples(s.node_c_px, s.node_q, s.probe_c_px, s.probe_q)
     with pytest.raises(InvalidInputError, match="needs samples.grid_index"):
         fit_factor_graph(s_free, solver="tiled")
+
+
+def test_refined_fit_is_one_solve_with_the_reported_weights(plant):
+    # the refining re-solve reuses the graph and swaps only the edge weights: its answer must be a
+    # fresh single solve with the weights it reports (catches stale weights in the reused factors)
+    s = measure_grid(plant, shape=(3, 5, 4), sigma_px=0.5, sigma_q=SIGMA_Q, rng=np.random.default_rng(5))
+    _, q1, J1, rep = fit_factor_graph(s, solver="multifrontal", n_refine=2)
+    _, q0, J0, _ = fit_factor_graph(s, solver="multifrontal", n_refine=0, sigma_q=rep.sigma_q,
+                                    sigma_link=rep.sigma_link, sigma_smooth=rep.sigma_smooth)
+    np.testing.assert_allclose(J1, J0, rtol=1e-9, atol=1e-12 * np.abs(J0).max())
+    np.testing.assert_allclose(q1, q0, rtol=1e-9, atol=1e-12)
+    pilot = fit_factor_graph(s, solver="multifrontal", n_refine=0)[3]
+    assert not np.allclose(pilot.sigma_link, rep.sigma_link, rtol=1e-3)  # the weights did change
