@@ -8,10 +8,12 @@ pad, which cut holes into a held block's blob), and the visual target is that
 axis' horizontal coordinate at the height of the block's top (the blob's top
 row). The block's orientation in the image is the slope of the edge A-B of a
 polygon fitted to the blob: A is the hull's top-most vertex (the far top corner
-of the box), B one of its two neighbours on the simplified hull (the two edges
+of the box), B one of its two neighbours on the simplified hull (sides shorter than 5 px merged first: a
+corner's tip, trimmed by the threshold; the two edges
 from A are the two horizontal directions of the box's top). Each edge's angle is
 refined by a total-least-squares line through the blob's boundary pixels along
-the middle of the edge (the corners' anti-aliasing left out).
+the middle of the edge (the corners' anti-aliasing left out), refitted with the
+band of pixels following the fitted line.
 
 `find_blocks` works on a whole image or on a window of it (`offset_uv_px`: the
 window's top-left pixel); blobs that touch the window's border are returned with
@@ -35,6 +37,8 @@ from sim.detect import check_image
 __all__ = ["BlockBlob", "find_blocks", "wrap_line_angle"]
 
 _EIGHT = np.ones((3, 3), dtype=bool)
+#: Shortest side of the fitted polygon [px]: shorter ones are a corner's tip trimmed by the threshold.
+_MIN_EDGE_PX = 5.0
 
 
 def wrap_line_angle(a: float | FloatArray) -> float | FloatArray:
@@ -74,6 +78,27 @@ def _simplify(poly: FloatArray, tol: float) -> FloatArray:
     k2 = [(j + k) % poly.shape[0] for k in chain(second)]
     idx = list(dict.fromkeys(k1 + k2[1:-1]))
     return poly[np.array(idx)]
+
+
+def _merge_short(poly: FloatArray, min_px: float) -> FloatArray:
+    """Replace each run of polygon vertices closer than `min_px` [px] to the next by the run's mean.
+
+    The threshold trims a sharp corner's tip into a short flat (or bevelled) segment whose two ends both
+    survive the simplification; left as they are, the "edge" from the top vertex A would be that
+    segment (e.g. exactly horizontal) instead of the block's edge.
+    """
+    pts = [p for p in poly]
+    changed = True
+    while changed and len(pts) > 3:
+        changed = False
+        for k in range(len(pts)):
+            a, b = pts[k], pts[(k + 1) % len(pts)]
+            if np.linalg.norm(b - a) < min_px:
+                pts[k] = 0.5 * (a + b)
+                del pts[(k + 1) % len(pts)]
+                changed = True
+                break
+    return np.array(pts)
 
 
 def _polygon_centroid(poly: FloatArray) -> FloatArray:
@@ -126,18 +151,25 @@ class BlockBlob:
         return float(self.edge_angles_rad[int(np.argmin(d))])
 
 
-def _edge_angle(boundary_uv: FloatArray, a: FloatArray, b: FloatArray) -> float:
+def _edge_angle(boundary_uv: FloatArray, a: FloatArray, b: FloatArray, iterations: int = 3) -> float:
+    """Angle of the edge from vertex `a` towards `b`: a total-least-squares line through the boundary
+    pixels within 1.5 px of it along its middle (15-85 % of the way), refitted a few times (the band
+    following the fitted line): where `b` is not quite the edge's far corner (a block below that shows
+    past the top block's corner), the fit walks back onto the edge's own pixels."""
     ab = b - a
     length = float(np.linalg.norm(ab))
-    t = (boundary_uv - a) @ ab / length**2
-    n = np.array([-ab[1], ab[0]]) / length
-    near = (t > 0.15) & (t < 0.85) & (np.abs((boundary_uv - a) @ n) < 1.5)
-    pts = boundary_uv[near]
-    if pts.shape[0] < 4:
-        return float(wrap_line_angle(math.atan2(ab[1], ab[0])))
-    centred = pts - pts.mean(axis=0)
-    _, _, vt = np.linalg.svd(centred, full_matrices=False)  # total least squares: the principal direction
-    d = vt[0]
+    d = ab / length
+    anchor = a
+    for _ in range(iterations):
+        n = np.array([-d[1], d[0]])
+        t = (boundary_uv - a) @ d / length
+        near = (t > 0.15) & (t < 0.85) & (np.abs((boundary_uv - anchor) @ n) < 1.5)
+        pts = boundary_uv[near]
+        if pts.shape[0] < 4:
+            break
+        anchor = pts.mean(axis=0)
+        _, _, vt = np.linalg.svd(pts - anchor, full_matrices=False)  # total least squares: the principal direction
+        d = vt[0] if vt[0] @ d >= 0 else -vt[0]
     return float(wrap_line_angle(math.atan2(d[1], d[0])))
 
 
@@ -191,7 +223,7 @@ def find_blocks(
             hull = ConvexHull(pts)
         except QhullError:
             continue
-        poly = _simplify(pts[hull.vertices], 1.0)
+        poly = _merge_short(_simplify(pts[hull.vertices], 1.0), _MIN_EDGE_PX)
         top = int(np.argmin(poly[:, 1]))
         a = poly[top]
         angles = np.array([_edge_angle(pts, a, poly[(top - 1) % len(poly)]),

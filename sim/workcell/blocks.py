@@ -70,6 +70,11 @@ class BlockSpec:
     friction: float = 0.8
 
     @property
+    def yaw_symmetry_rad(self) -> float:
+        """The top's rotational symmetry about the vertical: pi/2 (one `side_m` for both edges: a square)."""
+        return math.pi / 2
+
+    @property
     def half_extents_m(self) -> tuple[float, float, float]:
         return (0.5 * self.side_m, 0.5 * self.side_m, 0.5 * self.height_m)
 

@@ -7,7 +7,8 @@ the wrist turns. Its network of Jacobians is measured once in a block-free cell
 by the factor graph); the same measurement, kept per camera, gives a map from a
 point's left-image position to its right-image position on the grid's lowest
 layer (`TableMap`: a quadratic fit through the lowest nodes' image pairs), which
-pairs each block's blobs in the two images. No Cartesian coordinate of a block,
+pairs each block's blobs in the two images, and where each camera images a
+vertical line (`VerticalField`). No Cartesian coordinate of a block,
 no camera calibration, is ever used: the simulator's truth only scores the result.
 
 Each block (`build_tower`):
@@ -20,21 +21,35 @@ Each block (`build_tower`):
    differencing in rendered images) at the block's visual target
    ``(u_axis_left, u_axis_right, mean v_top)`` raised by `hover_px`; the wrist is
    turned until the LED line's slope equals the slope of the block's edge A-B in
-   both images (`align_wrist`: a secant iteration on the wrist's motor count,
-   the edge in the left image the one nearest horizontal, in the right the one
-   nearest the LED line once the left matches); the column goes down in 1 mm
-   steps until the pad touches (`sim.workcell.blocks`), the grasp is made, and
-   the column goes up.
-3. Place: the end point goes to the tower's visual target raised by
-   `place_hover_px`, the wrist is aligned with the tower's top edge, and the held
-   block's blob is centred over the tower's blob in both images (the difference of
-   the axes' u added to the end point's visual target, positioned again) until
-   they agree within `centre_tol_px`; the column goes down until the block
-   touches the tower, and the block is released.
+   both images (`_Task.align_wrist`: a secant iteration on the wrist's motor count,
+   first in one image, then on both images' errors each divided by how fast that
+   image's LED line turns with the wrist, i.e. in wrist terms; an edge within 30 deg
+   of the image's vertical, which runs into the box's vertical edge, is left to the
+   other image); the column goes down in 0.5 mm steps until the pad touches
+   (`sim.workcell.blocks`), up 5 mm, the column is moved up and down a few steps to
+   measure the LED line's vanishing point in each image (`_VanishingPoint`) and the
+   wrist aligned again with each image's LED angle carried to the edge's middle
+   (perspective: parallel lines at other places have other image slopes), the
+   column goes down, the grasp is made, and the column goes up.
+3. Place (`_Task.place`): the end point goes to the tower's visual target raised
+   by `place_hover_px`; the wrist is turned roughly (one image); the column (only)
+   is moved up and down over the tower (`_Task.sweep`) while the held block's blob
+   and the tower's top block's blob (the hull of its top rows) are found in both
+   images, down to the last height where the two blobs are still apart; this gives
+   the LED line's vanishing points, and the wrist is aligned with the tower's top
+   edge, the LED angle carried down to the edge. Then the held block's blob is
+   centred over the tower's: in each image the image of the vertical through the
+   tower's top block (`VerticalField`, learned from the measured grid: nodes whose
+   motor counts differ only in the column) is followed up to the held blob's row,
+   and the u difference there, in both images, is turned into motor counts by the
+   network's Jacobian (a visual servo on the blobs, `centre_tol_px`); the column
+   (vertical) goes down until the block touches the tower, and the block is
+   released. (The cameras are pitched and their lenses bend lines, so "the same u
+   in both images" is not a vertical line.)
 
 Reported per placed block (truth): the horizontal offset of its centre from the
-block below [mm] and the yaw difference modulo 90 deg (square tops) [deg]; the
-tower is complete when every block stands on the one below (within half a block
+block below [mm] and the yaw difference modulo the top's symmetry
+(`BlockSpec.yaw_symmetry_rad`: 90 deg, square tops) [deg]; the tower is complete when every block stands on the one below (within half a block
 height of its place). Also: feedback cycles per positioning, and the wall time.
 """
 
@@ -46,6 +61,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from estim.errors import EstimError, GeometryError, InvalidInputError
 from estim.jacnet import GridSamples, JacobianNetwork, position
@@ -54,18 +70,100 @@ from estim.validation import as_int
 from sim.render import CameraView, render
 from sim.workcell.block_vision import BlockBlob, find_blocks, wrap_line_angle
 from sim.workcell.blocks import GRIPPER_URDF, BlockScene, BlockSpec
+from sim.workcell.leds import LedDetection
 from sim.workcell.cell import Workcell
 from sim.workcell.measure import GridSpec, WorkcellPlant, measure_grid
 
 __all__ = ["TableMap", "TowerNetwork", "TowerReport", "TowerRun", "build_tower", "measure_network", "run_towers"]
 
 _S3 = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0], [0, 0.5, 0, 0.5]])  # (u_l, v_l, u_r, v_r) -> (u_l, u_r, mean v)
-#: Gain on the first-order drift correction of the descent onto the tower. Measured (seeds 6 and 11,
-#: 5 placements): gain 0 left 3.1-16 mm offsets, gain 1 2.4-9.2 mm, gain 2 1.1-7.0 mm: the linear
-#: model of the drift under-corrects by about half (the blob centres are not the blocks' centres).
-_DRIFT_GAIN = 2.0
 #: Fixed motor counts where the arm hides no block from either camera (column [m], shoulder, elbow [rad]).
 PARK_Q = np.array([0.45, -1.9, 1.2])
+
+
+#: Black image rows that must part the held block's blob from the tower's for the two to be told apart
+#: (a row of anti-aliasing on each side and one of black).
+_MIN_GAP_ROWS = 3
+#: Column steps of the sweep over the tower [m] and how many go up: about 30 px of image height, over
+#: which the track of the held block's blob and the turn of the LED line's image are fitted.
+_SWEEP_STEP_M = 0.006
+_SWEEP_STEPS = 8
+#: Most blob-centring corrections over the tower.
+_CENTRE_STEPS = 6
+#: Image angle beyond which an edge from the top vertex is not trusted for the wrist [rad].
+_STEEP_EDGE_RAD = math.radians(60.0)
+#: Wrist turn that measures how fast each image's LED line turns with the wrist [rad].
+_WRIST_PROBE_RAD = 0.05
+
+
+def yaw_difference_rad(a_rad: float, b_rad: float, spec: BlockSpec) -> float:
+    """Yaw `a` - `b` of two blocks modulo the top's symmetry (`BlockSpec.yaw_symmetry_rad`), in [-half, half)."""
+    p = spec.yaw_symmetry_rad
+    return float((a_rad - b_rad + p / 2) % p - p / 2)
+
+
+def _edge_middle(blob: BlockBlob, k: int) -> FloatArray:
+    """The middle of the blob's edge k (`BlockBlob.edge_angles_rad`: A to the hull's vertex before, k = 0,
+    or after, k = 1, the top vertex A) [px]."""
+    hull = blob.hull_uv_px
+    a = int(np.argmin(hull[:, 1]))
+    return 0.5 * (hull[a] + hull[(a - 1 if k == 0 else a + 1) % len(hull)])
+
+
+@dataclass(frozen=True, eq=False)
+class _VanishingPoint:
+    """Where the images of one horizontal direction meet (homogeneous, in coordinates centred at `origin`
+    and divided by `scale`): the LED line seen at several column heights, a fixed wrist."""
+
+    h: FloatArray
+    origin: FloatArray
+    scale: float
+
+    @classmethod
+    def fit(cls, uv_px: FloatArray, angle_rad: FloatArray) -> _VanishingPoint:
+        m = uv_px.mean(axis=0)
+        x = (uv_px - m) / 100.0
+        s, c = np.sin(angle_rad), np.cos(angle_rad)
+        lines = np.column_stack([s, -c, c * x[:, 1] - s * x[:, 0]])  # n . (p - x) = 0, n = (sin, -cos)
+        return cls(np.linalg.svd(lines)[2][-1], m, 100.0)
+
+    def angle_at(self, uv_px: FloatArray) -> float:
+        """Image angle [rad] of the direction's line through `uv_px`."""
+        x = (np.asarray(uv_px) - self.origin) / self.scale
+        d = self.h[:2] - self.h[2] * x
+        return float(wrap_line_angle(math.atan2(d[1], d[0])))
+
+
+def _line_turn(vp: _VanishingPoint, from_uv: FloatArray, to_uv: FloatArray) -> float:
+    """How much the image of a line of the vanishing point's direction turns from one point to another [rad]."""
+    return float(wrap_line_angle(vp.angle_at(to_uv) - vp.angle_at(from_uv)))
+
+
+@dataclass(frozen=True, eq=False)
+class _Look:
+    """The held block's blob and the tower's top block's blob (top rows), both images."""
+
+    held: tuple[BlockBlob, BlockBlob]
+    top: tuple[BlockBlob, BlockBlob]
+    gap_rows: tuple[int, int]
+
+    @property
+    def apart(self) -> bool:
+        return min(self.gap_rows) >= _MIN_GAP_ROWS
+
+
+@dataclass(eq=False)
+class _Sweep:
+    """What the column sweep over the tower saw (`_Task.sweep`)."""
+
+    looks: list[_Look]
+    leds: list[list[LedDetection | None]]
+
+    def vanishing_point(self, i: int) -> _VanishingPoint | None:
+        d = [ds[i] for ds in self.leds if ds[i] is not None]
+        if len(d) < 3:
+            return None
+        return _VanishingPoint.fit(np.array([x.uv_px for x in d]), np.array([x.angle_rad for x in d]))
 
 
 def _quad(uv: FloatArray) -> FloatArray:
@@ -91,13 +189,67 @@ class TableMap:
         return _quad(np.atleast_2d(uv_left)) @ self.coef
 
 
+def _cubic(uv: FloatArray) -> FloatArray:
+    u, v = (uv[:, 0] - 320.0) / 320.0, (uv[:, 1] - 240.0) / 240.0
+    return np.column_stack([u**i * v**j for i in range(4) for j in range(4 - i)])
+
+
+@dataclass(frozen=True, eq=False)
+class VerticalField:
+    """Where one camera images a vertical line: its slope du/dv [-] over the image, a cubic in (u, v).
+
+    Fitted (`fit`) to the measured grid: nodes whose motor counts differ only in the column lie on one
+    vertical line (the column is the arm's vertical axis), so each such stack of nodes is the image of a
+    vertical, and its consecutive nodes give the slope between them. The cameras look down and their lenses
+    bend lines: a vertical's image is tilted, and curved, and a local measurement of its slope higher up
+    (at the held block) does not carry down to the tower (measured: 0.02-0.07 too small); the fit over all
+    stacks does (against the simulated cameras, rms 0.004 over the tower region).
+    """
+
+    coef: FloatArray  # (10,)
+    rms: float
+
+    @classmethod
+    def fit(cls, node_uv_px: FloatArray, node_q: FloatArray) -> VerticalField:
+        """From node image points (N, 2) [px] and their motor counts (N, 3) (column first)."""
+        keys = np.round(node_q[:, 1:], 9)
+        mids, slopes = [], []
+        for key in np.unique(keys, axis=0):
+            idx = np.where((keys == key).all(axis=1))[0]
+            idx = idx[np.argsort(node_q[idx, 0])]
+            for a, b in zip(idx[:-1], idx[1:]):
+                d = node_uv_px[b] - node_uv_px[a]
+                if abs(d[1]) > 1.0:
+                    mids.append(0.5 * (node_uv_px[a] + node_uv_px[b]))
+                    slopes.append(d[0] / d[1])
+        if len(slopes) < 20:
+            raise GeometryError(f"{len(slopes)} vertical node pairs measured: too few to fit the verticals' images")
+        A = _cubic(np.array(mids))
+        coef, *_ = np.linalg.lstsq(A, np.array(slopes), rcond=None)
+        return cls(coef, float(np.sqrt(np.mean((A @ coef - np.array(slopes)) ** 2))))
+
+    def slope(self, uv_px: FloatArray) -> float:
+        return float((_cubic(np.atleast_2d(uv_px)) @ self.coef)[0])
+
+    def u_at(self, uv_px: FloatArray, v_px: float, steps: int = 4) -> float:
+        """u [px] at row `v_px` of the vertical's image through `uv_px` (midpoint-rule integration)."""
+        u, v = float(uv_px[0]), float(uv_px[1])
+        dv = (float(v_px) - v) / steps
+        for _ in range(steps):
+            um = u + 0.5 * dv * self.slope(np.array([u, v]))
+            u += dv * self.slope(np.array([um, v + 0.5 * dv]))
+            v += dv
+        return u
+
+
 @dataclass(frozen=True, eq=False)
 class TowerNetwork:
-    """The gripper arm's network (3 visual coordinates) and its `TableMap`."""
+    """The gripper arm's network (3 visual coordinates), its `TableMap` and each camera's `VerticalField`."""
 
     network: JacobianNetwork
     table_map: TableMap
     measure_s: float
+    vertical: tuple[VerticalField, VerticalField]
 
 
 def measure_network(seed: int = 0, grid: GridSpec | None = None) -> TowerNetwork:
@@ -112,7 +264,8 @@ def measure_network(seed: int = 0, grid: GridSpec | None = None) -> TowerNetwork
     net = JacobianNetwork.fit(s3, method="factor_graph")
     low = s4.grid_index[:, 2] == s4.grid_index[:, 2].min()
     tmap = TableMap.fit(s4.node_c_px[low, :2], s4.node_c_px[low, 2:])
-    return TowerNetwork(net, tmap, time.perf_counter() - t0)
+    vertical = (VerticalField.fit(s4.node_c_px[:, :2], s4.node_q), VerticalField.fit(s4.node_c_px[:, 2:], s4.node_q))
+    return TowerNetwork(net, tmap, time.perf_counter() - t0, vertical)
 
 
 @dataclass(frozen=True, eq=False)
@@ -214,6 +367,7 @@ class _Task:
         self.aligned_failures = 0
         self.recorder = recorder
         self.step = 0
+        self._motor_tree: tuple | None = None
 
     def close(self) -> None:
         self.cell.close()
@@ -261,101 +415,286 @@ class _Task:
                              f"{math.degrees(self.cell.gripper_yaw_rad):.1f} deg)")
         return np.asarray(obs.angle_rad)
 
-    def align_wrist(self, q: FloatArray, edges: tuple[BlockBlob, BlockBlob], tol_deg: float = 0.15) -> float:
-        """Turn the wrist until the LED line's image slope equals the blob's edge A-B slope in both images.
+    def align_wrist(self, q: FloatArray, blobs: tuple[BlockBlob, BlockBlob], turn: Any = None,
+                    tol_deg: float = 0.15) -> float:
+        """Turn the wrist until the LED line's image slope equals the slope of the block's edge A-B in both images.
 
-        The left image's edge is first the one nearest the LED line as it is (the smaller turn); if the
-        LEDs merge in a camera on the way (the line pointing at it), the other edge of the square top.
+        First in one image (`rough_align`); then (`_fine_align`) on both images' mean error in wrist terms,
+        in each image the edge of the two from A that needs the smaller turn (the top is square: either is
+        an alignment). `turn(i, detection, k)` [rad] may add a perspective correction to image i's LED
+        angle for edge k (`place`, `led_turn`). Returns the wrist's gripper yaw; raises `TaskFailed` where
+        no image sees the LED line.
         """
-        self.measure(q)
-        if self.plant.last_observation is None or not self.plant.last_observation.visible:
-            self.cell.gripper_yaw_rad = math.pi / 2  # the LEDs merged at the current wrist angle
-            self.measure(q)
-        start_yaw = self.cell.gripper_yaw_rad
-        led0 = self.led_angles()
-        first = edges[0].edge_nearest(float(led0[0]))
-        other = float(edges[0].edge_angles_rad[1] if first == edges[0].edge_angles_rad[0]
-                      else edges[0].edge_angles_rad[0])
-        for edge_left, yaw0 in ((first, start_yaw), (other, start_yaw), (first, math.pi / 2 + 0.5),
-                                (other, math.pi / 2 - 0.5)):
-            self.cell.gripper_yaw_rad = yaw0
-            try:
-                yaw = self._servo_wrist(q, edge_left, edges[1], tol_deg)
-                self._log("align", None)
-                return yaw
-            except TaskFailed:
-                continue
-        raise TaskFailed("the LED line could not be aligned with the block's edge in both images")
+        turn = (lambda i, d, k: 0.0) if turn is None else turn
+        if not self.rough_align(q, blobs):
+            raise TaskFailed("the LED line could not be aligned with the block's edge in either image")
+        if not self._fine_align(q, blobs, turn, tol_deg):
+            return self.cell.gripper_yaw_rad
+        self._log("align", None)
+        return self.cell.gripper_yaw_rad
 
-    def try_align(self, q: FloatArray, edges: tuple[BlockBlob, BlockBlob]) -> bool:
-        """`align_wrist`, or, where no wrist angle shows the LED line to both cameras near the edge's slope,
-        the wrist as it was (the block is then placed with that yaw error, which the report shows)."""
+    def _fine_align(self, q: FloatArray, blobs: tuple[BlockBlob, BlockBlob], turn: Any, tol_deg: float) -> bool:
+        """The wrist servo on both images (`align_wrist`): each image's angle error divided by how fast its
+        LED line turns with the wrist (measured by a small turn), so that an image seeing the line nearly
+        end-on (it turns fast) and one seeing it across (slowly) weigh by what they say about the yaw.
+        In each image the edge from A that needs the smaller wrist turn. Leaves the wrist at the best angle
+        tried; returns whether it is aligned (within 2 deg)."""
+        w0 = self.cell.gripper_yaw_rad
+        seen0 = self.leds_seen()
+        self.cell.gripper_yaw_rad = w0 + _WRIST_PROBE_RAD
+        self.measure(q)
+        seen1 = self.leds_seen()
+        self.cell.gripper_yaw_rad = w0
+        gains: list[float | None] = [None, None]
+        for i in (0, 1):
+            if seen0[i] is not None and seen1[i] is not None:
+                g = float(wrap_line_angle(seen1[i].angle_rad - seen0[i].angle_rad)) / _WRIST_PROBE_RAD
+                gains[i] = g if abs(g) > 0.1 else None
+        ks = [0, 0]
+        for i in (0, 1):
+            if gains[i] is not None:
+                d = [float(wrap_line_angle(seen0[i].angle_rad + turn(i, seen0[i], k) - e)) / gains[i]
+                     for k, e in enumerate(blobs[i].edge_angles_rad)]
+                ks[i] = int(np.argmin(np.abs(d)))
+        used = [i for i in (0, 1) if gains[i] is not None]
+        # a steep edge from A (within 30 deg of the image's vertical) runs into the box's vertical edge
+        # below it (measured: errors of 10-35 deg there): where the other image's edge is not steep, that
+        # image decides alone
+        flat = [i for i in used if abs(blobs[i].edge_angles_rad[ks[i]]) < _STEEP_EDGE_RAD]
+        used = flat or used
+        if not used:
+            return False
+        edges = [float(blobs[i].edge_angles_rad[ks[i]]) for i in (0, 1)]
+
+        def error() -> float | None:
+            es = [float(wrap_line_angle(d.angle_rad + turn(i, d, ks[i]) - edges[i])) / gains[i]
+                  for i, d in enumerate(self.leds_seen()) if d is not None and i in used]
+            return float(np.mean(es)) if es else None
+
+        return self.servo_wrist(q, error, tol_rad=math.radians(tol_deg)) <= math.radians(2.0)
+
+    def try_align(self, q: FloatArray, blobs: tuple[BlockBlob, BlockBlob], turn: Any = None) -> bool:
+        """`align_wrist`, or, where no image shows the LED line near the edge's slope, the wrist as it was
+        (the block is then placed with that yaw error, which the report shows)."""
         yaw = self.cell.gripper_yaw_rad
         try:
-            self.align_wrist(q, edges)
+            self.align_wrist(q, blobs, turn)
             return True
         except TaskFailed:
             self.cell.gripper_yaw_rad = yaw
             self.aligned_failures += 1
             return False
 
-    def _servo_wrist(self, q: FloatArray, edge_left: float, right: BlockBlob, tol_deg: float) -> float:
-        cell = self.cell
-        edge_right: list[float] = []
-
-        def error(w: float, both: bool) -> float:
-            cell.gripper_yaw_rad = w
-            self.measure(q)
-            led = self.led_angles()
-            e_l = float(wrap_line_angle(led[0] - edge_left))
-            if not both:
-                return e_l
-            if not edge_right:
-                edge_right.append(right.edge_nearest(float(led[1])))
-            e_r = float(wrap_line_angle(led[1] - edge_right[0]))
-            last[:] = [e_l, e_r]
-            return 0.5 * (e_l + e_r)
-
-        last: list[float] = []
-        left_only = None
-        for both in (False, True):
-            if both:
-                left_only = cell.gripper_yaw_rad
-            w0 = cell.gripper_yaw_rad
-            try:
-                e0 = error(w0, both)
-            except TaskFailed:
-                if both:  # the aligned LED line points at the right camera: the left image alone decides
-                    cell.gripper_yaw_rad = left_only
-                    return left_only
-                raise
-            if abs(e0) < math.radians(tol_deg if both else 1.0):
-                continue
-            w1 = w0 - math.copysign(min(0.1, abs(e0)), e0)
-            for _ in range(12):
-                for _ in range(4):  # the LEDs merged at w1 (their line at a camera): back off towards w0
-                    try:
-                        e1 = error(w1, both)
-                        break
-                    except TaskFailed:
-                        w1 = 0.5 * (w0 + w1)
-                else:
-                    if both:  # as above: keep the left image's alignment
-                        cell.gripper_yaw_rad = left_only
-                        return left_only
-                    raise TaskFailed("the LEDs merge in a camera near this wrist angle")
-                if abs(e1) < math.radians(tol_deg if both else 1.0):
+    # --------------------------------------------------------------- place (pixels, motor counts)
+    def look_pair(self, tower: tuple[BlockBlob, BlockBlob], block_rows: list[int], held_uv: FloatArray) -> _Look:
+        """Render windows round the tower and the held block in both images; find both blobs."""
+        held, top, gaps = [], [], []
+        for i in (0, 1):
+            g = held_uv[i]
+            box = _union_bbox(tower[i].bbox_px, (int(g[0]) - 20, int(g[1]) - 20, int(g[0]) + 20, int(g[1]) + 20))
+            for margin in (30, 60, 120):
+                img, off = self.eyes.window(i, box, margin)
+                found = find_blocks(img, offset_uv_px=off)
+                if not any(b.cut and not self.eyes._at_image_edge(i, b) for b in found):
                     break
-                slope = (e1 - e0) / (w1 - w0) if w1 != w0 else 1.0
-                if not math.isfinite(slope) or abs(slope) < 0.05:
-                    slope = 1.0
-                step = float(np.clip(-e1 / slope, -0.6, 0.6))
-                w0, e0, w1 = w1, e1, w1 + step
-        # the two images disagree by far more than perspective does (the right image's edge was the
-        # other side of the square): the left image's alignment is the better one
-        if left_only is not None and last and abs(last[0] - last[1]) > math.radians(8.0):
-            cell.gripper_yaw_rad = left_only
-        return cell.gripper_yaw_rad
+            # the tower's blob: the one standing on the tower's foot (its bottom row does not change)
+            t = min(found, key=lambda b: abs(b.bbox_px[3] - tower[i].bbox_px[3])
+                    + abs(b.centre_uv_px[0] - tower[i].centre_uv_px[0]))
+            h = _nearest(found, g)
+            if h is t:  # one blob: the held block's image touches the tower's
+                held.append(h)
+                top.append(t)
+                gaps.append(-1)
+                continue
+            tops = find_blocks(img, offset_uv_px=off, top_rows=block_rows[i])
+            tt = min(tops, key=lambda b: abs(b.bbox_px[1] - t.bbox_px[1]) + abs(b.centre_uv_px[0] - t.centre_uv_px[0]))
+            held.append(h)
+            top.append(tt)
+            gaps.append(t.bbox_px[1] - h.bbox_px[3] - 1)
+        return _Look((held[0], held[1]), (top[0], top[1]), (gaps[0], gaps[1]))
+
+    def leds_seen(self) -> list[LedDetection | None]:
+        """The last observation's LED detection per camera, None where that camera did not see both LEDs."""
+        obs = self.plant.last_observation
+        if obs is None:
+            return [None, None]
+        return [d if d.visible else None for d in obs.detections]
+
+    def sweep(self, q: FloatArray, tower: tuple[BlockBlob, BlockBlob], block_rows: list[int],
+              held_uv: FloatArray) -> tuple[FloatArray, _Sweep]:
+        """Move the column (only) up and down over the tower at a fixed wrist; returns the lowest motor counts
+        where the held block's blob is still apart from the tower's in both images, and what was seen."""
+        looks: list[_Look] = []
+        leds: list[list[LedDetection | None]] = []
+
+        def at(qq: FloatArray) -> _Look:
+            self.measure(qq)  # the move, and the LEDs
+            look = self.look_pair(tower, block_rows, held_uv)
+            held_uv[:] = [b.centre_uv_px for b in look.held]
+            return look
+
+        qq = q.copy()
+        look = at(qq)
+        for _ in range(_SWEEP_STEPS):  # the held block's image must be clear of the tower's to start
+            if look.apart:
+                break
+            qq[0] += _SWEEP_STEP_M
+            look = at(qq)
+        else:
+            raise TaskFailed("the held block's blob does not come apart from the tower's")
+        q_start = qq.copy()
+        looks.append(look)
+        leds.append(self.leds_seen())
+        for _ in range(_SWEEP_STEPS):  # up ...
+            qq[0] += _SWEEP_STEP_M
+            looks.append(at(qq))
+            leds.append(self.leds_seen())
+        q_low = q_start.copy()
+        qq = q_start.copy()
+        held_uv[:] = [b.centre_uv_px for b in looks[0].held]
+        for _ in range(4 * _SWEEP_STEPS):  # ... and down until the two blobs are about to touch
+            qq[0] -= _SWEEP_STEP_M
+            look = at(qq)
+            if not look.apart:
+                break
+            looks.append(look)
+            leds.append(self.leds_seen())
+            q_low = qq.copy()
+        self.move(q_low)
+        return q_low, _Sweep(looks, leds)
+
+    def led_turn(self, q: FloatArray, blobs: tuple[BlockBlob, BlockBlob]) -> Any:
+        """The column (only) up `_SWEEP_STEPS` steps and back: the LED line's vanishing point in each image,
+        and from it ``turn(i, detection, k)``: how much the LED line's image turns from where it is to the
+        middle of the block's edge k in image i [rad] (for `align_wrist`)."""
+        leds = []
+        qq = q.copy()
+        for _ in range(_SWEEP_STEPS // 2 + 1):
+            self.measure(qq)
+            leds.append(self.leds_seen())
+            qq[0] += _SWEEP_STEP_M
+        self.move(q)
+        vps = [_Sweep([], leds).vanishing_point(i) for i in (0, 1)]
+
+        def turn(i: int, d: LedDetection, k: int) -> float:
+            return 0.0 if vps[i] is None else _line_turn(vps[i], d.uv_px, _edge_middle(blobs[i], k))
+
+        return turn
+
+    def servo_wrist(self, q: FloatArray, error: Any, tol_rad: float = math.radians(0.15),
+                    max_steps: int = 12) -> float:
+        """Secant iteration on the wrist until ``error()`` [rad] (None where unmeasurable) is 0.
+
+        Leaves the wrist at the best angle tried; returns its |error| [rad] (inf where none was measurable)."""
+        cell = self.cell
+        w0 = cell.gripper_yaw_rad
+        self.measure(q)
+        e0 = error()
+        if e0 is None:
+            return math.inf
+        if abs(e0) < tol_rad:
+            return abs(e0)
+        w1 = w0 - math.copysign(min(0.1, abs(e0)), e0)
+        best = (abs(e0), w0)
+        for _ in range(max_steps):
+            for _ in range(4):
+                cell.gripper_yaw_rad = w1
+                self.measure(q)
+                e1 = error()
+                if e1 is not None:
+                    break
+                w1 = 0.5 * (w0 + w1)  # not measurable there: back off towards the last good angle
+            else:
+                break
+            best = min(best, (abs(e1), w1))
+            if abs(e1) < tol_rad:
+                return abs(e1)
+            slope = (e1 - e0) / (w1 - w0) if w1 != w0 else 1.0
+            if not math.isfinite(slope) or abs(slope) < 0.05:
+                slope = 1.0
+            w0, e0, w1 = w1, e1, w1 + float(np.clip(-e1 / slope, -0.6, 0.6))
+        cell.gripper_yaw_rad = best[1]
+        self.measure(q)
+        return best[0]
+
+    def place(self, tower: tuple[BlockBlob, BlockBlob], block_rows: list[int], hover_px: float,
+              centre_tol_px: float, touch: Any) -> None:
+        """Put the held block on the tower (module docstring, step 3) and release it."""
+        q, _ = self.goto(_visual(tower, hover_px))
+        # 1. turn the wrist: the LED line parallel to the tower's top edge in one image
+        self.rough_align(q, tower)
+        # 2. the column up and down: the image of the vertical through the held block, and how the LED
+        #    line's image turns with height (perspective)
+        led = self.plant.last_observation
+        held_uv = np.stack([d.uv_px for d in led.detections]) + np.array([0.0, 15.0]) if led is not None \
+            and led.visible else np.stack([b.centre_uv_px for b in tower]) - np.array([0.0, 30.0])
+        q, sw = self.sweep(q, tower, block_rows, held_uv)
+        top = sw.looks[-1].top
+        # 3. the wrist again, each image's LED line carried down to the tower's top face: it turns towards the
+        #    vanishing point of its direction, which the sweep measured
+        top = sw.looks[-1].top
+        vps = [sw.vanishing_point(i) for i in (0, 1)]
+
+        def turn(i: int, d: LedDetection, k: int) -> float:  # from the LEDs to the middle of edge k
+            return 0.0 if vps[i] is None else _line_turn(vps[i], d.uv_px, _edge_middle(top[i], k))
+
+        self.try_align(q, top, turn)
+        # 4. centre the held block's blob on the image of the tower's vertical (`VerticalField`) in both
+        #    images: a visual servo on the blobs, each correction turned into motor counts by the network's
+        #    Jacobian; the column is not moved, so the held block stays above where it is centred
+        field = self.tn.vertical
+        held_uv = np.stack([b.centre_uv_px for b in sw.looks[-1].held])
+        corrections = 0
+        q = q.copy()
+        for _ in range(_CENTRE_STEPS + 4):
+            self.move(q)
+            look = self.look_pair(tower, block_rows, held_uv)
+            if not look.apart:  # the arm's repeatability brought it too near: up a little
+                q[0] += 0.5 * _SWEEP_STEP_M
+                continue
+            held_uv = np.stack([b.centre_uv_px for b in look.held])
+            du = np.array([field[i].u_at(look.top[i].centre_uv_px, held_uv[i][1]) - held_uv[i][0] for i in (0, 1)])
+            self._log("centre", None)
+            if np.abs(du).max() < centre_tol_px or corrections == _CENTRE_STEPS:
+                break
+            q = q + self.jacobian_at(q) @ np.array([du[0], du[1], 0.0])
+            corrections += 1
+        self.cycles.append(corrections)
+        # 5. down by the column until the blocks touch, and let go
+        q = self.descend_until(q, touch)
+        self.scene.release()
+        q[0] += 0.1
+        self.move(q)
+
+    def jacobian_at(self, q: FloatArray) -> FloatArray:
+        """The network's dq/dc (3, 3) at the node nearest to motor counts `q` (each axis scaled by its spread)."""
+        if self._motor_tree is None:
+            scale = self.net.node_q.std(axis=0)
+            self._motor_tree = (cKDTree(self.net.node_q / scale), scale)
+        tree, scale = self._motor_tree
+        _, i = tree.query(np.asarray(q) / scale)
+        return np.asarray(self.net.node_J[int(i)])
+
+    def rough_align(self, q: FloatArray, tower: tuple[BlockBlob, BlockBlob]) -> bool:
+        """Wrist servo, LED line against the tower's top edge in one image (the one where the LEDs lie farther
+        apart, the other where they do not show), no perspective correction: the start for `place`."""
+        self.measure(q)
+        seen = self.leds_seen()
+        order = sorted((i for i in (0, 1) if seen[i] is not None),
+                       key=lambda i: -float(np.linalg.norm(np.diff(seen[i].spots_uv_px, axis=0))))
+        order += [i for i in (0, 1) if i not in order]
+        edges: list[float | None] = [None, None]
+
+        def error() -> float | None:
+            s = self.leds_seen()
+            for i in order:
+                if s[i] is not None:
+                    if edges[i] is None:
+                        edges[i] = tower[i].edge_nearest(float(s[i].angle_rad))
+                    return float(wrap_line_angle(s[i].angle_rad - edges[i]))
+            return None
+
+        return self.servo_wrist(q, error, tol_rad=math.radians(1.0)) < math.radians(10.0)
 
     def descend_until(self, q: FloatArray, touching: Any, max_m: float = 0.3, step_m: float = 0.0005) -> FloatArray:
         """Lower the column `step_m` at a time until `touching()`; returns the motor counts reached."""
@@ -467,7 +806,7 @@ def build_tower(
             q = task.descend_until(q, touching)
             # align again just above the block (the LED line 2 cm over its edge: little perspective between them)
             q[0] += 0.005
-            task.try_align(q, block)
+            task.try_align(q, block, task.led_turn(q, block))
             q = task.descend_until(q, touching)
             held = task.scene.grasp()
             if held is None:
@@ -476,51 +815,14 @@ def build_tower(
             task.move(q)
             # ---- place
             stage = "place"
-            q, c_led = task.goto(_visual(tower, place_hover_px))
-            task.try_align(q, tower)
-            stage = "centring"
-            for _ in range(6):
-                c_led = task.measure_seen(q)
-                led_uv = np.stack([d.uv_px for d in task.plant.last_observation.detections])
-                found = [task.eyes.blobs_near(i, _union_bbox(tower[i].bbox_px, (int(led_uv[i][0]) - 5,
-                                                 int(led_uv[i][1]) - 5, int(led_uv[i][0]) + 5,
-                                                 int(led_uv[i][1]) + 5))) for i in (0, 1)]
-                top = [_nearest(found[i], tower[i].centre_uv_px) for i in (0, 1)]
-                carried = [_nearest(found[i], led_uv[i] + np.array([0.0, 15.0]), exclude=top[i]) for i in (0, 1)]
-                du = np.array([top[i].centre_uv_px[0] - carried[i].centre_uv_px[0] for i in (0, 1)])
-                if np.abs(du).max() < centre_tol_px:
-                    break
-                q, _ = task.goto(c_led + np.array([du[0], du[1], 0.0]), tol_px=0.3, max_cycles=4)
-            stage = "lowering onto the tower"
-            # The cameras look down, so a fixed (u_left, u_right) is a slightly tilted line, not a vertical
-            # one: going down by the column drifts the held block across the tower's axis. Touch, measure
-            # the LEDs' drift over the descent, lift 3 mm and correct for it, then go down again.
-            c_top = task.measure_seen(q)
-            q_top = q.copy()
             touch = lambda: task.scene.gap_between_m(held, tower_ids[-1]) <= 0.0015  # noqa: E731
-            q = task.descend_until(q, touch)
-            c_contact = task.measure_seen(q)
-            drop = float(q_top[0] - q[0])  # motor units (column)
-            drift = (c_contact - c_top)[:2]
-            # at contact the held block's centre is one block height above the tower's: its axis is where
-            # the tower's axis continues upwards, i.e. drift x (block height / drop) from the start
-            h = task.scene.spec.height_m  # the block height in column units (the column is in metres)
-            want = drift * (h / max(drop, 1e-6)) - drift
-            want = _DRIFT_GAIN * want
-            q[0] += 0.003
-            q, _ = task.goto(task.measure_seen(q) + np.array([want[0], want[1], 0.0]), tol_px=0.3, max_cycles=4)
-            task.try_align(q, tower)  # again, the LED line now 5 cm over the tower's top edge
-            q = task.descend_until(q, touch)
-            task.scene.release()
-            q[0] += 0.1
-            task.move(q)
+            task.place(tower, block_rows, place_hover_px, centre_tol_px, touch)
             # ---- score (truth)
             poses = task.scene.block_poses()
             ids = task.scene.block_ids
             below, placed = poses[ids.index(tower_ids[-1])], poses[ids.index(held)]
             offsets.append(1e3 * float(np.linalg.norm(placed[:2] - below[:2])))
-            d = (placed[3] - below[3] + math.pi / 4) % (math.pi / 2) - math.pi / 4
-            yaws.append(abs(math.degrees(d)))
+            yaws.append(abs(math.degrees(yaw_difference_rad(placed[3], below[3], task.scene.spec))))
             tower_ids.append(held)
             # ---- the new tower, seen with the arm parked
             stage = "seeing the tower"
