@@ -34,9 +34,9 @@ Layout (why it is plain Python, not numpy)
 
 Build cost: a bounded nearest-node query over all cells (at most 32 N cells, N
 nodes), then a k-nearest query for the cells near the nodes (a quarter of them
-on the industrial bench grid): tens of milliseconds at 680 nodes, about 6 s of
-CPU at 43,520 on the loaded 2-core machine (was about 40 s when every cell of
-the box was queried). It is built on the first single-point query and kept;
+on the industrial bench grid): under 0.1 s at 680 nodes, about 4 s of CPU at
+43,520 on the loaded 2-core machine (20 s when every cell of the box was
+queried). It is built on the first single-point query and kept;
 memory about 1 kB per node (the cell codes, 4 bytes a cell, and the shared
 candidate sets).
 """
