@@ -308,6 +308,9 @@ def _track_of(t_s: list[float], z: list[FloatArray]) -> object:
     return tracks.PixelTrack(t, zz)  # N-camera rigs
 
 
+_GTSAM_OPTIONS = frozenset({"sigma_px", "g", "drag", "spin", "magnus_k", "robust"})   # what `_options` may pass
+
+
 class BatchTracker:
     """A batch estimator used causally: after each frame, re-run on the frames so far.
 
@@ -331,6 +334,7 @@ class BatchTracker:
             raise InvalidInputError(f"BatchTracker needs a batch backend ({', '.join(BATCH_BACKENDS)}), "
                                     f"got {spec.backend!r}")
         self.spec, self.sensor, self._options = spec, sensor, dict(options)
+        self._gtsam_args: tuple | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -338,6 +342,29 @@ class BatchTracker:
         self._t: list[float] = []
         self._z: list[FloatArray] = []
         self._estimate: BallisticEstimate | None = None
+        self._resume: Any = None
+
+    def _solve(self, track: object) -> BallisticEstimate:
+        """`estimate_ballistic` on the frames so far. The "gtsam" backend keeps the consensus start
+        of its first solve (`smoother.Resume`: exact, the frames only grow) instead of finding
+        it again; its arguments are checked as `estimate_ballistic` checks them."""
+        if self.spec.backend != "gtsam" or not set(self._options) <= _GTSAM_OPTIONS:
+            return estimate_ballistic(self.sensor, track, self.spec.name, **self._options)
+        from estim.ballistic import api
+        from estim.ballistic.backends.smoother import estimate_gtsam_resumable
+
+        if self._gtsam_args is None:
+            o = self._options
+            _, model, layout = api._motion(self.spec.name, BATCH_BACKENDS, o.get("g", api.DEFAULT_G), o.get("drag"),
+                                           o.get("spin"), o.get("magnus_k", 0.0))
+            robust = o.get("robust")
+            if robust not in (None, "huber", "cauchy"):
+                raise InvalidInputError(f"robust must be None, 'huber' or 'cauchy', got {robust!r}")
+            self._gtsam_args = (api.as_sensor(self.sensor, o.get("sigma_px")), model, layout, robust)
+        sensor, model, layout, robust = self._gtsam_args
+        est, self._resume = estimate_gtsam_resumable(sensor, track, model=model, layout=layout, robust=robust,
+                                                     resume=self._resume)
+        return est
 
     @property
     def estimate(self) -> BallisticEstimate | None:
@@ -363,8 +390,7 @@ class BatchTracker:
         if not np.isfinite(zz).any():
             return self._estimate  # nothing new to solve with
         try:
-            self._estimate = estimate_ballistic(self.sensor, _track_of(self._t, self._z), self.spec.name,
-                                                **self._options)
+            self._estimate = self._solve(_track_of(self._t, self._z))
         except InsufficientDataError:
             self._estimate = None
         return self._estimate

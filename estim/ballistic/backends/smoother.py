@@ -31,6 +31,7 @@ marginalises what is older than `lag_s`.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import gtsam
@@ -198,7 +199,7 @@ def estimate_gtsam(
     robust: str | None = None,
     policy: OutlierPolicy = OutlierPolicy(),
 ) -> BallisticEstimate:
-    """Batch factor-graph smoothing of a whole track (Levenberg-Marquardt).
+    """Batch factor-graph smoothing of a whole track (Gauss-Newton, or Levenberg-Marquardt).
 
     Parameters
     ----------
@@ -222,15 +223,47 @@ def estimate_gtsam(
         "outliers_rejected", "reinitialised"}; flags "few_frames",
         "not_converged", "outliers".
     """
+    return estimate_gtsam_resumable(sensor, track, model=model, layout=layout, prior=prior,
+                                    process_noise_q=process_noise_q, robust=robust, policy=policy)[0]
+
+
+@dataclass(frozen=True, eq=False)
+class Resume:
+    """What a batch solve leaves for the next solve on the same track with frames appended
+    (`registry.BatchTracker` re-runs the batch after every frame): the consensus start
+    `start` and the points it refused, `n_refused`. The consensus scans the frames in
+    order and stops at the first that agree, so frames appended later leave it as it
+    was: a resumed solve is the cold solve, bit for bit, without the consensus (a third
+    of a re-run's cost with drag). `first_t_s`, `n_frames`: the frames it came from (a
+    resume for other frames is ignored). (Starting from the last solution instead saves
+    no further Gauss-Newton steps: measured on tennis throws.)
+    """
+
+    start: InitResult
+    n_refused: int
+    first_t_s: float
+    n_frames: int
+
+
+def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: BallisticModel = BallisticModel(),
+                             layout: ParamLayout = ParamLayout(), prior: ParamPrior | None = None,
+                             process_noise_q: float = 0.0, robust: str | None = None,
+                             policy: OutlierPolicy = OutlierPolicy(),
+                             resume: Resume | None = None) -> tuple[BallisticEstimate, Resume]:
+    """`estimate_gtsam`, with the consensus start of `resume` when it comes from the same
+    track's first frames; also returns the `Resume` of this solve."""
     _check_robust(robust)
     process_noise_q = check_process_noise(process_noise_q)
     frames = [f for f in sensor.frames(track) if sensor.rows(f).any()]
-    start, n_refused = initial_trajectory(sensor, frames, model, layout, prior, policy)
+    if resume is not None and frames and resume.first_t_s == frames[0].t_s and resume.n_frames <= len(frames):
+        start, n_refused = resume.start, resume.n_refused
+    else:
+        start, n_refused = initial_trajectory(sensor, frames, model, layout, prior, policy)
+    x_ref, t_ref = start.x, start.t_ref_s
     q = fg.q_effective(process_noise_q, sensor.noise_scale(), sensor.noise_unit)
     rows = [sensor.rows(f) for f in frames]
     # Initial values: the consensus state carried to every frame through the model.
-    x_ref = start.x
-    xs = _carried(model, layout, x_ref, start.t_ref_s, np.array([f.t_s for f in frames]))
+    xs = _carried(model, layout, x_ref, t_ref, np.array([f.t_s for f in frames]))
     gates = chi2_gates(policy.gate_probability, range(0, sensor.dim + 1))
 
     def build(q_m2ps3: float, rows_used: list[BoolArray]) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
@@ -290,8 +323,9 @@ def estimate_gtsam(
             "final_error": errors["final"], "n_factors": int(graph.size()), "q_m2ps3": q,
             "outliers_rejected": n_refused + start.n_outliers + n_obs_flagged, "reinitialised": 0,
             "n_rejected": n_refused + start.n_outliers + n_obs_flagged}
-    return _estimate("gtsam" + layout.suffix, model, layout, frames[n].t_s, x, cov, frames[0].t_s, len(frames),
-                     info, tuple(flags))
+    est = _estimate("gtsam" + layout.suffix, model, layout, frames[n].t_s, x, cov, frames[0].t_s, len(frames),
+                    info, tuple(flags))
+    return est, Resume(start, n_refused, frames[0].t_s, len(frames))
 
 
 def _carried(model: BallisticModel, layout: ParamLayout, x_ref: FloatArray, t_ref_s: float,

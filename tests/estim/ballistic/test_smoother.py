@@ -590,3 +590,23 @@ def test_chunked_dynamics_factor_is_the_sum_of_single_steps(layout):
         H1 = g1.linearize(values).hessian()[0]
         H2 = g2.linearize(values).hessian()[0]
         np.testing.assert_allclose(H1, H2, rtol=1e-7, atol=1e-9 * np.abs(H2).max())
+
+
+def test_resumed_batch_is_the_cold_solve(rig):
+    """`Resume` keeps the consensus start of the first frames: the solve on more frames is the cold
+    one bit for bit (outlier counts included); a resume from another track is ignored."""
+    rng = np.random.default_rng(51)
+    uv = np.array(_track(rig, X0, sigma_px=0.5, rng=rng).uv_px)
+    uv[1, 0] = (5.0, 5.0)                                    # an outlier the consensus refuses
+    sensor = PixelModel(rig, 0.5)
+    resume = None
+    for n in (8, 9, 14, 20):
+        track = estim.StereoTrack(T20[:n], uv[:n])
+        est, resume = smoother.estimate_gtsam_resumable(sensor, track, model=GRAVITY, resume=resume)
+        cold = smoother.estimate_gtsam(sensor, track, model=GRAVITY)
+        np.testing.assert_array_equal(est.mean, cold.mean)
+        np.testing.assert_array_equal(est.cov, cold.cov)
+        assert est.info["outliers_rejected"] == cold.info["outliers_rejected"] >= 1
+    other = estim.StereoTrack(T20[2:] + 0.001, uv[2:])
+    est, _ = smoother.estimate_gtsam_resumable(sensor, other, model=GRAVITY, resume=resume)
+    np.testing.assert_array_equal(est.mean, smoother.estimate_gtsam(sensor, other, model=GRAVITY).mean)
