@@ -80,20 +80,28 @@ def _simplify(poly: FloatArray, tol: float) -> FloatArray:
     return poly[np.array(idx)]
 
 
-def _merge_short(poly: FloatArray, min_px: float) -> FloatArray:
-    """Replace each run of polygon vertices closer than `min_px` [px] to the next by the run's mean.
+def _merge_short(poly: FloatArray, min_px: float, flat_fraction: float = 0.35,
+                 flat_rad: float = math.radians(20.0)) -> FloatArray:
+    """Replace each pair of neighbouring polygon vertices joined by a short side by their mean.
 
-    The threshold trims a sharp corner's tip into a short flat (or bevelled) segment whose two ends both
-    survive the simplification; left as they are, the "edge" from the top vertex A would be that
-    segment (e.g. exactly horizontal) instead of the block's edge.
+    Short: under `min_px` [px], or, for a side within `flat_rad` of horizontal, under `flat_fraction` of
+    the polygon's longest side. The threshold trims a sharp corner's tip into a short flat (or bevelled)
+    segment whose two ends both survive the simplification (an obtuse top corner leaves a horizontal run
+    several pixels long); left as they are, the "edge" from the top vertex A would be that segment (e.g.
+    exactly horizontal) instead of the block's edge. A true top edge that short is nearly end-on to the
+    camera, i.e. steep in the image, not flat.
     """
     pts = [p for p in poly]
     changed = True
     while changed and len(pts) > 3:
         changed = False
+        longest = max(float(np.linalg.norm(pts[(k + 1) % len(pts)] - pts[k])) for k in range(len(pts)))
         for k in range(len(pts)):
             a, b = pts[k], pts[(k + 1) % len(pts)]
-            if np.linalg.norm(b - a) < min_px:
+            d = b - a
+            length = float(np.linalg.norm(d))
+            flat = abs(math.atan2(abs(d[1]), abs(d[0]))) < flat_rad
+            if length < min_px or (flat and length < flat_fraction * longest):
                 pts[k] = 0.5 * (a + b)
                 del pts[(k + 1) % len(pts)]
                 changed = True
