@@ -35,7 +35,7 @@ from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter, MerweScaledSigma
 
 from estim.ballistic.gating import nis, nis3
 from estim.ballistic.models import BallisticModel, ParamLayout, process_noise, transition_matrix
-from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint
+from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint, inv3_sym_matrix
 from estim.typing import BoolArray, FloatArray
 
 # Van der Merwe's scaled sigma points: spread alpha sqrt(n + kappa) standard
@@ -55,6 +55,14 @@ def _F7(dt_s: float) -> FloatArray:
     F[2, 6] = 0.5 * dt_s**2
     F[5, 6] = dt_s
     return F
+
+
+def _inv_spd3(S: FloatArray) -> FloatArray:
+    """S^-1 of the 3x3 innovation covariance for filterpy's update (its `inv` attribute): the
+    cofactor inverse in scalars (`sensors.base.inv3_sym`, 1 us against numpy's ~5 us on
+    one 3x3 matrix), numpy's inverse when S is singular to working precision."""
+    out = inv3_sym_matrix(S)
+    return out if out is not None else np.linalg.inv(S)
 
 
 def _inv_pv_block(P: FloatArray) -> FloatArray:
@@ -80,6 +88,7 @@ class KfBackend:
     def __init__(self, x0: FloatArray, P0: FloatArray, model: BallisticModel, q: float, sensor: SensorModel,
                  record: bool) -> None:
         kf = KalmanFilter(dim_x=7, dim_z=3)
+        kf.inv = _inv_spd3                                   # filterpy's documented hook for S^-1
         kf.x = np.append(x0[:6], -model.g_mps2)
         P = np.zeros((7, 7))
         P[:6, :6] = P0[:6, :6]

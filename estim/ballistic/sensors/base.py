@@ -62,6 +62,16 @@ def inv3_sym(a: float, b: float, c: float, d: float, e: float,
     return c00 * r, c01 * r, c02 * r, c11 * r, c12 * r, c22 * r
 
 
+def inv3_sym_matrix(A: FloatArray) -> FloatArray | None:
+    """`inv3_sym` of a symmetric (3, 3) array (its upper triangle), as an array; None when singular."""
+    (a, b, c), (_, d, e), (_, _, f) = A.tolist()
+    inv = inv3_sym(a, b, c, d, e, f)
+    if inv is None:
+        return None
+    i00, i01, i02, i11, i12, i22 = inv
+    return np.array([[i00, i01, i02], [i01, i11, i12], [i02, i12, i22]])
+
+
 @runtime_checkable
 class SensorModel(Protocol):
     """A measurement model z = h(p_world) + noise on the ball centre p_world.

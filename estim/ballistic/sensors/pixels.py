@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from estim.ballistic.sensors.base import Frame, TriangulatedPoint, inv3_sym, robust_noise
+from estim.ballistic.sensors.base import Frame, TriangulatedPoint, inv3_sym, inv3_sym_matrix, robust_noise
 from estim.errors import InvalidInputError
 from estim.geometry import distortion
 from estim.geometry.camera import Camera, Rig
@@ -43,16 +43,6 @@ from estim.validation import as_float_array, as_positive
 MAX_SIGMA_PX = 1e4     # a detection noise larger than any image carries no information
 GN_MAX_ITERATIONS = 8
 GN_STEP_TOL_M = 1e-3   # quadratic convergence: a step of s metres leaves ~ s^2 / depth, here <= ~3e-7 m
-
-
-def _inv3(A: FloatArray) -> FloatArray | None:
-    """`_inv3_scalar` of a symmetric (3, 3) array, as an array."""
-    (a, b, c), (_, d, e), (_, _, f) = A.tolist()
-    inv = inv3_sym(a, b, c, d, e, f)
-    if inv is None:
-        return None
-    i00, i01, i02, i11, i12, i22 = inv
-    return np.array([[i00, i01, i02], [i01, i11, i12], [i02, i12, i22]])
 
 
 class PixelModel:
@@ -218,7 +208,7 @@ class PixelModel:
             if not (depth.min() > 0):
                 return None
             r = (uv - uv_hat).reshape(-1)
-            JtJ_inv = _inv3(J.T @ J)
+            JtJ_inv = inv3_sym_matrix(J.T @ J)
             if JtJ_inv is None:
                 return None
             step = JtJ_inv @ (J.T @ r)                                   # Gauss-Newton on |uv - project(X)|^2
