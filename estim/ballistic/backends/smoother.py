@@ -150,6 +150,13 @@ def _root_covariance(tree: object, keys: list[int]) -> FloatArray | None:
         frontal.append(key)
     if not set(keys) <= set(frontal):
         return None
+    if frontal[-len(keys):] == list(keys):
+        # The keys are the last frontals: with R upper triangular, x_last = R_ll^-1 (white
+        # noise), so their covariance needs only the trailing block R_ll (the root of a
+        # drag graph holds ~17 frames: a 103 x 103 inverse otherwise).
+        d = sum(fg.key_dim(key) for key in keys)
+        R_inv = np.linalg.inv(R[-d:, -d:])
+        return R_inv @ R_inv.T
     idx = np.concatenate([np.arange(offsets[key], offsets[key] + fg.key_dim(key)) for key in keys])
     R_inv = np.linalg.inv(R)
     return (R_inv @ R_inv.T)[np.ix_(idx, idx)]
