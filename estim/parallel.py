@@ -16,11 +16,25 @@ a `concurrent.futures.Executor`           that executor (left open)
 `executor_scope` resolves a spec once so that several maps share one cluster.
 
 **Results do not depend on the split.** The items are cut into chunks of
-`chunk_size` (one task per chunk: Dask adds some hundreds of µs per task, so a
-chunk should cost well above a millisecond) and put back in order. A task must
-therefore depend only on its item: every random draw of a throw comes from the
-throw's own seed (see ``sim/generate.py``), never from a generator shared across
-items, and then the output is the same for 1, 2 or N workers and any chunking.
+`chunk_size` (one task per chunk: a task costs some ms of CPU in the scheduler,
+the client and the worker together, so a chunk should cost well above that) and
+put back in order. ``chunk_size="guided"`` cuts chunks that shrink as the work
+runs out (each about the remaining items over 4 per worker, at most 64, the last
+ones of one item): few tasks, and no worker is left idle at the end while another
+finishes a large chunk. A task must therefore depend only on its item: every
+random draw of a throw comes from the throw's own seed (see ``sim/generate.py``),
+never from a generator shared across items, and then the output is the same for
+1, 2 or N workers and any chunking.
+
+**A LocalCluster started here** is set up to take as little CPU from the tasks
+as it can, since its scheduler and nannies share the machine with the workers
+(`LOCAL_CLUSTER_CONFIG`): on Linux its worker processes are forked from a fork
+server that has imported Dask and the modules of estim this process uses
+(`WORKER_START_METHOD`), instead of each importing them in a fresh interpreter,
+and Dask's periodic monitors (event-loop ticks every 20 ms, memory polls every
+100 ms, the system monitor, work stealing) run at most once a second. A worker
+that its nanny restarts after a crash starts as Dask is configured (spawn by
+default).
 
 **Workers.** BLAS threads are pinned to one per worker: a LocalCluster's worker
 processes start with ``OMP_NUM_THREADS`` / ``OPENBLAS_NUM_THREADS`` /
@@ -46,6 +60,7 @@ import concurrent.futures
 import contextlib
 import math
 import os
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from typing import TYPE_CHECKING, Any, TypeVar, Union
 
@@ -69,16 +84,72 @@ BLAS_ENV: dict[str, str] = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
 
 LOCAL_CLUSTER_CONFIG: dict[str, object] = {
     "distributed.worker.profile.enabled": False,  # a stack sampler every 10 ms in each worker
-    "distributed.admin.system-monitor.interval": "2s",  # the client's process hosts the scheduler and nannies
+    "distributed.admin.system-monitor.interval": "5s",  # the client's process hosts the scheduler and nannies
+    "distributed.admin.system-monitor.disk": False,
     "distributed.admin.system-monitor.gil.enabled": False,
+    "distributed.admin.tick.interval": "1s",  # event-loop health check of every server, 20 ms by default
+    "distributed.worker.memory.monitor-interval": "1s",  # nanny's and worker's memory polls, 100 ms by default
+    "distributed.scheduler.work-stealing": False,  # queued tasks go to the worker that is free: nothing to steal
+    "distributed.scheduler.worker-saturation": 1.0,  # no task waits on a busy worker while another one is free
+    "distributed.deploy.cluster-repr-interval": "10s",
 }
-"""Dask settings of a LocalCluster started here: no profiler or fast monitors taking CPU from the throws."""
+"""Dask settings of a LocalCluster started here: no profiler or fast monitors taking CPU from the tasks
+(measured on 2 idle workers: the scheduler's, nannies' and workers' processes took 6x less CPU than with
+Dask's defaults)."""
+
+WORKER_START_METHOD: str | None = "forkserver" if sys.platform.startswith("linux") else None
+"""How a LocalCluster started here starts its worker processes (None: as Dask is configured, spawn by
+default). ``"forkserver"``: `multiprocessing`'s fork server, a fresh single-threaded process started
+when the first cluster starts, imports Dask and every module of `PRELOAD_PACKAGES` that this process
+has imported (numpy, scipy, pybullet, gtsam come with them), while this process sets up the scheduler;
+each worker is then forked from it warm (about a second of CPU per worker saved) and safely (forking
+this process itself, which runs Dask's threads, can deadlock the child). Objects of a task are still
+created inside the task, on the worker."""
+
+PRELOAD_PACKAGES: tuple[str, ...] = ("estim", "sim")
+"""The packages whose imported modules the fork server imports before it forks workers."""
+
+
+def prepare_local_workers(executor: ExecutorSpec, modules: Sequence[str] = ()) -> None:
+    """Let the workers of a LocalCluster that this process is about to start import their modules now.
+
+    Where `executor_scope` will start a LocalCluster (`executor` an int >= 2) on the fork
+    server (`WORKER_START_METHOD`), start that server now, in the background, to import
+    Dask, `modules` (names, e.g. ``["sim.catch_runs"]``; one that fails to import is
+    skipped) and the imported modules of `PRELOAD_PACKAGES`, while this process goes on
+    with its own imports. A no-op for any other executor and once the server runs. It
+    never changes a result, only when the workers are ready.
+    """
+    check_executor(executor)
+    if (WORKER_START_METHOD == "forkserver" and isinstance(executor, int) and not isinstance(executor, bool)
+            and executor >= 2):
+        _start_forkserver(modules)
+
+
+def _start_forkserver(modules: Sequence[str] = ()) -> None:
+    """Start the fork server (`WORKER_START_METHOD`) if it does not run yet, without waiting for it.
+
+    Its environment is this one plus `BLAS_ENV` (BLAS is loaded there with one thread).
+    """
+    from multiprocessing import forkserver
+
+    ours = sorted(name for name, mod in list(sys.modules.items())
+                  if name.split(".")[0] in PRELOAD_PACKAGES and getattr(mod, "__file__", None))
+    forkserver.set_forkserver_preload(["distributed", "distributed.nanny", "distributed.worker", *modules, *ours])
+    saved = {k: os.environ.get(k) for k in BLAS_ENV}
+    os.environ.update(BLAS_ENV)
+    try:
+        forkserver.ensure_running()  # a no-op once it runs; the preload is imported there, not here
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _is_dask_client(obj: object) -> bool:
     # No import of distributed for the check: a Client can only exist if it is imported.
-    import sys
-
     mod = sys.modules.get("distributed")
     return mod is not None and isinstance(obj, mod.Client)
 
@@ -114,12 +185,17 @@ def executor_from_cli(workers: int | None, scheduler: str | None) -> ExecutorSpe
 
 
 def _start_local_cluster(n_workers: int) -> Client:
+    if WORKER_START_METHOD == "forkserver":
+        _start_forkserver()  # first: it imports while this process imports Dask and starts the scheduler
     import logging
 
     import dask
     from distributed import Client, LocalCluster
 
-    with dask.config.set(LOCAL_CLUSTER_CONFIG):  # the nannies hand it to their (re)started workers
+    config = dict(LOCAL_CLUSTER_CONFIG)
+    if WORKER_START_METHOD is not None:  # only for the first start: a restarted worker starts as configured
+        config["distributed.worker.multiprocessing-method"] = WORKER_START_METHOD
+    with dask.config.set(config):  # the nannies hand it to their (re)started workers
         cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                                silence_logs=logging.ERROR, env=dict(BLAS_ENV))
     return Client(cluster, set_as_default=False)
@@ -168,6 +244,11 @@ def n_workers(executor: None | Client | concurrent.futures.Executor) -> int:
     return max(1, int(getattr(executor, "_max_workers", os.cpu_count() or 1)))
 
 
+GUIDED = "guided"
+"""`parallel_map`'s `chunk_size` for chunks that shrink as the work runs out."""
+TASKS_PER_WORKER = 4
+MAX_CHUNK = 64
+
 _LIMITS: list[Any] = []  # the threadpoolctl limiter of this process, kept alive
 
 
@@ -199,7 +280,7 @@ def parallel_map(
     items: Sequence[T],
     *,
     executor: ExecutorSpec = None,
-    chunk_size: int | None = None,
+    chunk_size: int | str | None = None,
     batched: bool = False,
     progress: bool = False,
     desc: str | None = None,
@@ -218,8 +299,10 @@ def parallel_map(
     items : sequence, length n
     executor : ExecutorSpec
         See the module docstring; default None (a plain loop here).
-    chunk_size : int, optional
+    chunk_size : int or "guided", optional
         Items per task; default: about 4 tasks per worker, at most 64 items each.
+        ``"guided"``: chunks that shrink as the work runs out (the module docstring),
+        for tasks of similar cost where a few tasks and an even finish both count.
     progress : bool
         One tqdm bar over all n items, advanced as chunks complete.
     desc, unit : str
@@ -239,9 +322,9 @@ def parallel_map(
         work is cancelled.
     """
     items = list(items)
-    if chunk_size is not None and (isinstance(chunk_size, bool) or not isinstance(chunk_size, int)
-                                   or chunk_size < 1):
-        raise InvalidInputError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
+    if chunk_size is not None and chunk_size != GUIDED and (isinstance(chunk_size, bool)
+                                                           or not isinstance(chunk_size, int) or chunk_size < 1):
+        raise InvalidInputError(f"chunk_size must be an integer >= 1 or {GUIDED!r}, got {chunk_size!r}")
     with executor_scope(executor) as ex, tqdm(total=len(items), desc=desc, unit=unit,
                                               disable=not progress) as bar:
         if ex is None and not batched:
@@ -250,9 +333,8 @@ def parallel_map(
                 out.append(fn(item))
                 bar.update(1)
             return out
-        if chunk_size is None:
-            chunk_size = max(1, min(64, math.ceil(len(items) / (4 * n_workers(ex)))))
-        chunks = [items[i:i + chunk_size] for i in range(0, len(items), chunk_size)]
+        bounds = chunk_bounds(len(items), n_workers(ex), chunk_size)
+        chunks = [items[a:b] for a, b in bounds]
         if ex is None:
             parts = _map_serial(fn, chunks, bar)
         elif _is_dask_client(ex):
@@ -260,6 +342,26 @@ def parallel_map(
         else:
             parts = _map_futures(ex, fn, chunks, batched, bar)
         return [r for part in parts for r in part]
+
+
+def chunk_bounds(n: int, workers: int, chunk_size: int | str | None = None) -> list[tuple[int, int]]:
+    """The ``(start, stop)`` of each task's chunk of n items, in order (see `parallel_map`'s `chunk_size`).
+
+    >>> chunk_bounds(10, 2, 4)
+    [(0, 4), (4, 8), (8, 10)]
+    >>> [b - a for a, b in chunk_bounds(40, 2, "guided")]
+    [5, 5, 4, 4, 3, 3, 2, 2, 2, 2, 1, 1, 1, 1, 1, 1, 1, 1]
+    """
+    if chunk_size == GUIDED:
+        bounds, start = [], 0
+        while start < n:
+            size = max(1, min(MAX_CHUNK, math.ceil((n - start) / (TASKS_PER_WORKER * workers))))
+            bounds.append((start, start + size))
+            start += size
+        return bounds
+    if chunk_size is None:
+        chunk_size = max(1, min(MAX_CHUNK, math.ceil(n / (TASKS_PER_WORKER * workers))))
+    return [(i, min(n, i + chunk_size)) for i in range(0, n, chunk_size)]
 
 
 def _map_serial(fn: Callable[..., Any], chunks: list[list[T]], bar: tqdm) -> list[list[R]]:

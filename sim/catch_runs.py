@@ -35,7 +35,7 @@ def run_catches(
     mode: str = "analytic",
     executor: ExecutorSpec = None,
     progress: bool = True,
-    chunk_size: int = 1,
+    chunk_size: int | str = "guided",
     latency_s: float = 0.0,
     keep_first_images: bool = False,
 ) -> dict[str, tuple[CatchResult, ...]]:
@@ -56,9 +56,11 @@ def run_catches(
         `dask.distributed.Client` or a `concurrent.futures.Executor` (`estim.parallel`).
     progress : bool
         One bar over all ``len(estimator_names) * n_throws`` throws.
-    chunk_size : int
-        Throws per task (a throw takes 0.3-2 s, far above Dask's per-task cost, so
-        one throw per task balances the workers best).
+    chunk_size : int or "guided"
+        Throws per task. Default ``"guided"`` (`estim.parallel.parallel_map`): chunks
+        of about the remaining throws over 4 per worker, down to one throw each at
+        the end, so that the workers finish together with few tasks (a task costs
+        some ms of CPU in Dask, a throw 0.3-2 s).
     latency_s : float
         Processing latency [s]: the arm acts on a frame's prediction this long after
         the frame (`run_catch`).

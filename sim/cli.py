@@ -245,14 +245,19 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_catch(args: argparse.Namespace) -> int:
+    from estim.parallel import prepare_local_workers
+
+    _check_output(args.json, "--json", ".json", force=args.force)
+    _check_output(args.rrd, "--rrd", ".rrd", force=args.force)
+    executor = _executor(args)
+    prepare_local_workers(executor, ["sim.catch_runs"])  # --workers N: they import while this process does
+
     import numpy as np
 
     from sim.catch import best_estimator, catch_estimators, frame_table, record_catch
     from sim.catch_runs import run_catches
     from sim.scenario import load_scenario
 
-    _check_output(args.json, "--json", ".json", force=args.force)
-    _check_output(args.rrd, "--rrd", ".rrd", force=args.force)
     scenario = load_scenario(args.scenario)
     names = args.estimator.split(",") if args.estimator is not None else [best_estimator(scenario)]
     for name in names:
@@ -263,7 +268,7 @@ def _cmd_catch(args: argparse.Namespace) -> int:
         raise EstimError(f"--throws must be >= 1, got {args.throws}")
     report: dict = {"scenario": scenario.name, "seed": args.seed, "mode": mode, "throws": {}, "catch_rate": {}}
     recorded = []  # the first throw of each estimator
-    runs = run_catches(scenario, names, args.throws, seed=args.seed, mode=mode, executor=_executor(args),
+    runs = run_catches(scenario, names, args.throws, seed=args.seed, mode=mode, executor=executor,
                        progress=args.throws > 1 and not args.quiet, keep_first_images=args.rrd is not None or args.spawn)
     for name in names:
         results = runs[name]

@@ -18,7 +18,8 @@ import cloudpickle
 import pytest
 
 from estim.errors import InvalidInputError
-from estim.parallel import check_executor, executor_from_cli, executor_scope, n_workers, parallel_map
+from estim.parallel import (MAX_CHUNK, WORKER_START_METHOD, check_executor, chunk_bounds, executor_from_cli,
+                            executor_scope, n_workers, parallel_map, prepare_local_workers)
 
 # The task functions below live in a test module the workers cannot import: send them by value.
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -38,6 +39,20 @@ def _fail_on_three(x: int) -> int:
 
 def _square_all(chunk: list[int]) -> list[int]:
     return [x * x for x in chunk]
+
+
+def _worker_facts(_: int) -> tuple[int, list[str], int, str | None]:
+    """The worker's pid, its parent's command line, its BLAS threads and OMP_NUM_THREADS."""
+    import psutil
+    from threadpoolctl import threadpool_info
+
+    threads = max((p["num_threads"] for p in threadpool_info()), default=1)
+    return os.getpid(), psutil.Process(os.getppid()).cmdline(), threads, os.environ.get("OMP_NUM_THREADS")
+
+
+def _slow_square(x: int) -> int:
+    time.sleep(0.2)
+    return x * x
 
 
 def _n_tasks(dask_scheduler) -> int:  # noqa: ANN001 (distributed's keyword)
@@ -80,6 +95,28 @@ def test_pools_keep_order_for_any_chunking(chunk_size):
                             batched=True) == [i * i for i in items]
 
 
+def test_guided_chunks_on_a_pool_keep_order():
+    items = list(range(41))
+    with concurrent.futures.ThreadPoolExecutor(3) as ex:
+        assert parallel_map(math.factorial, items, executor=ex, chunk_size="guided") == [math.factorial(i)
+                                                                                         for i in items]
+        assert parallel_map(_square_all, items, executor=ex, chunk_size="guided", batched=True) == [
+            i * i for i in items]
+    assert parallel_map(_square_all, items, chunk_size="guided", batched=True) == [i * i for i in items]
+
+
+def test_prepare_local_workers_starts_nothing_but_for_a_local_cluster():
+    """Serial, an address, an executor: nothing starts (no fork server, no Dask import)."""
+    code = ("import sys, concurrent.futures, psutil; "
+            "from estim.parallel import prepare_local_workers as p; "
+            "p(None); p(1); p('tcp://127.0.0.1:9'); p(concurrent.futures.ThreadPoolExecutor(1)); "
+            "assert not psutil.Process().children(), psutil.Process().children(); "
+            "assert not [m for m in ('dask', 'distributed') if m in sys.modules]")
+    subprocess.run([sys.executable, "-c", code], check=True)
+    with pytest.raises(InvalidInputError, match="executor"):
+        prepare_local_workers(0)
+
+
 def test_process_pool():
     with concurrent.futures.ProcessPoolExecutor(2) as ex:
         assert parallel_map(math.factorial, range(10), executor=ex, chunk_size=3) == [math.factorial(i)
@@ -95,7 +132,31 @@ def test_bad_executor_is_refused(bad):
         parallel_map(math.factorial, [1], executor=bad)
 
 
-@pytest.mark.parametrize("bad", [0, -1, 1.5, True])
+@pytest.mark.parametrize("n", [0, 1, 7, 40, 200, 5000])
+@pytest.mark.parametrize("workers", [1, 2, 16])
+def test_guided_chunks_cover_every_item_once_shrinking_to_one(n, workers):
+    bounds = chunk_bounds(n, workers, "guided")
+    assert [i for a, b in bounds for i in range(a, b)] == list(range(n))
+    sizes = [b - a for a, b in bounds]
+    assert all(1 <= s <= MAX_CHUNK for s in sizes)
+    assert sizes == sorted(sizes, reverse=True)  # large first, one item at the end
+    if n:
+        assert sizes[-1] == 1 and sizes[0] == max(1, min(MAX_CHUNK, math.ceil(n / (4 * workers))))
+    assert len(bounds) <= n
+
+
+def test_guided_chunks_are_few_tasks():
+    assert len(chunk_bounds(200, 2, "guided")) < 40  # against 200 tasks of one item
+    assert len(chunk_bounds(5000, 2, "guided")) < 5000 / MAX_CHUNK + 40
+
+
+def test_fixed_chunks():
+    assert chunk_bounds(10, 2, 4) == [(0, 4), (4, 8), (8, 10)]
+    assert chunk_bounds(10, 2) == [(0, 2), (2, 4), (4, 6), (6, 8), (8, 10)]  # ~4 tasks per worker
+    assert chunk_bounds(0, 2, 3) == []
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, True, "fast", ""])
 def test_bad_chunk_size_is_refused(bad):
     with pytest.raises(InvalidInputError, match="chunk_size"):
         parallel_map(math.factorial, [1, 2], chunk_size=bad)
@@ -175,3 +236,62 @@ def test_executor_scope_owns_only_what_it_starts(client):
     with executor_scope(None) as ex:
         assert ex is None
     assert functools.reduce(lambda a, b: a + b, parallel_map(math.factorial, range(4), executor=client)) == 10
+
+
+# ---------------------------------------------------------------------- a LocalCluster started here
+@pytest.fixture(scope="module")
+def own_client():
+    with executor_scope(2) as c:
+        yield c
+
+
+def test_own_cluster_workers_are_warm_forks_with_one_blas_thread(own_client):
+    facts = parallel_map(_worker_facts, range(6), executor=own_client, chunk_size=1)
+    pids = {pid for pid, _, _, _ in facts}
+    assert os.getpid() not in pids and 1 <= len(pids) <= 2
+    for _, parent, threads, omp in facts:
+        assert threads == 1 and omp == "1"
+        if WORKER_START_METHOD == "forkserver":  # forked by the fork server, not spawned by this process
+            assert any("forkserver" in part for part in parent), parent
+
+
+@pytest.mark.parametrize("chunk_size", [1, "guided", 7])
+def test_own_cluster_keeps_order(own_client, chunk_size):
+    items = list(range(33))
+    assert parallel_map(math.factorial, items, executor=own_client, chunk_size=chunk_size) == [
+        math.factorial(i) for i in items]
+
+
+def test_own_cluster_retries_a_killed_workers_task(own_client):
+    """SIGKILL one worker of a cluster started by executor_scope while it runs a task: its nanny
+    restarts it, the scheduler runs the task again, and the results are all there in order."""
+    import signal
+
+    out: dict = {}
+
+    def run() -> None:
+        try:
+            out["results"] = parallel_map(_slow_square, range(24), executor=own_client, chunk_size=1)
+        except BaseException as exc:  # noqa: BLE001 (re-raised below)
+            out["error"] = exc
+
+    pids = own_client.run(os.getpid)
+    thread = threading.Thread(target=run)
+    thread.start()
+    victim = None
+    deadline = time.monotonic() + 30
+    while victim is None and time.monotonic() < deadline:
+        busy = [addr for addr, keys in own_client.processing().items() if keys]
+        if busy:
+            time.sleep(0.05)
+            victim = busy[0]
+        else:
+            time.sleep(0.01)
+    assert victim is not None, "no worker ever ran a task"
+    os.kill(pids[victim], signal.SIGKILL)
+    thread.join(120)
+    assert not thread.is_alive()
+    if "error" in out:
+        raise out["error"]
+    assert out["results"] == [i * i for i in range(24)]
+    assert victim not in own_client.scheduler_info()["workers"]
