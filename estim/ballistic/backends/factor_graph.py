@@ -207,6 +207,9 @@ def chunked_dynamics_factor(k0: int, dts_s: FloatArray, model: BallisticModel, l
     top = np.vstack([_I3, np.zeros((3, 3))])
     bottom = np.vstack([np.zeros((3, 3)), _I3])
     Lt, Lb = L_inv @ top, L_inv @ bottom                    # (M, 6, 3): whitened d e_j / d P(j+1), V(j+1)
+    # The last evaluation (the RK4 pass computes the Jacobian anyway): Gauss-Newton asks for the
+    # error at new values and then linearises there, which then costs no second pass.
+    memo: list = []
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> FloatArray:
         X = np.empty((M + 1, 6))
@@ -221,8 +224,13 @@ def chunked_dynamics_factor(k0: int, dts_s: FloatArray, model: BallisticModel, l
             i += 1
         if layout.spin:
             x0[:, w_sl] = values.atVector(keys[i])
-        pred, Phi = model.propagate_state_jacobian_batch(x0, dts, layout)
-        e = np.einsum("mij,mj->mi", L_inv, X[1:] - pred[:, :6]).reshape(-1)
+        key = x0.tobytes() + X[-1].tobytes()
+        if memo and memo[0] == key:                          # the same values again (error, then linearize)
+            e, Phi = memo[1], memo[2]
+        else:
+            pred, Phi = model.propagate_state_jacobian_batch(x0, dts, layout)
+            e = np.einsum("mij,mj->mi", L_inv, X[1:] - pred[:, :6]).reshape(-1)
+            memo[:] = [key, e, Phi]
         if jacobians is not None:
             LPhi = L_inv @ Phi[:, :6, :]                     # (M, 6, dim): whitened d f_j / d x_aug(j)
             for j in range(M + 1):
