@@ -102,6 +102,13 @@ def yaw_difference_rad(a_rad: float, b_rad: float, spec: BlockSpec) -> float:
     return float((a_rad - b_rad + p / 2) % p - p / 2)
 
 
+def _edge_length(blob: BlockBlob, k: int) -> float:
+    """Length of the blob's edge k (see `_edge_middle`) [px]."""
+    hull = blob.hull_uv_px
+    a = int(np.argmin(hull[:, 1]))
+    return float(np.linalg.norm(hull[(a - 1 if k == 0 else a + 1) % len(hull)] - hull[a]))
+
+
 def _edge_middle(blob: BlockBlob, k: int) -> FloatArray:
     """The middle of the blob's edge k (`BlockBlob.edge_angles_rad`: A to the hull's vertex before, k = 0,
     or after, k = 1, the top vertex A) [px]."""
@@ -436,7 +443,8 @@ class _Task:
     def _fine_align(self, q: FloatArray, blobs: tuple[BlockBlob, BlockBlob], turn: Any, tol_deg: float) -> bool:
         """The wrist servo on both images (`align_wrist`): each image's angle error divided by how fast its
         LED line turns with the wrist (measured by a small turn), so that an image seeing the line nearly
-        end-on (it turns fast) and one seeing it across (slowly) weigh by what they say about the yaw.
+        end-on (it turns fast) and one seeing it across (slowly) speak in wrist terms, and the two averaged
+        with inverse-variance weights (a longer edge, and a faster-turning image, weigh more).
         In each image the edge from A that needs the smaller wrist turn. Leaves the wrist at the best angle
         tried; returns whether it is aligned (within 2 deg)."""
         w0 = self.cell.gripper_yaw_rad
@@ -465,11 +473,14 @@ class _Task:
         if not used:
             return False
         edges = [float(blobs[i].edge_angles_rad[ks[i]]) for i in (0, 1)]
+        # inverse-variance weights: an edge L px long in a binary image has its angle to about 1 / L [rad],
+        # which is 1 / (L |g|) of wrist turn where that image's LED line turns g times as fast as the wrist
+        weight = [(_edge_length(blobs[i], ks[i]) * gains[i]) ** 2 if i in used else 0.0 for i in (0, 1)]
 
         def error() -> float | None:
-            es = [float(wrap_line_angle(d.angle_rad + turn(i, d, ks[i]) - edges[i])) / gains[i]
+            es = [(weight[i], float(wrap_line_angle(d.angle_rad + turn(i, d, ks[i]) - edges[i])) / gains[i])
                   for i, d in enumerate(self.leds_seen()) if d is not None and i in used]
-            return float(np.mean(es)) if es else None
+            return sum(w * e for w, e in es) / sum(w for w, _ in es) if es else None
 
         return self.servo_wrist(q, error, tol_rad=math.radians(tol_deg)) <= math.radians(2.0)
 
@@ -500,7 +511,8 @@ class _Task:
             # the tower's blob: the one standing on the tower's foot (its bottom row does not change)
             t = min(found, key=lambda b: abs(b.bbox_px[3] - tower[i].bbox_px[3])
                     + abs(b.centre_uv_px[0] - tower[i].centre_uv_px[0]))
-            h = _nearest(found, g)
+            others = [b for b in found if b is not t and np.linalg.norm(b.centre_uv_px - g) < 40.0]
+            h = min(others, key=lambda b: float(np.linalg.norm(b.centre_uv_px - g))) if others else t
             if h is t:  # one blob: the held block's image touches the tower's
                 held.append(h)
                 top.append(t)
@@ -535,7 +547,7 @@ class _Task:
 
         qq = q.copy()
         look = at(qq)
-        for _ in range(_SWEEP_STEPS):  # the held block's image must be clear of the tower's to start
+        for _ in range(2 * _SWEEP_STEPS):  # the held block's image must be clear of the tower's to start
             if look.apart:
                 break
             qq[0] += _SWEEP_STEP_M
