@@ -1,16 +1,19 @@
-"""GTSAM factor-graph smoothing of the ballistic state: batch LM (`estimate_gtsam`), ISAM2 and
+"""GTSAM factor-graph smoothing of the ballistic state: batch (`estimate_gtsam`), ISAM2 and
 fixed-lag (`SmootherTracker`), for any sensor and motion model (factors: `factor_graph`).
 
 Batch: the initial trajectory comes from the shared consensus initialiser
 (`init.RobustInitialiser`) over the first frames, propagated through the model
-to every frame; then Levenberg-Marquardt (QR) to tight tolerances, and the joint
-marginal covariance of the last frame's state by QR elimination. With
+to every frame; then Gauss-Newton (QR, a chain ordering) to a relative error
+decrease of `GN_RELATIVE_TOL`, and the covariance of the last frame's state from
+the root clique of GN's last Bayes tree. Where GN does not converge (a wild
+detection, a poor start) Levenberg-Marquardt solves from the same start; with
 parameters estimated and q below `CONTINUATION_Q_M2PS3`, LM first solves with
 soft dynamics, then with the requested q (a handful of steps instead of ~40).
 Outliers: after the solve every observation's whitened residual is
 chi-square-tested (2 dof per camera, 3 per point); failures are flagged
 ("outliers", info["outliers_rejected"]) and, with ``robust=`` given, removed and
-the graph solved again.
+the graph solved again. `estimate_gtsam_resumable` keeps the consensus start for a
+re-run on more frames (`registry.BatchTracker`).
 
 Online: `SmootherTracker` is a `tracking.GatedTracker`: the consensus
 initialiser starts the graph from its inlier frames, and every later frame is
@@ -53,7 +56,7 @@ RELINEARIZE_THRESHOLD = 1e-4   # ISAM2: relinearise variables whose delta exceed
 NONLINEAR_RELINEARIZE_SKIP = 10   # ISAM2 updates between relinearisations with drag or spin
 LM_MAX_ITERATIONS = 100
 GN_MAX_ITERATIONS = 10
-GN_RELATIVE_TOL = 1e-9        # Gauss-Newton stops when the error falls by less (the state is then ~1e-10 m off)
+GN_RELATIVE_TOL = 1e-9        # Gauss-Newton stops when the error falls by less (then within ~1e-8 m of LM's optimum)
 CONTINUATION_Q_M2PS3 = 0.1     # first-stage process noise when parameters are estimated [m^2/s^3]
 # Online: after this many frames of a track, every frame is linearised again at its estimate
 # (`SmootherTracker.refine_measurements`). The early frames were linearised at predictions a few mm
