@@ -88,8 +88,10 @@ _MIN_GAP_ROWS = 3
 #: which the track of the held block's blob and the turn of the LED line's image are fitted.
 _SWEEP_STEP_M = 0.006
 _SWEEP_STEPS = 8
-#: Most blob-centring corrections over the tower.
+#: Most blob-centring corrections over the tower, and the largest step of one [px] (the hover over the
+#: tower's visual target leaves the held block within about 10 px of it).
 _CENTRE_STEPS = 6
+_CENTRE_MAX_STEP_PX = 20.0
 #: Image angle beyond which an edge from the top vertex is not trusted for the wrist [rad].
 _STEEP_EDGE_RAD = math.radians(60.0)
 #: Wrist turn that measures how fast each image's LED line turns with the wrist [rad].
@@ -525,6 +527,25 @@ class _Task:
             gaps.append(t.bbox_px[1] - h.bbox_px[3] - 1)
         return _Look((held[0], held[1]), (top[0], top[1]), (gaps[0], gaps[1]))
 
+    def held_guess(self, fallback: FloatArray) -> FloatArray:
+        """Where the held block's blob should be in each image (2, 2) [px]: at its offset from the LEDs as
+        last seen (the block hangs from the wrist), else `fallback`."""
+        g = np.array(fallback, dtype=np.float64)
+        for i, d in enumerate(self.leds_seen()):
+            if d is not None:
+                g[i] = d.uv_px + self._held_off[i]
+        return g
+
+    def note_held(self, look: _Look) -> None:
+        """Keep the held blob's offset from the LEDs (it changes slowly, with perspective; a jump of more than
+        5 px is a blob taken for another, and is not kept)."""
+        for i, d in enumerate(self.leds_seen()):
+            if d is not None and look.gap_rows[i] >= 0:
+                off = look.held[i].centre_uv_px - d.uv_px
+                if self._held_first[i] or np.linalg.norm(off - self._held_off[i]) < 5.0:
+                    self._held_off[i] = off
+                    self._held_first[i] = False
+
     def leds_seen(self) -> list[LedDetection | None]:
         """The last observation's LED detection per camera, None where that camera did not see both LEDs."""
         obs = self.plant.last_observation
@@ -541,7 +562,8 @@ class _Task:
 
         def at(qq: FloatArray) -> _Look:
             self.measure(qq)  # the move, and the LEDs
-            look = self.look_pair(tower, block_rows, held_uv)
+            look = self.look_pair(tower, block_rows, self.held_guess(held_uv))
+            self.note_held(look)
             held_uv[:] = [b.centre_uv_px for b in look.held]
             return look
 
@@ -637,9 +659,9 @@ class _Task:
         self.rough_align(q, tower)
         # 2. the column up and down: the image of the vertical through the held block, and how the LED
         #    line's image turns with height (perspective)
-        led = self.plant.last_observation
-        held_uv = np.stack([d.uv_px for d in led.detections]) + np.array([0.0, 15.0]) if led is not None \
-            and led.visible else np.stack([b.centre_uv_px for b in tower]) - np.array([0.0, 30.0])
+        self._held_off = np.array([[0.0, 15.0], [0.0, 15.0]])  # the block hangs below the LEDs
+        self._held_first = [True, True]
+        held_uv = self.held_guess(np.stack([b.centre_uv_px for b in tower]) - np.array([0.0, 30.0]))
         q, sw = self.sweep(q, tower, block_rows, held_uv)
         top = sw.looks[-1].top
         # 3. the wrist again, each image's LED line carried down to the tower's top face: it turns towards the
@@ -659,8 +681,8 @@ class _Task:
         corrections = 0
         q = q.copy()
         for _ in range(_CENTRE_STEPS + 4):
-            self.move(q)
-            look = self.look_pair(tower, block_rows, held_uv)
+            self.measure(q)
+            look = self.look_pair(tower, block_rows, self.held_guess(held_uv))
             if not look.apart:  # the arm's repeatability brought it too near: up a little
                 q[0] += 0.5 * _SWEEP_STEP_M
                 continue
@@ -669,7 +691,14 @@ class _Task:
             self._log("centre", None)
             if np.abs(du).max() < centre_tol_px or corrections == _CENTRE_STEPS:
                 break
-            q = q + self.jacobian_at(q) @ np.array([du[0], du[1], 0.0])
+            # a step no larger than the hover leaves (a blob taken for another would throw the arm)
+            du = np.clip(du, -_CENTRE_MAX_STEP_PX, _CENTRE_MAX_STEP_PX)
+            q_next = q + self.jacobian_at(q) @ np.array([du[0], du[1], 0.0])
+            try:
+                self.cell.command(q_next)
+            except GeometryError:
+                break
+            q = q_next
             corrections += 1
         self.cycles.append(corrections)
         # 5. down by the column until the blocks touch, and let go
