@@ -8,9 +8,10 @@ pad, which cut holes into a held block's blob), and the visual target is that
 axis' horizontal coordinate at the height of the block's top (the blob's top
 row). The block's orientation in the image is the slope of the edge A-B of a
 polygon fitted to the blob: A is the hull's top-most vertex (the far top corner
-of the box), B one of its two neighbours on the simplified hull (sides shorter than 5 px merged first: a
-corner's tip, trimmed by the threshold; the two edges
-from A are the two horizontal directions of the box's top). Each edge's angle is
+of the box), B one of its two neighbours on the simplified hull (sides shorter
+than 5 px, or flat and short, merged first: a corner's tip, trimmed by the
+threshold; the two edges from A are the two horizontal directions of the box's
+top). Each edge's angle is
 refined by a total-least-squares line through the blob's boundary pixels along
 the middle of the edge (the corners' anti-aliasing left out), refitted with the
 band of pixels following the fitted line.

@@ -49,8 +49,9 @@ Each block (`build_tower`):
 
 Reported per placed block (truth): the horizontal offset of its centre from the
 block below [mm] and the yaw difference modulo the top's symmetry
-(`BlockSpec.yaw_symmetry_rad`: 90 deg, square tops) [deg]; the tower is complete when every block stands on the one below (within half a block
-height of its place). Also: feedback cycles per positioning, and the wall time.
+(`BlockSpec.yaw_symmetry_rad`: 90 deg, square tops) [deg]; the tower is complete
+when every block stands on the one below (within half a block height of its place).
+Also: feedback cycles per positioning, and the wall time.
 """
 
 from __future__ import annotations
@@ -404,26 +405,10 @@ class _Task:
                 return np.array(r.q), np.array(r.c_px)
         raise TaskFailed(f"LEDs not seen while positioning ({self.plant.last_reason})")
 
-    def measure_seen(self, q: FloatArray) -> FloatArray:
-        """`measure`, turning the wrist (end point on its axis: it stays) if the LEDs merge in a camera."""
-        for yaw in (self.cell.gripper_yaw_rad, math.pi / 2, math.pi / 2 + 0.5, math.pi / 2 - 0.5):
-            self.cell.gripper_yaw_rad = yaw
-            c = self.measure(q)
-            if np.isfinite(c).all():
-                return c
-        raise TaskFailed(f"LEDs not seen ({self.plant.last_reason})")
-
     def park(self) -> None:
         self.move(PARK_Q)
 
     # --------------------------------------------------------------- vision
-    def led_angles(self) -> FloatArray:
-        obs = self.plant.last_observation
-        if obs is None or not obs.visible:
-            raise TaskFailed(f"LED line not seen ({self.plant.last_reason}; wrist yaw "
-                             f"{math.degrees(self.cell.gripper_yaw_rad):.1f} deg)")
-        return np.asarray(obs.angle_rad)
-
     def align_wrist(self, q: FloatArray, blobs: tuple[BlockBlob, BlockBlob], turn: Any = None,
                     tol_deg: float = 0.15) -> float:
         """Turn the wrist until the LED line's image slope equals the slope of the block's edge A-B in both images.

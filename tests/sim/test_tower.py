@@ -12,7 +12,8 @@ from scipy.spatial import ConvexHull
 from sim.cli import main
 from sim.workcell import Workcell
 from sim.workcell.block_vision import find_blocks, wrap_line_angle
-from sim.workcell.blocks import GRIPPER_URDF, BlockScene
+from sim.workcell.blocks import GRIPPER_URDF, BlockScene, BlockSpec
+from sim.workcell.tower import yaw_difference_rad
 from sim.workcell.measure import GridSpec
 
 COARSE = GridSpec(shape=(3, 9, 4), spacing_m=0.1, origin_world=(0.25, -0.4, 0.05))
@@ -79,29 +80,62 @@ def test_block_detection_finds_the_true_blob_centres_within_a_pixel(scene):
             assert abs(blob.top_v_px - uv[:, 1].min()) < 2.0  # a sharp corner: the threshold trims its tip
 
 
-def test_led_line_and_block_edge_alignment_converges(scene):
+# (scene seed, block): block 1 of scene 3; block 0 of scene 2, whose far corner in the left image is an obtuse
+# one that the threshold trims into a flat run: its "edge" from A used to come out exactly horizontal (45 deg
+# off the block's edge; towers had 10-35 deg yaw outliers from such corners)
+@pytest.mark.parametrize("scene_seed, k", [(3, 1), (2, 0)])
+def test_led_line_and_block_edge_alignment_converges(scene_seed, k):
     from sim.workcell.measure import WorkcellPlant
     from sim.workcell.tower import _Eyes, _Task
 
-    cell = scene.cell
-    task = _Task.__new__(_Task)  # the wrist loop alone, on this scene (it uses pixels and the wrist only)
-    task.cell, task.scene, task.eyes, task.recorder, task.cycles = cell, scene, _Eyes(cell), None, []
-    task.rng = np.random.default_rng(0)
-    task.plant = WorkcellPlant(cell, "rendered", task.rng)
-    cell.set_joints(cell.command(np.array([0.45, -1.9, 1.2])))
-    images = task.eyes.full()
-    k = 1
-    pose = scene.block_poses()[k]
-    top = np.array([pose[0], pose[1], 2 * pose[2]])
-    pair = [min(find_blocks(images[i]), key=lambda b: np.linalg.norm(b.centre_uv_px - cam.project(top)))
-            for i, cam in enumerate(cell.cameras)]  # block k's blobs (test set-up: truth picks them)
-    q = _hover_over(scene, k, 0.03)
-    yaw = task.align_wrist(q, (pair[0], pair[1]))
-    led = task.led_angles()
-    errs = [abs(math.degrees(float(wrap_line_angle(led[i] - pair[i].edge_nearest(float(led[i])))))) for i in (0, 1)]
-    assert max(errs) < 3.0, errs  # each image within a few degrees (perspective), their mean matched
-    world = (yaw - pose[3] + math.pi / 4) % (math.pi / 2) - math.pi / 4  # LED line against the block's edge
-    assert abs(math.degrees(world)) < 3.0
+    with Workcell(urdf_path=str(GRIPPER_URDF)) as cell:
+        scene = BlockScene(cell, 3, np.random.default_rng(scene_seed))
+        task = _Task.__new__(_Task)  # the wrist loop alone, on this scene (it uses pixels and the wrist only)
+        task.cell, task.scene, task.eyes, task.recorder, task.cycles = cell, scene, _Eyes(cell), None, []
+        task.rng = np.random.default_rng(0)
+        task.plant = WorkcellPlant(cell, "rendered", task.rng)
+        cell.set_joints(cell.command(np.array([0.45, -1.9, 1.2])))
+        images = task.eyes.full()
+        pose = scene.block_poses()[k]
+        top = np.array([pose[0], pose[1], 2 * pose[2]])
+        pair = [min(find_blocks(images[i]), key=lambda b: np.linalg.norm(b.centre_uv_px - cam.project(top)))
+                for i, cam in enumerate(cell.cameras)]  # block k's blobs (test set-up: truth picks them)
+        assert all(abs(e) > 1e-6 for b in pair for e in b.edge_angles_rad)  # no flat run taken for an edge
+        q = _hover_over(scene, k, 0.02)
+        yaw = task.align_wrist(q, (pair[0], pair[1]), task.led_turn(q, (pair[0], pair[1])))
+        world = yaw_difference_rad(yaw, pose[3], scene.spec)  # LED line against the block's edge, modulo 90 deg
+        assert abs(math.degrees(world)) < 3.0
+
+
+def test_yaw_errors_are_taken_modulo_the_square_top():
+    spec = BlockSpec()
+    assert spec.half_extents_m[0] == spec.half_extents_m[1]  # a square top
+    assert spec.yaw_symmetry_rad == pytest.approx(math.pi / 2)
+    for a, b, want in [(0.1, 0.0, 0.1), (math.pi / 2 + 0.05, 0.0, 0.05), (0.0, math.pi / 2 - 0.02, 0.02),
+                       (-math.pi + 0.03, 0.0, 0.03), (math.pi / 4 + 0.01, 0.0, -math.pi / 4 + 0.01)]:
+        assert yaw_difference_rad(a, b, spec) == pytest.approx(want, abs=1e-12)
+
+
+def test_the_vertical_field_follows_the_image_of_a_vertical_line():
+    """Fitted to stacks of points that differ only in the column (as the measured grid's nodes do), the field
+    carries a point of the tower's top up its vertical, though the lens bends it (truth: the cameras)."""
+    from sim.workcell.cameras import default_cameras
+    from sim.workcell.tower import VerticalField
+
+    cams = default_cameras()
+    xs, ys, zs = np.meshgrid(np.arange(0.25, 0.46, 0.05), np.arange(-0.4, 0.41, 0.05), np.arange(0.05, 0.41, 0.05),
+                             indexing="ij")
+    q = np.column_stack([zs.ravel(), xs.ravel(), ys.ravel()])  # stand-in motor counts: (column, two others)
+    rng = np.random.default_rng(0)
+    for cam in cams:
+        uv = cam.project(np.column_stack([xs.ravel(), ys.ravel(), zs.ravel()])) + rng.normal(0, 0.1, (q.shape[0], 2))
+        field = VerticalField.fit(uv, q)
+        straight = []
+        for x, y in [(0.3, -0.25), (0.36, 0.0), (0.42, 0.25)]:
+            low, high = cam.project(np.array([[x, y, 0.045], [x, y, 0.11]]))
+            assert field.u_at(low, high[1]) == pytest.approx(high[0], abs=0.25)  # px
+            straight.append(abs(low[0] - high[0]))
+        assert max(straight) > 2.0  # the verticals are tilted: "the same u" would be off by pixels
 
 
 @pytest.mark.slow
