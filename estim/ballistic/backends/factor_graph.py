@@ -477,7 +477,8 @@ class StateFactors:
         fix the position they should (parallel rays)."""
         sensor = self.sensor
         p = np.asarray(x_at[:3], dtype=np.float64)
-        h, H = sensor.h(p)[rows], sensor.jacobian(p)[rows]
+        h, H = sensor.h_and_jacobian(p)
+        h, H = h[rows], H[rows]
         if not (np.isfinite(h).all() and np.isfinite(H).all()):
             return None
         R = sensor.noise_cov(frame, rows)
