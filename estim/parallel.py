@@ -192,12 +192,20 @@ def _start_local_cluster(n_workers: int) -> Client:
     import dask
     from distributed import Client, LocalCluster
 
-    config = dict(LOCAL_CLUSTER_CONFIG)
-    if WORKER_START_METHOD is not None:  # only for the first start: a restarted worker starts as configured
-        config["distributed.worker.multiprocessing-method"] = WORKER_START_METHOD
-    with dask.config.set(config):  # the nannies hand it to their (re)started workers
-        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                               silence_logs=logging.ERROR, env=dict(BLAS_ENV))
+    def start(method: str | None) -> LocalCluster:
+        config = dict(LOCAL_CLUSTER_CONFIG)
+        if method is not None:  # only for the first start: a restarted worker starts as configured
+            config["distributed.worker.multiprocessing-method"] = method
+        with dask.config.set(config):  # the nannies hand it to their (re)started workers
+            return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                silence_logs=logging.ERROR, env=dict(BLAS_ENV))
+
+    try:
+        cluster = start(WORKER_START_METHOD)
+    except Exception:  # e.g. a preloaded module that fails in a fresh fork server: workers as Dask starts them
+        if WORKER_START_METHOD is None:
+            raise
+        cluster = start(None)
     return Client(cluster, set_as_default=False)
 
 

@@ -117,6 +117,25 @@ def test_prepare_local_workers_starts_nothing_but_for_a_local_cluster():
         prepare_local_workers(0)
 
 
+def test_a_fork_server_that_cannot_start_falls_back_to_spawned_workers(tmp_path):
+    """A module of the preload list that fails in the fork server (here: one that refuses to be
+    imported by ``python -c``) does not stop the cluster: its workers are then spawned."""
+    (tmp_path / "refuses_dash_c.py").write_text("import sys\nif sys.argv[0] == '-c':\n    raise RuntimeError('no')\n")
+    (tmp_path / "main.py").write_text(
+        "import math, os, psutil\n"
+        "import refuses_dash_c\n"
+        "import estim.parallel as P\n"
+        "P.PRELOAD_PACKAGES = ('refuses_dash_c',)\n"
+        "if __name__ == '__main__':\n"
+        "    with P.executor_scope(2) as client:\n"
+        "        assert P.parallel_map(math.factorial, range(6), executor=client) == [1, 1, 2, 6, 24, 120]\n"
+        "        parents = client.run(lambda: psutil.Process(os.getppid()).pid)\n"
+        "        assert set(parents.values()) == {os.getpid()}, parents  # spawned by this process's nannies\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), os.getcwd()])}
+    subprocess.run([sys.executable, str(tmp_path / "main.py")], check=True, env=env, timeout=120,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
 def test_process_pool():
     with concurrent.futures.ProcessPoolExecutor(2) as ex:
         assert parallel_map(math.factorial, range(10), executor=ex, chunk_size=3) == [math.factorial(i)
