@@ -53,7 +53,7 @@ def client():
         yield c
 
 
-@pytest.mark.parametrize("chunk_size", [1, 2])
+@pytest.mark.parametrize("chunk_size", [1, 2, "guided"])
 def test_catches_on_two_workers_equal_the_plain_loop(tennis, serial, client, chunk_size):
     got = run_catches(tennis, ["ukf_drag"], N_THROWS, seed=3, mode="analytic", executor=client,
                       chunk_size=chunk_size, progress=False)["ukf_drag"]
