@@ -104,7 +104,9 @@ when the first cluster starts, imports Dask and every module of `PRELOAD_PACKAGE
 has imported (numpy, scipy, pybullet, gtsam come with them), while this process sets up the scheduler;
 each worker is then forked from it warm (about a second of CPU per worker saved) and safely (forking
 this process itself, which runs Dask's threads, can deadlock the child). Objects of a task are still
-created inside the task, on the worker."""
+created inside the task, on the worker. The fork server lives as long as this process: the workers of a
+later cluster get the modules as they were when it started (after editing estim's code in a notebook,
+restart its kernel)."""
 
 PRELOAD_PACKAGES: tuple[str, ...] = ("estim", "sim")
 """The packages whose imported modules the fork server imports before it forks workers."""
