@@ -246,6 +246,8 @@ class BallisticModel:
     def _rk4(self, z: FloatArray, dt_s: float) -> FloatArray:
         n_steps = max(1, math.ceil(abs(dt_s) / self.max_step_s - 1e-12))
         h = dt_s / n_steps
+        if z.ndim == 1:
+            return _rk4_one(z, h, n_steps, self.g_mps2, self.magnus_k)
         for _ in range(n_steps):
             z = _rk4_step(z, h, self.g_mps2, self.magnus_k)
         return z
@@ -386,6 +388,40 @@ def _deriv(z: FloatArray, g: float, magnus_k: float) -> FloatArray:
     out[..., 0:3] = v
     out[..., 3:6] = a
     return out
+
+
+def _rk4_one(z: FloatArray, h: float, n_steps: int, g: float, magnus_k: float) -> FloatArray:
+    """`_rk4_step` n_steps times on one full state (10,), in scalar arithmetic.
+
+    The same classical RK4 on the same ODE, a = -k |v| v + k_M (omega x v) - g e_z,
+    written out on Python floats: numpy's per-call cost made one step of a single
+    state ~50 us, and the numeric crossing (Brent on the trajectory, after every
+    frame of a drag estimator) takes hundreds of them.
+    """
+    px, py, pz, vx, vy, vz, k, wx, wy, wz = z.tolist()
+    km = magnus_k
+
+    def accel(ux: float, uy: float, uz: float) -> tuple[float, float, float]:
+        s = -k * math.sqrt(ux * ux + uy * uy + uz * uz)
+        return (s * ux + km * (wy * uz - wz * uy), s * uy + km * (wz * ux - wx * uz),
+                s * uz + km * (wx * uy - wy * ux) - g)
+
+    hh, h6 = 0.5 * h, h / 6.0
+    for _ in range(n_steps):
+        a1x, a1y, a1z = accel(vx, vy, vz)                    # k1 = (v, a(v))
+        v2x, v2y, v2z = vx + hh * a1x, vy + hh * a1y, vz + hh * a1z
+        a2x, a2y, a2z = accel(v2x, v2y, v2z)                 # k2 at z + h/2 k1
+        v3x, v3y, v3z = vx + hh * a2x, vy + hh * a2y, vz + hh * a2z
+        a3x, a3y, a3z = accel(v3x, v3y, v3z)                 # k3 at z + h/2 k2
+        v4x, v4y, v4z = vx + h * a3x, vy + h * a3y, vz + h * a3z
+        a4x, a4y, a4z = accel(v4x, v4y, v4z)                 # k4 at z + h k3
+        px += h6 * (vx + 2.0 * v2x + 2.0 * v3x + v4x)
+        py += h6 * (vy + 2.0 * v2y + 2.0 * v3y + v4y)
+        pz += h6 * (vz + 2.0 * v2z + 2.0 * v3z + v4z)
+        vx += h6 * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
+        vy += h6 * (a1y + 2.0 * a2y + 2.0 * a3y + a4y)
+        vz += h6 * (a1z + 2.0 * a2z + 2.0 * a3z + a4z)
+    return np.array([px, py, pz, vx, vy, vz, k, wx, wy, wz])
 
 
 def _rk4_step(z: FloatArray, h: float, g: float, magnus_k: float) -> FloatArray:
