@@ -145,9 +145,10 @@ def test_a_tower_of_three_blocks_from_pixels_and_motor_counts():
     tn = measure_network(0, COARSE)
     run = build_tower(3, 1, network=tn)
     assert run.completed, run.failure
-    # the targets are 3 mm and 3 deg on average; measured means are about 6 mm and 5 deg (README),
-    # so this guards against regressions, not the target
-    assert len(run.offset_mm) == 2 and max(run.offset_mm) < 12.0 and min(run.yaw_deg) < 3.0, run
+    # the targets are 3 mm and 3 deg on average (measured over 20 towers of 4 on the full grid: about
+    # 1.4 mm and 2.4 deg, README); on this coarse grid 3.0 and 1.4 mm, 3.2 and 2.5 deg: this guards against
+    # regressions (the drift-corrected descent left up to 12 mm here)
+    assert len(run.offset_mm) == 2 and max(run.offset_mm) < 5.0 and max(run.yaw_deg) < 6.0, run
     assert all(c <= 6 for c in run.cycles)
 
 
