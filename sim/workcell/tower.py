@@ -64,7 +64,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from estim.errors import EstimError, GeometryError, InvalidInputError
+from estim.errors import EstimError, GeometryError
 from estim.jacnet import GridSamples, JacobianNetwork, position
 from estim.typing import FloatArray
 from estim.validation import as_int

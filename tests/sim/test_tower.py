@@ -11,7 +11,7 @@ from scipy.spatial import ConvexHull
 
 from sim.cli import main
 from sim.workcell import Workcell
-from sim.workcell.block_vision import find_blocks, wrap_line_angle
+from sim.workcell.block_vision import find_blocks
 from sim.workcell.blocks import GRIPPER_URDF, BlockScene, BlockSpec
 from sim.workcell.tower import yaw_difference_rad
 from sim.workcell.measure import GridSpec
