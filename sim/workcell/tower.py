@@ -642,13 +642,12 @@ class _Task:
         q, _ = self.goto(_visual(tower, hover_px))
         # 1. turn the wrist: the LED line parallel to the tower's top edge in one image
         self.rough_align(q, tower)
-        # 2. the column up and down: the image of the vertical through the held block, and how the LED
-        #    line's image turns with height (perspective)
+        # 2. the column up and down: the lowest height where the held block's blob is apart from the
+        #    tower's, and how the LED line's image turns with height (perspective)
         self._held_off = np.array([[0.0, 15.0], [0.0, 15.0]])  # the block hangs below the LEDs
         self._held_first = [True, True]
         held_uv = self.held_guess(np.stack([b.centre_uv_px for b in tower]) - np.array([0.0, 30.0]))
         q, sw = self.sweep(q, tower, block_rows, held_uv)
-        top = sw.looks[-1].top
         # 3. the wrist again, each image's LED line carried down to the tower's top face: it turns towards the
         #    vanishing point of its direction, which the sweep measured
         top = sw.looks[-1].top
