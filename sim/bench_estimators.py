@@ -4,6 +4,7 @@ Measured here, never asserted in tests. Inputs: the thesis throw on the
 lund2002 rig, 30 ms frames, sigma 0.5 px (what the issue's figures use). Rows:
 
 - the median cost of one online update (after initialisation) per estimator,
+  the best of three passes over the same tracks (the first pays imports and caches),
   against the targets of docs/results.md (kf <= 60 us, ukf, isam2, fixed_lag
   <= 250 us, drag-estimating <= 1.5 ms);
 - the same linear Kalman filter done with filterpy alone on the same
@@ -131,12 +132,13 @@ def run_estimator_bench(quick: bool = False) -> BenchReport:
     t, tracks = _tracks(rig, 3 if quick else 10, 20, 0.57, gravity, rng)
     rows = []
     steps = list(ONLINE_TARGETS_US.items())
+    repeats = 1 if quick else 3    # the best of the medians: the first pass pays imports and caches
     for method, target in tqdm(steps, desc="bench estimators: online updates", unit="estimator"):
-        c = _online_costs(rig, method, t, tracks)
+        c = min(_online_costs(rig, method, t, tracks) for _ in range(repeats))
         note = f"= {c / 0.03:.4f} of the 30 ms frame" + (f"; target <= {target:g} us" if target else "")
         rows.append(BenchRow(f"online update {method!r}", 1e6 * c, "us/update", note))
     kf_us = next(r.value for r in rows if r.name == "online update 'kf'")
-    alone = _filterpy_alone(rig, t, tracks)
+    alone = min(_filterpy_alone(rig, t, tracks) for _ in range(repeats))
     rows.append(BenchRow("filterpy KalmanFilter alone (same points)", 1e6 * alone, "us/update",
                          f"ours / filterpy alone = {kf_us / (1e6 * alone):.2f} (target <= 1.5)"))
     sensor = estim.PixelModel(rig, 0.5)
