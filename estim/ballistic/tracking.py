@@ -242,11 +242,16 @@ class GatedTracker:
         return self._estimate
 
     # ------------------------------------------------------------------ estimates
-    def _info(self) -> dict[str, Any]:
-        outliers = self.n_rejected
-        return {"outliers_rejected": outliers, "n_rejected": outliers, "reinitialised": self._n_reinitialised,
-                "nis_mean": self._nis_sum / len(self._nis) if self._nis else math.nan, "n_updates": len(self._nis),
-                "n_missing": self._n_missing, "gate_probability": self.policy.gate_probability}
+    def _counters(self) -> tuple:
+        """What an estimate's info and flags are made of, as they are now (cheap: a tuple)."""
+        return (self.n_rejected, self._n_reinitialised, self._nis_sum, len(self._nis), self._n_missing,
+                self._n_used, float(self._t_first))
+
+    def _info(self, counters: tuple) -> dict[str, Any]:
+        outliers, n_reinitialised, nis_sum, n_nis, n_missing, _, _ = counters
+        return {"outliers_rejected": outliers, "n_rejected": outliers, "reinitialised": n_reinitialised,
+                "nis_mean": nis_sum / n_nis if n_nis else math.nan, "n_updates": n_nis,
+                "n_missing": n_missing, "gate_probability": self.policy.gate_probability}
 
     def _make_estimate(self, *, smoothed: bool = False) -> BallisticEstimate:
         x, P, t, extra = self._state()
@@ -265,25 +270,26 @@ class GatedTracker:
         x and P may be the backend's own arrays: the filterpy filters and the
         smoothers replace theirs on every step instead of writing into them.
         """
-        self._pending = self._snapshot(x, P, t, extra, False)
+        self._pending = (x, P, t, extra, False, self._counters())
 
     def _snapshot(self, x: FloatArray, P: FloatArray, t: float, extra: dict[str, Any],
                   smoothed: bool) -> tuple:
-        info = self._info()
+        return x, P, t, extra, smoothed, self._counters()
+
+    def _build_estimate(self, x: FloatArray, P: FloatArray, t: float, extra: dict[str, Any], smoothed: bool,
+                        counters: tuple) -> BallisticEstimate:
+        layout = self.layout
+        info = self._info(counters)
         info.update(extra)
         info["smoothed"] = smoothed
-        flags = ("few_frames",) if self._n_used < FEW_FRAMES else ()
-        if self._n_reinitialised:
+        n_used, t_first = counters[5], counters[6]
+        flags = ("few_frames",) if n_used < FEW_FRAMES else ()
+        if counters[1]:
             flags += ("reinitialised",)
-        return x, P, float(t), info, flags, self._n_used, float(self._t_first)
-
-    def _build_estimate(self, x: FloatArray, P: FloatArray, t: float, info: dict[str, Any], flags: tuple[str, ...],
-                        n_used: int, t_first: float) -> BallisticEstimate:
-        layout = self.layout
         P = 0.5 * (P + P.T)
         k = float(x[6]) if layout.drag else None
         spin = x[layout.spin_slice] if layout.spin else None
-        return BallisticEstimate._of_checked(self.name, t, x[:6], P[:6, :6], self.model, k,
+        return BallisticEstimate._of_checked(self.name, float(t), x[:6], P[:6, :6], self.model, k,
                                              P if layout.dim > 6 else None, t_first, n_used, info, flags, spin)
 
     # ------------------------------------------------------------------ backend hooks
