@@ -98,6 +98,8 @@ class KfBackend:
         self._dt_cached: float | None = None
         self.last_point: TriangulatedPoint | None = None
         # RTS inputs: Fs[k], Qs[k] lead from step k-1 to k (filterpy's convention).
+        self._dts: list[float] = []                          # the time of each recorded step [s]
+        self._dt_step = 0.0
         self.Xs: list[FloatArray] = [kf.x.copy()]
         self.Ps: list[FloatArray] = [kf.P.copy()]
         self.Fs: list[FloatArray] = [np.eye(7)]
@@ -117,6 +119,7 @@ class KfBackend:
             F.flags.writeable = Q.flags.writeable = False    # shared by the recorded RTS steps
             self._dt_cached, self._F, self._Q = dt_s, F, Q
         self._kf.predict(F=self._F, Q=self._Q)               # x = F x; P = F P F^T + Q
+        self._dt_step = dt_s
 
     def point(self, frame: Frame, rows: BoolArray) -> TriangulatedPoint | None:
         """The frame's point from the gate-accepted rows (None: fewer than two cameras)."""
@@ -138,13 +141,30 @@ class KfBackend:
     def end_step(self) -> None:
         """Record the step for RTS smoothing (after predict and any update)."""
         if self._record:
+            self._dts.append(self._dt_step)
+            if self._q == 0.0:
+                return                                       # smoothed in closed form (`smoothed_first`)
             self.Xs.append(self._kf.x.copy())
             self.Ps.append(self._kf.P.copy())
             self.Fs.append(self._F)
             self.Qs.append(self._Q)
 
     def smoothed_first(self) -> tuple[FloatArray, FloatArray]:
-        """RTS-smoothed [p, v] (6,), (6, 6) at the first step (the filter's start)."""
+        """RTS-smoothed [p, v] (6,), (6, 6) at the first step (the filter's start).
+
+        Without process noise the RTS recursion has a closed form: with Q = 0 its
+        gain is K_k = P_k F^T (F P_k F^T)^-1 = F^-1, so x_s,k = F^-1 x_s,k+1 and
+        P_s,k = F^-1 P_s,k+1 F^-T: the smoothed start is the last filtered state
+        carried back through the model, F(-T) with T the whole time (the
+        transitions compose, F(a) F(b) = F(a + b)). That is exact and skips
+        filterpy's backward pass, a third of a 20-frame batch; with process noise
+        filterpy's `rts_smoother` runs.
+        """
+        if self._q == 0.0:
+            F_back = _F7(-sum(self._dts))
+            x = F_back @ self._kf.x
+            P = F_back @ self._kf.P @ F_back.T
+            return x[:6], sym(P[:6, :6])
         Xs, Ps = np.array(self.Xs), np.array(self.Ps)
         xs, Ps_s, _, _ = self._kf.rts_smoother(Xs, Ps, self.Fs, self.Qs, inv=_inv_pv_block)
         return xs[0, :6], sym(Ps_s[0, :6, :6])

@@ -167,6 +167,19 @@ def test_smoothed_kf_without_process_noise_is_the_final_state_carried_back(lund_
     assert np.trace(filt_q.cov) > np.trace(filt.cov)
 
 
+def test_closed_form_smoother_without_process_noise_is_filterpys_rts(lund_rig, uv_true):
+    """q = 0 takes the closed form of `KfBackend.smoothed_first`; a vanishing q runs filterpy's RTS."""
+    rng = np.random.default_rng(9)
+    uv = uv_true + rng.normal(0.0, 0.5, uv_true.shape)
+    uv[7, 1] = np.nan                                             # a frame seen by one camera: a predict only
+    track = estim.StereoTrack(T_S, uv)
+    closed = estimate_filter(lund_rig, track, "kf")
+    rts = estimate_filter(lund_rig, track, "kf", process_noise_q=1e-15)
+    assert closed.t_s == rts.t_s and closed.n_frames == rts.n_frames
+    np.testing.assert_allclose(closed.mean, rts.mean, atol=1e-9)
+    np.testing.assert_allclose(closed.cov, rts.cov, rtol=1e-6, atol=1e-14)
+
+
 # ---------------------------------------------------------------------- consistency
 def _monte_carlo(rig, uv_true, n_runs, rng, methods, *, outliers=0.0, dropouts=0.0):
     truth_last = thesis_state(T_S)
