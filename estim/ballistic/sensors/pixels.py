@@ -105,11 +105,9 @@ class PixelModel:
         self.check_cov(cov)
         if type(z) is np.ndarray and z.dtype == np.float64 and z.shape == (self.n_cameras, 2):
             uv = z.copy()                                              # fast path: already the right array
+            if np.isfinite(uv).all():
+                return uv                                              # every camera saw it
             nan = np.isnan(uv)
-            if not nan.any():
-                if np.isinf(uv).any():
-                    raise InvalidInputError("uv_px holds inf values")
-                return uv
         else:
             uv = as_float_array(z, "uv_px", (self.n_cameras, 2), allow_nan=True)
             nan = np.isnan(uv)
