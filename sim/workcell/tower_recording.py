@@ -3,8 +3,8 @@
 On the ``step`` timeline, after every stage of the task (`sim.workcell.tower`):
 both camera images (the workcell's distorted cameras, rendered), and on them
 the blobs' hulls and axes, the visual target, the end point and the LED line as
-detected; in 3-D the cameras, the arm's LEDs and pad, and every block as a box
-(the tower growing). The 3-D part is the simulator's truth, for the viewer only.
+detected; in 3-D the cameras, the arm (its links as a chain), its LEDs and pad,
+and every block as a box (the tower growing). The 3-D part is the simulator's truth, for the viewer only.
 """
 
 from __future__ import annotations
@@ -29,15 +29,36 @@ class TowerRecorder:
 
     def __init__(self, path: str | Path) -> None:
         self.rec = recording.new_recording("estim", "jacnet-tower")
-        views = [rrb.Spatial2DView(origin=f"images/{c}", name=f"{c} camera") for c in _CAMS]
-        blueprint = rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*views), rrb.Spatial3DView(origin="world", name="cell")))
-        recording.save_recording(self.rec, path, blueprint=blueprint)
+        recording.save_recording(self.rec, path)
         self._static_done = False
         self.step = 0
 
     def _static(self, task: Any) -> None:
         recording.log_rig(self.rec, task.cell.cameras, ground_size_m=1.5, image_plane_distance_m=0.08)
+        # The layout once the cell is known: the 3-D eye frames the cameras and the table, Rerun's own
+        # grid is hidden (the rig's ground grid is drawn), the side panels start collapsed.
+        points = np.vstack([[cam.c_world for cam in task.cell.cameras], task.scene.block_poses()[:, :3],
+                            self._arm_chain(task)])
+        eye = recording.workspace_eye(points.min(axis=0), points.max(axis=0), azimuth_deg=-120.0,
+                                      elevation_deg=35.0, distance_factor=1.6)
+        views = [rrb.Spatial2DView(origin=f"images/{c}", name=f"{c} camera") for c in _CAMS]
+        cell = rrb.Spatial3DView(origin="world", name="cell (simulator truth, for the viewer only)",
+                                 line_grid=rrb.LineGrid3D(visible=False), eye_controls=eye)
+        self.rec.send_blueprint(rrb.Blueprint(
+            rrb.Horizontal(rrb.Vertical(*views), cell, column_shares=[2, 3]),
+            rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+            rrb.TimePanel(state="collapsed")))
         self._static_done = True
+
+    @staticmethod
+    def _arm_chain(task: Any) -> np.ndarray:
+        """The arm from pybullet's truth: the column's foot, the carriage on it, the shoulder,
+        elbow and wrist joints, and the middle of the LEDs (the links after the wrist) [m]."""
+        client, body = task.cell._client(), task.cell.arm.body_id
+        n = client.getNumJoints(body)
+        frames = [np.array(client.getLinkState(body, j, computeForwardKinematics=True)[4]) for j in range(n)]
+        foot = np.array(client.getBasePositionAndOrientation(body)[0]) * [1.0, 1.0, 0.0]
+        return np.array([foot, *frames[:4], np.mean(frames[4:], axis=0)]) if n > 4 else np.array([foot, *frames])
 
     def __call__(self, task: Any, what: str, target_c: np.ndarray | None) -> None:
         if not self._static_done:
@@ -73,6 +94,9 @@ class TowerRecorder:
         wrist = leds.mean(axis=0) + np.array([0.0, 0.0, 0.11])
         rec.log("world/arm/rod", rr.LineStrips3D([[wrist, leds.mean(axis=0) - np.array([0, 0, 0.015])]],
                                                  radii=0.006, colors=(60, 60, 60)))
+        chain = self._arm_chain(task)
+        rec.log("world/arm/column", rr.LineStrips3D([chain[:2]], radii=0.02, colors=(150, 150, 150)))
+        rec.log("world/arm/links", rr.LineStrips3D([chain[1:]], radii=0.008, colors=(255, 140, 0)))
         rec.log("world/stage", rr.TextLog(what))
 
     def finish(self) -> None:

@@ -163,7 +163,10 @@ def test_cli_jacnet_tower_writes_the_json_keys_and_refuses_to_overwrite(tmp_path
     for cam in ("left", "right"):
         assert rows[f"/images/{cam}/image"] >= 2 and rows[f"/images/{cam}/blobs"] >= 2
         assert rows[f"/images/{cam}/led_line"] >= 1
-    assert rows["/world/blocks"] >= 2
+    assert rows["/world/blocks"] >= 2 and rows["/world/arm/links"] >= 2 and rows["/world/arm/column"] >= 2
+    views = {v.name: v for v in recording.blueprint_views(rrd)}  # the layout sent once the cell is known
+    assert {"left camera", "right camera"} <= set(views)
+    assert any(v.kind == "3D" and v.origin.strip("/") == "world" for v in views.values()), views
     d = json.loads(out.read_text())
     assert set(d) >= {"runs", "completion_rate"}
     assert set(d["runs"][0]) >= {"seed", "completed", "blocks", "offset_mm", "yaw_deg"}
