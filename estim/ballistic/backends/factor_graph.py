@@ -126,7 +126,8 @@ def gravity_chunk_factor(ks: list[int], dts_s: FloatArray, g_mps2: float, q_m2ps
 
 
 @functools.lru_cache(maxsize=256)
-def _whitened_gravity_step_cached(dt_s: float, g_mps2: float, q_m2ps3: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _whitened_gravity_step_cached(dt_s: float, g_mps2: float,
+                                  q_m2ps3: float) -> tuple[FloatArray, FloatArray, FloatArray]:
     return whitened_gravity_step(dt_s, g_mps2, q_m2ps3)
 
 

@@ -92,9 +92,9 @@ def _gauss_newton(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
     GN has no safeguard: a step may raise the error (with drag estimated the first step from
     the consensus start often overshoots, and the second lands on the optimum). It fails when
     the error is not finite, or GN runs out of iterations, or it converges above the start's
-    error (a wild detection far from the start, a poor start). The last step is below the convergence tolerance, so its Bayes tree, linearised
-    one step before the solution, gives the solution's covariance (`_root_covariance`)
-    without another elimination.
+    error (a wild detection far from the start, a poor start). The last step is below the
+    convergence tolerance, so its Bayes tree, linearised one step before the solution, gives the
+    solution's covariance (`_root_covariance`) without another elimination.
     """
     values = initial
     e0 = e = float(graph.error(values))
