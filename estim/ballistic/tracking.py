@@ -270,7 +270,7 @@ class GatedTracker:
         x and P may be the backend's own arrays: the filterpy filters and the
         smoothers replace theirs on every step instead of writing into them.
         """
-        self._pending = (x, P, t, extra, False, self._counters())
+        self._pending = self._snapshot(x, P, t, extra, False)
 
     def _snapshot(self, x: FloatArray, P: FloatArray, t: float, extra: dict[str, Any],
                   smoothed: bool) -> tuple:

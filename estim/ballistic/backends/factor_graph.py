@@ -98,7 +98,8 @@ GRAVITY_CHUNK_STEPS = 4   # gravity steps per linear factor in batch graphs (mea
                           # costs ~3x less than one factor per step, the elimination the same)
 
 
-def gravity_chunk_factor(ks: list[int], dts_s: FloatArray, g_mps2: float, q_m2ps3: float) -> gtsam.LinearContainerFactor:
+def gravity_chunk_factor(ks: list[int], dts_s: FloatArray, g_mps2: float,
+                         q_m2ps3: float) -> gtsam.LinearContainerFactor:
     """The M = len(dts_s) gravity steps between the frames ks[0], ..., ks[M] as ONE linear factor.
 
     Each step's two rows of the module docstring, whitened, ``(r_p - dt/2 r_v) / sigma_p`` and
@@ -131,6 +132,27 @@ def _whitened_gravity_step_cached(dt_s: float, g_mps2: float,
     return whitened_gravity_step(dt_s, g_mps2, q_m2ps3)
 
 
+def _read_parameters(x0: FloatArray, values: gtsam.Values, keys: list[int], first: int, layout: ParamLayout) -> None:
+    """Write the estimated parameters (k, then omega) of a dynamics factor into the augmented
+    state x0; their keys follow the state keys, from `keys[first]`."""
+    j = first
+    if layout.drag:
+        x0[layout.k_index] = values.atDouble(keys[j])
+        j += 1
+    if layout.spin:
+        x0[layout.spin_slice] = values.atVector(keys[j])
+
+
+def _put_parameter_jacobians(jacobians: list, Phi6: FloatArray, first: int, layout: ParamLayout) -> None:
+    """The parameters' Jacobians of e = x1 - f(x0): -Phi[:6, k] and -Phi[:6, omega], from `first`."""
+    j = first
+    if layout.drag:
+        jacobians[j] = -Phi6[:, layout.k_index:layout.k_index + 1]
+        j += 1
+    if layout.spin:
+        jacobians[j] = -Phi6[:, layout.spin_slice]
+
+
 def nonlinear_error_function(model: BallisticModel, dt_s: float, layout: ParamLayout) -> Callable:
     """The residual of the drag / spin `CustomFactor` over (P(k), V(k), P(k+1), V(k+1)[, K(0)][, W(0)]).
 
@@ -139,20 +161,13 @@ def nonlinear_error_function(model: BallisticModel, dt_s: float, layout: ParamLa
     """
     top = np.vstack([_I3, np.zeros((3, 3))])
     bottom = np.vstack([np.zeros((3, 3)), _I3])
-    k_idx, w_sl = layout.k_index, layout.spin_slice
-    n_keys = 4 + int(layout.drag) + int(layout.spin)
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> FloatArray:
         keys = this.keys()
         x0 = np.empty(layout.dim)
         x0[:3] = values.atPoint3(keys[0])
         x0[3:6] = values.atVector(keys[1])
-        j = 4
-        if layout.drag:
-            x0[k_idx] = values.atDouble(keys[j])
-            j += 1
-        if layout.spin:
-            x0[w_sl] = values.atVector(keys[j])
+        _read_parameters(x0, values, keys, 4, layout)
         x1 = np.concatenate([values.atPoint3(keys[2]), values.atVector(keys[3])])
         if jacobians is None:
             return x1 - model.propagate_state(x0, dt_s, layout)[:6]
@@ -162,13 +177,7 @@ def nonlinear_error_function(model: BallisticModel, dt_s: float, layout: ParamLa
         jacobians[1] = -Phi[:, 3:6]
         jacobians[2] = top
         jacobians[3] = bottom
-        j = 4
-        if layout.drag:
-            jacobians[j] = -Phi[:, k_idx:k_idx + 1]
-            j += 1
-        if layout.spin:
-            jacobians[j] = -Phi[:, w_sl]
-        assert j + int(layout.spin) == n_keys
+        _put_parameter_jacobians(jacobians, Phi, 4, layout)
         return x1 - pred[:6]
 
     return error
@@ -386,31 +395,20 @@ def state_error_function(model: BallisticModel, dt_s: float, layout: ParamLayout
     ``e = X(k+1) - f([X(k); k; omega])`` (6,) [m, m/s] with f the RK4 map; Jacobians
     ``-Phi[:6, :6], I6, -Phi[:6, params]``. gtsam whitens e by Q.
     """
-    k_idx, w_sl = layout.k_index, layout.spin_slice
     eye6 = np.eye(6)
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> FloatArray:
         keys = this.keys()
         x0 = np.empty(layout.dim)
         x0[:6] = values.atVector(keys[0])
-        j = 2
-        if layout.drag:
-            x0[k_idx] = values.atDouble(keys[j])
-            j += 1
-        if layout.spin:
-            x0[w_sl] = values.atVector(keys[j])
+        _read_parameters(x0, values, keys, 2, layout)
         x1 = values.atVector(keys[1])
         if jacobians is None:
             return x1 - model.propagate_state(x0, dt_s, layout)[:6]
         pred, Phi = model.propagate_state_jacobian(x0, dt_s, layout)
         jacobians[0] = -Phi[:6, :6]
         jacobians[1] = eye6
-        j = 2
-        if layout.drag:
-            jacobians[j] = -Phi[:6, k_idx:k_idx + 1]
-            j += 1
-        if layout.spin:
-            jacobians[j] = -Phi[:6, w_sl]
+        _put_parameter_jacobians(jacobians, Phi[:6], 2, layout)
         return x1 - pred[:6]
 
     return error

@@ -62,6 +62,17 @@ def inv3_sym(a: float, b: float, c: float, d: float, e: float,
     return c00 * r, c01 * r, c02 * r, c11 * r, c12 * r, c22 * r
 
 
+def solve3_sym(a: float, b: float, c: float, d: float, e: float, f: float, g0: float, g1: float,
+               g2: float) -> tuple[tuple[float, ...], tuple[float, float, float]] | None:
+    """A^-1 g for the symmetric A of `inv3_sym` and g = (g0, g1, g2): (A^-1's six entries, the
+    solution), or None when A is singular to working precision."""
+    inv = inv3_sym(a, b, c, d, e, f)
+    if inv is None:
+        return None
+    i00, i01, i02, i11, i12, i22 = inv
+    return inv, (i00 * g0 + i01 * g1 + i02 * g2, i01 * g0 + i11 * g1 + i12 * g2, i02 * g0 + i12 * g1 + i22 * g2)
+
+
 def inv3_sym_matrix(A: FloatArray) -> FloatArray | None:
     """`inv3_sym` of a symmetric (3, 3) array (its upper triangle), as an array; None when singular."""
     (a, b, c), (_, d, e), (_, _, f) = A.tolist()

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from estim.ballistic.sensors.base import Frame, TriangulatedPoint, inv3_sym, inv3_sym_matrix, robust_noise
+from estim.ballistic.sensors.base import Frame, TriangulatedPoint, inv3_sym_matrix, robust_noise, solve3_sym
 from estim.errors import InvalidInputError
 from estim.geometry import distortion
 from estim.geometry.camera import Camera, Rig
@@ -238,13 +238,10 @@ class PixelModel:
                 a0, a1, a2, a3 = w * P[8] - P[o], w * P[9] - P[o + 1], w * P[10] - P[o + 2], w * P[11] - P[o + 3]
                 n00 += a0 * a0; n01 += a0 * a1; n02 += a0 * a2; n11 += a1 * a1; n12 += a1 * a2; n22 += a2 * a2
                 g0 -= a0 * a3; g1 -= a1 * a3; g2 -= a2 * a3
-        inv = inv3_sym(n00, n01, n02, n11, n12, n22)
-        if inv is None:
+        solved = solve3_sym(n00, n01, n02, n11, n12, n22, g0, g1, g2)
+        if solved is None:
             return None
-        i00, i01, i02, i11, i12, i22 = inv
-        x = i00 * g0 + i01 * g1 + i02 * g2
-        y = i01 * g0 + i11 * g1 + i12 * g2
-        z = i02 * g0 + i12 * g1 + i22 * g2
+        x, y, z = solved[1]
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
             return None
         var = self.sigma_px**2
@@ -266,13 +263,10 @@ class PixelModel:
                 n11 += j1 * j1 + k1 * k1; n12 += j1 * j2 + k1 * k2; n22 += j2 * j2 + k2 * k2
                 g0 += j0 * ru + k0 * rv; g1 += j1 * ru + k1 * rv; g2 += j2 * ru + k2 * rv
                 rr += ru * ru + rv * rv
-            inv = inv3_sym(n00, n01, n02, n11, n12, n22)
-            if inv is None:
+            solved = solve3_sym(n00, n01, n02, n11, n12, n22, g0, g1, g2)
+            if solved is None:
                 return None
-            i00, i01, i02, i11, i12, i22 = inv
-            s0 = i00 * g0 + i01 * g1 + i02 * g2
-            s1 = i01 * g0 + i11 * g1 + i12 * g2
-            s2 = i02 * g0 + i12 * g1 + i22 * g2
+            inv, (s0, s1, s2) = solved
             x, y, z = x + s0, y + s1, z + s2
             if max(abs(s0), abs(s1), abs(s2)) < GN_STEP_TOL_M:
                 break
@@ -282,6 +276,7 @@ class PixelModel:
             return None
         # The residual after the step, to 2nd order: |r - J s|^2 = r^T r - s^T J^T r.
         chi2 = max(rr - (s0 * g0 + s1 * g1 + s2 * g2), 0.0) / var
+        i00, i01, i02, i11, i12, i22 = inv
         R = np.array([[i00, i01, i02], [i01, i11, i12], [i02, i12, i22]])
         R *= var                                                         # cov = sigma^2 (J^T J)^-1 (Gauss-Markov)
         return TriangulatedPoint(np.array([x, y, z]), R, chi2, 2 * len(cams) - 3)
