@@ -49,7 +49,8 @@ def test_view_force_interrupted_mid_write_keeps_the_old_recording(tmp_path, sig,
         pytest.fail(f"the write finished before a temporary file was seen (rc {proc.returncode}): {err}")
     assert proc.returncode in (status, 0), err  # 0: the signal came after the new file was published
     if proc.returncode == status:
-        assert old.read_bytes() == b"the user's old recording"
+        # the old file, or (a signal in the moment after the publish) the whole new one: never a mix
+        assert old.read_bytes() == b"the user's old recording" or old.stat().st_size > 100_000
         assert "Traceback" not in err
     else:
         assert old.stat().st_size > 100_000  # published whole

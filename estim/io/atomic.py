@@ -88,13 +88,64 @@ def check_output_path(path: str | os.PathLike[str], *, overwrite: bool, suffix: 
         raise DatasetError(f"{parent} (folder of the {what} {out}) is not a folder")
     if out.exists() and not overwrite:
         raise OutputExistsError(out, what)
-    try:  # a real probe: permissions, read-only mounts, quotas and ACLs all show here
-        fd, probe = tempfile.mkstemp(prefix=f".{out.name}.", suffix=_TMP_SUFFIX, dir=parent)
-    except OSError as exc:
-        raise DatasetError(f"cannot write the {what} {out} in {parent}: {exc.strerror or exc}") from None
-    os.close(fd)
-    os.unlink(probe)
+    with _signals_deferred():  # a signal between creating and removing the probe would leave it behind
+        try:  # a real probe: permissions, read-only mounts, quotas and ACLs all show here
+            fd, probe = tempfile.mkstemp(prefix=f".{out.name}.", suffix=_TMP_SUFFIX, dir=parent)
+        except OSError as exc:
+            raise DatasetError(f"cannot write the {what} {out} in {parent}: {exc.strerror or exc}") from None
+        os.close(fd)
+        os.unlink(probe)
     return out
+
+
+class _Deferral:
+    """SIGINT and SIGTERM recorded, not acted on, until `release` hands them to their own handlers."""
+
+    _SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self._previous: dict[int, Any] = {}
+        self._pending: list[int] = []
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for sig in self._SIGNALS:
+            previous = signal.getsignal(sig)
+            if previous is None:  # a handler not installed from Python: leave it alone
+                continue
+            self._previous[sig] = previous
+            signal.signal(sig, self._record)
+
+    def _record(self, signum: int, frame: object) -> None:
+        self._pending.append(signum)
+
+    def release(self) -> None:
+        """Put the handlers back and deliver what came meanwhile; it is handled as this returns."""
+        previous, self._previous = self._previous, {}
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        pending, self._pending = self._pending, []
+        for sig in dict.fromkeys(pending):
+            signal.raise_signal(sig)
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[_Deferral]:
+    """Hold SIGINT and SIGTERM back for a few system calls that must not be cut apart.
+
+    Python runs a signal handler between any two bytecodes, so a Ctrl-C can land after
+    ``mkstemp`` has made a file and before the ``try`` that removes it is entered. Inside this
+    block a signal is only recorded; `release`, called once the cleanup is in place, puts the
+    handlers back and raises it again, so nothing is lost, only postponed by microseconds.
+    Handlers are swapped rather than the signals blocked (``pthread_sigmask``) because a
+    signal sent to the process goes to any thread that does not block it (Rerun, tqdm and Dask
+    all start threads), and Python then runs the handler in the main thread all the same.
+    A no-op off the main thread, where Python cannot change handlers.
+    """
+    deferral = _Deferral()
+    try:
+        yield deferral
+    finally:
+        deferral.release()
 
 
 @contextlib.contextmanager
@@ -221,32 +272,34 @@ def atomic_output(path: str | os.PathLike[str], *, overwrite: bool = False, what
         raise DatasetError(f"{what} {out} is a folder; give a file name")
     if not overwrite and out.exists():
         raise OutputExistsError(out, what)
-    try:
-        # the target's suffix last, so that writers choosing a format by suffix (savefig, np.save) agree
-        fd, name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=_TMP_SUFFIX + out.suffix, dir=out.parent)
-    except (FileNotFoundError, NotADirectoryError):
-        raise DatasetError(f"folder {out.parent} of the {what} {out} does not exist") from None
-    except OSError as exc:
-        raise DatasetError(f"cannot write the {what} {out} in {out.parent}: {exc.strerror or exc}") from None
-    tmp = Path(name)
-    try:
+    # SIGTERM raises from here on, and both signals wait until the `try` that removes the file is entered
+    with sigterm_raises(), _signals_deferred() as deferral:
         try:
-            if hasattr(os, "fchmod"):  # mkstemp makes 0600 files; give the usual permissions
-                os.fchmod(fd, 0o666 & ~_umask())
-        finally:
-            os.close(fd)
-        if not create:
-            os.unlink(tmp)
-        with sigterm_raises():
+            # the target's suffix last, so that writers choosing a format by suffix (savefig, np.save) agree
+            fd, name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=_TMP_SUFFIX + out.suffix, dir=out.parent)
+        except (FileNotFoundError, NotADirectoryError):
+            raise DatasetError(f"folder {out.parent} of the {what} {out} does not exist") from None
+        except OSError as exc:
+            raise DatasetError(f"cannot write the {what} {out} in {out.parent}: {exc.strerror or exc}") from None
+        tmp = Path(name)
+        try:
+            try:
+                if hasattr(os, "fchmod"):  # mkstemp makes 0600 files; give the usual permissions
+                    os.fchmod(fd, 0o666 & ~_umask())
+            finally:
+                os.close(fd)
+            if not create:
+                os.unlink(tmp)
+            deferral.release()  # a signal that came meanwhile is handled here, with the cleanup in place
             yield tmp
             if not tmp.is_file():
                 raise DatasetError(f"the writer of the {what} {out} left no file to publish")
             _fsync_path(tmp)
             _publish(tmp, out, overwrite=overwrite, what=what)
-        _fsync_dir(out.parent)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
+            _fsync_dir(out.parent)
+        finally:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
 
 
 def write_text_atomic(path: str | os.PathLike[str], text: str, *, overwrite: bool = False,
