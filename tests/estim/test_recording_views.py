@@ -248,9 +248,12 @@ def test_spawn_streams_to_the_viewer(tmp_path, rig, throw, no_display, headless_
     recording.log_rig(rec, rig)
     recording.log_stereo_track(rec, rig, track, p_world_true=p)
     recording.finish(rec)
-    deadline = time.time() + 10
+    deadline, got = time.time() + 10, {}
     while time.time() < deadline:
-        got = recording.entity_data_rows(received) if received.exists() else {}
+        try:
+            got = recording.entity_data_rows(received) if received.exists() else {}
+        except RuntimeError:  # read while the receiver writes: the file may end inside a message
+            got = {}
         if got.get("/world/ball/true") == N:
             break
         time.sleep(0.2)
