@@ -78,16 +78,18 @@ def fit_state(
     """
     n = tau_s.shape[0]
     # Drag-free model, linear in x: p_i + g tau_i^2 / 2 e_z = p + v tau_i (eq. 4.7-4.9, Lund 2002).
-    A = np.zeros((n, 3, 6))
-    A[:, :, :3] = np.eye(3)
-    A[:, :, 3:] = tau_s[:, None, None] * np.eye(3)
+    # With A_i = [I, tau_i I] the normal equations are sums of W_i weighted by 1, tau_i, tau_i^2.
     b = p_world.copy()
     b[:, 2] += 0.5 * model.g_mps2 * tau_s**2
-    info = np.einsum("nki,nkl,nlj->ij", A, W, A)
-    x = np.linalg.solve(info, np.einsum("nki,nkl,nl->i", A, W, b))
+    powers = np.stack([np.ones(n), tau_s, tau_s**2])                   # (3, n)
+    sums = (powers @ W.reshape(n, 9)).reshape(3, 3, 3)                # sum_i tau_i^k W_i, k = 0, 1, 2
+    info = np.empty((6, 6))
+    info[:3, :3], info[:3, 3:], info[3:, :3], info[3:, 3:] = sums[0], sums[1], sums[1], sums[2]
+    Wb = (W @ b[:, :, None])[..., 0]                                   # (n, 3)
+    x = np.linalg.solve(info, (powers[:2] @ Wb).reshape(6))
     if layout.dim == 6 and model.is_linear:
-        r = b - np.einsum("nki,i->nk", A, x)
-        return x, _sym(np.linalg.inv(info)), float(np.einsum("nk,nkl,nl->", r, W, r))
+        r = b - x[:3] - tau_s[:, None] * x[3:]
+        return x, _sym(np.linalg.inv(info)), float((r * (W @ r[:, :, None])[..., 0]).sum())
     # Otherwise the map is nonlinear: Gauss-Newton from the drag-free solution.
     prior = prior or DEFAULT_PRIOR
     m0, C0 = prior.mean(layout), prior.cov(layout)
@@ -220,33 +222,28 @@ class RobustInitialiser:
         pairs = list(itertools.combinations(range(n), 2))
         out = []
         if fixed.is_linear:
-            # Gravity only: the pair fit is one linear solve and the carried state is closed form,
-            # p_m = p + v tau_m - g tau_m^2 / 2 e_z with J_m = [I, tau_m I]: all pairs at once.
+            # Gravity only, in closed form for all pairs at once. Two points fix [p, v] exactly:
+            # from point j (tau = t - t_j), p = p_j and v = (b_i - p_j) / tau_i with
+            # b_m = p_m + g tau_m^2 / 2 e_z, so the state carried to point m is the interpolation
+            # c_m = p_j + s_m (b_i - p_j) - g tau_m^2 / 2 e_z, s_m = tau_m / tau_i, and its
+            # covariance J_m P J_m^T (J_m = [I, tau_m I], P the pair's) is (1 - s_m)^2 R_j + s_m^2 R_i.
+            # (The weighted solve it replaces gave the same numbers through a 6x6 inverse per pair.)
             ii = np.array([a for a, _ in pairs])
             jj = np.array([b for _, b in pairs])
-            nq = len(pairs)
-            tau = t[None, :] - t[jj][:, None]                                # (n_pairs, n): time from point j
-            A = np.zeros((nq, n, 3, 6))
-            A[..., :3] = np.eye(3)
-            A[..., 3:] = tau[..., None, None] * np.eye(3)
-            b = np.broadcast_to(p, (nq, n, 3)).copy()
-            b[..., 2] += 0.5 * fixed.g_mps2 * tau**2
-            At = A.swapaxes(-1, -2)                                          # (n_pairs, n, 6, 3)
-            AtW = At @ W[None]
-            q_idx = np.arange(nq)
-            pick = np.stack([ii, jj], axis=1)                                # the pair's own two points
-            info = (AtW[q_idx[:, None], pick] @ A[q_idx[:, None], pick]).sum(axis=1)
-            rhs = (AtW[q_idx[:, None], pick] @ b[q_idx[:, None], pick][..., None]).sum(axis=1)[..., 0]
-            good = np.flatnonzero(np.linalg.slogdet(info)[0] != 0.0)
+            tau_i = t[ii] - t[jj]
+            good = np.flatnonzero(tau_i != 0.0)                              # two points at one time fix no v
             if good.size == 0:
                 return []
-            P = np.linalg.inv(info[good])                                    # (g, 6, 6)
-            x = (P @ rhs[good][..., None])[..., 0]
-            Ag = A[good]
-            r = b[good] - (Ag @ x[:, None, :, None])[..., 0]                  # p_m - carried state
-            S = R[None] + Ag @ P[:, None] @ Ag.swapaxes(-1, -2)
+            ii, jj, tau_i = ii[good], jj[good], tau_i[good]
+            tau = t[None, :] - t[jj][:, None]                                # (g, n)
+            lift = 0.5 * fixed.g_mps2 * tau**2
+            b = np.broadcast_to(p, (good.size, n, 3)).copy()
+            b[..., 2] += lift                                                # b_m, from each pair's point j
+            s_m = (tau / tau_i[:, None])[..., None]                          # (g, n, 1)
+            r = b - p[jj][:, None] - s_m * (b[np.arange(good.size), ii] - p[jj])[:, None]
+            S = R[None] + (1.0 - s_m[..., None]) ** 2 * R[jj][:, None] + s_m[..., None] ** 2 * R[ii][:, None]
             d2 = (r * np.linalg.solve(S, r[..., None])[..., 0]).sum(axis=-1)
-            full = np.full((nq, n), np.inf)
+            full = np.full((len(pairs), n), np.inf)
             full[good] = d2
             for q in good:
                 out.append((full[q] <= gate3, full[q]))

@@ -78,8 +78,10 @@ def q_effective(process_noise_q: float, noise_scale: float, unit: str) -> float:
     return process_noise_q + Q_FLOOR_M2PS3 * (noise_scale / FLOOR_REFERENCE[unit]) ** 2
 
 
+@functools.lru_cache(maxsize=1024)
 def _zero_point(keys_p: tuple[int, ...], keys_v: tuple[int, ...]) -> gtsam.Values:
-    """The zero linearisation point of a LinearContainerFactor (Point3 for P, Vector for V)."""
+    """The zero linearisation point of a LinearContainerFactor (Point3 for P, Vector for V).
+    Cached by its keys (a container factor keeps its own copy, so one Values serves all)."""
     zero = gtsam.Values()
     z3 = np.zeros(3)
     for key in keys_p:

@@ -2,9 +2,10 @@
 fixed-lag (`SmootherTracker`), for any sensor and motion model (factors: `factor_graph`).
 
 Batch: the initial trajectory comes from the shared consensus initialiser
-(`init.RobustInitialiser`) over the first frames, propagated through the model
+(`init.RobustInitialiser`) over the first frames (with gravity only, refined on
+every frame's measurements by `warm_start.gravity_start`), propagated through the model
 to every frame; then Gauss-Newton (QR, a chain ordering) to a relative error
-decrease of `GN_RELATIVE_TOL`, and the covariance of the last frame's state from
+decrease of `GN_RELATIVE_TOL` or a step under `GN_STEP_TOL`, and the covariance of the last frame's state from
 the root clique of GN's last Bayes tree. Where GN does not converge (a wild
 detection, a poor start) Levenberg-Marquardt solves from the same start; with
 parameters estimated and q below `CONTINUATION_Q_M2PS3`, LM first solves with
@@ -42,6 +43,7 @@ import numpy as np
 from gtsam.symbol_shorthand import K, P, V, W, X
 
 from estim.ballistic.backends import factor_graph as fg
+from estim.ballistic.backends.warm_start import gravity_start
 from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.init import InitResult, RobustInitialiser, insufficient_data
@@ -57,6 +59,9 @@ NONLINEAR_RELINEARIZE_SKIP = 10   # ISAM2 updates between relinearisations with 
 LM_MAX_ITERATIONS = 100
 GN_MAX_ITERATIONS = 10
 GN_RELATIVE_TOL = 1e-9        # Gauss-Newton stops when the error falls by less (then within ~1e-8 m of LM's optimum)
+GN_STEP_TOL = 1e-6            # ... or after a step with no entry longer [m, m/s, 1/m, rad/s]: the gap left is
+                              # then ~1e-9 (measured near the optimum: each step shrinks it 400-800x, and the
+                              # first step from a consensus start, centimetres off, 100x)
 CONTINUATION_Q_M2PS3 = 0.1     # first-stage process noise when parameters are estimated [m^2/s^3]
 # Online: after this many frames of a track, every frame is linearised again at its estimate
 # (`SmootherTracker.refine_measurements`). The early frames were linearised at predictions a few mm
@@ -101,12 +106,14 @@ def _gauss_newton(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
     try:
         for it in range(1, GN_MAX_ITERATIONS + 1):
             tree = graph.linearize(values).eliminateMultifrontal(ordering, gtsam.EliminateQR)
-            values = values.retract(tree.optimize())
+            step = tree.optimize()
+            values = values.retract(step)
             e_new = float(graph.error(values))
             if not math.isfinite(e_new):
                 return None
-            if 0.0 <= e - e_new <= GN_RELATIVE_TOL * e:
-                return (values, it, e_new, tree) if e_new <= e0 else None
+            if 0.0 <= e - e_new <= GN_RELATIVE_TOL * e or \
+                    (np.abs(step.vector()).max() < GN_STEP_TOL and e_new <= e * (1.0 + GN_RELATIVE_TOL)):
+                return (values, it, e_new, tree) if e_new <= e0 * (1.0 + GN_RELATIVE_TOL) else None
             e = e_new
     except RuntimeError:             # an indeterminate linear system on the way
         return None
@@ -269,12 +276,14 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
         start, n_refused = resume.start, resume.n_refused
     else:
         start, n_refused = initial_trajectory(sensor, frames, model, layout, prior, policy)
-    x_ref, t_ref = start.x, start.t_ref_s
     q = fg.q_effective(process_noise_q, sensor.noise_scale(), sensor.noise_unit)
     rows = [sensor.rows(f) for f in frames]
+    gates = chi2_gates(policy.gate_probability, range(0, max(sensor.dim, 6) + 1))
+    x_ref, t_ref = start.x, start.t_ref_s
+    if model.is_linear and layout.dim == 6:
+        x_ref = gravity_start(sensor, frames, rows, model, start, gates[6])
     # Initial values: the consensus state carried to every frame through the model.
     xs = _carried(model, layout, x_ref, t_ref, np.array([f.t_s for f in frames]))
-    gates = chi2_gates(policy.gate_probability, range(0, sensor.dim + 1))
 
     def build(q_m2ps3: float, rows_used: list[BoolArray]) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
         graph = gtsam.NonlinearFactorGraph()
@@ -310,7 +319,7 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
     graph, values, result, iterations, converged = solve(rows)
     # Residual test of every observation at the solution (one policy, batch side).
     flagged = _inconsistent_observations(sensor, frames, rows, result, layout, gates)
-    n_flagged = sum(int(m.sum()) for m in flagged)
+    n_flagged = int(flagged.sum())
     flags = []
     if n_flagged and robust is not None:
         kept = [r & ~m for r, m in zip(rows, flagged)]
@@ -328,7 +337,7 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
         flags.append("few_frames")
     if not converged:
         flags.append("not_converged")
-    n_obs_flagged = sum(int(m.sum()) // (2 if sensor.noise_unit == "px" else 3) for m in flagged)
+    n_obs_flagged = n_flagged // (2 if sensor.noise_unit == "px" else 3)     # each observation flags its 2 or 3 rows
     info = {"iterations": iterations, "initial_error": errors["initial"],
             "final_error": errors["final"], "n_factors": int(graph.size()), "q_m2ps3": q,
             "outliers_rejected": n_refused + start.n_outliers + n_obs_flagged, "reinitialised": 0,
@@ -368,8 +377,8 @@ def _carried(model: BallisticModel, layout: ParamLayout, x_ref: FloatArray, t_re
 
 
 def _inconsistent_observations(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray],
-                               result: gtsam.Values, layout: ParamLayout, gates: dict[int, float]) -> list[BoolArray]:
-    """Rows of observations whose whitened residual at the solution fails the chi-square gate."""
+                               result: gtsam.Values, layout: ParamLayout, gates: dict[int, float]) -> BoolArray:
+    """Rows (N, dim) of observations whose whitened residual at the solution fails the chi-square gate."""
     p = np.array([result.atPoint3(P(k)) for k in range(len(frames))])
     d2 = sensor.residual_chi2(frames, p)                                 # (N, n_groups)
     used = np.array(rows)                                                # (N, dim)
@@ -379,7 +388,7 @@ def _inconsistent_observations(sensor: SensorModel, frames: list[Frame], rows: l
         fails = full & ~(d2[:, g] <= gates[len(group)])
         if fails.any():
             bad[np.ix_(fails, group)] = True
-    return list(bad)
+    return bad
 
 
 def _estimate(method: str, model: BallisticModel, layout: ParamLayout, t_s: float, x: FloatArray, cov: FloatArray,

@@ -73,6 +73,7 @@ class PixelModel:
         self._pinhole = all(cam.dist is None for cam in rig.cameras)
         P = np.stack([cam.P for cam in rig.cameras])                  # (n, 3, 4), world -> pixels
         self._P, self._M, self._m = P, P[:, :, :3].copy(), P[:, :, 3].copy()
+        self._M_flat_t = self._M.reshape(-1, 3).T.copy()       # (3, 3n): X @ it stacks every camera's M X
         self._P_floats = [tuple(cam_P.ravel().tolist()) for cam_P in P]  # the 12 entries of each P, row-major
         self._gtsam_cameras: tuple | None = None
         self._subsets: dict[tuple[int, ...], tuple[FloatArray, ...]] = {}
@@ -165,6 +166,17 @@ class PixelModel:
         H = ((self._M[:, :2, :] - uv[:, :, None] * self._M[:, 2:3, :]) / w[:, :, None]).reshape(self.dim, 3)
         uv[hom[:, 2] <= 0] = np.nan
         return uv.reshape(self.dim), H
+
+    def h_and_jacobian_batch(self, p_world: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """`h_batch` (N, 2n) and the Jacobians (N, 2n, 3) of positions (N, 3), in one pass."""
+        if not self._pinhole:
+            return self.h_batch(p_world), self.rig.project_jacobian(p_world).reshape(-1, self.dim, 3)
+        hom = (p_world @ self._M_flat_t).reshape(len(p_world), -1, 3) + self._m    # (N, n, 3)
+        w = hom[..., 2:3]
+        uv = hom[..., :2] / w
+        H = (self._M[None, :, :2, :] - uv[..., None] * self._M[None, :, 2:3, :]) / w[..., None]
+        uv[hom[..., 2] <= 0] = np.nan
+        return uv.reshape(-1, self.dim), H.reshape(-1, self.dim, 3)
 
     def noise_cov(self, frame: Frame, rows: BoolArray) -> FloatArray:
         """R of the measured rows: sigma_px^2 I (a fresh array)."""

@@ -84,6 +84,9 @@ class PointModel:
     def h_and_jacobian(self, p_world: FloatArray) -> tuple[FloatArray, FloatArray]:
         return self.h(p_world), self.jacobian(p_world)
 
+    def h_and_jacobian_batch(self, p_world: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return self.h_batch(p_world), np.broadcast_to(_I3, (len(p_world), 3, 3))
+
     def noise_cov(self, frame: Frame, rows: BoolArray) -> FloatArray:
         R = self._R if frame.cov is None else np.asarray(frame.cov)
         return R[np.ix_(rows, rows)]

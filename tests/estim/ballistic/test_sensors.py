@@ -49,6 +49,25 @@ def test_pixel_model_h_and_jacobian(which, request):
     np.testing.assert_allclose(model.noise_cov(Frame(0.0, rig.project(p)), np.ones(6, bool)), 0.25 * np.eye(6))
 
 
+@pytest.mark.parametrize("which", ["rig3", "rig3_distorted", "points"])
+def test_h_and_jacobian_batch_is_the_per_frame_pair(which, request):
+    model = PointModel(0.003) if which == "points" else PixelModel(request.getfixturevalue(which), 0.5)
+    p = thesis_throw(T[::4])
+    h, H = model.h_and_jacobian_batch(p)
+    assert h.shape == (len(p), model.dim) and H.shape == (len(p), model.dim, 3)
+    for k, pk in enumerate(p):
+        hk, Hk = model.h_and_jacobian(pk)
+        np.testing.assert_allclose(h[k], hk, rtol=1e-13, atol=1e-10)
+        np.testing.assert_allclose(H[k], Hk, rtol=1e-12, atol=1e-10)
+
+
+def test_h_and_jacobian_batch_marks_a_point_behind_a_camera(rig3):
+    model = PixelModel(rig3, 0.5)
+    behind = 2 * rig3.cameras[0].T_world_cam[:3, 3] - thesis_throw(np.array([0.3]))[0]   # mirrored through camera 0
+    h, _ = model.h_and_jacobian_batch(np.stack([thesis_throw(np.array([0.3]))[0], behind]))
+    assert np.isfinite(h[0]).all() and np.isnan(h[1, :2]).all()
+
+
 @pytest.mark.parametrize("which", ["rig3", "rig3_distorted"])
 def test_point_from_any_two_or_more_cameras(which, request):
     rig = request.getfixturevalue(which)

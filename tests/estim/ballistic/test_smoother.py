@@ -3,6 +3,8 @@ NEES, robustness, dropouts, drag, ISAM2 = batch, causality, bad input."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import gtsam
 import numpy as np
 import pytest
@@ -10,8 +12,9 @@ from gtsam.symbol_shorthand import K, P, V, X
 from scipy.stats import chi2
 
 import estim
-from estim.ballistic.backends import factor_graph, smoother
+from estim.ballistic.backends import factor_graph, smoother, warm_start
 from estim.ballistic.backends.factor_graph import Q_FLOOR_M2PS3, gravity_dynamics_factors
+from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.models import BallisticModel, ParamLayout, process_noise
 from estim.ballistic.sensors import PixelModel
 from estim.ballistic.sensors.pixels import gtsam_camera
@@ -26,6 +29,7 @@ V0 = np.array([-7.5 * np.cos(np.pi / 6) * np.sin(np.arctan(4.0)),
                -7.5 * np.cos(np.pi / 6) * np.cos(np.arctan(4.0)), 7.5 * np.sin(np.pi / 6)])
 X0 = np.concatenate([[0.0, 0.0, 1.0], V0])
 GRAVITY = BallisticModel(G)
+GATE6 = float(chi2.ppf(0.9999, 6))
 
 
 def estimate_gtsam(rig, track, *, sigma_px=0.5, model=GRAVITY, process_noise_q=0.0, robust=None,
@@ -341,6 +345,52 @@ def test_q0_agrees_with_dense_hard_constraint_solve_and_floor_is_negligible(rig)
     ref = estim.ballistic.estimate.BallisticEstimate("dense", T20[-1], x_ref, cov_ref, GRAVITY)
     d_cross = np.linalg.norm(est.crossing(PLANE).p_world - ref.crossing(PLANE).p_world)
     assert d_cross < 1e-5, f"the q floor {Q_FLOOR_M2PS3} moved the crossing by {d_cross * 1e3:.2e} mm"
+
+
+def _gravity_start_inputs(rig, track, sigma_px=0.5):
+    sensor = PixelModel(rig, sigma_px)
+    frames = [f for f in sensor.frames(track) if sensor.rows(f).any()]
+    rows = [sensor.rows(f) for f in frames]
+    start, _ = smoother.initial_trajectory(sensor, frames, GRAVITY, ParamLayout(), None, OutlierPolicy())
+    return sensor, frames, rows, start
+
+
+def test_warm_start_is_the_hard_dynamics_optimum(rig):
+    """From the consensus start (3 frames, centimetres off at the far end) to the 6-parameter
+    least squares of every pixel, as the independent dense solve finds it."""
+    track = _track(rig, X0, sigma_px=0.5, rng=np.random.default_rng(11))
+    sensor, frames, rows, start = _gravity_start_inputs(rig, track)
+    x = warm_start.gravity_start(sensor, frames, rows, GRAVITY, start, GATE6)
+    x_ref, _ = _dense_hard_solve(rig, track, 0.5, start.t_ref_s)
+    np.testing.assert_allclose(x[:3], x_ref[:3], atol=1e-8)
+    np.testing.assert_allclose(x[3:], x_ref[3:], atol=1e-7)
+    assert np.abs(start.x - x_ref).max() > 1e-3                  # the consensus start was far off
+
+
+def test_warm_start_keeps_the_consensus_start_when_they_disagree(rig):
+    track = _track(rig, X0, sigma_px=0.5, rng=np.random.default_rng(11))
+    sensor, frames, rows, start = _gravity_start_inputs(rig, track)
+    overconfident = dataclasses.replace(start, P=1e-14 * np.eye(6))   # the refinement leaves its gate
+    assert warm_start.gravity_start(sensor, frames, rows, GRAVITY, overconfident, GATE6) is overconfident.x
+    uv = track.uv_px.copy()
+    uv[12:, 0] = [5.0, 5.0]                                      # camera a sees another object from frame 12
+    sensor, frames, rows, start = _gravity_start_inputs(rig, estim.StereoTrack(T20, uv))
+    assert warm_start.gravity_start(sensor, frames, rows, GRAVITY, start, GATE6) is start.x
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_warm_started_batch_takes_one_step_to_the_same_optimum(rig, monkeypatch, seed):
+    """With the warm start GN stops after one step; from the bare consensus start it takes three
+    or more; both reach the optimum to 1e-8 m."""
+    rng = np.random.default_rng(40 + seed)
+    track = _track(rig, _random_throw(rng, rig), sigma_px=0.5, rng=rng)
+    warm = estimate_gtsam(rig, track)
+    monkeypatch.setattr(smoother, "gravity_start", lambda sensor, frames, rows, model, start, gate6: start.x)
+    cold = estimate_gtsam(rig, track)
+    assert warm.info["iterations"] == 1 and cold.info["iterations"] >= 3
+    np.testing.assert_allclose(warm.mean[:3], cold.mean[:3], atol=1e-8)
+    np.testing.assert_allclose(warm.mean[3:], cold.mean[3:], atol=1e-7)
+    np.testing.assert_allclose(warm.cov, cold.cov, rtol=1e-5, atol=1e-15)
 
 
 def test_process_noise_agrees_with_dense_smoother(rig):

@@ -1,0 +1,95 @@
+"""Where the batch smoother's Gauss-Newton begins, for gravity-only tracks.
+
+With gravity only, every frame's position is linear in the state at the reference time,
+``p_k = p + v tau_k - g tau_k^2 / 2 e_z`` (eq. 4.7-4.9, Lund 2002), so the track's most
+likely trajectory under hard dynamics is a least-squares problem in 6 numbers. A few
+Gauss-Newton steps on it, from the consensus start, with h and H of all frames in one
+vectorised pass (`SensorModel.h_and_jacobian_batch`), cost ~25 us each. GTSAM's Gauss-Newton
+on the whole graph (one state per frame, dynamics soft only by the process-noise floor)
+then starts within ~1e-8 m of its optimum and stops after one step, where from the
+consensus start, centimetres off at the far end of a track, it takes three at ~0.15 ms
+each. The answer is still GTSAM's: this moves only the point its iterations begin from.
+
+The refined start is used only when it is consistent with the consensus start: finite, a
+lower measurement cost, and a state change inside the consensus covariance's 6-dof
+chi-square gate. An outlier that the consensus did not see (it looks only at the first
+frames) can pull it; the consensus start is then used as before, and the answer is the
+same, a few Gauss-Newton steps later.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from estim.ballistic.init import InitResult
+from estim.ballistic.models import BallisticModel
+from estim.ballistic.sensors.base import Frame, SensorModel
+from estim.typing import BoolArray, FloatArray
+
+MAX_STEPS = 5
+STEP_TOL = 1e-6      # [m, m/s]: the gap left is then ~1e-9 (the iteration converges quadratically here)
+
+
+def gravity_start(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray], model: BallisticModel,
+                  start: InitResult, gate6: float) -> FloatArray:
+    """The hard-dynamics least-squares state at ``start.t_ref_s`` from every used row of
+    `frames`, or ``start.x`` when the refinement is not consistent with it (module docstring).
+
+    Every row weighs the same (a pixel model's noise is isotropic; per-frame point
+    covariances are left out: this is a start, and GTSAM's solve weighs each measurement as
+    it should).
+    """
+    x0 = np.asarray(start.x, dtype=np.float64)
+    n = len(frames)
+    used = np.array(rows)                                              # (N, dim)
+    z = np.where(used, np.array([sensor.flat(f) for f in frames]), 0.0)
+    tau = np.array([f.t_s for f in frames]) - start.t_ref_s
+    powers = np.stack([np.ones(n), tau, tau**2])                        # (3, N)
+    drop = 0.5 * model.g_mps2 * tau**2
+
+    def residual(x: FloatArray, jacobian: bool) -> tuple[FloatArray, FloatArray | None]:
+        X = x[:3] + tau[:, None] * x[3:6]
+        X[:, 2] -= drop
+        if jacobian:
+            h, H = sensor.h_and_jacobian_batch(X)
+        else:
+            h, H = sensor.h_batch(X), None
+        return np.where(used, z - h, 0.0), H
+
+    def step(r: FloatArray, H: FloatArray) -> FloatArray | None:
+        # J = [H, tau H] per frame (unused rows zeroed): J^T J and J^T r from per-frame sums
+        # weighted by 1, tau and tau^2, as in `init.fit_state`
+        Hu = H * used[:, :, None]
+        Ht = Hu.transpose(0, 2, 1)
+        HtH = (Ht @ Hu).reshape(n, 9)
+        Htr = (Ht @ r[:, :, None])[..., 0]                              # (N, 3)
+        sums = (powers @ HtH).reshape(3, 3, 3)
+        info = np.empty((6, 6))
+        info[:3, :3], info[:3, 3:], info[3:, :3], info[3:, 3:] = sums[0], sums[1], sums[1], sums[2]
+        try:
+            return np.linalg.solve(info, (powers[:2] @ Htr).reshape(6))
+        except np.linalg.LinAlgError:
+            return None
+
+    x = x0.copy()
+    r, H = residual(x, True)
+    cost0 = cost = float((r * r).sum())
+    for _ in range(MAX_STEPS):
+        if not np.isfinite(cost) or cost > cost0:
+            return x0
+        dx = step(r, H)
+        if dx is None or not np.isfinite(dx).all():
+            return x0
+        x = x + dx
+        if np.abs(dx).max() < STEP_TOL:
+            break    # the cost is not evaluated again: a step this short cannot raise it
+        r, H = residual(x, True)
+        cost = float((r * r).sum())
+    else:
+        return x0    # not converged in MAX_STEPS
+    d = x - x0
+    try:
+        moved = float(d @ np.linalg.solve(start.P[:6, :6], d))
+    except np.linalg.LinAlgError:
+        return x0
+    return x if moved <= gate6 else x0
