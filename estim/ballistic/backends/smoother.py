@@ -281,7 +281,7 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
     gates = chi2_gates(policy.gate_probability, range(0, max(sensor.dim, 6) + 1))
     x_ref, t_ref = start.x, start.t_ref_s
     if model.is_linear and layout.dim == 6:
-        x_ref = gravity_start(sensor, frames, rows, model, start, gates[6])
+        x_ref = gravity_start(sensor, frames, rows, model, start, gates)
     # Initial values: the consensus state carried to every frame through the model.
     xs = _carried(model, layout, x_ref, t_ref, np.array([f.t_s for f in frames]))
 

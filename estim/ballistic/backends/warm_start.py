@@ -10,11 +10,13 @@ then starts within ~1e-8 m of its optimum and stops after one step, where from t
 consensus start, centimetres off at the far end of a track, it takes three at ~0.15 ms
 each. The answer is still GTSAM's: this moves only the point its iterations begin from.
 
-The refined start is used only when it is consistent with the consensus start: finite, a
-lower measurement cost, and a state change inside the consensus covariance's 6-dof
-chi-square gate. An outlier that the consensus did not see (it looks only at the first
-frames) can pull it; the consensus start is then used as before, and the answer is the
-same, a few Gauss-Newton steps later.
+The refined start is used only when it is consistent with the consensus start and with
+the data: finite, a lower measurement cost, a state change inside the consensus
+covariance's 6-dof chi-square gate, and every observation (a camera's pixel pair, or a
+point) inside its own chi-square gate. A track with an outlier the consensus did not see (it
+looks only at the first frames) therefore starts from the consensus start, as before this
+refinement existed: with a robust kernel, whose cost has more than one minimum, the start
+that an outlier pulled is not the one to begin from.
 """
 
 from __future__ import annotations
@@ -31,9 +33,11 @@ STEP_TOL = 1e-6      # [m, m/s]: the gap left is then ~1e-9 (the iteration conve
 
 
 def gravity_start(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray], model: BallisticModel,
-                  start: InitResult, gate6: float) -> FloatArray:
+                  start: InitResult, gates: dict[int, float]) -> FloatArray:
     """The hard-dynamics least-squares state at ``start.t_ref_s`` from every used row of
-    `frames`, or ``start.x`` when the refinement is not consistent with it (module docstring).
+    `frames`, or ``start.x`` when the refinement is not consistent with it or with the data
+    (module docstring). `gates`: chi-square gates by degrees of freedom (6, and each
+    observation's 2 or 3).
 
     Every row weighs the same (a pixel model's noise is isotropic; per-frame point
     covariances are left out: this is a start, and GTSAM's solve weighs each measurement as
@@ -92,4 +96,12 @@ def gravity_start(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray
         moved = float(d @ np.linalg.solve(start.P[:6, :6], d))
     except np.linalg.LinAlgError:
         return x0
-    return x if moved <= gate6 else x0
+    if not moved <= gates[6]:
+        return x0
+    # every observation against its gate, at the last point evaluated (one step of < STEP_TOL before x)
+    r2 = r * r / sensor.noise_scale() ** 2
+    for group in sensor.groups:
+        seen = used[:, group].all(axis=1)
+        if (r2[seen][:, group].sum(axis=1) > gates[len(group)]).any():
+            return x0
+    return x
