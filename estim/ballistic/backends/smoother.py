@@ -34,6 +34,7 @@ marginalises what is older than `lag_s`.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -172,9 +173,10 @@ def _root_covariance(tree: object, keys: list[int]) -> FloatArray | None:
     return (R_inv @ R_inv.T)[np.ix_(idx, idx)]
 
 
+@functools.lru_cache(maxsize=64)
 def _chain_ordering(n_frames: int, layout: ParamLayout) -> gtsam.Ordering:
     """P(0), V(0), ..., P(n-1), V(n-1), then the parameters: the last frame's state and the
-    parameters end in the root clique."""
+    parameters end in the root clique. Cached (elimination only reads an ordering)."""
     ordering = gtsam.Ordering()
     for k in range(n_frames):
         ordering.push_back(P(k))
@@ -271,13 +273,13 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
     track's first frames; also returns the `Resume` of this solve."""
     _check_robust(robust)
     process_noise_q = check_process_noise(process_noise_q)
-    frames = [f for f in sensor.frames(track) if sensor.rows(f).any()]
+    measured = [(f, r) for f in sensor.frames(track) for r in (sensor.rows(f),) if r.any()]
+    frames, rows = [f for f, _ in measured], [r for _, r in measured]
     if resume is not None and frames and resume.first_t_s == frames[0].t_s and resume.n_frames <= len(frames):
         start, n_refused = resume.start, resume.n_refused
     else:
         start, n_refused = initial_trajectory(sensor, frames, model, layout, prior, policy)
     q = fg.q_effective(process_noise_q, sensor.noise_scale(), sensor.noise_unit)
-    rows = [sensor.rows(f) for f in frames]
     gates = chi2_gates(policy.gate_probability, range(0, max(sensor.dim, 6) + 1))
     x_ref, t_ref = start.x, start.t_ref_s
     if model.is_linear and layout.dim == 6:
