@@ -190,7 +190,6 @@ class RobustInitialiser:
         p = np.array([p[1].p_world for p in pts])
         R = np.array([p[1].R for p in pts])
         W = np.linalg.inv(R)
-        gate3 = self._gates[3]
         fixed = self._fixed_model()
         best: tuple[int, float, np.ndarray] | None = None
         for inliers, d2 in self._pair_tests(fixed, t, p, R, W):

@@ -34,9 +34,8 @@ def test_signal_right_after_mkstemp_leaves_no_temporary(monkeypatch, tmp_path, s
     made = _mkstemp_then_signal(monkeypatch, sig)
     target = tmp_path / "run.json"
     wrote = []
-    with pytest.raises(raised):
-        with atomic_output(target) as tmp:
-            wrote.append(tmp)
+    with pytest.raises(raised), atomic_output(target) as tmp:
+        wrote.append(tmp)
     assert made and not wrote  # the signal stopped the write before the writer got the file
     assert list(tmp_path.iterdir()) == []
 

@@ -4,9 +4,9 @@ With gravity only, every frame's position is linear in the state at the referenc
 ``p_k = p + v tau_k - g tau_k^2 / 2 e_z`` (eq. 4.7-4.9, Lund 2002), so the track's most
 likely trajectory under hard dynamics is a least-squares problem in 6 numbers. A few
 Gauss-Newton steps on it, from the consensus start, with h and H of all frames in one
-vectorised pass (`SensorModel.h_and_jacobian_batch`), cost ~25 us each. GTSAM's Gauss-Newton
-on the whole graph (one state per frame, dynamics soft only by the process-noise floor)
-then starts within ~1e-8 m of its optimum and stops after one step, where from the
+vectorised pass (`SensorModel.h_and_jacobian_batch`), cost ~30 us each. GTSAM's Gauss-Newton
+on the whole graph (one state per frame, dynamics soft only by the process-noise floor, which
+moves its optimum by ~1e-7 m) then starts that close and stops after one step, where from the
 consensus start, centimetres off at the far end of a track, it takes three at ~0.15 ms
 each. The answer is still GTSAM's: this moves only the point its iterations begin from.
 
