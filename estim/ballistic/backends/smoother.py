@@ -280,10 +280,10 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
     else:
         start, n_refused = initial_trajectory(sensor, frames, model, layout, prior, policy)
     q = fg.q_effective(process_noise_q, sensor.noise_scale(), sensor.noise_unit)
-    gates = chi2_gates(policy.gate_probability, range(0, max(sensor.dim, 6) + 1))
+    gates = chi2_gates(policy.gate_probability, range(0, sensor.dim + 1))
     x_ref, t_ref = start.x, start.t_ref_s
     if model.is_linear and layout.dim == 6:
-        x_ref = gravity_start(sensor, frames, rows, model, start, gates)
+        x_ref = gravity_start(sensor, frames, rows, model, start, policy.gate_probability)
     # Initial values: the consensus state carried to every frame through the model.
     xs = _carried(model, layout, x_ref, t_ref, np.array([f.t_s for f in frames]))
 

@@ -12,11 +12,13 @@ each. The answer is still GTSAM's: this moves only the point its iterations begi
 
 The refined start is used only when it is consistent with the consensus start and with
 the data: finite, a lower measurement cost, a state change inside the consensus
-covariance's 6-dof chi-square gate, and every observation (a camera's pixel pair, or a
-point) inside its own chi-square gate. A track with an outlier the consensus did not see (it
-looks only at the first frames) therefore starts from the consensus start, as before this
-refinement existed: with a robust kernel, whose cost has more than one minimum, the start
-that an outlier pulled is not the one to begin from.
+covariance's 6-dof chi-square gate, and no observation (a camera's pixel pair, or a point)
+outside the track-wise chi-square gate (Bonferroni: the gate probability's complement
+shared among the track's observations, so that a clean track of 4,000 observations is not
+refused by chance a third of the time). A track with an outlier the consensus did not see
+(it looks only at the first frames) therefore starts from the consensus start, as before
+this refinement existed: with a robust kernel, whose cost has more than one minimum, the
+start that an outlier pulled is not the one to begin from.
 """
 
 from __future__ import annotations
@@ -25,19 +27,18 @@ import numpy as np
 
 from estim.ballistic.init import InitResult
 from estim.ballistic.models import BallisticModel
-from estim.ballistic.sensors.base import Frame, SensorModel
+from estim.ballistic.sensors.base import Frame, SensorModel, chi2_gates
 from estim.typing import BoolArray, FloatArray
 
-MAX_STEPS = 5
+MAX_STEPS = 10       # a consensus from the first 3 of 2,000 frames 0.3 ms apart is 6 m/s off: 6 steps
 STEP_TOL = 1e-6      # [m, m/s]: the gap left is then ~1e-9 (the iteration converges quadratically here)
 
 
 def gravity_start(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray], model: BallisticModel,
-                  start: InitResult, gates: dict[int, float]) -> FloatArray:
+                  start: InitResult, gate_probability: float) -> FloatArray:
     """The hard-dynamics least-squares state at ``start.t_ref_s`` from every used row of
     `frames`, or ``start.x`` when the refinement is not consistent with it or with the data
-    (module docstring). `gates`: chi-square gates by degrees of freedom (6, and each
-    observation's 2 or 3).
+    (module docstring; `gate_probability` is the outlier policy's).
 
     Every row weighs the same (a pixel model's noise is isotropic; per-frame point
     covariances are left out: this is a start, and GTSAM's solve weighs each measurement as
@@ -96,12 +97,15 @@ def gravity_start(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray
         moved = float(d @ np.linalg.solve(start.P[:6, :6], d))
     except np.linalg.LinAlgError:
         return x0
-    if not moved <= gates[6]:
+    if not moved <= chi2_gates(gate_probability, (6,))[6]:
         return x0
-    # every observation against its gate, at the last point evaluated (one step of < STEP_TOL before x)
+    # every observation against the track-wise gate, at the last point evaluated (a step of
+    # under STEP_TOL before x)
     r2 = r * r / sensor.noise_scale() ** 2
-    for group in sensor.groups:
-        seen = used[:, group].all(axis=1)
-        if (r2[seen][:, group].sum(axis=1) > gates[len(group)]).any():
+    seen = [used[:, group].all(axis=1) for group in sensor.groups]
+    n_obs = max(sum(int(m.sum()) for m in seen), 1)
+    gates = chi2_gates(1.0 - (1.0 - gate_probability) / n_obs, {len(g) for g in sensor.groups})
+    for group, m in zip(sensor.groups, seen):
+        if (r2[m][:, group].sum(axis=1) > gates[len(group)]).any():
             return x0
     return x

@@ -29,7 +29,6 @@ V0 = np.array([-7.5 * np.cos(np.pi / 6) * np.sin(np.arctan(4.0)),
                -7.5 * np.cos(np.pi / 6) * np.cos(np.arctan(4.0)), 7.5 * np.sin(np.pi / 6)])
 X0 = np.concatenate([[0.0, 0.0, 1.0], V0])
 GRAVITY = BallisticModel(G)
-GATES = {dof: float(chi2.ppf(0.9999, dof)) for dof in range(7)}
 
 
 def estimate_gtsam(rig, track, *, sigma_px=0.5, model=GRAVITY, process_noise_q=0.0, robust=None,
@@ -360,7 +359,7 @@ def test_warm_start_is_the_hard_dynamics_optimum(rig):
     least squares of every pixel, as the independent dense solve finds it."""
     track = _track(rig, X0, sigma_px=0.5, rng=np.random.default_rng(11))
     sensor, frames, rows, start = _gravity_start_inputs(rig, track)
-    x = warm_start.gravity_start(sensor, frames, rows, GRAVITY, start, GATES)
+    x = warm_start.gravity_start(sensor, frames, rows, GRAVITY, start, 0.9999)
     x_ref, _ = _dense_hard_solve(rig, track, 0.5, start.t_ref_s)
     np.testing.assert_allclose(x[:3], x_ref[:3], atol=1e-8)
     np.testing.assert_allclose(x[3:], x_ref[3:], atol=1e-7)
@@ -371,15 +370,31 @@ def test_warm_start_keeps_the_consensus_start_when_they_disagree(rig):
     track = _track(rig, X0, sigma_px=0.5, rng=np.random.default_rng(11))
     sensor, frames, rows, start = _gravity_start_inputs(rig, track)
     overconfident = dataclasses.replace(start, P=1e-14 * np.eye(6))   # the refinement leaves its gate
-    assert warm_start.gravity_start(sensor, frames, rows, GRAVITY, overconfident, GATES) is overconfident.x
+    assert warm_start.gravity_start(sensor, frames, rows, GRAVITY, overconfident, 0.9999) is overconfident.x
     uv = track.uv_px.copy()
     uv[12:, 0] = [5.0, 5.0]                                      # camera a sees another object from frame 12
     sensor, frames, rows, start = _gravity_start_inputs(rig, estim.StereoTrack(T20, uv))
-    assert warm_start.gravity_start(sensor, frames, rows, GRAVITY, start, GATES) is start.x
+    assert warm_start.gravity_start(sensor, frames, rows, GRAVITY, start, 0.9999) is start.x
     uv = track.uv_px.copy()
     uv[15, 1] += [6.0, -4.0]                                     # one detection 7 px (14 sigma) off, late
     sensor, frames, rows, start = _gravity_start_inputs(rig, estim.StereoTrack(T20, uv))
-    assert warm_start.gravity_start(sensor, frames, rows, GRAVITY, start, GATES) is start.x
+    assert warm_start.gravity_start(sensor, frames, rows, GRAVITY, start, 0.9999) is start.x
+
+
+def test_warm_start_on_a_long_clean_track_is_not_refused_by_chance(rig):
+    """2,000 frames 0.3 ms apart: the consensus of the first three is metres per second off, and
+    of 4,000 clean observations some pass a single observation's 99.99 % gate by chance; the
+    warm start still converges and the track-wise gate keeps it."""
+    t = np.linspace(0.0, 0.57, 2000)
+    track = _track(rig, X0, t_s=t, sigma_px=0.5, rng=np.random.default_rng(4))   # a seed with such an observation
+    sensor, frames, rows, start = _gravity_start_inputs(rig, track)
+    x = warm_start.gravity_start(sensor, frames, rows, GRAVITY, start, 0.9999)
+    assert x is not start.x and np.abs(x[3:] - start.x[3:]).max() > 0.3
+    tau = t - start.t_ref_s
+    p = x[:3] + np.outer(tau, x[3:]) - np.outer(0.5 * G * tau**2, [0, 0, 1])
+    d2 = ((rig.project(p) - track.uv_px) ** 2).sum(axis=2) / 0.25
+    assert d2.max() > chi2.ppf(0.9999, 2)                        # one observation's own gate would refuse it
+    assert estimate_gtsam(rig, track).info["iterations"] <= 2
 
 
 def test_a_late_outlier_leaves_the_robust_batch_as_it_was(rig, monkeypatch):
@@ -391,7 +406,7 @@ def test_a_late_outlier_leaves_the_robust_batch_as_it_was(rig, monkeypatch):
     uv[15, 1] += [6.0, -4.0]
     track = estim.StereoTrack(T20, uv)
     warm = estimate_gtsam(rig, track, robust="cauchy")
-    monkeypatch.setattr(smoother, "gravity_start", lambda sensor, frames, rows, model, start, gates: start.x)
+    monkeypatch.setattr(smoother, "gravity_start", lambda sensor, frames, rows, model, start, gate_probability: start.x)
     cold = estimate_gtsam(rig, track, robust="cauchy")
     np.testing.assert_array_equal(warm.mean, cold.mean)
     assert warm.info["outliers_rejected"] == cold.info["outliers_rejected"] == 1
@@ -404,7 +419,7 @@ def test_warm_started_batch_takes_one_step_to_the_same_optimum(rig, monkeypatch,
     rng = np.random.default_rng(40 + seed)
     track = _track(rig, _random_throw(rng, rig), sigma_px=0.5, rng=rng)
     warm = estimate_gtsam(rig, track)
-    monkeypatch.setattr(smoother, "gravity_start", lambda sensor, frames, rows, model, start, gates: start.x)
+    monkeypatch.setattr(smoother, "gravity_start", lambda sensor, frames, rows, model, start, gate_probability: start.x)
     cold = estimate_gtsam(rig, track)
     assert warm.info["iterations"] == 1 and cold.info["iterations"] >= 3
     np.testing.assert_allclose(warm.mean[:3], cold.mean[:3], atol=1e-8)
