@@ -20,6 +20,7 @@ import pytest
 from estim.errors import InvalidInputError
 from estim.parallel import (MAX_CHUNK, WORKER_START_METHOD, check_executor, chunk_bounds, executor_from_cli,
                             executor_scope, n_workers, parallel_map, prepare_local_workers)
+from tests.dask_faults import run_killing_a_busy_worker
 
 # The task functions below live in a test module the workers cannot import: send them by value.
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -284,33 +285,8 @@ def test_own_cluster_keeps_order(own_client, chunk_size):
 def test_own_cluster_retries_a_killed_workers_task(own_client):
     """SIGKILL one worker of a cluster started by executor_scope while it runs a task: its nanny
     restarts it, the scheduler runs the task again, and the results are all there in order."""
-    import signal
-
-    out: dict = {}
-
-    def run() -> None:
-        try:
-            out["results"] = parallel_map(_slow_square, range(24), executor=own_client, chunk_size=1)
-        except BaseException as exc:  # noqa: BLE001 (re-raised below)
-            out["error"] = exc
-
-    pids = own_client.run(os.getpid)
-    thread = threading.Thread(target=run)
-    thread.start()
-    victim = None
-    deadline = time.monotonic() + 30
-    while victim is None and time.monotonic() < deadline:
-        busy = [addr for addr, keys in own_client.processing().items() if keys]
-        if busy:
-            time.sleep(0.05)
-            victim = busy[0]
-        else:
-            time.sleep(0.01)
-    assert victim is not None, "no worker ever ran a task"
-    os.kill(pids[victim], signal.SIGKILL)
-    thread.join(120)
-    assert not thread.is_alive()
-    if "error" in out:
-        raise out["error"]
-    assert out["results"] == [i * i for i in range(24)]
+    results, victim = run_killing_a_busy_worker(
+        own_client, lambda: parallel_map(_slow_square, range(24), executor=own_client, chunk_size=1),
+        timeout_s=30, settle_s=0.05, poll_s=0.01)
+    assert results == [i * i for i in range(24)]
     assert victim not in own_client.scheduler_info()["workers"]

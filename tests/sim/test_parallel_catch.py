@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import threading
 import time
 
 import numpy as np
@@ -18,6 +17,7 @@ from sim.catch_runs import run_catches
 from sim.cli import main
 from sim.generate import make_dataset
 from sim.scenario import load_scenario
+from tests.dask_faults import run_killing_a_busy_worker
 
 N_THROWS = 3
 
@@ -84,35 +84,12 @@ def test_dataset_bytes_equal_for_any_split(tennis, client, tmp_path):
 def test_a_killed_worker_is_retried_and_the_result_is_the_same(tennis, serial, client):
     """SIGKILL one worker process while it runs a throw: the scheduler runs its throws again
     elsewhere (the nanny restarts the process) and the results are those of the plain loop."""
-    out: dict = {}
-
-    def run() -> None:
-        try:
-            out["results"] = run_catches(tennis, ["ukf_drag"], N_THROWS, seed=3, mode="analytic", executor=client,
-                                         chunk_size=1, progress=False)["ukf_drag"]
-        except BaseException as exc:  # noqa: BLE001 (re-raised below)
-            out["error"] = exc
-
-    pids = client.run(os.getpid)
-    thread = threading.Thread(target=run)
-    thread.start()
-    victim = None
-    deadline = time.monotonic() + 60
-    while victim is None and time.monotonic() < deadline:
-        busy = [addr for addr, keys in client.processing().items() if keys]
-        if busy:
-            time.sleep(0.2)  # inside the throw, not before it
-            victim = busy[0]
-        else:
-            time.sleep(0.02)
-    assert victim is not None, "no worker ever ran a throw"
-    os.kill(pids[victim], signal.SIGKILL)
-    thread.join(120)
-    assert not thread.is_alive()
-    if "error" in out:
-        raise out["error"]
+    results, victim = run_killing_a_busy_worker(
+        client, lambda: run_catches(tennis, ["ukf_drag"], N_THROWS, seed=3, mode="analytic", executor=client,
+                                    chunk_size=1, progress=False)["ukf_drag"],
+        timeout_s=60, settle_s=0.2, poll_s=0.02)   # settle: inside the throw, not before it
     assert victim not in client.scheduler_info()["workers"]  # it really died
-    assert _json_of(out["results"]) == _json_of(serial)
+    assert _json_of(results) == _json_of(serial)
 
 
 def test_cli_json_is_identical_on_one_and_two_workers(tmp_path):
