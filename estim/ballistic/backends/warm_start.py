@@ -52,13 +52,10 @@ def gravity_start(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray
     powers = np.stack([np.ones(n), tau, tau**2])                        # (3, N)
     drop = 0.5 * model.g_mps2 * tau**2
 
-    def residual(x: FloatArray, jacobian: bool) -> tuple[FloatArray, FloatArray | None]:
+    def residual(x: FloatArray) -> tuple[FloatArray, FloatArray]:
         X = x[:3] + tau[:, None] * x[3:6]
         X[:, 2] -= drop
-        if jacobian:
-            h, H = sensor.h_and_jacobian_batch(X)
-        else:
-            h, H = sensor.h_batch(X), None
+        h, H = sensor.h_and_jacobian_batch(X)
         return np.where(used, z - h, 0.0), H
 
     def step(r: FloatArray, H: FloatArray) -> FloatArray | None:
@@ -77,7 +74,7 @@ def gravity_start(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray
             return None
 
     x = x0.copy()
-    r, H = residual(x, True)
+    r, H = residual(x)
     cost0 = cost = float((r * r).sum())
     for _ in range(MAX_STEPS):
         if not np.isfinite(cost) or cost > cost0:
@@ -88,7 +85,7 @@ def gravity_start(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray
         x = x + dx
         if np.abs(dx).max() < STEP_TOL:
             break    # the cost is not evaluated again: a step this short cannot raise it
-        r, H = residual(x, True)
+        r, H = residual(x)
         cost = float((r * r).sum())
     else:
         return x0    # not converged in MAX_STEPS
