@@ -38,7 +38,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from estim.ballistic.init import DEFAULT_INIT_WINDOW, DEFAULT_N_INIT_FRAMES
-from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint, chi2_gates, inv3_sym
+from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint, chi2_gates
+from estim.linalg import inv3_sym
 from estim.errors import InvalidInputError
 from estim.typing import BoolArray, FloatArray
 

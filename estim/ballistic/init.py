@@ -29,15 +29,12 @@ from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.priors import DEFAULT_PRIOR, ParamPrior
 from estim.ballistic.sensors.base import TriangulatedPoint, chi2_gates
 from estim.errors import InsufficientDataError
+from estim.linalg import sym
 from estim.typing import FloatArray
 
 DEFAULT_N_INIT_FRAMES = 3
 DEFAULT_INIT_WINDOW = 8
 GN_ITERATIONS = 10
-
-
-def _sym(P: FloatArray) -> FloatArray:
-    return 0.5 * (P + P.T)
 
 
 def fit_state(
@@ -89,7 +86,7 @@ def fit_state(
     x = np.linalg.solve(info, (powers[:2] @ Wb).reshape(6))
     if layout.dim == 6 and model.is_linear:
         r = b - x[:3] - tau_s[:, None] * x[3:]
-        return x, _sym(np.linalg.inv(info)), float((r * (W @ r[:, :, None])[..., 0]).sum())
+        return x, sym(np.linalg.inv(info)), float((r * (W @ r[:, :, None])[..., 0]).sum())
     # Otherwise the map is nonlinear: Gauss-Newton from the drag-free solution.
     prior = prior or DEFAULT_PRIOR
     m0, C0 = prior.mean(layout), prior.cov(layout)
@@ -110,7 +107,7 @@ def fit_state(
         if np.abs(step).max() < 1e-10:           # [m, m/s, 1/m, rad/s]: far below any noise
             break
     r_all = p_world - model.propagate_state_jacobian_batch(np.repeat(x[None], n, axis=0), tau_s, layout)[0][:, :3]
-    return x, _sym(np.linalg.inv(info)), float(np.einsum("nk,nkl,nl->", r_all, W, r_all))
+    return x, sym(np.linalg.inv(info)), float(np.einsum("nk,nkl,nl->", r_all, W, r_all))
 
 
 def insufficient_data(name: str, frames: list, sensor: object, n_init: int) -> InsufficientDataError:

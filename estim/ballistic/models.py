@@ -38,6 +38,7 @@ from functools import cached_property
 import numpy as np
 
 from estim.errors import InvalidInputError
+from estim.linalg import skew, skew_batch
 from estim.typing import ArrayLike, FloatArray
 
 STATE_DIM = 6
@@ -46,11 +47,6 @@ DEFAULT_G = 9.82       # [m/s^2], the thesis's value
 DEFAULT_MAX_STEP_S = 0.015   # RK4 step bound: 2 steps per 30 ms frame; error ~1e-10 m for sport balls
 E_Z = np.array([0.0, 0.0, 1.0])
 _I3 = np.eye(3)
-
-
-def _skew(w: FloatArray) -> FloatArray:
-    """[w]x with [w]x v = w x v."""
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
 @dataclass(frozen=True)
@@ -362,8 +358,8 @@ def _spin_sensitivity_at_zero(x: FloatArray, dt_s: float, g_mps2: float, magnus_
     T = float(dt_s)
     v0 = x[3:6]
     out = np.zeros((STATE_DIM, 3))
-    out[3:6] = -magnus_k * _skew(v0 * T - 0.5 * g_mps2 * T**2 * E_Z)
-    out[0:3] = -magnus_k * _skew(0.5 * v0 * T**2 - g_mps2 * T**3 / 6.0 * E_Z)
+    out[3:6] = -magnus_k * skew(v0 * T - 0.5 * g_mps2 * T**2 * E_Z)
+    out[0:3] = -magnus_k * skew(0.5 * v0 * T**2 - g_mps2 * T**3 / 6.0 * E_Z)
     return out
 
 
@@ -446,8 +442,8 @@ def _deriv_jac(z: FloatArray, g: float, magnus_k: float) -> tuple[FloatArray, Fl
     A[3:6, 6] = -speed * v                                           # d(-k |v| v)/dk
     if magnus_k != 0.0:
         f[3:6] += magnus_k * np.cross(w, v)
-        A[3:6, 3:6] += magnus_k * _skew(w)                           # d(k_M w x v)/dv = k_M [w]x
-        A[3:6, 7:10] = -magnus_k * _skew(v)                          # d(k_M w x v)/dw = -k_M [v]x
+        A[3:6, 3:6] += magnus_k * skew(w)                           # d(k_M w x v)/dv = k_M [w]x
+        A[3:6, 7:10] = -magnus_k * skew(v)                          # d(k_M w x v)/dw = -k_M [v]x
     f[5] -= g
     return f, A
 
@@ -466,15 +462,6 @@ def _rk4_step_jac(z: FloatArray, h: float, g: float, magnus_k: float) -> tuple[F
     z_new = z + (h / 6.0) * (f1 + 2.0 * f2 + 2.0 * f3 + f4)
     Phi = eye + (h / 6.0) * (D1 + 2.0 * D2 + 2.0 * D3 + D4)
     return z_new, Phi
-
-
-def _skew_batch(w: FloatArray) -> FloatArray:
-    """[w]x for w (M, 3): (M, 3, 3)."""
-    S = np.zeros(w.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2] = -w[..., 2], w[..., 1]
-    S[..., 1, 0], S[..., 1, 2] = w[..., 2], -w[..., 0]
-    S[..., 2, 0], S[..., 2, 1] = -w[..., 1], w[..., 0]
-    return S
 
 
 def _deriv_jac_batch(z: FloatArray, g: float, magnus_k: float) -> tuple[FloatArray, FloatArray]:
@@ -497,8 +484,8 @@ def _deriv_jac_batch(z: FloatArray, g: float, magnus_k: float) -> tuple[FloatArr
     A[:, 3:6, 6] = -speed[:, None] * v                                          # d(-k |v| v)/dk
     if magnus_k != 0.0:
         f[:, 3:6] += magnus_k * np.cross(w, v)
-        A[:, 3:6, 3:6] += magnus_k * _skew_batch(w)                             # k_M [w]x
-        A[:, 3:6, 7:10] = -magnus_k * _skew_batch(v)                            # -k_M [v]x
+        A[:, 3:6, 3:6] += magnus_k * skew_batch(w)                             # k_M [w]x
+        A[:, 3:6, 7:10] = -magnus_k * skew_batch(v)                            # -k_M [v]x
     f[:, 5] -= g
     return f, A
 

@@ -28,6 +28,7 @@ import numpy as np
 from estim.errors import GeometryError, InvalidInputError
 from estim.geometry import distortion
 from estim.geometry.camera import Rig
+from estim.linalg import apply3_sym_arrays, inv3_sym_arrays
 from estim.typing import ArrayLike, BoolArray, FloatArray
 from estim.validation import as_choice, as_float, as_float_array, to_float
 
@@ -76,25 +77,6 @@ class _Views:
             self.x[i], self.y[i], self.failed[i] = cam.normalised_undistorted(uv[:, i])
         self.seen = np.isfinite(self.x)                          # (n, N)
         self.count = self.seen.sum(axis=0)
-
-
-def _sym3_inverse(a00, a01, a02, a11, a12, a22):
-    """Inverse of symmetric 3x3 matrices given by their 6 entries (arrays), by the adjugate."""
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):   # singular rows: flagged by the caller
-        c00 = a11 * a22 - a12 * a12
-        c01 = a02 * a12 - a01 * a22
-        c02 = a01 * a12 - a02 * a11
-        c11 = a00 * a22 - a02 * a02
-        c12 = a01 * a02 - a00 * a12
-        c22 = a00 * a11 - a01 * a01
-        inv_det = 1.0 / (a00 * c00 + a01 * c01 + a02 * c02)
-        return c00 * inv_det, c01 * inv_det, c02 * inv_det, c11 * inv_det, c12 * inv_det, c22 * inv_det
-
-
-def _sym3_apply(inv, b0, b1, b2):
-    i00, i01, i02, i11, i12, i22 = inv
-    with np.errstate(invalid="ignore", over="ignore"):
-        return (i00 * b0 + i01 * b1 + i02 * b2, i01 * b0 + i11 * b1 + i12 * b2, i02 * b0 + i12 * b1 + i22 * b2)
 
 
 # ---------------------------------------------------------------------- linear
@@ -164,16 +146,16 @@ def triangulate_linear(rig: Rig, views: _Views) -> FloatArray:
             # is slower than this under load (thread contention) and no faster when idle
             M[e] = M[e] + (q * C[e] - u * D[e] - v * E[e] + w * F[e])
     a00, a01, a02, b0, a11, a12, b1, a22, b2, c = M
-    inv = _sym3_inverse(a00, a01, a02, a11, a12, a22)
+    inv = inv3_sym_arrays(a00, a01, a02, a11, a12, a22)
     # inhomogeneous start X = [x; 1]: x = -A^-1 b
-    l0, l1, l2 = _sym3_apply(inv, -b0, -b1, -b2)
+    l0, l1, l2 = apply3_sym_arrays(inv, -b0, -b1, -b2)
     with np.errstate(divide="ignore", invalid="ignore"):
         schur = c + b0 * l0 + b1 * l1 + b2 * l2                  # c - b^T A^-1 b >= 0
         x0, x1, x2 = l0, l1, l2
         for _ in range(_LINEAR_REFINEMENTS):
             # one inverse-iteration step M [y; eta] = [x; 1], by block elimination:
             # z = A^-1 x, eta = (1 - b^T z) / schur, y = z + x_ls eta; the new point is y / eta
-            z0, z1, z2 = _sym3_apply(inv, x0, x1, x2)
+            z0, z1, z2 = apply3_sym_arrays(inv, x0, x1, x2)
             inv_eta = schur / (1.0 - (b0 * z0 + b1 * z1 + b2 * z2))
             x0, x1, x2 = l0 + z0 * inv_eta, l1 + z1 * inv_eta, l2 + z2 * inv_eta
     p = np.empty((n_pts, 3))
@@ -266,7 +248,7 @@ def triangulate_optimal(rig: Rig, uv: FloatArray, views: _Views, start: FloatArr
                 terms = _gn_terms(k, X0, X1, X2, mu, mv, w)
                 acc = terms if acc is None else tuple(a + t for a, t in zip(acc, terms))
             h00, h01, h02, h11, h12, h22, g0, g1, g2 = acc
-            s0, s1, s2 = _sym3_apply(_sym3_inverse(h00, h01, h02, h11, h12, h22), g0, g1, g2)
+            s0, s1, s2 = apply3_sym_arrays(inv3_sym_arrays(h00, h01, h02, h11, h12, h22), g0, g1, g2)
             X0 -= s0
             X1 -= s1
             X2 -= s2

@@ -35,17 +35,14 @@ from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter, MerweScaledSigma
 
 from estim.ballistic.gating import nis, nis3
 from estim.ballistic.models import BallisticModel, ParamLayout, process_noise, transition_matrix
-from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint, inv3_sym_matrix
+from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint
+from estim.linalg import inv3_sym_matrix, sym
 from estim.typing import BoolArray, FloatArray
 
 # Van der Merwe's scaled sigma points: spread alpha sqrt(n + kappa) standard
 # deviations; beta = 2 is optimal for Gaussians. alpha = 0.5 keeps the central
 # weight moderate (W0 = 1 - 1/alpha^2 = -3) while staying local.
 UKF_ALPHA, UKF_BETA, UKF_KAPPA = 0.5, 2.0, 0.0
-
-
-def sym(P: FloatArray) -> FloatArray:
-    return 0.5 * (P + P.T)
 
 
 def _F7(dt_s: float) -> FloatArray:
@@ -59,7 +56,7 @@ def _F7(dt_s: float) -> FloatArray:
 
 def _inv_spd3(S: FloatArray) -> FloatArray:
     """S^-1 of the 3x3 innovation covariance for filterpy's update (its `inv` attribute): the
-    cofactor inverse in scalars (`sensors.base.inv3_sym`, 1 us against numpy's ~5 us on
+    cofactor inverse in scalars (`estim.linalg.inv3_sym`, 1 us against numpy's ~5 us on
     one 3x3 matrix), numpy's inverse when S is singular to working precision."""
     out = inv3_sym_matrix(S)
     return out if out is not None else np.linalg.inv(S)

@@ -46,43 +46,6 @@ class TriangulatedPoint:
     dof: int
 
 
-def inv3_sym(a: float, b: float, c: float, d: float, e: float,
-             f: float) -> tuple[float, float, float, float, float, float] | None:
-    """Inverse of the symmetric 3x3 matrix [[a, b, c], [b, d, e], [c, e, f]] by its cofactors,
-    as its six distinct entries (same order); None when it is singular to working precision.
-
-    Written out in scalar arithmetic: numpy's inv/solve cost ~5-10 us per call on one
-    small matrix, and this is the per-frame hot path of the point filters."""
-    c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
-    c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
-    det = a * c00 + b * c01 + c * c02
-    if not abs(det) > 1e-13 * max(abs(a), abs(d), abs(f)) ** 3:
-        return None
-    r = 1.0 / det
-    return c00 * r, c01 * r, c02 * r, c11 * r, c12 * r, c22 * r
-
-
-def solve3_sym(a: float, b: float, c: float, d: float, e: float, f: float, g0: float, g1: float,
-               g2: float) -> tuple[tuple[float, ...], tuple[float, float, float]] | None:
-    """A^-1 g for the symmetric A of `inv3_sym` and g = (g0, g1, g2): (A^-1's six entries, the
-    solution), or None when A is singular to working precision."""
-    inv = inv3_sym(a, b, c, d, e, f)
-    if inv is None:
-        return None
-    i00, i01, i02, i11, i12, i22 = inv
-    return inv, (i00 * g0 + i01 * g1 + i02 * g2, i01 * g0 + i11 * g1 + i12 * g2, i02 * g0 + i12 * g1 + i22 * g2)
-
-
-def inv3_sym_matrix(A: FloatArray) -> FloatArray | None:
-    """`inv3_sym` of a symmetric (3, 3) array (its upper triangle), as an array; None when singular."""
-    (a, b, c), (_, d, e), (_, _, f) = A.tolist()
-    inv = inv3_sym(a, b, c, d, e, f)
-    if inv is None:
-        return None
-    i00, i01, i02, i11, i12, i22 = inv
-    return np.array([[i00, i01, i02], [i01, i11, i12], [i02, i12, i22]])
-
-
 @runtime_checkable
 class SensorModel(Protocol):
     """A measurement model z = h(p_world) + noise on the ball centre p_world.

@@ -32,7 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from estim.ballistic.sensors.base import Frame, TriangulatedPoint, inv3_sym_matrix, robust_noise, solve3_sym
+from estim.ballistic.sensors.base import Frame, TriangulatedPoint, robust_noise
+from estim.linalg import inv3_sym_matrix, solve3_sym
 from estim.errors import InvalidInputError
 from estim.geometry import distortion
 from estim.geometry.camera import Camera, Rig
