@@ -130,12 +130,12 @@ def run_estimator_bench(quick: bool = False) -> BenchReport:
 
 # ---------------------------------------------------------------------- Jacobian network
 def run_jacnet_bench(quick: bool = False) -> BenchReport:
-    """Lookup + one Newton step, fits and storage of the network of Jacobians (estim.jacnet.bench)."""
+    """Lookup + one Newton step, fits and storage of the network of Jacobians (estim.bench.jacnet)."""
     import sys
 
     from tqdm import tqdm
 
-    from estim.jacnet import bench as jb
+    from estim.bench import jacnet as jb
 
     cases = ("paper",) if quick else ("paper", "industrial")
     results = {}

@@ -42,7 +42,7 @@ Storage
     size of the saved ``.npz`` file.
 Scale case
     The paper's industrial cell (8-10x the volume, nodes twice as dense,
-    < 3.5 MB): `estim.jacnet.bench.make_case("industrial")`, 20 x 68 x 32 =
+    < 3.5 MB): `estim.bench.jacnet.make_case("industrial")`, 20 x 68 x 32 =
     43,520 nodes on the analytic SCARA plant (`estim.jacnet.analytic`: the
     workcell's arm cannot reach twice the workspace, and measuring 300,000
     poses in pybullet is needlessly slow). Fit and query times, storage, and
@@ -81,7 +81,7 @@ from tqdm import tqdm
 from estim import Camera
 from estim.errors import InvalidInputError
 from estim.jacnet import JacobianNetwork, PositioningResult, position
-from estim.jacnet import bench as jacnet_bench
+from estim.bench import jacnet as jacnet_bench
 from estim.parallel import ExecutorSpec, check_executor, executor_scope, n_workers, parallel_map
 from estim.typing import FloatArray, NDArray
 from estim.jacnet.samples import save_samples
@@ -283,7 +283,7 @@ class FitResult:
 
 @dataclass(frozen=True, eq=False)
 class ScaleResult:
-    """The industrial-cell scale case on the analytic plant (`estim.jacnet.bench`).
+    """The industrial-cell scale case on the analytic plant (`estim.bench.jacnet`).
 
     Attributes
     ----------
@@ -294,7 +294,7 @@ class ScaleResult:
     fit_s : dict
         Fit wall time per method [s].
     query_us : dict
-        Per method, `estim.jacnet.bench.time_query` (lookup + eq. 13 + one Newton step) [us].
+        Per method, `estim.bench.jacnet.time_query` (lookup + eq. 13 + one Newton step) [us].
     median_J_rel_error : dict
         Per method, median relative Frobenius error of the node Jacobians.
     errors_mm : dict
@@ -853,7 +853,7 @@ def run_experiments(
     notes.append(f"bump: left camera yaw +{bump_deg:g} deg, right -{bump_deg:g} deg, both pitch -{bump_deg:g} deg; "
                  "cycles stop on the Euclidean visual error (the paper sums the coordinates: the summed error is "
                  "reported too)")
-    notes.append("scale case on the analytic SCARA plant (estim.jacnet.bench 'industrial'): the workcell's arm cannot "
+    notes.append("scale case on the analytic SCARA plant (estim.bench.jacnet 'industrial'): the workcell's arm cannot "
                  "reach twice the workspace" if scale_result is not None else "scale case skipped")
     return JacnetReport(seed=int(seed), mode=mode, grid_shape=grid.shape, n_nodes=m.samples.n_nodes, mm_per_px=scale,
                         measure_s=measure_s, fits=tuple(results), scale=scale_result,

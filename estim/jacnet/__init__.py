@@ -8,8 +8,8 @@ then refined by modified-Newton visual feedback with the fixed J0.
 Modules: `samples` (GridSamples), `fit` (finite differences | GTSAM factor graph),
 `network` (JacobianNetwork, its inverse, files), `lookup` (the single-point nearest-node
 grid), `position` (feedback positioning), `learning` (LearningNetwork: Broyden updates,
-node insertion, bump detection), `analytic` (a smooth SCARA + stereo plant for tests),
-`bench` (timing helpers).
+node insertion, bump detection), `analytic` (a smooth SCARA + stereo plant for tests).
+Its timing benchmark is `estim.bench.jacnet`.
 
 Example::
 

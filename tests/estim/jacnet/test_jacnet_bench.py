@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from estim.jacnet import bench
+from estim.bench import jacnet as bench
 
 
 def test_bench_helpers_report_numbers():
