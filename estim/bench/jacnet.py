@@ -91,7 +91,7 @@ def time_query(
     """
     targets = np.ascontiguousarray(targets, dtype=np.float64)
     t0 = time.perf_counter()
-    net._cell_index()  # built once per network, on the first single query; timed apart
+    net.lookup_grid()  # built once per network, on the first single query; timed apart
     index_build_s = time.perf_counter() - t0
     measured = targets + rng.standard_normal(targets.shape)
     rows = list(zip(targets, measured))
@@ -100,8 +100,8 @@ def time_query(
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
         for c, c_meas in rows:
-            q, i = net._motor_for_one(c)
-            q = net._newton_one(q, i, c, c_meas)  # one modified-Newton correction, q + J_i (c - c_meas)
+            q, i = net.motor_for_point(c)
+            q = net.newton_step(q, i, c, c_meas)  # one modified-Newton correction, q + J_i (c - c_meas)
         best_single = min(best_single, time.perf_counter() - t0)
         best_cpu = min(best_cpu, time.process_time() - c0)
         t0 = time.perf_counter()

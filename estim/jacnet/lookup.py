@@ -77,6 +77,14 @@ class CellIndex:
     max_candidates : int
         Where `k_candidates` do not settle a cell, it is asked again with 4x as many,
         up to this many (default 192); a cell still unsettled is left to the k-d tree.
+
+    Attributes
+    ----------
+    points_list : list of list of float, length N
+        The nodes as Python floats [px] (what a query's distance is measured against).
+    cell_px, shape, n_fallback, n_multi
+        Cell edge [px], cells per axis, and how many cells go to the k-d tree or hold
+        several candidates.
     """
 
     def __init__(self, points: FloatArray, tree: cKDTree, cell_px: float | None = None, k_candidates: int = 12,
@@ -144,8 +152,8 @@ class CellIndex:
         code[for_cells[fallback]] = _FALLBACK
         # several candidates: ((node, x, y, ...), ...), one shared tuple per node and per distinct
         # candidate set (neighbouring cells mostly share theirs), so the table stays small
-        self._points_list = pts.tolist()
-        node = [(j, *p) for j, p in enumerate(self._points_list)]
+        self.points_list = pts.tolist()
+        node = [(j, *p) for j, p in enumerate(self.points_list)]
         self._multi: list[tuple[tuple, ...]] = []
         for cells_r, rows in zip(cand_cells, cand_rows):
             if not cells_r.size:

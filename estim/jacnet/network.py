@@ -245,7 +245,7 @@ class JacobianNetwork:
             [px] for "euclidean", [motor units] for "motor".
         """
         if metric == "euclidean" and self._is_plain_point(c_px):
-            return self._lookup_one(c_px)  # type: ignore[arg-type,return-value]
+            return self.nearest_point(c_px)  # type: ignore[arg-type,return-value]
         c, single = as_points(c_px, "c_px", self.dim_visual)
         if metric == "euclidean":
             d, idx = self._tree.query(c)
@@ -301,7 +301,7 @@ class JacobianNetwork:
             ``q = q0 + J0 (c - c0)`` [motor units] from each target's nearest node.
         """
         if metric == "euclidean" and self._is_plain_point(c_px):
-            return self._motor_for_one(c_px)[0]  # type: ignore[arg-type]
+            return self.motor_for_point(c_px)[0]  # type: ignore[arg-type]
         c, single = as_points(c_px, "c_px", self.dim_visual)
         idx, _ = self.nearest(c, metric, motor_metric=motor_metric, k_candidates=k_candidates)
         # eq. 13 (Valencia 1996), sign corrected: q = q0 + J0 (c - c0)
@@ -319,8 +319,12 @@ class JacobianNetwork:
                 and c_px.shape == (self.node_c_px.shape[1],)  # type: ignore[union-attr]
                 and math.isfinite(sum(c_px.tolist())))  # type: ignore[union-attr]
 
-    def _cell_index(self) -> CellIndex:
-        """The single-point lookup grid (`estim.jacnet.lookup`), built on first use."""
+    def lookup_grid(self) -> CellIndex:
+        """The single-point lookup grid (`estim.jacnet.lookup.CellIndex`), built on first use.
+
+        `motor_for_point`, `newton_step` and `nearest_point` build it themselves when needed;
+        call this beforehand to keep its one-off build out of a timed loop.
+        """
         if self._cells is None:
             cells = CellIndex(self.node_c_px, self._tree)
             if self.dim_visual == 3 and self.dim_motor == 3:
@@ -330,24 +334,49 @@ class JacobianNetwork:
             object.__setattr__(self, "_cells", cells)
         return self._cells  # type: ignore[return-value]
 
-    def _lookup_one(self, c: FloatArray) -> tuple[int, float]:
-        """Fast path, no validation: nearest node index and distance [px] of one float64 (dv,) target."""
+    def nearest_point(self, c: FloatArray) -> tuple[int, float]:
+        """Nearest node of one target, fast path without validation.
+
+        Parameters
+        ----------
+        c : float64 array, shape (dv,)
+            One finite visual target [px]; not checked (`nearest` checks).
+
+        Returns
+        -------
+        (int, float)
+            Index of the Euclidean-nearest node and its distance [px].
+        """
         x = c.tolist()
-        i = self._cell_index().nearest_list(x)
-        return i, math.dist(x, self._cells._points_list[i])  # type: ignore[union-attr]
+        grid = self.lookup_grid()
+        i = grid.nearest_list(x)
+        return i, math.dist(x, grid.points_list[i])
 
     # The single-target kernels below work on Python floats, not numpy: for dv = dm = 3 a
     # 3 x 3 product is nine multiplications, tens of nanoseconds each in Python, where every
     # numpy call on a 3-vector (indexing, subtraction, matmul, addition) costs about a
     # microsecond of dispatch. Other dimensions use numpy.
-    def _motor_for_one(self, c: FloatArray) -> tuple[FloatArray, int]:
-        """Fast path, no validation: eq. 13 for one float64 (dv,) target; returns (q, node index).
+    def motor_for_point(self, c: FloatArray) -> tuple[FloatArray, int]:
+        """Eq. 13 for one target, fast path without validation (the single-query kernel).
 
         ``q = (q0 - J0 c0) + J0 c``: eq. 13 (sign corrected) with the node's
         offset precomputed; the nearest node comes from `estim.jacnet.lookup`.
+        Same result as ``motor_for(c)`` with the Euclidean metric.
+
+        Parameters
+        ----------
+        c : float64 array, shape (dv,)
+            One finite visual target [px]; not checked (`motor_for` checks).
+
+        Returns
+        -------
+        q : array, shape (dm,)
+            Open-loop motor coordinates [motor units] (a new array).
+        node : int
+            Index of the nearest node, whose Jacobian `newton_step` reuses.
         """
         x = c.tolist()
-        i = (self._cells or self._cell_index()).nearest_list(x)
+        i = (self._cells or self.lookup_grid()).nearest_list(x)
         rows = self._rows3
         if rows is None:
             return self._offset_q[i] + self.node_J[i] @ c, i
@@ -356,14 +385,28 @@ class JacobianNetwork:
         return np.array([o0 + j0 * x0 + j1 * x1 + j2 * x2, o1 + j3 * x0 + j4 * x1 + j5 * x2,
                          o2 + j6 * x0 + j7 * x1 + j8 * x2]), i
 
-    def _newton_one(self, q: FloatArray, i: int, target: FloatArray, measured: FloatArray) -> FloatArray:
-        """Fast path, no validation: one modified-Newton correction ``q + J_i (target - measured)``.
+    def newton_step(self, q: FloatArray, i: int, target: FloatArray, measured: FloatArray) -> FloatArray:
+        """One modified-Newton correction ``q + J_i (target - measured)``, fast path without validation.
 
-        The Valencia 1996 (section 3) step with the fixed Jacobian of node `i`; all
-        arguments float64 arrays, (dm,), (dv,), (dv,). Returns a new array.
+        The Valencia 1996 (section 3) step with the fixed Jacobian of node `i`
+        (the node `motor_for_point` returned).
+
+        Parameters
+        ----------
+        q : float64 array, shape (dm,)
+            Current motor coordinates [motor units].
+        i : int
+            Node index, ``0 <= i < n_nodes`` (not checked).
+        target, measured : float64 arrays, shape (dv,)
+            Visual target and the measured visual coordinates at `q` [px].
+
+        Returns
+        -------
+        array, shape (dm,)
+            The corrected motor coordinates (a new array).
         """
         if self._cells is None:
-            self._cell_index()
+            self.lookup_grid()
         rows = self._rows3
         if rows is None:
             return q + self.node_J[i] @ (target - measured)

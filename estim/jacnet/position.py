@@ -141,7 +141,7 @@ def position(
     target = as_float_array(target_c_px, "target_c_px", (net.dim_visual,))
     tol = as_positive(tol_px, "tol_px")
     max_cycles = as_int(max_cycles, "max_cycles", min=0)
-    q, node = net._motor_for_one(target)  # eq. 13 (Valencia 1996), sign corrected
+    q, node = net.motor_for_point(target)  # eq. 13 (Valencia 1996), sign corrected
     dist = float(np.linalg.norm(target - net.node_c_px[node]))
     limit = float(net.local_radius_px[node]) if max_extrapolation_px is None else as_positive(
         max_extrapolation_px, "max_extrapolation_px")
@@ -151,7 +151,7 @@ def position(
     errors = [float(np.linalg.norm(target - c))]
     cycles = 0
     while not np.isnan(errors[-1]) and errors[-1] >= tol and cycles < int(max_cycles):
-        q = net._newton_one(q, node, target, c)  # modified Newton, q + J0 (c* - c), fixed J0 (section 3)
+        q = net.newton_step(q, node, target, c)  # modified Newton, q + J0 (c* - c), fixed J0 (section 3)
         c = _measure(plant, q, net.dim_visual)
         errors.append(float(np.linalg.norm(target - c)))
         cycles += 1

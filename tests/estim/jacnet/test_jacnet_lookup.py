@@ -26,7 +26,7 @@ def test_cell_index_finds_the_exact_nearest_node_inside_and_outside_the_box(net)
                           c[rng.integers(0, len(c), 500)] + rng.normal(0, 2.0, (500, 3)),  # near nodes (ties)
                           lo - 50 + (hi - lo + 100) * rng.random((500, 3))])  # partly outside the box
     _, want = cKDTree(c).query(pts)
-    got = np.array([net._lookup_one(p)[0] for p in pts])
+    got = np.array([net.nearest_point(p)[0] for p in pts])
     d_got = np.linalg.norm(pts - c[got], axis=1)
     d_want = np.linalg.norm(pts - c[want], axis=1)
     np.testing.assert_allclose(d_got, d_want, rtol=0, atol=1e-9)  # same distance (ties may pick either node)
@@ -51,7 +51,7 @@ def test_fast_path_matches_public_motor_for(net):
     rng = np.random.default_rng(3)
     c = net.node_c_px[rng.integers(0, net.n_nodes, 50)] + rng.normal(0, 5, (50, 3))
     for ci in c:
-        q, i = net._motor_for_one(ci)
+        q, i = net.motor_for_point(ci)
         np.testing.assert_allclose(q, net.motor_for(ci), rtol=0, atol=1e-12)
 
 
@@ -101,6 +101,6 @@ def test_newton_kernel_is_the_modified_newton_step(n_visual):
     for _ in range(20):
         i = int(rng.integers(net.n_nodes))
         q, t, m = rng.normal(size=3), rng.normal(0, 50, n_visual), rng.normal(0, 50, n_visual)
-        got = net._newton_one(q, i, t, m)
+        got = net.newton_step(q, i, t, m)
         np.testing.assert_allclose(got, q + net.node_J[i] @ (t - m), rtol=0, atol=1e-12)
         assert got is not q and got.shape == (3,)

@@ -62,7 +62,7 @@ def test_single_and_batch_agree_and_fast_path(net, plant):
     assert batch.shape == (25, 3)
     for k in range(25):
         np.testing.assert_allclose(net.motor_for(c[k]), batch[k])
-        q_fast, i = net._motor_for_one(c[k])
+        q_fast, i = net.motor_for_point(c[k])
         np.testing.assert_allclose(q_fast, batch[k])
         assert i == net.nearest(c[k])[0]
     # eq. 13 from a coarse 10 cm grid: a rough open-loop move (feedback does the rest)
