@@ -108,7 +108,7 @@ class BlockScene:
             raise InvalidInputError("rng must be a numpy.random.Generator")
         self.cell = cell
         self.spec = BlockSpec() if spec is None else spec
-        c = cell._client()
+        c = cell.client
         links = {c.getJointInfo(cell.arm.body_id, j)[12].decode(): j for j in range(c.getNumJoints(cell.arm.body_id))}
         if "pad" not in links:
             raise InvalidInputError("the workcell's arm has no link 'pad': build it with urdf_path=GRIPPER_URDF")
@@ -149,7 +149,7 @@ class BlockScene:
     # ------------------------------------------------------------------ physics
     def settle(self, t_s: float) -> None:
         """Step the physics for `t_s` seconds, the arm held where it is."""
-        c = self.cell._client()
+        c = self.cell.client
         for _ in range(max(1, round(t_s / _DT_S))):
             c.stepSimulation()
             self.cell.arm.set_joints(self.cell.q_achieved)
@@ -158,7 +158,7 @@ class BlockScene:
         """After a kinematic arm move: bring the held block with the pad, then let the constraint hold it."""
         if self.held is None:
             return
-        c = self.cell._client()
+        c = self.cell.client
         pos, orn = c.getLinkState(self.cell.arm.body_id, self.pad_link, computeForwardKinematics=True)[4:6]
         p, o = c.multiplyTransforms(pos, orn, *self._grasp_offset)
         c.resetBasePositionAndOrientation(self.held, p, o)
@@ -170,13 +170,13 @@ class BlockScene:
     # ------------------------------------------------------------------ gripper
     def pad_gap_m(self, block: int) -> float:
         """Closest distance between the pad and a block [m] (negative when penetrating; inf when far)."""
-        c = self.cell._client()
+        c = self.cell.client
         pts = c.getClosestPoints(self.cell.arm.body_id, block, 0.05, linkIndexA=self.pad_link)
         return min((p[8] for p in pts), default=math.inf)
 
     def gap_between_m(self, a: int, b: int) -> float:
         """Closest distance between two blocks [m] (inf when more than 5 cm apart)."""
-        pts = self.cell._client().getClosestPoints(a, b, 0.05)
+        pts = self.cell.client.getClosestPoints(a, b, 0.05)
         return min((p[8] for p in pts), default=math.inf)
 
     def touching(self, contact_m: float = 0.001) -> int | None:
@@ -190,7 +190,7 @@ class BlockScene:
         block = self.touching(contact_m)
         if block is None or self.held is not None:
             return None
-        c = self.cell._client()
+        c = self.cell.client
         pad_pos, pad_orn = c.getLinkState(self.cell.arm.body_id, self.pad_link, computeForwardKinematics=True)[4:6]
         b_pos, b_orn = c.getBasePositionAndOrientation(block)
         inv_pos, inv_orn = c.invertTransform(pad_pos, pad_orn)
@@ -206,14 +206,14 @@ class BlockScene:
     def release(self, settle_s: float = 0.5) -> None:
         """Remove the constraint and let the block settle."""
         if self._constraint is not None:
-            self.cell._client().removeConstraint(self._constraint)
+            self.cell.client.removeConstraint(self._constraint)
         self._constraint, self.held, self._grasp_offset = None, None, None
         self.settle(settle_s)
 
     # ------------------------------------------------------------------ truth (reporting only)
     def block_poses(self) -> FloatArray:
         """(n, 4): x, y, z [m] and yaw [rad] of each block (simulator truth, for reports only)."""
-        c = self.cell._client()
+        c = self.cell.client
         out = []
         for b in self.block_ids:
             p, o = c.getBasePositionAndOrientation(b)

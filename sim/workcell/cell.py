@@ -186,7 +186,8 @@ class Workcell:
         yaw = float(gripper_yaw_rad)
         if not math.isfinite(yaw):
             raise InvalidInputError(f"gripper_yaw_rad must be finite, got {gripper_yaw_rad!r}")
-        self.cameras: tuple[Camera, Camera] = (cams[0], cams[1])
+        self._views: tuple[CameraView, CameraView] | None = None
+        self._cameras: tuple[Camera, Camera] = (cams[0], cams[1])
         self.n_visual = int(n_visual)
         self.gripper_yaw_rad = yaw
         self.repeatability = Repeatability() if repeatability is None else repeatability
@@ -202,10 +203,9 @@ class Workcell:
             raise InvalidInputError(f"roi_half_px must be an integer >= 4 or None, got {roi_half_px!r}")
         self.roi_half_px = None if roi_half_px is None else int(roi_half_px)
         self._view_settings = {"supersample": supersample, "interpolation": interpolation}
-        self._views: tuple[CameraView, CameraView] | None = None
         self.geometry = ArmGeometry.from_urdf(urdf_path)
         with c_output_silenced():
-            self.client: BulletClient | None = BulletClient(connection_mode=pybullet.DIRECT)
+            self._bullet: BulletClient | None = BulletClient(connection_mode=pybullet.DIRECT)
         self.table_id = self._add_table()
         self.arm = ArmBody(self.client, urdf_path, led_on_rgba=self.led_colours.rgba(True),
                            led_off_rgba=self.led_colours.rgba(False))
@@ -217,16 +217,39 @@ class Workcell:
 
     # ------------------------------------------------------------------ set-up
     def _add_table(self) -> int:
-        c = self._client()
+        c = self.client
         col = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=_TABLE_HALF_EXTENTS_M)
         vis = c.createVisualShape(pybullet.GEOM_BOX, halfExtents=_TABLE_HALF_EXTENTS_M, rgbaColor=_TABLE_RGBA)
         return c.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
                                  basePosition=_TABLE_CENTRE_M)
 
-    def _client(self) -> BulletClient:
-        if self.client is None:
+    @property
+    def client(self) -> BulletClient:
+        """The pybullet client that holds the arm, the table and the blocks.
+
+        Raises `InvalidInputError` once the cell is closed (see `closed`).
+        """
+        if self._bullet is None:
             raise InvalidInputError("this Workcell is closed")
-        return self.client
+        return self._bullet
+
+    @property
+    def closed(self) -> bool:
+        """True after `close`: the physics client is gone."""
+        return self._bullet is None
+
+    @property
+    def cameras(self) -> tuple[Camera, Camera]:
+        """(left, right) cameras; assigning new ones (turned platforms) rebuilds `views` on next use."""
+        return self._cameras
+
+    @cameras.setter
+    def cameras(self, cameras: tuple[Camera, Camera]) -> None:
+        cams = tuple(cameras)
+        if len(cams) != 2 or not all(isinstance(c, Camera) for c in cams):
+            raise InvalidInputError(f"cameras must be two estim.Camera (left, right), got {cameras!r}")
+        self._cameras = (cams[0], cams[1])
+        self._views = None  # the rendering set-ups follow the cameras
 
     @property
     def views(self) -> tuple[CameraView, CameraView]:
@@ -248,9 +271,9 @@ class Workcell:
     # ------------------------------------------------------------------ life cycle
     def close(self) -> None:
         """Disconnect the physics client (idempotent)."""
-        if self.client is not None:
-            self.client.disconnect()
-            self.client = None
+        if self._bullet is not None:
+            self._bullet.disconnect()
+            self._bullet = None
 
     def __enter__(self) -> Self:
         return self
@@ -322,7 +345,7 @@ class Workcell:
 
     def render_leds(self) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
         """Images with the LEDs on and off, each (2, H, W, 3) uint8 (left, right)."""
-        c = self._client()
+        c = self.client
         out = []
         for on in (True, False):
             self.arm.set_leds(on)
@@ -373,7 +396,7 @@ class Workcell:
         K[1, 2] -= r_lo
         size = (c_hi - c_lo, r_hi - r_lo)
         proj = opengl_projection_matrix(K, size, _NEAR_M, _FAR_M)
-        _, _, rgba, _, _ = self._client().getCameraImage(
+        _, _, rgba, _, _ = self.client.getCameraImage(
             size[0], size[1], view.view_gl, proj.T.ravel().tolist(),
             renderer=pybullet.ER_TINY_RENDERER, flags=pybullet.ER_NO_SEGMENTATION_MASK,
             **self.lighting.camera_image_kwargs())
@@ -421,7 +444,7 @@ class Workcell:
         of its silhouette (`_RIM_FRACTION` of the radius); an LED is occluded if
         any ray first hits another body or link.
         """
-        c = self._client()
+        c = self.client
         leds = self.geometry.led_positions(self.q_achieved)
         r = _RIM_FRACTION * self.geometry.led_radius_m
         starts, ends, owners = [], [], []
@@ -481,6 +504,6 @@ class Workcell:
         return (time.perf_counter() - t0) / int(repeats)
 
     def __repr__(self) -> str:
-        state = "closed" if self.client is None else "open"
+        state = "closed" if self._bullet is None else "open"
         return (f"Workcell({state}, {self.geometry!r}, cameras {[c.name for c in self.cameras]}, n_visual={self.n_visual}, "
                 f"sigma_px={self.sigma_px}, {self.repeatability})")

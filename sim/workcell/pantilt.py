@@ -68,8 +68,7 @@ def turned(camera: Camera, pan_rad: float, tilt_rad: float) -> Camera:
 
 
 def _set_angles(cell: Workcell, base: tuple[Camera, Camera], angles: FloatArray) -> None:
-    cell.cameras = (turned(base[0], *angles[0]), turned(base[1], *angles[1]))
-    cell._views = None  # rendering set-ups follow the cameras
+    cell.cameras = (turned(base[0], *angles[0]), turned(base[1], *angles[1]))  # views follow
 
 
 def _tip_uv(cell: Workcell) -> FloatArray:

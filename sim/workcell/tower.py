@@ -329,7 +329,7 @@ class _Eyes:
         self.views = tuple(CameraView.for_camera(cam, near_m=0.02, far_m=5.0, supersample=1) for cam in cell.cameras)
 
     def full(self) -> np.ndarray:
-        c = self.cell._client()
+        c = self.cell.client
         return np.stack([render(c, v, self.cell.lighting) for v in self.views])
 
     def window(self, i: int, bbox: tuple[int, int, int, int], margin: int) -> tuple[np.ndarray, tuple[int, int]]:
@@ -884,7 +884,7 @@ def _block_under(task: _Task, blobs: tuple[BlockBlob, BlockBlob]) -> int:
 
 
 def _tower_standing(task: _Task, ids: list[int]) -> bool:
-    if task.cell.client is None or not ids:
+    if task.cell.closed or not ids:
         return False
     poses = task.scene.block_poses()
     h = task.scene.spec.height_m

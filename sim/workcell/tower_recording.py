@@ -54,7 +54,7 @@ class TowerRecorder:
     def _arm_chain(task: Any) -> np.ndarray:
         """The arm from pybullet's truth: the column's foot, the carriage on it, the shoulder,
         elbow and wrist joints, and the middle of the LEDs (the links after the wrist) [m]."""
-        client, body = task.cell._client(), task.cell.arm.body_id
+        client, body = task.cell.client, task.cell.arm.body_id
         n = client.getNumJoints(body)
         frames = [np.array(client.getLinkState(body, j, computeForwardKinematics=True)[4]) for j in range(n)]
         foot = np.array(client.getBasePositionAndOrientation(body)[0]) * [1.0, 1.0, 0.0]
@@ -85,7 +85,7 @@ class TowerRecorder:
                 rec.log(f"{base}/end_point", rr.Points2D([d.uv_px], radii=3.0, colors=(255, 60, 60)))
         poses = task.scene.block_poses()
         half = np.array(task.scene.spec.half_extents_m)
-        quats = [rr.Quaternion(xyzw=task.cell._client().getQuaternionFromEuler((0.0, 0.0, float(p[3]))))
+        quats = [rr.Quaternion(xyzw=task.cell.client.getQuaternionFromEuler((0.0, 0.0, float(p[3]))))
                  for p in poses]
         rec.log("world/blocks", rr.Boxes3D(centers=poses[:, :3], half_sizes=np.tile(half, (len(poses), 1)),
                                            quaternions=quats, colors=(240, 240, 240), fill_mode="solid"))
