@@ -1,8 +1,8 @@
 """estim: probabilistic estimation for visual robot control.
 
 Camera models, rigs and triangulation (`estim.geometry`), pixel and point
-tracks (`estim.tracks`), ballistic estimation (`estim.ballistic`), metrics
-(`estim.metrics`), the network of Jacobians (`estim.jacnet`), dataset files
+tracks (`estim.tracks`), ballistic estimation (`estim.ballistic`), metrics and
+statistics (`estim.evaluation`), the network of Jacobians (`estim.jacnet`), dataset files
 (`estim.io`) and Rerun recordings (`estim.recording`). The most used names are
 re-exported here.
 """

@@ -33,7 +33,7 @@ from estim.errors import InvalidInputError
 from estim.evaluation.causal import Prediction, run_causally
 from estim.evaluation.results import Comparison, EstimatorResult, ThrowPredictions
 from estim.geometry.plane import Plane
-from estim.metrics import chi2_mean_interval, in_plane, in_plane_covariance, nees
+from estim.evaluation.metrics import chi2_mean_interval, in_plane, in_plane_covariance, nees
 from estim.typing import ArrayLike, FloatArray
 
 THESIS_FIRST_SAMPLE = 6  # predictions from sample 6 on (Lund 2002, section 9)

@@ -7,7 +7,7 @@ import pytest
 
 import estim
 from estim.ballistic.crossing import crossing_of_state
-from estim.metrics import in_plane
+from estim.evaluation.metrics import in_plane
 from tests.conftest import thesis_throw
 
 T = np.arange(20) * 0.03

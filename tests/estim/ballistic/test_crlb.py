@@ -9,7 +9,7 @@ import estim
 from estim.ballistic.baselines import estimate_lsq
 from estim.ballistic.crossing import crossing_of_state
 from estim.ballistic.models import BallisticModel
-from estim.metrics import consistency, in_plane, in_plane_covariance, nees, rmse
+from estim.evaluation.metrics import consistency, in_plane, in_plane_covariance, nees, rmse
 from tests.conftest import thesis_throw
 
 T = np.arange(20) * 0.03

@@ -10,7 +10,7 @@ from estim.ballistic import registry
 from estim.ballistic.crossing import crossing_of_state
 from estim.errors import InvalidInputError
 from estim.evaluation import Contender, Setup, TrueThrow, compare_estimators, run_causally
-from estim.metrics import in_plane
+from estim.evaluation.metrics import in_plane
 
 T = np.arange(20) * 0.03
 X0 = np.array([0.0, 0.0, 1.0, -6.30126038, -1.57531509, 3.75])  # the thesis throw (eq. 4.7-4.9)

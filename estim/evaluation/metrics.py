@@ -1,4 +1,9 @@
-"""Estimation metrics: RMSE, NEES and NIS with their chi-square intervals, efficiency.
+"""Estimation metrics: RMSE, NEES and NIS with their chi-square intervals, efficiency, errors in a plane.
+
+Each function takes plain arrays (errors, covariances) and returns a number or an
+array, so the comparison harness, the catch, the sweep and the measured-flight
+benchmark compute the same quantity the same way. Intervals and rates over runs
+(Wilson, bootstrap, coverage) are `estim.evaluation.stats`.
 
 The consistency checks follow Bar-Shalom, Li and Kirubarajan (2001, ch. 5.4):
 for n independent runs of a consistent estimator of a d-dimensional quantity,
@@ -9,6 +14,7 @@ so its two-sided interval is ``chi2.ppf([a/2, 1 - a/2], n d) / n``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.stats import chi2
@@ -16,6 +22,9 @@ from scipy.stats import chi2
 from estim.errors import InvalidInputError
 from estim.geometry.plane import Plane
 from estim.typing import ArrayLike, FloatArray
+
+if TYPE_CHECKING:
+    from estim.ballistic.crossing import Crossing
 
 
 def rmse(errors: ArrayLike) -> float:
@@ -35,6 +44,17 @@ def nees(errors: ArrayLike, covariances: ArrayLike) -> FloatArray:
     if e.ndim != 2 or P.shape != (e.shape[0], e.shape[1], e.shape[1]):
         raise InvalidInputError(f"nees needs errors (N, d) and covariances (N, d, d), got {e.shape} and {P.shape}")
     return np.einsum("ni,ni->n", e, np.linalg.solve(P, e[..., None])[..., 0])
+
+
+def mahalanobis2(deviation: ArrayLike, covariance: ArrayLike) -> float:
+    """Squared Mahalanobis distance d^T C^-1 d of one deviation d (d,) under a covariance C (d, d).
+
+    The NEES of a single run; for a Gaussian of that covariance it is chi-square with d
+    degrees of freedom, so ``mahalanobis2 <= chi2.ppf(p, d)`` tests whether the deviation
+    lies inside the region that holds a fraction p (`estim.evaluation.stats.coverage`).
+    """
+    d = np.asarray(deviation, dtype=np.float64)
+    return float(d @ np.linalg.solve(covariance, d))
 
 
 def nis(innovations: ArrayLike, covariances: ArrayLike) -> FloatArray:
@@ -87,6 +107,17 @@ def in_plane_covariance(plane: Plane, cov_world: ArrayLike) -> FloatArray:
     """Crossing covariances (N, 3, 3) in the plane's basis (N, 2, 2) (full rank there)."""
     B = plane.basis()
     return np.einsum("ia,nij,jb->nab", B, np.asarray(cov_world, dtype=np.float64), B)
+
+
+def crossing_error_m(predicted: Crossing | None, truth: Crossing | None) -> float:
+    """Distance [m] between a predicted crossing point and the true one (both `Crossing`, world frame).
+
+    NaN when either is None: no estimate yet, a predicted path that misses the plane
+    (`estim.evaluation.causal.predict` gives None then), or a true flight that never reaches it.
+    """
+    if predicted is None or truth is None:
+        return float("nan")
+    return float(np.linalg.norm(predicted.p_world - truth.p_world))
 
 
 def efficiency(rmse_value: float, bound_rms: float) -> float:
