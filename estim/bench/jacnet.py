@@ -1,7 +1,7 @@
-"""Timing helpers for ``estim bench jacnet``.
+"""``estim bench jacnet``: lookup + one Newton step, fits and storage of the network of Jacobians.
 
 Nothing here asserts a time: the functions measure and return numbers, for a CLI
-or a notebook to report. Targets: lookup + one Newton step <= 10 us per query at
+or a notebook to report (`run_jacnet_bench` gives the command's `BenchReport`). Targets: lookup + one Newton step <= 10 us per query at
 680 nodes and <= 15 us at ~43,500 nodes; factor-graph fit <= 0.2 s at 680 nodes
 and <= 20 s at ~43,500; <= 80 bytes per node. The single-query path uses the
 cell grid of `estim.jacnet.lookup`, built once per network (``index_build_s``).
@@ -16,18 +16,21 @@ Cases, both on `estim.jacnet.analytic.ScaraPlant`:
 
 from __future__ import annotations
 
-import time
+import sys
 from dataclasses import dataclass
 
 import numpy as np
 
+from estim.bench.report import BenchReport, BenchRow, machine_info
+from estim.bench.timing import best_of, time_calls
 from estim.errors import InvalidInputError
 from estim.jacnet.analytic import ScaraPlant, grid_points, measure_grid
 from estim.jacnet.network import JacobianNetwork
 from estim.jacnet.samples import GridSamples
 from estim.typing import FloatArray
 
-__all__ = ["BenchCase", "jacobian_errors", "make_case", "random_targets", "run", "time_fit", "time_query"]
+__all__ = ["BenchCase", "jacobian_errors", "make_case", "random_targets", "run", "run_jacnet_bench", "time_fit",
+           "time_query"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,34 +93,31 @@ def time_query(
     through the validated public `motor_for` (``public_single_us``), and the batch path (``batch_us`` per target).
     """
     targets = np.ascontiguousarray(targets, dtype=np.float64)
-    t0 = time.perf_counter()
-    net.lookup_grid()  # built once per network, on the first single query; timed apart
-    index_build_s = time.perf_counter() - t0
+    index_build_s = time_calls(net.lookup_grid, 1).best_s  # built once per network, on the first single query
     measured = targets + rng.standard_normal(targets.shape)
     rows = list(zip(targets, measured))
     J = net.node_J
-    best_single = best_public = best_batch = best_cpu = np.inf
-    for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
+
+    def single() -> None:
         for c, c_meas in rows:
             q, i = net.motor_for_point(c)
-            q = net.newton_step(q, i, c, c_meas)  # one modified-Newton correction, q + J_i (c - c_meas)
-        best_single = min(best_single, time.perf_counter() - t0)
-        best_cpu = min(best_cpu, time.process_time() - c0)
-        t0 = time.perf_counter()
+            net.newton_step(q, i, c, c_meas)  # one modified-Newton correction, q + J_i (c - c_meas)
+
+    def public() -> None:
         for c, c_meas in rows:
             q = net.motor_for(c)
             i, _ = net.nearest(c)
-            q = q + J[i] @ (c - c_meas)
-        best_public = min(best_public, time.perf_counter() - t0)
-        t0 = time.perf_counter()
+            q + J[i] @ (c - c_meas)
+
+    def batch() -> None:
         q = net.motor_for(targets)
         idx, _ = net.nearest(targets)
-        q = q + np.einsum("mav,mv->ma", J[idx], targets - measured)
-        best_batch = min(best_batch, time.perf_counter() - t0)
+        q + np.einsum("mav,mv->ma", J[idx], targets - measured)
+
+    t_single = time_calls(single, repeats)
     n = len(rows)
-    return {"single_us": 1e6 * best_single / n, "single_cpu_us": 1e6 * best_cpu / n,
-            "public_single_us": 1e6 * best_public / n, "batch_us": 1e6 * best_batch / n,
+    return {"single_us": 1e6 * t_single.best_s / n, "single_cpu_us": 1e6 * t_single.best_cpu_s / n,
+            "public_single_us": 1e6 * best_of(public, repeats) / n, "batch_us": 1e6 * best_of(batch, repeats) / n,
             "index_build_s": index_build_s}
 
 
@@ -128,16 +128,10 @@ def time_fit(samples: GridSamples, method: str = "factor_graph", repeats: int = 
     `cpu`, if given, receives ``cpu["best_s"]``: the least CPU time (`time.process_time`)
     of the fits, which a loaded machine inflates less than the wall time.
     """
-    best, best_cpu, net = np.inf, np.inf, None
-    for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        net = JacobianNetwork.fit(samples, method=method)
-        best = min(best, time.perf_counter() - t0)
-        best_cpu = min(best_cpu, time.process_time() - c0)
-    assert net is not None
+    t = time_calls(lambda: JacobianNetwork.fit(samples, method=method), repeats)
     if cpu is not None:
-        cpu["best_s"] = best_cpu
-    return net, best
+        cpu["best_s"] = t.best_cpu_s
+    return t.result, t.best_s
 
 
 def jacobian_errors(case: BenchCase, net: JacobianNetwork) -> FloatArray:
@@ -162,9 +156,8 @@ def run(cases: tuple[str, ...] = ("paper", "industrial"), n_queries: int = 2000,
     rng = np.random.default_rng(seed)
     out: dict[str, dict] = {}
     for name in cases:
-        t0 = time.perf_counter()
-        case = make_case(name, rng=np.random.default_rng(seed))
-        measure_s = time.perf_counter() - t0
+        made = time_calls(lambda: make_case(name, rng=np.random.default_rng(seed)), 1)
+        case, measure_s = made.result, made.best_s
         # best of 3 where a fit takes well under a second (the least disturbed run)
         repeats = 3 if case.samples.n_nodes <= 5000 else 1
         net_fd, fit_fd_s = time_fit(case.samples, "finite_difference", repeats=repeats)
@@ -184,3 +177,36 @@ def run(cases: tuple[str, ...] = ("paper", "industrial"), n_queries: int = 2000,
         res.update(time_query(net_fg, random_targets(case, n_queries, rng), rng))
         out[name] = res
     return out
+
+
+# the targets each row is reported against (docs/results.md)
+QUERY_TARGETS_US = {"paper": 10.0, "industrial": 15.0}
+FIT_TARGETS_S = {"paper": 0.2, "industrial": 20.0}
+
+
+def run_jacnet_bench(quick: bool = False) -> BenchReport:
+    """The rows of ``estim bench jacnet``: `run` on the paper case, and on the industrial one too
+    unless `quick`, one case at a time under a progress bar (the industrial case takes about a minute)."""
+    from tqdm import tqdm
+
+    cases = ("paper",) if quick else ("paper", "industrial")
+    results = {}
+    for name in tqdm(cases, desc="bench jacnet (industrial case ~1 min)", unit="case", file=sys.stderr):
+        results.update(run(cases=(name,), n_queries=500 if quick else 2000))
+    rows = []
+    for name, r in results.items():
+        label = f"{name} ({r['n_nodes']} nodes)"
+        rows += [
+            BenchRow(f"{label}: lookup + Newton step", r["single_us"], "us/query",
+                     f"target <= {QUERY_TARGETS_US[name]:.0f} us"),
+            BenchRow(f"{label}: same, CPU time", r["single_cpu_us"], "us/query", "less inflated by load"),
+            BenchRow(f"{label}: same through public motor_for", r["public_single_us"], "us/query"),
+            BenchRow(f"{label}: batch of targets", r["batch_us"], "us/target"),
+            BenchRow(f"{label}: factor-graph fit", r["fit_fg_s"], "s", f"target <= {FIT_TARGETS_S[name]:g} s"),
+            BenchRow(f"{label}: factor-graph fit, CPU time", r["fit_fg_cpu_s"], "s", "less inflated by load"),
+            BenchRow(f"{label}: finite-difference fit", r["fit_fd_s"], "s"),
+            BenchRow(f"{label}: median Jacobian error, FD", 100 * r["median_J_err_fd"], "%"),
+            BenchRow(f"{label}: median Jacobian error, factor graph", 100 * r["median_J_err_fg"], "%"),
+            BenchRow(f"{label}: storage", r["bytes_per_node"], "bytes/node", "target <= 80 (paper: 80)"),
+        ]
+    return BenchReport(tuple(rows), machine_info(), title="estim bench jacnet")

@@ -9,7 +9,7 @@ import pytest
 
 pytest.importorskip("cv2")
 
-from sim.bench_geometry import run_geometry_bench  # noqa: E402
+from estim.bench.geometry import run_geometry_bench  # noqa: E402
 
 
 @pytest.fixture(scope="module")

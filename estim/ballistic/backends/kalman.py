@@ -45,8 +45,13 @@ from estim.typing import BoolArray, FloatArray
 UKF_ALPHA, UKF_BETA, UKF_KAPPA = 0.5, 2.0, 0.0
 
 
-def _F7(dt_s: float) -> FloatArray:
-    """Transition of [p, v, a_z]: p' = p + v dt + a_z dt^2/2 e_z, v' = v + a_z dt e_z, a_z' = a_z."""
+def gravity_state_transition(dt_s: float) -> FloatArray:
+    """Transition matrix, shape (7, 7), of the "kf" state x = [p (3) [m], v (3) [m/s], a_z [m/s^2]].
+
+    p' = p + v dt + a_z dt^2/2 e_z, v' = v + a_z dt e_z, a_z' = a_z over `dt_s` [s] (negative
+    runs it backwards). Public so that peers (a plain filterpy or pykalman filter in
+    `estim.bench.estimators`) are given exactly the filter's own transition.
+    """
     F = np.eye(7)
     F[:6, :6] = transition_matrix(dt_s)
     F[2, 6] = 0.5 * dt_s**2
@@ -110,7 +115,7 @@ class KfBackend:
 
     def predict(self, dt_s: float) -> None:
         if dt_s != self._dt_cached:                          # frames mostly come at one rate: build F, Q once
-            F = _F7(dt_s)
+            F = gravity_state_transition(dt_s)
             Q = np.zeros((7, 7))
             Q[:6, :6] = process_noise(dt_s, self._q)
             F.flags.writeable = Q.flags.writeable = False    # shared by the recorded RTS steps
@@ -158,7 +163,7 @@ class KfBackend:
         filterpy's `rts_smoother` runs.
         """
         if self._q == 0.0:
-            F_back = _F7(-sum(self._dts))
+            F_back = gravity_state_transition(-sum(self._dts))
             x = F_back @ self._kf.x
             P = F_back @ self._kf.P @ F_back.T
             return x[:6], sym(P[:6, :6])

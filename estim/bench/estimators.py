@@ -19,18 +19,20 @@ lund2002 rig, 30 ms frames, sigma 0.5 px (what the issue's figures use). Rows:
 from __future__ import annotations
 
 import os
-import platform
 import time
 
 import numpy as np
 from tqdm import tqdm
 
 import estim
+from estim.ballistic.backends.kalman import gravity_state_transition
 from estim.ballistic.crossing import crossing_of_state
-from sim.bench import BenchReport, BenchRow, _best_of
-from sim.scenario import load_scenario
+from estim.ballistic.sensors import Frame
+from estim.bench.report import BenchReport, BenchRow, machine_info
+from estim.bench.rig import THESIS_X0 as X0
+from estim.bench.rig import lund2002_rig
+from estim.bench.timing import best_of
 
-X0 = np.array([0.0, 0.0, 1.0, -6.30126038, -1.57531509, 3.75])
 PLANE = estim.Plane.x_equals(-3.0)
 ONLINE_TARGETS_US = {"kf": 60.0, "ekf": None, "ukf": 250.0, "isam2": 250.0, "fixed_lag": 250.0,
                      "ukf_drag": 1500.0, "isam2_drag": 1500.0, "fixed_lag_drag": 1500.0}
@@ -63,11 +65,7 @@ def _filterpy_alone(rig: estim.Rig, t: np.ndarray, tracks: list[np.ndarray]) -> 
     """filterpy's KalmanFilter [p, v, a_z] predict + update on the same points, triangulated beforehand."""
     from filterpy.kalman import KalmanFilter
 
-    from estim.ballistic.backends.kalman import _F7
-
     sensor = estim.PixelModel(rig, 0.5)
-    from estim.ballistic.sensors import Frame
-
     costs = []
     for uv in tracks:
         pts = [sensor.point(Frame(float(ti), z)) for ti, z in zip(t, uv)]
@@ -78,7 +76,7 @@ def _filterpy_alone(rig: estim.Rig, t: np.ndarray, tracks: list[np.ndarray]) -> 
         Q = np.zeros((7, 7))
         for k in range(1, len(t)):
             t0 = time.perf_counter()
-            kf.predict(F=_F7(t[k] - t[k - 1]), Q=Q)
+            kf.predict(F=gravity_state_transition(t[k] - t[k - 1]), Q=Q)
             kf.update(pts[k].p_world, R=pts[k].R)
             costs.append(time.perf_counter() - t0)
     return float(np.median(costs))
@@ -90,9 +88,7 @@ def _pykalman(t: np.ndarray, points: np.ndarray, R: np.ndarray) -> tuple[float, 
         from pykalman import KalmanFilter
     except ImportError:
         return None
-    from estim.ballistic.backends.kalman import _F7
-
-    F = _F7(float(t[1] - t[0]))
+    F = gravity_state_transition(float(t[1] - t[0]))
     H = np.hstack([np.eye(3), np.zeros((3, 4))])
     kf = KalmanFilter(transition_matrices=F, observation_matrices=H, transition_covariance=np.eye(7) * 1e-12,
                       observation_covariance=R, initial_state_mean=np.r_[points[0], X0[3:], -9.82],
@@ -103,7 +99,7 @@ def _pykalman(t: np.ndarray, points: np.ndarray, R: np.ndarray) -> tuple[float, 
         t0 = time.perf_counter()
         mean, cov = kf.filter_update(mean, cov, z)
         costs.append(time.perf_counter() - t0)
-    smooth = _best_of(lambda: kf.smooth(points), 3)
+    smooth = best_of(lambda: kf.smooth(points), 3)
     return float(np.median(costs)), smooth
 
 
@@ -126,7 +122,7 @@ def _point_efficiency(methods: tuple[str, ...], n_throws: int, rng: np.random.Ge
 
 def run_estimator_bench(quick: bool = False) -> BenchReport:
     """The rows of the module docstring (`quick`: fewer tracks, no 2000-frame solves)."""
-    rig = load_scenario("lund2002").rig
+    rig = lund2002_rig()
     rng = np.random.default_rng(0)
     gravity = estim.BallisticModel()
     t, tracks = _tracks(rig, 3 if quick else 10, 20, 0.57, gravity, rng)
@@ -142,8 +138,6 @@ def run_estimator_bench(quick: bool = False) -> BenchReport:
     rows.append(BenchRow("filterpy KalmanFilter alone (same points)", 1e6 * alone, "us/update",
                          f"ours / filterpy alone = {kf_us / (1e6 * alone):.2f} (target <= 1.5)"))
     sensor = estim.PixelModel(rig, 0.5)
-    from estim.ballistic.sensors import Frame
-
     pts = [sensor.point(Frame(float(ti), z)) for ti, z in zip(t, tracks[0])]
     pyk = _pykalman(t, np.array([q.p_world for q in pts]), pts[len(pts) // 2].R)
     if pyk is None:
@@ -154,7 +148,7 @@ def run_estimator_bench(quick: bool = False) -> BenchReport:
         rows.append(BenchRow("pykalman smooth, one 20-frame throw", 1e3 * pyk[1], "ms"))
     track = estim.StereoTrack(t, tracks[0])
     for method in ("kf", "gtsam"):
-        c = _best_of(lambda m=method: estim.estimate_ballistic(rig, track, m), 3 if quick else 7)
+        c = best_of(lambda m=method: estim.estimate_ballistic(rig, track, m), 3 if quick else 7)
         rows.append(BenchRow(f"batch {method!r}, one 20-frame throw", 1e3 * c, "ms", "target <= 1.5 ms"))
     sizes = (20, 200) if quick else (20, 200, 2000)
     drag_model = estim.BallisticModel(9.82, 0.0204)
@@ -163,7 +157,7 @@ def run_estimator_bench(quick: bool = False) -> BenchReport:
         for n in tqdm(sizes, desc=f"bench estimators: batch {method}", unit="size"):
             tn, (uv,) = _tracks(rig, 1, n, 0.57, model, np.random.default_rng(n))
             tr = estim.StereoTrack(tn, uv)
-            c = _best_of(lambda m=method, tr=tr: estim.estimate_ballistic(rig, tr, m), 1 if n >= 200 else 3)
+            c = best_of(lambda m=method, tr=tr: estim.estimate_ballistic(rig, tr, m), 1 if n >= 200 else 3)
             per_frame.append(c / n)
             target = " (target <= 3 s)" if method == "gtsam_drag" and n == 2000 else ""
             rows.append(BenchRow(f"batch {method!r}, {n} frames", c, "s", f"{1e6 * c / n:.0f} us per frame{target}"))
@@ -172,6 +166,5 @@ def run_estimator_bench(quick: bool = False) -> BenchReport:
     eff = _point_efficiency(("gtsam", "kf"), 30 if quick else 200, np.random.default_rng(7))
     for m, e in eff.items():
         rows.append(BenchRow(f"3-D points sigma 3 mm: {m!r} crossing RMSE / bound", e, "x", "target <= 1.05"))
-    machine = {"cpu": platform.processor() or platform.machine(), "cores": str(os.cpu_count()),
-               "load_1min": f"{os.getloadavg()[0]:.2f}"}
+    machine = {**machine_info(), "load_1min": f"{os.getloadavg()[0]:.2f}"}
     return BenchReport(tuple(rows), machine, title="estim bench estimators")

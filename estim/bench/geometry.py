@@ -22,14 +22,15 @@ the cv2 rows are skipped and the report says so.
 
 from __future__ import annotations
 
-import os
 import platform
 
 import numpy as np
 
 import estim
-from sim.bench import BenchReport, BenchRow, _best_of
-from sim.scenario import load_scenario
+from estim.bench.report import BenchReport, BenchRow, machine_info
+from estim.bench.rig import lund2002_rig
+from estim.bench.timing import best_of
+from estim.linalg import skew
 
 # the distortion added to the lund2002 cameras for the distortion rows (the test suite's `distorted_rig`)
 DIST_A = (-0.25, 0.08, 0.001, -0.0005, -0.01)
@@ -62,8 +63,7 @@ def _fundamental(cam_a: estim.Camera, cam_b: estim.Camera) -> np.ndarray:
     """F with x_b^T F x_a = 0 for pixels of the ideal pinholes: F = [e_b]_x P_b P_a^+ (H&Z eq. 9.1)."""
     Pa, Pb = cam_a.P, cam_b.P
     e_b = Pb @ np.append(cam_a.c_world, 1.0)
-    ex = np.array([[0, -e_b[2], e_b[1]], [e_b[2], 0, -e_b[0]], [-e_b[1], e_b[0], 0]])
-    return ex @ Pb @ np.linalg.pinv(Pa)
+    return skew(e_b) @ Pb @ np.linalg.pinv(Pa)
 
 
 def run_geometry_bench(quick: bool = False) -> BenchReport:
@@ -74,7 +74,7 @@ def run_geometry_bench(quick: bool = False) -> BenchReport:
         cv2 = None
     repeats = 2 if quick else 5
     n = 10_000 if quick else 100_000
-    rig = load_scenario("lund2002").rig
+    rig = lund2002_rig()
     drig = estim.StereoRig(rig.cam_a.with_dist(DIST_A), rig.cam_b.with_dist(DIST_B))
     rng = np.random.default_rng(0)
     rows: list[BenchRow] = []
@@ -82,12 +82,12 @@ def run_geometry_bench(quick: bool = False) -> BenchReport:
     # 1. projection with distortion, per camera-point
     p = _points(drig, n, rng)
     cam = drig.cam_a
-    t_ours = _best_of(lambda: cam.project(p), repeats)
+    t_ours = best_of(lambda: cam.project(p), repeats)
     rows.append(BenchRow("project with distortion: estim", 1e6 * t_ours / n, "us/point"))
     if cv2 is not None:
         rvec, tvec = _rvec_tvec(cam)
         K, dist = np.array(cam.K), np.array(cam.dist)
-        t_cv = _best_of(lambda: cv2.projectPoints(p, rvec, tvec, K, dist), repeats)
+        t_cv = best_of(lambda: cv2.projectPoints(p, rvec, tvec, K, dist), repeats)
         uv_cv = cv2.projectPoints(p, rvec, tvec, K, dist)[0][:, 0]
         diff = float(np.abs(uv_cv - cam.project(p)).max())
         rows.append(BenchRow("project with distortion: cv2.projectPoints", 1e6 * t_cv / n, "us/point",
@@ -96,18 +96,18 @@ def run_geometry_bench(quick: bool = False) -> BenchReport:
     # 2. undistortion of the distorted pixels of the same points
     uv_d = cam.project(p)
     uv_ideal = rig.cam_a.project(p)                                  # the same camera without distortion
-    t_ours = _best_of(lambda: cam.undistort_px(uv_d), repeats)
+    t_ours = best_of(lambda: cam.undistort_px(uv_d), repeats)
     err = float(np.abs(cam.undistort_px(uv_d) - uv_ideal).max())
     rows.append(BenchRow("undistort: estim (Newton)", 1e6 * t_ours / n, "us/point", f"max error {err:.1e} px"))
     if cv2 is not None:
         K, dist = np.array(cam.K), np.array(cam.dist)
         src = uv_d.reshape(-1, 1, 2)
-        t_cv = _best_of(lambda: cv2.undistortPoints(src, K, dist, P=K), repeats)
+        t_cv = best_of(lambda: cv2.undistortPoints(src, K, dist, P=K), repeats)
         err_cv = float(np.abs(cv2.undistortPoints(src, K, dist, P=K)[:, 0] - uv_ideal).max())
         rows.append(BenchRow("undistort: cv2.undistortPoints (default)", 1e6 * t_cv / n, "us/point",
                              f"max error {err_cv:.1e} px"))
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
-        t_cv2 = _best_of(lambda: cv2.undistortPoints(src, K, dist, P=K, criteria=crit), repeats)
+        t_cv2 = best_of(lambda: cv2.undistortPoints(src, K, dist, P=K, criteria=crit), repeats)
         err_cv2 = float(np.abs(cv2.undistortPoints(src, K, dist, P=K, criteria=crit)[:, 0] - uv_ideal).max())
         rows.append(BenchRow("undistort: cv2.undistortPoints (eps 1e-12, 50 it.)", 1e6 * t_cv2 / n, "us/point",
                              f"max error {err_cv2:.1e} px"))
@@ -120,7 +120,7 @@ def run_geometry_bench(quick: bool = False) -> BenchReport:
         return float(1e3 * np.sqrt(np.nanmean(np.sum((X - p) ** 2, axis=1))))
 
     for method in ("linear", "optimal", "dlt"):
-        t = _best_of(lambda m=method: estim.triangulate(rig, uv, m, on_degenerate="nan"), repeats)
+        t = best_of(lambda m=method: estim.triangulate(rig, uv, m, on_degenerate="nan"), repeats)
         X = estim.triangulate(rig, uv, method, on_degenerate="nan")
         rows.append(BenchRow(f"triangulate {method!r}: estim", 1e6 * t / n, "us/point", f"RMSE {rmse_mm(X):.2f} mm"))
         rows.append(BenchRow(f"triangulate {method!r}: estim RMSE", rmse_mm(X), "mm"))
@@ -132,7 +132,7 @@ def run_geometry_bench(quick: bool = False) -> BenchReport:
             Xh = cv2.triangulatePoints(Pa, Pb, a, b)
             return (Xh[:3] / Xh[3]).T
 
-        t = _best_of(cv_linear, repeats)
+        t = best_of(cv_linear, repeats)
         X = cv_linear()
         rows.append(BenchRow("triangulate linear: cv2.triangulatePoints", 1e6 * t / n, "us/point",
                              f"RMSE {rmse_mm(X):.2f} mm"))
@@ -146,7 +146,7 @@ def run_geometry_bench(quick: bool = False) -> BenchReport:
             Xh = cv2.triangulatePoints(Pa, Pb, ca[0].T.copy(), cb[0].T.copy())
             return (Xh[:3] / Xh[3]).T
 
-        t = _best_of(cv_optimal, max(1, repeats // 2))
+        t = best_of(cv_optimal, max(1, repeats // 2))
         X = cv_optimal()
         err = float(1e3 * np.sqrt(np.mean(np.sum((X - p[:m]) ** 2, axis=1))))
         rows.append(BenchRow("triangulate optimal: cv2.correctMatches + triangulatePoints", 1e6 * t / m,
@@ -162,14 +162,13 @@ def run_geometry_bench(quick: bool = False) -> BenchReport:
     p3 = _points(rig3, n, rng)
     uv3 = rig3.project(p3) + rng.normal(scale=SIGMA_PX, size=(n, 3, 2))
     for method in ("linear", "optimal"):
-        t = _best_of(lambda m=method: estim.triangulate(rig3, uv3, m, on_degenerate="nan"), repeats)
+        t = best_of(lambda m=method: estim.triangulate(rig3, uv3, m, on_degenerate="nan"), repeats)
         X = estim.triangulate(rig3, uv3, method, on_degenerate="nan")
         err = float(1e3 * np.sqrt(np.nanmean(np.sum((X - p3) ** 2, axis=1))))
         rows.append(BenchRow(f"triangulate {method!r}, 3 cameras: estim", 1e6 * t / n, "us/point",
                              f"RMSE {err:.2f} mm"))
 
-    machine = {"cpu": platform.processor() or platform.machine(), "cores": str(os.cpu_count()),
-               "python": platform.python_version(), "estim": estim.__version__,
+    machine = {**machine_info(), "python": platform.python_version(), "estim": estim.__version__,
                "numpy": np.__version__, "opencv": "not installed" if cv2 is None else cv2.__version__}
     return BenchReport(tuple(rows), machine, title=f"estim bench geometry (lund2002 rig, sigma {SIGMA_PX} px, "
                                                    f"{n} points)")
