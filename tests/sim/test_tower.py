@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from sim.cli import main
+from estim_cli import main
 from sim.workcell import Workcell
 from sim.workcell.block_vision import find_blocks
 from sim.workcell.blocks import GRIPPER_URDF, BlockScene, BlockSpec
@@ -58,9 +58,9 @@ def test_the_grasp_holds_a_lifted_block_and_release_drops_it(scene):
 def test_block_detection_finds_the_true_blob_centres_within_a_pixel(scene):
     cell = scene.cell
     cell.set_joints(cell.command(np.array([0.45, -1.9, 1.2])))  # the arm out of the way
-    from sim.workcell.tower import _Eyes
+    from sim.workcell.tower import BlockEyes
 
-    eyes = _Eyes(cell)
+    eyes = BlockEyes(cell)
     half = np.array(scene.spec.half_extents_m)
     corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
     for k, (x, y, z, yaw) in enumerate(scene.block_poses()):
@@ -86,12 +86,12 @@ def test_block_detection_finds_the_true_blob_centres_within_a_pixel(scene):
 @pytest.mark.parametrize("scene_seed, k", [(3, 1), (2, 0)])
 def test_led_line_and_block_edge_alignment_converges(scene_seed, k):
     from sim.workcell.measure import WorkcellPlant
-    from sim.workcell.tower import _Eyes, _Task
+    from sim.workcell.tower import BlockEyes, TowerTask
 
     with Workcell(urdf_path=str(GRIPPER_URDF)) as cell:
         scene = BlockScene(cell, 3, np.random.default_rng(scene_seed))
-        task = _Task.__new__(_Task)  # the wrist loop alone, on this scene (it uses pixels and the wrist only)
-        task.cell, task.scene, task.eyes, task.recorder, task.cycles = cell, scene, _Eyes(cell), None, []
+        task = TowerTask.__new__(TowerTask)  # the wrist loop alone, on this scene (it uses pixels and the wrist only)
+        task.cell, task.scene, task.eyes, task.recorder, task.cycles = cell, scene, BlockEyes(cell), None, []
         task.rng = np.random.default_rng(0)
         task.plant = WorkcellPlant(cell, "rendered", task.rng)
         cell.set_joints(cell.command(np.array([0.45, -1.9, 1.2])))
