@@ -1,5 +1,5 @@
 """The command line's user errors: exit status 2, one line ``estim: error: ...`` in CLI words, no
-traceback, nothing written (issue 10). In-process through `sim.cli.main` (fast); the signals and
+traceback, nothing written (issue 10). In-process through `estim_cli.main` (fast); the signals and
 the installed ``estim`` script are in tests/test_cli_signals.py."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from sim.cli import main
+from estim_cli import main
 
 LUND = Path(__file__).resolve().parents[1] / "datasets" / "lund2002_seed0.npz"
 

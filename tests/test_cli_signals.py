@@ -19,7 +19,7 @@ LUND = ROOT / "datasets" / "lund2002_seed0.npz"
 
 def _estim(*argv: str) -> subprocess.Popen:
     env = dict(os.environ, MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
-    return subprocess.Popen([sys.executable, "-m", "sim.cli", *argv], cwd=ROOT, env=env, text=True,
+    return subprocess.Popen([sys.executable, "-m", "estim_cli", *argv], cwd=ROOT, env=env, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
@@ -66,7 +66,7 @@ def test_interrupted_new_output_leaves_nothing_and_a_rerun_works(tmp_path):
     if proc.returncode == 130:
         assert not out.exists() and "estim: interrupted" in err and "Traceback" not in err
     assert _temporaries(tmp_path) == []
-    rerun = subprocess.run([sys.executable, "-m", "sim.cli", "view", str(LUND), "--rrd", str(out), "--force"],
+    rerun = subprocess.run([sys.executable, "-m", "estim_cli", "view", str(LUND), "--rrd", str(out), "--force"],
                            cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert rerun.returncode == 0, rerun.stderr
     assert out.stat().st_size > 100_000 and _temporaries(tmp_path) == []

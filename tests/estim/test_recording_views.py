@@ -282,7 +282,7 @@ def test_catch_with_spawn_and_no_viewer_writes_json_and_recording(tmp_path):
     with every estimator asked for in the recording and `catch_rate` a dict also for one throw."""
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     out = subprocess.run(
-        [sys.executable, "-m", "sim.cli", "catch", "--analytic", "--estimator", "isam2,ukf", "--spawn",
+        [sys.executable, "-m", "estim_cli", "catch", "--analytic", "--estimator", "isam2,ukf", "--spawn",
          "--rrd", str(tmp_path / "c.rrd"), "--json", str(tmp_path / "c.json")],
         capture_output=True, text=True, env=env, timeout=240)
     assert out.returncode == 0, out.stderr

@@ -1,6 +1,6 @@
 """Fuzz: the command line. Generated command lines end in status 0, or 2 with exactly one line
 ``estim: error: ...`` and no traceback; a failed command writes nothing and deletes nothing.
-Mostly in-process (`sim.cli.main`, fast); a few through a real subprocess."""
+Mostly in-process (`estim_cli.main`, fast); a few through a real subprocess."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from sim.cli import main
+from estim_cli import main
 from tests.fuzz._common import fuzz_settings
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -128,7 +128,7 @@ def test_cli_subprocess(count_case, tmp_path_factory, argv):
     _scratch(folder)
     before = _state(folder)
     env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
-    proc = subprocess.run([sys.executable, "-m", "sim.cli", *argv], cwd=folder, env=env, capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "estim_cli", *argv], cwd=folder, env=env, capture_output=True,
                           text=True, timeout=300)
     _check(proc.returncode, proc.stderr, argv, before, _state(folder))
 

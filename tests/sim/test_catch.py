@@ -10,7 +10,7 @@ import rerun as rr
 
 import estim
 from sim.catch import record_catch, run_catch
-from sim.cli import main
+from estim_cli import main
 from sim.scenario import load_scenario, release_velocity
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import rerun as rr
 
-from sim.cli import main
+from estim_cli import main
 from sim.compare import compare, default_estimators
 from sim.scenario import load_scenario
 

@@ -10,7 +10,7 @@ import rerun as rr
 
 import estim
 from estim.io import load_dataset
-from sim.cli import main
+from estim_cli import main
 from sim.generate import make_dataset, throw_rngs
 from sim.scenario import load_scenario
 

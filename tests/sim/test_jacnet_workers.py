@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from sim.cli import main
+from estim_cli import main
 from sim.jacnet_experiments import TIMING_KEYS, run_experiments
 from sim.workcell import GridSpec, Workcell, measure_grid
 

@@ -14,7 +14,7 @@ import pytest
 
 from estim.io import save_dataset
 from sim.catch_runs import run_catches
-from sim.cli import main
+from estim_cli import main
 from sim.generate import make_dataset
 from sim.scenario import load_scenario
 from tests.dask_faults import run_killing_a_busy_worker
@@ -120,7 +120,7 @@ def test_ctrl_c_on_a_cli_run_leaves_no_output_and_no_worker(tmp_path):
 
     out = tmp_path / "catch.json"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen([sys.executable, "-m", "sim.cli", "catch", "--scenario", "tennis", "--throws", "40",
+    proc = subprocess.Popen([sys.executable, "-m", "estim_cli", "catch", "--scenario", "tennis", "--throws", "40",
                              "--analytic", "--workers", "2", "--json", str(out)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, text=True)
     workers: list[psutil.Process] = []

@@ -14,7 +14,7 @@ import estim
 from estim.ballistic.crossing import crossing_of_state
 from estim.io import load_dataset, save_dataset
 from sim.aiming import disc_margin_px
-from sim.cli import main
+from estim_cli import main
 from sim.generate import iter_throws, make_dataset
 from sim.robot import inverse_kinematics, lund2002_T_world_base
 from sim.scenario import builtin_scenarios, load_scenario, parse_scenario

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from estim.errors import DatasetError, InvalidInputError, OutputExistsError
-from sim.cli import main
+from estim_cli import main
 from sim.scenario import load_scenario
 from sim.sweep import (
     Z_95,

@@ -10,7 +10,7 @@ import pytest
 from estim.flights.benchmark import format_report, paired_bootstrap, run_benchmark, to_json
 from estim.flights.recording import write_flights_recording
 from estim.recording.readback import entity_data_rows
-from sim.cli import main
+from estim_cli import main
 
 FOLDS = (0, 1)
 

@@ -1,0 +1,63 @@
+"""The `estim` parser, built from one module per command, and `main`, which runs one command.
+
+Each module of `estim_cli.commands` adds its subcommand(s) with ``add_parser(sub)``
+and names the function that runs it (``set_defaults(run=...)``); that function gets
+the parsed arguments and the command's `Outputs` and returns the exit status. A
+command module imports the simulator (`sim`) only inside the functions that need it,
+so that building the parser, and running the commands that need only estim, never
+imports it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+from collections.abc import Sequence
+
+try:  # importing estim takes a second: Ctrl-C then is a clean exit too (nothing is written yet)
+    from estim.errors import EstimError, OutputExistsError
+    from estim.io.atomic import sigterm_raises
+    from estim_cli.args import Parser, check_common_args
+    from estim_cli.commands import COMMAND_MODULES
+    from estim_cli.outputs import Outputs
+except KeyboardInterrupt:
+    sys.stderr.write("estim: interrupted\n")
+    raise SystemExit(130) from None
+
+__all__ = ["build_parser", "main"]
+
+DESCRIPTION = "The `estim` command line: datasets, recordings, comparisons, the catch, benchmarks and the demo."
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of every command (see `estim_cli` for the list)."""
+    parser = Parser(prog="estim", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    for module in COMMAND_MODULES:
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command. A user error prints one line ``estim: error: ...`` (the library's own
+    message) and returns 2; Ctrl-C returns 130 and SIGTERM exits 143, both leaving no output
+    half-written. argparse's own errors exit 2 through `SystemExit`."""
+    args = build_parser().parse_args(argv)
+    try:
+        with sigterm_raises(), contextlib.ExitStack() as stack:
+            check_common_args(args)
+            return args.run(args, Outputs(stack, force=getattr(args, "force", False)))
+    except OutputExistsError as exc:
+        print(f"estim: error: {exc.path} already exists; add --force to overwrite it", file=sys.stderr)
+        return 2
+    except EstimError as exc:
+        print(f"estim: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("estim: interrupted; no output was left half-written", file=sys.stderr)
+        return 130
+    except OSError as exc:  # a disk full, a file vanished: the user's to fix, not a traceback
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"estim: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 2

@@ -1,0 +1,55 @@
+"""``estim compare``: every ballistic estimator on the same seeded throws, against truth and the bound."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from estim_cli.args import add_executor_options, executor
+from estim_cli.outputs import Outputs
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Add ``estim compare``."""
+    cmp_ = sub.add_parser("compare", help="every ballistic estimator on the same seeded throws")
+    cmp_.add_argument("scenario", help="built-in scenario name or a .toml path")
+    cmp_.add_argument("--throws", type=int, default=20, help="number of seeded throws (default 20)")
+    cmp_.add_argument("--seed", type=int, default=0)
+    mode = cmp_.add_mutually_exclusive_group()
+    mode.add_argument("--render", dest="mode", action="store_const", const="render")
+    mode.add_argument("--analytic", dest="mode", action="store_const", const="analytic")
+    cmp_.add_argument("--sigma-px", type=float, help="override the scenario's pixel noise [px]")
+    cmp_.add_argument("--estimators", help="estimator names <backend>[_drag][_spin] or rows of the default table "
+                      "(e.g. gtsam_known_drag), comma-separated (default: every one that fits the scenario)")
+    cmp_.add_argument("--json", type=Path, help="write the results as JSON")
+    cmp_.add_argument("--rrd", type=Path, help="write a Rerun recording of the first throw")
+    cmp_.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    cmp_.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_executor_options(cmp_)
+    cmp_.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace, outputs: Outputs) -> int:
+    """Run `sim.compare.compare`, print its table, write --json and --rrd."""
+    from sim.compare import compare
+    from sim.scenario import load_scenario
+
+    outputs.check(args.json, "--json", ".json")
+    outputs.check(args.rrd, "--rrd", ".rrd")
+    scenario = load_scenario(args.scenario)
+    if args.sigma_px is not None:
+        scenario = scenario.with_noise(sigma_px=args.sigma_px)
+    estimators = None
+    if args.estimators is not None:
+        from estim.ballistic import registry
+        from sim.compare import default_estimators
+
+        rows = {row.name: row for row in default_estimators(scenario)}  # e.g. "gtsam_known_drag"
+        estimators = [rows.get(name.strip()) or registry.parse(name.strip()) for name in args.estimators.split(",")]
+    result = compare(scenario, n_throws=args.throws, seed=args.seed, mode=args.mode, estimators=estimators,
+                     progress=not args.quiet, rrd=outputs.staged(args.rrd), overwrite=False,
+                     executor=executor(args))
+    print(result.table())
+    outputs.write_json(args.json, result.as_dict())
+    outputs.say_recording(args.rrd)
+    return 0
