@@ -20,29 +20,29 @@ far less noisy than independent throws would). Every throw is one task of
 `estim.parallel.parallel_map`, so the sweep runs serially or on Dask with the same
 result.
 
-Per point: the catch rate with its 95 % Wilson score interval (Wilson 1927; Brown,
-Cai and DasGupta 2001 recommend it over the normal interval for rates near 0 or 1),
-and the RMSE of the estimator's final predicted crossing (from the last camera frame
-with the ball still `PLANE_CLEARANCE_M` = 0.2 m before the catch plane: nearer, it may
-touch the cup, and what the cameras see then depends on where the arm is) against the
-true one, with a 95 % percentile-bootstrap interval over the
-throws (Efron and Tibshirani 1993, ch. 13; resampled with a generator seeded by the
-sweep's seed and the point's index, so the interval is reproducible). Latency
-delays the arm, not the estimate: it changes the catch rate; the RMSE moves only
-where the ball touches the arm before the clearance (seen at 4 px, by under 2 %).
+Per point (`estim.evaluation.sweep`): the catch rate with its 95 % Wilson score
+interval, and the RMSE of the estimator's final predicted crossing against the true
+one, with a 95 % percentile-bootstrap interval over the throws (resampled with a
+generator seeded by the sweep's seed and the point's index, so the interval is
+reproducible). The final prediction is the one from the last camera frame with the
+ball still `PLANE_CLEARANCE_M` = 0.2 m before the catch plane: nearer, it may touch
+the cup, and what the cameras see then depends on where the arm is. Latency delays
+the arm, not the estimate: it changes the catch rate; the RMSE moves only where the
+ball touches the arm before the clearance.
+
+This module makes the throws (`sim.catch.run_catch`) and the figure; the recording
+of a sweep is `estim.recording.sweep`.
 """
 
 from __future__ import annotations
 
 import contextlib
-import csv
 import dataclasses
 import functools
 import io
 import itertools
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +50,7 @@ import numpy as np
 
 from estim import Camera
 from estim.errors import InvalidInputError
+from estim.evaluation.sweep import SweepPoint, SweepResult, ThrowSummary, summarise_point
 from estim.io.atomic import atomic_output, check_output_path
 from estim.parallel import ExecutorSpec, parallel_map
 from estim.typing import FloatArray
@@ -63,38 +64,7 @@ PARAMETERS: dict[str, str] = {
     "latency_s": "processing latency [s]",
     "outlier_probability": "outlier probability",
 }
-Z_95 = 1.959963984540054  # the standard normal's 97.5 % quantile
-N_BOOTSTRAP = 2000
-OUTCOMES = ("caught", "missed", "unreachable", "lost")
 PLANE_CLEARANCE_M = 0.2  # the RMSE's prediction: from the last frame with the ball this far from the plane
-
-
-# ---------------------------------------------------------------------- statistics
-def wilson_interval(k: int, n: int, z: float = Z_95) -> tuple[float, float]:
-    """The Wilson score interval of a rate k / n (Wilson 1927, eq. for the score test inverted).
-
-    ``(p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)`` with p = k / n.
-    """
-    if n < 1 or not 0 <= k <= n:
-        raise InvalidInputError(f"wilson_interval needs 0 <= k <= n and n >= 1, got k={k}, n={n}")
-    p = k / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
-
-
-def bootstrap_rmse_interval(errors_m: FloatArray, rng: np.random.Generator, n_boot: int = N_BOOTSTRAP,
-                            level: float = 0.95) -> tuple[float, float]:
-    """Percentile-bootstrap interval of the RMSE of `errors_m` (N,) [m]: resample the
-    throws with replacement `n_boot` times and take the RMSE's (1 -+ level)/2 quantiles."""
-    e = np.asarray(errors_m, dtype=np.float64)
-    if e.ndim != 1 or e.size == 0 or not np.isfinite(e).all():
-        raise InvalidInputError("errors_m must be a non-empty (N,) array of finite errors")
-    idx = rng.integers(0, e.size, size=(n_boot, e.size))
-    rmses = np.sqrt(np.mean(e[idx] ** 2, axis=1))
-    lo, hi = np.quantile(rmses, [(1 - level) / 2, (1 + level) / 2])
-    return float(lo), float(hi)
 
 
 # ---------------------------------------------------------------------- scenario variants
@@ -152,124 +122,6 @@ def apply_parameters(scenario: Scenario, values: Mapping[str, float]) -> tuple[S
         else:
             raise InvalidInputError(f"sweep parameter must be one of {', '.join(PARAMETERS)}, got {name!r}")
     return scenario, latency_s
-
-
-# ---------------------------------------------------------------------- results
-@dataclass(frozen=True)
-class ThrowSummary:
-    """What a sweep keeps of one throw (computed on the worker, so little travels back)."""
-
-    outcome: str
-    final_error_m: float  # the last predicted crossing (module docstring) vs the truth [m]; NaN if none
-
-
-@dataclass(frozen=True)
-class SweepPoint:
-    """One grid point: its parameter values and the statistics of its throws."""
-
-    values: tuple[float, ...]
-    n_throws: int
-    outcomes: tuple[tuple[str, int], ...]    # (outcome, count) in `OUTCOMES` order
-    catch_rate: float
-    catch_rate_ci: tuple[float, float]       # 95 % Wilson
-    n_predicted: int                         # throws with a final prediction (the RMSE's sample)
-    crossing_rmse_m: float                   # NaN when n_predicted == 0
-    crossing_rmse_ci_m: tuple[float, float]  # 95 % percentile bootstrap
-
-    @property
-    def n_caught(self) -> int:
-        return dict(self.outcomes)["caught"]
-
-
-@dataclass(frozen=True)
-class SweepResult:
-    """A finished sweep; `points` in grid order (the last parameter varies fastest)."""
-
-    scenario: str
-    estimator: str
-    seed: int
-    mode: str
-    n_throws: int
-    parameters: tuple[str, ...]
-    grids: tuple[tuple[float, ...], ...]
-    points: tuple[SweepPoint, ...]
-
-    def rows(self) -> list[dict[str, Any]]:
-        """One dict per point: the CSV's rows (rates as fractions, RMSE in m)."""
-        out = []
-        for p in self.points:
-            row: dict[str, Any] = dict(zip(self.parameters, p.values))
-            row.update(n_throws=p.n_throws, caught=p.n_caught, catch_rate=p.catch_rate,
-                       catch_rate_lo=p.catch_rate_ci[0], catch_rate_hi=p.catch_rate_ci[1],
-                       n_predicted=p.n_predicted, crossing_rmse_m=p.crossing_rmse_m,
-                       crossing_rmse_lo_m=p.crossing_rmse_ci_m[0], crossing_rmse_hi_m=p.crossing_rmse_ci_m[1])
-            row.update({o: n for o, n in p.outcomes if o != "caught"})
-            out.append(row)
-        return out
-
-    def csv_text(self) -> str:
-        buf = io.StringIO()
-        rows = self.rows()
-        writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: repr(v) if isinstance(v, float) else v for k, v in row.items()})
-        return buf.getvalue()
-
-    def as_dict(self) -> dict[str, Any]:
-        return {"scenario": self.scenario, "estimator": self.estimator, "seed": self.seed, "mode": self.mode,
-                "n_throws": self.n_throws, "parameters": list(self.parameters),
-                "grids": [list(g) for g in self.grids], "points": self.rows()}
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> SweepResult:
-        """The result `as_dict` wrote (e.g. ``estim sweep --json``), to re-plot it without re-running."""
-        try:
-            parameters = tuple(data["parameters"])
-            points = []
-            for row in data["points"]:
-                outcomes = tuple((o, int(row["caught"] if o == "caught" else row[o])) for o in OUTCOMES)
-                points.append(SweepPoint(
-                    values=tuple(float(row[p]) for p in parameters), n_throws=int(row["n_throws"]), outcomes=outcomes,
-                    catch_rate=float(row["catch_rate"]),
-                    catch_rate_ci=(float(row["catch_rate_lo"]), float(row["catch_rate_hi"])),
-                    n_predicted=int(row["n_predicted"]), crossing_rmse_m=float(row["crossing_rmse_m"]),
-                    crossing_rmse_ci_m=(float(row["crossing_rmse_lo_m"]), float(row["crossing_rmse_hi_m"]))))
-            return cls(scenario=str(data["scenario"]), estimator=str(data["estimator"]), seed=int(data["seed"]),
-                       mode=str(data["mode"]), n_throws=int(data["n_throws"]), parameters=parameters,
-                       grids=tuple(tuple(float(v) for v in g) for g in data["grids"]), points=tuple(points))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise InvalidInputError(f"not a sweep's JSON: {type(exc).__name__}: {exc}") from None
-
-    def table(self) -> str:
-        head = " ".join(f"{p:>19s}" for p in self.parameters)
-        lines = [f"sweep of {self.scenario} with {self.estimator}, {self.n_throws} throws per point "
-                 f"(seed {self.seed}, {self.mode})",
-                 f"{head} {'catch rate [95 % CI]':>26s} {'crossing RMSE [95 % CI]':>30s}"]
-        for p in self.points:
-            vals = " ".join(f"{v:19.4g}" for v in p.values)
-            rate = f"{100 * p.catch_rate:5.1f} % [{100 * p.catch_rate_ci[0]:5.1f}, {100 * p.catch_rate_ci[1]:5.1f}]"
-            rmse = (f"{1e3 * p.crossing_rmse_m:7.2f} mm [{1e3 * p.crossing_rmse_ci_m[0]:6.2f}, "
-                    f"{1e3 * p.crossing_rmse_ci_m[1]:6.2f}]" if p.n_predicted else "-")
-            lines.append(f"{vals} {rate:>26s} {rmse:>30s}")
-        return "\n".join(lines)
-
-
-def _summarise(point_index: int, values: tuple[float, ...], summaries: Sequence[ThrowSummary],
-               seed: int) -> SweepPoint:
-    n = len(summaries)
-    counts = tuple((o, sum(s.outcome == o for s in summaries)) for o in OUTCOMES)
-    caught = dict(counts)["caught"]
-    errors = np.array([s.final_error_m for s in summaries if math.isfinite(s.final_error_m)])
-    if errors.size:
-        rmse = float(np.sqrt(np.mean(errors**2)))
-        rng = np.random.default_rng(np.random.SeedSequence([seed, point_index]))
-        ci = bootstrap_rmse_interval(errors, rng)
-    else:
-        rmse, ci = math.nan, (math.nan, math.nan)
-    return SweepPoint(values=values, n_throws=n, outcomes=counts, catch_rate=caught / n,
-                      catch_rate_ci=wilson_interval(caught, n), n_predicted=int(errors.size),
-                      crossing_rmse_m=rmse, crossing_rmse_ci_m=ci)
 
 
 # ---------------------------------------------------------------------- the sweep
@@ -345,7 +197,7 @@ def run_sweep(
     fn = functools.partial(_sweep_throw, scenario, parameters, name, seed, mode)
     summaries = parallel_map(fn, items, executor=executor, chunk_size=1, progress=progress,
                              desc=f"sweep {scenario.name} over {' x '.join(parameters)}", unit="throw")
-    out = tuple(_summarise(j, values, summaries[j * n_throws:(j + 1) * n_throws], seed)
+    out = tuple(summarise_point(j, values, summaries[j * n_throws:(j + 1) * n_throws], seed)
                 for j, values in enumerate(points))
     return SweepResult(scenario=scenario.name, estimator=name, seed=seed, mode=mode, n_throws=n_throws,
                        parameters=parameters, grids=tuple(grids), points=out)
@@ -416,60 +268,6 @@ def sweep_figure(result: SweepResult) -> Any:
     return fig
 
 
-def log_sweep(result: SweepResult, path: Path, *, png: bytes | None = None) -> Path:
-    """Write a Rerun recording of the sweep to `path` (.rrd): per line of the figure, the
-    catch rate [%] with its 95 % interval (``.../ci95``) and the RMSE [mm], as time series
-    over the first parameter's index (timeline ``<parameter>_index``); the table as a text
-    document; the figure as an image when `png` is given; a blueprint that shows all four."""
-    import matplotlib
-    import rerun as rr
-    import rerun.blueprint as rrb
-
-    rec = rr.RecordingStream("estim", recording_id=f"sweep-{result.scenario}-seed{result.seed}",
-                             make_default=False, make_thread_default=False, send_properties=False)
-    rec.set_log_time_enabled(False)
-    rec.set_log_tick_enabled(False)
-    timeline = f"{result.parameters[0]}_index"
-    blueprint = rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(rrb.TimeSeriesView(origin="sweep/catch_rate_pct", name=f"catch rate [%] vs {timeline}"),
-                         rrb.TimeSeriesView(origin="sweep/crossing_rmse_mm", name=f"crossing RMSE [mm] vs {timeline}")),
-            rrb.Vertical(rrb.Spatial2DView(origin="sweep/figure", name="figure (95 % intervals)"),
-                         rrb.TextDocumentView(origin="sweep/table", name="table")),
-        ),
-        collapse_panels=True,
-    )
-    rec.save(path, default_blueprint=blueprint)
-    try:
-        n2 = len(result.grids[1]) if len(result.parameters) == 2 else 1
-        colors = matplotlib.colormaps["viridis"](np.linspace(0.0, 0.9, n2))[:, :3]
-        for j in range(n2):
-            line = "all" if n2 == 1 else f"{result.parameters[1]}={result.grids[1][j]:g}"
-            rgb = tuple(int(255 * c) for c in colors[j])
-            rec.log(f"sweep/catch_rate_pct/{line}", rr.SeriesLines(names=f"catch rate, {line}", colors=rgb, widths=2),
-                    static=True)
-            rec.log(f"sweep/catch_rate_pct/{line}/ci95", rr.SeriesLines(names=[f"{line} 95 % low", f"{line} 95 % high"],
-                                                                         colors=[rgb, rgb], widths=[0.5, 0.5]),
-                    static=True)
-            rec.log(f"sweep/crossing_rmse_mm/{line}", rr.SeriesLines(names=f"RMSE, {line}", colors=rgb, widths=2),
-                    static=True)
-            for i in range(len(result.grids[0])):
-                p = result.points[i * n2 + j]
-                rec.set_time(timeline, sequence=i)
-                rec.log(f"sweep/catch_rate_pct/{line}", rr.Scalars([100 * p.catch_rate]))
-                rec.log(f"sweep/catch_rate_pct/{line}/ci95",
-                        rr.Scalars([100 * p.catch_rate_ci[0], 100 * p.catch_rate_ci[1]]))
-                if p.n_predicted:
-                    rec.log(f"sweep/crossing_rmse_mm/{line}", rr.Scalars([1e3 * p.crossing_rmse_m]))
-        rec.log("sweep/table", rr.TextDocument(result.table(), media_type="text/plain"), static=True)
-        if png is not None:
-            rec.log("sweep/figure", rr.EncodedImage(contents=png, media_type="image/png"), static=True)
-    finally:
-        rec.flush()
-        rec.disconnect()
-    return path
-
-
 def write_outputs(result: SweepResult, *, csv_path: Path | None = None, png_path: Path | None = None,
                   rrd_path: Path | None = None, overwrite: bool = False) -> list[Path]:
     """Write the CSV, the figure (PNG) and the Rerun recording that were asked for.
@@ -478,6 +276,8 @@ def write_outputs(result: SweepResult, *, csv_path: Path | None = None, png_path
     file without `overwrite` raises `OutputExistsError`, a missing folder or a wrong
     suffix `DatasetError`), then each is written to a temporary file and all are
     published together when every one is complete: an error or Ctrl-C leaves none.
+    The recording is written last (`estim.recording.write_sweep_recording`, through
+    its own temporary file), so the others are published only once it is.
     """
     targets = [(path, what, suffix) for path, what, suffix in
                ((csv_path, "sweep CSV", ".csv"), (png_path, "sweep figure", ".png"),
@@ -495,11 +295,13 @@ def write_outputs(result: SweepResult, *, csv_path: Path | None = None, png_path
         png = buf.getvalue()
     with contextlib.ExitStack() as stack:
         tmp = {what: stack.enter_context(atomic_output(path, overwrite=overwrite, what=what))
-               for path, what, _ in targets}
+               for path, what, _ in targets if what != "sweep recording"}
         if csv_path is not None:
             tmp["sweep CSV"].write_text(result.csv_text())
         if png_path is not None:
             tmp["sweep figure"].write_bytes(png)  # type: ignore[arg-type]
         if rrd_path is not None:
-            log_sweep(result, tmp["sweep recording"], png=png)
+            from estim.recording.sweep import write_sweep_recording
+
+            write_sweep_recording(rrd_path, result, png=png, overwrite=overwrite)
     return [Path(path) for path, _, _ in targets]

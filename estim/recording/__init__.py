@@ -16,7 +16,8 @@ Modules, one subject each: `streams` (files, viewer, spawning), `entities` (enti
 paths and timelines; the entity tree is listed there), `style` (one colour per
 estimator, fit and motor axis), `scene` (rig, ground, planes, frames, true ball),
 `series` (time series in columns), `estimates` (estimates, ellipsoids, the 2-D
-catch-plane view), `jacnet`, `blueprints` (default layouts), `writers`, `readback`.
+catch-plane view), `jacnet`, `blueprints` (default layouts), `writers`, `readback`,
+`sweep` (a design sweep's curves, table and figure).
 
 Timelines: ``frame`` (sequence: frame index from release) and ``time`` (duration [s]
 from release) on every per-frame row; ``cycle`` for the network of Jacobians.
@@ -103,6 +104,7 @@ from estim.recording.streams import (
     viewer_hint,
 )
 from estim.recording.style import BALL_GREEN, estimator_color, fit_color
+from estim.recording.sweep import log_sweep, sweep_blueprint, write_sweep_recording
 from estim.recording.writers import (
     ArmSeries,
     log_arm,
@@ -126,4 +128,5 @@ __all__ = [
     "log_true_trajectory", "new_recording", "open_outputs", "plane_view_mm", "recording_to", "save_recording",
     "set_frame_time", "view_entities", "viewer_executable", "viewer_hint", "workspace_bounds",
     "workspace_eye", "write_catch_recording", "write_dataset_recording", "write_throw_recording",
+    "log_sweep", "sweep_blueprint", "write_sweep_recording",
 ]

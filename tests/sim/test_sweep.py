@@ -12,18 +12,10 @@ import numpy as np
 import pytest
 
 from estim.errors import DatasetError, InvalidInputError, OutputExistsError
+from estim.evaluation.stats import Z_95, bootstrap_rmse_interval, wilson_interval
 from estim_cli import main
 from sim.scenario import load_scenario
-from sim.sweep import (
-    Z_95,
-    apply_parameters,
-    bootstrap_rmse_interval,
-    run_sweep,
-    wilson_interval,
-    with_baseline,
-    with_rate,
-    write_outputs,
-)
+from sim.sweep import apply_parameters, run_sweep, with_baseline, with_rate, write_outputs
 
 GRID = {"sigma_px": [0.5, 4.0], "latency_s": [0.0, 0.06]}
 N_THROWS = 2
@@ -167,7 +159,7 @@ def test_cli_sweep(tmp_path, capsys):
 
 
 def test_json_round_trip_replots_without_rerunning(serial_sweep, tmp_path):
-    from sim.sweep import SweepResult
+    from estim.evaluation.sweep import SweepResult
 
     back = SweepResult.from_dict(json.loads(json.dumps(serial_sweep.as_dict())))
     assert back.csv_text() == serial_sweep.csv_text()
