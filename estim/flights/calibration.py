@@ -22,6 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.stats import chi2
 
+from estim.evaluation.metrics import mahalanobis2
 from estim.flights.bounce import bounce_frame
 from estim.flights.events import MeasuredEvents
 from estim.flights.predictor import N_X, fit_map_lm, propagate_crossings, window
@@ -43,8 +44,7 @@ def coverage_d2(preds, events: Sequence[MeasuredEvents]) -> np.ndarray:
     out = np.full(len(events), np.nan)
     for i, (pr, ev) in enumerate(zip(preds, events, strict=True)):
         if pr.status == "ok" and ev.status == "ok":
-            d = (pr.p_world - ev.crossing_p_world)[:2]
-            out[i] = float(d @ np.linalg.solve(pr.cov_p[:2, :2], d))
+            out[i] = mahalanobis2((pr.p_world - ev.crossing_p_world)[:2], pr.cov_p[:2, :2])
     return out
 
 
