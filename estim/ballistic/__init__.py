@@ -2,18 +2,22 @@
 
 Rooms by role:
 
-- `sensors/` -- measurement models, each written once: `PixelModel` (n cameras),
-  `PointModel` (3-D points): h, H, R, gtsam factors;
-- `models` -- the motion model (gravity, drag, Magnus spin) and augmented
+- `sensors/` -- measurement models, each written once and free of any backend:
+  `PixelModel` (n cameras), `PointModel` (3-D points): h, H, R, observation groups,
+  a frame's 3-D point; any object with the documented protocol works too;
+- `models` -- the flight physics (gravity, drag, Magnus spin) and augmented
   parameter layouts; `priors` -- priors of estimated parameters;
-- `init` -- the one consensus initialiser; `gating` -- the one outlier policy;
-  `tracking` -- the causal driver every online backend shares;
-- `backends/` -- filterpy filters (`kalman`, `filter_tracker`), GTSAM smoothing
-  (`factor_graph`, `smoother`); `baselines` -- the thesis's method and "lsq";
+- `parts` -- the parts a `Tracker` is assembled from (`Motion`, the `Backend`,
+  `Initiator`, `Gater` and `Restarts` protocols); `tracker` -- the `Tracker`;
+  `init` -- the shipped initiator; `gating` -- the shipped gate and outlier policy;
+- `backends/` -- filterpy filters (`kalman`, `filter_backend`), GTSAM smoothing
+  (`factor_graph`, `gtsam_sensors`, `smoother`, `online_smoother`); `baselines` --
+  the thesis's method and "lsq";
+- `capabilities` -- the one table of what each backend can do;
 - `estimate` (the `BallisticEstimate` value), `crossing` (plane crossings with
   covariance), `crlb` (the Cramér-Rao bound);
-- `api` (`estimate_ballistic`, `OnlineTracker`), `registry` (estimators by
-  name, the `Tracker` protocol).
+- `api` (`estimate_ballistic`, `OnlineTracker`: the short forms), `registry`
+  (estimators by name, the `CausalEstimator` protocol).
 """
 
 from estim.ballistic.api import BATCH_METHODS, ONLINE_METHODS, OnlineTracker, estimate_ballistic
@@ -23,23 +27,32 @@ from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.priors import ParamPrior
-from estim.ballistic.registry import BatchTracker, EstimatorSpec, Tracker
+from estim.ballistic.parts import Backend, Gater, Initiator, Motion, RestartPolicy, Restarts
+from estim.ballistic.registry import BatchTracker, CausalEstimator, EstimatorSpec
+from estim.ballistic.tracker import Tracker
 from estim.ballistic.sensors import PixelModel, PointModel
 
 __all__ = [
     "BATCH_METHODS",
     "ONLINE_METHODS",
+    "Backend",
     "BallisticEstimate",
     "BallisticModel",
     "BatchTracker",
+    "CausalEstimator",
     "Crossing",
     "EstimatorSpec",
+    "Gater",
+    "Initiator",
+    "Motion",
     "OnlineTracker",
     "OutlierPolicy",
     "ParamLayout",
     "ParamPrior",
     "PixelModel",
     "PointModel",
+    "RestartPolicy",
+    "Restarts",
     "Tracker",
     "crlb_crossing",
     "estimate_ballistic",

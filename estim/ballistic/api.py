@@ -14,11 +14,9 @@ The first argument is the sensor: an `estim.Rig` / `StereoRig` (pixels, with
 
 Method names are ``<backend>[_drag][_spin]``; the suffix names the physical
 parameters the estimator estimates, and `BallisticEstimate.method` is always
-such a name, so it passes back in as ``method=`` unchanged. Batch backends:
-"thesis" (DLT + eq. 8.7, Lund 2002; stereo pixels only), "lsq" (one linear
-solve), "kf" (linear Kalman filter on 3-D points + RTS), "ekf", "ukf" (on the
-raw measurements), "gtsam" (factor-graph smoothing, LM). Online: "kf", "ekf",
-"ukf", "isam2", "fixed_lag".
+such a name, so it passes back in as ``method=`` unchanged. What each backend
+can do (batch, online, which parameters it estimates, which options it takes)
+is the one table of `capabilities`.
 
 Motion: ``drag`` None (no drag, the thesis), a number k [1/m] (known
 quadratic drag), or "estimate"; ``spin`` None, a vector omega (3,) [rad/s]
@@ -26,7 +24,9 @@ quadratic drag), or "estimate"; ``spin`` None, a vector omega (3,) [rad/s]
 ``magnus_k`` the ball's k_M. Drag and spin are estimated by ekf, ukf, gtsam,
 isam2 and fixed_lag.
 
-Outliers: every backend starts from the same consensus initialiser
+Both are short forms of a `tracker.Tracker` assembled from parts (`parts`):
+`OnlineTracker` is one (built from names), and `estimate_ballistic` runs one over the track (or a
+batch solver). Outliers: every backend starts from the same consensus initialiser
 (`init.RobustInitialiser`) and gates every measurement against the prediction
 (`gating`); ``robust`` ("huber" or "cauchy") adds a robust kernel to the GTSAM
 factors, and makes the batch methods (gtsam, thesis, lsq) remove the
@@ -37,30 +37,32 @@ flagged "outliers").
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from estim.ballistic import capabilities as caps
 from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.models import DEFAULT_G, BallisticModel, ParamLayout, check_process_noise
+from estim.ballistic.parts import Motion
 from estim.ballistic.priors import ParamPrior
 from estim.ballistic.sensors import PixelModel, PointModel, SensorModel, as_sensor
+from estim.ballistic.tracker import Tracker
 from estim.errors import InvalidInputError
 from estim.typing import ArrayLike
 
-BATCH_METHODS = ("thesis", "lsq", "kf", "ekf", "ukf", "gtsam")
-ONLINE_METHODS = ("kf", "ekf", "ukf", "isam2", "fixed_lag")
-ESTIMATES_PARAMETERS = ("ekf", "ukf", "gtsam", "isam2", "fixed_lag")
+BATCH_METHODS = caps.BATCH_BACKENDS
+ONLINE_METHODS = caps.ONLINE_BACKENDS
 DragOption = float | str | None
 SpinOption = ArrayLike | str | None
+split_name = caps.split_name
 
 
-def split_name(name: str) -> tuple[str, bool, bool]:
-    """(backend, estimates drag, estimates spin) of ``<backend>[_drag][_spin]``, unchecked."""
-    rest, spin = (name[:-5], True) if name.endswith("_spin") else (name, False)
-    rest, drag = (rest[:-5], True) if rest.endswith("_drag") else (rest, False)
-    return rest, drag, spin
+def _estimators(allowed: tuple[str, ...], parameter: str | None = None) -> str:
+    """The backends of `allowed` (that can estimate `parameter`), for messages."""
+    return ", ".join(b for b in allowed if parameter is None or parameter in caps.BACKENDS[b].estimates)
 
 
 def parse_method(method: object, allowed: tuple[str, ...]) -> tuple[str, bool, bool]:
@@ -68,85 +70,123 @@ def parse_method(method: object, allowed: tuple[str, ...]) -> tuple[str, bool, b
     if not isinstance(method, str) or not method:
         raise InvalidInputError(f"method must be a name such as {', '.join(allowed)} (with _drag / _spin suffixes "
                                 f"where the backend estimates them), got {method!r}")
-    rest, drag, spin = split_name(method)
+    rest, drag, spin = caps.split_name(method)
     if rest not in allowed:
         raise InvalidInputError(f"method must be one of {', '.join(allowed)} (with _drag / _spin suffixes where the "
                                 f"backend estimates them), got {method!r}")
-    if (drag or spin) and rest not in ESTIMATES_PARAMETERS:
+    if (drag or spin) and not caps.BACKENDS[rest].estimates:
         raise InvalidInputError(f"method {rest!r} cannot estimate drag or spin; use one of "
-                                f"{', '.join(b for b in ESTIMATES_PARAMETERS if b in allowed)}")
+                                f"{_estimators(allowed, 'drag')}")
     return rest, drag, spin
 
 
-def _motion(method: str, allowed: tuple[str, ...], g: object, drag: object, spin: object,
-            magnus_k: object) -> tuple[str, BallisticModel, ParamLayout]:
-    """The backend, the model (known parameters) and the layout (estimated ones) of a call."""
+def _number(value: object, message: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise InvalidInputError(message)
+    return float(value)
+
+
+def motion_of(method: str, allowed: tuple[str, ...], g: object, drag: object, spin: object,
+              magnus_k: object, prior: object = None) -> tuple[str, Motion]:
+    """The backend and the `Motion` (model with the known parameters, layout of the estimated
+    ones, priors) of the public API's arguments, checked against the backend's capabilities."""
     backend, est_drag, est_spin = parse_method(method, allowed)
-    if isinstance(g, bool) or not isinstance(g, (int, float, np.floating, np.integer)):
-        raise InvalidInputError(f"g must be a number [m/s^2], got {g!r}")
+    can = caps.BACKENDS[backend]
+    g = _number(g, f"g must be a number [m/s^2], got {g!r}")
     k = 0.0
     if isinstance(drag, str):
         if drag != "estimate":
             raise InvalidInputError(f"drag must be None, a drag constant k [1/m] or 'estimate', got {drag!r}")
-        if backend not in ESTIMATES_PARAMETERS:
+        if "drag" not in can.estimates:
             raise InvalidInputError(f"method {backend!r} cannot estimate the drag constant; use one of "
-                                    f"{', '.join(b for b in ESTIMATES_PARAMETERS if b in allowed)}, or give k")
+                                    f"{_estimators(allowed, 'drag')}, or give k")
         est_drag = True
     elif drag is not None:
         if est_drag:
             raise InvalidInputError(f"method {method!r} estimates the drag constant, so drag cannot also be given "
                                     f"as {drag!r}; use method {backend!r} with a known k")
-        if isinstance(drag, bool) or not isinstance(drag, (int, float, np.floating, np.integer)) \
-                or not math.isfinite(drag) or drag < 0:
+        k = _number(drag, f"drag must be a finite k >= 0 [1/m], None or 'estimate', got {drag!r}")
+        if not math.isfinite(k) or k < 0:
             raise InvalidInputError(f"drag must be a finite k >= 0 [1/m], None or 'estimate', got {drag!r}")
-        k = float(drag)
     omega = (0.0, 0.0, 0.0)
     if isinstance(spin, str):
         if spin != "estimate":
             raise InvalidInputError(f"spin must be None, a vector omega (3,) [rad/s] or 'estimate', got {spin!r}")
-        if backend not in ESTIMATES_PARAMETERS:
+        if "spin" not in can.estimates:
             raise InvalidInputError(f"method {backend!r} cannot estimate the spin; use one of "
-                                    f"{', '.join(b for b in ESTIMATES_PARAMETERS if b in allowed)}, or give omega")
+                                    f"{_estimators(allowed, 'spin')}, or give omega")
         est_spin = True
     elif spin is not None:
         if est_spin:
             raise InvalidInputError(f"method {method!r} estimates the spin, so spin cannot also be given")
-        try:
-            w = np.asarray(spin, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise InvalidInputError(f"spin must be a vector omega (3,) [rad/s], got {spin!r}") from None
-        if w.shape != (3,) or not np.isfinite(w).all():
-            raise InvalidInputError(f"spin must be 3 finite numbers [rad/s], got {spin!r}")
-        omega = tuple(float(c) for c in w)
-    if isinstance(magnus_k, bool) or not isinstance(magnus_k, (int, float, np.floating, np.integer)) \
-            or not math.isfinite(magnus_k) or magnus_k < 0:
+        omega = _spin_vector(spin)
+    magnus = _number(magnus_k, f"magnus_k must be a finite number >= 0 (the ball's Magnus constant), got {magnus_k!r}")
+    if not math.isfinite(magnus) or magnus < 0:
         raise InvalidInputError(f"magnus_k must be a finite number >= 0 (the ball's Magnus constant), got {magnus_k!r}")
-    if (est_spin or any(omega)) and magnus_k == 0:
+    if (est_spin or any(omega)) and magnus == 0:
         raise InvalidInputError("spin needs the ball's Magnus constant: give magnus_k > 0 "
                                 "(a = -k |v| v + k_M (omega x v) - g e_z)")
-    model = BallisticModel(float(g), k, magnus_k=float(magnus_k), spin_radps=omega)
-    layout = ParamLayout(est_drag, est_spin)
-    if backend in ("thesis", "lsq", "kf") and not model.is_linear:
+    model = BallisticModel(g, k, magnus_k=magnus, spin_radps=omega)
+    if not can.nonlinear_motion and not model.is_linear:
         raise InvalidInputError(f"method {backend!r} is linear and has no drag or spin model; use ekf, ukf or gtsam")
-    return backend, model, layout
-
-
-def _check_q(process_noise_q: object, backend: str) -> float:
-    q = check_process_noise(process_noise_q)
-    if q > 0 and backend in ("thesis", "lsq"):
-        raise InvalidInputError(f"method {backend!r} is a deterministic fit and takes no process noise; "
-                                "use kf, ekf, ukf or gtsam")
-    return q
-
-
-def _check_prior_policy(prior: object, policy: object) -> tuple[ParamPrior | None, OutlierPolicy]:
     if prior is not None and not isinstance(prior, ParamPrior):
         raise InvalidInputError(f"prior must be an estim.ballistic.ParamPrior, got {type(prior).__name__}")
+    return backend, Motion(model, ParamLayout(est_drag, est_spin), prior)
+
+
+def _spin_vector(spin: object) -> tuple[float, float, float]:
+    """A known spin omega (3,) [rad/s], refusing strings and booleans as numbers."""
+    items = spin.tolist() if isinstance(spin, np.ndarray) else spin
+    if isinstance(items, (list, tuple)) and any(isinstance(c, (bool, str, np.bool_)) for c in items):
+        raise InvalidInputError(f"spin must be a vector omega of 3 numbers [rad/s], got {spin!r}")
+    try:
+        w = np.asarray(spin, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"spin must be a vector omega (3,) [rad/s], got {spin!r}") from None
+    if w.shape != (3,) or not np.isfinite(w).all():
+        raise InvalidInputError(f"spin must be 3 finite numbers [rad/s], got {spin!r}")
+    return tuple(float(c) for c in w)
+
+
+@dataclass(frozen=True)
+class Assembly:
+    """The checked arguments of `estimate_ballistic` / `OnlineTracker`: what a backend is built from."""
+
+    backend: str
+    sensor: SensorModel
+    motion: Motion
+    process_noise_q: float
+    robust: str | None
+    policy: OutlierPolicy
+
+
+def assemble(method: object, allowed: tuple[str, ...], sensor: Any, *, sigma_px: object, g: object, drag: object,
+             spin: object, magnus_k: object, robust: object, process_noise_q: object, prior: object,
+             policy: object) -> Assembly:
+    """Check the public API's arguments once, against the backend's row of `capabilities`."""
+    backend, motion = motion_of(method, allowed, g, drag, spin, magnus_k, prior)
+    can = caps.BACKENDS[backend]
+    s = as_sensor(sensor, sigma_px)
+    q = check_process_noise(process_noise_q)
+    if q > 0 and not can.process_noise:
+        raise InvalidInputError(f"method {backend!r} is a deterministic fit and takes no process noise; "
+                                "use kf, ekf, ukf or gtsam")
     if policy is None:
         policy = OutlierPolicy()
     if not isinstance(policy, OutlierPolicy):
         raise InvalidInputError(f"policy must be an estim.ballistic.OutlierPolicy, got {type(policy).__name__}")
-    return prior, policy
+    if robust not in (None, "huber", "cauchy"):
+        raise InvalidInputError(f"robust must be None, 'huber' or 'cauchy', got {robust!r}")
+    if robust is not None and not can.robust:
+        if backend in caps.ONLINE_BACKENDS and allowed == caps.ONLINE_BACKENDS:
+            raise InvalidInputError(f"robust={robust!r} is a GTSAM option; the filters gate outliers against "
+                                    "their prediction")
+        raise InvalidInputError(f"robust={robust!r} is for gtsam, thesis and lsq; the filter {backend!r} gates "
+                                "outliers against its prediction instead")
+    if can.stereo_only and not (isinstance(s, PixelModel) and s.n_cameras == 2):
+        raise InvalidInputError(f"method {backend!r} is the thesis's stereo method: it needs a 2-camera rig "
+                                "(use 'lsq' or 'gtsam' for other sensors)")
+    return Assembly(backend, s, motion, q, robust, policy)  # type: ignore[arg-type]
 
 
 def estimate_ballistic(
@@ -168,15 +208,16 @@ def estimate_ballistic(
 
     Parameters
     ----------
-    sensor : Rig, StereoRig, PixelModel or PointModel
+    sensor : Rig, StereoRig, PixelModel, PointModel or any sensor model
     track : PixelTrack (StereoTrack) or PointTrack
         The sensor's detections; NaN = missing.
     method : str
-        ``<backend>[_drag][_spin]`` with backend "thesis", "lsq", "kf", "ekf", "ukf", "gtsam".
+        ``<backend>[_drag][_spin]`` with a batch backend of `capabilities`
+        ("thesis", "lsq", "kf", "ekf", "ukf", "gtsam").
     sigma_px : float, optional
         Pixel noise standard deviation [px] when `sensor` is a rig (default 0.5).
     g : float
-        Gravity [m/s^2] (the thesis uses 9.82).
+        Gravity [m/s^2] (default `estim.ballistic.DEFAULT_G`, the thesis's 9.82).
     drag, spin, magnus_k
         Motion model (module docstring).
     robust : None, "huber" or "cauchy"
@@ -195,48 +236,50 @@ def estimate_ballistic(
     InsufficientDataError
         Too few usable frames for the method.
     """
-    backend, model, layout = _motion(method, BATCH_METHODS, g, drag, spin, magnus_k)
-    s = as_sensor(sensor, sigma_px)
-    q = _check_q(process_noise_q, backend)
-    prior, policy = _check_prior_policy(prior, policy)
-    if robust not in (None, "huber", "cauchy"):
-        raise InvalidInputError(f"robust must be None, 'huber' or 'cauchy', got {robust!r}")
-    if robust is not None and backend in ("kf", "ekf", "ukf"):
-        raise InvalidInputError(f"robust={robust!r} is for gtsam, thesis and lsq; the filter {backend!r} gates "
-                                "outliers against its prediction instead")
-    frames_check = s.frames(track)  # the track type must match the sensor
-    del frames_check
-    if backend == "thesis":
+    a = assemble(method, BATCH_METHODS, sensor, sigma_px=sigma_px, g=g, drag=drag, spin=spin, magnus_k=magnus_k,
+                 robust=robust, process_noise_q=process_noise_q, prior=prior, policy=policy)
+    a.sensor.frames(track)  # the track type must match the sensor
+    m = a.motion
+    if a.backend == "thesis":
         from estim.ballistic.baselines import estimate_thesis
 
-        if not isinstance(s, PixelModel) or s.n_cameras != 2:
-            raise InvalidInputError("method 'thesis' is the thesis's stereo method: it needs a 2-camera rig "
-                                    "(use 'lsq' or 'gtsam' for other sensors)")
-        return estimate_thesis(s, track, model=model, robust=robust, policy=policy)
-    if backend == "lsq":
+        return estimate_thesis(a.sensor, track, model=m.model, robust=a.robust, policy=a.policy)
+    if a.backend == "lsq":
         from estim.ballistic.baselines import estimate_lsq
 
-        return estimate_lsq(s, track, model=model, robust=robust, policy=policy)
-    if backend in ("kf", "ekf", "ukf"):
-        from estim.ballistic.backends.filter_tracker import estimate_filter
+        return estimate_lsq(a.sensor, track, model=m.model, robust=a.robust, policy=a.policy)
+    if a.backend in ("kf", "ekf", "ukf"):
+        from estim.ballistic.backends.filter_backend import estimate_filter
 
-        return estimate_filter(s, track, backend, model=model, layout=layout, prior=prior, process_noise_q=q,
-                               policy=policy)
+        return estimate_filter(a.sensor, track, a.backend, model=m.model, layout=m.layout, prior=m.prior,
+                               process_noise_q=a.process_noise_q, policy=a.policy)
     from estim.ballistic.backends.smoother import estimate_gtsam
 
-    return estimate_gtsam(s, track, model=model, layout=layout, prior=prior, process_noise_q=q, robust=robust,
-                          policy=policy)
+    return estimate_gtsam(a.sensor, track, model=m.model, layout=m.layout, prior=m.prior,
+                          process_noise_q=a.process_noise_q, robust=a.robust, policy=a.policy)
 
 
-class OnlineTracker:
-    """A causal estimator fed one frame at a time (the `Tracker` protocol).
+def online_backend(a: Assembly, lag_s: object = 0.3) -> Any:
+    """The shipped `parts.Backend` of checked arguments (an online backend of `capabilities`)."""
+    if a.backend in ("kf", "ekf", "ukf"):
+        from estim.ballistic.backends.filter_backend import FilterBackend
+
+        return FilterBackend(a.backend, a.sensor, a.motion, a.process_noise_q)
+    from estim.ballistic.backends.online_smoother import SmootherBackend
+
+    return SmootherBackend(a.backend, a.sensor, a.motion, a.process_noise_q, robust=a.robust, lag_s=lag_s)
+
+
+class OnlineTracker(Tracker):
+    """A `tracker.Tracker` assembled from names: the short form of the causal estimators.
 
     ``update(t_s, z)`` returns the estimate after that frame (using frames up
     to it only), or None while there are too few frames to initialise; z is
     (n, 2) pixels [px] for a rig / `PixelModel`, or (3,) [m] for a `PointModel`
     (with an optional ``cov=`` (3, 3)). Methods ``<backend>[_drag][_spin]`` with
-    backend "kf", "ekf", "ukf" (filterpy), "isam2", "fixed_lag" (GTSAM); the
-    other options as in `estimate_ballistic`. ``reset()`` forgets the track.
+    an online backend of `capabilities` ("kf", "ekf", "ukf" with filterpy,
+    "isam2", "fixed_lag" with GTSAM); the other options as in `estimate_ballistic`;
+    the parts are the shipped ones (`Tracker` takes any). ``reset()`` forgets the track.
     """
 
     def __init__(
@@ -255,45 +298,13 @@ class OnlineTracker:
         prior: ParamPrior | None = None,
         policy: OutlierPolicy | None = None,
     ) -> None:
-        backend, model, layout = _motion(method, ONLINE_METHODS, g, drag, spin, magnus_k)
-        s = as_sensor(sensor, sigma_px)
-        q = _check_q(process_noise_q, backend)
-        prior, policy = _check_prior_policy(prior, policy)
-        if backend in ("kf", "ekf", "ukf"):
-            if robust is not None:
-                raise InvalidInputError(f"robust={robust!r} is a GTSAM option; the filters gate outliers against "
-                                        "their prediction")
-            from estim.ballistic.backends.filter_tracker import FilterTracker
-
-            self._impl = FilterTracker(s, backend, model=model, layout=layout, prior=prior, process_noise_q=q,
-                                       policy=policy)
-        else:
-            from estim.ballistic.backends.smoother import SmootherTracker
-
-            self._impl = SmootherTracker(s, backend, model=model, layout=layout, prior=prior, process_noise_q=q,
-                                         robust=robust, lag_s=lag_s, policy=policy)
-        self.sensor: SensorModel = s
-
-    @property
-    def method(self) -> str:
-        """The estimator's name (passes back in as ``method=``)."""
-        return self._impl.name
-
-    def update(self, t_s: float, z: ArrayLike, cov: ArrayLike | None = None) -> BallisticEstimate | None:
-        """Add one frame: t_s [s], z its measurement (pixels (n, 2) or a point (3,))."""
-        return self._impl.update(t_s, z, cov)
-
-    def reset(self) -> None:
-        """Forget the track: the next frame starts a new one."""
-        self._impl.reset()
-
-    @property
-    def estimate(self) -> BallisticEstimate | None:
-        """The latest estimate (None before initialisation)."""
-        return self._impl.estimate
+        a = assemble(method, ONLINE_METHODS, sensor, sigma_px=sigma_px, g=g, drag=drag, spin=spin,
+                     magnus_k=magnus_k, robust=robust, process_noise_q=process_noise_q, prior=prior, policy=policy)
+        super().__init__(a.sensor, a.motion, online_backend(a, lag_s), policy=a.policy)
 
     def __repr__(self) -> str:
         return f"OnlineTracker({self.method!r}, {self.sensor!r}, latest={self.estimate!r})"
 
 
-__all__ = ["BATCH_METHODS", "ONLINE_METHODS", "OnlineTracker", "PointModel", "estimate_ballistic", "parse_method"]
+__all__ = ["BATCH_METHODS", "ONLINE_METHODS", "Assembly", "OnlineTracker", "PointModel", "assemble",
+           "estimate_ballistic", "motion_of", "online_backend", "parse_method"]

@@ -99,7 +99,7 @@ class BallisticEstimate:
         object.__setattr__(self, "flags", tuple(self.flags))
 
     @classmethod
-    def _of_checked(cls, method: str, t_s: float, mean: FloatArray, cov: FloatArray, model: BallisticModel,
+    def of_checked(cls, method: str, t_s: float, mean: FloatArray, cov: FloatArray, model: BallisticModel,
                     drag_k_per_m: float | None, cov_full: FloatArray | None, t_first_s: float, n_frames: int,
                     info: dict[str, Any], flags: tuple[str, ...],
                     spin_radps: FloatArray | None) -> BallisticEstimate:

@@ -155,13 +155,18 @@ class RobustInitialiser:
                  n_init: int = DEFAULT_N_INIT_FRAMES, window: int = DEFAULT_INIT_WINDOW,
                  gate_probability: float = 0.9999) -> None:
         self.model, self.layout, self.prior = model, layout, prior
-        self.n_init, self.window = n_init, max(window, n_init)
+        self.n_init, self.window, self.gate_probability = n_init, max(window, n_init), gate_probability
         self._gates = chi2_gates(gate_probability, range(0, 3 * self.window + 1))
         self._points: list[tuple[float, TriangulatedPoint]] = []
         self.n_refused = 0          # points refused on their own (inconsistent triangulation)
 
     def reset(self) -> None:
+        """Drop the points offered so far (the count of refused points stays)."""
         self._points = []
+
+    def fresh(self) -> RobustInitialiser:
+        """A new, empty initialiser with the same settings."""
+        return RobustInitialiser(self.model, self.layout, self.prior, self.n_init, self.window, self.gate_probability)
 
     def __len__(self) -> int:
         return len(self._points)

@@ -1,4 +1,4 @@
-"""Estimators by name: one registry of specs, and the `Tracker` protocol every causal estimator follows.
+"""Estimators by name: one registry of specs, and the `CausalEstimator` protocol every causal estimator follows.
 
 A name is ``<backend>[_drag][_spin]``. The backend is the algorithm:
 
@@ -31,32 +31,24 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from estim.ballistic.api import (
-    BATCH_METHODS,
-    ESTIMATES_PARAMETERS,
-    ONLINE_METHODS,
-    OnlineTracker,
-    estimate_ballistic,
-    split_name,
-)
+from estim.ballistic import capabilities as caps
+from estim.ballistic.api import OnlineTracker, estimate_ballistic
 from estim.ballistic.estimate import BallisticEstimate
+from estim.ballistic.tracker import Tracker  # noqa: F401 - the assembled tracker, beside its protocol
 from estim.errors import InsufficientDataError, InvalidInputError
 from estim.typing import ArrayLike, FloatArray
 
-BATCH_BACKENDS: tuple[str, ...] = BATCH_METHODS
-ONLINE_BACKENDS: tuple[str, ...] = ONLINE_METHODS
-BACKENDS = tuple(dict.fromkeys(BATCH_BACKENDS + ONLINE_BACKENDS))
-PARAMETERS = ("drag", "spin")  # in the order their suffixes are written
+BATCH_BACKENDS: tuple[str, ...] = caps.BATCH_BACKENDS
+ONLINE_BACKENDS: tuple[str, ...] = caps.ONLINE_BACKENDS
+BACKENDS = tuple(caps.BACKENDS)
+PARAMETERS = caps.PARAMETERS
 
-# What each backend can estimate beyond [p, v], from the backends' own list
-# (`api.ESTIMATES_PARAMETERS`): a backend that learns to estimate a parameter
-# gains its names here without another edit.
-ESTIMABLE: Mapping[str, frozenset[str]] = MappingProxyType({
-    b: frozenset(PARAMETERS) if b in ESTIMATES_PARAMETERS else frozenset() for b in BACKENDS})
+# What each backend can estimate beyond [p, v], read from the one table (`capabilities`).
+ESTIMABLE: Mapping[str, frozenset[str]] = MappingProxyType({b: c.estimates for b, c in caps.BACKENDS.items()})
 
 
 @runtime_checkable
-class Tracker(Protocol):
+class CausalEstimator(Protocol):
     """A causal estimator: fed one frame at a time, it knows only the frames so far.
 
     ``update(t_s, z)`` adds the frame at time `t_s` [s] with its measurement `z`
@@ -72,13 +64,8 @@ class Tracker(Protocol):
     def reset(self) -> None: ...
 
 
-def _name_of(backend: str, estimate_drag: bool, estimate_spin: bool) -> str:
-    return backend + ("_drag" if estimate_drag else "") + ("_spin" if estimate_spin else "")
-
-
-def _split(name: str) -> tuple[str, bool, bool]:
-    """(backend, estimate_drag, estimate_spin) of a name, without checking capabilities."""
-    return split_name(name)
+_name_of = caps.name_of
+_split = caps.split_name
 
 
 def _estimated(name: str) -> set[str]:
@@ -89,15 +76,7 @@ def _estimated(name: str) -> set[str]:
 
 def names(online: bool | None = None) -> tuple[str, ...]:
     """Every registered estimator name (online=True: those with an online backend; False: batch)."""
-    backends = BACKENDS if online is None else (ONLINE_BACKENDS if online else BATCH_BACKENDS)
-    out = []
-    for backend in backends:
-        for drag in (False, True):
-            for spin in (False, True):
-                name = _name_of(backend, drag, spin)
-                if _estimated(name) <= ESTIMABLE[backend]:
-                    out.append(name)
-    return tuple(out)
+    return caps.estimator_names(online)
 
 
 @dataclass(frozen=True)
@@ -173,7 +152,7 @@ class EstimatorSpec:
 
     def make_tracker(self, sensor: object, *, sigma_px: float | None = None, g: float | None = None,
                      drag: float | None = None, spin: ArrayLike | None = None,
-                     magnus_k: float | None = None) -> Tracker:
+                     magnus_k: float | None = None) -> CausalEstimator:
         """A fresh causal estimator of this spec.
 
         Parameters
@@ -193,8 +172,8 @@ class EstimatorSpec:
 
         Returns
         -------
-        Tracker
-            An `OnlineTracker` for an online spec, a `BatchTracker` for a batch one.
+        CausalEstimator
+            An `OnlineTracker` (a `tracker.Tracker`) for an online spec, a `BatchTracker` for a batch one.
         """
         opts = self._options(sigma_px, g, drag, spin, magnus_k)
         if self.online:
@@ -355,15 +334,14 @@ class BatchTracker:
 
         if self._gtsam_args is None:
             o = self._options
-            _, model, layout = api._motion(self.spec.name, BATCH_BACKENDS, o.get("g", api.DEFAULT_G), o.get("drag"),
-                                           o.get("spin"), o.get("magnus_k", 0.0))
-            robust = o.get("robust")
-            if robust not in (None, "huber", "cauchy"):
-                raise InvalidInputError(f"robust must be None, 'huber' or 'cauchy', got {robust!r}")
-            self._gtsam_args = (api.as_sensor(self.sensor, o.get("sigma_px")), model, layout, robust)
-        sensor, model, layout, robust = self._gtsam_args
-        est, self._resume = estimate_gtsam_resumable(sensor, track, model=model, layout=layout, robust=robust,
-                                                     resume=self._resume)
+            self._gtsam_args = api.assemble(self.spec.name, BATCH_BACKENDS, self.sensor,
+                                            sigma_px=o.get("sigma_px"), g=o.get("g", api.DEFAULT_G),
+                                            drag=o.get("drag"), spin=o.get("spin"),
+                                            magnus_k=o.get("magnus_k", 0.0), robust=o.get("robust"),
+                                            process_noise_q=0.0, prior=None, policy=None)
+        a = self._gtsam_args
+        est, self._resume = estimate_gtsam_resumable(a.sensor, track, model=a.motion.model, layout=a.motion.layout,
+                                                     robust=a.robust, resume=self._resume)
         return est
 
     @property

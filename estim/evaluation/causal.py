@@ -1,7 +1,7 @@
 """What a causal estimator predicts after each frame, from the frames seen so far.
 
 The thesis judges its method by the crossing predicted after every sample
-(Lund 2002, Fig. 9.6-9.7); this runs any `Tracker` the same way and times it.
+(Lund 2002, Fig. 9.6-9.7); this runs any `CausalEstimator` the same way and times it.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 
 from estim.ballistic.crossing import Crossing
 from estim.ballistic.estimate import BallisticEstimate
-from estim.ballistic.registry import Tracker
+from estim.ballistic.registry import CausalEstimator
 from estim.errors import GeometryError
 from estim.geometry.plane import Plane
 from estim.typing import FloatArray
@@ -54,7 +54,7 @@ def predict(est: BallisticEstimate | None, plane: Plane) -> Prediction | None:
         return Prediction(est, None)
 
 
-def run_causally(tracker: Tracker, t_s: FloatArray, z: FloatArray, plane: Plane) -> CausalRun:
+def run_causally(tracker: CausalEstimator, t_s: FloatArray, z: FloatArray, plane: Plane) -> CausalRun:
     """Feed frames (t_s[k], z[k]) to `tracker` in order; predict the crossing of `plane` after each.
 
     An update that returns the very estimate of the frame before (a batch method

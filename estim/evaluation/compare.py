@@ -172,7 +172,7 @@ class Contender:
         """Whether the estimator's motion model has spin (given or estimated)."""
         return self.spec.estimate_spin or self.spin is not None
 
-    def make_tracker(self, setup: Setup) -> registry.Tracker:
+    def make_tracker(self, setup: Setup) -> registry.CausalEstimator:
         return self.spec.make_tracker(setup.sensor, sigma_px=setup.sigma_px, g=setup.g_mps2, drag=self.drag,
                                       spin=self.spin, magnus_k=setup.magnus_k if self.models_spin else None)
 

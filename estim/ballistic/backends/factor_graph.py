@@ -7,8 +7,8 @@ Variables (one pair per frame k with a measurement, `gtsam.symbol_shorthand`)::
     K(0) : double  drag constant k [1/m]          (only when estimated)
     W(0) : Vector3 spin omega in world [rad/s]    (only when estimated)
 
-Measurement factors come from the sensor model (`PixelModel.gtsam_factors`:
-native projection factors; `PointModel.gtsam_factors`: a PriorFactorPoint3).
+Measurement factors come from the sensor adapter (`gtsam_sensors.SensorFactors`:
+native projection factors for pixels, a PriorFactorPoint3 for points).
 
 The online graphs (`StateFactors`, at the end) hold one Vector6 per frame instead,
 X(k) = [p; v], with each frame's rows linearised at its prediction.
@@ -57,7 +57,7 @@ from gtsam.symbol_shorthand import K, P, V, W, X
 
 from estim.ballistic.models import BallisticModel, ParamLayout, process_noise
 from estim.ballistic.priors import DEFAULT_PRIOR, ParamPrior
-from estim.ballistic.sensors.base import robust_noise
+from estim.ballistic.backends.gtsam_sensors import robust_noise
 from estim.typing import FloatArray
 
 Q_FLOOR_M2PS3 = 1e-8     # process-noise floor that keeps q = 0 dynamics nearly hard [m^2/s^3] ...
@@ -366,7 +366,7 @@ def joint_marginal_covariance(graph: gtsam.NonlinearFactorGraph, values: gtsam.V
 
 
 # ---------------------------------------------------------------------- online graphs: one Vector6 per frame
-# The online smoothers (`smoother.SmootherTracker`) hold one variable X(k) = [p; v] per frame and
+# The online smoothers (`online_smoother.SmootherBackend`) hold one variable X(k) = [p; v] per frame and
 # take each frame as one factor that is linear in X(k) (module docstring of `smoother`): the
 # gravity-only graph is then linear, ISAM2 solves it exactly without relinearising, and the
 # marginal of the newest state is one 6x6 block of the root clique.
@@ -435,7 +435,7 @@ class StateFactors:
     ``mean = p^- + (H^T R^-1 H)^-1 H^T R^-1 (z - h(p^-))`` (the same quadratic up to a constant). The
     linearisation error is second order in |p - p^-|: the online estimate sits ~1e-5 m from
     the batch optimum of the pixel factors on the thesis throw, as ISAM2 with projection
-    factors and one Gauss-Newton step per frame did (`SmootherTracker.refine` relinearises).
+    factors and one Gauss-Newton step per frame did (`SmootherBackend.refine` relinearises).
     (A frame's triangulated point in its place is also exact to first order, but it is
     linearised at the triangulation, ~5 mm off in depth: 0.3 mm, 0.06 sigma, from the
     optimum on the same throw.)

@@ -1,7 +1,7 @@
-"""GTSAM factor-graph smoothing of the ballistic state: batch (`estimate_gtsam`), ISAM2 and
-fixed-lag (`SmootherTracker`), for any sensor and motion model (factors: `factor_graph`).
+"""Batch GTSAM factor-graph smoothing of the ballistic state (`estimate_gtsam`), for any sensor
+and motion model (factors: `factor_graph`; measurement factors: `gtsam_sensors`).
 
-Batch: the initial trajectory comes from the shared consensus initialiser
+The initial trajectory comes from the shared consensus initialiser
 (`init.RobustInitialiser`) over the first frames (with gravity only, refined on
 every frame's measurements by `warm_start.gravity_start`), propagated through the model
 to every frame; then Gauss-Newton (QR, a chain ordering) to a relative error
@@ -11,25 +11,12 @@ detection, a poor start) Levenberg-Marquardt solves from the same start; with
 parameters estimated and q below `CONTINUATION_Q_M2PS3`, LM first solves with
 soft dynamics, then with the requested q (a handful of steps instead of ~40).
 Outliers: after the solve every observation's whitened residual is
-chi-square-tested (2 dof per camera, 3 per point); failures are flagged
-("outliers", info["outliers_rejected"]) and, with ``robust=`` given, removed and
-the graph solved again. `estimate_gtsam_resumable` keeps the consensus start for a
-re-run on more frames (`registry.BatchTracker`).
+chi-square-tested (per observation group: 2 dof per camera, 3 per point); failures
+are flagged ("outliers", info["outliers_rejected"]) and, with ``robust=`` given,
+removed and the graph solved again. `estimate_gtsam_resumable` keeps the consensus
+start for a re-run on more frames (`registry.BatchTracker`).
 
-Online: `SmootherTracker` is a `tracking.GatedTracker`: the consensus
-initialiser starts the graph from its inlier frames, and every later frame is
-gated against the prediction before its factors enter the graph, so an outlier
-never reaches ISAM2 (a robust kernel cannot save a state that already took one).
-Its graph holds one Vector6 X(k) = [p; v] per frame (`factor_graph.StateFactors`):
-each frame's measured rows enter as one factor linear in X(k), linearised at the
-prediction; the gravity step is one linear factor, drag and spin one Python factor.
-The gravity-only graph is linear: ISAM2 (QR) solves it exactly without
-relinearising, and the marginal covariance of the newest state is one 6x6 block of
-the root clique. After `REFINE_AT_FRAMES` frames the older frames are linearised
-again at their estimates; the newest state then sits within ~1e-5 m (0.004 sigma)
-of the batch optimum of the pixel factors on the frames so far, and `refine`
-brings it onto it. ISAM2 keeps the whole track; the fixed-lag smoother
-marginalises what is older than `lag_s`.
+The online smoothers (ISAM2, fixed-lag) are `online_smoother.SmootherBackend`.
 """
 
 from __future__ import annotations
@@ -44,19 +31,18 @@ import numpy as np
 from gtsam.symbol_shorthand import K, P, V, W, X
 
 from estim.ballistic.backends import factor_graph as fg
+from estim.ballistic.backends.gtsam_sensors import SensorFactors, check_robust
 from estim.ballistic.backends.warm_start import gravity_start
 from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.init import InitResult, RobustInitialiser, insufficient_data
 from estim.ballistic.models import BallisticModel, ParamLayout, check_process_noise
 from estim.ballistic.priors import ParamPrior
-from estim.ballistic.sensors.base import ROBUST_KERNELS, Frame, SensorModel, chi2_gates
-from estim.ballistic.tracking import FEW_FRAMES, GatedTracker
+from estim.ballistic.sensors.base import Frame, SensorModel, chi2_gates
+from estim.ballistic.tracker import FEW_FRAMES
 from estim.errors import InvalidInputError
 from estim.typing import BoolArray, FloatArray
 
-RELINEARIZE_THRESHOLD = 1e-4   # ISAM2: relinearise variables whose delta exceeds this [m, m/s, 1/m, rad/s]
-NONLINEAR_RELINEARIZE_SKIP = 10   # ISAM2 updates between relinearisations with drag or spin
 LM_MAX_ITERATIONS = 100
 GN_MAX_ITERATIONS = 10
 GN_RELATIVE_TOL = 1e-9        # Gauss-Newton stops when the error falls by less (then within ~1e-8 m of LM's optimum)
@@ -64,17 +50,7 @@ GN_STEP_TOL = 1e-6            # ... or after a step with no entry longer [m, m/s
                               # then ~1e-9 (measured near the optimum: each step shrinks it 400-800x, and the
                               # first step from a consensus start, centimetres off, 100x)
 CONTINUATION_Q_M2PS3 = 0.1     # first-stage process noise when parameters are estimated [m^2/s^3]
-# Online: after this many frames of a track, every frame is linearised again at its estimate
-# (`SmootherTracker.refine_measurements`). The early frames were linearised at predictions a few mm
-# off; later predictions are good to ~0.1 mm. 1.5x apart: on average < 3 rebuilt factors per frame.
-REFINE_AT_FRAMES = frozenset(round(6 * 1.5**i) for i in range(6))      # 6, 9, 14, 20, 30, 46
 BATCH_CARRY_SPAN_S = 2.0        # batch start carried in one vectorised pass up to this span [s]
-SMOOTHERS = ("isam2", "fixed_lag")
-
-
-def _check_robust(robust: object) -> None:
-    if robust not in ROBUST_KERNELS:
-        raise InvalidInputError(f"robust must be None, 'huber' or 'cauchy', got {robust!r}")
 
 
 def _levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
@@ -255,13 +231,14 @@ class Resume:
     was: a resumed solve is the cold solve, bit for bit, without the consensus (a third
     of a re-run's cost with drag). `first_t_s`, `n_frames`: the frames it came from (a
     resume for other frames is ignored). (Starting from the last solution instead saves
-    no further Gauss-Newton steps: measured on tennis throws.)
+    no further Gauss-Newton steps.) `factors`: the sensor's factor builder, with its cameras.
     """
 
     start: InitResult
     n_refused: int
     first_t_s: float
     n_frames: int
+    factors: SensorFactors
 
 
 def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: BallisticModel = BallisticModel(),
@@ -271,14 +248,16 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
                              resume: Resume | None = None) -> tuple[BallisticEstimate, Resume]:
     """`estimate_gtsam`, with the consensus start of `resume` when it comes from the same
     track's first frames; also returns the `Resume` of this solve."""
-    _check_robust(robust)
+    check_robust(robust)
     process_noise_q = check_process_noise(process_noise_q)
     measured = [(f, r) for f in sensor.frames(track) for r in (sensor.rows(f),) if r.any()]
     frames, rows = [f for f, _ in measured], [r for _, r in measured]
-    if resume is not None and frames and resume.first_t_s == frames[0].t_s and resume.n_frames <= len(frames):
-        start, n_refused = resume.start, resume.n_refused
+    if resume is not None and frames and resume.first_t_s == frames[0].t_s and resume.n_frames <= len(frames) \
+            and resume.factors.sensor is sensor and resume.factors.robust == robust:
+        start, n_refused, sensor_factors = resume.start, resume.n_refused, resume.factors
     else:
         start, n_refused = initial_trajectory(sensor, frames, model, layout, prior, policy)
+        sensor_factors = SensorFactors(sensor, robust)
     q = fg.q_effective(process_noise_q, sensor.noise_scale(), sensor.noise_unit)
     gates = chi2_gates(policy.gate_probability, range(0, sensor.dim + 1))
     x_ref, t_ref = start.x, start.t_ref_s
@@ -296,7 +275,7 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
         for f in fg.batch_dynamics_factors(np.diff([fr.t_s for fr in frames]), model, layout, q_m2ps3):
             graph.add(f)
         for k, (frame, r) in enumerate(zip(frames, rows_used)):
-            for f in sensor.gtsam_factors(P(k), frame, r, robust):
+            for f in sensor_factors.factors(P(k), frame, r):
                 graph.add(f)
             fg.insert_state(values, k, xs[k])
         return graph, values
@@ -339,14 +318,14 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
         flags.append("few_frames")
     if not converged:
         flags.append("not_converged")
-    n_obs_flagged = n_flagged // (2 if sensor.noise_unit == "px" else 3)     # each observation flags its 2 or 3 rows
+    n_obs_flagged = _observations_flagged(sensor, flagged)
     info = {"iterations": iterations, "initial_error": errors["initial"],
             "final_error": errors["final"], "n_factors": int(graph.size()), "q_m2ps3": q,
             "outliers_rejected": n_refused + start.n_outliers + n_obs_flagged, "reinitialised": 0,
             "n_rejected": n_refused + start.n_outliers + n_obs_flagged}
-    est = _estimate("gtsam" + layout.suffix, model, layout, frames[n].t_s, x, cov, frames[0].t_s, len(frames),
+    est = smoothed_estimate("gtsam" + layout.suffix, model, layout, frames[n].t_s, x, cov, frames[0].t_s, len(frames),
                     info, tuple(flags))
-    return est, Resume(start, n_refused, frames[0].t_s, len(frames))
+    return est, Resume(start, n_refused, frames[0].t_s, len(frames), sensor_factors)
 
 
 def _carried(model: BallisticModel, layout: ParamLayout, x_ref: FloatArray, t_ref_s: float,
@@ -378,6 +357,11 @@ def _carried(model: BallisticModel, layout: ParamLayout, x_ref: FloatArray, t_re
     return out  # type: ignore[return-value]
 
 
+def _observations_flagged(sensor: SensorModel, flagged: BoolArray) -> int:
+    """How many observations (groups of rows of one frame) `flagged` (N, dim) marks."""
+    return sum(int(flagged[:, group].all(axis=1).sum()) for group in sensor.groups)
+
+
 def _inconsistent_observations(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray],
                                result: gtsam.Values, layout: ParamLayout, gates: dict[int, float]) -> BoolArray:
     """Rows (N, dim) of observations whose whitened residual at the solution fails the chi-square gate."""
@@ -393,7 +377,7 @@ def _inconsistent_observations(sensor: SensorModel, frames: list[Frame], rows: l
     return bad
 
 
-def _estimate(method: str, model: BallisticModel, layout: ParamLayout, t_s: float, x: FloatArray, cov: FloatArray,
+def smoothed_estimate(method: str, model: BallisticModel, layout: ParamLayout, t_s: float, x: FloatArray, cov: FloatArray,
               t_first_s: float, n_frames: int, info: dict, flags: tuple[str, ...]) -> BallisticEstimate:
     cov = 0.5 * (cov + cov.T)
     return BallisticEstimate(method, t_s, x[:6], cov[:6, :6], model,
@@ -401,206 +385,3 @@ def _estimate(method: str, model: BallisticModel, layout: ParamLayout, t_s: floa
                              cov_full=cov if layout.dim > 6 else None, t_first_s=t_first_s, n_frames=n_frames,
                              info=info, flags=flags,
                              spin_radps=np.array(x[layout.spin_slice]) if layout.spin else None)
-
-
-# ---------------------------------------------------------------------- online
-class SmootherTracker(GatedTracker):
-    """Causal factor-graph smoothing: one ISAM2 or fixed-lag update per frame.
-
-    Parameters
-    ----------
-    sensor : SensorModel
-    backend : {"isam2", "fixed_lag"}
-        ``gtsam.ISAM2`` keeps the whole graph (a full smoother, updated
-        incrementally); ``gtsam.IncrementalFixedLagSmoother`` marginalises
-        variables older than `lag_s`, bounding the cost per update.
-    model, layout, prior, process_noise_q, robust, policy
-        As in `estimate_gtsam`.
-    lag_s : float
-        Smoother lag [s] for "fixed_lag" (> 0).
-    """
-
-    def __init__(self, sensor: SensorModel, backend: str = "isam2", *, model: BallisticModel = BallisticModel(),
-                 layout: ParamLayout = ParamLayout(), prior: ParamPrior | None = None, process_noise_q: float = 0.0,
-                 robust: str | None = None, lag_s: float = 0.3, policy: OutlierPolicy = OutlierPolicy()) -> None:
-        if backend not in SMOOTHERS:
-            raise InvalidInputError(f"backend must be 'isam2' or 'fixed_lag', got {backend!r}")
-        _check_robust(robust)
-        if isinstance(lag_s, bool):
-            raise InvalidInputError(f"lag_s must be a number [s], got {lag_s!r}")
-        try:
-            lag = float(lag_s)
-        except (TypeError, ValueError):
-            raise InvalidInputError(f"lag_s must be a number [s], got {lag_s!r}") from None
-        if not (math.isfinite(lag) and lag > 0.0):
-            raise InvalidInputError(f"lag_s must be finite and > 0 [s], got {lag_s!r}")
-        self.backend, self.name, self.lag_s, self.robust = backend, backend + layout.suffix, lag, robust
-        self._q = fg.q_effective(check_process_noise(process_noise_q), sensor.noise_scale(), sensor.noise_unit)
-        super().__init__(sensor, model, layout, prior, policy)
-
-    @property
-    def method(self) -> str:
-        return self.name
-
-    def _reset_backend(self) -> None:
-        params = gtsam.ISAM2Params()
-        params.setFactorization("QR")
-        self._factors = fg.StateFactors(self.sensor, self.model, self.layout, self._q, self.robust)
-        if self._factors.linear and self.robust is None:
-            # Every factor is linear in the X(k) (gravity, frames as points or rows linearised at
-            # the prediction): ISAM2 solves the graph exactly, and relinearising would change nothing.
-            params.enableRelinearization = False
-        else:
-            params.setRelinearizeThreshold(RELINEARIZE_THRESHOLD)
-            # With drag or spin every Python dynamics factor that touches an estimated parameter is
-            # relinearised whenever that parameter moves (every frame, early on). Relinearising every
-            # NONLINEAR_RELINEARIZE_SKIP updates instead costs 7x less and moves the crossing by
-            # < 0.05 mm against the batch optimum (measured on tennis-drag throws; the step of each
-            # update is still a full Gauss-Newton step). A robust kernel alone re-weights every update.
-            params.relinearizeSkip = 1 if self._factors.linear else NONLINEAR_RELINEARIZE_SKIP
-        self._solver = gtsam.ISAM2(params) if self.backend == "isam2" else \
-            gtsam.IncrementalFixedLagSmoother(self.lag_s, params)
-        self._isam = self._solver if self.backend == "isam2" else self._solver.getISAM2()
-        self._k = -1                       # key index of the last frame in the graph
-        self._t_k: float | None = None
-        self._x_last: FloatArray | None = None
-        self._P_last: FloatArray | None = None
-        self._x_pred: FloatArray | None = None
-        self._t_pred: float | None = None
-        self._measured: dict[int, tuple[Frame, BoolArray, int]] = {}   # k -> frame, rows, factor index
-
-    def _begin(self, result: InitResult, frames: list[Frame]) -> None:
-        graph = gtsam.NonlinearFactorGraph()
-        values = gtsam.Values()
-        stamps: dict[int, float] = {}
-        for f in fg.parameter_priors(self.layout, self.prior):
-            graph.add(f)
-        fg.insert_parameters(values, result.x, self.layout)
-        measured = []
-        for i, frame in enumerate(frames):
-            if i > 0:
-                graph.add(self._factors.dynamics(i - 1, i, frame.t_s - frames[i - 1].t_s))
-            x = self.model.propagate_state(result.x, frame.t_s - result.t_ref_s, self.layout)
-            rows = self.sensor.rows(frame)
-            f = self._factors.measurement(i, frame, rows, x)
-            if f is not None:
-                measured.append((i, frame, rows, graph.size()))
-                graph.add(f)
-            fg.insert_online_state(values, i, x)
-            stamps[X(i)] = frame.t_s
-        new = self._solve(graph, values, stamps, len(frames) - 1, frames[-1].t_s)
-        self._measured = {i: (frame, rows, new[j]) for i, frame, rows, j in measured}
-        # The consensus start is a few mm off: linearise its frames again at the solution.
-        self.refine_measurements()
-
-    def _predict_position(self, t_s: float) -> tuple[FloatArray, FloatArray]:
-        """The state carried to t_s (kept as the next frame's initial value) and its position covariance."""
-        dt = t_s - self._t_k
-        x, P_ = self._x_last, self._P_last
-        if self._factors.linear:              # closed form of the exact gravity step (eq. 4.7-4.9, Lund 2002)
-            x_pred = x.copy()
-            x_pred[:3] += dt * x[3:6]
-            x_pred[2] -= 0.5 * self.model.g_mps2 * dt * dt
-            x_pred[5] -= self.model.g_mps2 * dt
-            P_pp = P_[:3, :3] + dt * (P_[:3, 3:6] + P_[3:6, :3]) + (dt * dt) * P_[3:6, 3:6]
-        else:
-            mean = x.copy()
-            if self.layout.drag:
-                mean[6] = max(mean[6], 0.0)     # as BallisticEstimate.state_at
-            x_pred, Phi = self.model.propagate_state_jacobian(mean, dt, self.layout)
-            J = Phi[:3]
-            P_pp = J @ P_ @ J.T
-        self._x_pred, self._t_pred = x_pred, t_s
-        return x_pred[:3], P_pp
-
-    def _update(self, frame: Frame, rows: BoolArray, gate_nis: float) -> float | None:
-        k0, t0 = self._k, self._t_k
-        k = k0 + 1
-        if self._t_pred == frame.t_s:
-            x_pred = self._x_pred
-        else:
-            x_pred = self.model.propagate_state(self._x_last, frame.t_s - t0, self.layout)
-        factor = self._factors.measurement(k, frame, rows, x_pred)
-        if factor is None:
-            return None
-        graph = gtsam.NonlinearFactorGraph()
-        graph.add(self._factors.dynamics(k0, k, frame.t_s - t0))
-        graph.add(factor)
-        # At REFINE_AT_FRAMES the older frames are linearised again, in the same update (gravity
-        # only: with drag or spin that update would relinearise the Python dynamics factors too).
-        again, remove = self._relinearised(graph) if k + 1 in REFINE_AT_FRAMES and self._factors.linear \
-            else ([], [])
-        values = gtsam.Values()
-        fg.insert_online_state(values, k, x_pred)
-        new = self._solve(graph, values, {X(k): frame.t_s}, k, frame.t_s, remove=remove)
-        self._measured[k] = (frame, rows, new[1])
-        self._renumber(again, new[2:])
-        return gate_nis
-
-    def _solve(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, stamps: dict[int, float],
-               k: int, t_s: float, force: bool = False, remove: list[int] | None = None) -> list[int]:
-        """One solver update with the new factors and values (and without the factors `remove`);
-        read back the state of frame k. Returns the indices of the new factors."""
-        remove = remove or []
-        if self.backend == "isam2":
-            result = self._solver.update(graph, values, remove, force_relinearize=force)
-        else:
-            stamps = dict(stamps)
-            if self.layout.drag:
-                stamps[K(0)] = t_s         # keep the parameters inside the lag window
-            if self.layout.spin:
-                stamps[W(0)] = t_s
-            self._solver.update(graph, values, stamps, remove)
-            result = self._solver.getISAM2Result()
-        self._x_last = fg.read_online_state(self._isam, k, self.layout)
-        self._k, self._t_k = k, t_s
-        return list(result.getNewFactorsIndices())
-
-    def _relinearised(self, graph: gtsam.NonlinearFactorGraph) -> tuple[list[int], list[int]]:
-        """Add to `graph` every frame's measurement factor still in the solver, linearised
-        again at the current estimate. Returns the frames (in order) and the old factors' indices."""
-        isam = self._isam
-        self._measured = {k: m for k, m in self._measured.items() if isam.valueExists(X(k))}
-        frames, remove = [], []
-        for k, (frame, rows, index) in self._measured.items():
-            f = self._factors.measurement(k, frame, rows, isam.calculateEstimateVector(X(k)))
-            if f is not None:
-                frames.append(k)
-                remove.append(index)
-                graph.add(f)
-        return frames, remove
-
-    def _renumber(self, frames: list[int], indices: list[int]) -> None:
-        for k, index in zip(frames, indices):
-            frame, rows, _ = self._measured[k]
-            self._measured[k] = (frame, rows, index)
-
-    def refine_measurements(self, force: bool = False) -> None:
-        """Every frame's measurement factor linearised again at the current estimate; with
-        `force`, the nonlinear dynamics relinearised too (then it is a Gauss-Newton step)."""
-        graph = gtsam.NonlinearFactorGraph()
-        frames, remove = self._relinearised(graph)
-        self._renumber(frames, self._solve(graph, gtsam.Values(), {}, self._k, self._t_k, force, remove))
-
-    def refine(self, iterations: int = 1) -> BallisticEstimate | None:
-        """Gauss-Newton iterations without new data (`refine_measurements`).
-
-        `update` linearises each new frame at its prediction, so the newest states
-        sit ~1e-5 m from the batch optimum of the pixel factors; a refine after the
-        last frame brings ISAM2 onto it (quadratic convergence).
-        """
-        if not self._started:
-            return None
-        for _ in range(int(iterations)):
-            self.refine_measurements(force=True)
-        self._estimate = self._make_estimate()
-        return self._estimate
-
-    def _state(self) -> tuple[FloatArray, FloatArray, float, dict[str, Any]]:
-        if self.layout.dim == 6:
-            cov = self._isam.marginalCovariance(X(self._k))        # the root clique's 6x6 block
-        else:
-            keys = self._factors.keys(self._k)
-            cov = fg.state_block(self._isam.jointMarginalCovariance(keys).at, keys)
-        self._P_last = cov
-        return self._x_last, cov, self._t_k, {"frame_key": self._k, "q_m2ps3": self._q}

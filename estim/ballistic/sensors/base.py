@@ -71,7 +71,6 @@ class SensorModel(Protocol):
     def h_and_jacobian_batch(self, p_world: FloatArray) -> tuple[FloatArray, FloatArray]: ...
     def noise_cov(self, frame: Frame, rows: BoolArray) -> FloatArray: ...
     def point(self, frame: Frame, rows: BoolArray | None = None) -> TriangulatedPoint | None: ...
-    def gtsam_factors(self, key: int, frame: Frame, rows: BoolArray, robust: str | None) -> list: ...
     def residual_chi2(self, frames: list[Frame], p_world: FloatArray) -> FloatArray: ...
     def noise_scale(self) -> float: ...
     def track_kind(self) -> str: ...
@@ -112,21 +111,3 @@ def _chi2_ppf(probability: float, dof: int) -> float:
     if probability >= 1.0:
         return math.inf
     return float(chi2.ppf(probability, dof)) if dof > 0 else 0.0
-
-
-HUBER_K = 1.345          # whitened units (multiples of sigma); 95 % Gaussian efficiency
-CAUCHY_K = 2.3849        # whitened units; 95 % Gaussian efficiency
-ROBUST_KERNELS = (None, "huber", "cauchy")
-
-
-def robust_noise(base: Any, robust: str | None) -> Any:
-    """`base` (a gtsam noise model) wrapped in a Huber or Cauchy M-estimator, or as it is."""
-    import gtsam
-
-    if robust is None:
-        return base
-    if robust == "huber":
-        return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(HUBER_K), base)
-    if robust == "cauchy":
-        return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(CAUCHY_K), base)
-    raise InvalidInputError(f"robust must be None, 'huber' or 'cauchy', got {robust!r}")

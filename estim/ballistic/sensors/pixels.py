@@ -12,16 +12,8 @@ One frame seen by two or more cameras is a 3-D point (`point`): a linear start
 by Gauss-Newton on the reprojection error, with R = sigma^2 (J^T J)^-1 and the
 chi-square of the reprojection residual (2 n_seen - 3 dof).
 
-gtsam factors (`gtsam_factors`): one native ``TriangulationFactor`` per camera
-on a fixed camera built from the `estim.Camera` (``Pose3(T_world_cam)`` is the
-camera-to-world pose, OpenCV axes as in gtsam); its residual is
-``project(P(k)) - uv`` [px]. A camera without distortion gets ``Cal3_S2``; one
-with OpenCV distortion (k1, k2, p1, p2, k3) and k3 = 0 gets ``Cal3DS2`` (the same
-Brown-Conrady model in gtsam's parameter order). Cal3DS2 has no k3, so for
-k3 != 0 the pixel is undistorted with `Camera.undistort_px` and measured by a
-``Cal3_S2`` camera with the first-order noise of the undistorted pixel,
-``Sigma_u = sigma^2 J J^T`` with ``J = A D^-1 A^-1`` (A the 2x2 pixel block of K,
-D the distortion Jacobian at the undistorted point).
+The model knows nothing of any backend; the GTSAM factors of its pixels are built
+by `estim.ballistic.backends.gtsam_sensors`.
 """
 
 from __future__ import annotations
@@ -32,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from estim.ballistic.sensors.base import Frame, TriangulatedPoint, robust_noise
+from estim.ballistic.sensors.base import Frame, TriangulatedPoint
 from estim.linalg import inv3_sym_matrix, solve3_sym
 from estim.errors import InvalidInputError
 from estim.geometry import distortion
@@ -76,7 +68,6 @@ class PixelModel:
         self._P, self._M, self._m = P, P[:, :, :3].copy(), P[:, :, 3].copy()
         self._M_flat_t = self._M.reshape(-1, 3).T.copy()       # (3, 3n): X @ it stacks every camera's M X
         self._P_floats = [tuple(cam_P.ravel().tolist()) for cam_P in P]  # the 12 entries of each P, row-major
-        self._gtsam_cameras: tuple | None = None
         self._subsets: dict[tuple[int, ...], tuple[FloatArray, ...]] = {}
 
     def __repr__(self) -> str:
@@ -320,70 +311,6 @@ class PixelModel:
         uv = np.stack([cam.project(X) for cam in cameras])
         J = np.concatenate([cam.project_jacobian(X) for cam in cameras], axis=0)
         return uv, J, depth
-
-    # ------------------------------------------------------------------ gtsam
-    def gtsam_factors(self, key: int, frame: Frame, rows: BoolArray, robust: str | None) -> list:
-        """One native projection factor on `key` (a Point3) per camera whose rows are in `rows`."""
-        import gtsam
-
-        if self._gtsam_cameras is None:
-            self._gtsam_cameras = tuple(gtsam_camera(cam) for cam in self.rig.cameras)
-            self._pixel_noise = robust_noise(gtsam.noiseModel.Isotropic.Sigma(2, self.sigma_px), robust)
-            self._pixel_noise_robust = robust
-        if self._pixel_noise_robust != robust:
-            self._pixel_noise = robust_noise(gtsam.noiseModel.Isotropic.Sigma(2, self.sigma_px), robust)
-            self._pixel_noise_robust = robust
-        out = []
-        for c, gcam in enumerate(self._gtsam_cameras):
-            if not (rows[2 * c] and rows[2 * c + 1]):
-                continue                                               # missed or refused: no factor
-            uv = np.asarray(frame.z[c], dtype=np.float64)
-            if gcam.undistort:
-                uv_u, cov = undistorted_measurement(gcam.source, uv, self.sigma_px)
-                noise = robust_noise(gtsam.noiseModel.Gaussian.Covariance(cov), robust)
-                out.append(gcam.factor_type(gcam.camera, uv_u, noise, key))
-            else:
-                out.append(gcam.factor_type(gcam.camera, uv, self._pixel_noise, key))
-        return out
-
-
-@dataclass(frozen=True, eq=False)
-class GtsamCamera:
-    """A fixed gtsam camera for one `estim.Camera`, and how its pixels are measured.
-
-    Attributes
-    ----------
-    camera : gtsam.PinholeCameraCal3_S2 or gtsam.PinholeCameraCal3DS2
-        Pose ``Pose3(T_world_cam)`` (camera to world) and calibration.
-    factor_type : type
-        ``TriangulationFactorCal3_S2`` or ``TriangulationFactorCal3DS2``.
-    undistort : bool
-        True for the k3 != 0 fallback (module docstring).
-    source : Camera
-    """
-
-    camera: object
-    factor_type: type
-    undistort: bool
-    source: Camera
-
-
-def gtsam_camera(cam: Camera) -> GtsamCamera:
-    """The native gtsam camera of an `estim.Camera` (see the module docstring)."""
-    import gtsam
-
-    if not isinstance(cam, Camera):
-        raise InvalidInputError(f"cam must be an estim.Camera, got {type(cam).__name__}")
-    Kc = cam.K
-    fx, s, cx, fy, cy = Kc[0, 0], Kc[0, 1], Kc[0, 2], Kc[1, 1], Kc[1, 2]
-    pose = gtsam.Pose3(np.array(cam.T_world_cam))
-    if cam.dist is not None and cam.dist[4] == 0.0:
-        k1, k2, p1, p2, _ = (float(c) for c in cam.dist)
-        cal = gtsam.Cal3DS2(fx, fy, s, cx, cy, k1, k2, p1, p2)
-        return GtsamCamera(gtsam.PinholeCameraCal3DS2(pose, cal), gtsam.TriangulationFactorCal3DS2, False, cam)
-    cal = gtsam.Cal3_S2(fx, fy, s, cx, cy)
-    return GtsamCamera(gtsam.PinholeCameraCal3_S2(pose, cal), gtsam.TriangulationFactorCal3_S2,
-                       cam.dist is not None, cam)
 
 
 def undistorted_measurement(cam: Camera, uv_px: FloatArray, sigma_px: float) -> tuple[FloatArray, FloatArray]:

@@ -1,9 +1,8 @@
 """`PointModel`: 3-D measurements of the ball centre (motion capture, a stereo front end, ...).
 
 z = p_world + noise, noise ~ N(0, R) with R the frame's own covariance when the
-`PointTrack` carries one, else sigma_m^2 I. h(x) = p, H = [I 0]. In a gtsam
-graph a point is a ``PriorFactorPoint3`` on the frame's position variable
-(exactly the factor of z = p + noise), whitened by R.
+`PointTrack` carries one, else sigma_m^2 I. h(x) = p, H = [I 0]. The model knows
+nothing of any backend (GTSAM factors: `estim.ballistic.backends.gtsam_sensors`).
 """
 
 from __future__ import annotations
@@ -12,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from estim.ballistic.sensors.base import Frame, TriangulatedPoint, robust_noise
+from estim.ballistic.sensors.base import Frame, TriangulatedPoint
 from estim.errors import InvalidInputError
 from estim.tracks import PointTrack
 from estim.typing import BoolArray, FloatArray
@@ -103,12 +102,3 @@ class PointModel:
         if not rows.all():
             return None
         return TriangulatedPoint(np.array(frame.z, dtype=np.float64), self.noise_cov(frame, rows), 0.0, 0)
-
-    def gtsam_factors(self, key: int, frame: Frame, rows: BoolArray, robust: str | None) -> list:
-        """``PriorFactorPoint3(P(k), z, R)``: the factor of z = p + noise."""
-        import gtsam
-
-        if not rows.all():
-            return []
-        noise = robust_noise(gtsam.noiseModel.Gaussian.Covariance(self.noise_cov(frame, rows)), robust)
-        return [gtsam.PriorFactorPoint3(key, np.asarray(frame.z, dtype=np.float64), noise)]

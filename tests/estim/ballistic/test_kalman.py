@@ -7,7 +7,7 @@ import pytest
 from scipy.stats import chi2
 
 import estim
-from estim.ballistic.backends import filter_tracker
+from estim.ballistic.backends import filter_backend
 from estim.ballistic.crossing import crossing_of_state
 from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.models import BallisticModel, ParamLayout
@@ -30,7 +30,7 @@ def estimate_filter(rig, track, method, *, sigma_px=0.5, smooth=True, model=None
                     gate_probability=0.9999):
     """The backend over a whole track, with the old test-facing arguments."""
     backend, layout = _backend(method)
-    return filter_tracker.estimate_filter(PixelModel(rig, sigma_px), track, backend, model=model or BallisticModel(G),
+    return filter_backend.estimate_filter(PixelModel(rig, sigma_px), track, backend, model=model or BallisticModel(G),
                                           layout=layout, process_noise_q=process_noise_q,
                                           policy=OutlierPolicy(gate_probability=gate_probability), smooth=smooth)
 
@@ -38,8 +38,8 @@ def estimate_filter(rig, track, method, *, sigma_px=0.5, smooth=True, model=None
 def FilterTracker(rig, method, *, sigma_px=0.5, drag_prior=None):  # noqa: N802 - stands for the class
     backend, layout = _backend(method)
     prior = None if drag_prior is None else ParamPrior(*drag_prior)
-    return filter_tracker.FilterTracker(PixelModel(rig, sigma_px), backend, model=BallisticModel(G), layout=layout,
-                                        prior=prior)
+    return filter_backend.filter_tracker(PixelModel(rig, sigma_px), backend, model=BallisticModel(G), layout=layout,
+                                         prior=prior)
 PLANE = estim.Plane.x_equals(-3.0)
 SPEED, THETA, PHI = 7.5, np.deg2rad(30.0), np.arctan(4.0)
 V0 = SPEED * np.array([-np.cos(THETA) * np.sin(PHI), -np.cos(THETA) * np.cos(PHI), np.sin(THETA)])

@@ -9,6 +9,7 @@ import pytest
 from gtsam.symbol_shorthand import P
 
 import estim
+from estim.ballistic.backends.gtsam_sensors import SensorFactors
 from estim.ballistic.sensors import Frame, PixelModel, PointModel
 from tests.conftest import thesis_throw
 
@@ -92,7 +93,7 @@ def test_gtsam_factors_have_the_model_residual(rig3):
     frame = Frame(0.0, z)
     values = gtsam.Values()
     values.insertPoint3(P(0), p)
-    factors = model.gtsam_factors(P(0), frame, model.rows(frame), None)
+    factors = SensorFactors(model, None).factors(P(0), frame, model.rows(frame))
     assert len(factors) == 3
     err = sum(f.error(values) for f in factors)
     r = (z - rig3.project(p)).ravel()
@@ -109,7 +110,7 @@ def test_point_model(rig):
     assert np.allclose(pm.noise_cov(Frame(0.0, p), np.ones(3, bool)), 9e-6 * np.eye(3))
     values = gtsam.Values()
     values.insertPoint3(P(0), p + [0.003, 0.0, 0.0])
-    (f,) = pm.gtsam_factors(P(0), Frame(0.0, p), np.ones(3, bool), None)
+    (f,) = SensorFactors(pm, None).factors(P(0), Frame(0.0, p), np.ones(3, bool))
     assert f.error(values) == pytest.approx(0.5, rel=1e-9)
     with pytest.raises(estim.InvalidInputError, match="sigma_m"):
         PointModel(0.0)

@@ -12,12 +12,14 @@ from gtsam.symbol_shorthand import K, P, V, X
 from scipy.stats import chi2
 
 import estim
-from estim.ballistic.backends import factor_graph, smoother, warm_start
+from estim.ballistic.backends import factor_graph, online_smoother, smoother, warm_start
 from estim.ballistic.backends.factor_graph import Q_FLOOR_M2PS3, gravity_dynamics_factors
 from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.models import BallisticModel, ParamLayout, process_noise
+from estim.ballistic.parts import Motion
+from estim.ballistic.tracker import Tracker
 from estim.ballistic.sensors import PixelModel
-from estim.ballistic.sensors.pixels import gtsam_camera
+from estim.ballistic.backends.gtsam_sensors import gtsam_camera
 from estim.ballistic.sensors.pixels import undistorted_measurement as _undistorted_measurement
 from estim.errors import InvalidInputError
 from tests.conftest import thesis_throw
@@ -41,8 +43,9 @@ def estimate_gtsam(rig, track, *, sigma_px=0.5, model=GRAVITY, process_noise_q=0
 
 def SmootherTracker(rig, method="isam2", *, sigma_px=0.5, model=GRAVITY, estimate_drag=False, lag_s=0.3,  # noqa: N802
                     robust=None):
-    return smoother.SmootherTracker(PixelModel(rig, sigma_px), method, model=model,
-                                    layout=ParamLayout(drag=estimate_drag), lag_s=lag_s, robust=robust)
+    sensor = PixelModel(rig, sigma_px)
+    motion = Motion(model, ParamLayout(drag=estimate_drag))
+    return Tracker(sensor, motion, online_smoother.SmootherBackend(method, sensor, motion, lag_s=lag_s, robust=robust))
 
 
 def drag_dynamics_factor(k0, k1, dt_s, model, q, estimate_drag):
@@ -549,7 +552,7 @@ def test_isam2_after_last_frame_equals_batch(rig):
     track = _track(rig, X0, sigma_px=0.5, rng=np.random.default_rng(31))
     tracker, out = _run_tracker(rig, track, "isam2", model=GRAVITY)
     batch = {n: estimate_gtsam(rig, estim.StereoTrack(T20[:n], track.uv_px[:n]), model=GRAVITY) for n in (17, 19, 20)}
-    assert 20 in smoother.REFINE_AT_FRAMES and not {17, 18, 19} & smoother.REFINE_AT_FRAMES
+    assert 20 in online_smoother.REFINE_AT_FRAMES and not {17, 18, 19} & online_smoother.REFINE_AT_FRAMES
     for n, atol_p, atol_v in ((20, 2e-6, 5e-6), (17, 3e-5, 6e-5)):   # refined at it; 3 frames after
         np.testing.assert_allclose(out[n - 1].mean[:3], batch[n].mean[:3], atol=atol_p)
         np.testing.assert_allclose(out[n - 1].mean[3:], batch[n].mean[3:], atol=atol_v)

@@ -1,0 +1,117 @@
+"""What each ballistic backend can do: the one table the API, the registry, the CLI and the docs read.
+
+An estimator's name is ``<backend>[_drag][_spin]``: the backend (a row of `BACKENDS`)
+and the physical parameters it ESTIMATES (drag constant k, spin omega). Which names
+exist, which run online or in batch, and which options each takes all follow from
+this table; nothing else lists backends.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+
+PARAMETERS = ("drag", "spin")  # estimable parameters, in the order their suffixes are written
+
+
+@dataclass(frozen=True)
+class Capabilities:
+    """One backend's row of the table.
+
+    Attributes
+    ----------
+    name : str
+        The backend's name (the first part of an estimator name).
+    batch, online : bool
+        Whether it solves a whole track at once / runs causally frame by frame.
+    estimates : frozenset of {"drag", "spin"}
+        The parameters it can estimate (``_drag`` / ``_spin`` names).
+    nonlinear_motion : bool
+        Whether it takes a motion model with drag or spin at all (known or estimated);
+        the linear backends take gravity only.
+    robust : bool
+        Whether it takes a robust kernel (``robust="huber" | "cauchy"``).
+    process_noise : bool
+        Whether it takes white acceleration noise (``process_noise_q``).
+    stereo_only : bool
+        Whether it needs exactly two cameras (the thesis's method).
+    library : str
+        What it is built on.
+    summary : str
+        One line for listings and docs.
+    """
+
+    name: str
+    batch: bool
+    online: bool
+    estimates: frozenset[str]
+    nonlinear_motion: bool
+    robust: bool
+    process_noise: bool
+    stereo_only: bool
+    library: str
+    summary: str
+
+
+_BOTH = frozenset(PARAMETERS)
+_NONE: frozenset[str] = frozenset()
+
+BACKENDS: Mapping[str, Capabilities] = MappingProxyType({c.name: c for c in (
+    Capabilities("thesis", True, False, _NONE, False, True, False, True, "numpy",
+                 "DLT triangulation per frame + the eq. 8.7 regression (Lund 2002)"),
+    Capabilities("lsq", True, False, _NONE, False, True, False, False, "numpy",
+                 "one linear least-squares solve of [p, v] from the raw measurements"),
+    Capabilities("kf", True, True, _NONE, False, False, True, False, "filterpy",
+                 "linear Kalman filter on triangulated points (batch: + RTS smoother)"),
+    Capabilities("ekf", True, True, _BOTH, True, False, True, False, "filterpy",
+                 "extended Kalman filter on the raw measurements"),
+    Capabilities("ukf", True, True, _BOTH, True, False, True, False, "filterpy",
+                 "unscented Kalman filter on the raw measurements"),
+    Capabilities("gtsam", True, False, _BOTH, True, True, True, False, "gtsam",
+                 "batch factor-graph smoothing (Gauss-Newton, LM fallback)"),
+    Capabilities("isam2", False, True, _BOTH, True, True, True, False, "gtsam",
+                 "incremental smoothing, one ISAM2 update per frame"),
+    Capabilities("fixed_lag", False, True, _BOTH, True, True, True, False, "gtsam",
+                 "fixed-lag smoothing (IncrementalFixedLagSmoother)"),
+)})
+
+BATCH_BACKENDS: tuple[str, ...] = tuple(n for n, c in BACKENDS.items() if c.batch)
+ONLINE_BACKENDS: tuple[str, ...] = tuple(n for n, c in BACKENDS.items() if c.online)
+
+
+def split_name(name: str) -> tuple[str, bool, bool]:
+    """(backend, estimates drag, estimates spin) of ``<backend>[_drag][_spin]``, unchecked."""
+    rest, spin = (name[:-5], True) if name.endswith("_spin") else (name, False)
+    rest, drag = (rest[:-5], True) if rest.endswith("_drag") else (rest, False)
+    return rest, drag, spin
+
+
+def name_of(backend: str, estimate_drag: bool, estimate_spin: bool) -> str:
+    """The estimator name of a backend estimating the given parameters."""
+    return backend + ("_drag" if estimate_drag else "") + ("_spin" if estimate_spin else "")
+
+
+def estimator_names(online: bool | None = None) -> tuple[str, ...]:
+    """Every estimator name (online=True: those with an online form; False: batch)."""
+    out = []
+    for backend, caps in BACKENDS.items():
+        if online is not None and not (caps.online if online else caps.batch):
+            continue
+        for drag in (False, True):
+            for spin in (False, True):
+                if {p for p, on in (("drag", drag), ("spin", spin)) if on} <= caps.estimates:
+                    out.append(name_of(backend, drag, spin))
+    return tuple(out)
+
+
+def markdown_table() -> str:
+    """The table as Markdown (docs/architecture.md shows it; a test keeps the two equal)."""
+    yes = {True: "yes", False: "-"}
+    lines = ["| backend | batch | online | estimates | drag/spin model | robust | process noise | built on | what |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for c in BACKENDS.values():
+        est = ", ".join(p for p in PARAMETERS if p in c.estimates) or "-"
+        lines.append(f"| `{c.name}` | {yes[c.batch]} | {yes[c.online]} | {est} | {yes[c.nonlinear_motion]} | "
+                     f"{yes[c.robust]} | {yes[c.process_noise]} | {c.library} | {c.summary} |")
+    return "\n".join(lines)

@@ -1,0 +1,362 @@
+"""`Tracker`: a causal estimator assembled from parts (`parts`), as Stone Soup assembles its trackers.
+
+    tracker = Tracker(sensor, Motion(model, layout, prior), FilterBackend("ukf", sensor, motion))
+    for t_s, z in frames:
+        est = tracker.update(t_s, z)       # None until the initiator finds a start
+
+A tracker is fed one frame at a time. Before it has a state, each frame's 3-D point
+goes to the `Initiator`; once that finds a consensus the `Backend` begins from it.
+After that every frame is predicted (``backend.predict``), gated (`Gater`) and, for
+the rows that pass, handed to the backend (``backend.update``). The `Restarts`
+policy says when refused runs and gaps start it again. The tracker holds only this
+sequence and the counters every estimate reports: info["outliers_rejected"],
+info["reinitialised"], info["n_missing"], info["n_updates"] and info["nis_mean"].
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from typing import Any
+
+import numpy as np
+
+from estim.ballistic.estimate import BallisticEstimate
+from estim.ballistic.gating import Gate, GateResult, OutlierPolicy
+from estim.ballistic.init import InitResult, RobustInitialiser
+from estim.ballistic.parts import Backend, Gater, Initiator, Motion, RestartPolicy, Restarts
+from estim.ballistic.sensors.base import Frame, SensorModel
+from estim.errors import InvalidInputError
+from estim.typing import BoolArray, FloatArray
+
+FEW_FRAMES = 6   # fewer frames than the thesis's minimum (section 8.2) -> flag "few_frames"
+
+
+def default_initiator(motion: Motion, policy: OutlierPolicy) -> RobustInitialiser:
+    """The shipped initiator: the minimal-set consensus of `init` with the policy's settings."""
+    return RobustInitialiser(motion.model, motion.layout, motion.prior, policy.n_init_frames, policy.init_window,
+                             policy.gate_probability)
+
+
+def default_restarts(policy: OutlierPolicy) -> RestartPolicy:
+    """The shipped restart policy with the policy's settings."""
+    return RestartPolicy(policy.max_refused_in_a_row, policy.max_gap_s)
+
+
+class _CausalKind(abc.ABCMeta):
+    """Lets ``isinstance(x, Tracker)`` hold for every causal estimator (`registry.CausalEstimator`:
+    ``update``, ``estimate``, ``reset``), not only for the assembled class."""
+
+
+class Tracker(metaclass=_CausalKind):
+    """A causal estimator: sensor, motion and backend, with an initiator, a gater and restarts.
+
+    ``isinstance(x, Tracker)`` is True for any causal estimator (``update``, ``estimate``,
+    ``reset``: `registry.CausalEstimator`), e.g. `registry.BatchTracker`.
+
+    Parameters
+    ----------
+    sensor : SensorModel
+        Reads each frame (`estim.PixelModel`, `estim.PointModel` or a user's own).
+    motion : Motion
+        The flight physics: known and estimated parameters, priors.
+    backend : Backend
+        The estimator proper (`FilterBackend`, `SmootherBackend` or a user's own).
+    initiator : Initiator, optional
+        Default: `init.RobustInitialiser` with the settings of `policy`.
+    gater : Gater, optional
+        Default: `gating.Gate` at ``policy.gate_probability``.
+    restarts : Restarts, optional
+        Default: `parts.RestartPolicy` with the settings of `policy`; `parts.NO_RESTARTS`
+        for one unbroken run.
+    policy : OutlierPolicy
+        The settings the default parts are built with.
+    """
+
+    def __init__(self, sensor: SensorModel, motion: Motion, backend: Backend, *, initiator: Initiator | None = None,
+                 gater: Gater | None = None, restarts: Restarts | None = None,
+                 policy: OutlierPolicy = OutlierPolicy()) -> None:
+        if not isinstance(motion, Motion):
+            raise InvalidInputError(f"motion must be an estim.ballistic.Motion, got {type(motion).__name__}")
+        if not isinstance(policy, OutlierPolicy):
+            raise InvalidInputError(f"policy must be an estim.ballistic.OutlierPolicy, got {type(policy).__name__}")
+        for part, protocol in ((backend, Backend), (initiator, Initiator), (gater, Gater), (restarts, Restarts)):
+            if part is not None and not isinstance(part, protocol):
+                raise InvalidInputError(f"{type(part).__name__} is not a {protocol.__name__}: it lacks "
+                                        f"{', '.join(_missing(part, protocol))} (see estim.ballistic.parts)")
+        self.sensor, self.motion, self.backend, self.policy = sensor, motion, backend, policy
+        self.initiator = initiator if initiator is not None else default_initiator(motion, policy)
+        self.gater = gater if gater is not None else Gate(sensor, policy.gate_probability)
+        self.restarts = restarts if restarts is not None else default_restarts(policy)
+        self.name = backend.name + motion.layout.suffix
+        self.reset()
+
+    @classmethod
+    def __subclasshook__(cls, other: type) -> bool:
+        if cls is Tracker and all(any(m in base.__dict__ for base in other.__mro__)
+                                  for m in ("update", "estimate", "reset")):
+            return True
+        return NotImplemented
+
+    # ------------------------------------------------------------------ public
+    @property
+    def method(self) -> str:
+        """The estimator's name ``<backend>[_drag][_spin]`` (passes back in as ``method=``)."""
+        return self.name
+
+    def reset(self) -> None:
+        """Forget everything: the next frame starts a new track."""
+        self.initiator.reset()
+        self._window: list[Frame] = []          # frames offered to the initiator
+        self._refused: list[Frame] = []         # the current run of refused frames (a restart starts from them)
+        self._started = False
+        self._t_last: float | None = None
+        self._t_last_measured: float | None = None
+        self._t_first: float | None = None
+        self._n_outliers = 0
+        self._init_refused_at_reset = self.initiator.n_refused
+        self._n_reinitialised = 0
+        self._n_missing = 0
+        self._n_used = 0
+        self._nis: list[float] = []
+        self._nis_sum = 0.0
+        self._pending: tuple | None = None      # what the latest estimate is made of, until it is asked for
+        self._estimate_value: BallisticEstimate | None = None
+        self.backend.reset()
+
+    @property
+    def estimate(self) -> BallisticEstimate | None:
+        """The estimate after the latest frame (None before initialisation)."""
+        if self._pending is not None:
+            self._estimate_value = self._build_estimate(*self._pending)
+            self._pending = None
+        return self._estimate_value
+
+    def _set_estimate(self, value: BallisticEstimate | None) -> None:
+        self._pending = None
+        self._estimate_value = value
+
+    @property
+    def initialised(self) -> bool:
+        return self._started
+
+    @property
+    def t_first_s(self) -> float | None:
+        """Time of the first frame of the current run [s] (None before initialisation)."""
+        return self._t_first
+
+    @property
+    def n_rejected(self) -> int:
+        """Observations refused so far (gate and initiator)."""
+        return self._n_outliers + self.initiator.n_refused - self._init_refused_at_reset
+
+    @property
+    def nis(self) -> tuple[float, ...]:
+        """NIS of every accepted update, in order."""
+        return tuple(self._nis)
+
+    def update(self, t_s: Any, z: Any, cov: Any = None) -> BallisticEstimate | None:
+        """Feed one frame and return the estimate after it (None until initialised).
+
+        Parameters
+        ----------
+        t_s : float
+            Frame time [s], strictly after the previous frame's.
+        z : array
+            The frame's measurement as the sensor reads it: (n, 2) pixels [px] for a
+            `PixelModel` (NaN rows: a camera missed), (3,) point [m] for a `PointModel`.
+        cov : array, shape (3, 3), optional
+            The point's covariance [m^2] (`PointModel` only).
+        """
+        if isinstance(t_s, bool):
+            raise InvalidInputError(f"t_s must be a number [s], got {t_s!r}")
+        try:
+            t = float(t_s)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"t_s must be a number [s], got {t_s!r}") from None
+        if not math.isfinite(t):
+            raise InvalidInputError(f"t_s must be finite, got {t_s!r}")
+        if self._t_last is not None and t <= self._t_last:
+            raise InvalidInputError(f"t_s must increase strictly between updates: got {t} after {self._t_last}")
+        return self.step(Frame(t, self.sensor.check_frame(z), self.sensor.check_cov(cov)))
+
+    def step(self, frame: Frame) -> BallisticEstimate | None:
+        """`update` for a frame that is already checked."""
+        self.advance(frame)
+        return self.estimate
+
+    def advance(self, frame: Frame) -> None:
+        """`step` without building the estimate value (batch drivers read `estimate` once, at
+        the end: the value of every frame is built only when asked for)."""
+        t = frame.t_s
+        self._t_last = t
+        backend = self.backend
+        rows = self.sensor.rows(frame)
+        if not rows.any():
+            self._n_missing += 1
+            if self._started and backend.coast(t):
+                x, P, t_state, extra = backend.state()
+                if not (np.isfinite(x).all() and np.isfinite(P).all()):
+                    raise InvalidInputError(f"{self.name}: the state became non-finite (NaN or inf)")
+                self._defer_estimate(x, P, t_state, extra)
+            return
+        if (self._started and self._t_last_measured is not None
+                and self.restarts.after_gap(t - self._t_last_measured)):
+            self._new_throw()                                 # a gap: a new throw begins
+        self._t_last_measured = t
+        if not self._started:
+            self._offer(frame)
+            return
+        p, P_pp = backend.predict(t)
+        if not (np.isfinite(p).all() and np.isfinite(P_pp).all()):
+            self._numerical_restart(frame)
+            return
+        gate, point = self._gate_frame(frame, rows, p, P_pp)
+        self._n_outliers += gate.n_refused
+        nis = backend.update(frame, gate.rows, gate.nis, point) if gate.accepted else None
+        backend.end_frame()
+        x, P, t_state, extra = backend.state()                # read once: a smoother's marginal is not free
+        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+            self._numerical_restart(frame)
+            return
+        if nis is not None:
+            self._refused = []
+            self._n_used += 1
+            self._nis.append(float(nis))
+            self._nis_sum += self._nis[-1]
+        elif not gate.accepted:
+            self._refused.append(frame)
+            if self.restarts.after_refused(len(self._refused)) and self._reinitialise():
+                return
+        self._defer_estimate(x, P, t_state, extra)
+
+    def refine(self, iterations: int = 1) -> BallisticEstimate | None:
+        """Iterations of the backend without new data, for a backend that offers them
+        (``backend.refine``; the GTSAM smoothers: Gauss-Newton steps onto the optimum)."""
+        refine = getattr(self.backend, "refine", None)
+        if refine is None:
+            raise InvalidInputError(f"the {self.backend.name!r} backend has no refine step")
+        if not self._started:
+            return None
+        refine(iterations)
+        self._set_estimate(self.estimate_from(*self.backend.state()))
+        return self.estimate
+
+    def estimate_from(self, x: FloatArray, P: FloatArray, t_s: float, extra: dict[str, Any] | None = None, *,
+                      smoothed: bool = False) -> BallisticEstimate:
+        """The estimate of the state x, P at t_s, with this tracker's counters and flags."""
+        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+            raise InvalidInputError(f"{self.name}: the state is non-finite (NaN or inf)")
+        return self._build_estimate(x, P, t_s, extra or {}, smoothed, self._counters())
+
+    # ------------------------------------------------------------------ policy
+    def _gate_frame(self, frame: Frame, rows: BoolArray, p: FloatArray, P_pp: FloatArray):
+        """Gate the frame; a point backend's frame is gated as its 3-D point first, and the
+        point kept for the update (`gating` explains why the two tests agree)."""
+        if self.backend.point_updates:
+            point = self.sensor.point(frame, rows)
+            if point is not None:
+                gate = self.gater.check_point(point, rows, p, P_pp)
+                if gate is not None:
+                    return gate, point
+        return self.gater.check(frame, rows, p, P_pp), None
+
+    def _offer(self, frame: Frame) -> None:
+        point = self.sensor.point(frame)
+        rows = self.sensor.rows(frame)
+        if point is None and sum(bool(rows[g].all()) for g in self.sensor.groups) >= 2:
+            self._n_outliers += 1               # seen by two or more cameras, yet no consistent point
+        if self.initiator.add(frame.t_s, point):
+            self._window.append(frame)
+            self._window = self._window[-self.policy.init_window:]
+        result = self.initiator.try_initialise()
+        if result is not None:
+            self._start(result)
+
+    def _start(self, result: InitResult) -> None:
+        times = set(result.inlier_times_s)
+        frames = [f for f in self._window if f.t_s in times]
+        self._n_outliers += result.n_outliers
+        self._window = []
+        self._t_first = result.t_first_s
+        self._n_used = len(frames)
+        self._refused = []
+        self._started = True
+        self.backend.begin(result, frames)
+        self._set_estimate(self.estimate_from(*self.backend.state()))
+
+    def _reinitialise(self) -> bool:
+        """Start again from the refused frames after the restart policy says so.
+
+        A gate that refuses every frame means the estimate, not the frames, is
+        wrong (e.g. biased detections got in earlier and made it confident and
+        off); without this it would never accept a measurement again. The old
+        state is kept when the latest frames do not agree either.
+        """
+        trial = self.initiator.fresh()
+        frames = []
+        for f in self._refused:
+            if trial.add(f.t_s, self.sensor.point(f)):
+                frames.append(f)
+        result = trial.try_initialise()
+        if result is None:
+            return False
+        self._n_reinitialised += 1
+        self.backend.reset()
+        self._window = frames
+        self._start(result)
+        return True
+
+    def _new_throw(self) -> None:
+        """A new throw after a gap: start from scratch, keeping the counters."""
+        self._n_reinitialised += 1
+        self.backend.reset()
+        self.initiator.reset()
+        self._window = []
+        self._refused = []
+        self._started = False
+        self._set_estimate(None)
+
+    def _numerical_restart(self, frame: Frame) -> None:
+        """The backend's state became non-finite (e.g. a filter fed a noise far beyond its model):
+        start again from this frame on, as after a gap, rather than return a broken estimate."""
+        self._new_throw()
+        self._offer(frame)
+
+    # ------------------------------------------------------------------ estimates
+    def _counters(self) -> tuple:
+        """What an estimate's info and flags are made of, as they are now (cheap: a tuple)."""
+        return (self.n_rejected, self._n_reinitialised, self._nis_sum, len(self._nis), self._n_missing,
+                self._n_used, float(self._t_first))
+
+    def _defer_estimate(self, x: FloatArray, P: FloatArray, t: float, extra: dict[str, Any]) -> None:
+        """Keep what the estimate of this frame is made of; `estimate` builds it when asked.
+
+        x and P may be the backend's own arrays: the shipped backends replace theirs on
+        every step instead of writing into them.
+        """
+        self._pending = (x, P, t, extra, False, self._counters())
+
+    def _build_estimate(self, x: FloatArray, P: FloatArray, t: float, extra: dict[str, Any], smoothed: bool,
+                        counters: tuple) -> BallisticEstimate:
+        layout = self.motion.layout
+        outliers, n_reinitialised, nis_sum, n_nis, n_missing, n_used, t_first = counters
+        info = {"outliers_rejected": outliers, "n_rejected": outliers, "reinitialised": n_reinitialised,
+                "nis_mean": nis_sum / n_nis if n_nis else math.nan, "n_updates": n_nis,
+                "n_missing": n_missing, "gate_probability": self.policy.gate_probability}
+        info.update(extra)
+        info["smoothed"] = smoothed
+        flags = ("few_frames",) if n_used < FEW_FRAMES else ()
+        if n_reinitialised:
+            flags += ("reinitialised",)
+        P = 0.5 * (P + P.T)
+        k = float(x[6]) if layout.drag else None
+        spin = x[layout.spin_slice] if layout.spin else None
+        return BallisticEstimate.of_checked(self.name, float(t), x[:6], P[:6, :6], self.motion.model, k,
+                                             P if layout.dim > 6 else None, t_first, n_used, info, flags, spin)
+
+
+def _missing(part: object, protocol: type) -> list[str]:
+    """The members of `protocol` that `part` lacks."""
+    members = [m for m in dir(protocol) if not m.startswith("_")] + list(getattr(protocol, "__annotations__", {}))
+    return sorted({m for m in members if not hasattr(part, m)}) or ["(nothing: check the signatures)"]
