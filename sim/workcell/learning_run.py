@@ -154,7 +154,7 @@ def run_learning(
     -------
     LearningComparison
     """
-    from sim.jacnet_experiments import _bump_points, bumped_cameras
+    from sim.jacnet_experiments import bump_points, bumped_cameras
 
     t0 = time.perf_counter()
     seed = as_int(seed, "seed", min=0)
@@ -170,8 +170,8 @@ def run_learning(
     try:
         m = measure_grid(cell, grid, "analytic", rng=np.random.default_rng([seed, 0]), progress=progress)
         net = JacobianNetwork.fit(m.samples, method="factor_graph")
-        warm_p, warm_c, _ = _bump_points(cell, cell, grid, max(n_warmup, 1), np.random.default_rng([seed, 5]))
-        pts, tgt, _ = _bump_points(cell, bumped, grid, n_positionings, np.random.default_rng([seed, 6]))
+        warm_p, warm_c, _ = bump_points(cell, cell, grid, max(n_warmup, 1), np.random.default_rng([seed, 5]))
+        pts, tgt, _ = bump_points(cell, bumped, grid, n_positionings, np.random.default_rng([seed, 6]))
         curves = []
         for learn in (False, True):
             # the warm-up positionings (unbumped cameras) and then the bumped sequence, one network throughout
