@@ -24,6 +24,7 @@ from estim.evaluation import (
     Comparison,
     Contender,
     Prediction,
+    RowOutcome,
     Setup,
     ThrowPredictions,
     TrueThrow,
@@ -34,9 +35,8 @@ from estim.evaluation import (
     truth_crossing,
     write_json,
 )
-from estim.evaluation.compare import RowOutcome
-from estim.parallel import ExecutorSpec, parallel_map
 from estim.io import Throw
+from estim.parallel import ExecutorSpec, parallel_map
 from sim.generate import check_generation, iter_throws
 from sim.scenario import Scenario
 

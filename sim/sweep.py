@@ -54,6 +54,7 @@ from estim.evaluation.sweep import SweepPoint, SweepResult, ThrowSummary, summar
 from estim.io.atomic import atomic_output, check_output_path
 from estim.parallel import ExecutorSpec, parallel_map
 from estim.typing import FloatArray
+from estim.validation import as_choice, as_float, as_int
 from sim.catch import best_estimator, catch_estimators, run_catch
 from sim.scenario import Scenario
 
@@ -83,8 +84,7 @@ def _convergence_points(cam_a: Camera, cam_b: Camera) -> tuple[FloatArray, Float
 
 def with_baseline(scenario: Scenario, baseline_m: float) -> Scenario:
     """The scenario with its two cameras `baseline_m` apart (the module docstring)."""
-    if not (math.isfinite(baseline_m) and baseline_m > 0):
-        raise InvalidInputError(f"baseline_m must be finite and > 0, got {baseline_m!r}")
+    baseline_m = as_float(baseline_m, "baseline_m", positive=True)
     cam_a, cam_b = scenario.cameras[:2]
     mid = 0.5 * (cam_a.c_world + cam_b.c_world)
     half = 0.5 * baseline_m * (cam_b.c_world - cam_a.c_world) / np.linalg.norm(cam_b.c_world - cam_a.c_world)
@@ -96,8 +96,7 @@ def with_baseline(scenario: Scenario, baseline_m: float) -> Scenario:
 
 def with_rate(scenario: Scenario, rate_hz: float) -> Scenario:
     """The scenario at `rate_hz`, keeping the time of its last frame."""
-    if not (math.isfinite(rate_hz) and rate_hz > 0):
-        raise InvalidInputError(f"rate_hz must be finite and > 0, got {rate_hz!r}")
+    rate_hz = as_float(rate_hz, "rate_hz", positive=True)
     window_s = (scenario.n_frames - 1) * scenario.frame_period_s
     n_frames = max(2, int(math.floor(window_s * rate_hz + 1e-9)) + 1)
     return dataclasses.replace(scenario, frame_period_s=1.0 / rate_hz, n_frames=n_frames)
@@ -116,9 +115,7 @@ def apply_parameters(scenario: Scenario, values: Mapping[str, float]) -> tuple[S
         elif name == "baseline_m":
             scenario = with_baseline(scenario, value)
         elif name == "latency_s":
-            if not (math.isfinite(value) and value >= 0):
-                raise InvalidInputError(f"latency_s must be finite and >= 0, got {value!r}")
-            latency_s = float(value)
+            latency_s = as_float(value, "latency_s", min=0.0)
         else:
             raise InvalidInputError(f"sweep parameter must be one of {', '.join(PARAMETERS)}, got {name!r}")
     return scenario, latency_s
@@ -181,12 +178,9 @@ def run_sweep(
         if not values or not all(math.isfinite(v) for v in values):
             raise InvalidInputError(f"grid[{name!r}] must be a non-empty sequence of finite numbers, got {values!r}")
         grids.append(values)
-    if isinstance(n_throws, bool) or not isinstance(n_throws, int) or n_throws < 1:
-        raise InvalidInputError(f"n_throws must be an integer >= 1, got {n_throws!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise InvalidInputError(f"seed must be a non-negative integer, got {seed!r}")
-    if mode not in ("analytic", "render"):
-        raise InvalidInputError(f"mode must be 'analytic' or 'render', got {mode!r}")
+    n_throws = as_int(n_throws, "n_throws", min=1)
+    seed = as_int(seed, "seed", min=0)
+    mode = as_choice(mode, "mode", ("analytic", "render"))
     name = estimator or best_estimator(scenario)
     if name not in catch_estimators():
         raise InvalidInputError(f"estimator must be one of {', '.join(catch_estimators())}, got {name!r}")

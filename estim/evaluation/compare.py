@@ -16,7 +16,6 @@ making them (simulation, rendering) is the caller's job.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -31,10 +30,11 @@ from estim.ballistic.models import BallisticModel
 from estim.ballistic.registry import EstimatorSpec
 from estim.errors import InvalidInputError
 from estim.evaluation.causal import Prediction, run_causally
+from estim.evaluation.metrics import chi2_mean_interval, efficiency, in_plane, in_plane_covariance, nees, rmse
 from estim.evaluation.results import Comparison, EstimatorResult, ThrowPredictions
 from estim.geometry.plane import Plane
-from estim.evaluation.metrics import chi2_mean_interval, in_plane, in_plane_covariance, nees
 from estim.typing import ArrayLike, FloatArray
+from estim.validation import as_float
 
 THESIS_FIRST_SAMPLE = 6  # predictions from sample 6 on (Lund 2002, section 9)
 
@@ -77,15 +77,10 @@ class Setup:
         if not isinstance(self.plane, Plane):
             raise InvalidInputError(f"plane must be an estim.Plane, got {type(self.plane).__name__}")
         for name in ("sigma_px", "frame_period_s"):
-            value = getattr(self, name)
-            if name == "sigma_px" and value is None:
-                continue
-            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise InvalidInputError(f"{name} must be finite and > 0, got {value!r}")
+            if name != "sigma_px" or self.sigma_px is not None:
+                object.__setattr__(self, name, as_float(getattr(self, name), name, positive=True))
         for name in ("drag_k_per_m", "magnus_k"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise InvalidInputError(f"{name} must be finite and >= 0, got {value!r}")
+            object.__setattr__(self, name, as_float(getattr(self, name), name, min=0.0))
         if self.spin_radps is not None:
             w = np.asarray(self.spin_radps, dtype=np.float64)
             if w.shape != (3,) or not np.isfinite(w).all():
@@ -350,7 +345,7 @@ def _summarise(name: str, outcomes: list[RowOutcome], frame_period_s: float) -> 
     done = [o for o in outcomes if o.final_cov_m2 is not None]
     if done:
         fe = np.array([o.error_m[-1] for o in done])
-        final_rmse = float(np.sqrt(np.mean(np.sum(fe**2, axis=1))))
+        final_rmse = rmse(fe)
         bound_rms = float(np.sqrt(np.mean([o.bound_trace_m2 for o in done])))
         nees_vals = nees(fe, np.array([o.final_cov_m2 for o in done]))
         interval = chi2_mean_interval(2, len(nees_vals))
@@ -363,7 +358,7 @@ def _summarise(name: str, outcomes: list[RowOutcome], frame_period_s: float) -> 
     return EstimatorResult(
         name=name, per_frame_rms_mm=1e3 * per_frame, final_rmse_mm=1e3 * final_rmse,
         max_error_from_6_mm=1e3 * max6, bound_rms_mm=1e3 * bound_rms,
-        efficiency=final_rmse / bound_rms if bound_rms > 0 else float("nan"), nees_mean=nees_mean,
+        efficiency=efficiency(final_rmse, bound_rms) if 0 < bound_rms < np.inf else float("nan"), nees_mean=nees_mean,
         nees_interval=interval, cost_per_update_ms=1e3 * cost, frame_period_s=frame_period_s,
         n_throws=len(outcomes), n_failed=len(outcomes) - len(done),
         run_s_per_throw=float(np.mean([o.run_s for o in outcomes])))
