@@ -39,8 +39,9 @@ import numpy as np
 
 import estim
 from estim.ballistic import registry
-from estim.ballistic.crossing import crossing_of_state
+from estim.ballistic.crossing import Crossing, crossing_of_state
 from estim.errors import GeometryError, InvalidInputError
+from estim.evaluation import crossing_error_m, predict
 from estim.typing import FloatArray
 from sim.analytic import analytic_track, pixel_track, track_from_images
 from sim.generate import throw_rngs
@@ -125,6 +126,204 @@ def _links_world(arm: CatchingArm) -> FloatArray:
     return np.array(pts)
 
 
+@dataclass(frozen=True, eq=False)
+class _Throw:
+    """One throw: its release state, spin, detection noise and true crossing of the catch plane.
+
+    `truth` is None when the true flight never reaches the plane; `t_end_s` is when the
+    simulation stops (the last camera frame or the true crossing, plus `EXTRA_TIME_S`).
+    """
+
+    p0_world: FloatArray
+    v0_world: FloatArray
+    spin_radps: FloatArray
+    rng_detections: np.random.Generator
+    truth: Crossing | None
+    t_end_s: float
+
+    @classmethod
+    def draw(cls, scenario: Scenario, seed: int, throw_index: int,
+             release: tuple[FloatArray, FloatArray] | None) -> _Throw:
+        """Throw `throw_index` of the seeded sequence (`sim.generate.throw_rngs`), or the given `release`."""
+        rngs = throw_rngs(seed, throw_index + 1)[throw_index]
+        p0, v0 = scenario.throw.sample(rngs.release) if release is None else (np.asarray(release[0], float),
+                                                                              np.asarray(release[1], float))
+        spin = scenario.throw.sample_spin(rngs.release) if release is None else scenario.throw.spin_radps.copy()
+        true_model = estim.BallisticModel(scenario.g_mps2, scenario.ball.drag_k_per_m,
+                                          magnus_k=scenario.ball.magnus_k,
+                                          spin_radps=tuple(float(c) for c in spin))  # type: ignore[arg-type]
+        try:
+            truth = crossing_of_state(true_model, 0.0, np.concatenate([p0, v0]), np.zeros((6, 6)),
+                                      scenario.catch_plane)
+        except GeometryError:  # the throw never reaches the plane
+            truth = None
+        t_end = (scenario.n_frames - 1) * scenario.frame_period_s
+        if truth is not None:
+            t_end = max(t_end, truth.t_s)
+        return cls(p0, v0, spin, rngs.detections, truth, t_end + EXTRA_TIME_S)
+
+
+class _CatchLoop:
+    """The state of one closed-loop catch, advanced frame by frame (`run`; module docstring, steps 1-5).
+
+    Per camera frame k: `detect` (step 1), `predict_and_plan` (steps 2-4: the estimator's
+    update, its predicted crossing, the arm's re-plan), `record` (a `FrameRecord`); between
+    frames the world steps the physics and calls `on_substep` at every physics step (step 5:
+    latent commands falling due, the arm's reference, the ball's approach to the cup, the
+    joint limits).
+    """
+
+    def __init__(self, scenario: Scenario, estimator: str, throw: _Throw, world: ThrowWorld, *, mode: str,
+                 blind_after_frame: int | None, keep_images: bool, latency_s: float) -> None:
+        self.scenario, self.throw, self.world = scenario, throw, world
+        self.mode, self.blind_after_frame, self.keep_images, self.latency_s = (mode, blind_after_frame, keep_images,
+                                                                               latency_s)
+        self.rig = rig = scenario.rig
+        sigma_est = max(scenario.noise.sigma_px, 0.1)
+        spec = registry.parse(estimator)
+        self.tracker = spec.make_tracker(rig, sigma_px=sigma_est, g=scenario.g_mps2,
+                                         magnus_k=scenario.ball.magnus_k if spec.estimate_spin else None)
+        # the thesis baseline is stereo only: no baseline error on other rigs
+        self.thesis = (registry.parse("thesis").make_tracker(rig, sigma_px=sigma_est, g=scenario.g_mps2)
+                       if rig.n_cameras == 2 else None)
+        self.frames: list[FrameRecord] = []
+        self.images: list[Any] = []
+        self.closest_m, self.t_closest_s = math.inf, math.nan
+        self.limit_excess = 0.0
+        self.arm = CatchingArm(world.client)
+        self.pending: list[tuple[float, FloatArray, FloatArray]] = []  # latent commands: (t due, q, target)
+        self.applied: list[FloatArray] = []  # targets of the latent commands sent so far
+        self.state = world.release(throw.p0_world, throw.v0_world, scenario.frame_period_s,
+                                   spin_radps=throw.spin_radps)
+        self.target = self.arm.capture_point_world()[0]
+        self.reachable = True
+        self.last_ik_reason = ""
+
+    def run(self) -> None:
+        """Every frame until `t_end_s` (and the ball has landed once the camera frames are over)."""
+        n_frames, k = self.scenario.n_frames, 0
+        while True:
+            t_k = k * self.scenario.frame_period_s
+            uv = self.detect(k, t_k)
+            pred, cov, err, thesis_err = self.predict_and_plan(k, t_k, uv)
+            self.record(k, t_k, uv, pred, cov, err, thesis_err)
+            if t_k >= self.throw.t_end_s or (not self.state.in_flight and k >= n_frames):
+                break
+            self.state = self.world.advance_frame(on_substep=self.on_substep)
+            k += 1
+
+    def on_substep(self, t_s: float) -> None:
+        """One physics step at `t_s` [s]: due commands, the arm's reference, closest approach, joint limits."""
+        arm = self.arm
+        while self.pending and self.pending[0][0] <= t_s + 1e-9:  # a latent command falls due
+            _, q_due, target_due = self.pending.pop(0)
+            arm.command(q_due)
+            self.applied.append(target_due)
+        arm.advance(self.world.dt_physics_s)  # the reference for the next physics step
+        ball = self.world.client.getBasePositionAndOrientation(self.world.ball_id)[0]  # type: ignore[union-attr]
+        cap, _ = arm.capture_point_world()
+        d = float(np.linalg.norm(np.asarray(ball) - cap))
+        if d < self.closest_m:
+            self.closest_m, self.t_closest_s = d, t_s
+        chk = arm.check_limits()
+        self.limit_excess = max(self.limit_excess, float(chk.position_excess_rad.max()),
+                                float(chk.velocity_excess_radps.max()))
+
+    def detect(self, k: int, t_k: float) -> FloatArray:
+        """Frame k's detections (n_cameras, 2) [px], NaN where missed (or blind, or the ball has landed)."""
+        scenario, world = self.scenario, self.world
+        seen = k < scenario.n_frames and (self.blind_after_frame is None or k < self.blind_after_frame)
+        uv = np.full((self.rig.n_cameras, 2), np.nan)
+        if seen and self.state.in_flight:
+            if self.mode == "render":
+                imgs = world.render_frame()
+                if self.keep_images:
+                    self.images.append(imgs)
+                uv = track_from_images(imgs[None], np.array([t_k]), scenario.ball.rgb,
+                                       mode=scenario.render.detection).uv_px[0]
+            else:
+                noise = scenario.noise
+                uv = analytic_track(self.rig, self.state.p_world[None], np.array([t_k]), self.throw.rng_detections,
+                                    sigma_px=noise.sigma_px, dropout_probability=noise.dropout_probability,
+                                    outlier_probability=noise.outlier_probability).uv_px[0]
+        elif self.keep_images and self.mode == "render" and k < scenario.n_frames:
+            self.images.append(world.render_frame())
+        return uv
+
+    def predict_and_plan(self, k: int, t_k: float, uv: FloatArray) -> tuple[FloatArray, FloatArray, float, float]:
+        """Update the estimators with frame k, predict the crossing and re-plan the arm.
+
+        Returns the predicted crossing (3,) [m] and its covariance (3, 3) [m^2], its error and the
+        thesis baseline's [m] (NaN where there is none).
+        """
+        pred, cov = np.full(3, np.nan), np.full((3, 3), np.nan)
+        err = thesis_err = math.nan
+        if k < self.scenario.n_frames:
+            plane, truth = self.scenario.catch_plane, self.throw.truth
+            est = self.tracker.update(t_k, uv)
+            th = self.thesis.update(t_k, uv) if self.thesis is not None else None
+            if th is not None and truth is not None:
+                thesis_err = crossing_error_m(predict(th, plane).crossing, truth)  # NaN: its path misses the plane
+            if est is not None:
+                c = predict(est, plane).crossing  # None: the predicted path misses the plane
+                if c is not None:
+                    pred, cov = c.p_world, c.cov_p
+                    err = crossing_error_m(c, truth)
+                if c is not None and c.t_s > t_k:
+                    # re-plan only while the crossing is ahead: once the ball is
+                    # (predicted to be) at the plane the arm holds its pose
+                    self.replan(c, t_k)
+        if self.applied:
+            self.target = self.applied[-1]
+        return pred, cov, err, thesis_err
+
+    def replan(self, c: Crossing, t_k: float) -> None:
+        """Inverse kinematics to the predicted crossing `c`, the cup facing the ball; command it now, or at
+        ``t_k + latency_s``; an unreachable crossing keeps the last target."""
+        approach = -c.v_world / np.linalg.norm(c.v_world)
+        ik = self.arm.inverse_kinematics(c.p_world, approach)
+        self.reachable = ik.reachable
+        if ik.reachable and self.latency_s > 0:
+            self.pending.append((t_k + self.latency_s, ik.q_rad, c.p_world.copy()))
+        elif ik.reachable:
+            self.arm.command(ik.q_rad)
+            self.target = c.p_world.copy()
+        else:
+            self.last_ik_reason = ik.reason
+
+    def record(self, k: int, t_k: float, uv: FloatArray, pred: FloatArray, cov: FloatArray, err: float,
+               thesis_err: float) -> None:
+        """Keep frame k's `FrameRecord` (with the arm and the true ball as they are now)."""
+        cap = self.arm.capture_point_world()[0]
+        target = self.target
+        self.frames.append(FrameRecord(
+            frame=k, t_s=t_k, uv_px=uv, predicted_crossing=np.asarray(pred, float),
+            predicted_cov=np.asarray(cov, float), crossing_error_m=err, thesis_error_m=thesis_err,
+            reachable=self.reachable, target_world=np.asarray(target, float).copy(), capture_world=cap,
+            arm_to_target_m=float(np.linalg.norm(cap - target)), ball_world=np.asarray(self.state.p_world, float),
+            link_world=_links_world(self.arm)))
+
+
+def _outcome(loop: _CatchLoop, radius_m: float, blind_after_frame: int | None) -> tuple[str, bool, tuple[str, ...]]:
+    """The verdict of a finished loop (module docstring): outcome, caught, flags."""
+    frames = loop.frames
+    flags: list[str] = []
+    caught = loop.closest_m <= radius_m
+    have_estimate = any(np.isfinite(f.predicted_crossing).all() for f in frames)
+    if caught:
+        outcome = "caught"
+    elif not have_estimate:
+        outcome = "lost"
+    elif not frames[-1].reachable or not any(f.reachable and np.isfinite(f.predicted_crossing).all() for f in frames):
+        outcome = "unreachable"
+        flags.append(f"ik: {loop.last_ik_reason}" if loop.last_ik_reason else "ik: unreachable")
+    else:
+        outcome = "missed"
+    if blind_after_frame is not None:
+        flags.append(f"cameras blind from frame {blind_after_frame}")
+    return outcome, caught, tuple(flags)
+
+
 def run_catch(
     scenario: Scenario,
     estimator: str | None = None,
@@ -170,148 +369,24 @@ def run_catch(
     if not (math.isfinite(capture_radius_m) and capture_radius_m > 0):
         raise InvalidInputError(f"capture_radius_m must be > 0 (is the ball larger than the cup?), "
                                 f"got {capture_radius_m!r}")
-    rngs = throw_rngs(int(seed), int(throw_index) + 1)[int(throw_index)]
-    p0, v0 = scenario.throw.sample(rngs.release) if release is None else (np.asarray(release[0], float),
-                                                                          np.asarray(release[1], float))
-    spin = scenario.throw.sample_spin(rngs.release) if release is None else scenario.throw.spin_radps.copy()
-    rig, plane, period = scenario.rig, scenario.catch_plane, scenario.frame_period_s
-    sigma_est = max(scenario.noise.sigma_px, 0.1)
-    spec = registry.parse(name)
-    est_online = spec.make_tracker(rig, sigma_px=sigma_est, g=scenario.g_mps2,
-                                   magnus_k=scenario.ball.magnus_k if spec.estimate_spin else None)
-    # the thesis baseline is stereo only: no baseline error on other rigs
-    thesis = (registry.parse("thesis").make_tracker(rig, sigma_px=sigma_est, g=scenario.g_mps2)
-              if rig.n_cameras == 2 else None)
-    true_model = estim.BallisticModel(scenario.g_mps2, scenario.ball.drag_k_per_m, magnus_k=scenario.ball.magnus_k,
-                                      spin_radps=tuple(float(c) for c in spin))  # type: ignore[arg-type]
-    x0 = np.concatenate([p0, v0])
-    try:
-        truth = crossing_of_state(true_model, 0.0, x0, np.zeros((6, 6)), plane)
-    except GeometryError:  # the throw never reaches the plane
-        truth = None
-    t_end = (scenario.n_frames - 1) * period
-    if truth is not None:
-        t_end = max(t_end, truth.t_s)
-    t_end += EXTRA_TIME_S
-
-    frames: list[FrameRecord] = []
-    closest = [math.inf, math.nan]
-    limit_excess = [0.0]
-    flags: list[str] = []
-    images_kept = []
-    with ThrowWorld(scenario.ball, rig if mode == "render" else None, g_mps2=scenario.g_mps2,
+    throw = _Throw.draw(scenario, int(seed), int(throw_index), release)
+    with ThrowWorld(scenario.ball, scenario.rig if mode == "render" else None, g_mps2=scenario.g_mps2,
                     lighting=scenario.render.lighting) as world:
-        arm = CatchingArm(world.client)
-
-        pending: list[tuple[float, FloatArray, FloatArray]] = []  # latent commands: (t due, q, target)
-        applied: list[FloatArray] = []
-
-        def watch(t_s: float) -> None:
-            while pending and pending[0][0] <= t_s + 1e-9:  # a latent command falls due
-                _, q_due, target_due = pending.pop(0)
-                arm.command(q_due)
-                applied.append(target_due)
-            arm.advance(world.dt_physics_s)  # the reference for the next physics step
-            ball = world.client.getBasePositionAndOrientation(world.ball_id)[0]  # type: ignore[union-attr]
-            cap, _ = arm.capture_point_world()
-            d = float(np.linalg.norm(np.asarray(ball) - cap))
-            if d < closest[0]:
-                closest[0], closest[1] = d, t_s
-            chk = arm.check_limits()
-            limit_excess[0] = max(limit_excess[0], float(chk.position_excess_rad.max()),
-                                  float(chk.velocity_excess_radps.max()))
-
-        state = world.release(p0, v0, period, spin_radps=spin)
-        target = arm.capture_point_world()[0]
-        reachable_now = True
-        last_ik_reason = ""
-        k = 0
-        while True:
-            t_k = k * period
-            seen = k < scenario.n_frames and (blind_after_frame is None or k < blind_after_frame)
-            uv = np.full((rig.n_cameras, 2), np.nan)
-            if seen and state.in_flight:
-                if mode == "render":
-                    imgs = world.render_frame()
-                    if keep_images:
-                        images_kept.append(imgs)
-                    uv = track_from_images(imgs[None], np.array([t_k]), scenario.ball.rgb,
-                                           mode=scenario.render.detection).uv_px[0]
-                else:
-                    noise = scenario.noise
-                    uv = analytic_track(rig, state.p_world[None], np.array([t_k]), rngs.detections,
-                                        sigma_px=noise.sigma_px, dropout_probability=noise.dropout_probability,
-                                        outlier_probability=noise.outlier_probability).uv_px[0]
-            elif keep_images and mode == "render" and k < scenario.n_frames:
-                images_kept.append(world.render_frame())
-            pred, cov = np.full(3, np.nan), np.full((3, 3), np.nan)
-            err = thesis_err = math.nan
-            if k < scenario.n_frames:
-                est = est_online.update(t_k, uv)
-                th = thesis.update(t_k, uv) if thesis is not None else None
-                if th is not None and truth is not None:
-                    try:
-                        thesis_err = float(np.linalg.norm(th.crossing(plane).p_world - truth.p_world))
-                    except GeometryError:  # its predicted path misses the plane
-                        pass
-                if est is not None:
-                    try:
-                        c = est.crossing(plane)
-                    except GeometryError:  # the predicted path misses the plane
-                        c = None
-                    if c is not None:
-                        pred, cov = c.p_world, c.cov_p
-                        if truth is not None:
-                            err = float(np.linalg.norm(c.p_world - truth.p_world))
-                    if c is not None and c.t_s > t_k:
-                        # re-plan only while the crossing is ahead: once the ball is
-                        # (predicted to be) at the plane the arm holds its pose
-                        approach = -c.v_world / np.linalg.norm(c.v_world)
-                        ik = arm.inverse_kinematics(c.p_world, approach)
-                        reachable_now = ik.reachable
-                        if ik.reachable and latency_s > 0:
-                            pending.append((t_k + latency_s, ik.q_rad, c.p_world.copy()))
-                        elif ik.reachable:
-                            arm.command(ik.q_rad)
-                            target = c.p_world.copy()
-                        else:
-                            last_ik_reason = ik.reason
-            if applied:
-                target = applied[-1]
-            cap = arm.capture_point_world()[0]
-            frames.append(FrameRecord(
-                frame=k, t_s=t_k, uv_px=uv, predicted_crossing=np.asarray(pred, float),
-                predicted_cov=np.asarray(cov, float), crossing_error_m=err, thesis_error_m=thesis_err,
-                reachable=reachable_now, target_world=np.asarray(target, float).copy(), capture_world=cap,
-                arm_to_target_m=float(np.linalg.norm(cap - target)), ball_world=np.asarray(state.p_world, float),
-                link_world=_links_world(arm)))
-            if t_k >= t_end or (not state.in_flight and k >= scenario.n_frames):
-                break
-            state = world.advance_frame(on_substep=watch)
-            k += 1
+        loop = _CatchLoop(scenario, name, throw, world, mode=mode, blind_after_frame=blind_after_frame,
+                          keep_images=keep_images, latency_s=latency_s)
+        loop.run()
     radius = float(capture_radius_m)
-    caught = closest[0] <= radius
-    have_estimate = any(np.isfinite(f.predicted_crossing).all() for f in frames)
-    if caught:
-        outcome = "caught"
-    elif not have_estimate:
-        outcome = "lost"
-    elif not frames[-1].reachable or not any(f.reachable and np.isfinite(f.predicted_crossing).all() for f in frames):
-        outcome = "unreachable"
-        flags.append(f"ik: {last_ik_reason}" if last_ik_reason else "ik: unreachable")
-    else:
-        outcome = "missed"
-    if blind_after_frame is not None:
-        flags.append(f"cameras blind from frame {blind_after_frame}")
+    outcome, caught, flags = _outcome(loop, radius, blind_after_frame)
+    frames, truth = loop.frames, throw.truth
     first = next((f.frame for f in frames if np.isfinite(f.crossing_error_m) and f.crossing_error_m <= radius), None)
     return CatchResult(
         estimator=name, seed=int(seed), throw_index=int(throw_index), outcome=outcome, caught=caught,
-        closest_approach_m=float(closest[0]), t_closest_s=float(closest[1]), capture_radius_m=radius,
+        closest_approach_m=float(loop.closest_m), t_closest_s=float(loop.t_closest_s), capture_radius_m=radius,
         true_crossing=np.full(3, np.nan) if truth is None else truth.p_world,
         t_true_crossing_s=math.nan if truth is None else truth.t_s, first_frame_within_radius=first,
-        frames=tuple(frames), max_joint_limit_excess=float(limit_excess[0]),
+        frames=tuple(frames), max_joint_limit_excess=float(loop.limit_excess),
         flight_time_s=math.nan if truth is None else truth.t_s, wall_time_s=time.perf_counter() - t_wall,
-        flags=tuple(flags), images=np.array(images_kept) if images_kept else None)
+        flags=flags, images=np.array(loop.images) if loop.images else None)
 
 
 # ---------------------------------------------------------------------- reporting
