@@ -12,21 +12,19 @@ a flight.
 - No drag and no spin (the thesis, eq. 4.7-4.9 of Lund 2002): exact propagation
   ``p(t+dt) = p + v dt - g dt^2/2 e_z``, ``v(t+dt) = v - g dt e_z``, i.e.
   ``x' = F(dt) x + u(dt)`` with the constant-velocity F.
-- Otherwise classical RK4 in steps of at most `max_step_s`. The Jacobian of the
-  discrete map is propagated through the same RK4 stages (forward-mode
-  differentiation of the integrator), so it is exact for the map the
-  estimators use.
+- Otherwise classical RK4 in steps of at most `max_step_s` (`estim.ballistic.motion`,
+  the one flight physics). The Jacobian of the discrete map is propagated through the
+  same RK4 stages (forward-mode differentiation of the integrator), so it is exact for
+  the map the estimators use.
 
 Estimated parameters. An estimator that estimates k and/or omega holds them in
 its state after [p, v]: the augmented state is x_aug = [p, v, (k), (omega)]
 (`ParamLayout`: 6, 7, 9 or 10 entries, in that order). Internally every
 propagation works on the full 10-vector z = [p, v, k, omega], the parameters
 not estimated taken from the model, and selects the rows and columns of the
-layout: one integrator and one Jacobian for every combination.
-
-Written by hand (not scipy.integrate): the Jacobian must be the derivative of
-exactly the map the estimators use, and it is called inside filter loops where
-solve_ivp's overhead would dominate.
+layout: one integrator and one Jacobian for every combination. One state takes
+the Python-float forms (`rk4_one`, `rk4_one_jacobian`: the filters' per-frame path),
+several states the numpy form (`rk4_step`).
 """
 
 from __future__ import annotations
@@ -37,13 +35,16 @@ from functools import cached_property
 
 import numpy as np
 
+from estim.ballistic.motion import (DEFAULT_G, FULL_DIM, STATE_DIM, acceleration, full_jacobian, initial_phi,
+                                    rk4_one, rk4_one_jacobian, rk4_step, step_count)
 from estim.errors import InvalidInputError
-from estim.linalg import skew, skew_batch
+from estim.linalg import skew
 from estim.typing import ArrayLike, FloatArray
 
-STATE_DIM = 6
-FULL_DIM = 10          # [p, v, k, omega]
-DEFAULT_G = 9.82       # [m/s^2], the thesis's value
+__all__ = [
+    "DEFAULT_G", "DEFAULT_MAX_STEP_S", "DRAG_LAYOUT", "FULL_DIM", "GRAVITY_LAYOUT", "STATE_DIM", "BallisticModel",
+    "ParamLayout", "check_process_noise", "gravity_input", "process_noise", "transition_matrix",
+]
 DEFAULT_MAX_STEP_S = 0.015   # RK4 step bound: 2 steps per 30 ms frame; error ~1e-10 m for sport balls
 E_Z = np.array([0.0, 0.0, 1.0])
 _I3 = np.eye(3)
@@ -164,10 +165,8 @@ class BallisticModel:
     def acceleration(self, v_world: FloatArray, drag_k_per_m: float | None = None) -> FloatArray:
         """a = -k |v| v + k_M (omega x v) - g e_z [m/s^2] for velocities (..., 3)."""
         k = self.drag_k_per_m if drag_k_per_m is None else drag_k_per_m
-        a = -k * np.linalg.norm(v_world, axis=-1, keepdims=True) * v_world
-        if self.has_spin:
-            a = a + self.magnus_k * np.cross(self.spin_world, v_world)
-        return a + self.gravity_world
+        v = np.asarray(v_world, dtype=np.float64)
+        return acceleration(v, k, self.spin_world, self.magnus_k if self.has_spin else 0.0, self.g_mps2)
 
     # ------------------------------------------------------------------ full state [p, v, k, omega]
     def full_state(self, x_aug: FloatArray, layout: ParamLayout) -> FloatArray:
@@ -218,35 +217,36 @@ class BallisticModel:
         state takes the step count of the longest dt (the step bound still holds for each)."""
         z = self.full_state(np.asarray(x_aug, dtype=np.float64), layout)
         dt = np.asarray(dt_s, dtype=np.float64)
-        n_steps = max(1, math.ceil(float(np.abs(dt).max()) / self.max_step_s - 1e-12))
+        n_steps = self._steps(float(np.abs(dt).max()))
         h = dt / n_steps
-        Phi = np.broadcast_to(np.eye(FULL_DIM), (z.shape[0], FULL_DIM, FULL_DIM)).copy()
+        phi = initial_phi(z.shape[0])
         for _ in range(n_steps):
-            z, Phi_step = _rk4_step_jac_batch(z, h, self.g_mps2, self.magnus_k)
-            Phi = Phi_step @ Phi
+            z, phi = rk4_step(z, h, g=self.g_mps2, magnus_k=self.magnus_k, phi=phi)
         idx = layout.full_index
-        return z[:, idx], Phi[:, idx][:, :, idx]
+        return z[:, idx], full_jacobian(phi)[:, idx][:, :, idx]
 
     def _gravity_only(self, z: FloatArray) -> bool:
         return bool(np.all(z[..., 6] == 0.0) and (self.magnus_k == 0.0 or np.all(z[..., 7:10] == 0.0)))
 
+    def _steps(self, span_s: float) -> int:
+        """RK4 steps for a span [s]: at least one, none longer than `max_step_s`."""
+        return max(1, step_count(span_s, self.max_step_s))
+
     def _full_with_jacobian(self, z: FloatArray, dt_s: float) -> tuple[FloatArray, FloatArray]:
-        n_steps = max(1, math.ceil(abs(dt_s) / self.max_step_s - 1e-12))
-        h = dt_s / n_steps
-        Phi = np.eye(FULL_DIM)
-        for _ in range(n_steps):
-            z, Phi_step = _rk4_step_jac(z, h, self.g_mps2, self.magnus_k)
-            Phi = Phi_step @ Phi
-        return z, Phi
+        n_steps = self._steps(dt_s)
+        z_new, phi = rk4_one_jacobian(z, dt_s / n_steps, n_steps, self.g_mps2, self.magnus_k)
+        return z_new, full_jacobian(phi)
 
     def _rk4(self, z: FloatArray, dt_s: float) -> FloatArray:
-        n_steps = max(1, math.ceil(abs(dt_s) / self.max_step_s - 1e-12))
+        n_steps = self._steps(dt_s)
         h = dt_s / n_steps
         if z.ndim == 1:
-            return _rk4_one(z, h, n_steps, self.g_mps2, self.magnus_k)
+            return rk4_one(z, h, n_steps, self.g_mps2, self.magnus_k)
+        shape = z.shape
+        z = z.reshape(-1, FULL_DIM)
         for _ in range(n_steps):
-            z = _rk4_step(z, h, self.g_mps2, self.magnus_k)
-        return z
+            z, _ = rk4_step(z, h, g=self.g_mps2, magnus_k=self.magnus_k)
+        return z.reshape(shape)
 
     # ------------------------------------------------------------------ the [p, v] interface
     def propagate(self, x: FloatArray, dt_s: float, drag_k_per_m: float | None = None) -> FloatArray:
@@ -370,139 +370,3 @@ def _propagate_gravity(x: FloatArray, dt_s: float, g_mps2: float) -> FloatArray:
     out[..., 2] -= 0.5 * g_mps2 * dt_s**2
     out[..., 5] -= g_mps2 * dt_s
     return out
-
-
-def _deriv(z: FloatArray, g: float, magnus_k: float) -> FloatArray:
-    """dz/dt of the full state [p, v, k, omega] (..., 10): [v, a, 0, 0]."""
-    v = z[..., 3:6]
-    speed = np.linalg.norm(v, axis=-1, keepdims=True)
-    a = -z[..., 6:7] * speed * v
-    if magnus_k != 0.0:
-        a = a + magnus_k * np.cross(z[..., 7:10], v)
-    a[..., 2] -= g
-    out = np.zeros_like(z)
-    out[..., 0:3] = v
-    out[..., 3:6] = a
-    return out
-
-
-def _rk4_one(z: FloatArray, h: float, n_steps: int, g: float, magnus_k: float) -> FloatArray:
-    """`_rk4_step` n_steps times on one full state (10,), in scalar arithmetic.
-
-    The same classical RK4 on the same ODE, a = -k |v| v + k_M (omega x v) - g e_z,
-    written out on Python floats: numpy's per-call cost made one step of a single
-    state ~50 us, and the numeric crossing (Brent on the trajectory, after every
-    frame of a drag estimator) takes hundreds of them.
-    """
-    px, py, pz, vx, vy, vz, k, wx, wy, wz = z.tolist()
-    km = magnus_k
-
-    def accel(ux: float, uy: float, uz: float) -> tuple[float, float, float]:
-        s = -k * math.sqrt(ux * ux + uy * uy + uz * uz)
-        return (s * ux + km * (wy * uz - wz * uy), s * uy + km * (wz * ux - wx * uz),
-                s * uz + km * (wx * uy - wy * ux) - g)
-
-    hh, h6 = 0.5 * h, h / 6.0
-    for _ in range(n_steps):
-        a1x, a1y, a1z = accel(vx, vy, vz)                    # k1 = (v, a(v))
-        v2x, v2y, v2z = vx + hh * a1x, vy + hh * a1y, vz + hh * a1z
-        a2x, a2y, a2z = accel(v2x, v2y, v2z)                 # k2 at z + h/2 k1
-        v3x, v3y, v3z = vx + hh * a2x, vy + hh * a2y, vz + hh * a2z
-        a3x, a3y, a3z = accel(v3x, v3y, v3z)                 # k3 at z + h/2 k2
-        v4x, v4y, v4z = vx + h * a3x, vy + h * a3y, vz + h * a3z
-        a4x, a4y, a4z = accel(v4x, v4y, v4z)                 # k4 at z + h k3
-        px += h6 * (vx + 2.0 * v2x + 2.0 * v3x + v4x)
-        py += h6 * (vy + 2.0 * v2y + 2.0 * v3y + v4y)
-        pz += h6 * (vz + 2.0 * v2z + 2.0 * v3z + v4z)
-        vx += h6 * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
-        vy += h6 * (a1y + 2.0 * a2y + 2.0 * a3y + a4y)
-        vz += h6 * (a1z + 2.0 * a2z + 2.0 * a3z + a4z)
-    return np.array([px, py, pz, vx, vy, vz, k, wx, wy, wz])
-
-
-def _rk4_step(z: FloatArray, h: float, g: float, magnus_k: float) -> FloatArray:
-    k1 = _deriv(z, g, magnus_k)
-    k2 = _deriv(z + 0.5 * h * k1, g, magnus_k)
-    k3 = _deriv(z + 0.5 * h * k2, g, magnus_k)
-    k4 = _deriv(z + h * k3, g, magnus_k)
-    return z + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
-
-def _deriv_jac(z: FloatArray, g: float, magnus_k: float) -> tuple[FloatArray, FloatArray]:
-    """f(z) and df/dz (10, 10) of the full ODE at one state."""
-    v, k, w = z[3:6], z[6], z[7:10]
-    speed = float(np.sqrt(v @ v))
-    f = np.zeros(FULL_DIM)
-    f[0:3] = v
-    f[3:6] = -k * speed * v
-    A = np.zeros((FULL_DIM, FULL_DIM))
-    A[0:3, 3:6] = _I3
-    if speed > 0.0:
-        A[3:6, 3:6] = -k * (speed * _I3 + np.outer(v, v) / speed)   # d(-k |v| v)/dv
-    A[3:6, 6] = -speed * v                                           # d(-k |v| v)/dk
-    if magnus_k != 0.0:
-        f[3:6] += magnus_k * np.cross(w, v)
-        A[3:6, 3:6] += magnus_k * skew(w)                           # d(k_M w x v)/dv = k_M [w]x
-        A[3:6, 7:10] = -magnus_k * skew(v)                          # d(k_M w x v)/dw = -k_M [v]x
-    f[5] -= g
-    return f, A
-
-
-def _rk4_step_jac(z: FloatArray, h: float, g: float, magnus_k: float) -> tuple[FloatArray, FloatArray]:
-    """One RK4 step with its exact derivative with respect to the full state."""
-    eye = np.eye(FULL_DIM)
-    f1, A1 = _deriv_jac(z, g, magnus_k)
-    D1 = A1
-    f2, A2 = _deriv_jac(z + 0.5 * h * f1, g, magnus_k)
-    D2 = A2 @ (eye + 0.5 * h * D1)
-    f3, A3 = _deriv_jac(z + 0.5 * h * f2, g, magnus_k)
-    D3 = A3 @ (eye + 0.5 * h * D2)
-    f4, A4 = _deriv_jac(z + h * f3, g, magnus_k)
-    D4 = A4 @ (eye + h * D3)
-    z_new = z + (h / 6.0) * (f1 + 2.0 * f2 + 2.0 * f3 + f4)
-    Phi = eye + (h / 6.0) * (D1 + 2.0 * D2 + 2.0 * D3 + D4)
-    return z_new, Phi
-
-
-def _deriv_jac_batch(z: FloatArray, g: float, magnus_k: float) -> tuple[FloatArray, FloatArray]:
-    """`_deriv_jac` for M states at once: f (M, 10) and df/dz (M, 10, 10).
-
-    Kept beside the single-state `_deriv_jac` / `_rk4_step_jac` on purpose: for one state
-    (the filters' and ISAM2's per-frame path) the scalar version is 1.5x faster (200 vs
-    310 us per RK4 step); the two agree to the last bit (tests/estim/ballistic/test_smoother.py
-    compares the chunked factor with the single-step ones)."""
-    v, k, w = z[:, 3:6], z[:, 6], z[:, 7:10]
-    speed = np.sqrt(np.einsum("mi,mi->m", v, v))
-    f = np.zeros_like(z)
-    f[:, 0:3] = v
-    f[:, 3:6] = -(k * speed)[:, None] * v
-    A = np.zeros((z.shape[0], FULL_DIM, FULL_DIM))
-    A[:, 0:3, 3:6] = _I3
-    safe = np.where(speed > 0.0, speed, 1.0)
-    outer = v[:, :, None] * v[:, None, :] / safe[:, None, None]
-    A[:, 3:6, 3:6] = -k[:, None, None] * (speed[:, None, None] * _I3 + outer)   # d(-k |v| v)/dv
-    A[:, 3:6, 6] = -speed[:, None] * v                                          # d(-k |v| v)/dk
-    if magnus_k != 0.0:
-        f[:, 3:6] += magnus_k * np.cross(w, v)
-        A[:, 3:6, 3:6] += magnus_k * skew_batch(w)                             # k_M [w]x
-        A[:, 3:6, 7:10] = -magnus_k * skew_batch(v)                            # -k_M [v]x
-    f[:, 5] -= g
-    return f, A
-
-
-def _rk4_step_jac_batch(z: FloatArray, h: FloatArray, g: float, magnus_k: float) -> tuple[FloatArray, FloatArray]:
-    """`_rk4_step_jac` for M states with their own steps h (M,)."""
-    eye = np.eye(FULL_DIM)
-    hh = h[:, None]
-    h3 = h[:, None, None]
-    f1, A1 = _deriv_jac_batch(z, g, magnus_k)
-    D1 = A1
-    f2, A2 = _deriv_jac_batch(z + 0.5 * hh * f1, g, magnus_k)
-    D2 = A2 @ (eye + 0.5 * h3 * D1)
-    f3, A3 = _deriv_jac_batch(z + 0.5 * hh * f2, g, magnus_k)
-    D3 = A3 @ (eye + 0.5 * h3 * D2)
-    f4, A4 = _deriv_jac_batch(z + hh * f3, g, magnus_k)
-    D4 = A4 @ (eye + h3 * D3)
-    z_new = z + (hh / 6.0) * (f1 + 2.0 * f2 + 2.0 * f3 + f4)
-    Phi = eye + (h3 / 6.0) * (D1 + 2.0 * D2 + 2.0 * D3 + D4)
-    return z_new, Phi

@@ -7,7 +7,8 @@ From the first ``n_frames`` of a shot:
 
        sum_i || (p(t_i; x) - z_i) / sigma_i ||^2 + || L^-1 (theta - mu_world) ||^2        (1)
 
-   with p(t; x) the drag + Magnus flight (`motion`, eq. 1), sigma_i the learned noise of
+   with p(t; x) the drag + Magnus flight (`estim.ballistic.motion`, eq. 1 there, with the
+   ball's constants and the priors' gravity `config.g`), sigma_i the learned noise of
    frame i, and (mu, L L^T) the population prior of theta = (k, omega) rotated into the
    world by the shot's heading. Backends: ``"gtsam"`` (a factor graph over P(0), V(0),
    K(0), W(0) solved by Levenberg-Marquardt; covariance from the Hessian of the
@@ -33,9 +34,11 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from gtsam.symbol_shorthand import K, P, V, W
 
 from estim.errors import InsufficientDataError, InvalidInputError
+from estim.ballistic.models import process_noise
+from estim.ballistic.motion import FULL_DIM, STATE_DIM
+from estim.flights.ball import propagate, step
 from estim.flights.batch_lm import batch_lm
 from estim.flights.events import CROSSING_Z_M
-from estim.flights.motion import N_STATE, propagate, rk4_step
 from estim.flights.priors import FlightPriors
 from estim.flights.rollout import Rollout, rollout
 from estim.tracks import PointTrack
@@ -43,7 +46,7 @@ from estim.typing import FloatArray
 from estim.validation import readonly_copy
 
 BACKENDS = ("gtsam", "lm", "ukf")
-N_X = 10
+N_X = FULL_DIM  # the estimated x = (p, v, k, omega)
 UKF_Q_ACCEL = 0.3  # UKF process noise: white acceleration density [m/s^2 / sqrt(Hz)]
 
 
@@ -96,15 +99,15 @@ def initial_guess(t_rel: FloatArray, p: FloatArray, priors: FlightPriors) -> Flo
 
 
 def _map_residuals(x: FloatArray, t_rel: FloatArray, p: FloatArray, sigma: FloatArray, mean_w: FloatArray,
-                   l_inv: FloatArray) -> tuple[FloatArray, FloatArray]:
+                   l_inv: FloatArray, g: float) -> tuple[FloatArray, FloatArray]:
     """Whitened residuals of eq. (1) and their Jacobian for a batch: x (B, 10) -> (B, 3n + 4), (B, 3n + 4, 10)."""
     b = x.shape[0]
-    s, phi = propagate(x[:, :N_STATE], x[:, N_STATE:], t_rel, sensitivities=True, max_step_s=0.0081)
+    s, phi = propagate(x[:, :STATE_DIM], x[:, STATE_DIM:], t_rel, sensitivities=True, max_step_s=0.0081, g=g)
     r_meas = ((s[..., :3] - p) / sigma).reshape(b, -1)
     j_meas = (phi[..., :3, :] / sigma[..., None]).reshape(b, -1, N_X)
-    r_prior = np.einsum("bij,bj->bi", l_inv, x[:, N_STATE:] - mean_w)
+    r_prior = np.einsum("bij,bj->bi", l_inv, x[:, STATE_DIM:] - mean_w)
     j_prior = np.zeros((b, 4, N_X))
-    j_prior[:, :, N_STATE:] = l_inv
+    j_prior[:, :, STATE_DIM:] = l_inv
     return np.concatenate([r_meas, r_prior], 1), np.concatenate([j_meas, j_prior], 1)
 
 
@@ -124,19 +127,20 @@ def fit_map_lm(windows: Sequence[tuple[FloatArray, FloatArray]], priors: FlightP
         means.append(m)
         l_invs.append(np.linalg.inv(np.linalg.cholesky(c)))
     mean_w, l_inv = np.array(means), np.array(l_invs)
-    sol = batch_lm(lambda x: _map_residuals(x, t_rel, p, sigma, mean_w, l_inv), x0, max_iterations=40)
+    g = priors.config.g
+    sol = batch_lm(lambda x: _map_residuals(x, t_rel, p, sigma, mean_w, l_inv, g), x0, max_iterations=40)
     jtj = np.einsum("bmi,bmj->bij", sol.jacobian, sol.jacobian)
     return sol.x, np.linalg.inv(jtj)
 
 
-def _measurement_factor(t_rel: FloatArray, p: FloatArray, sigma: FloatArray) -> gtsam.CustomFactor:
+def _measurement_factor(t_rel: FloatArray, p: FloatArray, sigma: FloatArray, g: float) -> gtsam.CustomFactor:
     """All window frames on (P(0), V(0), K(0), W(0)): e = p(t_i; x) - z_i, (3n,) [m]."""
     noise = gtsam.noiseModel.Diagonal.Sigmas(sigma.ravel())
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> FloatArray:
         x = np.r_[values.atPoint3(P(0)), values.atVector(V(0)), values.atDouble(K(0)), values.atVector(W(0))]
-        s, phi = propagate(x[None, :N_STATE], x[None, N_STATE:], t_rel, sensitivities=jacobians is not None,
-                           max_step_s=0.0081)
+        s, phi = propagate(x[None, :STATE_DIM], x[None, STATE_DIM:], t_rel, sensitivities=jacobians is not None,
+                           max_step_s=0.0081, g=g)
         if jacobians is not None:
             j = phi[0, :, :3, :].reshape(-1, N_X)
             jacobians[0], jacobians[1] = j[:, 0:3], j[:, 3:6]
@@ -165,7 +169,7 @@ def fit_map_gtsam(t_rel: FloatArray, p: FloatArray, priors: FlightPriors) -> tup
     x0 = initial_guess(t_rel, p, priors)
     mean_w, cov_w = priors.theta_prior_world(x0[3:6])
     graph = gtsam.NonlinearFactorGraph()
-    graph.add(_measurement_factor(t_rel, p, priors.sigma_for(t_rel.shape[0])))
+    graph.add(_measurement_factor(t_rel, p, priors.sigma_for(t_rel.shape[0]), priors.config.g))
     graph.add(_prior_factor(mean_w, cov_w))
     initial = gtsam.Values()
     initial.insert(P(0), x0[:3])
@@ -193,10 +197,10 @@ def fit_ukf(t_s: FloatArray, p: FloatArray, priors: FlightPriors) -> tuple[float
     mean_w, cov_w = priors.theta_prior_world(x0[3:6])
     sigma = priors.sigma_for(t_s.shape[0])
     points = MerweScaledSigmaPoints(N_X, alpha=0.3, beta=2.0, kappa=3.0 - N_X)
+    g = priors.config.g
 
     def fx(x: FloatArray, dt: float) -> FloatArray:
-        s, _ = rk4_step(x[None, :N_STATE], x[None, N_STATE:], dt)
-        return np.r_[s[0], x[N_STATE:]]
+        return np.r_[step(x[None, :STATE_DIM], x[None, STATE_DIM:], dt, g=g)[0], x[STATE_DIM:]]
 
     ukf = UnscentedKalmanFilter(N_X, 3, 0.0, lambda x: x[:3], fx, points)
     ukf.x = np.r_[p[0], x0[3:6], mean_w]
@@ -208,13 +212,7 @@ def fit_ukf(t_s: FloatArray, p: FloatArray, priors: FlightPriors) -> tuple[float
     ukf.R = np.diag(sigma[0] ** 2)
     for i in range(1, t_s.shape[0]):
         dt = float(t_s[i] - t_s[i - 1])
-        q = np.zeros((N_X, N_X))
-        qa = UKF_Q_ACCEL ** 2
-        # white-acceleration Q per axis: [[dt^3/3, dt^2/2], [dt^2/2, dt]] q
-        for a in range(3):
-            q[a, a], q[a + 3, a + 3] = qa * dt ** 3 / 3, qa * dt
-            q[a, a + 3] = q[a + 3, a] = qa * dt ** 2 / 2
-        ukf.Q = q
+        ukf.Q = process_noise(dt, UKF_Q_ACCEL ** 2, N_X)   # white acceleration on (p, v), none on theta
         ukf.predict(dt=dt)
         ukf.update(p[i], R=np.diag(sigma[i] ** 2))
     return float(t_s[-1]), ukf.x.copy(), 0.5 * (ukf.P + ukf.P.T)
@@ -248,9 +246,9 @@ def propagate_crossings(t_ref_s: Sequence[float], xs: FloatArray, covs: FloatArr
     pts = np.concatenate([sigma_points(x, c, priors.bounce.cov_v_out, priors.cov_scale)
                           for x, c in zip(xs, covs, strict=True)])
     n_pts = 2 * (N_X + 3) + 1
-    ro_all = rollout(pts[:, :N_STATE], pts[:, N_STATE:N_X], priors.table, priors.bounce, z_cross_m=z_cross_m,
+    ro_all = rollout(pts[:, :STATE_DIM], pts[:, STATE_DIM:N_X], priors.table, priors.bounce, z_cross_m=z_cross_m,
                      k_out_per_m=np.full(pts.shape[0], priors.k_out_per_m), bounce_noise_v=pts[:, N_X:],
-                     keep_path=keep_path)
+                     keep_path=keep_path, g=priors.config.g)
     out = []
     for i, t_ref in enumerate(t_ref_s):
         sl = slice(i * n_pts, (i + 1) * n_pts)

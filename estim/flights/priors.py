@@ -27,11 +27,12 @@ import numpy as np
 
 from estim.errors import InsufficientDataError, InvalidInputError
 from estim.flights.bounce import LinearBounce, bounce_frame
-from estim.flights.motion import BALL_RADIUS_M
+from estim.ballistic.motion import DEFAULT_G
+from estim.flights.ball import BALL_RADIUS_M
 from estim.flights.table import TableSurface
 from estim.flights.whole_flight import WholeFlightFit
 from estim.typing import FloatArray
-from estim.validation import readonly_copy
+from estim.validation import as_bool, as_float, readonly_copy
 
 N_NOISE_FRAMES = 40  # frame indices with their own noise level; later frames share the last one
 FLAT_SPIN_SIGMA_RADPS = 1.0e4  # "no priors": spin effectively free
@@ -48,17 +49,27 @@ class ModelConfig:
     table_fit : contact plane fitted to training bounces (False: level table at z = 0)
     calibrate : the window-fit correction and covariance scale of `estim.flights.calibration`
         (False: the MAP estimate and its Laplace covariance as they are)
+    g : gravity [m/s^2] of every fit and rollout (default `estim.ballistic.motion.DEFAULT_G`);
+        the whole-flight fits of `benchmark.prepare` must use the same value
     """
 
     priors: bool = True
     spin: bool = True
     table_fit: bool = True
     calibrate: bool = True
+    g: float = DEFAULT_G
+
+    def __post_init__(self) -> None:
+        for name in ("priors", "spin", "table_fit", "calibrate"):
+            object.__setattr__(self, name, as_bool(getattr(self, name), name))
+        object.__setattr__(self, "g", as_float(self.g, "g", min=0.0))
 
     @property
     def name(self) -> str:
         parts = [p for p, on in (("no priors", self.priors), ("drag only", self.spin),
                                  ("no table fit", self.table_fit), ("no calibration", self.calibrate)) if not on]
+        if self.g != DEFAULT_G:
+            parts.append(f"g = {self.g:g} m/s^2")
         return ", ".join(parts) if parts else "full"
 
 

@@ -1,6 +1,7 @@
 """A batch of flights rolled out through the first bounce to the rising crossing of a height.
 
-Each member flies freely (`motion.rk4_step`, eq. 1 of `motion`) until its ball centre meets
+Each member flies freely (the ballistic RK4 of `estim.ballistic.motion` with the ball's
+constants, `ball.step`) until its ball centre meets
 the table's contact plane going down; the impact time inside the RK4 step is found by
 Newton's method on the gap along the cubic Hermite through the step's end states (exact
 for a parabola); the bounce map turns (v, omega) in to (v, omega) out; the flight goes
@@ -14,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from estim.flights.bounce import LinearBounce
-from estim.flights.motion import G_MPS2, K_MAGNUS, rk4_step
+from estim.ballistic.motion import DEFAULT_G
+from estim.flights.ball import MAGNUS_K, step
 from estim.flights.table import TableSurface
 from estim.typing import FloatArray
 
@@ -77,7 +79,7 @@ def _locate(s0: FloatArray, s1: FloatArray, h: float, level: FloatArray, grad_xy
 def rollout(s0: FloatArray, theta: FloatArray, table: TableSurface, bounce: LinearBounce, *,
             z_cross_m: float, t_max_s: float = 1.0, k_out_per_m: FloatArray | None = None,
             bounce_noise_v: FloatArray | None = None, step_s: float = ROLLOUT_STEP_S, keep_path: bool = False,
-            k_magnus: float = K_MAGNUS, g: float = G_MPS2) -> Rollout:
+            k_magnus: float = MAGNUS_K, g: float = DEFAULT_G) -> Rollout:
     """Fly B states through their first bounce to the rising crossing of `z_cross_m`.
 
     Parameters
@@ -86,6 +88,7 @@ def rollout(s0: FloatArray, theta: FloatArray, table: TableSurface, bounce: Line
     table, bounce : the contact plane and the bounce map
     k_out_per_m : (B,) drag after the bounce (default: the same as before)
     bounce_noise_v : (B, 3) bounce-frame velocity noise added at the bounce (sigma points)
+    k_magnus, g : the ball's Magnus constant [-] and gravity [m/s^2]
     """
     s = np.array(s0, dtype=np.float64)
     th = np.array(theta, dtype=np.float64)
@@ -122,7 +125,7 @@ def _fly(s, th, k_out, phase, table, bounce, bounce_noise_v, z_cross_m, step_s, 
             if keep_path:
                 path[:, i + 1:] = path[:, i:i + 1]
             break
-        s_new, _ = rk4_step(s, th, step_s, None, k_magnus, g)
+        s_new = step(s, th, step_s, magnus_k=k_magnus, g=g)
         hit = (phase == 0) & (table.gap(s_new[:, :3]) <= 0.0) & (s_new[:, 5] < 0.0)
         if hit.any():
             idx = np.flatnonzero(hit)
@@ -132,7 +135,7 @@ def _fly(s, th, k_out, phase, table, bounce, bounce_noise_v, z_cross_m, step_s, 
             vo, wo = bounce.apply(v_hit, th[idx, 1:], noise)
             v_out[idx] = vo
             th[idx, 0], th[idx, 1:] = k_out[idx], wo
-            s_after, _ = rk4_step(np.c_[p_hit, vo], th[idx], (1.0 - f) * step_s, None, k_magnus, g)
+            s_after = step(np.c_[p_hit, vo], th[idx], (1.0 - f) * step_s, magnus_k=k_magnus, g=g)
             s_new[idx] = s_after
             phase[idx] = 1
         up = (phase == 1) & ~hit & (s[:, 2] < z_cross_m) & (s_new[:, 2] >= z_cross_m) & (s_new[:, 5] > 0.0)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from estim.errors import InsufficientDataError, InvalidInputError
-from estim.flights.motion import BALL_RADIUS_M
+from estim.flights.ball import BALL_RADIUS_M
 from estim.typing import ArrayLike, FloatArray
 from estim.validation import as_float_array, readonly_copy
 

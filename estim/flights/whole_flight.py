@@ -2,7 +2,8 @@
 
 Each shot is cut at its first bounce (`events.first_bounce_index`). The frames before it
 and the frames after it are fitted separately with the drag + Magnus model
-(`motion`, eq. 1), all shots at once (`batch_lm`). The bounce is where the two fitted
+(`estim.ballistic.motion` with the ball's constants, `ball.propagate`), all shots at once
+(`batch_lm`). The bounce is where the two fitted
 flights meet: the time where their heights agree, between the last frame before and the
 first frame after the lowest one. There the incoming and outgoing velocities are read
 off, with the spin before and after: the samples of the bounce map.
@@ -16,13 +17,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from estim.errors import InsufficientDataError
+from estim.ballistic.motion import DEFAULT_G, FULL_DIM, PARAM_DIM, STATE_DIM
+from estim.flights.ball import propagate
 from estim.flights.batch_lm import batch_lm
 from estim.flights.events import first_bounce_index
-from estim.flights.motion import N_STATE, N_THETA, propagate
 from estim.tracks import PointTrack
 from estim.typing import FloatArray
 
-N_PARAM = N_STATE + N_THETA
 FIT_SIGMA_M = 0.002  # whitening of the position residuals in the whole-flight fits [m]
 K_REG = (0.13, 0.08)  # weak regularisation of drag in the whole-flight fits: mean, sigma [1/m]
 SPIN_REG_RADPS = 800.0  # weak regularisation of each spin component [rad/s]
@@ -64,7 +65,7 @@ def _initial(t_rel: FloatArray, p: FloatArray, n: int) -> FloatArray:
 
 
 def fit_segments(t_rel: FloatArray, p_m: FloatArray, mask: FloatArray, x0: FloatArray,
-                 max_iterations: int = 40) -> FloatArray:
+                 max_iterations: int = 40, *, g: float = DEFAULT_G) -> FloatArray:
     """Fit many free flights at once.
 
     Parameters
@@ -72,6 +73,7 @@ def fit_segments(t_rel: FloatArray, p_m: FloatArray, mask: FloatArray, x0: Float
     t_rel : (B, T) frame times [s] relative to each member's reference time (padded by repeats)
     p_m : (B, T, 3) measured positions [m];  mask : (B, T) 1 where a frame counts, 0 for padding
     x0 : (B, 10) starting parameters [p, v, k, omega] at the reference time
+    g : gravity [m/s^2]
 
     Returns
     -------
@@ -83,12 +85,12 @@ def fit_segments(t_rel: FloatArray, p_m: FloatArray, mask: FloatArray, x0: Float
     prior_mean = np.r_[K_REG[0], 0.0, 0.0, 0.0]
 
     def fun(x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        s, phi = propagate(x[:, :N_STATE], x[:, N_STATE:], t_rel, sensitivities=True, max_step_s=0.0081)
+        s, phi = propagate(x[:, :STATE_DIM], x[:, STATE_DIM:], t_rel, sensitivities=True, max_step_s=0.0081, g=g)
         r_meas = ((s[..., :3] - p_m) * w).reshape(b, -1)
-        j_meas = (phi[..., :3, :] * w[..., None]).reshape(b, -1, N_PARAM)
-        r_prior = (x[:, N_STATE:] - prior_mean) / prior_sigma
-        j_prior = np.zeros((b, N_THETA, N_PARAM))
-        j_prior[:, np.arange(N_THETA), N_STATE + np.arange(N_THETA)] = 1.0 / prior_sigma
+        j_meas = (phi[..., :3, :] * w[..., None]).reshape(b, -1, FULL_DIM)
+        r_prior = (x[:, STATE_DIM:] - prior_mean) / prior_sigma
+        j_prior = np.zeros((b, PARAM_DIM, FULL_DIM))
+        j_prior[:, np.arange(PARAM_DIM), STATE_DIM + np.arange(PARAM_DIM)] = 1.0 / prior_sigma
         return np.concatenate([r_meas, r_prior], 1), np.concatenate([j_meas, j_prior], 1)
 
     return batch_lm(fun, x0, max_iterations=max_iterations).x
@@ -107,8 +109,8 @@ def _pad(rows: Sequence[tuple[FloatArray, FloatArray]]) -> tuple[FloatArray, Flo
     return t_out, p_out, mask
 
 
-def fit_whole_flights(tracks: Sequence[PointTrack]) -> list[WholeFlightFit]:
-    """Fit every track's flight before and after its first bounce (all tracks at once).
+def fit_whole_flights(tracks: Sequence[PointTrack], *, g: float = DEFAULT_G) -> list[WholeFlightFit]:
+    """Fit every track's flight before and after its first bounce (all tracks at once), under gravity `g` [m/s^2].
 
     Raises
     ------
@@ -129,8 +131,8 @@ def fit_whole_flights(tracks: Sequence[PointTrack]) -> list[WholeFlightFit]:
         refs.append((t_pre[0], t_post[0], t[ib - 1], t[ib + 1], t[ib], p[ib]))
     tp, pp, mp = _pad(pre)
     tq, pq, mq = _pad(post)
-    x_in = fit_segments(tp, pp, mp, np.array([_initial(t, p, 12) for t, p in pre]))
-    x_out = fit_segments(tq, pq, mq, np.array([_initial(t, p, 8) for t, p in post]))
+    x_in = fit_segments(tp, pp, mp, np.array([_initial(t, p, 12) for t, p in pre]), g=g)
+    x_out = fit_segments(tq, pq, mq, np.array([_initial(t, p, 8) for t, p in post]), g=g)
 
     # the bounce: where the two fitted flights have the same height, on a 0.25 ms grid
     n_grid = 129
@@ -138,11 +140,11 @@ def fit_whole_flights(tracks: Sequence[PointTrack]) -> list[WholeFlightFit]:
     t_lo = np.array([r[2] for r in refs])
     t_hi = np.array([r[3] for r in refs])
     grid = t_lo[:, None] + frac[None, :] * (t_hi - t_lo)[:, None]
-    s_in, _ = propagate(x_in[:, :N_STATE], x_in[:, N_STATE:], grid - np.array([r[0] for r in refs])[:, None],
-                        max_step_s=0.002)
+    s_in, _ = propagate(x_in[:, :STATE_DIM], x_in[:, STATE_DIM:], grid - np.array([r[0] for r in refs])[:, None],
+                        max_step_s=0.002, g=g)
     # the outgoing fit is integrated backwards from its first frame
-    s_out, _ = propagate(x_out[:, :N_STATE], x_out[:, N_STATE:],
-                         (grid - np.array([r[1] for r in refs])[:, None])[:, ::-1], max_step_s=0.002)
+    s_out, _ = propagate(x_out[:, :STATE_DIM], x_out[:, STATE_DIM:],
+                         (grid - np.array([r[1] for r in refs])[:, None])[:, ::-1], max_step_s=0.002, g=g)
     s_out = s_out[:, ::-1]
     gap = s_in[..., 2] - s_out[..., 2]
     fits = []
@@ -157,10 +159,10 @@ def fit_whole_flights(tracks: Sequence[PointTrack]) -> list[WholeFlightFit]:
             t_b = grid[i, j - 1] + w * (grid[i, j] - grid[i, j - 1])
         else:
             st_in, st_out, t_b = s_in[i, j], s_out[i, j], grid[i, j]
-        res_in = pp[i, mp[i] > 0] - propagate(x_in[i:i + 1, :N_STATE], x_in[i:i + 1, N_STATE:],
-                                              tp[i, mp[i] > 0])[0][0, :, :3]
-        res_out = pq[i, mq[i] > 0] - propagate(x_out[i:i + 1, :N_STATE], x_out[i:i + 1, N_STATE:],
-                                               tq[i, mq[i] > 0])[0][0, :, :3]
+        res_in = pp[i, mp[i] > 0] - propagate(x_in[i:i + 1, :STATE_DIM], x_in[i:i + 1, STATE_DIM:],
+                                              tp[i, mp[i] > 0], g=g)[0][0, :, :3]
+        res_out = pq[i, mq[i] > 0] - propagate(x_out[i:i + 1, :STATE_DIM], x_out[i:i + 1, STATE_DIM:],
+                                               tq[i, mq[i] > 0], g=g)[0][0, :, :3]
         fits.append(WholeFlightFit(
             float(refs[i][0]), x_in[i], float(refs[i][1]), x_out[i], float(t_b),
             0.5 * (st_in[:3] + st_out[:3]), st_in[3:], st_out[3:], x_in[i, 7:], x_out[i, 7:], res_in, res_out))

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from estim.errors import InsufficientDataError, InvalidInputError
+from estim.ballistic.motion import DEFAULT_G as G_MPS2
+from estim.flights.ball import BALL_RADIUS_M, acceleration, acceleration_jacobians, propagate
 from estim.flights.bounce import LinearBounce, bounce_frame
-from estim.flights.motion import BALL_RADIUS_M, G_MPS2, acceleration, acceleration_jacobians, propagate
 from estim.flights.rollout import rollout
 from estim.flights.table import TableSurface
 

@@ -1,0 +1,257 @@
+"""Classical RK4 on the flight of eq. (1) of `dynamics`, with the exact Jacobian of the discrete map.
+
+The integrated state is the full state z = [p (3) [m], v (3) [m/s], k [1/m], omega (3) [rad/s]]
+(`FULL_DIM` = 10): the ODE is dz/dt = [v, a(v; k, omega), 0, 0], the parameters constant.
+
+The Jacobian is the forward-mode derivative of the same RK4 stages (the variational
+equation d Phi/dt = F Phi + G integrated by the stages that integrate the state), so it is
+the exact derivative of the map the estimators use, not of the ODE. It is carried as
+phi = d[p, v]/d z0, shape (..., 6, 10); the parameter rows of the full 10 x 10 Jacobian are
+[0 | I] (`full_jacobian`).
+
+Two forms of the one integrator:
+
+- `rk4_step` / `propagate`: numpy, any number of states at once (each with its own step),
+  with or without phi;
+- `rk4_one`: one state on Python floats, without phi: the per-frame paths of the online
+  filters and the numeric crossing search propagate one state hundreds of times, where
+  numpy's per-call overhead would dominate. It computes the same stages in the same order.
+
+Written by hand rather than with scipy.integrate: the Jacobian must be the derivative of
+exactly this map, and solve_ivp's overhead per call is larger than a whole RK4 step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from estim.ballistic.motion.dynamics import DEFAULT_G, acceleration, acceleration_jacobians
+from estim.typing import FloatArray
+
+STATE_DIM = 6          # [p, v]
+FULL_DIM = 10          # [p, v, k, omega]
+
+
+def step_count(span_s: float, max_step_s: float) -> int:
+    """The number of equal RK4 steps that cover `span_s` [s] with none longer than `max_step_s` [s]
+    (0 for a span of 0; a span within 1e-9 steps of a multiple takes that multiple)."""
+    return max(0, math.ceil(abs(span_s) / max_step_s - 1e-9))
+
+
+def _dphi(v: FloatArray, k: FloatArray, w: FloatArray, V: FloatArray, magnus_k: float) -> FloatArray:
+    """d(dv/dz0)/dt = (da/dv) V + [0 | da/dtheta] (M, 3, 10) at velocities v (M, 3), V = dv/dz0 (M, 3, 10)."""
+    da_dv, da_dth = acceleration_jacobians(v, k, w, magnus_k)
+    dV = da_dv @ V
+    dV[:, :, STATE_DIM:] += da_dth
+    return dV
+
+
+def rk4_step(z: FloatArray, h_s: FloatArray | float, *, g: float = DEFAULT_G, magnus_k: float = 0.0,
+             phi: FloatArray | None = None) -> tuple[FloatArray, FloatArray | None]:
+    """One classical RK4 step of M full states.
+
+    Parameters
+    ----------
+    z : (M, 10) full states [p, v, k, omega]
+    h_s : float or (M,) step of each state [s] (may be negative: backwards)
+    g, magnus_k : gravity [m/s^2] and Magnus constant [-]
+    phi : (M, 6, 10), optional
+        d[p, v]/d z0 at the start of the step (`initial_phi` for a first step); carried
+        through the step when given.
+
+    Returns
+    -------
+    z' : (M, 10);  phi' : (M, 6, 10) or None
+    """
+    h = np.broadcast_to(np.asarray(h_s, dtype=np.float64), z.shape[:1])[:, None]
+    hh, h6 = 0.5 * h, h / 6.0
+    p, v, k, w = z[:, 0:3], z[:, 3:6], z[:, 6], z[:, 7:10]
+    # dz/dt = [v, a(v), 0, 0]: the stages move p and v only, and a depends on v alone
+    a1 = acceleration(v, k, w, magnus_k, g)                     # k1 at z
+    v2 = v + hh * a1
+    a2 = acceleration(v2, k, w, magnus_k, g)                    # k2 at z + h/2 k1
+    v3 = v + hh * a2
+    a3 = acceleration(v3, k, w, magnus_k, g)                    # k3 at z + h/2 k2
+    v4 = v + h * a3
+    a4 = acceleration(v4, k, w, magnus_k, g)                    # k4 at z + h k3
+    out = z.copy()
+    out[:, 0:3] = p + h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+    out[:, 3:6] = v + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    if phi is None:
+        return out, None
+    # the same stages on phi = [P; V]: dP/dt = V, dV/dt = (da/dv) V + [0 | da/dtheta]
+    P, V = phi[:, 0:3], phi[:, 3:6]
+    hh3, h63 = hh[:, :, None], h6[:, :, None]
+    D1 = _dphi(v, k, w, V, magnus_k)
+    V2 = V + hh3 * D1
+    D2 = _dphi(v2, k, w, V2, magnus_k)
+    V3 = V + hh3 * D2
+    D3 = _dphi(v3, k, w, V3, magnus_k)
+    V4 = V + h[:, :, None] * D3
+    D4 = _dphi(v4, k, w, V4, magnus_k)
+    phi_out = np.empty_like(phi)
+    phi_out[:, 0:3] = P + h63 * (V + 2.0 * V2 + 2.0 * V3 + V4)
+    phi_out[:, 3:6] = V + h63 * (D1 + 2.0 * D2 + 2.0 * D3 + D4)
+    return out, phi_out
+
+
+def initial_phi(m: int) -> FloatArray:
+    """(m, 6, 10): d[p, v]/d z0 at z = z0, the first 6 rows of the identity."""
+    phi = np.zeros((m, STATE_DIM, FULL_DIM))
+    phi[:, :, :STATE_DIM] = np.eye(STATE_DIM)
+    return phi
+
+
+def full_jacobian(phi: FloatArray) -> FloatArray:
+    """The (..., 10, 10) Jacobian d z/d z0 from phi = d[p, v]/d z0 (..., 6, 10): parameter rows [0 | I]."""
+    out = np.zeros(phi.shape[:-2] + (FULL_DIM, FULL_DIM))
+    out[..., :STATE_DIM, :] = phi
+    out[..., STATE_DIM:, STATE_DIM:] = np.eye(FULL_DIM - STATE_DIM)
+    return out
+
+
+def propagate(z0: FloatArray, t_rel_s: FloatArray, *, g: float = DEFAULT_G, magnus_k: float = 0.0,
+              max_step_s: float, sensitivities: bool = False) -> tuple[FloatArray, FloatArray | None]:
+    """M flights from time 0 to the output times `t_rel_s`, by `rk4_step`.
+
+    Parameters
+    ----------
+    z0 : (M, 10) full states [p, v, k, omega] at time 0
+    t_rel_s : (T,) or (M, T) output times [s] relative to z0, visited in order; they may go
+        backwards (negative spans integrate back in time). Repeating a time (span 0) pads a
+        member with fewer outputs.
+    max_step_s : RK4 step bound [s]; each interval between output times is split into
+        `step_count` equal steps (the count of the longest member's interval).
+    sensitivities : also return d[p, v](t)/d z0.
+
+    Returns
+    -------
+    states : (M, T, 6) [p, v] at the output times;  phi : (M, T, 6, 10) or None
+    """
+    z = np.array(z0, dtype=np.float64)
+    m = z.shape[0]
+    t_all = np.broadcast_to(np.asarray(t_rel_s, dtype=np.float64), (m, np.shape(t_rel_s)[-1]))
+    phi = initial_phi(m) if sensitivities else None
+    n_out = t_all.shape[1]
+    out = np.empty((m, n_out, STATE_DIM))
+    out_phi = np.empty((m, n_out, STATE_DIM, FULL_DIM)) if sensitivities else None
+    t_now = np.zeros(m)
+    for i in range(n_out):
+        span = t_all[:, i] - t_now
+        n = step_count(float(np.abs(span).max()), max_step_s)
+        for _ in range(n):
+            z, phi = rk4_step(z, span / n, g=g, magnus_k=magnus_k, phi=phi)
+        t_now = t_all[:, i]
+        out[:, i] = z[:, :STATE_DIM]
+        if sensitivities:
+            out_phi[:, i] = phi
+    return out, out_phi
+
+
+def rk4_one(z: FloatArray, h_s: float, n_steps: int, g: float = DEFAULT_G, magnus_k: float = 0.0) -> FloatArray:
+    """`rk4_step` `n_steps` times on one full state (10,) in Python floats: z after n_steps * h_s [s].
+
+    The same stages as `rk4_step` (k1 at z, k2 at z + h/2 k1, k3 at z + h/2 k2, k4 at z + h k3)."""
+    px, py, pz, vx, vy, vz, k, wx, wy, wz = z.tolist()
+    km = magnus_k
+    h = h_s
+
+    def accel(ux: float, uy: float, uz: float) -> tuple[float, float, float]:
+        s = -k * math.sqrt(ux * ux + uy * uy + uz * uz)
+        return (s * ux + km * (wy * uz - wz * uy), s * uy + km * (wz * ux - wx * uz),
+                s * uz + km * (wx * uy - wy * ux) - g)
+
+    hh, h6 = 0.5 * h, h / 6.0
+    for _ in range(n_steps):
+        a1x, a1y, a1z = accel(vx, vy, vz)                    # k1 = (v, a(v))
+        v2x, v2y, v2z = vx + hh * a1x, vy + hh * a1y, vz + hh * a1z
+        a2x, a2y, a2z = accel(v2x, v2y, v2z)                 # k2 at z + h/2 k1
+        v3x, v3y, v3z = vx + hh * a2x, vy + hh * a2y, vz + hh * a2z
+        a3x, a3y, a3z = accel(v3x, v3y, v3z)                 # k3 at z + h/2 k2
+        v4x, v4y, v4z = vx + h * a3x, vy + h * a3y, vz + h * a3z
+        a4x, a4y, a4z = accel(v4x, v4y, v4z)                 # k4 at z + h k3
+        px += h6 * (vx + 2.0 * v2x + 2.0 * v3x + v4x)
+        py += h6 * (vy + 2.0 * v2y + 2.0 * v3y + v4y)
+        pz += h6 * (vz + 2.0 * v2z + 2.0 * v3z + v4z)
+        vx += h6 * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
+        vy += h6 * (a1y + 2.0 * a2y + 2.0 * a3y + a4y)
+        vz += h6 * (a1z + 2.0 * a2z + 2.0 * a3z + a4z)
+    return np.array([px, py, pz, vx, vy, vz, k, wx, wy, wz])
+
+
+def rk4_one_jacobian(z: FloatArray, h_s: float, n_steps: int, g: float = DEFAULT_G,
+                     magnus_k: float = 0.0) -> tuple[FloatArray, FloatArray]:
+    """`rk4_step` with phi, `n_steps` times on one full state (10,) in Python floats.
+
+    Returns z' (10,) and phi = d[p, v]/d z0 (6, 10), the same stages and derivatives as
+    `rk4_step`. The columns of p0 are [I; 0] throughout (the acceleration does not depend
+    on p), so only the 7 columns of (v0, k, omega) are integrated."""
+    px, py, pz, vx, vy, vz, k, wx, wy, wz = z.tolist()
+    km = magnus_k
+    h = h_s
+    hh, h6 = 0.5 * h, h / 6.0
+    # columns j = 0..6 of phi for z0 entries 3..9: P[j] = dp/dz0_j, V[j] = dv/dz0_j (3 floats each)
+    P = [[0.0, 0.0, 0.0] for _ in range(7)]
+    V = [[1.0 if i == j else 0.0 for i in range(3)] for j in range(7)]
+
+    def stage(ux: float, uy: float, uz: float, Vs: list) -> tuple:
+        """a(u) and d(dv/dz0)/dt = A Vs + G for the 7 columns (dp/dt = Vs)."""
+        s = math.sqrt(ux * ux + uy * uy + uz * uz)
+        ks = -k * s
+        ax = ks * ux + km * (wy * uz - wz * uy)
+        ay = ks * uy + km * (wz * ux - wx * uz)
+        az = ks * uz + km * (wx * uy - wy * ux) - g
+        c = -k / s if s > 0.0 else 0.0
+        # A = da/dv = c u u^T + ks I + km [w]x
+        a00, a01, a02 = c * ux * ux + ks, c * ux * uy - km * wz, c * ux * uz + km * wy
+        a10, a11, a12 = c * uy * ux + km * wz, c * uy * uy + ks, c * uy * uz - km * wx
+        a20, a21, a22 = c * uz * ux - km * wy, c * uz * uy + km * wx, c * uz * uz + ks
+        dV = [[a00 * q0 + a01 * q1 + a02 * q2, a10 * q0 + a11 * q1 + a12 * q2, a20 * q0 + a21 * q1 + a22 * q2]
+              for q0, q1, q2 in Vs]
+        # G: da/dk = -|u| u (column 3), da/domega = -km [u]x (columns 4..6)
+        d = dV[3]
+        d[0] -= s * ux
+        d[1] -= s * uy
+        d[2] -= s * uz
+        dV[4][1] -= km * uz
+        dV[4][2] += km * uy
+        dV[5][0] += km * uz
+        dV[5][2] -= km * ux
+        dV[6][0] -= km * uy
+        dV[6][1] += km * ux
+        return ax, ay, az, dV
+
+    def moved(X: list, c: float, D: list) -> list:
+        return [[x0 + c * d0, x1 + c * d1, x2 + c * d2] for (x0, x1, x2), (d0, d1, d2) in zip(X, D)]
+
+    for _ in range(n_steps):
+        a1x, a1y, a1z, D1 = stage(vx, vy, vz, V)                        # k1 at z
+        V2 = moved(V, hh, D1)
+        v2x, v2y, v2z = vx + hh * a1x, vy + hh * a1y, vz + hh * a1z
+        a2x, a2y, a2z, D2 = stage(v2x, v2y, v2z, V2)                    # k2 at z + h/2 k1
+        V3 = moved(V, hh, D2)
+        v3x, v3y, v3z = vx + hh * a2x, vy + hh * a2y, vz + hh * a2z
+        a3x, a3y, a3z, D3 = stage(v3x, v3y, v3z, V3)                    # k3 at z + h/2 k2
+        V4 = moved(V, h, D3)
+        v4x, v4y, v4z = vx + h * a3x, vy + h * a3y, vz + h * a3z
+        a4x, a4y, a4z, D4 = stage(v4x, v4y, v4z, V4)                    # k4 at z + h k3
+        # dp/dt = v: the position columns advance by the stages' velocity columns
+        P = [[p0 + h6 * (q0 + 2.0 * r0 + 2.0 * s0 + t0), p1 + h6 * (q1 + 2.0 * r1 + 2.0 * s1 + t1),
+              p2 + h6 * (q2 + 2.0 * r2 + 2.0 * s2 + t2)]
+             for (p0, p1, p2), (q0, q1, q2), (r0, r1, r2), (s0, s1, s2), (t0, t1, t2) in zip(P, V, V2, V3, V4)]
+        V = [[x0 + h6 * (b0 + 2.0 * c0 + 2.0 * d0 + e0), x1 + h6 * (b1 + 2.0 * c1 + 2.0 * d1 + e1),
+              x2 + h6 * (b2 + 2.0 * c2 + 2.0 * d2 + e2)]
+             for (x0, x1, x2), (b0, b1, b2), (c0, c1, c2), (d0, d1, d2), (e0, e1, e2) in zip(V, D1, D2, D3, D4)]
+        px += h6 * (vx + 2.0 * v2x + 2.0 * v3x + v4x)
+        py += h6 * (vy + 2.0 * v2y + 2.0 * v3y + v4y)
+        pz += h6 * (vz + 2.0 * v2z + 2.0 * v3z + v4z)
+        vx += h6 * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
+        vy += h6 * (a1y + 2.0 * a2y + 2.0 * a3y + a4y)
+        vz += h6 * (a1z + 2.0 * a2z + 2.0 * a3z + a4z)
+    phi = np.zeros((STATE_DIM, FULL_DIM))
+    phi[0, 0] = phi[1, 1] = phi[2, 2] = 1.0
+    phi[0:3, 3:] = np.array(P).T
+    phi[3:6, 3:] = np.array(V).T
+    return np.array([px, py, pz, vx, vy, vz, k, wx, wy, wz]), phi
