@@ -98,7 +98,7 @@ def with_rate(scenario: Scenario, rate_hz: float) -> Scenario:
     """The scenario at `rate_hz`, keeping the time of its last frame."""
     rate_hz = as_float(rate_hz, "rate_hz", positive=True)
     window_s = (scenario.n_frames - 1) * scenario.frame_period_s
-    n_frames = max(2, int(math.floor(window_s * rate_hz + 1e-9)) + 1)
+    n_frames = max(2, math.floor(window_s * rate_hz + 1e-9) + 1)
     return dataclasses.replace(scenario, frame_period_s=1.0 / rate_hz, n_frames=n_frames)
 
 

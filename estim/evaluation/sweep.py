@@ -120,8 +120,8 @@ class SweepResult:
     def table(self) -> str:
         """A text table: per point its values, the catch rate [%] and the crossing RMSE [mm], each with its interval."""
         head = " ".join(f"{p:>19s}" for p in self.parameters)
-        lines = [f"sweep of {self.scenario} with {self.estimator}, {self.n_throws} throws per point "
-                 f"(seed {self.seed}, {self.mode})",
+        lines = [(f"sweep of {self.scenario} with {self.estimator}, {self.n_throws} throws per point "
+                  f"(seed {self.seed}, {self.mode})"),
                  f"{head} {'catch rate [95 % CI]':>26s} {'crossing RMSE [95 % CI]':>30s}"]
         for p in self.points:
             vals = " ".join(f"{v:19.4g}" for v in p.values)
