@@ -65,9 +65,11 @@ class EstimatorResult:
 
     @property
     def cost_fraction_of_frame(self) -> float:
+        """The cost of one update as a fraction of the frame period (below 1: it keeps up with the camera)."""
         return self.cost_per_update_ms * 1e-3 / self.frame_period_s
 
     def as_dict(self) -> dict[str, Any]:
+        """The row as JSON values (NaN per-frame entries as null): the keys ``estim compare --json`` writes."""
         return {
             "per_frame_rms_mm": [None if not np.isfinite(v) else float(v) for v in self.per_frame_rms_mm],
             "final_rmse_mm": self.final_rmse_mm, "max_error_from_sample6_mm": self.max_error_from_6_mm,
@@ -105,6 +107,7 @@ class Comparison:
         raise KeyError(f"no estimator {name!r} in this comparison ({', '.join(r.name for r in self.results)})")
 
     def table(self) -> str:
+        """The comparison as a text table, one estimator per line."""
         head = (f"estim compare {self.scenario}: {self.n_throws} throw(s), seed {self.seed}, {self.mode} detections\n"
                 f"{'estimator':<17}{'final RMSE':>11}{'max err >=6':>12}{'bound':>9}{'eff.':>7}"
                 f"{'NEES':>7}  {'95% int.':<13}{'ms/update':>10}{'x frame':>9}")
@@ -119,6 +122,7 @@ class Comparison:
         return "\n".join(lines)
 
     def as_dict(self) -> dict[str, Any]:
+        """The comparison as JSON values: its labels and one `EstimatorResult.as_dict` per estimator."""
         return {"scenario": self.scenario, "seed": self.seed, "mode": self.mode, "n_throws": self.n_throws,
                 "estimators": {r.name: r.as_dict() for r in self.results}}
 
