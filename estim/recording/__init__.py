@@ -16,7 +16,8 @@ Modules, one subject each: `streams` (files, viewer, spawning), `entities` (enti
 paths and timelines; the entity tree is listed there), `style` (one colour per
 estimator, fit and motor axis), `scene` (rig, ground, planes, frames, true ball),
 `series` (time series in columns), `estimates` (estimates, ellipsoids, the 2-D
-catch-plane view), `jacnet`, `blueprints` (default layouts), `writers`, `readback`,
+catch-plane view), `flights` (the table-tennis benchmark),
+`jacnet`, `tower` (the tower of blocks), `blueprints` (default layouts), `writers`, `readback`,
 `sweep` (a design sweep's curves, table and figure).
 
 Timelines: ``frame`` (sequence: frame index from release) and ``time`` (duration [s]
@@ -66,6 +67,8 @@ from estim.recording.estimates import (
     log_plane_view,
     plane_view_mm,
 )
+from estim.recording.flights import (flight_tube, flights_blueprint, log_flight_shot, log_flights_table,
+                                     write_flights_recording)
 from estim.recording.jacnet import (
     JacnetRecorder,
     jacnet_image_points,
@@ -105,6 +108,16 @@ from estim.recording.streams import (
 )
 from estim.recording.style import BALL_GREEN, estimator_color, fit_color
 from estim.recording.sweep import log_sweep, sweep_blueprint, write_sweep_recording
+from estim.recording.tower import (
+    STEP_TIMELINE,
+    TOWER_CAMERAS,
+    TOWER_IMAGES_ENTITY,
+    TowerCameraView,
+    TowerRecording,
+    TowerStep,
+    log_tower_step,
+    tower_blueprint,
+)
 from estim.recording.writers import (
     ArmSeries,
     log_arm,
@@ -129,4 +142,7 @@ __all__ = [
     "set_frame_time", "view_entities", "viewer_executable", "viewer_hint", "workspace_bounds",
     "workspace_eye", "write_catch_recording", "write_dataset_recording", "write_throw_recording",
     "log_sweep", "sweep_blueprint", "write_sweep_recording",
+    "STEP_TIMELINE", "TOWER_CAMERAS", "TOWER_IMAGES_ENTITY", "TowerCameraView", "TowerRecording", "TowerStep",
+    "log_tower_step", "tower_blueprint",
+    "flight_tube", "flights_blueprint", "log_flight_shot", "log_flights_table", "write_flights_recording",
 ]
