@@ -1,9 +1,10 @@
 """``estim bench jacnet``: lookup + one Newton step, fits and storage of the network of Jacobians.
 
 Nothing here asserts a time: the functions measure and return numbers, for a CLI
-or a notebook to report (`run_jacnet_bench` gives the command's `BenchReport`). Targets: lookup + one Newton step <= 10 us per query at
-680 nodes and <= 15 us at ~43,500 nodes; factor-graph fit <= 0.2 s at 680 nodes
-and <= 20 s at ~43,500; <= 80 bytes per node. The single-query path uses the
+or a notebook to report (`run_jacnet_bench` gives the command's `BenchReport`).
+Targets: lookup + one Newton step <= 10 us per query at 680 nodes and <= 15 us at
+~43,500 nodes; factor-graph fit <= 0.2 s at 680 nodes and <= 20 s at ~43,500;
+<= 80 bytes per node. The single-query path uses the
 cell grid of `estim.jacnet.lookup`, built once per network (``index_build_s``).
 
 Cases, both on `estim.jacnet.analytic.ScaraPlant`:
