@@ -183,9 +183,13 @@ def assemble(method: object, allowed: tuple[str, ...], sensor: Any, *, sigma_px:
                                     "their prediction")
         raise InvalidInputError(f"robust={robust!r} is for gtsam, thesis and lsq; the filter {backend!r} gates "
                                 "outliers against its prediction instead")
-    if can.stereo_only and not (isinstance(s, PixelModel) and s.n_cameras == 2):
+    if can.sensors == caps.STEREO and not (isinstance(s, PixelModel) and s.n_cameras == 2):
         raise InvalidInputError(f"method {backend!r} is the thesis's stereo method: it needs a 2-camera rig "
                                 "(use 'lsq' or 'gtsam' for other sensors)")
+    if can.sensors == caps.SHIPPED and not isinstance(s, (PixelModel, PointModel)):
+        raise InvalidInputError(f"method {backend!r} is a closed form for estim.PixelModel and estim.PointModel; "
+                                f"for a {type(getattr(s, 'sensor', s)).__name__} use one of "
+                                f"{', '.join(b for b, c in caps.BACKENDS.items() if c.sensors == caps.ANY)}")
     return Assembly(backend, s, motion, q, robust, policy)  # type: ignore[arg-type]
 
 

@@ -34,8 +34,10 @@ class Capabilities:
         Whether it takes a robust kernel (``robust="huber" | "cauchy"``).
     process_noise : bool
         Whether it takes white acceleration noise (``process_noise_q``).
-    stereo_only : bool
-        Whether it needs exactly two cameras (the thesis's method).
+    sensors : {"any", "pixels or points", "2-camera pixels"}
+        Which sensor models it takes: any `SensorModel` (it reads measurements through
+        the protocol only), the shipped `PixelModel` / `PointModel` (a closed form
+        written for them), or a two-camera `PixelModel` (the thesis's method).
     library : str
         What it is built on.
     summary : str
@@ -49,30 +51,31 @@ class Capabilities:
     nonlinear_motion: bool
     robust: bool
     process_noise: bool
-    stereo_only: bool
+    sensors: str
     library: str
     summary: str
 
 
+ANY, SHIPPED, STEREO = "any", "pixels or points", "2-camera pixels"
 _BOTH = frozenset(PARAMETERS)
 _NONE: frozenset[str] = frozenset()
 
 BACKENDS: Mapping[str, Capabilities] = MappingProxyType({c.name: c for c in (
-    Capabilities("thesis", True, False, _NONE, False, True, False, True, "numpy",
+    Capabilities("thesis", True, False, _NONE, False, True, False, STEREO, "numpy",
                  "DLT triangulation per frame + the eq. 8.7 regression (Lund 2002)"),
-    Capabilities("lsq", True, False, _NONE, False, True, False, False, "numpy",
+    Capabilities("lsq", True, False, _NONE, False, True, False, SHIPPED, "numpy",
                  "one linear least-squares solve of [p, v] from the raw measurements"),
-    Capabilities("kf", True, True, _NONE, False, False, True, False, "filterpy",
+    Capabilities("kf", True, True, _NONE, False, False, True, ANY, "filterpy",
                  "linear Kalman filter on triangulated points (batch: + RTS smoother)"),
-    Capabilities("ekf", True, True, _BOTH, True, False, True, False, "filterpy",
+    Capabilities("ekf", True, True, _BOTH, True, False, True, ANY, "filterpy",
                  "extended Kalman filter on the raw measurements"),
-    Capabilities("ukf", True, True, _BOTH, True, False, True, False, "filterpy",
+    Capabilities("ukf", True, True, _BOTH, True, False, True, ANY, "filterpy",
                  "unscented Kalman filter on the raw measurements"),
-    Capabilities("gtsam", True, False, _BOTH, True, True, True, False, "gtsam",
+    Capabilities("gtsam", True, False, _BOTH, True, True, True, ANY, "gtsam",
                  "batch factor-graph smoothing (Gauss-Newton, LM fallback)"),
-    Capabilities("isam2", False, True, _BOTH, True, True, True, False, "gtsam",
+    Capabilities("isam2", False, True, _BOTH, True, True, True, ANY, "gtsam",
                  "incremental smoothing, one ISAM2 update per frame"),
-    Capabilities("fixed_lag", False, True, _BOTH, True, True, True, False, "gtsam",
+    Capabilities("fixed_lag", False, True, _BOTH, True, True, True, ANY, "gtsam",
                  "fixed-lag smoothing (IncrementalFixedLagSmoother)"),
 )})
 
@@ -108,10 +111,10 @@ def estimator_names(online: bool | None = None) -> tuple[str, ...]:
 def markdown_table() -> str:
     """The table as Markdown (docs/architecture.md shows it; a test keeps the two equal)."""
     yes = {True: "yes", False: "-"}
-    lines = ["| backend | batch | online | estimates | drag/spin model | robust | process noise | built on | what |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| backend | batch | online | estimates | drag/spin model | robust | process noise | sensors | built on "
+             "| what |", "|---|---|---|---|---|---|---|---|---|---|"]
     for c in BACKENDS.values():
         est = ", ".join(p for p in PARAMETERS if p in c.estimates) or "-"
         lines.append(f"| `{c.name}` | {yes[c.batch]} | {yes[c.online]} | {est} | {yes[c.nonlinear_motion]} | "
-                     f"{yes[c.robust]} | {yes[c.process_noise]} | {c.library} | {c.summary} |")
+                     f"{yes[c.robust]} | {yes[c.process_noise]} | {c.sensors} | {c.library} | {c.summary} |")
     return "\n".join(lines)

@@ -22,7 +22,7 @@ import numpy as np
 from estim.ballistic.crossing import Crossing, crossing_of_state
 from estim.ballistic.models import DEFAULT_G, BallisticModel, ParamLayout
 from estim.ballistic.priors import ParamPrior
-from estim.ballistic.sensors import PixelModel, SensorModel, as_sensor
+from estim.ballistic.sensors import SensorModel, as_sensor
 from estim.ballistic.sensors.base import Frame
 from estim.errors import GeometryError, InvalidInputError
 from estim.geometry.plane import Plane
@@ -84,7 +84,7 @@ def crlb_crossing(
 
     Parameters
     ----------
-    sensor : Rig, StereoRig, PixelModel or PointModel
+    sensor : Rig, StereoRig, PixelModel, PointModel or any `SensorModel`
     t_s : array, shape (N,)
         Frame times [s] of the measurements the estimator sees.
     state_true : array, shape (6,)
@@ -98,8 +98,8 @@ def crlb_crossing(
         True drag constant [1/m], spin [rad/s] and the ball's Magnus constant.
     estimate_drag, estimate_spin : bool
         Count k / omega as unknown too (the bound of estimators that estimate them).
-    detected : array of bool, shape (N, n_cameras) or (N,) for points, optional
-        Which observation saw the ball in which frame (dropouts carry no information).
+    detected : array of bool, shape (N, n_groups), or (N,) for a sensor of one group, optional
+        Which observation (camera) saw the ball in which frame (dropouts carry no information).
     cov_world : array, shape (N, 3, 3), optional
         Per-frame point covariances (`PointModel`).
     prior : ParamPrior, optional
@@ -125,7 +125,9 @@ def crlb_crossing(
     model = BallisticModel(g, drag_k_per_m, magnus_k=magnus_k,
                            spin_radps=(0.0, 0.0, 0.0) if spin_radps is None else tuple(np.asarray(spin_radps, float)))
     layout = ParamLayout(bool(estimate_drag), bool(estimate_spin))
-    shape = (t.shape[0], len(s.groups)) if isinstance(s, PixelModel) else (t.shape[0],)
+    if t.size and not (np.diff(t) > 0).all():
+        raise InvalidInputError("t_s must increase strictly (frame times in order) [s]")
+    shape = (t.shape[0], len(s.groups)) if len(s.groups) > 1 else (t.shape[0],)
     mask = np.ones(shape, bool) if detected is None else np.asarray(detected, dtype=bool)
     if mask.shape != shape:
         raise InvalidInputError(f"detected must have shape {shape}, got {mask.shape}")

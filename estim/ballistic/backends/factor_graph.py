@@ -70,12 +70,15 @@ def q_effective(process_noise_q: float, noise_scale: float, unit: str) -> float:
     """q with the floor [m^2/s^3].
 
     The floor scales with the sensor noise squared (it is `Q_FLOOR_M2PS3` at
-    0.5 px, or 2 mm for points), so the weight of the dynamics relative to the
+    0.5 px, or 2 mm for points; as it is for a sensor in other units), so the weight of the dynamics relative to the
     measurements is the same at every noise level: with very precise
     measurements a fixed floor would start to bend the trajectory (6 um at
     0.001 px), with noisy ones it would be needlessly stiff.
     """
-    return process_noise_q + Q_FLOOR_M2PS3 * (noise_scale / FLOOR_REFERENCE[unit]) ** 2
+    reference = FLOOR_REFERENCE.get(unit)
+    if reference is None:                    # a sensor in units of its own: the floor as it is
+        return process_noise_q + Q_FLOOR_M2PS3
+    return process_noise_q + Q_FLOOR_M2PS3 * (noise_scale / reference) ** 2
 
 
 @functools.lru_cache(maxsize=1024)

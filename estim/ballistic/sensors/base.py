@@ -48,54 +48,167 @@ class TriangulatedPoint:
 
 @runtime_checkable
 class SensorModel(Protocol):
-    """A measurement model z = h(p_world) + noise on the ball centre p_world.
+    """What a sensor model must offer: a measurement model z = h(p_world) + noise on the ball centre.
 
-    Measurements of a frame are flattened to `dim` rows; `groups` are the
-    independent observations (one camera's two rows, or a point's three) that
-    the outlier gate may accept or refuse separately.
+    This is the whole protocol a user's sensor implements (docs/architecture.md,
+    "Writing a sensor"); every backend, the gate, the initiator and the Cramér-Rao
+    bound read measurements through it and nothing else. A frame's measurement is
+    flattened to `dim` rows (`Frame.z` holds it as the sensor likes, ``flat`` gives
+    the rows); `groups` are the independent observations (one camera's two rows, a
+    point's three) that the outlier gate may accept or refuse separately.
+
+    Attributes
+    ----------
+    dim : int
+        Rows of one frame's measurement.
+    groups : tuple of int arrays
+        The row indices of each independent observation; together they cover 0..dim-1.
+    noise_unit : str
+        The unit of the measurement noise ("px", "m", or the sensor's own).
+
+    Methods
+    -------
+    h(p_world) -> (dim,)
+        The noise-free measurement of a ball at p_world (3,) [m].
+    jacobian(p_world) -> (dim, 3)
+        dh/dp at p_world.
+    noise_cov(frame, rows) -> (k, k)
+        R of the frame's rows selected by the bool mask `rows` (dim,).
+    point(frame, rows=None) -> TriangulatedPoint or None
+        The frame's 3-D point from its rows (all measured rows when None), with its
+        covariance and internal chi-square; None when the rows do not fix a point.
+        The initiator starts tracks from these points.
+    frames(track) -> list of Frame
+        A whole track's frames, checked.
+    check_frame(z) -> array
+        One frame's measurement as given to ``Tracker.update``, checked (NaN = missed).
+    rows(frame) -> (dim,) bool
+        Which rows of the frame were measured.
+
+    `as_sensor` completes a sensor that has only these with the shipped defaults of
+    the optional fast paths (`CompletedSensor`): ``flat``, ``check_cov``, ``h_batch``,
+    ``h_and_jacobian``, ``h_and_jacobian_batch``, ``residual_chi2``, ``noise_scale``.
     """
 
     dim: int
     noise_unit: str
     groups: tuple[np.ndarray, ...]
 
-    def frames(self, track: Any) -> list[Frame]: ...
-    def check_frame(self, z: Any, cov: Any = None) -> FloatArray: ...
-    def check_cov(self, cov: Any) -> FloatArray | None: ...
-    def rows(self, frame: Frame) -> BoolArray: ...
-    def flat(self, frame: Frame) -> FloatArray: ...
     def h(self, p_world: FloatArray) -> FloatArray: ...
-    def h_batch(self, p_world: FloatArray) -> FloatArray: ...
     def jacobian(self, p_world: FloatArray) -> FloatArray: ...
-    def h_and_jacobian(self, p_world: FloatArray) -> tuple[FloatArray, FloatArray]: ...
-    def h_and_jacobian_batch(self, p_world: FloatArray) -> tuple[FloatArray, FloatArray]: ...
     def noise_cov(self, frame: Frame, rows: BoolArray) -> FloatArray: ...
     def point(self, frame: Frame, rows: BoolArray | None = None) -> TriangulatedPoint | None: ...
-    def residual_chi2(self, frames: list[Frame], p_world: FloatArray) -> FloatArray: ...
-    def noise_scale(self) -> float: ...
-    def track_kind(self) -> str: ...
+    def frames(self, track: Any) -> list[Frame]: ...
+    def check_frame(self, z: Any) -> FloatArray: ...
+    def rows(self, frame: Frame) -> BoolArray: ...
+
+
+OPTIONAL_METHODS = ("flat", "check_cov", "h_batch", "h_and_jacobian", "h_and_jacobian_batch", "residual_chi2",
+                    "noise_scale")
+
+
+class CompletedSensor:
+    """A user's `SensorModel` with the optional methods the backends call, from its required ones.
+
+    Each optional method the sensor has itself is used; each it lacks is built here
+    from h, jacobian and noise_cov (loops over frames or points: correct for any
+    sensor, and as fast as the sensor's own h).
+    """
+
+    def __init__(self, sensor: SensorModel) -> None:
+        self.sensor = sensor
+        self.dim, self.noise_unit, self.groups = int(sensor.dim), str(sensor.noise_unit), tuple(sensor.groups)
+        for name in ("h", "jacobian", "noise_cov", "point", "frames", "check_frame", "rows"):
+            setattr(self, name, getattr(sensor, name))
+        for name in OPTIONAL_METHODS:
+            own = getattr(sensor, name, None)
+            if own is not None:
+                setattr(self, name, own)
+
+    def __repr__(self) -> str:
+        return f"CompletedSensor({self.sensor!r})"
+
+    def flat(self, frame: Frame) -> FloatArray:
+        return np.asarray(frame.z, dtype=np.float64).reshape(self.dim)
+
+    def check_cov(self, cov: Any) -> None:
+        if cov is not None:
+            raise InvalidInputError(f"{type(self.sensor).__name__} takes no per-frame covariance (cov=)")
+        return None
+
+    def h_batch(self, p_world: FloatArray) -> FloatArray:
+        return np.stack([self.sensor.h(p) for p in np.asarray(p_world)[:, :3]])
+
+    def h_and_jacobian(self, p_world: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return np.asarray(self.sensor.h(p_world[:3]), float), np.asarray(self.sensor.jacobian(p_world[:3]), float)
+
+    def h_and_jacobian_batch(self, p_world: FloatArray) -> tuple[FloatArray, FloatArray]:
+        pts = np.asarray(p_world)[:, :3]
+        return (np.stack([np.asarray(self.sensor.h(p), float) for p in pts]),
+                np.stack([np.asarray(self.sensor.jacobian(p), float) for p in pts]))
+
+    def residual_chi2(self, frames: list[Frame], p_world: FloatArray) -> FloatArray:
+        """Per frame and group, the whitened squared residual (n_frames, n_groups) (NaN where missed)."""
+        out = np.full((len(frames), len(self.groups)), np.nan)
+        for k, (frame, p) in enumerate(zip(frames, np.asarray(p_world))):
+            y = self.flat(frame) - np.asarray(self.sensor.h(p), float)
+            measured = self.rows(frame)
+            for g, group in enumerate(self.groups):
+                if measured[group].all():
+                    mask = np.zeros(self.dim, bool)
+                    mask[group] = True
+                    out[k, g] = float(y[group] @ np.linalg.solve(self.sensor.noise_cov(frame, mask), y[group]))
+        return out
+
+    def noise_scale(self) -> float:
+        """A typical noise standard deviation: the root of R's mean diagonal on a full frame."""
+        frame = Frame(0.0, np.zeros(self.dim))
+        R = np.asarray(self.sensor.noise_cov(frame, np.ones(self.dim, bool)), float)
+        return float(np.sqrt(np.mean(np.diag(R))))
 
 
 def as_sensor(sensor_or_rig: object, sigma_px: float | None) -> SensorModel:
     """The sensor model of the public API's first argument.
 
     An `estim.Rig` (or `StereoRig`) becomes `PixelModel(rig, sigma_px)` (sigma_px
-    defaults to 0.5 px); a sensor model is used as it is, and then `sigma_px`
-    must be left out (the model holds its noise).
+    defaults to 0.5 px). A sensor model (`PixelModel`, `PointModel`, or any object
+    with the `SensorModel` protocol) is used as it is, completed by `CompletedSensor`
+    where it lacks optional methods; then `sigma_px` must be left out (the model
+    holds its noise).
     """
     from estim.ballistic.sensors.pixels import PixelModel
     from estim.ballistic.sensors.points import PointModel
     from estim.geometry.camera import Rig
 
-    if isinstance(sensor_or_rig, (PixelModel, PointModel)):
+    if isinstance(sensor_or_rig, Rig):
+        return PixelModel(sensor_or_rig, 0.5 if sigma_px is None else sigma_px)
+    if isinstance(sensor_or_rig, (PixelModel, PointModel, CompletedSensor, SensorModel)):
         if sigma_px is not None:
             raise InvalidInputError("sigma_px is given twice: pass it to the sensor model "
                                     f"({type(sensor_or_rig).__name__}) or give a rig, not both")
-        return sensor_or_rig
-    if isinstance(sensor_or_rig, Rig):
-        return PixelModel(sensor_or_rig, 0.5 if sigma_px is None else sigma_px)
+        if isinstance(sensor_or_rig, (PixelModel, PointModel, CompletedSensor)):
+            return sensor_or_rig
+        _check_groups(sensor_or_rig)
+        if all(hasattr(sensor_or_rig, name) for name in OPTIONAL_METHODS):
+            return sensor_or_rig
+        return CompletedSensor(sensor_or_rig)  # type: ignore[return-value]
+    missing = [m for m in ("dim", "noise_unit", "groups", "h", "jacobian", "noise_cov", "point", "frames",
+                           "check_frame", "rows") if not hasattr(sensor_or_rig, m)]
     raise InvalidInputError("the first argument must be an estim.Rig / StereoRig or a sensor model "
-                            f"(estim.PixelModel, estim.PointModel), got {type(sensor_or_rig).__name__}")
+                            f"(estim.PixelModel, estim.PointModel, or one with the SensorModel protocol), got "
+                            f"{type(sensor_or_rig).__name__}"
+                            + (f" (it lacks {', '.join(missing)})" if len(missing) < 10 else ""))
+
+
+def _check_groups(sensor: Any) -> None:
+    """A user sensor's `dim` and `groups` must agree: the groups partition the rows."""
+    dim = sensor.dim
+    if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim < 1:
+        raise InvalidInputError(f"{type(sensor).__name__}.dim must be an integer >= 1, got {dim!r}")
+    rows = np.concatenate([np.asarray(g, dtype=int).ravel() for g in sensor.groups]) if len(sensor.groups) else []
+    if sorted(np.asarray(rows).tolist()) != list(range(int(dim))):
+        raise InvalidInputError(f"{type(sensor).__name__}.groups must split the rows 0..{int(dim) - 1} into "
+                                f"observations (each row in one group), got {sensor.groups!r}")
 
 
 def chi2_gates(probability: float, dofs: range | tuple[int, ...]) -> dict[int, float]:
