@@ -48,7 +48,7 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
     print(format_report(result, ablations))
     outputs.write_json(args.json, to_json(result, ablations))
     if args.rrd is not None:
-        from estim.flights.recording import write_flights_recording
+        from estim.recording.flights import write_flights_recording
         from estim.recording import viewer_hint
 
         path = write_flights_recording(outputs.staged(args.rrd), data, result)

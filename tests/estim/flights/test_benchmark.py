@@ -9,7 +9,7 @@ import pytest
 
 from estim.evaluation.stats import paired_bootstrap
 from estim.flights.benchmark import format_report, run_benchmark, to_json
-from estim.flights.recording import write_flights_recording
+from estim.recording.flights import write_flights_recording
 from estim.recording.readback import entity_data_rows
 from estim_cli import main
 

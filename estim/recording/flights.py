@@ -1,4 +1,4 @@
-"""Rerun recording of the table-tennis benchmark: one step of the ``shot`` timeline per test shot.
+"""Rerun recording of the table-tennis benchmark (`estim.flights`): one step of the ``shot`` timeline per test shot.
 
 Entities (world = the data's table frame, metres):
 
@@ -7,7 +7,7 @@ Entities (world = the data's table frame, metres):
 - ``world/window``: the frames the prediction saw (blue);
 - ``world/predicted/path``: the predicted mean flight through the bounce to the crossing (orange);
 - ``world/predicted/tube``: 3-sigma rings of the sigma points' spread along it (the unscented
-  propagation of `predictor`), across the flight direction;
+  propagation of `estim.flights.predictor`), across the flight direction;
 - ``world/predicted/bounce`` and ``world/measured_bounce``: first-bounce points;
 - ``world/predicted/crossing`` with its 3-sigma ellipse in the plane z = 250 mm, and
   ``world/measured_crossing`` (green);
@@ -27,6 +27,7 @@ from estim.flights.benchmark import BenchmarkResult, ShotResult
 from estim.flights.predictor import CrossingPrediction, propagate_crossings
 from estim.flights.priors import FlightPriors
 from estim.io.flights import TableTennisFlights
+from estim.recording.estimates import ellipse_points
 from estim.recording.streams import recording_to
 from estim.typing import FloatArray
 
@@ -67,7 +68,7 @@ def _ring(center: FloatArray, cov: FloatArray, direction: FloatArray, n: int = 3
     return center[None] + (unit @ v.T) @ basis.T
 
 
-def tube_rings(pred: CrossingPrediction, priors: FlightPriors) -> tuple[FloatArray, list[FloatArray]]:
+def flight_tube(pred: CrossingPrediction, priors: FlightPriors) -> tuple[FloatArray, list[FloatArray]]:
     """The mean path (S, 3) up to the crossing and 3-sigma rings along it, from the sigma points' paths."""
     ro = propagate_crossings([pred.t_ref_s], pred.x[None], pred.cov_x[None], priors, keep_path=True,
                              n_frames=pred.n_frames, backend=pred.backend)[0].rollout
@@ -86,13 +87,12 @@ def tube_rings(pred: CrossingPrediction, priors: FlightPriors) -> tuple[FloatArr
 
 
 def _crossing_ellipse(p: FloatArray, cov: FloatArray, n: int = 48) -> FloatArray:
-    w, v = np.linalg.eigh(0.5 * (cov[:2, :2] + cov[:2, :2].T))
-    ang = np.linspace(0.0, 2.0 * np.pi, n + 1)
-    xy = p[None, :2] + (np.stack([np.cos(ang), np.sin(ang)], 1) * (N_SIGMA * np.sqrt(np.clip(w, 0, None)))) @ v.T
+    """(n + 1, 3) 3-sigma ellipse of the crossing's (x, y) covariance in its plane z = p[2]."""
+    xy = ellipse_points(p[:2], cov[:2, :2], N_SIGMA, n)
     return np.c_[xy, np.full(n + 1, p[2])]
 
 
-def log_table(rec: rr.RecordingStream, data: TableTennisFlights) -> None:
+def log_flights_table(rec: rr.RecordingStream, data: TableTennisFlights) -> None:
     """The table outline and the net line (static)."""
     c = np.asarray(data.corners_m)
     rec.log("world/table", rr.LineStrips3D([np.vstack([c, c[:1]])], colors=[(90, 90, 200)],
@@ -101,7 +101,7 @@ def log_table(rec: rr.RecordingStream, data: TableTennisFlights) -> None:
                                          colors=[(120, 120, 120)], radii=rr.Radius.ui_points(1.0)), static=True)
 
 
-def log_shot(rec: rr.RecordingStream, step: int, data: TableTennisFlights, shot: ShotResult,
+def log_flight_shot(rec: rr.RecordingStream, step: int, data: TableTennisFlights, shot: ShotResult,
              priors: FlightPriors) -> None:
     """One test shot at step `step` of the ``shot`` timeline."""
     rec.set_time(SHOT_TIMELINE, sequence=step)
@@ -123,7 +123,7 @@ def log_shot(rec: rr.RecordingStream, step: int, data: TableTennisFlights, shot:
     if pred is None:
         rec.log("world/predicted", rr.Clear(recursive=True))
         return
-    path, rings = tube_rings(pred, priors)
+    path, rings = flight_tube(pred, priors)
     rec.log("world/predicted/path", rr.LineStrips3D([path], colors=[PREDICTED_COLOR], radii=rr.Radius.ui_points(2.0)))
     rec.log("world/predicted/tube", rr.LineStrips3D(rings, colors=[TUBE_COLOR], radii=rr.Radius.ui_points(0.8)))
     if np.isfinite(pred.p_bounce).all():
@@ -152,13 +152,13 @@ def write_flights_recording(path: str | Path, data: TableTennisFlights, result: 
     wanted = None if shot_ids is None else set(shot_ids)
     with recording_to(path, blueprint=flights_blueprint(), overwrite=overwrite,
                       application_id="estim_flights") as rec:
-        log_table(rec, data)
+        log_flights_table(rec, data)
         rec.log("errors/crossing_mm", rr.SeriesLines(colors=[PREDICTED_COLOR], names=["crossing error"]), static=True)
         rec.log("errors/bounce_mm", rr.SeriesLines(colors=[WINDOW_COLOR], names=["first-bounce error"]), static=True)
         step = 0
         for shot in result.shots:
             if wanted is not None and shot.shot_id not in wanted:
                 continue
-            log_shot(rec, step, data, shot, fold_priors[shot.cv_fold])
+            log_flight_shot(rec, step, data, shot, fold_priors[shot.cv_fold])
             step += 1
     return Path(path)
