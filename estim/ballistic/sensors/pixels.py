@@ -7,10 +7,10 @@ H = `Rig.project_jacobian` (distortion included); for a rig without lens
 distortion both are computed straight from the 3x4 matrices P (the same values,
 without the per-call argument checks: this is the filters' hot path).
 
-One frame seen by two or more cameras is a 3-D point (`point`): a linear start
-(the inhomogeneous DLT on undistorted pixels, Hartley & Zisserman 12.2) refined
-by Gauss-Newton on the reprojection error, with R = sigma^2 (J^T J)^-1 and the
-chi-square of the reprojection residual (2 n_seen - 3 dof).
+One frame seen by two or more cameras is a 3-D point (`point`), triangulated by
+`estim.geometry.frame_triangulation` (a linear start refined by Gauss-Newton on the
+reprojection error, R = sigma^2 (J^T J)^-1, and the chi-square of the reprojection
+residual with 2 n_seen - 3 dof).
 
 The model knows nothing of any backend; the GTSAM factors of its pixels are built
 by `estim.ballistic.backends.gtsam_sensors`.
@@ -18,24 +18,21 @@ by `estim.ballistic.backends.gtsam_sensors`.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from estim.ballistic.sensors.base import Frame, TriangulatedPoint
-from estim.linalg import inv3_sym_matrix, solve3_sym
 from estim.errors import InvalidInputError
 from estim.geometry import distortion
 from estim.geometry.camera import Camera, Rig
+from estim.geometry.frame_triangulation import FrameTriangulator
 from estim.tracks import PixelTrack
 from estim.typing import BoolArray, FloatArray
 from estim.validation import as_float_array, as_positive
 
 MAX_SIGMA_PX = 1e4     # a detection noise larger than any image carries no information
-GN_MAX_ITERATIONS = 8
-GN_STEP_TOL_M = 1e-3   # quadratic convergence: a step of s metres leaves ~ s^2 / depth, here <= ~3e-7 m
 
 
 class PixelModel:
@@ -67,8 +64,7 @@ class PixelModel:
         P = np.stack([cam.P for cam in rig.cameras])                  # (n, 3, 4), world -> pixels
         self._P, self._M, self._m = P, P[:, :, :3].copy(), P[:, :, 3].copy()
         self._M_flat_t = self._M.reshape(-1, 3).T.copy()       # (3, 3n): X @ it stacks every camera's M X
-        self._P_floats = [tuple(cam_P.ravel().tolist()) for cam_P in P]  # the 12 entries of each P, row-major
-        self._subsets: dict[tuple[int, ...], tuple[FloatArray, ...]] = {}
+        self._triangulator = FrameTriangulator(rig)
 
     def __repr__(self) -> str:
         return f"PixelModel({self.n_cameras} cameras {list(self.rig.names)}, sigma_px={self.sigma_px:g})"
@@ -182,7 +178,8 @@ class PixelModel:
 
     # ------------------------------------------------------------------ one frame as a point
     def point(self, frame: Frame, rows: BoolArray | None = None) -> TriangulatedPoint | None:
-        """The frame triangulated from the cameras in `rows` (default: all that saw it).
+        """The frame triangulated from the cameras in `rows` (default: all that saw it), by the
+        library's one-frame triangulation (`estim.geometry.frame_triangulation`).
 
         None when fewer than two cameras are used, the rays are parallel, the
         point lands behind a camera or Gauss-Newton does not converge.
@@ -191,126 +188,11 @@ class PixelModel:
         cams = [c for c in range(self.n_cameras) if rows[2 * c] and rows[2 * c + 1]]
         if len(cams) < 2:
             return None
-        if self._pinhole:
-            return self._point_pinhole(cams, np.asarray(frame.z).tolist())
-        key = tuple(cams)
-        if key not in self._subsets:
-            c = list(key)
-            P = self._P[c]
-            self._subsets[key] = (P, P[:, :, :3].copy(), P[:, :, 3].copy(), P[:, :2, :3].copy(), P[:, 2:3, :3].copy())
-        sub = self._subsets[key]
-        uv = np.asarray(frame.z)[cams]
-        X = self._linear_point(cams, uv, sub[0])
-        if X is None:
-            return None
-        var = self.sigma_px**2
-        converged = False
-        for _ in range(GN_MAX_ITERATIONS):
-            uv_hat, J, depth = self._project_cams(cams, X, sub)
-            if not (depth.min() > 0):
-                return None
-            r = (uv - uv_hat).reshape(-1)
-            JtJ_inv = inv3_sym_matrix(J.T @ J)
-            if JtJ_inv is None:
-                return None
-            step = JtJ_inv @ (J.T @ r)                                   # Gauss-Newton on |uv - project(X)|^2
-            X = X + step
-            if np.abs(step).max() < GN_STEP_TOL_M:
-                converged = True
-                break
-        if not (converged and np.isfinite(X).all()):
-            return None
-        r = r - J @ step                                                 # the residual after the step, to 2nd order
-        R = var * JtJ_inv                                                # cov = sigma^2 (J^T J)^-1 (Gauss-Markov)
-        return TriangulatedPoint(X, 0.5 * (R + R.T), float(r @ r) / var, 2 * len(cams) - 3)
-
-    def _point_pinhole(self, cams: list[int], uv: list[list[float]]) -> TriangulatedPoint | None:
-        """`point` for cameras without distortion, in scalar arithmetic.
-
-        The same steps as the general path below (linear start, Gauss-Newton,
-        R = sigma^2 (J^T J)^-1), written out for the 2-3 cameras of a frame:
-        numpy's per-call cost (~1 us per operation on arrays of 3-12 numbers)
-        made this 4x slower, and it runs on every frame of every point filter.
-        """
-        Ps = [self._P_floats[c] for c in cams]
-        obs = [uv[c] for c in cams]
-        # Linear start: rows a = u P_3 - P_1 and b = v P_3 - P_2 of the inhomogeneous
-        # DLT (H&Z 12.2), solved by its normal equations (A^T A) X = -A^T a_4.
-        n00 = n01 = n02 = n11 = n12 = n22 = g0 = g1 = g2 = 0.0
-        for P, (u, v) in zip(Ps, obs):
-            for w, o in ((u, 0), (v, 4)):
-                a0, a1, a2, a3 = w * P[8] - P[o], w * P[9] - P[o + 1], w * P[10] - P[o + 2], w * P[11] - P[o + 3]
-                n00 += a0 * a0; n01 += a0 * a1; n02 += a0 * a2; n11 += a1 * a1; n12 += a1 * a2; n22 += a2 * a2
-                g0 -= a0 * a3; g1 -= a1 * a3; g2 -= a2 * a3
-        solved = solve3_sym(n00, n01, n02, n11, n12, n22, g0, g1, g2)
+        solved = self._triangulator.point(cams, frame.z, self.sigma_px)
         if solved is None:
             return None
-        x, y, z = solved[1]
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-            return None
-        var = self.sigma_px**2
-        for _ in range(GN_MAX_ITERATIONS):
-            # Gauss-Newton on |uv - project(X)|^2: J^T J and J^T r summed over the cameras.
-            n00 = n01 = n02 = n11 = n12 = n22 = g0 = g1 = g2 = rr = 0.0
-            for P, (u, v) in zip(Ps, obs):
-                hu = P[0] * x + P[1] * y + P[2] * z + P[3]
-                hv = P[4] * x + P[5] * y + P[6] * z + P[7]
-                w = P[8] * x + P[9] * y + P[10] * z + P[11]
-                if not w > 0.0:
-                    return None                                          # behind this camera
-                pu, pv = hu / w, hv / w
-                ru, rv = u - pu, v - pv
-                # d(u, v)/dX = (P[:2, :3] - (u, v) P[2, :3]) / lambda
-                j0, j1, j2 = (P[0] - pu * P[8]) / w, (P[1] - pu * P[9]) / w, (P[2] - pu * P[10]) / w
-                k0, k1, k2 = (P[4] - pv * P[8]) / w, (P[5] - pv * P[9]) / w, (P[6] - pv * P[10]) / w
-                n00 += j0 * j0 + k0 * k0; n01 += j0 * j1 + k0 * k1; n02 += j0 * j2 + k0 * k2
-                n11 += j1 * j1 + k1 * k1; n12 += j1 * j2 + k1 * k2; n22 += j2 * j2 + k2 * k2
-                g0 += j0 * ru + k0 * rv; g1 += j1 * ru + k1 * rv; g2 += j2 * ru + k2 * rv
-                rr += ru * ru + rv * rv
-            solved = solve3_sym(n00, n01, n02, n11, n12, n22, g0, g1, g2)
-            if solved is None:
-                return None
-            inv, (s0, s1, s2) = solved
-            x, y, z = x + s0, y + s1, z + s2
-            if max(abs(s0), abs(s1), abs(s2)) < GN_STEP_TOL_M:
-                break
-        else:
-            return None                                                  # no convergence
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-            return None
-        # The residual after the step, to 2nd order: |r - J s|^2 = r^T r - s^T J^T r.
-        chi2 = max(rr - (s0 * g0 + s1 * g1 + s2 * g2), 0.0) / var
-        i00, i01, i02, i11, i12, i22 = inv
-        R = np.array([[i00, i01, i02], [i01, i11, i12], [i02, i12, i22]])
-        R *= var                                                         # cov = sigma^2 (J^T J)^-1 (Gauss-Markov)
-        return TriangulatedPoint(np.array([x, y, z]), R, chi2, 2 * len(cams) - 3)
-
-    def _linear_point(self, cams: list[int], uv: FloatArray, P: FloatArray) -> FloatArray | None:
-        """Inhomogeneous DLT on undistorted pixels: (u P_3 - P_1) X = 0, (v P_3 - P_2) X = 0."""
-        if not self._pinhole:
-            uv = np.stack([self.rig.cameras[c].undistort_px(uv[i]) for i, c in enumerate(cams)])
-        A = (uv[:, :, None] * P[:, 2:3, :] - P[:, :2, :]).reshape(-1, 4)
-        try:
-            X = np.linalg.solve(A[:, :3].T @ A[:, :3], -A[:, :3].T @ A[:, 3])
-        except np.linalg.LinAlgError:
-            return None
-        return X if np.isfinite(X).all() else None
-
-    def _project_cams(self, cams: list[int], X: FloatArray,
-                      sub: tuple[FloatArray, ...]) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Pixels (k, 2), Jacobian (2k, 3) and depth (k,) of X in the cameras `cams`."""
-        _, M, m, M12, M3 = sub
-        hom = M @ X + m
-        depth = hom[:, 2]
-        if self._pinhole:
-            w = hom[:, 2:3]
-            uv = hom[:, :2] / w
-            J = ((M12 - uv[:, :, None] * M3) / w[:, :, None]).reshape(-1, 3)
-            return uv, J, depth
-        cameras = [self.rig.cameras[c] for c in cams]
-        uv = np.stack([cam.project(X) for cam in cameras])
-        J = np.concatenate([cam.project_jacobian(X) for cam in cameras], axis=0)
-        return uv, J, depth
+        X, R, chi2 = solved
+        return TriangulatedPoint(X, R, chi2, 2 * len(cams) - 3)
 
 
 def undistorted_measurement(cam: Camera, uv_px: FloatArray, sigma_px: float) -> tuple[FloatArray, FloatArray]:
