@@ -175,8 +175,7 @@ def assemble(method: object, allowed: tuple[str, ...], sensor: Any, *, sigma_px:
         policy = OutlierPolicy()
     if not isinstance(policy, OutlierPolicy):
         raise InvalidInputError(f"policy must be an estim.ballistic.OutlierPolicy, got {type(policy).__name__}")
-    if robust not in (None, "huber", "cauchy"):
-        raise InvalidInputError(f"robust must be None, 'huber' or 'cauchy', got {robust!r}")
+    caps.check_robust(robust)
     if robust is not None and not can.robust:
         if backend in caps.ONLINE_BACKENDS and allowed == caps.ONLINE_BACKENDS:
             raise InvalidInputError(f"robust={robust!r} is a GTSAM option; the filters gate outliers against "

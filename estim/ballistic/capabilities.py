@@ -12,7 +12,16 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
+from estim.errors import InvalidInputError
+
 PARAMETERS = ("drag", "spin")  # estimable parameters, in the order their suffixes are written
+ROBUST_KERNELS = (None, "huber", "cauchy")   # robust= of the backends that take one
+
+
+def check_robust(robust: object) -> None:
+    """Raise unless `robust` names a kernel of `ROBUST_KERNELS`."""
+    if robust not in ROBUST_KERNELS:
+        raise InvalidInputError(f"robust must be None, 'huber' or 'cauchy', got {robust!r}")
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from estim.ballistic.estimate import BallisticEstimate
-from estim.ballistic.gating import Gate, GateResult, OutlierPolicy
+from estim.ballistic.gating import Gate, OutlierPolicy
 from estim.ballistic.init import InitResult, RobustInitialiser
 from estim.ballistic.parts import Backend, Gater, Initiator, Motion, RestartPolicy, Restarts
 from estim.ballistic.sensors.base import Frame, SensorModel

@@ -29,6 +29,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
+from estim.ballistic.capabilities import check_robust
 from estim.ballistic.sensors.base import Frame, SensorModel
 from estim.ballistic.sensors.pixels import PixelModel, undistorted_measurement
 from estim.ballistic.sensors.points import PointModel
@@ -38,24 +39,16 @@ from estim.typing import BoolArray
 
 HUBER_K = 1.345          # whitened units (multiples of sigma); 95 % Gaussian efficiency
 CAUCHY_K = 2.3849        # whitened units; 95 % Gaussian efficiency
-ROBUST_KERNELS = (None, "huber", "cauchy")
-
-
-def check_robust(robust: object) -> None:
-    """Raise unless `robust` names a kernel of `ROBUST_KERNELS`."""
-    if robust not in ROBUST_KERNELS:
-        raise InvalidInputError(f"robust must be None, 'huber' or 'cauchy', got {robust!r}")
 
 
 def robust_noise(base: Any, robust: str | None) -> Any:
     """`base` (a gtsam noise model) wrapped in a Huber or Cauchy M-estimator, or as it is."""
+    check_robust(robust)
     if robust is None:
         return base
     if robust == "huber":
         return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(HUBER_K), base)
-    if robust == "cauchy":
-        return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(CAUCHY_K), base)
-    raise InvalidInputError(f"robust must be None, 'huber' or 'cauchy', got {robust!r}")
+    return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(CAUCHY_K), base)
 
 
 @dataclass(frozen=True, eq=False)

@@ -21,11 +21,10 @@ import math
 from typing import Any
 
 import gtsam
-import numpy as np
 from gtsam.symbol_shorthand import K, W, X
 
 from estim.ballistic.backends import factor_graph as fg
-from estim.ballistic.backends.gtsam_sensors import check_robust
+from estim.ballistic.capabilities import check_robust
 from estim.ballistic.init import InitResult
 from estim.ballistic.models import check_process_noise
 from estim.ballistic.parts import Motion

@@ -28,10 +28,11 @@ from typing import Any
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import K, P, V, W, X
+from gtsam.symbol_shorthand import K, P, V, W
 
 from estim.ballistic.backends import factor_graph as fg
-from estim.ballistic.backends.gtsam_sensors import SensorFactors, check_robust
+from estim.ballistic.backends.gtsam_sensors import SensorFactors
+from estim.ballistic.capabilities import check_robust
 from estim.ballistic.backends.warm_start import gravity_start
 from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
@@ -40,7 +41,6 @@ from estim.ballistic.models import BallisticModel, ParamLayout, check_process_no
 from estim.ballistic.priors import ParamPrior
 from estim.ballistic.sensors.base import Frame, SensorModel, chi2_gates
 from estim.ballistic.tracker import FEW_FRAMES
-from estim.errors import InvalidInputError
 from estim.typing import BoolArray, FloatArray
 
 LM_MAX_ITERATIONS = 100

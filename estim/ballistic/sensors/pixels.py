@@ -18,7 +18,6 @@ by `estim.ballistic.backends.gtsam_sensors`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
