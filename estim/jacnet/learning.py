@@ -58,7 +58,7 @@ from scipy.spatial import cKDTree
 
 from estim.errors import InvalidInputError
 from estim.jacnet.network import JacobianNetwork
-from estim.jacnet.position import PositioningResult, _measure
+from estim.jacnet.position import PositioningResult, measure
 from estim.typing import ArrayLike, FloatArray
 from estim.validation import as_bool, as_float_array, as_int, as_positive
 
@@ -216,12 +216,12 @@ class LearningNetwork:
         flags: set[str] = {"outside_region"} if dist > self._radius[min(node, self._radius.size - 1)] else set()
         J0 = self._J[node].copy()
         q = self._q[node] + J0 @ (target - self._c[node])  # eq. 13 (Valencia 1996), sign corrected
-        c = _measure(plant, q, self.dim_visual)
+        c = measure(plant, q, self.dim_visual)
         errors = [float(np.linalg.norm(target - c))]
         n_broyden, cycles = 0, 0
         while not math.isnan(errors[-1]) and errors[-1] >= tol and cycles < max_cycles:
             q_new = q + J0 @ (target - c)  # modified Newton with the node's J0 (section 3)
-            c_new = _measure(plant, q_new, self.dim_visual)
+            c_new = measure(plant, q_new, self.dim_visual)
             if self.learn and np.isfinite(c_new).all():
                 dc = c_new - c
                 if float(np.linalg.norm(dc)) >= self.options.min_secant_px:

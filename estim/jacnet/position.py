@@ -40,7 +40,7 @@ from estim.jacnet.network import JacobianNetwork
 from estim.typing import ArrayLike, FloatArray
 from estim.validation import as_float_array, as_int, as_positive
 
-__all__ = ["PositioningResult", "position"]
+__all__ = ["PositioningResult", "measure", "position"]
 
 Plant = Callable[[FloatArray], ArrayLike]
 
@@ -89,7 +89,12 @@ class PositioningResult:
         return float(self.errors_px[-1])
 
 
-def _measure(plant: Plant, q: FloatArray, dv: int) -> FloatArray:
+def measure(plant: Plant, q: FloatArray, dv: int) -> FloatArray:
+    """Ask `plant` for the visual coordinates (dv,) [px] at motor coordinates `q` (a copy is passed).
+
+    NaN (not seen) passes through; anything that is not a finite-or-NaN float vector of
+    shape (dv,) raises `InvalidInputError` naming what the plant returned.
+    """
     out = plant(q.copy())
     try:
         c = np.asarray(out, dtype=np.float64)
@@ -147,12 +152,12 @@ def position(
         max_extrapolation_px, "max_extrapolation_px")
     flags: set[str] = {"outside_region"} if dist > limit else set()
 
-    c = _measure(plant, q, net.dim_visual)
+    c = measure(plant, q, net.dim_visual)
     errors = [float(np.linalg.norm(target - c))]
     cycles = 0
     while not np.isnan(errors[-1]) and errors[-1] >= tol and cycles < int(max_cycles):
         q = net.newton_step(q, node, target, c)  # modified Newton, q + J0 (c* - c), fixed J0 (section 3)
-        c = _measure(plant, q, net.dim_visual)
+        c = measure(plant, q, net.dim_visual)
         errors.append(float(np.linalg.norm(target - c)))
         cycles += 1
     if np.isnan(errors[-1]):
