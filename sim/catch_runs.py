@@ -59,8 +59,8 @@ def run_catches(
     chunk_size : int or "guided"
         Throws per task. Default ``"guided"`` (`estim.parallel.parallel_map`): chunks
         of about the remaining throws over 4 per worker, down to one throw each at
-        the end, so that the workers finish together with few tasks (a task costs
-        some ms of CPU in Dask, a throw 0.3-2 s).
+        the end, so that the workers finish together with few tasks (a task's own
+        cost in Dask is small beside a throw's, but not nothing).
     latency_s : float
         Processing latency [s]: the arm acts on a frame's prediction this long after
         the frame (`run_catch`).

@@ -1,9 +1,9 @@
-"""Exact nearest-node lookup of one visual point in a microsecond or two: a uniform grid of cells.
+"""Exact nearest-node lookup of one visual point in a few Python operations: a uniform grid of cells.
 
 `JacobianNetwork`'s single-target path (`position`, the benchmark's "lookup +
-one Newton step") asked `scipy.spatial.cKDTree.query` for one point at a time;
-most of that call's ~10 us is Python-level argument handling, not the search.
-`CellIndex` answers the same question exactly with a handful of Python
+one Newton step") needs the nearest node of one point at a time, where a
+`scipy.spatial.cKDTree.query` call is mostly Python-level argument handling, not
+the search. `CellIndex` answers the same question exactly with a handful of Python
 operations: the nodes' bounding box is cut into cubic cells (edge `cell_px`,
 half the median node spacing by default), and each cell stores the few nodes
 that can be nearest to some point inside it.
@@ -33,10 +33,9 @@ Layout (why it is plain Python, not numpy)
     paper's dv = 3) have an unrolled path; other dimensions a generic loop.
 
 Build cost: a bounded nearest-node query over all cells (at most 32 N cells, N
-nodes), then a k-nearest query for the cells near the nodes (a quarter of them
-on the industrial bench grid): under 0.1 s at 680 nodes, about 4 s of CPU at
-43,520 on the loaded 2-core machine (20 s when every cell of the box was
-queried). It is built on the first single-point query and kept;
+nodes), then a k-nearest query for the cells near the nodes only (a quarter of
+them on the industrial bench grid; `estim.bench.jacnet.time_query` reports the
+build as ``index_build_s``). It is built on the first single-point query and kept;
 memory about 1 kB per node (the cell codes, 4 bytes a cell, and the shared
 candidate sets).
 """

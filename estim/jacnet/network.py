@@ -353,9 +353,9 @@ class JacobianNetwork:
         return i, math.dist(x, grid.points_list[i])
 
     # The single-target kernels below work on Python floats, not numpy: for dv = dm = 3 a
-    # 3 x 3 product is nine multiplications, tens of nanoseconds each in Python, where every
-    # numpy call on a 3-vector (indexing, subtraction, matmul, addition) costs about a
-    # microsecond of dispatch. Other dimensions use numpy.
+    # 3 x 3 product is nine float multiplications, each far cheaper in Python than the
+    # dispatch of one numpy call on a 3-vector (indexing, subtraction, matmul, addition).
+    # Other dimensions use numpy.
     def motor_for_point(self, c: FloatArray) -> tuple[FloatArray, int]:
         """Eq. 13 for one target, fast path without validation (the single-query kernel).
 

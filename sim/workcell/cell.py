@@ -10,12 +10,12 @@ and observes the end point (`observe`) in one of two modes:
     and off (`sim.render`, distortion by remapping), difference, threshold and
     average the two spots (`sim.workcell.leds.detect_leds`). Four renders per
     observation. Full 640 x 480 frames of these 105 deg cameras need a
-    ~1000 x 760 pinhole canvas (2000 x 1500 at the default 2x supersampling):
-    about 0.4 s a render, 1.7 s an observation. So by default each render
+    ~1000 x 760 pinhole canvas (2000 x 1500 at the default 2x supersampling),
+    slow to render. So by default each render
     covers only a region of interest, `roi_half_px` around where the end point
     is (the simulator knows it): the canvas crop that the window's pixels
     remap from is rendered with the principal point shifted, which gives the
-    same pixels as the full frame (tested), about 4 ms a render. If a spot
+    same pixels as the full frame (tested) for a small part of the cost. If a spot
     touches the window's edge the observation falls back to full frames, so
     the detection never sees less than the full image would show; pass
     ``roi_half_px=None`` for full frames always.

@@ -46,7 +46,7 @@ def build_tower(
     seed : int
         The scene (positions, yaws) and the noise.
     network : TowerNetwork, optional
-        Default: `measure_network` (about 10 s; pass one to reuse it over runs).
+        Default: `measure_network` (a grid measurement: pass one to reuse it over runs).
     hover_px, place_hover_px : float
         How far above the block's / tower's top the end point first goes [px, image v].
     centre_tol_px : float
