@@ -52,6 +52,7 @@ from estim.ballistic.sensors import PixelModel, PointModel, SensorModel, as_sens
 from estim.ballistic.tracker import Tracker
 from estim.errors import InvalidInputError
 from estim.typing import ArrayLike
+from estim.validation import as_float
 
 BATCH_METHODS = caps.BATCH_BACKENDS
 ONLINE_METHODS = caps.ONLINE_BACKENDS
@@ -81,9 +82,13 @@ def parse_method(method: object, allowed: tuple[str, ...]) -> tuple[str, bool, b
 
 
 def _number(value: object, message: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+    """`value` as a float (finite or not), or `InvalidInputError(message)` for a non-number."""
+    if isinstance(value, np.ndarray):
         raise InvalidInputError(message)
-    return float(value)
+    try:
+        return as_float(value, "value", finite=False)
+    except InvalidInputError:
+        raise InvalidInputError(message) from None
 
 
 def motion_of(method: str, allowed: tuple[str, ...], g: object, drag: object, spin: object,

@@ -28,6 +28,7 @@ from estim.ballistic.parts import Backend, Gater, Initiator, Motion, RestartPoli
 from estim.ballistic.sensors.base import Frame, SensorModel
 from estim.errors import InvalidInputError
 from estim.typing import BoolArray, FloatArray
+from estim.validation import as_float
 
 FEW_FRAMES = 6   # fewer frames than the thesis's minimum (section 8.2) -> flag "few_frames"
 
@@ -168,14 +169,7 @@ class Tracker(metaclass=_CausalKind):
         cov : array, shape (3, 3), optional
             The point's covariance [m^2] (`PointModel` only).
         """
-        if isinstance(t_s, bool):
-            raise InvalidInputError(f"t_s must be a number [s], got {t_s!r}")
-        try:
-            t = float(t_s)
-        except (TypeError, ValueError):
-            raise InvalidInputError(f"t_s must be a number [s], got {t_s!r}") from None
-        if not math.isfinite(t):
-            raise InvalidInputError(f"t_s must be finite, got {t_s!r}")
+        t = as_float(t_s, "t_s")
         if self._t_last is not None and t <= self._t_last:
             raise InvalidInputError(f"t_s must increase strictly between updates: got {t} after {self._t_last}")
         return self.step(Frame(t, self.sensor.check_frame(z), self.sensor.check_cov(cov)))

@@ -17,7 +17,6 @@ marginalises what is older than `lag_s`.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import gtsam
@@ -31,6 +30,7 @@ from estim.ballistic.parts import Motion
 from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint
 from estim.errors import InvalidInputError
 from estim.typing import BoolArray, FloatArray
+from estim.validation import as_float
 
 SMOOTHERS = ("isam2", "fixed_lag")
 RELINEARIZE_THRESHOLD = 1e-4   # ISAM2: relinearise variables whose delta exceeds this [m, m/s, 1/m, rad/s]
@@ -43,15 +43,7 @@ REFINE_AT_FRAMES = frozenset(round(6 * 1.5**i) for i in range(6))      # 6, 9, 1
 
 def check_lag(lag_s: object) -> float:
     """`lag_s` as a finite float > 0 [s]."""
-    if isinstance(lag_s, (bool, str)):
-        raise InvalidInputError(f"lag_s must be a number [s], got {lag_s!r}")
-    try:
-        lag = float(lag_s)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"lag_s must be a number [s], got {lag_s!r}") from None
-    if not (math.isfinite(lag) and lag > 0.0):
-        raise InvalidInputError(f"lag_s must be finite and > 0 [s], got {lag_s!r}")
-    return lag
+    return as_float(lag_s, "lag_s", positive=True)
 
 
 class SmootherBackend:
