@@ -11,7 +11,8 @@ repeatability noise; measurement moves use an approximate kinematic model.
 
 Modules: `arm` (geometry, kinematics, repeatability, pybullet body),
 `cameras` (the two cameras), `leds` (on/off differencing), `cell` (the
-`Workcell` world), `measure` (grid measurement, the plant q -> c).
+`Workcell` world), `measure` (grid measurement), `plant` (the plant q -> c),
+`blocks`, `block_vision` and the package `tower` (the tower of blocks).
 
 Example::
 
@@ -31,14 +32,8 @@ from sim.workcell.arm import RT100_URDF, ArmBody, ArmGeometry, Repeatability
 from sim.workcell.cameras import default_cameras, focal_for_hfov, hfov_deg, mm_per_px, visibility_margin_px
 from sim.workcell.cell import Observation, Workcell
 from sim.workcell.leds import LedColours, LedDetection, detect_leds
-from sim.workcell.measure import (
-    GridSpec,
-    ModeAgreement,
-    WorkcellMeasurement,
-    WorkcellPlant,
-    compare_modes,
-    measure_grid,
-)
+from sim.workcell.measure import GridSpec, WorkcellMeasurement, measure_grid
+from sim.workcell.plant import ModeAgreement, WorkcellPlant, compare_modes
 
 __all__ = [
     "RT100_URDF",

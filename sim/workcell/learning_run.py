@@ -33,7 +33,8 @@ from estim.jacnet.learning import LearningNetwork, LearningOptions
 from estim.typing import FloatArray, NDArray
 from estim.validation import as_float, as_int
 from sim.workcell.cell import Workcell
-from sim.workcell.measure import GridSpec, WorkcellPlant, measure_grid
+from sim.workcell.measure import GridSpec, measure_grid
+from sim.workcell.plant import WorkcellPlant
 
 __all__ = ["LearningCurve", "LearningComparison", "run_learning"]
 

@@ -39,7 +39,8 @@ from estim.validation import as_int
 from sim.workcell.cameras import DEFAULT_SIZE_PX, LEFT_POSITION, LEFT_TARGET, RIGHT_POSITION, RIGHT_TARGET
 from sim.workcell.cameras import focal_for_hfov
 from sim.workcell.cell import Workcell
-from sim.workcell.measure import GridSpec, WorkcellPlant, measure_grid
+from sim.workcell.measure import GridSpec, measure_grid
+from sim.workcell.plant import WorkcellPlant
 
 __all__ = ["NARROW_HFOV_DEG", "OrientableComparison", "centre_on_tip", "compare_orientable", "narrow_cameras",
            "turned"]

@@ -9,7 +9,8 @@ import pytest
 import rerun as rr
 
 import estim
-from sim.catch import record_catch, run_catch
+from sim.catch import run_catch
+from sim.catch_recording import record_catch
 from estim_cli import main
 from sim.scenario import load_scenario, release_velocity
 

@@ -85,7 +85,7 @@ def test_block_detection_finds_the_true_blob_centres_within_a_pixel(scene):
 # off the block's edge; towers had 10-35 deg yaw outliers from such corners)
 @pytest.mark.parametrize("scene_seed, k", [(3, 1), (2, 0)])
 def test_led_line_and_block_edge_alignment_converges(scene_seed, k):
-    from sim.workcell.measure import WorkcellPlant
+    from sim.workcell.plant import WorkcellPlant
     from sim.workcell.tower import BlockEyes, TowerTask
 
     with Workcell(urdf_path=str(GRIPPER_URDF)) as cell:

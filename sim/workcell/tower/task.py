@@ -22,7 +22,7 @@ from sim.workcell.block_vision import BlockBlob, find_blocks, wrap_line_angle
 from sim.workcell.blocks import GRIPPER_URDF, BlockScene, BlockSpec
 from sim.workcell.cell import Workcell
 from sim.workcell.leds import LedDetection
-from sim.workcell.measure import WorkcellPlant
+from sim.workcell.plant import WorkcellPlant
 from sim.workcell.tower.eyes import BlockEyes, TaskFailed, edge_length, edge_middle, union_bbox, visual_target
 from sim.workcell.tower.maps import TowerNetwork, VanishingPoint, line_turn
 
