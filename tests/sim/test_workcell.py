@@ -297,3 +297,27 @@ def test_bad_inputs_raise_clear_errors():
         assert plant.last_observation is None
     obs_type = Observation  # the public result type of observe
     assert obs_type.__dataclass_params__.frozen
+
+
+def test_client_cameras_and_views_are_public_and_follow_the_cell():
+    """`client` is the physics client until `close`; assigning `cameras` (a turned platform) rebuilds `views`."""
+    from sim.workcell.pantilt import turned
+
+    cell = Workcell()
+    try:
+        assert not cell.closed
+        assert cell.client.getNumBodies() >= 2  # the table and the arm
+        views = cell.views
+        assert cell.views is views  # built once
+        left, right = cell.cameras
+        cell.cameras = (turned(left, 0.05, 0.0), right)
+        assert cell.views is not views
+        assert np.allclose(cell.views[0].camera.T_world_cam, cell.cameras[0].T_world_cam)
+        assert not np.allclose(cell.views[0].camera.T_world_cam, left.T_world_cam)
+        with pytest.raises(InvalidInputError, match="two estim.Camera"):
+            cell.cameras = (left,)  # type: ignore[assignment]
+    finally:
+        cell.close()
+    assert cell.closed
+    with pytest.raises(InvalidInputError, match="closed"):
+        _ = cell.client
