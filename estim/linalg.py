@@ -12,6 +12,8 @@ A symmetric 3x3 matrix is passed as its six distinct entries in the order
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from estim.typing import FloatArray
@@ -97,3 +99,35 @@ def inv3_sym_arrays(a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, 
         c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
         inv_det = 1.0 / (a * c00 + b * c01 + c * c02)
         return c00 * inv_det, c01 * inv_det, c02 * inv_det, c11 * inv_det, c12 * inv_det, c22 * inv_det
+
+
+def cholesky3_upper(A: FloatArray) -> FloatArray | None:
+    """Upper U with U^T U = A for a symmetric 3x3 A (the Cholesky factor, transposed), in scalar
+    arithmetic; None unless A is positive definite to working precision."""
+    (a, b, c), (_, d, e), (_, _, f) = A.tolist()
+    if not a > 0.0:
+        return None
+    u00 = math.sqrt(a)
+    u01, u02 = b / u00, c / u00
+    s11 = d - u01 * u01
+    if not s11 > 1e-12 * d:
+        return None
+    u11 = math.sqrt(s11)
+    u12 = (e - u01 * u02) / u11
+    s22 = f - u02 * u02 - u12 * u12
+    if not s22 > 1e-12 * f:
+        return None
+    return np.array([[u00, u01, u02], [0.0, u11, u12], [0.0, 0.0, math.sqrt(s22)]])
+
+
+def solve_upper3(U: FloatArray, g: FloatArray) -> FloatArray:
+    """x with U^T U x = g (U upper triangular 3x3): forward then back substitution."""
+    (u00, u01, u02), (_, u11, u12), (_, _, u22) = U.tolist()
+    g0, g1, g2 = g.tolist()
+    w0 = g0 / u00
+    w1 = (g1 - u01 * w0) / u11
+    w2 = (g2 - u02 * w0 - u12 * w1) / u22
+    x2 = w2 / u22
+    x1 = (w1 - u12 * x2) / u11
+    x0 = (w0 - u01 * x1 - u02 * x2) / u00
+    return np.array([x0, x1, x2])

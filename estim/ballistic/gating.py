@@ -145,8 +145,8 @@ class Gate:
 
 
 def nis3(y: FloatArray, S: FloatArray) -> float:
-    """`nis` of a 3-vector, with S inverted in scalar arithmetic (numpy's solve plus
-    the finiteness checks cost ~6 us; this runs on every frame of the point filter)."""
+    """`nis` of a 3-vector, with S inverted in scalar arithmetic (`estim.linalg`: this runs on
+    every frame of the point filter)."""
     y0, y1, y2 = y.tolist()
     (a, b, c), (_, d, e), (_, _, f) = S.tolist()
     inv = inv3_sym(a, b, c, d, e, f)

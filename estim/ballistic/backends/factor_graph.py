@@ -40,8 +40,8 @@ over (P(k), V(k), P(k+1), V(k+1)[, K(0)][, W(0)]) with the residual
 Process noise q [m^2/s^3] models unmodelled accelerations; q = 0 gets the floor
 `Q_FLOOR_M2PS3` (1e-8 at the reference noise of the sensor, scaled with the
 sensor noise squared) that keeps the dynamics near-hard but factorisable. The
-floor's effect on the thesis throw's crossing is about 3e-5 mm (measured in the
-tests). With it gtsam's Cholesky-based ``Marginals`` reports an "indeterminate
+floor's effect on the thesis throw's crossing is far below a micrometre (the
+tests bound it). With it gtsam's Cholesky-based ``Marginals`` reports an "indeterminate
 system", so every factorisation here is QR.
 """
 
@@ -58,6 +58,7 @@ from gtsam.symbol_shorthand import K, P, V, W, X
 from estim.ballistic.models import BallisticModel, ParamLayout, process_noise
 from estim.ballistic.priors import DEFAULT_PRIOR, ParamPrior
 from estim.ballistic.backends.gtsam_sensors import robust_noise
+from estim.linalg import cholesky3_upper, solve_upper3
 from estim.typing import FloatArray
 
 Q_FLOOR_M2PS3 = 1e-8     # process-noise floor that keeps q = 0 dynamics nearly hard [m^2/s^3] ...
@@ -99,8 +100,8 @@ def gravity_dynamics_factors(k0: int, k1: int, dt_s: float, g_mps2: float, q_m2p
     return [gravity_chunk_factor([k0, k1], [dt_s], g_mps2, q_m2ps3)]
 
 
-GRAVITY_CHUNK_STEPS = 4   # gravity steps per linear factor in batch graphs (measured: the build
-                          # costs ~3x less than one factor per step, the elimination the same)
+GRAVITY_CHUNK_STEPS = 4   # gravity steps per linear factor in batch graphs (a cheaper build than one
+                          # factor per step, and the same elimination)
 
 
 def gravity_chunk_factor(ks: list[int], dts_s: FloatArray, g_mps2: float,
@@ -501,11 +502,11 @@ class StateFactors:
             mean[:3] = p + S.T @ np.linalg.solve(SSt, c)
         else:                                                # information form: U^T U = H^T R^-1 H
             HtRinv = (H / d[:, None]).T if diagonal else np.linalg.solve(R, H).T
-            U = _cholesky3_upper(HtRinv @ H)
+            U = cholesky3_upper(HtRinv @ H)
             if U is None:
                 return None
             S6[:3, :3] = U
-            mean[:3] = p + _solve_upper3(U, HtRinv @ y)
+            mean[:3] = p + solve_upper3(U, HtRinv @ y)
         noise = robust_noise(gtsam.noiseModel.Gaussian.SqrtInformation(S6, False), self.robust)
         return gtsam.PriorFactorVector(X(k), mean, noise)
 
@@ -515,39 +516,6 @@ class StateFactors:
 
 
 _ZERO6 = np.zeros(6)
-
-
-def _cholesky3_upper(A: FloatArray) -> FloatArray | None:
-    """Upper U with U^T U = A for a symmetric 3x3 A, in scalar arithmetic (numpy's costs ~10 us
-    a call here; this runs for every frame of the online smoothers); None unless A is positive
-    definite to working precision."""
-    (a, b, c), (_, d, e), (_, _, f) = A.tolist()
-    if not a > 0.0:
-        return None
-    u00 = math.sqrt(a)
-    u01, u02 = b / u00, c / u00
-    s11 = d - u01 * u01
-    if not s11 > 1e-12 * d:
-        return None
-    u11 = math.sqrt(s11)
-    u12 = (e - u01 * u02) / u11
-    s22 = f - u02 * u02 - u12 * u12
-    if not s22 > 1e-12 * f:
-        return None
-    return np.array([[u00, u01, u02], [0.0, u11, u12], [0.0, 0.0, math.sqrt(s22)]])
-
-
-def _solve_upper3(U: FloatArray, g: FloatArray) -> FloatArray:
-    """x with U^T U x = g (U upper triangular 3x3): forward then back substitution."""
-    (u00, u01, u02), (_, u11, u12), (_, _, u22) = U.tolist()
-    g0, g1, g2 = g.tolist()
-    w0 = g0 / u00
-    w1 = (g1 - u01 * w0) / u11
-    w2 = (g2 - u02 * w0 - u12 * w1) / u22
-    x2 = w2 / u22
-    x1 = (w1 - u12 * x2) / u11
-    x0 = (w0 - u01 * x1 - u02 * x2) / u00
-    return np.array([x0, x1, x2])
 
 
 def insert_online_state(values: gtsam.Values, k: int, x: FloatArray) -> None:

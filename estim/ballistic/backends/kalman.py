@@ -61,8 +61,8 @@ def gravity_state_transition(dt_s: float) -> FloatArray:
 
 def _inv_spd3(S: FloatArray) -> FloatArray:
     """S^-1 of the 3x3 innovation covariance for filterpy's update (its `inv` attribute): the
-    cofactor inverse in scalars (`estim.linalg.inv3_sym`, 1 us against numpy's ~5 us on
-    one 3x3 matrix), numpy's inverse when S is singular to working precision."""
+    cofactor inverse in scalars (`estim.linalg.inv3_sym`, cheaper than numpy's per-call cost
+    on one 3x3 matrix), numpy's inverse when S is singular to working precision."""
     out = inv3_sym_matrix(S)
     return out if out is not None else np.linalg.inv(S)
 

@@ -45,10 +45,9 @@ from estim.typing import BoolArray, FloatArray
 
 LM_MAX_ITERATIONS = 100
 GN_MAX_ITERATIONS = 10
-GN_RELATIVE_TOL = 1e-9        # Gauss-Newton stops when the error falls by less (then within ~1e-8 m of LM's optimum)
-GN_STEP_TOL = 1e-6            # ... or after a step with no entry longer [m, m/s, 1/m, rad/s]: the gap left is
-                              # then ~1e-9 (measured near the optimum: each step shrinks it 400-800x, and the
-                              # first step from a consensus start, centimetres off, 100x)
+GN_RELATIVE_TOL = 1e-9        # Gauss-Newton stops when the error falls by less (then near LM's optimum)
+GN_STEP_TOL = 1e-6            # ... or after a step with no entry longer [m, m/s, 1/m, rad/s]: convergence is
+                              # quadratic near the optimum, so the gap left is far smaller than the step
 CONTINUATION_Q_M2PS3 = 0.1     # first-stage process noise when parameters are estimated [m^2/s^3]
 BATCH_CARRY_SPAN_S = 2.0        # batch start carried in one vectorised pass up to this span [s]
 

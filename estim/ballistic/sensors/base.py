@@ -218,7 +218,7 @@ def chi2_gates(probability: float, dofs: range | tuple[int, ...]) -> dict[int, f
 
 @functools.lru_cache(maxsize=512)
 def _chi2_ppf(probability: float, dof: int) -> float:
-    """Cached: scipy's ppf costs ~0.3 ms a call, and every tracker needs a few dozen."""
+    """Cached: scipy's ppf is slow next to a tracker's frame, and every tracker needs a few dozen."""
     from scipy.stats import chi2
 
     if probability >= 1.0:
