@@ -1,6 +1,7 @@
 """The `estim` command line: datasets, recordings, comparisons, the catch, benchmarks and the demo.
 
     estim scenarios                                   list the built-in scenarios
+    estim estimators [--markdown]                     the backends, what each can do, every estimator name
     estim dataset make SCENARIO --out FILE [--seed N] [--throws N] [--render | --analytic] [--images] [--force]
     estim dataset info FILE                           what a dataset file holds
     estim view FILE --rrd OUT.rrd [--spawn] [--force] a Rerun recording of a dataset

@@ -80,7 +80,8 @@ def test_every_estim_module_imports_without_sim_or_pybullet(tmp_path):
     assert int(done.stdout.split()[0]) > 50  # the walk really went through the package
 
 
-@pytest.mark.parametrize("module", ["estim_cli", "estim_cli.commands.flights", "estim_cli.commands.bench"])
+@pytest.mark.parametrize("module", ["estim_cli", "estim_cli.commands.flights", "estim_cli.commands.bench",
+                                    "estim_cli.commands.estimators"])
 def test_cli_modules_of_estim_only_commands_import_no_sim(tmp_path, module):
     _run_blocked(f"""
         import sys
@@ -122,3 +123,8 @@ def test_flights_table_tennis_runs_without_sim_or_pybullet(tmp_path):
     out = json.loads((tmp_path / "flights.json").read_text())
     assert set(out) >= {"shots", "summary"} and len(out["shots"]) > 100
     assert {"shot_id", "cv_fold", "status", "pred_crossing_mm"} <= set(out["shots"][0])
+
+
+def test_estim_estimators_lists_the_capability_table_without_sim(tmp_path):
+    out = _run_blocked("from estim_cli import main; raise SystemExit(main(['estimators']))", tmp_path)
+    assert "isam2_drag_spin" in out.stdout and "sensors: any" in out.stdout
