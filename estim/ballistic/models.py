@@ -35,8 +35,18 @@ from functools import cached_property
 
 import numpy as np
 
-from estim.ballistic.motion import (DEFAULT_G, FULL_DIM, STATE_DIM, acceleration, full_jacobian, initial_phi,
-                                    rk4_one, rk4_one_jacobian, rk4_step, step_count)
+from estim.ballistic.motion import (
+    DEFAULT_G,
+    FULL_DIM,
+    STATE_DIM,
+    acceleration,
+    full_jacobian,
+    initial_phi,
+    rk4_one,
+    rk4_one_jacobian,
+    rk4_step,
+    step_count,
+)
 from estim.errors import InvalidInputError
 from estim.linalg import skew
 from estim.typing import ArrayLike, FloatArray

@@ -4,12 +4,15 @@ The table-tennis benchmark (``estim flights table-tennis``): 167 real shots at 1
 (`estim.io.flights`), predicted from their first frames past the first bounce to the rising
 crossing of z = 250 mm, beside three published predictors.
 
-Modules, one job each: `motion` (eq. of flight, RK4, sensitivities), `table` (contact
+The flight physics is `estim.ballistic.motion` (gravity `ModelConfig.g`, default
+`estim.ballistic.motion.DEFAULT_G`); this package holds what is about measured flights.
+Modules, one job each: `ball` (the ball's constants, the physics with them), `table` (contact
 plane), `bounce` (the bounce map), `rollout` (a batch through the bounce to the crossing),
 `events` (bounce and crossing of a measured flight), `batch_lm` (many small solves at once),
 `whole_flight` (fits of training shots), `priors` (empirical Bayes), `calibration` (how
-window fits miss), `predictor` (MAP in GTSAM / vectorised LM / filterpy UKF, unscented
-propagation), `benchmark` (5-fold CV, scores, JSON), `recording` (Rerun).
+window fits miss), `predictor` (MAP in GTSAM / vectorised LM, the library's filterpy UKF,
+unscented propagation), `benchmark` (5-fold CV, scores, JSON). Its Rerun recording is
+`estim.recording.flights`.
 """
 
 from estim.flights.benchmark import (BenchmarkResult, Prepared, format_report, prepare, run_ablations,

@@ -3,7 +3,16 @@
 Member b minimises ||r_b(x_b)||^2 over its own parameters x_b; the normal equations are
 block diagonal, so all members are solved together with batched `numpy.linalg.solve`
 (Nocedal & Wright 2006, alg. 10.1, with Marquardt's diagonal scaling). Used for the
-training shots' whole-flight fits, where the per-shot problems share nothing.
+training shots' whole-flight fits and the window fits, where the per-shot problems share
+nothing.
+
+Why not a library solver: `scipy.optimize.least_squares` solves one problem per call, and
+GTSAM's optimisers one graph with one damping and one stopping rule (so independent shots
+in one graph would change each other's iterates). Here one call integrates every shot's
+flight in one vectorised RK4 pass; solved one shot at a time, the per-call cost of the
+integration dominates. Each member keeps its own damping and stops on its own, so the
+solutions are those of the per-shot problems (`scipy.optimize.least_squares(method="lm")`
+reaches the same optima).
 """
 
 from __future__ import annotations

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from estim.ballistic.motion import DEFAULT_G
 from estim.errors import InvalidInputError
 from estim.flights.calibration import CHI2_95_2D, calibrate
 from estim.flights.events import MeasuredEvents, measured_events
@@ -41,6 +42,7 @@ from estim.flights.priors import ABLATIONS, FlightPriors, ModelConfig
 from estim.flights.whole_flight import WholeFlightFit, fit_whole_flights
 from estim.io.flights import PREDICTORS, Shot, TableTennisFlights
 from estim.parallel import ExecutorSpec, executor_scope, parallel_map
+from estim.validation import as_float
 
 N_FOLDS = 5
 N_BOOTSTRAP = 10_000
@@ -79,27 +81,40 @@ class BenchmarkResult:
 
 @dataclass(frozen=True, eq=False)
 class Prepared:
-    """What every run shares: the data, each evaluated shot's events and whole-flight fit."""
+    """What every run shares: the data, each evaluated shot's events and whole-flight fit
+    (under gravity `g` [m/s^2], which every run's `ModelConfig.g` must match)."""
 
     data: TableTennisFlights
     shots: tuple[Shot, ...]
     events: tuple[MeasuredEvents, ...]
     fits: dict[str, WholeFlightFit]
     fit_wall_s: float
+    g: float = DEFAULT_G
 
 
-def prepare(data: TableTennisFlights, shots: Sequence[Shot] | None = None) -> Prepared:
-    """Events and whole-flight fits of `shots` (default: the evaluated ones)."""
+def prepare(data: TableTennisFlights, shots: Sequence[Shot] | None = None, *, g: float = DEFAULT_G) -> Prepared:
+    """Events and whole-flight fits of `shots` (default: the evaluated ones) under gravity `g` [m/s^2]."""
+    g = as_float(g, "g", min=0.0)
     shots = tuple(data.evaluated if shots is None else shots)
     events = tuple(measured_events(s.track) for s in shots)
     t0 = time.perf_counter()
     with_bounce = [s for s, e in zip(shots, events, strict=True) if e.bounce_index >= 0]
-    fits = dict(zip((s.shot_id for s in with_bounce), fit_whole_flights([s.track for s in with_bounce]), strict=True))
-    return Prepared(data, shots, events, fits, time.perf_counter() - t0)
+    fits = dict(zip((s.shot_id for s in with_bounce), fit_whole_flights([s.track for s in with_bounce], g=g),
+                    strict=True))
+    return Prepared(data, shots, events, fits, time.perf_counter() - t0, g)
 
 
 def learn_fold_priors(prep: Prepared, fold: int, n_frames: int, config: ModelConfig) -> FlightPriors:
-    """Priors for test fold `fold`: from the other folds' shots only."""
+    """Priors for test fold `fold`: from the other folds' shots only.
+
+    Raises
+    ------
+    InvalidInputError
+        `config.g` differs from the gravity of the prepared whole-flight fits.
+    """
+    if config.g != prep.g:
+        raise InvalidInputError(f"config.g = {config.g} m/s^2 but the shots were prepared with g = {prep.g} m/s^2: "
+                                "call prepare(..., g=config.g)")
     train = [i for i, s in enumerate(prep.shots) if s.cv_fold != fold and s.shot_id in prep.fits]
     priors = FlightPriors.learn([prep.fits[prep.shots[i].shot_id] for i in train],
                                 [prep.shots[i].shot_id for i in train], config)

@@ -13,8 +13,9 @@ From the first ``n_frames`` of a shot:
    world by the shot's heading. Backends: ``"gtsam"`` (a factor graph over P(0), V(0),
    K(0), W(0) solved by Levenberg-Marquardt; covariance from the Hessian of the
    linearised graph), ``"lm"`` (the same objective for all shots at once, vectorised,
-   used by the fast paths) and ``"ukf"`` (a filterpy unscented Kalman filter over the
-   frames, started from the same prior).
+   used by the fast paths) and ``"ukf"`` (the library's filterpy unscented Kalman filter,
+   `estim.estimate_ballistic` over a `PointModel`, under the same prior made diagonal,
+   `ballistic_prior`).
 2. **Unscented propagation** of the estimate's Gaussian, joined with the bounce map's
    residual noise (`LinearBounce.cov_v_out`), through the flight, the bounce on the table
    plane and on to the rising crossing of ``z_cross_m`` (`rollout`); the point prediction
@@ -30,13 +31,12 @@ from dataclasses import dataclass
 
 import gtsam
 import numpy as np
-from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from gtsam.symbol_shorthand import K, P, V, W
 
-from estim.errors import InsufficientDataError, InvalidInputError
-from estim.ballistic.models import process_noise
+from estim.ballistic import ParamPrior, PointModel, estimate_ballistic
 from estim.ballistic.motion import FULL_DIM, STATE_DIM
-from estim.flights.ball import propagate, step
+from estim.errors import InsufficientDataError, InvalidInputError
+from estim.flights.ball import MAGNUS_K, propagate
 from estim.flights.batch_lm import batch_lm
 from estim.flights.events import CROSSING_Z_M
 from estim.flights.priors import FlightPriors
@@ -47,7 +47,6 @@ from estim.validation import readonly_copy
 
 BACKENDS = ("gtsam", "lm", "ukf")
 N_X = FULL_DIM  # the estimated x = (p, v, k, omega)
-UKF_Q_ACCEL = 0.3  # UKF process noise: white acceleration density [m/s^2 / sqrt(Hz)]
 
 
 @dataclass(frozen=True, eq=False)
@@ -189,33 +188,30 @@ def fit_map_gtsam(t_rel: FloatArray, p: FloatArray, priors: FlightPriors) -> tup
     return x, np.linalg.inv(hessian)
 
 
+def ballistic_prior(priors: FlightPriors, v0: FloatArray) -> ParamPrior:
+    """The population prior of (k, omega) for a shot whose first velocity is `v0` (3,) [m/s], as the
+    `estim.ballistic.ParamPrior` of the library's estimators.
+
+    A ParamPrior is diagonal with one spin standard deviation for all three axes: the means and
+    the drag's standard deviation are those of `FlightPriors.theta_prior_world`; the spin's is the
+    largest of its three axes (so the prior is nowhere tighter than the learned one); the
+    correlations between drag and spin are dropped."""
+    mean_w, cov_w = priors.theta_prior_world(v0)
+    sd = np.sqrt(np.diag(cov_w))
+    return ParamPrior(float(mean_w[0]), float(sd[0]), tuple(float(c) for c in mean_w[1:]), float(sd[1:].max()))
+
+
 def fit_ukf(t_s: FloatArray, p: FloatArray, priors: FlightPriors) -> tuple[float, FloatArray, FloatArray]:
-    """A filterpy UKF over the window (state (p, v, k, omega), constant theta); returns the
-    time [s] of the last frame, the filtered state (10,) there and its covariance."""
-    t_rel = t_s - t_s[0]
-    x0 = initial_guess(t_rel, p, priors)
-    mean_w, cov_w = priors.theta_prior_world(x0[3:6])
+    """The library's filterpy UKF (`estim.estimate_ballistic(..., "ukf_drag_spin")`) over the window's
+    points, each with its frame's noise, under `ballistic_prior`; returns the time [s] of the
+    last frame, the filtered (p, v, k, omega) (10,) there and its covariance (10, 10)."""
+    x0 = initial_guess(t_s - t_s[0], p, priors)
     sigma = priors.sigma_for(t_s.shape[0])
-    points = MerweScaledSigmaPoints(N_X, alpha=0.3, beta=2.0, kappa=3.0 - N_X)
-    g = priors.config.g
-
-    def fx(x: FloatArray, dt: float) -> FloatArray:
-        return np.r_[step(x[None, :STATE_DIM], x[None, STATE_DIM:], dt, g=g)[0], x[STATE_DIM:]]
-
-    ukf = UnscentedKalmanFilter(N_X, 3, 0.0, lambda x: x[:3], fx, points)
-    ukf.x = np.r_[p[0], x0[3:6], mean_w]
-    # the start: the first frame's point, the window's velocity (loose), the population prior on theta
-    ukf.P = np.zeros((N_X, N_X))
-    ukf.P[:3, :3] = np.diag(sigma[0] ** 2)
-    ukf.P[3:6, 3:6] = np.eye(3) * 0.5 ** 2
-    ukf.P[6:, 6:] = cov_w
-    ukf.R = np.diag(sigma[0] ** 2)
-    for i in range(1, t_s.shape[0]):
-        dt = float(t_s[i] - t_s[i - 1])
-        ukf.Q = process_noise(dt, UKF_Q_ACCEL ** 2, N_X)   # white acceleration on (p, v), none on theta
-        ukf.predict(dt=dt)
-        ukf.update(p[i], R=np.diag(sigma[i] ** 2))
-    return float(t_s[-1]), ukf.x.copy(), 0.5 * (ukf.P + ukf.P.T)
+    cov = np.zeros((t_s.shape[0], 3, 3))
+    cov[:, [0, 1, 2], [0, 1, 2]] = sigma ** 2
+    est = estimate_ballistic(PointModel(sigma_m=float(sigma.mean())), PointTrack(t_s, p, cov), "ukf_drag_spin",
+                             prior=ballistic_prior(priors, x0[3:6]), magnus_k=MAGNUS_K, g=priors.config.g)
+    return float(est.t_s), np.r_[est.mean, est.drag_k_per_m, est.spin_radps], np.asarray(est.cov_full)
 
 
 def sigma_points(x: FloatArray, cov_x: FloatArray, cov_bounce_v: FloatArray, cov_scale: float = 1.0) -> FloatArray:

@@ -25,10 +25,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from estim.errors import InsufficientDataError, InvalidInputError
-from estim.flights.bounce import LinearBounce, bounce_frame
 from estim.ballistic.motion import DEFAULT_G
+from estim.errors import InsufficientDataError, InvalidInputError
 from estim.flights.ball import BALL_RADIUS_M
+from estim.flights.bounce import LinearBounce, bounce_frame
 from estim.flights.table import TableSurface
 from estim.flights.whole_flight import WholeFlightFit
 from estim.typing import FloatArray

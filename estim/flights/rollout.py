@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estim.flights.bounce import LinearBounce
 from estim.ballistic.motion import DEFAULT_G
 from estim.flights.ball import MAGNUS_K, step
+from estim.flights.bounce import LinearBounce
 from estim.flights.table import TableSurface
 from estim.typing import FloatArray
 

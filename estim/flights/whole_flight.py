@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estim.errors import InsufficientDataError
 from estim.ballistic.motion import DEFAULT_G, FULL_DIM, PARAM_DIM, STATE_DIM
+from estim.errors import InsufficientDataError
 from estim.flights.ball import propagate
 from estim.flights.batch_lm import batch_lm
 from estim.flights.events import first_bounce_index

@@ -11,8 +11,17 @@
 """
 
 from estim.ballistic.motion.dynamics import DEFAULT_G, PARAM_DIM, acceleration, acceleration_jacobians
-from estim.ballistic.motion.rk4 import (FULL_DIM, STATE_DIM, full_jacobian, initial_phi, propagate, rk4_one,
-                                        rk4_one_jacobian, rk4_step, step_count)
+from estim.ballistic.motion.rk4 import (
+    FULL_DIM,
+    STATE_DIM,
+    full_jacobian,
+    initial_phi,
+    propagate,
+    rk4_one,
+    rk4_one_jacobian,
+    rk4_step,
+    step_count,
+)
 
 __all__ = [
     "DEFAULT_G", "FULL_DIM", "PARAM_DIM", "STATE_DIM", "acceleration", "acceleration_jacobians", "full_jacobian",

@@ -8,8 +8,18 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from estim.ballistic.models import DEFAULT_G, BallisticModel, ParamLayout
-from estim.ballistic.motion import (FULL_DIM, acceleration, acceleration_jacobians, full_jacobian, initial_phi,
-                                    propagate, rk4_one, rk4_one_jacobian, rk4_step, step_count)
+from estim.ballistic.motion import (
+    FULL_DIM,
+    acceleration,
+    acceleration_jacobians,
+    full_jacobian,
+    initial_phi,
+    propagate,
+    rk4_one,
+    rk4_one_jacobian,
+    rk4_step,
+    step_count,
+)
 
 KM = 1.0e-3
 Z = np.array([[0.1, -1.2, 0.3, 0.2, 4.5, 1.5, 0.13, -400.0, 50.0, 100.0],

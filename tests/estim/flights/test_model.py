@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from estim.errors import InsufficientDataError, InvalidInputError
 from estim.ballistic.motion import DEFAULT_G as G_MPS2
+from estim.errors import InsufficientDataError, InvalidInputError
 from estim.flights.ball import BALL_RADIUS_M, acceleration, acceleration_jacobians, propagate
 from estim.flights.bounce import LinearBounce, bounce_frame
 from estim.flights.rollout import rollout

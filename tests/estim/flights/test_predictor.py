@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from estim.ballistic.motion import STATE_DIM as N_STATE
 from estim.errors import InsufficientDataError, InvalidInputError
 from estim.flights.benchmark import learn_fold_priors
-from estim.ballistic.motion import STATE_DIM as N_STATE
 from estim.flights.predictor import N_X, predict_crossing, sigma_points
 from estim.flights.priors import ModelConfig
 from estim.flights.rollout import rollout
