@@ -10,7 +10,6 @@ propagate it through the model with first-order covariance.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -18,12 +17,12 @@ from typing import Any
 
 import numpy as np
 
-from estim.ballistic.crossing import Crossing, crossing_of_state
+from estim.ballistic.crossing import MAX_HORIZON_S, Crossing, crossing_of_state
 from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.errors import InvalidInputError
 from estim.geometry.plane import Plane
 from estim.typing import FloatArray
-from estim.validation import readonly_copy
+from estim.validation import as_float, readonly_copy
 
 
 @dataclass(frozen=True, eq=False)
@@ -161,11 +160,22 @@ class BallisticEstimate:
 
         The covariance is propagated to first order through the model without
         process noise (the model is the ballistic one; add your own for
-        unmodelled accelerations).
+        unmodelled accelerations). Propagation is bounded: `t_s` more than
+        `crossing.MAX_HORIZON_S` from the estimate's time is refused (a ball
+        flight lasts seconds; beyond that the model says nothing).
+
+        Raises
+        ------
+        InvalidInputError
+            `t_s` is not a finite real number (a string, a bool, None, an array
+            or a complex is refused), or is beyond the horizon.
         """
-        t = float(t_s)
-        if not math.isfinite(t):
-            raise InvalidInputError(f"t_s must be finite, got {t_s!r}")
+        if isinstance(t_s, np.ndarray) and t_s.ndim > 0:
+            raise InvalidInputError(f"t_s must be one time [s], got an array of shape {t_s.shape}")
+        t = as_float(t_s, "t_s")
+        if abs(t - self.t_s) > MAX_HORIZON_S:
+            raise InvalidInputError(f"t_s = {t:g} s is {abs(t - self.t_s):.3g} s from the estimate at {self.t_s:g} s; "
+                                    f"propagation is bounded to {MAX_HORIZON_S:g} s (are the times in seconds?)")
         mean, cov = self._augmented()
         layout = ParamLayout.of_dim(mean.shape[0])
         if layout.drag:
@@ -183,7 +193,10 @@ class BallisticEstimate:
         if not isinstance(plane, Plane):
             raise InvalidInputError(f"plane must be an estim.Plane, got {type(plane).__name__}")
         mean, cov = self._augmented()
-        after = self.t_first_s if after_t_s is None else float(after_t_s)
+        after = self.t_first_s if after_t_s is None else as_float(after_t_s, "after_t_s")
+        if abs(after - self.t_s) > MAX_HORIZON_S:
+            raise InvalidInputError(f"after_t_s = {after:g} s is beyond the {MAX_HORIZON_S:g} s horizon of the "
+                                    f"estimate at {self.t_s:g} s (are the times in seconds?)")
         return crossing_of_state(self.model, self.t_s, mean, cov, plane, after_t_s=after)
 
     def __repr__(self) -> str:

@@ -125,3 +125,27 @@ def test_crlb_crossing(count_case, rig, t, state, sigma, drag, detected):
     if ok:
         assert not _is_bool(sigma) and not _is_bool(drag), f"sigma_px={sigma!r} / drag_k_per_m={drag!r} accepted"
         assert all_finite(c.p_world) and all_finite(c.cov_p)
+
+
+@pytest.fixture(scope="module")
+def estimates(rig, uv_true):
+    track = estim.StereoTrack(T, uv_true)
+    return [estim.estimate_ballistic(rig, track, m) for m in ("gtsam", "gtsam_drag")]
+
+
+@fuzz_settings(80)
+@given(t=st.one_of(nasty_scalars, st.sampled_from([1e6, 1e300, -1e300, 0.3, "0.3", True, None, 1j, [0.3]]),
+                   arrays_like((2,), st.floats(0, 1))),
+       after=st.one_of(st.none(), nasty_scalars, st.sampled_from(["x", 1e300, 0.1])))
+def test_state_at_and_crossing_take_no_wild_time_and_never_hang(count_case, estimates, t, after):
+    """Every propagation is bounded: a time far from the estimate, or not a time, is refused at once."""
+    count_case()
+    for est in estimates:
+        ok, value = outcome(est.state_at, t)
+        if ok:
+            assert not _is_bool(t) and not isinstance(t, (str, list, complex)), f"state_at({t!r}) accepted"
+            assert abs(float(t) - est.t_s) <= 10.0
+            assert all_finite(value[0]) and all_finite(value[1])
+        ok, c = outcome(est.crossing, PLANE, after_t_s=after)
+        if ok:
+            assert after is None or (not _is_bool(after) and abs(float(after) - est.t_s) <= 10.0)
