@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from scipy.spatial.transform import Rotation
+
 from estim.errors import ConvergenceError, GeometryError, InvalidInputError
 from estim.geometry import distortion
 from estim.typing import ArrayLike, BoolArray, FloatArray
@@ -27,6 +29,10 @@ from estim.validation import as_float, as_float_array, as_int, as_points, readon
 # OpenGL camera axes (x right, y up, looking along -z) to OpenCV axes
 # (x right, y down, looking along +z): R_cv = R_gl @ diag(1, -1, -1).
 _GL_TO_CV = np.diag([1.0, -1.0, -1.0])
+
+# The name of a camera made without one: a `Rig` renames such cameras ``cam0``,
+# ``cam1``, ... by their index, so unnamed cameras can form a rig.
+DEFAULT_CAMERA_NAME = "cam"
 
 # How far from orthonormal a printed rotation may be for `Camera.from_opengl_pose`
 # to replace it by the nearest rotation: max |R^T R - I| (the thesis's eq. 4.10,
@@ -49,14 +55,16 @@ class Camera:
     dist : array, shape (5,), optional
         OpenCV distortion coefficients (k1, k2, p1, p2, k3); None for none.
     name : str
-        A label used in logs and recordings (e.g. ``"cam2"``).
+        A label used in logs, recordings and files (e.g. ``"cam2"``). Left at
+        `DEFAULT_CAMERA_NAME` (``"cam"``), the camera is unnamed: a `Rig` names it
+        ``cam<i>`` by its index.
     """
 
     K: FloatArray
     T_world_cam: FloatArray
     size_px: tuple[int, int]
     dist: FloatArray | None = None
-    name: str = "cam"
+    name: str = DEFAULT_CAMERA_NAME
     _R_cam_world: FloatArray = field(init=False, repr=False)
     _c_world: FloatArray = field(init=False, repr=False)
     _r2_max: float = field(init=False, repr=False)
@@ -94,7 +102,8 @@ class Camera:
     # ------------------------------------------------------------------ constructors
     @classmethod
     def from_opengl_pose(
-        cls, K: ArrayLike, Rt: ArrayLike, size_px: tuple[int, int], dist: ArrayLike | None = None, name: str = "cam"
+        cls, K: ArrayLike, Rt: ArrayLike, size_px: tuple[int, int], dist: ArrayLike | None = None,
+        name: str = DEFAULT_CAMERA_NAME,
     ) -> Camera:
         """Build from an OpenGL-style pose as printed in the thesis (eq. 4.10-4.11).
 
@@ -129,6 +138,57 @@ class Camera:
         return cls(K, T, size_px, dist, name)
 
     @classmethod
+    def from_opencv(
+        cls,
+        K: ArrayLike,
+        rvec: ArrayLike,
+        tvec: ArrayLike,
+        size_px: tuple[int, int],
+        dist: ArrayLike | None = None,
+        name: str = DEFAULT_CAMERA_NAME,
+    ) -> Camera:
+        """Build from OpenCV's extrinsics: the world -> camera rotation vector and translation.
+
+        ``p_cam = R(rvec) p_world + tvec`` as in ``cv2.projectPoints`` and
+        ``cv2.solvePnP``; R(rvec) is Rodrigues' formula (the rotation by
+        |rvec| [rad] about rvec / |rvec|), computed with scipy, not cv2. Then
+        ``T_world_cam = [[R^T, -R^T tvec], [0, 1]]``.
+
+        Parameters
+        ----------
+        K : array, shape (3, 3)
+            Intrinsic matrix [px].
+        rvec, tvec : array, shape (3,) (or (3, 1), (1, 3))
+            World -> camera rotation vector [rad] and translation [m].
+        size_px : (int, int)
+            Image (width, height) [px].
+        dist : array, optional
+            OpenCV coefficients (k1, k2, p1, p2[, k3[, k4, k5, k6, ...]]): 4 or 5,
+            or more when every one beyond k3 is zero (estim's model is k1..k3, p1, p2).
+        name : str
+            The camera's name.
+        """
+        R_cam_world = rotation_from_rvec(rvec, "rvec")
+        t = as_float_array(np.reshape(to_float(tvec, "tvec"), -1), "tvec", (3,))
+        T = np.eye(4)
+        T[:3, :3] = R_cam_world.T
+        T[:3, 3] = -R_cam_world.T @ t
+        return cls(K, T, size_px, opencv_dist5(dist, "dist"), name)
+
+    def to_opencv(self) -> tuple[FloatArray, FloatArray, FloatArray, tuple[int, int], FloatArray]:
+        """The camera as OpenCV takes it: ``K, rvec, tvec, size_px, dist``.
+
+        `rvec` (3,) [rad] and `tvec` (3,) [m] map world to camera
+        (``p_cam = R(rvec) p_world + tvec``), `dist` is (k1, k2, p1, p2, k3)
+        (zeros without distortion), so ``cv2.projectPoints(p_world, rvec, tvec, K,
+        dist)`` gives `project`'s pixels. The inverse of `from_opencv`.
+        """
+        rvec = Rotation.from_matrix(self._R_cam_world).as_rotvec()
+        tvec = -self._R_cam_world @ self._c_world
+        dist = np.zeros(5) if self.dist is None else self.dist.copy()
+        return self.K.copy(), rvec, tvec, self.size_px, dist
+
+    @classmethod
     def look_at(
         cls,
         K: ArrayLike,
@@ -137,7 +197,7 @@ class Camera:
         size_px: tuple[int, int],
         up: ArrayLike = (0.0, 0.0, 1.0),
         dist: ArrayLike | None = None,
-        name: str = "cam",
+        name: str = DEFAULT_CAMERA_NAME,
     ) -> Camera:
         """A camera at `position` [m] whose optical axis points at `target` [m],
         with image "up" as close to the world direction `up` as possible."""
@@ -379,9 +439,10 @@ class Rig:
     ----------
     cameras : sequence of Camera, length n >= 1
         The cameras, each an `estim.Camera` with its own name (names identify
-        the cameras in recordings and files, so they must be distinct). With
-        two or more cameras their centres must not all coincide: depth would be
-        unobservable.
+        the cameras in recordings and files, so they must be distinct). An
+        unnamed camera (name `DEFAULT_CAMERA_NAME`) at index i is held as a copy
+        named ``cam<i>``. With two or more cameras their centres must not all
+        coincide: depth would be unobservable.
     """
 
     cameras: tuple[Camera, ...]
@@ -400,6 +461,8 @@ class Rig:
         if len(cams) >= 2 and np.linalg.norm(centres - centres[0], axis=1).max() < 1e-9:
             raise GeometryError(f"{type(self).__name__}: all cameras have the same centre (zero baseline): "
                                 "depth is unobservable")
+        cams = tuple(cam if cam.name != DEFAULT_CAMERA_NAME else
+                     Camera(cam.K, cam.T_world_cam, cam.size_px, cam.dist, f"cam{i}") for i, cam in enumerate(cams))
         names = [cam.name for cam in cams]
         if len(set(names)) != len(names):
             raise InvalidInputError(f"camera names must be distinct (they identify the cameras), got {names}")
@@ -481,3 +544,38 @@ class StereoRig(Rig):
     def baseline_m(self) -> float:
         """Distance between the two camera centres [m]."""
         return float(np.linalg.norm(self.cam_a.c_world - self.cam_b.c_world))
+
+
+def rotation_from_rvec(rvec: ArrayLike, name: str = "rvec") -> FloatArray:
+    """Rodrigues' formula: the rotation matrix (3, 3) of a rotation vector [rad].
+
+    `rvec` may be (3,), (3, 1) or (1, 3), as OpenCV stores it. Computed with
+    scipy's `Rotation.from_rotvec` (no cv2 in the library).
+    """
+    r = to_float(rvec, name)
+    if r.size != 3:
+        raise InvalidInputError(f"{name} must hold 3 numbers (a rotation vector [rad]), got shape {r.shape}")
+    r = as_float_array(r.reshape(3), name, (3,))
+    return Rotation.from_rotvec(r).as_matrix()
+
+
+def opencv_dist5(dist: ArrayLike | None, name: str = "dist") -> FloatArray | None:
+    """OpenCV distortion coefficients as estim's five (k1, k2, p1, p2, k3), or None.
+
+    OpenCV's vector is (k1, k2, p1, p2[, k3[, k4, k5, k6[, s1, s2, s3, s4[, tau_x, tau_y]]]]):
+    4 coefficients mean k3 = 0; beyond five, the rational (k4..k6), thin-prism
+    (s1..s4) and tilt (tau) terms must be zero, since estim's lens model has
+    none of them; otherwise `InvalidInputError` names them.
+    """
+    if dist is None:
+        return None
+    d = to_float(dist, name).reshape(-1)
+    if d.size not in (4, 5, 8, 12, 14):
+        raise InvalidInputError(f"{name} must hold 4, 5, 8, 12 or 14 OpenCV distortion coefficients, got {d.size}")
+    d = as_float_array(d, name, (d.size,))
+    if d.size > 5 and np.any(d[5:] != 0):
+        extra = ("k4", "k5", "k6", "s1", "s2", "s3", "s4", "tau_x", "tau_y")[: d.size - 5]
+        nonzero = [f"{n}={v:g}" for n, v in zip(extra, d[5:]) if v != 0]
+        raise InvalidInputError(f"{name}: estim's lens model is (k1, k2, p1, p2, k3); the rational, thin-prism "
+                                f"or tilt terms must be zero, got {', '.join(nonzero)}")
+    return np.concatenate([d[:5], np.zeros(5 - min(d.size, 5))])

@@ -1,4 +1,4 @@
-"""Reading and writing estim's files (datasets of stereo throws)."""
+"""Reading and writing estim's files (datasets of stereo throws, rigs, detections)."""
 
 from estim.io.dataset import (
     SCHEMA_VERSION,
@@ -9,6 +9,7 @@ from estim.io.dataset import (
     load_dataset,
     save_dataset,
 )
+from estim.io.rigs import RigFile, load_rig, load_rig_file, save_rig
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -18,4 +19,8 @@ __all__ = [
     "camera_to_dict",
     "load_dataset",
     "save_dataset",
+    "RigFile",
+    "load_rig",
+    "load_rig_file",
+    "save_rig",
 ]
