@@ -55,10 +55,3 @@ def propagate(s0: FloatArray, theta: FloatArray, t_rel_s: FloatArray, *, max_ste
     return motion.propagate(full_states(s0, theta), t_rel_s, g=g, magnus_k=magnus_k, max_step_s=max_step_s,
                             sensitivities=sensitivities)
 
-
-def step(s: FloatArray, theta: FloatArray, dt_s: FloatArray | float, *, magnus_k: float = MAGNUS_K,
-         g: float = DEFAULT_G) -> FloatArray:
-    """One RK4 step of a batch (`estim.ballistic.motion.rk4_step`): s (B, 6), theta (B, 4), dt (B,) or
-    scalar [s] -> s' (B, 6)."""
-    z, _ = motion.rk4_step(full_states(s, theta), dt_s, g=g, magnus_k=magnus_k)
-    return z[:, :6]

@@ -1,7 +1,7 @@
 """A batch of flights rolled out through the first bounce to the rising crossing of a height.
 
-Each member flies freely (the ballistic RK4 of `estim.ballistic.motion` with the ball's
-constants, `ball.step`) until its ball centre meets
+Each member flies freely (the ballistic RK4 of `estim.ballistic.motion`, `rk4_step`, on its
+full state [p, v, k, omega] with the ball's constants) until its ball centre meets
 the table's contact plane going down; the impact time inside the RK4 step is found by
 Newton's method on the gap along the cubic Hermite through the step's end states (exact
 for a parabola); the bounce map turns (v, omega) in to (v, omega) out; the flight goes
@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estim.ballistic.motion import DEFAULT_G
-from estim.flights.ball import MAGNUS_K, step
+from estim.ballistic.motion import DEFAULT_G, rk4_step
+from estim.flights.ball import MAGNUS_K, full_states
 from estim.flights.bounce import LinearBounce
 from estim.flights.table import TableSurface
 from estim.typing import FloatArray
@@ -107,15 +107,16 @@ def rollout(s0: FloatArray, theta: FloatArray, table: TableSurface, bounce: Line
     with np.errstate(over="ignore", invalid="ignore"):
         # a sigma point far out in a wide prior (the "no priors" ablation) may overflow: it
         # then never bounces or crosses, and is left out like any member that does not cross
-        _fly(s, th, k_out, phase, table, bounce, bounce_noise_v, z_cross_m, step_s, n_steps, grad, flat, path,
-             (t_b, p_b, v_in, v_out, t_c, p_c, v_c), k_magnus, g)
+        _fly(full_states(s, th), k_out, phase, table, bounce, bounce_noise_v, z_cross_m, step_s, n_steps, grad, flat,
+             path, (t_b, p_b, v_in, v_out, t_c, p_c, v_c), k_magnus, g)
     path_t = np.arange(n_steps + 1) * step_s if keep_path else None
     return Rollout(t_b, p_b, v_in, v_out, t_c, p_c, v_c, path_t, path)
 
 
-def _fly(s, th, k_out, phase, table, bounce, bounce_noise_v, z_cross_m, step_s, n_steps, grad, flat, path, events,
+def _fly(z, k_out, phase, table, bounce, bounce_noise_v, z_cross_m, step_s, n_steps, grad, flat, path, events,
          k_magnus, g) -> None:
-    """The stepping loop of `rollout`; writes the events into the arrays of `events` in place."""
+    """The stepping loop of `rollout` on the full states z = [p, v, k, omega] (B, 10); writes the events
+    into the arrays of `events` in place."""
     t_b, p_b, v_in, v_out, t_c, p_c, v_c = events
     keep_path = path is not None
     for i in range(n_steps):
@@ -125,29 +126,29 @@ def _fly(s, th, k_out, phase, table, bounce, bounce_noise_v, z_cross_m, step_s, 
             if keep_path:
                 path[:, i + 1:] = path[:, i:i + 1]
             break
-        s_new = step(s, th, step_s, magnus_k=k_magnus, g=g)
-        hit = (phase == 0) & (table.gap(s_new[:, :3]) <= 0.0) & (s_new[:, 5] < 0.0)
+        z_new, _ = rk4_step(z, step_s, g=g, magnus_k=k_magnus)
+        hit = (phase == 0) & (table.gap(z_new[:, :3]) <= 0.0) & (z_new[:, 5] < 0.0)
         if hit.any():
             idx = np.flatnonzero(hit)
-            f, p_hit, v_hit = _locate(s[idx], s_new[idx], step_s, np.full(idx.size, table.coef[0]), grad)
+            f, p_hit, v_hit = _locate(z[idx, :6], z_new[idx, :6], step_s, np.full(idx.size, table.coef[0]), grad)
             t_b[idx], p_b[idx], v_in[idx] = t0 + f * step_s, p_hit, v_hit
             noise = None if bounce_noise_v is None else bounce_noise_v[idx]
-            vo, wo = bounce.apply(v_hit, th[idx, 1:], noise)
+            vo, wo = bounce.apply(v_hit, z[idx, 7:10], noise)
             v_out[idx] = vo
-            th[idx, 0], th[idx, 1:] = k_out[idx], wo
-            s_after = step(np.c_[p_hit, vo], th[idx], (1.0 - f) * step_s, magnus_k=k_magnus, g=g)
-            s_new[idx] = s_after
+            # the rest of the step after the bounce, with the drag and spin after it
+            z_after, _ = rk4_step(np.c_[p_hit, vo, k_out[idx], wo], (1.0 - f) * step_s, g=g, magnus_k=k_magnus)
+            z_new[idx] = z_after
             phase[idx] = 1
-        up = (phase == 1) & ~hit & (s[:, 2] < z_cross_m) & (s_new[:, 2] >= z_cross_m) & (s_new[:, 5] > 0.0)
+        up = (phase == 1) & ~hit & (z[:, 2] < z_cross_m) & (z_new[:, 2] >= z_cross_m) & (z_new[:, 5] > 0.0)
         if up.any():
             idx = np.flatnonzero(up)
-            f, p_up, v_up = _locate(s[idx], s_new[idx], step_s, np.full(idx.size, z_cross_m), flat)
+            f, p_up, v_up = _locate(z[idx, :6], z_new[idx, :6], step_s, np.full(idx.size, z_cross_m), flat)
             t_c[idx], p_c[idx], v_c[idx] = t0 + f * step_s, p_up, v_up
             phase[idx] = 2
         # hopeless: far below the table before a bounce, falling below the height after it, or overflowed
-        lost = ((phase == 0) & (s_new[:, 2] < table.coef[0] - 0.5)) | ~np.isfinite(s_new).all(axis=1) | \
-               ((phase == 1) & ~hit & (s_new[:, 5] < 0.0) & (s_new[:, 2] < z_cross_m))
-        s = np.where(live[:, None], s_new, s)
+        lost = ((phase == 0) & (z_new[:, 2] < table.coef[0] - 0.5)) | ~np.isfinite(z_new[:, :6]).all(axis=1) | \
+               ((phase == 1) & ~hit & (z_new[:, 5] < 0.0) & (z_new[:, 2] < z_cross_m))
+        z = np.where(live[:, None], z_new, z)
         phase[lost & live] = 3
         if keep_path:
-            path[:, i + 1] = s[:, :3]
+            path[:, i + 1] = z[:, :3]

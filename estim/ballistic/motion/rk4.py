@@ -114,7 +114,8 @@ def full_jacobian(phi: FloatArray) -> FloatArray:
 
 def propagate(z0: FloatArray, t_rel_s: FloatArray, *, g: float = DEFAULT_G, magnus_k: float = 0.0,
               max_step_s: float, sensitivities: bool = False) -> tuple[FloatArray, FloatArray | None]:
-    """M flights from time 0 to the output times `t_rel_s`, by `rk4_step`.
+    """M flights from time 0 to the output times `t_rel_s`, by `rk4_step` (one flight: by the
+    Python-float `rk4_one` / `rk4_one_jacobian`, the same map).
 
     Parameters
     ----------
@@ -138,6 +139,8 @@ def propagate(z0: FloatArray, t_rel_s: FloatArray, *, g: float = DEFAULT_G, magn
     out = np.empty((m, n_out, STATE_DIM))
     out_phi = np.empty((m, n_out, STATE_DIM, FULL_DIM)) if sensitivities else None
     t_now = np.zeros(m)
+    if m == 1:
+        return _propagate_one(z[0], t_all[0], g, magnus_k, max_step_s, sensitivities)
     for i in range(n_out):
         span = t_all[:, i] - t_now
         n = step_count(float(np.abs(span).max()), max_step_s)
@@ -147,6 +150,29 @@ def propagate(z0: FloatArray, t_rel_s: FloatArray, *, g: float = DEFAULT_G, magn
         out[:, i] = z[:, :STATE_DIM]
         if sensitivities:
             out_phi[:, i] = phi
+    return out, out_phi
+
+
+def _propagate_one(z: FloatArray, t_rel_s: FloatArray, g: float, magnus_k: float, max_step_s: float,
+                   sensitivities: bool) -> tuple[FloatArray, FloatArray | None]:
+    """`propagate` of one flight z (10,) to the times (T,): ((1, T, 6), (1, T, 6, 10) or None)."""
+    n_out = t_rel_s.shape[0]
+    out = np.empty((1, n_out, STATE_DIM))
+    out_phi = np.empty((1, n_out, STATE_DIM, FULL_DIM)) if sensitivities else None
+    phi = initial_phi(1)[0] if sensitivities else None
+    t_now = 0.0
+    for i, t in enumerate(t_rel_s.tolist()):
+        span = t - t_now
+        n = step_count(span, max_step_s)
+        if n:
+            if sensitivities:
+                z, phi = rk4_one_jacobian(z, span / n, n, g, magnus_k, phi)
+            else:
+                z = rk4_one(z, span / n, n, g, magnus_k)
+        t_now = t
+        out[0, i] = z[:STATE_DIM]
+        if sensitivities:
+            out_phi[0, i] = phi
     return out, out_phi
 
 
@@ -181,20 +207,26 @@ def rk4_one(z: FloatArray, h_s: float, n_steps: int, g: float = DEFAULT_G, magnu
     return np.array([px, py, pz, vx, vy, vz, k, wx, wy, wz])
 
 
-def rk4_one_jacobian(z: FloatArray, h_s: float, n_steps: int, g: float = DEFAULT_G,
-                     magnus_k: float = 0.0) -> tuple[FloatArray, FloatArray]:
+def rk4_one_jacobian(z: FloatArray, h_s: float, n_steps: int, g: float = DEFAULT_G, magnus_k: float = 0.0,
+                     phi: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
     """`rk4_step` with phi, `n_steps` times on one full state (10,) in Python floats.
 
-    Returns z' (10,) and phi = d[p, v]/d z0 (6, 10), the same stages and derivatives as
-    `rk4_step`. The columns of p0 are [I; 0] throughout (the acceleration does not depend
-    on p), so only the 7 columns of (v0, k, omega) are integrated."""
+    `phi` (6, 10) is d[p, v]/d z0 at the start, as this integrator makes it (default: the
+    identity's first 6 rows).
+    Returns z' (10,) and phi' (6, 10), the same stages and derivatives as `rk4_step`. The
+    columns of p0 stay [I; 0] (the acceleration does not depend on p), so only the 7 columns
+    of (v0, k, omega) are integrated."""
     px, py, pz, vx, vy, vz, k, wx, wy, wz = z.tolist()
     km = magnus_k
     h = h_s
     hh, h6 = 0.5 * h, h / 6.0
     # columns j = 0..6 of phi for z0 entries 3..9: P[j] = dp/dz0_j, V[j] = dv/dz0_j (3 floats each)
-    P = [[0.0, 0.0, 0.0] for _ in range(7)]
-    V = [[1.0 if i == j else 0.0 for i in range(3)] for j in range(7)]
+    if phi is None:
+        P = [[0.0, 0.0, 0.0] for _ in range(7)]
+        V = [[1.0 if i == j else 0.0 for i in range(3)] for j in range(7)]
+    else:
+        P = phi[0:3, 3:].T.tolist()
+        V = phi[3:6, 3:].T.tolist()
 
     def stage(ux: float, uy: float, uz: float, Vs: list) -> tuple:
         """a(u) and d(dv/dz0)/dt = A Vs + G for the 7 columns (dp/dt = Vs)."""

@@ -112,3 +112,14 @@ def test_model_jacobians_single_and_batch_agree():
                                                  (-0.031, 0.015, 3), (0.001, 0.015, 1)])
 def test_step_count(span, step, n):
     assert step_count(span, step) == n
+
+
+def test_one_flight_takes_the_scalar_path_to_the_same_map():
+    t = np.array([0.01, 0.05, 0.05, -0.02, 0.09])
+    s_all, phi_all = propagate(Z, t, g=9.82, magnus_k=KM, max_step_s=0.004, sensitivities=True)
+    for i in range(Z.shape[0]):
+        s1, phi1 = propagate(Z[i:i + 1], t, g=9.82, magnus_k=KM, max_step_s=0.004, sensitivities=True)
+        np.testing.assert_allclose(s1[0], s_all[i], rtol=0, atol=1e-13)
+        np.testing.assert_allclose(phi1[0], phi_all[i], rtol=1e-12, atol=1e-13)
+        np.testing.assert_allclose(propagate(Z[i:i + 1], t, g=9.82, magnus_k=KM, max_step_s=0.004)[0], s1,
+                                   rtol=0, atol=1e-13)
