@@ -1,12 +1,25 @@
 """One module per command of `estim`, each with ``add_parser(sub)``; none imports `sim` on import.
 
 `scenarios`, `estimators`, `dataset` (make, info), `view`, `compare`, `bench` (sim, estimators, jacnet,
-geometry), `catch`, `jacnet` (the experiments, tower, learn), `sweep`, `flights`, `demo`.
+geometry), `catch`, `design` (rig), `jacnet` (the experiments, tower, learn), `sweep`, `flights`, `demo`.
 """
 
-from estim_cli.commands import bench, catch, compare, dataset, demo, estimators, flights, jacnet, scenarios, sweep, view
+from estim_cli.commands import (
+    bench,
+    catch,
+    compare,
+    dataset,
+    demo,
+    design,
+    estimators,
+    flights,
+    jacnet,
+    scenarios,
+    sweep,
+    view,
+)
 
 __all__ = ["COMMAND_MODULES"]
 
 # in the order `estim --help` lists them
-COMMAND_MODULES = (scenarios, estimators, dataset, view, bench, compare, catch, jacnet, sweep, flights, demo)
+COMMAND_MODULES = (scenarios, estimators, dataset, view, bench, compare, catch, design, jacnet, sweep, flights, demo)
