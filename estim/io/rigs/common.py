@@ -164,10 +164,14 @@ def rigid(T: FloatArray, where: str) -> FloatArray:
 
 
 def inverse_rigid(T: FloatArray) -> FloatArray:
-    """The inverse of a rigid transform (4, 4): [[R^T, -R^T t], [0, 1]]."""
-    out = np.eye(4)
-    out[:3, :3] = T[:3, :3].T
-    out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
+    """The inverse of a rigid transform (4, 4), by LU rather than [[R^T, -R^T t], [0, 1]].
+
+    Files round their rotations (a 13-digit Kalibr rotation is orthonormal only to
+    ~1e-9): the true inverse lets a transform read, inverted and inverted again on
+    writing come back as the file's numbers to 1e-15 rather than to R R^T's error.
+    """
+    out = np.linalg.inv(T)
+    out[3] = (0.0, 0.0, 0.0, 1.0)
     return out
 
 

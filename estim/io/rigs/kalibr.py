@@ -114,7 +114,7 @@ def dumps(rig: Rig, time_shift_s: dict[str, float] | None = None) -> str:
             lines += [f"  - {common.yaml_list(row)}" for row in cam.T_world_cam]
         if prev is not None:
             lines.append("  T_cn_cnm1:")
-            lines += [f"  - {common.yaml_list(row)}" for row in cam.T_cam_world @ prev.T_world_cam]
+            lines += [f"  - {common.yaml_list(row)}" for row in common.inverse_rigid(cam.T_world_cam) @ prev.T_world_cam]
             lines.append(f"  cam_overlaps: [{n - 1}]")
         lines += ["  camera_model: pinhole", f"  distortion_coeffs: {common.yaml_list(dist[:4])}",
                   "  distortion_model: radtan", f"  intrinsics: {common.yaml_list([K[0, 0], K[1, 1], K[0, 2], K[1, 2]])}",

@@ -172,7 +172,7 @@ def dumps_stereo(rig: Rig, *, xml: bool = False) -> str:
     if a.size_px != b.size_px:
         raise InvalidInputError(f"OpenCV's stereo file has one image size; the cameras have {a.size_px} and "
                                 f"{b.size_px}")
-    T_b = b.T_cam_world
+    T_b = common.inverse_rigid(b.T_world_cam)
     return _dumps([("image_width", a.width), ("image_height", a.height), ("M1", a.K),
                    ("D1", a.to_opencv()[4].reshape(1, 5)), ("M2", b.K), ("D2", b.to_opencv()[4].reshape(1, 5)),
                    ("R", T_b[:3, :3]), ("T", T_b[:3, 3].reshape(3, 1))], xml)
