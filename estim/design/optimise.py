@@ -49,11 +49,11 @@ from estim.geometry.plane import Plane
 from estim.typing import ArrayLike, FloatArray
 from estim.validation import as_choice, as_float, as_int
 
-__all__ = ["PENALTY", "TARGET_GROW_M", "RigDesign", "RigEvaluation", "design_rig", "evaluate_rig"]
+__all__ = ["FEASIBLE_TOL", "PENALTY", "TARGET_GROW_M", "RigDesign", "RigEvaluation", "design_rig", "evaluate_rig"]
 
 PENALTY = 10.0        # weight of a unit of scaled violation against the scaled objective
 TARGET_GROW_M = 0.5   # [m] the look-at targets' box: the flights' bounding box grown by this
-_FEASIBLE_TOL = -1e-9
+FEASIBLE_TOL = 1e-6  # a margin may fall this far below 0 (in units of its requirement: 10 px, 1 m)
 
 
 @dataclass(frozen=True)
@@ -70,6 +70,7 @@ class RigEvaluation:
     margins : dict
         Constraint name -> margin per camera (`estim.design.constraints`).
     feasible : bool
+        Every margin >= -`FEASIBLE_TOL` times its requirement.
     """
 
     objective: float
@@ -124,7 +125,8 @@ def evaluate_rig(problem: DesignProblem, cameras: Sequence[Camera], region: Regi
     frames = np.ones_like(problem.decision_frames) if objective == "final" else problem.decision_frames
     C = bound_covariances(problem, geo, frames)[0]
     m = margins(problem, geo, c, region, min_margin_px=min_margin_px, min_distance_m=min_distance_m)
-    feasible = bool(m.violation(min_margin_px)[0] == 0.0)
+    scaled = np.r_[m.image_px[0] / max(min_margin_px, 1.0), m.clearance_m[0], m.region_m[0]]
+    feasible = bool(scaled.min() >= -FEASIBLE_TOL)
     return RigEvaluation(-value if objective == "margin" else value, np.sqrt(np.trace(C, axis1=-2, axis2=-1)),
                          m.of(0), feasible)
 
@@ -276,7 +278,7 @@ def design_rig(
     if polish:
         polished, best_x = _polish(search, best_x, best_f)
     _, m = search.parts(best_x[None])
-    if search.scaled_margins(best_x).min() < -1e-6:
+    if search.scaled_margins(best_x).min() < -FEASIBLE_TOL:
         raise InfeasibleDesignError(infeasible_message(m, 0, min_margin_px, min_distance_m,
                                                        [c.name for c in problem.intrinsics]))
     centres, targets = best_x.reshape(-1, 6)[:, :3], best_x.reshape(-1, 6)[:, 3:]
@@ -296,5 +298,5 @@ def _polish(search: _Search, x0: FloatArray, f0: float) -> tuple[bool, FloatArra
     res = minimize(f, x0, method="SLSQP", bounds=list(zip(lo, hi)),
                    constraints=[{"type": "ineq", "fun": search.scaled_margins}], options={"maxiter": 100})
     x = np.clip(res.x, lo, hi)
-    ok = bool(np.all(search.scaled_margins(x) >= _FEASIBLE_TOL)) and f(x) < f0 - 1e-12
+    ok = bool(np.all(search.scaled_margins(x) >= -FEASIBLE_TOL)) and f(x) < f0 - 1e-12
     return (True, x) if ok else (False, x0)
