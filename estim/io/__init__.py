@@ -9,6 +9,7 @@ from estim.io.dataset import (
     load_dataset,
     save_dataset,
 )
+from estim.io.detections import CameraDetections, PixelDetections, PointDetections, load_detections
 from estim.io.rigs import RigFile, load_rig, load_rig_file, save_rig
 
 __all__ = [
@@ -19,6 +20,10 @@ __all__ = [
     "camera_to_dict",
     "load_dataset",
     "save_dataset",
+    "CameraDetections",
+    "PixelDetections",
+    "PointDetections",
+    "load_detections",
     "RigFile",
     "load_rig",
     "load_rig_file",
