@@ -2,9 +2,9 @@
 
 The population prior (`FlightPriors.learn`) describes the drag and spin of **whole**
 flights. A fit to the first few frames of a flight, even under that prior, sees a ball
-that does not quite follow eq. 1 of `motion` with constant parameters: on the training
-shots of the data set its topspin comes out about 70 rad/s short on average (shot frame),
-and its Laplace covariance is too small for the real misses. Both are measured on the
+that does not quite follow eq. 1 of `estim.ballistic.motion` with constant parameters: on
+the training shots of the data set its topspin comes out about 70 rad/s short on average
+(shot frame), and its Laplace covariance is too small for the real misses. Both are measured on the
 **training shots only**, by predicting each of them from its own first `n_frames` with
 the first-stage priors:
 
