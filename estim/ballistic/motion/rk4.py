@@ -11,11 +11,14 @@ phi = d[p, v]/d z0, shape (..., 6, 10); the parameter rows of the full 10 x 10 J
 
 Two forms of the one integrator:
 
-- `rk4_step` / `propagate`: numpy, any number of states at once (each with its own step),
-  with or without phi;
-- `rk4_one`: one state on Python floats, without phi: the per-frame paths of the online
-  filters and the numeric crossing search propagate one state hundreds of times, where
-  numpy's per-call overhead would dominate. It computes the same stages in the same order.
+- `rk4_step`: numpy, any number of states at once (each with its own step), with or
+  without phi;
+- `rk4_one` (without phi) and `rk4_one_jacobian` (with it): one state on Python floats.
+  The per-frame paths of the online filters, the numeric crossing search and a single
+  flight's fit propagate one state hundreds of times, where numpy's per-call overhead
+  would dominate. They compute the same stages in the same order.
+
+`propagate` carries states to a list of output times with either form.
 
 Written by hand rather than with scipy.integrate: the Jacobian must be the derivative of
 exactly this map, and solve_ivp's overhead per call is larger than a whole RK4 step.
