@@ -18,7 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-
 from scipy.spatial.transform import Rotation
 
 from estim.errors import ConvergenceError, GeometryError, InvalidInputError

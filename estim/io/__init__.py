@@ -14,18 +14,18 @@ from estim.io.rigs import RigFile, load_rig, load_rig_file, save_rig
 
 __all__ = [
     "SCHEMA_VERSION",
+    "CameraDetections",
     "Dataset",
+    "PixelDetections",
+    "PointDetections",
+    "RigFile",
     "Throw",
     "camera_from_dict",
     "camera_to_dict",
     "load_dataset",
-    "save_dataset",
-    "CameraDetections",
-    "PixelDetections",
-    "PointDetections",
     "load_detections",
-    "RigFile",
     "load_rig",
     "load_rig_file",
+    "save_dataset",
     "save_rig",
 ]

@@ -174,7 +174,7 @@ def _read_parquet(path: Path) -> tuple[list[str], list[tuple[str, list[Any]]]]:
         table = pq.read_table(path)
     except FileNotFoundError:
         raise DatasetError(f"{path}: no such file") from None
-    except Exception as exc:  # pyarrow raises its own ArrowInvalid / OSError for a damaged file
+    except Exception as exc:  # noqa: BLE001 - pyarrow raises its own ArrowInvalid / OSError for a damaged file
         raise DatasetError(f"{path}: not a readable Parquet file: {exc}") from None
     header = [str(n) for n in table.column_names]
     columns = [table.column(i).to_pylist() for i in range(table.num_columns)]

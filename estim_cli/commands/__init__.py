@@ -1,6 +1,6 @@
 """One module per command of `estim`, each with ``add_parser(sub)``; none imports `sim` on import.
 
-`scenarios`, `estimators`, `dataset` (make, info), `view`, `compare`, `bench` (sim, estimators, jacnet,
+`scenarios`, `estimators`, `dataset` (make, info), `rig` (show, view), `view`, `compare`, `bench` (sim, estimators, jacnet,
 geometry), `catch`, `design` (rig), `jacnet` (the experiments, tower, learn), `sweep`, `flights`, `demo`.
 """
 
@@ -14,6 +14,7 @@ from estim_cli.commands import (
     estimators,
     flights,
     jacnet,
+    rig,
     scenarios,
     sweep,
     view,
@@ -22,4 +23,4 @@ from estim_cli.commands import (
 __all__ = ["COMMAND_MODULES"]
 
 # in the order `estim --help` lists them
-COMMAND_MODULES = (scenarios, estimators, dataset, view, bench, compare, catch, design, jacnet, sweep, flights, demo)
+COMMAND_MODULES = (scenarios, estimators, dataset, rig, view, bench, compare, catch, design, jacnet, sweep, flights, demo)

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from estim.errors import DatasetError, InvalidInputError
-from estim.geometry.camera import Rig
+from estim.geometry.camera import Camera, Rig
 from estim.io.atomic import write_text_atomic
 from estim.io.rigs import detect, kalibr, opencv, ros
 from estim.io.rigs import toml as toml_format
@@ -81,7 +81,7 @@ def load_rig(path_or_paths: PathLike | Sequence[PathLike], *, size_px: tuple[int
     return load_rig_file(path_or_paths, size_px=size_px).rig
 
 
-def _format_for(path: Path, format: str | None) -> str:  # noqa: A002
+def _format_for(path: Path, format: str | None) -> str:
     if format is not None:
         if format not in FORMATS:
             raise InvalidInputError(f"format must be one of {FORMATS}, got {format!r}")
@@ -93,13 +93,13 @@ def _format_for(path: Path, format: str | None) -> str:  # noqa: A002
     raise InvalidInputError(f"cannot tell the rig format from {path.name!r}: pass format= one of {FORMATS}")
 
 
-def save_rig(rig: Rig, path: PathLike, format: str | None = None, *,  # noqa: A002
+def save_rig(rig: Rig | Sequence[Camera], path: PathLike, format: str | None = None, *,
              overwrite: bool = False, time_shift_s: dict[str, float] | None = None) -> list[Path]:
     """Write `rig` to calibration files; return the files written.
 
     Parameters
     ----------
-    rig : Rig
+    rig : Rig or sequence of Camera
         The cameras to write.
     path : path
         The file; for a per-camera format (``"opencv"``, ``"ros"``) with more than
@@ -120,7 +120,11 @@ def save_rig(rig: Rig, path: PathLike, format: str | None = None, *,  # noqa: A0
     world origin in OpenCV's stereo file) is refused with `InvalidInputError`.
     """
     if not isinstance(rig, Rig):
-        raise InvalidInputError(f"rig must be an estim.Rig, got {type(rig).__name__}")
+        if isinstance(rig, Sequence) and rig and all(isinstance(c, Camera) for c in rig):
+            rig = Rig(tuple(rig))
+        else:
+            raise InvalidInputError(f"rig must be an estim.Rig or a sequence of estim.Camera, got "
+                                    f"{type(rig).__name__}")
     out = as_path(path, "path")
     fmt = _format_for(out, format)
     if fmt == "toml":

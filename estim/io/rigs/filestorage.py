@@ -97,7 +97,7 @@ def read_yaml(path: Path, text: str) -> Any:
     """
     body = _DIRECTIVE.sub("", text, count=1)
     try:
-        doc = yaml.load(body, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+        doc = yaml.load(body, Loader=_Loader)  # a SafeLoader subclass
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = f" (line {mark.line + 1 + (text.count(chr(10), 0, len(text) - len(body)))})" if mark else ""

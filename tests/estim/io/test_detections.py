@@ -58,7 +58,7 @@ def test_points_one_track_per_shot(tmp_path):
     assert isinstance(det, PointDetections) and det.shot_ids == ("a", "b")
     np.testing.assert_array_equal(det.tracks["b"].p_world[2], [1.2, 2.2, 3.2])
     with pytest.raises(DatasetError, match="2 shots"):
-        det.track
+        _ = det.track
     (tmp_path / "q.csv").write_text("t_s,x_m,y_m,z_m\n0,1,2,3\n0.01,1,2,3.5\n")
     assert load_detections(tmp_path / "q.csv").track.n_frames == 2
 

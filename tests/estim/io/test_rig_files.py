@@ -205,12 +205,12 @@ def _replace(text: str, old: str, new: str) -> str:
     ("r.yaml", _replace(ROS, "image_width: 640", "image_width: 640.5"), r"image_width = 640\.5"),
     ("r.yaml", "a: [1, 2\n", r"r\.yaml: not valid YAML"),
     ("x.yaml", "foo: 1\nbar: 2\n", r"x\.yaml: not a rig file estim knows.*bar, foo"),
-    ("t.toml", 'format = "estim.rig"\n[[cameras]]\nname = "a"\nsize_px = [640, 480]\n'
-               "K = [[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]]\n"
-               "T_world_cam = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]]\n",
+    ("t.toml", ('format = "estim.rig"\n[[cameras]]\nname = "a"\nsize_px = [640, 480]\n'
+                "K = [[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]]\n"
+                "T_world_cam = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]]\n"),
      r"cameras\[0\]\.T_world_cam must be 4x4"),
-    ("t.toml", '[[cameras]]\nname = "a"\nsize_px = [640, 480]\nK = [[500.0, 0.0, 320.0]]\nT_world_cam = 1\n'
-               "focal = 3\n", r"cameras\[0\]: unknown keys \['focal'\]"),
+    ("t.toml", ('[[cameras]]\nname = "a"\nsize_px = [640, 480]\nK = [[500.0, 0.0, 320.0]]\nT_world_cam = 1\n'
+                "focal = 3\n"), r"cameras\[0\]: unknown keys \['focal'\]"),
 ])
 def test_damaged_rig_files_name_the_file_and_key(tmp_path, name, text, match):
     path = tmp_path / name
@@ -256,7 +256,7 @@ def test_from_opencv_and_to_opencv_are_inverse():
         rvec, tvec = rng.normal(0, 1.2, 3), rng.normal(0, 2, 3)
         rvec *= min(1.0, 3.0 / np.linalg.norm(rvec))  # |rvec| < pi: to_opencv gives the shortest rotation vector
         cam = estim.Camera.from_opencv(K, rvec, tvec.reshape(3, 1), (640, 480), dist=[0.1, 0.01, 0, 0], name="x")
-        K2, r2, t2, size, d = cam.to_opencv()
+        _, r2, t2, size, d = cam.to_opencv()
         np.testing.assert_allclose(r2, rvec, rtol=0, atol=1e-12)
         np.testing.assert_allclose(t2, tvec, rtol=0, atol=1e-12)
         assert size == (640, 480) and d.tolist() == [0.1, 0.01, 0.0, 0.0, 0.0]

@@ -155,7 +155,7 @@ def test_round_trip_of_cv2_written_file_keeps_the_numbers(tmp_path, calibration)
 
 
 def test_fisheye_and_rational_terms_are_refused_by_key(tmp_path, calibration):
-    K, dist, rvecs, tvecs = calibration
+    K = calibration[0]
     d8 = np.zeros((8, 1))
     d8[5, 0] = 0.3
     _write(tmp_path / "r.yml", [("image_width", 640), ("image_height", 480), ("camera_matrix", K),

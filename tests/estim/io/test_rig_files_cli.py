@@ -1,0 +1,45 @@
+"""`estim rig show` and `estim rig view` on rig files."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import estim
+from estim.io import save_rig
+from estim.recording import entity_data_rows
+from estim_cli.app import main
+
+K = np.array([[500.0, 0.0, 319.5], [0.0, 501.0, 239.5], [0.0, 0.0, 1.0]])
+
+
+def _files(tmp_path):
+    a = estim.Camera.look_at(K, (1.0, -2.0, 1.5), (0.0, 0.0, 0.5), (640, 480), dist=[0.1, 0, 0, 0, 0], name="left")
+    b = estim.Camera.look_at(K, (-1.0, -2.0, 1.5), (0.0, 0.0, 0.5), (800, 600), name="right")
+    return save_rig([a, b], tmp_path / "rig", "opencv"), (a, b)
+
+
+def test_rig_show_prints_each_camera(tmp_path, capsys):
+    paths, (_, b) = _files(tmp_path)
+    assert main(["rig", "show", *map(str, paths)]) == 0
+    out = capsys.readouterr().out
+    assert "2 cameras (opencv:" in out and "left: 640 x 480 px" in out and "right: 800 x 600 px" in out
+    assert "centre in world [m] = [ 1. , -2. ,  1.5]" in out
+    axis = np.round(b.T_world_cam[:3, 2], 6)
+    assert f"{axis[1]:.6f}" in out
+
+
+def test_rig_view_writes_a_recording_of_the_cameras(tmp_path, capsys):
+    paths, _ = _files(tmp_path)
+    out = tmp_path / "rig.rrd"
+    assert main(["rig", "view", *map(str, paths), "--rrd", str(out)]) == 0
+    rows = entity_data_rows(out)
+    assert rows["/world/left/image"] >= 1 and rows["/world/right/image"] >= 1 and rows["/world/ground"] >= 1
+    assert main(["rig", "view", *map(str, paths), "--rrd", str(out)]) == 2   # exists, no --force
+    assert "already exists" in capsys.readouterr().err
+
+
+def test_rig_show_errors_name_the_file(tmp_path, capsys):
+    bad = tmp_path / "bad.yml"
+    bad.write_text("%YAML:1.0\n---\nimage_width: 640\n")
+    assert main(["rig", "show", str(bad)]) == 2
+    assert "bad.yml" in capsys.readouterr().err
