@@ -34,7 +34,8 @@ import numpy as np
 
 from estim.ballistic.motion import DEFAULT_G
 from estim.errors import InvalidInputError
-from estim.flights.calibration import CHI2_95_2D, calibrate
+from estim.evaluation.stats import coverage, paired_bootstrap, summary_stats
+from estim.flights.calibration import calibrate
 from estim.flights.events import MeasuredEvents, measured_events
 from estim.flights.predictor import (BACKENDS, CrossingPrediction, fit_map_lm, predict_crossing,
                                      propagate_crossings, window)
@@ -203,25 +204,6 @@ def _run_fold(prep: Prepared, n_frames: int, backend: str, config: ModelConfig,
     return priors, results
 
 
-def paired_bootstrap(a: np.ndarray, b: np.ndarray, rng: np.random.Generator,
-                     n_boot: int = N_BOOTSTRAP) -> tuple[float, float, float]:
-    """Median of a - b and its 95 % percentile-bootstrap interval, resampling shots in pairs."""
-    diff = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
-    idx = rng.integers(0, diff.shape[0], size=(n_boot, diff.shape[0]))
-    meds = np.median(diff[idx], axis=1)
-    lo, hi = np.percentile(meds, [2.5, 97.5])
-    return float(np.median(diff)), float(lo), float(hi)
-
-
-def _stats(x: np.ndarray) -> dict:
-    x = np.asarray(x, dtype=np.float64)
-    x = x[np.isfinite(x)]
-    if x.size == 0:
-        return {"n": 0, "median": None, "mean": None, "p90": None}
-    return {"n": int(x.size), "median": float(np.median(x)), "mean": float(np.mean(x)),
-            "p90": float(np.percentile(x, 90))}
-
-
 def summarize(results: Sequence[ShotResult], data: TableTennisFlights, *, backend: str, n_frames: int,
               wall_s: float, seed: int = 0) -> dict:
     """Medians, means, p90s, paired bootstrap CIs against each published predictor (on the shots
@@ -236,13 +218,13 @@ def summarize(results: Sequence[ShotResult], data: TableTennisFlights, *, backen
         "n_no_predicted_crossing": int(sum(r.status == "no_predicted_crossing" for r in results)),
         "error_definition": "distance between the predicted and the measured rising crossing of z = 250 mm "
                             "after the first bounce, each at its own time",
-        "error_mm": _stats(err),
-        "error_at_measured_t_mm": _stats(np.array([r.error_at_measured_t_mm for r in scored])),
-        "t_error_ms": _stats(np.array([r.t_error_ms for r in scored])),
-        "abs_t_error_ms": _stats(np.abs(np.array([r.t_error_ms for r in scored]))),
-        "bounce_error_mm": _stats(np.array([r.bounce_error_mm for r in results])),
-        "coverage_95": float(np.mean(d2[np.isfinite(d2)] <= CHI2_95_2D)) if np.isfinite(d2).any() else None,
-        "latency_ms": _stats(np.array([r.latency_ms for r in results])),
+        "error_mm": summary_stats(err),
+        "error_at_measured_t_mm": summary_stats(np.array([r.error_at_measured_t_mm for r in scored])),
+        "t_error_ms": summary_stats(np.array([r.t_error_ms for r in scored])),
+        "abs_t_error_ms": summary_stats(np.abs(np.array([r.t_error_ms for r in scored]))),
+        "bounce_error_mm": summary_stats(np.array([r.bounce_error_mm for r in results])),
+        "coverage_95": coverage(d2, 2),
+        "latency_ms": summary_stats(np.array([r.latency_ms for r in results])),
         "wall_s": wall_s,
         "published": {},
     }
@@ -252,10 +234,10 @@ def summarize(results: Sequence[ShotResult], data: TableTennisFlights, *, backen
                  if sid in ours and p.status == "ok" and np.isfinite(ours[sid].error_mm)]
         a = np.array([q[0] for q in pairs])
         b = np.array([q[1] for q in pairs])
-        med, lo, hi = paired_bootstrap(a, b, rng) if pairs else (np.nan, np.nan, np.nan)
+        med, lo, hi = paired_bootstrap(a, b, rng, N_BOOTSTRAP) if pairs else (np.nan, np.nan, np.nan)
         out["published"][name] = {
-            "error_mm": _stats(np.array([p.error_mm for sid, p in pub.items() if sid in ours])),
-            "latency_ms": _stats(np.array([p.latency_ms for sid, p in pub.items() if sid in ours])),
+            "error_mm": summary_stats(np.array([p.error_mm for sid, p in pub.items() if sid in ours])),
+            "latency_ms": summary_stats(np.array([p.latency_ms for sid, p in pub.items() if sid in ours])),
             "paired": {"n_paired_shots": len(pairs), "median_diff_mm": med, "ci95_low_mm": lo, "ci95_high_mm": hi,
                        "definition": "error(estim) - error(" + name + "); negative: estim is better"},
         }
