@@ -136,12 +136,21 @@ def margins(problem: DesignProblem, geometry: RigGeometry, centres_m: FloatArray
 
 
 def infeasible_message(m: Margins, index: int, min_margin_px: float, min_distance_m: float,
-                       names: Sequence[str]) -> str:
-    """Why candidate `index` is infeasible: its most violated constraint, with the camera and the amount."""
-    name, cam, value = m.worst(index, min_margin_px)
-    what = {"image_px": f"keep the ball >= {min_margin_px:g} px inside its image (short by {-value:.1f} px)",
-            "clearance_m": f"stay >= {min_distance_m:g} m from every flight and catch point "
-                           f"(short by {-value:.3f} m)",
-            "region_m": f"stay inside the mounting region (outside by {-value:.3f} m)"}[name]
-    return (f"no feasible rig: the best pose found for camera {names[cam]!r} cannot {what}; "
-            f"constraint {name!r} ({CONSTRAINTS[name]})")
+                       names: Sequence[str], tol: float = 0.0) -> str:
+    """Why candidate `index` is infeasible: each violated constraint (beyond `tol` times its requirement),
+    the most violated first, with its worst camera and by how much."""
+    scale = {"image_px": max(min_margin_px, 1.0), "clearance_m": 1.0, "region_m": 1.0}
+    failing = []
+    for name in CONSTRAINTS:
+        values = getattr(m, name)[index]
+        cam = int(np.argmin(values))
+        if values[cam] / scale[name] < -tol:
+            failing.append((values[cam] / scale[name], name, cam, float(values[cam])))
+    parts = []
+    for _, name, cam, value in sorted(failing):
+        what = {"image_px": f"keep the ball >= {min_margin_px:g} px inside its image (short by {-value:.1f} px)",
+                "clearance_m": f"stay >= {min_distance_m:g} m from every flight and catch point "
+                               f"(short by {-value:.3f} m)",
+                "region_m": f"stay inside the mounting region (outside by {-value:.3f} m)"}[name]
+        parts.append(f"camera {names[cam]!r} cannot {what}: constraint {name!r} ({CONSTRAINTS[name]})")
+    return "no feasible rig: in the best pose found, " + "; ".join(parts)

@@ -280,7 +280,7 @@ def design_rig(
     _, m = search.parts(best_x[None])
     if search.scaled_margins(best_x).min() < -FEASIBLE_TOL:
         raise InfeasibleDesignError(infeasible_message(m, 0, min_margin_px, min_distance_m,
-                                                       [c.name for c in problem.intrinsics]))
+                                                       [c.name for c in problem.intrinsics], FEASIBLE_TOL))
     centres, targets = best_x.reshape(-1, 6)[:, :3], best_x.reshape(-1, 6)[:, 3:]
     cameras = tuple(ci.camera(c, t) for ci, c, t in zip(problem.intrinsics, centres, targets))
     design = evaluate_rig(problem, cameras, region, objective, **kw)

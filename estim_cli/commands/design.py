@@ -44,8 +44,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     rig.add_argument("--cameras", type=int, help="number of cameras N (default: the scenario's)")
     rig.add_argument("--objective", default="decision", choices=("decision", "final", "margin"),
                      help="the crossing bound at the decision time (default), from every frame, or the catch margin")
-    rig.add_argument("--region", help="mounting box 'x0,y0,z0,x1,y1,z1' [m] (default: the flights and the "
-                     f"scenario's cameras grown by {GROW_REGION_M:g} m, floor z = 0)")
+    rig.add_argument("--region", help="mounting box 'x0,y0,z0,x1,y1,z1' [m], written --region=... when x0 < 0 "
+                     f"(default: the flights and the scenario's cameras grown by {GROW_REGION_M:g} m, floor z = 0)")
     rig.add_argument("--throws", type=int, help="sampled throws the rigs are scored on (default 200; 1 without spread)")
     rig.add_argument("--design-throws", type=int, default=40,
                      help="how many of them the optimiser uses (default 40)")
@@ -55,7 +55,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     rig.add_argument("--starts", type=int, default=3, help="independent optimiser starts (default 3)")
     rig.add_argument("--maxiter", type=int, default=300, help="generations per start (default 300)")
     rig.add_argument("--json", type=Path, help="write the design, both objectives and the margins as JSON")
-    rig.add_argument("--out", type=Path, help="write the designed rig (estim.io.save_rig; its suffix picks the format)")
+    rig.add_argument("--out", type=Path, help="write the designed rig as an estim rig file (.toml, estim.io.save_rig; "
+                     "estim.io.load_rig reads it back)")
     rig.add_argument("--rrd", type=Path, help="write a Rerun recording of both rigs, the flights and the ellipses")
     rig.add_argument("--force", action="store_true", help="overwrite existing outputs")
     rig.set_defaults(run=run)
@@ -110,8 +111,7 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
 
     outputs.check(args.json, "--json", ".json")
     outputs.check(args.rrd, "--rrd", ".rrd")
-    if args.out is not None:
-        outputs.check(args.out, "--out", args.out.suffix or ".yaml")
+    outputs.check(args.out, "--out", ".toml")
     design_throws = as_int(args.design_throws, "--design-throws", min=1)
     from sim.scenario import load_scenario
 
@@ -148,7 +148,7 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
     if args.out is not None:
         from estim.io import save_rig
 
-        save_rig(result.cameras, outputs.staged(args.out))
+        save_rig(result.cameras, outputs.staged(args.out), format="toml")
         print(f"wrote {args.out}")
     if args.rrd is not None:
         from estim.design.recording import write_design_recording

@@ -1,0 +1,50 @@
+"""``estim design rig``: the JSON keys, the rig file that reads back, the recording, the errors (in-process)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from estim.io import load_rig
+from estim_cli import main
+
+QUICK = ["--maxiter", "8", "--starts", "1"]
+
+
+def test_json_rig_file_and_recording(tmp_path, capsys):
+    out = tmp_path / "rig.toml"
+    argv = ["design", "rig", "--scenario", "lund2002", "--cameras", "2", "--objective", "final", "--sigma-px", "0.5",
+            "--json", str(tmp_path / "d.json"), "--out", str(out), "--rrd", str(tmp_path / "d.rrd"), *QUICK]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "designed / scenario's" in text
+    d = json.loads((tmp_path / "d.json").read_text())
+    assert [c["name"] for c in d["cameras"]] == ["cam2", "cam3"]
+    for cam in d["cameras"]:
+        assert np.array(cam["K"]).shape == (3, 3) and np.array(cam["T_world_cam"]).shape == (4, 4)
+        assert cam["size_px"] == [320, 240]
+    assert set(d["design"]["margins"]) == {"image_px", "clearance_m", "region_m"}
+    assert d["design_over_scenario"] == pytest.approx(d["design"]["objective"] / d["scenario_rig"]["objective"])
+    assert d["scenario_rig"]["feasible"]
+    rig = load_rig(out)
+    for cam, want in zip(rig.cameras, d["cameras"]):
+        np.testing.assert_allclose(cam.T_world_cam, want["T_world_cam"], atol=1e-9)
+    assert (tmp_path / "d.rrd").stat().st_size > 0
+    assert main(argv) == 2  # the outputs exist: refused without --force
+    assert "--force" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("extra", "message"), [
+    (["--cameras", "0"], "--cameras must be >= 1, got 0"),
+    (["--region", "0,0,0,1,1"], "--region must be six numbers"),
+    (["--region=-0.2,-0.2,0.8,0.2,0.2,1.2"], "no feasible rig.*'clearance_m'"),
+    (["--out", "rig.yaml"], "--out"),
+])
+def test_user_errors(tmp_path, monkeypatch, capsys, extra, message):
+    monkeypatch.chdir(tmp_path)
+    assert main(["design", "rig", "--scenario", "lund2002", *QUICK, *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("estim: error:")
+    assert __import__("re").search(message, err), err
