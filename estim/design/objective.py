@@ -67,7 +67,7 @@ class RigGeometry:
         Projected ball centre [px] (meaningless where not `in_front`).
     depth_m : array, shape (P, T, F, N)
         The ball's depth along each optical axis [m].
-    info_px : array, shape (P, T, F, N, 3, 3)
+    info_px : array, shape (P, T, F, N, 3, 3), or None
         J^T J of the projection at the ball [px^2/m^2] (zero where not in front).
     in_front : array of bool, shape (P, T, F, N)
     seen : array of bool, shape (P, T, F, N)
@@ -76,13 +76,15 @@ class RigGeometry:
 
     uv_px: FloatArray
     depth_m: FloatArray
-    info_px: FloatArray
+    info_px: FloatArray | None
     in_front: np.ndarray
     seen: np.ndarray
 
 
-def rig_geometry(problem: DesignProblem, R_cam_world: FloatArray, centres_m: FloatArray) -> RigGeometry:
-    """The ball's image in each candidate rig: R_cam_world (P, N, 3, 3), centres_m (P, N, 3)."""
+def rig_geometry(problem: DesignProblem, R_cam_world: FloatArray, centres_m: FloatArray, *,
+                 with_info: bool = True) -> RigGeometry:
+    """The ball's image in each candidate rig: R_cam_world (P, N, 3, 3), centres_m (P, N, 3); without
+    `with_info` only where it appears (``info_px`` is then None: enough for the margins)."""
     d = problem.p_world[None, :, :, None, :] - centres_m[:, None, None, :, :]          # (P, T, F, N, 3)
     pc = np.einsum("pnij,ptfnj->ptfni", R_cam_world, d)
     z = pc[..., 2]
@@ -94,6 +96,8 @@ def rig_geometry(problem: DesignProblem, R_cam_world: FloatArray, centres_m: Flo
     v = K[:, 1, 1] * yn + K[:, 1, 2]
     size = np.array([c.size_px for c in problem.intrinsics], dtype=float)              # (N, 2)
     seen = in_front & (u >= -0.5) & (u <= size[:, 0] - 0.5) & (v >= -0.5) & (v <= size[:, 1] - 0.5)
+    if not with_info:
+        return RigGeometry(np.stack([u, v], axis=-1), z, None, in_front, seen)
     R = R_cam_world[:, None, None]                                                       # (P, 1, 1, N, 3, 3)
     # d(x/z, y/z)/dp = [R_0 - (x/z) R_2, R_1 - (y/z) R_2] / z ; J = K_2x2 that
     b0 = (R[..., 0, :] - xn[..., None] * R[..., 2, :]) / zs[..., None]

@@ -132,11 +132,12 @@ def evaluate_rig(problem: DesignProblem, cameras: Sequence[Camera], region: Regi
 
 
 class _Search:
-    """The penalised, scaled objective of a parameter matrix, counting evaluations."""
+    """The penalised, scaled objective of a parameter matrix, counting evaluations: the objective on
+    `scored` (the first throws), the margins on every throw of `problem`."""
 
-    def __init__(self, problem: DesignProblem, region: Region, objective: str, catch_radius_m: float | None,
-                 min_margin_px: float, min_distance_m: float, scale: float) -> None:
-        self.problem, self.region, self.objective = problem, region, objective
+    def __init__(self, problem: DesignProblem, scored: DesignProblem, region: Region, objective: str,
+                 catch_radius_m: float | None, min_margin_px: float, min_distance_m: float, scale: float) -> None:
+        self.problem, self.scored, self.region, self.objective = problem, scored, region, objective
         self.catch_radius_m, self.min_margin_px, self.min_distance_m = catch_radius_m, min_margin_px, min_distance_m
         self.scale = scale
         self.n_evaluations = 0
@@ -156,8 +157,10 @@ class _Search:
         chunk = max(1, int(2e6 // (self.problem.n_throws * self.problem.t_s.size * self.problem.n_cameras)))
         for s in range(0, X.shape[0], chunk):
             centres, R = self.poses(X[s:s + chunk])
-            geo = rig_geometry(self.problem, R, centres)
-            out_f.append(objective_values(self.problem, geo, self.objective, self.catch_radius_m) / self.scale)
+            geo = rig_geometry(self.scored, R, centres)
+            out_f.append(objective_values(self.scored, geo, self.objective, self.catch_radius_m) / self.scale)
+            if self.scored is not self.problem:
+                geo = rig_geometry(self.problem, R, centres, with_info=False)
             out_m.append(margins(self.problem, geo, centres, self.region, min_margin_px=self.min_margin_px,
                                  min_distance_m=self.min_distance_m))
         self.n_evaluations += X.shape[0]
@@ -195,6 +198,7 @@ def design_rig(
     min_distance_m: float = 1.0,
     reference: Sequence[Camera] | None = None,
     seed: int = 0,
+    objective_throws: int | None = None,
     n_starts: int = 3,
     maxiter: int = 300,
     popsize: int = 15,
@@ -234,6 +238,9 @@ def design_rig(
         A rig to evaluate on the same problem (the scenario's own); also scales the objective.
     seed : int
         Seeds every start (the result is a function of the inputs and the seed).
+    objective_throws : int, optional
+        Score candidates on the first this many throws only (a cheaper search); the constraints
+        hold for every throw, and the result is evaluated on every throw.
     n_starts, maxiter, popsize : int
         Independent differential-evolution runs, their generations and population factor.
     polish : bool
@@ -266,7 +273,8 @@ def design_rig(
     kw = {"catch_radius_m": catch_radius_m, "min_margin_px": min_margin_px, "min_distance_m": min_distance_m}
     ref = None if reference is None else evaluate_rig(problem, reference, region, objective, **kw)
     scale = max(abs(ref.objective), 1e-4) if ref is not None else 1e-3
-    search = _Search(problem, region, objective, catch_radius_m, min_margin_px, min_distance_m, scale)
+    scored = problem if objective_throws is None else problem.first_throws(objective_throws)
+    search = _Search(problem, scored, region, objective, catch_radius_m, min_margin_px, min_distance_m, scale)
     starts = []
     for child in np.random.SeedSequence(seed).spawn(n_starts):
         res = differential_evolution(search.penalised, search.bounds, maxiter=maxiter, popsize=popsize, tol=1e-8,

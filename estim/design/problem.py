@@ -146,6 +146,15 @@ class DesignProblem:
         self.ball_radius_m = as_float(ball_radius_m, "ball_radius_m", min=0.0)
         self._precompute()
 
+    def first_throws(self, n: int) -> DesignProblem:
+        """The same problem with only its first `n` sampled throws (all of them when `n` is larger)."""
+        n = as_int(n, "the number of throws", min=1)
+        if n >= self.n_throws:
+            return self
+        return DesignProblem(self.intrinsics, self.t_s, self.states[:n], self.plane, sigma_px=self.sigma_px,
+                             g_mps2=self.model.g_mps2, drag_k_per_m=self.model.drag_k_per_m,
+                             reaction_s=self.reaction_s, ball_radius_m=self.ball_radius_m)
+
     @property
     def n_cameras(self) -> int:
         return len(self.intrinsics)

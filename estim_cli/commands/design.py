@@ -6,8 +6,9 @@ The command turns a scenario into `estim.design.design_rig`'s plain inputs:
   scenario camera ``i mod n``);
 - the sampled throws are the scenario's throw distribution (``--throws`` draws
   from ``--seed``; one throw when the scenario has no spread), as [p, v] at
-  release, seen at the scenario's frame times; the optimiser uses the first
-  ``--design-throws`` of them, and both rigs are then scored on all of them;
+  release, seen at the scenario's frame times; the optimiser scores candidates
+  on the first ``--design-throws`` of them, the constraints hold for all of
+  them, and both rigs are scored on all of them;
 - the motion model is the scenario's gravity and drag (known to the estimator);
 - the decision time of each throw is its crossing time less the reaction time,
   ``reaction_s = --latency + the arm's move``: the time the catching arm's
@@ -133,15 +134,15 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
     radius = catch_radius_m(scenario) if args.objective == "margin" else None
     same = n_cams == len(scenario.cameras)
     reference = scenario.cameras if same else None
-    result = design_rig(intrinsics, t_s, states[:design_throws], scenario.catch_plane, region=region,
-                        objective=args.objective, reaction_s=reaction_s, catch_radius_m=radius,
-                        reference=reference, seed=args.seed, n_starts=args.starts, maxiter=args.maxiter, **common)
+    result = design_rig(intrinsics, t_s, states, scenario.catch_plane, region=region, objective=args.objective,
+                        reaction_s=reaction_s, catch_radius_m=radius, reference=reference, seed=args.seed,
+                        objective_throws=design_throws, n_starts=args.starts, maxiter=args.maxiter, **common)
     full = DesignProblem(intrinsics, t_s, states, scenario.catch_plane, reaction_s=reaction_s, **common)
-    kw = {"catch_radius_m": radius}
-    designed = evaluate_rig(full, result.cameras, region, args.objective, **kw)
-    own_problem = full if same else DesignProblem(intrinsics_of(scenario.cameras, len(scenario.cameras)), t_s, states,
-                                                  scenario.catch_plane, reaction_s=reaction_s, **common)
-    own = evaluate_rig(own_problem, scenario.cameras, region, args.objective, **kw)
+    designed, own = result.design, result.reference
+    if not same:
+        own_problem = DesignProblem(intrinsics_of(scenario.cameras, len(scenario.cameras)), t_s, states,
+                                    scenario.catch_plane, reaction_s=reaction_s, **common)
+        own = evaluate_rig(own_problem, scenario.cameras, region, args.objective, catch_radius_m=radius)
     report = design_report(scenario, result, designed, own, full, reaction_s, sigma_px, args)
     print(summary_text(report))
     outputs.write_json(args.json, report)
