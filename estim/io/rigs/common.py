@@ -126,13 +126,18 @@ def numbers(value: Any, where: str, count: int | tuple[int, ...] | None = None) 
     return out
 
 
-def _flatten(value: list | tuple, where: str) -> list:
-    out: list = []
+MAX_NUMBERS = 4096  # far more than any key of a rig file holds
+
+
+def _flatten(value: list | tuple, where: str, out: list | None = None) -> list:
+    out = [] if out is None else out
     for v in value:
         if isinstance(v, (list, tuple)):
-            out.extend(_flatten(v, where))
+            _flatten(v, where, out)
         else:
             out.append(v)
+        if len(out) > MAX_NUMBERS:
+            raise DatasetError(f"{where} holds more than {MAX_NUMBERS} numbers")
     return out
 
 

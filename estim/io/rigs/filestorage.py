@@ -80,14 +80,22 @@ _Loader.add_constructor("tag:yaml.org,2002:opencv-matrix", _construct_matrix)
 _Loader.add_constructor("tag:yaml.org,2002:opencv-nd-matrix", _construct_nd_matrix)
 
 
-def _resolve(value: Any, where: str) -> Any:
+def _resolve(value: Any, where: str, seen: dict[int, Any] | None = None) -> Any:
+    # YAML aliases share nodes: each is resolved once (`seen`), so that nested aliases
+    # (a "billion laughs" file) cost their size in the file, not 9**9 copies
+    seen = {} if seen is None else seen
+    if id(value) in seen:
+        return seen[id(value)]
     if isinstance(value, _Matrix):
-        return _matrix_from(value, where)
-    if isinstance(value, dict):
-        return {k: _resolve(v, f"{where}.{k}") for k, v in value.items()}
-    if isinstance(value, list):
-        return [_resolve(v, f"{where}[{i}]") for i, v in enumerate(value)]
-    return value
+        out: Any = _matrix_from(value, where)
+    elif isinstance(value, dict):
+        out = {k: _resolve(v, f"{where}.{k}", seen) for k, v in value.items()}
+    elif isinstance(value, list):
+        out = [_resolve(v, f"{where}[{i}]", seen) for i, v in enumerate(value)]
+    else:
+        return value
+    seen[id(value)] = out
+    return out
 
 
 def read_yaml(path: Path, text: str) -> Any:

@@ -264,3 +264,13 @@ def test_from_opencv_and_to_opencv_are_inverse():
         estim.Camera.from_opencv(K, np.zeros(3), np.zeros(3), (640, 480), dist=[0, 0, 0, 0, 0, 0, 0, 0, 0.1, 0, 0, 0])
     with pytest.raises(InvalidInputError, match="rvec must hold 3"):
         estim.Camera.from_opencv(K, np.zeros(4), np.zeros(3), (640, 480))
+
+
+def test_nested_yaml_aliases_cost_their_size_not_their_expansion(tmp_path):
+    lines = ["a: &a [1, 1, 1, 1, 1, 1, 1, 1, 1]"]
+    for prev, name in zip("abcdefg", "bcdefgh"):
+        lines.append(f"{name}: &{name} [" + ", ".join([f"*{prev}"] * 9) + "]")
+    lines += ["cam0:", "  intrinsics: *h", "  resolution: [640, 480]"]
+    (tmp_path / "bomb.yaml").write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetError, match=r"cam0\.intrinsics holds more than"):
+        load_rig(tmp_path / "bomb.yaml")
