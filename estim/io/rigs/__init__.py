@@ -81,7 +81,14 @@ def load_rig(path_or_paths: PathLike | Sequence[PathLike], *, size_px: tuple[int
     return load_rig_file(path_or_paths, size_px=size_px).rig
 
 
-def _format_for(path: Path, format: str | None) -> str:
+def format_for(path: PathLike, format: str | None = None) -> str:
+    """The format `save_rig` writes `path` in: `format` checked, or told by the suffix.
+
+    ``.toml`` is ``"toml"``, ``.xml`` is ``"opencv"``; other suffixes (``.yml``,
+    ``.yaml`` are several formats) need `format`. Raises `InvalidInputError`, so a
+    command can check its output path before a long run.
+    """
+    path = as_path(path, "path")
     if format is not None:
         if format not in FORMATS:
             raise InvalidInputError(f"format must be one of {FORMATS}, got {format!r}")
@@ -126,7 +133,7 @@ def save_rig(rig: Rig | Sequence[Camera], path: PathLike, format: str | None = N
             raise InvalidInputError(f"rig must be an estim.Rig or a sequence of estim.Camera, got "
                                     f"{type(rig).__name__}")
     out = as_path(path, "path")
-    fmt = _format_for(out, format)
+    fmt = format_for(out, format)
     if fmt == "toml":
         files = {out: toml_format.dumps(rig)}
     elif fmt == "kalibr":
@@ -150,4 +157,4 @@ def save_rig(rig: Rig | Sequence[Camera], path: PathLike, format: str | None = N
     return [write_text_atomic(p, text, overwrite=overwrite, what="rig file") for p, text in files.items()]
 
 
-__all__ = ["FORMATS", "RigFile", "load_rig", "load_rig_file", "save_rig"]
+__all__ = ["FORMATS", "RigFile", "format_for", "load_rig", "load_rig_file", "save_rig"]

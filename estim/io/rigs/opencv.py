@@ -6,8 +6,10 @@ write it (samples/cpp/calibration.cpp): ``camera_matrix`` (3x3),
 ``image_width``, ``image_height`` (or ``imageSize: [w, h]``), and the camera's
 pose as OpenCV's extrinsics, world -> camera: ``rvec``/``tvec`` (Rodrigues
 vector [rad], translation [m]: ``p_cam = R(rvec) p_world + tvec``) or ``R``/``T``
-(3x3, 3x1) — without either, the camera's frame is the world's. The camera's
-name is the file's stem.
+(3x3, 3x1) — without either, the camera's frame is the world's (the samples'
+``extrinsic_parameters`` are the board's pose in each calibration view, not the
+camera's, and are not read). The tutorial's ``fisheye_model: 1`` (OpenCV's fisheye
+coefficients) is refused. The camera's name is the file's stem.
 
 The stereo pair, as samples/cpp/stereo_calib.cpp writes it: ``M1``, ``D1``,
 ``M2``, ``D2`` (intrinsics.yml) and ``R``, ``T`` (extrinsics.yml, with R1, R2,
@@ -89,6 +91,10 @@ def _pose(doc: dict, path: Path) -> np.ndarray:
 
 
 def _camera_of(path: Path, doc: dict, size_px: tuple[int, int] | None) -> Camera:
+    fisheye = doc.get("fisheye_model", 0)
+    if fisheye not in (0, False, "0", "false"):
+        raise DatasetError(f"{path}: fisheye_model = {fisheye!r}: the coefficients are OpenCV's fisheye "
+                           "(equidistant) model, which estim's lens model (k1, k2, p1, p2, k3) cannot represent")
     found = _first(doc, _K_KEYS)
     if found is None:
         raise DatasetError(f"{path}: missing key 'camera_matrix' (keys: {', '.join(sorted(doc)) or 'none'})")

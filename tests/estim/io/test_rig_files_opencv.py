@@ -167,8 +167,38 @@ def test_fisheye_and_rational_terms_are_refused_by_key(tmp_path, calibration):
                                 ("R", bad_R), ("T", np.zeros((3, 1)))])
     with pytest.raises(DatasetError, match=r"s\.xml: R is not a rotation"):
         load_rig(tmp_path / "s.xml")
+    # the calibration tutorial's (samples/cpp/tutorial_code/calib3d) flag for fisheye coefficients
+    _write(tmp_path / "f.yml", [("image_width", 640), ("image_height", 480), ("fisheye_model", 1),
+                                ("camera_matrix", K), ("distortion_coefficients", np.zeros((4, 1)))])
+    with pytest.raises(DatasetError, match=r"f\.yml: fisheye_model = 1"):
+        load_rig(tmp_path / "f.yml")
     nan_K = K.copy()
     nan_K[0, 2] = np.nan
     _write(tmp_path / "n.yml", [("image_width", 640), ("image_height", 480), ("camera_matrix", nan_K)])
     with pytest.raises(DatasetError, match=r"n\.yml: camera_matrix\[2\].*not finite"):
         load_rig(tmp_path / "n.yml")
+
+
+def test_from_opencv_projects_as_cv2_project_points():
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        rvec, tvec = rng.normal(0, 0.8, 3), np.array([0.0, 0.0, 2.0]) + rng.normal(0, 0.2, 3)
+        cam = estim.Camera.from_opencv(K_TRUE, rvec, tvec, SIZE, dist=DIST_TRUE[:4])
+        p_cam = rng.uniform([-0.4, -0.3, 1.0], [0.4, 0.3, 2.0], (30, 3))
+        R, _ = cv2.Rodrigues(rvec)
+        p_world = (p_cam - tvec) @ R  # R^T (p_cam - t): points in front of the camera
+        np.testing.assert_allclose(cam.project(p_world), _project(p_world, rvec, tvec, K_TRUE, DIST_TRUE[:4]),
+                                   rtol=0, atol=1e-9)
+
+
+def test_cv2_files_with_bom_and_crlf(tmp_path, calibration):
+    K, dist, rvecs, tvecs = calibration
+    entries = [("image_width", 640), ("image_height", 480), ("camera_matrix", K), ("distortion_coefficients", dist),
+               ("rvec", rvecs[0]), ("tvec", tvecs[0])]
+    for suffix in (".yml", ".xml"):
+        _write(tmp_path / f"a{suffix}", entries)
+        damaged = tmp_path / f"b{suffix}"
+        damaged.write_bytes(b"\xef\xbb\xbf" + (tmp_path / f"a{suffix}").read_bytes().replace(b"\n", b"\r\n"))
+        a, b = load_rig(tmp_path / f"a{suffix}").cameras[0], load_rig(damaged).cameras[0]
+        np.testing.assert_array_equal(a.T_world_cam, b.T_world_cam)
+        np.testing.assert_array_equal(a.K, b.K)
