@@ -43,3 +43,19 @@ def test_rig_show_errors_name_the_file(tmp_path, capsys):
     bad.write_text("%YAML:1.0\n---\nimage_width: 640\n")
     assert main(["rig", "show", str(bad)]) == 2
     assert "bad.yml" in capsys.readouterr().err
+
+
+def test_rig_commands_need_no_simulator(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    paths, _ = _files(tmp_path)
+    code = ("import sys\nsys.modules['sim'] = None\nsys.modules['pybullet'] = None  # importing them now fails\n"
+            "from estim_cli.app import main\n"
+            f"raise SystemExit(main(['rig', 'view', *{[str(p) for p in paths]!r}, '--rrd', {str(tmp_path / 'r.rrd')!r}]))")
+    root = Path(__file__).resolve().parents[3]
+    done = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=300,
+                          check=False)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "r.rrd").stat().st_size > 0
