@@ -33,6 +33,7 @@ import numpy as np
 
 from estim.errors import DatasetError
 from estim.geometry.camera import Rig
+from estim.io.dataset import pixel_track
 from estim.tracks import PixelTrack, PointTrack
 from estim.typing import FloatArray
 from estim.validation import readonly_copy
@@ -95,7 +96,8 @@ class PixelDetections:
         The frames are the union of all cameras' stamps, stamps closer than
         `tol_s` [s] being one frame; a camera without a detection at a frame holds
         NaN there. Columns follow `rig`'s cameras; every camera of the file must
-        be in the rig (a rig camera absent from the file is NaN throughout).
+        be in the rig (a rig camera absent from the file is NaN throughout). A
+        `StereoTrack` for two cameras; ``sigma_px`` is not carried (a track has none).
         """
         unknown = [n for n in self.names if n not in rig.names]
         if unknown:
@@ -111,7 +113,7 @@ class PixelDetections:
             if np.unique(idx).size != idx.size:
                 raise DatasetError(f"{self.path}: camera {c.name!r} has two detections within tol_s = {tol_s:g} s")
             uv[idx, k] = c.uv_px
-        return PixelTrack(stamps, uv)
+        return pixel_track(stamps, uv)
 
 
 @dataclass(frozen=True, eq=False)

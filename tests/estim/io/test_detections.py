@@ -127,3 +127,21 @@ def test_unknown_cameras_given_a_rig(tmp_path):
         det.pixel_track(_rig())
     with pytest.raises(DatasetError, match="no such file"):
         load_detections(tmp_path / "missing.csv")
+
+
+def test_a_written_flight_reads_back_and_triangulates(tmp_path):
+    rig = _rig()
+    t = np.arange(20) * 0.01
+    p = np.column_stack([0.1 * t, 2.0 * t, 1.0 + 3.0 * t - 4.91 * t**2])
+    uv = rig.project(p)
+    rows = ["t_s,camera,u_px,v_px"]
+    for k in range(t.size):
+        for j, name in enumerate(rig.names):
+            if not (j == 1 and k == 7):  # the second camera misses frame 7
+                rows.append(f"{float(t[k])!r},{name},{float(uv[k, j, 0])!r},{float(uv[k, j, 1])!r}")
+    (tmp_path / "flight.csv").write_text("\n".join(rows) + "\n")
+    track = load_detections(tmp_path / "flight.csv", rig=rig).pixel_track(rig)
+    assert isinstance(track, estim.StereoTrack) and track.n_frames == 20
+    assert np.isnan(track.uv_px[7, 1]).all() and not np.isnan(track.uv_px[8]).any()
+    ok = track.both_detected
+    np.testing.assert_allclose(estim.triangulate(rig, track.uv_px[ok], method="dlt"), p[ok], rtol=0, atol=1e-9)
