@@ -23,6 +23,7 @@ from estim.io.rigs import toml as toml_format
 from estim.io.rigs.common import RigFile, as_path, read_text, rig_from
 
 _SAFE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]*")
+RIG_SUFFIXES = (".toml", ".yml", ".yaml", ".xml")
 FORMATS = ("toml", "opencv", "opencv-stereo", "ros", "kalibr")
 PathLike = str | os.PathLike[str]
 
@@ -37,6 +38,8 @@ def load_rig_file(path_or_paths: PathLike | Sequence[PathLike], *, size_px: tupl
         stereo file M1 D1 M2 D2 R T), or one file per camera (OpenCV FileStorage
         YAML/XML, ROS camera_info), or OpenCV's stereo pair as two files
         (``intrinsics.yml`` and ``extrinsics.yml``). All files must be of one format.
+        A folder stands for its files of `RIG_SUFFIXES`, in name order (what
+        `save_rig` writes for a per-camera format).
     size_px : (int, int), optional
         Image (width, height) [px] for files that carry no image size (OpenCV's
         stereo calibration sample writes none); a size in the file wins.
@@ -52,6 +55,11 @@ def load_rig_file(path_or_paths: PathLike | Sequence[PathLike], *, size_px: tupl
         paths = tuple(as_path(p) for p in path_or_paths)
     else:
         raise DatasetError(f"load_rig needs a path or a non-empty list of paths, got {path_or_paths!r}")
+    if len(paths) == 1 and paths[0].is_dir():
+        folder = paths[0]
+        paths = tuple(sorted(p for p in folder.iterdir() if p.suffix.lower() in RIG_SUFFIXES and p.is_file()))
+        if not paths:
+            raise DatasetError(f"{folder}: a folder without rig files ({', '.join(RIG_SUFFIXES)})")
     texts = [read_text(p) for p in paths]
     formats = [detect.detect_format(p, t) for p, t in zip(paths, texts)]
     family = {f if f != "opencv-stereo" else "opencv" for f in formats}

@@ -215,7 +215,9 @@ def rig_from(cameras: list[Camera], paths: tuple[Path, ...]) -> Rig:
     try:
         return StereoRig(cameras[0], cameras[1]) if len(cameras) == 2 else Rig(tuple(cameras))
     except EstimError as exc:
-        raise DatasetError(f"{where}: {exc}") from None
+        posed = "" if "baseline" not in str(exc) else (" (does each file give its camera's pose? A camera without "
+                                                       "one sits at the world origin: docs/conventions.md)")
+        raise DatasetError(f"{where}: {exc}{posed}") from None
 
 
 def mapping(value: Any, where: str) -> dict:

@@ -274,3 +274,18 @@ def test_nested_yaml_aliases_cost_their_size_not_their_expansion(tmp_path):
     (tmp_path / "bomb.yaml").write_text("\n".join(lines) + "\n")
     with pytest.raises(DatasetError, match=r"cam0\.intrinsics holds more than"):
         load_rig(tmp_path / "bomb.yaml")
+
+
+def test_a_folder_reads_as_its_files_and_poseless_cameras_are_explained(tmp_path):
+    rig = _rig()
+    save_rig(rig, tmp_path / "cams", "ros")
+    back = load_rig(tmp_path / "cams")
+    assert back.names == ("left", "right", "top")   # name order, here the rig's
+    _same(rig, back)
+    for name in ("a", "b"):
+        (tmp_path / f"{name}.yaml").write_text(ROS.split("T_world_cam:")[0].replace("narrow_stereo", name))
+    with pytest.raises(DatasetError, match="does each file give its camera's pose"):
+        load_rig([tmp_path / "a.yaml", tmp_path / "b.yaml"])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DatasetError, match="folder without rig files"):
+        load_rig(tmp_path / "empty")
