@@ -202,3 +202,16 @@ def test_cv2_files_with_bom_and_crlf(tmp_path, calibration):
         a, b = load_rig(tmp_path / f"a{suffix}").cameras[0], load_rig(damaged).cameras[0]
         np.testing.assert_array_equal(a.T_world_cam, b.T_world_cam)
         np.testing.assert_array_equal(a.K, b.K)
+
+
+def test_the_opencv_3_and_4_yaml_directive(tmp_path, calibration):
+    """OpenCV before 5 starts its YAML with ``%YAML:1.0``, which plain YAML parsers refuse."""
+    K, dist, rvecs, tvecs = calibration
+    _write(tmp_path / "new.yml", [("image_width", 640), ("image_height", 480), ("camera_matrix", K),
+                                  ("distortion_coefficients", dist), ("rvec", rvecs[0]), ("tvec", tvecs[0])])
+    text = (tmp_path / "new.yml").read_text()
+    assert text.startswith("%YAML")
+    (tmp_path / "old.yml").write_text("%YAML:1.0\n" + text.split("\n", 1)[1])
+    a, b = load_rig(tmp_path / "new.yml").cameras[0], load_rig(tmp_path / "old.yml").cameras[0]
+    np.testing.assert_array_equal(a.T_world_cam, b.T_world_cam)
+    np.testing.assert_array_equal(a.dist, b.dist)
