@@ -135,3 +135,56 @@ def test_damaged_detection_files_are_detections_or_dataset_errors(count_case, fo
     ok, det = outcome(load_detections, path)
     if ok and edit == "crlf":
         assert det.path == path
+
+
+KEYS = ["cam0", "cam1", "intrinsics", "resolution", "distortion_model", "distortion_coeffs", "T_cn_cnm1",
+        "camera_model", "timeshift_cam_imu", "T_world_cam", "camera_matrix", "image_width", "image_height",
+        "camera_name", "distortion_coefficients", "rows", "cols", "data", "dt", "rvec", "tvec", "R", "T", "M1",
+        "M2", "D1", "D2", "imageSize", "fisheye_model", "cameras", "name", "size_px", "K", "dist", "format"]
+_leaf = st.one_of(st.none(), st.booleans(), st.integers(-5, 5000), st.floats(allow_nan=True, allow_infinity=True),
+                  st.sampled_from(["radtan", "pinhole", "plumb_bob", "none", "d", "equidistant", "estim.rig", ""]),
+                  st.text(max_size=3))
+_values = st.recursive(_leaf, lambda inner: st.one_of(st.lists(inner, max_size=17),
+                                                      st.dictionaries(st.sampled_from(KEYS), inner, max_size=5)),
+                       max_leaves=40)
+
+
+@fuzz_settings(200)
+@given(doc=st.dictionaries(st.sampled_from(KEYS), _values, min_size=1, max_size=6),
+       header=st.sampled_from(["", "%YAML:1.0\n---\n"]))
+def test_structured_yaml_rig_files_are_rigs_or_dataset_errors(count_case, folder, doc, header):
+    import yaml
+
+    count_case()
+    path = folder / "structured.yaml"
+    path.write_text(header + yaml.safe_dump(doc))
+    ok, rig = outcome(load_rig, path, size_px=(640, 480))
+    assert not ok or isinstance(rig, estim.Rig)
+
+
+def _paths(doc, prefix=()):
+    yield prefix
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            yield from _paths(v, (*prefix, k))
+    elif isinstance(doc, list):
+        for i, v in enumerate(doc):
+            yield from _paths(v, (*prefix, i))
+
+
+@fuzz_settings(200)
+@given(data=st.data(), kind=st.sampled_from(["ros", "kalibr"]), value=_values)
+def test_valid_yaml_rig_files_with_one_value_replaced(count_case, folder, samples, data, kind, value):
+    import yaml
+
+    count_case()
+    doc = yaml.safe_load(samples[kind][0].read_text())
+    where = data.draw(st.sampled_from(list(_paths(doc))[1:]))
+    node = doc
+    for k in where[:-1]:
+        node = node[k]
+    node[where[-1]] = value
+    path = folder / "replaced.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    ok, rig = outcome(load_rig, path)
+    assert not ok or isinstance(rig, estim.Rig)

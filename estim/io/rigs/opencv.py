@@ -53,8 +53,8 @@ def _first(doc: dict, keys: tuple[str, ...]) -> tuple[str, Any] | None:
 
 def _array(value: Any, where: str, shape: tuple[int, int] | None = None, count: tuple[int, ...] | None = None):
     if isinstance(value, (np.ndarray, list)):
-        arr = np.asarray(value, dtype=float) if not isinstance(value, np.ndarray) else value
-        flat = common.numbers(arr.reshape(-1).tolist(), where, count if shape is None else shape[0] * shape[1])
+        items = value.reshape(-1).tolist() if isinstance(value, np.ndarray) else value
+        flat = common.numbers(items, where, count if shape is None else shape[0] * shape[1])
         return flat.reshape(shape) if shape is not None else flat
     raise DatasetError(f"{where} must be a matrix, got {type(value).__name__} {value!r}")
 

@@ -205,6 +205,8 @@ def _replace(text: str, old: str, new: str) -> str:
     ("r.yaml", _replace(ROS, "image_width: 640", "image_width: 640.5"), r"image_width = 640\.5"),
     ("r.yaml", "a: [1, 2\n", r"r\.yaml: not valid YAML"),
     ("x.yaml", "foo: 1\nbar: 2\n", r"x\.yaml: not a rig file estim knows.*bar, foo"),
+    ("p.yml", "camera_matrix: [[500, 0, 320], [0, 500], [0, 0, 1]]\nimage_width: 640\nimage_height: 480\n",
+     r"p\.yml: camera_matrix must hold 9 numbers, got 8"),
     ("t.toml", ('format = "estim.rig"\n[[cameras]]\nname = "a"\nsize_px = [640, 480]\n'
                 "K = [[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]]\n"
                 "T_world_cam = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]]\n"),
