@@ -19,6 +19,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     mode.add_argument("--render", dest="mode", action="store_const", const="render")
     mode.add_argument("--analytic", dest="mode", action="store_const", const="analytic")
     cmp_.add_argument("--sigma-px", type=float, help="override the scenario's pixel noise [px]")
+    cmp_.add_argument("--rig", type=Path, help="replace the scenario's cameras by a rig file (estim.io.load_rig: "
+                      "e.g. `estim design rig --out`)")
     cmp_.add_argument("--estimators", help="estimator names <backend>[_drag][_spin] or rows of the default table "
                       "(e.g. gtsam_known_drag), comma-separated (default: every one that fits the scenario)")
     cmp_.add_argument("--json", type=Path, help="write the results as JSON")
@@ -39,6 +41,12 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
     scenario = load_scenario(args.scenario)
     if args.sigma_px is not None:
         scenario = scenario.with_noise(sigma_px=args.sigma_px)
+    if args.rig is not None:
+        import dataclasses
+
+        from estim.io import load_rig
+
+        scenario = dataclasses.replace(scenario, cameras=tuple(load_rig(args.rig).cameras))
     estimators = None
     if args.estimators is not None:
         from estim.ballistic import registry

@@ -48,3 +48,20 @@ def test_user_errors(tmp_path, monkeypatch, capsys, extra, message):
     err = capsys.readouterr().err
     assert err.startswith("estim: error:")
     assert __import__("re").search(message, err), err
+
+
+def test_compare_takes_the_designed_rig(tmp_path, capsys):
+    """`estim compare --rig FILE`: the bound it reports is the designed rig's (the design's `final` objective)."""
+    rig = tmp_path / "rig.toml"
+    assert main(["design", "rig", "--scenario", "lund2002", "--objective", "final", "--sigma-px", "0.5",
+                 "--out", str(rig), "--json", str(tmp_path / "d.json"), *QUICK]) == 0
+    design = json.loads((tmp_path / "d.json").read_text())
+    bounds = {}
+    for name, extra in (("designed", ["--rig", str(rig)]), ("thesis", [])):
+        out = tmp_path / f"{name}.json"
+        assert main(["compare", "lund2002", "--throws", "2", "--sigma-px", "0.5", "--analytic", "--estimators",
+                     "gtsam", "--quiet", "--json", str(out), *extra]) == 0
+        bounds[name] = json.loads(out.read_text())["estimators"]["gtsam"]["bound_rms_mm"]
+    capsys.readouterr()
+    assert bounds["designed"] == pytest.approx(1e3 * design["design"]["objective"], rel=1e-6)
+    assert bounds["thesis"] == pytest.approx(1e3 * design["scenario_rig"]["objective"], rel=1e-6)
