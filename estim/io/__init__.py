@@ -9,6 +9,7 @@ from estim.io.dataset import (
     load_dataset,
     save_dataset,
 )
+from estim.io.detection_writer import save_detections
 from estim.io.detections import CameraDetections, PixelDetections, PointDetections, load_detections
 from estim.io.rigs import RigFile, load_rig, load_rig_file, save_rig
 
@@ -27,5 +28,6 @@ __all__ = [
     "load_rig",
     "load_rig_file",
     "save_dataset",
+    "save_detections",
     "save_rig",
 ]

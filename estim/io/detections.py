@@ -31,12 +31,12 @@ from typing import Any
 
 import numpy as np
 
-from estim.errors import DatasetError
+from estim.errors import DatasetError, InvalidInputError
 from estim.geometry.camera import Rig
 from estim.io.dataset import pixel_track
 from estim.tracks import PixelTrack, PointTrack
 from estim.typing import FloatArray
-from estim.validation import readonly_copy
+from estim.validation import as_float_array, readonly_copy
 
 PIXEL_COLUMNS = ("t_s", "camera", "u_px", "v_px")
 POINT_COLUMNS = ("t_s", "x_m", "y_m", "z_m")
@@ -67,6 +67,24 @@ class CameraDetections:
     uv_px: FloatArray
     sigma_px: FloatArray | None = None
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name.strip():
+            raise InvalidInputError(f"a camera's name must be a non-empty string, got {self.name!r}")
+        t = as_float_array(self.t_s, f"{self.name}: t_s", (None,))
+        if (np.diff(t) <= 0).any():
+            raise InvalidInputError(f"{self.name}: t_s must increase strictly (index "
+                                    f"{int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1})")
+        uv = as_float_array(self.uv_px, f"{self.name}: uv_px", (t.size, 2))
+        sigma = None
+        if self.sigma_px is not None:
+            sigma = as_float_array(self.sigma_px, f"{self.name}: sigma_px", (t.size,))
+            if (sigma <= 0).any():
+                raise InvalidInputError(f"{self.name}: sigma_px must be > 0")
+            sigma = readonly_copy(sigma)
+        object.__setattr__(self, "t_s", readonly_copy(t))
+        object.__setattr__(self, "uv_px", readonly_copy(uv))
+        object.__setattr__(self, "sigma_px", sigma)
+
     def __len__(self) -> int:
         return self.t_s.shape[0]
 
@@ -77,6 +95,30 @@ class PixelDetections:
 
     cameras: tuple[CameraDetections, ...]
     path: Path | None = None
+
+    def __post_init__(self) -> None:
+        cams = self.cameras
+        if isinstance(cams, (CameraDetections, str, bytes)) or not hasattr(cams, "__iter__"):
+            raise InvalidInputError(f"cameras must be a sequence of CameraDetections, got {type(cams).__name__}")
+        cams = tuple(cams)
+        for i, c in enumerate(cams):
+            if not isinstance(c, CameraDetections):
+                raise InvalidInputError(f"cameras[{i}] must be a CameraDetections, got {type(c).__name__}")
+        names = [c.name for c in cams]
+        if len(set(names)) != len(names):
+            raise InvalidInputError(f"camera names must be distinct, got {names}")
+        object.__setattr__(self, "cameras", cams)
+
+    @classmethod
+    def from_track(cls, rig: Rig, track: PixelTrack) -> PixelDetections:
+        """The detections of a synchronised `track` (N, n, 2) of `rig`'s cameras; NaN frames dropped."""
+        if not isinstance(rig, Rig) or not isinstance(track, PixelTrack) or track.n_cameras != rig.n_cameras:
+            raise InvalidInputError("from_track needs an estim.Rig and a PixelTrack of as many cameras")
+        cams = []
+        for k, name in enumerate(rig.names):
+            seen = ~np.isnan(track.uv_px[:, k]).any(axis=1)
+            cams.append(CameraDetections(name, track.t_s[seen], track.uv_px[seen, k]))
+        return cls(tuple(cams))
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -122,6 +164,15 @@ class PointDetections:
 
     tracks: dict[str, PointTrack]
     path: Path | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.tracks, dict) or not self.tracks:
+            raise InvalidInputError(f"tracks must be a non-empty dict shot_id -> PointTrack, got {self.tracks!r}")
+        for k, v in self.tracks.items():
+            if not isinstance(k, str) or not isinstance(v, PointTrack):
+                raise InvalidInputError(f"tracks must map shot ids (str) to PointTrack, got {k!r}: "
+                                        f"{type(v).__name__}")
+        object.__setattr__(self, "tracks", dict(self.tracks))
 
     @property
     def shot_ids(self) -> tuple[str, ...]:

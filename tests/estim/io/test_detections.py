@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import estim
-from estim.errors import DatasetError
-from estim.io import PixelDetections, PointDetections, load_detections
+from estim.errors import DatasetError, InvalidInputError, OutputExistsError
+from estim.io import CameraDetections, PixelDetections, PointDetections, load_detections, save_detections
 
 K = np.array([[500.0, 0.0, 319.5], [0.0, 500.0, 239.5], [0.0, 0.0, 1.0]])
 PIXELS = """t_s,camera,u_px,v_px,sigma_px
@@ -145,3 +145,44 @@ def test_a_written_flight_reads_back_and_triangulates(tmp_path):
     assert np.isnan(track.uv_px[7, 1]).all() and not np.isnan(track.uv_px[8]).any()
     ok = track.both_detected
     np.testing.assert_allclose(estim.triangulate(rig, track.uv_px[ok], method="dlt"), p[ok], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_detections_written_read_back_the_same(tmp_path, suffix):
+    (tmp_path / "d.csv").write_text(PIXELS)
+    (tmp_path / "p.csv").write_text(POINTS)
+    for src in ("d.csv", "p.csv"):
+        det = load_detections(tmp_path / src)
+        out = save_detections(det, tmp_path / f"out_{src[0]}{suffix}")
+        back = load_detections(out)
+        assert type(back) is type(det)
+        if isinstance(det, PixelDetections):
+            assert back.names == det.names
+            for a, b in zip(det.cameras, back.cameras):
+                np.testing.assert_array_equal(b.t_s, a.t_s)
+                np.testing.assert_array_equal(b.uv_px, a.uv_px)
+                np.testing.assert_array_equal(b.sigma_px, a.sigma_px)
+        else:
+            assert back.shot_ids == det.shot_ids
+            for k in det.tracks:
+                np.testing.assert_array_equal(back.tracks[k].p_world, det.tracks[k].p_world)
+    with pytest.raises(OutputExistsError):
+        save_detections(det, out)
+
+
+def test_detections_of_a_track_and_refused_values():
+    rig = _rig()
+    t = np.array([0.0, 0.01, 0.02])
+    uv = np.arange(12, dtype=float).reshape(3, 2, 2)
+    uv[1, 0] = np.nan
+    det = PixelDetections.from_track(rig, estim.StereoTrack(t, uv))
+    assert det.names == rig.names and len(det.camera("right")) == 2
+    np.testing.assert_array_equal(det.pixel_track(rig).uv_px, uv)
+    with pytest.raises(InvalidInputError, match="increase strictly"):
+        CameraDetections("a", [0.0, 0.0], [[1, 2], [3, 4]])
+    with pytest.raises(InvalidInputError, match="uv_px must have shape"):
+        CameraDetections("a", [0.0, 1.0], [[1, 2]])
+    with pytest.raises(InvalidInputError, match="distinct"):
+        PixelDetections((CameraDetections("a", [0.0], [[1, 2]]),) * 2)
+    with pytest.raises(InvalidInputError, match="PointTrack"):
+        PointDetections({"a": "not a track"})
