@@ -45,13 +45,13 @@ def test_rig_show_errors_name_the_file(tmp_path, capsys):
     assert "bad.yml" in capsys.readouterr().err
 
 
-def test_rig_commands_need_no_simulator(tmp_path):
+def test_rig_commands_need_neither_the_simulator_nor_cv2(tmp_path):
     import subprocess
     import sys
     from pathlib import Path
 
     paths, _ = _files(tmp_path)
-    code = ("import sys\nsys.modules['sim'] = None\nsys.modules['pybullet'] = None  # importing them now fails\n"
+    code = ("import sys\nfor name in ('sim', 'pybullet', 'cv2'):\n    sys.modules[name] = None  # importing it now fails\n"
             "from estim_cli.app import main\n"
             f"raise SystemExit(main(['rig', 'view', *{[str(p) for p in paths]!r}, '--rrd', {str(tmp_path / 'r.rrd')!r}]))")
     root = Path(__file__).resolve().parents[3]
