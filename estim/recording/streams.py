@@ -18,6 +18,7 @@ import logging
 import os
 import socket
 import sys
+import warnings
 import weakref
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -26,10 +27,11 @@ from pathlib import Path
 import rerun as rr
 import rerun.blueprint as rrb
 
-from estim.errors import EstimError, InvalidInputError
+from estim.errors import DatasetError, EstimError, InvalidInputError
 from estim.io.atomic import atomic_output, check_output_path
 
 DEFAULT_VIEWER_PORT = 9876
+FLUSH_TIMEOUT_S = 120.0   # the longest `finish` waits for Rerun to write out what was logged [s]
 
 
 _log = logging.getLogger(__name__)
@@ -39,6 +41,7 @@ _log = logging.getLogger(__name__)
 class _Outputs:
     stack: contextlib.ExitStack
     path: Path | None
+    tmp: Path | None
     viewer_url: str | None
     viewer_error: str | None
 
@@ -209,31 +212,69 @@ def open_outputs(
     if url is not None:
         sinks.append(rr.GrpcSink(url))
     rec.set_sinks(*sinks, default_blueprint=blueprint)
-    _OUTPUTS[rec] = _Outputs(stack, out, url, error)
+    _OUTPUTS[rec] = _Outputs(stack, out, tmp, url, error)
     return out
 
 
+def verify_rrd(path: str | Path) -> None:
+    """Raise `DatasetError` unless `path` is a complete ``.rrd`` file: every message decodes and
+    the footer is there (a writer stopped by a full disk or a file-size limit leaves neither)."""
+    problem = _rrd_problem(path)
+    if problem is not None:
+        raise DatasetError(f"{path} is not a complete recording: {problem}")
+
+
+def _rrd_problem(path: str | Path) -> str | None:
+    """What is wrong with the ``.rrd`` file at `path`, or None when it reads back whole."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            for _ in rr.chunk.RrdReader(str(path)).stream():
+                pass
+        except Exception as exc:  # noqa: BLE001 - rerun raises RuntimeError or its own types
+            text = str(exc).splitlines()[0]
+            return text.split(": ", 1)[1] if text.startswith("Failed to read RRD file at") and ": " in text else text
+    if any("footer" in str(w.message) for w in caught):
+        return "it ends before its footer"
+    return None
+
+
 def finish(rec: rr.RecordingStream) -> None:
-    """Flush every pending chunk, close the file (footer written) and publish it under its name.
+    """Flush every pending chunk, close the file (footer written), check it and publish it under its name.
 
     After this the ``.rrd`` file is complete and can be read; `rec` must not be used
-    for logging any more.
+    for logging any more. The file is published only when it reads back whole
+    (`verify_rrd`); otherwise (a full disk, a file-size limit) it is removed, the old
+    file under that name is left as it was, and `DatasetError` says what failed.
 
-    A viewer that was asked for but could not be reached is logged as a warning; the file,
-    if any, is written completely all the same.
+    A viewer that was asked for but could not be reached is logged as a warning when
+    the file was written completely.
 
     Raises
     ------
+    DatasetError
+        If the file could not be written completely.
     EstimError
         If a viewer was the only output and could not be reached.
     """
     outputs = _OUTPUTS.pop(rec, None)
     problem = None if outputs is None else outputs.viewer_error
+    flush_error = None
     try:
-        rec.flush()
-    except RuntimeError as exc:  # a spawned viewer that never came up: the file is still written
-        problem = str(exc).splitlines()[0]
+        rec.flush(timeout_sec=FLUSH_TIMEOUT_S)     # a file writer that died can leave a flush waiting forever
+    except RuntimeError as exc:  # a viewer that never came up, or the file writer failing: told apart below
+        flush_error = str(exc).splitlines()[0]
     rec.disconnect()
+    if outputs is not None and outputs.tmp is not None:
+        bad = _rrd_problem(outputs.tmp)
+        if bad is not None:
+            error = DatasetError(f"the recording could not be written completely (the file writer stopped: "
+                                 f"{flush_error or bad}; is the disk full, or a file-size limit set?); nothing "
+                                 "was published, and a file already under its name is left as it was")
+            outputs.stack.__exit__(DatasetError, error, None)          # removes the temporary file
+            raise error
+    if flush_error is not None and problem is None:
+        problem = flush_error
     if outputs is not None:
         outputs.stack.close()  # publishes the file
     if problem is not None:
