@@ -23,7 +23,7 @@ from estim.io.rigs import toml as toml_format
 from estim.io.rigs.common import RigFile, as_path, read_text, rig_from
 
 _SAFE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]*")
-RIG_SUFFIXES = (".toml", ".yml", ".yaml", ".xml")
+RIG_SUFFIXES = (".toml", ".yml", ".yaml", ".xml", ".json")
 FORMATS = ("toml", "opencv", "opencv-stereo", "ros", "kalibr")
 PathLike = str | os.PathLike[str]
 

@@ -4,8 +4,9 @@ The signs, in the order they are tried:
 
 - OpenCV FileStorage XML: an ``<opencv_storage>`` root;
 - OpenCV FileStorage YAML: a ``%YAML`` directive or an ``!!opencv-matrix`` tag
-  (cv2 writes both); M1 and M2, or R and T without a camera matrix, make it
-  OpenCV's stereo calibration (``"opencv-stereo"``);
+  (cv2 writes both); FileStorage JSON: a JSON object with ``"type_id":
+  "opencv-matrix"`` matrices. M1 and M2, or R and T without a camera matrix, make
+  it OpenCV's stereo calibration (``"opencv-stereo"``);
 - estim's TOML: parses as TOML with a ``[[cameras]]`` array;
 - Kalibr camchain YAML: top-level ``cam0``, ``cam1``, ... each with ``intrinsics``;
 - ROS camera_info YAML: ``camera_matrix`` as a ``{rows, cols, data}`` mapping.
@@ -32,6 +33,8 @@ def detect_format(path: Path, text: str) -> str:
     if head.startswith("<") and "<opencv_storage" in head:
         return opencv.kind(path, text)
     if _YAML_DIRECTIVE.match(text) or "!!opencv-matrix" in text:
+        return opencv.kind(path, text)
+    if head.startswith("{") and "opencv-matrix" in text and filestorage.json_document(text) is not None:
         return opencv.kind(path, text)
     if toml_format.looks_like(text):
         return "toml"

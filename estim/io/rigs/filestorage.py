@@ -1,4 +1,4 @@
-"""OpenCV's FileStorage text formats, read and written without cv2: YAML and XML.
+"""OpenCV's FileStorage text formats, read and written without cv2: YAML, XML and JSON.
 
 cv2 writes YAML as a ``%YAML:1.0`` (OpenCV 3-4) or ``%YAML 1.2`` (OpenCV 5)
 directive, ``---``, then top-level keys; a matrix is a mapping tagged
@@ -7,12 +7,15 @@ an optional channel count such as ``2f``) and ``data`` (row-major). XML is an
 ``<opencv_storage>`` root whose children are the keys; a matrix element has
 ``type_id="opencv-matrix"`` and ``rows``/``cols``/``dt``/``data`` children, ``data``
 holding whitespace-separated numbers; a sequence is the element's text (numbers)
-or ``<_>`` children. Either reads to plain Python values, with each matrix as a
-float array of shape (rows, cols * channels). Writers produce the same layout.
+or ``<_>`` children. JSON is an object whose matrices are objects with
+``"type_id": "opencv-matrix"`` (cv2 writes non-finite numbers as bare ``.Nan``,
+``.Inf``). Each reads to plain Python values, with each matrix as a float array of
+shape (rows, cols * channels). Writers produce the same layout.
 """
 
 from __future__ import annotations
 
+import json
 import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -154,9 +157,47 @@ def read_xml(path: Path, text: str) -> dict:
     return {c.tag: _xml_value(c, f"{path}: {c.tag}") for c in root}
 
 
+_BARE_NONFINITE = re.compile(r"(?<![\w\"])([-+]?)\.(Nan|Inf)\b")
+
+
+def json_document(text: str) -> Any | None:
+    """`text` parsed as FileStorage JSON (bare ``.Nan``/``.Inf`` allowed), or None if it is not JSON."""
+    if not text.lstrip().startswith("{"):
+        return None
+    fixed = _BARE_NONFINITE.sub(lambda m: "NaN" if m.group(2) == "Nan" else f"{m.group(1)}Infinity", text)
+    try:
+        return json.loads(fixed)
+    except (json.JSONDecodeError, RecursionError):
+        return None
+
+
+def _from_json(value: Any, where: str) -> Any:
+    if isinstance(value, dict):
+        if value.get("type_id") == "opencv-matrix":
+            return _matrix_from(value, where)
+        return {k: _from_json(v, f"{where}.{k}") for k, v in value.items()}
+    if isinstance(value, list):
+        return [_from_json(v, f"{where}[{i}]") for i, v in enumerate(value)]
+    return value
+
+
+def read_json(path: Path, text: str) -> dict:
+    """A FileStorage JSON document as a dict of its top-level keys; matrices as float arrays."""
+    doc = json_document(text)
+    if doc is None:
+        raise DatasetError(f"{path}: not valid JSON")
+    return _from_json(doc, str(path))
+
+
 def read(path: Path, text: str) -> dict:
-    """A FileStorage file (YAML or XML, told by its first character) as a dict of top-level keys."""
-    doc = read_xml(path, text) if text.lstrip().startswith("<") else read_yaml(path, text)
+    """A FileStorage file (XML, JSON or YAML, told by its first character) as a dict of top-level keys."""
+    head = text.lstrip()[:1]
+    if head == "<":
+        doc = read_xml(path, text)
+    elif head == "{" and json_document(text) is not None:
+        doc = read_json(path, text)
+    else:
+        doc = read_yaml(path, text)
     return common.mapping(doc, f"{path}: the top level")
 
 

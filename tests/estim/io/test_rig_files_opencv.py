@@ -58,7 +58,7 @@ def calibration():
     return K, dist, rvecs, tvecs
 
 
-@pytest.mark.parametrize("suffix", [".yml", ".xml"])
+@pytest.mark.parametrize("suffix", [".yml", ".xml", ".json"])
 def test_calibrate_camera_output_projects_as_cv2(tmp_path, calibration, suffix):
     K, dist, rvecs, tvecs = calibration
     path = tmp_path / f"left{suffix}"
@@ -174,9 +174,10 @@ def test_fisheye_and_rational_terms_are_refused_by_key(tmp_path, calibration):
         load_rig(tmp_path / "f.yml")
     nan_K = K.copy()
     nan_K[0, 2] = np.nan
-    _write(tmp_path / "n.yml", [("image_width", 640), ("image_height", 480), ("camera_matrix", nan_K)])
-    with pytest.raises(DatasetError, match=r"n\.yml: camera_matrix\[2\].*not finite"):
-        load_rig(tmp_path / "n.yml")
+    for suffix in (".yml", ".xml", ".json"):
+        _write(tmp_path / f"n{suffix}", [("image_width", 640), ("image_height", 480), ("camera_matrix", nan_K)])
+        with pytest.raises(DatasetError, match=rf"n\{suffix}: camera_matrix\[2\].*not finite"):
+            load_rig(tmp_path / f"n{suffix}")
 
 
 def test_from_opencv_projects_as_cv2_project_points():
