@@ -61,6 +61,14 @@ def load_rig_file(path_or_paths: PathLike | Sequence[PathLike], *, size_px: tupl
         if not paths:
             raise DatasetError(f"{folder}: a folder without rig files ({', '.join(RIG_SUFFIXES)})")
     texts = [read_text(p) for p in paths]
+    try:
+        return _read(paths, texts, size_px)
+    except RecursionError:  # the parsers and the readers recurse into nested lists and mappings
+        raise DatasetError(f"{', '.join(map(str, paths))}: lists or mappings nested too deeply for a rig file") \
+            from None
+
+
+def _read(paths: tuple[Path, ...], texts: list[str], size_px: tuple[int, int] | None) -> RigFile:
     formats = [detect.detect_format(p, t) for p, t in zip(paths, texts)]
     family = {f if f != "opencv-stereo" else "opencv" for f in formats}
     if len(family) != 1:

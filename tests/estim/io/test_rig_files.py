@@ -291,3 +291,12 @@ def test_a_folder_reads_as_its_files_and_poseless_cameras_are_explained(tmp_path
     (tmp_path / "empty").mkdir()
     with pytest.raises(DatasetError, match="folder without rig files"):
         load_rig(tmp_path / "empty")
+
+
+@pytest.mark.parametrize("text", ["a: " + "[" * 3000 + "]" * 3000 + "\n",
+                                  '{"a": ' + "[" * 3000 + "]" * 3000 + ', "t": "opencv-matrix"}\n',
+                                  "<opencv_storage>" + "<a>" * 3000 + "</a>" * 3000 + "</opencv_storage>\n"])
+def test_deeply_nested_files_are_a_clear_error(tmp_path, text):
+    (tmp_path / "deep.yml").write_text(text)
+    with pytest.raises(DatasetError, match=r"deep\.yml"):
+        load_rig(tmp_path / "deep.yml")
