@@ -1,10 +1,11 @@
-"""``estim rig show FILE...`` and ``estim rig view FILE... --rrd OUT``: a calibrated rig from its files.
+"""``estim rig show|view|convert FILE...``: a calibrated rig from its files, printed, recorded or rewritten.
 
 The files are any that `estim.io.load_rig` reads (OpenCV FileStorage YAML/XML,
 ROS camera_info, a Kalibr camchain, estim's TOML; the format is told from the
 content). ``show`` prints each camera: name, image size, K, distortion, centre in
 world and viewing direction (the optical axis, the camera's +z, in world).
 ``view`` writes a Rerun recording of the rig (cameras, frustums, a ground grid).
+``convert`` writes the rig in another format (`estim.io.save_rig`).
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     rig = sub.add_parser("rig", help="a calibrated rig from OpenCV, ROS, Kalibr or estim files: print or record it")
     rsub = rig.add_subparsers(dest="rig_command", required=True)
     for name, help_text in (("show", "print each camera: name, size, K, distortion, centre, viewing direction"),
-                            ("view", "write a Rerun recording of the rig")):
+                            ("view", "write a Rerun recording of the rig"),
+                            ("convert", "write the rig in another format (toml, opencv, opencv-stereo, ros, kalibr)")):
         p = rsub.add_parser(name, help=help_text)
         p.add_argument("files", nargs="+", type=Path, metavar="FILE",
                        help="one file for the whole rig, or one per camera (OpenCV's stereo pair: two)")
@@ -30,8 +32,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        help="image size [px] for files that hold none (OpenCV's stereo calibration sample)")
         if name == "view":
             p.add_argument("--rrd", type=Path, required=True, help="the recording to write (.rrd)")
-            p.add_argument("--force", action="store_true", help="overwrite an existing recording")
-        p.set_defaults(run=run_show if name == "show" else run_view)
+        if name == "convert":
+            p.add_argument("--out", type=Path, required=True,
+                           help="the file to write (a folder for per-camera formats and several cameras)")
+            p.add_argument("--format", help="toml, opencv, opencv-stereo, ros or kalibr (default: from --out's suffix)")
+        if name != "show":
+            p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+        p.set_defaults(run={"show": run_show, "view": run_view, "convert": run_convert}[name])
 
 
 def _load(args: argparse.Namespace):  # an estim.io.RigFile
@@ -79,4 +86,17 @@ def run_view(args: argparse.Namespace, outputs: Outputs) -> int:
         log_rig(rec, rig)
         log_ground_grid(rec, (float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1])))
     outputs.say_recording(args.rrd)
+    return 0
+
+
+def run_convert(args: argparse.Namespace, outputs: Outputs) -> int:
+    """Write the rig of the files in the format asked for (Kalibr's time shifts carried over)."""
+    from estim.io import save_rig
+    from estim.io.rigs import format_for
+
+    format_for(args.out, args.format)  # a bad --format or suffix fails before anything is read
+    rig_file = _load(args)
+    for path in save_rig(rig_file.rig, args.out, args.format, overwrite=args.force,
+                         time_shift_s=rig_file.time_shift_s):
+        print(f"wrote {path}")
     return 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 import estim
+import estim.io
 from estim.io import save_rig
 from estim.recording import entity_data_rows
 from estim_cli.app import main
@@ -59,3 +60,17 @@ def test_rig_commands_need_neither_the_simulator_nor_cv2(tmp_path):
                           check=False)
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "r.rrd").stat().st_size > 0
+
+
+def test_rig_convert_between_formats(tmp_path, capsys):
+    paths, (_, b) = _files(tmp_path)
+    out = tmp_path / "rig.toml"
+    assert main(["rig", "convert", *map(str, paths), "--out", str(out)]) == 0
+    assert f"wrote {out}" in capsys.readouterr().out
+    back = estim.io.load_rig(out)
+    assert back.names == ("left", "right")
+    np.testing.assert_allclose(back.cameras[1].T_world_cam, b.T_world_cam, rtol=0, atol=1e-12)
+    assert main(["rig", "convert", str(out), "--out", str(tmp_path / "k.yaml")]) == 2
+    assert "pass format=" in capsys.readouterr().err
+    assert main(["rig", "convert", str(out), "--out", str(tmp_path / "k.yaml"), "--format", "kalibr"]) == 0
+    assert main(["rig", "convert", str(out), "--out", str(out)]) == 2   # exists, no --force
