@@ -11,6 +11,10 @@ The projection of a world point (thesis eq. 3.6, H = K [R | t])::
     (x, y) = (X/Z, Y/Z)              normalised
     (x_d, y_d) = distort(x, y)       Brown-Conrady, skipped when dist is None
     (u, v) = (fx x_d + s y_d + cx, fy y_d + cy)
+
+One idea in one module: the calibrated pinhole camera, its conversions to and
+from OpenCV's conventions (`Camera.from_opencv`, `rotation_from_rvec`,
+`opencv_dist5`), and rigs of such cameras.
 """
 
 from __future__ import annotations
