@@ -9,9 +9,11 @@ camera projects with ``camera_matrix`` and its distortion).
 
 camera_info has no pose. estim reads it from an extra key ``T_world_cam`` in the
 same layout (``{rows: 4, cols: 4, data: [...]}``, camera -> world [m], the
-convention of docs/conventions.md), which ROS's own parser ignores; without it
-the camera's frame is the world's. The camera's name is ``camera_name``, else
-the file's stem.
+convention of docs/conventions.md), which ROS's own parser ignores. Without it, a
+stereo pair from ROS's stereo calibration (two files, left then right) is posed
+from its rectification and projection matrices (world = the left camera), and
+any other camera's frame is the world's. The camera's name is ``camera_name``,
+else the file's stem.
 """
 
 from __future__ import annotations
@@ -63,19 +65,54 @@ def _distortion(doc: dict, path: Path) -> np.ndarray | None:
     return common.distortion(data, f"{path}: distortion_coefficients.data")
 
 
+def _stereo_pose(docs: list[dict], paths: tuple[Path, ...]) -> np.ndarray | None:
+    """T_world_cam of the right camera of a ROS stereo pair (world = the left camera), or None.
+
+    ROS's stereo calibration (OpenCV's stereoRectify) writes R_i (``rectification_matrix``:
+    camera i -> its rectified frame) and P_i (``projection_matrix``), whose last column for
+    the right camera is ``P_r[:, 3] = [fx' Tx, fy' Ty, 0]``: the rectified right camera sits at
+    ``-(Tx, Ty, 0)`` in the rectified left frame. So ``p_r = R_r^T (R_l p_l + (Tx, Ty, 0))``.
+    """
+    if len(docs) != 2 or any("T_world_cam" in d for d in docs):
+        return None
+    try:
+        R_l, R_r = (_matrix(d, "rectification_matrix", p, (3, 3)) for d, p in zip(docs, paths))
+        P_l, P_r = (_matrix(d, "projection_matrix", p, (3, 4)) for d, p in zip(docs, paths))
+    except DatasetError:
+        return None
+    if P_r[0, 3] == 0 and P_r[1, 3] == 0 or P_l[0, 3] != 0 or P_l[1, 3] != 0:
+        return None
+    common.rotation(R_l, f"{paths[0]}: rectification_matrix")
+    common.rotation(R_r, f"{paths[1]}: rectification_matrix")
+    t = np.array([P_r[0, 3] / P_r[0, 0], P_r[1, 3] / P_r[1, 1], 0.0])
+    T_r_l = np.eye(4)
+    T_r_l[:3, :3] = R_r.T @ R_l
+    T_r_l[:3, 3] = R_r.T @ t
+    return common.inverse_rigid(T_r_l)
+
+
 def read(paths: tuple[Path, ...], texts: list[str]) -> list[Camera]:
-    """The cameras of ROS camera_info files, one per file."""
+    """The cameras of ROS camera_info files, one per file.
+
+    A pose is ``T_world_cam`` where a file has one. Two files without it that are
+    a ROS stereo pair (left, right: the right projection matrix holds the
+    baseline) put the world at the left camera and the right camera where the
+    rectification says; any other file without it sits at the world origin.
+    """
+    docs = [common.mapping(filestorage.read_yaml(p, t), f"{p}: the top level") for p, t in zip(paths, texts)]
+    right = _stereo_pose(docs, paths)
     cams = []
-    for path, text in zip(paths, texts):
-        doc = common.mapping(filestorage.read_yaml(path, text), f"{path}: the top level")
+    for i, (path, doc) in enumerate(zip(paths, docs)):
         size = (common.integer(common.require(doc, "image_width", str(path)), f"{path}: image_width"),
                 common.integer(common.require(doc, "image_height", str(path)), f"{path}: image_height"))
         name = doc.get("camera_name") or path.stem
         if not isinstance(name, str):
             raise DatasetError(f"{path}: camera_name = {name!r} is not a string")
         K = _matrix(doc, "camera_matrix", path, (3, 3))
-        T = np.eye(4) if "T_world_cam" not in doc else \
-            common.rigid(_matrix(doc, "T_world_cam", path, (4, 4)), f"{path}: T_world_cam")
+        if "T_world_cam" in doc:
+            T = common.rigid(_matrix(doc, "T_world_cam", path, (4, 4)), f"{path}: T_world_cam")
+        else:
+            T = right if (right is not None and i == 1) else np.eye(4)
         cams.append(common.camera(path, K, T, size, _distortion(doc, path), name))
     return cams
 

@@ -216,3 +216,31 @@ def test_the_opencv_3_and_4_yaml_directive(tmp_path, calibration):
     a, b = load_rig(tmp_path / "new.yml").cameras[0], load_rig(tmp_path / "old.yml").cameras[0]
     np.testing.assert_array_equal(a.T_world_cam, b.T_world_cam)
     np.testing.assert_array_equal(a.dist, b.dist)
+
+
+def test_ros_stereo_pair_posed_from_its_rectification(tmp_path):
+    """ROS's stereo calibration writes OpenCV's stereoRectify output as camera_info: the pair's pose follows."""
+    K2 = np.array([[510.0, 0.0, 318.0], [0.0, 511.0, 236.0], [0.0, 0.0, 1.0]])
+    D2 = np.array([-0.18, 0.05, -0.0004, 0.0009, 0.0])
+    R, _ = cv2.Rodrigues(np.array([0.02, -0.25, 0.01]))
+    T = np.array([-0.12, 0.005, 0.02])
+    R1, R2, P1, P2, *_ = cv2.stereoRectify(K_TRUE, DIST_TRUE, K2, D2, SIZE, R, T.reshape(3, 1))
+
+    def rows(M):
+        return ", ".join(repr(float(v)) for v in np.ravel(M))
+
+    def info(name, K, D, Rr, P):
+        return (f"image_width: 640\nimage_height: 480\ncamera_name: {name}\ncamera_matrix:\n  rows: 3\n  cols: 3\n"
+                f"  data: [{rows(K)}]\ndistortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n"
+                f"  data: [{rows(D)}]\nrectification_matrix:\n  rows: 3\n  cols: 3\n  data: [{rows(Rr)}]\n"
+                f"projection_matrix:\n  rows: 3\n  cols: 4\n  data: [{rows(P)}]\n")
+
+    (tmp_path / "left.yaml").write_text(info("left", K_TRUE, DIST_TRUE, R1, P1))
+    (tmp_path / "right.yaml").write_text(info("right", K2, D2, R2, P2))
+    left, right = load_rig([tmp_path / "left.yaml", tmp_path / "right.yaml"]).cameras
+    np.testing.assert_array_equal(left.T_world_cam, np.eye(4))
+    np.testing.assert_allclose(right.T_cam_world[:3, :3], R, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(right.T_cam_world[:3, 3], T, rtol=0, atol=1e-9)
+    p = np.random.default_rng(4).uniform([-0.3, -0.2, 0.8], [0.3, 0.2, 1.5], (20, 3))
+    rvec, _ = cv2.Rodrigues(R)
+    np.testing.assert_allclose(right.project(p), _project(p, rvec, T, K2, D2), rtol=0, atol=1e-9)
