@@ -155,6 +155,11 @@ class BallisticEstimate:
             + ([self.spin_radps] if self.spin_radps is not None else [])
         return np.concatenate(parts), self.cov_full
 
+    def full_state_at(self, t_s: float) -> tuple[FloatArray, FloatArray]:
+        """`state_at` with the estimated parameters: [p, v, (k), (omega)] and its full covariance
+        at `t_s` (the parameters are constant; their covariance with [p, v] is carried)."""
+        return self._propagated(t_s, full=True)
+
     def state_at(self, t_s: float) -> tuple[FloatArray, FloatArray]:
         """Mean (6,) and covariance (6, 6) of [p, v] at `t_s` [s] (forward or back).
 
@@ -170,6 +175,9 @@ class BallisticEstimate:
             `t_s` is not a finite real number (a string, a bool, None, an array
             or a complex is refused), or is beyond the horizon.
         """
+        return self._propagated(t_s, full=False)
+
+    def _propagated(self, t_s: object, full: bool) -> tuple[FloatArray, FloatArray]:
         if isinstance(t_s, np.ndarray) and t_s.ndim > 0:
             raise InvalidInputError(f"t_s must be one time [s], got an array of shape {t_s.shape}")
         t = as_float(t_s, "t_s")
@@ -182,8 +190,8 @@ class BallisticEstimate:
             mean = mean.copy()
             mean[6] = max(mean[6], 0.0)
         x_new, Phi = self.model.propagate_state_jacobian(mean, t - self.t_s, layout)
-        J = Phi[:6]
-        return x_new[:6], J @ cov @ J.T
+        J = Phi if full else Phi[:6]
+        return (x_new if full else x_new[:6]), J @ cov @ J.T
 
     def crossing(self, plane: Plane, *, after_t_s: float | None = None) -> Crossing:
         """The first crossing of `plane` after `after_t_s` (default: the first frame used).

@@ -10,12 +10,11 @@ From the first ``n_frames`` of a shot:
    with p(t; x) the drag + Magnus flight (`estim.ballistic.motion`, eq. 1 there, with the
    ball's constants and the priors' gravity `config.g`), sigma_i the learned noise of
    frame i, and (mu, L L^T) the population prior of theta = (k, omega) rotated into the
-   world by the shot's heading. Backends: ``"gtsam"`` (a factor graph over P(0), V(0),
-   K(0), W(0) solved by Levenberg-Marquardt; covariance from the Hessian of the
-   linearised graph), ``"lm"`` (the same objective for all shots at once, vectorised,
-   used by the fast paths) and ``"ukf"`` (the library's filterpy unscented Kalman filter,
-   `estim.estimate_ballistic` over a `PointModel`, under the same prior made diagonal,
-   `ballistic_prior`).
+   world by the shot's heading. Backends: ``"gtsam"`` (the library's GTSAM smoother,
+   `estim.estimate_ballistic` over a `PointModel` with the prior as a `ParamPrior`,
+   `joint_prior`), ``"lm"`` (the same objective for all shots at once, vectorised, used by
+   the fast paths) and ``"ukf"`` (the library's filterpy unscented Kalman filter, under the
+   same prior).
 2. **Unscented propagation** of the estimate's Gaussian, joined with the bounce map's
    residual noise (`LinearBounce.cov_v_out`), through the flight, the bounce on the table
    plane and on to the rising crossing of ``z_cross_m`` (`rollout`); the point prediction
@@ -29,9 +28,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import K, P, V, W
 
 from estim.ballistic import ParamPrior, PointModel, estimate_ballistic
 from estim.ballistic.motion import FULL_DIM, STATE_DIM
@@ -132,85 +129,37 @@ def fit_map_lm(windows: Sequence[tuple[FloatArray, FloatArray]], priors: FlightP
     return sol.x, np.linalg.inv(jtj)
 
 
-def _measurement_factor(t_rel: FloatArray, p: FloatArray, sigma: FloatArray, g: float) -> gtsam.CustomFactor:
-    """All window frames on (P(0), V(0), K(0), W(0)): e = p(t_i; x) - z_i, (3n,) [m]."""
-    noise = gtsam.noiseModel.Diagonal.Sigmas(sigma.ravel())
-
-    def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> FloatArray:
-        x = np.r_[values.atPoint3(P(0)), values.atVector(V(0)), values.atDouble(K(0)), values.atVector(W(0))]
-        s, phi = propagate(x[None, :STATE_DIM], x[None, STATE_DIM:], t_rel, sensitivities=jacobians is not None,
-                           max_step_s=0.0081, g=g)
-        if jacobians is not None:
-            j = phi[0, :, :3, :].reshape(-1, N_X)
-            jacobians[0], jacobians[1] = j[:, 0:3], j[:, 3:6]
-            jacobians[2], jacobians[3] = j[:, 6:7], j[:, 7:10]
-        return (s[0, :, :3] - p).ravel()
-
-    return gtsam.CustomFactor(noise, [P(0), V(0), K(0), W(0)], error)
-
-
-def _prior_factor(mean_w: FloatArray, cov_w: FloatArray) -> gtsam.CustomFactor:
-    """The population prior on (K(0), W(0)): e = theta - mu_world, noise N(0, cov_world)."""
-    noise = gtsam.noiseModel.Gaussian.Covariance(cov_w)
-    j_k = np.array([[1.0], [0.0], [0.0], [0.0]])
-    j_w = np.vstack([np.zeros((1, 3)), np.eye(3)])
-
-    def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> FloatArray:
-        if jacobians is not None:
-            jacobians[0], jacobians[1] = j_k, j_w
-        return np.r_[values.atDouble(K(0)), values.atVector(W(0))] - mean_w
-
-    return gtsam.CustomFactor(noise, [K(0), W(0)], error)
-
-
 def fit_map_gtsam(t_rel: FloatArray, p: FloatArray, priors: FlightPriors) -> tuple[FloatArray, FloatArray]:
-    """Eq. (1) for one shot as a GTSAM factor graph; x (10,) and its covariance (10, 10)."""
+    """Eq. (1) for one shot by the library's GTSAM backend: `estim.estimate_ballistic` over a
+    `PointModel` (each frame with its learned noise), estimating drag and spin under the
+    population prior (`joint_prior`, the full Gaussian); x (10,) and its covariance (10, 10) at
+    the window's first frame (the smoothed state carried back through the model)."""
     x0 = initial_guess(t_rel, p, priors)
-    mean_w, cov_w = priors.theta_prior_world(x0[3:6])
-    graph = gtsam.NonlinearFactorGraph()
-    graph.add(_measurement_factor(t_rel, p, priors.sigma_for(t_rel.shape[0]), priors.config.g))
-    graph.add(_prior_factor(mean_w, cov_w))
-    initial = gtsam.Values()
-    initial.insert(P(0), x0[:3])
-    initial.insert(V(0), x0[3:6])
-    initial.insert(K(0), float(x0[6]))
-    initial.insert(W(0), x0[7:])
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(40)
-    params.setRelativeErrorTol(1e-10)
-    params.setAbsoluteErrorTol(1e-12)
-    result = gtsam.LevenbergMarquardtOptimizer(graph, initial, params).optimize()
-    x = np.r_[result.atPoint3(P(0)), result.atVector(V(0)), result.atDouble(K(0)), result.atVector(W(0))]
-    ordering = gtsam.Ordering()
-    for key in (P(0), V(0), K(0), W(0)):
-        ordering.push_back(key)
-    hessian, _ = graph.linearize(result).hessian(ordering)
-    return x, np.linalg.inv(hessian)
+    sigma = np.broadcast_to(priors.sigma_for(t_rel.shape[0]), p.shape)
+    cov = np.zeros((t_rel.shape[0], 3, 3))
+    cov[:, [0, 1, 2], [0, 1, 2]] = sigma ** 2
+    est = estimate_ballistic(PointModel(sigma_m=float(sigma.mean())), PointTrack(t_rel, p, cov), "gtsam_drag_spin",
+                             prior=joint_prior(priors, x0[3:6]), magnus_k=MAGNUS_K, g=priors.config.g)
+    return est.full_state_at(float(t_rel[0]))
 
 
-def ballistic_prior(priors: FlightPriors, v0: FloatArray) -> ParamPrior:
-    """The population prior of (k, omega) for a shot whose first velocity is `v0` (3,) [m/s], as the
-    `estim.ballistic.ParamPrior` of the library's estimators.
-
-    A ParamPrior is diagonal with one spin standard deviation for all three axes: the means and
-    the drag's standard deviation are those of `FlightPriors.theta_prior_world`; the spin's is the
-    largest of its three axes (so the prior is nowhere tighter than the learned one); the
-    correlations between drag and spin are dropped."""
+def joint_prior(priors: FlightPriors, v0: FloatArray) -> ParamPrior:
+    """The population prior of (k, omega) for a shot whose first velocity is `v0` (3,) [m/s], as
+    the library's `ParamPrior`: the full Gaussian of `FlightPriors.theta_prior_world`."""
     mean_w, cov_w = priors.theta_prior_world(v0)
-    sd = np.sqrt(np.diag(cov_w))
-    return ParamPrior(float(mean_w[0]), float(sd[0]), tuple(float(c) for c in mean_w[1:]), float(sd[1:].max()))
+    return ParamPrior.gaussian(mean_w, cov_w)
 
 
 def fit_ukf(t_s: FloatArray, p: FloatArray, priors: FlightPriors) -> tuple[float, FloatArray, FloatArray]:
     """The library's filterpy UKF (`estim.estimate_ballistic(..., "ukf_drag_spin")`) over the window's
-    points, each with its frame's noise, under `ballistic_prior`; returns the time [s] of the
+    points, each with its frame's noise, under `joint_prior`; returns the time [s] of the
     last frame, the filtered (p, v, k, omega) (10,) there and its covariance (10, 10)."""
     x0 = initial_guess(t_s - t_s[0], p, priors)
     sigma = priors.sigma_for(t_s.shape[0])
     cov = np.zeros((t_s.shape[0], 3, 3))
     cov[:, [0, 1, 2], [0, 1, 2]] = sigma ** 2
     est = estimate_ballistic(PointModel(sigma_m=float(sigma.mean())), PointTrack(t_s, p, cov), "ukf_drag_spin",
-                             prior=ballistic_prior(priors, x0[3:6]), magnus_k=MAGNUS_K, g=priors.config.g)
+                             prior=joint_prior(priors, x0[3:6]), magnus_k=MAGNUS_K, g=priors.config.g)
     return float(est.t_s), np.r_[est.mean, est.drag_k_per_m, est.spin_radps], np.asarray(est.cov_full)
 
 

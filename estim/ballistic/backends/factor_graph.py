@@ -286,6 +286,8 @@ def batch_dynamics_factors(dts_s: FloatArray, model: BallisticModel, layout: Par
 def parameter_priors(layout: ParamLayout, prior: ParamPrior | None) -> list:
     """Priors on K(0) and W(0) for the estimated parameters."""
     prior = prior or DEFAULT_PRIOR
+    if prior.joint_cov is not None:
+        return [_joint_parameter_prior(layout, prior)]
     out = []
     if layout.drag:
         out.append(gtsam.PriorFactorDouble(K(0), prior.drag_mean_per_m,
@@ -294,6 +296,27 @@ def parameter_priors(layout: ParamLayout, prior: ParamPrior | None) -> list:
         out.append(gtsam.PriorFactorVector(W(0), np.array(prior.spin_mean_radps),
                                            gtsam.noiseModel.Isotropic.Sigma(3, prior.spin_std_radps)))
     return out
+
+
+def _joint_parameter_prior(layout: ParamLayout, prior: ParamPrior) -> gtsam.NonlinearFactor:
+    """The correlated Gaussian prior of the estimated (k, omega) as one factor on K(0) and/or W(0).
+
+    Written as a Python factor: GTSAM's prior factors take one key, and this one runs once
+    per linearisation of the graph, not per frame."""
+    mean, cov = prior.mean(layout), prior.cov(layout)
+    keys = ([K(0)] if layout.drag else []) + ([W(0)] if layout.spin else [])
+    jac = {K(0): np.eye(mean.size)[:, :1], W(0): np.eye(mean.size)[:, -3:]}
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians: list | None) -> FloatArray:
+        parts = ([np.array([values.atDouble(K(0))])] if layout.drag else []) + \
+            ([np.asarray(values.atVector(W(0)))] if layout.spin else [])
+        x = np.concatenate(parts)
+        if jacobians is not None:
+            for i, key in enumerate(keys):
+                jacobians[i] = jac[key]
+        return x - mean
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Gaussian.Covariance(cov), keys, error)
 
 
 def insert_parameters(values: gtsam.Values, x_aug: FloatArray, layout: ParamLayout) -> None:

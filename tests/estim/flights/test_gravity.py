@@ -11,7 +11,7 @@ from estim.ballistic.motion import DEFAULT_G
 from estim.errors import InvalidInputError
 from estim.flights.benchmark import learn_fold_priors
 from estim.flights.bounce import LinearBounce
-from estim.flights.predictor import ballistic_prior
+from estim.flights.predictor import joint_prior
 from estim.flights.priors import ModelConfig
 from estim.flights.rollout import rollout
 from estim.flights.table import TableSurface
@@ -41,12 +41,18 @@ def test_prepared_fits_and_config_must_share_gravity(tt_prep):
         learn_fold_priors(tt_prep, 0, 20, ModelConfig(g=9.81))
 
 
-def test_ballistic_prior_is_the_flights_prior_made_diagonal(tt_prep):
+def test_joint_prior_is_the_flights_prior(tt_prep):
+    """The library's estimators get the learned prior whole: its mean and its full covariance."""
+    from estim.ballistic.models import ParamLayout
+
     priors = learn_fold_priors(tt_prep, 0, 20, ModelConfig())
     v0 = np.array([0.5, 4.0, 1.2])
     mean, cov = priors.theta_prior_world(v0)
-    p = ballistic_prior(priors, v0)
+    p = joint_prior(priors, v0)
     assert isinstance(p, ParamPrior)
-    assert p.drag_mean_per_m == pytest.approx(mean[0]) and p.drag_std_per_m == pytest.approx(np.sqrt(cov[0, 0]))
-    np.testing.assert_allclose(p.spin_mean_radps, mean[1:])
-    assert p.spin_std_radps == pytest.approx(np.sqrt(np.diag(cov)[1:]).max())
+    both = ParamLayout(drag=True, spin=True)
+    np.testing.assert_allclose(p.mean(both), mean, rtol=1e-12)
+    np.testing.assert_allclose(p.cov(both), 0.5 * (cov + cov.T), rtol=1e-12)
+    assert abs(p.cov(both)[0, 1:]).max() > 0                   # the drag-spin correlations are kept
+    np.testing.assert_allclose(p.cov(ParamLayout(spin=True)), cov[1:, 1:], rtol=1e-12)
+    assert p.drag_std_per_m == pytest.approx(np.sqrt(cov[0, 0]))
