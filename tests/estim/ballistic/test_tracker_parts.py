@@ -203,3 +203,21 @@ def test_parts_that_break_the_protocol_are_named(rig):
         RestartPolicy(max_refused_in_a_row=True)
     with pytest.raises(InvalidInputError, match="refine"):
         Tracker(sensor, motion, FilterBackend("ukf", sensor, motion)).refine()
+
+
+def test_a_joint_prior_is_checked_and_kept_whole():
+    from estim.ballistic import ParamPrior
+
+    C = np.diag([0.01, 400.0, 900.0, 100.0])
+    C[0, 2] = C[2, 0] = 1.5
+    prior = ParamPrior.gaussian([0.1, 0.0, -50.0, 0.0], C)
+    both = ParamLayout(drag=True, spin=True)
+    np.testing.assert_array_equal(prior.cov(both), C)
+    np.testing.assert_array_equal(prior.cov(ParamLayout(drag=True)), C[:1, :1])
+    assert prior.spin_std_radps == 30.0 and prior.spin_mean_radps == (0.0, -50.0, 0.0)
+    with pytest.raises(InvalidInputError, match="positive definite"):
+        ParamPrior.gaussian(np.zeros(4), -np.eye(4))
+    with pytest.raises(InvalidInputError, match="mean \\(4,\\)"):
+        ParamPrior.gaussian(np.zeros(3), np.eye(4))
+    with pytest.raises(InvalidInputError, match="joint_cov"):
+        ParamPrior(joint_cov=((1.0, 2.0), (3.0, 4.0)))
