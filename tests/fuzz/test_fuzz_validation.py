@@ -49,7 +49,7 @@ def test_as_int(count_case, value, lo):
     count_case()
     ok, n = outcome(as_int, value, "n", min=lo)
     if ok:
-        assert type(n) is int and not _is_bool(value) and float(value) == n
+        assert type(n) is int and not _is_bool(value) and n == value   # exact (a float cannot hold 2**53 + 1)
         assert lo is None or n >= lo
     elif isinstance(value, (int, np.integer)) and not _is_bool(value) and (lo is None or value >= lo):
         raise AssertionError(f"as_int refused the integer {value!r}: {n}")
