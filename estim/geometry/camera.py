@@ -37,6 +37,22 @@ _GL_TO_CV = np.diag([1.0, -1.0, -1.0])
 # ``cam1``, ... by their index, so unnamed cameras can form a rig.
 DEFAULT_CAMERA_NAME = "cam"
 
+
+def _named(cams: tuple[Camera, ...]) -> tuple[Camera, ...]:
+    """The cameras with every unnamed one called ``cam<i>`` by its index, or, when a named camera
+    of the rig already has that name, the next ``cam<j>`` no camera has."""
+    taken = {cam.name for cam in cams if cam.name != DEFAULT_CAMERA_NAME}
+    out = []
+    for i, cam in enumerate(cams):
+        if cam.name == DEFAULT_CAMERA_NAME:
+            j = i
+            while f"cam{j}" in taken:
+                j += 1
+            taken.add(f"cam{j}")
+            cam = Camera(cam.K, cam.T_world_cam, cam.size_px, cam.dist, f"cam{j}")
+        out.append(cam)
+    return tuple(out)
+
 # How far from orthonormal a printed rotation may be for `Camera.from_opengl_pose`
 # to replace it by the nearest rotation: max |R^T R - I| (the thesis's eq. 4.10,
 # printed to 4 decimals, is orthonormal to ~1e-4).
@@ -464,8 +480,7 @@ class Rig:
         if len(cams) >= 2 and np.linalg.norm(centres - centres[0], axis=1).max() < 1e-9:
             raise GeometryError(f"{type(self).__name__}: all cameras have the same centre (zero baseline): "
                                 "depth is unobservable")
-        cams = tuple(cam if cam.name != DEFAULT_CAMERA_NAME else
-                     Camera(cam.K, cam.T_world_cam, cam.size_px, cam.dist, f"cam{i}") for i, cam in enumerate(cams))
+        cams = _named(cams)
         names = [cam.name for cam in cams]
         if len(set(names)) != len(names):
             raise InvalidInputError(f"camera names must be distinct (they identify the cameras), got {names}")

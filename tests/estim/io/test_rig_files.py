@@ -248,8 +248,11 @@ def test_unnamed_cameras_form_a_rig_named_by_index():
     b = estim.Camera.look_at(K, (-1.0, -2.0, 1.5), (0.0, 0.0, 0.5), (640, 480))
     assert estim.Rig([a, b]).names == ("cam0", "cam1")
     assert estim.StereoRig(a, b).cam_b.name == "cam1"
+    # an unnamed camera never takes a name a named camera of the rig has
+    named = estim.Camera.look_at(K, (1, 0, 0), (0, 0, 0), (640, 480), name="cam1")
+    assert estim.Rig([named, b]).names == ("cam1", "cam2")
     with pytest.raises(InvalidInputError, match="distinct"):
-        estim.Rig([estim.Camera.look_at(K, (1, 0, 0), (0, 0, 0), (640, 480), name="cam1"), b])
+        estim.Rig([named, estim.Camera.look_at(K, (-1, 0, 0), (0, 0, 0), (640, 480), name="cam1")])
 
 
 def test_from_opencv_and_to_opencv_are_inverse():
