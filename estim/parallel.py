@@ -52,6 +52,8 @@ its own type. Ctrl-C (`KeyboardInterrupt`) cancels every future of the map on th
 cluster and, for a cluster started here, shuts it down, before it propagates:
 callers write their outputs only after `parallel_map` returned, so nothing is
 written half-done.
+
+One idea, so one module despite its length: running independent tasks in order, serially or on Dask.
 """
 
 from __future__ import annotations

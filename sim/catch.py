@@ -25,6 +25,8 @@ is simulated too, but not needed for the verdict. Outcomes: "caught"; "missed" (
 approach stayed outside the radius); "unreachable" (the predicted crossing was
 outside the arm's reach when the ball arrived); "lost" (the cameras never gave
 the estimator enough frames to predict anything).
+
+One idea, so one module despite its length: the closed catch loop.
 """
 
 from __future__ import annotations

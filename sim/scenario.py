@@ -7,6 +7,8 @@ links there); any other TOML file of the same schema can be loaded by path.
 Every field is checked on load; a bad file raises `ScenarioError` whose
 message names the file and the dotted field, e.g.
 ``tennis.toml: ball.mass_kg must be > 0, got -1``.
+
+One idea, so one module despite its length: the scenario file schema and its checks.
 """
 
 from __future__ import annotations

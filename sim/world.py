@@ -40,6 +40,8 @@ is at or below the ground (z <= radius). `Flight.t_ground_s` records that
 step's time; every later frame has NaN position and velocity (the ballistic
 ground truth no longer exists) and is rendered without the ball (it is moved
 beyond the cameras' far plane), so detections there are NaN too.
+
+One idea, so one module despite its length: the pybullet throw world.
 """
 
 from __future__ import annotations

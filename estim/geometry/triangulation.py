@@ -17,6 +17,8 @@ solution; a point seen by fewer than two cameras cannot be triangulated.
 Everything is computed element by element over the points (a few dozen vector
 operations per camera and iteration, no per-point Python and no batched LAPACK
 call), which is what makes the batch cheap.
+
+One idea, so one module despite its length: batch triangulation (three methods, their degeneracies and their covariance).
 """
 
 from __future__ import annotations

@@ -6,6 +6,8 @@ deterministically (fixed zip timestamps, sorted members, no pickles) and atomica
 interrupted write leaves nothing. One validator (`_validate`) serves the loader and
 the saver: a truncated, corrupt, mis-shaped, wrong-typed or wrong-version file
 raises `DatasetError`, and `save_dataset` refuses what `load_dataset` would refuse.
+
+One idea, so one module despite its length: the dataset file format (writer, loader and their one validator).
 """
 
 from __future__ import annotations

@@ -106,6 +106,8 @@ Cost (what the time goes to)
     tried), about 70 ms of CPU each on the 2-core machine, most of it in Eigen's
     matrix-product kernel, against about 25 ms for building the graph, the pilot
     and the network.
+
+One idea, so one module despite its length: fitting a network's nodes from measured samples (both methods share the samples' checks and the node layout).
 """
 
 from __future__ import annotations

@@ -27,6 +27,8 @@ Storage
     Nodes are saved as float32 (dv + dm + dm*dv values: 15 floats = 60 bytes per
     node for dv = dm = 3, against the paper's 80 bytes) and computed with in
     float64 after loading. ``save(..., dtype="float64")`` keeps full precision.
+
+One idea, so one module despite its length: the stored network and its open-loop map, with the lookup it needs.
 """
 
 from __future__ import annotations

@@ -1,4 +1,7 @@
-"""The scene: rig, ground, catch plane, camera frames (images, detections) and the true ball."""
+"""The scene: rig, ground, catch plane, camera frames (images, detections) and the true ball.
+
+One idea, so one module despite its length: the scene's Rerun entities.
+"""
 
 from __future__ import annotations
 

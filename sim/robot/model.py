@@ -57,6 +57,8 @@ axis   range [deg]     [deg/s]     [N m]
 5      -120 .. 120     300         200
 6      -300 .. 300     400         100
 =====  ==============  ==========  ========
+
+One idea, so one module despite its length: the catching arm's model, from its parameters to its URDF.
 """
 
 from __future__ import annotations

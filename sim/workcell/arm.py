@@ -33,6 +33,8 @@ The approximate model (`ArmGeometry.perturbed`) scales the link lengths (+2 %
 upper arm, -2 % forearm by default) and shifts the column zero: it is what the
 measuring procedure uses to move to the grid's Cartesian points (inverse
 kinematics); neither the network nor the plant ever sees the true geometry.
+
+One idea, so one module despite its length: the SCARA arm (geometry, kinematics, repeatability, body).
 """
 
 from __future__ import annotations

@@ -32,6 +32,8 @@ Visual coordinates (`n_visual`): 3 gives the paper's ``(x_left, x_right, mean
 y) = (u_l, u_r, (v_l + v_r) / 2)``; 4 gives ``(u_l, v_l, u_r, v_r)`` [px].
 A camera that does not see both LEDs makes the whole c NaN (and the
 `Observation` says which camera and why).
+
+One idea, so one module despite its length: the workcell world (arm, table, cameras, LEDs, observation).
 """
 
 from __future__ import annotations

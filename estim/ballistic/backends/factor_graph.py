@@ -43,6 +43,8 @@ sensor noise squared) that keeps the dynamics near-hard but factorisable. The
 floor's effect on the thesis throw's crossing is far below a micrometre (the
 tests bound it). With it gtsam's Cholesky-based ``Marginals`` reports an "indeterminate
 system", so every factorisation here is QR.
+
+One idea, so one module despite its length: the GTSAM factors of the flight dynamics, for batch and online graphs.
 """
 
 from __future__ import annotations

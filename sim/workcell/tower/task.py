@@ -4,6 +4,8 @@
 (`sim.workcell.tower`, steps 2 and 3 of the package docstring): `goto` positions the end point
 (`estim.jacnet.position`), `align_wrist` turns the wrist until the LED line's image is parallel
 to a block's edge, `sweep` moves the column over the tower, and `place` puts the held block on it.
+
+One idea, so one module despite its length: the tower task's controller.
 """
 
 from __future__ import annotations
