@@ -174,6 +174,17 @@ class _Search:
         f, m = self.parts(X)
         return f + PENALTY * m.violation(self.min_margin_px)
 
+    def parameters_of(self, cameras: Sequence[Camera]) -> FloatArray:
+        """The parameter row (6 N,) closest to a given rig: each centre clipped into the region's box, its
+        target the point of its optical axis nearest the flights' centroid, clipped into the targets' box."""
+        lo, hi = np.array(self.bounds).T
+        centroid = self.problem.flight_samples.mean(axis=0)
+        rows = []
+        for cam in cameras:
+            c, axis = cam.T_world_cam[:3, 3], cam.T_world_cam[:3, 2]
+            rows.append(np.r_[c, c + axis * max(float((centroid - c) @ axis), 0.1)])
+        return np.clip(np.concatenate(rows), lo, hi)
+
     def scaled_margins(self, x: FloatArray) -> FloatArray:
         """Every camera's margins, each scaled to its requirement (SLSQP's inequalities, >= 0)."""
         _, m = self.parts(x[None])
@@ -235,7 +246,8 @@ def design_rig(
         The ball's image inside every image by this much [px]; the camera centres this far from
         every flight and crossing point [m].
     reference : sequence of Camera, optional
-        A rig to evaluate on the same problem (the scenario's own); also scales the objective.
+        A rig to evaluate on the same problem (the scenario's own); it scales the objective and,
+        when feasible, joins every start's first population (as look-at parameters).
     seed : int
         Seeds every start (the result is a function of the inputs and the seed).
     objective_throws : int, optional
@@ -275,11 +287,13 @@ def design_rig(
     scale = max(abs(ref.objective), 1e-4) if ref is not None else 1e-3
     scored = problem if objective_throws is None else problem.first_throws(objective_throws)
     search = _Search(problem, scored, region, objective, catch_radius_m, min_margin_px, min_distance_m, scale)
+    # a feasible reference rig joins every start's first population: the design is never worse than it
+    x0 = search.parameters_of(reference) if ref is not None and ref.feasible else None
     starts = []
     for child in np.random.SeedSequence(seed).spawn(n_starts):
         res = differential_evolution(search.penalised, search.bounds, maxiter=maxiter, popsize=popsize, tol=1e-8,
                                      rng=np.random.default_rng(child), polish=False, vectorized=True,
-                                     updating="deferred", init="latinhypercube")
+                                     updating="deferred", init="latinhypercube", x0=x0)
         starts.append((float(res.fun), np.asarray(res.x)))
     best_f, best_x = min(starts, key=lambda s: s[0])
     polished = False

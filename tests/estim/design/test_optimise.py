@@ -70,3 +70,9 @@ def test_bad_options_are_refused():
         design_rig(INTR, T_S, thesis_state(), PLANE, sigma_px=0.5, region=REGION, objective="margin")
     with pytest.raises(InvalidInputError, match="sigma_px"):
         design_rig(INTR, T_S, thesis_state(), PLANE, sigma_px=0.0, region=REGION)
+
+
+def test_a_feasible_reference_joins_the_search_so_the_design_is_never_worse(rig):
+    d = run(seed=0, reference=rig.cameras, maxiter=1, n_starts=1)
+    assert d.reference.feasible
+    assert d.design.objective <= d.reference.objective * (1 + 1e-12)
