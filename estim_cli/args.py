@@ -3,11 +3,18 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any, Protocol
 
 from estim.errors import EstimError
 from estim.validation import as_float, as_int
 
-__all__ = ["Parser", "add_executor_options", "check_common_args", "executor"]
+__all__ = ["Parser", "Subcommands", "add_executor_options", "check_common_args", "executor"]
+
+
+class Subcommands(Protocol):
+    """What ``parser.add_subparsers()`` returns, as each command module uses it (``add_parser``)."""
+
+    def add_parser(self, name: str, **kwargs: Any) -> argparse.ArgumentParser: ...
 
 
 class Parser(argparse.ArgumentParser):

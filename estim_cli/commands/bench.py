@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from estim_cli.args import Subcommands
 from estim_cli.outputs import Outputs
 
 BENCHES = {
@@ -19,7 +20,7 @@ BENCHES = {
 }
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: Subcommands) -> None:
     """Add ``estim bench`` and its four benchmarks."""
     bench = sub.add_parser("bench", help="benchmarks (measured, not asserted)")
     bsub = bench.add_subparsers(dest="bench_command", required=True)

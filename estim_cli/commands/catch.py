@@ -6,11 +6,11 @@ import argparse
 from pathlib import Path
 
 from estim.errors import EstimError
-from estim_cli.args import add_executor_options, executor
+from estim_cli.args import Subcommands, add_executor_options, executor
 from estim_cli.outputs import Outputs
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: Subcommands) -> None:
     """Add ``estim catch``."""
     catch = sub.add_parser("catch", help="catch a thrown ball: cameras, estimator, arm, in closed loop")
     catch.add_argument("--scenario", default="lund2002", help="built-in scenario name or .toml path")

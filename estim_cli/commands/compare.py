@@ -5,11 +5,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from estim_cli.args import add_executor_options, executor
+from estim_cli.args import Subcommands, add_executor_options, executor
 from estim_cli.outputs import Outputs
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: Subcommands) -> None:
     """Add ``estim compare``."""
     cmp_ = sub.add_parser("compare", help="every ballistic estimator on the same seeded throws")
     cmp_.add_argument("scenario", help="built-in scenario name or a .toml path")

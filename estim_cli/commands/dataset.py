@@ -5,11 +5,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from estim_cli.args import add_executor_options, executor
+from estim_cli.args import Subcommands, add_executor_options, executor
 from estim_cli.outputs import Outputs
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: Subcommands) -> None:
     """Add ``estim dataset make`` and ``estim dataset info``."""
     p = sub.add_parser("dataset", help="make or inspect dataset files")
     dsub = p.add_subparsers(dest="dataset_command", required=True)

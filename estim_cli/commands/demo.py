@@ -6,10 +6,11 @@ import argparse
 from pathlib import Path
 
 from estim.errors import EstimError
+from estim_cli.args import Subcommands
 from estim_cli.outputs import Outputs
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: Subcommands) -> None:
     """Add ``estim demo``."""
     demo = sub.add_parser("demo", help="the main job: `estim catch` of lund2002 with its recording in out/")
     demo.add_argument("--out-dir", type=Path, default=Path("out"), help="where to write (default ./out; rewritten)")

@@ -31,12 +31,13 @@ import numpy as np
 
 from estim.errors import EstimError
 from estim.validation import as_int
+from estim_cli.args import Subcommands
 from estim_cli.outputs import Outputs
 
 GROW_REGION_M = 2.0
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: Subcommands) -> None:
     """Add ``estim design rig``."""
     design = sub.add_parser("design", help="design a rig: camera poses of the smallest crossing bound")
     dsub = design.add_subparsers(dest="design_command", required=True)

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import argparse
 
+from estim_cli.args import Subcommands
 from estim_cli.outputs import Outputs
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: Subcommands) -> None:
     """Add ``estim estimators``."""
     p = sub.add_parser("estimators", help="list the backends, what each can do, and every estimator name")
     p.add_argument("--markdown", action="store_true", help="print the capability table as Markdown")

@@ -9,11 +9,11 @@ import argparse
 from pathlib import Path
 
 from estim.validation import as_int
-from estim_cli.args import add_executor_options, executor
+from estim_cli.args import Subcommands, add_executor_options, executor
 from estim_cli.outputs import Outputs
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: Subcommands) -> None:
     """Add ``estim flights``."""
     flights = sub.add_parser("flights", help="real measured flights: the table-tennis benchmark (5-fold CV)")
     flights.add_argument("dataset", choices=("table-tennis",), help="the data set (table-tennis: 167 shots, 125 Hz)")

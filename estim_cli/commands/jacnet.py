@@ -7,11 +7,11 @@ from pathlib import Path
 
 from estim.errors import EstimError
 from estim.validation import as_int
-from estim_cli.args import add_executor_options, executor
+from estim_cli.args import Subcommands, add_executor_options, executor
 from estim_cli.outputs import Outputs
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: Subcommands) -> None:
     """Add ``estim jacnet`` and its ``tower`` and ``learn`` subcommands."""
     jac = sub.add_parser("jacnet", help="the network of Jacobians: Tables I and II, camera bump, storage, scale")
     jac.add_argument("--fit", default="both", choices=("finite_difference", "factor_graph", "both"))

@@ -15,10 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
+from estim_cli.args import Subcommands
 from estim_cli.outputs import Outputs
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: Subcommands) -> None:
     """Add ``estim rig show`` and ``estim rig view``."""
     rig = sub.add_parser("rig", help="a calibrated rig from OpenCV, ROS, Kalibr or estim files: print or record it")
     rsub = rig.add_subparsers(dest="rig_command", required=True)

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import argparse
 
+from estim_cli.args import Subcommands
 from estim_cli.outputs import Outputs
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: Subcommands) -> None:
     """Add ``estim scenarios``."""
     p = sub.add_parser("scenarios", help="list the built-in scenarios")
     p.set_defaults(run=run)

@@ -6,11 +6,11 @@ import argparse
 from pathlib import Path
 
 from estim.errors import EstimError
-from estim_cli.args import add_executor_options, executor
+from estim_cli.args import Subcommands, add_executor_options, executor
 from estim_cli.outputs import Outputs
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: Subcommands) -> None:
     """Add ``estim sweep``."""
     sweep = sub.add_parser("sweep", help="catch rate and crossing RMSE against one or two design parameters")
     sweep.add_argument("scenario", help="built-in scenario name or a .toml path")

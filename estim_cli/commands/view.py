@@ -6,10 +6,11 @@ import argparse
 from pathlib import Path
 
 from estim.errors import EstimError
+from estim_cli.args import Subcommands
 from estim_cli.outputs import Outputs
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: Subcommands) -> None:
     """Add ``estim view``."""
     view = sub.add_parser("view", help="write a Rerun recording of a dataset (or open the viewer)")
     view.add_argument("file", type=Path, help="dataset file (.npz)")

@@ -35,7 +35,7 @@ with c_output_silenced():
 from estim.errors import InvalidInputError
 from estim.typing import ArrayLike, FloatArray
 from estim.validation import as_float_array
-from sim.robot.kinematics import IKResult, _check_T, forward_kinematics, inverse_kinematics, lund2002_T_world_base
+from sim.robot.kinematics import IKResult, check_transform, forward_kinematics, inverse_kinematics, lund2002_T_world_base
 from sim.robot.model import CAPTURE_LINK, JOINT_NAMES, URDF_PATH, ArmParameters
 
 
@@ -147,7 +147,7 @@ class CatchingArm:
         self.client = client
         self.params = ArmParameters() if params is None else params
         self.T_world_base = (lund2002_T_world_base() if T_world_base is None
-                             else _check_T(T_world_base, "T_world_base").copy())
+                             else check_transform(T_world_base, "T_world_base").copy())
         self.T_world_base.setflags(write=False)
         if not (math.isfinite(position_gain) and 0.0 < position_gain <= 1.0):
             raise InvalidInputError(f"position_gain must be in (0, 1], got {position_gain!r}")

@@ -72,7 +72,8 @@ def make_T_world_base(position_m: ArrayLike, yaw_rad: float) -> FloatArray:
     return T
 
 
-def _check_T(T: ArrayLike, name: str) -> FloatArray:
+def check_transform(T: ArrayLike, name: str) -> FloatArray:
+    """`T` as a (4, 4) float array, refused unless it is a rigid transform (named `name` in the error)."""
     arr = as_float_array(T, name, (4, 4))
     R = arr[:3, :3]
     if not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0 or not np.allclose(arr[3], [0, 0, 0, 1]):
@@ -129,7 +130,7 @@ def forward_kinematics(
     """
     T = link_transforms(q_rad, params)[CAPTURE_LINK]
     if T_world_base is not None:
-        T = _check_T(T_world_base, "T_world_base") @ T
+        T = check_transform(T_world_base, "T_world_base") @ T
     return T
 
 
@@ -291,7 +292,7 @@ def inverse_kinematics(
     p = ArmParameters() if params is None else params
     if (approach_world is None) == (R_world_capture is None):
         raise InvalidInputError("give exactly one of approach_world and R_world_capture")
-    T_wb = np.eye(4) if T_world_base is None else _check_T(T_world_base, "T_world_base")
+    T_wb = np.eye(4) if T_world_base is None else check_transform(T_world_base, "T_world_base")
     R_bw = T_wb[:3, :3].T
     p_base = R_bw @ (as_float_array(p_world, "p_world", (3,)) - T_wb[:3, 3])
     R_base_cap: FloatArray | None = None
