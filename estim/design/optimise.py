@@ -113,8 +113,8 @@ class RigDesign:
 
 
 def evaluate_rig(problem: DesignProblem, cameras: Sequence[Camera], region: Region, objective: str = "decision", *,
-                 catch_radius_m: float | None = None, min_margin_px: float = 10.0,
-                 min_distance_m: float = 1.0) -> RigEvaluation:
+                 catch_radius_m: float | None = None, min_margin_px: float = 10.0, min_distance_m: float = 1.0,
+                 min_angle_deg: float = 5.0) -> RigEvaluation:
     """The objective and the margins of a given rig (e.g. a scenario's own, any orientation)."""
     cameras = tuple(cameras)
     if len(cameras) != problem.n_cameras:
@@ -124,9 +124,9 @@ def evaluate_rig(problem: DesignProblem, cameras: Sequence[Camera], region: Regi
     value = float(objective_values(problem, geo, objective, catch_radius_m)[0])
     frames = np.ones_like(problem.decision_frames) if objective == "final" else problem.decision_frames
     C = bound_covariances(problem, geo, frames)[0]
-    m = margins(problem, geo, c, region, min_margin_px=min_margin_px, min_distance_m=min_distance_m)
-    scaled = np.r_[m.image_px[0] / max(min_margin_px, 1.0), m.clearance_m[0], m.region_m[0]]
-    feasible = bool(scaled.min() >= -FEASIBLE_TOL)
+    m = margins(problem, geo, c, region, min_margin_px=min_margin_px, min_distance_m=min_distance_m,
+                min_angle_deg=min_angle_deg)
+    feasible = bool(m.scaled()[0].min() >= -FEASIBLE_TOL)
     return RigEvaluation(-value if objective == "margin" else value, np.sqrt(np.trace(C, axis1=-2, axis2=-1)),
                          m.of(0), feasible)
 
@@ -136,9 +136,9 @@ class _Search:
     `scored` (the first throws), the margins on every throw of `problem`."""
 
     def __init__(self, problem: DesignProblem, scored: DesignProblem, region: Region, objective: str,
-                 catch_radius_m: float | None, min_margin_px: float, min_distance_m: float, scale: float) -> None:
+                 catch_radius_m: float | None, requirements: dict[str, float], scale: float) -> None:
         self.problem, self.scored, self.region, self.objective = problem, scored, region, objective
-        self.catch_radius_m, self.min_margin_px, self.min_distance_m = catch_radius_m, min_margin_px, min_distance_m
+        self.catch_radius_m, self.requirements = catch_radius_m, requirements
         self.scale = scale
         self.n_evaluations = 0
         lo = problem.flight_samples.min(axis=0) - TARGET_GROW_M
@@ -161,18 +161,15 @@ class _Search:
             out_f.append(objective_values(self.scored, geo, self.objective, self.catch_radius_m) / self.scale)
             if self.scored is not self.problem:
                 geo = rig_geometry(self.problem, R, centres, with_info=False)
-            out_m.append(margins(self.problem, geo, centres, self.region, min_margin_px=self.min_margin_px,
-                                 min_distance_m=self.min_distance_m))
+            out_m.append(margins(self.problem, geo, centres, self.region, **self.requirements))
         self.n_evaluations += X.shape[0]
-        m = Margins(*(np.concatenate([getattr(mm, k) for mm in out_m]) for k in ("image_px", "clearance_m",
-                                                                               "region_m")))
-        return np.concatenate(out_f), m
+        return np.concatenate(out_f), Margins.concatenate(out_m)
 
     def penalised(self, X_T: FloatArray) -> FloatArray:
         """differential_evolution's vectorised call: X_T (6 N, P) -> (P,)."""
         X = np.atleast_2d(np.asarray(X_T).T)
         f, m = self.parts(X)
-        return f + PENALTY * m.violation(self.min_margin_px)
+        return f + PENALTY * m.violation()
 
     def parameters_of(self, cameras: Sequence[Camera]) -> FloatArray:
         """The parameter row (6 N,) closest to a given rig: each centre clipped into the region's box, its
@@ -186,9 +183,8 @@ class _Search:
         return np.clip(np.concatenate(rows), lo, hi)
 
     def scaled_margins(self, x: FloatArray) -> FloatArray:
-        """Every camera's margins, each scaled to its requirement (SLSQP's inequalities, >= 0)."""
-        _, m = self.parts(x[None])
-        return np.r_[m.image_px[0] / max(self.min_margin_px, 1.0), m.clearance_m[0], m.region_m[0]]
+        """Every margin, each scaled to its requirement (SLSQP's inequalities, >= 0)."""
+        return self.parts(x[None])[1].scaled()[0]
 
 
 def design_rig(
@@ -207,6 +203,7 @@ def design_rig(
     ball_radius_m: float = 0.0,
     min_margin_px: float = 10.0,
     min_distance_m: float = 1.0,
+    min_angle_deg: float = 5.0,
     reference: Sequence[Camera] | None = None,
     seed: int = 0,
     objective_throws: int | None = None,
@@ -245,6 +242,10 @@ def design_rig(
     min_margin_px, min_distance_m : float
         The ball's image inside every image by this much [px]; the camera centres this far from
         every flight and crossing point [m].
+    min_angle_deg : float
+        In every frame two cameras see the ball from directions at least this far apart [deg]
+        (`estim.design.constraints`: the estimators' triangulated start needs it; 0 turns it off;
+        ignored for one camera).
     reference : sequence of Camera, optional
         A rig to evaluate on the same problem (the scenario's own); it scales the objective and,
         when feasible, joins every start's first population (as look-at parameters).
@@ -273,6 +274,7 @@ def design_rig(
     popsize = as_int(popsize, "popsize", min=2)
     min_margin_px = as_float(min_margin_px, "min_margin_px", min=0.0)
     min_distance_m = as_float(min_distance_m, "min_distance_m", min=0.0)
+    min_angle_deg = as_float(min_angle_deg, "min_angle_deg", min=0.0, max=90.0)
     if not isinstance(region, Region):
         raise InvalidInputError(f"region must be an estim.design.Region, got {type(region).__name__}")
     if objective == "margin":
@@ -282,11 +284,12 @@ def design_rig(
             raise InvalidInputError("the margin objective needs catch_radius_m (the cup's radius less the ball's)")
     problem = DesignProblem(intrinsics, t_s, states, plane, sigma_px=sigma_px, g_mps2=g_mps2,
                             drag_k_per_m=drag_k_per_m, reaction_s=reaction_s, ball_radius_m=ball_radius_m)
-    kw = {"catch_radius_m": catch_radius_m, "min_margin_px": min_margin_px, "min_distance_m": min_distance_m}
+    requirements = {"min_margin_px": min_margin_px, "min_distance_m": min_distance_m, "min_angle_deg": min_angle_deg}
+    kw = {"catch_radius_m": catch_radius_m, **requirements}
     ref = None if reference is None else evaluate_rig(problem, reference, region, objective, **kw)
     scale = max(abs(ref.objective), 1e-4) if ref is not None else 1e-3
     scored = problem if objective_throws is None else problem.first_throws(objective_throws)
-    search = _Search(problem, scored, region, objective, catch_radius_m, min_margin_px, min_distance_m, scale)
+    search = _Search(problem, scored, region, objective, catch_radius_m, requirements, scale)
     # a feasible reference rig joins every start's first population: the design is never worse than it
     x0 = search.parameters_of(reference) if ref is not None and ref.feasible else None
     starts = []
@@ -301,8 +304,8 @@ def design_rig(
         polished, best_x = _polish(search, best_x, best_f)
     _, m = search.parts(best_x[None])
     if search.scaled_margins(best_x).min() < -FEASIBLE_TOL:
-        raise InfeasibleDesignError(infeasible_message(m, 0, min_margin_px, min_distance_m,
-                                                       [c.name for c in problem.intrinsics], FEASIBLE_TOL))
+        raise InfeasibleDesignError(infeasible_message(m, 0, requirements, [c.name for c in problem.intrinsics],
+                                                       FEASIBLE_TOL))
     centres, targets = best_x.reshape(-1, 6)[:, :3], best_x.reshape(-1, 6)[:, 3:]
     cameras = tuple(ci.camera(c, t) for ci, c, t in zip(problem.intrinsics, centres, targets))
     design = evaluate_rig(problem, cameras, region, objective, **kw)

@@ -53,6 +53,8 @@ def add_parser(sub: Subcommands) -> None:
                      help="how many of them the optimiser uses (default 40)")
     rig.add_argument("--sigma-px", type=float, help="pixel noise [px] (default: the scenario's, at least 0.1)")
     rig.add_argument("--latency", type=float, default=0.0, help="processing latency [s] before the arm acts")
+    rig.add_argument("--min-angle", type=float, default=5.0, help="in every frame two cameras see the ball from "
+                     "directions at least this far apart [deg] (default 5; the estimators' start needs it; 0: off)")
     rig.add_argument("--seed", type=int, default=0, help="seeds the sampled throws and the optimiser")
     rig.add_argument("--starts", type=int, default=3, help="independent optimiser starts (default 3)")
     rig.add_argument("--maxiter", type=int, default=300, help="generations per start (default 300)")
@@ -137,13 +139,15 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
     reference = scenario.cameras if same else None
     result = design_rig(intrinsics, t_s, states, scenario.catch_plane, region=region, objective=args.objective,
                         reaction_s=reaction_s, catch_radius_m=radius, reference=reference, seed=args.seed,
-                        objective_throws=design_throws, n_starts=args.starts, maxiter=args.maxiter, **common)
+                        objective_throws=design_throws, n_starts=args.starts, maxiter=args.maxiter,
+                        min_angle_deg=args.min_angle, **common)
     full = DesignProblem(intrinsics, t_s, states, scenario.catch_plane, reaction_s=reaction_s, **common)
     designed, own = result.design, result.reference
     if not same:
         own_problem = DesignProblem(intrinsics_of(scenario.cameras, len(scenario.cameras)), t_s, states,
                                     scenario.catch_plane, reaction_s=reaction_s, **common)
-        own = evaluate_rig(own_problem, scenario.cameras, region, args.objective, catch_radius_m=radius)
+        own = evaluate_rig(own_problem, scenario.cameras, region, args.objective, catch_radius_m=radius,
+                           min_angle_deg=args.min_angle)
     report = design_report(scenario, result, designed, own, full, reaction_s, sigma_px, args)
     print(summary_text(report))
     outputs.write_json(args.json, report)
@@ -173,7 +177,7 @@ def design_report(scenario: Any, result: Any, designed: Any, own: Any, problem: 
     ratio = designed.objective / own.objective if own is not None and own.objective else None
     return {
         "scenario": scenario.name, "objective": args.objective, "n_cameras": len(result.cameras),
-        "sigma_px": sigma_px, "seed": args.seed, "throws": problem.n_throws,
+        "sigma_px": sigma_px, "seed": args.seed, "min_angle_deg": args.min_angle, "throws": problem.n_throws,
         "design_throws": min(args.design_throws, problem.n_throws),
         "reaction_s": reaction_s, "decision_frames": [int(n) for n in problem.decision_frames.sum(axis=1)],
         "region": result.region.as_dict(),
@@ -202,5 +206,5 @@ def summary_text(report: dict[str, Any]) -> str:
     m = report["design"]["margins"]
     lines.append("  margins: image " + ", ".join(f"{v:.1f}" for v in m["image_px"]) + " px; clearance "
                  + ", ".join(f"{v:.3f}" for v in m["clearance_m"]) + " m; region "
-                 + ", ".join(f"{v:.3f}" for v in m["region_m"]) + " m")
+                 + ", ".join(f"{v:.3f}" for v in m["region_m"]) + f" m; ray angle {m['angle_deg'][0]:.2f} deg")
     return "\n".join(lines)

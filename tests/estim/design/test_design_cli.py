@@ -25,7 +25,7 @@ def test_json_rig_file_and_recording(tmp_path, capsys):
     for cam in d["cameras"]:
         assert np.array(cam["K"]).shape == (3, 3) and np.array(cam["T_world_cam"]).shape == (4, 4)
         assert cam["size_px"] == [320, 240]
-    assert set(d["design"]["margins"]) == {"image_px", "clearance_m", "region_m"}
+    assert set(d["design"]["margins"]) == {"image_px", "clearance_m", "region_m", "angle_deg"}
     assert d["design_over_scenario"] == pytest.approx(d["design"]["objective"] / d["scenario_rig"]["objective"])
     assert d["scenario_rig"]["feasible"]
     rig = load_rig(out)

@@ -76,3 +76,8 @@ def test_a_feasible_reference_joins_the_search_so_the_design_is_never_worse(rig)
     d = run(seed=0, reference=rig.cameras, maxiter=1, n_starts=1)
     assert d.reference.feasible
     assert d.design.objective <= d.reference.objective * (1 + 1e-12)
+
+
+def test_an_impossible_ray_angle_names_the_angle_constraint():
+    with pytest.raises(InfeasibleDesignError, match=r"the cameras cannot see every frame from two directions >= 89"):
+        run(min_angle_deg=89.0)
