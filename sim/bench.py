@@ -35,7 +35,7 @@ def run_sim_bench(quick: bool = False) -> BenchReport:
     # 1. rendering + detection of stereo frame pairs (TinyRenderer, flat light, exact colour)
     p0, v0 = scenario.throw.nominal()
     n_frames = 5 if quick else scenario.n_frames
-    with ThrowWorld(scenario.ball, rig, g_mps2=scenario.g_mps2, lighting="flat") as world:
+    with ThrowWorld(scenario.ball, rig, g=scenario.g, lighting="flat") as world:
         flight = world.throw(p0, v0, scenario.frame_period_s, n_frames, render=False)
 
         def render_all() -> np.ndarray:

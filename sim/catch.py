@@ -150,7 +150,7 @@ class _Throw:
         p0, v0 = scenario.throw.sample(rngs.release) if release is None else (np.asarray(release[0], float),
                                                                               np.asarray(release[1], float))
         spin = scenario.throw.sample_spin(rngs.release) if release is None else scenario.throw.spin_radps.copy()
-        true_model = estim.BallisticModel(scenario.g_mps2, scenario.ball.drag_k_per_m,
+        true_model = estim.BallisticModel(scenario.g, scenario.ball.drag_k_per_m,
                                           magnus_k=scenario.ball.magnus_k,
                                           spin_radps=tuple(float(c) for c in spin))  # type: ignore[arg-type]
         try:
@@ -182,10 +182,10 @@ class _CatchLoop:
         self.rig = rig = scenario.rig
         sigma_est = max(scenario.noise.sigma_px, 0.1)
         spec = registry.parse(estimator)
-        self.tracker = spec.make_tracker(rig, sigma_px=sigma_est, g=scenario.g_mps2,
+        self.tracker = spec.make_tracker(rig, sigma_px=sigma_est, g=scenario.g,
                                          magnus_k=scenario.ball.magnus_k if spec.estimate_spin else None)
         # the thesis baseline is stereo only: no baseline error on other rigs
-        self.thesis = (registry.parse("thesis").make_tracker(rig, sigma_px=sigma_est, g=scenario.g_mps2)
+        self.thesis = (registry.parse("thesis").make_tracker(rig, sigma_px=sigma_est, g=scenario.g)
                        if rig.n_cameras == 2 else None)
         self.frames: list[FrameRecord] = []
         self.images: list[Any] = []
@@ -371,7 +371,7 @@ def run_catch(
         raise InvalidInputError(f"capture_radius_m must be > 0 (is the ball larger than the cup?), "
                                 f"got {capture_radius_m!r}")
     throw = _Throw.draw(scenario, int(seed), int(throw_index), release)
-    with ThrowWorld(scenario.ball, scenario.rig if mode == "render" else None, g_mps2=scenario.g_mps2,
+    with ThrowWorld(scenario.ball, scenario.rig if mode == "render" else None, g=scenario.g,
                     lighting=scenario.render.lighting) as world:
         loop = _CatchLoop(scenario, name, throw, world, mode=mode, blind_after_frame=blind_after_frame,
                           keep_images=keep_images, latency_s=latency_s)

@@ -67,7 +67,7 @@ def setup_of(scenario: Scenario) -> Setup:
     """What the estimators of a comparison share on `scenario` (the ball's Magnus constant included)."""
     return Setup(sensor=scenario.rig, plane=scenario.catch_plane,
                  sigma_px=max(scenario.noise.sigma_px, 0.1),  # noise-free scenarios still need a positive sigma
-                 g_mps2=scenario.g_mps2, drag_k_per_m=scenario.ball.drag_k_per_m,
+                 g=scenario.g, drag_k_per_m=scenario.ball.drag_k_per_m,
                  frame_period_s=scenario.frame_period_s, spin_radps=_spin_of(scenario),
                  magnus_k=scenario.ball.magnus_k)
 

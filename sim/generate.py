@@ -124,7 +124,7 @@ def iter_throws(scenario: Scenario, seed: int, n_throws: int, mode: str | None =
     of a parallel run; a throw is the same whichever subset it is made in.
     """
     mode, seed, n_throws, keep_images = check_generation(scenario, seed, n_throws, mode, keep_images)
-    with ThrowWorld(scenario.ball, scenario.rig if mode == "render" else None, g_mps2=scenario.g_mps2,
+    with ThrowWorld(scenario.ball, scenario.rig if mode == "render" else None, g=scenario.g,
                     min_physics_hz=PHYSICS_HZ, lighting=scenario.render.lighting) as world:
         all_rngs = throw_rngs(int(seed), int(n_throws))
         for i in range(n_throws) if throw_indices is None else throw_indices:
@@ -183,7 +183,7 @@ def make_dataset(
         "physics": {"engine": "pybullet", "min_physics_hz": PHYSICS_HZ,
                     "substeps_per_frame": math.ceil(PHYSICS_HZ * scenario.frame_period_s - 1e-9),
                     "integrator": "semi-implicit Euler started as leapfrog (sim/world.py)",
-                    "g_mps2": scenario.g_mps2},
+                    "g": scenario.g},
         "generator": f"estim {estim.__version__} sim.generate.make_dataset",
         "versions": package_versions(),
     }

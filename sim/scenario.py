@@ -224,7 +224,7 @@ class Scenario:
 
     name: str
     description: str
-    g_mps2: float
+    g: float
     ball: BallSpec
     throw: ThrowDistribution
     frame_period_s: float
@@ -235,6 +235,10 @@ class Scenario:
     cameras: tuple[Camera, ...]
     source: str
     raw: dict[str, Any]
+
+    @property
+    def g_mps2(self) -> float:  # TRANSITIONAL: removed in this session once estim.design reads `g`
+        return self.g
 
     @property
     def rig(self) -> Rig:
@@ -436,6 +440,6 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     except EstimError as exc:
         raise ScenarioError(f"{source}: cameras: {exc}") from None
 
-    return Scenario(name=name, description=description, g_mps2=g, ball=ball, throw=throw,
+    return Scenario(name=name, description=description, g=g, ball=ball, throw=throw,
                     frame_period_s=frame_period_s, n_frames=n_frames, noise=noise, render=render,
                     catch_plane=catch_plane, cameras=tuple(cameras), source=source, raw=data)

@@ -264,7 +264,7 @@ class ThrowWorld:
     cameras : Rig (StereoRig), Camera, CameraView or a sequence of Camera / CameraView, optional
         Cameras that render each frame (all of one image size). Pass a
         `sim.render.CameraView` to choose how a distorted camera is rendered.
-    g_mps2 : float
+    g : float
         Gravity magnitude [m/s^2]; gravity is (0, 0, -g) in world.
     min_physics_hz : float
         Lowest physics rate [Hz]; each frame gets ``ceil(min_physics_hz * period)``
@@ -282,7 +282,7 @@ class ThrowWorld:
         ball: BallSpec | object,
         cameras: Rig | Camera | CameraView | Sequence[Camera | CameraView] | None = None,
         *,
-        g_mps2: float = 9.82,
+        g: float = 9.82,
         min_physics_hz: float = 1000.0,
         lighting: Lighting | str = "flat",
         near_m: float = 0.01,
@@ -291,14 +291,14 @@ class ThrowWorld:
         if not isinstance(ball, BallSpec):
             raise InvalidInputError(f"ball must be a sim.world.BallSpec, got {type(ball).__name__}")
         self.ball = ball
-        self.g_mps2 = as_positive(g_mps2, "g_mps2")
+        self.g = as_positive(g, "g")
         self.min_physics_hz = as_positive(min_physics_hz, "min_physics_hz")
         self.lighting = Lighting.named(lighting) if isinstance(lighting, str) else lighting
         self.views = _camera_views(cameras, near_m, far_m)
         self.cameras = tuple(view.camera for view in self.views)
         with c_output_silenced():
             self.client: BulletClient | None = BulletClient(connection_mode=pybullet.DIRECT)
-        self.client.setGravity(0.0, 0.0, -self.g_mps2)
+        self.client.setGravity(0.0, 0.0, -self.g)
         self.ground_id = self._add_ground()
         self.ball_id = self._add_ball()
         self._spin = np.zeros(3)
@@ -362,7 +362,7 @@ class ThrowWorld:
 
     def _acceleration(self, v_world: FloatArray) -> FloatArray:
         """Gravity plus drag and Magnus acceleration [m/s^2] at velocity `v_world` [m/s]."""
-        return np.array([0.0, 0.0, -self.g_mps2]) + self._air_force_n(v_world) / self.ball.mass_kg
+        return np.array([0.0, 0.0, -self.g]) + self._air_force_n(v_world) / self.ball.mass_kg
 
     def throw(
         self,
@@ -501,7 +501,7 @@ class ThrowWorld:
                 force = self._air_force_n(w + 0.5 * dt * a_prev)
                 c.applyExternalForce(self.ball_id, -1, force.tolist(), c.getBasePositionAndOrientation(self.ball_id)[0],
                                      pybullet.WORLD_FRAME)
-                a_prev = np.array([0.0, 0.0, -self.g_mps2]) + force / self.ball.mass_kg
+                a_prev = np.array([0.0, 0.0, -self.g]) + force / self.ball.mass_kg
             c.stepSimulation()
             if on_substep is not None:
                 on_substep(t_frame_start + i * dt)
@@ -540,4 +540,4 @@ class ThrowWorld:
     def __repr__(self) -> str:
         state = "closed" if self.client is None else "open"
         return (f"ThrowWorld({state}, ball {self.ball.diameter_m * 100:.1f} cm rgb {self.ball.rgb}, "
-                f"Cd {self.ball.drag_coefficient}, g {self.g_mps2} m/s^2, {len(self.cameras)} cameras)")
+                f"Cd {self.ball.drag_coefficient}, g {self.g} m/s^2, {len(self.cameras)} cameras)")

@@ -26,6 +26,7 @@ from estim.ballistic.crossing import Crossing
 from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.models import BallisticModel, ParamLayout
+from estim.ballistic.motion import DEFAULT_G
 from estim.ballistic.priors import ParamPrior
 from estim.ballistic.parts import Backend, Gater, Initiator, Motion, RestartPolicy, Restarts
 from estim.ballistic.registry import BatchTracker, CausalEstimator, EstimatorSpec
@@ -39,6 +40,7 @@ __all__ = [
     "BallisticEstimate",
     "BallisticModel",
     "BatchTracker",
+    "DEFAULT_G",
     "CausalEstimator",
     "Crossing",
     "EstimatorSpec",

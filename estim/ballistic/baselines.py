@@ -51,10 +51,10 @@ THESIS_MIN_SAMPLES = 6
 
 
 # ---------------------------------------------------------------------- the thesis
-def thesis_regression(t_s: FloatArray, p_world: FloatArray, g_mps2: float) -> FloatArray:
+def thesis_regression(t_s: FloatArray, p_world: FloatArray, g: float) -> FloatArray:
     """Eq. 8.7 (Lund 2002): theta (2, 3) with [X, Y, Z + g t^2/2] = [1, t] theta."""
     Y = p_world.copy()
-    Y[:, 2] += 0.5 * g_mps2 * t_s**2
+    Y[:, 2] += 0.5 * g * t_s**2
     Phi = np.column_stack([np.ones_like(t_s), t_s])
     theta, *_ = np.linalg.lstsq(Phi, Y, rcond=None)
     return theta
@@ -70,7 +70,7 @@ def thesis_parameters(theta: FloatArray) -> dict[str, float]:
     return {"x0": x0, "y0": y0, "z0": z0, "v": v, "theta": elevation, "phi": azimuth}
 
 
-def thesis_crossing(params: dict[str, float], x_plane_m: float, g_mps2: float) -> tuple[float, FloatArray]:
+def thesis_crossing(params: dict[str, float], x_plane_m: float, g: float) -> tuple[float, FloatArray]:
     """Eq. 8.15-8.18 (Lund 2002): (t_p, (X_p, Y_p, Z_p)) where the ball crosses x = X_p."""
     v, th, ph = params["v"], params["theta"], params["phi"]
     vx = -v * math.cos(th) * math.sin(ph)
@@ -78,7 +78,7 @@ def thesis_crossing(params: dict[str, float], x_plane_m: float, g_mps2: float) -
         raise GeometryError("the thesis's crossing needs a velocity along -x (v cos(theta) sin(phi) > 0)")
     t_p = (x_plane_m - params["x0"]) / vx                                   # eq. 8.15
     y_p = params["y0"] - v * math.cos(th) * math.cos(ph) * t_p              # eq. 8.16
-    z_p = params["z0"] + v * math.sin(th) * t_p - 0.5 * g_mps2 * t_p**2     # eq. 8.17
+    z_p = params["z0"] + v * math.sin(th) * t_p - 0.5 * g * t_p**2     # eq. 8.17
     return t_p, np.array([x_plane_m, y_p, z_p])
 
 
@@ -124,9 +124,9 @@ def estimate_thesis(sensor: PixelModel | Rig, track: PixelTrack, *, sigma_px: fl
             raise InsufficientDataError(f"{int(keep.sum())} consistent frame(s) left; the thesis's regression "
                                         f"needs at least {min_samples}")
         tau, X, C = t_all[keep] - t0, X_all[keep], C_all[keep]
-        theta = thesis_regression(tau, X, model.g_mps2)                                # eq. 8.7
+        theta = thesis_regression(tau, X, model.g)                                # eq. 8.7
         fit = np.column_stack([np.ones_like(tau), tau]) @ theta
-        fit[:, 2] -= 0.5 * model.g_mps2 * tau**2
+        fit[:, 2] -= 0.5 * model.g * tau**2
         r = X - fit
         d2 = np.einsum("ni,ni->n", r, np.linalg.solve(C, r[:, :, None])[:, :, 0])
         bad = d2 > gate3
@@ -228,8 +228,8 @@ def estimate_lsq(sensor: PixelModel | PointModel | Rig, track: PixelTrack | Poin
     gate2 = chi2_gates(policy.gate_probability, (2,))[2]
     n_flagged = 0
     while True:
-        A, b, dt, p3, who = _pixel_equations(rig, track, use, t_ref, model.g_mps2)
-        x, lam = _solve_pixel_lsq(A, b, dt, p3, model.g_mps2, reweight)
+        A, b, dt, p3, who = _pixel_equations(rig, track, use, t_ref, model.g)
+        x, lam = _solve_pixel_lsq(A, b, dt, p3, model.g, reweight)
         residual_px = (A @ x - b) / lam
         d2 = np.zeros(use.shape)
         np.add.at(d2, (who[:, 0], who[:, 1]), (residual_px / sigma_px) ** 2)

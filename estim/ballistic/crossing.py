@@ -157,7 +157,7 @@ def crossing_of_state(
         mean[6] = max(mean[6], 0.0)
     tau_min = (t0_s if after_t_s is None else after_t_s) - t0_s
     if layout.dim == 6 and model.is_linear:
-        tau = _first_root_gravity(mean, plane, model.g_mps2, tau_min - 1e-12)
+        tau = _first_root_gravity(mean, plane, model.g, tau_min - 1e-12)
     else:
         tau = _first_root_numeric(mean, plane, model, layout, tau_min)
     x_c, Phi = model.propagate_state_jacobian(mean, tau, layout)

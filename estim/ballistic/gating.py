@@ -42,6 +42,7 @@ from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint, 
 from estim.linalg import inv3_sym
 from estim.errors import InvalidInputError
 from estim.typing import BoolArray, FloatArray
+from estim.validation import as_float, as_int
 
 DEFAULT_GATE_PROBABILITY = 0.9999
 
@@ -71,20 +72,16 @@ class OutlierPolicy:
     init_window: int = DEFAULT_INIT_WINDOW
 
     def __post_init__(self) -> None:
-        p = self.gate_probability
-        if isinstance(p, bool) or not isinstance(p, (int, float, np.floating)) or not 0.0 < float(p) <= 1.0:
-            raise InvalidInputError(f"gate_probability must be in (0, 1] (1 = no gating), got {p!r}")
+        p = as_float(self.gate_probability, "gate_probability")
+        if not 0.0 < p <= 1.0:
+            raise InvalidInputError(f"gate_probability must be in (0, 1] (1 = no gating), got {self.gate_probability!r}")
         for name, low in (("max_refused_in_a_row", 1), ("n_init_frames", 3), ("init_window", 3)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-                raise InvalidInputError(f"{name} must be an integer >= {low}, got {v!r}")
-        g = self.max_gap_s
-        if isinstance(g, bool) or not isinstance(g, (int, float, np.floating)) or not (float(g) > 0.0):
-            raise InvalidInputError(f"max_gap_s must be > 0 [s] (inf: never), got {g!r}")
-        object.__setattr__(self, "gate_probability", float(p))
-        object.__setattr__(self, "max_gap_s", float(g))
-        object.__setattr__(self, "n_init_frames", int(self.n_init_frames))
-        object.__setattr__(self, "init_window", int(self.init_window))
+            object.__setattr__(self, name, as_int(getattr(self, name), name, min=low))
+        g = as_float(self.max_gap_s, "max_gap_s", finite=False)
+        if not g > 0.0:
+            raise InvalidInputError(f"max_gap_s must be > 0 [s] (inf: never), got {self.max_gap_s!r}")
+        object.__setattr__(self, "gate_probability", p)
+        object.__setattr__(self, "max_gap_s", g)
 
 
 @dataclass(frozen=True, eq=False)

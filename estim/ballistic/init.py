@@ -77,7 +77,7 @@ def fit_state(
     # Drag-free model, linear in x: p_i + g tau_i^2 / 2 e_z = p + v tau_i (eq. 4.7-4.9, Lund 2002).
     # With A_i = [I, tau_i I] the normal equations are sums of W_i weighted by 1, tau_i, tau_i^2.
     b = p_world.copy()
-    b[:, 2] += 0.5 * model.g_mps2 * tau_s**2
+    b[:, 2] += 0.5 * model.g * tau_s**2
     powers = np.stack([np.ones(n), tau_s, tau_s**2])                   # (3, n)
     sums = (powers @ W.reshape(n, 9)).reshape(3, 3, 3)                # sum_i tau_i^k W_i, k = 0, 1, 2
     info = np.empty((6, 6))
@@ -237,7 +237,7 @@ class RobustInitialiser:
                 return []
             ii, jj, tau_i = ii[good], jj[good], tau_i[good]
             tau = t[None, :] - t[jj][:, None]                                # (g, n)
-            lift = 0.5 * fixed.g_mps2 * tau**2
+            lift = 0.5 * fixed.g * tau**2
             b = np.broadcast_to(p, (good.size, n, 3)).copy()
             b[..., 2] += lift                                                # b_m, from each pair's point j
             s_m = (tau / tau_i[:, None])[..., None]                          # (g, n, 1)
@@ -282,7 +282,7 @@ class RobustInitialiser:
         A[..., :3] = np.eye(3)
         A[..., 3:] = tau2.reshape(nq, 2)[..., None, None] * np.eye(3)
         b = p2.copy()
-        b[..., 2] += 0.5 * fixed.g_mps2 * tau2.reshape(nq, 2) ** 2
+        b[..., 2] += 0.5 * fixed.g * tau2.reshape(nq, 2) ** 2
         AtW = A.swapaxes(-1, -2) @ W2
         x = np.linalg.solve((AtW @ A).sum(axis=1), (AtW @ b[..., None]).sum(axis=1))[..., 0]
         for _ in range(GN_ITERATIONS):

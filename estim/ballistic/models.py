@@ -50,6 +50,7 @@ from estim.ballistic.motion import (
 from estim.errors import InvalidInputError
 from estim.linalg import skew
 from estim.typing import ArrayLike, FloatArray
+from estim.validation import as_float
 
 __all__ = [
     "DEFAULT_G", "DEFAULT_MAX_STEP_S", "DRAG_LAYOUT", "FULL_DIM", "GRAVITY_LAYOUT", "STATE_DIM", "BallisticModel",
@@ -109,26 +110,27 @@ DRAG_LAYOUT = ParamLayout(drag=True)
 
 @dataclass(frozen=True)
 class BallisticModel:
-    """Gravity `g_mps2` [m/s^2], drag constant `drag_k_per_m` [1/m] (0 = no drag), Magnus
+    """Gravity `g` [m/s^2], drag constant `drag_k_per_m` [1/m] (0 = no drag), Magnus
     constant `magnus_k` (dimensionless) and spin `spin_radps` (3,) [rad/s] in world.
 
     `max_step_s` bounds the RK4 step used with drag or spin.
     """
 
-    g_mps2: float = DEFAULT_G
+    g: float = DEFAULT_G
     drag_k_per_m: float = 0.0
     max_step_s: float = DEFAULT_MAX_STEP_S
     magnus_k: float = 0.0
     spin_radps: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0))
 
+    @property
+    def g_mps2(self) -> float:  # TRANSITIONAL: removed in this session once estim.design reads `g`
+        return self.g
+
     def __post_init__(self) -> None:
-        for name in ("g_mps2", "drag_k_per_m", "max_step_s", "magnus_k"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-                raise InvalidInputError(f"{name} must be a number, got {value!r}")
-            object.__setattr__(self, name, float(value))
-        if not (math.isfinite(self.g_mps2) and self.g_mps2 >= 0.0):
-            raise InvalidInputError(f"g_mps2 must be finite and >= 0, got {self.g_mps2!r}")
+        for name in ("g", "drag_k_per_m", "max_step_s", "magnus_k"):
+            object.__setattr__(self, name, as_float(getattr(self, name), name, finite=False))
+        if not (math.isfinite(self.g) and self.g >= 0.0):
+            raise InvalidInputError(f"g must be finite and >= 0, got {self.g!r}")
         if not (math.isfinite(self.drag_k_per_m) and self.drag_k_per_m >= 0.0):
             raise InvalidInputError(f"drag_k_per_m must be finite and >= 0, got {self.drag_k_per_m!r}")
         if not (math.isfinite(self.max_step_s) and self.max_step_s > 0.0):
@@ -162,13 +164,13 @@ class BallisticModel:
 
     @property
     def gravity_world(self) -> FloatArray:
-        return np.array([0.0, 0.0, -self.g_mps2])
+        return np.array([0.0, 0.0, -self.g])
 
     def with_drag(self, drag_k_per_m: float) -> BallisticModel:
-        return BallisticModel(self.g_mps2, float(drag_k_per_m), self.max_step_s, self.magnus_k, self.spin_radps)
+        return BallisticModel(self.g, float(drag_k_per_m), self.max_step_s, self.magnus_k, self.spin_radps)
 
     def with_spin(self, spin_radps: ArrayLike) -> BallisticModel:
-        return BallisticModel(self.g_mps2, self.drag_k_per_m, self.max_step_s, self.magnus_k,
+        return BallisticModel(self.g, self.drag_k_per_m, self.max_step_s, self.magnus_k,
                               tuple(float(c) for c in np.asarray(spin_radps, dtype=np.float64)))
 
     # ------------------------------------------------------------------ accelerations
@@ -176,7 +178,7 @@ class BallisticModel:
         """a = -k |v| v + k_M (omega x v) - g e_z [m/s^2] for velocities (..., 3)."""
         k = self.drag_k_per_m if drag_k_per_m is None else drag_k_per_m
         v = np.asarray(v_world, dtype=np.float64)
-        return acceleration(v, k, self.spin_world, self.magnus_k if self.has_spin else 0.0, self.g_mps2)
+        return acceleration(v, k, self.spin_world, self.magnus_k if self.has_spin else 0.0, self.g)
 
     # ------------------------------------------------------------------ full state [p, v, k, omega]
     def full_state(self, x_aug: FloatArray, layout: ParamLayout) -> FloatArray:
@@ -194,7 +196,7 @@ class BallisticModel:
         z = self.full_state(x_aug, layout)
         if self._gravity_only(z):
             out = x_aug.copy()
-            out[..., :6] = _propagate_gravity(x_aug[..., :6], dt_s, self.g_mps2)
+            out[..., :6] = _propagate_gravity(x_aug[..., :6], dt_s, self.g)
             return out
         z_new = self._rk4(z, dt_s)
         return z_new[..., layout.full_index]
@@ -210,11 +212,11 @@ class BallisticModel:
             Phi = np.eye(dim)
             Phi[:6, :6] = transition_matrix(dt_s)
             if layout.drag:
-                Phi[:6, 6] = _drag_sensitivity_at_zero(z[:6], dt_s, self.g_mps2)
+                Phi[:6, 6] = _drag_sensitivity_at_zero(z[:6], dt_s, self.g)
             if layout.spin:
-                Phi[:6, layout.spin_slice] = _spin_sensitivity_at_zero(z[:6], dt_s, self.g_mps2, self.magnus_k)
+                Phi[:6, layout.spin_slice] = _spin_sensitivity_at_zero(z[:6], dt_s, self.g, self.magnus_k)
             out = x_aug.copy()
-            out[:6] = _propagate_gravity(x_aug[:6], dt_s, self.g_mps2)
+            out[:6] = _propagate_gravity(x_aug[:6], dt_s, self.g)
             return out, Phi
         z_new, Phi = self._full_with_jacobian(z, float(dt_s))
         idx = layout.full_index
@@ -231,7 +233,7 @@ class BallisticModel:
         h = dt / n_steps
         phi = initial_phi(z.shape[0])
         for _ in range(n_steps):
-            z, phi = rk4_step(z, h, g=self.g_mps2, magnus_k=self.magnus_k, phi=phi)
+            z, phi = rk4_step(z, h, g=self.g, magnus_k=self.magnus_k, phi=phi)
         idx = layout.full_index
         return z[:, idx], full_jacobian(phi)[:, idx][:, :, idx]
 
@@ -244,18 +246,18 @@ class BallisticModel:
 
     def _full_with_jacobian(self, z: FloatArray, dt_s: float) -> tuple[FloatArray, FloatArray]:
         n_steps = self._steps(dt_s)
-        z_new, phi = rk4_one_jacobian(z, dt_s / n_steps, n_steps, self.g_mps2, self.magnus_k)
+        z_new, phi = rk4_one_jacobian(z, dt_s / n_steps, n_steps, self.g, self.magnus_k)
         return z_new, full_jacobian(phi)
 
     def _rk4(self, z: FloatArray, dt_s: float) -> FloatArray:
         n_steps = self._steps(dt_s)
         h = dt_s / n_steps
         if z.ndim == 1:
-            return rk4_one(z, h, n_steps, self.g_mps2, self.magnus_k)
+            return rk4_one(z, h, n_steps, self.g, self.magnus_k)
         shape = z.shape
         z = z.reshape(-1, FULL_DIM)
         for _ in range(n_steps):
-            z, _ = rk4_step(z, h, g=self.g_mps2, magnus_k=self.magnus_k)
+            z, _ = rk4_step(z, h, g=self.g, magnus_k=self.magnus_k)
         return z.reshape(shape)
 
     # ------------------------------------------------------------------ the [p, v] interface
@@ -292,11 +294,11 @@ def transition_matrix(dt_s: float) -> FloatArray:
     return F
 
 
-def gravity_input(dt_s: float, g_mps2: float) -> FloatArray:
+def gravity_input(dt_s: float, g: float) -> FloatArray:
     """u(dt) with x' = F x + u: (-g dt^2/2 e_z, -g dt e_z) (eq. 4.9 of Lund 2002)."""
     u = np.zeros(STATE_DIM)
-    u[2] = -0.5 * g_mps2 * dt_s**2
-    u[5] = -g_mps2 * dt_s
+    u[2] = -0.5 * g * dt_s**2
+    u[5] = -g * dt_s
     return u
 
 
@@ -320,9 +322,7 @@ def process_noise(dt_s: float, q_m2ps3: float, dim: int = STATE_DIM) -> FloatArr
 
 def check_process_noise(process_noise_q: object) -> float:
     """`process_noise_q` as a float q >= 0 [m^2/s^3], or `InvalidInputError`."""
-    if isinstance(process_noise_q, bool) or not isinstance(process_noise_q, (int, float, np.floating, np.integer)):
-        raise InvalidInputError(f"process_noise_q must be a number [m^2/s^3], got {process_noise_q!r}")
-    q = float(process_noise_q)
+    q = as_float(process_noise_q, "process_noise_q [m^2/s^3]", finite=False)
     if not (math.isfinite(q) and q >= 0.0):
         raise InvalidInputError(f"process_noise_q must be finite and >= 0 [m^2/s^3], got {process_noise_q!r}")
     return q
@@ -331,7 +331,7 @@ def check_process_noise(process_noise_q: object) -> float:
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
 
 
-def _drag_sensitivity_at_zero(x: FloatArray, dt_s: float, g_mps2: float) -> FloatArray:
+def _drag_sensitivity_at_zero(x: FloatArray, dt_s: float, g: float) -> FloatArray:
     """dx(dt)/dk at k = 0 along the drag-free parabola.
 
     At k = 0 the sensitivity s = dx/dk obeys s_p' = s_v, s_v' = -|v(t)| v(t)
@@ -351,14 +351,14 @@ def _drag_sensitivity_at_zero(x: FloatArray, dt_s: float, g_mps2: float) -> Floa
     mid = 0.5 * (edges[1:] + edges[:-1])
     t = (mid[:, None] + half[:, None] * _GL_NODES[None, :]).ravel()
     w = (half[:, None] * _GL_WEIGHTS[None, :]).ravel()
-    v = x[3:6][None, :] - g_mps2 * t[:, None] * E_Z[None, :]
+    v = x[3:6][None, :] - g * t[:, None] * E_Z[None, :]
     f = np.linalg.norm(v, axis=1)[:, None] * v
     out[3:6] = -(w[:, None] * f).sum(axis=0)
     out[0:3] = -(w[:, None] * (T - t)[:, None] * f).sum(axis=0)
     return out
 
 
-def _spin_sensitivity_at_zero(x: FloatArray, dt_s: float, g_mps2: float, magnus_k: float) -> FloatArray:
+def _spin_sensitivity_at_zero(x: FloatArray, dt_s: float, g: float, magnus_k: float) -> FloatArray:
     """dx(dt)/d omega (6, 3) at k = 0, omega = 0 along the parabola, in closed form.
 
     s_v' = k_M d(omega x v)/d omega = -k_M [v(t)]x, so
@@ -368,15 +368,15 @@ def _spin_sensitivity_at_zero(x: FloatArray, dt_s: float, g_mps2: float, magnus_
     T = float(dt_s)
     v0 = x[3:6]
     out = np.zeros((STATE_DIM, 3))
-    out[3:6] = -magnus_k * skew(v0 * T - 0.5 * g_mps2 * T**2 * E_Z)
-    out[0:3] = -magnus_k * skew(0.5 * v0 * T**2 - g_mps2 * T**3 / 6.0 * E_Z)
+    out[3:6] = -magnus_k * skew(v0 * T - 0.5 * g * T**2 * E_Z)
+    out[0:3] = -magnus_k * skew(0.5 * v0 * T**2 - g * T**3 / 6.0 * E_Z)
     return out
 
 
-def _propagate_gravity(x: FloatArray, dt_s: float, g_mps2: float) -> FloatArray:
+def _propagate_gravity(x: FloatArray, dt_s: float, g: float) -> FloatArray:
     x = np.asarray(x, dtype=np.float64)
     out = x.copy()
     out[..., 0:3] = x[..., 0:3] + dt_s * x[..., 3:6]
-    out[..., 2] -= 0.5 * g_mps2 * dt_s**2
-    out[..., 5] -= g_mps2 * dt_s
+    out[..., 2] -= 0.5 * g * dt_s**2
+    out[..., 5] -= g * dt_s
     return out

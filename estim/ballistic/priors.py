@@ -7,7 +7,6 @@ omega ~ N(0, (150 rad/s)^2 I) per axis (30 rev/s of topspin is 188 rad/s).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +14,7 @@ import numpy as np
 from estim.ballistic.models import ParamLayout
 from estim.errors import InvalidInputError
 from estim.typing import FloatArray
+from estim.validation import as_float
 
 
 @dataclass(frozen=True)
@@ -47,9 +47,7 @@ class ParamPrior:
 
     def __post_init__(self) -> None:
         for name in ("drag_mean_per_m", "drag_std_per_m", "spin_std_radps"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v):
-                raise InvalidInputError(f"{name} must be a finite number, got {v!r}")
+            object.__setattr__(self, name, as_float(getattr(self, name), name))
         if self.drag_std_per_m <= 0 or self.spin_std_radps <= 0:
             raise InvalidInputError("prior standard deviations must be > 0")
         w = np.asarray(self.spin_mean_radps, dtype=np.float64)

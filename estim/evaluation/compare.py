@@ -52,7 +52,7 @@ class Setup:
     sigma_px : float or None
         Pixel noise the estimators (and the bound) assume [px]; None for a sensor
         model, which carries its own noise.
-    g_mps2 : float
+    g : float
         Gravity [m/s^2], of the truth and of the estimators.
     drag_k_per_m : float
         The true drag constant [1/m] (the truth's crossing, the bound of drag-aware estimators).
@@ -67,7 +67,7 @@ class Setup:
     sensor: object
     plane: Plane
     sigma_px: float | None
-    g_mps2: float
+    g: float
     drag_k_per_m: float = 0.0
     frame_period_s: float = 1.0 / 30.0
     spin_radps: tuple[float, float, float] | None = None
@@ -97,8 +97,8 @@ class Setup:
     def true_model(self) -> BallisticModel:
         """The motion model of the truth (gravity, drag, spin)."""
         if not self.has_spin:
-            return BallisticModel(self.g_mps2, self.drag_k_per_m)
-        return BallisticModel(self.g_mps2, self.drag_k_per_m, magnus_k=self.magnus_k,
+            return BallisticModel(self.g, self.drag_k_per_m)
+        return BallisticModel(self.g, self.drag_k_per_m, magnus_k=self.magnus_k,
                               spin_radps=self.spin_radps)  # type: ignore[arg-type]
 
 
@@ -168,7 +168,7 @@ class Contender:
         return self.spec.estimate_spin or self.spin is not None
 
     def make_tracker(self, setup: Setup) -> registry.CausalEstimator:
-        return self.spec.make_tracker(setup.sensor, sigma_px=setup.sigma_px, g=setup.g_mps2, drag=self.drag,
+        return self.spec.make_tracker(setup.sensor, sigma_px=setup.sigma_px, g=setup.g, drag=self.drag,
                                       spin=self.spin, magnus_k=setup.magnus_k if self.models_spin else None)
 
 
@@ -265,7 +265,7 @@ def evaluate_throw(throw: TrueThrow, setup: Setup, contenders: Sequence[Contende
                    row.spec.estimate_spin)
             if key not in bounds:
                 bound = crlb_crossing(setup.sensor, t_s, throw.state_true, setup.sigma_px, plane,
-                                      g=setup.g_mps2, drag_k_per_m=key[0], estimate_drag=key[1],
+                                      g=setup.g, drag_k_per_m=key[0], estimate_drag=key[1],
                                       spin_radps=spin, magnus_k=setup.magnus_k if spin is not None else 0.0,
                                       estimate_spin=key[3], detected=np.isfinite(z).all(axis=-1),
                                       t_state_s=throw.t_state_s)

@@ -57,7 +57,7 @@ def random_q(rng: np.random.Generator, n: int, shrink: float = 1.0) -> np.ndarra
 
 @pytest.fixture()
 def world():
-    with ThrowWorld(BallSpec.tennis(), g_mps2=G) as w:
+    with ThrowWorld(BallSpec.tennis(), g=G) as w:
         w.client.setPhysicsEngineParameter(fixedTimeStep=DT_S, numSubSteps=0)
         yield w
 

@@ -23,7 +23,7 @@ def test_lund2002_is_the_thesis_throw():
     t = s.frame_times_s
     assert len(t) == 20 and t[-1] == pytest.approx(0.57)
     p0, v0 = s.throw.nominal()
-    p = p0 + v0 * t[:, None] + 0.5 * np.array([0, 0, -s.g_mps2]) * t[:, None] ** 2
+    p = p0 + v0 * t[:, None] + 0.5 * np.array([0, 0, -s.g]) * t[:, None] ** 2
     np.testing.assert_allclose(p, thesis_throw(t), atol=1e-12)
     assert s.ball.rgb == (0, 127, 0) and s.ball.drag_coefficient == 0.0
 

@@ -28,7 +28,7 @@ TENNIS_K_M = 1.24e-3
 def _nominal_positions(scenario) -> np.ndarray:
     p0, v0 = scenario.throw.nominal()
     t = scenario.frame_times_s[:, None]
-    return p0 + v0 * t + 0.5 * np.array([0.0, 0.0, -scenario.g_mps2]) * t**2
+    return p0 + v0 * t + 0.5 * np.array([0.0, 0.0, -scenario.g]) * t**2
 
 
 def _topspin_axis(scenario) -> np.ndarray:
@@ -97,7 +97,7 @@ def test_magnus_world_matches_the_estimators_model_to_micrometres():
     s = load_scenario("tennis_topspin")
     p0, v0 = s.throw.nominal()
     spin = s.throw.spin_radps
-    with ThrowWorld(s.ball, g_mps2=G) as world:
+    with ThrowWorld(s.ball, g=G) as world:
         flight = world.throw(p0, v0, PERIOD_S, 20, render=False, spin_radps=spin)
         plain = world.throw(p0, v0, PERIOD_S, 20, render=False)
     model = estim.BallisticModel(G, s.ball.drag_k_per_m, magnus_k=s.ball.magnus_k, spin_radps=tuple(spin))
@@ -126,7 +126,7 @@ def test_tennis_topspin_is_30_rps_of_topspin_with_the_tennis_magnus_constant():
 def test_tennis_topspin_frames_stay_in_both_images_and_crossings_stay_reachable():
     s = load_scenario("tennis_topspin").with_noise(sigma_px=0.0, dropout_probability=0.0)
     T_WB = lund2002_T_world_base()
-    model_of = lambda th: estim.BallisticModel(s.g_mps2, s.ball.drag_k_per_m, magnus_k=s.ball.magnus_k,  # noqa: E731
+    model_of = lambda th: estim.BallisticModel(s.g, s.ball.drag_k_per_m, magnus_k=s.ball.magnus_k,  # noqa: E731
                                                spin_radps=tuple(th.spin_radps))
     for th in iter_throws(s, 11, 20, "analytic"):
         assert np.isfinite(th.p_world_true).all()  # in the air for all 20 frames
@@ -149,7 +149,7 @@ def test_spin_is_drawn_stored_and_loaded_back(tmp_path):
     np.testing.assert_array_equal([th.spin_radps for th in back.throws], spins)
     # ...and the flight is the Magnus flight of that spin
     th = back.throws[1]
-    model = estim.BallisticModel(s.g_mps2, s.ball.drag_k_per_m, magnus_k=s.ball.magnus_k, spin_radps=tuple(spins[1]))
+    model = estim.BallisticModel(s.g, s.ball.drag_k_per_m, magnus_k=s.ball.magnus_k, spin_radps=tuple(spins[1]))
     x = model.propagate(np.concatenate([th.p0_world, th.v0_world]), float(th.t_s[-1]))
     assert np.abs(x[:3] - th.p_world_true[-1]).max() < 1e-5
 

@@ -40,7 +40,7 @@ def drag_reference(ball: BallSpec, p0: np.ndarray, v0: np.ndarray, t_s: np.ndarr
 
 
 def test_no_drag_matches_exact_parabola_to_well_below_0p1_mm():
-    with ThrowWorld(BallSpec.lund2002(), g_mps2=G) as world:
+    with ThrowWorld(BallSpec.lund2002(), g=G) as world:
         flight = world.throw(P0, V0, PERIOD_S, 30, render=False)  # 0.87 s, lands at 0.968 s
     p_ref, v_ref = exact_parabola(flight.t_s)
     assert isinstance(flight, Flight) and flight.in_flight.all()
@@ -53,7 +53,7 @@ def test_no_drag_matches_exact_parabola_to_well_below_0p1_mm():
 @pytest.mark.parametrize("ball", [BallSpec.tennis(), PING_PONG], ids=["tennis", "ping_pong"])
 def test_drag_matches_solve_ivp_to_below_0p1_mm(ball):
     v0 = 2.0 * V0  # 15 m/s, so that drag matters (about 1.5 m for the ping-pong ball)
-    with ThrowWorld(ball, g_mps2=G) as world:
+    with ThrowWorld(ball, g=G) as world:
         flight = world.throw(P0, v0, PERIOD_S, 34, render=False)  # 1 s
     p_ref, v_ref = drag_reference(ball, P0, v0, flight.t_s)
     assert flight.in_flight.all()

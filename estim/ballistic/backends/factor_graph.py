@@ -97,16 +97,16 @@ def _zero_point(keys_p: tuple[int, ...], keys_v: tuple[int, ...]) -> gtsam.Value
     return zero
 
 
-def gravity_dynamics_factors(k0: int, k1: int, dt_s: float, g_mps2: float, q_m2ps3: float) -> list:
+def gravity_dynamics_factors(k0: int, k1: int, dt_s: float, g: float, q_m2ps3: float) -> list:
     """The native factor of one gravity-only step k0 -> k1 (module docstring): ``[LinearContainerFactor]``."""
-    return [gravity_chunk_factor([k0, k1], [dt_s], g_mps2, q_m2ps3)]
+    return [gravity_chunk_factor([k0, k1], [dt_s], g, q_m2ps3)]
 
 
 GRAVITY_CHUNK_STEPS = 4   # gravity steps per linear factor in batch graphs (a cheaper build than one
                           # factor per step, and the same elimination)
 
 
-def gravity_chunk_factor(ks: list[int], dts_s: FloatArray, g_mps2: float,
+def gravity_chunk_factor(ks: list[int], dts_s: FloatArray, g: float,
                          q_m2ps3: float) -> gtsam.LinearContainerFactor:
     """The M = len(dts_s) gravity steps between the frames ks[0], ..., ks[M] as ONE linear factor.
 
@@ -121,7 +121,7 @@ def gravity_chunk_factor(ks: list[int], dts_s: FloatArray, g_mps2: float,
     Ab = np.zeros((rows, 6 * (M + 1)))                  # columns: the states of ks[0], ..., ks[M]
     b = np.zeros(rows)
     for j, dt in enumerate(dts_s):
-        A1, A0, bj = _whitened_gravity_step_cached(float(dt), g_mps2, q_m2ps3)
+        A1, A0, bj = _whitened_gravity_step_cached(float(dt), g, q_m2ps3)
         Ab[6 * j:6 * j + 6, 6 * j:6 * j + 6] = A0
         Ab[6 * j:6 * j + 6, 6 * j + 6:6 * j + 12] = A1
         b[6 * j:6 * j + 6] = bj
@@ -135,9 +135,9 @@ def gravity_chunk_factor(ks: list[int], dts_s: FloatArray, g_mps2: float,
 
 
 @functools.lru_cache(maxsize=256)
-def _whitened_gravity_step_cached(dt_s: float, g_mps2: float,
+def _whitened_gravity_step_cached(dt_s: float, g: float,
                                   q_m2ps3: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-    return whitened_gravity_step(dt_s, g_mps2, q_m2ps3)
+    return whitened_gravity_step(dt_s, g, q_m2ps3)
 
 
 def _read_parameters(x0: FloatArray, values: gtsam.Values, keys: list[int], first: int, layout: ParamLayout) -> None:
@@ -195,7 +195,7 @@ def dynamics_factors(k0: int, k1: int, dt_s: float, model: BallisticModel, layou
                      q_m2ps3: float) -> list:
     """The dynamics factors of one step k0 -> k1: native for gravity only, else one CustomFactor."""
     if model.is_linear and layout.dim == 6:
-        return gravity_dynamics_factors(k0, k1, dt_s, model.g_mps2, q_m2ps3)
+        return gravity_dynamics_factors(k0, k1, dt_s, model.g, q_m2ps3)
     noise = gtsam.noiseModel.Gaussian.Covariance(process_noise(dt_s, q_m2ps3))
     keys = [P(k0), V(k0), P(k1), V(k1)] + ([K(0)] if layout.drag else []) + ([W(0)] if layout.spin else [])
     return [gtsam.CustomFactor(noise, keys, nonlinear_error_function(model, dt_s, layout))]
@@ -278,7 +278,7 @@ def batch_dynamics_factors(dts_s: FloatArray, model: BallisticModel, layout: Par
     """The dynamics of a whole batch graph over frames 0..N (N = len(dts_s) steps)."""
     if model.is_linear and layout.dim == 6:
         m = GRAVITY_CHUNK_STEPS if chunk is None else chunk
-        return [gravity_chunk_factor(list(range(k, min(k + m, len(dts_s)) + 1)), dts_s[k:k + m], model.g_mps2, q_m2ps3)
+        return [gravity_chunk_factor(list(range(k, min(k + m, len(dts_s)) + 1)), dts_s[k:k + m], model.g, q_m2ps3)
                 for k in range(0, len(dts_s), m)]
     chunk = CHUNK_STEPS if chunk is None else chunk
     return [chunked_dynamics_factor(k, dts_s[k:k + chunk], model, layout, q_m2ps3)
@@ -400,7 +400,7 @@ def joint_marginal_covariance(graph: gtsam.NonlinearFactorGraph, values: gtsam.V
 # gravity-only graph is then linear, ISAM2 solves it exactly without relinearising, and the
 # marginal of the newest state is one 6x6 block of the root clique.
 
-def whitened_gravity_step(dt_s: float, g_mps2: float, q_m2ps3: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+def whitened_gravity_step(dt_s: float, g: float, q_m2ps3: float) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(A1, A0, b) of the whitened gravity step X(k+1) = F X(k) + u + w, w ~ N(0, Q(dt)):
     ``A1 X(k+1) + A0 X(k) - b ~ N(0, I6)``.
 
@@ -416,7 +416,7 @@ def whitened_gravity_step(dt_s: float, g_mps2: float, q_m2ps3: float) -> tuple[F
         A1[i, i], A1[i, 3 + i], A1[3 + i, 3 + i] = 1.0 / sp, -h, 1.0 / sv
         A0[i, i], A0[i, 3 + i], A0[3 + i, 3 + i] = -1.0 / sp, -h, -1.0 / sv
     b = np.zeros(6)
-    b[5] = -g_mps2 * dt_s / sv                       # V(k+1) - V(k) = -g dt e_z (eq. 4.8, Lund 2002)
+    b[5] = -g * dt_s / sv                       # V(k+1) - V(k) = -g dt e_z (eq. 4.8, Lund 2002)
     return A1, A0, b
 
 
@@ -487,7 +487,7 @@ class StateFactors:
             if len(self._steps) > 64:
                 self._steps.clear()
             if self.linear:
-                step = whitened_gravity_step(dt_s, self.model.g_mps2, self.q)
+                step = whitened_gravity_step(dt_s, self.model.g, self.q)
             else:
                 step = (gtsam.noiseModel.Gaussian.Covariance(process_noise(dt_s, self.q)),
                         state_error_function(self.model, dt_s, self.layout))

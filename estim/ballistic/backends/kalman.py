@@ -91,7 +91,7 @@ class KfBackend:
                  record: bool) -> None:
         kf = KalmanFilter(dim_x=7, dim_z=3)
         kf.inv = _inv_spd3                                   # filterpy's documented hook for S^-1
-        kf.x = np.append(x0[:6], -model.g_mps2)
+        kf.x = np.append(x0[:6], -model.g)
         P = np.zeros((7, 7))
         P[:6, :6] = P0[:6, :6]
         kf.P = P

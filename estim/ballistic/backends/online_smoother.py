@@ -136,8 +136,8 @@ class SmootherBackend:
         if self._factors.linear:              # closed form of the exact gravity step (eq. 4.7-4.9, Lund 2002)
             x_pred = x.copy()
             x_pred[:3] += dt * x[3:6]
-            x_pred[2] -= 0.5 * self.model.g_mps2 * dt * dt
-            x_pred[5] -= self.model.g_mps2 * dt
+            x_pred[2] -= 0.5 * self.model.g * dt * dt
+            x_pred[5] -= self.model.g * dt
             P_pp = P_[:3, :3] + dt * (P_[:3, 3:6] + P_[3:6, :3]) + (dt * dt) * P_[3:6, 3:6]
         else:
             mean = x.copy()

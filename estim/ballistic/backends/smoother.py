@@ -334,8 +334,8 @@ def _carried(model: BallisticModel, layout: ParamLayout, x_ref: FloatArray, t_re
         dt = (t_s - t_ref_s)[:, None]
         x = np.repeat(np.asarray(x_ref, dtype=np.float64)[None], len(t_s), axis=0)
         x[:, :3] += dt * x[:, 3:6]
-        x[:, 2] -= 0.5 * model.g_mps2 * dt[:, 0] ** 2
-        x[:, 5] -= model.g_mps2 * dt[:, 0]
+        x[:, 2] -= 0.5 * model.g * dt[:, 0] ** 2
+        x[:, 5] -= model.g * dt[:, 0]
         return list(x)
     tau = np.asarray(t_s, dtype=np.float64) - t_ref_s
     if np.abs(tau).max() <= BATCH_CARRY_SPAN_S:

@@ -50,7 +50,7 @@ def gravity_start(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray
     z = np.where(used, np.array([sensor.flat(f) for f in frames]), 0.0)
     tau = np.array([f.t_s for f in frames]) - start.t_ref_s
     powers = np.stack([np.ones(n), tau, tau**2])                        # (3, N)
-    drop = 0.5 * model.g_mps2 * tau**2
+    drop = 0.5 * model.g * tau**2
 
     def residual(x: FloatArray) -> tuple[FloatArray, FloatArray]:
         X = x[:3] + tau[:, None] * x[3:6]

@@ -48,8 +48,6 @@ class PixelModel:
     def __init__(self, rig: Rig, sigma_px: float = 0.5) -> None:
         if not isinstance(rig, Rig):
             raise InvalidInputError(f"rig must be an estim.Rig or StereoRig, got {type(rig).__name__}")
-        if isinstance(sigma_px, bool):
-            raise InvalidInputError(f"sigma_px must be a number [px], got {sigma_px!r}")
         self.rig = rig
         self.sigma_px = as_positive(sigma_px, "sigma_px")
         if not 1e-9 <= self.sigma_px <= MAX_SIGMA_PX:

@@ -29,8 +29,6 @@ class PointModel:
     groups = (np.array([0, 1, 2]),)
 
     def __init__(self, sigma_m: float = 0.003) -> None:
-        if isinstance(sigma_m, bool):
-            raise InvalidInputError(f"sigma_m must be a number [m], got {sigma_m!r}")
         self.sigma_m = as_positive(sigma_m, "sigma_m")
         if not 1e-12 <= self.sigma_m <= 1e3:
             raise InvalidInputError(f"sigma_m must be in [1e-12, 1e3] m, got {sigma_m!r}")

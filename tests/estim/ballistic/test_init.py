@@ -43,7 +43,7 @@ def test_gravity_pair_tests_are_the_weighted_pair_solves(seed):
     pairs = list(itertools.combinations(range(len(t)), 2))
     assert len(tests) == len(pairs)
     for (inliers, d2), (i, j) in zip(tests, pairs):
-        ref = _pair_reference(t, p, R, i, j, GRAVITY.g_mps2)
+        ref = _pair_reference(t, p, R, i, j, GRAVITY.g)
         np.testing.assert_allclose(d2, ref, rtol=1e-9, atol=1e-9)
         assert d2[i] == pytest.approx(0.0, abs=1e-9) and d2[j] == pytest.approx(0.0, abs=1e-9)
         np.testing.assert_array_equal(inliers, d2 <= init._gates[3])
@@ -65,7 +65,7 @@ def test_gravity_fit_is_the_weighted_least_squares(seed):
     x, P, chi2_fit = fit_state(GRAVITY, ParamLayout(), None, t - t[-1], p, W)
     tau = t - t[-1]
     A = np.concatenate([np.hstack([np.eye(3), tm * np.eye(3)]) for tm in tau])
-    b = np.concatenate([pm + [0.0, 0.0, 0.5 * GRAVITY.g_mps2 * tm**2] for pm, tm in zip(p, tau)])
+    b = np.concatenate([pm + [0.0, 0.0, 0.5 * GRAVITY.g * tm**2] for pm, tm in zip(p, tau)])
     Wbig = np.zeros((18, 18))
     for m in range(6):
         Wbig[3 * m:3 * m + 3, 3 * m:3 * m + 3] = W[m]

@@ -38,7 +38,7 @@ def _num_jac(f, z):
 
 
 def test_one_default_gravity():
-    assert DEFAULT_G == 9.82 and BallisticModel().g_mps2 == DEFAULT_G
+    assert DEFAULT_G == 9.82 and BallisticModel().g == DEFAULT_G
 
 
 def test_acceleration_and_its_jacobians():

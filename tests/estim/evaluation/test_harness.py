@@ -30,7 +30,7 @@ def _throws(rig, n, seed, sigma_px=0.5, drag_k_per_m=0.0):
 
 @pytest.fixture(scope="module")
 def setup(rig):
-    return Setup(rig, PLANE, sigma_px=0.5, g_mps2=9.82, frame_period_s=0.03)
+    return Setup(rig, PLANE, sigma_px=0.5, g=9.82, frame_period_s=0.03)
 
 
 def test_per_frame_errors_are_the_estimators_on_the_frames_so_far(rig, setup):
@@ -71,7 +71,7 @@ def test_known_drag_is_given_not_estimated(rig):
     """Rows can give an estimator the true constant: the known-drag filter's bound is the
     bound of the drag model with k known, the drag-estimating one's is larger."""
     k = 0.01
-    setup = Setup(rig, PLANE, sigma_px=0.5, g_mps2=9.82, drag_k_per_m=k, frame_period_s=0.03)
+    setup = Setup(rig, PLANE, sigma_px=0.5, g=9.82, drag_k_per_m=k, frame_period_s=0.03)
     rows = [Contender("ekf_known_drag", registry.parse("ekf"), drag=k), Contender.of("ukf_drag"),
             Contender.of("ekf")]
     result = compare_estimators(_throws(rig, 2, seed=1, drag_k_per_m=k), setup, rows)
@@ -91,7 +91,7 @@ def test_bad_inputs_are_clear_errors(rig, setup):
     with pytest.raises(InvalidInputError, match="estimator must be one of"):
         compare_estimators(throws, setup, ["crystal_ball"])
     with pytest.raises(InvalidInputError, match="sigma_px"):
-        Setup(rig, PLANE, sigma_px=0.0, g_mps2=9.82)
+        Setup(rig, PLANE, sigma_px=0.0, g=9.82)
     with pytest.raises(InvalidInputError, match="state_true"):
         TrueThrow(throws[0].track, np.zeros(5))
 
@@ -133,7 +133,7 @@ def test_spin_flights_compare_the_spin_aware_and_the_spin_blind(rig):
     """Topspin on the thesis throw: the UKF told the spin against the spin-blind one, each with the
     bound of its own model on the true (spinning) trajectory; the spin-blind one is biased."""
     omega, k_m = (0.0, 150.0, 0.0), 1.5e-3  # ~24 rev/s about y
-    setup = Setup(rig, PLANE, sigma_px=0.5, g_mps2=9.82, spin_radps=omega, magnus_k=k_m, frame_period_s=0.03)
+    setup = Setup(rig, PLANE, sigma_px=0.5, g=9.82, spin_radps=omega, magnus_k=k_m, frame_period_s=0.03)
     model = setup.true_model
     rng = np.random.default_rng(12)
     throws = []
@@ -146,7 +146,7 @@ def test_spin_flights_compare_the_spin_aware_and_the_spin_blind(rig):
     assert aware.n_failed == 0 and aware.efficiency < 2.0
     assert blind.final_rmse_mm > 3 * aware.final_rmse_mm
     with pytest.raises(InvalidInputError, match="magnus_k"):
-        Setup(rig, PLANE, sigma_px=0.5, g_mps2=9.82, spin_radps=omega)
+        Setup(rig, PLANE, sigma_px=0.5, g=9.82, spin_radps=omega)
 
 
 def test_the_json_says_where_the_time_goes(rig, setup):
@@ -171,7 +171,7 @@ def _point_throws(n, seed, sigma_m):
 def test_three_d_points_compare_like_pixels():
     """3-D point detections (sigma 3 mm) through the same harness: the linear-Gaussian limit, where
     the RTS smoother, batch GTSAM and ISAM2 give the same crossing, near the bound."""
-    setup = Setup(estim.PointModel(sigma_m=0.003), PLANE, sigma_px=None, g_mps2=9.82, frame_period_s=0.03)
+    setup = Setup(estim.PointModel(sigma_m=0.003), PLANE, sigma_px=None, g=9.82, frame_period_s=0.03)
     result = compare_estimators(_point_throws(8, seed=5, sigma_m=0.003), setup, ["kf", "gtsam", "isam2"])
     kf, gtsam, isam2 = (result.result(n) for n in ("kf", "gtsam", "isam2"))
     assert gtsam.final_rmse_mm == pytest.approx(kf.final_rmse_mm, rel=1e-4)
@@ -191,7 +191,7 @@ def test_three_cameras_compare_like_two(rig):
     for _ in range(3):
         p = np.array([estim.BallisticModel(9.82).propagate(X0, t)[:3] for t in T])
         throws.append(TrueThrow(estim.PixelTrack(T, rig3.project(p) + rng.normal(scale=0.5, size=(20, 3, 2))), X0))
-    three = compare_estimators(throws, Setup(rig3, PLANE, sigma_px=0.5, g_mps2=9.82), ["ukf", "isam2"])
-    two = compare_estimators(_throws(rig, 1, seed=0), Setup(rig, PLANE, sigma_px=0.5, g_mps2=9.82), ["ukf"])
+    three = compare_estimators(throws, Setup(rig3, PLANE, sigma_px=0.5, g=9.82), ["ukf", "isam2"])
+    two = compare_estimators(_throws(rig, 1, seed=0), Setup(rig, PLANE, sigma_px=0.5, g=9.82), ["ukf"])
     assert three.result("ukf").bound_rms_mm < two.result("ukf").bound_rms_mm
     assert all(r.n_failed == 0 and r.efficiency < 2.0 for r in three.results)
