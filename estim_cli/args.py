@@ -8,7 +8,7 @@ from typing import Any, Protocol
 from estim.errors import EstimError
 from estim.validation import as_float, as_int
 
-__all__ = ["Parser", "Subcommands", "add_executor_options", "check_common_args", "executor"]
+__all__ = ["Parser", "Subcommands", "add_executor_options", "add_mode_options", "check_common_args", "executor"]
 
 
 class Subcommands(Protocol):
@@ -23,6 +23,16 @@ class Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
         where = self.prog.removeprefix("estim").strip()
         self.exit(2, f"estim: error: {where + ': ' if where else ''}{message} (see `{self.prog} --help`)\n")
+
+
+def add_mode_options(p: argparse.ArgumentParser, render_help: str | None = None,
+                     analytic_help: str | None = None) -> None:
+    """``--render`` / ``--analytic`` (one of them, into ``args.mode``): how the throws' detections are made."""
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--render", dest="mode", action="store_const", const="render",
+                      help=render_help or "detect the ball in images rendered by pybullet")
+    mode.add_argument("--analytic", dest="mode", action="store_const", const="analytic",
+                      help=analytic_help or "project the true ball and add the scenario's noise (fast)")
 
 
 def add_executor_options(p: argparse.ArgumentParser) -> None:

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from estim.errors import EstimError
-from estim_cli.args import Subcommands, add_executor_options, executor
+from estim_cli.args import Subcommands, add_executor_options, add_mode_options, executor
 from estim_cli.outputs import Outputs
 
 
@@ -19,11 +19,8 @@ def add_parser(sub: Subcommands) -> None:
                        "with drag)")
     catch.add_argument("--seed", type=int, default=0)
     catch.add_argument("--throws", type=int, default=1, help="number of seeded throws (a Monte Carlo when > 1)")
-    cmode = catch.add_mutually_exclusive_group()
-    cmode.add_argument("--render", dest="mode", action="store_const", const="render",
-                       help="detect in rendered images (default for one throw)")
-    cmode.add_argument("--analytic", dest="mode", action="store_const", const="analytic",
-                       help="projected detections with the scenario's noise (default for --throws > 1)")
+    add_mode_options(catch, "detect in rendered images (default for one throw)",
+                     "projected detections with the scenario's noise (default for --throws > 1)")
     catch.add_argument("--json", type=Path, help="write `caught` per throw and `catch_rate` per estimator")
     catch.add_argument("--rrd", type=Path, help="write a Rerun recording of the (first) throw")
     catch.add_argument("--spawn", action="store_true", help="open the Rerun viewer")

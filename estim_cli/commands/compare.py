@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from estim_cli.args import Subcommands, add_executor_options, executor
+from estim_cli.args import Subcommands, add_executor_options, add_mode_options, executor
 from estim_cli.outputs import Outputs
 
 
@@ -15,9 +15,7 @@ def add_parser(sub: Subcommands) -> None:
     cmp_.add_argument("scenario", help="built-in scenario name or a .toml path")
     cmp_.add_argument("--throws", type=int, default=20, help="number of seeded throws (default 20)")
     cmp_.add_argument("--seed", type=int, default=0)
-    mode = cmp_.add_mutually_exclusive_group()
-    mode.add_argument("--render", dest="mode", action="store_const", const="render")
-    mode.add_argument("--analytic", dest="mode", action="store_const", const="analytic")
+    add_mode_options(cmp_)
     cmp_.add_argument("--sigma-px", type=float, help="override the scenario's pixel noise [px]")
     cmp_.add_argument("--rig", type=Path, help="replace the scenario's cameras by a rig file (estim.io.load_rig: "
                       "e.g. `estim design rig --out`)")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from estim_cli.args import Subcommands, add_executor_options, executor
+from estim_cli.args import Subcommands, add_executor_options, add_mode_options, executor
 from estim_cli.outputs import Outputs
 
 
@@ -18,11 +18,7 @@ def add_parser(sub: Subcommands) -> None:
     make.add_argument("--out", required=True, type=Path, help="output file (.npz)")
     make.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
     make.add_argument("--throws", type=int, default=1, help="number of throws (default 1)")
-    mode = make.add_mutually_exclusive_group()
-    mode.add_argument("--render", dest="mode", action="store_const", const="render",
-                      help="detect the ball in images rendered by pybullet")
-    mode.add_argument("--analytic", dest="mode", action="store_const", const="analytic",
-                      help="project the true ball and add the scenario's noise (fast)")
+    add_mode_options(make)
     make.add_argument("--images", action="store_true", help="store the rendered images (with --render)")
     make.add_argument("--force", action="store_true", help="overwrite an existing output file")
     make.add_argument("--quiet", action="store_true", help="no progress bar")

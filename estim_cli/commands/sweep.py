@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from estim.errors import EstimError
-from estim_cli.args import Subcommands, add_executor_options, executor
+from estim_cli.args import Subcommands, add_executor_options, add_mode_options, executor
 from estim_cli.outputs import Outputs
 
 
@@ -20,10 +20,7 @@ def add_parser(sub: Subcommands) -> None:
     sweep.add_argument("--throws", type=int, default=50, help="seeded throws per grid point (default 50)")
     sweep.add_argument("--seed", type=int, default=0)
     sweep.add_argument("--estimator", help="online estimator (default: the best for the scenario)")
-    smode = sweep.add_mutually_exclusive_group()
-    smode.add_argument("--render", dest="mode", action="store_const", const="render")
-    smode.add_argument("--analytic", dest="mode", action="store_const", const="analytic",
-                       help="projected detections with the scenario's noise (default)")
+    add_mode_options(sweep, analytic_help="projected detections with the scenario's noise (default)")
     sweep.add_argument("--csv", type=Path, help="write one row per grid point")
     sweep.add_argument("--png", type=Path, help="write the figure (confidence bands: Wilson, bootstrap)")
     sweep.add_argument("--rrd", type=Path, help="write a Rerun recording of the curves")
