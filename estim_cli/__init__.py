@@ -13,6 +13,8 @@
     estim bench geometry [--json OUT]                 camera model and triangulation vs OpenCV
     estim catch [--scenario S] [--estimator E] [--seed N] [--throws N] [--json OUT] [--rrd OUT] [--spawn]
                                                       the closed loop: catch a thrown ball with the arm
+    estim design rig [--scenario S] [--cameras N] [--objective O] [--region BOX] [--json OUT] [--out RIG] [--rrd OUT]
+                                                      camera poses of the smallest Cramér-Rao bound of the catch
     estim jacnet [--fit F] [--seed N] [--render] [--quick] [--workers N] [--json OUT] [--rrd OUT]
                                                       the network of Jacobians: the paper's Tables I, II, bump
     estim jacnet tower [--blocks N] [--runs R] [--seed S] [--json OUT] [--rrd OUT] [--force]
