@@ -17,6 +17,8 @@ def add_parser(sub: Subcommands) -> None:
     catch.add_argument("--estimator", help="estimator name(s) <backend>[_drag][_spin], comma-separated; batch ones "
                        "are re-run on the frames so far (default: the best for the scenario: isam2, or ukf_drag "
                        "with drag)")
+    catch.add_argument("--rig", type=Path, help="replace the scenario's cameras by a rig file (estim.io.load_rig: "
+                       "e.g. `estim design rig --out`)")
     catch.add_argument("--seed", type=int, default=0)
     catch.add_argument("--throws", type=int, default=1, help="number of seeded throws (a Monte Carlo when > 1)")
     add_mode_options(catch, "detect in rendered images (default for one throw)",
@@ -47,6 +49,12 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
     from sim.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
+    if args.rig is not None:
+        import dataclasses
+
+        from estim.io import load_rig
+
+        scenario = dataclasses.replace(scenario, cameras=tuple(load_rig(args.rig).cameras))
     names = args.estimator.split(",") if args.estimator is not None else [best_estimator(scenario)]
     for name in names:
         if name not in catch_estimators():

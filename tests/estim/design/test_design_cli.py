@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
 
-from estim.io import load_rig
+import estim
+from estim.io import load_rig, save_rig
 from estim_cli import main
+from tests.conftest import K2
 
 QUICK = ["--maxiter", "8", "--starts", "1"]
 
@@ -47,7 +50,7 @@ def test_user_errors(tmp_path, monkeypatch, capsys, extra, message):
     assert main(["design", "rig", "--scenario", "lund2002", *QUICK, *extra]) == 2
     err = capsys.readouterr().err
     assert err.startswith("estim: error:")
-    assert __import__("re").search(message, err), err
+    assert re.search(message, err), err
 
 
 def test_compare_takes_the_designed_rig(tmp_path, capsys):
@@ -65,3 +68,21 @@ def test_compare_takes_the_designed_rig(tmp_path, capsys):
     capsys.readouterr()
     assert bounds["designed"] == pytest.approx(1e3 * design["design"]["objective"], rel=1e-6)
     assert bounds["thesis"] == pytest.approx(1e3 * design["scenario_rig"]["objective"], rel=1e-6)
+
+
+def test_catch_takes_a_rig_file(tmp_path, capsys):
+    """`estim catch --rig FILE`: the designed rig catches the thesis throw; a rig that looks away loses it."""
+    rig = tmp_path / "rig.toml"
+    assert main(["design", "rig", "--scenario", "lund2002", "--objective", "final", "--out", str(rig), *QUICK]) == 0
+    away = tmp_path / "away.toml"
+    save_rig([estim.Camera.look_at(K2, (1.0, y, 1.1), (3.0, y, 1.1), (320, 240), name=f"c{i}")
+              for i, y in enumerate((-0.5, 0.5))], away)
+    caught = {}
+    for name, path in (("designed", rig), ("away", away)):
+        out = tmp_path / f"{name}.json"
+        assert main(["catch", "--scenario", "lund2002", "--rig", str(path), "--analytic", "--json", str(out)]) == 0
+        caught[name] = json.loads(out.read_text())["throws"]["isam2"][0]["caught"]
+    capsys.readouterr()
+    assert caught == {"designed": True, "away": False}
+    assert main(["catch", "--rig", str(tmp_path / "missing.toml"), "--analytic"]) == 2
+    assert "missing.toml" in capsys.readouterr().err
