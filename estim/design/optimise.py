@@ -195,7 +195,7 @@ def design_rig(
     *,
     sigma_px: float,
     region: Region,
-    g_mps2: float = DEFAULT_G,
+    g: float = DEFAULT_G,
     drag_k_per_m: float = 0.0,
     objective: str = "decision",
     reaction_s: float = 0.0,
@@ -228,7 +228,7 @@ def design_rig(
         Pixel noise [px].
     region : Region
         Where the camera centres may go.
-    g_mps2, drag_k_per_m : float
+    g, drag_k_per_m : float
         The motion model [m/s^2], [1/m] (drag known).
     objective : {"decision", "final", "margin"}
         `estim.design.objective`: the bound at the decision time (frames up to
@@ -282,7 +282,7 @@ def design_rig(
             else None
         if catch_radius_m is None:
             raise InvalidInputError("the margin objective needs catch_radius_m (the cup's radius less the ball's)")
-    problem = DesignProblem(intrinsics, t_s, states, plane, sigma_px=sigma_px, g_mps2=g_mps2,
+    problem = DesignProblem(intrinsics, t_s, states, plane, sigma_px=sigma_px, g=g,
                             drag_k_per_m=drag_k_per_m, reaction_s=reaction_s, ball_radius_m=ball_radius_m)
     requirements = {"min_margin_px": min_margin_px, "min_distance_m": min_distance_m, "min_angle_deg": min_angle_deg}
     kw = {"catch_radius_m": catch_radius_m, **requirements}

@@ -100,7 +100,7 @@ class DesignProblem:
         The catch plane.
     sigma_px : float
         Pixel noise standard deviation [px] (> 0).
-    g_mps2, drag_k_per_m : float
+    g, drag_k_per_m : float
         The motion model (gravity [m/s^2], quadratic drag constant [1/m], known to the estimator).
     reaction_s : float
         How long before its crossing the estimate of a throw must be ready [s]: the
@@ -117,7 +117,7 @@ class DesignProblem:
     """
 
     def __init__(self, intrinsics: Sequence[CameraIntrinsics], t_s: ArrayLike, states: ArrayLike, plane: Plane, *,
-                 sigma_px: float, g_mps2: float = DEFAULT_G, drag_k_per_m: float = 0.0, reaction_s: float = 0.0,
+                 sigma_px: float, g: float = DEFAULT_G, drag_k_per_m: float = 0.0, reaction_s: float = 0.0,
                  ball_radius_m: float = 0.0) -> None:
         intrinsics = tuple(intrinsics)
         if not intrinsics:
@@ -140,7 +140,7 @@ class DesignProblem:
         self.states = x0
         self.plane = plane
         self.sigma_px = as_float(sigma_px, "sigma_px", positive=True)
-        self.model = BallisticModel(as_float(g_mps2, "g_mps2", min=0.0), as_float(drag_k_per_m, "drag_k_per_m",
+        self.model = BallisticModel(as_float(g, "g", min=0.0), as_float(drag_k_per_m, "drag_k_per_m",
                                                                                    min=0.0))
         self.reaction_s = as_float(reaction_s, "reaction_s", min=0.0)
         self.ball_radius_m = as_float(ball_radius_m, "ball_radius_m", min=0.0)
@@ -152,7 +152,7 @@ class DesignProblem:
         if n >= self.n_throws:
             return self
         return DesignProblem(self.intrinsics, self.t_s, self.states[:n], self.plane, sigma_px=self.sigma_px,
-                             g_mps2=self.model.g_mps2, drag_k_per_m=self.model.drag_k_per_m,
+                             g=self.model.g, drag_k_per_m=self.model.drag_k_per_m,
                              reaction_s=self.reaction_s, ball_radius_m=self.ball_radius_m)
 
     @property

@@ -70,7 +70,7 @@ def write_design_recording(path: str | Path, problem: DesignProblem, scenario_ca
         for name, rig in rigs.items():
             p = problem if len(rig) == problem.n_cameras else DesignProblem(
                 intrinsics_of(rig, len(rig)), problem.t_s, problem.states, plane, sigma_px=problem.sigma_px,
-                g_mps2=problem.model.g_mps2, drag_k_per_m=problem.model.drag_k_per_m,
+                g=problem.model.g, drag_k_per_m=problem.model.drag_k_per_m,
                 reaction_s=problem.reaction_s, ball_radius_m=problem.ball_radius_m)
             R, c = cameras_arrays(rig)
             C = bound_covariances(p, rig_geometry(p, R, c), frames)[0]        # (T, 2, 2) [m^2], plane basis

@@ -124,7 +124,7 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
     sigma_px = args.sigma_px if args.sigma_px is not None else max(scenario.noise.sigma_px, 0.1)
     states = sampled_states(scenario, 200 if args.throws is None else args.throws, args.seed)
     intrinsics = intrinsics_of(scenario.cameras, n_cams)
-    common = {"sigma_px": sigma_px, "g_mps2": scenario.g_mps2, "drag_k_per_m": scenario.ball.drag_k_per_m,
+    common = {"sigma_px": sigma_px, "g": scenario.g, "drag_k_per_m": scenario.ball.drag_k_per_m,
               "ball_radius_m": 0.5 * scenario.ball.diameter_m}
     t_s = scenario.frame_times_s
     probe = DesignProblem(intrinsics, t_s, states, scenario.catch_plane, **common)

@@ -16,7 +16,7 @@ from tests.estim.design.cases import PLANE, T_S, thesis_state
 
 def margins_of(cams, region, ball_radius_m=0.0, min_margin_px=10.0, min_distance_m=1.0, min_angle_deg=0.0):
     intr = [CameraIntrinsics(c.K, c.size_px, c.name) for c in cams]
-    p = DesignProblem(intr, T_S, thesis_state(), PLANE, sigma_px=0.5, g_mps2=9.82, ball_radius_m=ball_radius_m)
+    p = DesignProblem(intr, T_S, thesis_state(), PLANE, sigma_px=0.5, g=9.82, ball_radius_m=ball_radius_m)
     R, c = cameras_arrays(cams)
     return p, margins(p, rig_geometry(p, R, c), c, region, min_margin_px=min_margin_px,
                       min_distance_m=min_distance_m, min_angle_deg=min_angle_deg)

@@ -20,7 +20,7 @@ from tests.estim.design.cases import PLANE, T_S, thesis_state
 
 def problem_of(cams, states, **kw) -> DesignProblem:
     intr = [CameraIntrinsics(c.K, c.size_px, c.name) for c in cams]
-    return DesignProblem(intr, T_S, states, PLANE, sigma_px=0.5, g_mps2=9.82, **kw)
+    return DesignProblem(intr, T_S, states, PLANE, sigma_px=0.5, g=9.82, **kw)
 
 
 def values(problem, cams, objective, **kw):

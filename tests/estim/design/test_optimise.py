@@ -17,7 +17,7 @@ TINY = {"n_starts": 2, "maxiter": 12, "popsize": 5, "polish": False}
 
 def run(intr=INTR, region=REGION, **kw):
     opts = {**TINY, **kw}
-    return design_rig(intr, T_S[::2], thesis_state(), PLANE, sigma_px=0.5, g_mps2=9.82, region=region,
+    return design_rig(intr, T_S[::2], thesis_state(), PLANE, sigma_px=0.5, g=9.82, region=region,
                       objective="final", **opts)
 
 
