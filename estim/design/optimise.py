@@ -15,7 +15,9 @@ pass (`estim.design.objective`); and it is reproducible from a
 `numpy.random.Generator`. The constraints enter as an exact (L1) penalty on the
 scaled violations (`Margins.violation`) with weight `PENALTY`, which keeps a
 feasible minimum feasible. Several independent starts (`n_starts`, each its own
-child of the seed) guard against a population that settles in one basin; the
+child of the seed) guard against a population that settles in one basin (a
+feasible reference rig joins each first population, so that the design is
+never worse than it); the
 best is then polished by SLSQP with the constraints as explicit inequalities and
 the objective's finite-difference gradient, and the polish is kept only when it
 stays feasible and improves the objective.

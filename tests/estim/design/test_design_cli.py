@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import estim
+from estim import recording
 from estim.io import load_rig, save_rig
 from estim_cli import main
 from tests.conftest import K2
@@ -34,7 +35,13 @@ def test_json_rig_file_and_recording(tmp_path, capsys):
     rig = load_rig(out)
     for cam, want in zip(rig.cameras, d["cameras"]):
         np.testing.assert_allclose(cam.T_world_cam, want["T_world_cam"], atol=1e-9)
-    assert (tmp_path / "d.rrd").stat().st_size > 0
+    views = {v.name: v.origin for v in recording.blueprint_views(tmp_path / "d.rrd")}
+    assert views == {"rigs and flights": "world", "scenario rig: crossing bound": "design/scenario",
+                     "design rig: crossing bound": "design/design"}
+    rows = recording.entity_data_rows(tmp_path / "d.rrd")
+    for entity in ("/world/flights", "/world/scenario_cam2", "/world/design_cam3", "/design/scenario/ellipses",
+                   "/design/design/ellipses"):
+        assert rows[entity] == 1
     assert main(argv) == 2  # the outputs exist: refused without --force
     assert "--force" in capsys.readouterr().err
 
