@@ -36,8 +36,8 @@ import math
 import numpy as np
 
 from estim.ballistic.estimate import BallisticEstimate
-from estim.ballistic.gating import OutlierPolicy
-from estim.ballistic.init import fit_state
+from estim.ballistic.gating import OutlierPolicy, gate_against_start, outlier_flags
+from estim.ballistic.init import fit_state, initial_trajectory
 from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.sensors import PixelModel, PointModel, as_sensor
 from estim.ballistic.sensors.base import chi2_gates
@@ -82,6 +82,22 @@ def thesis_crossing(params: dict[str, float], x_plane_m: float, g: float) -> tup
     return t_p, np.array([x_plane_m, y_p, z_p])
 
 
+def _consensus_mask(sensor: PixelModel, track: PixelTrack, model: BallisticModel,
+                    policy: OutlierPolicy) -> tuple[np.ndarray, int] | None:
+    """With a robust fit: which camera detections (N, n_cams) agree with the consensus start
+    (`gating.gate_against_start`), and how many were refused; None when no consensus forms."""
+    frames = sensor.frames(track)
+    rows = [sensor.rows(f) for f in frames]
+    try:
+        start, _ = initial_trajectory(sensor, [f for f, r in zip(frames, rows) if r.any()], model, ParamLayout(),
+                                      None, policy, name="the robust fit")
+    except InsufficientDataError:
+        return None
+    gated, n_refused = gate_against_start(sensor, frames, rows, model, ParamLayout(), start, policy.gate_probability)
+    keep = np.array([[bool(g[2 * c] and g[2 * c + 1]) for c in range(sensor.n_cameras)] for g in gated])
+    return keep, n_refused
+
+
 def estimate_thesis(sensor: PixelModel | Rig, track: PixelTrack, *, sigma_px: float | None = None,
                     model: BallisticModel | None = None,
                     min_samples: int = THESIS_MIN_SAMPLES, robust: str | None = None,
@@ -112,6 +128,9 @@ def estimate_thesis(sensor: PixelModel | Rig, track: PixelTrack, *, sigma_px: fl
     t0 = float(t_all[0])
     X_all = triangulate(rig, track.uv_px[both], method="dlt", on_degenerate="nan")   # eq. 7.4
     keep = np.isfinite(X_all).all(axis=1)
+    consensus = _consensus_mask(sensor, track, model, policy) if robust is not None else None
+    if consensus is not None and int(consensus[0][both].all(axis=1).sum()) >= min_samples:
+        keep &= consensus[0][both].all(axis=1)           # refused: counted with the inconsistent points below
     C_all = np.full((n, 3, 3), np.nan)
     if keep.any():
         C_all[keep] = triangulation_covariance(rig, X_all[keep], sensor.sigma_px, method="dlt",
@@ -144,6 +163,8 @@ def estimate_thesis(sensor: PixelModel | Rig, track: PixelTrack, *, sigma_px: fl
         flags.append("thesis_sign_assumption_violated")
     if n_flagged and robust is None:
         flags.append("outliers")
+    many, share = outlier_flags(n_flagged, n)
+    flags.extend(many)
     # Covariance: theta = (Phi^T Phi)^-1 Phi^T Y is linear in the triangulated points.
     Phi = np.column_stack([np.ones_like(tau), tau])
     Wt = np.linalg.solve(Phi.T @ Phi, Phi.T)                        # (2, n)
@@ -152,7 +173,8 @@ def estimate_thesis(sensor: PixelModel | Rig, track: PixelTrack, *, sigma_px: fl
         A = np.vstack([Wt[0, k] * np.eye(3), Wt[1, k] * np.eye(3)])
         cov += A @ C[k] @ A.T
     mean = np.concatenate([theta[0], v0])
-    info = params | {"n_frames_both": n, "outliers_rejected": n_flagged, "n_rejected": n_flagged, "reinitialised": 0}
+    info = params | {"n_frames_both": n, "outliers_rejected": n_flagged, "n_rejected": n_flagged, "reinitialised": 0,
+                     "outlier_share": share}
     return BallisticEstimate("thesis", t0, mean, cov, model, t_first_s=t0, n_frames=int(keep.sum()),
                              info=info, flags=tuple(flags))
 
@@ -226,7 +248,13 @@ def estimate_lsq(sensor: PixelModel | PointModel | Rig, track: PixelTrack | Poin
                                     "(6 pixel equations), one frame seen by two cameras")
     t_ref = float(track.t_s[seen][0])
     gate2 = chi2_gates(policy.gate_probability, (2,))[2]
+    n_observations = int(use.sum())
     n_flagged = 0
+    consensus = _consensus_mask(sensor, track, model, policy) if robust is not None else None
+    if consensus is not None and 2 * int((use & consensus[0]).sum()) >= 6 \
+            and ((use & consensus[0]).sum(axis=1) >= 2).any():
+        n_flagged = int((use & ~consensus[0]).sum())
+        use &= consensus[0]
     while True:
         A, b, dt, p3, who = _pixel_equations(rig, track, use, t_ref, model.g)
         x, lam = _solve_pixel_lsq(A, b, dt, p3, model.g, reweight)
@@ -248,12 +276,14 @@ def estimate_lsq(sensor: PixelModel | PointModel | Rig, track: PixelTrack | Poin
         raise InsufficientDataError(f"the {len(b)} pixel equations do not determine the 6 state parameters "
                                     "(too few frames, or a degenerate geometry)")
     cov = sigma_px**2 * np.linalg.inv(info_matrix)
+    many, share = outlier_flags(n_flagged, n_observations)
     flags = (("few_frames",) if seen.sum() < THESIS_MIN_SAMPLES else ()) + \
-        (("outliers",) if n_flagged and robust is None else ())
+        (("outliers",) if n_flagged and robust is None else ()) + many
     return BallisticEstimate("lsq", t_ref, x, 0.5 * (cov + cov.T), model, t_first_s=t_ref,
                              n_frames=int(use.any(axis=1).sum()),
                              info={"rms_residual_px": float(np.sqrt(np.mean(residual_px**2))), "n_equations": len(b),
-                                   "outliers_rejected": n_flagged, "n_rejected": n_flagged, "reinitialised": 0},
+                                   "outliers_rejected": n_flagged, "n_rejected": n_flagged, "reinitialised": 0,
+                                   "outlier_share": share},
                              flags=flags)
 
 

@@ -37,7 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estim.ballistic.init import DEFAULT_INIT_WINDOW, DEFAULT_N_INIT_FRAMES
+from estim.ballistic.init import DEFAULT_INIT_WINDOW, DEFAULT_N_INIT_FRAMES, InitResult
+from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint, chi2_gates
 from estim.linalg import inv3_sym
 from estim.errors import InvalidInputError
@@ -45,6 +46,9 @@ from estim.typing import BoolArray, FloatArray
 from estim.validation import as_float, as_int
 
 DEFAULT_GATE_PROBABILITY = 0.9999
+# A batch estimate from which more than this share of the observations was refused is flagged
+# "many_outliers": the data it kept may be the wrong half, and its covariance only speaks for them.
+MANY_OUTLIERS_SHARE = 0.25
 
 
 @dataclass(frozen=True)
@@ -178,3 +182,36 @@ def nis(y: FloatArray, S: FloatArray) -> float:
     except np.linalg.LinAlgError:
         return math.inf
     return value if math.isfinite(value) else math.inf
+
+
+def gate_against_start(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray], model: BallisticModel,
+                       layout: ParamLayout, start: InitResult, gate_probability: float) -> tuple[list[BoolArray], int]:
+    """The batch side of the one outlier policy: each frame's rows gated (`Gate.check`) against
+    the consensus start carried to the frame, with its covariance.
+
+    The consensus (`init.RobustInitialiser`) agrees on a minimal set of frames; a batch solve
+    started from all frames at once can settle on whichever half of the data dominates, and
+    its kernel or gate then keeps that half. Gating against the consensus first keeps the
+    frames that agree with it, as the online trackers do. Returns the kept rows per frame and
+    the number of observations refused.
+    """
+    gate = Gate(sensor, gate_probability)
+    out: list[BoolArray] = []
+    n_refused = 0
+    for frame, r in zip(frames, rows):
+        if not r.any():
+            out.append(r)
+            continue
+        x, Phi = model.propagate_state_jacobian(start.x, frame.t_s - start.t_ref_s, layout)
+        J = Phi[:3]
+        result = gate.check(frame, r, x[:3], J @ start.P @ J.T)
+        out.append(result.rows if result.accepted else np.zeros_like(r))
+        n_refused += result.n_refused
+    return out, n_refused
+
+
+def outlier_flags(n_refused: int, n_observations: int) -> tuple[tuple[str, ...], float]:
+    """("many_outliers",) when more than `MANY_OUTLIERS_SHARE` of the observations were refused,
+    and the refused share."""
+    share = n_refused / n_observations if n_observations else 0.0
+    return (("many_outliers",) if share > MANY_OUTLIERS_SHARE else ()), share

@@ -21,6 +21,7 @@ model's exact Jacobians; a single linear solve for the gravity-only model).
 from __future__ import annotations
 
 import itertools
+from typing import Any
 from dataclasses import dataclass
 
 import numpy as np
@@ -316,3 +317,23 @@ class RobustInitialiser:
         if self.layout.spin:
             model = model.with_spin(prior.spin_mean_radps)
         return model
+
+
+def initial_trajectory(sensor: Any, frames: list, model: BallisticModel, layout: ParamLayout,
+                       prior: ParamPrior | None, policy: Any, name: str = "gtsam") -> tuple[InitResult, int]:
+    """The consensus start over a track's first frames (sliding on until one agrees), for the
+    batch estimators.
+
+    Returns the result and the number of points the initialiser refused.
+    Raises `InsufficientDataError` when no `policy.n_init_frames` frames agree.
+    """
+    init = RobustInitialiser(model, layout, prior, policy.n_init_frames, policy.init_window,
+                             policy.gate_probability)
+    for frame in frames:
+        if not sensor.rows(frame).any():
+            continue
+        init.add(frame.t_s, sensor.point(frame))
+        result = init.try_initialise()
+        if result is not None:
+            return result, init.n_refused
+    raise insufficient_data(name + layout.suffix, frames, sensor, policy.n_init_frames)

@@ -35,12 +35,13 @@ from estim.ballistic.backends.gtsam_sensors import SensorFactors
 from estim.ballistic.capabilities import check_robust
 from estim.ballistic.backends.warm_start import gravity_start
 from estim.ballistic.estimate import BallisticEstimate
-from estim.ballistic.gating import OutlierPolicy
-from estim.ballistic.init import InitResult, RobustInitialiser, insufficient_data
+from estim.ballistic.gating import OutlierPolicy, gate_against_start, outlier_flags
+from estim.ballistic.init import InitResult, initial_trajectory
 from estim.ballistic.models import BallisticModel, ParamLayout, check_process_noise
 from estim.ballistic.priors import ParamPrior
 from estim.ballistic.sensors.base import Frame, SensorModel, chi2_gates
 from estim.ballistic.tracker import FEW_FRAMES
+from estim.errors import ConvergenceError
 from estim.typing import BoolArray, FloatArray
 
 LM_MAX_ITERATIONS = 100
@@ -163,25 +164,6 @@ def _chain_ordering(n_frames: int, layout: ParamLayout) -> gtsam.Ordering:
     return ordering
 
 
-def initial_trajectory(sensor: SensorModel, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
-                       prior: ParamPrior | None, policy: OutlierPolicy) -> tuple[InitResult, int]:
-    """The consensus start over the track's first frames (sliding on until one agrees).
-
-    Returns the result and the number of points the initialiser refused.
-    Raises `InsufficientDataError` when no `policy.n_init_frames` frames agree.
-    """
-    init = RobustInitialiser(model, layout, prior, policy.n_init_frames, policy.init_window,
-                             policy.gate_probability)
-    for frame in frames:
-        if not sensor.rows(frame).any():
-            continue
-        init.add(frame.t_s, sensor.point(frame))
-        result = init.try_initialise()
-        if result is not None:
-            return result, init.n_refused
-    raise insufficient_data("gtsam" + layout.suffix, frames, sensor, policy.n_init_frames)
-
-
 def estimate_gtsam(
     sensor: SensorModel,
     track: object,
@@ -257,11 +239,21 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
     else:
         start, n_refused = initial_trajectory(sensor, frames, model, layout, prior, policy)
         sensor_factors = SensorFactors(sensor, robust)
+    resume_out = Resume(start, n_refused, frames[0].t_s, len(frames), sensor_factors)
+    n_observations = sum(int(r[g].all()) for r in rows for g in sensor.groups)
     q = fg.q_effective(process_noise_q, sensor.noise_scale(), sensor.noise_unit)
     gates = chi2_gates(policy.gate_probability, range(0, sensor.dim + 1))
     x_ref, t_ref = start.x, start.t_ref_s
     if model.is_linear and layout.dim == 6:
         x_ref = gravity_start(sensor, frames, rows, model, start, policy.gate_probability)
+    n_pre = 0
+    if robust is not None:
+        # The kernel alone can settle on the wrong half of the data: keep what agrees with the consensus.
+        gated, n_pre = gate_against_start(sensor, frames, rows, model, layout, start, policy.gate_probability)
+        if sum(bool(g.any()) for g in gated) >= 2:
+            frames, rows = [f for f, g in zip(frames, gated) if g.any()], [g for g in gated if g.any()]
+        else:
+            n_pre = 0
     # Initial values: the consensus state carried to every frame through the model.
     xs = _carried(model, layout, x_ref, t_ref, np.array([f.t_s for f in frames]))
 
@@ -288,7 +280,12 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
             # LM crawl (~40 damped steps); solving first with soft dynamics takes ~3 + 3 steps.
             def soft() -> gtsam.NonlinearFactorGraph:
                 return build(CONTINUATION_Q_M2PS3, rows_used)[0]
-        result, iterations, e1, converged, tree = _solve_graph(graph, initial, ordering, soft)
+        try:
+            result, iterations, e1, converged, tree = _solve_graph(graph, initial, ordering, soft)
+        except RuntimeError as exc:          # gtsam's IndeterminateLinearSystemException and kin
+            raise ConvergenceError(f"gtsam{layout.suffix}: the factor graph cannot be solved "
+                                   f"({str(exc).strip().splitlines()[0]}): the track does not determine the "
+                                   "state (too few consistent frames, or most of them outliers)") from None
         errors["initial"], errors["final"] = float(graph.error(values)), e1
         trees["last"] = tree
         return graph, values, result, iterations, converged
@@ -317,14 +314,16 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
         flags.append("few_frames")
     if not converged:
         flags.append("not_converged")
-    n_obs_flagged = _observations_flagged(sensor, flagged)
+    n_obs_flagged = _observations_flagged(sensor, flagged) + n_pre
+    many, share = outlier_flags(n_obs_flagged, n_observations)
+    flags.extend(many)
     info = {"iterations": iterations, "initial_error": errors["initial"],
             "final_error": errors["final"], "n_factors": int(graph.size()), "q_m2ps3": q,
             "outliers_rejected": n_refused + start.n_outliers + n_obs_flagged, "reinitialised": 0,
-            "n_rejected": n_refused + start.n_outliers + n_obs_flagged}
+            "n_rejected": n_refused + start.n_outliers + n_obs_flagged, "outlier_share": share}
     est = smoothed_estimate("gtsam" + layout.suffix, model, layout, frames[n].t_s, x, cov, frames[0].t_s, len(frames),
-                    info, tuple(flags))
-    return est, Resume(start, n_refused, frames[0].t_s, len(frames), sensor_factors)
+                            info, tuple(flags))
+    return est, resume_out
 
 
 def _carried(model: BallisticModel, layout: ParamLayout, x_ref: FloatArray, t_ref_s: float,
