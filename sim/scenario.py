@@ -237,10 +237,6 @@ class Scenario:
     raw: dict[str, Any]
 
     @property
-    def g_mps2(self) -> float:  # TRANSITIONAL: removed in this session once estim.design reads `g`
-        return self.g
-
-    @property
     def rig(self) -> Rig:
         """The cameras: a `StereoRig` for two, an `estim.Rig` otherwise."""
         if len(self.cameras) == 2:

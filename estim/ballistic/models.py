@@ -122,10 +122,6 @@ class BallisticModel:
     magnus_k: float = 0.0
     spin_radps: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0))
 
-    @property
-    def g_mps2(self) -> float:  # TRANSITIONAL: removed in this session once estim.design reads `g`
-        return self.g
-
     def __post_init__(self) -> None:
         for name in ("g", "drag_k_per_m", "max_step_s", "magnus_k"):
             object.__setattr__(self, name, as_float(getattr(self, name), name, finite=False))
