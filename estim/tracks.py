@@ -9,7 +9,7 @@ import numpy as np
 
 from estim.errors import InvalidInputError
 from estim.typing import ArrayLike, BoolArray, FloatArray
-from estim.validation import as_float_array, readonly_copy
+from estim.validation import as_float_array, as_int, readonly_copy
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,9 +114,7 @@ def _frame_times(t_s: ArrayLike) -> FloatArray:
 
 
 def _frame_count(n_frames: object) -> int:
-    if isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 0:
-        raise InvalidInputError(f"n_frames must be an integer >= 0, got {n_frames!r}")
-    return int(n_frames)
+    return as_int(n_frames, "n_frames", min=0)
 
 
 def _frame_index(frames: ArrayLike, n: int) -> np.ndarray:

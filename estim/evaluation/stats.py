@@ -24,6 +24,7 @@ from scipy.stats import chi2
 
 from estim.errors import InvalidInputError
 from estim.typing import ArrayLike, FloatArray
+from estim.validation import as_int
 
 Z_95 = 1.959963984540054  # the standard normal's 97.5 % quantile
 N_BOOTSTRAP = 2000  # resamples of `bootstrap_interval` and `bootstrap_rmse_interval`
@@ -142,8 +143,7 @@ def summary_stats(values: ArrayLike) -> dict[str, Any]:
 
 def region_radius2(dof: int, probability: float = 0.95) -> float:
     """The squared Mahalanobis radius of the Gaussian region of `dof` dimensions that holds `probability`."""
-    if isinstance(dof, bool) or not isinstance(dof, (int, np.integer)) or dof < 1:
-        raise InvalidInputError(f"dof must be an integer >= 1, got {dof!r}")
+    dof = as_int(dof, "dof", min=1)
     if not 0.0 < probability < 1.0:
         raise InvalidInputError(f"probability must be in (0, 1), got {probability!r}")
     return float(chi2.ppf(probability, dof))

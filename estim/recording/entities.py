@@ -34,6 +34,7 @@ import rerun as rr
 from estim.errors import InvalidInputError
 from estim.geometry.camera import Camera, Rig, StereoRig
 from estim.typing import ArrayLike, FloatArray
+from estim.validation import as_int
 
 FRAME_TIMELINE = "frame"
 TIME_TIMELINE = "time"
@@ -143,15 +144,11 @@ def finite_segments(p: FloatArray) -> list[FloatArray]:
 
 
 def frame_index(frame: int) -> int:
-    if isinstance(frame, bool) or not isinstance(frame, (int, np.integer)) or frame < 0:
-        raise InvalidInputError(f"frame must be an integer >= 0, got {frame!r}")
-    return int(frame)
+    return as_int(frame, "frame", min=0)
 
 
 def throw_index(throw: int, what: str = "throw") -> int:
-    if isinstance(throw, bool) or not isinstance(throw, (int, np.integer)) or throw < 0:
-        raise InvalidInputError(f"{what} must be an integer >= 0, got {throw!r}")
-    return int(throw)
+    return as_int(throw, what, min=0)
 
 
 def time_s(t_s: float) -> float:

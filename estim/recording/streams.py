@@ -29,6 +29,7 @@ import rerun.blueprint as rrb
 
 from estim.errors import DatasetError, EstimError, InvalidInputError
 from estim.io.atomic import atomic_output, check_output_path
+from estim.validation import as_int
 
 DEFAULT_VIEWER_PORT = 9876
 FLUSH_TIMEOUT_S = 120.0   # the longest `finish` waits for Rerun to write out what was logged [s]
@@ -186,8 +187,7 @@ def open_outputs(
     """
     if path is None and not spawn:
         raise InvalidInputError("give a recording path, spawn=True, or both")
-    if isinstance(port, bool) or not isinstance(port, int) or not 0 < port < 65536:
-        raise InvalidInputError(f"port must be an integer in 1..65535, got {port!r}")
+    port = as_int(port, "port", min=1, max=65535)
     stack = contextlib.ExitStack()
     out = tmp = None
     if path is not None:
