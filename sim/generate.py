@@ -183,7 +183,7 @@ def make_dataset(
         "physics": {"engine": "pybullet", "min_physics_hz": PHYSICS_HZ,
                     "substeps_per_frame": math.ceil(PHYSICS_HZ * scenario.frame_period_s - 1e-9),
                     "integrator": "semi-implicit Euler started as leapfrog (sim/world.py)",
-                    "g": scenario.g},
+                    "g_mps2": scenario.g},
         "generator": f"estim {estim.__version__} sim.generate.make_dataset",
         "versions": package_versions(),
     }
