@@ -47,9 +47,12 @@ def _world_view(name: str, eye: rrb.EyeControls3D | None, contents: Sequence[str
                              eye_controls=eye)
 
 
-def _panels() -> list[object]:
+def collapsed_panels() -> list[object]:
+    """The side panels of every default layout, collapsed so that the views get the window."""
     return [rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
             rrb.TimePanel(state="collapsed")]
+
+
 
 
 def _eye(bounds: tuple[FloatArray, FloatArray] | None) -> rrb.EyeControls3D | None:
@@ -78,7 +81,7 @@ def default_blueprint(rig_or_cameras: StereoRig | Iterable[Camera], *,
                                plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop)),
             column_shares=[3, 2],
         ),
-        *_panels(),
+        *collapsed_panels(),
     )
 
 
@@ -169,7 +172,7 @@ def catch_blueprint(
             rrb.Vertical(plane, mm_plots, pixels, row_shares=shares),
             column_shares=[3, 2],
         ),
-        *_panels(),
+        *collapsed_panels(),
     )
 
 
@@ -212,7 +215,7 @@ def jacnet_blueprint(
              for run in runs] or [rrb.TimeSeriesView(origin=JACNET_PLOTS_ENTITY, name="log10(error / px) per cycle")]
     return rrb.Blueprint(
         rrb.Vertical(rrb.Tabs(*tabs, active_tab=0), rrb.Horizontal(*plots), row_shares=[3, 1]),
-        *_panels(),
+        *collapsed_panels(),
     )
 
 
