@@ -35,9 +35,11 @@ def test_json_rig_file_and_recording(tmp_path, capsys):
     rig = load_rig(out)
     for cam, want in zip(rig.cameras, d["cameras"]):
         np.testing.assert_allclose(cam.T_world_cam, want["T_world_cam"], atol=1e-9)
-    views = {v.name: v.origin for v in recording.blueprint_views(tmp_path / "d.rrd")}
+    views = {v.name.split(" [mm]")[0]: v.origin for v in recording.blueprint_views(tmp_path / "d.rrd")}
     assert views == {"rigs and flights": "world", "scenario rig: crossing bound": "design/scenario",
                      "design rig: crossing bound": "design/design"}
+    scales = {v.name for v in recording.blueprint_views(tmp_path / "d.rrd") if "mean 1σ" in v.name}
+    assert len(scales) == 2                                 # each 2-D view names its rig's mean bound [mm]
     rows = recording.entity_data_rows(tmp_path / "d.rrd")
     for entity in ("/world/flights", "/world/scenario_cam2", "/world/design_cam3", "/design/scenario/ellipses",
                    "/design/design/ellipses"):
