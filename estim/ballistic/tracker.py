@@ -25,7 +25,7 @@ from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import Gate, OutlierPolicy
 from estim.ballistic.init import InitResult, RobustInitialiser
 from estim.ballistic.parts import Backend, Gater, Initiator, Motion, RestartPolicy, Restarts
-from estim.ballistic.sensors.base import Frame, SensorModel
+from estim.ballistic.sensors.base import Frame, SensorModel, sensor_model
 from estim.errors import InvalidInputError
 from estim.typing import BoolArray, FloatArray
 from estim.validation import as_float
@@ -85,6 +85,7 @@ class Tracker(metaclass=_CausalKind):
             if part is not None and not isinstance(part, protocol):
                 raise InvalidInputError(f"{type(part).__name__} is not a {protocol.__name__}: it lacks "
                                         f"{', '.join(_missing(part, protocol))} (see estim.ballistic.parts)")
+        sensor = sensor_model(sensor)
         self.sensor, self.motion, self.backend, self.policy = sensor, motion, backend, policy
         self.initiator = initiator if initiator is not None else default_initiator(motion, policy)
         self.gater = gater if gater is not None else Gate(sensor, policy.gate_probability)

@@ -19,7 +19,7 @@ from estim.ballistic.init import InitResult, insufficient_data
 from estim.ballistic.models import BallisticModel, ParamLayout, check_process_noise
 from estim.ballistic.parts import NO_RESTARTS, Motion
 from estim.ballistic.priors import ParamPrior
-from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint
+from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint, sensor_model
 from estim.ballistic.tracker import Tracker
 from estim.errors import InvalidInputError
 from estim.typing import BoolArray, FloatArray
@@ -51,6 +51,7 @@ class FilterBackend:
             raise InvalidInputError("the 'kf' is linear: it takes neither drag nor spin; use 'ekf' or 'ukf'")
         if record and kind != "kf":
             raise InvalidInputError(f"record is for the 'kf' (RTS smoothing), not {kind!r}")
+        sensor = sensor_model(sensor)
         self.name = kind
         self.point_updates = kind == "kf"
         self.sensor, self.motion, self.record = sensor, motion, record

@@ -27,7 +27,7 @@ from estim.ballistic.capabilities import check_robust
 from estim.ballistic.init import InitResult
 from estim.ballistic.models import check_process_noise
 from estim.ballistic.parts import Motion
-from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint
+from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint, sensor_model
 from estim.errors import InvalidInputError
 from estim.typing import BoolArray, FloatArray
 from estim.validation import as_float
@@ -72,6 +72,7 @@ class SmootherBackend:
         if kind not in SMOOTHERS:
             raise InvalidInputError(f"backend must be 'isam2' or 'fixed_lag', got {kind!r}")
         check_robust(robust)
+        sensor = sensor_model(sensor)
         self.name, self.sensor, self.motion = kind, sensor, motion
         self.model, self.layout = motion.model, motion.layout
         self.lag_s, self.robust = check_lag(lag_s), robust

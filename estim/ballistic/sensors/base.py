@@ -200,6 +200,17 @@ def as_sensor(sensor_or_rig: object, sigma_px: float | None) -> SensorModel:
                             + (f" (it lacks {', '.join(missing)})" if len(missing) < 10 else ""))
 
 
+def sensor_model(sensor: object) -> SensorModel:
+    """`sensor` ready for the backends: a shipped model as it is, a user's `SensorModel` completed
+    (`CompletedSensor`). A rig is refused: its pixel noise must be given (`estim.PixelModel(rig, sigma_px)`)."""
+    from estim.geometry.camera import Rig
+
+    if isinstance(sensor, Rig):
+        raise InvalidInputError("give a sensor model, e.g. estim.PixelModel(rig, sigma_px), not a rig: the parts "
+                                "need the pixel noise")
+    return as_sensor(sensor, None)
+
+
 def _check_groups(sensor: Any) -> None:
     """A user sensor's `dim` and `groups` must agree: the groups partition the rows."""
     dim = sensor.dim

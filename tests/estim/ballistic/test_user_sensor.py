@@ -203,3 +203,21 @@ def test_sensors_never_import_gtsam():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
+
+
+def test_a_tracker_assembled_by_hand_takes_the_user_sensor_as_it_is(sensor):
+    from estim.ballistic import Motion, Tracker
+    from estim.ballistic.backends.filter_backend import FilterBackend
+    from estim.ballistic.backends.online_smoother import SmootherBackend
+
+    track, p_true = _track(sensor, np.random.default_rng(9))
+    motion = Motion()
+    for backend in (FilterBackend("ukf", sensor, motion), SmootherBackend("isam2", sensor, motion)):
+        tracker = Tracker(sensor, motion, backend)
+        for t, z in zip(track.t_s, track.z):
+            est = tracker.update(t, z)
+        assert np.linalg.norm(est.mean[:3] - p_true[-1]) < 0.015
+    with pytest.raises(InvalidInputError, match="not a rig"):
+        Tracker(estim.StereoRig(*[estim.Camera.look_at(np.diag([500.0, 500.0, 1.0]) + np.array(
+            [[0, 0, 160], [0, 0, 120], [0, 0, 0]]), c, (0, 0, 1), (320, 240), name=n)
+            for c, n in (((3, -1, 1), "a"), ((3, 1, 1), "b"))]), motion, FilterBackend("ukf", sensor, motion))
