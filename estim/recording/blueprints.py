@@ -85,6 +85,18 @@ def default_blueprint(rig_or_cameras: StereoRig | Iterable[Camera], *,
     )
 
 
+def rig_blueprint(rig_or_cameras: StereoRig | Iterable[Camera], *,
+                  bounds: tuple[FloatArray, FloatArray] | None = None) -> rrb.Blueprint:
+    """The layout of a rig alone (`estim rig view`): the 3-D workspace and one 2-D view per camera's
+    image frame, without the detection plots of a throw (a rig has none)."""
+    cameras = cameras_of(rig_or_cameras)
+    image_views = [rrb.Spatial2DView(origin=image_entity(cam), name=cam.name) for cam in cameras]
+    return rrb.Blueprint(
+        rrb.Vertical(_world_view("workspace", _eye(bounds)), rrb.Horizontal(*image_views), row_shares=[3, 2]),
+        *collapsed_panels(),
+    )
+
+
 LEGEND_MAX_ROWS = 7
 """Estimators one crossing-error plot holds before its legend covers the lines (`catch_blueprint`)."""
 

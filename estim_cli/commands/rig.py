@@ -75,14 +75,15 @@ def run_show(args: argparse.Namespace, outputs: Outputs) -> int:
 
 def run_view(args: argparse.Namespace, outputs: Outputs) -> int:
     """Write a Rerun recording of the rig of the files."""
-    from estim.recording import default_blueprint, log_ground_grid, log_rig, recording_to, workspace_bounds
+    from estim.recording import log_ground_grid, log_rig, recording_to, workspace_bounds
+    from estim.recording.blueprints import rig_blueprint
 
     outputs.check(args.rrd, "--rrd", ".rrd")
     rig = _load(args).rig
     centres = np.array([cam.c_world for cam in rig.cameras])
     ahead = centres + np.array([cam.T_world_cam[:3, 2] for cam in rig.cameras])  # 1 m along each optical axis
     lo, hi = workspace_bounds(centres, ahead)
-    with recording_to(outputs.staged(args.rrd), blueprint=default_blueprint(rig, bounds=(lo, hi)),
+    with recording_to(outputs.staged(args.rrd), blueprint=rig_blueprint(rig, bounds=(lo, hi)),
                       overwrite=False) as rec:
         log_rig(rec, rig)
         log_ground_grid(rec, (float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1])))

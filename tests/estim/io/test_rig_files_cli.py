@@ -74,3 +74,19 @@ def test_rig_convert_between_formats(tmp_path, capsys):
     assert "pass format=" in capsys.readouterr().err
     assert main(["rig", "convert", str(out), "--out", str(tmp_path / "k.yaml"), "--format", "kalibr"]) == 0
     assert main(["rig", "convert", str(out), "--out", str(out)]) == 2   # exists, no --force
+
+
+def test_rig_view_shows_the_rig_without_an_empty_detection_plot(tmp_path):
+    """A rig has no detections: its recording's layout is the workspace and the cameras' frames."""
+    import estim
+    from estim import recording
+    from estim.io import save_rig
+    from estim_cli import main
+
+    K = np.array([[400.0, 0.0, 160.0], [0.0, 400.0, 120.0], [0.0, 0.0, 1.0]])
+    cams = [estim.Camera.look_at(K, c, (0.0, 0.0, 1.0), (320, 240), name=n) for c, n in (((3, -1, 1.5), "a"),
+                                                                                          ((3, 1, 1.5), "b"))]
+    save_rig(cams, tmp_path / "rig.toml")
+    assert main(["rig", "view", str(tmp_path / "rig.toml"), "--rrd", str(tmp_path / "rig.rrd")]) == 0
+    views = {v.name: v.kind for v in recording.blueprint_views(tmp_path / "rig.rrd")}
+    assert views == {"workspace": "3D", "a": "2D", "b": "2D"}
