@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from estim.ballistic.motion import DEFAULT_G, FULL_DIM, PARAM_DIM, STATE_DIM
-from estim.errors import InsufficientDataError
+from estim.errors import InsufficientDataError, InvalidInputError
 from estim.flights.ball import propagate
 from estim.flights.batch_lm import batch_lm
 from estim.flights.events import first_bounce_index
@@ -28,6 +28,7 @@ FIT_SIGMA_M = 0.002  # whitening of the position residuals in the whole-flight f
 K_REG = (0.13, 0.08)  # weak regularisation of drag in the whole-flight fits: mean, sigma [1/m]
 SPIN_REG_RADPS = 800.0  # weak regularisation of each spin component [rad/s]
 MAX_FRAMES_AFTER = 25  # frames after the bounce used for the outgoing flight
+MIN_FRAMES_EACH_SIDE = 4   # measured frames a whole-flight fit needs before and after the bounce
 
 
 @dataclass(frozen=True)
@@ -117,13 +118,22 @@ def fit_whole_flights(tracks: Sequence[PointTrack], *, g: float = DEFAULT_G) -> 
     InsufficientDataError
         A track has no first bounce (`events.first_bounce_index` is -1).
     """
+    tracks = list(tracks)
+    if not tracks:
+        raise InsufficientDataError("fit_whole_flights needs at least one track")
     pre, post, refs = [], [], []
     for i, tr in enumerate(tracks):
+        if not isinstance(tr, PointTrack):
+            raise InvalidInputError(f"tracks[{i}] must be an estim.PointTrack, got {type(tr).__name__}")
         ok = tr.detected
         t, p = tr.t_s[ok], tr.p_world[ok]
         ib = first_bounce_index(p[:, 2])
         if ib < 0:
             raise InsufficientDataError(f"tracks[{i}] has no first bounce to fit around")
+        if ib < MIN_FRAMES_EACH_SIDE or len(t) - ib - 1 < MIN_FRAMES_EACH_SIDE:
+            raise InsufficientDataError(f"tracks[{i}] has {ib} measured frame(s) before its first bounce and "
+                                        f"{len(t) - ib - 1} after; a whole-flight fit needs {MIN_FRAMES_EACH_SIDE} "
+                                        "on each side")
         t_pre, p_pre = t[:ib], p[:ib]
         t_post, p_post = t[ib + 1: ib + 1 + MAX_FRAMES_AFTER], p[ib + 1: ib + 1 + MAX_FRAMES_AFTER]
         pre.append((t_pre - t_pre[0], p_pre))

@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from estim.errors import DatasetError
+from estim.errors import DatasetError, InvalidInputError
 from estim.tracks import PointTrack
 from estim.typing import FloatArray
 from estim.validation import readonly_copy
@@ -151,19 +152,25 @@ def _read_csv(root: Path, name: str) -> list[dict[str, str]]:
     path = root / name
     if not path.is_file():
         raise DatasetError(f"{path} is missing")
-    with path.open(newline="", encoding="utf-8") as f:
-        reader = csv.reader(f)
-        try:
-            header = next(reader)
-        except StopIteration:
-            raise DatasetError(f"{path} is empty") from None
-        if header != _HEADERS[name]:
-            raise DatasetError(f"{path}: header {header} != expected {_HEADERS[name]}")
-        rows = []
-        for line_no, row in enumerate(reader, start=2):
-            if len(row) != len(header):
-                raise DatasetError(f"{path}, line {line_no}: {len(row)} fields, expected {len(header)}")
-            rows.append(dict(zip(header, row, strict=True)) | {"_where": f"{path.name}, line {line_no}"})
+    line_no = 1
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as f:      # -sig: a byte-order mark is read, not kept
+            reader = csv.reader(f)
+            try:
+                header = next(reader)
+            except StopIteration:
+                raise DatasetError(f"{path} is empty") from None
+            if header != _HEADERS[name]:
+                raise DatasetError(f"{path}: header {header} != expected {_HEADERS[name]}")
+            rows = []
+            for line_no, row in enumerate(reader, start=2):
+                if len(row) != len(header):
+                    raise DatasetError(f"{path}, line {line_no}: {len(row)} fields, expected {len(header)}")
+                rows.append(dict(zip(header, row, strict=True)) | {"_where": f"{path.name}, line {line_no}"})
+    except UnicodeDecodeError as exc:
+        raise DatasetError(f"{path} is not UTF-8 text (byte {exc.start}: {exc.reason})") from None
+    except csv.Error as exc:
+        raise DatasetError(f"{path}, near line {line_no + 1}: not valid CSV ({exc})") from None
     return rows
 
 
@@ -208,6 +215,8 @@ def load_table_tennis(root: str | Path | None = None) -> TableTennisFlights:
         whose row count differs from ``n_frames``, times that do not increase, an unknown
         fold, predictor or status, or published rows that disagree with the shot index.
     """
+    if root is not None and (isinstance(root, bool) or not isinstance(root, (str, os.PathLike))):
+        raise InvalidInputError(f"root must be a folder path or None, got {type(root).__name__} {root!r}")
     root = default_root() if root is None else Path(root)
     if not root.is_dir():
         raise DatasetError(f"data folder {root} does not exist")
