@@ -1,5 +1,5 @@
 """The command line's user errors: exit status 2, one line ``estim: error: ...`` in CLI words, no
-traceback, nothing written (issue 10). In-process through `estim_cli.main` (fast); the signals and
+traceback, nothing written. In-process through `estim_cli.main` (fast); the signals and
 the installed ``estim`` script are in tests/test_cli_signals.py."""
 
 from __future__ import annotations

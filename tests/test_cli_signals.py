@@ -1,5 +1,5 @@
 """Ctrl-C and SIGTERM in the middle of a write: exit 130 / 143, the old file untouched, nothing
-half-written and no temporary file left (issue 10). Through a real subprocess; the signal is sent
+half-written and no temporary file left. Through a real subprocess; the signal is sent
 when the temporary file of the output has appeared, so the write is really under way."""
 
 from __future__ import annotations

@@ -107,7 +107,7 @@ def test_not_a_dataset(tmp_path):
         load_dataset(tmp_path / "other.npz")
 
 
-# ---------------------------------------------------------------------- issue 10: one validator, decoding errors
+# ---------------------------------------------------------------------- one validator, decoding errors
 def _bad_throw(rig, **changes):
     ds = _dataset(rig, n_throws=1)
     th = ds.throws[0]

@@ -1,4 +1,4 @@
-"""Geometry against hostile input (issue 10): the lens fold over the whole distortion
+"""Geometry against hostile input: the lens fold over the whole distortion
 model, printed poses, planes with extreme normals, and arguments of the wrong type."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The fuzz suite (issue 10): seeded, bounded hypothesis runs over the public entry points.
+"""The fuzz suite: seeded, bounded hypothesis runs over the public entry points.
 
 Every generated case must end in a valid result or in the library's own error
 (`estim.EstimError`); any other exception is a defect and fails the test with the
