@@ -34,6 +34,7 @@ import numpy as np
 from estim.errors import DatasetError, InvalidInputError
 from estim.geometry.camera import Rig
 from estim.io.dataset import pixel_track
+from estim.io.text import read_text_file
 from estim.tracks import PixelTrack, PointTrack
 from estim.typing import FloatArray
 from estim.validation import as_float_array, readonly_copy
@@ -190,21 +191,7 @@ class PointDetections:
 # ---------------------------------------------------------------------------------------------- reading
 def _read_csv(path: Path) -> tuple[list[str], list[tuple[str, list[str]]]]:
     """The header and ``(where, fields)`` rows of a CSV file."""
-    try:
-        size = path.stat().st_size
-        if size > MAX_DETECTION_FILE_BYTES:
-            raise DatasetError(f"{path}: {size} bytes is too large (at most {MAX_DETECTION_FILE_BYTES})")
-        text = path.read_bytes().decode("utf-8-sig")
-    except FileNotFoundError:
-        raise DatasetError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise DatasetError(f"{path} is a folder, not a detection file") from None
-    except UnicodeDecodeError as exc:
-        raise DatasetError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-    except OSError as exc:
-        raise DatasetError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    if not text.strip():
-        raise DatasetError(f"{path} is empty")
+    text = read_text_file(path, "detection file", MAX_DETECTION_FILE_BYTES)
     reader = csv.reader(io.StringIO(text, newline=""))
     try:
         header = next(reader)

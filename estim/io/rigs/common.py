@@ -18,6 +18,7 @@ import numpy as np
 
 from estim.errors import DatasetError, EstimError
 from estim.geometry.camera import Camera, Rig, StereoRig, opencv_dist5
+from estim.io.text import read_text_file
 from estim.typing import FloatArray
 
 # How far from orthonormal a rotation read from a file may be: max |R^T R - I|.
@@ -51,30 +52,8 @@ class RigFile:
 
 
 def read_text(path: Path) -> str:
-    """The text of a rig file: UTF-8, a byte-order mark dropped, CRLF and CR as LF.
-
-    Raises `DatasetError` for a missing, unreadable, oversized, non-UTF-8 or empty file.
-    """
-    try:
-        size = path.stat().st_size
-        if size > MAX_RIG_FILE_BYTES:
-            raise DatasetError(f"{path}: {size} bytes is too large for a rig file "
-                               f"(at most {MAX_RIG_FILE_BYTES})")
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise DatasetError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise DatasetError(f"{path} is a folder, not a rig file") from None
-    except OSError as exc:
-        raise DatasetError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise DatasetError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-    text = text.replace("\r\n", "\n").replace("\r", "\n")
-    if not text.strip():
-        raise DatasetError(f"{path} is empty")
-    return text
+    """The text of a rig file (`estim.io.text.read_text_file`)."""
+    return read_text_file(path, "rig file", MAX_RIG_FILE_BYTES)
 
 
 def as_path(path: object, what: str = "rig file") -> Path:
