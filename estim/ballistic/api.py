@@ -58,7 +58,6 @@ BATCH_METHODS = caps.BATCH_BACKENDS
 ONLINE_METHODS = caps.ONLINE_BACKENDS
 DragOption = float | str | None
 SpinOption = ArrayLike | str | None
-split_name = caps.split_name
 
 
 def _estimators(allowed: tuple[str, ...], parameter: str | None = None) -> str:

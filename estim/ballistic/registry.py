@@ -64,13 +64,11 @@ class CausalEstimator(Protocol):
     def reset(self) -> None: ...
 
 
-_name_of = caps.name_of
-_split = caps.split_name
 
 
 def _estimated(name: str) -> set[str]:
     """The parameters a (split) name estimates."""
-    _, drag, spin = _split(name)
+    _, drag, spin = caps.split_name(name)
     return {p for p, on in (("drag", drag), ("spin", spin)) if on}
 
 
@@ -110,16 +108,16 @@ class EstimatorSpec:
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise InvalidInputError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
-        wanted = _estimated(_name_of(self.backend, self.estimate_drag, self.estimate_spin))
+        wanted = _estimated(caps.name_of(self.backend, self.estimate_drag, self.estimate_spin))
         missing = wanted - ESTIMABLE[self.backend]
         if missing:
             able = [n for n in names() if missing <= _estimated(n)]
             raise InvalidInputError(f"{self.backend!r} cannot estimate the {' and '.join(sorted(missing))}; "
                                     f"estimators that can: {', '.join(able) or 'none yet'}")
-        if self.name != _name_of(self.backend, self.estimate_drag, self.estimate_spin):
+        if self.name != caps.name_of(self.backend, self.estimate_drag, self.estimate_spin):
             raise InvalidInputError(f"name {self.name!r} does not match backend {self.backend!r} with "
                                     f"estimate_drag={self.estimate_drag}, estimate_spin={self.estimate_spin} "
-                                    f"(that is {_name_of(self.backend, self.estimate_drag, self.estimate_spin)!r})")
+                                    f"(that is {caps.name_of(self.backend, self.estimate_drag, self.estimate_spin)!r})")
         modes = ONLINE_BACKENDS if self.online else BATCH_BACKENDS
         if self.backend not in modes:
             raise InvalidInputError(f"{self.backend!r} has no {'online' if self.online else 'batch'} form; "
@@ -131,10 +129,10 @@ class EstimatorSpec:
         """The keyword arguments of `estimate_ballistic` / `OnlineTracker` for this spec."""
         if self.estimate_drag and drag is not None:
             raise InvalidInputError(f"{self.name!r} estimates the drag constant; drag={drag!r} is for a known "
-                                    f"constant (use {_name_of(self.backend, False, self.estimate_spin)!r} with it)")
+                                    f"constant (use {caps.name_of(self.backend, False, self.estimate_spin)!r} with it)")
         if self.estimate_spin and spin is not None:
             raise InvalidInputError(f"{self.name!r} estimates the spin; spin={spin!r} is for a known spin "
-                                    f"(use {_name_of(self.backend, self.estimate_drag, False)!r} with it)")
+                                    f"(use {caps.name_of(self.backend, self.estimate_drag, False)!r} with it)")
         opts: dict[str, Any] = {}  # the name says what is estimated; the known constants go as arguments
         if drag is not None:
             opts["drag"] = drag
@@ -226,12 +224,12 @@ def parse(name: str, *, online: bool | None = None, robust: str | None = None) -
     if not isinstance(name, str) or name not in names():
         hint = ""
         if isinstance(name, str) and name:
-            backend, drag, spin = _split(name)
+            backend, drag, spin = caps.split_name(name)
             if backend in BACKENDS:
                 missing = [p for p, on in (("drag", drag), ("spin", spin)) if on and p not in ESTIMABLE[backend]]
                 hint = f" ({backend!r} cannot estimate the {' and '.join(missing)})" if missing else ""
         raise InvalidInputError(f"estimator must be one of {', '.join(names())}, got {name!r}{hint}")
-    backend, drag, spin = _split(name)
+    backend, drag, spin = caps.split_name(name)
     if online is None:
         online = backend in ONLINE_BACKENDS
     return EstimatorSpec(name, backend, bool(online), drag, spin, robust)
@@ -248,10 +246,10 @@ def default_estimators(has_drag: bool, has_spin: bool = False) -> tuple[Estimato
     specs = [parse(n) for n in ("thesis", "lsq", "kf", "ekf", "ukf", "gtsam", "isam2", "fixed_lag")]
     if not (has_drag or has_spin):
         return tuple(specs)
-    full = [_name_of(b, has_drag, has_spin) for b in BACKENDS]
+    full = [caps.name_of(b, has_drag, has_spin) for b in BACKENDS]
     specs += [parse(n) for n in names() if n in full]
     if has_drag and has_spin:
-        specs += [parse(n) for n in names() if n in [_name_of(b, True, False) for b in BACKENDS]]
+        specs += [parse(n) for n in names() if n in [caps.name_of(b, True, False) for b in BACKENDS]]
     return tuple(specs)
 
 
@@ -260,7 +258,7 @@ def best_estimator(has_drag: bool, has_spin: bool = False) -> EstimatorSpec:
     estimating whatever the flight has (drag, spin) otherwise."""
     if not (has_drag or has_spin):
         return parse("isam2")
-    wanted = _name_of("ukf", has_drag, has_spin)
+    wanted = caps.name_of("ukf", has_drag, has_spin)
     return parse(wanted if wanted in names() else "ukf_drag")
 
 
