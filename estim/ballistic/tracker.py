@@ -44,12 +44,7 @@ def default_restarts(policy: OutlierPolicy) -> RestartPolicy:
     return RestartPolicy(policy.max_refused_in_a_row, policy.max_gap_s)
 
 
-class _CausalKind(abc.ABCMeta):
-    """Lets ``isinstance(x, Tracker)`` hold for every causal estimator (`registry.CausalEstimator`:
-    ``update``, ``estimate``, ``reset``), not only for the assembled class."""
-
-
-class Tracker(metaclass=_CausalKind):
+class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstring)
     """A causal estimator: sensor, motion and backend, with an initiator, a gater and restarts.
 
     ``isinstance(x, Tracker)`` is True for any causal estimator (``update``, ``estimate``,
