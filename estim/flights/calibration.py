@@ -20,9 +20,8 @@ import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.stats import chi2
 
-from estim.evaluation.metrics import mahalanobis2
+from estim.evaluation.stats import region_radius2
 from estim.flights.bounce import bounce_frame
 from estim.flights.events import MeasuredEvents
 from estim.flights.predictor import N_X, fit_map_lm, propagate_crossings, window
@@ -30,22 +29,9 @@ from estim.flights.priors import FlightPriors
 from estim.flights.whole_flight import WholeFlightFit
 from estim.tracks import PointTrack
 
-CHI2_95_2D = float(chi2.ppf(0.95, 2))
-
-
 def _theta_b(x: np.ndarray) -> np.ndarray:
     to_b = np.swapaxes(bounce_frame(x[:, 3:6]), -1, -2)
     return np.c_[x[:, 6], np.einsum("bij,bj->bi", to_b, x[:, 7:])]
-
-
-def coverage_d2(preds, events: Sequence[MeasuredEvents]) -> np.ndarray:
-    """Squared Mahalanobis distances (n,) of measured crossings (x, y) under the predicted ones
-    (NaN where either is missing). The crossing height is fixed, so the region is 2-D."""
-    out = np.full(len(events), np.nan)
-    for i, (pr, ev) in enumerate(zip(preds, events, strict=True)):
-        if pr.status == "ok" and ev.status == "ok":
-            out[i] = mahalanobis2((pr.p_world - ev.crossing_p_world)[:2], pr.cov_p[:2, :2])
-    return out
 
 
 def calibrate(priors: FlightPriors, tracks: Sequence[PointTrack], fits: Sequence[WholeFlightFit],
@@ -84,9 +70,11 @@ def calibrate(priors: FlightPriors, tracks: Sequence[PointTrack], fits: Sequence
         parts.append((c_est, c_bnc))
         dev_meas.append(pr.p_world[:2] - e.crossing_p_world[:2])
 
+    r2 = region_radius2(2)                                  # the crossing height is fixed: a 2-D region
+
     def coverage(scale: float) -> float:
         d2 = [d @ np.linalg.solve(scale * ce + cb, d) for (ce, cb), d in zip(parts, dev_meas, strict=True)]
-        return float(np.mean(np.array(d2) <= CHI2_95_2D))
+        return float(np.mean(np.array(d2) <= r2))
 
     lo, hi = 0.1, 100.0
     for _ in range(30):  # bisection on log(scale): coverage grows with the scale
