@@ -5,8 +5,9 @@ Rooms by role:
 - `sensors/` -- measurement models, each written once and free of any backend:
   `PixelModel` (n cameras), `PointModel` (3-D points): h, H, R, observation groups,
   a frame's 3-D point; any object with the documented protocol works too;
-- `models` -- the flight physics (gravity, drag, Magnus spin) and augmented
-  parameter layouts; `priors` -- priors of estimated parameters;
+- `motion/` -- the one flight physics (gravity, drag, Magnus spin, RK4 with exact Jacobians)
+  and the bounce on a `Table` (`PhysicalBounce`, `LinearBounce`, the bounce as an event);
+  `models` -- the estimators' `BallisticModel` over it and augmented parameter layouts; `priors` -- priors of estimated parameters;
 - `parts` -- the parts a `Tracker` is assembled from (`Motion`, the `Backend`,
   `Initiator`, `Gater` and `Restarts` protocols); `tracker` -- the `Tracker`;
   `init` -- the shipped initiator; `gating` -- the shipped gate and outlier policy;
@@ -27,6 +28,8 @@ from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.motion import DEFAULT_G
+from estim.ballistic.motion.bounce import BounceModel, LinearBounce, PhysicalBounce
+from estim.ballistic.motion.table import Table
 from estim.ballistic.priors import ParamPrior
 from estim.ballistic.parts import Backend, Gater, Initiator, Motion, RestartPolicy, Restarts
 from estim.ballistic.registry import BatchTracker, CausalEstimator, EstimatorSpec
@@ -40,21 +43,25 @@ __all__ = [
     "BallisticEstimate",
     "BallisticModel",
     "BatchTracker",
+    "BounceModel",
     "DEFAULT_G",
     "CausalEstimator",
     "Crossing",
     "EstimatorSpec",
     "Gater",
     "Initiator",
+    "LinearBounce",
     "Motion",
     "OnlineTracker",
     "OutlierPolicy",
     "ParamLayout",
     "ParamPrior",
+    "PhysicalBounce",
     "PixelModel",
     "PointModel",
     "RestartPolicy",
     "Restarts",
+    "Table",
     "Tracker",
     "crlb_crossing",
     "estimate_ballistic",

@@ -12,8 +12,9 @@
 The first argument is the sensor: an `estim.Rig` / `StereoRig` (pixels, with
 `sigma_px`), or a sensor model (`PixelModel`, `PointModel`).
 
-Method names are ``<backend>[_drag][_spin]``; the suffix names the physical
-parameters the estimator estimates, and `BallisticEstimate.method` is always
+Method names are ``<backend>[_drag][_spin][_bounce]``; the suffix names the physical
+parameters the estimator estimates and, last, a flight that bounces on a table
+(``bounce=estim.Table``), and `BallisticEstimate.method` is always
 such a name, so it passes back in as ``method=`` unchanged. What each backend
 can do (batch, online, which parameters it estimates, which options it takes)
 is the one table of `capabilities`.
@@ -46,6 +47,7 @@ from estim.ballistic import capabilities as caps
 from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.models import DEFAULT_G, BallisticModel, ParamLayout, check_process_noise
+from estim.ballistic.motion.table import Table
 from estim.ballistic.parts import Motion
 from estim.ballistic.priors import ParamPrior
 from estim.ballistic.sensors import PixelModel, PointModel, SensorModel, as_sensor
@@ -66,7 +68,8 @@ def _estimators(allowed: tuple[str, ...], parameter: str | None = None) -> str:
 
 
 def parse_method(method: object, allowed: tuple[str, ...]) -> tuple[str, bool, bool]:
-    """(backend, estimates drag, estimates spin) of a method name ``<backend>[_drag][_spin]``."""
+    """(backend, estimates drag, estimates spin) of a method name ``<backend>[_drag][_spin][_bounce]``
+    (`caps.split_bounce` tells the bounce)."""
     if not isinstance(method, str) or not method:
         raise InvalidInputError(f"method must be a name such as {', '.join(allowed)} (with _drag / _spin suffixes "
                                 f"where the backend estimates them), got {method!r}")
@@ -91,10 +94,16 @@ def _number(value: object, message: str) -> float:
 
 
 def motion_of(method: str, allowed: tuple[str, ...], g: object, drag: object, spin: object,
-              magnus_k: object, prior: object = None) -> tuple[str, Motion]:
-    """The backend and the `Motion` (model with the known parameters, layout of the estimated
-    ones, priors) of the public API's arguments, checked against the backend's capabilities."""
+              magnus_k: object, prior: object = None, bounce: object = None) -> tuple[str, Motion]:
+    """The backend and the `Motion` (model with the known parameters and the table, layout of
+    the estimated ones, priors) of the public API's arguments, checked against the backend's
+    capabilities."""
     backend, est_drag, est_spin = parse_method(method, allowed)
+    if bounce is not None and not isinstance(bounce, Table):
+        raise InvalidInputError(f"bounce must be an estim.Table (the table the ball bounces on) or None, "
+                                f"got {type(bounce).__name__}")
+    if caps.split_bounce(method)[1] and bounce is None:
+        raise InvalidInputError(f"method {method!r} tracks through a bounce: give the table, bounce=estim.Table(...)")
     can = caps.BACKENDS[backend]
     g = _number(g, f"g must be a number [m/s^2], got {g!r}")
     k = 0.0
@@ -130,9 +139,11 @@ def motion_of(method: str, allowed: tuple[str, ...], g: object, drag: object, sp
     if (est_spin or any(omega)) and magnus == 0:
         raise InvalidInputError("spin needs the ball's Magnus constant: give magnus_k > 0 "
                                 "(a = -k |v| v + k_M (omega x v) - g e_z)")
-    model = BallisticModel(g, k, magnus_k=magnus, spin_radps=omega)
+    model = BallisticModel(g, k, magnus_k=magnus, spin_radps=omega, table=bounce)
     if not can.nonlinear_motion and not model.is_linear:
-        raise InvalidInputError(f"method {backend!r} is linear and has no drag or spin model; use ekf, ukf or gtsam")
+        what = "bounce" if bounce is not None else "drag or spin"
+        raise InvalidInputError(f"method {backend!r} is linear and has no {what} model; use "
+                                f"{_estimators(tuple(b for b in allowed if caps.BACKENDS[b].nonlinear_motion))}")
     if prior is not None and not isinstance(prior, ParamPrior):
         raise InvalidInputError(f"prior must be an estim.ballistic.ParamPrior, got {type(prior).__name__}")
     return backend, Motion(model, ParamLayout(est_drag, est_spin), prior)
@@ -166,9 +177,9 @@ class Assembly:
 
 def assemble(method: object, allowed: tuple[str, ...], sensor: Any, *, sigma_px: object, g: object, drag: object,
              spin: object, magnus_k: object, robust: object, process_noise_q: object, prior: object,
-             policy: object) -> Assembly:
+             policy: object, bounce: object = None) -> Assembly:
     """Check the public API's arguments once, against the backend's row of `capabilities`."""
-    backend, motion = motion_of(method, allowed, g, drag, spin, magnus_k, prior)
+    backend, motion = motion_of(method, allowed, g, drag, spin, magnus_k, prior, bounce)
     can = caps.BACKENDS[backend]
     s = as_sensor(sensor, sigma_px)
     q = check_process_noise(process_noise_q)
@@ -210,6 +221,7 @@ def estimate_ballistic(
     process_noise_q: float = 0.0,
     prior: ParamPrior | None = None,
     policy: OutlierPolicy | None = None,
+    bounce: Table | None = None,
 ) -> BallisticEstimate:
     """Estimate the ballistic state from a whole track (see the module docstring).
 
@@ -235,6 +247,10 @@ def estimate_ballistic(
         Priors of estimated drag / spin.
     policy : OutlierPolicy, optional
         Gate, restarts and initialiser settings.
+    bounce : estim.Table, optional
+        The table the ball bounces on (its bounce model inside): the estimate follows the
+        flight through every bounce, its time found by the model (methods ekf, ukf, gtsam;
+        the estimate's method gets ``_bounce``).
 
     Raises
     ------
@@ -244,7 +260,7 @@ def estimate_ballistic(
         Too few usable frames for the method.
     """
     a = assemble(method, BATCH_METHODS, sensor, sigma_px=sigma_px, g=g, drag=drag, spin=spin, magnus_k=magnus_k,
-                 robust=robust, process_noise_q=process_noise_q, prior=prior, policy=policy)
+                 robust=robust, process_noise_q=process_noise_q, prior=prior, policy=policy, bounce=bounce)
     a.sensor.frames(track)  # the track type must match the sensor
     m = a.motion
     if a.backend == "thesis":
@@ -283,7 +299,7 @@ class OnlineTracker(Tracker):
     ``update(t_s, z)`` returns the estimate after that frame (using frames up
     to it only), or None while there are too few frames to initialise; z is
     (n, 2) pixels [px] for a rig / `PixelModel`, or (3,) [m] for a `PointModel`
-    (with an optional ``cov=`` (3, 3)). Methods ``<backend>[_drag][_spin]`` with
+    (with an optional ``cov=`` (3, 3)). Methods ``<backend>[_drag][_spin][_bounce]`` with
     an online backend of `capabilities` ("kf", "ekf", "ukf" with filterpy,
     "isam2", "fixed_lag" with GTSAM); the other options as in `estimate_ballistic`;
     the parts are the shipped ones (`Tracker` takes any). ``reset()`` forgets the track.
@@ -304,9 +320,11 @@ class OnlineTracker(Tracker):
         lag_s: float = 0.3,
         prior: ParamPrior | None = None,
         policy: OutlierPolicy | None = None,
+        bounce: Table | None = None,
     ) -> None:
         a = assemble(method, ONLINE_METHODS, sensor, sigma_px=sigma_px, g=g, drag=drag, spin=spin,
-                     magnus_k=magnus_k, robust=robust, process_noise_q=process_noise_q, prior=prior, policy=policy)
+                     magnus_k=magnus_k, robust=robust, process_noise_q=process_noise_q, prior=prior, policy=policy,
+                     bounce=bounce)
         super().__init__(a.sensor, a.motion, online_backend(a, lag_s), policy=a.policy)
 
     def __repr__(self) -> str:

@@ -1,7 +1,9 @@
 """What each ballistic backend can do: the one table the API, the registry, the CLI and the docs read.
 
-An estimator's name is ``<backend>[_drag][_spin]``: the backend (a row of `BACKENDS`)
-and the physical parameters it ESTIMATES (drag constant k, spin omega). Which names
+An estimator's name is ``<backend>[_drag][_spin][_bounce]``: the backend (a row of `BACKENDS`),
+the physical parameters it ESTIMATES (drag constant k, spin omega) and, with ``_bounce``, a
+flight that bounces on a table (`estim.Table`; the backends with a nonlinear motion model).
+Which names
 exist, which run online or in batch, and which options each takes all follow from
 this table; nothing else lists backends.
 """
@@ -15,6 +17,7 @@ from types import MappingProxyType
 from estim.errors import InvalidInputError
 
 PARAMETERS = ("drag", "spin")  # estimable parameters, in the order their suffixes are written
+BOUNCE_SUFFIX = "_bounce"      # the last suffix: the flight bounces on a table
 ROBUST_KERNELS = (None, "huber", "cauchy")   # robust= of the backends that take one
 
 
@@ -37,8 +40,8 @@ class Capabilities:
     estimates : frozenset of {"drag", "spin"}
         The parameters it can estimate (``_drag`` / ``_spin`` names).
     nonlinear_motion : bool
-        Whether it takes a motion model with drag or spin at all (known or estimated);
-        the linear backends take gravity only.
+        Whether it takes a motion model with drag, spin or a bounce at all (known or
+        estimated); the linear backends take gravity only.
     robust : bool
         Whether it takes a robust kernel (``robust="huber" | "cauchy"``).
     process_noise : bool
@@ -92,28 +95,42 @@ BATCH_BACKENDS: tuple[str, ...] = tuple(n for n, c in BACKENDS.items() if c.batc
 ONLINE_BACKENDS: tuple[str, ...] = tuple(n for n, c in BACKENDS.items() if c.online)
 
 
+def split_bounce(name: str) -> tuple[str, bool]:
+    """(``<backend>[_drag][_spin]``, bounces) of a name with or without the ``_bounce`` suffix."""
+    if name.endswith(BOUNCE_SUFFIX):
+        return name[:-len(BOUNCE_SUFFIX)], True
+    return name, False
+
+
 def split_name(name: str) -> tuple[str, bool, bool]:
-    """(backend, estimates drag, estimates spin) of ``<backend>[_drag][_spin]``, unchecked."""
+    """(backend, estimates drag, estimates spin) of ``<backend>[_drag][_spin][_bounce]``, unchecked
+    (`split_bounce` tells the bounce)."""
+    name = split_bounce(name)[0]
     rest, spin = (name[:-5], True) if name.endswith("_spin") else (name, False)
     rest, drag = (rest[:-5], True) if rest.endswith("_drag") else (rest, False)
     return rest, drag, spin
 
 
-def name_of(backend: str, estimate_drag: bool, estimate_spin: bool) -> str:
-    """The estimator name of a backend estimating the given parameters."""
-    return backend + ("_drag" if estimate_drag else "") + ("_spin" if estimate_spin else "")
+def name_of(backend: str, estimate_drag: bool, estimate_spin: bool, bounce: bool = False) -> str:
+    """The estimator name of a backend estimating the given parameters (through a bounce)."""
+    return backend + ("_drag" if estimate_drag else "") + ("_spin" if estimate_spin else "") + \
+        (BOUNCE_SUFFIX if bounce else "")
 
 
-def estimator_names(online: bool | None = None) -> tuple[str, ...]:
-    """Every estimator name (online=True: those with an online form; False: batch)."""
+def estimator_names(online: bool | None = None, bounce: bool | None = False) -> tuple[str, ...]:
+    """Every estimator name (online=True: those with an online form; False: batch), without
+    ``_bounce`` (bounce=False, the default), only with it (True) or both (None)."""
     out = []
     for backend, caps in BACKENDS.items():
         if online is not None and not (caps.online if online else caps.batch):
             continue
-        for drag in (False, True):
-            for spin in (False, True):
-                if {p for p, on in (("drag", drag), ("spin", spin)) if on} <= caps.estimates:
-                    out.append(name_of(backend, drag, spin))
+        for with_bounce in (False, True):
+            if (bounce is not None and with_bounce != bounce) or (with_bounce and not caps.nonlinear_motion):
+                continue
+            for drag in (False, True):
+                for spin in (False, True):
+                    if {p for p, on in (("drag", drag), ("spin", spin)) if on} <= caps.estimates:
+                        out.append(name_of(backend, drag, spin, with_bounce))
     return tuple(out)
 
 

@@ -30,7 +30,7 @@ several states the numpy form (`rk4_step`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
@@ -47,6 +47,8 @@ from estim.ballistic.motion import (
     rk4_step,
     step_count,
 )
+from estim.ballistic.motion import events
+from estim.ballistic.motion.table import Table
 from estim.errors import InvalidInputError
 from estim.linalg import skew
 from estim.typing import ArrayLike, FloatArray
@@ -113,7 +115,10 @@ class BallisticModel:
     """Gravity `g` [m/s^2], drag constant `drag_k_per_m` [1/m] (0 = no drag), Magnus
     constant `magnus_k` (dimensionless) and spin `spin_radps` (3,) [rad/s] in world.
 
-    `max_step_s` bounds the RK4 step used with drag or spin.
+    `max_step_s` bounds the RK4 step used with drag or spin. `table`: the ball bounces on it
+    (`estim.Table`, its bounce model; `motion.events`), in every propagation and Jacobian.
+    The spin is the ball's angular velocity: a bounce changes it (held in the full state
+    through one propagation; estimators that estimate the spin carry it on).
     """
 
     g: float = DEFAULT_G
@@ -121,6 +126,7 @@ class BallisticModel:
     max_step_s: float = DEFAULT_MAX_STEP_S
     magnus_k: float = 0.0
     spin_radps: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0))
+    table: Table | None = None
 
     def __post_init__(self) -> None:
         for name in ("g", "drag_k_per_m", "max_step_s", "magnus_k"):
@@ -140,6 +146,8 @@ class BallisticModel:
         if w.shape != (3,) or not np.isfinite(w).all() or w.dtype == bool:
             raise InvalidInputError(f"spin_radps must be 3 finite numbers [rad/s], got {self.spin_radps!r}")
         object.__setattr__(self, "spin_radps", tuple(float(c) for c in w))
+        if self.table is not None and not isinstance(self.table, Table):
+            raise InvalidInputError(f"table must be an estim.Table, got {type(self.table).__name__}")
 
     @property
     def has_drag(self) -> bool:
@@ -151,8 +159,8 @@ class BallisticModel:
 
     @property
     def is_linear(self) -> bool:
-        """Gravity only: the exact linear map x' = F x + u."""
-        return not (self.has_drag or self.has_spin)
+        """Gravity only, no table: the exact linear map x' = F x + u."""
+        return not (self.has_drag or self.has_spin or self.table is not None)
 
     @property
     def spin_world(self) -> FloatArray:
@@ -163,11 +171,14 @@ class BallisticModel:
         return np.array([0.0, 0.0, -self.g])
 
     def with_drag(self, drag_k_per_m: float) -> BallisticModel:
-        return BallisticModel(self.g, float(drag_k_per_m), self.max_step_s, self.magnus_k, self.spin_radps)
+        return replace(self, drag_k_per_m=float(drag_k_per_m))
 
     def with_spin(self, spin_radps: ArrayLike) -> BallisticModel:
-        return BallisticModel(self.g, self.drag_k_per_m, self.max_step_s, self.magnus_k,
-                              tuple(float(c) for c in np.asarray(spin_radps, dtype=np.float64)))
+        return replace(self, spin_radps=tuple(float(c) for c in np.asarray(spin_radps, dtype=np.float64)))
+
+    def with_table(self, table: Table | None) -> BallisticModel:
+        """This model bouncing on `table` (None: in free flight)."""
+        return replace(self, table=table)
 
     # ------------------------------------------------------------------ accelerations
     def acceleration(self, v_world: FloatArray, drag_k_per_m: float | None = None) -> FloatArray:
@@ -224,16 +235,42 @@ class BallisticModel:
         vectorised pass: ((M, dim), (M, dim, dim)). The same RK4 map and exact Jacobian; every
         state takes the step count of the longest dt (the step bound still holds for each)."""
         z = self.full_state(np.asarray(x_aug, dtype=np.float64), layout)
-        dt = np.asarray(dt_s, dtype=np.float64)
+        dt = np.broadcast_to(np.asarray(dt_s, dtype=np.float64), z.shape[:1])
+        z0 = z
         n_steps = self._steps(float(np.abs(dt).max()))
         h = dt / n_steps
         phi = initial_phi(z.shape[0])
+        redo = np.zeros(z.shape[0], dtype=bool)
         for _ in range(n_steps):
-            z, phi = rk4_step(z, h, g=self.g, magnus_k=self.magnus_k, phi=phi)
+            z_next, phi = rk4_step(z, h, g=self.g, magnus_k=self.magnus_k, phi=phi)
+            if self.table is not None:
+                redo |= events.crossing_mask(self.table, z[:, :3], z_next[:, :3])
+            z = z_next
+        Phi = full_jacobian(phi)
+        for i in np.flatnonzero(redo):        # through the table: the event path (few members)
+            z[i], Phi[i] = self._through_table(z0[i], float(dt[i]), jacobian=True)
         idx = layout.full_index
-        return z[:, idx], full_jacobian(phi)[:, idx][:, :, idx]
+        return z[:, idx], Phi[:, idx][:, :, idx]
+
+    def _through_table(self, z: FloatArray, dt_s: float, jacobian: bool,
+                       bounces: list | None = None) -> tuple[FloatArray, FloatArray | None]:
+        """One full state carried `dt_s` through the bounces on the table (`motion.events`)."""
+        return events.propagate_one(z, dt_s, self.table, g=self.g, magnus_k=self.magnus_k,
+                                    max_step_s=self.max_step_s, jacobian=jacobian, events=bounces)
+
+    def bounce_events(self, x_aug: FloatArray, dt_s: float,
+                      layout: ParamLayout = GRAVITY_LAYOUT) -> list[events.BounceEvent]:
+        """The bounces met carrying one augmented state `dt_s` [s] (either sign), with their
+        derivatives with respect to the full state [p, v, k, omega] (`motion.events.BounceEvent`)."""
+        if self.table is None:
+            return []
+        found: list[events.BounceEvent] = []
+        self._through_table(self.full_state(np.asarray(x_aug, dtype=np.float64), layout), float(dt_s), True, found)
+        return found
 
     def _gravity_only(self, z: FloatArray) -> bool:
+        if self.table is not None:
+            return False
         return bool(np.all(z[..., 6] == 0.0) and (self.magnus_k == 0.0 or np.all(z[..., 7:10] == 0.0)))
 
     def _steps(self, span_s: float) -> int:
@@ -241,6 +278,8 @@ class BallisticModel:
         return max(1, step_count(span_s, self.max_step_s))
 
     def _full_with_jacobian(self, z: FloatArray, dt_s: float) -> tuple[FloatArray, FloatArray]:
+        if self.table is not None:
+            return self._through_table(z, dt_s, jacobian=True)  # type: ignore[return-value]
         n_steps = self._steps(dt_s)
         z_new, phi = rk4_one_jacobian(z, dt_s / n_steps, n_steps, self.g, self.magnus_k)
         return z_new, full_jacobian(phi)
@@ -249,11 +288,20 @@ class BallisticModel:
         n_steps = self._steps(dt_s)
         h = dt_s / n_steps
         if z.ndim == 1:
+            if self.table is not None:
+                return self._through_table(z, dt_s, jacobian=False)[0]
             return rk4_one(z, h, n_steps, self.g, self.magnus_k)
         shape = z.shape
         z = z.reshape(-1, FULL_DIM)
+        z0 = z
+        redo = np.zeros(z.shape[0], dtype=bool)
         for _ in range(n_steps):
-            z, _ = rk4_step(z, h, g=self.g, magnus_k=self.magnus_k)
+            z_next, _ = rk4_step(z, h, g=self.g, magnus_k=self.magnus_k)
+            if self.table is not None:
+                redo |= events.crossing_mask(self.table, z[:, :3], z_next[:, :3])
+            z = z_next
+        for i in np.flatnonzero(redo):
+            z[i] = self._through_table(z0[i], dt_s, jacobian=False)[0]
         return z.reshape(shape)
 
     # ------------------------------------------------------------------ the [p, v] interface

@@ -54,6 +54,10 @@ class Motion:
     layout: ParamLayout = field(default_factory=ParamLayout)
     prior: ParamPrior | None = None
 
+    def method_name(self, backend: str) -> str:
+        """The estimator name of `backend` with this motion: ``<backend>[_drag][_spin][_bounce]``."""
+        return backend + self.layout.suffix + ("_bounce" if self.model.table is not None else "")
+
     def __post_init__(self) -> None:
         if not isinstance(self.model, BallisticModel):
             raise InvalidInputError(f"Motion.model must be an estim.ballistic.BallisticModel, "

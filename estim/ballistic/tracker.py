@@ -85,7 +85,7 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         self.initiator = initiator if initiator is not None else default_initiator(motion, policy)
         self.gater = gater if gater is not None else Gate(sensor, policy.gate_probability)
         self.restarts = restarts if restarts is not None else default_restarts(policy)
-        self.name = backend.name + motion.layout.suffix
+        self.name = motion.method_name(backend.name)
         self.reset()
 
     @classmethod

@@ -38,6 +38,7 @@ from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy, gate_against_start, outlier_flags
 from estim.ballistic.init import InitResult, initial_trajectory
 from estim.ballistic.models import BallisticModel, ParamLayout, check_process_noise
+from estim.ballistic.parts import Motion
 from estim.ballistic.priors import ParamPrior
 from estim.ballistic.sensors.base import Frame, SensorModel, chi2_gates
 from estim.ballistic.tracker import FEW_FRAMES
@@ -321,7 +322,7 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
             "final_error": errors["final"], "n_factors": int(graph.size()), "q_m2ps3": q,
             "outliers_rejected": n_refused + start.n_outliers + n_obs_flagged, "reinitialised": 0,
             "n_rejected": n_refused + start.n_outliers + n_obs_flagged, "outlier_share": share}
-    est = smoothed_estimate("gtsam" + layout.suffix, model, layout, frames[n].t_s, x, cov, frames[0].t_s, len(frames),
+    est = smoothed_estimate(Motion(model, layout).method_name("gtsam"), model, layout, frames[n].t_s, x, cov, frames[0].t_s, len(frames),
                             info, tuple(flags))
     return est, resume_out
 
