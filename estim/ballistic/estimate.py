@@ -6,23 +6,78 @@ constant k and/or the spin omega when they were estimated (with the joint
 covariance `cov_full` of [p, v, (k), (omega)], see `models.ParamLayout`), and
 diagnostics. `state_at` and `crossing`
 propagate it through the model with first-order covariance.
+
+Through a bounce (a model with an `estim.Table`) an estimate also holds **anchors**: earlier
+states of the same layout (the state just before each bounce it saw, or a smoother's first
+frame). `state_at(t)` propagates forward from the latest of them at or before t, so that a
+time before a bounce is never reached by running a bounce backwards (a rolling bounce
+forgets the incoming slip: its inverse is not unique). `bounces` lists each bounce met, with
+its time, point and covariance.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 
 from estim.ballistic.crossing import MAX_HORIZON_S, Crossing, crossing_of_state
+from estim.ballistic.motion.events import BounceEvent
 from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.errors import InvalidInputError
 from estim.geometry.plane import Plane
 from estim.typing import FloatArray
 from estim.validation import as_float, readonly_copy
+
+
+BOUNCE_LOOKAHEAD_S = 1.0    # [s] after the estimate's time, `bounces` also predicts
+MAX_BOUNCES = 8
+
+
+@dataclass(frozen=True, eq=False)
+class Anchor:
+    """An earlier state of an estimate: [p, v, (k), (omega)] `x` and its covariance `cov` at `t_s` [s]."""
+
+    t_s: float
+    x: FloatArray
+    cov: FloatArray
+
+
+@dataclass(frozen=True, eq=False)
+class Bounce:
+    """One bounce of an estimated flight on its table.
+
+    Attributes
+    ----------
+    t_s : float
+        Contact time [s] (track clock).
+    p_world : (3,)
+        The ball centre at contact [m] (a ball radius above the playing surface).
+    cov_p : (3, 3)
+        Its covariance [m^2] (first order, through the contact time's uncertainty).
+    var_t_s2 : float
+        The contact time's variance [s^2].
+    v_in_world, v_out_world : (3,)
+        Velocities just before and after [m/s].
+    spin_in_radps, spin_out_radps : (3,)
+        Spins just before and after [rad/s].
+    predicted : bool
+        After the estimate's time (not yet seen by the frames it used).
+    """
+
+    t_s: float
+    p_world: FloatArray
+    cov_p: FloatArray
+    var_t_s2: float
+    v_in_world: FloatArray
+    v_out_world: FloatArray
+    spin_in_radps: FloatArray
+    spin_out_radps: FloatArray
+    predicted: bool
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,6 +114,8 @@ class BallisticEstimate:
         Warnings that make the estimate doubtful (e.g. "few_frames", "outliers").
     spin_radps : array, shape (3,) or None
         Estimated spin omega in world [rad/s] (None when not estimated).
+    anchors : tuple of Anchor
+        Earlier states, each before a bounce (module docstring); empty without a table.
     """
 
     method: str
@@ -73,6 +130,7 @@ class BallisticEstimate:
     info: Mapping[str, Any] = field(default_factory=dict)
     flags: tuple[str, ...] = ()
     spin_radps: FloatArray | None = None
+    anchors: tuple[Anchor, ...] = ()
 
     def __post_init__(self) -> None:
         mean = readonly_copy(self.mean)
@@ -96,12 +154,18 @@ class BallisticEstimate:
             object.__setattr__(self, "cov_full", full)
         object.__setattr__(self, "info", MappingProxyType(dict(self.info)))
         object.__setattr__(self, "flags", tuple(self.flags))
+        anchors = tuple(self.anchors)
+        for a in anchors:
+            if not isinstance(a, Anchor) or np.shape(a.x) != (self.layout.dim,) or \
+                    np.shape(a.cov) != (self.layout.dim,) * 2 or not a.t_s <= self.t_s:
+                raise InvalidInputError(f"anchors must be Anchors of ({self.layout.dim},) states before t_s")
+        object.__setattr__(self, "anchors", tuple(sorted(anchors, key=lambda a: a.t_s)))
 
     @classmethod
     def of_checked(cls, method: str, t_s: float, mean: FloatArray, cov: FloatArray, model: BallisticModel,
                     drag_k_per_m: float | None, cov_full: FloatArray | None, t_first_s: float, n_frames: int,
                     info: dict[str, Any], flags: tuple[str, ...],
-                    spin_radps: FloatArray | None) -> BallisticEstimate:
+                    spin_radps: FloatArray | None, anchors: tuple[Anchor, ...] = ()) -> BallisticEstimate:
         """An estimate from values the caller has already checked (finite arrays of the
         right shapes, a fresh `info` dict): what `__post_init__` would store, without its
         checks. The online trackers make one per frame, where the checks cost as much
@@ -121,6 +185,7 @@ class BallisticEstimate:
         put(est, "n_frames", n_frames)
         put(est, "info", MappingProxyType(info))
         put(est, "flags", flags)
+        put(est, "anchors", anchors)
         return est
 
     # ------------------------------------------------------------------ derived values
@@ -184,14 +249,68 @@ class BallisticEstimate:
         if abs(t - self.t_s) > MAX_HORIZON_S:
             raise InvalidInputError(f"t_s = {t:g} s is {abs(t - self.t_s):.3g} s from the estimate at {self.t_s:g} s; "
                                     f"propagation is bounded to {MAX_HORIZON_S:g} s (are the times in seconds?)")
-        mean, cov = self._augmented()
+        t_ref, mean, cov = self._reference(t)
         layout = ParamLayout.of_dim(mean.shape[0])
         if layout.drag:
             mean = mean.copy()
             mean[6] = max(mean[6], 0.0)
-        x_new, Phi = self.model.propagate_state_jacobian(mean, t - self.t_s, layout)
+        x_new, Phi = self.model.propagate_state_jacobian(mean, t - t_ref, layout)
         J = Phi if full else Phi[:6]
         return (x_new if full else x_new[:6]), J @ cov @ J.T
+
+    def _reference(self, t: float) -> tuple[float, FloatArray, FloatArray]:
+        """The state to propagate to t from, so that no bounce is run backwards: the estimate
+        itself for t after it; else the last state at or before t while t precedes the bounce
+        that follows that state, and the next state (after that bounce) otherwise."""
+        mean, cov = self._augmented()
+        if not self.anchors or t >= self.t_s:
+            return self.t_s, mean, cov
+        refs = [(a.t_s, np.asarray(a.x), np.asarray(a.cov)) for a in self.anchors] + [(self.t_s, mean, cov)]
+        after = next(i for i, r in enumerate(refs) if r[0] >= t)
+        if after == 0 or t < self._bounce_after_anchor[after - 1]:
+            return refs[after if after == 0 else after - 1]
+        return refs[after]
+
+    @cached_property
+    def _bounce_after_anchor(self) -> tuple[float, ...]:
+        """For each anchor, the time of the first bounce after it (inf if none before the next state)."""
+        out = []
+        times = [a.t_s for a in self.anchors] + [self.t_s]
+        layout = self.layout
+        for a, t_next in zip(self.anchors, times[1:]):
+            x = np.array(a.x)
+            if layout.drag:
+                x[6] = max(x[6], 0.0)
+            found = self.model.bounce_events(x, t_next - a.t_s, layout)
+            out.append(a.t_s + found[0].t_rel_s if found else np.inf)
+        return tuple(out)
+
+    @cached_property
+    def bounces(self) -> tuple[Bounce, ...]:
+        """Every bounce of the flight from the first frame used to `BOUNCE_LOOKAHEAD_S` after
+        the estimate's time: observed ones (`predicted` False) and the next ones predicted
+        (empty without a table, or for a ball that never reaches it)."""
+        if self.model.table is None:
+            return ()
+        mean, cov = self._augmented()
+        layout = ParamLayout.of_dim(mean.shape[0])
+        refs = [(a.t_s, np.asarray(a.x), np.asarray(a.cov)) for a in self.anchors] + [(self.t_s, mean, cov)]
+        first = min(self.t_first_s, refs[0][0])
+        out: list[Bounce] = []
+        for i, (t_ref, x, P) in enumerate(refs):
+            start = first if i == 0 else t_ref
+            end = refs[i + 1][0] if i + 1 < len(refs) else self.t_s + BOUNCE_LOOKAHEAD_S
+            if start < t_ref:                       # before the earliest state: a short look back
+                x, P = self.state_at(start) if layout.dim == 6 else self.full_state_at(start)
+                t_ref = start
+            x = x.copy()
+            if layout.drag:
+                x[6] = max(x[6], 0.0)
+            for e in self.model.bounce_events(x, end - t_ref, layout):
+                out.append(_bounce_of(e, t_ref, layout, P, predicted=t_ref + e.t_rel_s > self.t_s))
+                if len(out) >= MAX_BOUNCES:
+                    return tuple(out)
+        return tuple(out)
 
     def crossing(self, plane: Plane, *, after_t_s: float | None = None) -> Crossing:
         """The first crossing of `plane` after `after_t_s` (default: the first frame used).
@@ -218,3 +337,14 @@ class BallisticEstimate:
         return (f"BallisticEstimate({self.method!r} at t = {self.t_s:.3f} s from {self.n_frames} frames: "
                 f"p = ({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) +- {1e3 * s[:3].max():.2f} mm, "
                 f"v = ({v[0]:.3f}, {v[1]:.3f}, {v[2]:.3f}) m/s{k}{flags})")
+
+
+def _bounce_of(e: BounceEvent, t_ref_s: float, layout: ParamLayout, cov: FloatArray, predicted: bool) -> Bounce:
+    """A `Bounce` from an event met propagating from a state at `t_ref_s` of covariance `cov`:
+    the derivatives of the event (with respect to the full state) restricted to the layout."""
+    idx = layout.full_index
+    dt = e.dt_dz0[idx]
+    Jp = e.dz_before_dz0[:3][:, idx]
+    return Bounce(t_ref_s + e.t_rel_s, readonly_copy(e.z_before[:3]), readonly_copy(Jp @ cov @ Jp.T),
+                  float(dt @ cov @ dt), readonly_copy(e.z_before[3:6]), readonly_copy(e.z_after[3:6]),
+                  readonly_copy(e.z_before[7:10]), readonly_copy(e.z_after[7:10]), predicted)

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from estim.ballistic.estimate import BallisticEstimate
+from estim.ballistic.estimate import Anchor, BallisticEstimate
 from estim.ballistic.gating import Gate, OutlierPolicy
 from estim.ballistic.init import InitResult, RobustInitialiser
 from estim.ballistic.parts import Backend, Gater, Initiator, Motion, RestartPolicy, Restarts
@@ -119,6 +119,8 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         self._nis_sum = 0.0
         self._pending: tuple | None = None      # what the latest estimate is made of, until it is asked for
         self._estimate_value: BallisticEstimate | None = None
+        self._anchors: tuple[Anchor, ...] = ()     # the state before each bounce (estimate.Anchor)
+        self._previous: tuple[FloatArray, FloatArray, float] | None = None
         self.backend.reset()
 
     @property
@@ -268,6 +270,7 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         frames = [f for f in self._window if f.t_s in times]
         self._n_outliers += result.n_outliers
         self._window = []
+        self._anchors, self._previous = (), None
         self._t_first = result.t_first_s
         self._n_used = len(frames)
         self._refused = []
@@ -317,7 +320,7 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
     def _counters(self) -> tuple:
         """What an estimate's info and flags are made of, as they are now (cheap: a tuple)."""
         return (self.n_rejected, self._n_reinitialised, self._nis_sum, len(self._nis), self._n_missing,
-                self._n_used, float(self._t_first))
+                self._n_used, float(self._t_first), self._anchors)
 
     def _defer_estimate(self, x: FloatArray, P: FloatArray, t: float, extra: dict[str, Any]) -> None:
         """Keep what the estimate of this frame is made of; `estimate` builds it when asked.
@@ -325,12 +328,24 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         x and P may be the backend's own arrays: the shipped backends replace theirs on
         every step instead of writing into them.
         """
+        self._note_bounce(x, P, t)
         self._pending = (x, P, t, extra, False, self._counters())
+
+    def _note_bounce(self, x: FloatArray, P: FloatArray, t: float) -> None:
+        """Keep the previous state as an anchor when the ball bounced since it: its velocity
+        along the table normal turned from down to up (no free flight does that)."""
+        table = self.motion.model.table
+        if table is None:
+            return
+        prev = self._previous
+        if prev is not None and prev[2] < t and float(table.normal @ prev[0][3:6]) < 0.0 < float(table.normal @ x[3:6]):
+            self._anchors = self._anchors + (Anchor(prev[2], np.array(prev[0]), np.array(prev[1])),)
+        self._previous = (x, P, t)
 
     def _build_estimate(self, x: FloatArray, P: FloatArray, t: float, extra: dict[str, Any], smoothed: bool,
                         counters: tuple) -> BallisticEstimate:
         layout = self.motion.layout
-        outliers, n_reinitialised, nis_sum, n_nis, n_missing, n_used, t_first = counters
+        outliers, n_reinitialised, nis_sum, n_nis, n_missing, n_used, t_first, anchors = counters
         info = {"outliers_rejected": outliers, "n_rejected": outliers, "reinitialised": n_reinitialised,
                 "nis_mean": nis_sum / n_nis if n_nis else math.nan, "n_updates": n_nis,
                 "n_missing": n_missing, "gate_probability": self.policy.gate_probability}
@@ -343,7 +358,8 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         k = float(x[6]) if layout.drag else None
         spin = x[layout.spin_slice] if layout.spin else None
         return BallisticEstimate.of_checked(self.name, float(t), x[:6], P[:6, :6], self.motion.model, k,
-                                             P if layout.dim > 6 else None, t_first, n_used, info, flags, spin)
+                                             P if layout.dim > 6 else None, t_first, n_used, info, flags, spin,
+                                             tuple(a for a in anchors if a.t_s <= t))
 
 
 def _missing(part: object, protocol: type) -> list[str]:
