@@ -37,6 +37,12 @@ over (P(k), V(k), P(k+1), V(k+1)[, K(0)][, W(0)]) with the residual
 `BallisticModel.propagate_state_jacobian` and its exact Jacobians, noise
 ``Gaussian.Covariance(Q)``.
 
+Through a bounce (a model with a table) the spin is not constant: a bounce changes it. An
+estimated spin is then one variable per frame, W(k), and each step's factor has the residual
+``[P(k+1); V(k+1); W(k+1)] - f(P(k), V(k), W(k); k)`` (9,), f carrying the spin through any
+bounce in the step (`chunked_spin_dynamics_factor`); W(0) takes the spin prior. The spin's
+rows get the floor `SPIN_FLOOR_RAD2PS3` (a near-hard constant spin between bounces).
+
 Process noise q [m^2/s^3] models unmodelled accelerations; q = 0 gets the floor
 `Q_FLOOR_M2PS3` (1e-8 at the reference noise of the sensor, scaled with the
 sensor noise squared) that keeps the dynamics near-hard but factorisable. The
@@ -202,6 +208,72 @@ def dynamics_factors(k0: int, k1: int, dt_s: float, model: BallisticModel, layou
 
 
 CHUNK_STEPS = 16   # steps per vectorised dynamics factor in batch graphs
+SPIN_FLOOR_RAD2PS3 = 1e-6   # [rad^2/s^3] white noise of a spin held per frame (module docstring)
+
+
+def spin_state_noise(dt_s: float, q_m2ps3: float) -> FloatArray:
+    """The (9, 9) covariance of one step's [p, v, omega] residual when the spin is held per frame."""
+    Q = np.zeros((9, 9))
+    Q[:6, :6] = process_noise(dt_s, q_m2ps3)
+    Q[6:, 6:] = SPIN_FLOOR_RAD2PS3 * abs(dt_s) * _I3
+    return Q
+
+
+def chunked_spin_dynamics_factor(k0: int, dts_s: FloatArray, model: BallisticModel, layout: ParamLayout,
+                                 q_m2ps3: float) -> gtsam.CustomFactor:
+    """`chunked_dynamics_factor` with the spin held per frame (module docstring): one CustomFactor
+    over (P(j), V(j), W(j)) of frames k0..k0 + M and K(0), residuals whitened and stacked (9M,)."""
+    dts = np.asarray(dts_s, dtype=np.float64)
+    M = dts.shape[0]
+    L_inv = np.array([np.linalg.inv(np.linalg.cholesky(spin_state_noise(dt, q_m2ps3))) for dt in dts])  # (M, 9, 9)
+    keys = [key for j in range(M + 1) for key in (P(k0 + j), V(k0 + j), W(k0 + j))]
+    keys += [K(0)] if layout.drag else []
+    k_idx, w_sl, dim = layout.k_index, layout.spin_slice, layout.dim
+    sel = np.r_[0:6, np.arange(dim)[w_sl]]                   # the [p, v, omega] rows of the augmented state
+    n_state_keys = 3 * (M + 1)
+    memo: list = []
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> FloatArray:
+        X = np.empty((M + 1, 9))
+        for j in range(M + 1):
+            X[j, :3] = values.atPoint3(keys[3 * j])
+            X[j, 3:6] = values.atVector(keys[3 * j + 1])
+            X[j, 6:] = values.atVector(keys[3 * j + 2])
+        x0 = np.empty((M, dim))
+        x0[:, :6] = X[:-1, :6]
+        x0[:, w_sl] = X[:-1, 6:]
+        if layout.drag:
+            x0[:, k_idx] = values.atDouble(keys[n_state_keys])
+        key = x0.tobytes() + X[-1].tobytes()
+        if memo and memo[0] == key:
+            e, Phi = memo[1], memo[2]
+        else:
+            pred, Phi = model.propagate_state_jacobian_batch(x0, dts, layout)
+            e = np.einsum("mij,mj->mi", L_inv, X[1:] - pred[:, sel]).reshape(-1)
+            memo[:] = [key, e, Phi]
+        if jacobians is not None:
+            LPhi = L_inv @ Phi[:, sel, :]                    # (M, 9, dim)
+            for j in range(M + 1):
+                blocks = [np.zeros((9 * M, 3)) for _ in range(3)]
+                if j >= 1:                                   # frame j is the 'next' state of step j-1
+                    Lj = L_inv[j - 1]
+                    for b in range(3):
+                        blocks[b][9 * (j - 1):9 * j] = Lj[:, 3 * b:3 * b + 3]
+                if j < M:                                    # frame j starts step j
+                    blocks[0][9 * j:9 * (j + 1)] -= LPhi[j, :, 0:3]
+                    blocks[1][9 * j:9 * (j + 1)] -= LPhi[j, :, 3:6]
+                    blocks[2][9 * j:9 * (j + 1)] -= LPhi[j, :, w_sl]
+                jacobians[3 * j], jacobians[3 * j + 1], jacobians[3 * j + 2] = blocks
+            if layout.drag:
+                jacobians[n_state_keys] = -LPhi[:, :, k_idx].reshape(9 * M, 1)
+        return e
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(9 * M), keys, error)
+
+
+def spin_per_frame(model: BallisticModel, layout: ParamLayout) -> bool:
+    """Whether a graph holds the estimated spin per frame: through a bounce (module docstring)."""
+    return model.table is not None and layout.spin
 
 
 def chunked_dynamics_factor(k0: int, dts_s: FloatArray, model: BallisticModel, layout: ParamLayout,
@@ -276,6 +348,10 @@ def chunked_dynamics_factor(k0: int, dts_s: FloatArray, model: BallisticModel, l
 def batch_dynamics_factors(dts_s: FloatArray, model: BallisticModel, layout: ParamLayout, q_m2ps3: float,
                            chunk: int | None = None) -> list:
     """The dynamics of a whole batch graph over frames 0..N (N = len(dts_s) steps)."""
+    if spin_per_frame(model, layout):
+        chunk = CHUNK_STEPS if chunk is None else chunk
+        return [chunked_spin_dynamics_factor(k, dts_s[k:k + chunk], model, layout, q_m2ps3)
+                for k in range(0, len(dts_s), chunk)]
     if model.is_linear and layout.dim == 6:
         m = GRAVITY_CHUNK_STEPS if chunk is None else chunk
         return [gravity_chunk_factor(list(range(k, min(k + m, len(dts_s)) + 1)), dts_s[k:k + m], model.g, q_m2ps3)
@@ -333,28 +409,30 @@ def insert_state(values: gtsam.Values, k: int, x: FloatArray) -> None:
     values.insert(V(k), np.asarray(x[3:6], dtype=np.float64))
 
 
-def read_state(values_or_solver: object, k: int, layout: ParamLayout) -> FloatArray:
-    """[p, v, (k), (omega)] of frame k from gtsam Values or an incremental solver."""
+def read_state(values_or_solver: object, k: int, layout: ParamLayout, per_frame: bool = False) -> FloatArray:
+    """[p, v, (k), (omega)] of frame k from gtsam Values or an incremental solver (`per_frame`:
+    the spin of frame k, W(k))."""
+    w_key = W(k) if per_frame else W(0)
     if isinstance(values_or_solver, gtsam.Values):
         v = values_or_solver
         parts = [v.atPoint3(P(k)), v.atVector(V(k))]
         if layout.drag:
             parts.append([v.atDouble(K(0))])
         if layout.spin:
-            parts.append(v.atVector(W(0)))
+            parts.append(v.atVector(w_key))
     else:
         s = values_or_solver
         parts = [s.calculateEstimatePoint3(P(k)), s.calculateEstimateVector(V(k))]
         if layout.drag:
             parts.append([s.calculateEstimateDouble(K(0))])
         if layout.spin:
-            parts.append(s.calculateEstimateVector(W(0)))
+            parts.append(s.calculateEstimateVector(w_key))
     return np.concatenate([np.asarray(p, dtype=np.float64) for p in parts])
 
 
-def covariance_keys(k: int, layout: ParamLayout) -> list[int]:
-    """Keys of the augmented state of frame k, in the order [p, v, (k), (omega)]."""
-    return [P(k), V(k)] + ([K(0)] if layout.drag else []) + ([W(0)] if layout.spin else [])
+def covariance_keys(k: int, layout: ParamLayout, per_frame: bool = False) -> list[int]:
+    """Keys of the augmented state of frame k, in the order [p, v, (k), (omega)] (`per_frame`: W(k))."""
+    return [P(k), V(k)] + ([K(0)] if layout.drag else []) + ([W(k) if per_frame else W(0)] if layout.spin else [])
 
 
 def key_dim(key: int) -> int:

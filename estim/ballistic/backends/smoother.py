@@ -33,8 +33,8 @@ from gtsam.symbol_shorthand import K, P, V, W
 from estim.ballistic.backends import factor_graph as fg
 from estim.ballistic.backends.gtsam_sensors import SensorFactors
 from estim.ballistic.capabilities import check_robust
-from estim.ballistic.backends.warm_start import gravity_start
-from estim.ballistic.estimate import BallisticEstimate
+from estim.ballistic.backends.warm_start import filtered_start, gravity_start
+from estim.ballistic.estimate import Anchor, BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy, gate_against_start, outlier_flags
 from estim.ballistic.init import InitResult, initial_trajectory
 from estim.ballistic.models import BallisticModel, ParamLayout, check_process_noise
@@ -151,16 +151,19 @@ def _root_covariance(tree: object, keys: list[int]) -> FloatArray | None:
 
 
 @functools.lru_cache(maxsize=64)
-def _chain_ordering(n_frames: int, layout: ParamLayout) -> gtsam.Ordering:
+def _chain_ordering(n_frames: int, layout: ParamLayout, per_frame: bool = False) -> gtsam.Ordering:
     """P(0), V(0), ..., P(n-1), V(n-1), then the parameters: the last frame's state and the
-    parameters end in the root clique. Cached (elimination only reads an ordering)."""
+    parameters end in the root clique (`per_frame`: W(k) after each V(k), `fg.spin_per_frame`).
+    Cached (elimination only reads an ordering)."""
     ordering = gtsam.Ordering()
     for k in range(n_frames):
         ordering.push_back(P(k))
         ordering.push_back(V(k))
+        if per_frame:
+            ordering.push_back(W(k))
     if layout.drag:
         ordering.push_back(K(0))
-    if layout.spin:
+    if layout.spin and not per_frame:
         ordering.push_back(W(0))
     return ordering
 
@@ -255,21 +258,29 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
             frames, rows = [f for f, g in zip(frames, gated) if g.any()], [g for g in gated if g.any()]
         else:
             n_pre = 0
-    # Initial values: the consensus state carried to every frame through the model.
-    xs = _carried(model, layout, x_ref, t_ref, np.array([f.t_s for f in frames]))
+    # Initial values: the consensus state carried to every frame through the model; through a
+    # bounce, a filter's states (`warm_start.filtered_start`).
+    per_frame = fg.spin_per_frame(model, layout)
+    xs = filtered_start(sensor, frames, model, layout, prior, policy) if model.table is not None else None
+    if xs is None:
+        xs = _carried(model, layout, x_ref, t_ref, np.array([f.t_s for f in frames]))
+    else:
+        x_ref = xs[-1]
 
     def build(q_m2ps3: float, rows_used: list[BoolArray]) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
         graph = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
         for f in fg.parameter_priors(layout, prior):
             graph.add(f)
-        fg.insert_parameters(values, x_ref, layout)
+        fg.insert_parameters(values, x_ref, ParamLayout(layout.drag, layout.spin and not per_frame))
         for f in fg.batch_dynamics_factors(np.diff([fr.t_s for fr in frames]), model, layout, q_m2ps3):
             graph.add(f)
         for k, (frame, r) in enumerate(zip(frames, rows_used)):
             for f in sensor_factors.factors(P(k), frame, r):
                 graph.add(f)
             fg.insert_state(values, k, xs[k])
+            if per_frame:
+                values.insert(W(k), np.array(xs[k][layout.spin_slice]))
         return graph, values
 
     def solve(rows_used: list[BoolArray], initial: gtsam.Values | None = None):
@@ -293,7 +304,7 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
 
     errors: dict[str, float] = {}
     trees: dict[str, object] = {}
-    ordering = _chain_ordering(len(frames), layout)
+    ordering = _chain_ordering(len(frames), layout, per_frame)
     graph, values, result, iterations, converged = solve(rows)
     # Residual test of every observation at the solution (one policy, batch side).
     flagged = _inconsistent_observations(sensor, frames, rows, result, layout, gates)
@@ -306,11 +317,12 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
     elif n_flagged:
         flags.append("outliers")
     n = len(frames) - 1
-    keys = fg.covariance_keys(n, layout)
+    keys = fg.covariance_keys(n, layout, per_frame)
     cov = _root_covariance(trees["last"], keys) if trees["last"] is not None else None
     if cov is None:
         cov = fg.joint_marginal_covariance(graph, result, keys)
-    x = fg.read_state(result, n, layout)
+    x = fg.read_state(result, n, layout, per_frame)
+    anchors = _bounce_anchors(graph, result, model, layout, per_frame, [f.t_s for f in frames])
     if len(frames) < FEW_FRAMES:
         flags.append("few_frames")
     if not converged:
@@ -322,9 +334,26 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
             "final_error": errors["final"], "n_factors": int(graph.size()), "q_m2ps3": q,
             "outliers_rejected": n_refused + start.n_outliers + n_obs_flagged, "reinitialised": 0,
             "n_rejected": n_refused + start.n_outliers + n_obs_flagged, "outlier_share": share}
-    est = smoothed_estimate(Motion(model, layout).method_name("gtsam"), model, layout, frames[n].t_s, x, cov, frames[0].t_s, len(frames),
-                            info, tuple(flags))
+    est = smoothed_estimate(Motion(model, layout).method_name("gtsam"), model, layout, frames[n].t_s, x, cov,
+                            frames[0].t_s, len(frames), info, tuple(flags), anchors)
     return est, resume_out
+
+
+def _bounce_anchors(graph: gtsam.NonlinearFactorGraph, result: gtsam.Values, model: BallisticModel,
+                    layout: ParamLayout, per_frame: bool, t_s: list[float]) -> tuple[Anchor, ...]:
+    """The smoothed state and its marginal at the last frame before each bounce (the ball's
+    velocity along the table normal turns from down to up between two frames): the anchors of
+    `estimate.BallisticEstimate`."""
+    if model.table is None:
+        return ()
+    n = model.table.normal
+    vn = np.array([float(n @ result.atVector(V(k))) for k in range(len(t_s))])
+    out = []
+    for k in np.flatnonzero((vn[:-1] < 0.0) & (vn[1:] > 0.0)):
+        keys = fg.covariance_keys(int(k), layout, per_frame)
+        cov = fg.joint_marginal_covariance(graph, result, keys)
+        out.append(Anchor(float(t_s[k]), fg.read_state(result, int(k), layout, per_frame), 0.5 * (cov + cov.T)))
+    return tuple(out)
 
 
 def _carried(model: BallisticModel, layout: ParamLayout, x_ref: FloatArray, t_ref_s: float,
@@ -377,10 +406,11 @@ def _inconsistent_observations(sensor: SensorModel, frames: list[Frame], rows: l
 
 
 def smoothed_estimate(method: str, model: BallisticModel, layout: ParamLayout, t_s: float, x: FloatArray, cov: FloatArray,
-              t_first_s: float, n_frames: int, info: dict, flags: tuple[str, ...]) -> BallisticEstimate:
+              t_first_s: float, n_frames: int, info: dict, flags: tuple[str, ...],
+              anchors: tuple[Anchor, ...] = ()) -> BallisticEstimate:
     cov = 0.5 * (cov + cov.T)
     return BallisticEstimate(method, t_s, x[:6], cov[:6, :6], model,
                              drag_k_per_m=float(x[layout.k_index]) if layout.drag else None,
                              cov_full=cov if layout.dim > 6 else None, t_first_s=t_first_s, n_frames=n_frames,
                              info=info, flags=flags,
-                             spin_radps=np.array(x[layout.spin_slice]) if layout.spin else None)
+                             spin_radps=np.array(x[layout.spin_slice]) if layout.spin else None, anchors=anchors)

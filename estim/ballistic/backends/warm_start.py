@@ -1,4 +1,5 @@
-"""Where the batch smoother's Gauss-Newton begins, for gravity-only tracks.
+"""Where the batch smoother's Gauss-Newton begins: for gravity-only tracks (`gravity_start`),
+and through a bounce (`filtered_start`, at the end).
 
 With gravity only, every frame's position is linear in the state at the reference time,
 ``p_k = p + v tau_k - g tau_k^2 / 2 e_z`` (eq. 4.7-4.9, Lund 2002), so the track's most
@@ -25,8 +26,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.init import InitResult
-from estim.ballistic.models import BallisticModel
+from estim.ballistic.models import BallisticModel, ParamLayout
+from estim.ballistic.priors import ParamPrior
 from estim.ballistic.sensors.base import Frame, SensorModel, chi2_gates
 from estim.typing import BoolArray, FloatArray
 
@@ -106,3 +109,37 @@ def gravity_start(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray
         if (r2[m][:, group].sum(axis=1) > gates[len(group)]).any():
             return x0
     return x
+
+
+def filtered_start(sensor: SensorModel, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
+                   prior: ParamPrior | None, policy: OutlierPolicy) -> list[FloatArray] | None:
+    """The start of a batch graph through a bounce: the UKF's filtered state [p, v, (k), (omega)]
+    at every frame (frames before it starts: its first state carried back), or None when the
+    filter does not start.
+
+    Carrying one early state through a bounce puts every later frame far off when the spin
+    or the drag of the start is off (the bounce amplifies a spin error into the outgoing
+    velocity); a filter run has followed the measurements through the bounce, and its spin
+    changes at the bounce as the batch graph's per-frame spin does.
+    """
+    from estim.ballistic.backends.filter_backend import filter_tracker
+
+    tracker = filter_tracker(sensor, "ukf", model=model, layout=layout, prior=prior, policy=policy)
+    states: list[FloatArray | None] = []
+    for frame in frames:
+        tracker.advance(frame)
+        if tracker.initialised:
+            x, _, t_state, _ = tracker.backend.state()
+            states.append(np.array(x) if t_state == frame.t_s else None)
+        else:
+            states.append(None)
+    known = [i for i, x in enumerate(states) if x is not None]
+    if not known:
+        return None
+    first = known[0]
+    for i in range(first - 1, -1, -1):                              # before the filter started
+        states[i] = model.propagate_state(states[i + 1], frames[i].t_s - frames[i + 1].t_s, layout)
+    for i in range(first + 1, len(states)):                        # a frame it refused: carried on
+        if states[i] is None:
+            states[i] = model.propagate_state(states[i - 1], frames[i].t_s - frames[i - 1].t_s, layout)
+    return states  # type: ignore[return-value]
