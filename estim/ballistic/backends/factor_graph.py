@@ -523,8 +523,43 @@ def state_error_function(model: BallisticModel, dt_s: float, layout: ParamLayout
     return error
 
 
+def spin_state_error_function(model: BallisticModel, dt_s: float, layout: ParamLayout) -> Callable:
+    """The residual of the online `CustomFactor` with the spin held per frame, over
+    (X(k), W(k), X(k+1), W(k+1)[, K(0)]): ``[X(k+1); W(k+1)] - f([X(k); k; W(k)])`` (9,)."""
+    dim, w_sl, k_idx = layout.dim, layout.spin_slice, layout.k_index
+    sel = np.r_[0:6, np.arange(dim)[w_sl]]
+    eye6, eye3 = np.eye(6), np.eye(3)
+    top = np.vstack([eye6, np.zeros((3, 6))])
+    bottom = np.vstack([np.zeros((6, 3)), eye3])
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> FloatArray:
+        keys = this.keys()
+        x0 = np.empty(dim)
+        x0[:6] = values.atVector(keys[0])
+        x0[w_sl] = values.atVector(keys[1])
+        if layout.drag:
+            x0[k_idx] = values.atDouble(keys[4])
+        x1 = np.concatenate([values.atVector(keys[2]), values.atVector(keys[3])])
+        if jacobians is None:
+            return x1 - model.propagate_state(x0, dt_s, layout)[sel]
+        pred, Phi = model.propagate_state_jacobian(x0, dt_s, layout)
+        Phi = Phi[sel]
+        jacobians[0] = -Phi[:, :6]
+        jacobians[1] = -Phi[:, w_sl]
+        jacobians[2] = top
+        jacobians[3] = bottom
+        if layout.drag:
+            jacobians[4] = -Phi[:, k_idx:k_idx + 1]
+        return x1 - pred[sel]
+
+    return error
+
+
 class StateFactors:
     """Factors of the online graphs over X(k) = [p; v] (Vector6), for one motion model and sensor.
+
+    Through a bounce with the spin estimated, the spin is one W(k) per frame beside X(k)
+    (module docstring; `per_frame`), and each step's factor is `spin_state_error_function`.
 
     `dynamics(k0, k1, dt)`: gravity only, a ``JacobianFactor`` of the whitened exact step
     (`whitened_gravity_step`) in a ``LinearContainerFactor`` linearised at zero (the
@@ -555,8 +590,9 @@ class StateFactors:
                  robust: str | None) -> None:
         self.sensor, self.model, self.layout, self.q, self.robust = sensor, model, layout, q_m2ps3, robust
         self.linear = model.is_linear and layout.dim == 6
+        self.per_frame = spin_per_frame(model, layout)
         self._steps: dict[float, tuple] = {}
-        self._extra_keys = ([K(0)] if layout.drag else []) + ([W(0)] if layout.spin else [])
+        self._extra_keys = ([K(0)] if layout.drag else []) + ([W(0)] if layout.spin and not self.per_frame else [])
         self._unit6 = gtsam.noiseModel.Unit.Create(6)
 
     def dynamics(self, k0: int, k1: int, dt_s: float) -> gtsam.NonlinearFactor:
@@ -566,6 +602,9 @@ class StateFactors:
                 self._steps.clear()
             if self.linear:
                 step = whitened_gravity_step(dt_s, self.model.g, self.q)
+            elif self.per_frame:
+                step = (gtsam.noiseModel.Gaussian.Covariance(spin_state_noise(dt_s, self.q)),
+                        spin_state_error_function(self.model, dt_s, self.layout))
             else:
                 step = (gtsam.noiseModel.Gaussian.Covariance(process_noise(dt_s, self.q)),
                         state_error_function(self.model, dt_s, self.layout))
@@ -577,6 +616,8 @@ class StateFactors:
             zero.insert(X(k1), _ZERO6)
             return gtsam.LinearContainerFactor(gtsam.JacobianFactor(X(k1), A1, X(k0), A0, b, self._unit6), zero)
         noise, error = step
+        if self.per_frame:
+            return gtsam.CustomFactor(noise, [X(k0), W(k0), X(k1), W(k1)] + self._extra_keys, error)
         return gtsam.CustomFactor(noise, [X(k0), X(k1)] + self._extra_keys, error)
 
     def measurement(self, k: int, frame: object, rows: np.ndarray, x_at: FloatArray) -> gtsam.NonlinearFactor | None:
@@ -615,7 +656,15 @@ class StateFactors:
 
     def keys(self, k: int) -> list[int]:
         """Keys of the augmented state of frame k, in the order [x, (k), (omega)]."""
+        if self.per_frame:
+            return [X(k)] + self._extra_keys + [W(k)]
         return [X(k)] + self._extra_keys
+
+    def insert(self, values: gtsam.Values, k: int, x_aug: FloatArray) -> None:
+        """The initial value of frame k's state (and of its spin, held per frame)."""
+        insert_online_state(values, k, x_aug)
+        if self.per_frame:
+            values.insert(W(k), np.asarray(x_aug[self.layout.spin_slice], dtype=np.float64))
 
 
 _ZERO6 = np.zeros(6)
@@ -625,8 +674,9 @@ def insert_online_state(values: gtsam.Values, k: int, x: FloatArray) -> None:
     values.insert(X(k), np.asarray(x[:6], dtype=np.float64))
 
 
-def read_online_state(solver: object, k: int, layout: ParamLayout) -> FloatArray:
-    """[p, v, (k), (omega)] of frame k from an ISAM2 / fixed-lag solver of an online graph."""
+def read_online_state(solver: object, k: int, layout: ParamLayout, per_frame: bool = False) -> FloatArray:
+    """[p, v, (k), (omega)] of frame k from an ISAM2 / fixed-lag solver of an online graph
+    (`per_frame`: the spin of frame k, W(k))."""
     x = solver.calculateEstimateVector(X(k))
     if layout.dim == 6:
         return np.asarray(x, dtype=np.float64)
@@ -634,9 +684,12 @@ def read_online_state(solver: object, k: int, layout: ParamLayout) -> FloatArray
     if layout.drag:
         parts.append([solver.calculateEstimateDouble(K(0))])
     if layout.spin:
-        parts.append(solver.calculateEstimateVector(W(0)))
+        parts.append(solver.calculateEstimateVector(W(k) if per_frame else W(0)))
     return np.concatenate([np.asarray(p, dtype=np.float64) for p in parts])
 
 
+_W_CHR = gtsam.Symbol(W(0)).chr()
+
+
 def online_key_dim(key: int) -> int:
-    return 1 if key == K(0) else (3 if key == W(0) else 6)
+    return 1 if key == K(0) else (3 if gtsam.Symbol(key).chr() == _W_CHR else 6)

@@ -25,7 +25,7 @@ from gtsam.symbol_shorthand import K, W, X
 from estim.ballistic.backends import factor_graph as fg
 from estim.ballistic.capabilities import check_robust
 from estim.ballistic.init import InitResult
-from estim.ballistic.models import check_process_noise
+from estim.ballistic.models import ParamLayout, check_process_noise
 from estim.ballistic.parts import Motion
 from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint, sensor_model
 from estim.errors import InvalidInputError
@@ -112,7 +112,8 @@ class SmootherBackend:
         stamps: dict[int, float] = {}
         for f in fg.parameter_priors(self.layout, self.motion.prior):
             graph.add(f)
-        fg.insert_parameters(values, start.x, self.layout)
+        per_frame = self._factors.per_frame
+        fg.insert_parameters(values, start.x, ParamLayout(self.layout.drag, self.layout.spin and not per_frame))
         measured = []
         for i, frame in enumerate(frames):
             if i > 0:
@@ -123,8 +124,10 @@ class SmootherBackend:
             if f is not None:
                 measured.append((i, frame, rows, graph.size()))
                 graph.add(f)
-            fg.insert_online_state(values, i, x)
+            self._factors.insert(values, i, x)
             stamps[X(i)] = frame.t_s
+            if per_frame:
+                stamps[W(i)] = frame.t_s
         new = self._solve(graph, values, stamps, len(frames) - 1, frames[-1].t_s)
         self._measured = {i: (frame, rows, new[j]) for i, frame, rows, j in measured}
         # The consensus start is a few mm off: linearise its frames again at the solution.
@@ -169,8 +172,9 @@ class SmootherBackend:
         again, remove = self._relinearised(graph) if k + 1 in REFINE_AT_FRAMES and self._factors.linear \
             else ([], [])
         values = gtsam.Values()
-        fg.insert_online_state(values, k, x_pred)
-        new = self._solve(graph, values, {X(k): frame.t_s}, k, frame.t_s, remove=remove)
+        self._factors.insert(values, k, x_pred)
+        stamps = {X(k): frame.t_s, W(k): frame.t_s} if self._factors.per_frame else {X(k): frame.t_s}
+        new = self._solve(graph, values, stamps, k, frame.t_s, remove=remove)
         self._measured[k] = (frame, rows, new[1])
         self._renumber(again, new[2:])
         return gate_nis
@@ -193,11 +197,11 @@ class SmootherBackend:
             stamps = dict(stamps)
             if self.layout.drag:
                 stamps[K(0)] = t_s         # keep the parameters inside the lag window
-            if self.layout.spin:
+            if self.layout.spin and not self._factors.per_frame:
                 stamps[W(0)] = t_s
             self._solver.update(graph, values, stamps, remove)
             result = self._solver.getISAM2Result()
-        self._x_last = fg.read_online_state(self._isam, k, self.layout)
+        self._x_last = fg.read_online_state(self._isam, k, self.layout, self._factors.per_frame)
         self._k, self._t_k = k, t_s
         return list(result.getNewFactorsIndices())
 
