@@ -26,6 +26,8 @@ from estim.parallel import ExecutorSpec, parallel_map
 from estim.validation import as_bool, as_choice, as_int
 from sim.analytic import analytic_track, corrupt_track, track_from_images
 from sim.scenario import Scenario
+from sim.table_tennis.truth import TableTennisThrow
+from sim.table_tennis.world import TableTennisFlight, TableTennisWorld
 from sim.world import Flight, ThrowWorld
 
 MODES = ("render", "analytic")
@@ -64,11 +66,18 @@ def throw_rngs(seed: int, n_throws: int) -> list[ThrowRngs]:
 
 def simulate_throw(world: ThrowWorld, scenario: Scenario, rngs: ThrowRngs, mode: str,
                    keep_images: bool) -> Throw:
-    """One throw of `scenario` in `world`: release, physics, detections."""
-    p0, v0 = scenario.throw.sample(rngs.release)
-    spin = scenario.throw.sample_spin(rngs.release)  # draws only when the spin has a spread
-    flight: Flight = world.throw(p0, v0, scenario.frame_period_s, scenario.n_frames, render=(mode == "render"),
-                                 spin_radps=spin)
+    """One throw of `scenario` in `world`: release, physics, detections.
+
+    A table-tennis scenario's world is a `TableTennisWorld` and its throws `TableTennisThrow`
+    (the spin at the frames, the bounces, the crossing of the hitting plane)."""
+    # the spin is drawn after the release, and only when it has a spread
+    p0, v0, spin = scenario.throw.sample_release(rngs.release)
+    if isinstance(world, TableTennisWorld):
+        flight: Flight = world.throw(p0, v0, scenario.frame_period_s, scenario.n_frames, render=(mode == "render"),
+                                     spin_radps=spin, plane=scenario.catch_plane)
+    else:
+        flight = world.throw(p0, v0, scenario.frame_period_s, scenario.n_frames, render=(mode == "render"),
+                             spin_radps=spin)
     noise = scenario.noise
     if mode == "render":
         track = track_from_images(flight.images, flight.t_s, scenario.ball.rgb, mode=scenario.render.detection)
@@ -81,9 +90,25 @@ def simulate_throw(world: ThrowWorld, scenario: Scenario, rngs: ThrowRngs, mode:
         track = analytic_track(scenario.rig, flight.p_world, flight.t_s, rngs.detections, sigma_px=noise.sigma_px,
                                dropout_probability=noise.dropout_probability,
                                outlier_probability=noise.outlier_probability)
-    return Throw(t_s=flight.t_s, uv_px=track.uv_px, p_world_true=flight.p_world, v_world_true=flight.v_world,
-                 p0_world=np.asarray(p0, float), v0_world=np.asarray(v0, float),
-                 images=flight.images if (mode == "render" and keep_images) else None, spin_radps=spin)
+    fields = dict(t_s=flight.t_s, uv_px=track.uv_px, p_world_true=flight.p_world, v_world_true=flight.v_world,
+                  p0_world=np.asarray(p0, float), v0_world=np.asarray(v0, float),
+                  images=flight.images if (mode == "render" and keep_images) else None, spin_radps=spin)
+    if isinstance(flight, TableTennisFlight):
+        return TableTennisThrow(**fields, spin_world_true=flight.spin_world, bounces=flight.bounces,
+                                t_plane_s=flight.t_plane_s, p_plane_world=flight.p_plane_world,
+                                hit_net=flight.hit_net)
+    return Throw(**fields)
+
+
+def make_world(scenario: Scenario, render: bool) -> ThrowWorld:
+    """The pybullet world of `scenario` (a `TableTennisWorld` when it has a table), with its
+    cameras when `render`."""
+    cameras = scenario.rig if render else None
+    if scenario.table_spec is not None:
+        return TableTennisWorld(scenario.ball, scenario.table_spec, cameras, g=scenario.g, min_physics_hz=PHYSICS_HZ,
+                                lighting=scenario.render.lighting)
+    return ThrowWorld(scenario.ball, cameras, g=scenario.g, min_physics_hz=PHYSICS_HZ,
+                      lighting=scenario.render.lighting)
 
 
 def check_generation(scenario: Scenario, seed: int, n_throws: int, mode: str | None = None,
@@ -124,8 +149,7 @@ def iter_throws(scenario: Scenario, seed: int, n_throws: int, mode: str | None =
     of a parallel run; a throw is the same whichever subset it is made in.
     """
     mode, seed, n_throws, keep_images = check_generation(scenario, seed, n_throws, mode, keep_images)
-    with ThrowWorld(scenario.ball, scenario.rig if mode == "render" else None, g=scenario.g,
-                    min_physics_hz=PHYSICS_HZ, lighting=scenario.render.lighting) as world:
+    with make_world(scenario, mode == "render") as world:
         all_rngs = throw_rngs(int(seed), int(n_throws))
         for i in range(n_throws) if throw_indices is None else throw_indices:
             yield simulate_throw(world, scenario, all_rngs[i], mode, keep_images)
@@ -185,6 +209,17 @@ def make_dataset(
                     "integrator": "semi-implicit Euler started as leapfrog (sim/world.py)",
                     "g_mps2": scenario.g},
         "generator": f"estim {estim.__version__} sim.generate.make_dataset",
+        **({"table_tennis": {"table": _table_metadata(scenario),
+                             "throws": [th.truth_dict() for th in throws if isinstance(th, TableTennisThrow)]}}
+           if scenario.table_spec is not None else {}),
         "versions": package_versions(),
     }
     return Dataset(rig=scenario.rig, throws=tuple(throws), metadata=metadata)
+
+
+def _table_metadata(scenario: Scenario) -> dict[str, object]:
+    t = scenario.table_spec
+    assert t is not None
+    return {"height_m": t.height_m, "size_m": list(t.size_m), "net_height_m": t.net_height_m,
+            "net_overhang_m": t.net_overhang_m, "restitution": t.restitution, "friction": t.friction,
+            "bounce": "estim.PhysicalBounce applied at contact (sim/table_tennis/world.py)"}

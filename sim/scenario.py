@@ -23,11 +23,13 @@ from typing import Any
 
 import numpy as np
 
-from estim import Camera, Plane, Rig, StereoRig
+from estim import Camera, Plane, Rig, StereoRig, Table
 from estim.errors import EstimError, InvalidInputError, ScenarioError
 from estim.io.dataset import MAX_FRAMES, MAX_IMAGE_SIDE_PX
 from estim.typing import FloatArray
 from estim.validation import as_float
+from sim.table_tennis.spec import TableSpec
+from sim.table_tennis.strokes import StrokeDistribution
 from sim.world import BallSpec
 
 SCHEMA_VERSION = 1
@@ -189,6 +191,12 @@ class ThrowDistribution:
         """The nominal release (p0 [m], v0 [m/s]) in world."""
         return self.p0_m.copy(), release_velocity(self.speed_mps, self.elevation_rad, self.azimuth_rad)
 
+    def sample_release(self, rng: np.random.Generator) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """One throw's (p0 [m], v0 [m/s], spin [rad/s]): `sample`, then `sample_spin`, from `rng`
+        (the interface `sim.table_tennis.strokes.StrokeDistribution` shares)."""
+        p0, v0 = self.sample(rng)
+        return p0, v0, self.sample_spin(rng)
+
     def sample(self, rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
         """One random release (p0 [m], v0 [m/s]); the nominal one when there is no spread."""
         def draw(size: int | None = None) -> Any:
@@ -226,7 +234,7 @@ class Scenario:
     description: str
     g: float
     ball: BallSpec
-    throw: ThrowDistribution
+    throw: ThrowDistribution | StrokeDistribution
     frame_period_s: float
     n_frames: int
     noise: NoiseParams
@@ -235,6 +243,13 @@ class Scenario:
     cameras: tuple[Camera, ...]
     source: str
     raw: dict[str, Any]
+    table_spec: TableSpec | None = None
+
+    @property
+    def table(self) -> Table | None:
+        """The table of a table-tennis scenario as an `estim.Table` (its restitution and friction
+        in its `PhysicalBounce`, the ball's radius); None for a scenario without a table."""
+        return None if self.table_spec is None else self.table_spec.table(self.ball.radius_m)
 
     @property
     def rig(self) -> Rig:
@@ -362,25 +377,6 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     )
     b.finish()
 
-    t = top.table("throw")
-    spread = t.table("spread", {})
-    throw = ThrowDistribution(
-        p0_m=t.vector("p0_m", 3),
-        speed_mps=t.number("speed_mps", lo=0.0, lo_open=True),
-        elevation_rad=math.radians(t.number("elevation_deg", lo=-90.0, hi=90.0)),
-        azimuth_rad=math.radians(t.number("azimuth_deg")),
-        p0_std_m=spread.vector("p0_std_m", 3, [0.0, 0.0, 0.0], lo=0.0),
-        speed_std_mps=spread.number("speed_std_mps", 0.0, lo=0.0),
-        elevation_std_rad=math.radians(spread.number("elevation_std_deg", 0.0, lo=0.0)),
-        azimuth_std_rad=math.radians(spread.number("azimuth_std_deg", 0.0, lo=0.0)),
-        spin_radps=2.0 * math.pi * t.vector("spin_rps", 3, [0.0, 0.0, 0.0]),
-        spin_std_radps=2.0 * math.pi * spread.vector("spin_std_rps", 3, [0.0, 0.0, 0.0], lo=0.0),
-    )
-    if throw.has_spin and ball.magnus_k == 0.0:
-        raise t.error("spin_rps", "needs ball.magnus_k > 0: without the Magnus constant the spin has no effect")
-    spread.finish()
-    t.finish()
-
     rate = top.table("camera_rate")
     frame_period_s = rate.number("frame_period_s", lo=0.0, lo_open=True, hi=MAX_FRAME_PERIOD_S)
     n_frames = rate.integer("n_frames", lo=1, hi=MAX_FRAMES)
@@ -404,13 +400,25 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     r.finish()
 
     c = top.table("catch")
-    catch_plane = Plane.x_equals(c.number("plane_x_m"))
+    catch_plane = _catch_plane(c)
     c.finish()
 
+    table_spec = _table_spec(top, ball) if "table" in data else None
+    t = top.table("throw")
+    if table_spec is None:
+        throw: ThrowDistribution | StrokeDistribution = _throw_distribution(t, ball)
+    else:
+        throw = _stroke_distribution(t, ball, g, table_spec, catch_plane, (n_frames - 1) * frame_period_s)
+    t.finish()
+
     cams_raw = top.raw("cameras")
-    if not isinstance(cams_raw, list) or not 2 <= len(cams_raw) <= MAX_CAMERAS:
-        raise top.error("cameras", f"must be 2 to {MAX_CAMERAS} [[cameras]] tables, got "
-                                   f"{len(cams_raw) if isinstance(cams_raw, list) else cams_raw!r}")
+    # One camera only with a table: the known table and the bounce on it fix a monocular flight.
+    min_cameras = 1 if table_spec is not None else 2
+    if not isinstance(cams_raw, list) or not min_cameras <= len(cams_raw) <= MAX_CAMERAS:
+        raise top.error("cameras", f"must be {min_cameras} to {MAX_CAMERAS} [[cameras]] tables, got "
+                                   f"{len(cams_raw) if isinstance(cams_raw, list) else cams_raw!r}"
+                                   + ("" if table_spec is not None or not isinstance(cams_raw, list)
+                                      or len(cams_raw) != 1 else " (one camera needs a [table])"))
     cameras = []
     for i, raw_cam in enumerate(cams_raw):
         ct = _Table(raw_cam, f"cameras[{i}]", source)
@@ -438,4 +446,104 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
 
     return Scenario(name=name, description=description, g=g, ball=ball, throw=throw,
                     frame_period_s=frame_period_s, n_frames=n_frames, noise=noise, render=render,
-                    catch_plane=catch_plane, cameras=tuple(cameras), source=source, raw=data)
+                    catch_plane=catch_plane, cameras=tuple(cameras), source=source, raw=data, table_spec=table_spec)
+
+
+# ---------------------------------------------------------------------- sections
+def _catch_plane(c: _Table) -> Plane:
+    """[catch]: exactly one of plane_x_m (x = const, normal +x), plane_y_m (y = const, normal +y),
+    or plane_point_m with plane_normal."""
+    given = [key for key in ("plane_x_m", "plane_y_m", "plane_point_m") if key in c.data]
+    if len(given) != 1:
+        raise c.error("plane_x_m", "is missing" if not given else
+                      f"and {', '.join(given[1:])} are both given: use one of plane_x_m, plane_y_m, plane_point_m")
+    if given[0] == "plane_x_m":
+        return Plane.x_equals(c.number("plane_x_m"))
+    if given[0] == "plane_y_m":
+        return Plane((0.0, c.number("plane_y_m"), 0.0), (0.0, 1.0, 0.0))
+    point, normal = c.vector("plane_point_m", 3), c.vector("plane_normal", 3)
+    if not np.abs(normal).max() > 0.0:
+        raise c.error("plane_normal", f"must be non-zero, got {normal.tolist()}")
+    return Plane(point, normal)
+
+
+def _table_spec(top: _Table, ball: BallSpec) -> TableSpec:
+    """[table]: a level table-tennis table centred over the world origin, its length along y."""
+    tb = top.table("table")
+    size = tb.vector("size_m", 2, [2.74, 1.525], lo=0.0)
+    rgb = tb.vector("rgb", 3, [0, 61, 125], lo=0)
+    if (rgb > 255).any() or (rgb != np.round(rgb)).any():
+        raise tb.error("rgb", f"must be three integers in 0..255, got {rgb.tolist()}")
+    try:
+        spec = TableSpec(
+            height_m=tb.number("height_m", 0.76, lo=0.0, lo_open=True),
+            size_m=(float(size[0]), float(size[1])),
+            net_height_m=tb.number("net_height_m", 0.1525, lo=0.0),
+            net_overhang_m=tb.number("net_overhang_m", 0.1525, lo=0.0),
+            restitution=tb.number("restitution", 0.89, lo=0.0, hi=1.0),
+            friction=tb.number("friction", 0.25, lo=0.0, hi=10.0),
+            rgb=tuple(int(v) for v in rgb),  # type: ignore[arg-type]
+        )
+    except InvalidInputError as exc:
+        raise ScenarioError(f"{top.source}: table: {exc}") from None
+    if not (size > 0).all():
+        raise tb.error("size_m", f"must be two lengths > 0, got {size.tolist()}")
+    tb.finish()
+    return spec
+
+
+def _stroke_distribution(t: _Table, ball: BallSpec, g: float, table: TableSpec, catch_plane: Plane,
+                         max_flight_s: float) -> StrokeDistribution:
+    """[throw] of a table scenario: release, speed, spin and the bounce target aim_m (table x, y)
+    with their spreads; the direction is solved (sim/table_tennis/strokes.py)."""
+    for key in ("elevation_deg", "azimuth_deg"):
+        if key in t.data:
+            raise t.error(key, "is not used with a [table]: give aim_m, the bounce target (table x, y) [m]; "
+                               "the stroke's direction is solved")
+    spread = t.table("spread", {})
+    for key in ("elevation_std_deg", "azimuth_std_deg"):
+        if key in spread.data:
+            raise spread.error(key, "is not used with a [table]: give aim_std_m")
+    aim = t.vector("aim_m", 2)
+    half = 0.5 * np.array([table.size_m[1], table.size_m[0]])
+    if not (abs(aim[0]) < half[0] and 0.0 < aim[1] < half[1]):
+        raise t.error("aim_m", f"must be a point of the far half (|x| < {half[0]:g}, 0 < y < {half[1]:g}), "
+                               f"got {aim.tolist()}")
+    strokes = StrokeDistribution(
+        p0_m=t.vector("p0_m", 3),
+        p0_std_m=spread.vector("p0_std_m", 3, [0.0, 0.0, 0.0], lo=0.0),
+        speed_mps=t.number("speed_mps", lo=0.0, lo_open=True),
+        speed_std_mps=spread.number("speed_std_mps", 0.0, lo=0.0),
+        aim_m=aim,
+        aim_std_m=spread.vector("aim_std_m", 2, [0.0, 0.0], lo=0.0),
+        spin_radps=2.0 * math.pi * t.vector("spin_rps", 3, [0.0, 0.0, 0.0]),
+        spin_std_radps=2.0 * math.pi * spread.vector("spin_std_rps", 3, [0.0, 0.0, 0.0], lo=0.0),
+        ball=ball, g=g, table=table.table(ball.radius_m), net_height_m=table.net_height_m,
+        catch_plane=catch_plane, max_flight_s=max_flight_s,
+    )
+    if strokes.has_spin and ball.magnus_k == 0.0:
+        raise t.error("spin_rps", "needs ball.magnus_k > 0: without the Magnus constant the spin has no effect")
+    spread.finish()
+    return strokes
+
+
+def _throw_distribution(t: _Table, ball: BallSpec) -> ThrowDistribution:
+    """[throw] of a scenario without a table: the thesis's release parameters and their spreads."""
+    spread = t.table("spread", {})
+    throw = ThrowDistribution(
+        p0_m=t.vector("p0_m", 3),
+        speed_mps=t.number("speed_mps", lo=0.0, lo_open=True),
+        elevation_rad=math.radians(t.number("elevation_deg", lo=-90.0, hi=90.0)),
+        azimuth_rad=math.radians(t.number("azimuth_deg")),
+        p0_std_m=spread.vector("p0_std_m", 3, [0.0, 0.0, 0.0], lo=0.0),
+        speed_std_mps=spread.number("speed_std_mps", 0.0, lo=0.0),
+        elevation_std_rad=math.radians(spread.number("elevation_std_deg", 0.0, lo=0.0)),
+        azimuth_std_rad=math.radians(spread.number("azimuth_std_deg", 0.0, lo=0.0)),
+        spin_radps=2.0 * math.pi * t.vector("spin_rps", 3, [0.0, 0.0, 0.0]),
+        spin_std_radps=2.0 * math.pi * spread.vector("spin_std_rps", 3, [0.0, 0.0, 0.0], lo=0.0),
+    )
+    if throw.has_spin and ball.magnus_k == 0.0:
+        raise t.error("spin_rps", "needs ball.magnus_k > 0: without the Magnus constant the spin has no effect")
+    spread.finish()
+
+    return throw
