@@ -326,7 +326,19 @@ def initial_trajectory(sensor: Any, frames: list, model: BallisticModel, layout:
 
     Returns the result and the number of points the initialiser refused.
     Raises `InsufficientDataError` when no `policy.n_init_frames` frames agree.
+    One camera: the start from pixels alone (`init_pixels`).
     """
+    from estim.ballistic.init_pixels import MIN_FRAMES, MIN_SPAN_S, PixelInitialiser
+    from estim.ballistic.sensors import PixelModel
+
+    if isinstance(sensor, PixelModel) and sensor.n_cameras == 1:
+        start = PixelInitialiser(sensor, model, layout, prior, policy.n_init_frames, policy.gate_probability)
+        for frame in frames:
+            if start.add_frame(frame) and (result := start.try_initialise()) is not None:
+                return result, 0
+        raise InsufficientDataError(f"the {name + layout.suffix} could not start from one camera's {len(frames)} "
+                                    f"frame(s): it needs {max(policy.n_init_frames, MIN_FRAMES)} frames over "
+                                    f"{MIN_SPAN_S:g} s at least that agree with one flight")
     init = RobustInitialiser(model, layout, prior, policy.n_init_frames, policy.init_window,
                              policy.gate_probability)
     for frame in frames:

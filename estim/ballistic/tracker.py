@@ -24,7 +24,9 @@ import numpy as np
 from estim.ballistic.estimate import Anchor, BallisticEstimate
 from estim.ballistic.gating import Gate, OutlierPolicy
 from estim.ballistic.init import InitResult, RobustInitialiser
+from estim.ballistic.init_pixels import MAX_WINDOW, PixelInitialiser
 from estim.ballistic.parts import Backend, Gater, Initiator, Motion, RestartPolicy, Restarts
+from estim.ballistic.sensors import PixelModel
 from estim.ballistic.sensors.base import Frame, SensorModel, sensor_model
 from estim.errors import InvalidInputError
 from estim.typing import BoolArray, FloatArray
@@ -33,10 +35,19 @@ from estim.validation import as_float
 FEW_FRAMES = 6   # fewer frames than the thesis's minimum (section 8.2) -> flag "few_frames"
 
 
-def default_initiator(motion: Motion, policy: OutlierPolicy) -> RobustInitialiser:
-    """The shipped initiator: the minimal-set consensus of `init` with the policy's settings."""
+def default_initiator(motion: Motion, policy: OutlierPolicy, sensor: object = None) -> Initiator:
+    """The shipped initiator: the minimal-set consensus of `init` with the policy's settings; for
+    one camera, the start from pixels alone of `init_pixels`."""
+    if is_monocular(sensor):
+        return PixelInitialiser(sensor, motion.model, motion.layout, motion.prior, policy.n_init_frames,
+                                policy.gate_probability)
     return RobustInitialiser(motion.model, motion.layout, motion.prior, policy.n_init_frames, policy.init_window,
                              policy.gate_probability)
+
+
+def is_monocular(sensor: object) -> bool:
+    """A pixel sensor of one camera: its frames give no 3-D point."""
+    return isinstance(sensor, PixelModel) and sensor.n_cameras == 1
 
 
 def default_restarts(policy: OutlierPolicy) -> RestartPolicy:
@@ -82,7 +93,7 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
                                         f"{', '.join(_missing(part, protocol))} (see estim.ballistic.parts)")
         sensor = sensor_model(sensor)
         self.sensor, self.motion, self.backend, self.policy = sensor, motion, backend, policy
-        self.initiator = initiator if initiator is not None else default_initiator(motion, policy)
+        self.initiator = initiator if initiator is not None else default_initiator(motion, policy, sensor)
         self.gater = gater if gater is not None else Gate(sensor, policy.gate_probability)
         self.restarts = restarts if restarts is not None else default_restarts(policy)
         self.name = motion.method_name(backend.name)
@@ -254,6 +265,14 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         return self.gater.check(frame, rows, p, P_pp), None
 
     def _offer(self, frame: Frame) -> None:
+        if getattr(self.initiator, "takes_frames", False):
+            if self.initiator.add_frame(frame):
+                self._window.append(frame)
+                self._window = self._window[-MAX_WINDOW:]
+            result = self.initiator.try_initialise()
+            if result is not None:
+                self._start(result)
+            return
         point = self.sensor.point(frame)
         rows = self.sensor.rows(frame)
         if point is None and sum(bool(rows[g].all()) for g in self.sensor.groups) >= 2:
@@ -288,8 +307,9 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         """
         trial = self.initiator.fresh()
         frames = []
+        takes_frames = getattr(trial, "takes_frames", False)
         for f in self._refused:
-            if trial.add(f.t_s, self.sensor.point(f)):
+            if trial.add_frame(f) if takes_frames else trial.add(f.t_s, self.sensor.point(f)):
                 frames.append(f)
         result = trial.try_initialise()
         if result is None:
