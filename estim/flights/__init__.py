@@ -6,8 +6,10 @@ crossing of z = 250 mm, beside three published predictors.
 
 The flight physics is `estim.ballistic.motion` (gravity `ModelConfig.g`, default
 `estim.ballistic.motion.DEFAULT_G`); this package holds what is about measured flights.
-Modules, one job each: `ball` (the ball's constants, the physics with them), `table` (contact
-plane), `bounce` (the bounce map), `rollout` (a batch through the bounce to the crossing),
+The table and the bounce map are the library's (`estim.ballistic.motion.table.Table` fitted to
+the training bounces, `estim.ballistic.motion.bounce.LinearBounce` learned from them; the
+latter re-exported here). Modules, one job each: `ball` (the ball's constants, the physics
+with them), `rollout` (a batch through the bounce to the crossing),
 `events` (bounce and crossing of a measured flight), `batch_lm` (many small solves at once),
 `whole_flight` (fits of training shots), `priors` (empirical Bayes), `calibration` (how
 window fits miss), `predictor` (MAP in GTSAM / vectorised LM, the library's filterpy UKF,
@@ -15,16 +17,15 @@ unscented propagation), `benchmark` (5-fold CV, scores, JSON). Its Rerun recordi
 `estim.recording.flights`.
 """
 
+from estim.ballistic.motion.bounce import LinearBounce
 from estim.flights.benchmark import (BenchmarkResult, Prepared, format_report, prepare, run_ablations,
                                      run_benchmark, to_json)
-from estim.flights.bounce import LinearBounce
 from estim.flights.events import CROSSING_Z_M, measured_events
 from estim.flights.predictor import CrossingPrediction, predict_crossing
 from estim.flights.priors import ABLATIONS, FlightPriors, ModelConfig
-from estim.flights.table import TableSurface
 
 __all__ = [
     "ABLATIONS", "CROSSING_Z_M", "BenchmarkResult", "CrossingPrediction", "FlightPriors", "LinearBounce",
-    "ModelConfig", "Prepared", "TableSurface", "format_report", "measured_events", "predict_crossing", "prepare",
+    "ModelConfig", "Prepared", "format_report", "measured_events", "predict_crossing", "prepare",
     "run_ablations", "run_benchmark", "to_json",
 ]

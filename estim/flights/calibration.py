@@ -22,15 +22,14 @@ from collections.abc import Sequence
 import numpy as np
 
 from estim.evaluation.stats import region_radius2
-from estim.flights.bounce import bounce_frame
 from estim.flights.events import MeasuredEvents
 from estim.flights.predictor import N_X, fit_map_lm, propagate_crossings, window
-from estim.flights.priors import FlightPriors
+from estim.flights.priors import FlightPriors, shot_frame
 from estim.flights.whole_flight import WholeFlightFit
 from estim.tracks import PointTrack
 
 def _theta_b(x: np.ndarray) -> np.ndarray:
-    to_b = np.swapaxes(bounce_frame(x[:, 3:6]), -1, -2)
+    to_b = np.swapaxes(shot_frame(x[:, 3:6]), -1, -2)
     return np.c_[x[:, 6], np.einsum("bij,bj->bi", to_b, x[:, 7:])]
 
 

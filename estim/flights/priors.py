@@ -9,8 +9,10 @@ only**, `FlightPriors.learn` estimates
 - the measurement noise per frame index and axis: the RMS residual of the whole-flight fits
   at that frame (the first frames, near the hitting player, are several times noisier),
   inflated for the residuals' lag-1 autocorrelation;
-- the table's contact plane (`TableSurface.fit` of the bounce points);
-- the bounce map and its residual covariance (`LinearBounce.fit`);
+- the table: the plane through the bounce points, which are ball centres at contact
+  (`estim.ballistic.motion.table.Table.fit`, unbounded);
+- the bounce map and its residual covariance (`estim.ballistic.motion.bounce.LinearBounce.fit`,
+  the linear map of Achterhold et al. 2023, on the bounces rotated into that table's frame);
 - the drag after the bounce (mean of the outgoing fits).
 
 `ModelConfig` switches parts off for the ablations. Nothing else goes in, so the priors
@@ -20,6 +22,7 @@ test fold's shots).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -27,9 +30,9 @@ import numpy as np
 
 from estim.ballistic.motion import DEFAULT_G
 from estim.errors import InsufficientDataError, InvalidInputError
+from estim.ballistic.motion.bounce import LinearBounce, bounce_frame
+from estim.ballistic.motion.table import Table
 from estim.flights.ball import BALL_RADIUS_M
-from estim.flights.bounce import LinearBounce, bounce_frame
-from estim.flights.table import TableSurface
 from estim.flights.whole_flight import WholeFlightFit
 from estim.typing import FloatArray
 from estim.validation import as_bool, as_float, readonly_copy
@@ -37,6 +40,13 @@ from estim.validation import as_bool, as_float, readonly_copy
 N_NOISE_FRAMES = 40  # frame indices with their own noise level; later frames share the last one
 FLAT_SPIN_SIGMA_RADPS = 1.0e4  # "no priors": spin effectively free
 FLAT_K_SIGMA = 10.0  # "no priors": drag effectively free [1/m]
+
+
+def shot_frame(v_world: FloatArray) -> FloatArray:
+    """Rotations (..., 3, 3) whose columns are the shot frame (e_t, e_s, e_z) in world for
+    velocities (..., 3) in world: `bounce_frame` with world up for the normal. A world vector
+    x maps to the shot frame by R^T x."""
+    return bounce_frame(v_world)
 
 
 @dataclass(frozen=True)
@@ -101,7 +111,8 @@ class FlightPriors:
     theta_mean : (4,) prior mean of (k [1/m], omega_t, omega_s, omega_z [rad/s]) in the shot frame
     theta_cov : (4, 4) its covariance
     sigma_m : (N_NOISE_FRAMES, 3) measurement noise std [m] by frame index and axis
-    table : TableSurface;  bounce : LinearBounce;  k_out_per_m : drag after the bounce [1/m]
+    table : Table (unbounded; its ``bounce`` is `bounce`);  bounce : LinearBounce in the table frame
+    k_out_per_m : drag after the bounce [1/m]
     config : ModelConfig;  shot_ids : the training shots they were learned from
     theta_offset_b : (4,) correction added to a window fit's theta, in its shot frame
         (`estim.flights.calibration`; zero until calibrated)
@@ -113,7 +124,7 @@ class FlightPriors:
     theta_mean: FloatArray
     theta_cov: FloatArray
     sigma_m: FloatArray
-    table: TableSurface
+    table: Table
     bounce: LinearBounce
     k_out_per_m: float
     config: ModelConfig
@@ -135,13 +146,13 @@ class FlightPriors:
         """Prior mean (4,) and covariance (4, 4) of (k, omega) in world for a shot whose first
         velocity is `v0` (3,) (theta_world = blockdiag(1, R) theta_b)."""
         rot = np.eye(4)
-        rot[1:, 1:] = bounce_frame(np.asarray(v0, dtype=np.float64)[None])[0]
+        rot[1:, 1:] = shot_frame(np.asarray(v0, dtype=np.float64)[None])[0]
         return rot @ self.theta_mean, rot @ self.theta_cov @ rot.T
 
     def corrected(self, x: FloatArray) -> FloatArray:
         """Window-fit states (..., 10) with `theta_offset_b` added (rotated by each one's heading)."""
         x = np.array(x, dtype=np.float64)
-        rot = bounce_frame(x[..., 3:6])
+        rot = shot_frame(x[..., 3:6])
         x[..., 6] += self.theta_offset_b[0]
         x[..., 7:] += np.einsum("...ij,j->...i", rot, self.theta_offset_b[1:])
         return x
@@ -155,7 +166,7 @@ class FlightPriors:
         if len(fits) < 10:
             raise InsufficientDataError(f"priors need >= 10 training shots, got {len(fits)}")
         x_in = np.array([f.x_in for f in fits])
-        to_b = np.swapaxes(bounce_frame(x_in[:, 3:6]), -1, -2)
+        to_b = np.swapaxes(shot_frame(x_in[:, 3:6]), -1, -2)
         theta_b = np.c_[x_in[:, 6], np.einsum("bij,bj->bi", to_b, x_in[:, 7:])]
         mean, cov = theta_b.mean(0), np.cov(theta_b.T)
         omega_in = np.array([f.omega_in for f in fits])
@@ -186,7 +197,14 @@ class FlightPriors:
             all_res = np.concatenate(res)
             sigma[:] = np.sqrt(np.mean(all_res ** 2, axis=0))
             rho = 0.0
-        table = TableSurface.fit([f.p_bounce for f in fits]) if config.table_fit else TableSurface.level(BALL_RADIUS_M)
-        bounce = LinearBounce.fit([f.v_in for f in fits], omega_in, [f.v_out for f in fits], omega_out, ridge=1e-2)
+        p_bounce = np.array([f.p_bounce for f in fits])
+        table = (Table.fit(p_bounce, size_m=None, ball_centres=True, ball_radius_m=BALL_RADIUS_M) if config.table_fit
+                 else Table.level(0.0, size_m=(math.inf, math.inf), ball_radius_m=BALL_RADIUS_M))
+        # the bounce map acts in the table frame: world rows x map to it as x @ axes
+        ax = table.axes
+        bounce = LinearBounce.fit(np.array([f.v_in for f in fits]) @ ax, omega_in @ ax,
+                                  np.array([f.v_out for f in fits]) @ ax, omega_out @ ax, ridge=1e-2,
+                                  radius_m=BALL_RADIUS_M)
+        table = table.with_bounce(bounce)
         k_out = float(np.mean([f.x_out[6] for f in fits]))
         return cls(mean, cov, sigma, table, bounce, k_out, config, tuple(shot_ids), noise_lag1=float(rho))

@@ -2,10 +2,16 @@
 
 Each member flies freely (the ballistic RK4 of `estim.ballistic.motion`, `rk4_step`, on its
 full state [p, v, k, omega] with the ball's constants) until its ball centre meets
-the table's contact plane going down; the impact time inside the RK4 step is found by
-Newton's method on the gap along the cubic Hermite through the step's end states (exact
-for a parabola); the bounce map turns (v, omega) in to (v, omega) out; the flight goes
-on to the first time z rises through `z_cross_m`, located the same way.
+the table's contact plane going down (`Table.gap` = 0, the plane n . p = d of
+`estim.ballistic.motion.table`); the impact time inside the RK4 step is found by Newton's
+method on the gap along the cubic Hermite through the step's end states (exact for a
+parabola); the bounce map (`estim.ballistic.motion.bounce`, in the table frame) turns
+(v, omega) in to (v, omega) out:
+
+    (v+, omega+)_world = axes bounce(axes^T v-, axes^T omega-)                  (1)
+
+with `Table.axes` (columns: the table's x, y and normal in world); the flight goes on to
+the first time z rises through `z_cross_m`, located the same way.
 """
 
 from __future__ import annotations
@@ -15,9 +21,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from estim.ballistic.motion import DEFAULT_G, rk4_step
+from estim.ballistic.motion.bounce import BounceModel, LinearBounce
+from estim.ballistic.motion.table import Table
 from estim.flights.ball import MAGNUS_K, full_states
-from estim.flights.bounce import LinearBounce
-from estim.flights.table import TableSurface
+from estim.errors import InvalidInputError
 from estim.typing import FloatArray
 
 ROLLOUT_STEP_S = 0.008
@@ -58,25 +65,25 @@ def _hermite(s0: FloatArray, s1: FloatArray, a0: FloatArray, a1: FloatArray, h: 
     return p, v
 
 
-def _locate(s0: FloatArray, s1: FloatArray, h: float, level: FloatArray, grad_xy: FloatArray,
+def _locate(s0: FloatArray, s1: FloatArray, h: float, normal: FloatArray, offset_m: float,
             iterations: int = 6) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Fraction f in [0, 1] of a step where z - grad_xy . (x, y) = level, and (p, v) there.
+    """Fraction f in [0, 1] of a step where the plane normal . p = offset_m [m] is met, and (p, v) there.
 
     The flight inside the step is the cubic Hermite through its end states (exact for a
     parabola, O(h^4) otherwise); the root by Newton's method from the linear guess."""
-    g0 = s0[:, 2] - s0[:, :2] @ grad_xy - level
-    g1 = s1[:, 2] - s1[:, :2] @ grad_xy - level
+    g0 = s0[:, :3] @ normal - offset_m
+    g1 = s1[:, :3] @ normal - offset_m
     f = np.clip(g0 / np.where(g0 != g1, g0 - g1, 1.0), 0.0, 1.0)
     for _ in range(iterations):
         p, v = _hermite(s0, s1, None, None, h, f)
-        g = p[:, 2] - p[:, :2] @ grad_xy - level
-        dg = (v[:, 2] - v[:, :2] @ grad_xy) * h
+        g = p @ normal - offset_m
+        dg = (v @ normal) * h
         f = np.clip(f - g / np.where(np.abs(dg) > 1e-12, dg, 1e-12), 0.0, 1.0)
     p, v = _hermite(s0, s1, None, None, h, f)
     return f, p, v
 
 
-def rollout(s0: FloatArray, theta: FloatArray, table: TableSurface, bounce: LinearBounce, *,
+def rollout(s0: FloatArray, theta: FloatArray, table: Table, bounce: BounceModel | None = None, *,
             z_cross_m: float, t_max_s: float = 1.0, k_out_per_m: FloatArray | None = None,
             bounce_noise_v: FloatArray | None = None, step_s: float = ROLLOUT_STEP_S, keep_path: bool = False,
             k_magnus: float = MAGNUS_K, g: float = DEFAULT_G) -> Rollout:
@@ -85,9 +92,11 @@ def rollout(s0: FloatArray, theta: FloatArray, table: TableSurface, bounce: Line
     Parameters
     ----------
     s0 : (B, 6) [p, v] at time 0 [m, m/s];  theta : (B, 4) (k [1/m], omega [rad/s]) before the bounce
-    table, bounce : the contact plane and the bounce map
+    table : the table (its contact plane `Table.gap`; its extent is not checked: every contact bounces)
+    bounce : the bounce map in the table frame, eq. (1) (default ``table.bounce``)
     k_out_per_m : (B,) drag after the bounce (default: the same as before)
-    bounce_noise_v : (B, 3) bounce-frame velocity noise added at the bounce (sigma points)
+    bounce_noise_v : (B, 3) bounce-frame velocity noise added at the bounce (sigma points; a
+        `LinearBounce` only)
     k_magnus, g : the ball's Magnus constant [-] and gravity [m/s^2]
     """
     s = np.array(s0, dtype=np.float64)
@@ -102,23 +111,25 @@ def rollout(s0: FloatArray, theta: FloatArray, table: TableSurface, bounce: Line
     path = np.empty((b, n_steps + 1, 3)) if keep_path else None
     if keep_path:
         path[:, 0] = s[:, :3]
-    grad = np.asarray(table.coef[1:], dtype=np.float64)
-    flat = np.zeros(2)
+    bounce = table.bounce if bounce is None else bounce
+    if bounce_noise_v is not None and not isinstance(bounce, LinearBounce):
+        raise InvalidInputError(f"bounce_noise_v needs a LinearBounce, got {type(bounce).__name__}")
     with np.errstate(over="ignore", invalid="ignore"):
         # a sigma point far out in a wide prior (the "no priors" ablation) may overflow: it
         # then never bounces or crosses, and is left out like any member that does not cross
-        _fly(full_states(s, th), k_out, phase, table, bounce, bounce_noise_v, z_cross_m, step_s, n_steps, grad, flat,
-             path, (t_b, p_b, v_in, v_out, t_c, p_c, v_c), k_magnus, g)
+        _fly(full_states(s, th), k_out, phase, table, bounce, bounce_noise_v, z_cross_m, step_s, n_steps, path, (t_b, p_b, v_in, v_out, t_c, p_c, v_c), k_magnus, g)
     path_t = np.arange(n_steps + 1) * step_s if keep_path else None
     return Rollout(t_b, p_b, v_in, v_out, t_c, p_c, v_c, path_t, path)
 
 
-def _fly(z, k_out, phase, table, bounce, bounce_noise_v, z_cross_m, step_s, n_steps, grad, flat, path, events,
+def _fly(z, k_out, phase, table, bounce, bounce_noise_v, z_cross_m, step_s, n_steps, path, events,
          k_magnus, g) -> None:
     """The stepping loop of `rollout` on the full states z = [p, v, k, omega] (B, 10); writes the events
     into the arrays of `events` in place."""
     t_b, p_b, v_in, v_out, t_c, p_c, v_c = events
     keep_path = path is not None
+    axes, radius_m = table.axes, table.ball_radius_m
+    e_z = np.array([0.0, 0.0, 1.0])
     for i in range(n_steps):
         t0 = i * step_s
         live = phase < 2
@@ -130,10 +141,15 @@ def _fly(z, k_out, phase, table, bounce, bounce_noise_v, z_cross_m, step_s, n_st
         hit = (phase == 0) & (table.gap(z_new[:, :3]) <= 0.0) & (z_new[:, 5] < 0.0)
         if hit.any():
             idx = np.flatnonzero(hit)
-            f, p_hit, v_hit = _locate(z[idx, :6], z_new[idx, :6], step_s, np.full(idx.size, table.coef[0]), grad)
+            f, p_hit, v_hit = _locate(z[idx, :6], z_new[idx, :6], step_s, table.normal, table.contact_offset_m)
             t_b[idx], p_b[idx], v_in[idx] = t0 + f * step_s, p_hit, v_hit
-            noise = None if bounce_noise_v is None else bounce_noise_v[idx]
-            vo, wo = bounce.apply(v_hit, z[idx, 7:10], noise)
+            # eq. (1): the bounce in the table frame (row vectors: x_table = x_world @ axes)
+            v_l, w_l = v_hit @ axes, z[idx, 7:10] @ axes
+            if bounce_noise_v is None:
+                vo_l, wo_l = bounce.local_batch(v_l, w_l, radius_m)
+            else:
+                vo_l, wo_l = bounce.local_batch(v_l, w_l, radius_m, noise_v_b=bounce_noise_v[idx])
+            vo, wo = vo_l @ axes.T, wo_l @ axes.T
             v_out[idx] = vo
             # the rest of the step after the bounce, with the drag and spin after it
             z_after, _ = rk4_step(np.c_[p_hit, vo, k_out[idx], wo], (1.0 - f) * step_s, g=g, magnus_k=k_magnus)
@@ -142,11 +158,11 @@ def _fly(z, k_out, phase, table, bounce, bounce_noise_v, z_cross_m, step_s, n_st
         up = (phase == 1) & ~hit & (z[:, 2] < z_cross_m) & (z_new[:, 2] >= z_cross_m) & (z_new[:, 5] > 0.0)
         if up.any():
             idx = np.flatnonzero(up)
-            f, p_up, v_up = _locate(z[idx, :6], z_new[idx, :6], step_s, np.full(idx.size, z_cross_m), flat)
+            f, p_up, v_up = _locate(z[idx, :6], z_new[idx, :6], step_s, e_z, z_cross_m)
             t_c[idx], p_c[idx], v_c[idx] = t0 + f * step_s, p_up, v_up
             phase[idx] = 2
         # hopeless: far below the table before a bounce, falling below the height after it, or overflowed
-        lost = ((phase == 0) & (z_new[:, 2] < table.coef[0] - 0.5)) | ~np.isfinite(z_new[:, :6]).all(axis=1) | \
+        lost = ((phase == 0) & (table.gap(z_new[:, :3]) < -0.5)) | ~np.isfinite(z_new[:, :6]).all(axis=1) | \
                ((phase == 1) & ~hit & (z_new[:, 5] < 0.0) & (z_new[:, 2] < z_cross_m))
         z = np.where(live[:, None], z_new, z)
         phase[lost & live] = 3

@@ -8,13 +8,13 @@ import pytest
 
 from estim.ballistic import ParamPrior
 from estim.ballistic.motion import DEFAULT_G
+from estim.ballistic.motion.bounce import LinearBounce
+from estim.ballistic.motion.table import Table
 from estim.errors import InvalidInputError
 from estim.flights.benchmark import learn_fold_priors
-from estim.flights.bounce import LinearBounce
 from estim.flights.predictor import joint_prior
 from estim.flights.priors import ModelConfig
 from estim.flights.rollout import rollout
-from estim.flights.table import TableSurface
 
 
 def test_model_config_gravity():
@@ -29,7 +29,7 @@ def test_model_config_gravity():
 @pytest.mark.parametrize("g", [DEFAULT_G, 9.81, 3.7])
 def test_rollout_falls_with_the_given_gravity(g):
     """A ball dropped from rest onto a level table: it meets the contact plane at sqrt(2 h / g)."""
-    table = TableSurface.level(0.02)
+    table = Table.level(0.0, (np.inf, np.inf))  # contact plane: a ball radius (20 mm) up
     out = rollout(np.array([[0.0, 0.0, 0.52, 0.0, 0.0, 0.0]]), np.zeros((1, 4)), table, LinearBounce.physical(0.9, 0.3),
                   z_cross_m=0.25, k_magnus=0.0, g=g)
     assert out.t_bounce_s[0] == pytest.approx(np.sqrt(2 * 0.5 / g), abs=1e-12)

@@ -16,7 +16,7 @@ N_FRAMES = 20
 
 
 def _arrays(p):
-    return {"theta_mean": p.theta_mean, "theta_cov": p.theta_cov, "sigma_m": p.sigma_m, "table": p.table.coef,
+    return {"theta_mean": p.theta_mean, "theta_cov": p.theta_cov, "sigma_m": p.sigma_m, "table": np.r_[p.table.point_m, p.table.normal],
             "a_v": p.bounce.a_v, "a_w": p.bounce.a_w, "cov_v_out": p.bounce.cov_v_out,
             "offset": p.theta_offset_b, "cov_scale": np.array(p.cov_scale), "k_out": np.array(p.k_out_per_m)}
 
