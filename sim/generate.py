@@ -96,7 +96,7 @@ def simulate_throw(world: ThrowWorld, scenario: Scenario, rngs: ThrowRngs, mode:
     if isinstance(flight, TableTennisFlight):
         return TableTennisThrow(**fields, spin_world_true=flight.spin_world, bounces=flight.bounces,
                                 t_plane_s=flight.t_plane_s, p_plane_world=flight.p_plane_world,
-                                hit_net=flight.hit_net)
+                                hit_net=flight.hit_net, floor_bounces=flight.floor_bounces)
     return Throw(**fields)
 
 

@@ -28,6 +28,8 @@ class TableTennisThrow(Throw):
         Where [m].
     hit_net : bool
         Whether the ball touched the net.
+    floor_bounces : tuple of sim.table_tennis.Bounce
+        Bounces on the floor (after the hitting plane), apart from `bounces`.
     """
 
     spin_world_true: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
@@ -35,6 +37,7 @@ class TableTennisThrow(Throw):
     t_plane_s: float = math.nan
     p_plane_world: FloatArray = field(default_factory=lambda: np.full(3, np.nan))
     hit_net: bool = False
+    floor_bounces: tuple[Bounce, ...] = ()
 
     @property
     def t_bounce_s(self) -> float:
@@ -52,4 +55,5 @@ class TableTennisThrow(Throw):
             return None if math.isnan(x) else float(x)
 
         return {"bounces": [b.to_dict() for b in self.bounces], "t_plane_s": num(self.t_plane_s),
-                "p_plane_world": [num(float(x)) for x in self.p_plane_world], "hit_net": bool(self.hit_net)}
+                "p_plane_world": [num(float(x)) for x in self.p_plane_world], "hit_net": bool(self.hit_net),
+                "floor_bounces": [b.to_dict() for b in self.floor_bounces]}

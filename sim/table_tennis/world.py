@@ -40,6 +40,14 @@ Every bounce is recorded (`Bounce`: time, contact point, velocity and spin befor
 after). `sim.table_tennis.bounce_check.world_bounce` measures a bounce of this world at the
 physics rate around the contact and compares it with `PhysicalBounce`.
 
+Floor
+-----
+The ball bounces on the floor too (the same model, restitution `FLOOR_RESTITUTION`, friction
+`FLOOR_FRICTION`, on the unbounded plane z = 0; Bullet's ball-floor contact is switched off
+as well), so a flight never ends and its positions stay finite at every frame (a dataset
+file holds no NaN truth). Floor bounces are recorded apart (`TableTennisFlight.floor_bounces`);
+`bounces` are the table's only.
+
 Hitting plane
 -------------
 `throw(..., plane=...)` records the first crossing of an `estim.Plane` (the scenario's
@@ -61,6 +69,8 @@ with c_output_silenced():
     import pybullet
 
 from estim import Camera, Plane, Rig
+from estim.ballistic.motion.bounce import PhysicalBounce
+from estim.ballistic.motion.table import Table
 from estim.errors import InvalidInputError
 from estim.typing import ArrayLike, FloatArray
 from sim.render import CameraView, Lighting
@@ -72,6 +82,8 @@ _LEG_RGBA = (0.15, 0.15, 0.15, 1.0)
 _LINE_RGBA = (1.0, 1.0, 1.0, 1.0)
 _LINE_WIDTH_M = 0.02              # ITTF: 2 cm white edge lines
 _NET_THICKNESS_M = 0.004
+FLOOR_RESTITUTION = 0.8           # a celluloid/plastic ball on a sports floor (about 0.75-0.85)
+FLOOR_FRICTION = 0.3
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,6 +137,8 @@ class TableTennisFlight(Flight):
         Ball centre there [m] (NaN without a crossing).
     hit_net : bool
         Whether the ball touched the net.
+    floor_bounces : tuple of Bounce
+        Bounces on the floor (module docstring).
     """
 
     spin_world: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
@@ -132,6 +146,7 @@ class TableTennisFlight(Flight):
     t_plane_s: float = math.nan
     p_plane_world: FloatArray = field(default_factory=lambda: np.full(3, np.nan))
     hit_net: bool = False
+    floor_bounces: tuple[Bounce, ...] = ()
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -180,7 +195,11 @@ class TableTennisWorld(ThrowWorld):
         self.table_id, self.net_id, self.decor_id = self._add_table()
         # The ball-table contact is the bounce model (module docstring), not Bullet's.
         c.setCollisionFilterPair(self.ball_id, self.table_id, -1, -1, enableCollision=0)
+        c.setCollisionFilterPair(self.ball_id, self.ground_id, -1, -1, enableCollision=0)
+        self.floor = Table.level(0.0, (math.inf, math.inf), bounce=PhysicalBounce(FLOOR_RESTITUTION, FLOOR_FRICTION),
+                                 ball_radius_m=self.ball.radius_m)
         self._bounces: list[Bounce] = []
+        self._floor_bounces: list[Bounce] = []
 
     # ------------------------------------------------------------------ set-up
     def _add_table(self) -> tuple[int, int, int]:
@@ -239,6 +258,7 @@ class TableTennisWorld(ThrowWorld):
         c.resetBaseVelocity(self.ball_id, w_stagger, self._spin.tolist())
         self._spinning = self.ball.magnus_k > 0.0
         self._bounces = []
+        self._floor_bounces = []
         self._plane: Plane | None = None
         self._t_plane = math.nan
         self._p_plane = np.full(3, np.nan)
@@ -263,10 +283,14 @@ class TableTennisWorld(ThrowWorld):
             c.applyExternalForce(self.ball_id, -1, force.tolist(), pos, pybullet.WORLD_FRAME)
             a = self._g_vec() + force / m
             w_drift = w_lin + a * dt                                 # Bullet's step: w' = w + a dt, p' = p + w' dt
-            contact = self._table_contact(p, w_drift, dt)
+            surface = self.table
+            contact = self._table_contact(surface, p, w_drift, dt)
+            if contact is None:
+                surface = self.floor
+                contact = self._table_contact(surface, p, w_drift, dt)
             c.stepSimulation()
             if contact is not None:
-                a = self._bounce(t_n, p, w_drift, w_ang, a, dt, contact, orn)
+                a = self._bounce(surface, t_n, p, w_drift, w_ang, a, dt, contact, orn)
             a_prev = a
             p_after = np.asarray(c.getBasePositionAndOrientation(self.ball_id)[0], dtype=np.float64)
             if self._plane is not None and math.isnan(self._t_plane):
@@ -279,14 +303,13 @@ class TableTennisWorld(ThrowWorld):
                 self._hit_net = True
             if on_substep is not None:
                 on_substep(t_frame_start + i * dt)
-            if p_after[2] <= r:
+            if p_after[2] < -r:  # only through something other than the floor (never, by its bounce)
                 return i, a_prev
         return None, a_prev
 
-    def _table_contact(self, p: FloatArray, w_drift: FloatArray, dt: float) -> float | None:
-        """The fraction s [s] of this step at which the ball's centre meets the contact plane
-        moving down with its foot on the playing surface; None if it does not."""
-        table = self.table
+    def _table_contact(self, table: Table, p: FloatArray, w_drift: FloatArray, dt: float) -> float | None:
+        """The time s [s] into this step at which the ball's centre meets `table`'s contact plane
+        moving down with its foot on the surface; None if it does not."""
         n = table.normal
         gap0 = float(table.gap(p))
         vn = float(w_drift @ n)
@@ -297,13 +320,13 @@ class TableTennisWorld(ThrowWorld):
             return None  # past the edge: it falls by
         return s
 
-    def _bounce(self, t_n: float, p: FloatArray, w_drift: FloatArray, w_ang: FloatArray, a: FloatArray,
+    def _bounce(self, table: Table, t_n: float, p: FloatArray, w_drift: FloatArray, w_ang: FloatArray, a: FloatArray,
                 dt: float, s: float, orn: Sequence[float]) -> FloatArray:
         """Replace the ball's state after this step by the bounce at t_n + s; return the new acceleration."""
         c = self._client()
         p_c = p + w_drift * s
         v_c = w_drift + a * (s - 0.5 * dt)                 # w' is v at mid-step
-        v_plus, w_plus = self.bounce_model.in_world(v_c, w_ang, self.table.axes, self.ball.radius_m)
+        v_plus, w_plus = table.bounce.in_world(v_c, w_ang, table.axes, self.ball.radius_m)
         self._spin = w_plus
         a_plus = self._g_vec() + self._air_force_n(v_plus) / self.ball.mass_kg
         q = dt - s
@@ -311,7 +334,8 @@ class TableTennisWorld(ThrowWorld):
         v_end = v_plus + a_plus * q
         c.resetBasePositionAndOrientation(self.ball_id, p_end.tolist(), orn)
         c.resetBaseVelocity(self.ball_id, (v_end - 0.5 * a_plus * dt).tolist(), w_plus.tolist())
-        self._bounces.append(Bounce(t_n + s, p_c, v_c, v_plus, w_ang, w_plus))
+        (self._bounces if table is self.table else self._floor_bounces).append(
+            Bounce(t_n + s, p_c, v_c, v_plus, w_ang, w_plus))
         return a_plus
 
     def current_spin(self) -> FloatArray:
@@ -360,7 +384,7 @@ class TableTennisWorld(ThrowWorld):
                                  t_ground_s=self._t_ground, images=images, substeps=self._substeps,
                                  dt_physics_s=self._dt, spin_world=w_out, bounces=tuple(self._bounces),
                                  t_plane_s=self._t_plane, p_plane_world=np.array(self._p_plane, dtype=np.float64),
-                                 hit_net=self._hit_net)
+                                 hit_net=self._hit_net, floor_bounces=tuple(self._floor_bounces))
 
     def __repr__(self) -> str:
         state = "closed" if self.client is None else "open"
