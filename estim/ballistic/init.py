@@ -113,6 +113,10 @@ def fit_state(
 
 def insufficient_data(name: str, frames: list, sensor: object, n_init: int) -> InsufficientDataError:
     """The error of a backend that never found `n_init` agreeing points in a track."""
+    if getattr(sensor, "n_cameras", 0) == 1:
+        return InsufficientDataError(f"the {name} could not start from one camera's {len(frames)} frame(s): it needs "
+                                     f"{max(n_init, 6)} frames over 0.1 s at least that agree with one flight (with a "
+                                     "table: frames on both sides of a bounce, or 0.4 s without one)")
     n_pts = sum(1 for f in frames if sensor.point(f) is not None)
     what = " (every detection is missing)" if not any(sensor.rows(f).any() for f in frames) else ""
     return InsufficientDataError(f"track has {n_pts} frame(s) with a 3-D point (seen by two or more cameras, or "
@@ -332,6 +336,12 @@ def initial_trajectory(sensor: Any, frames: list, model: BallisticModel, layout:
     from estim.ballistic.sensors import PixelModel
 
     if isinstance(sensor, PixelModel) and sensor.n_cameras == 1:
+        if model.table is not None:
+            from estim.ballistic.init_bounce import bounce_start
+
+            result = bounce_start(sensor, frames, model, layout, prior)
+            if result is not None:
+                return result, 0
         start = PixelInitialiser(sensor, model, layout, prior, policy.n_init_frames, policy.gate_probability)
         for frame in frames:
             if start.add_frame(frame) and (result := start.try_initialise()) is not None:

@@ -32,6 +32,7 @@ from estim.typing import FloatArray
 MIN_FRAMES = 6
 MIN_SPAN_S = 0.1
 MAX_WINDOW = 40              # frames kept while waiting to start
+NO_BOUNCE_SPAN_S = 0.4       # [s] of frames without a bounce before a start from gravity alone (with a table)
 GN_ITERATIONS = 15
 START_COV_INFLATION = 4.0    # the start's covariance x this: drag and spin were fixed at their prior means
 
@@ -74,14 +75,36 @@ class PixelInitialiser:
         return True
 
     def try_initialise(self) -> InitResult | None:
+        """With a table: the start through the first bounce once frames after it are in
+        (`init_bounce`; before it, one camera's depth rests on gravity alone, and a spinning
+        ball's Magnus force biases it), or from gravity alone once `NO_BOUNCE_SPAN_S` have
+        passed without one (a ball that misses the table). Without: from gravity alone."""
         frames = self._frames
         if len(frames) < self.n_init or frames[-1].t_s - frames[0].t_s < MIN_SPAN_S:
             return None
-        result = pixel_start(self.sensor, frames, self.model, self.layout, self.prior, self.gate_probability)
+        result = None
+        if self.model.table is not None:
+            from estim.ballistic.init_bounce import bounce_start
+
+            result = bounce_start(self.sensor, frames, self.model, self.layout, self.prior)
+            if result is not None:
+                result = carried(result, frames[-1].t_s, self.model, self.layout)
+            elif frames[-1].t_s - frames[0].t_s < NO_BOUNCE_SPAN_S:
+                return None
+        if result is None:
+            result = pixel_start(self.sensor, frames, self.model, self.layout, self.prior, self.gate_probability)
         if result is None:
             return None
         self._frames = []
         return result
+
+
+def carried(result: InitResult, t_s: float, model: BallisticModel, layout: ParamLayout) -> InitResult:
+    """A start carried to `t_s` through the model (first-order covariance): the state of the
+    latest frame, so that a filter begins where the frames it was fitted to end."""
+    x, Phi = model.propagate_state_jacobian(result.x, t_s - result.t_ref_s, layout)
+    P = Phi @ result.P @ Phi.T
+    return InitResult(x, 0.5 * (P + P.T), float(t_s), result.inlier_times_s, result.n_outliers, result.chi2_fit)
 
 
 def _fixed_model(model: BallisticModel, layout: ParamLayout, prior: ParamPrior) -> BallisticModel:

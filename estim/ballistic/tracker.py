@@ -210,13 +210,17 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         if not self._started:
             self._offer(frame)
             return
-        p, P_pp = backend.predict(t)
-        if not (np.isfinite(p).all() and np.isfinite(P_pp).all()):
+        try:
+            p, P_pp = backend.predict(t)
+            if not (np.isfinite(p).all() and np.isfinite(P_pp).all()):
+                self._numerical_restart(frame)
+                return
+            gate, point = self._gate_frame(frame, rows, p, P_pp)
+            self._n_outliers += gate.n_refused
+            nis = backend.update(frame, gate.rows, gate.nis, point) if gate.accepted else None
+        except np.linalg.LinAlgError:          # a covariance no longer positive definite (a UKF's sigma points)
             self._numerical_restart(frame)
             return
-        gate, point = self._gate_frame(frame, rows, p, P_pp)
-        self._n_outliers += gate.n_refused
-        nis = backend.update(frame, gate.rows, gate.nis, point) if gate.accepted else None
         backend.end_frame()
         x, P, t_state, extra = backend.state()                # read once: a smoother's marginal is not free
         if not (np.isfinite(x).all() and np.isfinite(P).all()):

@@ -261,7 +261,8 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
     # Initial values: the consensus state carried to every frame through the model; through a
     # bounce, a filter's states (`warm_start.filtered_start`).
     per_frame = fg.spin_per_frame(model, layout)
-    xs = filtered_start(sensor, frames, model, layout, prior, policy) if model.table is not None else None
+    through_table = model.table is not None and not getattr(start, "whole_track", False)
+    xs = filtered_start(sensor, frames, model, layout, prior, policy) if through_table else None
     if xs is None:
         xs = _carried(model, layout, x_ref, t_ref, np.array([f.t_s for f in frames]))
     else:

@@ -1,0 +1,266 @@
+"""The start of a one-camera track that bounces: the table fixes the depth that one camera lacks.
+
+From one camera, a free flight's depth rests on gravity alone (`init_pixels`), and a spinning
+ball's Magnus force bends the image path as a different depth would (topspin of 50 rev/s adds
+a fifth of g: the depth comes out a fifth off). At a bounce the ball touches the table's
+contact plane: the ray through its image there meets the plane at the ball's centre. So:
+
+1. the bounce is found in the image, as the split of the track into two quadratics in time
+   (per image coordinate) that explains it best; the bounce time and image point are where
+   the two curves meet (`_image_bounce`);
+2. the ball's centre at the bounce, P_b, is that ray's intersection with the contact plane;
+3. each side of the bounce is the flight through P_b with a constant acceleration a (gravity,
+   drag and Magnus over a short span), linear in (v, a) given P_b, by the ray constraints of
+   `init_pixels` eq. (1):
+
+       e_j . (tau v + tau^2 / 2 a) = e_j . (c - P_b)                                          (1)
+
+4. the state at the bounce is then (P_b, v) with the drag and the spin at their prior means
+   (the incoming side's acceleration is too noisy to read a spin from), carried back to the last
+   frame before the bounce: every frame lies within a short flight of it, before or after;
+5. Gauss-Newton (Levenberg-damped) on the reprojection error of every frame through the full
+   model with the table, over [p, v] at that frame and the estimated parameters, with their
+   priors.
+
+None when no bounce is found on the table: then `init_pixels` starts the track.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from estim.ballistic.init import InitResult
+from estim.ballistic.models import BallisticModel, ParamLayout
+from estim.ballistic.priors import DEFAULT_PRIOR, ParamPrior
+from estim.ballistic.sensors.base import Frame
+from estim.typing import FloatArray
+
+MIN_SIDE_FRAMES = 3
+SIDE_SPAN_S = 0.1           # [s] of frames each side of a candidate bounce
+JUMP_OVER_MEDIAN = 2.0      # a candidate's image-velocity jump over the track's median jump
+LM_ITERATIONS = 30
+REFINE_WINDOWS_S = (0.05, 0.15)   # [s] after the bounce: the growing windows of step 5
+CHI2_SIGMAS = 6.0           # a start's chi-square may exceed its dof by this many standard deviations
+MAX_SPIN_RADPS = 1200.0     # a start's spin is clipped here (about 190 rev/s, beyond any stroke)
+
+
+def _quadratic(t: FloatArray, q: FloatArray) -> FloatArray:
+    """Least-squares quadratic in t through q (n, 2): coefficients (3, 2) of 1, t, t^2."""
+    A = np.stack([np.ones_like(t), t, t * t], axis=1)
+    return np.linalg.lstsq(A, q, rcond=None)[0]
+
+
+def _image_bounces(t: FloatArray, q: FloatArray) -> list[tuple[int, float, FloatArray]]:
+    """Candidate bounces in an image track, in time order: (index of the last frame before, time
+    [s], image point (2,) [px]) (step 1).
+
+    At each gap between frames k and k+1, quadratics in time fitted to the `m` frames on each
+    side (those within `SIDE_SPAN_S`, at least `MIN_SIDE_FRAMES` + 1) give the image velocity at
+    the gap's middle; a bounce is a jump in it. A candidate is a gap whose jump is the largest
+    within m frames and over `JUMP_OVER_MEDIAN` times the track's median jump; its time and
+    image point are where the two quadratics meet."""
+    n = t.shape[0]
+    if n < 2 * MIN_SIDE_FRAMES:
+        return []
+    dt = float(np.median(np.diff(t)))
+    m = max(MIN_SIDE_FRAMES + 1, int(round(SIDE_SPAN_S / dt)) if dt > 0 else 0)
+    jump = np.zeros(n)
+    fits: dict[int, tuple[FloatArray, FloatArray, float]] = {}
+    for k in range(MIN_SIDE_FRAMES - 1, n - MIN_SIDE_FRAMES):
+        t_mid = 0.5 * (t[k] + t[k + 1])
+        c1 = _quadratic(t[max(0, k + 1 - m):k + 1] - t_mid, q[max(0, k + 1 - m):k + 1])
+        c2 = _quadratic(t[k + 1:k + 1 + m] - t_mid, q[k + 1:k + 1 + m])
+        jump[k] = float(np.linalg.norm(c1[1] - c2[1]))
+        fits[k] = (c1, c2, t_mid)
+    floor = JUMP_OVER_MEDIAN * float(np.median(jump[list(fits)]))
+    out = []
+    for k in fits:
+        if jump[k] > floor and jump[k] >= jump[max(0, k - m):k + m + 1].max():
+            c1, c2, t_mid = fits[k]
+            grid = np.linspace(t[k] - t_mid, t[k + 1] - t_mid, 41)
+            A = np.stack([np.ones_like(grid), grid, grid * grid], axis=1)
+            i = int(np.argmin(((A @ c1 - A @ c2) ** 2).sum(axis=1)))
+            out.append((k, float(grid[i] + t_mid), 0.5 * (A[i] @ c1 + A[i] @ c2)))
+    return out
+
+
+def _side_fit(frames: list[Frame], cam: object, cam_index: int, p_b: FloatArray, t_b: float,
+              accel: FloatArray | None = None) -> tuple[FloatArray, FloatArray] | None:
+    """Eq. (1) over one side's frames: (v, a) (3,) each at the bounce, or None. With `accel` the
+    acceleration is that one, and only v is fitted."""
+    A, b = [], []
+    c = np.asarray(cam.c_world, dtype=np.float64)
+    for f in frames:
+        q = f.z.reshape(-1, 2)[cam_index]
+        if not np.isfinite(q).all():
+            continue
+        tau = f.t_s - t_b
+        d = np.asarray(cam.ray_world(q), dtype=np.float64).reshape(3)
+        e1 = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        for e in (e1, np.cross(d, e1)):
+            if accel is None:
+                A.append(np.concatenate([tau * e, 0.5 * tau * tau * e]))
+                b.append(e @ (c - p_b))
+            else:
+                A.append(tau * e)
+                b.append(e @ (c - p_b) - 0.5 * tau * tau * (e @ accel))
+    unknowns = 6 if accel is None else 3
+    if len(A) < unknowns:
+        return None
+    sol, *_ = np.linalg.lstsq(np.array(A), np.array(b), rcond=None)
+    if not np.isfinite(sol).all():
+        return None
+    return (sol[:3], sol[3:]) if accel is None else (sol, accel)
+
+
+def bounce_start(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
+                 prior: ParamPrior | None) -> InitResult | None:
+    """Steps 1-5 of the module docstring for a one-camera `PixelModel` and a model with a table."""
+    table = model.table
+    if table is None:
+        return None
+    prior = prior or DEFAULT_PRIOR
+    cam = sensor.rig.cameras[0]
+    seen = [f for f in frames if np.isfinite(f.z.reshape(-1, 2)[0]).all()]
+    if len(seen) < 2 * MIN_SIDE_FRAMES:
+        return None
+    t = np.array([f.t_s for f in seen])
+    q = np.array([f.z.reshape(-1, 2)[0] for f in seen])
+    for k, t_b, q_b in _image_bounces(t, q):
+        result = _start_at(sensor, frames, seen, cam, model, layout, prior, k, t_b, q_b)
+        if result is not None:
+            return result
+    return None
+
+
+def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: object, model: BallisticModel,
+              layout: ParamLayout, prior: ParamPrior, k: int, t_b: float, q_b: FloatArray) -> InitResult | None:
+    """Steps 2-5 for one candidate bounce; None when it is not on the table or the fit fails the gate."""
+    table = model.table
+    d = np.asarray(cam.ray_world(q_b), dtype=np.float64).reshape(3)
+    c = np.asarray(cam.c_world, dtype=np.float64)
+    nd = float(table.normal @ d)
+    if abs(nd) < 1e-9:
+        return None
+    lam = (table.contact_offset_m - float(table.normal @ c)) / nd
+    p_b = c + lam * d                                                     # step 2
+    if not (lam > 0.0 and table.on_table(p_b)):
+        return None
+    # step 3, on the frames within SIDE_SPAN_S before the bounce (a constant acceleration over them)
+    before = [f for f in seen[:k + 1] if f.t_s >= t_b - SIDE_SPAN_S]
+    if len(before) < MIN_SIDE_FRAMES + 1:
+        before = seen[max(0, k - MIN_SIDE_FRAMES):k + 1]
+    k_drag = max(prior.drag_mean_per_m, 0.0) if layout.drag else model.drag_k_per_m
+    gravity = np.array([0.0, 0.0, -model.g])
+    incoming = _side_fit(before, cam, 0, p_b, t_b, gravity)
+    if incoming is None:
+        return None
+    for _ in range(2):                      # drag at its prior mean, at the velocity found
+        v = incoming[0]
+        incoming = _side_fit(before, cam, 0, p_b, t_b, gravity - k_drag * float(np.linalg.norm(v)) * v)
+        if incoming is None:
+            return None
+    x = np.concatenate([p_b + 1e-9 * table.normal, incoming[0],
+                        [k_drag] if layout.drag else [], prior.spin_mean_radps if layout.spin else []])
+    # the reference: the last frame before the bounce (a state at the contact plane would bounce
+    # at once on one side of it and not on the other as the fit moves it)
+    t_ref = seen[k].t_s
+    x = model.with_table(None).propagate_state(x, t_ref - t_b, layout)
+    result = _refine(sensor, frames, model, layout, prior, x, t_ref)
+    if result is None:
+        return None
+    n_obs = int(np.isfinite(np.array([sensor.flat(f) for f in frames])).sum())
+    dof = max(n_obs - layout.dim, 1)
+    if result.chi2_fit > dof + CHI2_SIGMAS * math.sqrt(2.0 * dof):
+        return None                                                        # not this candidate
+    return result
+
+
+def _refine(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout, prior: ParamPrior,
+            x: FloatArray, t_ref_s: float) -> InitResult | None:
+    """Step 5: Levenberg-damped Gauss-Newton of the state at `t_ref_s` (just before the bounce) on every frame,
+    with the priors, on growing windows of frames: those up to `REFINE_WINDOWS_S` after the bounce,
+    then all. The outgoing flight shows the spin (a bounce turns r omega, metres per second at
+    table-tennis spins, into velocity); a later bounce, run through a spin still unknown, would
+    pull the first fit into a wrong minimum."""
+    result = None
+    after = [f.t_s for f in frames if f.t_s > t_ref_s]
+    for span in REFINE_WINDOWS_S + (math.inf,):
+        # at least MIN_SIDE_FRAMES after the bounce in a window
+        end = max(t_ref_s + span, after[min(MIN_SIDE_FRAMES, len(after)) - 1] if after else t_ref_s)
+        window = [f for f in frames if f.t_s <= end]
+        if len(window) == len(frames) and span != math.inf:
+            continue
+        result = _refine_layout(sensor, window, model, layout, prior, x, t_ref_s)
+        if result is None:
+            return None
+        x = result.x
+    return result
+
+
+def _refine_layout(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
+                   prior: ParamPrior, x: FloatArray, t_ref_s: float) -> InitResult | None:
+    """Levenberg-damped Gauss-Newton of the state `x` (layout) at `t_ref_s` on every frame, with the priors."""
+    tau = np.array([f.t_s for f in frames]) - t_ref_s
+    z = np.array([sensor.flat(f) for f in frames])
+    used = np.isfinite(z)
+    sigma = sensor.noise_scale()
+    n, dim = len(frames), layout.dim
+    mean_p, cov_p = prior.mean(layout), prior.cov(layout)
+    W_p = np.linalg.inv(cov_p) if dim > 6 else np.zeros((0, 0))
+
+    def cost_and_jacobian(x: FloatArray) -> tuple[float, FloatArray, FloatArray, FloatArray]:
+        states, Phi = model.propagate_state_jacobian_batch(np.repeat(x[None], n, axis=0), tau, layout)
+        h, H = sensor.h_and_jacobian_batch(states[:, :3])
+        r = np.where(used, z - h, 0.0) / sigma
+        J = (H @ Phi[:, :3, :]) / sigma                                  # (N, m, dim)
+        J = np.where(used[:, :, None], J, 0.0).reshape(-1, dim)
+        r = r.reshape(-1)
+        g = J.T @ r
+        A = J.T @ J
+        cost = float(r @ r)
+        if dim > 6:
+            dp = x[6:] - mean_p
+            cost += float(dp @ W_p @ dp)
+            A[6:, 6:] += W_p
+            g[6:] -= W_p @ dp
+        return cost, A, g, r
+
+    with np.errstate(all="ignore"):           # a wild trial step may overflow: it is refused below
+        return _levenberg(cost_and_jacobian, x, frames, t_ref_s)
+
+
+def _levenberg(cost_and_jacobian, x: FloatArray, frames: list[Frame], t_ref_s: float) -> InitResult | None:
+    cost, A, g, _ = cost_and_jacobian(x)
+    if not math.isfinite(cost):
+        return None
+    damping = 1e-3
+    for _ in range(LM_ITERATIONS):
+        try:
+            step = np.linalg.solve(A + damping * np.diag(np.diag(A) + 1e-12), g)
+        except np.linalg.LinAlgError:
+            return None
+        trial = x + step
+        c_new, A_new, g_new, _ = cost_and_jacobian(trial)
+        if math.isfinite(c_new) and c_new < cost:
+            converged = cost - c_new < 1e-9 * cost
+            x, cost, A, g = trial, c_new, A_new, g_new
+            damping = max(damping / 10.0, 1e-9)
+            if converged:
+                break
+        else:
+            damping *= 10.0
+            if damping > 1e8:
+                break
+    try:
+        P = np.linalg.inv(A)
+    except np.linalg.LinAlgError:
+        return None
+    if not (np.isfinite(x).all() and np.isfinite(P).all()):
+        return None
+    result = InitResult(x, 0.5 * (P + P.T), t_ref_s, tuple(float(f.t_s) for f in frames), 0, cost)
+    object.__setattr__(result, "whole_track", True)    # fitted to the whole track through the table
+    return result
