@@ -17,6 +17,7 @@ from estim.ballistic import (
     PointModel,
     Table,
     crlb_crossing,
+    crlb_track,
     estimate_ballistic,
 )
 from estim.errors import (
@@ -44,6 +45,7 @@ __all__ = [
     "PointModel",
     "Table",
     "crlb_crossing",
+    "crlb_track",
     "estimate_ballistic",
     "ConvergenceError",
     "DatasetError",

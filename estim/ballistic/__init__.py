@@ -22,7 +22,7 @@ Rooms by role:
 """
 
 from estim.ballistic.api import BATCH_METHODS, ONLINE_METHODS, OnlineTracker, estimate_ballistic
-from estim.ballistic.crlb import crlb_crossing
+from estim.ballistic.crlb import TrackBound, crlb_crossing, crlb_track
 from estim.ballistic.crossing import Crossing
 from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
@@ -62,7 +62,9 @@ __all__ = [
     "RestartPolicy",
     "Restarts",
     "Table",
+    "TrackBound",
     "Tracker",
     "crlb_crossing",
+    "crlb_track",
     "estimate_ballistic",
 ]

@@ -1,4 +1,5 @@
-"""The Cramér-Rao lower bound on the crossing, from any sensor's measurements through the model.
+"""The Cramér-Rao lower bound on the crossing (`crlb_crossing`) and on the ball's positions over a
+track (`crlb_track`), from any sensor's measurements through the model, with or without a bounce.
 
 With the state x0 (and, optionally, the drag constant k and the spin omega) as
 the unknown parameters theta, every measured row is
@@ -13,14 +14,22 @@ covariance >= I^-1; the crossing is a smooth function of theta, so its bound is
 ``J I^-1 J^T`` with J the crossing Jacobian (the delta method of `crossing.py`).
 With `prior`, the prior's information on the estimated parameters is added
 (the Bayesian Cramér-Rao bound of an estimator that uses that prior).
+
+With a `table` the model bounces on it, and dp_k/dtheta is taken through each bounce (the
+saltation matrix of `motion.events`): the bound of an estimator that knows the table and its
+bounce model. It covers one camera: gravity and the table together fix the depth a single
+view lacks.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
 from estim.ballistic.crossing import Crossing, crossing_of_state
 from estim.ballistic.models import DEFAULT_G, BallisticModel, ParamLayout
+from estim.ballistic.motion.table import Table
 from estim.ballistic.priors import ParamPrior
 from estim.ballistic.sensors import SensorModel, as_sensor
 from estim.ballistic.sensors.base import Frame
@@ -62,70 +71,53 @@ def fisher_information(
     return info
 
 
-def crlb_crossing(
-    sensor: object,
-    t_s: ArrayLike,
-    state_true: ArrayLike,
-    sigma_px: float | None,
-    plane: Plane,
-    g: float = DEFAULT_G,
-    *,
-    drag_k_per_m: float = 0.0,
-    estimate_drag: bool = False,
-    spin_radps: ArrayLike | None = None,
-    magnus_k: float = 0.0,
-    estimate_spin: bool = False,
-    detected: ArrayLike | None = None,
-    cov_world: ArrayLike | None = None,
-    t_state_s: float | None = None,
-    prior: ParamPrior | None = None,
-) -> Crossing:
-    """Lower bound on the covariance of the predicted crossing (point and time).
+@dataclass(frozen=True, eq=False)
+class TrackBound:
+    """The Cramér-Rao bound on the ball's positions at a track's frames.
 
-    Parameters
+    Attributes
     ----------
-    sensor : Rig, StereoRig, PixelModel, PointModel or any `SensorModel`
-    t_s : array, shape (N,)
-        Frame times [s] of the measurements the estimator sees.
-    state_true : array, shape (6,)
-        True [p_world, v_world] at `t_state_s` (default ``t_s[0]``).
-    sigma_px : float or None
-        Pixel noise standard deviation [px] for a rig (None for a sensor model).
-    plane : Plane
-    g : float
-        Gravity [m/s^2].
-    drag_k_per_m, spin_radps, magnus_k : motion model
-        True drag constant [1/m], spin [rad/s] and the ball's Magnus constant.
-    estimate_drag, estimate_spin : bool
-        Count k / omega as unknown too (the bound of estimators that estimate them).
-    detected : array of bool, shape (N, n_groups), or (N,) for a sensor of one group, optional
-        Which observation (camera) saw the ball in which frame (dropouts carry no information).
-    cov_world : array, shape (N, 3, 3), optional
-        Per-frame point covariances (`PointModel`).
-    prior : ParamPrior, optional
-        Add the information of the estimated parameters' prior (the Bayesian
-        bound of an estimator that uses that prior). Without it the bound is the
-        data's alone, which for spin over a short flight is often singular: the
-        component of omega along v does not act on the ball.
-
-    Returns
-    -------
-    Crossing
-        The true crossing, with ``cov_p`` / ``var_t_s`` / ``cov_pt`` the
-        Cramér-Rao bound.
+    t_s : (N,) frame times [s]
+    p_world : (N, 3) the true positions [m]
+    cov_p : (N, 3, 3) the bound on their covariance [m^2]
     """
+
+    t_s: FloatArray
+    p_world: FloatArray
+    cov_p: FloatArray
+
+    @property
+    def rmse_m(self) -> float:
+        """The bound on the 3-D position RMSE over the frames [m]: sqrt(mean trace cov_p)."""
+        return float(np.sqrt(np.mean(np.trace(self.cov_p, axis1=1, axis2=2))))
+
+    @property
+    def sigma_m(self) -> FloatArray:
+        """(N,) sqrt(trace cov_p) per frame [m]: the bound on each frame's 3-D error."""
+        return np.sqrt(np.trace(self.cov_p, axis1=1, axis2=2))
+
+
+def _bound(sensor: object, t_s: ArrayLike, state_true: ArrayLike, sigma_px: float | None, g: float,
+           drag_k_per_m: float, estimate_drag: object, spin_radps: ArrayLike | None, magnus_k: float,
+           estimate_spin: object, detected: ArrayLike | None, cov_world: ArrayLike | None,
+           t_state_s: float | None, prior: ParamPrior | None, table: object):
+    """The checked arguments and the inverse Fisher information of `crlb_crossing` / `crlb_track`:
+    (times, model, layout, the true augmented state, its bound, t_state_s)."""
     s = as_sensor(sensor, sigma_px)
     t = as_float_array(t_s, "t_s", (None,))
     x0 = as_float_array(state_true, "state_true", (6,))
     for name, flag in (("estimate_drag", estimate_drag), ("estimate_spin", estimate_spin)):
         if not isinstance(flag, (bool, np.bool_)):
             raise InvalidInputError(f"{name} must be True or False, got {flag!r}")
-    if not isinstance(plane, Plane):
-        raise InvalidInputError(f"plane must be an estim.Plane, got {type(plane).__name__}")
+    if table is not None and not isinstance(table, Table):
+        raise InvalidInputError(f"table must be an estim.Table or None, got {type(table).__name__}")
     model = BallisticModel(g, drag_k_per_m, magnus_k=magnus_k,
-                           spin_radps=(0.0, 0.0, 0.0) if spin_radps is None else tuple(np.asarray(spin_radps, float)))
+                           spin_radps=(0.0, 0.0, 0.0) if spin_radps is None else tuple(np.asarray(spin_radps, float)),
+                           table=table)
     layout = ParamLayout(bool(estimate_drag), bool(estimate_spin))
-    if t.size and not (np.diff(t) > 0).all():
+    if t.size == 0:
+        raise InvalidInputError("t_s is empty: a bound needs the frames' times [s]")
+    if not (np.diff(t) > 0).all():
         raise InvalidInputError("t_s must increase strictly (frame times in order) [s]")
     shape = (t.shape[0], len(s.groups)) if len(s.groups) > 1 else (t.shape[0],)
     mask = np.ones(shape, bool) if detected is None else np.asarray(detected, dtype=bool)
@@ -148,5 +140,102 @@ def crlb_crossing(
         raise GeometryError(f"the {int(mask.sum())} observation(s) do not determine the state: "
                             "the Fisher information is singular (too few frames?)")
     cov = np.linalg.inv(info)
-    cov = 0.5 * (cov + cov.T)
+    return t, model, layout, x_aug, 0.5 * (cov + cov.T), t0
+
+
+def crlb_crossing(
+    sensor: object,
+    t_s: ArrayLike,
+    state_true: ArrayLike,
+    sigma_px: float | None,
+    plane: Plane,
+    g: float = DEFAULT_G,
+    *,
+    drag_k_per_m: float = 0.0,
+    estimate_drag: bool = False,
+    spin_radps: ArrayLike | None = None,
+    magnus_k: float = 0.0,
+    estimate_spin: bool = False,
+    detected: ArrayLike | None = None,
+    cov_world: ArrayLike | None = None,
+    t_state_s: float | None = None,
+    prior: ParamPrior | None = None,
+    table: Table | None = None,
+) -> Crossing:
+    """Lower bound on the covariance of the predicted crossing (point and time).
+
+    Parameters
+    ----------
+    sensor : Rig, StereoRig, PixelModel, PointModel or any `SensorModel`
+    t_s : array, shape (N,)
+        Frame times [s] of the measurements the estimator sees.
+    state_true : array, shape (6,)
+        True [p_world, v_world] at `t_state_s` (default ``t_s[0]``).
+    sigma_px : float or None
+        Pixel noise standard deviation [px] for a rig (None for a sensor model).
+    plane : Plane
+    g : float
+        Gravity [m/s^2].
+    drag_k_per_m, spin_radps, magnus_k : motion model
+        True drag constant [1/m], spin [rad/s] (at `t_state_s`) and the ball's Magnus constant.
+    estimate_drag, estimate_spin : bool
+        Count k / omega as unknown too (the bound of estimators that estimate them).
+    detected : array of bool, shape (N, n_groups), or (N,) for a sensor of one group, optional
+        Which observation (camera) saw the ball in which frame (dropouts carry no information).
+    cov_world : array, shape (N, 3, 3), optional
+        Per-frame point covariances (`PointModel`).
+    prior : ParamPrior, optional
+        Add the information of the estimated parameters' prior (the Bayesian
+        bound of an estimator that uses that prior). Without it the bound is the
+        data's alone, which for spin over a short flight is often singular: the
+        component of omega along v does not act on the ball.
+    table : estim.Table, optional
+        The ball bounces on it (module docstring); the crossing is the first after the first frame.
+
+    Returns
+    -------
+    Crossing
+        The true crossing, with ``cov_p`` / ``var_t_s`` / ``cov_pt`` the
+        Cramér-Rao bound.
+    """
+    if not isinstance(plane, Plane):
+        raise InvalidInputError(f"plane must be an estim.Plane, got {type(plane).__name__}")
+    t, model, layout, x_aug, cov, t0 = _bound(sensor, t_s, state_true, sigma_px, g, drag_k_per_m, estimate_drag,
+                                              spin_radps, magnus_k, estimate_spin, detected, cov_world, t_state_s,
+                                              prior, table)
     return crossing_of_state(model, t0, x_aug, cov, plane, after_t_s=float(t[0]))
+
+
+def crlb_track(
+    sensor: object,
+    t_s: ArrayLike,
+    state_true: ArrayLike,
+    sigma_px: float | None,
+    g: float = DEFAULT_G,
+    *,
+    drag_k_per_m: float = 0.0,
+    estimate_drag: bool = False,
+    spin_radps: ArrayLike | None = None,
+    magnus_k: float = 0.0,
+    estimate_spin: bool = False,
+    detected: ArrayLike | None = None,
+    cov_world: ArrayLike | None = None,
+    t_state_s: float | None = None,
+    prior: ParamPrior | None = None,
+    table: Table | None = None,
+) -> TrackBound:
+    """Lower bound on the covariance of the ball's 3-D position at every frame of a track,
+    for an estimator that uses all of its frames (a smoother); arguments as `crlb_crossing`.
+
+    ``crlb_track(...).rmse_m`` bounds the 3-D position RMSE over the flight.
+    """
+    t, model, layout, x_aug, cov, t0 = _bound(sensor, t_s, state_true, sigma_px, g, drag_k_per_m, estimate_drag,
+                                              spin_radps, magnus_k, estimate_spin, detected, cov_world, t_state_s,
+                                              prior, table)
+    p = np.empty((t.shape[0], 3))
+    c = np.empty((t.shape[0], 3, 3))
+    for k, tk in enumerate(t):
+        x_k, Phi = model.propagate_state_jacobian(x_aug, float(tk - t0), layout)
+        p[k] = x_k[:3]
+        c[k] = Phi[:3] @ cov @ Phi[:3].T
+    return TrackBound(t, p, c)
