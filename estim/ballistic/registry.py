@@ -1,6 +1,6 @@
 """Estimators by name: one registry of specs, and the `CausalEstimator` protocol every causal estimator follows.
 
-A name is ``<backend>[_drag][_spin]``. The backend is the algorithm:
+A name is ``<backend>[_drag][_spin][_bounce]``. The backend is the algorithm:
 
 - batch (a whole track at once): "thesis", "lsq", "kf", "ekf", "ukf", "gtsam";
 - online (one frame at a time): "kf", "ekf", "ukf", "isam2", "fixed_lag".
@@ -8,7 +8,7 @@ A name is ``<backend>[_drag][_spin]``. The backend is the algorithm:
 The suffix says which physical parameters the estimator ESTIMATES: the drag
 constant k [1/m] (``_drag``) and the spin vector omega [rad/s] (``_spin``).
 Known parameters are arguments (``drag=k``, ``spin=omega``), not part of the
-name. So "ukf_drag" is ``method="ukf", drag="estimate"``, and every
+name. ``_bounce``: the flight bounces on a table, given as ``bounce=estim.Table``. So "ukf_drag" is ``method="ukf", drag="estimate"``, and every
 ``BallisticEstimate.method`` is a name that `parse` accepts back::
 
     spec = registry.parse("ukf_drag")
@@ -73,8 +73,14 @@ def _estimated(name: str) -> set[str]:
 
 
 def names(online: bool | None = None) -> tuple[str, ...]:
-    """Every registered estimator name (online=True: those with an online backend; False: batch)."""
-    return caps.estimator_names(online)
+    """Every registered estimator name (online=True: those with an online backend; False: batch),
+    ``_bounce`` ones included."""
+    return caps.estimator_names(online, bounce=None)
+
+
+def bounce_names(online: bool | None = None) -> tuple[str, ...]:
+    """The ``_bounce`` estimator names."""
+    return caps.estimator_names(online, bounce=True)
 
 
 @dataclass(frozen=True)
@@ -94,6 +100,8 @@ class EstimatorSpec:
         Whether the drag constant / the spin vector are estimated.
     robust : {None, "huber", "cauchy"}
         Robust kernel on the measurements, passed to the backend.
+    bounce : bool
+        Whether it tracks through bounces on a table (``_bounce``; the table is an argument).
 
     Build specs with `parse`; the constructor checks that the fields agree.
     """
@@ -104,6 +112,7 @@ class EstimatorSpec:
     estimate_drag: bool
     estimate_spin: bool
     robust: str | None = None
+    bounce: bool = False
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -114,10 +123,14 @@ class EstimatorSpec:
             able = [n for n in names() if missing <= _estimated(n)]
             raise InvalidInputError(f"{self.backend!r} cannot estimate the {' and '.join(sorted(missing))}; "
                                     f"estimators that can: {', '.join(able) or 'none yet'}")
-        if self.name != caps.name_of(self.backend, self.estimate_drag, self.estimate_spin):
+        expected = caps.name_of(self.backend, self.estimate_drag, self.estimate_spin, self.bounce)
+        if self.name != expected:
             raise InvalidInputError(f"name {self.name!r} does not match backend {self.backend!r} with "
-                                    f"estimate_drag={self.estimate_drag}, estimate_spin={self.estimate_spin} "
-                                    f"(that is {caps.name_of(self.backend, self.estimate_drag, self.estimate_spin)!r})")
+                                    f"estimate_drag={self.estimate_drag}, estimate_spin={self.estimate_spin}, "
+                                    f"bounce={self.bounce} (that is {expected!r})")
+        if self.bounce and not caps.BACKENDS[self.backend].nonlinear_motion:
+            raise InvalidInputError(f"{self.backend!r} has no model of a bounce; estimators that have: "
+                                    f"{', '.join(bounce_names())}")
         modes = ONLINE_BACKENDS if self.online else BATCH_BACKENDS
         if self.backend not in modes:
             raise InvalidInputError(f"{self.backend!r} has no {'online' if self.online else 'batch'} form; "
@@ -125,8 +138,10 @@ class EstimatorSpec:
 
     # ------------------------------------------------------------------ arguments of the backends
     def _options(self, sigma_px: float | None, g: float | None, drag: object, spin: object,
-                 magnus_k: float | None) -> dict[str, Any]:
+                 magnus_k: float | None, bounce: object = None, prior: object = None) -> dict[str, Any]:
         """The keyword arguments of `estimate_ballistic` / `OnlineTracker` for this spec."""
+        if self.bounce and bounce is None:
+            raise InvalidInputError(f"{self.name!r} tracks through a bounce: give the table, bounce=estim.Table(...)")
         if self.estimate_drag and drag is not None:
             raise InvalidInputError(f"{self.name!r} estimates the drag constant; drag={drag!r} is for a known "
                                     f"constant (use {caps.name_of(self.backend, False, self.estimate_spin)!r} with it)")
@@ -146,11 +161,15 @@ class EstimatorSpec:
             opts["g"] = g
         if self.robust is not None:
             opts["robust"] = self.robust
+        if bounce is not None:
+            opts["bounce"] = bounce
+        if prior is not None:
+            opts["prior"] = prior
         return opts
 
     def make_tracker(self, sensor: object, *, sigma_px: float | None = None, g: float | None = None,
                      drag: float | None = None, spin: ArrayLike | None = None,
-                     magnus_k: float | None = None) -> CausalEstimator:
+                     magnus_k: float | None = None, bounce: object = None, prior: object = None) -> CausalEstimator:
         """A fresh causal estimator of this spec.
 
         Parameters
@@ -167,20 +186,24 @@ class EstimatorSpec:
             A KNOWN spin omega [rad/s]; not with a ``_spin`` spec.
         magnus_k : float, optional
             The ball's Magnus constant k_M, used where spin is modelled (known or estimated).
+        bounce : estim.Table, optional
+            The table of a ``_bounce`` spec (required there; a plain spec given one bounces too).
+        prior : ParamPrior, optional
+            Priors of the estimated parameters.
 
         Returns
         -------
         CausalEstimator
             An `OnlineTracker` (a `tracker.Tracker`) for an online spec, a `BatchTracker` for a batch one.
         """
-        opts = self._options(sigma_px, g, drag, spin, magnus_k)
+        opts = self._options(sigma_px, g, drag, spin, magnus_k, bounce, prior)
         if self.online:
             return OnlineTracker(sensor, self.name, **opts)  # type: ignore[return-value]
         return BatchTracker(self, sensor, opts)
 
     def estimate(self, sensor: object, track: object, *, sigma_px: float | None = None, g: float | None = None,
                  drag: float | None = None, spin: ArrayLike | None = None,
-                 magnus_k: float | None = None) -> BallisticEstimate:
+                 magnus_k: float | None = None, bounce: object = None, prior: object = None) -> BallisticEstimate:
         """The estimate from a whole track (arguments as `make_tracker`).
 
         A batch backend solves once (`estimate_ballistic`); an online-only backend
@@ -191,10 +214,11 @@ class EstimatorSpec:
         InsufficientDataError
             Too few frames for this estimator.
         """
-        opts = self._options(sigma_px, g, drag, spin, magnus_k)
+        opts = self._options(sigma_px, g, drag, spin, magnus_k, bounce, prior)
         if self.backend in BATCH_BACKENDS:
             return estimate_ballistic(sensor, track, self.name, **opts)
-        tracker = self.make_tracker(sensor, sigma_px=sigma_px, g=g, drag=drag, spin=spin, magnus_k=magnus_k)
+        tracker = self.make_tracker(sensor, sigma_px=sigma_px, g=g, drag=drag, spin=spin, magnus_k=magnus_k,
+                                    bounce=bounce, prior=prior)
         est = None
         for t_s, z in zip(*track_arrays(track)):
             est = tracker.update(float(t_s), z)
@@ -232,7 +256,7 @@ def parse(name: str, *, online: bool | None = None, robust: str | None = None) -
     backend, drag, spin = caps.split_name(name)
     if online is None:
         online = backend in ONLINE_BACKENDS
-    return EstimatorSpec(name, backend, bool(online), drag, spin, robust)
+    return EstimatorSpec(name, backend, bool(online), drag, spin, robust, caps.split_bounce(name)[1])
 
 
 def default_estimators(has_drag: bool, has_spin: bool = False) -> tuple[EstimatorSpec, ...]:
@@ -271,6 +295,11 @@ def track_arrays(track: object) -> tuple[FloatArray, FloatArray]:
     if z is None or not hasattr(track, "t_s"):
         raise InvalidInputError(f"track must be a pixel or point track, got {type(track).__name__}")
     return np.asarray(track.t_s, dtype=np.float64), np.asarray(z, dtype=np.float64)  # type: ignore[attr-defined]
+
+
+def track_of(t_s: object, z: object) -> object:
+    """The track type of the measurements z (N, 3) points or (N, n_cams, 2) pixels at times t_s (N,)."""
+    return _track_of(list(np.asarray(t_s, dtype=np.float64)), list(np.asarray(z, dtype=np.float64)))
 
 
 def _track_of(t_s: list[float], z: list[FloatArray]) -> object:

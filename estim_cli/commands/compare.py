@@ -21,6 +21,8 @@ def add_parser(sub: Subcommands) -> None:
                       "e.g. `estim design rig --out`)")
     cmp_.add_argument("--estimators", help="estimator names <backend>[_drag][_spin] or rows of the default table "
                       "(e.g. gtsam_known_drag), comma-separated (default: every one that fits the scenario)")
+    cmp_.add_argument("--after-bounce-s", type=float, default=0.1, help="table-tennis scenarios: predict the "
+                      "hitting-plane crossing from the frames up to this long after the bounce [s] (default 0.1)")
     cmp_.add_argument("--json", type=Path, help="write the results as JSON")
     cmp_.add_argument("--rrd", type=Path, help="write a Rerun recording of the first throw")
     cmp_.add_argument("--force", action="store_true", help="overwrite existing outputs")
@@ -45,6 +47,8 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
         from estim.io import load_rig
 
         scenario = dataclasses.replace(scenario, cameras=tuple(load_rig(args.rig).cameras))
+    if scenario.table is not None:
+        return _run_table_tennis(args, outputs, scenario)
     estimators = None
     if args.estimators is not None:
         from estim.ballistic import registry
@@ -58,4 +62,24 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
     print(result.table())
     outputs.write_json(args.json, result.as_dict())
     outputs.say_recording(args.rrd)
+    return 0
+
+
+def _run_table_tennis(args: argparse.Namespace, outputs: Outputs, scenario: object) -> int:
+    """A scenario with a table: every ``_bounce`` estimator through the bounce (`sim.table_tennis.compare`)."""
+    import math
+
+    from estim.errors import InvalidInputError
+    from sim.table_tennis.compare import compare_table_tennis
+
+    if args.rrd is not None:
+        raise InvalidInputError("--rrd: the recording of a table-tennis flight is `estim catch --scenario "
+                                f"{scenario.name} --rrd FILE`")
+    if not (math.isfinite(args.after_bounce_s) and args.after_bounce_s >= 0.0):
+        raise InvalidInputError(f"--after-bounce-s must be a finite time >= 0 [s], got {args.after_bounce_s}")
+    estimators = None if args.estimators is None else [n.strip() for n in args.estimators.split(",")]
+    result = compare_table_tennis(scenario, n_throws=args.throws, seed=args.seed, mode=args.mode,
+                                  estimators=estimators, after_bounce_s=args.after_bounce_s, progress=not args.quiet)
+    print(result.table())
+    outputs.write_json(args.json, result.as_dict())
     return 0

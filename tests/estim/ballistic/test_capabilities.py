@@ -19,11 +19,15 @@ def test_docs_show_the_table_as_it_is():
 
 
 def test_names_follow_the_table():
-    assert registry.names() == caps.estimator_names()
-    for name in caps.estimator_names():
+    assert registry.names() == caps.estimator_names(bounce=None)
+    assert set(registry.names()) == set(caps.estimator_names()) | set(caps.estimator_names(bounce=True))
+    for name in registry.names():
         backend, drag, spin = caps.split_name(name)
-        assert caps.name_of(backend, drag, spin) == name
+        bounce = caps.split_bounce(name)[1]
+        assert caps.name_of(backend, drag, spin, bounce) == name
+        assert registry.parse(name).name == name
         assert {p for p, on in (("drag", drag), ("spin", spin)) if on} <= caps.BACKENDS[backend].estimates
+        assert not bounce or caps.BACKENDS[backend].nonlinear_motion
     assert estim.ballistic.BATCH_METHODS == tuple(b for b, c in caps.BACKENDS.items() if c.batch)
     assert estim.ballistic.ONLINE_METHODS == tuple(b for b, c in caps.BACKENDS.items() if c.online)
 

@@ -16,9 +16,12 @@ X0 = np.array([0.0, 0.0, 1.0, -6.30126038, -1.57531509, 3.75])  # the thesis thr
 MAGNUS_K = 1.5e-3  # a ball constant, given to every spin-aware estimator
 
 
+FAR_TABLE = estim.Table.level(-50.0)   # a table the throw never reaches: the _bounce names fly as the others
+
+
 def _ball(spec):
-    """The ball's constants a spec needs (the Magnus constant where it models spin)."""
-    return {"magnus_k": MAGNUS_K} if spec.estimate_spin else {}
+    """The ball's constants a spec needs (the Magnus constant where it models spin, a table to bounce on)."""
+    return ({"magnus_k": MAGNUS_K} if spec.estimate_spin else {}) | ({"bounce": FAR_TABLE} if spec.bounce else {})
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +35,8 @@ def test_names_follow_backend_and_estimated_parameters():
     for name in registry.names():
         spec = registry.parse(name)
         assert spec.name == name and name.startswith(spec.backend)
-        assert spec.estimate_drag == ("_drag" in name) and spec.estimate_spin == name.endswith("_spin")
+        assert spec.estimate_drag == ("_drag" in name) and spec.estimate_spin == ("_spin" in name)
+        assert spec.bounce == name.endswith("_bounce")
     assert registry.parse("ukf_drag") == EstimatorSpec("ukf_drag", "ukf", True, True, False)
     assert not registry.parse("gtsam").online and registry.parse("kf").online
     assert not registry.parse("kf", online=False).online  # the batch kf (RTS), used causally
