@@ -149,6 +149,29 @@ class PhysicalBounce(BounceModel):
         w1 = w + np.stack([c * dv[:, 1], -c * dv[:, 0], np.zeros(len(v))], axis=1)
         return v1, w1
 
+    def inverse_local(self, v_out: FloatArray, w_out: FloatArray, radius_m: float) -> tuple[FloatArray, FloatArray]:
+        """Eqs. (1)-(3) undone in closed form. The normal velocity was v_z- = -v_z+ / e, so the
+        friction bound beta = mu (1 + e) |v_z-| is known; a sliding bounce keeps the slip's
+        direction (u+ = (|u-| - beta / (2/5)) u_hat), so dv_t = -beta u+ / |u+|. A bounce that
+        ended rolling (u+ = 0) forgot the incoming slip: it is taken at the sliding limit along
+        the outgoing velocity (any slip up to that gives the same bounce)."""
+        r = radius_m
+        v_out = np.asarray(v_out, dtype=np.float64)
+        w_out = np.asarray(w_out, dtype=np.float64)
+        e = self.restitution
+        vz = -v_out[2] / e if e > 0.0 else -abs(v_out[2])
+        beta = self.friction * (1.0 + e) * abs(vz)
+        u_out = np.array([v_out[0] - r * w_out[1], v_out[1] + r * w_out[0]])
+        s = float(np.hypot(*u_out))
+        if s > 1e-9 * max(1.0, float(np.hypot(*v_out[:2]))):
+            dv = -beta * u_out / s
+        else:
+            h = float(np.hypot(*v_out[:2]))                     # at the limit |u-| = beta / (2/5)
+            dv = -beta * (v_out[:2] / h if h > 0.0 else np.zeros(2))
+        dv3 = np.array([dv[0], dv[1], 0.0])
+        v_in = np.array([v_out[0] - dv[0], v_out[1] - dv[1], vz])
+        return v_in, w_out - _spin_change(dv3, r)
+
     def local_jacobian(self, v: FloatArray, w: FloatArray, radius_m: float) -> FloatArray:
         r = radius_m
         alpha, u, beta, sliding = self._alpha(v, w, r)
