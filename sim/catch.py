@@ -26,6 +26,14 @@ approach stayed outside the radius); "unreachable" (the predicted crossing was
 outside the arm's reach when the ball arrived); "lost" (the cameras never gave
 the estimator enough frames to predict anything).
 
+**Table tennis.** On a scenario with a table (`sim.catch_table`) the world is the
+`TableTennisWorld` (table, net, the ball's bounce), the strokes come from
+`sample_release`, the arm stands behind the hitting plane (`sim.robot.table_tennis`),
+the estimators track through the bounce (``*_bounce``) and the crossing they predict,
+and the true one, is the one after the bounce. The loop ends at the true crossing plus
+`EXTRA_TIME_S` (not at the last camera frame): nothing after it matters to the catch.
+A contact of the arm with the table or the net is flagged.
+
 One idea, so one module despite its length: the closed catch loop.
 """
 
@@ -44,6 +52,7 @@ from estim.ballistic.crossing import Crossing, crossing_of_state
 from estim.errors import GeometryError, InvalidInputError
 from estim.evaluation import crossing_error_m, predict
 from estim.typing import FloatArray
+from sim import catch_table
 from sim.analytic import analytic_track, track_from_images
 from sim.generate import throw_rngs
 from sim.robot.arm import CatchingArm
@@ -54,16 +63,25 @@ from sim.world import ThrowWorld
 EXTRA_TIME_S = 0.15  # keep simulating this long after the last frame or the crossing
 
 
+PATH_POINTS = 30  # samples of each frame's predicted path (kept for a recording: `run_catch(record_paths=True)`)
+
+
 def best_estimator(scenario: Scenario) -> str:
     """The default estimator of the loop (`estim.ballistic.registry.best_estimator`): the
-    UKF estimating the drag (and the spin, when the ball spins), ISAM2 without either."""
+    UKF estimating the drag (and the spin, when the ball spins), ISAM2 without either;
+    on a table, the UKF estimating drag and spin through the bounce (``ukf_drag_spin_bounce``)."""
+    if catch_table.has_table(scenario):
+        return catch_table.BEST_TABLE_ESTIMATOR
     spins = scenario.throw.has_spin and scenario.ball.magnus_k > 0
     return registry.best_estimator(has_drag=scenario.ball.drag_k_per_m > 0, has_spin=spins).name
 
 
-def catch_estimators() -> tuple[str, ...]:
+def catch_estimators(scenario: Scenario | None = None) -> tuple[str, ...]:
     """Every registered estimator: online ones run as trackers, batch ones (the thesis's
-    method, gtsam, ...) are re-run on the frames so far (`registry.BatchTracker`)."""
+    method, gtsam, ...) are re-run on the frames so far (`registry.BatchTracker`); on a
+    scenario with a table, those that track through the bounce (``*_bounce``)."""
+    if scenario is not None and catch_table.has_table(scenario):
+        return catch_table.table_estimators()
     return registry.names()
 
 
@@ -87,6 +105,13 @@ class FrameRecord:
     arm_to_target_m: float
     ball_world: FloatArray              # (3,) true ball centre [m]
     link_world: FloatArray              # (L, 3) arm link origins, for the recording
+    # with run_catch(record_paths=True), where there is an estimate: its predicted path from
+    # now to the predicted crossing, through the bounce, and the next bounce
+    path_t_s: FloatArray | None = None              # (PATH_POINTS,) [s]
+    path_world: FloatArray | None = None            # (PATH_POINTS, 3) [m]
+    path_cov: FloatArray | None = None              # (PATH_POINTS, 3, 3) [m^2]
+    bounce_world: FloatArray | None = None          # (3,) the first bounce of the estimate [m]
+    bounce_cov: FloatArray | None = None            # (3, 3) [m^2]
 
 
 @dataclass(frozen=True)
@@ -141,12 +166,21 @@ class _Throw:
     rng_detections: np.random.Generator
     truth: Crossing | None
     t_end_s: float
+    uv_px: FloatArray | None = None   # (n, n_cameras, 2) detections rendered once (`with_detections`), or None
+
+    def with_detections(self, uv_px: FloatArray) -> _Throw:
+        """This throw with its detections given (rendered once for several estimators): the
+        loop replays them instead of rendering."""
+        return _Throw(self.p0_world, self.v0_world, self.spin_radps, self.rng_detections, self.truth, self.t_end_s,
+                      np.asarray(uv_px, dtype=float))
 
     @classmethod
     def draw(cls, scenario: Scenario, seed: int, throw_index: int,
              release: tuple[FloatArray, FloatArray] | None) -> _Throw:
         """Throw `throw_index` of the seeded sequence (`sim.generate.throw_rngs`), or the given `release`."""
         rngs = throw_rngs(seed, throw_index + 1)[throw_index]
+        if catch_table.has_table(scenario):
+            return cls._draw_stroke(scenario, rngs, release)
         p0, v0 = scenario.throw.sample(rngs.release) if release is None else (np.asarray(release[0], float),
                                                                               np.asarray(release[1], float))
         spin = scenario.throw.sample_spin(rngs.release) if release is None else scenario.throw.spin_radps.copy()
@@ -163,6 +197,20 @@ class _Throw:
             t_end = max(t_end, truth.t_s)
         return cls(p0, v0, spin, rngs.detections, truth, t_end + EXTRA_TIME_S)
 
+    @classmethod
+    def _draw_stroke(cls, scenario: Scenario, rngs: Any, release: tuple[FloatArray, FloatArray] | None) -> _Throw:
+        """A table-tennis stroke (`sample_release`) and the world's crossing after the bounce; the
+        loop ends at that crossing plus `EXTRA_TIME_S` (the last frame's time without one)."""
+        if release is None:
+            p0, v0, spin = scenario.throw.sample_release(rngs.release)
+        else:
+            p0, v0 = np.asarray(release[0], float), np.asarray(release[1], float)
+            spin = np.asarray(scenario.throw.spin_radps, dtype=float).copy()
+        truth, _ = catch_table.true_flight(scenario, p0, v0, spin)
+        t_end = (scenario.n_frames - 1) * scenario.frame_period_s if truth is None else truth.t_s
+        return cls(np.asarray(p0, float), np.asarray(v0, float), np.asarray(spin, float), rngs.detections, truth,
+                   t_end + EXTRA_TIME_S)
+
 
 class _CatchLoop:
     """The state of one closed-loop catch, advanced frame by frame (`run`; module docstring, steps 1-5).
@@ -175,23 +223,36 @@ class _CatchLoop:
     """
 
     def __init__(self, scenario: Scenario, estimator: str, throw: _Throw, world: ThrowWorld, *, mode: str,
-                 blind_after_frame: int | None, keep_images: bool, latency_s: float) -> None:
+                 blind_after_frame: int | None, keep_images: bool, latency_s: float,
+                 record_paths: bool = False) -> None:
         self.scenario, self.throw, self.world = scenario, throw, world
         self.mode, self.blind_after_frame, self.keep_images, self.latency_s = (mode, blind_after_frame, keep_images,
                                                                                latency_s)
+        self.record_paths = record_paths
         self.rig = rig = scenario.rig
         sigma_est = max(scenario.noise.sigma_px, 0.1)
         spec = registry.parse(estimator)
-        self.tracker = spec.make_tracker(rig, sigma_px=sigma_est, g=scenario.g,
-                                         magnus_k=scenario.ball.magnus_k if spec.estimate_spin else None)
-        # the thesis baseline is stereo only: no baseline error on other rigs
+        self.on_table = catch_table.has_table(scenario)
+        if self.on_table:
+            self.tracker = catch_table.make_table_tracker(scenario, estimator)
+        else:
+            self.tracker = spec.make_tracker(rig, sigma_px=sigma_est, g=scenario.g,
+                                             magnus_k=scenario.ball.magnus_k if spec.estimate_spin else None)
+        # the thesis baseline is stereo only (no baseline error on other rigs) and has no bounce (none on a table)
         self.thesis = (registry.parse("thesis").make_tracker(rig, sigma_px=sigma_est, g=scenario.g)
-                       if rig.n_cameras == 2 else None)
+                       if rig.n_cameras == 2 and not self.on_table else None)
         self.frames: list[FrameRecord] = []
         self.images: list[Any] = []
         self.closest_m, self.t_closest_s = math.inf, math.nan
         self.limit_excess = 0.0
-        self.arm = CatchingArm(world.client)
+        if self.on_table:
+            T_world_base, q_ready = catch_table.arm_stand(scenario)
+            self.arm = CatchingArm(world.client, T_world_base, q_ready_rad=q_ready)
+            self.obstacles = tuple(b for b in (world.table_id, world.net_id) if b >= 0)  # type: ignore[attr-defined]
+        else:
+            self.arm = CatchingArm(world.client)
+            self.obstacles = ()
+        self.touched_table = False
         self.pending: list[tuple[float, FloatArray, FloatArray]] = []  # latent commands: (t due, q, target)
         self.applied: list[FloatArray] = []  # targets of the latent commands sent so far
         self.state = world.release(throw.p0_world, throw.v0_world, scenario.frame_period_s,
@@ -226,6 +287,9 @@ class _CatchLoop:
         d = float(np.linalg.norm(np.asarray(ball) - cap))
         if d < self.closest_m:
             self.closest_m, self.t_closest_s = d, t_s
+        if self.obstacles and not self.touched_table:
+            c = self.world.client
+            self.touched_table = any(c.getContactPoints(arm.body_id, b) for b in self.obstacles)  # type: ignore[union-attr]
         chk = arm.check_limits()
         self.limit_excess = max(self.limit_excess, float(chk.position_excess_rad.max()),
                                 float(chk.velocity_excess_radps.max()))
@@ -236,7 +300,10 @@ class _CatchLoop:
         seen = k < scenario.n_frames and (self.blind_after_frame is None or k < self.blind_after_frame)
         uv = np.full((self.rig.n_cameras, 2), np.nan)
         if seen and self.state.in_flight:
-            if self.mode == "render":
+            if self.throw.uv_px is not None:  # rendered once, replayed
+                if k < len(self.throw.uv_px):
+                    uv = self.throw.uv_px[k].copy()
+            elif self.mode == "render":
                 imgs = world.render_frame()
                 if self.keep_images:
                     self.images.append(imgs)
@@ -247,7 +314,7 @@ class _CatchLoop:
                 uv = analytic_track(self.rig, self.state.p_world[None], np.array([t_k]), self.throw.rng_detections,
                                     sigma_px=noise.sigma_px, dropout_probability=noise.dropout_probability,
                                     outlier_probability=noise.outlier_probability).uv_px[0]
-        elif self.keep_images and self.mode == "render" and k < scenario.n_frames:
+        elif self.keep_images and self.mode == "render" and self.throw.uv_px is None and k < scenario.n_frames:
             self.images.append(world.render_frame())
         return uv
 
@@ -259,6 +326,7 @@ class _CatchLoop:
         """
         pred, cov = np.full(3, np.nan), np.full((3, 3), np.nan)
         err = thesis_err = math.nan
+        self.path: dict[str, FloatArray] = {}
         if k < self.scenario.n_frames:
             plane, truth = self.scenario.catch_plane, self.throw.truth
             est = self.tracker.update(t_k, uv)
@@ -270,6 +338,8 @@ class _CatchLoop:
                 if c is not None:
                     pred, cov = c.p_world, c.cov_p
                     err = crossing_error_m(c, truth)
+                if self.record_paths:
+                    self.path = _predicted_path(est, t_k, c)
                 if c is not None and c.t_s > t_k:
                     # re-plan only while the crossing is ahead: once the ball is
                     # (predicted to be) at the plane the arm holds its pose
@@ -302,7 +372,28 @@ class _CatchLoop:
             predicted_cov=np.asarray(cov, float), crossing_error_m=err, thesis_error_m=thesis_err,
             reachable=self.reachable, target_world=np.asarray(target, float).copy(), capture_world=cap,
             arm_to_target_m=float(np.linalg.norm(cap - target)), ball_world=np.asarray(self.state.p_world, float),
-            link_world=_links_world(self.arm)))
+            link_world=_links_world(self.arm), **self.path))
+
+
+def _predicted_path(est: Any, t_k: float, c: Crossing | None) -> dict[str, FloatArray]:
+    """The estimate's path from `t_k` to its predicted crossing `c` (or 0.5 s on without one):
+    `FrameRecord` fields path_t_s, path_world, path_cov, and its first bounce's bounce_world,
+    bounce_cov when it has one."""
+    t_end = c.t_s if c is not None and c.t_s > t_k else t_k + 0.5
+    t = np.linspace(t_k, t_end, PATH_POINTS)
+    p, cov = np.full((PATH_POINTS, 3), np.nan), np.full((PATH_POINTS, 3, 3), np.nan)
+    for i, ti in enumerate(t):
+        try:
+            x, P = est.state_at(float(ti))
+        except (GeometryError, InvalidInputError, np.linalg.LinAlgError):
+            continue
+        p[i], cov[i] = x[:3], P[:3, :3]
+    out = {"path_t_s": t, "path_world": p, "path_cov": cov}
+    bounces = est.bounces
+    if bounces:
+        out["bounce_world"] = np.asarray(bounces[0].p_world, float)
+        out["bounce_cov"] = np.asarray(bounces[0].cov_p, float)
+    return out
 
 
 def _outcome(loop: _CatchLoop, radius_m: float, blind_after_frame: int | None) -> tuple[str, bool, tuple[str, ...]]:
@@ -322,6 +413,8 @@ def _outcome(loop: _CatchLoop, radius_m: float, blind_after_frame: int | None) -
         outcome = "missed"
     if blind_after_frame is not None:
         flags.append(f"cameras blind from frame {blind_after_frame}")
+    if loop.touched_table:
+        flags.append("the arm touched the table or the net")
     return outcome, caught, tuple(flags)
 
 
@@ -337,6 +430,8 @@ def run_catch(
     release: tuple[FloatArray, FloatArray] | None = None,
     keep_images: bool = False,
     latency_s: float = 0.0,
+    record_paths: bool = False,
+    detections_px: FloatArray | None = None,
 ) -> CatchResult:
     """Simulate one throw of `scenario` and the arm trying to catch it.
 
@@ -358,6 +453,11 @@ def run_catch(
     latency_s : float
         Processing latency [s]: the joints planned from frame k's prediction are
         commanded at t_k + latency_s (at the first physics step from then on), not at t_k.
+    record_paths : bool
+        Keep each frame's predicted path and bounce in its `FrameRecord` (for a recording).
+    detections_px : array (n, n_cameras, 2), optional
+        The throw's detections [px] at frames 0 .. n-1, already rendered (once, for several
+        estimators: `sim.catch_runs`); replayed instead of rendering (mode "render" only).
     """
     t_wall = time.perf_counter()
     name = estimator or best_estimator(scenario)
@@ -370,11 +470,23 @@ def run_catch(
     if not (math.isfinite(capture_radius_m) and capture_radius_m > 0):
         raise InvalidInputError(f"capture_radius_m must be > 0 (is the ball larger than the cup?), "
                                 f"got {capture_radius_m!r}")
+    if name not in catch_estimators(scenario):
+        catch_table.check_table_estimator(scenario, name)  # the clearer error on a table
+        raise InvalidInputError(f"estimator must be one of {', '.join(catch_estimators(scenario))}, got {name!r}")
+    if detections_px is not None and mode != "render":
+        raise InvalidInputError("detections_px are rendered detections: give them with mode='render' only")
     throw = _Throw.draw(scenario, int(seed), int(throw_index), release)
-    with ThrowWorld(scenario.ball, scenario.rig if mode == "render" else None, g=scenario.g,
-                    lighting=scenario.render.lighting) as world:
+    if detections_px is not None:
+        throw = throw.with_detections(detections_px)
+    render = mode == "render" and detections_px is None
+    if catch_table.has_table(scenario):
+        world: ThrowWorld = catch_table.make_table_world(scenario, render)
+    else:
+        world = ThrowWorld(scenario.ball, scenario.rig if render else None, g=scenario.g,
+                           lighting=scenario.render.lighting)
+    with world:
         loop = _CatchLoop(scenario, name, throw, world, mode=mode, blind_after_frame=blind_after_frame,
-                          keep_images=keep_images, latency_s=latency_s)
+                          keep_images=keep_images, latency_s=latency_s, record_paths=record_paths)
         loop.run()
     radius = float(capture_radius_m)
     outcome, caught, flags = _outcome(loop, radius, blind_after_frame)
