@@ -169,36 +169,39 @@ def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: objec
     # at once on one side of it and not on the other as the fit moves it)
     t_ref = seen[k].t_s
     x = model.with_table(None).propagate_state(x, t_ref - t_b, layout)
-    result = _refine(sensor, frames, model, layout, prior, x, t_ref)
-    if result is None:
-        return None
-    n_obs = int(np.isfinite(np.array([sensor.flat(f) for f in frames])).sum())
-    dof = max(n_obs - layout.dim, 1)
-    if result.chi2_fit > dof + CHI2_SIGMAS * math.sqrt(2.0 * dof):
-        return None                                                        # not this candidate
-    return result
+    return _refine(sensor, frames, model, layout, prior, x, t_ref)     # None: not this candidate
 
 
 def _refine(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout, prior: ParamPrior,
             x: FloatArray, t_ref_s: float) -> InitResult | None:
-    """Step 5: Levenberg-damped Gauss-Newton of the state at `t_ref_s` (just before the bounce) on every frame,
-    with the priors, on growing windows of frames: those up to `REFINE_WINDOWS_S` after the bounce,
-    then all. The outgoing flight shows the spin (a bounce turns r omega, metres per second at
-    table-tennis spins, into velocity); a later bounce, run through a spin still unknown, would
-    pull the first fit into a wrong minimum."""
+    """Step 5: Levenberg-damped Gauss-Newton of the state at `t_ref_s` (just before the bounce),
+    with the priors, on growing windows of frames: those up to `REFINE_WINDOWS_S` after the
+    bounce, each fit gated (a wrong candidate bounce fails early). The outgoing flight shows the
+    spin (a bounce turns r omega, metres per second at table-tennis spins, into velocity); a
+    later bounce, run through a spin still unknown, would pull the first fit into a wrong
+    minimum. The whole track last (a start that passes the gate on the window only can be far
+    enough off at a later bounce for Gauss-Newton on the whole graph to diverge)."""
     result = None
     after = [f.t_s for f in frames if f.t_s > t_ref_s]
-    for span in REFINE_WINDOWS_S + (math.inf,):
+    for span in REFINE_WINDOWS_S:
         # at least MIN_SIDE_FRAMES after the bounce in a window
         end = max(t_ref_s + span, after[min(MIN_SIDE_FRAMES, len(after)) - 1] if after else t_ref_s)
         window = [f for f in frames if f.t_s <= end]
-        if len(window) == len(frames) and span != math.inf:
-            continue
         result = _refine_layout(sensor, window, model, layout, prior, x, t_ref_s)
-        if result is None:
+        if result is None or not _passes(sensor, window, layout, result.chi2_fit):
             return None
         x = result.x
-    return result
+        if len(window) == len(frames):
+            return result
+    result = _refine_layout(sensor, frames, model, layout, prior, x, t_ref_s)
+    return result if result is not None and _passes(sensor, frames, layout, result.chi2_fit) else None
+
+
+def _passes(sensor: object, frames: list[Frame], layout: ParamLayout, chi2: float) -> bool:
+    """The fit's chi-square within `CHI2_SIGMAS` standard deviations of its degrees of freedom."""
+    n_obs = int(np.isfinite(np.array([sensor.flat(f) for f in frames])).sum())
+    dof = max(n_obs - layout.dim, 1)
+    return math.isfinite(chi2) and chi2 <= dof + CHI2_SIGMAS * math.sqrt(2.0 * dof)
 
 
 def _refine_layout(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
@@ -213,7 +216,7 @@ def _refine_layout(sensor: object, frames: list[Frame], model: BallisticModel, l
     W_p = np.linalg.inv(cov_p) if dim > 6 else np.zeros((0, 0))
 
     def cost_and_jacobian(x: FloatArray) -> tuple[float, FloatArray, FloatArray, FloatArray]:
-        states, Phi = model.propagate_state_jacobian_batch(np.repeat(x[None], n, axis=0), tau, layout)
+        states, Phi = model.trajectory(x, tau, layout)
         h, H = sensor.h_and_jacobian_batch(states[:, :3])
         r = np.where(used, z - h, 0.0) / sigma
         J = (H @ Phi[:, :3, :]) / sigma                                  # (N, m, dim)

@@ -252,6 +252,41 @@ class BallisticModel:
         idx = layout.full_index
         return z[:, idx], Phi[:, idx][:, :, idx]
 
+    def trajectory(self, x_aug: FloatArray, t_rel_s: FloatArray, layout: ParamLayout = GRAVITY_LAYOUT,
+                   jacobian: bool = True) -> tuple[FloatArray, FloatArray | None]:
+        """One augmented state carried to many times (T,) [s] relative to it (any order, either
+        sign): the states (T, dim) and d state/d x_aug (T, dim, dim) when `jacobian`.
+
+        One pass forward through the later times and one backward through the earlier, each
+        time from the one before it, with the Jacobians chained: O(span) steps, where
+        `propagate_state_jacobian_batch` of the same state repeated takes O(T x span) once
+        members must take the table's event path one by one."""
+        x_aug = np.asarray(x_aug, dtype=np.float64)
+        tau = np.asarray(t_rel_s, dtype=np.float64)
+        dim = layout.dim
+        if self.table is None:
+            states, Phi = self.propagate_state_jacobian_batch(np.repeat(x_aug[None], tau.shape[0], axis=0), tau, layout)
+            return states, (Phi if jacobian else None)
+        z0 = self.full_state(x_aug, layout)
+        idx = layout.full_index
+        out = np.empty((tau.shape[0], dim))
+        jac = np.empty((tau.shape[0], dim, dim)) if jacobian else None
+        for order in (np.flatnonzero(tau >= 0.0)[np.argsort(tau[tau >= 0.0], kind="stable")],
+                      np.flatnonzero(tau < 0.0)[np.argsort(-tau[tau < 0.0], kind="stable")]):
+            z, t_now = z0, 0.0
+            J = np.eye(FULL_DIM)
+            for i in order:
+                span = float(tau[i]) - t_now
+                if span != 0.0:
+                    z, Ji = self._through_table(z, span, jacobian)
+                    if jacobian:
+                        J = Ji @ J
+                    t_now = float(tau[i])
+                out[i] = z[idx]
+                if jacobian:
+                    jac[i] = J[np.ix_(idx, idx)]
+        return out, jac
+
     def _through_table(self, z: FloatArray, dt_s: float, jacobian: bool,
                        bounces: list | None = None) -> tuple[FloatArray, FloatArray | None]:
         """One full state carried `dt_s` through the bounces on the table (`motion.events`)."""

@@ -368,6 +368,8 @@ def _carried(model: BallisticModel, layout: ParamLayout, x_ref: FloatArray, t_re
         x[:, 5] -= model.g * dt[:, 0]
         return list(x)
     tau = np.asarray(t_s, dtype=np.float64) - t_ref_s
+    if model.table is not None and np.abs(tau).max() <= BATCH_CARRY_SPAN_S:
+        return list(model.trajectory(x_ref, tau, layout, jacobian=False)[0])    # through the bounces: one pass
     if np.abs(tau).max() <= BATCH_CARRY_SPAN_S:
         # With drag or spin: every frame from t_ref in one vectorised RK4 pass (each takes the
         # step count of the longest span: the bound on the step holds for all).
