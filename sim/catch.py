@@ -502,6 +502,28 @@ def run_catch(
         flags=flags, images=np.array(loop.images) if loop.images else None)
 
 
+def render_detections_once(scenario: Scenario, seed: int, throw_index: int) -> FloatArray:
+    """Throw `throw_index` rendered once, in a world without the arm, up to the loop's end
+    (`_Throw.t_end_s`), and the ball detected in the frames: uv_px (n, n_cameras, 2) [px],
+    NaN where missed or after the ball has landed.
+
+    For several estimators on the same images (`run_catch(detections_px=...)`, `sim.catch_runs`
+    with ``render_once``): the images do not show the arm, so the cup cannot hide the ball.
+    """
+    from sim.generate import make_world
+
+    throw = _Throw.draw(scenario, int(seed), int(throw_index), None)
+    n = max(1, min(scenario.n_frames, math.floor(throw.t_end_s / scenario.frame_period_s) + 1))
+    kwargs = {"plane": scenario.catch_plane} if catch_table.has_table(scenario) else {}
+    with make_world(scenario, render=True) as world:
+        flight = world.throw(throw.p0_world, throw.v0_world, scenario.frame_period_s, n, render=True,
+                             spin_radps=throw.spin_radps, **kwargs)
+    uv = np.array(track_from_images(flight.images, flight.t_s, scenario.ball.rgb,
+                                    mode=scenario.render.detection).uv_px, dtype=float)
+    uv[~np.asarray(flight.in_flight, bool)] = np.nan
+    return uv
+
+
 # ---------------------------------------------------------------------- reporting (the recording: sim.catch_recording)
 def frame_table(result: CatchResult) -> str:
     """The per-frame table `estim catch` prints."""

@@ -8,8 +8,7 @@ bounce (``*_bounce`` names); they are configured as `estim compare` configures t
 table (`sim.table_tennis.compare._options`: the Magnus constant, drag and spin estimated
 with `prior_of`, the scenario's table and its bounce). The true crossing of the hitting
 plane, after the bounce, is the world's own: the same stroke simulated in a world without
-the arm (`true_flight`), which can also render the cameras' frames up to the plane
-(`rendered_detections`) for several estimators to share.
+the arm (`true_flight`).
 """
 
 from __future__ import annotations
@@ -98,19 +97,3 @@ def true_flight(scenario: Scenario, p0_world: FloatArray, v0_world: FloatArray,
         flight = world.throw(p0_world, v0_world, scenario.frame_period_s, scenario.n_frames, render=False,
                              spin_radps=spin_radps, plane=scenario.catch_plane)
     return _crossing_of(flight), flight
-
-
-def rendered_detections(scenario: Scenario, p0_world: FloatArray, v0_world: FloatArray, spin_radps: FloatArray,
-                        n_frames: int) -> tuple[FloatArray, FloatArray]:
-    """The first `n_frames` frames of the stroke rendered in a world without the arm and the
-    ball detected in them: (uv_px (n_frames, n_cameras, 2) [px], NaN where missed; images
-    (n_frames, n_cameras, H, W, 3))."""
-    from sim.analytic import track_from_images
-
-    with make_table_world(scenario, render=True) as world:
-        flight = world.throw(p0_world, v0_world, scenario.frame_period_s, n_frames, render=True,
-                             spin_radps=spin_radps, plane=scenario.catch_plane)
-    track = track_from_images(flight.images, flight.t_s, scenario.ball.rgb, mode=scenario.render.detection)
-    uv = np.array(track.uv_px, dtype=float)
-    uv[~flight.in_flight] = np.nan
-    return uv, flight.images

@@ -16,7 +16,7 @@ def add_parser(sub: Subcommands) -> None:
     catch.add_argument("--scenario", default="lund2002", help="built-in scenario name or .toml path")
     catch.add_argument("--estimator", help="estimator name(s) <backend>[_drag][_spin], comma-separated; batch ones "
                        "are re-run on the frames so far (default: the best for the scenario: isam2, or ukf_drag "
-                       "with drag)")
+                       "with drag; ukf_drag_spin_bounce on a table, where the names must end in _bounce)")
     catch.add_argument("--rig", type=Path, help="replace the scenario's cameras by a rig file (estim.io.load_rig: "
                        "e.g. `estim design rig --out`)")
     catch.add_argument("--seed", type=int, default=0)
@@ -28,6 +28,8 @@ def add_parser(sub: Subcommands) -> None:
     catch.add_argument("--spawn", action="store_true", help="open the Rerun viewer")
     catch.add_argument("--force", action="store_true", help="overwrite existing outputs")
     catch.add_argument("--quiet", action="store_true", help="no progress bar")
+    catch.add_argument("--render-once", action="store_true", help="rendered Monte Carlo: render each throw once, "
+                       "in a world without the arm, and run every estimator on its detections")
     add_executor_options(catch)
     catch.set_defaults(run=run)
 
@@ -43,6 +45,7 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
     prepare_local_workers(spec, ["sim.catch_runs"])  # --workers N: they import while this process does
 
     from sim.catch import best_estimator, catch_estimators, frame_table
+    from sim.catch_table import check_table_estimator
     from sim.catch_recording import record_catch
     from sim.catch_report import catch_report, monte_carlo_summary
     from sim.catch_runs import run_catches
@@ -57,12 +60,15 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
         scenario = dataclasses.replace(scenario, cameras=tuple(load_rig(args.rig).cameras))
     names = args.estimator.split(",") if args.estimator is not None else [best_estimator(scenario)]
     for name in names:
-        if name not in catch_estimators():
-            raise EstimError(f"--estimator must be one or more of {', '.join(catch_estimators())}, got {name!r}")
+        check_table_estimator(scenario, name)
+        if name not in catch_estimators(scenario):
+            raise EstimError(f"--estimator must be one or more of {', '.join(catch_estimators(scenario))}, "
+                             f"got {name!r}")
     mode = args.mode or ("render" if args.throws == 1 else scenario.noise.mode)
     record = args.rrd is not None or args.spawn
     runs = run_catches(scenario, names, args.throws, seed=args.seed, mode=mode, executor=spec,
-                       progress=args.throws > 1 and not args.quiet, keep_first_images=record)
+                       progress=args.throws > 1 and not args.quiet, keep_first_images=record,
+                       render_once=args.render_once)
     for name in names:
         if args.throws == 1:
             print(f"{scenario}; estimator {name}, {mode} detections")
