@@ -288,28 +288,32 @@ class BallisticEstimate:
     @cached_property
     def bounces(self) -> tuple[Bounce, ...]:
         """Every bounce of the flight from the first frame used to `BOUNCE_LOOKAHEAD_S` after
-        the estimate's time: observed ones (`predicted` False) and the next ones predicted
-        (empty without a table, or for a ball that never reaches it)."""
+        the estimate's time: those the frames saw (`predicted` False) and the next ones
+        predicted (empty without a table, or for a ball that never reaches it).
+
+        A bounce the frames saw is located from the state after it (the next anchor, or the
+        estimate itself), carried back to the table: that state has seen the outgoing flight,
+        which shows where and when the ball left the table; the state before it (the anchor)
+        gives the incoming velocity and spin."""
         if self.model.table is None:
             return ()
         mean, cov = self._augmented()
         layout = ParamLayout.of_dim(mean.shape[0])
         refs = [(a.t_s, np.asarray(a.x), np.asarray(a.cov)) for a in self.anchors] + [(self.t_s, mean, cov)]
-        first = min(self.t_first_s, refs[0][0])
         out: list[Bounce] = []
-        for i, (t_ref, x, P) in enumerate(refs):
-            start = first if i == 0 else t_ref
-            end = refs[i + 1][0] if i + 1 < len(refs) else self.t_s + BOUNCE_LOOKAHEAD_S
-            if start < t_ref:                       # before the earliest state: a short look back
-                x, P = self.state_at(start) if layout.dim == 6 else self.full_state_at(start)
-                t_ref = start
-            x = x.copy()
-            if layout.drag:
-                x[6] = max(x[6], 0.0)
-            for e in self.model.bounce_events(x, end - t_ref, layout):
-                out.append(_bounce_of(e, t_ref, layout, P, predicted=t_ref + e.t_rel_s > self.t_s))
-                if len(out) >= MAX_BOUNCES:
-                    return tuple(out)
+        for (t_a, x_a, _), (t_b, x_b, P_b) in zip(refs[:-1], refs[1:]):
+            back = self.model.bounce_events(_clipped(x_b, layout), t_a - t_b, layout)
+            if not back:
+                continue
+            e = back[0]                                   # integrated backwards: z_before is just after contact
+            ahead = self.model.bounce_events(_clipped(x_a, layout), t_b - t_a, layout)
+            z_in = ahead[0].z_before if ahead else e.z_after
+            out.append(_bounce_of(e, t_b, layout, P_b, z_in=z_in, z_out=e.z_before, predicted=False))
+        x, P = _clipped(mean, layout), cov
+        for e in self.model.bounce_events(x, BOUNCE_LOOKAHEAD_S, layout):
+            if len(out) >= MAX_BOUNCES:
+                break
+            out.append(_bounce_of(e, self.t_s, layout, P, z_in=e.z_before, z_out=e.z_after, predicted=True))
         return tuple(out)
 
     def crossing(self, plane: Plane, *, after_t_s: float | None = None) -> Crossing:
@@ -339,12 +343,22 @@ class BallisticEstimate:
                 f"v = ({v[0]:.3f}, {v[1]:.3f}, {v[2]:.3f}) m/s{k}{flags})")
 
 
-def _bounce_of(e: BounceEvent, t_ref_s: float, layout: ParamLayout, cov: FloatArray, predicted: bool) -> Bounce:
-    """A `Bounce` from an event met propagating from a state at `t_ref_s` of covariance `cov`:
-    the derivatives of the event (with respect to the full state) restricted to the layout."""
+def _clipped(x: FloatArray, layout: ParamLayout) -> FloatArray:
+    """The state with its drag constant clipped at 0 (as `state_at`)."""
+    x = np.array(x, dtype=np.float64)
+    if layout.drag:
+        x[6] = max(x[6], 0.0)
+    return x
+
+
+def _bounce_of(e: BounceEvent, t_ref_s: float, layout: ParamLayout, cov: FloatArray, *, z_in: FloatArray,
+               z_out: FloatArray, predicted: bool) -> Bounce:
+    """A `Bounce` from an event met propagating from a state at `t_ref_s` of covariance `cov`
+    (either way in time): the event's derivatives (with respect to the full state) restricted
+    to the layout; `z_in`, `z_out` the full states just before and after the contact."""
     idx = layout.full_index
     dt = e.dt_dz0[idx]
     Jp = e.dz_before_dz0[:3][:, idx]
     return Bounce(t_ref_s + e.t_rel_s, readonly_copy(e.z_before[:3]), readonly_copy(Jp @ cov @ Jp.T),
-                  float(dt @ cov @ dt), readonly_copy(e.z_before[3:6]), readonly_copy(e.z_after[3:6]),
-                  readonly_copy(e.z_before[7:10]), readonly_copy(e.z_after[7:10]), predicted)
+                  float(dt @ cov @ dt), readonly_copy(z_in[3:6]), readonly_copy(z_out[3:6]),
+                  readonly_copy(z_in[7:10]), readonly_copy(z_out[7:10]), predicted)
