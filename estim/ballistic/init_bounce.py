@@ -169,10 +169,10 @@ def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: objec
     # at once on one side of it and not on the other as the fit moves it)
     t_ref = seen[k].t_s
     x = model.with_table(None).propagate_state(x, t_ref - t_b, layout)
-    return _refine(sensor, frames, model, layout, prior, x, t_ref)     # None: not this candidate
+    return refine_through_bounce(sensor, frames, model, layout, prior, x, t_ref)     # None: not this candidate
 
 
-def _refine(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout, prior: ParamPrior,
+def refine_through_bounce(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout, prior: ParamPrior,
             x: FloatArray, t_ref_s: float) -> InitResult | None:
     """Step 5: Levenberg-damped Gauss-Newton of the state at `t_ref_s` (just before the bounce),
     with the priors, on growing windows of frames: those up to `REFINE_WINDOWS_S` after the

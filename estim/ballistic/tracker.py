@@ -131,7 +131,7 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         self._pending: tuple | None = None      # what the latest estimate is made of, until it is asked for
         self._estimate_value: BallisticEstimate | None = None
         self._anchors: tuple[Anchor, ...] = ()     # the state before each bounce (estimate.Anchor)
-        self._previous: tuple[FloatArray, FloatArray, float] | None = None
+        self._previous: tuple[tuple[FloatArray, FloatArray, float], ...] = ()   # the last two states
         self.backend.reset()
 
     @property
@@ -293,7 +293,7 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         frames = [f for f in self._window if f.t_s in times]
         self._n_outliers += result.n_outliers
         self._window = []
-        self._anchors, self._previous = (), None
+        self._anchors, self._previous = (), ()
         self._t_first = result.t_first_s
         self._n_used = len(frames)
         self._refused = []
@@ -356,15 +356,20 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         self._pending = (x, P, t, extra, False, self._counters())
 
     def _note_bounce(self, x: FloatArray, P: FloatArray, t: float) -> None:
-        """Keep the previous state as an anchor when the ball bounced since it: its velocity
-        along the table normal turned from down to up (no free flight does that)."""
+        """Keep an anchor when the ball bounced since the previous state: its velocity along the
+        table normal turned from down to up (no free flight does that). The anchor is the state
+        of the frame before the previous one: the previous state's prediction may already have
+        straddled the contact (a UKF's sigma points bounce or not, and its mean velocity mixes
+        the two), the one before that was a full frame from it."""
         table = self.motion.model.table
         if table is None:
             return
-        prev = self._previous
-        if prev is not None and prev[2] < t and float(table.normal @ prev[0][3:6]) < 0.0 < float(table.normal @ x[3:6]):
-            self._anchors = self._anchors + (Anchor(prev[2], np.array(prev[0]), np.array(prev[1])),)
-        self._previous = (x, P, t)
+        history = self._previous
+        if history and history[-1][2] < t and \
+                float(table.normal @ history[-1][0][3:6]) < 0.0 < float(table.normal @ x[3:6]):
+            a = history[0]
+            self._anchors = self._anchors + (Anchor(a[2], np.array(a[0]), np.array(a[1])),)
+        self._previous = (history + ((x, P, t),))[-2:]
 
     def _build_estimate(self, x: FloatArray, P: FloatArray, t: float, extra: dict[str, Any], smoothed: bool,
                         counters: tuple) -> BallisticEstimate:

@@ -29,7 +29,7 @@ import numpy as np
 from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.init import InitResult
 from estim.ballistic.models import BallisticModel, ParamLayout
-from estim.ballistic.priors import ParamPrior
+from estim.ballistic.priors import DEFAULT_PRIOR, ParamPrior
 from estim.ballistic.sensors.base import Frame, SensorModel, chi2_gates
 from estim.typing import BoolArray, FloatArray
 
@@ -112,34 +112,32 @@ def gravity_start(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray
 
 
 def filtered_start(sensor: SensorModel, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
-                   prior: ParamPrior | None, policy: OutlierPolicy) -> list[FloatArray] | None:
-    """The start of a batch graph through a bounce: the UKF's filtered state [p, v, (k), (omega)]
-    at every frame (frames before it starts: its first state carried back), or None when the
-    filter does not start.
+                   prior: ParamPrior | None, policy: OutlierPolicy) -> tuple[FloatArray, float] | None:
+    """The start of a batch graph through a bounce: one state [p, v, (k), (omega)] and its time,
+    whose flight through the model (and the table) fits the whole track, or None.
 
-    Carrying one early state through a bounce puts every later frame far off when the spin
-    or the drag of the start is off (the bounce amplifies a spin error into the outgoing
-    velocity); a filter run has followed the measurements through the bounce, and its spin
-    changes at the bounce as the batch graph's per-frame spin does.
+    A UKF runs over the track first; it has followed the measurements through the bounce. Its
+    per-frame states jump at every update, and against the near-hard dynamics of the graph
+    Gauss-Newton's first step from them can land past the bounce in another minimum; carrying
+    one early state through the bounce instead puts every later frame far off when the spin of
+    the start is off (the bounce turns a spin error into outgoing velocity). So the start is the
+    filter's state at the last frame before the first bounce it saw, fitted by the damped
+    Gauss-Newton on growing windows past the bounce of `init_bounce` (hard dynamics, every
+    frame): a trajectory consistent everywhere, from which the graph's Gauss-Newton converges
+    in a step or two. Without a bounce in the track, the filter's last state.
     """
     from estim.ballistic.backends.filter_backend import filter_tracker
+    from estim.ballistic.init_bounce import refine_through_bounce
 
     tracker = filter_tracker(sensor, "ukf", model=model, layout=layout, prior=prior, policy=policy)
-    states: list[FloatArray | None] = []
     for frame in frames:
         tracker.advance(frame)
-        if tracker.initialised:
-            x, _, t_state, _ = tracker.backend.state()
-            states.append(np.array(x) if t_state == frame.t_s else None)
-        else:
-            states.append(None)
-    known = [i for i, x in enumerate(states) if x is not None]
-    if not known:
+    est = tracker.estimate
+    if est is None:
         return None
-    first = known[0]
-    for i in range(first - 1, -1, -1):                              # before the filter started
-        states[i] = model.propagate_state(states[i + 1], frames[i].t_s - frames[i + 1].t_s, layout)
-    for i in range(first + 1, len(states)):                        # a frame it refused: carried on
-        if states[i] is None:
-            states[i] = model.propagate_state(states[i - 1], frames[i].t_s - frames[i - 1].t_s, layout)
-    return states  # type: ignore[return-value]
+    if not est.anchors:                          # no bounce seen: the filter's last state
+        at = est.full_state_at if layout.dim > 6 else est.state_at
+        return np.array(at(est.t_s)[0]), est.t_s
+    a = est.anchors[0]                           # a frame or two before the first bounce it saw
+    result = refine_through_bounce(sensor, frames, model, layout, prior or DEFAULT_PRIOR, np.array(a.x), a.t_s)
+    return None if result is None else (result.x, result.t_ref_s)
