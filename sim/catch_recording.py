@@ -22,10 +22,16 @@ def record_catch(path: Path | None, scenario: Scenario, results: CatchResult | l
     """`out/catch.rrd`: one throw caught by each estimator of `results` (the same throw, one result per
     estimator): images with detections, the true ball and crossing, each estimator's predicted crossing with
     its 3-sigma ellipsoid (3-D and in the catch-plane view), its error, the thesis baseline's error, and the
-    arm each estimator drove (`estim.recording.write_catch_recording`)."""
+    arm each estimator drove (`estim.recording.write_catch_recording`); on a table-tennis scenario also the
+    table, each frame's predicted path through the bounce and the predicted bounce
+    (`sim.catch_recording_table`)."""
     from estim import recording
 
     results = [results] if isinstance(results, CatchResult) else list(results)
+    if scenario.table_spec is not None:  # the table, the predicted paths through the bounce
+        from sim.catch_recording_table import record_table_catch
+
+        return record_table_catch(path, scenario, results, overwrite=overwrite, spawn=spawn)
     first, n = results[0], scenario.n_frames
     track = pixel_track(np.array([f.t_s for f in first.frames[:n]]), np.array([f.uv_px for f in first.frames[:n]]))
 
