@@ -118,25 +118,30 @@ def _side_fit(frames: list[Frame], cam: object, cam_index: int, p_b: FloatArray,
 
 def bounce_start(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
                  prior: ParamPrior | None) -> InitResult | None:
-    """Steps 1-5 of the module docstring for a one-camera `PixelModel` and a model with a table."""
+    """Steps 1-5 of the module docstring for a `PixelModel` and a model with a table, on the
+    camera that saw the most frames (the fit of step 5 uses every camera's rows)."""
     table = model.table
     if table is None:
         return None
     prior = prior or DEFAULT_PRIOR
-    cam = sensor.rig.cameras[0]
-    seen = [f for f in frames if np.isfinite(f.z.reshape(-1, 2)[0]).all()]
+    n_cams = sensor.rig.n_cameras
+    counts = [sum(bool(np.isfinite(f.z.reshape(n_cams, 2)[c]).all()) for f in frames) for c in range(n_cams)]
+    c_best = int(np.argmax(counts))
+    cam = sensor.rig.cameras[c_best]
+    seen = [f for f in frames if np.isfinite(f.z.reshape(n_cams, 2)[c_best]).all()]
     if len(seen) < 2 * MIN_SIDE_FRAMES:
         return None
     t = np.array([f.t_s for f in seen])
-    q = np.array([f.z.reshape(-1, 2)[0] for f in seen])
+    q = np.array([f.z.reshape(n_cams, 2)[c_best] for f in seen])
     for k, t_b, q_b in _image_bounces(t, q):
-        result = _start_at(sensor, frames, seen, cam, model, layout, prior, k, t_b, q_b)
+        result = _start_at(sensor, frames, seen, cam, c_best, model, layout, prior, k, t_b, q_b)
         if result is not None:
             return result
     return None
 
 
-def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: object, model: BallisticModel,
+def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: object, cam_index: int,
+              model: BallisticModel,
               layout: ParamLayout, prior: ParamPrior, k: int, t_b: float, q_b: FloatArray) -> InitResult | None:
     """Steps 2-5 for one candidate bounce; None when it is not on the table or the fit fails the gate."""
     table = model.table
@@ -155,12 +160,12 @@ def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: objec
         before = seen[max(0, k - MIN_SIDE_FRAMES):k + 1]
     k_drag = max(prior.drag_mean_per_m, 0.0) if layout.drag else model.drag_k_per_m
     gravity = np.array([0.0, 0.0, -model.g])
-    incoming = _side_fit(before, cam, 0, p_b, t_b, gravity)
+    incoming = _side_fit(before, cam, cam_index, p_b, t_b, gravity)
     if incoming is None:
         return None
     for _ in range(2):                      # drag at its prior mean, at the velocity found
         v = incoming[0]
-        incoming = _side_fit(before, cam, 0, p_b, t_b, gravity - k_drag * float(np.linalg.norm(v)) * v)
+        incoming = _side_fit(before, cam, cam_index, p_b, t_b, gravity - k_drag * float(np.linalg.norm(v)) * v)
         if incoming is None:
             return None
     x = np.concatenate([p_b + 1e-9 * table.normal, incoming[0],

@@ -189,17 +189,20 @@ def evaluate_flight(throw: object, scenario: Scenario, specs: Sequence[registry.
                       spin_radps=np.asarray(throw.spin_radps, dtype=np.float64), magnus_k=scenario.ball.magnus_k,
                       estimate_spin=True, t_state_s=0.0, prior=prior_of(scenario), table=scenario.table)
     sigma = max(scenario.noise.sigma_px, 0.1)
+    one_group = z_all.shape[1] == 1
     seen_cut = np.isfinite(z_cut).all(axis=-1)
     seen_fl = np.isfinite(z_fl).all(axis=-1)
+    if one_group:                                # a sensor of one camera: (N,)
+        seen_cut, seen_fl = seen_cut[:, 0], seen_fl[:, 0]
     try:
         cb = crlb_crossing(scenario.rig, t_cut, state0, sigma, plane, scenario.g,
-                           detected=seen_cut if seen_cut.ndim > 1 else seen_cut[:, 0], **bound_opts)
+                           detected=seen_cut, **bound_opts)
         crossing_bound = float(np.trace(in_plane_covariance(plane, cb.cov_p[None])[0]))
     except EstimError:
         crossing_bound = math.nan
     try:
         tb = crlb_track(scenario.rig, t_fl, state0, sigma, scenario.g,
-                        detected=seen_fl if seen_fl.ndim > 1 else seen_fl[:, 0], **bound_opts)
+                        detected=seen_fl, **bound_opts)
         track_bound = tb.rmse_m
     except EstimError:
         track_bound = math.nan

@@ -261,11 +261,15 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
     # Initial values: the consensus state carried to every frame through the model; through a
     # bounce, a filter's states (`warm_start.filtered_start`).
     per_frame = fg.spin_per_frame(model, layout)
+    xs = None
     if model.table is not None and not getattr(start, "whole_track", False):
         fitted = filtered_start(sensor, frames, model, layout, prior, policy)
-        if fitted is not None:
+        if isinstance(fitted, list):
+            xs, x_ref = fitted, fitted[-1]
+        elif fitted is not None:
             x_ref, t_ref = fitted
-    xs = _carried(model, layout, x_ref, t_ref, np.array([f.t_s for f in frames]))
+    if xs is None:
+        xs = _carried(model, layout, x_ref, t_ref, np.array([f.t_s for f in frames]))
 
     def build(q_m2ps3: float, rows_used: list[BoolArray]) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
         graph = gtsam.NonlinearFactorGraph()

@@ -30,9 +30,11 @@ from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.init import InitResult
 from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.priors import DEFAULT_PRIOR, ParamPrior
+from estim.ballistic.sensors import PixelModel
 from estim.ballistic.sensors.base import Frame, SensorModel, chi2_gates
 from estim.typing import BoolArray, FloatArray
 
+LATE_START_FRAMES = 3   # a filter that begins more frames than this into the track began late
 MAX_STEPS = 10       # a consensus from the first 3 of 2,000 frames 0.3 ms apart is 6 m/s off: 6 steps
 STEP_TOL = 1e-6      # [m, m/s]: the gap left is then ~1e-9 (the iteration converges quadratically here)
 
@@ -112,9 +114,10 @@ def gravity_start(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray
 
 
 def filtered_start(sensor: SensorModel, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
-                   prior: ParamPrior | None, policy: OutlierPolicy) -> tuple[FloatArray, float] | None:
+                   prior: ParamPrior | None, policy: OutlierPolicy) -> tuple[FloatArray, float] | list | None:
     """The start of a batch graph through a bounce: one state [p, v, (k), (omega)] and its time,
-    whose flight through the model (and the table) fits the whole track, or None.
+    whose flight through the model (and the table) fits the whole track; failing that the
+    filter's state at every frame (a list); None when the filter does not start.
 
     A UKF runs over the track first; it has followed the measurements through the bounce. Its
     per-frame states jump at every update, and against the near-hard dynamics of the graph
@@ -133,11 +136,26 @@ def filtered_start(sensor: SensorModel, frames: list[Frame], model: BallisticMod
     for frame in frames:
         tracker.advance(frame)
     est = tracker.estimate
+    late = est is None or sum(f.t_s < est.t_first_s for f in frames) > LATE_START_FRAMES
+    if late and isinstance(sensor, PixelModel):
+        # the filter began late (the cameras saw the first frames one at a time): the table fixes
+        # the depth of the frames a single camera saw (`init_bounce`)
+        from estim.ballistic.init_bounce import bounce_start
+
+        found = bounce_start(sensor, frames, model, layout, prior)
+        if found is not None:
+            return found.x, found.t_ref_s
     if est is None:
         return None
-    if not est.anchors:                          # no bounce seen: the filter's last state
+    if est.anchors:
+        x, t_ref = np.array(est.anchors[0].x), est.anchors[0].t_s    # a frame or two before the first bounce
+    else:                                        # no bounce seen (or the filter began after it): its first frame
         at = est.full_state_at if layout.dim > 6 else est.state_at
-        return np.array(at(est.t_s)[0]), est.t_s
-    a = est.anchors[0]                           # a frame or two before the first bounce it saw
-    result = refine_through_bounce(sensor, frames, model, layout, prior or DEFAULT_PRIOR, np.array(a.x), a.t_s)
-    return None if result is None else (result.x, result.t_ref_s)
+        x, t_ref = np.array(at(est.t_first_s)[0]), est.t_first_s
+    result = refine_through_bounce(sensor, frames, model, layout, prior or DEFAULT_PRIOR, x, t_ref)
+    if result is not None:
+        return result.x, result.t_ref_s
+    # no trajectory fits the whole track from that state (e.g. a filter that began after a bounce
+    # its cameras saw one at a time): the filter's per-frame trajectory, carried back before it began
+    at = est.full_state_at if layout.dim > 6 else est.state_at
+    return [np.array(at(f.t_s)[0]) for f in frames]
