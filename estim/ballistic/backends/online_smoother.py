@@ -35,6 +35,10 @@ from estim.validation import as_float
 SMOOTHERS = ("isam2", "fixed_lag")
 RELINEARIZE_THRESHOLD = 1e-4   # ISAM2: relinearise variables whose delta exceeds this [m, m/s, 1/m, rad/s]
 NONLINEAR_RELINEARIZE_SKIP = 10   # ISAM2 updates between relinearisations with drag or spin
+# Through a bounce the older frames' factors were linearised on a flight whose bounce the frames
+# after it move (the bounce turns a spin error into outgoing velocity): the updates of the first
+# frames after a bounce relinearise every factor that moved (a few dearer updates per bounce).
+RELINEARIZE_AFTER_BOUNCE = 4
 # After this many frames of a track, every frame is linearised again at its estimate
 # (`SmootherBackend.refine_measurements`). The early frames were linearised at predictions a few mm
 # off; later predictions are good to ~0.1 mm. 1.5x apart: on average < 3 rebuilt factors per frame.
@@ -99,6 +103,7 @@ class SmootherBackend:
             gtsam.IncrementalFixedLagSmoother(self.lag_s, params)
         self._isam = self._solver if self.name == "isam2" else self._solver.getISAM2()
         self._k = -1                       # key index of the last frame in the graph
+        self._relinearise_left = 0         # updates still to relinearise everything (after a bounce)
         self._t_k: float | None = None
         self._x_last: FloatArray | None = None
         self._P_last: FloatArray | None = None
@@ -174,7 +179,12 @@ class SmootherBackend:
         values = gtsam.Values()
         self._factors.insert(values, k, x_pred)
         stamps = {X(k): frame.t_s, W(k): frame.t_s} if self._factors.per_frame else {X(k): frame.t_s}
-        new = self._solve(graph, values, stamps, k, frame.t_s, remove=remove)
+        table = self.model.table
+        if table is not None and float(table.normal @ self._x_last[3:6]) < 0.0 < float(table.normal @ x_pred[3:6]):
+            self._relinearise_left = RELINEARIZE_AFTER_BOUNCE
+        force = self._relinearise_left > 0
+        self._relinearise_left = max(self._relinearise_left - 1, 0)
+        new = self._solve(graph, values, stamps, k, frame.t_s, force=force, remove=remove)
         self._measured[k] = (frame, rows, new[1])
         self._renumber(again, new[2:])
         return gate_nis
