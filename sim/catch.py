@@ -525,16 +525,25 @@ def render_detections_once(scenario: Scenario, seed: int, throw_index: int) -> F
 
 
 # ---------------------------------------------------------------------- reporting (the recording: sim.catch_recording)
-def frame_table(result: CatchResult) -> str:
-    """The per-frame table `estim catch` prints."""
-    lines = [f"{'frame':>5} {'t [s]':>6} {'seen':>5}  {'predicted crossing (y, z) [m]':>30} {'error':>9} "
+def _in_plane_axes(normal: FloatArray) -> tuple[int, int]:
+    """The two world axes (indices) most nearly in a plane of this normal, in order."""
+    i, j = sorted(np.argsort(np.abs(np.asarray(normal, float)))[:2])
+    return int(i), int(j)
+
+
+def frame_table(result: CatchResult, plane: Any = None) -> str:
+    """The per-frame table `estim catch` prints; the crossings in the two world coordinates along
+    the catch `plane` (an `estim.Plane`; default x = const: (y, z))."""
+    i, j = (1, 2) if plane is None else _in_plane_axes(plane.normal)
+    axes = f"({'xyz'[i]}, {'xyz'[j]})"
+    lines = [f"{'frame':>5} {'t [s]':>6} {'seen':>5}  {f'predicted crossing {axes} [m]':>30} {'error':>9} "
              f"{'sigma':>8} {'thesis':>9} {'arm->target':>12}"]
     for f in result.frames:
         if not np.isfinite(f.uv_px).any() and not np.isfinite(f.predicted_crossing).all() and f.frame > 0:
             continue  # after the last camera frame
         seen = "".join(chr(ord("a") + i) if np.isfinite(f.uv_px[i]).all() else "-" for i in range(len(f.uv_px)))
         if np.isfinite(f.predicted_crossing).all():
-            pc = f"({f.predicted_crossing[1]:+.4f}, {f.predicted_crossing[2]:+.4f})"
+            pc = f"({f.predicted_crossing[i]:+.4f}, {f.predicted_crossing[j]:+.4f})"
             sig = f"{1e3 * math.sqrt(max(np.trace(f.predicted_cov), 0.0)):6.2f}mm"
         else:
             pc, sig = "-", "-"
@@ -548,7 +557,7 @@ def frame_table(result: CatchResult) -> str:
     verdict = "CAUGHT" if result.caught else result.outcome.upper()
     lines.append(f"{verdict}: closest approach {1e3 * result.closest_approach_m:.1f} mm at t = {result.t_closest_s:.3f} s "
                  f"(capture radius {1e3 * result.capture_radius_m:.0f} mm); true crossing "
-                 f"({result.true_crossing[1]:+.4f}, {result.true_crossing[2]:+.4f}) m at {result.t_true_crossing_s:.3f} s; "
+                 f"{axes} = ({result.true_crossing[i]:+.4f}, {result.true_crossing[j]:+.4f}) m at {result.t_true_crossing_s:.3f} s; "
                  f"first frame with the prediction inside the radius: {result.first_frame_within_radius}; "
                  f"wall time {result.wall_time_s:.2f} s = {result.wall_time_s / result.flight_time_s:.1f} x the flight"
                  + (f"; flags: {', '.join(result.flags)}" if result.flags else ""))

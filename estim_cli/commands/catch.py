@@ -72,7 +72,7 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
     for name in names:
         if args.throws == 1:
             print(f"{scenario}; estimator {name}, {mode} detections")
-            print(frame_table(runs[name][0]))
+            print(frame_table(runs[name][0], scenario.catch_plane))
         else:
             print(monte_carlo_summary(name, runs[name]))
     if record:  # every estimator asked for, on the first throw
