@@ -24,10 +24,21 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from estim.recording.estimates import (EstimateSeries, ellipse_points, log_estimate_series, plane_view_half_width_mm,
-                                       zoom_half_width_mm)
-from estim.recording.scene import (log_ground_grid, log_rig, log_stereo_track, log_true_crossing, set_frame_time,
-                                   workspace_bounds)
+from estim.recording.estimates import (
+    EstimateSeries,
+    ellipse_points,
+    log_estimate_series,
+    plane_view_half_width_mm,
+    zoom_half_width_mm,
+)
+from estim.recording.scene import (
+    log_ground_grid,
+    log_rig,
+    log_stereo_track,
+    log_true_crossing,
+    set_frame_time,
+    workspace_bounds,
+)
 from estim.recording.streams import recording_to
 from estim.recording.style import estimator_color
 from estim.recording.writers import ArmSeries, log_arm

@@ -17,8 +17,8 @@ from collections.abc import Sequence
 
 from estim.errors import InvalidInputError
 from estim.parallel import ExecutorSpec, parallel_map
-from sim.catch_table import check_table_estimator
 from sim.catch import CatchResult, catch_estimators, render_detections_once, run_catch
+from sim.catch_table import check_table_estimator
 from sim.scenario import Scenario
 
 
