@@ -45,10 +45,10 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
     prepare_local_workers(spec, ["sim.catch_runs"])  # --workers N: they import while this process does
 
     from sim.catch import best_estimator, catch_estimators, frame_table
-    from sim.catch_table import check_table_estimator
     from sim.catch_recording import record_catch
     from sim.catch_report import catch_report, monte_carlo_summary
     from sim.catch_runs import run_catches
+    from sim.catch_table import check_table_estimator
     from sim.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
