@@ -42,6 +42,9 @@ SIDE_SPAN_S = 0.1           # [s] of frames each side of a candidate bounce
 JUMP_OVER_MEDIAN = 2.0      # a candidate's image-velocity jump over the track's median jump
 LM_ITERATIONS = 30
 REFINE_WINDOWS_S = (0.05, 0.15)   # [s] after the bounce: the growing windows of step 5
+CONTACT_SEARCH_STEPS = 9     # contact times tried across the frame gap of a candidate bounce
+SPEED_SEARCH_MPS = 8.0       # [m/s] either way along the least-seen velocity direction
+SPEED_SEARCH_STEPS = 33
 CHI2_SIGMAS = 6.0           # a start's chi-square may exceed its dof by this many standard deviations
 MAX_SPIN_RADPS = 1200.0     # a start's spin is clipped here (about 190 rev/s, beyond any stroke)
 
@@ -82,7 +85,7 @@ def _image_bounces(t: FloatArray, q: FloatArray) -> list[tuple[int, float, Float
             grid = np.linspace(t[k] - t_mid, t[k + 1] - t_mid, 41)
             A = np.stack([np.ones_like(grid), grid, grid * grid], axis=1)
             i = int(np.argmin(((A @ c1 - A @ c2) ** 2).sum(axis=1)))
-            out.append((k, float(grid[i] + t_mid), 0.5 * (A[i] @ c1 + A[i] @ c2)))
+            out.append((k, float(grid[i] + t_mid), 0.5 * (A[i] @ c1 + A[i] @ c2), c1, c2, t_mid))
     return out
 
 
@@ -116,6 +119,21 @@ def _side_fit(frames: list[Frame], cam: object, cam_index: int, p_b: FloatArray,
     return (sol[:3], sol[3:]) if accel is None else (sol, accel)
 
 
+def _weakest_velocity(frames: list[Frame], cam: object, cam_index: int, t_b: float) -> FloatArray:
+    """The unit velocity direction eq. (1) pins down least over these frames (along the rays,
+    for a ball flying towards or away from the camera)."""
+    A = []
+    for f in frames:
+        q = f.z.reshape(-1, 2)[cam_index]
+        if not np.isfinite(q).all():
+            continue
+        d = np.asarray(cam.ray_world(q), dtype=np.float64).reshape(3)
+        e1 = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        A += [(f.t_s - t_b) * e1, (f.t_s - t_b) * np.cross(d, e1)]
+    return np.linalg.svd(np.array(A))[2][-1]
+
+
 def bounce_start(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
                  prior: ParamPrior | None) -> InitResult | None:
     """Steps 1-5 of the module docstring for a `PixelModel` and a model with a table, on the
@@ -133,17 +151,30 @@ def bounce_start(sensor: object, frames: list[Frame], model: BallisticModel, lay
         return None
     t = np.array([f.t_s for f in seen])
     q = np.array([f.z.reshape(n_cams, 2)[c_best] for f in seen])
-    for k, t_b, q_b in _image_bounces(t, q):
-        result = _start_at(sensor, frames, seen, cam, c_best, model, layout, prior, k, t_b, q_b)
-        if result is not None:
-            return result
+    for k, t_b, q_b, c1, c2, t_mid in _image_bounces(t, q):
+        # where the two image curves meet is the bounce only roughly (at 25 Hz a quadratic in time
+        # over four frames is a poor image path): the contact times across the frame gap, each
+        # with its image point on the incoming curve, are scored by the whole track's fit
+        best = None
+        for t_c in np.unique(np.r_[t_b, np.linspace(t[k], t[k + 1], CONTACT_SEARCH_STEPS)]):
+            tc = float(t_c) - t_mid
+            q_c = q_b if t_c == t_b else np.array([1.0, tc, tc * tc]) @ c1
+            found = _start_at(sensor, frames, seen, cam, c_best, model, layout, prior, k, float(t_c), q_c)
+            if found is not None and (best is None or found[0] < best[0]):
+                best = found
+        if best is not None:
+            result = refine_through_bounce(sensor, frames, model, layout, prior, best[1], best[2])
+            if result is not None:
+                return result
     return None
 
 
 def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: object, cam_index: int,
               model: BallisticModel,
-              layout: ParamLayout, prior: ParamPrior, k: int, t_b: float, q_b: FloatArray) -> InitResult | None:
-    """Steps 2-5 for one candidate bounce; None when it is not on the table or the fit fails the gate."""
+              layout: ParamLayout, prior: ParamPrior, k: int, t_b: float,
+              q_b: FloatArray) -> tuple[float, FloatArray, float] | None:
+    """Steps 2-4 for one candidate bounce at `t_b` and image point `q_b`: (the whole track's
+    chi-square, the start state, its time), or None when the point is not on the table."""
     table = model.table
     d = np.asarray(cam.ray_world(q_b), dtype=np.float64).reshape(3)
     c = np.asarray(cam.c_world, dtype=np.float64)
@@ -168,13 +199,50 @@ def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: objec
         incoming = _side_fit(before, cam, cam_index, p_b, t_b, gravity - k_drag * float(np.linalg.norm(v)) * v)
         if incoming is None:
             return None
-    x = np.concatenate([p_b + 1e-9 * table.normal, incoming[0],
-                        [k_drag] if layout.drag else [], prior.spin_mean_radps if layout.spin else []])
     # the reference: the last frame before the bounce (a state at the contact plane would bounce
     # at once on one side of it and not on the other as the fit moves it)
     t_ref = seen[k].t_s
-    x = model.with_table(None).propagate_state(x, t_ref - t_b, layout)
-    return refine_through_bounce(sensor, frames, model, layout, prior, x, t_ref)     # None: not this candidate
+    free = model.with_table(None)
+    params = np.concatenate([[k_drag] if layout.drag else [], prior.spin_mean_radps if layout.spin else []])
+
+    def start(v: FloatArray) -> FloatArray:
+        return free.propagate_state(np.concatenate([p_b + 1e-9 * table.normal, v, params]), t_ref - t_b, layout)
+
+    # The velocity along the rays is what one camera sees least (a ball flying away from it):
+    # search it on a line, by the whole track's fit through the bounce
+    w = _weakest_velocity(before, cam, cam_index, t_b)
+    best = None
+    for s in np.linspace(-SPEED_SEARCH_MPS, SPEED_SEARCH_MPS, SPEED_SEARCH_STEPS):
+        v = incoming[0] + s * w
+        if float(table.normal @ v) >= 0.0:
+            continue                                      # the ball must meet the table moving into it
+        x = start(v)
+        c = _cost(sensor, frames, model, layout, prior, x, t_ref)
+        if math.isfinite(c) and (best is None or c < best[0]):
+            best = (c, x)
+    if best is None:
+        return None
+    return best[0], best[1], t_ref
+
+
+def _cost(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout, prior: ParamPrior,
+          x: FloatArray, t_ref_s: float) -> float:
+    """The reprojection chi-square (with the priors) of the state `x` at `t_ref_s` on `frames` (inf
+    when the flight cannot be evaluated)."""
+    tau = np.array([f.t_s for f in frames]) - t_ref_s
+    z = np.array([sensor.flat(f) for f in frames])
+    try:
+        with np.errstate(all="ignore"):
+            states = model.trajectory(x, tau, layout, jacobian=False)[0]
+            h = sensor.h_and_jacobian_batch(states[:, :3])[0]
+    except (np.linalg.LinAlgError, ValueError):
+        return math.inf
+    r = np.where(np.isfinite(z), z - h, 0.0) / sensor.noise_scale()
+    cost = float((r * r).sum())
+    if layout.dim > 6:
+        dp = x[6:] - prior.mean(layout)
+        cost += float(dp @ np.linalg.solve(prior.cov(layout), dp))
+    return cost if math.isfinite(cost) else math.inf
 
 
 def refine_through_bounce(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout, prior: ParamPrior,
@@ -237,8 +305,14 @@ def _refine_layout(sensor: object, frames: list[Frame], model: BallisticModel, l
             g[6:] -= W_p @ dp
         return cost, A, g, r
 
+    def guarded(x: FloatArray):
+        try:
+            return cost_and_jacobian(x)
+        except (np.linalg.LinAlgError, ValueError):      # a trial state the flight cannot carry
+            return math.inf, None, None, None
+
     with np.errstate(all="ignore"):           # a wild trial step may overflow: it is refused below
-        return _levenberg(cost_and_jacobian, x, frames, t_ref_s)
+        return _levenberg(guarded, x, frames, t_ref_s)
 
 
 def _levenberg(cost_and_jacobian, x: FloatArray, frames: list[Frame], t_ref_s: float) -> InitResult | None:
