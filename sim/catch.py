@@ -402,11 +402,14 @@ def _outcome(loop: _CatchLoop, radius_m: float, blind_after_frame: int | None) -
     flags: list[str] = []
     caught = loop.closest_m <= radius_m
     have_estimate = any(np.isfinite(f.predicted_crossing).all() for f in frames)
+    # what the arm could do until the ball arrived (after it, the ball is in or beside the cup)
+    truth = loop.throw.truth
+    before = [f for f in frames if truth is None or f.t_s <= truth.t_s] or frames
     if caught:
         outcome = "caught"
     elif not have_estimate:
         outcome = "lost"
-    elif not frames[-1].reachable or not any(f.reachable and np.isfinite(f.predicted_crossing).all() for f in frames):
+    elif not before[-1].reachable or not any(f.reachable and np.isfinite(f.predicted_crossing).all() for f in before):
         outcome = "unreachable"
         flags.append(f"ik: {loop.last_ik_reason}" if loop.last_ik_reason else "ik: unreachable")
     else:
