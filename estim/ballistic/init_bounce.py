@@ -44,7 +44,9 @@ LM_ITERATIONS = 30
 REFINE_WINDOWS_S = (0.05, 0.15)   # [s] after the bounce: the growing windows of step 5
 CONTACT_SEARCH_STEPS = 9     # contact times tried across the frame gap of a candidate bounce
 SPEED_SEARCH_MPS = 8.0       # [m/s] either way along the least-seen velocity direction
-SPEED_SEARCH_STEPS = 33
+SPEED_SEARCH_STEPS = 9      # per pass of the line search (two passes: coarse, then fine)
+DENSE_GAP_S = 0.02          # [s] frames closer than this place the contact well enough by the image curves
+SCORE_SPAN_S = 0.2          # [s] each side of the bounce: the frames a candidate start is scored on
 CHI2_SIGMAS = 6.0           # a start's chi-square may exceed its dof by this many standard deviations
 MAX_SPIN_RADPS = 1200.0     # a start's spin is clipped here (about 190 rev/s, beyond any stroke)
 
@@ -156,10 +158,13 @@ def bounce_start(sensor: object, frames: list[Frame], model: BallisticModel, lay
         # over four frames is a poor image path): the contact times across the frame gap, each
         # with its image point on the incoming curve, are scored by the whole track's fit
         best = None
-        for t_c in np.unique(np.r_[t_b, np.linspace(t[k], t[k + 1], CONTACT_SEARCH_STEPS)]):
+        sparse = t[k + 1] - t[k] > DENSE_GAP_S
+        times = np.unique(np.r_[t_b, np.linspace(t[k], t[k + 1], CONTACT_SEARCH_STEPS)]) if sparse else [t_b]
+        near = [f for f in frames if t_b - SCORE_SPAN_S <= f.t_s <= max(t_b + SCORE_SPAN_S, t[min(k + 4, len(t) - 1)])]
+        for t_c in times:
             tc = float(t_c) - t_mid
             q_c = q_b if t_c == t_b else np.array([1.0, tc, tc * tc]) @ c1
-            found = _start_at(sensor, frames, seen, cam, c_best, model, layout, prior, k, float(t_c), q_c)
+            found = _start_at(sensor, near, seen, cam, c_best, model, layout, prior, k, float(t_c), q_c)
             if found is not None and (best is None or found[0] < best[0]):
                 best = found
         if best is not None:
@@ -212,16 +217,19 @@ def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: objec
     # search it on a line, by the whole track's fit through the bounce
     w = _weakest_velocity(before, cam, cam_index, t_b)
     best = None
-    for s in np.linspace(-SPEED_SEARCH_MPS, SPEED_SEARCH_MPS, SPEED_SEARCH_STEPS):
-        v = incoming[0] + s * w
-        if float(table.normal @ v) >= 0.0:
-            continue                                      # the ball must meet the table moving into it
-        x = start(v)
-        c = _cost(sensor, frames, model, layout, prior, x, t_ref)
-        if math.isfinite(c) and (best is None or c < best[0]):
-            best = (c, x)
-    if best is None:
-        return None
+    centre, half = 0.0, SPEED_SEARCH_MPS
+    for _ in range(2):                                    # a coarse line, then a finer one around its best
+        for s in np.linspace(centre - half, centre + half, SPEED_SEARCH_STEPS):
+            v = incoming[0] + s * w
+            if float(table.normal @ v) >= 0.0:
+                continue                                  # the ball must meet the table moving into it
+            x = start(v)
+            c = _cost(sensor, frames, model, layout, prior, x, t_ref)
+            if math.isfinite(c) and (best is None or c < best[0]):
+                best = (c, x, s)
+        if best is None:
+            return None
+        centre, half = best[2], 2.0 * half / (SPEED_SEARCH_STEPS - 1)
     return best[0], best[1], t_ref
 
 
@@ -245,15 +253,49 @@ def _cost(sensor: object, frames: list[Frame], model: BallisticModel, layout: Pa
     return cost if math.isfinite(cost) else math.inf
 
 
-def refine_through_bounce(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout, prior: ParamPrior,
-            x: FloatArray, t_ref_s: float) -> InitResult | None:
+def refine_through_bounce(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
+                          prior: ParamPrior, x: FloatArray, t_ref_s: float, *,
+                          spin_starts: bool = True) -> InitResult | None:
     """Step 5: Levenberg-damped Gauss-Newton of the state at `t_ref_s` (just before the bounce),
     with the priors, on growing windows of frames: those up to `REFINE_WINDOWS_S` after the
-    bounce, each fit gated (a wrong candidate bounce fails early). The outgoing flight shows the
-    spin (a bounce turns r omega, metres per second at table-tennis spins, into velocity); a
-    later bounce, run through a spin still unknown, would pull the first fit into a wrong
-    minimum. The whole track last (a start that passes the gate on the window only can be far
-    enough off at a later bounce for Gauss-Newton on the whole graph to diverge)."""
+    bounce, each fit gated (a wrong candidate bounce fails early), then the whole track.
+
+    The outgoing flight shows the spin (a bounce turns r omega, metres per second at
+    table-tennis spins, into velocity), but a few frames of it fit more than one spin, and a fit
+    that took the wrong one drifts off as the window grows. So the spin starts from
+    `SPIN_STARTS` hypotheses (the given one, top- and backspin, and sidespin either way, at
+    twice the prior's spread), each carried through the windows while it passes the gate;
+    the one that fits the whole track best is kept (`spin_starts` False: `x`'s spin only, for a
+    start that has seen the bounce, a filter's)."""
+    best: InitResult | None = None
+    for x0 in (_spin_starts(x, layout, prior, model.table.normal) if spin_starts else [x]):
+        result = _windows(sensor, frames, model, layout, prior, x0, t_ref_s)
+        if result is not None and (best is None or result.chi2_fit < best.chi2_fit):
+            best = result
+    return best
+
+
+def _spin_starts(x: FloatArray, layout: ParamLayout, prior: ParamPrior, normal: FloatArray) -> list[FloatArray]:
+    """The start `x` and its spin hypotheses (`refine_through_bounce`)."""
+    if not layout.spin:
+        return [x]
+    v = x[3:6]
+    across = np.cross(normal, v)
+    if float(np.linalg.norm(across)) < 1e-9:
+        return [x]
+    across /= np.linalg.norm(across)
+    size = 2.0 * float(np.sqrt(np.max(np.diag(prior.cov(ParamLayout(False, True))))))
+    out = [x]
+    for axis in (across, -across, normal, -normal):
+        y = x.copy()
+        y[layout.spin_slice] = np.asarray(prior.spin_mean_radps) + size * axis
+        out.append(y)
+    return out
+
+
+def _windows(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout, prior: ParamPrior,
+             x: FloatArray, t_ref_s: float) -> InitResult | None:
+    """The growing windows of `refine_through_bounce` from one start."""
     result = None
     after = [f.t_s for f in frames if f.t_s > t_ref_s]
     for span in REFINE_WINDOWS_S:

@@ -1,6 +1,6 @@
-"""``estim bench sim | estimators | jacnet | geometry``: timing benchmarks, measured and printed.
+"""``estim bench sim | estimators | jacnet | geometry | bounce``: timing benchmarks, measured and printed.
 
-``sim`` (rendering and detection) is the simulator's (`sim.bench`); the other three are
+``sim`` (rendering and detection) is the simulator's (`sim.bench`); the others are
 estim's own (`estim.bench`) and import neither `sim` nor pybullet.
 """
 
@@ -17,11 +17,12 @@ BENCHES = {
     "estimators": "ballistic estimators: cost per update and batch smoothing growth",
     "jacnet": "Jacobian network: lookup + Newton step, fits, storage",
     "geometry": "projection, undistortion and triangulation against OpenCV",
+    "bounce": "tracking through a bounce on a table: online update and one flight's batch",
 }
 
 
 def add_parser(sub: Subcommands) -> None:
-    """Add ``estim bench`` and its four benchmarks."""
+    """Add ``estim bench`` and its benchmarks."""
     bench = sub.add_parser("bench", help="benchmarks (measured, not asserted)")
     bsub = bench.add_subparsers(dest="bench_command", required=True)
     for name, text in BENCHES.items():
@@ -40,6 +41,8 @@ def run_bench(name: str, quick: bool = False):  # noqa: ANN201 (an estim.bench.r
         from estim.bench.estimators import run_estimator_bench as runner
     elif name == "jacnet":
         from estim.bench.jacnet import run_jacnet_bench as runner
+    elif name == "bounce":
+        from estim.bench.bounce import run_bounce_bench as runner
     else:
         from estim.bench.geometry import run_geometry_bench as runner
     return runner(quick=quick)

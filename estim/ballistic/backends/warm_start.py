@@ -152,7 +152,7 @@ def filtered_start(sensor: SensorModel, frames: list[Frame], model: BallisticMod
     else:                                        # no bounce seen (or the filter began after it): its first frame
         at = est.full_state_at if layout.dim > 6 else est.state_at
         x, t_ref = np.array(at(est.t_first_s)[0]), est.t_first_s
-    result = refine_through_bounce(sensor, frames, model, layout, prior or DEFAULT_PRIOR, x, t_ref)
+    result = refine_through_bounce(sensor, frames, model, layout, prior or DEFAULT_PRIOR, x, t_ref, spin_starts=False)
     if result is not None:
         return result.x, result.t_ref_s
     # no trajectory fits the whole track from that state (e.g. a filter that began after a bounce
