@@ -342,7 +342,10 @@ def initial_trajectory(sensor: Any, frames: list, model: BallisticModel, layout:
             result = bounce_start(sensor, frames, model, layout, prior)
             if result is not None:
                 return result, 0
-        start = PixelInitialiser(sensor, model, layout, prior, policy.n_init_frames, policy.gate_probability)
+        # no bounce the table could fix the depth with: a free-flight start from the first frames
+        # (the graph then carries it through the table)
+        start = PixelInitialiser(sensor, model.with_table(None), layout, prior, policy.n_init_frames,
+                                 policy.gate_probability)
         for frame in frames:
             if start.add_frame(frame) and (result := start.try_initialise()) is not None:
                 return result, 0

@@ -42,9 +42,11 @@ SIDE_SPAN_S = 0.1           # [s] of frames each side of a candidate bounce
 JUMP_OVER_MEDIAN = 2.0      # a candidate's image-velocity jump over the track's median jump
 LM_ITERATIONS = 30
 REFINE_WINDOWS_S = (0.05, 0.15)   # [s] after the bounce: the growing windows of step 5
+START_MARGIN_M = 0.3         # [m] a candidate bounce this far off the table is still tried
 CONTACT_SEARCH_STEPS = 9     # contact times tried across the frame gap of a candidate bounce
-SPEED_SEARCH_MPS = 8.0       # [m/s] either way along the least-seen velocity direction
-SPEED_SEARCH_STEPS = 9      # per pass of the line search (two passes: coarse, then fine)
+SPEED_SEARCH_MPS = 8.0       # [m/s] either way along the least-seen velocity direction, when no speed fits
+MAX_SPEED_MPS = 25.0         # [m/s] the line search's stretch: no faster ball (strokes reach about 20 m/s)
+SPEED_SEARCH_STEPS = 17     # per pass of the line search (two passes: coarse, then fine)
 DENSE_GAP_S = 0.02          # [s] frames closer than this place the contact well enough by the image curves
 SCORE_SPAN_S = 0.2          # [s] each side of the bounce: the frames a candidate start is scored on
 CHI2_SIGMAS = 6.0           # a start's chi-square may exceed its dof by this many standard deviations
@@ -57,15 +59,16 @@ def _quadratic(t: FloatArray, q: FloatArray) -> FloatArray:
     return np.linalg.lstsq(A, q, rcond=None)[0]
 
 
-def _image_bounces(t: FloatArray, q: FloatArray) -> list[tuple[int, float, FloatArray]]:
+def _image_bounces(t: FloatArray, q: FloatArray, every_gap: bool = False) -> list[tuple]:
     """Candidate bounces in an image track, in time order: (index of the last frame before, time
     [s], image point (2,) [px]) (step 1).
 
     At each gap between frames k and k+1, quadratics in time fitted to the `m` frames on each
     side (those within `SIDE_SPAN_S`, at least `MIN_SIDE_FRAMES` + 1) give the image velocity at
     the gap's middle; a bounce is a jump in it. A candidate is a gap whose jump is the largest
-    within m frames and over `JUMP_OVER_MEDIAN` times the track's median jump; its time and
-    image point are where the two quadratics meet."""
+    within m / 2 frames and over `JUMP_OVER_MEDIAN` times the track's median jump; its time and
+    image point are where the two quadratics meet. `every_gap`: every gap, largest jump first
+    (sparse frames, where the jump of four-frame quadratics is lost in their noise)."""
     n = t.shape[0]
     if n < 2 * MIN_SIDE_FRAMES:
         return []
@@ -81,8 +84,10 @@ def _image_bounces(t: FloatArray, q: FloatArray) -> list[tuple[int, float, Float
         fits[k] = (c1, c2, t_mid)
     floor = JUMP_OVER_MEDIAN * float(np.median(jump[list(fits)]))
     out = []
-    for k in fits:
-        if jump[k] > floor and jump[k] >= jump[max(0, k - m):k + m + 1].max():
+    near = max(1, m // 2)                                 # a candidate is the largest jump this close
+    gaps = sorted(fits, key=lambda k: -jump[k]) if every_gap else list(fits)
+    for k in gaps:
+        if every_gap or (jump[k] > floor and jump[k] >= jump[max(0, k - near):k + near + 1].max()):
             c1, c2, t_mid = fits[k]
             grid = np.linspace(t[k] - t_mid, t[k + 1] - t_mid, 41)
             A = np.stack([np.ones_like(grid), grid, grid * grid], axis=1)
@@ -153,7 +158,13 @@ def bounce_start(sensor: object, frames: list[Frame], model: BallisticModel, lay
         return None
     t = np.array([f.t_s for f in seen])
     q = np.array([f.z.reshape(n_cams, 2)[c_best] for f in seen])
-    for k, t_b, q_b, c1, c2, t_mid in _image_bounces(t, q):
+    tried = set()
+    sparse_track = float(np.median(np.diff(t))) > DENSE_GAP_S
+    for k, t_b, q_b, c1, c2, t_mid in _image_bounces(t, q) + (_image_bounces(t, q, every_gap=True)
+                                                              if sparse_track else []):
+        if k in tried:
+            continue
+        tried.add(k)
         # where the two image curves meet is the bounce only roughly (at 25 Hz a quadratic in time
         # over four frames is a poor image path): the contact times across the frame gap, each
         # with its image point on the incoming curve, are scored by the whole track's fit
@@ -188,8 +199,8 @@ def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: objec
         return None
     lam = (table.contact_offset_m - float(table.normal @ c)) / nd
     p_b = c + lam * d                                                     # step 2
-    if not (lam > 0.0 and table.on_table(p_b)):
-        return None
+    if not (lam > 0.0 and table.on_table(p_b, START_MARGIN_M)):
+        return None                                       # (far views place it along the ray only roughly)
     # step 3, on the frames within SIDE_SPAN_S before the bounce (a constant acceleration over them)
     before = [f for f in seen[:k + 1] if f.t_s >= t_b - SIDE_SPAN_S]
     if len(before) < MIN_SIDE_FRAMES + 1:
@@ -217,7 +228,11 @@ def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: objec
     # search it on a line, by the whole track's fit through the bounce
     w = _weakest_velocity(before, cam, cam_index, t_b)
     best = None
-    centre, half = 0.0, SPEED_SEARCH_MPS
+    # the line's stretch where the ball is no faster than MAX_SPEED_MPS (|v + s w| = V at two s)
+    v0 = incoming[0]
+    vw = float(v0 @ w)
+    disc = vw * vw - float(v0 @ v0) + MAX_SPEED_MPS**2
+    centre, half = (-vw, math.sqrt(disc)) if disc > 0.0 else (-vw, SPEED_SEARCH_MPS)
     for _ in range(2):                                    # a coarse line, then a finer one around its best
         for s in np.linspace(centre - half, centre + half, SPEED_SEARCH_STEPS):
             v = incoming[0] + s * w

@@ -193,10 +193,12 @@ class Table:
         """Points (..., 3) of the table frame in world [m]."""
         return np.asarray(p_table, dtype=np.float64) @ self.axes.T + self.point_m
 
-    def on_table(self, p_world: ArrayLike) -> bool | np.ndarray:
-        """Whether the foot of each point (..., 3) on the playing surface lies on the table."""
+    def on_table(self, p_world: ArrayLike, margin_m: float = 0.0) -> bool | np.ndarray:
+        """Whether the foot of each point (..., 3) on the playing surface lies on the table
+        (grown by `margin_m` [m] on every side)."""
         q = self.to_table(p_world)
-        inside = (np.abs(q[..., 1]) <= 0.5 * self.size_m[0]) & (np.abs(q[..., 0]) <= 0.5 * self.size_m[1])
+        inside = (np.abs(q[..., 1]) <= 0.5 * self.size_m[0] + margin_m) & \
+            (np.abs(q[..., 0]) <= 0.5 * self.size_m[1] + margin_m)
         return bool(inside) if np.ndim(inside) == 0 else inside
 
     def corners_world(self) -> FloatArray:
