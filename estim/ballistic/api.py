@@ -263,6 +263,9 @@ def estimate_ballistic(
                  robust=robust, process_noise_q=process_noise_q, prior=prior, policy=policy, bounce=bounce)
     a.sensor.frames(track)  # the track type must match the sensor
     m = a.motion
+    if _estimates_restitution(m.model) and a.backend != "gtsam":
+        raise InvalidInputError(f"restitution='estimate' is estimated by the batch smoother: use method 'gtsam' "
+                                f"(or give {a.backend!r} a known restitution)")
     if a.backend == "thesis":
         from estim.ballistic.baselines import estimate_thesis
 
@@ -278,8 +281,19 @@ def estimate_ballistic(
                                process_noise_q=a.process_noise_q, policy=a.policy)
     from estim.ballistic.backends.smoother import estimate_gtsam
 
-    return estimate_gtsam(a.sensor, track, model=m.model, layout=m.layout, prior=m.prior,
-                          process_noise_q=a.process_noise_q, robust=a.robust, policy=a.policy)
+    def solve(model: BallisticModel) -> BallisticEstimate:
+        return estimate_gtsam(a.sensor, track, model=model, layout=m.layout, prior=m.prior,
+                              process_noise_q=a.process_noise_q, robust=a.robust, policy=a.policy)
+
+    if _estimates_restitution(m.model):
+        from estim.ballistic.backends.bounce_parameters import estimate_restitution
+
+        return estimate_restitution(lambda table: solve(m.model.with_table(table)), m.model.table)
+    return solve(m.model)
+
+
+def _estimates_restitution(model: BallisticModel) -> bool:
+    return model.table is not None and getattr(model.table.bounce, "estimates_restitution", False)
 
 
 def online_backend(a: Assembly, lag_s: object = 0.3) -> Any:
@@ -325,6 +339,9 @@ class OnlineTracker(Tracker):
         a = assemble(method, ONLINE_METHODS, sensor, sigma_px=sigma_px, g=g, drag=drag, spin=spin,
                      magnus_k=magnus_k, robust=robust, process_noise_q=process_noise_q, prior=prior, policy=policy,
                      bounce=bounce)
+        if _estimates_restitution(a.motion.model):
+            raise InvalidInputError("restitution='estimate' is estimated by the batch smoother "
+                                    "(estimate_ballistic(..., 'gtsam')); an online tracker takes a known restitution")
         super().__init__(a.sensor, a.motion, online_backend(a, lag_s), policy=a.policy)
 
     def __repr__(self) -> str:

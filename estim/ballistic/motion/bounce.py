@@ -109,13 +109,43 @@ def _spin_change(dv_t: FloatArray, radius_m: float) -> FloatArray:
 
 @dataclass(frozen=True)
 class PhysicalBounce(BounceModel):
-    """Eqs. (1)-(3): normal restitution `restitution` [-] and Coulomb friction `friction` [-]."""
+    """Eqs. (1)-(3): normal restitution `restitution` [-] and Coulomb friction `friction` [-].
 
-    restitution: float = 0.89
+    ``restitution="estimate"``: the batch smoother estimates it, with the Gaussian prior
+    (`restitution_mean`, `restitution_std`) (`estim.ballistic.backends.bounce_parameters`);
+    until then the model uses the prior mean.
+    """
+
+    restitution: float | str = 0.89
     friction: float = 0.25
+    restitution_mean: float = 0.89      # the prior of an estimated restitution (MPI: 0.86-0.92)
+    restitution_std: float = 0.03
+
+    @property
+    def estimates_restitution(self) -> bool:
+        return self._estimate
+
+    def __repr__(self) -> str:
+        e = (f"'estimate' (prior {self.restitution_mean:g} +- {self.restitution_std:g})" if self._estimate
+             else f"{self.restitution:g}")
+        return f"PhysicalBounce(restitution={e}, friction={self.friction:g})"
+
+    def with_restitution(self, restitution: float) -> PhysicalBounce:
+        """This model with a known restitution."""
+        return PhysicalBounce(float(restitution), self.friction, self.restitution_mean, self.restitution_std)
 
     def __post_init__(self) -> None:
-        e = as_float(self.restitution, "restitution")
+        estimate = isinstance(self.restitution, str)
+        if estimate and self.restitution != "estimate":
+            raise InvalidInputError(f"restitution must be a number in [0, 1] or 'estimate', got {self.restitution!r}")
+        mean = as_float(self.restitution_mean, "restitution_mean")
+        std = as_float(self.restitution_std, "restitution_std")
+        if not (0.0 <= mean <= 1.0 and std > 0.0):
+            raise InvalidInputError(f"the restitution prior needs a mean in [0, 1] and a std > 0, got {mean}, {std}")
+        object.__setattr__(self, "_estimate", estimate)
+        object.__setattr__(self, "restitution_mean", mean)
+        object.__setattr__(self, "restitution_std", std)
+        e = mean if estimate else as_float(self.restitution, "restitution")
         mu = as_float(self.friction, "friction")
         if not 0.0 <= e <= 1.0:
             raise InvalidInputError(f"restitution must lie in [0, 1], got {self.restitution!r}")

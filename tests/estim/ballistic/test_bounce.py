@@ -284,3 +284,23 @@ def test_event_step_reports_no_event_in_free_flight():
     z = np.array([0.0, 0.0, 2.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     z1, J, e = events.step(z, 0.01, TABLE, jacobian=True)
     assert e is None and J.shape == (10, 10)
+
+
+@pytest.mark.slow
+def test_the_restitution_is_estimated_with_its_prior(truth):
+    _, states, found = truth
+    cut = T < found[0].t_rel_s + 0.1
+    uv = _pixels(states[cut], CAMS, 0.5, 8)
+    table = estim.Table.level(0.76, bounce=PhysicalBounce("estimate", restitution_mean=0.85, restitution_std=0.05))
+    est = estim.estimate_ballistic(estim.Rig(list(CAMS)), estim.PixelTrack(T[cut], uv), "gtsam", sigma_px=0.5,
+                                   drag="estimate", spin="estimate", magnus_k=KM, bounce=table, prior=PRIOR)
+    e, s = est.info["restitution"], est.info["restitution_std"]
+    assert abs(e - 0.89) < 4 * s + 2e-3 and 0 < s < 0.05        # pulled from the prior's 0.85 to the truth
+    assert est.model.table.bounce.restitution == pytest.approx(e)
+    with pytest.raises(InvalidInputError, match="batch smoother"):
+        estim.OnlineTracker(estim.Rig(list(CAMS)), "ukf", sigma_px=0.5, bounce=table)
+    with pytest.raises(InvalidInputError, match="gtsam"):
+        estim.estimate_ballistic(estim.Rig(list(CAMS)), estim.PixelTrack(T[cut], uv), "ukf", sigma_px=0.5,
+                                 bounce=table)
+    with pytest.raises(InvalidInputError, match="restitution"):
+        PhysicalBounce("fit")
