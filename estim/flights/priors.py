@@ -37,6 +37,7 @@ from estim.flights.whole_flight import WholeFlightFit
 from estim.typing import FloatArray
 from estim.validation import as_bool, as_float, readonly_copy
 
+MIN_TRAINING_SHOTS = 10  # shots with finite whole-flight fits that priors are learned from
 N_NOISE_FRAMES = 40  # frame indices with their own noise level; later frames share the last one
 FLAT_SPIN_SIGMA_RADPS = 1.0e4  # "no priors": spin effectively free
 FLAT_K_SIGMA = 10.0  # "no priors": drag effectively free [1/m]
@@ -90,6 +91,17 @@ ABLATIONS = {
     "no table fit": ModelConfig(table_fit=False),
     "no calibration": ModelConfig(calibrate=False),
 }
+
+
+def _finite_fit(fit: WholeFlightFit) -> bool:
+    """Every number of a whole-flight fit finite (a failed fit holds NaN)."""
+    values = (fit.t_in_s, fit.x_in, fit.t_out_s, fit.x_out, fit.t_bounce_s, fit.p_bounce, fit.v_in, fit.v_out,
+              fit.omega_in, fit.omega_out, fit.residual_in_m, fit.residual_out_m)
+    try:
+        return all(bool(np.isfinite(np.asarray(v, dtype=np.float64)).all()) for v in values) \
+            and np.asarray(fit.residual_in_m).ndim == 2 and np.asarray(fit.residual_in_m).shape[0] > 0
+    except (TypeError, ValueError):
+        return False
 
 
 def _lag1_autocorrelation(residuals: Sequence[FloatArray]) -> float:
@@ -160,11 +172,27 @@ class FlightPriors:
     @classmethod
     def learn(cls, fits: Sequence[WholeFlightFit], shot_ids: Sequence[str],
               config: ModelConfig = ModelConfig()) -> FlightPriors:
-        """Empirical-Bayes priors from training shots' whole-flight fits (>= 10 shots)."""
+        """Empirical-Bayes priors from training shots' whole-flight fits (>= 10 shots).
+
+        A fit holding NaN or inf (a shot the whole-flight fit could not fit) is left out;
+        fewer than 10 usable fits raise `InsufficientDataError`."""
         if len(fits) != len(shot_ids):
             raise InvalidInputError(f"fits ({len(fits)}) and shot_ids ({len(shot_ids)}) differ in length")
-        if len(fits) < 10:
-            raise InsufficientDataError(f"priors need >= 10 training shots, got {len(fits)}")
+        if len(fits) < MIN_TRAINING_SHOTS:
+            raise InsufficientDataError(f"priors need >= {MIN_TRAINING_SHOTS} training shots, got {len(fits)}")
+        for i, f in enumerate(fits):
+            if not isinstance(f, WholeFlightFit):
+                raise InvalidInputError(f"fits[{i}] must be a WholeFlightFit, got {type(f).__name__}")
+        # a fit that failed (NaN or inf anywhere) says nothing about the population: leave it out
+        usable = [i for i, f in enumerate(fits) if _finite_fit(f)]
+        if len(usable) < MIN_TRAINING_SHOTS:
+            bad = [str(shot_ids[i]) for i in range(len(fits)) if i not in set(usable)]
+            shown = ", ".join(bad[:5]) + (", ..." if len(bad) > 5 else "")
+            raise InsufficientDataError(
+                f"priors need >= {MIN_TRAINING_SHOTS} training shots with finite whole-flight fits, got "
+                f"{len(usable)} of {len(fits)} ({len(bad)} hold NaN or inf: {shown})")
+        fits = [fits[i] for i in usable]
+        shot_ids = [shot_ids[i] for i in usable]
         x_in = np.array([f.x_in for f in fits])
         to_b = np.swapaxes(shot_frame(x_in[:, 3:6]), -1, -2)
         theta_b = np.c_[x_in[:, 6], np.einsum("bij,bj->bi", to_b, x_in[:, 7:])]
