@@ -1,7 +1,7 @@
 """One module per command of `estim`, each with ``add_parser(sub)``; none imports `sim` on import.
 
-`scenarios`, `estimators`, `dataset` (make, info), `rig` (show, view), `view`, `compare`, `bench` (sim, estimators, jacnet,
-geometry), `catch`, `design` (rig), `jacnet` (the experiments, tower, learn), `sweep`, `flights`, `demo`.
+`scenarios`, `estimators`, `dataset` (make, info), `rig` (show, view), `view`, `track`, `compare`, `bench` (sim,
+estimators, jacnet, geometry), `catch`, `design` (rig), `jacnet` (the experiments, tower, learn), `sweep`, `flights`, `demo`.
 """
 
 from estim_cli.commands import (
@@ -17,10 +17,12 @@ from estim_cli.commands import (
     rig,
     scenarios,
     sweep,
+    track,
     view,
 )
 
 __all__ = ["COMMAND_MODULES"]
 
 # in the order `estim --help` lists them
-COMMAND_MODULES = (scenarios, estimators, dataset, rig, view, bench, compare, catch, design, jacnet, sweep, flights, demo)
+COMMAND_MODULES = (scenarios, estimators, dataset, rig, view, track, bench, compare, catch, design, jacnet, sweep,
+                   flights, demo)
