@@ -40,10 +40,12 @@ from estim.flights.priors import FlightPriors
 from estim.flights.rollout import Rollout, rollout
 from estim.tracks import PointTrack
 from estim.typing import FloatArray
-from estim.validation import readonly_copy
+from estim.validation import as_bool, as_float, as_int, readonly_copy
 
 BACKENDS = ("gtsam", "lm", "ukf")
 N_X = FULL_DIM  # the estimated x = (p, v, k, omega)
+MAX_FRAME_GAP_S = 1.0  # a larger gap between a shot's frames is not a ball flight in seconds
+MAX_FLIGHT_SPAN_S = 60.0  # nor is a window longer than this
 
 
 @dataclass(frozen=True, eq=False)
@@ -78,13 +80,29 @@ class CrossingPrediction:
 
 def window(track: PointTrack, n_frames: int) -> tuple[FloatArray, FloatArray]:
     """Times (n,) [s] and points (n, 3) [m] of the measured rows among the first `n_frames`."""
-    if n_frames < 4:
-        raise InvalidInputError(f"n_frames must be >= 4, got {n_frames}")
+    if not isinstance(track, PointTrack):
+        raise InvalidInputError(f"track must be an estim.PointTrack, got {type(track).__name__}")
+    n_frames = as_int(n_frames, "n_frames", min=4)
     head = track.head(n_frames)
+    check_time_scale(head.t_s)
     ok = head.detected
     if ok.sum() < 4:
         raise InsufficientDataError(f"the first {n_frames} frames hold {int(ok.sum())} measured points; need >= 4")
     return head.t_s[ok], head.p_world[ok]
+
+
+def check_time_scale(t_s: FloatArray, name: str = "track") -> None:
+    """Refuse frame times that cannot be a ball flight in seconds: a gap between frames over
+    `MAX_FRAME_GAP_S` or a span over `MAX_FLIGHT_SPAN_S` (times in milliseconds, most likely)."""
+    t = np.asarray(t_s, dtype=np.float64)
+    if t.shape[0] < 2:
+        return
+    gap, span = float(np.max(np.diff(t))), float(t[-1] - t[0])
+    if gap > MAX_FRAME_GAP_S or span > MAX_FLIGHT_SPAN_S:
+        raise InvalidInputError(
+            f"{name}'s times are not a ball flight in seconds: frames up to {gap:g} s apart, {span:g} s in all "
+            f"(at most {MAX_FRAME_GAP_S:g} s and {MAX_FLIGHT_SPAN_S:g} s); were they given in milliseconds? "
+            f"t_s must be in seconds")
 
 
 def initial_guess(t_rel: FloatArray, p: FloatArray, priors: FlightPriors) -> FloatArray:
@@ -229,9 +247,25 @@ def predict_crossing(track: PointTrack, priors: FlightPriors, *, n_frames: int =
     priors : FlightPriors learned on other shots
     n_frames : frames (rows) of the track the prediction may see
     backend : ``"gtsam"`` | ``"lm"`` | ``"ukf"``
+    z_cross_m : finite height [m] of the crossing
+
+    Raises
+    ------
+    InvalidInputError
+        A bad argument, or track times that are no flight in seconds (`check_time_scale`:
+        milliseconds, most likely)
+    InsufficientDataError
+        Fewer than 4 measured points in the window
     """
     if backend not in BACKENDS:
         raise InvalidInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if not isinstance(track, PointTrack):
+        raise InvalidInputError(f"track must be an estim.PointTrack, got {type(track).__name__}")
+    if not isinstance(priors, FlightPriors):
+        raise InvalidInputError(f"priors must be a FlightPriors (FlightPriors.learn), got {type(priors).__name__}")
+    n_frames = as_int(n_frames, "n_frames", min=4)
+    z_cross_m = as_float(z_cross_m, "z_cross_m")
+    keep_path = as_bool(keep_path, "keep_path")
     t_s, p = window(track, n_frames)
     if backend == "ukf":
         t_ref, x, cov_x = fit_ukf(t_s, p, priors)
