@@ -74,7 +74,8 @@ class Camera:
     dist : array, shape (5,), optional
         OpenCV distortion coefficients (k1, k2, p1, p2, k3); None for none.
     name : str
-        A label used in logs, recordings and files (e.g. ``"cam2"``). Left at
+        A label used in logs, recordings and files (e.g. ``"cam2"``): non-empty text
+        without control characters (else `InvalidInputError`). Left at
         `DEFAULT_CAMERA_NAME` (``"cam"``), the camera is unnamed: a `Rig` names it
         ``cam<i>`` by its index.
     """
@@ -106,6 +107,11 @@ class Camera:
         w, h = (as_int(v, f"size_px[{i}]", min=1) for i, v in enumerate(size))
         if not isinstance(self.name, str):
             raise InvalidInputError(f"name must be a string, got {type(self.name).__name__} {self.name!r}")
+        if not self.name.strip():
+            raise InvalidInputError(f"name must be non-empty text, got {self.name!r}")
+        if not self.name.isprintable():
+            bad = next(c for c in self.name if not c.isprintable())
+            raise InvalidInputError(f"name must not hold control characters, got {self.name!r} (holds {bad!r})")
         dist = None
         if self.dist is not None:
             dist = as_float_array(self.dist, "dist", (5,))
@@ -397,7 +403,10 @@ class Camera:
         return d_world[0] if single else d_world
 
     def back_project(self, uv_px: ArrayLike, depth_m: ArrayLike) -> FloatArray:
-        """World points at camera-frame depth Z = `depth_m` [m] seen at pixels `uv_px`."""
+        """World points at camera-frame depth Z = `depth_m` [m] seen at pixels `uv_px`.
+
+        `depth_m` is one depth or one per pixel, finite and > 0 (in front of the camera);
+        anything else raises `InvalidInputError`."""
         uv, single = as_points(uv_px, "uv_px", 2, allow_nan=True)
         depth = to_float(depth_m, "depth_m")
         try:
@@ -407,6 +416,10 @@ class Camera:
                                     f"got shape {depth.shape}") from None
         if not np.isfinite(depth).all():
             raise InvalidInputError("depth_m holds NaN or inf")
+        if not (depth > 0).all():
+            i = int(np.argmax(~(depth > 0)))
+            raise InvalidInputError(f"depth_m must be > 0 (in front of the camera), got {depth[i]:g}"
+                                    + (f" at index {i}" if depth.shape[0] > 1 and np.ndim(depth_m) > 0 else ""))
         xy = self._normalised_from_pixels(self.undistort_px(uv))
         p_cam = np.column_stack([xy, np.ones(len(xy))]) * depth[:, None]
         p_world = p_cam @ self._R_cam_world + self._c_world
