@@ -81,7 +81,7 @@ def test_every_estim_module_imports_without_sim_or_pybullet(tmp_path):
 
 
 @pytest.mark.parametrize("module", ["estim_cli", "estim_cli.commands.flights", "estim_cli.commands.bench",
-                                    "estim_cli.commands.estimators"])
+                                    "estim_cli.commands.estimators", "estim_cli.commands.track", "estim.track_report"])
 def test_cli_modules_of_estim_only_commands_import_no_sim(tmp_path, module):
     _run_blocked(f"""
         import sys

@@ -215,10 +215,12 @@ ESTIMATE_ENTITY = "world/estimate"
 DETECTIONS_3D_ENTITY = "world/detections"
 TABLE_ENTITY = "world/table"
 PATH_STEP_S = 0.002
+PATH_AHEAD_S = 0.6
+"""How far past the last frame [s] the recorded path runs, to the predicted bounces and the crossing."""
 
 
 def _flight_path(flight, t_first_s: float, t_last_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """The estimated flight every `PATH_STEP_S` from the first to the last frame (through the bounces)."""
+    """The estimated flight every `PATH_STEP_S` from `t_first_s` to `t_last_s` [s] (through the bounces)."""
     est = flight.estimate
     t = np.arange(t_first_s, t_last_s + 0.5 * PATH_STEP_S, PATH_STEP_S)
     p = np.array([est.state_at(float(tk))[0][:3] for tk in t]).reshape(-1, 3)
@@ -240,7 +242,9 @@ def _write_recording(outputs: Outputs, path: Path, rig, track, flight, table, pl
     from estim.tracks import PixelTrack
 
     t_frames = np.asarray(track.t_s, dtype=float)
-    t_path, p_path = _flight_path(flight, float(t_frames[0]), float(t_frames[-1]))
+    ahead = [b.t_s for b in flight.estimate.bounces] + ([flight.crossing.t_s] if flight.crossing is not None else [])
+    t_end = min(max([float(t_frames[-1])] + ahead) + 0.05, float(t_frames[-1]) + PATH_AHEAD_S)
+    t_path, p_path = _flight_path(flight, float(t_frames[0]), t_end)
     t_states = np.array([s.t_s for s in flight.states])
     p_states = np.array([s.mean[:3] for s in flight.states]).reshape(-1, 3)
     pts = [p_path]
@@ -270,14 +274,20 @@ def _write_recording(outputs: Outputs, path: Path, rig, track, flight, table, pl
                                                                colors=(230, 230, 230)), static=True)
         if isinstance(track, PixelTrack):
             for k, (t, uv) in enumerate(zip(t_frames, track.uv_px)):
-                log_frame(rec, k, float(t), rig, uv)
+                log_frame(rec, k, float(t), rig, uv, detection_radius_px=8.0)
             log_pixel_series(rec, rig, track)
+            rec.reset_time()
+            for i, cam in enumerate(rig.cameras):
+                uv = track.uv_px[:, i]
+                rec.log(f"world/{cam.name}/image/detections", rr.Points2D(uv[np.isfinite(uv).all(axis=1)],
+                                                                         radii=rr.Radius.ui_points(2.0),
+                                                                         colors=(255, 200, 0)), static=True)
         else:
             log_trajectory(rec, t_frames, track.p_world, DETECTIONS_3D_ENTITY, radius_m=0.01,
                            color=(255, 200, 0))
         if len(t_states):
             frames = np.searchsorted(t_frames, t_states - 1e-9)
-            log_trajectory(rec, t_states, p_states, f"{ESTIMATE_ENTITY}/ball", frames=frames, radius_m=0.02,
+            log_trajectory(rec, t_states, p_states, f"{ESTIMATE_ENTITY}/ball", frames=frames, radius_m=0.04,
                            color=color, path_entity=f"{ESTIMATE_ENTITY}/states_path")
         rec.reset_time()
         rec.log(f"{ESTIMATE_ENTITY}/path", rr.LineStrips3D([p_path], radii=rr.Radius.ui_points(2.0), colors=color),

@@ -1,0 +1,152 @@
+"""``estim track``: a synthetic flight through a bounce, written as a rig and a detection file, estimated
+through `estim_cli.main` (batch and causal, pixels and points), its JSON and recording read back, and
+the user errors (one line ``estim: error: ...``, status 2, nothing written)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import estim
+from estim.ballistic.models import BallisticModel
+from estim.io import save_detections, save_rig
+from estim.io.detections import PixelDetections, PointDetections
+from estim_cli import main
+
+TABLE_Z_M = 0.76
+K = np.array([[900.0, 0.0, 640.0], [0.0, 900.0, 360.0], [0.0, 0.0, 1.0]])
+CAMS = (estim.Camera.look_at(K, (2.0, 0.0, 2.0), (0.0, 0.0, 0.8), (1280, 720), name="a"),
+        estim.Camera.look_at(K, (-2.0, 0.5, 2.2), (0.0, 0.3, 0.8), (1280, 720), name="b"))
+X0 = np.array([0.05, -1.2, 1.0, 0.2, 4.0, 1.0])       # [p_world [m], v_world [m/s]]: bounces at t = 0.337 s
+T_S = np.arange(0.0, 0.5, 1.0 / 100.0)
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    """The rig, pixel and point detection files of one flight, and its true states and bounce."""
+    folder = tmp_path_factory.mktemp("track")
+    model = BallisticModel(table=estim.Table.level(TABLE_Z_M))
+    states = np.array([model.propagate_state(X0, t) for t in T_S])
+    bounce = model.bounce_events(X0, T_S[-1])[0]
+    rng = np.random.default_rng(0)
+    rig = estim.Rig(list(CAMS))
+    uv = np.stack([c.project(states[:, :3]) for c in CAMS], axis=1) + 0.5 * rng.standard_normal((T_S.size, 2, 2))
+    uv[3, 1] = np.nan                                                      # a frame camera b missed
+    save_rig(rig, folder / "rig.toml")
+    save_detections(PixelDetections.from_track(rig, estim.PixelTrack(T_S, uv)), folder / "pixels.csv")
+    points = states[:, :3] + 0.003 * rng.standard_normal((T_S.size, 3))
+    save_detections(PointDetections({"": estim.PointTrack(T_S, points)}), folder / "points.csv")
+    return folder, states, bounce
+
+
+def _run(capsys, argv):
+    status = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return status, out.out, out.err
+
+
+def _position_errors_m(out, states):
+    t_true = {round(t, 6): s for t, s in zip(T_S, states)}
+    return np.array([np.linalg.norm(np.array(s["p_world"]) - t_true[round(s["t_s"], 6)][:3]) for s in out["states"]])
+
+
+def test_batch_through_the_bounce_with_json_and_recording(flight, tmp_path, capsys):
+    folder, states, bounce = flight
+    status, printed, err = _run(capsys, ["track", "--rig", folder / "rig.toml", "--detections", folder / "pixels.csv",
+                                         "--table", f"z={TABLE_Z_M}", "--plane", "y=1.0", "--json", tmp_path / "t.json",
+                                         "--rrd", tmp_path / "t.rrd"])
+    assert status == 0, err
+    assert "gtsam_bounce (batch" in printed and "bounce t = 0.33" in printed
+    out = json.loads((tmp_path / "t.json").read_text())
+    assert {"states", "bounces", "crossing", "time_offsets_s", "time_offsets_sd_s", "estimator", "flags", "info",
+            "rig", "n_frames"} <= set(out)
+    assert out["estimator"] == "gtsam_bounce" and out["rig"] == ["a", "b"] and out["n_frames"] == T_S.size
+    assert out["time_offsets_s"] == {"a": 0.0, "b": 0.0} and out["time_offsets_sd_s"] == {"a": 0.0, "b": 0.0}
+    assert len(out["states"]) == T_S.size
+    s = out["states"][0]
+    assert set(s) == {"t_s", "p_world", "v_world", "cov"} and np.array(s["cov"]).shape == (6, 6)
+    assert _position_errors_m(out, states).max() < 0.01
+    seen = [b for b in out["bounces"] if not b["predicted"]]
+    assert len(seen) == 1 and abs(seen[0]["t_s"] - bounce.t_rel_s) < 3e-3
+    assert np.linalg.norm(np.array(seen[0]["p_world"]) - bounce.z_before[:3]) < 0.01
+    assert np.array(seen[0]["cov_p"]).shape == (3, 3)
+    c = out["crossing"]
+    assert set(c) >= {"t_s", "p_world", "cov_p"} and c["p_world"][1] == pytest.approx(1.0, abs=1e-6)
+
+    from estim.recording import entity_data_rows
+
+    rows = entity_data_rows(tmp_path / "t.rrd")
+    assert rows["/world/a/image/detection"] >= T_S.size - 1 and rows["/world/b/image/detections"] == 1
+    assert rows["/world/estimate/path"] == 1 and rows["/world/estimate/bounces"] == 1
+    assert rows["/world/estimate/ball"] == T_S.size and rows["/world/table"] == 1
+
+
+def test_causal_estimator_reports_the_filtered_states(flight, tmp_path, capsys):
+    folder, states, _ = flight
+    status, printed, err = _run(capsys, ["track", "--rig", folder / "rig.toml", "--detections", folder / "pixels.csv",
+                                         "--estimator", "ekf_bounce", "--table", f"z={TABLE_Z_M}", "--quiet",
+                                         "--json", tmp_path / "c.json"])
+    assert status == 0, err
+    assert printed.strip() == f"wrote {tmp_path / 'c.json'}"
+    out = json.loads((tmp_path / "c.json").read_text())
+    assert out["estimator"] == "ekf_bounce" and out["causal"] is True
+    assert 40 <= len(out["states"]) < T_S.size                 # none before the filter initialises
+    assert _position_errors_m(out, states)[10:].max() < 0.01
+
+
+def test_point_detections_need_no_rig(flight, tmp_path, capsys):
+    folder, states, _ = flight
+    status, _, err = _run(capsys, ["track", "--detections", folder / "points.csv", "--sigma-m", "0.003",
+                                   "--table", f"z={TABLE_Z_M}", "--json", tmp_path / "p.json"])
+    assert status == 0, err
+    out = json.loads((tmp_path / "p.json").read_text())
+    assert out["estimator"] == "gtsam_bounce" and out["rig"] == [] and out["time_offsets_s"] == {}
+    assert _position_errors_m(out, states).max() < 0.01
+
+
+def test_cameras_off_by_a_fraction_of_a_frame_share_frames(flight, tmp_path, capsys):
+    """Camera b's stamps 2 ms late (a fifth of a frame): the same frames, the stamps of camera a."""
+    folder, _, _ = flight
+    det = estim.io.load_detections(folder / "pixels.csv")
+    a, b = det.cameras
+    late = PixelDetections((a, type(b)(b.name, b.t_s + 0.002, b.uv_px)))
+    save_detections(late, tmp_path / "late.csv")
+    status, _, err = _run(capsys, ["track", "--rig", folder / "rig.toml", "--detections", tmp_path / "late.csv",
+                                   "--estimator", "lsq", "--json", tmp_path / "l.json", "--quiet"])
+    assert status == 0, err
+    out = json.loads((tmp_path / "l.json").read_text())
+    assert out["n_frames"] == T_S.size and out["estimator"] == "lsq"
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--estimator", "nope"], "estimator must be one of"),
+    (["--estimator", "gtsam_bounce"], "--estimator gtsam_bounce tracks through a bounce: give the table, --table"),
+    (["--time-offsets", "estimate"], "estimating the clock offsets between cameras is not available yet"),
+    (["--table", "y=0.76"], "--table must be z=VALUE"),
+    (["--table", "z=high"], "--table z= must be a number"),
+    (["--plane", "w=1"], "--plane must be x=VALUE or y=VALUE or z=VALUE"),
+    (["--sigma-px", "-1"], "--sigma-px must be > 0"),
+    (["--sigma-m", "0.01"], "--sigma-m and --shot are for 3-D point detections"),
+    (["--estimator", "kf", "--table", "z=0.76"], "kf"),
+])
+def test_bad_arguments_are_one_line_errors(flight, tmp_path, capsys, extra, message):
+    folder, _, _ = flight
+    status, _, err = _run(capsys, ["track", "--rig", folder / "rig.toml", "--detections", folder / "pixels.csv",
+                                   "--json", tmp_path / "x.json", *extra])
+    assert status == 2 and err.startswith("estim: error: ") and message in err and err.count("\n") == 1, err
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_missing_files_and_existing_outputs(flight, tmp_path, capsys):
+    folder, _, _ = flight
+    status, _, err = _run(capsys, ["track", "--rig", folder / "rig.toml", "--detections", tmp_path / "none.csv"])
+    assert status == 2 and "none.csv" in err
+    status, _, err = _run(capsys, ["track", "--detections", folder / "pixels.csv"])
+    assert status == 2 and "give the cameras' calibration, --rig FILE" in err
+    (tmp_path / "old.json").write_text("precious")
+    status, _, err = _run(capsys, ["track", "--rig", folder / "rig.toml", "--detections", folder / "pixels.csv",
+                                   "--json", tmp_path / "old.json"])
+    assert status == 2 and "already exists; add --force" in err
+    assert (tmp_path / "old.json").read_text() == "precious"
