@@ -152,7 +152,7 @@ def track_flight(spec: Any, sensor: Any, track: PixelTrack | PointTrack, *, plan
             crossing = est.crossing(plane)
         except GeometryError as exc:
             note = str(exc)
-    return FlightTrack(est, tuple(states), bool(spec.online), int(len(t_s)), crossing, note)
+    return FlightTrack(est, tuple(states), bool(spec.online), len(t_s), crossing, note)
 
 
 # ------------------------------------------------------------------------------------------- the report

@@ -234,8 +234,15 @@ def _write_recording(outputs: Outputs, path: Path, rig, track, flight, table, pl
     import rerun as rr
     import rerun.blueprint as rrb
 
-    from estim.recording import (default_blueprint, estimate_color, log_ground_grid, log_rig, log_trajectory,
-                                 recording_to, workspace_bounds)
+    from estim.recording import (
+        default_blueprint,
+        estimate_color,
+        log_ground_grid,
+        log_rig,
+        log_trajectory,
+        recording_to,
+        workspace_bounds,
+    )
     from estim.recording.blueprints import collapsed_panels, workspace_eye
     from estim.recording.scene import log_frame, log_plane
     from estim.recording.series import log_pixel_series
@@ -244,7 +251,7 @@ def _write_recording(outputs: Outputs, path: Path, rig, track, flight, table, pl
     t_frames = np.asarray(track.t_s, dtype=float)
     ahead = [b.t_s for b in flight.estimate.bounces] + ([flight.crossing.t_s] if flight.crossing is not None else [])
     t_end = min(max([float(t_frames[-1])] + ahead) + 0.05, float(t_frames[-1]) + PATH_AHEAD_S)
-    t_path, p_path = _flight_path(flight, float(t_frames[0]), t_end)
+    _, p_path = _flight_path(flight, float(t_frames[0]), t_end)
     t_states = np.array([s.t_s for s in flight.states])
     p_states = np.array([s.mean[:3] for s in flight.states]).reshape(-1, 3)
     pts = [p_path]
