@@ -13,7 +13,8 @@ Columns may come in any order; names are exact (units in the name: ``t_s`` is
 seconds, ``x_m`` metres). Rows of one camera (or shot) must have strictly
 increasing ``t_s``. A CSV is UTF-8, with or without a byte-order mark, LF or CRLF.
 Every problem (an empty file, a wrong or mixed-unit header, a missing or
-non-finite value, a repeated or out-of-order row, an unknown camera) raises
+non-finite value, a repeated or out-of-order row, an unknown camera, a shot of a points
+file spanning over 100 m, so not in metres) raises
 `estim.errors.DatasetError` naming the file and the line (CSV; the header is
 line 1) or row (Parquet, from 1).
 """
@@ -43,6 +44,7 @@ PIXEL_COLUMNS = ("t_s", "camera", "u_px", "v_px")
 POINT_COLUMNS = ("t_s", "x_m", "y_m", "z_m")
 OPTIONAL = {"pixels": ("sigma_px",), "points": ("shot_id",)}
 MAX_DETECTION_FILE_BYTES = 2 * 1024**3
+MAX_FLIGHT_SPAN_M = 100.0  # a points file's shot larger than this is not in metres (millimetres, most likely)
 # A column that names a quantity of the layouts in another unit (t_ms, x_mm, u, ...).
 _UNIT = re.compile(r"(t|time|x|y|z|u|v|sigma)(_[a-z]+)?\Z")
 
@@ -309,6 +311,13 @@ def load_detections(path: str | os.PathLike[str], rig: Rig | None = None) -> Pix
     layout = _layout(path, header)
     if layout == "points":
         groups = _grouped(path, header, rows, "shot_id", ("x_m", "y_m", "z_m"))
+        for g, (_, v, wheres) in groups.items():
+            span = float(np.max(np.ptp(np.array(v), axis=0)))
+            if span > MAX_FLIGHT_SPAN_M:
+                what = f"shot {g!r}" if g else "the flight"
+                raise DatasetError(f"{path}: {what} (from {wheres[0]}) spans {span:g} m in x_m, y_m, z_m; a ball "
+                                   f"flight spans at most {MAX_FLIGHT_SPAN_M:g} m: are the coordinates in "
+                                   f"millimetres? points files hold metres")
         return PointDetections({g: PointTrack(np.array(t), np.array(v)) for g, (t, v, _) in groups.items()}, path)
     sigma = "sigma_px" in header
     groups = _grouped(path, header, rows, "camera", ("u_px", "v_px", "sigma_px") if sigma else ("u_px", "v_px"))

@@ -28,6 +28,9 @@ MM = 1e-3  # [m / mm]
 PREDICTORS = ("Physics-only", "Hybrid-GP", "End-to-End GP")
 STATUSES = ("ok", "no_z_e_crossing_after_bounce", "no_bounce")
 CORNERS = ("top_left", "top_right", "bottom_right", "bottom_left")
+MAX_SPAN_M = 100.0  # a shot (or the table) larger than this is not in millimetres
+MAX_FRAME_GAP_S = 1.0  # a gap between a shot's frames larger than this is not in seconds
+MAX_SHOT_S = 60.0  # nor is a shot longer than this
 
 _HEADERS = {
     "trajectories.csv": ["shot_id", "t_s", "x_mm", "y_mm", "z_mm"],
@@ -161,7 +164,7 @@ def _read_csv(root: Path, name: str) -> list[dict[str, str]]:
             except StopIteration:
                 raise DatasetError(f"{path} is empty") from None
             if header != _HEADERS[name]:
-                raise DatasetError(f"{path}: header {header} != expected {_HEADERS[name]}")
+                raise DatasetError(f"{path}: header {header} != expected {_HEADERS[name]}{_unit_hint(header, name)}")
             rows = []
             for line_no, row in enumerate(reader, start=2):
                 if len(row) != len(header):
@@ -172,6 +175,35 @@ def _read_csv(root: Path, name: str) -> list[dict[str, str]]:
     except csv.Error as exc:
         raise DatasetError(f"{path}, near line {line_no + 1}: not valid CSV ({exc})") from None
     return rows
+
+
+def _unit_hint(header: list[str], name: str) -> str:
+    """What a header that differs from the expected one only in its columns' units declares."""
+    expected = _HEADERS[name]
+    if len(header) != len(expected):
+        return ""
+    diffs = [(h, e) for h, e in zip(header, expected, strict=True) if h != e]
+    stem = [(h.rsplit("_", 1), e.rsplit("_", 1)) for h, e in diffs]
+    if not diffs or any(len(h) != 2 or len(e) != 2 or h[0] != e[0] for h, e in stem):
+        return ""
+    got = sorted({h[1] for h, _ in stem})
+    want = sorted({e[1] for _, e in stem})
+    return (f" (its {', '.join(h for h, _ in diffs)} declare {'/'.join(got)}; this format holds "
+            f"{'/'.join(want)}: convert the file)")
+
+
+def _plausible(sid: str, t_s: FloatArray, p_m: FloatArray) -> None:
+    """Refuse a shot whose size or clock cannot be millimetres and seconds."""
+    span = float(np.max(np.ptp(p_m, axis=0))) if p_m.shape[0] else 0.0
+    if span > MAX_SPAN_M:
+        raise DatasetError(f"trajectories.csv: {sid} spans {span:g} m (x_mm, y_mm, z_mm read as millimetres); "
+                           f"a ball flight spans at most {MAX_SPAN_M:g} m: are the coordinates in another unit?")
+    gap = float(np.max(np.diff(t_s))) if t_s.shape[0] > 1 else 0.0
+    length = float(t_s[-1] - t_s[0]) if t_s.shape[0] else 0.0
+    if gap > MAX_FRAME_GAP_S or length > MAX_SHOT_S:
+        raise DatasetError(f"trajectories.csv: t_s of {sid} has frames up to {gap:g} s apart, {length:g} s in all "
+                           f"(at most {MAX_FRAME_GAP_S:g} s and {MAX_SHOT_S:g} s): are the times in milliseconds? "
+                           f"t_s must be in seconds")
 
 
 def _number(row: dict[str, str], field: str, *, empty_ok: bool = False) -> float:
@@ -212,7 +244,10 @@ def load_table_tennis(root: str | Path | None = None) -> TableTennisFlights:
     ------
     DatasetError
         A file is missing, has a wrong header, a non-numeric or non-finite cell, a shot
-        whose row count differs from ``n_frames``, times that do not increase, an unknown
+        whose row count differs from ``n_frames``, times that do not increase, a shot that
+        cannot be millimetres and seconds (spanning over 100 m, frames over 1 s apart or
+        over 60 s in all: another unit, most likely; a header declaring other units is
+        named as such), an unknown
         fold, predictor or status, or published rows that disagree with the shot index.
     """
     if root is not None and (isinstance(root, bool) or not isinstance(root, (str, os.PathLike))):
@@ -253,6 +288,7 @@ def load_table_tennis(root: str | Path | None = None) -> TableTennisFlights:
                                f"n_frames = {n}")
         if not (np.diff(rows[:, 0]) > 0).all():
             raise DatasetError(f"trajectories.csv: t_s of {sid} does not strictly increase")
+        _plausible(sid, rows[:, 0], rows[:, 1:] * MM)
         shots.append(Shot(sid, PointTrack(rows[:, 0], rows[:, 1:] * MM), used, fold))
 
     corner_rows = _read_csv(root, "table_corners.csv")
@@ -261,6 +297,10 @@ def load_table_tennis(root: str | Path | None = None) -> TableTennisFlights:
         raise DatasetError(f"table_corners.csv: corners {names} != {list(CORNERS)}")
     by_name = {r["corner"]: r for r in corner_rows}
     corners = np.array([[_number(by_name[c], f) for f in ("x_mm", "y_mm", "z_mm")] for c in CORNERS]) * MM
+    if float(np.max(np.ptp(corners, axis=0))) > MAX_SPAN_M:
+        raise DatasetError(f"table_corners.csv: the corners span {float(np.max(np.ptp(corners, axis=0))):g} m "
+                           f"(x_mm, y_mm, z_mm read as millimetres); a table spans a few metres: are they in "
+                           f"another unit?")
 
     errors = _read_csv(root, "crossing_errors.csv")
     latency = _read_csv(root, "latency.csv")

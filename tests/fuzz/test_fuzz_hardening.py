@@ -152,3 +152,77 @@ def test_back_project_refuses_a_depth_behind_the_camera_or_not_finite(depth):
     with pytest.raises(InvalidInputError, match="depth_m"):
         cam.back_project(np.array([[160.0, 120.0], [10.0, 20.0]]), depth)
     np.testing.assert_allclose(cam.back_project((160.0, 120.0), 2.0), [0.0, 0.0, 2.0])
+
+
+# ---------------------------------------------------------------------- recorded flights: units
+def _points_csv(tmp_path, header: str, scale: float, shot: bool = True):
+    t = np.arange(30) * 0.008
+    rows = [header]
+    for sid in ("a", "b"):
+        for ti in t:
+            xyz = np.array([0.1 * ti, -1.4 + 5.0 * ti, 0.4 + ti - 4.9 * ti ** 2]) * scale
+            rows.append(f"{ti:.4f}," + ",".join(f"{c:.6f}" for c in xyz) + (f",{sid}" if shot else ""))
+        if not shot:
+            break
+    path = tmp_path / "points.csv"
+    path.write_text("\n".join(rows) + "\n", encoding="utf-8")
+    return path
+
+
+def test_a_points_file_in_millimetres_is_refused(tmp_path):
+    from estim.errors import DatasetError
+    from estim.io.detections import load_detections
+
+    ok = load_detections(_points_csv(tmp_path, "t_s,x_m,y_m,z_m,shot_id", 1.0))
+    assert ok.shot_ids == ("a", "b")
+    with pytest.raises(DatasetError, match=r"shot 'a' .*spans .* m.*millimetres"):
+        load_detections(_points_csv(tmp_path, "t_s,x_m,y_m,z_m,shot_id", 1000.0))
+    with pytest.raises(DatasetError, match=r"the flight .*spans .* m.*millimetres"):
+        load_detections(_points_csv(tmp_path, "t_s,x_m,y_m,z_m", 1000.0, shot=False))
+    with pytest.raises(DatasetError, match=r"other units: \['x_mm', 'y_mm', 'z_mm'\]"):   # a declared unit
+        load_detections(_points_csv(tmp_path, "t_s,x_mm,y_mm,z_mm,shot_id", 1000.0))
+
+
+def _table_tennis_copy(tmp_path, edit):
+    import shutil
+
+    from estim.io.flights import default_root
+
+    root = tmp_path / "data"
+    shutil.copytree(default_root(), root)
+    path = root / "trajectories.csv"
+    lines = path.read_text(encoding="utf-8").splitlines()
+    path.write_text("\n".join([edit(lines[0], True)] + [edit(x, False) for x in lines[1:]]) + "\n", encoding="utf-8")
+    return root
+
+
+def _scaled(column: int, factor: float, shot: str = "shot_0000"):
+    def edit(line: str, header: bool) -> str:
+        if header or not line.startswith(shot + ","):
+            return line
+        f = line.split(",")
+        f[column] = f"{float(f[column]) * factor:.4f}"
+        return ",".join(f)
+    return edit
+
+
+@pytest.mark.parametrize("column, factor, match", [
+    (3, 1000.0, r"shot_0000 spans .* m .*another unit"),       # micrometres under y_mm
+    (1, 1000.0, r"t_s of shot_0000 .*milliseconds"),           # milliseconds under t_s
+])
+def test_table_tennis_flights_in_another_unit_are_refused(tmp_path, column, factor, match):
+    from estim.errors import DatasetError
+    from estim.io.flights import load_table_tennis
+
+    with pytest.raises(DatasetError, match=match):
+        load_table_tennis(_table_tennis_copy(tmp_path, _scaled(column, factor)))
+
+
+def test_table_tennis_header_in_metres_names_the_unit(tmp_path):
+    from estim.errors import DatasetError
+    from estim.io.flights import load_table_tennis
+
+    def to_m(line: str, header: bool) -> str:
+        return line.replace("_mm", "_m") if header else line
+    with pytest.raises(DatasetError, match=r"x_m, y_m, z_m declare m; this format holds mm"):
+        load_table_tennis(_table_tennis_copy(tmp_path, to_m))
