@@ -52,6 +52,7 @@ from estim import Camera
 from estim.errors import InvalidInputError
 from estim.evaluation.sweep import SweepPoint, SweepResult, ThrowSummary, summarise_point
 from estim.io.atomic import atomic_output, check_output_path
+from estim.io.dataset import MAX_FRAMES
 from estim.parallel import ExecutorSpec, parallel_map
 from estim.typing import FloatArray
 from estim.validation import as_choice, as_float, as_int
@@ -95,10 +96,16 @@ def with_baseline(scenario: Scenario, baseline_m: float) -> Scenario:
 
 
 def with_rate(scenario: Scenario, rate_hz: float) -> Scenario:
-    """The scenario at `rate_hz`, keeping the time of its last frame."""
+    """The scenario at `rate_hz`, keeping the time of its last frame (at most
+    `estim.io.dataset.MAX_FRAMES` frames, else `InvalidInputError`)."""
     rate_hz = as_float(rate_hz, "rate_hz", positive=True)
     window_s = (scenario.n_frames - 1) * scenario.frame_period_s
-    n_frames = max(2, math.floor(window_s * rate_hz + 1e-9) + 1)
+    frames = window_s * rate_hz + 1e-9
+    if not frames < MAX_FRAMES:  # before any simulation: a rate of 1e9 Hz would run for ever
+        raise InvalidInputError(f"rate_hz = {rate_hz:g} makes {frames:.3g} frames over the scenario's "
+                                f"{window_s:g} s observation window; at most {MAX_FRAMES} frames "
+                                f"(estim.io.dataset.MAX_FRAMES), so rate_hz <= {(MAX_FRAMES - 1) / window_s:g}")
+    n_frames = max(2, math.floor(frames) + 1)
     return dataclasses.replace(scenario, frame_period_s=1.0 / rate_hz, n_frames=n_frames)
 
 

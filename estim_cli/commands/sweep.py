@@ -38,6 +38,9 @@ def parse_grid(specs: list[str], parameters: tuple[str, ...]) -> dict[str, list[
         name, sep, values = spec.partition("=")
         if not sep or name not in parameters:
             raise EstimError(f"--vary must be NAME=V1,V2,... with NAME one of {', '.join(parameters)}, got {spec!r}")
+        if name in grid:
+            raise EstimError(f"--vary {name} is given twice; give each parameter once, with all its values "
+                             f"(--vary {name}=V1,V2,...)")
         try:
             grid[name] = [float(v) for v in values.split(",")]
         except ValueError:

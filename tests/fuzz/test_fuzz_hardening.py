@@ -226,3 +226,37 @@ def test_table_tennis_header_in_metres_names_the_unit(tmp_path):
         return line.replace("_mm", "_m") if header else line
     with pytest.raises(DatasetError, match=r"x_m, y_m, z_m declare m; this format holds mm"):
         load_table_tennis(_table_tennis_copy(tmp_path, to_m))
+
+
+# ---------------------------------------------------------------------- estim sweep
+def test_a_frame_rate_beyond_the_frame_limit_is_refused_before_simulating():
+    from estim.io.dataset import MAX_FRAMES
+    from sim.scenario import load_scenario
+    from sim.sweep import run_sweep, with_rate
+
+    tennis = load_scenario("tennis")
+    with within(20), pytest.raises(InvalidInputError, match=f"rate_hz = 1e.09 makes .* at most {MAX_FRAMES}"):
+        run_sweep(tennis, {"rate_hz": [60.0, 1e9]}, 1)
+    assert with_rate(tennis, 240.0).n_frames < MAX_FRAMES
+
+
+def test_cli_sweep_refuses_a_huge_rate_a_repeated_vary_and_bad_counts(capsys):
+    from estim_cli import main
+
+    with within(60):
+        assert main(["sweep", "tennis", "--vary", "rate_hz=1e9", "--throws", "1", "--quiet"]) != 0
+    assert "rate_hz" in capsys.readouterr().err
+    assert main(["sweep", "tennis", "--vary", "sigma_px=1", "--vary", "sigma_px=2", "--throws", "1",
+                 "--quiet"]) != 0
+    assert "--vary sigma_px is given twice" in capsys.readouterr().err
+    with within(60):
+        assert main(["sweep", "tennis", "--vary", "latency_s=-0.01", "--throws", "1", "--quiet"]) != 0
+    assert "latency_s must be >= 0" in capsys.readouterr().err
+    for throws in ("2.5", "0", "-1"):
+        with within(60):
+            try:
+                code = main(["sweep", "tennis", "--vary", "sigma_px=1", "--throws", throws, "--quiet"])
+            except SystemExit as exc:   # argparse's usage error
+                code = exc.code
+        assert code != 0
+        assert "throws" in capsys.readouterr().err
