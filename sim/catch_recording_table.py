@@ -28,6 +28,7 @@ from estim.recording.estimates import (
     EstimateSeries,
     ellipse_points,
     log_estimate_series,
+    plane_axes_label,
     plane_view_half_width_mm,
     zoom_half_width_mm,
 )
@@ -142,7 +143,8 @@ def record_table_catch(path: Path | None, scenario: Scenario, results: list[Catc
     centre = plane_view_mm(plane, crossing)[0]
     blueprint = catch_blueprint(scenario.rig, bounds=bounds, plane_view=(centre, plane_view_half_width_mm(radius)),
                                 zoom_half_width_mm=zoom, error_range_mm=2.0 * zoom, arm=True,
-                                estimators=[s.name for s in series])
+                                estimators=[s.name for s in series],
+                                plane_axes=plane_axes_label(scenario.catch_plane))
     names = "-".join(r.estimator for r in results)
     with recording_to(path, spawn=spawn, overwrite=overwrite, recording_id=f"catch-{scenario.name}-seed{first.seed}-"
                       f"{names}", blueprint=blueprint) as rec:

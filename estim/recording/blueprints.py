@@ -115,6 +115,7 @@ def catch_blueprint(
     error_range_mm: float | None = 100.0,
     arm: bool = False,
     estimators: Sequence[str] = (),
+    plane_axes: str = "(y, z)",
 ) -> rrb.Blueprint:
     """The layout of `estim catch` and `estim compare`: the 3-D workspace with the cameras' images under
     it; the catch-plane view (y, z) [mm], the crossing error [mm] (and the arm's distance to its target,
@@ -132,6 +133,8 @@ def catch_blueprint(
         Upper end of the crossing-error axis [mm] (early frames are metres off); None: automatic.
     arm : bool
         Add the tab with the arm's distance to its target [mm] (``plots/arm_to_target_mm``).
+    plane_axes : str
+        The catch-plane view's axes in world terms (`estimates.plane_axes_label`; "(y, z)" for x = const).
     estimators : names of the estimators recorded
         More than `LEGEND_MAX_ROWS` of them: the crossing error is split in one plot for the
         gravity-only estimators and one for those with drag or spin, each taller, with its
@@ -149,7 +152,7 @@ def catch_blueprint(
 
     grid, zoom_grid = f"- /{PLANE_VIEW_ENTITY}/grid/**", f"- /{PLANE_VIEW_ENTITY}/zoom_grid/**"
     plane: rrb.View | rrb.Horizontal = rrb.Spatial2DView(
-        origin=PLANE_VIEW_ENTITY, name="catch plane (y, z) mm, 3σ", contents=["$origin/**", zoom_grid],
+        origin=PLANE_VIEW_ENTITY, name=f"catch plane {plane_axes} mm, 3σ", contents=["$origin/**", zoom_grid],
         visual_bounds=framed(float(plane_view[1]) if plane_view is not None else 0.0))
     if plane_view is not None and zoom_half_width_mm is not None:
         zoom = rrb.Spatial2DView(origin=PLANE_VIEW_ENTITY, name=f"zoom ±{zoom_half_width_mm:g} mm",

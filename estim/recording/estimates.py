@@ -198,6 +198,16 @@ def log_estimate_series(
         _log_plane_estimates(rec, plane, series, n_sigma, throw)
 
 
+def plane_axes_label(plane: Plane) -> str:
+    """The catch-plane view's axes as world axes, e.g. "(y, z)" for x = const and "(-x, z)" for
+    y = const (`Plane.basis`; a basis vector off the world axes is named by its largest part)."""
+    names = []
+    for b in plane.basis().T:
+        i = int(np.argmax(np.abs(b)))
+        names.append(("-" if b[i] < 0 else "") + "xyz"[i] + ("" if abs(abs(b[i]) - 1.0) < 1e-6 else "~"))
+    return f"({names[0]}, {names[1]})"
+
+
 def plane_view_mm(plane: Plane, p_world: ArrayLike) -> FloatArray:
     """Catch-plane view coordinates (N, 2) [mm] of world points (N, 3): ``(1e3 a, -1e3 b)`` with
     (a, b) the in-plane coordinates (`Plane.basis`; (y, z) for x = const), so that +z is up."""

@@ -26,6 +26,7 @@ from estim.recording.estimates import (
     EstimateSeries,
     log_estimate_series,
     log_plane_view,
+    plane_axes_label,
     plane_view_half_width_mm,
     plane_view_mm,
     zoom_half_width_mm,
@@ -273,4 +274,4 @@ def _catch_layout(rig: StereoRig, plane: Plane, crossing: FloatArray, capture_ra
     # the error axis: the zoom's scale, so that the converged estimators are told apart (early frames run off)
     return catch_blueprint(rig, bounds=bounds, plane_view=(centre, plane_view_half_width_mm(capture_radius_m)),
                            zoom_half_width_mm=zoom, error_range_mm=2.0 * zoom, arm=arm,
-                           estimators=[s.name for s in estimates])
+                           estimators=[s.name for s in estimates], plane_axes=plane_axes_label(plane))
