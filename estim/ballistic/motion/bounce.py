@@ -5,8 +5,8 @@ contact, and give their 6 x 6 Jacobian d(v+, omega+)/d(v-, omega-); `in_world` a
 `jacobian_world` rotate them into world.
 
 **`PhysicalBounce`**: a rigid hollow sphere (I = 2/3 m r^2) hitting a rigid table, with
-normal restitution e and Coulomb friction mu (Nakashima et al. 2010, the impact model of
-table-tennis robots; docs/sources.md). The contact point slips at
+normal restitution e and Coulomb friction mu (the form of the impact model of Nakashima et
+al. 2010 used by table-tennis robots; docs/sources.md). The contact point slips at
 
     u = v_t + omega x (-r n) = (v_x - r w_y, v_y + r w_x)                      (1)
 
@@ -18,8 +18,8 @@ times it, and stops the slip if that is enough (rolling):
     omega+ = omega + 3/(2 r) (-n x (v_t+ - v_t))                               (3)
 
 (2/5 = the slip removed in full: d u = (1 + 1/(2/3)) d v_t.) The defaults: e = 0.89, the
-middle of the 0.86-0.92 measured at MPI; mu = 0.25 (Nakashima et al. 2010), which gives the
-tangential factor v_t+/v_t of 0.68-0.72 measured at MPI for a spinless ball at their typical
+middle of the 0.86-0.92 measured in the MPI table-tennis robot work; mu = 0.25, which gives
+a spinless ball the tangential factor v_t+/v_t of 0.68-0.72 measured there at a typical
 incidence (|v_z| about 3 m/s, |v_t| 4.5-5.5 m/s).
 
 **`LinearBounce`**: the learned linear map of Achterhold et al. 2023 with an offset, in the
