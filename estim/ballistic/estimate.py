@@ -111,7 +111,8 @@ class BallisticEstimate:
         outlier policy refused or flagged) and "reinitialised" (restarts);
         others e.g. "iterations", "final_error", "nis_mean".
     flags : tuple of str
-        Warnings that make the estimate doubtful (e.g. "few_frames", "outliers").
+        Warnings that make the estimate doubtful (e.g. "few_frames", "outliers",
+        "inconsistent": a batch solution whose residuals the noise cannot explain).
     spin_radps : array, shape (3,) or None
         Estimated spin omega in world [rad/s] (None when not estimated).
     anchors : tuple of Anchor

@@ -180,9 +180,21 @@ def bounce_start(sensor: object, frames: list[Frame], model: BallisticModel, lay
                 best = found
         if best is not None:
             result = refine_through_bounce(sensor, frames, model, layout, prior, best[1], best[2])
-            if result is not None:
+            if result is not None and not _bounces_before(model, layout, result, frames[0].t_s):
                 return result
     return None
+
+
+def _bounces_before(model: BallisticModel, layout: ParamLayout, result: InitResult, t_first_s: float) -> bool:
+    """Whether the fitted flight, carried back to the first frame and forward again, bounces before
+    its reference: then the fit went past an earlier bounce (a later candidate, the first one
+    missed) on a path that meets the table one way and not the other (at its edge, or through a
+    rolling bounce's inverse), and a batch graph started from it does not converge."""
+    span = t_first_s - result.t_ref_s
+    if span >= 0.0:
+        return False
+    x_first = model.trajectory(result.x, np.array([span]), layout, jacobian=False)[0][0]
+    return bool(model.bounce_events(x_first, -span - 1e-9, layout))
 
 
 def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: object, cam_index: int,

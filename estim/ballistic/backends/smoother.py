@@ -51,6 +51,7 @@ GN_RELATIVE_TOL = 1e-9        # Gauss-Newton stops when the error falls by less 
 GN_STEP_TOL = 1e-6            # ... or after a step with no entry longer [m, m/s, 1/m, rad/s]: convergence is
                               # quadratic near the optimum, so the gap left is far smaller than the step
 CONTINUATION_Q_M2PS3 = 0.1     # first-stage process noise when parameters are estimated [m^2/s^3]
+INCONSISTENT_SIGMAS = 20.0      # the "inconsistent" flag: chi-square this many sigmas over its dof
 BATCH_CARRY_SPAN_S = 2.0        # batch start carried in one vectorised pass up to this span [s]
 
 
@@ -201,7 +202,8 @@ def estimate_gtsam(
         The smoothed state at the last used frame with its marginal covariance;
         info {"iterations", "initial_error", "final_error", "n_factors",
         "outliers_rejected", "reinitialised"}; flags "few_frames",
-        "not_converged", "outliers".
+        "not_converged", "outliers", "many_outliers", "inconsistent" (a chi-square far
+        beyond its degrees of freedom: the solver stayed in a wrong basin).
     """
     return estimate_gtsam_resumable(sensor, track, model=model, layout=layout, prior=prior,
                                     process_noise_q=process_noise_q, robust=robust, policy=policy)[0]
@@ -331,6 +333,9 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
         flags.append("few_frames")
     if not converged:
         flags.append("not_converged")
+    n_rows = int(sum(int(r.sum()) for r in rows))
+    if _inconsistent(errors["final"], n_rows, layout.dim):
+        flags.append("inconsistent")
     n_obs_flagged = _observations_flagged(sensor, flagged) + n_pre
     many, share = outlier_flags(n_obs_flagged, n_observations)
     flags.extend(many)
@@ -389,6 +394,14 @@ def _carried(model: BallisticModel, layout: ParamLayout, x_ref: FloatArray, t_re
         x, t = model.propagate_state(x, t_s[i] - t, layout), t_s[i]
         out[i] = x
     return out  # type: ignore[return-value]
+
+
+def _inconsistent(final_error: float, n_rows: int, dim: int) -> bool:
+    """A solution far beyond what the noise explains: twice gtsam's error (the chi-square) over its
+    degrees of freedom by more than `INCONSISTENT_SIGMAS` standard deviations (a start in the wrong
+    basin that the solver could not leave, not a few outliers)."""
+    dof = max(n_rows - dim, 1)
+    return not 2.0 * final_error <= dof + INCONSISTENT_SIGMAS * math.sqrt(2.0 * dof)
 
 
 def _observations_flagged(sensor: SensorModel, flagged: BoolArray) -> int:
