@@ -30,11 +30,11 @@ from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.motion import DEFAULT_G
 from estim.ballistic.motion.bounce import BounceModel, LinearBounce, PhysicalBounce
 from estim.ballistic.motion.table import Table
-from estim.ballistic.priors import ParamPrior
 from estim.ballistic.parts import Backend, Gater, Initiator, Motion, RestartPolicy, Restarts
+from estim.ballistic.priors import ParamPrior
 from estim.ballistic.registry import BatchTracker, CausalEstimator, EstimatorSpec
-from estim.ballistic.tracker import Tracker
 from estim.ballistic.sensors import PixelModel, PointModel
+from estim.ballistic.tracker import Tracker
 
 __all__ = [
     "BATCH_METHODS",

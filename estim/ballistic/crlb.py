@@ -64,8 +64,7 @@ def fisher_information(
         if not np.isfinite(J).all():
             raise GeometryError(f"the true ball is behind a camera at t = {t:.3f} s; mark that frame as not detected")
         H = J @ Phi[:3]
-        frame = Frame(float(t), np.zeros(3) if cov_world is None else np.zeros(3),
-                      None if cov_world is None else cov_world[k])
+        frame = Frame(float(t), np.zeros(3), None if cov_world is None else cov_world[k])
         R = sensor.noise_cov(frame, mask)
         info += H.T @ np.linalg.solve(R, H)
     return info
@@ -200,9 +199,9 @@ def crlb_crossing(
     """
     if not isinstance(plane, Plane):
         raise InvalidInputError(f"plane must be an estim.Plane, got {type(plane).__name__}")
-    t, model, layout, x_aug, cov, t0 = _bound(sensor, t_s, state_true, sigma_px, g, drag_k_per_m, estimate_drag,
-                                              spin_radps, magnus_k, estimate_spin, detected, cov_world, t_state_s,
-                                              prior, table)
+    t, model, _, x_aug, cov, t0 = _bound(sensor, t_s, state_true, sigma_px, g, drag_k_per_m, estimate_drag,
+                                         spin_radps, magnus_k, estimate_spin, detected, cov_world, t_state_s,
+                                         prior, table)
     return crossing_of_state(model, t0, x_aug, cov, plane, after_t_s=float(t[0]))
 
 

@@ -26,13 +26,12 @@ from typing import Any
 import numpy as np
 
 from estim.ballistic.crossing import MAX_HORIZON_S, Crossing, crossing_of_state
-from estim.ballistic.motion.events import BounceEvent
 from estim.ballistic.models import BallisticModel, ParamLayout
+from estim.ballistic.motion.events import BounceEvent
 from estim.errors import InvalidInputError
 from estim.geometry.plane import Plane
 from estim.typing import FloatArray
 from estim.validation import as_float, readonly_copy
-
 
 BOUNCE_LOOKAHEAD_S = 1.0    # [s] after the estimate's time, `bounces` also predicts
 MAX_BOUNCES = 8

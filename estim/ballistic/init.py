@@ -21,8 +21,8 @@ model's exact Jacobians; a single linear solve for the gravity-only model).
 from __future__ import annotations
 
 import itertools
-from typing import Any
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 

@@ -73,7 +73,7 @@ def _image_bounces(t: FloatArray, q: FloatArray, every_gap: bool = False) -> lis
     if n < 2 * MIN_SIDE_FRAMES:
         return []
     dt = float(np.median(np.diff(t)))
-    m = max(MIN_SIDE_FRAMES + 1, int(round(SIDE_SPAN_S / dt)) if dt > 0 else 0)
+    m = max(MIN_SIDE_FRAMES + 1, round(SIDE_SPAN_S / dt) if dt > 0 else 0)
     jump = np.zeros(n)
     fits: dict[int, tuple[FloatArray, FloatArray, float]] = {}
     for k in range(MIN_SIDE_FRAMES - 1, n - MIN_SIDE_FRAMES):
@@ -353,7 +353,7 @@ def _refine_layout(sensor: object, frames: list[Frame], model: BallisticModel, l
     z = np.array([sensor.flat(f) for f in frames])
     used = np.isfinite(z)
     sigma = sensor.noise_scale()
-    n, dim = len(frames), layout.dim
+    dim = layout.dim
     mean_p, cov_p = prior.mean(layout), prior.cov(layout)
     W_p = np.linalg.inv(cov_p) if dim > 6 else np.zeros((0, 0))
 

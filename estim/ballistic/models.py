@@ -40,6 +40,7 @@ from estim.ballistic.motion import (
     FULL_DIM,
     STATE_DIM,
     acceleration,
+    events,
     full_jacobian,
     initial_phi,
     rk4_one,
@@ -47,7 +48,6 @@ from estim.ballistic.motion import (
     rk4_step,
     step_count,
 )
-from estim.ballistic.motion import events
 from estim.ballistic.motion.table import Table
 from estim.errors import InvalidInputError
 from estim.linalg import skew

@@ -24,7 +24,6 @@ and estimate drag and spin: ``<backend>_drag_spin_bounce``.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from collections.abc import Sequence
@@ -185,9 +184,9 @@ def evaluate_flight(throw: object, scenario: Scenario, specs: Sequence[registry.
     t_cut, z_cut = t_all[cut], z_all[cut]
     truth_plane = np.asarray(throw.p_plane_world, dtype=np.float64)
     state0 = np.concatenate([throw.p0_world, throw.v0_world])
-    bound_opts = dict(drag_k_per_m=scenario.ball.drag_k_per_m, estimate_drag=True,
-                      spin_radps=np.asarray(throw.spin_radps, dtype=np.float64), magnus_k=scenario.ball.magnus_k,
-                      estimate_spin=True, t_state_s=0.0, prior=prior_of(scenario), table=scenario.table)
+    bound_opts = {"drag_k_per_m": scenario.ball.drag_k_per_m, "estimate_drag": True,
+                  "spin_radps": np.asarray(throw.spin_radps, dtype=np.float64), "magnus_k": scenario.ball.magnus_k,
+                  "estimate_spin": True, "t_state_s": 0.0, "prior": prior_of(scenario), "table": scenario.table}
     sigma = max(scenario.noise.sigma_px, 0.1)
     one_group = z_all.shape[1] == 1
     seen_cut = np.isfinite(z_cut).all(axis=-1)

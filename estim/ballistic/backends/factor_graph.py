@@ -63,9 +63,9 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import K, P, V, W, X
 
+from estim.ballistic.backends.gtsam_sensors import robust_noise
 from estim.ballistic.models import BallisticModel, ParamLayout, process_noise
 from estim.ballistic.priors import DEFAULT_PRIOR, ParamPrior
-from estim.ballistic.backends.gtsam_sensors import robust_noise
 from estim.linalg import cholesky3_upper, solve_upper3
 from estim.typing import FloatArray
 

@@ -32,8 +32,8 @@ from gtsam.symbol_shorthand import K, P, V, W
 
 from estim.ballistic.backends import factor_graph as fg
 from estim.ballistic.backends.gtsam_sensors import SensorFactors
-from estim.ballistic.capabilities import check_robust
 from estim.ballistic.backends.warm_start import filtered_start, gravity_start
+from estim.ballistic.capabilities import check_robust
 from estim.ballistic.estimate import Anchor, BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy, gate_against_start, outlier_flags
 from estim.ballistic.init import InitResult, initial_trajectory

@@ -132,7 +132,7 @@ def test_propagation_through_a_bounce_and_its_jacobian(truth):
     assert len(found) == 2                                   # two bounces in 0.75 s
     for e in found:
         assert TABLE.gap(e.z_before[:3]) == pytest.approx(0.0, abs=1e-9) and e.z_before[5] < 0 < e.z_after[5]
-    x1, J = model.propagate_state_jacobian(X0, 0.4, LAYOUT)
+    _, J = model.propagate_state_jacobian(X0, 0.4, LAYOUT)
     Jn = _numeric_jacobian(lambda x: model.propagate_state(x, 0.4, LAYOUT), X0)
     assert np.abs(J - Jn).max() < 1e-5 * max(1.0, np.abs(Jn).max())
     spinless = np.concatenate([X0[:7], np.zeros(3)])          # its bounce slides: it runs backwards too
@@ -201,7 +201,7 @@ def test_online_through_the_bounce(truth, method):
 
 
 def test_one_camera_batch_is_near_its_bound(truth):
-    model, states, _ = truth
+    _, states, _ = truth
     rig = estim.Rig([CAMS[0]])
     bound = estim.crlb_track(rig, T, X0[:6], 1.0, drag_k_per_m=0.12, estimate_drag=True, spin_radps=X0[7:],
                              magnus_k=KM, estimate_spin=True, table=TABLE, prior=PRIOR)
@@ -234,8 +234,7 @@ def test_a_camera_that_sees_the_ball_only_after_the_bounce(truth):
 
 def test_the_crossing_after_the_bounce(truth):
     model, states, found = truth
-    plane = estim.Plane.y_equals(0.5) if hasattr(estim.Plane, "y_equals") else estim.Plane(np.array([0, 0.5, 0]),
-                                                                                         np.array([0, 1.0, 0]))
+    plane = estim.Plane(np.array([0.0, 0.5, 0.0]), np.array([0.0, 1.0, 0.0]))
     uv = _pixels(states, CAMS, 0.5, 6)
     cut = T < found[0].t_rel_s + 0.05
     est = estim.estimate_ballistic(estim.Rig(list(CAMS)), estim.PixelTrack(T[cut], uv[cut]), "gtsam", sigma_px=0.5,
@@ -270,8 +269,8 @@ def test_names_round_trip_with_bounce():
 
 
 def test_crlb_track_shrinks_with_more_cameras(truth):
-    kw = dict(drag_k_per_m=0.12, estimate_drag=True, spin_radps=X0[7:], magnus_k=KM, estimate_spin=True,
-              table=TABLE, prior=PRIOR)
+    kw = {"drag_k_per_m": 0.12, "estimate_drag": True, "spin_radps": X0[7:], "magnus_k": KM, "estimate_spin": True,
+          "table": TABLE, "prior": PRIOR}
     one = estim.crlb_track(estim.Rig([CAMS[0]]), T, X0[:6], 1.0, **kw)
     two = estim.crlb_track(estim.Rig(list(CAMS)), T, X0[:6], 1.0, **kw)
     assert two.rmse_m < one.rmse_m and one.cov_p.shape == (len(T), 3, 3)
@@ -282,7 +281,7 @@ def test_crlb_track_shrinks_with_more_cameras(truth):
 
 def test_event_step_reports_no_event_in_free_flight():
     z = np.array([0.0, 0.0, 2.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-    z1, J, e = events.step(z, 0.01, TABLE, jacobian=True)
+    _, J, e = events.step(z, 0.01, TABLE, jacobian=True)
     assert e is None and J.shape == (10, 10)
 
 
