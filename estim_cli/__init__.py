@@ -11,6 +11,9 @@
     estim bench estimators [--json OUT]               cost per update, batch smoothing growth
     estim bench jacnet [--json OUT]                   Jacobian-network lookup, fit and storage
     estim bench geometry [--json OUT]                 camera model and triangulation vs OpenCV
+    estim bench bounce [--json OUT]                   tracking through a bounce: update and batch cost
+    estim track --rig FILE... --detections FILE [--estimator E] [--table z=Z] [--plane y=Y] [--json OUT] [--rrd OUT]
+                                                      one flight of your own detections: trajectory, bounces, crossing
     estim catch [--scenario S] [--estimator E] [--seed N] [--throws N] [--json OUT] [--rrd OUT] [--spawn]
                                                       the closed loop: catch a thrown ball with the arm
     estim design rig [--scenario S] [--cameras N] [--objective O] [--region BOX] [--json OUT] [--out RIG] [--rrd OUT]
@@ -28,8 +31,8 @@
     estim demo [--out-dir out]                        the main job: `estim catch` of lund2002 into out/
 
 A package of its own, beside `estim` and `sim`: `estim` never imports the simulator, and
-the commands that need only `estim` (`flights`, `bench estimators`, `bench geometry`,
-`bench jacnet`) import neither `sim` nor pybullet; the others import `sim` when they run.
+the commands that need only `estim` (`flights`, `track`, `bench estimators`, `bench geometry`,
+`bench jacnet`, `bench bounce`) import neither `sim` nor pybullet; the others import `sim` when they run.
 Modules: `app` (the parser and `main`), `args` (the parser class and the arguments several
 commands share), `outputs` (output files checked before a run, staged, published on
 success) and `commands` (one module per command, each thin over library calls).

@@ -16,8 +16,8 @@ contact plane: the ray through its image there meets the plane at the ball's cen
        e_j . (tau v + tau^2 / 2 a) = e_j . (c - P_b)                                          (1)
 
 4. the state at the bounce is then (P_b, v) with the drag and the spin at their prior means
-   (the incoming side's acceleration is too noisy to read a spin from), carried back to the last
-   frame before the bounce: every frame lies within a short flight of it, before or after;
+   (the incoming side's acceleration is too noisy to read a spin from), carried back to the frame
+   before the last one before the bounce: every frame lies within a short flight of it;
 5. Gauss-Newton (Levenberg-damped) on the reprojection error of every frame through the full
    model with the table, over [p, v] at that frame and the estimated parameters, with their
    priors.
@@ -49,6 +49,7 @@ MAX_SPEED_MPS = 25.0         # [m/s] the line search's stretch: no faster ball (
 SPEED_SEARCH_STEPS = 17     # per pass of the line search (two passes: coarse, then fine)
 DENSE_GAP_S = 0.02          # [s] frames closer than this place the contact well enough by the image curves
 SCORE_SPAN_S = 0.2          # [s] each side of the bounce: the frames a candidate start is scored on
+BOUNCE_BEFORE_TOL_S = 0.01  # [s] a bounce this close before the reference is the reference's own
 CHI2_SIGMAS = 6.0           # a start's chi-square may exceed its dof by this many standard deviations
 MAX_SPIN_RADPS = 1200.0     # a start's spin is clipped here (about 190 rev/s, beyond any stroke)
 
@@ -191,10 +192,12 @@ def _bounces_before(model: BallisticModel, layout: ParamLayout, result: InitResu
     missed) on a path that meets the table one way and not the other (at its edge, or through a
     rolling bounce's inverse), and a batch graph started from it does not converge."""
     span = t_first_s - result.t_ref_s
-    if span >= 0.0:
+    if span >= -BOUNCE_BEFORE_TOL_S:
         return False
     x_first = model.trajectory(result.x, np.array([span]), layout, jacobian=False)[0][0]
-    return bool(model.bounce_events(x_first, -span - 1e-9, layout))
+    # (the reference sits a frame before its bounce: a bounce met carrying forward within
+    # BOUNCE_BEFORE_TOL_S of it is that bounce, reached a step sooner)
+    return bool(model.bounce_events(x_first, -span - BOUNCE_BEFORE_TOL_S, layout))
 
 
 def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: object, cam_index: int,
@@ -227,9 +230,9 @@ def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: objec
         incoming = _side_fit(before, cam, cam_index, p_b, t_b, gravity - k_drag * float(np.linalg.norm(v)) * v)
         if incoming is None:
             return None
-    # the reference: the last frame before the bounce (a state at the contact plane would bounce
-    # at once on one side of it and not on the other as the fit moves it)
-    t_ref = seen[k].t_s
+    # the reference: the frame before the last one before the bounce (a state at or just inside the
+    # contact plane bounces at once carried forward and not carried back, and a fit moves it there)
+    t_ref = seen[max(k - 1, 0)].t_s
     free = model.with_table(None)
     params = np.concatenate([[k_drag] if layout.drag else [], prior.spin_mean_radps if layout.spin else []])
 

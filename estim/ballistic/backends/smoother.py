@@ -80,6 +80,12 @@ def _gauss_newton(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
     convergence tolerance, so its Bayes tree, linearised one step before the solution, gives the
     solution's covariance (`_root_covariance`) without another elimination.
     """
+    with np.errstate(over="ignore", invalid="ignore"):     # a diverging step is refused below (not finite)
+        return _gauss_newton_steps(graph, initial, ordering)
+
+
+def _gauss_newton_steps(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
+                        ordering: gtsam.Ordering) -> tuple[gtsam.Values, int, float, object] | None:
     values = initial
     e0 = e = float(graph.error(values))
     try:
