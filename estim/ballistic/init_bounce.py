@@ -49,6 +49,7 @@ MAX_SPEED_MPS = 25.0         # [m/s] the line search's stretch: no faster ball (
 SPEED_SEARCH_STEPS = 17     # per pass of the line search (two passes: coarse, then fine)
 DENSE_GAP_S = 0.02          # [s] frames closer than this place the contact well enough by the image curves
 SCORE_SPAN_S = 0.2          # [s] each side of the bounce: the frames a candidate start is scored on
+GOOD_FIT_SIGMAS = 2.0       # a spin hypothesis fitting this well ends the search
 BOUNCE_BEFORE_TOL_S = 0.01  # [s] a bounce this close before the reference is the reference's own
 CHI2_SIGMAS = 6.0           # a start's chi-square may exceed its dof by this many standard deviations
 MAX_SPIN_RADPS = 1200.0     # a start's spin is clipped here (about 190 rev/s, beyond any stroke)
@@ -295,13 +296,16 @@ def refine_through_bounce(sensor: object, frames: list[Frame], model: BallisticM
     that took the wrong one drifts off as the window grows. So the spin starts from
     `SPIN_STARTS` hypotheses (the given one, top- and backspin, and sidespin either way, at
     twice the prior's spread), each carried through the windows while it passes the gate;
-    the one that fits the whole track best is kept (`spin_starts` False: `x`'s spin only, for a
+    the one that fits the whole track best is kept (the search ends at a fit within
+    `GOOD_FIT_SIGMAS` of its degrees of freedom) (`spin_starts` False: `x`'s spin only, for a
     start that has seen the bounce, a filter's)."""
     best: InitResult | None = None
     for x0 in (_spin_starts(x, layout, prior, model.table.normal) if spin_starts else [x]):
         result = _windows(sensor, frames, model, layout, prior, x0, t_ref_s)
         if result is not None and (best is None or result.chi2_fit < best.chi2_fit):
             best = result
+            if _passes(sensor, frames, layout, result.chi2_fit, GOOD_FIT_SIGMAS):
+                break                      # a fit the noise explains: the other hypotheses cannot beat it much
     return best
 
 
@@ -342,11 +346,12 @@ def _windows(sensor: object, frames: list[Frame], model: BallisticModel, layout:
     return result if result is not None and _passes(sensor, frames, layout, result.chi2_fit) else None
 
 
-def _passes(sensor: object, frames: list[Frame], layout: ParamLayout, chi2: float) -> bool:
-    """The fit's chi-square within `CHI2_SIGMAS` standard deviations of its degrees of freedom."""
+def _passes(sensor: object, frames: list[Frame], layout: ParamLayout, chi2: float,
+            sigmas: float = CHI2_SIGMAS) -> bool:
+    """The fit's chi-square within `sigmas` standard deviations of its degrees of freedom."""
     n_obs = int(np.isfinite(np.array([sensor.flat(f) for f in frames])).sum())
     dof = max(n_obs - layout.dim, 1)
-    return math.isfinite(chi2) and chi2 <= dof + CHI2_SIGMAS * math.sqrt(2.0 * dof)
+    return math.isfinite(chi2) and chi2 <= dof + sigmas * math.sqrt(2.0 * dof)
 
 
 def _refine_layout(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
