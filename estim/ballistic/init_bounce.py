@@ -47,6 +47,7 @@ CONTACT_SEARCH_STEPS = 9     # contact times tried across the frame gap of a can
 SPEED_SEARCH_MPS = 8.0       # [m/s] either way along the least-seen velocity direction, when no speed fits
 MAX_SPEED_MPS = 25.0         # [m/s] the line search's stretch: no faster ball (strokes reach about 20 m/s)
 SPEED_SEARCH_STEPS = 17     # per pass of the line search (two passes: coarse, then fine)
+FALLBACK_GAPS = 6            # dense frames: the gaps of largest jump tried when no candidate fits
 DENSE_GAP_S = 0.02          # [s] frames closer than this place the contact well enough by the image curves
 SCORE_SPAN_S = 0.2          # [s] each side of the bounce: the frames a candidate start is scored on
 GOOD_FIT_SIGMAS = 2.0       # a spin hypothesis fitting this well ends the search
@@ -162,8 +163,11 @@ def bounce_start(sensor: object, frames: list[Frame], model: BallisticModel, lay
     q = np.array([f.z.reshape(n_cams, 2)[c_best] for f in seen])
     tried = set()
     sparse_track = float(np.median(np.diff(t))) > DENSE_GAP_S
-    for k, t_b, q_b, c1, c2, t_mid in _image_bounces(t, q) + (_image_bounces(t, q, every_gap=True)
-                                                              if sparse_track else []):
+    # the candidates, then (should none fit) the other gaps by their jump: every one at a sparse
+    # rate, the largest `FALLBACK_GAPS` at a dense one
+    fallback = _image_bounces(t, q, every_gap=True)
+    for k, t_b, q_b, c1, c2, t_mid in _image_bounces(t, q) + (fallback if sparse_track
+                                                              else fallback[:FALLBACK_GAPS]):
         if k in tried:
             continue
         tried.add(k)
