@@ -120,7 +120,9 @@ def test_ctrl_c_on_a_cli_run_leaves_no_output_and_no_worker(tmp_path):
 
     out = tmp_path / "catch.json"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen([sys.executable, "-m", "estim_cli", "catch", "--scenario", "tennis", "--throws", "40",
+    # 400 throws: far more than the run can finish before the signal, however quick the machine
+    # (40 took under 4 s on a quiet one, and the signal came after the run)
+    proc = subprocess.Popen([sys.executable, "-m", "estim_cli", "catch", "--scenario", "tennis", "--throws", "400",
                              "--analytic", "--workers", "2", "--json", str(out)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, text=True)
     workers: list[psutil.Process] = []
