@@ -13,7 +13,13 @@ lund2002 rig, 30 ms frames, sigma 0.5 px (what the issue's figures use). Rows:
 - batch smoothing of one 20-frame throw (kf/RTS, gtsam; pykalman's smoother),
   and its growth with 20 / 200 / 2000 frames, drag estimated too;
 - the efficiency of gtsam and kf on 3-D points (sigma 3 mm): crossing RMSE over
-  the Cramér-Rao bound of the same frames.
+  the Cramér-Rao bound of the same frames;
+- the kf against its peers doing the same work, medians of `PEER_PASSES` passes in the same
+  run: the point-sensor kf (`PointModel`) on the points filterpy gets, against filterpy's
+  predict + update (``kf_points_over_filterpy``); the pixel kf against `cv2.triangulatePoints`
+  of the frame plus filterpy's predict + update (``kf_pixels_over_cv2_filterpy``); and the
+  batch of one 20-frame throw at the median of 7 runs (``batch_gtsam_one_throw_ms``,
+  ``batch_kf_one_throw_ms``).
 """
 
 from __future__ import annotations
@@ -31,7 +37,7 @@ from estim.ballistic.sensors import Frame
 from estim.bench.report import BenchReport, BenchRow, machine_info
 from estim.bench.rig import THESIS_X0 as X0
 from estim.bench.rig import lund2002_rig
-from estim.bench.timing import best_of
+from estim.bench.timing import best_of, median_of
 
 PLANE = estim.Plane.x_equals(-3.0)
 ONLINE_TARGETS_US = {"kf": 60.0, "ekf": None, "ukf": 250.0, "isam2": 250.0, "fixed_lag": 250.0,
@@ -80,6 +86,68 @@ def _filterpy_alone(rig: estim.Rig, t: np.ndarray, tracks: list[np.ndarray]) -> 
             kf.update(pts[k].p_world, R=pts[k].R)
             costs.append(time.perf_counter() - t0)
     return float(np.median(costs))
+
+
+PEER_PASSES = 7
+
+
+def _kf_points(t: np.ndarray, points: list, sigma_m: float) -> float:
+    """Median update of the point-sensor kf (`PointModel`) fed the points (with their covariances)."""
+    costs = []
+    tracker = estim.OnlineTracker(estim.PointModel(sigma_m), "kf")
+    started = False
+    for ti, q in zip(t, points):
+        t0 = time.perf_counter()
+        est = tracker.update(ti, q.p_world, cov=q.R)
+        dt = time.perf_counter() - t0
+        if started:
+            costs.append(dt)
+        started = est is not None
+    return float(np.median(costs))
+
+
+def _cv2_filterpy(rig: estim.Rig, t: np.ndarray, uv: np.ndarray, R: np.ndarray) -> float:
+    """Median cost per frame of `cv2.triangulatePoints` of the frame's two pixels plus filterpy's
+    KalmanFilter [p, v, a_z] predict + update: the pixel kf's work done with the two libraries."""
+    import cv2
+    from filterpy.kalman import KalmanFilter
+
+    P1, P2 = (np.asarray(c.P, dtype=np.float64) for c in rig.cameras)
+    kf = KalmanFilter(dim_x=7, dim_z=3)
+    X = cv2.triangulatePoints(P1, P2, uv[0, 0].reshape(2, 1), uv[0, 1].reshape(2, 1))
+    kf.x = np.r_[(X[:3] / X[3]).ravel(), X0[3:], -9.82]
+    kf.P = np.diag([1e-4] * 3 + [1e-2] * 3 + [0.0])
+    kf.H = np.hstack([np.eye(3), np.zeros((3, 4))])
+    Q = np.zeros((7, 7))
+    costs = []
+    for k in range(1, len(t)):
+        t0 = time.perf_counter()
+        X = cv2.triangulatePoints(P1, P2, uv[k, 0].reshape(2, 1), uv[k, 1].reshape(2, 1))
+        kf.predict(F=gravity_state_transition(t[k] - t[k - 1]), Q=Q)
+        kf.update((X[:3] / X[3]).ravel(), R=R)
+        costs.append(time.perf_counter() - t0)
+    return float(np.median(costs))
+
+
+def _peer_rows(rig: estim.Rig, t: np.ndarray, tracks: list[np.ndarray], passes: int) -> list[BenchRow]:
+    """The kf against its peers doing the same work (module docstring), medians over `passes`."""
+    sensor = estim.PixelModel(rig, 0.5)
+    uv = tracks[0]
+    points = [sensor.point(Frame(float(ti), z)) for ti, z in zip(t, uv)]
+    R = points[len(points) // 2].R
+    sigma_m = float(np.sqrt(np.trace(R) / 3.0))
+    ours_pts = float(np.median([_kf_points(t, points, sigma_m) for _ in range(passes)]))
+    alone = float(np.median([_filterpy_alone(rig, t, [uv]) for _ in range(passes)]))
+    ours_px = float(np.median([_online_costs(rig, "kf", t, [uv]) for _ in range(passes)]))
+    peers_px = float(np.median([_cv2_filterpy(rig, t, uv, R) for _ in range(passes)]))
+    return [
+        BenchRow("kf_points_over_filterpy", ours_pts / alone, "x",
+                 f"PointModel kf {1e6 * ours_pts:.0f} us vs filterpy predict + update {1e6 * alone:.0f} us on the "
+                 f"same points, medians of {passes} passes (target <= 1.5)"),
+        BenchRow("kf_pixels_over_cv2_filterpy", ours_px / peers_px, "x",
+                 f"pixel kf {1e6 * ours_px:.0f} us vs cv2.triangulatePoints + filterpy {1e6 * peers_px:.0f} us per "
+                 f"frame, medians of {passes} passes (target <= 1.5)"),
+    ]
 
 
 def _pykalman(t: np.ndarray, points: np.ndarray, R: np.ndarray) -> tuple[float, float] | None:
@@ -150,6 +218,11 @@ def run_estimator_bench(quick: bool = False) -> BenchReport:
     for method in ("kf", "gtsam"):
         c = best_of(lambda m=method: estim.estimate_ballistic(rig, track, m), 3 if quick else 7)
         rows.append(BenchRow(f"batch {method!r}, one 20-frame throw", 1e3 * c, "ms", "target <= 1.5 ms"))
+    rows += _peer_rows(rig, t, tracks, 3 if quick else PEER_PASSES)
+    for method in ("gtsam", "kf"):
+        c = median_of(lambda m=method: estim.estimate_ballistic(rig, track, m), 7)
+        rows.append(BenchRow(f"batch_{method}_one_throw_ms", 1e3 * c, "ms",
+                             "one 20-frame throw, the median of 7 runs (target <= 1.5 ms)"))
     sizes = (20, 200) if quick else (20, 200, 2000)
     drag_model = estim.BallisticModel(9.82, 0.0204)
     for method, model in (("kf", gravity), ("gtsam", gravity), ("gtsam_drag", drag_model)):
