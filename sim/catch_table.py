@@ -5,7 +5,7 @@ On a scenario with a ``[table]`` the loop throws strokes (`StrokeDistribution.sa
 in a `TableTennisWorld` (table, net, the spinning ball and its bounce), with the arm standing
 behind the hitting plane (`sim.robot.table_tennis`). Its estimators must track through the
 bounce (``*_bounce`` names); they are configured as `estim compare` configures them on a
-table (`sim.table_tennis.compare._options`: the Magnus constant, drag and spin estimated
+table (`sim.table_tennis.compare.estimator_options`: the Magnus constant, drag and spin estimated
 with `prior_of`, the scenario's table and its bounce). The true crossing of the hitting
 plane, after the bounce, is the world's own: the same stroke simulated in a world without
 the arm (`true_flight`).
@@ -49,14 +49,14 @@ def check_table_estimator(scenario: Scenario, name: str) -> None:
 
 def make_table_tracker(scenario: Scenario, name: str) -> registry.CausalEstimator:
     """A fresh tracker `name` on a table scenario, configured as `estim compare` configures it
-    there (`sim.table_tennis.compare._options`): the ball's Magnus constant, drag and spin
+    there (`sim.table_tennis.compare.estimator_options`): the ball's Magnus constant, drag and spin
     estimated with `prior_of` where the name says so (the ball's drag constant otherwise), the
     scenario's table and its bounce."""
-    from sim.table_tennis.compare import _options
+    from sim.table_tennis.compare import estimator_options
 
     check_table_estimator(scenario, name)
     spec = registry.parse(name)
-    opts = _options(scenario)
+    opts = estimator_options(scenario)
     return spec.make_tracker(scenario.rig, sigma_px=opts["sigma_px"], g=opts["g"],
                              drag=None if spec.estimate_drag else scenario.ball.drag_k_per_m,
                              magnus_k=opts["magnus_k"], bounce=opts["bounce"], prior=opts["prior"])

@@ -72,7 +72,7 @@ _GROUND_THICKNESS_M = 0.01
 _GROUND_RGBA = (0.5, 0.5, 0.5, 1.0)  # grey: renders (127, 127, 127) in flat light
 
 
-def _check_rgb(rgb: object, name: str) -> tuple[int, int, int]:
+def check_rgb(rgb: object, name: str) -> tuple[int, int, int]:
     """Three integers in 0..255."""
     try:
         values = tuple(rgb)  # type: ignore[call-overload]
@@ -118,7 +118,7 @@ class BallSpec:
     def __post_init__(self) -> None:
         object.__setattr__(self, "diameter_m", as_positive(self.diameter_m, "BallSpec.diameter_m"))
         object.__setattr__(self, "mass_kg", as_positive(self.mass_kg, "BallSpec.mass_kg"))
-        object.__setattr__(self, "rgb", _check_rgb(self.rgb, "BallSpec.rgb"))
+        object.__setattr__(self, "rgb", check_rgb(self.rgb, "BallSpec.rgb"))
         object.__setattr__(self, "air_density_kgpm3", as_positive(self.air_density_kgpm3, "BallSpec.air_density_kgpm3"))
         cd = float(self.drag_coefficient)
         if not math.isfinite(cd) or cd < 0.0:

@@ -143,7 +143,9 @@ class TableTennisComparison:
                                | {"failed_share": clean(r.failed_share)} for r in self.results}}
 
 
-def _options(scenario: Scenario) -> dict:
+def estimator_options(scenario: Scenario) -> dict:
+    """The keyword arguments every estimator gets on a table-tennis scenario (module docstring):
+    its noise, gravity, the ball's Magnus constant, drag and spin estimated with `prior_of`, the table."""
     return {"sigma_px": max(scenario.noise.sigma_px, 0.1), "g": scenario.g, "magnus_k": scenario.ball.magnus_k,
             "drag": "estimate", "spin": "estimate", "bounce": scenario.table, "prior": prior_of(scenario)}
 
@@ -152,7 +154,7 @@ def _run(spec: registry.EstimatorSpec, scenario: Scenario, t_s: FloatArray, z: F
     """(estimate, per-frame filtered estimates or None, cost [ms]) of one estimator on the frames."""
     import estim
 
-    opts = _options(scenario)
+    opts = estimator_options(scenario)
     if spec.backend in registry.BATCH_BACKENDS and not spec.online:
         track = registry.track_of(t_s, z)
         t0 = time.perf_counter()

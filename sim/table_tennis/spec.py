@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from estim.ballistic.motion.bounce import PhysicalBounce
 from estim.ballistic.motion.table import Table
 from estim.errors import InvalidInputError
-from sim.world import BallSpec, _check_rgb
+from sim.world import BallSpec, check_rgb
 
 ITTF_SIZE_M = (2.74, 1.525)
 ITTF_HEIGHT_M = 0.76
@@ -86,8 +86,8 @@ class TableSpec:
         if self.top_thickness_m >= self.height_m:
             raise InvalidInputError("TableSpec.top_thickness_m must be less than height_m")
         object.__setattr__(self, "size_m", (length, width))
-        object.__setattr__(self, "rgb", _check_rgb(self.rgb, "TableSpec.rgb"))
-        object.__setattr__(self, "net_rgb", _check_rgb(self.net_rgb, "TableSpec.net_rgb"))
+        object.__setattr__(self, "rgb", check_rgb(self.rgb, "TableSpec.rgb"))
+        object.__setattr__(self, "net_rgb", check_rgb(self.net_rgb, "TableSpec.net_rgb"))
         self.bounce  # validates restitution and friction  # noqa: B018
 
     @property
