@@ -272,18 +272,18 @@ class BallisticEstimate:
         return refs[after]
 
     @cached_property
-    def _bounce_after_anchor(self) -> tuple[float, ...]:
-        """For each anchor, the time of the first bounce after it (inf if none before the next state)."""
-        out = []
+    def _events_after_anchor(self) -> tuple[list[BounceEvent], ...]:
+        """For each anchor, the bounces met carrying it forward to the next state (anchor or estimate)."""
         times = [a.t_s for a in self.anchors] + [self.t_s]
         layout = self.layout
-        for a, t_next in zip(self.anchors, times[1:]):
-            x = np.array(a.x)
-            if layout.drag:
-                x[6] = max(x[6], 0.0)
-            found = self.model.bounce_events(x, t_next - a.t_s, layout)
-            out.append(a.t_s + found[0].t_rel_s if found else np.inf)
-        return tuple(out)
+        return tuple(self.model.bounce_events(_clipped(a.x, layout), t_next - a.t_s, layout)
+                     for a, t_next in zip(self.anchors, times[1:]))
+
+    @property
+    def _bounce_after_anchor(self) -> tuple[float, ...]:
+        """For each anchor, the time of the first bounce after it (inf if none before the next state)."""
+        return tuple(a.t_s + found[0].t_rel_s if found else np.inf
+                     for a, found in zip(self.anchors, self._events_after_anchor))
 
     @cached_property
     def bounces(self) -> tuple[Bounce, ...]:
@@ -301,12 +301,11 @@ class BallisticEstimate:
         layout = ParamLayout.of_dim(mean.shape[0])
         refs = [(a.t_s, np.asarray(a.x), np.asarray(a.cov)) for a in self.anchors] + [(self.t_s, mean, cov)]
         out: list[Bounce] = []
-        for (t_a, x_a, _), (t_b, x_b, P_b) in zip(refs[:-1], refs[1:]):
+        for (t_a, _, _), (t_b, x_b, P_b), ahead in zip(refs[:-1], refs[1:], self._events_after_anchor):
             back = self.model.bounce_events(_clipped(x_b, layout), t_a - t_b, layout)
             if not back:
                 continue
             e = back[0]                                   # integrated backwards: z_before is just after contact
-            ahead = self.model.bounce_events(_clipped(x_a, layout), t_b - t_a, layout)
             z_in = ahead[0].z_before if ahead else e.z_after
             out.append(_bounce_of(e, t_b, layout, P_b, z_in=z_in, z_out=e.z_before, predicted=False))
         x, P = _clipped(mean, layout), cov

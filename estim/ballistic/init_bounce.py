@@ -32,6 +32,7 @@ import math
 import numpy as np
 
 from estim.ballistic.init import InitResult
+from estim.ballistic.init_pixels import ray_normals
 from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.priors import DEFAULT_PRIOR, ParamPrior
 from estim.ballistic.sensors.base import Frame
@@ -110,10 +111,7 @@ def _side_fit(frames: list[Frame], cam: object, cam_index: int, p_b: FloatArray,
         if not np.isfinite(q).all():
             continue
         tau = f.t_s - t_b
-        d = np.asarray(cam.ray_world(q), dtype=np.float64).reshape(3)
-        e1 = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
-        e1 /= np.linalg.norm(e1)
-        for e in (e1, np.cross(d, e1)):
+        for e in ray_normals(cam, q):
             if accel is None:
                 A.append(np.concatenate([tau * e, 0.5 * tau * tau * e]))
                 b.append(e @ (c - p_b))
@@ -137,10 +135,7 @@ def _weakest_velocity(frames: list[Frame], cam: object, cam_index: int, t_b: flo
         q = f.z.reshape(-1, 2)[cam_index]
         if not np.isfinite(q).all():
             continue
-        d = np.asarray(cam.ray_world(q), dtype=np.float64).reshape(3)
-        e1 = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
-        e1 /= np.linalg.norm(e1)
-        A += [(f.t_s - t_b) * e1, (f.t_s - t_b) * np.cross(d, e1)]
+        A += [(f.t_s - t_b) * e for e in ray_normals(cam, q)]
     return np.linalg.svd(np.array(A))[2][-1]
 
 

@@ -115,6 +115,15 @@ def _fixed_model(model: BallisticModel, layout: ParamLayout, prior: ParamPrior) 
     return model
 
 
+def ray_normals(cam: object, uv_px: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """e1, e2 of eq. (1): two unit vectors perpendicular to the ray through the pixel `uv_px` (2,)
+    [px] and to each other (the rows of the ray constraint d x (p - c) = 0 that count)."""
+    d = np.asarray(cam.ray_world(uv_px), dtype=np.float64).reshape(3)
+    e1 = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(d, e1)
+
+
 def linear_start(sensor: object, frames: list[Frame], t_ref_s: float, g: float) -> FloatArray | None:
     """Eq. (1): [p0, v0] (6,) at `t_ref_s` from every camera row of `frames`, or None if singular."""
     rig = sensor.rig
@@ -125,12 +134,8 @@ def linear_start(sensor: object, frames: list[Frame], t_ref_s: float, g: float) 
         for cam, q in zip(rig.cameras, uv):
             if not np.isfinite(q).all():
                 continue
-            d = np.asarray(cam.ray_world(q), dtype=np.float64).reshape(3)
             c = np.asarray(cam.c_world, dtype=np.float64)
-            e1 = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
-            e1 /= np.linalg.norm(e1)
-            e2 = np.cross(d, e1)
-            for e in (e1, e2):
+            for e in ray_normals(cam, q):
                 A.append(np.concatenate([e, tau * e]))
                 b.append(e @ c + 0.5 * g * tau * tau * e[2])
     if len(A) < 6:

@@ -356,8 +356,7 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         self._pending = (x, P, t, extra, False, self._counters())
 
     def _note_bounce(self, x: FloatArray, P: FloatArray, t: float) -> None:
-        """Keep an anchor when the ball bounced since the previous state: its velocity along the
-        table normal turned from down to up (no free flight does that). The anchor is the state
+        """Keep an anchor when the ball bounced since the previous state (`Table.bounced_between`). The anchor is the state
         of the frame before the previous one: the previous state's prediction may already have
         straddled the contact (a UKF's sigma points bounce or not, and its mean velocity mixes
         the two), the one before that was a full frame from it."""
@@ -365,8 +364,7 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         if table is None:
             return
         history = self._previous
-        if history and history[-1][2] < t and \
-                float(table.normal @ history[-1][0][3:6]) < 0.0 < float(table.normal @ x[3:6]):
+        if history and history[-1][2] < t and table.bounced_between(history[-1][0][3:6], x[3:6]):
             a = history[0]
             self._anchors = self._anchors + (Anchor(a[2], np.array(a[0]), np.array(a[1])),)
         self._previous = (history + ((x, P, t),))[-2:]

@@ -180,7 +180,7 @@ class SmootherBackend:
         self._factors.insert(values, k, x_pred)
         stamps = {X(k): frame.t_s, W(k): frame.t_s} if self._factors.per_frame else {X(k): frame.t_s}
         table = self.model.table
-        if table is not None and float(table.normal @ self._x_last[3:6]) < 0.0 < float(table.normal @ x_pred[3:6]):
+        if table is not None and table.bounced_between(self._x_last[3:6], x_pred[3:6]):
             self._relinearise_left = RELINEARIZE_AFTER_BOUNCE
         force = self._relinearise_left > 0
         self._relinearise_left = max(self._relinearise_left - 1, 0)

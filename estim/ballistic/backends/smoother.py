@@ -356,15 +356,14 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
 
 def _bounce_anchors(graph: gtsam.NonlinearFactorGraph, result: gtsam.Values, model: BallisticModel,
                     layout: ParamLayout, per_frame: bool, t_s: list[float]) -> tuple[Anchor, ...]:
-    """The smoothed state and its marginal at the last frame before each bounce (the ball's
-    velocity along the table normal turns from down to up between two frames): the anchors of
+    """The smoothed state and its marginal at the last frame before each bounce
+    (`Table.bounced_between` two frames): the anchors of
     `estimate.BallisticEstimate`."""
     if model.table is None:
         return ()
-    n = model.table.normal
-    vn = np.array([float(n @ result.atVector(V(k))) for k in range(len(t_s))])
+    v = [result.atVector(V(k)) for k in range(len(t_s))]
     out = []
-    for k in np.flatnonzero((vn[:-1] < 0.0) & (vn[1:] > 0.0)):
+    for k in (k for k in range(len(t_s) - 1) if model.table.bounced_between(v[k], v[k + 1])):
         keys = fg.covariance_keys(int(k), layout, per_frame)
         cov = fg.joint_marginal_covariance(graph, result, keys)
         out.append(Anchor(float(t_s[k]), fg.read_state(result, int(k), layout, per_frame), 0.5 * (cov + cov.T)))

@@ -185,6 +185,11 @@ class Table:
         """The ball centre's signed height above the contact plane [m] for points (..., 3) (0 at contact)."""
         return np.asarray(p_world, dtype=np.float64) @ self.normal - self.contact_offset_m
 
+    def bounced_between(self, v_before: ArrayLike, v_after: ArrayLike) -> bool:
+        """Whether a ball with velocity `v_before` [m/s] and later `v_after` bounced in between: its
+        velocity along the normal turned from into the table to away from it (no free flight does)."""
+        return float(self.normal @ np.asarray(v_before)) < 0.0 < float(self.normal @ np.asarray(v_after))
+
     def to_table(self, p_world: ArrayLike) -> FloatArray:
         """Points (..., 3) in the table frame [m]."""
         return (np.asarray(p_world, dtype=np.float64) - self.point_m) @ self.axes
