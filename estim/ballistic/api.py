@@ -37,6 +37,7 @@ flagged "outliers").
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -44,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from estim.ballistic import capabilities as caps
+from estim.ballistic.clock import DEFAULT_TIME_OFFSET_SD_S, TimeOffsets, check_clock, initial_time_offsets, shifted_track
 from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.models import DEFAULT_G, BallisticModel, ParamLayout, check_process_noise
@@ -222,6 +224,8 @@ def estimate_ballistic(
     prior: ParamPrior | None = None,
     policy: OutlierPolicy | None = None,
     bounce: Table | None = None,
+    time_offsets: object = None,
+    time_offset_sd_s: float = DEFAULT_TIME_OFFSET_SD_S,
 ) -> BallisticEstimate:
     """Estimate the ballistic state from a whole track (see the module docstring).
 
@@ -251,6 +255,13 @@ def estimate_ballistic(
         The table the ball bounces on (its bounce model inside): the estimate follows the
         flight through every bounce, its time found by the model (methods ekf, ukf, gtsam;
         the estimate's method gets ``_bounce``).
+    time_offsets : None, "zero", "estimate" or (n,) seconds
+        The cameras' clocks (`estim.ballistic.clock`: seconds added to each camera's stamps to
+        reach the first camera's clock). None / "zero": one shared clock. Known offsets: any
+        method. "estimate" (method gtsam): one offset per camera after the first, with the
+        prior N(0, `time_offset_sd_s`^2) and its covariance in ``est.time_offsets``.
+    time_offset_sd_s : float
+        Prior standard deviation of each estimated offset [s] (default 0.02).
 
     Raises
     ------
@@ -262,6 +273,29 @@ def estimate_ballistic(
     a = assemble(method, BATCH_METHODS, sensor, sigma_px=sigma_px, g=g, drag=drag, spin=spin, magnus_k=magnus_k,
                  robust=robust, process_noise_q=process_noise_q, prior=prior, policy=policy, bounce=bounce)
     a.sensor.frames(track)  # the track type must match the sensor
+    m = a.motion
+    clock = check_clock(time_offsets, time_offset_sd_s,
+                        a.sensor.n_cameras if isinstance(a.sensor, PixelModel) else None)
+    setup = None
+    if clock is not None and clock.estimate:
+        if a.backend != "gtsam":
+            raise InvalidInputError(f"time_offsets='estimate' is estimated by the factor graphs: use method 'gtsam' "
+                                    f"(batch) or an 'isam2' OnlineTracker, not {a.backend!r} (or give the offsets)")
+        from estim.ballistic.backends.clock_factors import ClockSetup
+
+        base = initial_time_offsets(a.sensor.rig, track, clock.prior_sd_s)
+        track, setup = shifted_track(track, base), ClockSetup(base, clock.prior_sd_s)
+    elif clock is not None:
+        track = shifted_track(track, clock.known_s)
+    est = _estimate(a, track, setup)
+    if clock is not None and not clock.estimate:
+        n = len(clock.known_s)
+        est = dataclasses.replace(est, time_offsets=TimeOffsets(a.sensor.rig.names, clock.known_s, np.zeros((n, n))))
+    return est
+
+
+def _estimate(a: Assembly, track: Any, clock: Any) -> BallisticEstimate:
+    """`estimate_ballistic` of checked arguments (`clock`: a `ClockSetup` for gtsam, or None)."""
     m = a.motion
     if _estimates_restitution(m.model) and a.backend != "gtsam":
         raise InvalidInputError(f"restitution='estimate' is estimated by the batch smoother: use method 'gtsam' "
@@ -283,7 +317,7 @@ def estimate_ballistic(
 
     def solve(model: BallisticModel) -> BallisticEstimate:
         return estimate_gtsam(a.sensor, track, model=model, layout=m.layout, prior=m.prior,
-                              process_noise_q=a.process_noise_q, robust=a.robust, policy=a.policy)
+                              process_noise_q=a.process_noise_q, robust=a.robust, policy=a.policy, clock=clock)
 
     if _estimates_restitution(m.model):
         from estim.ballistic.backends.bounce_parameters import estimate_restitution

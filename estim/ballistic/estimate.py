@@ -116,6 +116,9 @@ class BallisticEstimate:
         Estimated spin omega in world [rad/s] (None when not estimated).
     anchors : tuple of Anchor
         Earlier states, each before a bounce (module docstring); empty without a table.
+    time_offsets : estim.ballistic.clock.TimeOffsets or None
+        The cameras' clock offsets [s] with their covariance when they were estimated or given
+        (``time_offsets=`` of the estimators); None for one shared clock.
     """
 
     method: str
@@ -131,6 +134,7 @@ class BallisticEstimate:
     flags: tuple[str, ...] = ()
     spin_radps: FloatArray | None = None
     anchors: tuple[Anchor, ...] = ()
+    time_offsets: Any = None
 
     def __post_init__(self) -> None:
         mean = readonly_copy(self.mean)

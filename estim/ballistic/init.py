@@ -330,13 +330,19 @@ def initial_trajectory(sensor: Any, frames: list, model: BallisticModel, layout:
 
     Returns the result and the number of points the initialiser refused.
     Raises `InsufficientDataError` when no `policy.n_init_frames` frames agree.
-    One camera: the start from pixels alone (`init_pixels`).
+    One camera, or cameras that do not see the ball in the same frames: the start from pixels
+    alone (`init_pixels`).
     """
     from estim.ballistic.init_pixels import MIN_FRAMES, MIN_SPAN_S, PixelInitialiser
     from estim.ballistic.sensors import PixelModel
 
-    if isinstance(sensor, PixelModel) and sensor.n_cameras == 1:
-        if model.table is not None:
+    one_view = isinstance(sensor, PixelModel) and sensor.n_cameras == 1
+    if isinstance(sensor, PixelModel) and not one_view:
+        n_seen = [int(sensor.rows(f).sum()) // 2 for f in frames]
+        n_two = sum(n >= 2 for n in n_seen)
+        one_view = n_two < policy.n_init_frames and sum(n == 1 for n in n_seen) >= MIN_FRAMES
+    if one_view:      # one camera, or cameras that never see a frame together (clocks of their own)
+        if model.table is not None and sensor.n_cameras == 1:
             from estim.ballistic.init_bounce import bounce_start
 
             result = bounce_start(sensor, frames, model, layout, prior)

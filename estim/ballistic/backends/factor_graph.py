@@ -435,8 +435,12 @@ def covariance_keys(k: int, layout: ParamLayout, per_frame: bool = False) -> lis
     return [P(k), V(k)] + ([K(0)] if layout.drag else []) + ([W(k) if per_frame else W(0)] if layout.spin else [])
 
 
+_D_CHR = gtsam.Symbol(gtsam.symbol_shorthand.D(0)).chr()
+
+
 def key_dim(key: int) -> int:
-    return 1 if key == K(0) else 3
+    """The dimension of a batch graph's variable: 1 for the drag K(0) and a clock offset D(c), else 3."""
+    return 1 if key == K(0) or gtsam.Symbol(key).chr() == _D_CHR else 3
 
 
 def state_block(m_at: Callable[[int, int], FloatArray], keys: list[int]) -> FloatArray:

@@ -31,9 +31,11 @@ import numpy as np
 from gtsam.symbol_shorthand import K, P, V, W
 
 from estim.ballistic.backends import factor_graph as fg
+from estim.ballistic.backends.clock_factors import ClockFactors, ClockSetup
 from estim.ballistic.backends.gtsam_sensors import SensorFactors
 from estim.ballistic.backends.warm_start import filtered_start, gravity_start
 from estim.ballistic.capabilities import check_robust
+from estim.ballistic.clock import TimeOffsets
 from estim.ballistic.estimate import Anchor, BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy, gate_against_start, outlier_flags
 from estim.ballistic.init import InitResult, initial_trajectory
@@ -185,6 +187,7 @@ def estimate_gtsam(
     process_noise_q: float = 0.0,
     robust: str | None = None,
     policy: OutlierPolicy = OutlierPolicy(),
+    clock: ClockSetup | None = None,
 ) -> BallisticEstimate:
     """Batch factor-graph smoothing of a whole track (Gauss-Newton, or Levenberg-Marquardt).
 
@@ -201,6 +204,11 @@ def estimate_gtsam(
         Robust kernel on the measurement factors; observations whose residual
         fails the gate are then removed and the graph solved again.
     policy : OutlierPolicy
+    clock : ClockSetup, optional
+        Estimate the clock offsets of the rig's cameras after the first (`clock_factors`): the
+        track's frame times are already shifted by ``clock.base_s``; the estimate's
+        ``time_offsets`` holds the offsets with their covariance, and its state covariance
+        includes their uncertainty (the joint marginal).
 
     Returns
     -------
@@ -212,7 +220,7 @@ def estimate_gtsam(
         beyond its degrees of freedom: the solver stayed in a wrong basin).
     """
     return estimate_gtsam_resumable(sensor, track, model=model, layout=layout, prior=prior,
-                                    process_noise_q=process_noise_q, robust=robust, policy=policy)[0]
+                                    process_noise_q=process_noise_q, robust=robust, policy=policy, clock=clock)[0]
 
 
 @dataclass(frozen=True, eq=False)
@@ -238,7 +246,8 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
                              layout: ParamLayout = ParamLayout(), prior: ParamPrior | None = None,
                              process_noise_q: float = 0.0, robust: str | None = None,
                              policy: OutlierPolicy = OutlierPolicy(),
-                             resume: Resume | None = None) -> tuple[BallisticEstimate, Resume]:
+                             resume: Resume | None = None,
+                             clock: ClockSetup | None = None) -> tuple[BallisticEstimate, Resume]:
     """`estimate_gtsam`, with the consensus start of `resume` when it comes from the same
     track's first frames; also returns the `Resume` of this solve."""
     check_robust(robust)
@@ -269,6 +278,7 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
     # Initial values: the consensus state carried to every frame through the model; through a
     # bounce, a filter's states (`warm_start.filtered_start`).
     per_frame = fg.spin_per_frame(model, layout)
+    clock_factors = None if clock is None else ClockFactors(sensor, model, layout, per_frame, robust, clock)
     xs = None
     if model.table is not None and not getattr(start, "whole_track", False):
         fitted = filtered_start(sensor, frames, model, layout, prior, policy)
@@ -287,9 +297,16 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
         fg.insert_parameters(values, x_ref, ParamLayout(layout.drag, layout.spin and not per_frame))
         for f in fg.batch_dynamics_factors(np.diff([fr.t_s for fr in frames]), model, layout, q_m2ps3):
             graph.add(f)
-        for k, (frame, r) in enumerate(zip(frames, rows_used)):
-            for f in sensor_factors.factors(P(k), frame, r):
+        if clock_factors is not None:
+            for f in clock_factors.priors():
                 graph.add(f)
+            clock_factors.insert(values)
+        for k, (frame, r) in enumerate(zip(frames, rows_used)):
+            for f in sensor_factors.factors(P(k), frame, r if clock is None else clock.native_rows(r)):
+                graph.add(f)
+            if clock_factors is not None:
+                for f in clock_factors.batch(k, frame, r):
+                    graph.add(f)
             fg.insert_state(values, k, xs[k])
             if per_frame:
                 values.insert(W(k), np.array(xs[k][layout.spin_slice]))
@@ -317,9 +334,11 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
     errors: dict[str, float] = {}
     trees: dict[str, object] = {}
     ordering = _chain_ordering(len(frames), layout, per_frame)
+    if clock is not None:
+        ordering = gtsam.Ordering([ordering.at(i) for i in range(ordering.size())] + clock.keys)
     graph, values, result, iterations, converged = solve(rows)
     # Residual test of every observation at the solution (one policy, batch side).
-    flagged = _inconsistent_observations(sensor, frames, rows, result, layout, gates)
+    flagged = _inconsistent_observations(sensor, frames, rows, result, layout, gates, clock_factors, per_frame)
     n_flagged = int(flagged.sum())
     flags = []
     if n_flagged and robust is not None:
@@ -329,10 +348,14 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
     elif n_flagged:
         flags.append("outliers")
     n = len(frames) - 1
-    keys = fg.covariance_keys(n, layout, per_frame)
+    keys = fg.covariance_keys(n, layout, per_frame) + ([] if clock is None else clock.keys)
     cov = _root_covariance(trees["last"], keys) if trees["last"] is not None else None
     if cov is None:
         cov = fg.joint_marginal_covariance(graph, result, keys)
+    offsets = None
+    if clock is not None:
+        offsets = _time_offsets(sensor, result, clock, cov[layout.dim:, layout.dim:])
+        cov = cov[:layout.dim, :layout.dim]
     x = fg.read_state(result, n, layout, per_frame)
     anchors = _bounce_anchors(graph, result, model, layout, per_frame, [f.t_s for f in frames])
     if len(frames) < FEW_FRAMES:
@@ -350,8 +373,19 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
             "outliers_rejected": n_refused + start.n_outliers + n_obs_flagged, "reinitialised": 0,
             "n_rejected": n_refused + start.n_outliers + n_obs_flagged, "outlier_share": share}
     est = smoothed_estimate(Motion(model, layout).method_name("gtsam"), model, layout, frames[n].t_s, x, cov,
-                            frames[0].t_s, len(frames), info, tuple(flags), anchors)
+                            frames[0].t_s, len(frames), info, tuple(flags), anchors, offsets)
     return est, resume_out
+
+
+def _time_offsets(sensor: SensorModel, result: gtsam.Values, clock: ClockSetup, cov_s2: FloatArray) -> TimeOffsets:
+    """The estimated offsets (the reference camera's 0) and their joint covariance [s^2]."""
+    n = len(clock.base_s)
+    d = np.zeros(n)
+    c = np.zeros((n, n))
+    for i, key in zip(clock.cameras, clock.keys):
+        d[i] = result.atDouble(key)
+    c[1:, 1:] = 0.5 * (cov_s2 + cov_s2.T)
+    return TimeOffsets(tuple(sensor.rig.names), d, c)
 
 
 def _bounce_anchors(graph: gtsam.NonlinearFactorGraph, result: gtsam.Values, model: BallisticModel,
@@ -415,10 +449,18 @@ def _observations_flagged(sensor: SensorModel, flagged: BoolArray) -> int:
 
 
 def _inconsistent_observations(sensor: SensorModel, frames: list[Frame], rows: list[BoolArray],
-                               result: gtsam.Values, layout: ParamLayout, gates: dict[int, float]) -> BoolArray:
-    """Rows (N, dim) of observations whose whitened residual at the solution fails the chi-square gate."""
+                               result: gtsam.Values, layout: ParamLayout, gates: dict[int, float],
+                               clock: ClockFactors | None = None, per_frame: bool = False) -> BoolArray:
+    """Rows (N, dim) of observations whose whitened residual at the solution fails the chi-square gate
+    (a camera with an estimated clock offset: at the position carried by it)."""
     p = np.array([result.atPoint3(P(k)) for k in range(len(frames))])
     d2 = sensor.residual_chi2(frames, p)                                 # (N, n_groups)
+    if clock is not None:
+        states = np.array([fg.read_state(result, k, layout, per_frame) for k in range(len(frames))])
+        for c, key in zip(clock.setup.cameras, clock.setup.keys):
+            shift = clock.shift_s(c, result.atDouble(key))
+            p_c = np.array([clock.model.propagate_state(x, shift, layout)[:3] for x in states])
+            d2[:, c] = sensor.residual_chi2(frames, p_c)[:, c]
     used = np.array(rows)                                                # (N, dim)
     bad = np.zeros_like(used)
     for g, group in enumerate(sensor.groups):
@@ -431,10 +473,11 @@ def _inconsistent_observations(sensor: SensorModel, frames: list[Frame], rows: l
 
 def smoothed_estimate(method: str, model: BallisticModel, layout: ParamLayout, t_s: float, x: FloatArray, cov: FloatArray,
               t_first_s: float, n_frames: int, info: dict, flags: tuple[str, ...],
-              anchors: tuple[Anchor, ...] = ()) -> BallisticEstimate:
+              anchors: tuple[Anchor, ...] = (), time_offsets: TimeOffsets | None = None) -> BallisticEstimate:
     cov = 0.5 * (cov + cov.T)
     return BallisticEstimate(method, t_s, x[:6], cov[:6, :6], model,
                              drag_k_per_m=float(x[layout.k_index]) if layout.drag else None,
                              cov_full=cov if layout.dim > 6 else None, t_first_s=t_first_s, n_frames=n_frames,
                              info=info, flags=flags,
-                             spin_radps=np.array(x[layout.spin_slice]) if layout.spin else None, anchors=anchors)
+                             spin_radps=np.array(x[layout.spin_slice]) if layout.spin else None, anchors=anchors,
+                            time_offsets=time_offsets)
