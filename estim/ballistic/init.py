@@ -338,9 +338,12 @@ def initial_trajectory(sensor: Any, frames: list, model: BallisticModel, layout:
 
     one_view = isinstance(sensor, PixelModel) and sensor.n_cameras == 1
     if isinstance(sensor, PixelModel) and not one_view:
-        n_seen = [int(sensor.rows(f).sum()) // 2 for f in frames]
-        n_two = sum(n >= 2 for n in n_seen)
-        one_view = n_two < policy.n_init_frames and sum(n == 1 for n in n_seen) >= MIN_FRAMES
+        # Cameras on clocks of their own: each frame one camera. (A rig of which only one camera
+        # ever sees the ball stays an error: its other cameras are more likely wrong than absent.)
+        seen = np.array([sensor.rows(f)[::2] for f in frames]).reshape(len(frames), sensor.n_cameras)
+        n_seen = seen.sum(axis=1)
+        one_view = (n_seen >= 2).sum() < policy.n_init_frames and (n_seen == 1).sum() >= MIN_FRAMES \
+            and int(seen.any(axis=0).sum()) >= 2
     if one_view:      # one camera, or cameras that never see a frame together (clocks of their own)
         if model.table is not None and sensor.n_cameras == 1:
             from estim.ballistic.init_bounce import bounce_start

@@ -619,15 +619,22 @@ def test_bad_input_is_rejected(rig):
         tr.update(0.0, track.uv_px[1])
 
 
-@pytest.mark.parametrize("n_both", [0, 1])
-def test_too_few_stereo_frames(rig, n_both):
-    uv = np.array(_track(rig, X0).uv_px)
-    uv[n_both:, 1] = np.nan                    # camera b sees only the first n_both frames
-    if n_both == 0:
-        uv[:] = np.nan
-    with pytest.raises(estim.InsufficientDataError, match=f"track has {n_both} frame\\(s\\) with a 3-D point.*the "
+def test_too_few_stereo_frames(rig):
+    uv = np.full((20, 2, 2), np.nan)
+    with pytest.raises(estim.InsufficientDataError, match="track has 0 frame\\(s\\) with a 3-D point.*the "
                                                          "gtsam needs at least 3"):
         estimate_gtsam(rig, estim.StereoTrack(T20, uv))
+
+
+def test_one_stereo_frame_and_one_camera_after_it_start_from_pixels(rig):
+    """Camera b sees only the first frame: too few 3-D points for the consensus, but with gravity
+    camera a's 20 frames (and b's one) determine the flight, so the start comes from pixels."""
+    uv = np.array(_track(rig, X0).uv_px)
+    uv[1:, 1] = np.nan
+    est = estimate_gtsam(rig, estim.StereoTrack(T20, uv))
+    truth = estim.BallisticModel().propagate(X0, T20[-1] - T20[0])
+    err = est.mean[:3] - truth[:3]
+    assert err @ np.linalg.solve(est.cov[:3, :3], err) < 16.3       # chi-square 3 dof, 99.9 %
 
 
 def test_gravity_chunk_factor_is_the_sum_of_single_steps():
