@@ -18,8 +18,15 @@ unscented propagation), `benchmark` (5-fold CV, scores, JSON). Its Rerun recordi
 """
 
 from estim.ballistic.motion.bounce import LinearBounce
-from estim.flights.benchmark import (BenchmarkResult, Prepared, format_report, prepare, run_ablations,
-                                     run_benchmark, to_json)
+from estim.flights.benchmark import (
+                                     BenchmarkResult,
+                                     Prepared,
+                                     format_report,
+                                     prepare,
+                                     run_ablations,
+                                     run_benchmark,
+                                     to_json,
+)
 from estim.flights.events import CROSSING_Z_M, measured_events
 from estim.flights.predictor import CrossingPrediction, predict_crossing
 from estim.flights.priors import ABLATIONS, FlightPriors, ModelConfig

@@ -60,7 +60,7 @@ def batch_lm(fun: ResidualFn, x0: FloatArray, *, max_iterations: int = 30, tol: 
         jtr = np.einsum("bmi,bm->bi", jac, r)
         diag = np.einsum("bii->bi", jtj)
         a = jtj + lam[:, None, None] * (np.eye(x.shape[1]) * np.maximum(diag, 1e-12)[:, None, :])
-        dx = -np.linalg.solve(a, jtr[..., None])[..., 0]
+        dx = -_solve(a, jtr)
         with np.errstate(over="ignore", invalid="ignore"):  # a wild trial step is rejected below
             r_new, jac_new = fun(x + dx)
         cost_new = 0.5 * np.einsum("bm,bm->b", r_new, r_new)
@@ -75,3 +75,19 @@ def batch_lm(fun: ResidualFn, x0: FloatArray, *, max_iterations: int = 30, tol: 
         if not active.any():
             break
     return BatchLMResult(x, cost, jac, it)
+
+
+def _solve(a: FloatArray, b: FloatArray) -> FloatArray:
+    """x (B, P) of a (B, P, P) x = b (B, P); a member whose system is singular or not finite gets
+    NaN (its trial step is then rejected, and it stops), never an exception for the batch."""
+    try:
+        return np.linalg.solve(a, b[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        out = np.full(b.shape, np.nan)
+        for i in range(a.shape[0]):
+            if np.isfinite(a[i]).all() and np.isfinite(b[i]).all():
+                try:
+                    out[i] = np.linalg.solve(a[i], b[i])
+                except np.linalg.LinAlgError:
+                    pass  # singular: NaN, rejected as a step
+        return out

@@ -44,6 +44,7 @@ from estim.validation import as_bool, as_float, as_int, readonly_copy
 
 BACKENDS = ("gtsam", "lm", "ukf")
 N_X = FULL_DIM  # the estimated x = (p, v, k, omega)
+DEFAULT_N_FRAMES = 20  # frames a prediction sees unless told (the table-tennis data's protocol)
 MAX_FRAME_GAP_S = 1.0  # a larger gap between a shot's frames is not a ball flight in seconds
 MAX_FLIGHT_SPAN_S = 60.0  # nor is a window longer than this
 
@@ -78,16 +79,35 @@ class CrossingPrediction:
     rollout: Rollout
 
 
-def window(track: PointTrack, n_frames: int) -> tuple[FloatArray, FloatArray]:
-    """Times (n,) [s] and points (n, 3) [m] of the measured rows among the first `n_frames`."""
+def window(track: PointTrack, n_frames: int | None = None, *,
+           window_s: float | None = None) -> tuple[FloatArray, FloatArray]:
+    """Times (n,) [s] and points (n, 3) [m] of the measured rows a prediction sees: those among the
+    first `n_frames` rows (default `DEFAULT_N_FRAMES`), or those within `window_s` [s] of the
+    track's first row, so that data at any rate sees the same stretch of flight.
+
+    Raises
+    ------
+    InvalidInputError
+        A bad argument, both or neither of `n_frames` and `window_s`, or times that are no flight in seconds
+    InsufficientDataError
+        Fewer than 4 measured points in the window
+    """
     if not isinstance(track, PointTrack):
         raise InvalidInputError(f"track must be an estim.PointTrack, got {type(track).__name__}")
-    n_frames = as_int(n_frames, "n_frames", min=4)
-    head = track.head(n_frames)
+    if n_frames is not None and window_s is not None:
+        raise InvalidInputError(f"give n_frames or window_s, not both (got {n_frames!r} and {window_s!r})")
+    if window_s is not None:
+        window_s = as_float(window_s, "window_s [s]", positive=True)
+        head = track.head(max(int(np.sum(track.t_s - track.t_s[0] <= window_s + 1e-9)), 1))
+        what = f"the first {window_s:g} s"
+    else:
+        n_frames = as_int(DEFAULT_N_FRAMES if n_frames is None else n_frames, "n_frames", min=4)
+        head = track.head(n_frames)
+        what = f"the first {n_frames} frames"
     check_time_scale(head.t_s)
     ok = head.detected
     if ok.sum() < 4:
-        raise InsufficientDataError(f"the first {n_frames} frames hold {int(ok.sum())} measured points; need >= 4")
+        raise InsufficientDataError(f"{what} hold {int(ok.sum())} measured points; need >= 4")
     return head.t_s[ok], head.p_world[ok]
 
 
@@ -107,6 +127,10 @@ def check_time_scale(t_s: FloatArray, name: str = "track") -> None:
 
 def initial_guess(t_rel: FloatArray, p: FloatArray, priors: FlightPriors) -> FloatArray:
     """(10,) start of the fit: p0, v0 of a quadratic through the window, theta at the prior mean."""
+    t_rel, p = np.asarray(t_rel, dtype=np.float64), np.asarray(p, dtype=np.float64)
+    if t_rel.shape[0] < 3 or not (np.isfinite(t_rel).all() and np.isfinite(p).all()) or np.ptp(t_rel) <= 0.0:
+        raise InsufficientDataError(f"a window of {t_rel.shape[0]} frames (finite, at distinct times) fixes no "
+                                    "quadratic start")
     c = np.polyfit(t_rel, p, 2)
     mean_w, _ = priors.theta_prior_world(c[1])
     return np.r_[c[2], c[1], mean_w]
@@ -128,7 +152,8 @@ def _map_residuals(x: FloatArray, t_rel: FloatArray, p: FloatArray, sigma: Float
 def fit_map_lm(windows: Sequence[tuple[FloatArray, FloatArray]], priors: FlightPriors) -> tuple[FloatArray, FloatArray]:
     """Eq. (1) for many shots at once: windows of (t_rel (n,), p (n, 3)) of equal n.
 
-    Returns x (B, 10) at each window's first frame and the Laplace covariances (B, 10, 10)."""
+    Returns x (B, 10) at each window's first frame and the Laplace covariances (B, 10, 10)
+    (NaN for a member whose curvature is singular)."""
     t_rel = np.array([w[0] for w in windows])
     p = np.array([w[1] for w in windows])
     if t_rel.ndim != 2:
@@ -144,7 +169,33 @@ def fit_map_lm(windows: Sequence[tuple[FloatArray, FloatArray]], priors: FlightP
     g = priors.config.g
     sol = batch_lm(lambda x: _map_residuals(x, t_rel, p, sigma, mean_w, l_inv, g), x0, max_iterations=40)
     jtj = np.einsum("bmi,bmj->bij", sol.jacobian, sol.jacobian)
-    return sol.x, np.linalg.inv(jtj)
+    return sol.x, _inverse(jtj)
+
+
+def _inverse(a: FloatArray) -> FloatArray:
+    """Inverses of (B, n, n) matrices; NaN for a singular member (never an exception for the batch)."""
+    try:
+        return np.linalg.inv(a)
+    except np.linalg.LinAlgError:
+        out = np.full(a.shape, np.nan)
+        for i in range(a.shape[0]):
+            try:
+                out[i] = np.linalg.inv(a[i])
+            except np.linalg.LinAlgError:
+                pass
+        return out
+
+
+def fit_map_lm_grouped(windows: Sequence[tuple[FloatArray, FloatArray]],
+                       priors: FlightPriors) -> tuple[FloatArray, FloatArray]:
+    """`fit_map_lm` of windows of any lengths: one vectorised solve per length, results in the windows' order."""
+    xs = np.full((len(windows), N_X), np.nan)
+    covs = np.full((len(windows), N_X, N_X), np.nan)
+    for size in sorted({w[0].shape[0] for w in windows}):
+        idx = [j for j, w in enumerate(windows) if w[0].shape[0] == size]
+        x, c = fit_map_lm([windows[j] for j in idx], priors)
+        xs[idx], covs[idx] = x, c
+    return xs, covs
 
 
 def fit_map_gtsam(t_rel: FloatArray, p: FloatArray, priors: FlightPriors) -> tuple[FloatArray, FloatArray]:
@@ -237,15 +288,18 @@ def propagate_crossings(t_ref_s: Sequence[float], xs: FloatArray, covs: FloatArr
     return out
 
 
-def predict_crossing(track: PointTrack, priors: FlightPriors, *, n_frames: int = 20, backend: str = "gtsam",
-                     z_cross_m: float = CROSSING_Z_M, keep_path: bool = False) -> CrossingPrediction:
-    """Predict the rising crossing of `z_cross_m` after the first bounce from the first `n_frames`.
+def predict_crossing(track: PointTrack, priors: FlightPriors, *, n_frames: int | None = None, backend: str = "gtsam",
+                     z_cross_m: float = CROSSING_Z_M, keep_path: bool = False,
+                     window_s: float | None = None) -> CrossingPrediction:
+    """Predict the rising crossing of `z_cross_m` after the first bounce from the first `n_frames`
+    (or the first `window_s` seconds).
 
     Parameters
     ----------
-    track : PointTrack in the table frame [m], any clock [s]
+    track : PointTrack in the priors' frame (z up) [m], any clock [s]
     priors : FlightPriors learned on other shots
-    n_frames : frames (rows) of the track the prediction may see
+    n_frames : frames (rows) of the track the prediction may see (default `DEFAULT_N_FRAMES`)
+    window_s : or the seconds [s] from the track's first row that it may see (`window`)
     backend : ``"gtsam"`` | ``"lm"`` | ``"ukf"``
     z_cross_m : finite height [m] of the crossing
 
@@ -263,10 +317,11 @@ def predict_crossing(track: PointTrack, priors: FlightPriors, *, n_frames: int =
         raise InvalidInputError(f"track must be an estim.PointTrack, got {type(track).__name__}")
     if not isinstance(priors, FlightPriors):
         raise InvalidInputError(f"priors must be a FlightPriors (FlightPriors.learn), got {type(priors).__name__}")
-    n_frames = as_int(n_frames, "n_frames", min=4)
     z_cross_m = as_float(z_cross_m, "z_cross_m")
     keep_path = as_bool(keep_path, "keep_path")
-    t_s, p = window(track, n_frames)
+    t_s, p = window(track, n_frames, window_s=window_s)
+    n_seen = window_rows(track, window_s) if window_s is not None else as_int(
+        DEFAULT_N_FRAMES if n_frames is None else n_frames, "n_frames")
     if backend == "ukf":
         t_ref, x, cov_x = fit_ukf(t_s, p, priors)
     elif backend == "gtsam":
@@ -276,9 +331,16 @@ def predict_crossing(track: PointTrack, priors: FlightPriors, *, n_frames: int =
         t_ref = float(t_s[0])
         xs, covs = fit_map_lm([(t_s - t_ref, p)], priors)
         x, cov_x = xs[0], covs[0]
+    if not (np.isfinite(x).all() and np.isfinite(cov_x).all()):
+        raise InsufficientDataError(f"the fit of the window's {t_s.shape[0]} frames found no finite state")
     x = priors.corrected(x)
     return propagate_crossings([t_ref], x[None], cov_x[None], priors, z_cross_m=z_cross_m, backend=backend,
-                               n_frames=n_frames, keep_path=keep_path)[0]
+                               n_frames=n_seen, keep_path=keep_path)[0]
+
+
+def window_rows(track: PointTrack, window_s: float) -> int:
+    """How many rows of `track` lie within `window_s` [s] of its first one."""
+    return int(np.sum(track.t_s - track.t_s[0] <= window_s + 1e-9))
 
 
 def timed_predict(track: PointTrack, priors: FlightPriors, **kwargs) -> tuple[CrossingPrediction, float]:

@@ -10,7 +10,8 @@ only**, `FlightPriors.learn` estimates
   at that frame (the first frames, near the hitting player, are several times noisier),
   inflated for the residuals' lag-1 autocorrelation;
 - the table: the plane through the bounce points, which are ball centres at contact
-  (`estim.ballistic.motion.table.Table.fit`, unbounded);
+  (`estim.ballistic.motion.table.Table.fit`, unbounded), unless one is given (a level table
+  at a known height);
 - the bounce map and its residual covariance (`estim.ballistic.motion.bounce.LinearBounce.fit`,
   the linear map of Achterhold et al. 2023, on the bounces rotated into that table's frame);
 - the drag after the bounce (mean of the outgoing fits).
@@ -29,9 +30,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from estim.ballistic.motion import DEFAULT_G
-from estim.errors import InsufficientDataError, InvalidInputError
 from estim.ballistic.motion.bounce import LinearBounce, bounce_frame
 from estim.ballistic.motion.table import Table
+from estim.errors import InsufficientDataError, InvalidInputError
 from estim.flights.ball import BALL_RADIUS_M
 from estim.flights.whole_flight import WholeFlightFit
 from estim.typing import FloatArray
@@ -57,7 +58,8 @@ class ModelConfig:
     priors : population priors on drag and spin and per-frame noise (False: the window's
         frames alone decide drag and spin, maximum likelihood, one noise level)
     spin : Magnus force in flight and spin in the bounce map (False: drag only)
-    table_fit : contact plane fitted to training bounces (False: level table at z = 0)
+    table_fit : contact plane fitted to training bounces (False: a level table, at z = 0 unless
+        `FlightPriors.learn` is told another height)
     calibrate : the window-fit correction and covariance scale of `estim.flights.calibration`
         (False: the MAP estimate and its Laplace covariance as they are)
     g : gravity [m/s^2] of every fit and rollout (default `estim.ballistic.motion.DEFAULT_G`);
@@ -171,8 +173,13 @@ class FlightPriors:
 
     @classmethod
     def learn(cls, fits: Sequence[WholeFlightFit], shot_ids: Sequence[str],
-              config: ModelConfig = ModelConfig()) -> FlightPriors:
+              config: ModelConfig = ModelConfig(), *, table: Table | None = None,
+              level_z_m: float = 0.0) -> FlightPriors:
         """Empirical-Bayes priors from training shots' whole-flight fits (>= 10 shots).
+
+        `table`: the table the flights bounce on, when known (its bounce model is replaced by
+        the learned one); None: fitted to the training bounces (`config.table_fit`), or level
+        with its playing surface at `level_z_m` [m] without the fit.
 
         A fit holding NaN or inf (a shot the whole-flight fit could not fit) is left out;
         fewer than 10 usable fits raise `InsufficientDataError`."""
@@ -226,8 +233,14 @@ class FlightPriors:
             sigma[:] = np.sqrt(np.mean(all_res ** 2, axis=0))
             rho = 0.0
         p_bounce = np.array([f.p_bounce for f in fits])
-        table = (Table.fit(p_bounce, size_m=None, ball_centres=True, ball_radius_m=BALL_RADIUS_M) if config.table_fit
-                 else Table.level(0.0, size_m=(math.inf, math.inf), ball_radius_m=BALL_RADIUS_M))
+        if table is not None:
+            if not isinstance(table, Table):
+                raise InvalidInputError(f"table must be an estim Table or None, got {type(table).__name__}")
+        elif config.table_fit:
+            table = Table.fit(p_bounce, size_m=None, ball_centres=True, ball_radius_m=BALL_RADIUS_M)
+        else:
+            table = Table.level(as_float(level_z_m, "level_z_m [m]"), size_m=(math.inf, math.inf),
+                                ball_radius_m=BALL_RADIUS_M)
         # the bounce map acts in the table frame: world rows x map to it as x @ axes
         ax = table.axes
         bounce = LinearBounce.fit(np.array([f.v_in for f in fits]) @ ax, omega_in @ ax,

@@ -23,8 +23,8 @@ import numpy as np
 from estim.ballistic.motion import DEFAULT_G, rk4_step
 from estim.ballistic.motion.bounce import BounceModel, LinearBounce
 from estim.ballistic.motion.table import Table
-from estim.flights.ball import MAGNUS_K, full_states
 from estim.errors import InvalidInputError
+from estim.flights.ball import MAGNUS_K, full_states
 from estim.typing import FloatArray
 
 ROLLOUT_STEP_S = 0.008

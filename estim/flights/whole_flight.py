@@ -1,12 +1,18 @@
 """Whole-flight fits of measured shots: what the priors are learned from.
 
-Each shot is cut at its first bounce (`events.first_bounce_index`). The frames before it
-and the frames after it are fitted separately with the drag + Magnus model
+Each shot is cut at its first bounce on the table (`events.first_bounce_index`). The frames
+before it and the frames after it (the first `MAX_FRAMES_AFTER`, but at least
+`MIN_AFTER_S` and at most `MAX_AFTER_S` of flight, so that any rate sees a similar stretch)
+are fitted separately with the drag + Magnus model
 (`estim.ballistic.motion` with the ball's constants, `ball.propagate`), all shots at once
 (`batch_lm`). The bounce is where the two fitted
 flights meet: the time where their heights agree, between the last frame before and the
 first frame after the lowest one. There the incoming and outgoing velocities are read
 off, with the spin before and after: the samples of the bounce map.
+
+`fit_whole_flights` refuses a track it cannot fit (`InsufficientDataError`);
+`fit_whole_flights_or_skip` fits those it can and says why it skipped the others
+(`SKIP_REASONS`), so that one short or odd shot never stops a file's run.
 """
 
 from __future__ import annotations
@@ -17,18 +23,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from estim.ballistic.motion import DEFAULT_G, FULL_DIM, PARAM_DIM, STATE_DIM
+from estim.ballistic.motion.table import Table
 from estim.errors import InsufficientDataError, InvalidInputError
 from estim.flights.ball import propagate
 from estim.flights.batch_lm import batch_lm
-from estim.flights.events import first_bounce_index
+from estim.flights.events import BUNDLED_TABLE, first_bounce_index, heights_above
 from estim.tracks import PointTrack
 from estim.typing import FloatArray
 
 FIT_SIGMA_M = 0.002  # whitening of the position residuals in the whole-flight fits [m]
 K_REG = (0.13, 0.08)  # weak regularisation of drag in the whole-flight fits: mean, sigma [1/m]
 SPIN_REG_RADPS = 800.0  # weak regularisation of each spin component [rad/s]
-MAX_FRAMES_AFTER = 25  # frames after the bounce used for the outgoing flight
+MAX_FRAMES_AFTER = 25  # frames after the bounce used for the outgoing flight ...
+MIN_AFTER_S = 0.2      # ... but at least this much of it [s] (a fast camera) ...
+MAX_AFTER_S = 0.4      # ... and at most this much [s] (a slow one)
 MIN_FRAMES_EACH_SIDE = 4   # measured frames a whole-flight fit needs before and after the bounce
+SKIP_REASONS = ("no_bounce", "short_before_bounce", "short_after_bounce", "fit_failed")
 
 
 @dataclass(frozen=True)
@@ -110,35 +120,110 @@ def _pad(rows: Sequence[tuple[FloatArray, FloatArray]]) -> tuple[FloatArray, Flo
     return t_out, p_out, mask
 
 
-def fit_whole_flights(tracks: Sequence[PointTrack], *, g: float = DEFAULT_G) -> list[WholeFlightFit]:
+def _segments(tr: PointTrack, table: Table) -> tuple | str:
+    """The pre- and post-bounce frames of one track and its reference times, or the reason to skip it."""
+    ok = tr.detected
+    t, p = tr.t_s[ok], tr.p_world[ok]
+    ib = first_bounce_index(p[:, 2], t, heights_above(table, p))
+    if ib < 0:
+        return "no_bounce"
+    if ib < MIN_FRAMES_EACH_SIDE:
+        return "short_before_bounce"
+    t_after = t[ib + 1:] - t[ib + 1]
+    n_after = max(min(MAX_FRAMES_AFTER, int(np.sum(t_after <= MAX_AFTER_S + 1e-9))),
+                  int(np.sum(t_after <= MIN_AFTER_S + 1e-9)))
+    if min(n_after, len(t) - ib - 1) < MIN_FRAMES_EACH_SIDE:
+        return "short_after_bounce"
+    t_pre, p_pre = t[:ib], p[:ib]
+    t_post, p_post = t[ib + 1: ib + 1 + n_after], p[ib + 1: ib + 1 + n_after]
+    return ((t_pre - t_pre[0], p_pre), (t_post - t_post[0], p_post),
+            (t_pre[0], t_post[0], t[ib - 1], t[ib + 1], t[ib], p[ib]))
+
+
+def fit_whole_flights(tracks: Sequence[PointTrack], *, g: float = DEFAULT_G,
+                      table: Table | None = None) -> list[WholeFlightFit]:
     """Fit every track's flight before and after its first bounce (all tracks at once), under gravity `g` [m/s^2].
+
+    Parameters
+    ----------
+    tracks : PointTracks in a frame whose z is up [m, s]
+    g : gravity [m/s^2]
+    table : the table the first bounce is found on (`events.first_bounce_index`); default the
+        table-tennis data's, level at z = 0
 
     Raises
     ------
     InsufficientDataError
-        A track has no first bounce (`events.first_bounce_index` is -1).
+        No track, a track without a first bounce, with fewer than `MIN_FRAMES_EACH_SIDE`
+        measured frames on a side of it, or whose fit failed.
     """
     tracks = list(tracks)
     if not tracks:
         raise InsufficientDataError("fit_whole_flights needs at least one track")
-    pre, post, refs = [], [], []
+    fits, reasons = fit_whole_flights_or_skip(tracks, g=g, table=table)
+    for i, (fit, why) in enumerate(zip(fits, reasons, strict=True)):
+        if fit is not None:
+            continue
+        ok = tracks[i].detected
+        t, p = tracks[i].t_s[ok], tracks[i].p_world[ok]
+        ib = first_bounce_index(p[:, 2], t, heights_above(BUNDLED_TABLE if table is None else table, p))
+        if why == "no_bounce":
+            raise InsufficientDataError(f"tracks[{i}] has no first bounce to fit around")
+        if why in ("short_before_bounce", "short_after_bounce"):
+            raise InsufficientDataError(f"tracks[{i}] has {ib} measured frame(s) before its first bounce and "
+                                        f"{len(t) - ib - 1} after; a whole-flight fit needs {MIN_FRAMES_EACH_SIDE} "
+                                        "on each side (and at least that many within its first "
+                                        f"{MAX_AFTER_S:g} s after it)")
+        raise InsufficientDataError(f"tracks[{i}]: the fit of its flight before and after its first bounce failed "
+                                    "(no finite solution)")
+    return fits
+
+
+def fit_whole_flights_or_skip(tracks: Sequence[PointTrack], *, g: float = DEFAULT_G,
+                              table: Table | None = None) -> tuple[list[WholeFlightFit | None], list[str]]:
+    """`fit_whole_flights` of the tracks it can fit: each track's fit or None, and why (`SKIP_REASONS`; "" when fitted).
+
+    A track without a bounce, with a short segment on a side of it (a shot whose first
+    frames are already at the table), or whose fit holds NaN or inf, is skipped, never raised on.
+    """
+    tracks = list(tracks)
+    table = BUNDLED_TABLE if table is None else table
+    if not isinstance(table, Table):
+        raise InvalidInputError(f"table must be an estim Table, got {type(table).__name__}")
+    fits: list[WholeFlightFit | None] = [None] * len(tracks)
+    reasons = [""] * len(tracks)
+    pre, post, refs, idx = [], [], [], []
     for i, tr in enumerate(tracks):
         if not isinstance(tr, PointTrack):
             raise InvalidInputError(f"tracks[{i}] must be an estim.PointTrack, got {type(tr).__name__}")
-        ok = tr.detected
-        t, p = tr.t_s[ok], tr.p_world[ok]
-        ib = first_bounce_index(p[:, 2])
-        if ib < 0:
-            raise InsufficientDataError(f"tracks[{i}] has no first bounce to fit around")
-        if ib < MIN_FRAMES_EACH_SIDE or len(t) - ib - 1 < MIN_FRAMES_EACH_SIDE:
-            raise InsufficientDataError(f"tracks[{i}] has {ib} measured frame(s) before its first bounce and "
-                                        f"{len(t) - ib - 1} after; a whole-flight fit needs {MIN_FRAMES_EACH_SIDE} "
-                                        "on each side")
-        t_pre, p_pre = t[:ib], p[:ib]
-        t_post, p_post = t[ib + 1: ib + 1 + MAX_FRAMES_AFTER], p[ib + 1: ib + 1 + MAX_FRAMES_AFTER]
-        pre.append((t_pre - t_pre[0], p_pre))
-        post.append((t_post - t_post[0], p_post))
-        refs.append((t_pre[0], t_post[0], t[ib - 1], t[ib + 1], t[ib], p[ib]))
+        seg = _segments(tr, table)
+        if isinstance(seg, str):
+            reasons[i] = seg
+            continue
+        pre.append(seg[0])
+        post.append(seg[1])
+        refs.append(seg[2])
+        idx.append(i)
+    if not idx:
+        return fits, reasons
+    with np.errstate(all="ignore"):  # a member that goes wild is found below as non-finite
+        batch = _fit_batch(pre, post, refs, g)
+    for i, fit in zip(idx, batch, strict=True):
+        if _finite(fit):
+            fits[i] = fit
+        else:
+            reasons[i] = "fit_failed"
+    return fits, reasons
+
+
+def _finite(fit: WholeFlightFit) -> bool:
+    return all(bool(np.isfinite(np.asarray(v, dtype=np.float64)).all()) for v in
+               (fit.x_in, fit.x_out, fit.t_bounce_s, fit.p_bounce, fit.v_in, fit.v_out, fit.residual_in_m,
+                fit.residual_out_m))
+
+
+def _fit_batch(pre: list, post: list, refs: list, g: float) -> list[WholeFlightFit]:
+    """The fits of the segments of `_segments` (all members at once)."""
     tp, pp, mp = _pad(pre)
     tq, pq, mq = _pad(post)
     x_in = fit_segments(tp, pp, mp, np.array([_initial(t, p, 12) for t, p in pre]), g=g)
@@ -158,10 +243,10 @@ def fit_whole_flights(tracks: Sequence[PointTrack], *, g: float = DEFAULT_G) -> 
     s_out = s_out[:, ::-1]
     gap = s_in[..., 2] - s_out[..., 2]
     fits = []
-    for i in range(len(tracks)):
+    for i in range(len(refs)):
         # first grid point where the incoming flight is below the outgoing one
         below = np.flatnonzero(gap[i] <= 0.0)
-        j = int(below[0]) if below.size else int(np.argmin(np.abs(gap[i])))
+        j = int(below[0]) if below.size else int(np.nanargmin(np.abs(gap[i]))) if np.isfinite(gap[i]).any() else 0
         if 0 < j and below.size:
             w = gap[i, j - 1] / (gap[i, j - 1] - gap[i, j])
             st_in = s_in[i, j - 1] + w * (s_in[i, j] - s_in[i, j - 1])

@@ -1,9 +1,15 @@
-"""Real measured ball flights: the 125 Hz table-tennis shots and their published predictors.
+"""Real measured ball flights: the 125 Hz table-tennis shots and their published predictors, and
+any other file of recorded flights.
 
 The files (``datasets/table_tennis_125hz/``, MIT licence, see its README) are in a
 table frame in millimetres on the cameras' clock. `load_table_tennis` reads and
 validates them and returns `estim.PointTrack`s in metres and seconds (same frame,
 same clock), with the published predictors' per-shot crossing errors and latencies.
+
+Any lab's flights come as a points file (`estim.io.load_detections`: ``t_s, x_m, y_m,
+z_m, shot_id``, CSV or Parquet), read by `load_recorded_flights` into `RecordedFlights`;
+`save_flights_points` writes shots in that format (the table-tennis data's evaluated shots,
+for one: `estim flights evaluate` on that file is `estim flights table-tennis`).
 
 Every malformed file raises `estim.errors.DatasetError` naming the file, the row
 and the field.
@@ -14,6 +20,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,14 +57,15 @@ class Shot:
     Attributes
     ----------
     shot_id : str
-        ``shot_0000`` ... ``shot_0166``.
+        ``shot_0000`` ... ``shot_0166`` (the table-tennis data), or a file's ``shot_id``.
     track : PointTrack
         Ball centres [m] in the table frame, times [s] on the data's clock; missing
         frames are absent rows (the data set drops them), so use ``track.t_s``.
     used_in_evaluation : bool
         False for the one shot the source left out (shot_0138).
     cv_fold : int or None
-        Cross-validation fold 0-4 of the source's protocol (None when not evaluated).
+        Cross-validation fold 0-4 of the source's protocol (None when not evaluated, or not
+        yet assigned: `estim.flights.benchmark.with_folds`).
     """
 
     shot_id: str
@@ -143,6 +151,92 @@ class TableTennisFlights:
         n_rows = sum(s.n_frames for s in self.shots)
         return (f"TableTennisFlights({len(self.shots)} shots, {n_rows} frames, "
                 f"{len(self.evaluated)} evaluated, from {self.root})")
+
+
+@dataclass(frozen=True, eq=False)
+class RecordedFlights:
+    """The shots of one points file (`load_recorded_flights`), in the file's order.
+
+    Attributes
+    ----------
+    shots : tuple of Shot
+        Every shot, each ``used_in_evaluation``; ``cv_fold`` None until assigned.
+    path : Path or None
+        The file they were read from.
+    """
+
+    shots: tuple[Shot, ...]
+    path: Path | None = None
+
+    def __post_init__(self) -> None:
+        shots = tuple(self.shots)
+        if not shots or not all(isinstance(s, Shot) for s in shots):
+            raise InvalidInputError("shots must be a non-empty sequence of Shot")
+        ids = [s.shot_id for s in shots]
+        if len(set(ids)) != len(ids):
+            raise InvalidInputError("shot ids must be distinct")
+        object.__setattr__(self, "shots", shots)
+
+    @property
+    def name(self) -> str:
+        """The file's name, or ``recorded flights``."""
+        return "recorded flights" if self.path is None else self.path.name
+
+    @property
+    def evaluated(self) -> tuple[Shot, ...]:
+        """The shots to evaluate: all of them."""
+        return tuple(s for s in self.shots if s.used_in_evaluation)
+
+    def shot(self, shot_id: str) -> Shot:
+        for s in self.shots:
+            if s.shot_id == shot_id:
+                return s
+        raise DatasetError(f"no shot {shot_id!r} in {self.name}")
+
+    def __repr__(self) -> str:
+        return (f"RecordedFlights({len(self.shots)} shots, {sum(s.n_frames for s in self.shots)} frames, "
+                f"from {self.name})")
+
+
+def load_recorded_flights(path: str | os.PathLike[str]) -> RecordedFlights:
+    """Read a points file of flights (`estim.io.load_detections`: ``t_s, x_m, y_m, z_m[, shot_id]``).
+
+    Raises
+    ------
+    DatasetError
+        As `load_detections` (naming the file and the line or row), a pixel file, or a shot
+        whose frames cannot be a flight in seconds.
+    """
+    from estim.io.detections import PointDetections, load_detections
+
+    det = load_detections(path)
+    if not isinstance(det, PointDetections):
+        raise DatasetError(f"{path}: a pixel detection file; flights are 3-D points (t_s, x_m, y_m, z_m, shot_id)")
+    shots = []
+    for sid, track in det.tracks.items():
+        gap = float(np.max(np.diff(track.t_s))) if track.t_s.shape[0] > 1 else 0.0
+        length = float(track.t_s[-1] - track.t_s[0])
+        if gap > MAX_FRAME_GAP_S or length > MAX_SHOT_S:
+            raise DatasetError(f"{path}: shot {sid or '(the one shot)'!r} has frames up to {gap:g} s apart, "
+                               f"{length:g} s in all (at most {MAX_FRAME_GAP_S:g} s and {MAX_SHOT_S:g} s): are the "
+                               "times in milliseconds? t_s must be in seconds")
+        shots.append(Shot(sid or "shot", track, True, None))
+    return RecordedFlights(tuple(shots), Path(path))
+
+
+def save_flights_points(shots: Sequence[Shot] | TableTennisFlights | RecordedFlights, path: str | os.PathLike[str],
+                        *, overwrite: bool = False) -> Path:
+    """Write shots as a points file (``shot_id, t_s, x_m, y_m, z_m``; CSV, or Parquet for ``.parquet``);
+    for a data set, its evaluated shots, in order. Atomic; an existing file only with `overwrite`."""
+    from estim.io.detection_writer import save_detections
+    from estim.io.detections import PointDetections
+
+    if isinstance(shots, (TableTennisFlights, RecordedFlights)):
+        shots = shots.evaluated
+    shots = list(shots)
+    if not shots or not all(isinstance(s, Shot) for s in shots):
+        raise InvalidInputError("shots must be a non-empty sequence of Shot (or a data set)")
+    return save_detections(PointDetections({s.shot_id: s.track for s in shots}), path, overwrite=overwrite)
 
 
 def default_root() -> Path:
