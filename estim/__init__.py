@@ -17,6 +17,7 @@ from estim.ballistic import (
     PointModel,
     Table,
     crlb_crossing,
+    crlb_time_offsets,
     crlb_track,
     estimate_ballistic,
 )
@@ -45,6 +46,7 @@ __all__ = [
     "PointModel",
     "Table",
     "crlb_crossing",
+    "crlb_time_offsets",
     "crlb_track",
     "estimate_ballistic",
     "ConvergenceError",

@@ -22,7 +22,8 @@ Rooms by role:
 """
 
 from estim.ballistic.api import BATCH_METHODS, ONLINE_METHODS, OnlineTracker, estimate_ballistic
-from estim.ballistic.crlb import TrackBound, crlb_crossing, crlb_track
+from estim.ballistic.clock import TimeOffsets
+from estim.ballistic.crlb import TrackBound, crlb_crossing, crlb_time_offsets, crlb_track
 from estim.ballistic.crossing import Crossing
 from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
@@ -37,6 +38,7 @@ from estim.ballistic.sensors import PixelModel, PointModel
 from estim.ballistic.tracker import Tracker
 
 __all__ = [
+    "TimeOffsets",
     "BATCH_METHODS",
     "ONLINE_METHODS",
     "Backend",
@@ -65,6 +67,7 @@ __all__ = [
     "TrackBound",
     "Tracker",
     "crlb_crossing",
+    "crlb_time_offsets",
     "crlb_track",
     "estimate_ballistic",
 ]

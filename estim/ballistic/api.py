@@ -45,7 +45,8 @@ from typing import Any
 import numpy as np
 
 from estim.ballistic import capabilities as caps
-from estim.ballistic.clock import DEFAULT_TIME_OFFSET_SD_S, TimeOffsets, check_clock, initial_time_offsets, shifted_track
+from estim.ballistic.clock import (DEFAULT_TIME_OFFSET_SD_S, ClockAligner, TimeOffsets, check_clock,
+                                   initial_time_offsets, shifted_track)
 from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.models import DEFAULT_G, BallisticModel, ParamLayout, check_process_noise
@@ -53,6 +54,7 @@ from estim.ballistic.motion.table import Table
 from estim.ballistic.parts import Motion
 from estim.ballistic.priors import ParamPrior
 from estim.ballistic.sensors import PixelModel, PointModel, SensorModel, as_sensor
+from estim.ballistic.sensors.base import Frame
 from estim.ballistic.tracker import Tracker
 from estim.errors import InvalidInputError
 from estim.typing import ArrayLike
@@ -369,6 +371,8 @@ class OnlineTracker(Tracker):
         prior: ParamPrior | None = None,
         policy: OutlierPolicy | None = None,
         bounce: Table | None = None,
+        time_offsets: object = None,
+        time_offset_sd_s: float = DEFAULT_TIME_OFFSET_SD_S,
     ) -> None:
         a = assemble(method, ONLINE_METHODS, sensor, sigma_px=sigma_px, g=g, drag=drag, spin=spin,
                      magnus_k=magnus_k, robust=robust, process_noise_q=process_noise_q, prior=prior, policy=policy,
@@ -376,7 +380,65 @@ class OnlineTracker(Tracker):
         if _estimates_restitution(a.motion.model):
             raise InvalidInputError("restitution='estimate' is estimated by the batch smoother "
                                     "(estimate_ballistic(..., 'gtsam')); an online tracker takes a known restitution")
-        super().__init__(a.sensor, a.motion, online_backend(a, lag_s), policy=a.policy)
+        clock = check_clock(time_offsets, time_offset_sd_s,
+                            a.sensor.n_cameras if isinstance(a.sensor, PixelModel) else None)
+        if clock is not None and clock.estimate and a.backend != "isam2":
+            raise InvalidInputError(f"time_offsets='estimate' online is estimated by the 'isam2' smoother, not "
+                                    f"{a.backend!r} (or give the offsets)")
+        backend = online_backend(a, lag_s)
+        initiator = None
+        if clock is not None:
+            # each camera's frames at their own times: a start from pixels (rays of any camera)
+            from estim.ballistic.init_pixels import PixelInitialiser
+
+            m = a.motion
+            initiator = PixelInitialiser(a.sensor, m.model, m.layout, m.prior, a.policy.n_init_frames,
+                                         a.policy.gate_probability)
+        self._aligner = None if clock is None else ClockAligner(a.sensor.rig, clock, backend)
+        self._known_offsets = None if clock is None or clock.estimate else \
+            TimeOffsets(a.sensor.rig.names, clock.known_s, np.zeros((len(clock.known_s),) * 2))
+        super().__init__(a.sensor, a.motion, backend, initiator=initiator, policy=a.policy)
+
+    def update(self, t_s: Any, z: Any, cov: Any = None) -> BallisticEstimate | None:
+        """`Tracker.update`; with ``time_offsets`` the frame's stamp is its cameras' own (module
+        docstring of `estim.ballistic.clock`), and the estimate is that of the frames released so far."""
+        if self._aligner is None:
+            return super().update(t_s, z, cov)
+        if cov is not None:
+            raise InvalidInputError("cov is for a PointModel's points; a rig's pixels take none")
+        t = as_float(t_s, "t_s")
+        self._feed(self._aligner.push(t, self.sensor.check_frame(z)))
+        return self.estimate
+
+    def flush(self) -> BallisticEstimate | None:
+        """With ``time_offsets``: feed the frames still held for reordering (at a track's end)."""
+        if self._aligner is not None:
+            self._feed(self._aligner.flush())
+        return self.estimate
+
+    def refine(self, iterations: int = 1) -> BallisticEstimate | None:
+        self.flush()
+        return super().refine(iterations)
+
+    def reset(self) -> None:
+        super().reset()
+        if getattr(self, "_aligner", None) is not None:
+            self._aligner.reset()
+
+    @property
+    def estimate(self) -> BallisticEstimate | None:
+        est = super().estimate
+        known = getattr(self, "_known_offsets", None)
+        if est is not None and known is not None and est.time_offsets is None:
+            est = dataclasses.replace(est, time_offsets=known)
+        return est
+
+    def _feed(self, frames: list) -> None:
+        backend = self.backend
+        for t_ref, z, camera in frames:
+            if hasattr(backend, "next_camera"):
+                backend.next_camera = camera
+            self.advance(Frame(t_ref, z, None))
 
     def __repr__(self) -> str:
         return f"OnlineTracker({self.method!r}, {self.sensor!r}, latest={self.estimate!r})"

@@ -31,12 +31,12 @@ from estim.ballistic.crossing import Crossing, crossing_of_state
 from estim.ballistic.models import DEFAULT_G, BallisticModel, ParamLayout
 from estim.ballistic.motion.table import Table
 from estim.ballistic.priors import ParamPrior
-from estim.ballistic.sensors import SensorModel, as_sensor
+from estim.ballistic.sensors import PixelModel, SensorModel, as_sensor
 from estim.ballistic.sensors.base import Frame
 from estim.errors import GeometryError, InvalidInputError
 from estim.geometry.plane import Plane
 from estim.typing import ArrayLike, FloatArray
-from estim.validation import as_float_array
+from estim.validation import as_float, as_float_array
 
 
 def fisher_information(
@@ -49,10 +49,14 @@ def fisher_information(
     t_state_s: float,
     detected: FloatArray,
     cov_world: FloatArray | None = None,
+    time_offsets: bool = False,
 ) -> FloatArray:
-    """I(theta), (layout.dim, layout.dim), for the measured rows of each frame."""
-    info = np.zeros((layout.dim, layout.dim))
+    """I(theta), (d, d), for the measured rows of each frame: d = layout.dim, plus one clock
+    offset per camera after the first with `time_offsets` (a `PixelModel`'s camera c measured
+    at t + delta_c: its rows' derivative by delta_c is dh_c/dp v(t))."""
     n_groups = len(sensor.groups)
+    n_offsets = n_groups - 1 if time_offsets else 0
+    info = np.zeros((layout.dim + n_offsets, layout.dim + n_offsets))
     for k, t in enumerate(t_s):
         mask = np.zeros(sensor.dim, bool)
         for g, group in enumerate(sensor.groups):
@@ -64,6 +68,11 @@ def fisher_information(
         if not np.isfinite(J).all():
             raise GeometryError(f"the true ball is behind a camera at t = {t:.3f} s; mark that frame as not detected")
         H = J @ Phi[:3]
+        if n_offsets:
+            H_d = np.zeros((sensor.dim, n_offsets))
+            for c in range(1, n_groups):
+                H_d[sensor.groups[c], c - 1] = sensor.jacobian(x_k[:3])[sensor.groups[c]] @ x_k[3:6]
+            H = np.hstack([H, H_d[mask]])
         frame = Frame(float(t), np.zeros(3), None if cov_world is None else cov_world[k])
         R = sensor.noise_cov(frame, mask)
         info += H.T @ np.linalg.solve(R, H)
@@ -99,13 +108,16 @@ class TrackBound:
 def _bound(sensor: object, t_s: ArrayLike, state_true: ArrayLike, sigma_px: float | None, g: float,
            drag_k_per_m: float, estimate_drag: object, spin_radps: ArrayLike | None, magnus_k: float,
            estimate_spin: object, detected: ArrayLike | None, cov_world: ArrayLike | None,
-           t_state_s: float | None, prior: ParamPrior | None, table: object):
+           t_state_s: float | None, prior: ParamPrior | None, table: object,
+           estimate_time_offsets: object = False, time_offset_sd_s: object = None):
     """The checked arguments and the inverse Fisher information of `crlb_crossing` / `crlb_track`:
-    (times, model, layout, the true augmented state, its bound, t_state_s)."""
+    (times, model, layout, the true augmented state, its bound, t_state_s, the bound on the clock
+    offsets (n, n) or None)."""
     s = as_sensor(sensor, sigma_px)
     t = as_float_array(t_s, "t_s", (None,))
     x0 = as_float_array(state_true, "state_true", (6,))
-    for name, flag in (("estimate_drag", estimate_drag), ("estimate_spin", estimate_spin)):
+    for name, flag in (("estimate_drag", estimate_drag), ("estimate_spin", estimate_spin),
+                       ("estimate_time_offsets", estimate_time_offsets)):
         if not isinstance(flag, (bool, np.bool_)):
             raise InvalidInputError(f"{name} must be True or False, got {flag!r}")
     if table is not None and not isinstance(table, Table):
@@ -125,13 +137,24 @@ def _bound(sensor: object, t_s: ArrayLike, state_true: ArrayLike, sigma_px: floa
     covs = None if cov_world is None else as_float_array(cov_world, "cov_world", (t.shape[0], 3, 3))
     t0 = float(t[0]) if t_state_s is None else float(t_state_s)
     x_aug = model.full_state(x0, ParamLayout())[layout.full_index]
-    info = fisher_information(s, t, x_aug, model, layout, t_state_s=t0, detected=mask, cov_world=covs)
+    n_offsets = 0
+    if estimate_time_offsets:
+        if not isinstance(s, PixelModel) or s.n_cameras < 2:
+            raise InvalidInputError("estimate_time_offsets needs a rig of two cameras or more (the first is the "
+                                    "reference clock)")
+        n_offsets = s.n_cameras - 1
+    info = fisher_information(s, t, x_aug, model, layout, t_state_s=t0, detected=mask, cov_world=covs,
+                              time_offsets=bool(estimate_time_offsets))
+    dim = layout.dim
     if prior is not None:
         if not isinstance(prior, ParamPrior):
             raise InvalidInputError(f"prior must be an estim.ballistic.ParamPrior, got {type(prior).__name__}")
         C0 = prior.cov(layout)
         if C0.size:
-            info[6:, 6:] += np.linalg.inv(C0)
+            info[6:dim, 6:dim] += np.linalg.inv(C0)
+    if n_offsets and time_offset_sd_s is not None:
+        sd = as_float(time_offset_sd_s, "time_offset_sd_s", positive=True)
+        info[dim:, dim:] += np.eye(n_offsets) / sd**2
     # Rank on the diagonally scaled information: positions (~1e7 per m^2) and spin (~1e-3 per
     # (rad/s)^2) differ by ten orders of magnitude, which an absolute tolerance calls singular.
     d = np.sqrt(np.clip(np.diag(info), 0.0, None))
@@ -139,7 +162,12 @@ def _bound(sensor: object, t_s: ArrayLike, state_true: ArrayLike, sigma_px: floa
         raise GeometryError(f"the {int(mask.sum())} observation(s) do not determine the state: "
                             "the Fisher information is singular (too few frames?)")
     cov = np.linalg.inv(info)
-    return t, model, layout, x_aug, 0.5 * (cov + cov.T), t0
+    cov = 0.5 * (cov + cov.T)
+    cov_offsets = None
+    if n_offsets:
+        cov_offsets = np.zeros((n_offsets + 1,) * 2)
+        cov_offsets[1:, 1:] = cov[dim:, dim:]
+    return t, model, layout, x_aug, cov[:dim, :dim], t0, cov_offsets
 
 
 def crlb_crossing(
@@ -160,6 +188,8 @@ def crlb_crossing(
     t_state_s: float | None = None,
     prior: ParamPrior | None = None,
     table: Table | None = None,
+    estimate_time_offsets: bool = False,
+    time_offset_sd_s: float | None = None,
 ) -> Crossing:
     """Lower bound on the covariance of the predicted crossing (point and time).
 
@@ -190,6 +220,12 @@ def crlb_crossing(
         component of omega along v does not act on the ball.
     table : estim.Table, optional
         The ball bounces on it (module docstring); the crossing is the first after the first frame.
+    estimate_time_offsets : bool
+        Count one clock offset per camera after the first as unknown too (cameras without a
+        shared clock, `estim.ballistic.clock`): `t_s` are then the true (reference-clock) times
+        of the frames, and each frame's cameras are those `detected` marks.
+    time_offset_sd_s : float, optional
+        The offsets' prior standard deviation [s] (its information is added).
 
     Returns
     -------
@@ -199,9 +235,9 @@ def crlb_crossing(
     """
     if not isinstance(plane, Plane):
         raise InvalidInputError(f"plane must be an estim.Plane, got {type(plane).__name__}")
-    t, model, _, x_aug, cov, t0 = _bound(sensor, t_s, state_true, sigma_px, g, drag_k_per_m, estimate_drag,
-                                         spin_radps, magnus_k, estimate_spin, detected, cov_world, t_state_s,
-                                         prior, table)
+    t, model, _, x_aug, cov, t0, _ = _bound(sensor, t_s, state_true, sigma_px, g, drag_k_per_m, estimate_drag,
+                                            spin_radps, magnus_k, estimate_spin, detected, cov_world, t_state_s,
+                                            prior, table, estimate_time_offsets, time_offset_sd_s)
     return crossing_of_state(model, t0, x_aug, cov, plane, after_t_s=float(t[0]))
 
 
@@ -228,9 +264,9 @@ def crlb_track(
 
     ``crlb_track(...).rmse_m`` bounds the 3-D position RMSE over the flight.
     """
-    t, model, layout, x_aug, cov, t0 = _bound(sensor, t_s, state_true, sigma_px, g, drag_k_per_m, estimate_drag,
-                                              spin_radps, magnus_k, estimate_spin, detected, cov_world, t_state_s,
-                                              prior, table)
+    t, model, layout, x_aug, cov, t0, _ = _bound(sensor, t_s, state_true, sigma_px, g, drag_k_per_m,
+                                                 estimate_drag, spin_radps, magnus_k, estimate_spin, detected,
+                                                 cov_world, t_state_s, prior, table)
     p = np.empty((t.shape[0], 3))
     c = np.empty((t.shape[0], 3, 3))
     for k, tk in enumerate(t):
@@ -238,3 +274,29 @@ def crlb_track(
         p[k] = x_k[:3]
         c[k] = Phi[:3] @ cov @ Phi[:3].T
     return TrackBound(t, p, c)
+
+
+def crlb_time_offsets(
+    sensor: object,
+    t_s: ArrayLike,
+    state_true: ArrayLike,
+    sigma_px: float | None,
+    g: float = DEFAULT_G,
+    *,
+    drag_k_per_m: float = 0.0,
+    estimate_drag: bool = False,
+    spin_radps: ArrayLike | None = None,
+    magnus_k: float = 0.0,
+    estimate_spin: bool = False,
+    detected: ArrayLike | None = None,
+    t_state_s: float | None = None,
+    prior: ParamPrior | None = None,
+    table: Table | None = None,
+    time_offset_sd_s: float | None = None,
+) -> FloatArray:
+    """Lower bound (n, n) [s^2] on the covariance of the cameras' clock offsets (row and column 0,
+    the reference camera's, are zero), for an estimator that estimates them with the flight;
+    arguments as `crlb_crossing` with ``estimate_time_offsets=True``."""
+    out = _bound(sensor, t_s, state_true, sigma_px, g, drag_k_per_m, estimate_drag, spin_radps, magnus_k,
+                 estimate_spin, detected, None, t_state_s, prior, table, True, time_offset_sd_s)
+    return out[-1]

@@ -169,7 +169,8 @@ class BallisticEstimate:
     def of_checked(cls, method: str, t_s: float, mean: FloatArray, cov: FloatArray, model: BallisticModel,
                     drag_k_per_m: float | None, cov_full: FloatArray | None, t_first_s: float, n_frames: int,
                     info: dict[str, Any], flags: tuple[str, ...],
-                    spin_radps: FloatArray | None, anchors: tuple[Anchor, ...] = ()) -> BallisticEstimate:
+                    spin_radps: FloatArray | None, anchors: tuple[Anchor, ...] = (),
+                    time_offsets: Any = None) -> BallisticEstimate:
         """An estimate from values the caller has already checked (finite arrays of the
         right shapes, a fresh `info` dict): what `__post_init__` would store, without its
         checks. The online trackers make one per frame, where the checks cost as much
@@ -190,6 +191,7 @@ class BallisticEstimate:
         put(est, "info", MappingProxyType(info))
         put(est, "flags", flags)
         put(est, "anchors", anchors)
+        put(est, "time_offsets", time_offsets)
         return est
 
     # ------------------------------------------------------------------ derived values

@@ -377,6 +377,7 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
                 "nis_mean": nis_sum / n_nis if n_nis else math.nan, "n_updates": n_nis,
                 "n_missing": n_missing, "gate_probability": self.policy.gate_probability}
         info.update(extra)
+        time_offsets = info.pop("time_offsets", None)
         info["smoothed"] = smoothed
         flags = ("few_frames",) if n_used < FEW_FRAMES else ()
         if n_reinitialised:
@@ -386,7 +387,7 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         spin = x[layout.spin_slice] if layout.spin else None
         return BallisticEstimate.of_checked(self.name, float(t), x[:6], P[:6, :6], self.motion.model, k,
                                              P if layout.dim > 6 else None, t_first, n_used, info, flags, spin,
-                                             tuple(a for a in anchors if a.t_s <= t))
+                                             tuple(a for a in anchors if a.t_s <= t), time_offsets)
 
 
 def _missing(part: object, protocol: type) -> list[str]:

@@ -696,4 +696,6 @@ _W_CHR = gtsam.Symbol(W(0)).chr()
 
 
 def online_key_dim(key: int) -> int:
-    return 1 if key == K(0) else (3 if gtsam.Symbol(key).chr() == _W_CHR else 6)
+    if key == K(0) or gtsam.Symbol(key).chr() == _D_CHR:
+        return 1
+    return 3 if gtsam.Symbol(key).chr() == _W_CHR else 6

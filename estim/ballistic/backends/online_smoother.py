@@ -13,6 +13,12 @@ again at their estimates, which keeps the newest state within a small fraction o
 a standard deviation of the batch optimum of the pixel factors on the frames so far;
 `refine` brings it onto it. ISAM2 keeps the whole track; the fixed-lag smoother
 marginalises what is older than `lag_s`.
+
+Clock offsets (ISAM2, `set_clock`): one D(c) per camera after the first beside the states, and
+the pixels of those cameras as `clock_factors.ClockFactors` on X(k) and D(c) (nonlinear: ISAM2
+relinearises them). The frames come on the reference clock shifted by the start offsets
+(`clock.ClockAligner`), which also says which camera the next frame is from, so `predict` carries
+the state on to that camera's exposure and widens the gate by the offset's variance.
 """
 
 from __future__ import annotations
@@ -20,10 +26,13 @@ from __future__ import annotations
 from typing import Any
 
 import gtsam
+import numpy as np
 from gtsam.symbol_shorthand import K, W, X
 
 from estim.ballistic.backends import factor_graph as fg
+from estim.ballistic.backends.clock_factors import ClockFactors, ClockSetup
 from estim.ballistic.capabilities import check_robust
+from estim.ballistic.clock import TimeOffsets
 from estim.ballistic.init import InitResult
 from estim.ballistic.models import ParamLayout, check_process_noise
 from estim.ballistic.parts import Motion
@@ -81,13 +90,25 @@ class SmootherBackend:
         self.model, self.layout = motion.model, motion.layout
         self.lag_s, self.robust = check_lag(lag_s), robust
         self.q = fg.q_effective(check_process_noise(process_noise_q), sensor.noise_scale(), sensor.noise_unit)
+        self._clock: ClockFactors | None = None
+        self.next_camera: int | None = None     # the camera of the next frame, when the clocks differ
+        self.reset()
+
+    def set_clock(self, setup: ClockSetup | None) -> None:
+        """Estimate the clock offsets of `setup` from the next `begin` on (module docstring)."""
+        if setup is not None and self.name != "isam2":
+            raise InvalidInputError("time_offsets='estimate' online is an ISAM2 graph: use method 'isam2' "
+                                    f"(the {self.name!r} smoother marginalises the offsets' evidence away)")
+        self._clock = None if setup is None else ClockFactors(self.sensor, self.model, self.layout,
+                                                              fg.spin_per_frame(self.model, self.layout),
+                                                              self.robust, setup)
         self.reset()
 
     def reset(self) -> None:
         params = gtsam.ISAM2Params()
         params.setFactorization("QR")
         self._factors = fg.StateFactors(self.sensor, self.model, self.layout, self.q, self.robust)
-        if self._factors.linear and self.robust is None:
+        if self._factors.linear and self.robust is None and getattr(self, "_clock", None) is None:
             # Every factor is linear in the X(k) (gravity, frames as points or rows linearised at
             # the prediction): ISAM2 solves the graph exactly, and relinearising would change nothing.
             params.enableRelinearization = False
@@ -110,6 +131,7 @@ class SmootherBackend:
         self._x_pred: FloatArray | None = None
         self._t_pred: float | None = None
         self._measured: dict[int, tuple[Frame, BoolArray, int]] = {}   # k -> frame, rows, factor index
+        self._offsets: tuple[FloatArray, FloatArray] | None = None       # D(c) and their covariance, last read
 
     def begin(self, start: InitResult, frames: list[Frame]) -> None:
         graph = gtsam.NonlinearFactorGraph()
@@ -119,16 +141,23 @@ class SmootherBackend:
             graph.add(f)
         per_frame = self._factors.per_frame
         fg.insert_parameters(values, start.x, ParamLayout(self.layout.drag, self.layout.spin and not per_frame))
+        if self._clock is not None:
+            for f in self._clock.priors():
+                graph.add(f)
+            self._clock.insert(values)
         measured = []
         for i, frame in enumerate(frames):
             if i > 0:
                 graph.add(self._factors.dynamics(i - 1, i, frame.t_s - frames[i - 1].t_s))
             x = self.model.propagate_state(start.x, frame.t_s - start.t_ref_s, self.layout)
-            rows = self.sensor.rows(frame)
-            f = self._factors.measurement(i, frame, rows, x)
+            rows = self._native_rows(self.sensor.rows(frame))
+            f = self._factors.measurement(i, frame, rows, x) if rows.any() else None
             if f is not None:
                 measured.append((i, frame, rows, graph.size()))
                 graph.add(f)
+            if self._clock is not None:
+                for cf in self._clock.online(i, frame, self.sensor.rows(frame)):
+                    graph.add(cf)
             self._factors.insert(values, i, x)
             stamps[X(i)] = frame.t_s
             if per_frame:
@@ -156,6 +185,14 @@ class SmootherBackend:
             J = Phi[:3]
             P_pp = J @ P_ @ J.T
         self._x_pred, self._t_pred = x_pred, t_s
+        c = self.next_camera
+        if self._clock is not None and c is not None and c > 0 and self._offsets is not None:
+            # camera c exposed at t_s + (D(c) - base_c): the gate's position and its spread
+            d, cov_d = self._offsets
+            s = self._clock.shift_s(c, d[c])
+            x_c = self.model.propagate_state(x_pred, s, self.layout)
+            v = x_c[3:6]
+            return x_c[:3], P_pp + cov_d[c, c] * np.outer(v, v)
         return x_pred[:3], P_pp
 
     def update(self, frame: Frame, rows: BoolArray, gate_nis: float,
@@ -166,12 +203,17 @@ class SmootherBackend:
             x_pred = self._x_pred
         else:
             x_pred = self.model.propagate_state(self._x_last, frame.t_s - t0, self.layout)
-        factor = self._factors.measurement(k, frame, rows, x_pred)
-        if factor is None:
+        native = self._native_rows(rows)
+        factor = self._factors.measurement(k, frame, native, x_pred) if native.any() else None
+        clocked = [] if self._clock is None else self._clock.online(k, frame, rows)
+        if factor is None and not clocked:
             return None
         graph = gtsam.NonlinearFactorGraph()
         graph.add(self._factors.dynamics(k0, k, frame.t_s - t0))
-        graph.add(factor)
+        if factor is not None:
+            graph.add(factor)
+        for cf in clocked:
+            graph.add(cf)
         # At REFINE_AT_FRAMES the older frames are linearised again, in the same update (gravity
         # only: with drag or spin that update would relinearise the Python dynamics factors too).
         again, remove = self._relinearised(graph) if k + 1 in REFINE_AT_FRAMES and self._factors.linear \
@@ -185,9 +227,15 @@ class SmootherBackend:
         force = self._relinearise_left > 0
         self._relinearise_left = max(self._relinearise_left - 1, 0)
         new = self._solve(graph, values, stamps, k, frame.t_s, force=force, remove=remove)
-        self._measured[k] = (frame, rows, new[1])
-        self._renumber(again, new[2:])
+        n_new = 1 + (factor is not None) + len(clocked)
+        if factor is not None:
+            self._measured[k] = (frame, native, new[1])
+        self._renumber(again, new[n_new:])
         return gate_nis
+
+    def _native_rows(self, rows: BoolArray) -> BoolArray:
+        """The rows measured by the sensor's own factors (without the cameras whose clock is estimated)."""
+        return rows if self._clock is None else self._clock.setup.native_rows(rows)
 
     def coast(self, t_s: float) -> bool:
         """A frame without measurement adds nothing to the graph: the state stays at the last frame."""
@@ -252,10 +300,26 @@ class SmootherBackend:
             self.refine_measurements(force=True)
 
     def state(self) -> tuple[FloatArray, FloatArray, float, dict[str, Any]]:
-        if self.layout.dim == 6:
+        extra: dict[str, Any] = {"frame_key": self._k, "q_m2ps3": self.q}
+        if self._clock is not None:
+            keys = self._factors.keys(self._k)
+            d_keys = self._clock.setup.keys
+            joint = self._isam.jointMarginalCovariance(keys + d_keys)
+            full = fg.state_block(joint.at, keys + d_keys)
+            n_state = full.shape[0] - len(d_keys)
+            cov = full[:n_state, :n_state]
+            n = len(self._clock.setup.base_s)
+            d = np.zeros(n)
+            cov_d = np.zeros((n, n))
+            for c, key in zip(self._clock.setup.cameras, d_keys):
+                d[c] = self._isam.calculateEstimateDouble(key)
+            cov_d[1:, 1:] = 0.5 * (full[n_state:, n_state:] + full[n_state:, n_state:].T)
+            self._offsets = (d, cov_d)
+            extra["time_offsets"] = TimeOffsets(tuple(self.sensor.rig.names), d, cov_d)
+        elif self.layout.dim == 6:
             cov = self._isam.marginalCovariance(X(self._k))        # the root clique's 6x6 block
         else:
             keys = self._factors.keys(self._k)
             cov = fg.state_block(self._isam.jointMarginalCovariance(keys).at, keys)
         self._P_last = cov
-        return self._x_last, cov, self._t_k, {"frame_key": self._k, "q_m2ps3": self.q}
+        return self._x_last, cov, self._t_k, extra
