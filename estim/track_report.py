@@ -12,8 +12,10 @@
 - `report` turns the result into the JSON object `estim track --json` writes
   (docs/architecture.md, "What the commands write").
 
-Clock offsets between cameras are not estimated (yet): the stamps are used as they are,
-and the report's offsets are 0.
+Cameras on clocks of their own (``time_offsets=`` in the options: "estimate" with gtsam or
+isam2, or known offsets): the track holds each camera's detections at its own stamps
+(`PixelDetections.pixel_track` at 1 ns), the estimator puts them on the reference clock, and
+the states are at the frames' reference-clock times; the report's offsets are the estimate's.
 """
 
 from __future__ import annotations
@@ -127,20 +129,31 @@ def track_flight(spec: Any, sensor: Any, track: PixelTrack | PointTrack, *, plan
         Too few frames; a causal estimator that never initialised.
     """
     t_s, z = _track_arrays(track)
+    clocked = options.get("time_offsets") is not None
     if spec.online:
         tracker = spec.make_tracker(sensor, **options)
         states = []
         est = None
-        for t, zk in zip(t_s, z):
-            out = tracker.update(float(t), zk)
-            if out is not None:
-                est = out
+
+        def keep(out: BallisticEstimate | None) -> None:
+            nonlocal est
+            if out is not None and (est is None or out.t_s != est.t_s):
                 states.append(TrackedState(float(out.t_s), np.array(out.mean), np.array(out.cov)))
+            est = out if out is not None else est
+
+        for t, zk in zip(t_s, z):
+            keep(tracker.update(float(t), zk))
+        if clocked:
+            keep(tracker.flush())            # the frames the clock alignment still held
         if est is None:
             raise InsufficientDataError(f"{spec.name!r} could not initialise from the {len(t_s)} frame(s) of the track")
     else:
         est = spec.estimate(sensor, track, **options)
         states = []
+        if est.time_offsets is not None and isinstance(track, PixelTrack):
+            from estim.ballistic.clock import shifted_track
+
+            t_s = shifted_track(track, est.time_offsets.offsets_s).t_s      # the frames on the reference clock
         for t in t_s:
             mean, cov = est.state_at(float(t))
             states.append(TrackedState(float(t), mean, cov))
@@ -181,8 +194,8 @@ def report(flight: FlightTrack, *, camera_names: tuple[str, ...] | list[str]) ->
     """The JSON object of `estim track --json` (docs/architecture.md, "What the commands write").
 
     ``time_offsets_s`` maps each camera to the seconds added to its stamps to put them on
-    the reference clock (the first camera's); they are not estimated, so all are 0, as
-    their standard deviations ``time_offsets_sd_s``.
+    the reference clock (the first camera's), ``time_offsets_sd_s`` their standard deviations:
+    the estimate's when it has offsets, else 0 (the stamps as they are).
     """
     est = flight.estimate
     names = [str(n) for n in camera_names]
@@ -200,8 +213,8 @@ def report(flight: FlightTrack, *, camera_names: tuple[str, ...] | list[str]) ->
         "bounces": bounces,
         "crossing": crossing,
         "crossing_note": flight.crossing_note,
-        "time_offsets_s": {n: 0.0 for n in names},
-        "time_offsets_sd_s": {n: 0.0 for n in names},
+        "time_offsets_s": est.time_offsets.as_dict() if est.time_offsets is not None else {n: 0.0 for n in names},
+        "time_offsets_sd_s": est.time_offsets.sd_dict() if est.time_offsets is not None else {n: 0.0 for n in names},
         "flags": list(est.flags),
         "info": est.info,
     }

@@ -123,7 +123,9 @@ def test_cameras_off_by_a_fraction_of_a_frame_share_frames(flight, tmp_path, cap
 @pytest.mark.parametrize("extra, message", [
     (["--estimator", "nope"], "estimator must be one of"),
     (["--estimator", "gtsam_bounce"], "--estimator gtsam_bounce tracks through a bounce: give the table, --table"),
-    (["--time-offsets", "estimate"], "estimating the clock offsets between cameras is not available yet"),
+    (["--time-offsets", "estimate", "--estimator", "lsq"], "--time-offsets estimate needs the estimator gtsam"),
+    (["--time-offset-sd-s", "0.01"], "--time-offset-sd-s is the prior of estimated offsets"),
+    (["--time-offsets", "estimate", "--time-offset-sd-s", "-1"], "--time-offset-sd-s must be > 0"),
     (["--table", "y=0.76"], "--table must be z=VALUE"),
     (["--table", "z=high"], "--table z= must be a number"),
     (["--plane", "w=1"], "--plane must be x=VALUE or y=VALUE or z=VALUE"),
@@ -150,3 +152,55 @@ def test_missing_files_and_existing_outputs(flight, tmp_path, capsys):
                                    "--json", tmp_path / "old.json"])
     assert status == 2 and "already exists; add --force" in err
     assert (tmp_path / "old.json").read_text() == "precious"
+
+
+OFFSET_B_S = 0.012      # camera b's clock: its stamps + 12 ms are the reference clock's
+LAG_B_S = 0.004         # camera b exposes 4 ms after camera a
+
+
+@pytest.fixture(scope="module")
+def unsynced(tmp_path_factory):
+    """The flight through the bounce seen by cameras without a shared clock: camera b exposes
+    `LAG_B_S` after a, and stamps on a clock `OFFSET_B_S` behind."""
+    folder = tmp_path_factory.mktemp("unsynced")
+    model = BallisticModel(table=estim.Table.level(TABLE_Z_M))
+    rng = np.random.default_rng(3)
+    cams = []
+    for c, (cam, lag) in enumerate(zip(CAMS, (0.0, LAG_B_S))):
+        t_true = T_S + lag
+        p = np.array([model.propagate_state(X0, t)[:3] for t in t_true])
+        uv = cam.project(p) + 0.5 * rng.standard_normal((t_true.size, 2))
+        stamps = t_true - (OFFSET_B_S if c == 1 else 0.0)
+        cams.append(estim.io.detections.CameraDetections(cam.name, stamps, uv))
+    save_rig(estim.Rig(list(CAMS)), folder / "rig.toml")
+    save_detections(PixelDetections(tuple(cams)), folder / "unsynced.csv")
+    return folder, model
+
+
+@pytest.mark.parametrize("estimator", ["gtsam_bounce", "isam2_bounce"])
+def test_clock_offset_is_estimated_through_the_bounce(unsynced, tmp_path, capsys, estimator):
+    folder, model = unsynced
+    status, printed, err = _run(capsys, ["track", "--rig", folder / "rig.toml", "--detections",
+                                         folder / "unsynced.csv", "--table", f"z={TABLE_Z_M}", "--estimator",
+                                         estimator, "--time-offsets", "estimate", "--json", tmp_path / "o.json",
+                                         "--rrd", tmp_path / "o.rrd"])
+    assert status == 0, err
+    out = json.loads((tmp_path / "o.json").read_text())
+    d, sd = out["time_offsets_s"], out["time_offsets_sd_s"]
+    assert d["a"] == 0.0 and sd["a"] == 0.0
+    assert 0.0 < sd["b"] < 0.001 and abs(d["b"] - OFFSET_B_S) < 4.0 * sd["b"], (d, sd)
+    # the states are on the reference clock: each within 4 sigma of the truth there
+    for s in out["states"][-20:]:
+        truth = model.propagate_state(X0, s["t_s"])[:3]
+        e = np.array(s["p_world"]) - truth
+        assert e @ np.linalg.solve(np.array(s["cov"])[:3, :3], e) < 25.0, (s["t_s"], e)
+    assert (tmp_path / "o.rrd").stat().st_size > 0
+
+
+def test_ignoring_the_clock_offset_is_worse(unsynced, tmp_path, capsys):
+    """The same detections with the stamps as they are (one clock): camera b's rays miss camera a's by
+    8 ms of flight (3 cm, 12 px), so no frames agree on a trajectory: a clear error, not a wrong track."""
+    folder, model = unsynced
+    status, _, err = _run(capsys, ["track", "--rig", folder / "rig.toml", "--detections", folder / "unsynced.csv",
+                                   "--table", f"z={TABLE_Z_M}", "--json", tmp_path / "z.json", "--quiet"])
+    assert status == 2 and "that agree on a trajectory" in err, err

@@ -138,7 +138,8 @@ class EstimatorSpec:
 
     # ------------------------------------------------------------------ arguments of the backends
     def _options(self, sigma_px: float | None, g: float | None, drag: object, spin: object,
-                 magnus_k: float | None, bounce: object = None, prior: object = None) -> dict[str, Any]:
+                 magnus_k: float | None, bounce: object = None, prior: object = None,
+                 time_offsets: object = None, time_offset_sd_s: float | None = None) -> dict[str, Any]:
         """The keyword arguments of `estimate_ballistic` / `OnlineTracker` for this spec."""
         if self.bounce and bounce is None:
             raise InvalidInputError(f"{self.name!r} tracks through a bounce: give the table, bounce=estim.Table(...)")
@@ -163,13 +164,18 @@ class EstimatorSpec:
             opts["robust"] = self.robust
         if bounce is not None:
             opts["bounce"] = bounce
+        if time_offsets is not None:
+            opts["time_offsets"] = time_offsets
+        if time_offset_sd_s is not None:
+            opts["time_offset_sd_s"] = time_offset_sd_s
         if prior is not None:
             opts["prior"] = prior
         return opts
 
     def make_tracker(self, sensor: object, *, sigma_px: float | None = None, g: float | None = None,
                      drag: float | None = None, spin: ArrayLike | None = None,
-                     magnus_k: float | None = None, bounce: object = None, prior: object = None) -> CausalEstimator:
+                     magnus_k: float | None = None, bounce: object = None, prior: object = None,
+                     time_offsets: object = None, time_offset_sd_s: float | None = None) -> CausalEstimator:
         """A fresh causal estimator of this spec.
 
         Parameters
@@ -190,20 +196,27 @@ class EstimatorSpec:
             The table of a ``_bounce`` spec (required there; a plain spec given one bounces too).
         prior : ParamPrior, optional
             Priors of the estimated parameters.
+        time_offsets, time_offset_sd_s : optional
+            The cameras' clocks (`estimate_ballistic`): "zero", "estimate" (gtsam, isam2) or
+            known offsets [s], and the prior sd of estimated ones [s].
 
         Returns
         -------
         CausalEstimator
             An `OnlineTracker` (a `tracker.Tracker`) for an online spec, a `BatchTracker` for a batch one.
         """
-        opts = self._options(sigma_px, g, drag, spin, magnus_k, bounce, prior)
+        opts = self._options(sigma_px, g, drag, spin, magnus_k, bounce, prior, time_offsets, time_offset_sd_s)
         if self.online:
             return OnlineTracker(sensor, self.name, **opts)  # type: ignore[return-value]
+        if time_offsets is not None:
+            raise InvalidInputError(f"a batch estimator re-run per frame ({self.name!r}) takes no time_offsets; "
+                                    "use estimate() over the whole track, or an online 'isam2'")
         return BatchTracker(self, sensor, opts)
 
     def estimate(self, sensor: object, track: object, *, sigma_px: float | None = None, g: float | None = None,
                  drag: float | None = None, spin: ArrayLike | None = None,
-                 magnus_k: float | None = None, bounce: object = None, prior: object = None) -> BallisticEstimate:
+                 magnus_k: float | None = None, bounce: object = None, prior: object = None,
+                 time_offsets: object = None, time_offset_sd_s: float | None = None) -> BallisticEstimate:
         """The estimate from a whole track (arguments as `make_tracker`).
 
         A batch backend solves once (`estimate_ballistic`); an online-only backend
@@ -214,14 +227,17 @@ class EstimatorSpec:
         InsufficientDataError
             Too few frames for this estimator.
         """
-        opts = self._options(sigma_px, g, drag, spin, magnus_k, bounce, prior)
+        opts = self._options(sigma_px, g, drag, spin, magnus_k, bounce, prior, time_offsets, time_offset_sd_s)
         if self.backend in BATCH_BACKENDS:
             return estimate_ballistic(sensor, track, self.name, **opts)
         tracker = self.make_tracker(sensor, sigma_px=sigma_px, g=g, drag=drag, spin=spin, magnus_k=magnus_k,
-                                    bounce=bounce, prior=prior)
+                                    bounce=bounce, prior=prior, time_offsets=time_offsets,
+                                    time_offset_sd_s=time_offset_sd_s)
         est = None
         for t_s, z in zip(*track_arrays(track)):
             est = tracker.update(float(t_s), z)
+        if time_offsets is not None:
+            est = tracker.flush()
         if est is None:
             n_frames = len(track_arrays(track)[0])
             raise InsufficientDataError(f"{self.name!r} could not initialise from the {n_frames} frame(s) of the track")

@@ -5,10 +5,12 @@
 
 The rig is any file(s) `estim.io.load_rig` reads; the detections are pixels
 (``t_s, camera, u_px, v_px[, sigma_px]``) or 3-D points (``t_s, x_m, y_m, z_m[, shot_id]``;
-no rig needed, `estim.PointModel` with ``--sigma-m``). Pixel detections of the cameras are
-put on common frames: stamps closer than half the frame period are one frame
-(`estim.track_report.pixel_frames`); the stamps are used as they are
-(``--time-offsets zero``): estimating clock offsets between cameras is not available yet.
+no rig needed, `estim.PointModel` with ``--sigma-m``). With ``--time-offsets zero`` (the default) the
+cameras share a clock and the pixel detections are put on common frames: stamps closer than
+half the frame period are one frame (`estim.track_report.pixel_frames`). With
+``--time-offsets estimate`` each camera keeps its own clock: every detection enters at its own
+stamp, and one offset per camera after the first is estimated with the flight (gtsam batch,
+isam2 causal; prior sd ``--time-offset-sd-s``), reported in the JSON's ``time_offsets_s``.
 
 Estimators (`estim estimators`): a batch name (thesis, lsq, gtsam, ...) solves once over
 the whole flight and reports the smoothed state at every frame; an online one (kf, ekf,
@@ -54,7 +56,10 @@ def add_parser(sub: Subcommands) -> None:
                    help=f"3-D point noise [m] for point detections (default {DEFAULT_SIGMA_M})")
     p.add_argument("--shot", metavar="ID", help="the shot_id to track, for a point file of several shots")
     p.add_argument("--time-offsets", choices=("zero", "estimate"), default="zero",
-                   help="zero (default): the cameras' stamps as they are; estimate: not available yet")
+                   help="zero (default): the cameras share a clock; estimate: each camera's clock offset is "
+                        "estimated (estimators gtsam and isam2)")
+    p.add_argument("--time-offset-sd-s", type=float, metavar="S",
+                   help="prior standard deviation of each estimated clock offset [s] (default 0.02)")
     p.add_argument("--table", metavar="z=Z", help="a level ITTF table whose playing surface is at height Z [m]")
     p.add_argument("--plane", metavar="AXIS=VALUE", help="report the crossing of the plane x=X, y=Y or z=Z [m]")
     p.add_argument("--magnus-k", type=float, metavar="K",
@@ -123,9 +128,6 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
     from estim.track_report import pixel_frames, report, track_flight
     from estim.validation import as_float
 
-    if args.time_offsets == "estimate":
-        raise EstimError("--time-offsets estimate: estimating the clock offsets between cameras is not available "
-                         "yet; use --time-offsets zero (the default: the stamps as they are)")
     table = _table(args.table)
     plane = _plane(args.plane)
     spec = _spec(args.estimator, table)
@@ -147,7 +149,18 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
         if args.sigma_m is not None or args.shot is not None:
             raise EstimError("--sigma-m and --shot are for 3-D point detections; "
                              f"{args.detections} holds pixels (use --sigma-px)")
-        track = pixel_frames(detections, rig)
+        if args.time_offsets == "estimate":
+            if spec.backend not in ("gtsam", "isam2"):
+                raise EstimError(f"--time-offsets estimate needs the estimator gtsam (batch) or isam2 (causal), "
+                                 f"not {spec.name}")
+            track = detections.pixel_track(rig)          # every detection at its own camera's stamp
+            options["time_offsets"] = "estimate"
+            if args.time_offset_sd_s is not None:
+                options["time_offset_sd_s"] = as_float(args.time_offset_sd_s, "--time-offset-sd-s", positive=True)
+        else:
+            if args.time_offset_sd_s is not None:
+                raise EstimError("--time-offset-sd-s is the prior of estimated offsets: give --time-offsets estimate")
+            track = pixel_frames(detections, rig)
         sensor: Any = rig
         options["sigma_px"] = args.sigma_px if args.sigma_px is not None else _file_sigma_px(detections)
         names = list(rig.names)
@@ -155,6 +168,9 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
         if args.sigma_px is not None:
             raise EstimError(f"--sigma-px is for pixel detections; {args.detections} holds 3-D points "
                              "(use --sigma-m [m])")
+        if args.time_offsets == "estimate":
+            raise EstimError(f"--time-offsets estimate is for the pixels of cameras on their own clocks; "
+                             f"{args.detections} holds 3-D points (one clock)")
         track = _shot(detections, args.shot, args.detections)
         sensor = PointModel(sigma_m=args.sigma_m if args.sigma_m is not None else DEFAULT_SIGMA_M)
         names = list(rig.names) if rig is not None else []
@@ -164,6 +180,10 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
         print(summary(out, args))
     outputs.write_json(args.json, out)
     if args.rrd is not None:
+        if flight.estimate.time_offsets is not None:
+            from estim.ballistic.clock import shifted_track
+
+            track = shifted_track(track, flight.estimate.time_offsets.offsets_s)   # the detections on one clock
         _write_recording(outputs, args.rrd, rig, track, flight, table, plane)
         outputs.say_recording(args.rrd)
     return 0
