@@ -89,13 +89,14 @@ class ClockComparison:
         return out
 
     def table(self) -> str:
-        lines = [f"{self.scenario}: {self.n_throws} throws (seed {self.seed}), sigma {self.sigma_px:g} px; camera "
-                 f"clocks off by U(+-{1e3 * self.offset_max_s:g} ms), exposures {1e3 * self.exposure_lag_s:g} ms "
-                 f"apart",
-                 f"CRLB of the crossing: {1e3 * self.bound_known_m:.2f} mm (offsets known), "
-                 f"{1e3 * self.bound_estimated_m:.2f} mm (estimated); of an offset {1e3 * self.offset_bound_s:.3f} ms",
-                 f"{'estimator':32s} {'RMSE mm':>8s} {'/CRLB':>6s} {'NEES (2)':>18s} {'offset RMSE ms':>15s} "
-                 f"{'offset NEES':>18s} {'failed':>6s}"]
+        lines = [(f"{self.scenario}: {self.n_throws} throws (seed {self.seed}), sigma {self.sigma_px:g} px; camera "
+                  f"clocks off by U(+-{1e3 * self.offset_max_s:g} ms), exposures {1e3 * self.exposure_lag_s:g} ms "
+                  "apart"),
+                 (f"CRLB of the crossing: {1e3 * self.bound_known_m:.2f} mm (offsets known), "
+                  f"{1e3 * self.bound_estimated_m:.2f} mm (estimated); of an offset "
+                  f"{1e3 * self.offset_bound_s:.3f} ms"),
+                 (f"{'estimator':32s} {'RMSE mm':>8s} {'/CRLB':>6s} {'NEES (2)':>18s} {'offset RMSE ms':>15s} "
+                  f"{'offset NEES':>18s} {'failed':>6s}")]
         for r in self.rows:
             d = self.as_dict()["estimators"][r.name]
             nees = d.get("crossing_nees")
@@ -156,7 +157,6 @@ def _run(method: str, handling: str, scenario: Scenario, track: PixelTrack, delt
     if method == "gtsam":
         return estimate_ballistic(scenario.rig, track, "gtsam", time_offsets=offsets, **options)
     tracker = OnlineTracker(scenario.rig, method, time_offsets=offsets, **options)
-    est = None
     for t, z in zip(track.t_s, track.uv_px):
         tracker.update(t, z)
     tracker.flush()

@@ -180,7 +180,7 @@ def unsynced(tmp_path_factory):
 @pytest.mark.parametrize("estimator", ["gtsam_bounce", "isam2_bounce"])
 def test_clock_offset_is_estimated_through_the_bounce(unsynced, tmp_path, capsys, estimator):
     folder, model = unsynced
-    status, printed, err = _run(capsys, ["track", "--rig", folder / "rig.toml", "--detections",
+    status, _, err = _run(capsys, ["track", "--rig", folder / "rig.toml", "--detections",
                                          folder / "unsynced.csv", "--table", f"z={TABLE_Z_M}", "--estimator",
                                          estimator, "--time-offsets", "estimate", "--json", tmp_path / "o.json",
                                          "--rrd", tmp_path / "o.rrd"])
@@ -200,7 +200,7 @@ def test_clock_offset_is_estimated_through_the_bounce(unsynced, tmp_path, capsys
 def test_ignoring_the_clock_offset_is_worse(unsynced, tmp_path, capsys):
     """The same detections with the stamps as they are (one clock): camera b's rays miss camera a's by
     8 ms of flight (3 cm, 12 px), so no frames agree on a trajectory: a clear error, not a wrong track."""
-    folder, model = unsynced
+    folder, _ = unsynced
     status, _, err = _run(capsys, ["track", "--rig", folder / "rig.toml", "--detections", folder / "unsynced.csv",
                                    "--table", f"z={TABLE_Z_M}", "--json", tmp_path / "z.json", "--quiet"])
     assert status == 2 and "that agree on a trajectory" in err, err

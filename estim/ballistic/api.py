@@ -45,8 +45,14 @@ from typing import Any
 import numpy as np
 
 from estim.ballistic import capabilities as caps
-from estim.ballistic.clock import (DEFAULT_TIME_OFFSET_SD_S, ClockAligner, TimeOffsets, check_clock,
-                                   initial_time_offsets, shifted_track)
+from estim.ballistic.clock import (
+    DEFAULT_TIME_OFFSET_SD_S,
+    ClockAligner,
+    TimeOffsets,
+    check_clock,
+    initial_time_offsets,
+    shifted_track,
+)
 from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.models import DEFAULT_G, BallisticModel, ParamLayout, check_process_noise
@@ -275,7 +281,6 @@ def estimate_ballistic(
     a = assemble(method, BATCH_METHODS, sensor, sigma_px=sigma_px, g=g, drag=drag, spin=spin, magnus_k=magnus_k,
                  robust=robust, process_noise_q=process_noise_q, prior=prior, policy=policy, bounce=bounce)
     a.sensor.frames(track)  # the track type must match the sensor
-    m = a.motion
     clock = check_clock(time_offsets, time_offset_sd_s,
                         a.sensor.n_cameras if isinstance(a.sensor, PixelModel) else None)
     setup = None

@@ -323,6 +323,26 @@ class RobustInitialiser:
         return model
 
 
+def starts_from_pixels(sensor: Any, frames: list, n_init_frames: int) -> bool:
+    """Whether a track's start must come from pixels alone (`init_pixels`): one camera, or cameras
+    that do not see the ball in the same frames (each on its own clock, one camera per frame).
+    A rig of which only one camera ever sees the ball is not such a track: its other cameras are
+    more likely wrong than absent, and the consensus says so."""
+    from estim.ballistic.init_pixels import MIN_FRAMES
+    from estim.ballistic.sensors import PixelModel
+
+    if not isinstance(sensor, PixelModel):
+        return False
+    if sensor.n_cameras == 1:
+        return True
+    if not frames:
+        return False
+    seen = np.array([sensor.rows(f)[::2] for f in frames]).reshape(len(frames), sensor.n_cameras)
+    n_seen = seen.sum(axis=1)
+    return bool((n_seen >= 2).sum() < n_init_frames and (n_seen == 1).sum() >= MIN_FRAMES
+                and int(seen.any(axis=0).sum()) >= 2)
+
+
 def initial_trajectory(sensor: Any, frames: list, model: BallisticModel, layout: ParamLayout,
                        prior: ParamPrior | None, policy: Any, name: str = "gtsam") -> tuple[InitResult, int]:
     """The consensus start over a track's first frames (sliding on until one agrees), for the
@@ -334,17 +354,9 @@ def initial_trajectory(sensor: Any, frames: list, model: BallisticModel, layout:
     alone (`init_pixels`).
     """
     from estim.ballistic.init_pixels import MIN_FRAMES, MIN_SPAN_S, PixelInitialiser
-    from estim.ballistic.sensors import PixelModel
 
-    one_view = isinstance(sensor, PixelModel) and sensor.n_cameras == 1
-    if isinstance(sensor, PixelModel) and not one_view:
-        # Cameras on clocks of their own: each frame one camera. (A rig of which only one camera
-        # ever sees the ball stays an error: its other cameras are more likely wrong than absent.)
-        seen = np.array([sensor.rows(f)[::2] for f in frames]).reshape(len(frames), sensor.n_cameras)
-        n_seen = seen.sum(axis=1)
-        one_view = (n_seen >= 2).sum() < policy.n_init_frames and (n_seen == 1).sum() >= MIN_FRAMES \
-            and int(seen.any(axis=0).sum()) >= 2
-    if one_view:      # one camera, or cameras that never see a frame together (clocks of their own)
+    if starts_from_pixels(sensor, frames, policy.n_init_frames):
+        # one camera, or cameras that never see a frame together (clocks of their own)
         if model.table is not None and sensor.n_cameras == 1:
             from estim.ballistic.init_bounce import bounce_start
 

@@ -23,6 +23,11 @@ def add_parser(sub: Subcommands) -> None:
                       "(e.g. gtsam_known_drag), comma-separated (default: every one that fits the scenario)")
     cmp_.add_argument("--after-bounce-s", type=float, default=0.1, help="table-tennis scenarios: predict the "
                       "hitting-plane crossing from the frames up to this long after the bounce [s] (default 0.1)")
+    cmp_.add_argument("--clock-offsets-ms", type=float, metavar="M", help="cameras without a shared clock: each "
+                      "camera's clock off by an unknown offset in +-M ms, estimated, known and ignored "
+                      "(gtsam and isam2; analytic detections)")
+    cmp_.add_argument("--exposure-lag-ms", type=float, default=7.0, metavar="L", help="with --clock-offsets-ms: "
+                      "camera c exposes c x L ms after the first (default 7)")
     cmp_.add_argument("--json", type=Path, help="write the results as JSON")
     cmp_.add_argument("--rrd", type=Path, help="write a Rerun recording of the first throw")
     cmp_.add_argument("--force", action="store_true", help="overwrite existing outputs")
@@ -47,6 +52,8 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
         from estim.io import load_rig
 
         scenario = dataclasses.replace(scenario, cameras=tuple(load_rig(args.rig).cameras))
+    if args.clock_offsets_ms is not None:
+        return _run_clocks(args, outputs, scenario)
     if scenario.table is not None:
         return _run_table_tennis(args, outputs, scenario)
     estimators = None
@@ -80,6 +87,32 @@ def _run_table_tennis(args: argparse.Namespace, outputs: Outputs, scenario: obje
     estimators = None if args.estimators is None else [n.strip() for n in args.estimators.split(",")]
     result = compare_table_tennis(scenario, n_throws=args.throws, seed=args.seed, mode=args.mode,
                                   estimators=estimators, after_bounce_s=args.after_bounce_s, progress=not args.quiet)
+    print(result.table())
+    outputs.write_json(args.json, result.as_dict())
+    return 0
+
+
+def _run_clocks(args: argparse.Namespace, outputs: Outputs, scenario: object) -> int:
+    """``--clock-offsets-ms``: cameras without a shared clock (`sim.clock_compare`)."""
+    import math
+
+    from estim.errors import InvalidInputError
+    from sim.clock_compare import METHODS, compare_clocks
+
+    for flag, value in (("--clock-offsets-ms", args.clock_offsets_ms), ("--exposure-lag-ms", args.exposure_lag_ms)):
+        if not (math.isfinite(value) and 0.0 <= value <= 1000.0):
+            raise InvalidInputError(f"{flag} must be a time in [0, 1000] ms, got {value}")
+    if args.rrd is not None:
+        raise InvalidInputError("--rrd: the clock comparison writes no recording (`estim track --time-offsets "
+                                "estimate --rrd FILE` records one flight)")
+    if getattr(args, "workers", None) not in (None, 1) or getattr(args, "scheduler", None) is not None:
+        raise InvalidInputError("--workers / --scheduler: the clock comparison runs in this process (about a second "
+                                "a throw)")
+    if args.mode not in (None, "analytic"):
+        raise InvalidInputError("--clock-offsets-ms runs analytic detections (the truth is the model's flight)")
+    methods = METHODS if args.estimators is None else tuple(n.strip() for n in args.estimators.split(","))
+    result = compare_clocks(scenario, n_throws=args.throws, seed=args.seed, exposure_lag_s=1e-3 * args.exposure_lag_ms,
+                            offset_max_s=1e-3 * args.clock_offsets_ms, methods=methods, progress=not args.quiet)
     print(result.table())
     outputs.write_json(args.json, result.as_dict())
     return 0

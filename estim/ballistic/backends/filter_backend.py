@@ -15,7 +15,7 @@ from typing import Any
 from estim.ballistic.backends.kalman import EkfBackend, KfBackend, UkfBackend
 from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
-from estim.ballistic.init import InitResult, insufficient_data
+from estim.ballistic.init import InitResult, insufficient_data, starts_from_pixels
 from estim.ballistic.models import BallisticModel, ParamLayout, check_process_noise
 from estim.ballistic.parts import NO_RESTARTS, Motion
 from estim.ballistic.priors import ParamPrior
@@ -108,12 +108,19 @@ class FilterBackend:
 def filter_tracker(sensor: SensorModel, kind: str = "ukf", *, model: BallisticModel = BallisticModel(),
                    layout: ParamLayout = ParamLayout(), prior: ParamPrior | None = None,
                    process_noise_q: float = 0.0, policy: OutlierPolicy = OutlierPolicy(),
-                   record: bool = False) -> Tracker:
+                   record: bool = False, pixel_start: bool = False) -> Tracker:
     """A `Tracker` with a `FilterBackend` of `kind` and the shipped parts (arguments as
-    `FilterBackend` and `Tracker`; `record` turns restarts off)."""
+    `FilterBackend` and `Tracker`; `record` turns restarts off; `pixel_start`: the start from
+    pixels alone, for cameras that never see a frame together)."""
     motion = Motion(model, layout, prior)
     backend = FilterBackend(kind, sensor, motion, process_noise_q, record=record)
-    return Tracker(sensor, motion, backend, policy=policy, restarts=NO_RESTARTS if record else None)
+    initiator = None
+    if pixel_start:
+        from estim.ballistic.init_pixels import PixelInitialiser
+
+        initiator = PixelInitialiser(sensor, model, layout, prior, policy.n_init_frames, policy.gate_probability)
+    return Tracker(sensor, motion, backend, initiator=initiator, policy=policy,
+                   restarts=NO_RESTARTS if record else None)
 
 
 def estimate_filter(
@@ -150,7 +157,8 @@ def estimate_filter(
     frames = sensor.frames(track)
     do_smooth = bool(smooth) and backend == "kf"
     tracker = filter_tracker(sensor, backend, model=model, layout=layout, prior=prior,
-                             process_noise_q=process_noise_q, policy=policy, record=do_smooth)
+                             process_noise_q=process_noise_q, policy=policy, record=do_smooth,
+                             pixel_start=starts_from_pixels(sensor, frames, policy.n_init_frames))
     for frame in frames:
         tracker.advance(frame)
     if tracker.estimate is None:
