@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import differential_evolution, minimize
+from tqdm import tqdm
 
 from estim.ballistic.models import DEFAULT_G
 from estim.design.constraints import InfeasibleDesignError, Margins, Region, infeasible_message, margins
@@ -213,6 +214,7 @@ def design_rig(
     maxiter: int = 300,
     popsize: int = 15,
     polish: bool = True,
+    progress: bool = False,
 ) -> RigDesign:
     """Poses for N cameras that minimise `objective` over the sampled throws, inside the constraints.
 
@@ -260,6 +262,8 @@ def design_rig(
         Independent differential-evolution runs, their generations and population factor.
     polish : bool
         Polish the best start with SLSQP.
+    progress : bool
+        A tqdm bar over the starts' generations (each start may stop early, at convergence).
 
     Raises
     ------
@@ -295,11 +299,14 @@ def design_rig(
     # a feasible reference rig joins every start's first population: the design is never worse than it
     x0 = search.parameters_of(reference) if ref is not None and ref.feasible else None
     starts = []
-    for child in np.random.SeedSequence(seed).spawn(n_starts):
-        res = differential_evolution(search.penalised, search.bounds, maxiter=maxiter, popsize=popsize, tol=1e-8,
-                                     rng=np.random.default_rng(child), polish=False, vectorized=True,
-                                     updating="deferred", init="latinhypercube", x0=x0)
-        starts.append((float(res.fun), np.asarray(res.x)))
+    with tqdm(total=n_starts * maxiter, desc="design", unit="gen", disable=not progress) as bar:
+        for i, child in enumerate(np.random.SeedSequence(seed).spawn(n_starts)):
+            res = differential_evolution(search.penalised, search.bounds, maxiter=maxiter, popsize=popsize, tol=1e-8,
+                                         rng=np.random.default_rng(child), polish=False, vectorized=True,
+                                         updating="deferred", init="latinhypercube", x0=x0,
+                                         callback=lambda *_, **__: bar.update(1))
+            bar.update((i + 1) * maxiter - bar.n)               # a start that converged early
+            starts.append((float(res.fun), np.asarray(res.x)))
     best_f, best_x = min(starts, key=lambda s: s[0])
     polished = False
     if polish:

@@ -30,6 +30,7 @@ def add_parser(sub: Subcommands) -> None:
         b.add_argument("--json", type=Path, help="also write the numbers as JSON")
         b.add_argument("--force", action="store_true", help="overwrite an existing --json file")
         b.add_argument("--quick", action="store_true", help="fewer repetitions and smaller cases (a smoke test)")
+        b.add_argument("--quiet", action="store_true", help="no progress line (the table is printed at the end)")
         b.set_defaults(run=run)
 
 
@@ -50,7 +51,12 @@ def run_bench(name: str, quick: bool = False):  # noqa: ANN201 (an estim.bench.r
 
 def run(args: argparse.Namespace, outputs: Outputs) -> int:
     """Run the benchmark, print its table and write --json."""
+    import sys
+
     outputs.check(args.json, "--json", ".json")
+    if not args.quiet:
+        print(f"estim bench {args.bench_command}: measuring {BENCHES[args.bench_command]}"
+              f"{' (quick)' if args.quick else ''} ...", file=sys.stderr, flush=True)
     report = run_bench(args.bench_command, quick=args.quick)
     print(report.table())
     outputs.write_json(args.json, report.as_dict())

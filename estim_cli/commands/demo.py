@@ -15,14 +15,15 @@ def add_parser(sub: Subcommands) -> None:
     demo = sub.add_parser("demo", help="the main job: `estim catch` of lund2002 with its recording in out/")
     demo.add_argument("--out-dir", type=Path, default=Path("out"), help="where to write (default ./out; rewritten)")
     demo.add_argument("--spawn", action="store_true", help="open the Rerun viewer")
+    demo.add_argument("--quiet", action="store_true", help="no progress bar")
     demo.set_defaults(run=run)
 
 
-def catch_argv(out_dir: Path, spawn: bool) -> list[str]:
+def catch_argv(out_dir: Path, spawn: bool, quiet: bool = False) -> list[str]:
     """The `estim catch` command line the demo runs: lund2002, catch.rrd and catch.json in `out_dir`."""
     argv = ["catch", "--scenario", "lund2002", "--rrd", str(out_dir / "catch.rrd"),
             "--json", str(out_dir / "catch.json"), "--force"]
-    return argv + (["--spawn"] if spawn else [])
+    return argv + (["--spawn"] if spawn else []) + (["--quiet"] if quiet else [])
 
 
 def run(args: argparse.Namespace, outputs: Outputs) -> int:
@@ -36,5 +37,5 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise EstimError(f"--out-dir {out}: cannot make the folder: {exc.strerror or exc}") from None
-    catch_args = build_parser().parse_args(catch_argv(out, args.spawn))
+    catch_args = build_parser().parse_args(catch_argv(out, args.spawn, args.quiet))
     return catch_args.run(catch_args, Outputs(outputs.stack, force=catch_args.force))

@@ -63,6 +63,7 @@ def add_parser(sub: Subcommands) -> None:
                      "estim.io.load_rig reads it back)")
     rig.add_argument("--rrd", type=Path, help="write a Rerun recording of both rigs, the flights and the ellipses")
     rig.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    rig.add_argument("--quiet", action="store_true", help="no progress bar")
     rig.set_defaults(run=run)
 
 
@@ -140,7 +141,7 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
     result = design_rig(intrinsics, t_s, states, scenario.catch_plane, region=region, objective=args.objective,
                         reaction_s=reaction_s, catch_radius_m=radius, reference=reference, seed=args.seed,
                         objective_throws=design_throws, n_starts=args.starts, maxiter=args.maxiter,
-                        min_angle_deg=args.min_angle, **common)
+                        min_angle_deg=args.min_angle, progress=not args.quiet, **common)
     full = DesignProblem(intrinsics, t_s, states, scenario.catch_plane, reaction_s=reaction_s, **common)
     designed, own = result.design, result.reference
     if not same:

@@ -41,6 +41,7 @@ def add_parser(sub: Subcommands) -> None:
     learn.add_argument("--seed", type=int, default=0)
     learn.add_argument("--json", type=Path, help="write both curves as JSON")
     learn.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    learn.add_argument("--quiet", action="store_true", help="no progress bar")
     learn.set_defaults(run=run_learn)
 
 
@@ -100,7 +101,7 @@ def run_learn(args: argparse.Namespace, outputs: Outputs) -> int:
     _no_executor_for(args, "learn")
     as_int(args.positionings, "--positionings", min=1, max=10000)
     outputs.check(args.json, "--json", ".json")
-    report = run_learning(seed=args.seed, n_positionings=args.positionings)
+    report = run_learning(seed=args.seed, n_positionings=args.positionings, progress=not args.quiet)
     print(report.table())
     outputs.write_json(args.json, report.as_dict())
     return 0
