@@ -58,8 +58,9 @@ def test_user_errors(tmp_path, monkeypatch, capsys, extra, message):
     monkeypatch.chdir(tmp_path)
     assert main(["design", "rig", "--scenario", "lund2002", *QUICK, *extra]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("estim: error:")
-    assert re.search(message, err), err
+    last = err.strip().splitlines()[-1]          # after the progress bar, when the design ran
+    assert last.startswith("estim: error:"), err
+    assert re.search(message, last), err
 
 
 def test_compare_takes_the_designed_rig(tmp_path, capsys):
