@@ -1,6 +1,6 @@
 """Predict where a real flight crosses a height after its first bounce, with a covariance.
 
-From the first ``n_frames`` of a shot:
+From the first ``n_frames`` of a shot (or its first ``window_s`` seconds, `window`):
 
 1. **MAP fit** of x = (p0, v0, k, omega) at the first frame under the training shots' priors
    (`FlightPriors`): minimise
@@ -9,7 +9,7 @@ From the first ``n_frames`` of a shot:
 
    with p(t; x) the drag + Magnus flight (`estim.ballistic.motion`, eq. 1 there, with the
    ball's constants and the priors' gravity `config.g`), sigma_i the learned noise of
-   frame i, and (mu, L L^T) the population prior of theta = (k, omega) rotated into the
+   frame i (along the noise axes, `FlightPriors.noise_axes`), and (mu, L L^T) the population prior of theta = (k, omega) rotated into the
    world by the shot's heading. Backends: ``"gtsam"`` (the library's GTSAM smoother,
    `estim.estimate_ballistic` over a `PointModel` with the prior as a `ParamPrior`,
    `joint_prior`), ``"lm"`` (the same objective for all shots at once, vectorised, used by
@@ -137,12 +137,16 @@ def initial_guess(t_rel: FloatArray, p: FloatArray, priors: FlightPriors) -> Flo
 
 
 def _map_residuals(x: FloatArray, t_rel: FloatArray, p: FloatArray, sigma: FloatArray, mean_w: FloatArray,
-                   l_inv: FloatArray, g: float) -> tuple[FloatArray, FloatArray]:
-    """Whitened residuals of eq. (1) and their Jacobian for a batch: x (B, 10) -> (B, 3n + 4), (B, 3n + 4, 10)."""
+                   l_inv: FloatArray, g: float, axes: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+    """Whitened residuals of eq. (1) and their Jacobian for a batch: x (B, 10) -> (B, 3n + 4), (B, 3n + 4, 10);
+    `sigma` along the noise axes `axes` (3, 3) (None: the world's)."""
     b = x.shape[0]
     s, phi = propagate(x[:, :STATE_DIM], x[:, STATE_DIM:], t_rel, sensitivities=True, max_step_s=0.0081, g=g)
-    r_meas = ((s[..., :3] - p) / sigma).reshape(b, -1)
-    j_meas = (phi[..., :3, :] / sigma[..., None]).reshape(b, -1, N_X)
+    d, dj = s[..., :3] - p, phi[..., :3, :]
+    if axes is not None:  # into the noise frame: R^T d
+        d, dj = d @ axes, np.einsum("ji,btjk->btik", axes, dj)
+    r_meas = (d / sigma).reshape(b, -1)
+    j_meas = (dj / sigma[..., None]).reshape(b, -1, N_X)
     r_prior = np.einsum("bij,bj->bi", l_inv, x[:, STATE_DIM:] - mean_w)
     j_prior = np.zeros((b, 4, N_X))
     j_prior[:, :, STATE_DIM:] = l_inv
@@ -167,7 +171,8 @@ def fit_map_lm(windows: Sequence[tuple[FloatArray, FloatArray]], priors: FlightP
         l_invs.append(np.linalg.inv(np.linalg.cholesky(c)))
     mean_w, l_inv = np.array(means), np.array(l_invs)
     g = priors.config.g
-    sol = batch_lm(lambda x: _map_residuals(x, t_rel, p, sigma, mean_w, l_inv, g), x0, max_iterations=40)
+    axes = priors.noise_axes()
+    sol = batch_lm(lambda x: _map_residuals(x, t_rel, p, sigma, mean_w, l_inv, g, axes), x0, max_iterations=40)
     jtj = np.einsum("bmi,bmj->bij", sol.jacobian, sol.jacobian)
     return sol.x, _inverse(jtj)
 
@@ -204,9 +209,8 @@ def fit_map_gtsam(t_rel: FloatArray, p: FloatArray, priors: FlightPriors) -> tup
     population prior (`joint_prior`, the full Gaussian); x (10,) and its covariance (10, 10) at
     the window's first frame (the smoothed state carried back through the model)."""
     x0 = initial_guess(t_rel, p, priors)
-    sigma = np.broadcast_to(priors.sigma_for(t_rel.shape[0]), p.shape)
-    cov = np.zeros((t_rel.shape[0], 3, 3))
-    cov[:, [0, 1, 2], [0, 1, 2]] = sigma ** 2
+    sigma = priors.sigma_for(t_rel.shape[0])
+    cov = priors.noise_cov(t_rel.shape[0])
     est = estimate_ballistic(PointModel(sigma_m=float(sigma.mean())), PointTrack(t_rel, p, cov), "gtsam_drag_spin",
                              prior=joint_prior(priors, x0[3:6]), magnus_k=MAGNUS_K, g=priors.config.g)
     return est.full_state_at(float(t_rel[0]))
@@ -225,8 +229,7 @@ def fit_ukf(t_s: FloatArray, p: FloatArray, priors: FlightPriors) -> tuple[float
     last frame, the filtered (p, v, k, omega) (10,) there and its covariance (10, 10)."""
     x0 = initial_guess(t_s - t_s[0], p, priors)
     sigma = priors.sigma_for(t_s.shape[0])
-    cov = np.zeros((t_s.shape[0], 3, 3))
-    cov[:, [0, 1, 2], [0, 1, 2]] = sigma ** 2
+    cov = priors.noise_cov(t_s.shape[0])
     est = estimate_ballistic(PointModel(sigma_m=float(sigma.mean())), PointTrack(t_s, p, cov), "ukf_drag_spin",
                              prior=joint_prior(priors, x0[3:6]), magnus_k=MAGNUS_K, g=priors.config.g)
     return float(est.t_s), np.r_[est.mean, est.drag_k_per_m, est.spin_radps], np.asarray(est.cov_full)

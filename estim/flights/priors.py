@@ -8,7 +8,10 @@ only**, `FlightPriors.learn` estimates
   every heading: theta_b = (k, omega_t, omega_s, omega_z), mean and covariance;
 - the measurement noise per frame index and axis: the RMS residual of the whole-flight fits
   at that frame (the first frames, near the hitting player, are several times noisier),
-  inflated for the residuals' lag-1 autocorrelation;
+  inflated for the residuals' lag-1 autocorrelation. The axes are the noise's own: z, and
+  the principal axes of the pooled horizontal residuals (a turn `noise_yaw_rad` about z),
+  so that a lab's frame may have any yaw; they are the file's own x and y when the principal
+  axes lie within `NOISE_AXES_SNAP_DEG` of them (as the table-tennis data's do, 3 deg);
 - the table: the plane through the bounce points, which are ball centres at contact
   (`estim.ballistic.motion.table.Table.fit`, unbounded), unless one is given (a level table
   at a known height);
@@ -42,6 +45,7 @@ MIN_TRAINING_SHOTS = 10  # shots with finite whole-flight fits that priors are l
 N_NOISE_FRAMES = 40  # frame indices with their own noise level; later frames share the last one
 FLAT_SPIN_SIGMA_RADPS = 1.0e4  # "no priors": spin effectively free
 FLAT_K_SIGMA = 10.0  # "no priors": drag effectively free [1/m]
+NOISE_AXES_SNAP_DEG = 10.0  # principal noise axes this close to the file's x, y: the file's axes are kept
 
 
 def shot_frame(v_world: FloatArray) -> FloatArray:
@@ -106,6 +110,23 @@ def _finite_fit(fit: WholeFlightFit) -> bool:
         return False
 
 
+def _yaw(angle_rad: float) -> FloatArray:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def noise_yaw(residuals: Sequence[FloatArray]) -> float:
+    """The turn [rad] about z, in (-pi/4, pi/4], of the principal axes of the pooled horizontal
+    residuals (n_i, 3) from the file's x, y; 0 when within `NOISE_AXES_SNAP_DEG` of them. (A
+    diagonal noise model is the same for axes a quarter turn apart.)"""
+    r = np.concatenate([np.asarray(x, dtype=np.float64)[:, :2] for x in residuals])
+    c = r.T @ r
+    _, v = np.linalg.eigh(c)
+    major = math.atan2(v[1, 1], v[0, 1])
+    phi = (major + math.pi / 4) % (math.pi / 2) - math.pi / 4
+    return 0.0 if abs(math.degrees(phi)) <= NOISE_AXES_SNAP_DEG else phi
+
+
 def _lag1_autocorrelation(residuals: Sequence[FloatArray]) -> float:
     """Pooled lag-1 autocorrelation of per-shot residual series (n_i, 3), clipped to [0, 0.9]."""
     num = den = 0.0
@@ -124,7 +145,7 @@ class FlightPriors:
     ----------
     theta_mean : (4,) prior mean of (k [1/m], omega_t, omega_s, omega_z [rad/s]) in the shot frame
     theta_cov : (4, 4) its covariance
-    sigma_m : (N_NOISE_FRAMES, 3) measurement noise std [m] by frame index and axis
+    sigma_m : (N_NOISE_FRAMES, 3) measurement noise std [m] by frame index and axis of the noise frame
     table : Table (unbounded; its ``bounce`` is `bounce`);  bounce : LinearBounce in the table frame
     k_out_per_m : drag after the bounce [1/m]
     config : ModelConfig;  shot_ids : the training shots they were learned from
@@ -133,6 +154,7 @@ class FlightPriors:
     cov_scale : factor on the window fit's covariance before propagation (1 until calibrated)
     noise_lag1 : lag-1 autocorrelation of the residuals (pooled over shots and axes); `sigma_m`
         includes its inflation sqrt((1 + rho) / (1 - rho))
+    noise_yaw_rad : the noise frame: the file's axes turned by this [rad] about z (`noise_axes`)
     """
 
     theta_mean: FloatArray
@@ -146,15 +168,29 @@ class FlightPriors:
     theta_offset_b: FloatArray = field(default_factory=lambda: np.zeros(4))
     cov_scale: float = 1.0
     noise_lag1: float = 0.0
+    noise_yaw_rad: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("theta_mean", "theta_cov", "sigma_m", "theta_offset_b"):
             object.__setattr__(self, name, readonly_copy(getattr(self, name)))
 
     def sigma_for(self, n_frames: int) -> FloatArray:
-        """(n_frames, 3) noise std [m] of frames 0 .. n_frames - 1."""
+        """(n_frames, 3) noise std [m] of frames 0 .. n_frames - 1, along the noise axes (`noise_axes`)."""
         idx = np.minimum(np.arange(n_frames), self.sigma_m.shape[0] - 1)
         return self.sigma_m[idx]
+
+    def noise_axes(self) -> FloatArray | None:
+        """(3, 3) columns: the noise frame's axes in world (a world vector x is R^T x there); None for the
+        file's own axes."""
+        return None if self.noise_yaw_rad == 0.0 else _yaw(self.noise_yaw_rad)
+
+    def noise_cov(self, n_frames: int) -> FloatArray:
+        """(n_frames, 3, 3) noise covariances [m^2] of frames 0 .. n_frames - 1 in world."""
+        sigma = self.sigma_for(n_frames)
+        cov = np.zeros((n_frames, 3, 3))
+        cov[:, [0, 1, 2], [0, 1, 2]] = sigma ** 2
+        rot = self.noise_axes()
+        return cov if rot is None else rot @ cov @ rot.T
 
     def theta_prior_world(self, v0: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Prior mean (4,) and covariance (4, 4) of (k, omega) in world for a shot whose first
@@ -216,8 +252,11 @@ class FlightPriors:
         if not config.priors:
             mean = mean.copy()
             cov = np.diag([FLAT_K_SIGMA ** 2] + ([FLAT_SPIN_SIGMA_RADPS ** 2] * 3 if config.spin else [1e-6] * 3))
-        # noise per frame index: RMS residual of the whole flights at that index
+        # noise per frame index: RMS residual of the whole flights at that index, along the noise axes
         res = [f.residual_in_m for f in fits]
+        yaw = noise_yaw(res)
+        if yaw != 0.0:
+            res = [r @ _yaw(yaw) for r in res]  # rows: world -> noise frame
         sigma = np.empty((N_NOISE_FRAMES, 3))
         for i in range(N_NOISE_FRAMES):
             rows = np.array([r[i] for r in res if r.shape[0] > i])
@@ -248,4 +287,5 @@ class FlightPriors:
                                   radius_m=BALL_RADIUS_M)
         table = table.with_bounce(bounce)
         k_out = float(np.mean([f.x_out[6] for f in fits]))
-        return cls(mean, cov, sigma, table, bounce, k_out, config, tuple(shot_ids), noise_lag1=float(rho))
+        return cls(mean, cov, sigma, table, bounce, k_out, config, tuple(shot_ids), noise_lag1=float(rho),
+                   noise_yaw_rad=float(yaw))
