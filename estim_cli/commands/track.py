@@ -225,6 +225,12 @@ def summary(out: dict[str, Any], args: argparse.Namespace) -> str:
         lines.append(f"  crossing of {args.plane} t = {c['t_s']:.4f} s at ({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) m")
     elif args.plane is not None:
         lines.append(f"  no crossing of {args.plane}: {out['crossing_note']}")
+    if any(out["time_offsets_s"].values()) or any(out["time_offsets_sd_s"].values()):
+        names = list(out["time_offsets_s"])
+        parts = [f"{n} {1e3 * out['time_offsets_s'][n]:+.3f} ± {1e3 * out['time_offsets_sd_s'][n]:.3f} ms"
+                 for n in names[1:]]
+        lines.append(f"  clock offsets (added to each camera's stamps; {names[0]} is the reference): "
+                     + ", ".join(parts))
     if out["flags"]:
         lines.append(f"  flags: {', '.join(out['flags'])}")
     return "\n".join(lines)
