@@ -10,8 +10,9 @@ the table's height are free. The crossing height is a z of the file's frame. The
 bounce is found **relative to the table**: a frame of the ball's centre less than
 `BOUNCE_MAX_HEIGHT_M` above the playing surface (along the table's normal). The table is
 given (a level one at a height) or found from the flights (`find_table`): each shot's
-first *kink* (a frame of locally least z that the ball falls to and rises from by
-`KINK_DEPTH_M` within `KINK_SPAN_S`, which an apex's noise never does), a plane through
+*kinks* (a frame of locally least z that the ball falls to and rises from by `KINK_DEPTH_M`
+within `KINK_SPAN_S`, and fast, which an apex's noise never does, nor a smooth minimum of a
+frame whose z points down), a plane through
 those near their median height (`estim.ballistic.motion.table.Table.fit`), refused when it is
 tilted more than `MAX_TABLE_TILT_DEG` from the file's z (a frame whose z is not up).
 Every rule is in metres and seconds, none in frames, so it holds at any rate and for
@@ -40,7 +41,9 @@ MIN_AFTER_BOUNCE_S = 0.070  # less measured flight after the lowest frame: not s
 # (reproduces the source's statuses: shot_0143 has 64.3 ms after its lowest frame and is "no_bounce";
 # every shot the source scored has at least 72.3 ms)
 KINK_DEPTH_M = 0.02  # a bounce candidate: the ball falls to it and rises from it by this much ...
-KINK_SPAN_S = 0.10   # ... within this time on each side
+KINK_SPAN_S = 0.10   # ... within this time on each side ...
+KINK_SPEED_MPS = 0.8  # ... as fast as this on average over the frame nearest KINK_SLOPE_S away on each side
+KINK_SLOPE_S = 0.04   # (a smooth minimum, as z's apex when z points down, turns at g: 0.2 m/s over 0.04 s)
 TABLE_BAND_M = 0.10  # candidates farther than this from their median height are no bounces on the table
 MAX_TABLE_TILT_DEG = 10.0  # a found table tilted more than this from the file's z: z is not up
 MIN_TABLE_BOUNCES = 3  # candidates a found table needs
@@ -104,9 +107,10 @@ def first_bounce_index(z_m: FloatArray, t_s: FloatArray, height_m: FloatArray | 
 
 
 def kink_indices(t_s: FloatArray, z_m: FloatArray) -> list[int]:
-    """Frames where the ball's z has a kink that no apex has: a strict local minimum that the flight
-    falls to and rises from by `KINK_DEPTH_M` within `KINK_SPAN_S` on each side (bounces, and hits
-    of a falling ball). Needs no table."""
+    """Frames where the ball's z has a kink that no free flight has: a strict local minimum that the
+    flight falls to and rises from by `KINK_DEPTH_M` within `KINK_SPAN_S` on each side, at
+    `KINK_SPEED_MPS` or faster (the slope to the frame nearest `KINK_SLOPE_S` away on each side):
+    bounces, and hits of a falling ball. Needs no table."""
     t = np.asarray(t_s, dtype=np.float64)
     z = np.asarray(z_m, dtype=np.float64)
     ok = np.isfinite(z)
@@ -117,7 +121,11 @@ def kink_indices(t_s: FloatArray, z_m: FloatArray) -> list[int]:
             continue
         before = z[(t >= t[i] - KINK_SPAN_S) & (t < t[i])]
         after = z[(t > t[i]) & (t <= t[i] + KINK_SPAN_S)]
-        if before.max() - z[i] >= KINK_DEPTH_M and after.max() - z[i] >= KINK_DEPTH_M:
+        if before.max() - z[i] < KINK_DEPTH_M or after.max() - z[i] < KINK_DEPTH_M:
+            continue
+        j0 = int(np.argmin(np.abs(t[:i] - (t[i] - KINK_SLOPE_S))))
+        j1 = i + 1 + int(np.argmin(np.abs(t[i + 1:] - (t[i] + KINK_SLOPE_S))))
+        if (z[j0] - z[i]) / (t[i] - t[j0]) >= KINK_SPEED_MPS and (z[j1] - z[i]) / (t[j1] - t[i]) >= KINK_SPEED_MPS:
             out.append(int(rows[i]))
     return out
 

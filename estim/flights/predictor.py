@@ -9,12 +9,12 @@ From the first ``n_frames`` of a shot (or its first ``window_s`` seconds, `windo
 
    with p(t; x) the drag + Magnus flight (`estim.ballistic.motion`, eq. 1 there, with the
    ball's constants and the priors' gravity `config.g`), sigma_i the learned noise of
-   frame i (along the noise axes, `FlightPriors.noise_axes`), and (mu, L L^T) the population prior of theta = (k, omega) rotated into the
-   world by the shot's heading. Backends: ``"gtsam"`` (the library's GTSAM smoother,
-   `estim.estimate_ballistic` over a `PointModel` with the prior as a `ParamPrior`,
-   `joint_prior`), ``"lm"`` (the same objective for all shots at once, vectorised, used by
-   the fast paths) and ``"ukf"`` (the library's filterpy unscented Kalman filter, under the
-   same prior).
+   frame i (along the noise axes, `FlightPriors.noise_axes`), and (mu, L L^T) the population
+   prior of theta = (k, omega) rotated into the world by the shot's heading. Backends:
+   ``"gtsam"`` (the library's GTSAM smoother, `estim.estimate_ballistic` over a `PointModel`
+   with the prior as a `ParamPrior`, `joint_prior`), ``"lm"`` (the same objective for all
+   shots at once, vectorised, used by the fast paths) and ``"ukf"`` (the library's filterpy
+   unscented Kalman filter, under the same prior).
 2. **Unscented propagation** of the estimate's Gaussian, joined with the bounce map's
    residual noise (`LinearBounce.cov_v_out`), through the flight, the bounce on the table
    plane and on to the rising crossing of ``z_cross_m`` (`rollout`); the point prediction
