@@ -13,8 +13,15 @@ import pytest
 
 from estim.errors import DatasetError, InsufficientDataError, InvalidInputError
 from estim.flights.batch_lm import batch_lm
-from estim.flights.benchmark import (assign_folds, given_table, learn_priors, predict_all, prepare, run_benchmark,
-                                     with_folds)
+from estim.flights.benchmark import (
+    assign_folds,
+    given_table,
+    learn_priors,
+    predict_all,
+    prepare,
+    run_benchmark,
+    with_folds,
+)
 from estim.flights.events import CROSSING_Z_M, find_table, measured_events
 from estim.flights.labs import as_other_lab, reframe, resample, yaw_matrix
 from estim.flights.predictor import predict_crossing, window
@@ -191,7 +198,7 @@ def test_a_shot_that_starts_at_the_table_is_skipped_and_counted(shots):
 
 def test_the_window_in_seconds(shots):
     tr = shots[0].track
-    t, p = window(tr, window_s=0.15)
+    t, _ = window(tr, window_s=0.15)
     assert t[-1] - t[0] <= 0.15 + 1e-9 and tr.t_s[t.shape[0]] - t[0] > 0.15
     assert np.array_equal(window(tr)[0], window(tr, 20)[0])
     with pytest.raises(InvalidInputError, match="not both"):
