@@ -170,28 +170,25 @@ class BallisticEstimate:
                     drag_k_per_m: float | None, cov_full: FloatArray | None, t_first_s: float, n_frames: int,
                     info: dict[str, Any], flags: tuple[str, ...],
                     spin_radps: FloatArray | None, anchors: tuple[Anchor, ...] = (),
-                    time_offsets: Any = None) -> BallisticEstimate:
+                    time_offsets: Any = None, *, fresh: bool = False) -> BallisticEstimate:
         """An estimate from values the caller has already checked (finite arrays of the
         right shapes, a fresh `info` dict): what `__post_init__` would store, without its
         checks. The online trackers make one per frame, where the checks cost as much
-        as the filter update."""
+        as the filter update. `fresh`: the arrays are float64 arrays of the caller's own
+        that nothing else holds, kept (made read-only) rather than copied."""
         est = object.__new__(cls)
-        put = object.__setattr__
-        for name, value in (("mean", mean), ("cov", cov), ("cov_full", cov_full), ("spin_radps", spin_radps)):
-            if value is not None:
-                value = np.array(value, dtype=np.float64)
-                value.flags.writeable = False
-            put(est, name, value)
-        put(est, "method", method)
-        put(est, "t_s", t_s)
-        put(est, "model", model)
-        put(est, "drag_k_per_m", drag_k_per_m)
-        put(est, "t_first_s", t_first_s)
-        put(est, "n_frames", n_frames)
-        put(est, "info", MappingProxyType(info))
-        put(est, "flags", flags)
-        put(est, "anchors", anchors)
-        put(est, "time_offsets", time_offsets)
+        arrays = (mean, cov, cov_full, spin_radps)
+        if fresh:
+            for value in arrays:
+                if value is not None:
+                    value.flags.writeable = False
+        else:
+            arrays = tuple(_readonly(value) for value in arrays)
+        # the fields as `__post_init__` stores them (a frozen dataclass: straight into __dict__)
+        est.__dict__.update(method=method, t_s=t_s, mean=arrays[0], cov=arrays[1], model=model,
+                            drag_k_per_m=drag_k_per_m, cov_full=arrays[2], t_first_s=t_first_s, n_frames=n_frames,
+                            info=MappingProxyType(info), flags=flags, spin_radps=arrays[3], anchors=anchors,
+                            time_offsets=time_offsets)
         return est
 
     # ------------------------------------------------------------------ derived values
@@ -346,6 +343,15 @@ class BallisticEstimate:
         return (f"BallisticEstimate({self.method!r} at t = {self.t_s:.3f} s from {self.n_frames} frames: "
                 f"p = ({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) +- {1e3 * s[:3].max():.2f} mm, "
                 f"v = ({v[0]:.3f}, {v[1]:.3f}, {v[2]:.3f}) m/s{k}{flags})")
+
+
+def _readonly(value: FloatArray | None) -> FloatArray | None:
+    """A read-only float64 copy (None stays None)."""
+    if value is None:
+        return None
+    value = np.array(value, dtype=np.float64)
+    value.flags.writeable = False
+    return value
 
 
 def _clipped(x: FloatArray, layout: ParamLayout) -> FloatArray:

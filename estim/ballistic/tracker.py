@@ -178,7 +178,12 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         cov : array, shape (3, 3), optional
             The point's covariance [m^2] (`PointModel` only).
         """
-        t = as_float(t_s, "t_s")
+        if type(t_s) is float or type(t_s) is np.float64:
+            t = float(t_s)                                    # fast path: a finite float needs no more checks
+            if not math.isfinite(t):
+                t = as_float(t_s, "t_s")                      # raises, with the message
+        else:
+            t = as_float(t_s, "t_s")
         if self._t_last is not None and t <= self._t_last:
             raise InvalidInputError(f"t_s must increase strictly between updates: got {t} after {self._t_last}")
         return self.step(Frame(t, self.sensor.check_frame(z), self.sensor.check_cov(cov)))
@@ -195,11 +200,11 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         self._t_last = t
         backend = self.backend
         rows = self.sensor.rows(frame)
-        if not rows.any():
+        if not _any(rows):
             self._n_missing += 1
             if self._started and backend.coast(t):
                 x, P, t_state, extra = backend.state()
-                if not (np.isfinite(x).all() and np.isfinite(P).all()):
+                if not _all_finite(x, P):
                     raise InvalidInputError(f"{self.name}: the state became non-finite (NaN or inf)")
                 self._defer_estimate(x, P, t_state, extra)
             return
@@ -212,7 +217,7 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
             return
         try:
             p, P_pp = backend.predict(t)
-            if not (np.isfinite(p).all() and np.isfinite(P_pp).all()):
+            if not _all_finite(p, P_pp):
                 self._numerical_restart(frame)
                 return
             gate, point = self._gate_frame(frame, rows, p, P_pp)
@@ -223,7 +228,7 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
             return
         backend.end_frame()
         x, P, t_state, extra = backend.state()                # read once: a smoother's marginal is not free
-        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+        if not _all_finite(x, P):
             self._numerical_restart(frame)
             return
         if nis is not None:
@@ -376,18 +381,46 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         info = {"outliers_rejected": outliers, "n_rejected": outliers, "reinitialised": n_reinitialised,
                 "nis_mean": nis_sum / n_nis if n_nis else math.nan, "n_updates": n_nis,
                 "n_missing": n_missing, "gate_probability": self.policy.gate_probability}
-        info.update(extra)
-        time_offsets = info.pop("time_offsets", None)
+        if extra:
+            info.update(extra)
+            time_offsets = info.pop("time_offsets", None)
+        else:
+            time_offsets = None
         info["smoothed"] = smoothed
         flags = ("few_frames",) if n_used < FEW_FRAMES else ()
         if n_reinitialised:
             flags += ("reinitialised",)
+        if not (layout.drag or layout.spin) and type(x) is np.ndarray and type(P) is np.ndarray and x.shape == (6,) \
+                and P.shape == (6, 6) and x.dtype == np.float64 and P.dtype == np.float64:
+            P = P + P.T                                      # the symmetric part, as below: fresh arrays
+            P *= 0.5
+            return BallisticEstimate.of_checked(self.name, float(t), x.copy(), P, self.motion.model, None, None,
+                                                 t_first, n_used, info, flags, None,
+                                                 tuple(a for a in anchors if a.t_s <= t) if anchors else (),
+                                                 time_offsets, fresh=True)
         P = 0.5 * (P + P.T)
         k = float(x[6]) if layout.drag else None
         spin = x[layout.spin_slice] if layout.spin else None
         return BallisticEstimate.of_checked(self.name, float(t), x[:6], P[:6, :6], self.motion.model, k,
                                              P if layout.dim > 6 else None, t_first, n_used, info, flags, spin,
                                              tuple(a for a in anchors if a.t_s <= t), time_offsets)
+
+
+def _any(rows: BoolArray) -> bool:
+    """``rows.any()``: through a list for a bool array (a numpy reduction costs a microsecond)."""
+    if type(rows) is np.ndarray and rows.dtype == np.bool_:
+        return any(rows.tolist())
+    return bool(rows.any())
+
+
+def _all_finite(a: FloatArray, b: FloatArray) -> bool:
+    """Whether every entry of a and b is finite. A float sum of finite numbers is finite unless
+    it overflows, and one non-finite entry makes it non-finite; a non-finite sum is decided
+    entry by entry (cheaper than two numpy reductions on the small arrays of a frame)."""
+    if (type(a) is np.ndarray and type(b) is np.ndarray and a.dtype == np.float64 and b.dtype == np.float64
+            and math.isfinite(sum(a.ravel().tolist()) + sum(b.ravel().tolist()))):
+        return True
+    return bool(np.isfinite(a).all() and np.isfinite(b).all())
 
 
 def _missing(part: object, protocol: type) -> list[str]:

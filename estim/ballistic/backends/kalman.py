@@ -28,10 +28,13 @@ gate), `update(frame, rows)` and `state()`.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import numpy as np
+from filterpy.common import reshape_z
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+from numpy import dot
 
 from estim.ballistic.gating import nis, nis3
 from estim.ballistic.models import BallisticModel, ParamLayout, process_noise, transition_matrix
@@ -57,6 +60,19 @@ def gravity_state_transition(dt_s: float) -> FloatArray:
     F[2, 6] = 0.5 * dt_s**2
     F[5, 6] = dt_s
     return F
+
+
+@functools.lru_cache(maxsize=64)
+def _transition_and_noise(dt_s: float, q: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """F (`gravity_state_transition`), Q and F^T of one step of `dt_s` with process noise `q`,
+    read-only. Cached by the exact dt: frames come at a fixed rate, but the differences of
+    their stamps vary in the last bits, so one instance's single cached step would miss
+    often, and every new track would build them again."""
+    F = gravity_state_transition(dt_s)
+    Q = np.zeros((7, 7))
+    Q[:6, :6] = process_noise(dt_s, q)
+    F.flags.writeable = Q.flags.writeable = False            # shared by the recorded RTS steps
+    return F, Q, F.T
 
 
 def _inv_spd3(S: FloatArray) -> FloatArray:
@@ -85,7 +101,18 @@ def _inv_pv_block(P: FloatArray) -> FloatArray:
 
 
 class KfBackend:
-    """Linear KF on 3-D points, state [p, v, a_z] (a_z = -g, zero variance)."""
+    """Linear KF on 3-D points, state [p, v, a_z] (a_z = -g, zero variance).
+
+    The state lives in a filterpy `KalmanFilter` (``x``, ``P``; its `rts_smoother` smooths
+    the recorded steps). Each frame runs that filter's predict and Joseph-form update
+    equations, term for term as `KalmanFilter.predict` and `KalmanFilter.update` evaluate
+    them (the same products in the same order: the same numbers), without the per-call
+    bookkeeping those methods add for a general filter and that nothing here reads (the
+    prior and posterior copies, the deep copy of z, the reshape of z, the cleared
+    likelihoods). With H = [I 0] the products H x, P H^T and H P H^T are exact
+    selections of x and P (a product with ones and zeros adds nothing but zeros), so they
+    are taken as slices; S^-1 is the cofactor inverse of the filter's `inv` hook.
+    """
 
     def __init__(self, x0: FloatArray, P0: FloatArray, model: BallisticModel, q: float, sensor: SensorModel,
                  record: bool) -> None:
@@ -97,7 +124,7 @@ class KfBackend:
         kf.P = P
         kf.H = np.hstack([np.eye(3), np.zeros((3, 4))])     # z = p
         self._kf, self._q, self._sensor, self._record = kf, q, sensor, record
-        self._dt_cached: float | None = None
+        self._I = np.eye(7)
         self.last_point: TriangulatedPoint | None = None
         # RTS inputs: Fs[k], Qs[k] lead from step k-1 to k (filterpy's convention).
         self._dts: list[float] = []                          # the time of each recorded step [s]
@@ -114,13 +141,12 @@ class KfBackend:
         return self._kf.x[:3], self._kf.P[:3, :3]
 
     def predict(self, dt_s: float) -> None:
-        if dt_s != self._dt_cached:                          # frames mostly come at one rate: build F, Q once
-            F = gravity_state_transition(dt_s)
-            Q = np.zeros((7, 7))
-            Q[:6, :6] = process_noise(dt_s, self._q)
-            F.flags.writeable = Q.flags.writeable = False    # shared by the recorded RTS steps
-            self._dt_cached, self._F, self._Q = dt_s, F, Q
-        self._kf.predict(F=self._F, Q=self._Q)               # x = F x; P = F P F^T + Q
+        F, Q, FT = _transition_and_noise(dt_s, self._q)
+        self._F, self._Q = F, Q
+        kf = self._kf
+        # `KalmanFilter.predict` with this F and Q (no control input, fading memory 1)
+        kf.x = dot(F, kf.x)                                  # x = F x
+        kf.P = dot(dot(F, kf.P), FT) + Q                     # P = F P F^T + Q
         self._dt_step = dt_s
 
     def point(self, frame: Frame, rows: BoolArray) -> TriangulatedPoint | None:
@@ -135,9 +161,20 @@ class KfBackend:
         if pt is None:
             return None
         kf = self._kf
-        value = point_nis if point_nis is not None else \
-            nis3(pt.p_world - kf.x[:3], kf.P[:3, :3] + pt.R)          # y = z - H x, S = H P H^T + R
-        kf.update(pt.p_world, R=pt.R)                        # Joseph-form update (filterpy)
+        x, P, R = kf.x, kf.P, pt.R
+        z = pt.p_world
+        if type(z) is not np.ndarray or z.shape != (3,):
+            z = reshape_z(z, 3, 1)                           # as `KalmanFilter.update` reads z
+        # `KalmanFilter.update` with this z and R (module docstring: H = [I 0] as slices)
+        y = z - x[:3]                                        # y = z - H x
+        PHT = P[:, :3]                                       # P H^T
+        S = PHT[:3] + R                                      # S = H P H^T + R
+        value = point_nis if point_nis is not None else nis3(y, S)
+        K = dot(PHT, kf.inv(S))                              # K = P H^T S^-1
+        kf.x = x + dot(K, y)                                 # x = x + K y
+        I_KH = self._I.copy()
+        I_KH[:, :3] -= K                                     # I - K H
+        kf.P = dot(dot(I_KH, P), I_KH.T) + dot(dot(K, R), K.T)   # Joseph form: (I-KH)P(I-KH)' + KRK'
         return value
 
     def end_step(self) -> None:

@@ -7,6 +7,7 @@ nothing of any backend (GTSAM factors: `estim.ballistic.backends.gtsam_sensors`)
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -50,6 +51,8 @@ class PointModel:
         return [Frame(float(t), p, c) for t, p, c in zip(track.t_s, track.p_world, covs)]
 
     def check_frame(self, z: Any, cov: Any = None) -> FloatArray:
+        if type(z) is np.ndarray and z.dtype == np.float64 and z.shape == (3,) and math.isfinite(sum(z.tolist())):
+            return z              # fast path: a finite float64 point, what the full check returns as it is
         p = as_float_array(z, "p_world", (3,), allow_nan=True)
         if np.isnan(p).any() and not np.isnan(p).all():
             raise InvalidInputError("p_world is partly NaN: a point is missing as a whole or not at all")
@@ -58,6 +61,8 @@ class PointModel:
     def check_cov(self, cov: Any) -> FloatArray | None:
         if cov is None:
             return None
+        if type(cov) is np.ndarray and cov.dtype == np.float64 and cov.shape == (3, 3) and _clearly_spd(cov):
+            return cov            # fast path: what the full check below accepts and returns as it is
         c = as_float_array(cov, "cov_world", (3, 3))
         if not np.allclose(c, c.T, rtol=1e-9, atol=1e-15) or np.linalg.eigvalsh(c)[0] <= 0:
             raise InvalidInputError("cov_world must be symmetric positive definite")
@@ -86,6 +91,8 @@ class PointModel:
 
     def noise_cov(self, frame: Frame, rows: BoolArray) -> FloatArray:
         R = self._R if frame.cov is None else np.asarray(frame.cov)
+        if R.shape == (3, 3) and type(rows) is np.ndarray and rows.dtype == np.bool_ and all(rows.tolist()):
+            return R.copy()       # every row: the same values as the index copy, without np.ix_
         return R[np.ix_(rows, rows)]
 
     def residual_chi2(self, frames: list[Frame], p_world: FloatArray) -> FloatArray:
@@ -97,6 +104,33 @@ class PointModel:
 
     def point(self, frame: Frame, rows: BoolArray | None = None) -> TriangulatedPoint | None:
         rows = self.rows(frame) if rows is None else rows
-        if not rows.all():
+        if not all(rows.tolist()):
             return None
         return TriangulatedPoint(np.array(frame.z, dtype=np.float64), self.noise_cov(frame, rows), 0.0, 0)
+
+
+# `_clearly_spd` accepts a symmetric matrix whose determinant exceeds this times N^3, N the sum
+# of its entries' magnitudes (N >= its largest eigenvalue).
+_SPD_MARGIN = 1e-10
+
+
+def _clearly_spd(c: FloatArray) -> bool:
+    """Whether the (3, 3) float64 `c` passes `PointModel.check_cov` for certain: finite, exactly
+    symmetric and positive definite with a margin that no rounding of numpy's check can undo.
+
+    Leading minors a, ad - b^2 and det > 0 (Sylvester) make it positive definite; with
+    det > margin N^3 its smallest eigenvalue is >= det / N^2 > margin N, far above the
+    ~1e-15 N error of `eigvalsh` and of the minors computed here. A matrix this does not
+    vouch for (NaN, inf, asymmetric, indefinite or nearly singular) goes through the full
+    check, which decides and words the error.
+    """
+    (a, b, c0), (b1, d, e), (c1, e1, f) = c.tolist()
+    if not (b == b1 and c0 == c1 and e == e1):
+        return False
+    n = abs(a) + abs(d) + abs(f) + 2.0 * (abs(b) + abs(c0) + abs(e))
+    if not (math.isfinite(n) and a > 0.0):
+        return False
+    n2 = n * n
+    m2 = a * d - b * b
+    det = a * (d * f - e * e) + b * (c0 * e - b * f) + c0 * (b * e - c0 * d)
+    return m2 > _SPD_MARGIN * n2 and det > _SPD_MARGIN * n2 * n
