@@ -290,3 +290,25 @@ def test_resample_keeps_real_frames_only(shots):
     out = resample(tr, np.random.default_rng(0), rate_hz=60.0)
     assert set(out.t_s.tolist()) <= set(tr.t_s.tolist())
     assert reframe(tr, 0.0, (0.0, 0.0, 0.5)).p_world[0, 2] == pytest.approx(tr.p_world[0, 2] + 0.5)
+
+
+@pytest.mark.slow
+def test_other_labs_get_the_bundled_figures(tt):
+    """Every evaluated shot, first 0.15 s: in another frame at 125 Hz the median is within 10 % of the
+    bundled figure; at ~57 Hz with uneven stamps within 15 % (over 12 subsamples it lies 6 to 15 %
+    above, because "within 0.15 s" ends 5 ms earlier on average: docs/flights.md); the 95 % region
+    covers 90-98 % of the crossings on each."""
+    def run(shots, z):  # the shots keep the source's folds
+        prep = prepare(RecordedFlights(tuple(shots)), z_cross_m=z)
+        return run_benchmark(prep, window_s=0.15, backend="lm").summary
+
+    base = run(tt.evaluated, 0.25)
+    frame = run(as_other_lab(tt.evaluated, None, **LAB), 1.01)
+    slow = run(as_other_lab(tt.evaluated, np.random.default_rng(0), rate_hz=60.0, **LAB), 1.01)
+    ref = base["error_mm"]["median"]
+    assert 70.0 < ref < 75.0
+    assert abs(frame["error_mm"]["median"] / ref - 1.0) < 0.10
+    assert abs(slow["error_mm"]["median"] / ref - 1.0) < 0.15
+    for s in (base, frame, slow):
+        assert 0.90 <= s["coverage_95"] <= 0.98 and s["n_scored"] >= 150
+
