@@ -40,8 +40,8 @@ import numpy as np
 from estim.ballistic.init import DEFAULT_INIT_WINDOW, DEFAULT_N_INIT_FRAMES, InitResult
 from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint, chi2_gates
-from estim.linalg import inv3_sym
 from estim.errors import InvalidInputError
+from estim.linalg import inv3_sym
 from estim.typing import BoolArray, FloatArray
 from estim.validation import as_float, as_int
 
@@ -88,7 +88,7 @@ class OutlierPolicy:
         object.__setattr__(self, "max_gap_s", g)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class GateResult:
     """Which rows of a frame passed (`rows`), their NIS and dof, and how many observations were refused."""
 
@@ -96,6 +96,12 @@ class GateResult:
     nis: float
     dof: int
     n_refused: int
+
+    def __init__(self, rows: BoolArray, nis: float, dof: int, n_refused: int) -> None:
+        # what the generated __init__ of a frozen dataclass stores, without its object.__setattr__
+        # per field: the gate makes one per frame
+        d = self.__dict__
+        d["rows"], d["nis"], d["dof"], d["n_refused"] = rows, nis, dof, n_refused
 
     @property
     def accepted(self) -> bool:
@@ -107,7 +113,7 @@ class Gate:
 
     def __init__(self, sensor: SensorModel, gate_probability: float) -> None:
         self.sensor = sensor
-        self.gates = chi2_gates(gate_probability, range(0, sensor.dim + 1))
+        self.gates = chi2_gates(gate_probability, range(sensor.dim + 1))
 
     def check(self, frame: Frame, rows: BoolArray, p_pred: FloatArray, P_pp: FloatArray) -> GateResult:
         """Gate the measured `rows` of `frame` against the predicted position p_pred (3,), cov P_pp (3, 3)."""
@@ -140,7 +146,7 @@ class Gate:
                     P_pp: FloatArray) -> GateResult | None:
         """The gate in point space (module docstring) for the frame's `rows` triangulated
         as `point`; None when the frame fails it (then `check` decides which rows go)."""
-        value = nis3(point.p_world - p_pred, P_pp + point.R) + point.chi2
+        value = nis3_between(point.p_world, p_pred, P_pp, point.R) + point.chi2
         dof = 3 + point.dof
         return GateResult(rows, value, dof, 0) if value <= self.gates[dof] else None
 
@@ -150,6 +156,29 @@ def nis3(y: FloatArray, S: FloatArray) -> float:
     every frame of the point filter)."""
     y0, y1, y2 = y.tolist()
     (a, b, c), (_, d, e), (_, _, f) = S.tolist()
+    return _nis3(y0, y1, y2, a, b, c, d, e, f)
+
+
+_F64 = np.dtype(np.float64)
+
+
+def nis3_between(z: FloatArray, p: FloatArray, P: FloatArray, R: FloatArray) -> float:
+    """``nis3(z - p, P + R)``: the NIS of a point z (3,) of covariance R (3, 3) against p (3,) of
+    covariance P (3, 3). For float64 arrays the differences and sums are taken in scalars (the
+    same IEEE operations as numpy's, so the same number, without four small array operations)."""
+    if not (type(z) is np.ndarray and type(p) is np.ndarray and type(P) is np.ndarray and type(R) is np.ndarray
+            and z.dtype is _F64 and p.dtype is _F64 and P.dtype is _F64 and R.dtype is _F64
+            and z.shape == p.shape == (3,) and P.shape == R.shape == (3, 3)):
+        return nis3(z - p, P + R)
+    z0, z1, z2 = z.tolist()
+    p0, p1, p2 = p.tolist()
+    (a, b, c), (_, d, e), (_, _, f) = P.tolist()
+    (ra, rb, rc), (_, rd, re), (_, _, rf) = R.tolist()
+    return _nis3(z0 - p0, z1 - p1, z2 - p2, a + ra, b + rb, c + rc, d + rd, e + re, f + rf)
+
+
+def _nis3(y0: float, y1: float, y2: float, a: float, b: float, c: float, d: float, e: float, f: float) -> float:
+    """`nis3` of y = (y0, y1, y2) and the symmetric S of upper triangle a, b, c, d, e, f."""
     inv = inv3_sym(a, b, c, d, e, f)
     if inv is None:
         return math.inf

@@ -418,9 +418,18 @@ def _all_finite(a: FloatArray, b: FloatArray) -> bool:
     it overflows, and one non-finite entry makes it non-finite; a non-finite sum is decided
     entry by entry (cheaper than two numpy reductions on the small arrays of a frame)."""
     if (type(a) is np.ndarray and type(b) is np.ndarray and a.dtype == np.float64 and b.dtype == np.float64
-            and math.isfinite(sum(a.ravel().tolist()) + sum(b.ravel().tolist()))):
+            and math.isfinite(_sum(a) + _sum(b))):
         return True
     return bool(np.isfinite(a).all() and np.isfinite(b).all())
+
+
+def _sum(a: FloatArray) -> float:
+    """The float sum of a float64 array's entries, through lists (no copy of a strided view)."""
+    if a.ndim == 1:
+        return sum(a.tolist())
+    if a.ndim == 2:
+        return sum(map(sum, a.tolist()))
+    return sum(a.ravel().tolist())
 
 
 def _missing(part: object, protocol: type) -> list[str]:

@@ -36,10 +36,10 @@ from filterpy.common import reshape_z
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 from numpy import dot
 
-from estim.ballistic.gating import nis, nis3
+from estim.ballistic.gating import nis, nis3_between
 from estim.ballistic.models import BallisticModel, ParamLayout, process_noise, transition_matrix
 from estim.ballistic.sensors.base import Frame, SensorModel, TriangulatedPoint
-from estim.linalg import inv3_sym_matrix, sym
+from estim.linalg import inv3_sym, inv3_sym_matrix, sym
 from estim.typing import BoolArray, FloatArray
 
 # Van der Merwe's scaled sigma points: spread alpha sqrt(n + kappa) standard
@@ -81,6 +81,20 @@ def _inv_spd3(S: FloatArray) -> FloatArray:
     on one 3x3 matrix), numpy's inverse when S is singular to working precision."""
     out = inv3_sym_matrix(S)
     return out if out is not None else np.linalg.inv(S)
+
+
+def _inv_innovation(P_pp: FloatArray, R: FloatArray) -> FloatArray:
+    """`_inv_spd3` of S = P_pp + R, the sum taken in scalars for float64 (3, 3) arrays (the same
+    numbers as numpy's sum; S as an array only when it is singular, for numpy's inverse)."""
+    if not (type(R) is np.ndarray and R.dtype == np.float64 and R.shape == (3, 3)):
+        return _inv_spd3(P_pp + R)
+    (a, b, c), (_, d, e), (_, _, f) = P_pp.tolist()
+    (ra, rb, rc), (_, rd, re), (_, _, rf) = R.tolist()
+    inv = inv3_sym(a + ra, b + rb, c + rc, d + rd, e + re, f + rf)
+    if inv is None:
+        return np.linalg.inv(P_pp + R)
+    i00, i01, i02, i11, i12, i22 = inv
+    return np.array([i00, i01, i02, i01, i11, i12, i02, i12, i22]).reshape(3, 3)
 
 
 def _inv_pv_block(P: FloatArray) -> FloatArray:
@@ -165,15 +179,13 @@ class KfBackend:
         z = pt.p_world
         if type(z) is not np.ndarray or z.shape != (3,):
             z = reshape_z(z, 3, 1)                           # as `KalmanFilter.update` reads z
-        # `KalmanFilter.update` with this z and R (module docstring: H = [I 0] as slices)
+        # `KalmanFilter.update` with this z and R (class docstring: H = [I 0] as slices)
         y = z - x[:3]                                        # y = z - H x
         PHT = P[:, :3]                                       # P H^T
-        S = PHT[:3] + R                                      # S = H P H^T + R
-        value = point_nis if point_nis is not None else nis3(y, S)
-        K = dot(PHT, kf.inv(S))                              # K = P H^T S^-1
+        value = point_nis if point_nis is not None else nis3_between(pt.p_world, x[:3], PHT[:3], R)
+        K = dot(PHT, _inv_innovation(PHT[:3], R))            # K = P H^T S^-1, S = H P H^T + R
         kf.x = x + dot(K, y)                                 # x = x + K y
-        I_KH = self._I.copy()
-        I_KH[:, :3] -= K                                     # I - K H
+        I_KH = self._I - dot(K, kf.H)
         kf.P = dot(dot(I_KH, P), I_KH.T) + dot(dot(K, R), K.T)   # Joseph form: (I-KH)P(I-KH)' + KRK'
         return value
 

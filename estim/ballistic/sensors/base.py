@@ -14,7 +14,7 @@ from estim.errors import InvalidInputError
 from estim.typing import BoolArray, FloatArray
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class Frame:
     """One frame's measurement as a sensor model reads it.
 
@@ -33,8 +33,14 @@ class Frame:
     z: FloatArray
     cov: FloatArray | None = None
 
+    def __init__(self, t_s: float, z: FloatArray, cov: FloatArray | None = None) -> None:
+        # what the generated __init__ of a frozen dataclass stores, without its object.__setattr__
+        # per field: a tracker makes one Frame per frame
+        d = self.__dict__
+        d["t_s"], d["z"], d["cov"] = t_s, z, cov
 
-@dataclass(frozen=True, eq=False)
+
+@dataclass(frozen=True, eq=False, init=False)
 class TriangulatedPoint:
     """A 3-D point from one frame: p_world (3,) [m], its covariance R (3, 3) [m^2], and the
     chi-square of the frame's internal consistency with its degrees of freedom
@@ -44,6 +50,10 @@ class TriangulatedPoint:
     R: FloatArray
     chi2: float
     dof: int
+
+    def __init__(self, p_world: FloatArray, R: FloatArray, chi2: float, dof: int) -> None:
+        d = self.__dict__                                    # as `Frame.__init__`: one per frame
+        d["p_world"], d["R"], d["chi2"], d["dof"] = p_world, R, chi2, dof
 
 
 @runtime_checkable

@@ -18,6 +18,7 @@ by `estim.ballistic.backends.gtsam_sensors`.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -91,8 +92,10 @@ class PixelModel:
         self.check_cov(cov)
         if type(z) is np.ndarray and z.dtype == np.float64 and z.shape == (self.n_cameras, 2):
             uv = z.copy()                                              # fast path: already the right array
-            if np.isfinite(uv).all():
-                return uv                                              # every camera saw it
+            # every camera saw it: a float sum is finite when every term is (a sum that overflows,
+            # or one non-finite entry, is left to the checks below)
+            if math.isfinite(sum(uv.ravel().tolist())):
+                return uv
             nan = np.isnan(uv)
         else:
             uv = as_float_array(z, "uv_px", (self.n_cameras, 2), allow_nan=True)
@@ -182,7 +185,8 @@ class PixelModel:
         point lands behind a camera or Gauss-Newton does not converge.
         """
         rows = self.rows(frame) if rows is None else rows
-        cams = [c for c in range(self.n_cameras) if rows[2 * c] and rows[2 * c + 1]]
+        seen = rows.tolist() if type(rows) is np.ndarray else rows
+        cams = [c for c in range(self.n_cameras) if seen[2 * c] and seen[2 * c + 1]]
         if len(cams) < 2:
             return None
         solved = self._triangulator.point(cams, frame.z, self.sigma_px)
