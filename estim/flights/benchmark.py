@@ -284,7 +284,10 @@ def _score(shot: Shot, ev: MeasuredEvents, fit: WholeFlightFit | None, pred: Cro
             err_t = 1e3 * float(np.linalg.norm(pred.p_world + v_c * dt - ev.crossing_p_world))
             t_err = 1e3 * (pred.t_s - ev.crossing_t_s)
             d = (pred.p_world - ev.crossing_p_world)[:2]
-            d2 = float(d @ np.linalg.solve(pred.cov_p[:2, :2], d))
+            try:
+                d2 = float(d @ np.linalg.solve(pred.cov_p[:2, :2], d))
+            except np.linalg.LinAlgError:  # a degenerate spread of the sigma points: no region to score
+                d2 = nan
     return ShotResult(shot.shot_id, fold, status, pred, ev, err, err_t, t_err, b_err, d2, latency_ms)
 
 
