@@ -33,6 +33,7 @@ from estim.typing import BoolArray, FloatArray
 from estim.validation import as_float
 
 FEW_FRAMES = 6   # fewer frames than the thesis's minimum (section 8.2) -> flag "few_frames"
+_F64 = np.dtype(np.float64)
 
 
 def default_initiator(motion: Motion, policy: OutlierPolicy, sensor: object = None) -> Initiator:
@@ -391,7 +392,7 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         if n_reinitialised:
             flags += ("reinitialised",)
         if not (layout.drag or layout.spin) and type(x) is np.ndarray and type(P) is np.ndarray and x.shape == (6,) \
-                and P.shape == (6, 6) and x.dtype == np.float64 and P.dtype == np.float64:
+                and P.shape == (6, 6) and x.dtype is _F64 and P.dtype is _F64:
             P = P + P.T                                      # the symmetric part, as below: fresh arrays
             P *= 0.5
             return BallisticEstimate.of_checked(self.name, float(t), x.copy(), P, self.motion.model, None, None,
@@ -417,19 +418,10 @@ def _all_finite(a: FloatArray, b: FloatArray) -> bool:
     """Whether every entry of a and b is finite. A float sum of finite numbers is finite unless
     it overflows, and one non-finite entry makes it non-finite; a non-finite sum is decided
     entry by entry (cheaper than two numpy reductions on the small arrays of a frame)."""
-    if (type(a) is np.ndarray and type(b) is np.ndarray and a.dtype == np.float64 and b.dtype == np.float64
-            and math.isfinite(_sum(a) + _sum(b))):
-        return True
+    if (type(a) is np.ndarray and type(b) is np.ndarray and a.dtype is _F64 and b.dtype is _F64
+            and a.ndim == 1 and b.ndim == 2 and math.isfinite(sum(a.tolist()) + sum(map(sum, b.tolist())))):
+        return True                                           # (lists: no copy of a strided view)
     return bool(np.isfinite(a).all() and np.isfinite(b).all())
-
-
-def _sum(a: FloatArray) -> float:
-    """The float sum of a float64 array's entries, through lists (no copy of a strided view)."""
-    if a.ndim == 1:
-        return sum(a.tolist())
-    if a.ndim == 2:
-        return sum(map(sum, a.tolist()))
-    return sum(a.ravel().tolist())
 
 
 def _missing(part: object, protocol: type) -> list[str]:

@@ -34,7 +34,6 @@ from collections.abc import Callable
 import numpy as np
 from filterpy.common import reshape_z
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
-from numpy import dot
 
 from estim.ballistic.gating import nis, nis3_between
 from estim.ballistic.models import BallisticModel, ParamLayout, process_noise, transition_matrix
@@ -159,8 +158,9 @@ class KfBackend:
         self._F, self._Q = F, Q
         kf = self._kf
         # `KalmanFilter.predict` with this F and Q (no control input, fading memory 1)
-        kf.x = dot(F, kf.x)                                  # x = F x
-        kf.P = dot(dot(F, kf.P), FT) + Q                     # P = F P F^T + Q
+        kf.x = F.dot(kf.x)                                   # x = F x
+        FPFT = F.dot(kf.P).dot(FT)
+        kf.P = FPFT + Q if self._q != 0.0 else FPFT          # P = F P F^T + Q (Q = 0: adds nothing)
         self._dt_step = dt_s
 
     def point(self, frame: Frame, rows: BoolArray) -> TriangulatedPoint | None:
@@ -183,10 +183,10 @@ class KfBackend:
         y = z - x[:3]                                        # y = z - H x
         PHT = P[:, :3]                                       # P H^T
         value = point_nis if point_nis is not None else nis3_between(pt.p_world, x[:3], PHT[:3], R)
-        K = dot(PHT, _inv_innovation(PHT[:3], R))            # K = P H^T S^-1, S = H P H^T + R
-        kf.x = x + dot(K, y)                                 # x = x + K y
-        I_KH = self._I - dot(K, kf.H)
-        kf.P = dot(dot(I_KH, P), I_KH.T) + dot(dot(K, R), K.T)   # Joseph form: (I-KH)P(I-KH)' + KRK'
+        K = PHT.dot(_inv_innovation(PHT[:3], R))             # K = P H^T S^-1, S = H P H^T + R
+        kf.x = x + K.dot(y)                                  # x = x + K y
+        I_KH = self._I - K.dot(kf.H)
+        kf.P = I_KH.dot(P).dot(I_KH.T) + K.dot(R).dot(K.T)   # Joseph form: (I-KH)P(I-KH)' + KRK'
         return value
 
     def end_step(self) -> None:
