@@ -5,14 +5,15 @@
     estim dataset make SCENARIO --out FILE [--seed N] [--throws N] [--render | --analytic] [--images] [--force]
     estim dataset info FILE                           what a dataset file holds
     estim view FILE --rrd OUT.rrd [--spawn] [--force] a Rerun recording of a dataset
-    estim compare SCENARIO [--throws N] [--seed S] [--estimators E,...] [--json OUT] [--rrd OUT]
+    estim compare SCENARIO [--throws N] [--seed S] [--estimators E,...] [--clock-offsets-ms M] [--json OUT] [--rrd OUT]
                                                       every ballistic estimator vs truth and the bound
     estim bench sim [--json OUT]                      rendering, detection and triangulation speed
     estim bench estimators [--json OUT]               cost per update, batch smoothing growth
     estim bench jacnet [--json OUT]                   Jacobian-network lookup, fit and storage
     estim bench geometry [--json OUT]                 camera model and triangulation vs OpenCV
     estim bench bounce [--json OUT]                   tracking through a bounce: update and batch cost
-    estim track --rig FILE... --detections FILE [--estimator E] [--table z=Z] [--plane y=Y] [--json OUT] [--rrd OUT]
+    estim track --rig FILE... --detections FILE [--estimator E] [--table z=Z] [--plane y=Y]
+                [--time-offsets zero|estimate] [--json OUT] [--rrd OUT]
                                                       one flight of your own detections: trajectory, bounces, crossing
     estim catch [--scenario S] [--estimator E] [--seed N] [--throws N] [--json OUT] [--rrd OUT] [--spawn]
                                                       the closed loop: catch a thrown ball with the arm
@@ -28,6 +29,9 @@
                                                       catch rate and crossing RMSE against design parameters
     estim flights table-tennis [--frames N] [--backend B] [--ablations] [--json OUT] [--rrd OUT]
                                                       real flights: 5-fold CV against the published predictors
+    estim flights evaluate FILE [--table auto|z=Z] [--window-s S | --frames N] [--z-cross-m Z] [--json OUT]
+                                                      the same on any file of recorded flights (points format)
+    estim flights learn FILE --out PRIORS.json / estim flights predict --priors PRIORS.json FILE
     estim demo [--out-dir out]                        the main job: `estim catch` of lund2002 into out/
 
 A package of its own, beside `estim` and `sim`: `estim` never imports the simulator, and
