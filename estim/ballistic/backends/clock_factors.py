@@ -22,6 +22,7 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import D, K, P, V, W, X
 
+from estim.ballistic.backends.factor_graph import read_parameters
 from estim.ballistic.backends.gtsam_sensors import robust_noise
 from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.sensors.base import Frame
@@ -126,12 +127,7 @@ class ClockFactors:
                 x[3:6] = values.atVector(keys[1])
             else:
                 x[:6] = values.atVector(keys[0])
-            j = first
-            if layout.drag:
-                x[layout.k_index] = values.atDouble(keys[j])
-                j += 1
-            if layout.spin:
-                x[layout.spin_slice] = values.atVector(keys[j])
+            read_parameters(x, values, keys, first, layout)
             s = values.atDouble(keys[-1]) - base
             if jacobians is None:
                 x1 = model.propagate_state(x, s, layout)

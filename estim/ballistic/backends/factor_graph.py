@@ -146,7 +146,7 @@ def _whitened_gravity_step_cached(dt_s: float, g: float,
     return whitened_gravity_step(dt_s, g, q_m2ps3)
 
 
-def _read_parameters(x0: FloatArray, values: gtsam.Values, keys: list[int], first: int, layout: ParamLayout) -> None:
+def read_parameters(x0: FloatArray, values: gtsam.Values, keys: list[int], first: int, layout: ParamLayout) -> None:
     """Write the estimated parameters (k, then omega) of a dynamics factor into the augmented
     state x0; their keys follow the state keys, from `keys[first]`."""
     j = first
@@ -181,7 +181,7 @@ def nonlinear_error_function(model: BallisticModel, dt_s: float, layout: ParamLa
         x0 = np.empty(layout.dim)
         x0[:3] = values.atPoint3(keys[0])
         x0[3:6] = values.atVector(keys[1])
-        _read_parameters(x0, values, keys, 4, layout)
+        read_parameters(x0, values, keys, 4, layout)
         x1 = np.concatenate([values.atPoint3(keys[2]), values.atVector(keys[3])])
         if jacobians is None:
             return x1 - model.propagate_state(x0, dt_s, layout)[:6]
@@ -514,7 +514,7 @@ def state_error_function(model: BallisticModel, dt_s: float, layout: ParamLayout
         keys = this.keys()
         x0 = np.empty(layout.dim)
         x0[:6] = values.atVector(keys[0])
-        _read_parameters(x0, values, keys, 2, layout)
+        read_parameters(x0, values, keys, 2, layout)
         x1 = values.atVector(keys[1])
         if jacobians is None:
             return x1 - model.propagate_state(x0, dt_s, layout)[:6]
