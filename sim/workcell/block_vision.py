@@ -40,6 +40,9 @@ __all__ = ["BlockBlob", "find_blocks", "wrap_line_angle"]
 _EIGHT = np.ones((3, 3), dtype=bool)
 #: Shortest side of the fitted polygon [px]: shorter ones are a corner's tip trimmed by the threshold.
 _MIN_EDGE_PX = 5.0
+#: Shortest edge from the top vertex A [px]: a shorter side there is a trimmed corner's tip.
+_MIN_EDGE_FROM_A_PX = 8.0
+SUBPIXEL = False
 
 
 def wrap_line_angle(a: float | FloatArray) -> float | FloatArray:
@@ -182,6 +185,77 @@ def _edge_angle(boundary_uv: FloatArray, a: FloatArray, b: FloatArray, iteration
     return float(wrap_line_angle(math.atan2(d[1], d[0])))
 
 
+def _edge_end(poly: FloatArray, top: int, step: int) -> FloatArray:
+    """The end B of an edge from the polygon's top vertex A (index `top`): the first vertex in direction
+    `step` (-1 or +1) at least `_MIN_EDGE_FROM_A_PX` from A (a side shorter than that at A is what is left
+    of a corner's tip, not one of the top's edges), else the next one."""
+    n = len(poly)
+    for k in range(1, n):
+        b = poly[(top + step * k) % n]
+        if np.linalg.norm(b - poly[top]) >= _MIN_EDGE_FROM_A_PX:
+            return b
+    return poly[(top + step) % n]
+
+
+def _edge_extent(boundary_uv: FloatArray, a: FloatArray, d: FloatArray, gap_px: float = 2.5) -> float:
+    """How far [px] the boundary pixels run from `a` along the line of direction `d` (within 1.5 px of it)
+    before a gap of more than `gap_px`: the edge's length, whichever hull vertex ends it."""
+    n = np.array([-d[1], d[0]])
+    rel = boundary_uv - a
+    t = np.sort((rel @ d)[(np.abs(rel @ n) < 1.5) & (rel @ d > -1.0)])
+    if t.size == 0:
+        return 0.0
+    gaps = np.nonzero(np.diff(t) > gap_px)[0]
+    return float(t[gaps[0]] if gaps.size else t[-1])
+
+
+def _edge_angle_grey(level: FloatArray, boundary_uv: FloatArray, centre: FloatArray, a: FloatArray, angle: float,
+                     toward: FloatArray, half_px: int = 3, iterations: int = 3) -> float:
+    """Angle of the edge from `a` at `angle` (the binary fit, pointing towards `toward`) from the grey image:
+    across the edge's middle (20-80 % of its length, `_edge_extent`), each pixel column (an edge nearer
+    horizontal) or row (nearer vertical) crossing it gives the edge's position as the sum of the normalised
+    grey levels `level` (0 black .. 1 white) over `half_px` pixels either side of the current line (a pixel's
+    grey is the part of it the block covers, so their sum is the covered length); a total-least-squares line
+    through those positions, refitted `iterations` times. Profiles with anything but black at their outer end
+    and white at their inner end (a corner, another blob) are left out; `angle` is returned where fewer
+    than 4 are clean."""
+    h, w = level.shape
+    d = np.array([math.cos(angle), math.sin(angle)])
+    if d @ (toward - a) < 0:
+        d = -d
+    length = max(float(np.linalg.norm(toward - a)), _edge_extent(boundary_uv, a, d))
+    anchor = a.astype(np.float64)
+    out = angle
+    for _ in range(iterations):
+        horizontal = abs(d[0]) >= abs(d[1])
+        ax, ox = (0, 1) if horizontal else (1, 0)  # step along axis `ax`, read the profile along `ox`
+        p0, p1 = a + 0.2 * length * d, a + 0.8 * length * d
+        lo, hi = sorted((p0[ax], p1[ax]))
+        # which side of the edge is inside: the block's centre's
+        inside_up = (centre[ox] - (anchor[ox] + (centre[ax] - anchor[ax]) * d[ox] / d[ax])) > 0
+        pts = []
+        for s in range(math.ceil(lo), math.floor(hi) + 1):
+            e0 = anchor[ox] + (s - anchor[ax]) * d[ox] / d[ax]  # the line's crossing of this column / row
+            k0, k1 = round(e0) - half_px, round(e0) + half_px
+            if k0 < 0 or k1 >= (h if horizontal else w) or not 0 <= s < (w if horizontal else h):
+                continue
+            prof = level[k0:k1 + 1, s] if horizontal else level[s, k0:k1 + 1]
+            outer, inner = (prof[0], prof[-1]) if inside_up else (prof[-1], prof[0])
+            if outer > 0.05 or inner < 0.95:
+                continue
+            covered = float(prof.sum())
+            e = (k1 + 0.5 - covered) if inside_up else (k0 - 0.5 + covered)
+            pts.append((s, e) if horizontal else (e, s))
+        if len(pts) < 4:
+            return out
+        pts_a = np.array(pts, dtype=np.float64)
+        anchor = pts_a.mean(axis=0)
+        _, _, vt = np.linalg.svd(pts_a - anchor, full_matrices=False)
+        d = vt[0] if vt[0] @ d >= 0 else -vt[0]
+        out = float(wrap_line_angle(math.atan2(d[1], d[0])))
+    return out
+
+
 def find_blocks(
     image: NDArray[np.uint8],
     *,
@@ -189,6 +263,7 @@ def find_blocks(
     min_area_px: int = 40,
     offset_uv_px: tuple[int, int] = (0, 0),
     top_rows: int | None = None,
+    subpixel: bool = SUBPIXEL,
 ) -> tuple[BlockBlob, ...]:
     """White blobs of a camera image (module docstring), largest first.
 
@@ -217,6 +292,7 @@ def find_blocks(
     off = np.array(offset_uv_px, dtype=np.float64)
     boundary = mask & ~ndimage.binary_erosion(mask, structure=_EIGHT)
     out = []
+    level = None
     for k, sl in enumerate(ndimage.find_objects(labels), start=1):
         rows, cols = sl
         sub = labels[sl] == k
@@ -235,8 +311,16 @@ def find_blocks(
         poly = _merge_short(_simplify(pts[hull.vertices], 1.0), _MIN_EDGE_PX)
         top = int(np.argmin(poly[:, 1]))
         a = poly[top]
-        angles = np.array([_edge_angle(pts, a, poly[(top - 1) % len(poly)]),
-                           _edge_angle(pts, a, poly[(top + 1) % len(poly)])])
+        ends = np.array([_edge_end(poly, top, -1), _edge_end(poly, top, +1)])
+        angles = np.array([_edge_angle(pts, a, ends[0]), _edge_angle(pts, a, ends[1])])
+        if subpixel:
+            if level is None:
+                g = img.min(axis=2).astype(np.float64)
+                black = float(np.median(g[~mask])) if (~mask).any() else 0.0
+                level = np.clip((g - black) / (255.0 - black), 0.0, 1.0)
+            c = _polygon_centroid(pts[hull.vertices])
+            angles = np.array([_edge_angle_grey(level, pts, c, a, angles[0], ends[0]),
+                               _edge_angle_grey(level, pts, c, a, angles[1], ends[1])])
         cut = rows.start == 0 or cols.start == 0 or rows.stop == h or cols.stop == w
         out.append(BlockBlob(
             centre_uv_px=_polygon_centroid(pts[hull.vertices]) + off, top_v_px=float(rows.start) + off[1],

@@ -7,11 +7,20 @@ and pair blobs, and read a block's visual target and its top edges off them [px]
 
 from __future__ import annotations
 
+import math
+from dataclasses import replace
+
 import numpy as np
+from scipy import ndimage
+
+from sim.quiet import c_output_silenced
+
+with c_output_silenced():
+    import pybullet
 
 from estim.errors import EstimError
-from estim.typing import FloatArray
-from sim.render import CameraView, render
+from estim.typing import FloatArray, NDArray
+from sim.render import CameraView, opengl_projection_matrix
 from sim.workcell.block_vision import BlockBlob, find_blocks
 from sim.workcell.cell import Workcell
 from sim.workcell.tower.maps import TowerNetwork
@@ -24,25 +33,99 @@ class TaskFailed(EstimError):
     """The tower task could not go on (a block or the LEDs not seen, no contact, ...)."""
 
 
-class BlockEyes:
-    """Block images: the workcell's cameras rendered without supersampling (blobs need no sub-pixel canvas)."""
+_NEAR_M, _FAR_M = 0.02, 5.0
 
-    def __init__(self, cell: Workcell):
+
+class BlockEyes:
+    """Block images of the workcell's cameras.
+
+    `full` and `window` point-sample the lens' image of a pinhole canvas as large as the image (one
+    point a pixel: fast, and enough for blobs and their centres; the grey levels of an edge's pixels
+    are then only the canvas' staircase, blurred). `fine` renders a block as a pixel-integrating sensor
+    sees it: each pixel the mean of `samples` x `samples` points spread evenly over its area, sampled
+    from a canvas `samples` times finer; the grey level of an edge's pixel is then how much of it the
+    block covers, which `find_blocks` reads to a fraction of a pixel (the edges that turn the wrist).
+    """
+
+    def __init__(self, cell: Workcell, samples: int = 6):
         self.cell = cell
-        self.views = tuple(CameraView.for_camera(cam, near_m=0.02, far_m=5.0, supersample=1) for cam in cell.cameras)
+        self.samples = int(samples)
+        self._views: dict[int, tuple[CameraView, CameraView]] = {}
+
+    def views(self, samples: int = 1) -> tuple[CameraView, CameraView]:
+        if samples not in self._views:
+            self._views[samples] = tuple(CameraView.for_camera(cam, near_m=_NEAR_M, far_m=_FAR_M, supersample=samples)
+                                         for cam in self.cell.cameras)  # type: ignore[assignment]
+        return self._views[samples]
 
     def full(self) -> np.ndarray:
-        """Both cameras' full images, uint8 (2, H, W, 3)."""
-        c = self.cell.client
-        return np.stack([render(c, v, self.cell.lighting) for v in self.views])
+        """Both cameras' full images (one point a pixel), uint8 (2, H, W, 3)."""
+        return np.stack([self._render(i, (0, 0, *self.cell.cameras[i].size_px), 1) for i in (0, 1)])
 
-    def window(self, i: int, bbox: tuple[int, int, int, int], margin: int) -> tuple[np.ndarray, tuple[int, int]]:
-        """Camera `i`'s image of the box (u0, v0, u1, v1) [px] grown by `margin` and clipped to the image;
-        returns the window and its top-left corner (u, v) [px]."""
+    def window(self, i: int, bbox: tuple[int, int, int, int], margin: int, samples: int = 1
+               ) -> tuple[np.ndarray, tuple[int, int]]:
+        """Camera `i`'s image of the box (u0, v0, u1, v1) [px] grown by `margin` and clipped to the image,
+        `samples` x `samples` points a pixel; returns the window and its top-left corner (u, v) [px]."""
         w, h = self.cell.cameras[i].size_px
         u0, v0 = max(0, bbox[0] - margin), max(0, bbox[1] - margin)
         u1, v1 = min(w, bbox[2] + margin + 1), min(h, bbox[3] + margin + 1)
-        return self.cell.render_window(self.views[i], (u0, v0, u1, v1)), (u0, v0)
+        return self._render(i, (u0, v0, u1, v1), samples), (u0, v0)
+
+    def fine(self, i: int, blob: BlockBlob, top_rows: int | None = None, margin: int = 12) -> BlockBlob:
+        """Blob `blob` of camera `i` with its top edges (`BlockBlob.edge_angles_rad`, the hull) measured again
+        in a pixel-integrating window round it (class docstring), to a fraction of a pixel; its centre, top
+        and box stay as they were. `blob` itself where that window shows no blob near it."""
+        img, off = self.window(i, blob.bbox_px, margin, self.samples)
+        found = [b for b in find_blocks(img, offset_uv_px=off, top_rows=top_rows, subpixel=True)
+                 if np.linalg.norm(b.target_uv_px - blob.target_uv_px) < 5.0]
+        if not found:
+            return blob
+        b = min(found, key=lambda b: float(np.linalg.norm(b.target_uv_px - blob.target_uv_px)))
+        return replace(blob, hull_uv_px=b.hull_uv_px, edge_angles_rad=b.edge_angles_rad)
+
+    def _render(self, i: int, window: tuple[int, int, int, int], s: int) -> NDArray[np.uint8]:
+        """Image pixels ``[u0, u1) x [v0, v1)`` of camera `i`, `s` x `s` points a pixel (class docstring):
+        (v1-v0, u1-u0, 3) uint8."""
+        view = self.views(s)[i]
+        u0, v0, u1, v1 = window
+        h, w = v1 - v0, u1 - u0
+        offs = (np.arange(s) + 0.5) / s - 0.5  # the sample points across a pixel [px]
+        if view.remap_rc is None:  # no lens distortion: the canvas is the image, s times finer
+            rc = np.stack(np.mgrid[v0:v1, u0:u1].astype(np.float64)) * s + 0.5 * (s - 1)
+            d_v, d_u = np.full_like(rc, 0.0), np.full_like(rc, 0.0)
+            d_v[0], d_u[1] = s, s
+        else:
+            full = view.remap_rc
+            H, W = full.shape[1:]
+            # the canvas' (row, column) per image pixel step in v and in u, from the neighbours
+            ra, rb = max(v0 - 1, 0), min(v1 + 1, H)
+            ca, cb = max(u0 - 1, 0), min(u1 + 1, W)
+            grid = full[:, ra:rb, ca:cb]
+            d_v = np.gradient(grid, axis=1)[:, v0 - ra:v0 - ra + h, u0 - ca:u0 - ca + w]
+            d_u = np.gradient(grid, axis=2)[:, v0 - ra:v0 - ra + h, u0 - ca:u0 - ca + w]
+            rc = full[:, v0:v1, u0:u1]
+        sub = (rc[:, :, None, :, None] + d_v[:, :, None, :, None] * offs[None, None, :, None, None]
+               + d_u[:, :, None, :, None] * offs[None, None, None, None, :])
+        sub = np.broadcast_to(sub, (2, h, s, w, s)).reshape(2, h * s, w * s)
+        wc, hc = view.pinhole.size_px
+        r_lo, c_lo = max(0, math.floor(sub[0].min()) - 2), max(0, math.floor(sub[1].min()) - 2)
+        r_hi, c_hi = min(hc, math.ceil(sub[0].max()) + 3), min(wc, math.ceil(sub[1].max()) + 3)
+        K = view.pinhole.K.copy()
+        K[0, 2] -= c_lo
+        K[1, 2] -= r_lo
+        size = (c_hi - c_lo, r_hi - r_lo)
+        proj = opengl_projection_matrix(K, size, _NEAR_M, _FAR_M)
+        _, _, rgba, _, _ = self.cell.client.getCameraImage(
+            size[0], size[1], view.view_gl, proj.T.ravel().tolist(),
+            renderer=pybullet.ER_TINY_RENDERER, flags=pybullet.ER_NO_SEGMENTATION_MASK,
+            **self.cell.lighting.camera_image_kwargs())
+        canvas = np.asarray(rgba, dtype=np.uint8).reshape(size[1], size[0], 4)
+        shifted = sub - np.array([r_lo, c_lo], dtype=np.float64)[:, None, None]
+        out = np.empty((h, w, 3), dtype=np.uint8)
+        for ch in range(3):
+            plane = ndimage.map_coordinates(canvas[:, :, ch].astype(np.float64), shifted, order=1, mode="nearest")
+            out[:, :, ch] = np.clip(np.rint(plane.reshape(h, s, w, s).mean(axis=(1, 3))), 0, 255).astype(np.uint8)
+        return out
 
     def blobs_near(self, i: int, bbox: tuple[int, int, int, int], margin: int = 60) -> tuple[BlockBlob, ...]:
         """The block blobs in a window of camera `i` round `bbox`, widened (x2, x4) while a blob is cut by the

@@ -73,6 +73,7 @@ def build_tower(
         pairs = pair_blobs(tn, find_blocks(images[0]), find_blocks(images[1]))
         if len(pairs) < n_blocks:
             raise TaskFailed(f"found {len(pairs)} of {n_blocks} blocks in both images")
+        pairs = [(task.eyes.fine(0, p[0]), task.eyes.fine(1, p[1])) for p in pairs]  # the edges, sub-pixel
         centre = np.array([319.5, 239.5])
         base = min(pairs, key=lambda p: float(np.linalg.norm(p[0].centre_uv_px - centre)))
         tower = base
@@ -116,7 +117,8 @@ def build_tower(
             stage = "seeing the tower"
             task.park()
             imgs = [task.eyes.window(i, union_bbox(tower[i].bbox_px), 120) for i in (0, 1)]
-            new = [nearest_blob(find_blocks(img, offset_uv_px=off, top_rows=block_rows[i]), tower[i].centre_uv_px)
+            new = [task.eyes.fine(i, nearest_blob(find_blocks(img, offset_uv_px=off, top_rows=block_rows[i]),
+                                                  tower[i].centre_uv_px), block_rows[i])
                    for i, (img, off) in enumerate(imgs)]
             tower = (new[0], new[1])
             task.log("placed", None)

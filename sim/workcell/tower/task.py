@@ -391,7 +391,7 @@ class TowerTask:
         q, sw = self.sweep(q, tower, block_rows, held_uv)
         # 3. the wrist again, each image's LED line carried down to the tower's top face: it turns towards the
         #    vanishing point of its direction, which the sweep measured
-        top = sw.looks[-1].top
+        top = tower  # seen with the arm parked (`build_tower`): nothing over it, its edges sub-pixel
         vps = [sw.vanishing_point(i) for i in (0, 1)]
 
         def turn(i: int, d: LedDetection, k: int) -> float:  # from the LEDs to the middle of edge k
