@@ -110,25 +110,30 @@ class PointModel:
 
 
 # `_clearly_spd` accepts a symmetric matrix whose determinant exceeds this times N^3, N the sum
-# of its entries' magnitudes (N >= its largest eigenvalue).
-_SPD_MARGIN = 1e-10
+# of its entries' magnitudes (N >= its largest eigenvalue), and N within these bounds (no
+# underflow nor overflow in N^3).
+_SPD_MARGIN = 1e-12
+_SPD_N_RANGE = (1e-60, 1e90)
 
 
 def _clearly_spd(c: FloatArray) -> bool:
     """Whether the (3, 3) float64 `c` passes `PointModel.check_cov` for certain: finite, exactly
     symmetric and positive definite with a margin that no rounding of numpy's check can undo.
 
-    Leading minors a, ad - b^2 and det > 0 (Sylvester) make it positive definite; with
-    det > margin N^3 its smallest eigenvalue is >= det / N^2 > margin N, far above the
-    ~1e-15 N error of `eigvalsh` and of the minors computed here. A matrix this does not
-    vouch for (NaN, inf, asymmetric, indefinite or nearly singular) goes through the full
-    check, which decides and words the error.
+    With N the sum of the entries' magnitudes (>= every entry and the largest eigenvalue), the
+    minors computed here are off by at most ~15 eps N^3 (det) and ~3 eps N^2 (a d - b^2), so
+    computed minors a > 0, a d - b^2 > margin N^2 and det > margin N^3 make the matrix positive
+    definite (Sylvester) with a smallest eigenvalue >= det / e2 >= det / (3 N^2) > margin N / 3
+    (e2, the sum of the principal 2x2 minors, is >= the product of the two largest
+    eigenvalues): ~100 times the ~3e-15 N error of numpy's `eigvalsh`. A matrix this does not
+    vouch for (NaN, inf, asymmetric, indefinite, nearly singular, very elongated or of an
+    extreme scale) goes through the full check, which decides and words the error.
     """
     (a, b, c0), (b1, d, e), (c1, e1, f) = c.tolist()
     if not (b == b1 and c0 == c1 and e == e1):
         return False
     n = abs(a) + abs(d) + abs(f) + 2.0 * (abs(b) + abs(c0) + abs(e))
-    if not (math.isfinite(n) and a > 0.0):
+    if not (_SPD_N_RANGE[0] < n < _SPD_N_RANGE[1] and a > 0.0):     # (False for NaN)
         return False
     n2 = n * n
     m2 = a * d - b * b
