@@ -45,6 +45,7 @@ from estim.typing import BoolArray, FloatArray
 # deviations; beta = 2 is optimal for Gaussians. alpha = 0.5 keeps the central
 # weight moderate (W0 = 1 - 1/alpha^2 = -3) while staying local.
 UKF_ALPHA, UKF_BETA, UKF_KAPPA = 0.5, 2.0, 0.0
+_F64 = np.dtype(np.float64)
 
 
 def gravity_state_transition(dt_s: float) -> FloatArray:
@@ -85,7 +86,7 @@ def _inv_spd3(S: FloatArray) -> FloatArray:
 def _inv_innovation(P_pp: FloatArray, R: FloatArray) -> FloatArray:
     """`_inv_spd3` of S = P_pp + R, the sum taken in scalars for float64 (3, 3) arrays (the same
     numbers as numpy's sum; S as an array only when it is singular, for numpy's inverse)."""
-    if not (type(R) is np.ndarray and R.dtype == np.float64 and R.shape == (3, 3)):
+    if not (type(R) is np.ndarray and R.dtype is _F64 and R.shape == (3, 3)):
         return _inv_spd3(P_pp + R)
     (a, b, c), (_, d, e), (_, _, f) = P_pp.tolist()
     (ra, rb, rc), (_, rd, re), (_, _, rf) = R.tolist()
@@ -119,12 +120,13 @@ class KfBackend:
     The state lives in a filterpy `KalmanFilter` (``x``, ``P``; its `rts_smoother` smooths
     the recorded steps). Each frame runs that filter's predict and Joseph-form update
     equations, term for term as `KalmanFilter.predict` and `KalmanFilter.update` evaluate
-    them (the same products in the same order: the same numbers), without the per-call
-    bookkeeping those methods add for a general filter and that nothing here reads (the
-    prior and posterior copies, the deep copy of z, the reshape of z, the cleared
-    likelihoods). With H = [I 0] the products H x, P H^T and H P H^T are exact
-    selections of x and P (a product with ones and zeros adds nothing but zeros), so they
-    are taken as slices; S^-1 is the cofactor inverse of the filter's `inv` hook.
+    them (the same products in the same order: the same numbers, which the tests check
+    against filterpy's own methods), without the per-call bookkeeping those methods add for
+    a general filter and that nothing here reads (the prior and posterior copies, the deep
+    copy of z, the reshape of z, the cleared likelihoods). With H = [I 0] the products H x,
+    P H^T and H P H^T are exact selections of x and P (a product with ones and zeros adds
+    nothing but zeros), so they are taken as slices; S^-1 is the cofactor inverse of the
+    filter's `inv` hook (`_inv_spd3`, here of S summed in scalars); a zero Q is not added.
     """
 
     def __init__(self, x0: FloatArray, P0: FloatArray, model: BallisticModel, q: float, sensor: SensorModel,
@@ -185,7 +187,7 @@ class KfBackend:
         value = point_nis if point_nis is not None else nis3_between(pt.p_world, x[:3], PHT[:3], R)
         K = PHT.dot(_inv_innovation(PHT[:3], R))             # K = P H^T S^-1, S = H P H^T + R
         kf.x = x + K.dot(y)                                  # x = x + K y
-        I_KH = self._I - K.dot(kf.H)
+        I_KH = self._I - K.dot(kf.H)                         # I - K H
         kf.P = I_KH.dot(P).dot(I_KH.T) + K.dot(R).dot(K.T)   # Joseph form: (I-KH)P(I-KH)' + KRK'
         return value
 
