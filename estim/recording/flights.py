@@ -58,7 +58,9 @@ def flights_blueprint(center_m: FloatArray = (0.0, 0.0, 0.0)) -> rrb.Blueprint:
 
 def _ring(center: FloatArray, cov: FloatArray, direction: FloatArray, n: int = 32) -> FloatArray:
     """(n + 1, 3) 3-sigma ring of a position covariance across `direction`."""
-    d = direction / max(np.linalg.norm(direction), 1e-9)
+    norm = float(np.linalg.norm(direction))
+    # a path that stands still between two samples (a repeated point) has no direction: any ring will do
+    d = direction / norm if norm > 1e-12 else np.array([1.0, 0.0, 0.0])
     a = np.cross(d, [0.0, 0.0, 1.0])
     if np.linalg.norm(a) < 1e-6:
         a = np.cross(d, [1.0, 0.0, 0.0])
