@@ -36,18 +36,37 @@ from typing import Any
 
 from estim.errors import DatasetError, InvalidInputError, OutputExistsError
 
-__all__ = ["atomic_output", "check_output_path", "sigterm_raises", "write_json_atomic", "write_text_atomic"]
+__all__ = ["atomic_output", "check_output_path", "output_path", "sigterm_raises", "write_json_atomic",
+           "write_text_atomic"]
 
 _TMP_SUFFIX = ".tmp"
+# What a writer meets when the system refuses the bytes: a file size limit (``ulimit -f``), a full disk
+# or quota, an I/O error. Raised as `DatasetError` (the temporary removed, the old file untouched).
+_WRITE_ERRNOS = frozenset({errno.EFBIG, errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.EROFS})
 
 
 def _as_path(path: object, what: str) -> Path:
-    if isinstance(path, bool) or not isinstance(path, (str, os.PathLike)):
+    if isinstance(path, bool) or not isinstance(path, (str, os.PathLike)) or not isinstance(os.fspath(path), str):
         raise InvalidInputError(f"{what} path must be a str or a path, got {type(path).__name__}")
     out = Path(path)
     if str(path) == "" or out.name in ("", ".", ".."):
         raise InvalidInputError(f"{what} path {str(path)!r} does not name a file")
+    if "\x00" in str(path):
+        raise InvalidInputError(f"{what} path {str(path)!r} holds a NUL character")
     return out
+
+
+def output_path(path: object, what: str = "output") -> Path:
+    """`path` as the `Path` of a file to write, or `InvalidInputError` (not a str / path, no file name, NUL)."""
+    return _as_path(path, what)
+
+
+def _write_failed(exc: OSError, out: Path, what: str) -> DatasetError:
+    """The `DatasetError` of a write that the system refused (disk full, file size limit, I/O error)."""
+    why = {errno.EFBIG: "the file is larger than this process may write (ulimit -f?)",
+           errno.ENOSPC: "no space left on the device", errno.EDQUOT: "the disk quota is exhausted"} \
+        .get(exc.errno or 0, exc.strerror or str(exc))
+    return DatasetError(f"cannot write the {what} {out}: {why}; nothing was written")
 
 
 def check_output_path(path: str | os.PathLike[str], *, overwrite: bool, suffix: str | None = None,
@@ -291,12 +310,22 @@ def atomic_output(path: str | os.PathLike[str], *, overwrite: bool = False, what
             if not create:
                 os.unlink(tmp)
             deferral.release()  # a signal that came meanwhile is handled here, with the cleanup in place
-            yield tmp
+            try:
+                yield tmp
+            except OSError as exc:
+                if exc.errno in _WRITE_ERRNOS:
+                    raise _write_failed(exc, out, what) from None
+                raise
             if not tmp.is_file():
                 raise DatasetError(f"the writer of the {what} {out} left no file to publish")
-            _fsync_path(tmp)
-            _publish(tmp, out, overwrite=overwrite, what=what)
-            _fsync_dir(out.parent)
+            try:
+                _fsync_path(tmp)
+                _publish(tmp, out, overwrite=overwrite, what=what)
+                _fsync_dir(out.parent)
+            except OSError as exc:
+                if exc.errno in _WRITE_ERRNOS:
+                    raise _write_failed(exc, out, what) from None
+                raise
         finally:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(tmp)

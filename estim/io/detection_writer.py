@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from estim.errors import InvalidInputError
-from estim.io.atomic import atomic_output, write_text_atomic
+from estim.io.atomic import atomic_output, output_path, write_text_atomic
 from estim.io.detections import PixelDetections, PointDetections
 
 
@@ -57,7 +57,7 @@ def save_detections(detections: PixelDetections | PointDetections, path: str | o
                     overwrite: bool = False) -> Path:
     """Write `detections` to `path` (Parquet for a ``.parquet``/``.pq`` suffix, else CSV); return the path."""
     header, rows = _rows(detections)
-    out = Path(path)
+    out = output_path(path, "detection file")
     if out.suffix.lower() in (".parquet", ".pq"):
         import pyarrow as pa
         import pyarrow.parquet as pq

@@ -22,7 +22,8 @@ from typing import Any
 import numpy as np
 
 from estim.errors import DatasetError, OutputExistsError
-from estim.io.atomic import atomic_output
+from estim.io.atomic import atomic_output, output_path
+from estim.io.text import input_path
 
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # the earliest zip timestamp: no wall-clock in the bytes
 METADATA_MEMBER = "metadata"
@@ -45,7 +46,7 @@ def write_npz(path: str | Path, arrays: dict[str, np.ndarray], metadata: dict[st
         If the metadata is not JSON (or holds NaN/inf), an array holds Python objects,
         or the folder cannot be written.
     """
-    path = Path(path)
+    path = output_path(path, what)
     if not overwrite and path.exists():
         raise OutputExistsError(path, what)
     if METADATA_MEMBER in arrays:
@@ -83,7 +84,7 @@ def read_npz(path: str | Path, *, format_name: str, what: str = "file",
     arrays declaring more than `max_bytes` in all (checked from the headers, before
     anything is inflated).
     """
-    path = Path(path)
+    path = input_path(path, what)
     if not path.is_file():
         raise DatasetError(f"{path}: no such {what}" if not path.exists() else f"{path} is not a {what} (a folder?)")
     try:

@@ -42,6 +42,7 @@ from scipy.spatial import cKDTree
 
 from estim.errors import DatasetError, InvalidInputError
 from estim.io.npz import read_npz, write_npz
+from estim.io.text import input_path
 from estim.jacnet.fit import FitReport, fit_factor_graph, fit_finite_difference
 from estim.jacnet.lookup import CellIndex
 from estim.jacnet.samples import GridSamples
@@ -454,7 +455,7 @@ class JacobianNetwork:
             "dtype": dtype,
             "method": None if self.report is None else self.report.method,
         }
-        return write_npz(Path(path), arrays, meta, overwrite=overwrite, what="network file")
+        return write_npz(path, arrays, meta, overwrite=overwrite, what="network file")
 
     @classmethod
     def load(cls, path: str | Path) -> JacobianNetwork:
@@ -466,7 +467,7 @@ class JacobianNetwork:
             Missing, truncated or foreign file, other schema version, or arrays
             whose shapes or values do not fit the metadata.
         """
-        path = Path(path)
+        path = input_path(path, "Jacobian network file")
         members, meta = read_npz(path, format_name=FORMAT_NAME, what="Jacobian network file")
         if meta.get("schema_version") != SCHEMA_VERSION:
             raise DatasetError(f"{path}: schema version {meta.get('schema_version')!r}; this estim reads "

@@ -1,0 +1,1975 @@
+"""A campaign of seeded, reproducible attacks on every public function and every `estim` command.
+
+    .venv/bin/python -m tests.fuzz.campaign --json campaign.json        # the whole campaign
+    .venv/bin/python -m tests.fuzz.campaign --only cli/ --jobs 2        # the attacks whose id holds "cli/"
+    .venv/bin/python -m tests.fuzz.campaign --list                      # the ids, one a line
+
+Each attack runs in a fresh process forked from this one (so a crash, a hang or a change of
+directory cannot leak into the next), in its own scratch folder, under a deadline
+(`TIMEOUT_S`, 10 s; a few that start interpreters get `PROCESS_TIMEOUT_S`); the process is
+killed at the deadline and the attack is a hang. The attacks are generated from tables
+(hostile values per kind of argument, damaged variants per file, options per command), so
+each has a stable id, e.g. ``api/estimate_ballistic/sigma_px=nan``, and the seed of its random
+numbers is the CRC-32 of that id: the same attacks, with the same data, on every run.
+
+Each ends in one class:
+
+- ``well``: ``refused`` (an `estim.errors.EstimError`, or a command's status 2 with the one
+  line ``estim: error: ...``), or ``correct`` (a result checked against a reference: a finite
+  estimate within a tolerance of the truth, a file read back equal to what was written, a
+  command's status 0 with its outputs whole and every file the user had untouched);
+- ``bad``: ``raw-exception`` (any other exception: a traceback for a user), ``silent-accept``
+  (a value that must be refused was taken), ``silent-nan`` / ``wrong-answer`` (a result that
+  is not finite or not near the truth), ``data-loss`` (a file the user had changed or removed,
+  or a temporary left behind), ``cli-output`` (a command's status is not 0/2/130 or its error is
+  not one line), ``hang`` (killed at the deadline) or ``crash`` (the process died).
+
+The report (``--json``) holds the totals by class, kind and group, and every attack with
+its verdict; the bad ones are printed. docs/hardening.md describes the campaign.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import argparse
+import contextlib
+import dataclasses
+import io
+import json
+import math
+import re
+import shutil
+import signal
+import sys
+import tempfile
+import time
+import traceback
+import warnings
+import zlib
+from collections import Counter
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+TIMEOUT_S = 10.0
+PROCESS_TIMEOUT_S = 40.0
+LUND = ROOT / "datasets" / "lund2002_seed0.npz"
+
+
+# ====================================================================== verdicts
+@dataclasses.dataclass(frozen=True)
+class Verdict:
+    cls: str      # "well" | "bad"
+    kind: str     # refused, correct | raw-exception, silent-accept, silent-nan, wrong-answer, data-loss, ...
+    detail: str = ""
+
+
+def well(kind: str, detail: str = "") -> Verdict:
+    return Verdict("well", kind, detail)
+
+
+def bad(kind: str, detail: str) -> Verdict:
+    return Verdict("bad", kind, detail)
+
+
+class Bad(Exception):
+    """Raised by a check: the attack found a defect of this kind."""
+
+    def __init__(self, kind: str, detail: str) -> None:
+        super().__init__(detail)
+        self.kind = kind
+        self.detail = detail
+
+
+def _where(exc: BaseException) -> str:
+    """The innermost frame of estim / estim_cli / sim where `exc` was raised, else the innermost."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    ours = [f for f in frames if any(f"/{p}/" in f.filename for p in ("estim", "estim_cli", "sim"))
+            and "/tests/" not in f.filename]
+    f = (ours or frames or [None])[-1]
+    if f is None:
+        return "?"
+    name = f.filename
+    with contextlib.suppress(ValueError):
+        name = str(Path(name).resolve().relative_to(ROOT))
+    return f"{name}:{f.lineno} in {f.name}"
+
+
+def _short(value: Any, n: int = 160) -> str:
+    text = repr(value)
+    return text if len(text) <= n else text[: n - 3] + "..."
+
+
+def raw(exc: BaseException) -> Verdict:
+    return bad("raw-exception", f"{type(exc).__name__}: {_short(str(exc), 300)} [{_where(exc)}]")
+
+
+def finite_tree(value: Any, depth: int = 0) -> str | None:
+    """None if every number reachable in `value` is finite, else what is not."""
+    if depth > 4 or value is None or isinstance(value, (str, bytes, bool, Path)):
+        return None
+    if isinstance(value, (float, int, np.floating, np.integer)):
+        return None if math.isfinite(float(value)) else f"a non-finite number {value!r}"
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind in "fc" and not np.isfinite(value).all():
+            return f"an array {value.shape} holding {int((~np.isfinite(value)).sum())} non-finite values"
+        return None
+    if isinstance(value, (list, tuple)):
+        for i, v in enumerate(value[:64]):
+            why = finite_tree(v, depth + 1)
+            if why:
+                return f"[{i}]: {why}"
+        return None
+    if isinstance(value, dict):
+        for k, v in list(value.items())[:64]:
+            why = finite_tree(v, depth + 1)
+            if why:
+                return f"[{k!r}]: {why}"
+        return None
+    if dataclasses.is_dataclass(value):
+        if getattr(value, "status", "ok") != "ok":
+            return None   # a result that says it has no answer (NaN fields are its "missing")
+        for f in dataclasses.fields(value):
+            if f.name.startswith("_"):
+                continue  # private caches (a camera's _r2_max = inf: no distortion limit)
+            if f.name == "size_m" and type(value).__name__ == "Table":
+                continue  # an unbounded table is (inf, inf)
+            if f.name in ("info", "model", "anchors", "rollout", "report"):
+                continue
+            why = finite_tree(getattr(value, f.name, None), depth + 1)
+            if why:
+                return f".{f.name}: {why}"
+    return None
+
+
+def judge(fn: Callable[[], Any], expect: str = "either", check: Callable[[Any], None] | None = None,
+          allow_nan: bool = False) -> Verdict:
+    """Run `fn`: an EstimError is `refused`; any other exception is `raw-exception`; a result is
+    `silent-accept` when `expect` is "refuse", else checked (finite, then `check`, which raises `Bad`)."""
+    from estim.errors import EstimError
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            value = fn()
+    except EstimError as exc:
+        if not str(exc).strip():
+            return bad("raw-exception", f"{type(exc).__name__} without a message [{_where(exc)}]")
+        return well("refused", f"{type(exc).__name__}: {_short(str(exc), 200)}")
+    except Bad as b:
+        return bad(b.kind, b.detail)
+    except RecursionError as exc:
+        return raw(exc)
+    except Exception as exc:  # noqa: BLE001 - the point: anything else is a defect
+        return raw(exc)
+    if expect == "refuse":
+        return bad("silent-accept", f"returned {_short(value)}")
+    why = None if allow_nan else finite_tree(value)
+    if why:
+        return bad("silent-nan", f"returned {why}")
+    if check is not None:
+        try:
+            check(value)
+        except Bad as b:
+            return bad(b.kind, b.detail)
+        except Exception as exc:  # noqa: BLE001 - the library's result broke the check
+            return raw(exc)
+    return well("correct", _short(value, 120))
+
+
+# ====================================================================== attacks
+@dataclasses.dataclass
+class Ctx:
+    """What an attack gets: its scratch folder, its seed and random numbers, the fixtures."""
+
+    dir: Path
+    seed: int
+    rng: np.random.Generator
+
+
+@dataclasses.dataclass
+class Attack:
+    id: str
+    fn: Callable[[Ctx], Verdict]
+    timeout_s: float = TIMEOUT_S
+    heavy: bool = False        # starts interpreters or runs a long command: left out of the quick subset
+
+    @property
+    def group(self) -> str:
+        return self.id.split("/", 1)[0]
+
+
+ATTACKS: list[Attack] = []
+
+
+def add(attack_id: str, fn: Callable[[Ctx], Verdict], *, timeout_s: float = TIMEOUT_S, heavy: bool = False) -> None:
+    if any(a.id == attack_id for a in ATTACKS[-400:]):
+        raise ValueError(f"attack id {attack_id} twice")
+    ATTACKS.append(Attack(attack_id, fn, timeout_s, heavy))
+
+
+def seed_of(attack_id: str) -> int:
+    return zlib.crc32(attack_id.encode())
+
+
+# ====================================================================== runner
+def _child(attack: Attack, scratch: Path, out: Path) -> None:
+    """In the forked process: run one attack, write its verdict, exit without cleanup."""
+    code = 0
+    try:
+        os.setpgid(0, 0)
+        os.chdir(scratch)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        seed = seed_of(attack.id)
+        v = attack.fn(Ctx(scratch, seed, np.random.default_rng(seed)))
+        if not isinstance(v, Verdict):
+            v = bad("harness", f"the attack returned {v!r}")
+    except Bad as b:
+        v = bad(b.kind, b.detail)
+    except BaseException as exc:  # noqa: BLE001 - the harness itself must report, never die silently
+        v = Verdict("bad", "harness", f"{type(exc).__name__}: {exc} [{_where(exc)}]")
+        code = 1
+    try:
+        out.write_text(json.dumps(dataclasses.asdict(v)), encoding="utf-8")
+    finally:
+        os._exit(code)
+
+
+def run_attacks(attacks: list[Attack], jobs: int = 2, progress: bool = True,
+                timeout_scale: float = 1.0) -> list[dict[str, Any]]:
+    """Run `attacks`, `jobs` at a time, each in its own forked process; their results in order."""
+    base = Path(tempfile.mkdtemp(prefix="estim-campaign-"))
+    os.chmod(base, 0o777)      # an attack may drop root (`as_nobody`) and must still write its verdict
+    results: dict[int, dict[str, Any]] = {}
+    running: dict[int, tuple[int, Attack, float, Path]] = {}
+    queue = list(enumerate(attacks))
+    queue.reverse()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    t_start = time.monotonic()
+    try:
+        while queue or running:
+            while queue and len(running) < jobs:
+                i, a = queue.pop()
+                scratch = base / f"a{i:05d}"
+                scratch.mkdir()
+                os.chmod(scratch, 0o777)
+                pid = os.fork()
+                if pid == 0:
+                    _child(a, scratch, base / f"v{i:05d}.json")
+                running[pid] = (i, a, time.monotonic(), scratch)
+            pid, status = os.waitpid(-1, os.WNOHANG)
+            if pid == 0:
+                time.sleep(0.005)
+                now = time.monotonic()
+                for p, (i, a, t0, scratch) in list(running.items()):
+                    if now - t0 > a.timeout_s * timeout_scale:
+                        with contextlib.suppress(ProcessLookupError, PermissionError):
+                            os.killpg(p, signal.SIGKILL)
+                        with contextlib.suppress(ProcessLookupError, PermissionError):
+                            os.kill(p, signal.SIGKILL)
+                        os.waitpid(p, 0)
+                        del running[p]
+                        results[i] = _result(a, bad("hang", f"still running after {a.timeout_s * timeout_scale:g} s"),
+                                             now - t0)
+                        _done(results[i], len(results), len(attacks), progress)
+                        _cleanup(scratch)
+                continue
+            if pid not in running:
+                continue
+            i, a, t0, scratch = running.pop(pid)
+            vfile = base / f"v{i:05d}.json"
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(pid, signal.SIGKILL)   # anything the attack left running
+            if vfile.exists():
+                v = Verdict(**json.loads(vfile.read_text(encoding="utf-8")))
+            elif os.WIFSIGNALED(status):
+                v = bad("crash", f"the process died of signal {os.WTERMSIG(status)}")
+            else:
+                v = bad("crash", f"the process exited {os.WEXITSTATUS(status)} without a verdict")
+            results[i] = _result(a, v, time.monotonic() - t0)
+            _done(results[i], len(results), len(attacks), progress)
+            _cleanup(scratch)
+    finally:
+        for p in running:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(p, signal.SIGKILL)
+        shutil.rmtree(base, ignore_errors=True)
+    if progress:
+        print(f"\n{len(attacks)} attacks in {time.monotonic() - t_start:.0f} s", file=sys.stderr)
+    return [results[i] for i in range(len(attacks))]
+
+
+def _cleanup(folder: Path) -> None:
+    for p in [folder, *folder.rglob("*")]:
+        with contextlib.suppress(OSError):
+            if p.is_dir() and not p.is_symlink():
+                os.chmod(p, 0o777)
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+def _result(a: Attack, v: Verdict, seconds: float) -> dict[str, Any]:
+    return {"id": a.id, "group": a.group, "class": v.cls, "kind": v.kind, "detail": v.detail,
+            "seconds": round(seconds, 3)}
+
+
+def _done(r: dict[str, Any], n: int, total: int, progress: bool) -> None:
+    if not progress:
+        return
+    if r["class"] == "bad":
+        print(f"\rBAD {r['id']}: {r['kind']}: {r['detail']}", file=sys.stderr)
+    print(f"\r{n}/{total}", end="", file=sys.stderr, flush=True)
+
+
+def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
+    n = len(results)
+    n_well = sum(r["class"] == "well" for r in results)
+    by_group: dict[str, Counter] = {}
+    for r in results:
+        by_group.setdefault(r["group"], Counter())[r["class"]] += 1
+    return {
+        "attacks": n,
+        "well": n_well,
+        "bad": n - n_well,
+        "well_fraction": round(n_well / n, 4) if n else None,
+        "by_class_kind": dict(sorted(Counter(f"{r['class']}:{r['kind']}" for r in results).items())),
+        "by_group": {g: dict(c) for g, c in sorted(by_group.items())},
+        "bad_cases": [r for r in results if r["class"] == "bad"],
+        "slowest": sorted(results, key=lambda r: -r["seconds"])[:10],
+    }
+
+
+# ====================================================================== fixtures
+# Built in the parent (numpy and estim only, nothing that starts a thread), inherited by every attack.
+FIX: dict[str, Any] = {}
+
+
+def fixtures() -> dict[str, Any]:
+    """The rigs, tracks, truth and files the attacks use (built once)."""
+    if FIX:
+        return FIX
+    import estim
+    from estim.ballistic.models import BallisticModel
+
+    K = np.array([[800.0, 0.0, 640.0], [0.0, 800.0, 360.0], [0.0, 0.0, 1.0]])
+    cams = (estim.Camera.look_at(K, (0.0, -4.0, 1.5), (0.0, 1.0, 1.2), (1280, 720), name="a"),
+            estim.Camera.look_at(K, (3.5, -1.0, 1.8), (0.0, 1.0, 1.2), (1280, 720), name="b"))
+    x0 = np.array([-0.5, 0.0, 1.0, 3.0, 2.0, 3.0])
+    t = np.arange(0.0, 0.6, 1.0 / 50.0)
+    model = BallisticModel()
+    p = np.array([model.propagate(x0, ti)[:3] for ti in t])
+    rng = np.random.default_rng(20240601)
+    uv = np.stack([c.project(p) for c in cams], axis=1) + 0.5 * rng.standard_normal((t.size, 2, 2))
+    pts = p + 0.003 * rng.standard_normal(p.shape)
+    FIX.update(K=K, cams=cams, rig=estim.Rig(list(cams)), stereo=estim.StereoRig(*cams), x0=x0, t=t, p=p,
+               uv=uv, pts=pts, model=model, track=estim.PixelTrack(t, uv), points=estim.PointTrack(t, pts),
+               plane=estim.Plane.x_equals(1.0))
+    return FIX
+
+
+def truth_at(t_s: float) -> np.ndarray:
+    f = fixtures()
+    return f["model"].propagate(f["x0"], t_s)
+
+
+def near_truth(tol_m: float, t_s: float = 0.3, t_est_s: float | None = None) -> Callable[[Any], None]:
+    """A check: the estimate's position at `t_est_s` (its clock; default `t_s`) within `tol_m` of
+    the true flight's at `t_s`."""
+    def check(est: Any) -> None:
+        if est is None:
+            raise Bad("wrong-answer", "no estimate (None) from a usable track")
+        mean, cov = est.state_at(t_s if t_est_s is None else t_est_s)
+        err = float(np.linalg.norm(np.asarray(mean)[:3] - truth_at(t_s)[:3]))
+        sd = float(np.sqrt(max(np.trace(np.asarray(cov)[:3, :3]), 0.0)))
+        if not math.isfinite(err) or (err > tol_m and err > 5.0 * sd):
+            raise Bad("wrong-answer", f"position at t = {t_s} s is {err:.3g} m from the truth (tolerance {tol_m} m; "
+                                      f"the estimate's own sd {sd:.2g} m)")
+        if not np.isfinite(np.asarray(cov)).all():
+            raise Bad("silent-nan", "the covariance is not finite")
+    return check
+
+
+# ====================================================================== main
+def _import_everything() -> None:
+    """Import the heavy modules once, in the parent, so that each forked attack starts fast."""
+    import importlib.readers
+    import importlib.resources  # noqa: F401
+
+    import estim
+    import estim.ballistic
+    import estim.evaluation
+    import estim.flights
+    import estim.io
+    import estim.jacnet
+    import estim.recording  # noqa: F401
+    import estim_cli.app  # noqa: F401
+    with contextlib.suppress(ImportError):
+        import gtsam  # noqa: F401
+    with contextlib.suppress(ImportError):
+        import sim.analytic
+        import sim.scenario  # noqa: F401
+
+
+def build() -> list[Attack]:
+    """Every attack, in a stable order."""
+    if ATTACKS:
+        return ATTACKS
+    fixtures()
+    jacnet_fixture()
+    flights_priors()
+    fixture_files()
+    for section in SECTIONS:
+        section()
+    return ATTACKS
+
+
+SECTIONS: list[Callable[[], None]] = []
+
+
+def section(fn: Callable[[], None]) -> Callable[[], None]:
+    SECTIONS.append(fn)
+    return fn
+
+
+def select(attacks: list[Attack], only: Iterable[str] = (), quick: int = 0) -> list[Attack]:
+    """The attacks whose id holds one of `only` (all if empty); with `quick` = k, every k-th light one."""
+    chosen = [a for a in attacks if not only or any(s in a.id for s in only)]
+    if quick:
+        chosen = [a for a in chosen if not a.heavy and seed_of(a.id) % quick == 0]
+    return chosen
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tests.fuzz.campaign", description=__doc__.splitlines()[0])
+    ap.add_argument("--json", type=Path, help="write the report here")
+    ap.add_argument("--only", action="append", default=[], help="run the attacks whose id holds this (repeatable)")
+    ap.add_argument("--quick", type=int, default=0, metavar="K", help="every K-th light attack only")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--list", action="store_true", help="print the attack ids and stop")
+    ap.add_argument("--timeout-scale", type=float, default=1.0, help="multiply every deadline (a slow machine)")
+    args = ap.parse_args(argv)
+    os.environ.setdefault("XDG_CONFIG_HOME", tempfile.mkdtemp(prefix="estim-campaign-xdg-"))
+    _import_everything()
+    attacks = select(build(), args.only, args.quick)
+    if args.list:
+        print("\n".join(a.id for a in attacks))
+        print(f"{len(attacks)} attacks", file=sys.stderr)
+        return 0
+    results = run_attacks(attacks, jobs=args.jobs, timeout_scale=args.timeout_scale)
+    report = summarise(results)
+    print(f"{report['attacks']} attacks: {report['well']} handled well, {report['bad']} bad "
+          f"({100 * (report['well_fraction'] or 0):.2f} % well)")
+    for k, n in report["by_class_kind"].items():
+        print(f"  {n:5d}  {k}")
+    for r in report["bad_cases"]:
+        print(f"BAD {r['id']}: {r['kind']}: {r['detail']}")
+    if args.json:
+        args.json.write_text(json.dumps({**report, "results": results}, indent=1), encoding="utf-8")
+    return 0
+
+
+# ====================================================================== sections
+# SECTIONS-BEGIN
+# ---------------------------------------------------------------------- hostile scalars
+class _Opaque:
+    def __repr__(self) -> str:
+        return "<object>"
+
+
+OPAQUE = _Opaque()
+# (label, value): what a user or a messy file passes where one number belongs
+HOSTILE_NUMBERS: list[tuple[str, Any]] = [
+    ("None", None), ("str", "1.5"), ("empty-str", ""), ("bool", True), ("complex", 1 + 2j),
+    ("nested-list", [[1.0]]), ("list2", [1.0, 2.0]), ("array2", np.array([1.0, 2.0])), ("object", OPAQUE),
+    ("nan", math.nan), ("inf", math.inf), ("-inf", -math.inf), ("neg", -1.0), ("zero", 0.0),
+    ("huge", 1e308), ("tiny", 1e-300), ("np.float32", np.float32(0.5)),
+]
+HOSTILE_COUNTS: list[tuple[str, Any]] = [
+    ("None", None), ("str", "3"), ("bool", True), ("complex", 3 + 0j), ("nested-list", [[3]]),
+    ("nan", math.nan), ("inf", math.inf), ("neg", -1), ("zero", 0), ("fraction", 2.5),
+    ("float-int", 3.0), ("np.int64", np.int64(3)), ("big-int", 10**30),
+]
+_TYPE_LABELS = {"str", "empty-str", "bool", "complex", "nested-list", "list2", "array2", "object"}
+
+
+def expectation(kind: str, optional: bool, label: str) -> str:
+    """"refuse" when `label`'s value must be refused by an argument of `kind`, else "either".
+
+    Kinds: pos (finite > 0), nonneg (finite >= 0), finite, prob (in (0, 1)), unit (in [0, 1]),
+    count (integer >= 1), index (integer >= 0)."""
+    if label == "None":
+        return "either" if optional else "refuse"
+    if label == "inf" and kind.endswith("+inf"):
+        return "either"   # no limit
+    kind = kind.removesuffix("+inf")
+    if label in _TYPE_LABELS or label in ("nan", "inf", "-inf"):
+        return "refuse"
+    if kind in ("count", "index"):
+        if label == "fraction":
+            return "refuse"
+        if label == "neg" or (label == "zero" and kind == "count"):
+            return "refuse"
+        return "either"
+    if label == "neg":
+        return "either" if kind == "finite" else "refuse"
+    if label == "zero":
+        return "refuse" if kind in ("pos", "prob") else "either"
+    if label == "huge" and kind in ("prob", "unit"):
+        return "refuse"
+    return "either"
+
+
+def scalar_targets() -> list[tuple[str, str, str, bool, Callable[[Any], Any]]]:
+    """(function, parameter, kind, optional, call(value)) for every public scalar argument."""
+    import estim
+    from estim import evaluation as ev
+    from estim.ballistic import OutlierPolicy, ParamPrior, PhysicalBounce, Table
+    from estim.ballistic.models import BallisticModel
+
+    f = fixtures()
+    rig, track, points, plane = f["rig"], f["track"], f["points"], f["plane"]
+
+    def est(**kw: Any) -> Any:
+        method = kw.pop("method", "gtsam")
+        return estim.estimate_ballistic(rig, track, method, **kw)
+
+    def online(method: str = "isam2", **kw: Any) -> Any:
+        tk = estim.OnlineTracker(rig, method, **kw)
+        e = None
+        for t, z in zip(track.t_s, track.uv_px):
+            e = tk.update(t, z) or e
+        return e
+
+    def update_t(v: Any) -> Any:
+        tk = estim.OnlineTracker(rig, "ekf", sigma_px=0.5)
+        for t, z in zip(track.t_s[:5], track.uv_px[:5]):
+            tk.update(t, z)
+        return tk.update(v, track.uv_px[5])
+
+    def policy(**kw: Any) -> Any:
+        return est(policy=OutlierPolicy(**kw))
+
+    cam = f["cams"][0]
+    e0: dict[str, Any] = {}
+
+    def base_est() -> Any:
+        if "e" not in e0:
+            e0["e"] = estim.estimate_ballistic(rig, track, "ekf", sigma_px=0.5)
+        return e0["e"]
+
+    def crlb(name: str, **kw: Any) -> Any:
+        fn = getattr(estim, name)
+        args = [rig, f["t"], f["x0"], kw.pop("sigma_px", 0.5)]
+        if name == "crlb_crossing":
+            args.append(plane)
+        return fn(*args, **kw)
+
+    def net_pos(**kw: Any) -> Any:
+        from estim.jacnet import position
+        net, plant = jacnet_fixture()
+        target = plant.visual(np.asarray(net.node_q)[len(net.node_q) // 2] + 0.01)
+        return position(net, target, plant, **kw)
+
+    def learning(**kw: Any) -> Any:
+        from estim.jacnet import LearningNetwork, LearningOptions
+        net, plant = jacnet_fixture()
+        ln = LearningNetwork(net, LearningOptions(**kw))
+        target = plant.visual(np.asarray(net.node_q)[len(net.node_q) // 2] + 0.01)
+        return ln.position(target, plant)
+
+    def predict(**kw: Any) -> Any:
+        from estim.flights import predict_crossing
+        return predict_crossing(flights_track(), flights_priors(), backend="lm", **kw)
+
+    ppos, pnn, pfin, pprob, pcount, pidx = "pos", "nonneg", "finite", "prob", "count", "index"
+    return [
+        ("estimate_ballistic", "sigma_px", ppos, True, lambda v: est(sigma_px=v)),
+        ("estimate_ballistic", "g", pfin, False, lambda v: est(g=v)),
+        ("estimate_ballistic", "drag", pnn, True, lambda v: est(method="ekf", sigma_px=0.5, drag=v)),
+        ("estimate_ballistic", "magnus_k", pnn, False, lambda v: est(method="ukf", sigma_px=0.5, magnus_k=v)),
+        ("estimate_ballistic", "process_noise_q", pnn, False,
+         lambda v: est(method="kf", sigma_px=0.5, process_noise_q=v)),
+        ("estimate_ballistic", "time_offset_sd_s", ppos, False,
+         lambda v: est(sigma_px=0.5, time_offsets="estimate", time_offset_sd_s=v)),
+        ("estimate_ballistic/ukf", "sigma_px", ppos, True, lambda v: est(method="ukf", sigma_px=v)),
+        ("estimate_ballistic/lsq", "sigma_px", ppos, True, lambda v: est(method="lsq", sigma_px=v)),
+        ("estimate_ballistic/thesis", "g", pfin, False, lambda v: est(method="thesis", g=v)),
+        ("OnlineTracker", "sigma_px", ppos, True, lambda v: online(sigma_px=v)),
+        ("OnlineTracker", "lag_s", ppos, False, lambda v: online("fixed_lag", sigma_px=0.5, lag_s=v)),
+        ("OnlineTracker", "process_noise_q", pnn, False, lambda v: online("ekf", sigma_px=0.5, process_noise_q=v)),
+        ("OnlineTracker", "time_offset_sd_s", ppos, False,
+         lambda v: online(sigma_px=0.5, time_offsets="estimate", time_offset_sd_s=v)),
+        ("OnlineTracker.update", "t_s", pfin, False, update_t),
+        ("OnlineTracker.refine", "iterations", pcount, False,
+         lambda v: _refined(estim.OnlineTracker(rig, "isam2", sigma_px=0.5), track, v)),
+        ("PointModel", "sigma_m", ppos, False,
+         lambda v: estim.estimate_ballistic(estim.PointModel(sigma_m=v), points, "kf")),
+        ("PixelModel", "sigma_px", ppos, False,
+         lambda v: estim.estimate_ballistic(estim.PixelModel(rig, sigma_px=v), track, "ekf")),
+        ("BallisticModel", "g", pfin, False, lambda v: BallisticModel(g=v).propagate(f["x0"], 0.1)),
+        ("BallisticModel", "drag_k_per_m", pnn, False,
+         lambda v: BallisticModel(drag_k_per_m=v).propagate(f["x0"], 0.1)),
+        ("BallisticModel", "max_step_s", ppos, False,
+         lambda v: BallisticModel(drag_k_per_m=0.1, max_step_s=v).propagate(f["x0"], 0.1)),
+        ("BallisticModel", "magnus_k", pnn, False, lambda v: BallisticModel(magnus_k=v).propagate(f["x0"], 0.1)),
+        ("BallisticModel.propagate", "dt_s", pfin, False, lambda v: BallisticModel().propagate(f["x0"], v)),
+        ("OutlierPolicy", "gate_probability", pprob, False, lambda v: policy(gate_probability=v)),
+        ("OutlierPolicy", "max_refused_in_a_row", pcount, False, lambda v: policy(max_refused_in_a_row=v)),
+        ("OutlierPolicy", "max_gap_s", "pos+inf", False, lambda v: policy(max_gap_s=v)),
+        ("OutlierPolicy", "n_init_frames", pcount, False, lambda v: policy(n_init_frames=v)),
+        ("OutlierPolicy", "init_window", pcount, False, lambda v: policy(init_window=v)),
+        ("ParamPrior", "drag_std_per_m", ppos, False,
+         lambda v: est(method="ukf_drag", sigma_px=0.5, prior=ParamPrior(drag_std_per_m=v))),
+        ("ParamPrior", "drag_mean_per_m", pfin, False,
+         lambda v: est(method="ukf_drag", sigma_px=0.5, prior=ParamPrior(drag_mean_per_m=v))),
+        ("ParamPrior", "spin_std_radps", ppos, False,
+         lambda v: est(method="ukf_spin", sigma_px=0.5, magnus_k=1e-3, prior=ParamPrior(spin_std_radps=v))),
+        ("PhysicalBounce", "restitution", "unit", False,
+         lambda v: BallisticModel(table=Table.level(0.0, bounce=PhysicalBounce(restitution=v))).propagate(
+             np.r_[0.0, 0.0, 0.3, 1.0, 0.0, -2.0], 0.4)),
+        ("PhysicalBounce", "friction", pnn, False,
+         lambda v: BallisticModel(table=Table.level(0.0, bounce=PhysicalBounce(friction=v))).propagate(
+             np.r_[0.0, 0.0, 0.3, 1.0, 0.0, -2.0], 0.4)),
+        ("PhysicalBounce", "restitution_std", ppos, False, lambda v: PhysicalBounce(restitution_std=v)),
+        ("Table.level", "z_m", pfin, False, lambda v: Table.level(v).gap(np.r_[0.0, 0.0, 1.0])),
+        ("Table.level", "ball_radius_m", ppos, False, lambda v: Table.level(0.0, ball_radius_m=v).contact_offset_m),
+        ("Table.on_table", "margin_m", pnn, False, lambda v: Table.level(0.0).on_table(np.r_[0.1, 0.1, 0.0], v)),
+        ("Plane.x_equals", "x_m", pfin, False, lambda v: estim.Plane.x_equals(v).signed_distance(np.zeros(3))),
+        ("Camera.in_image", "margin_px", pfin, False, lambda v: cam.in_image(np.array([[10.0, 10.0]]), v)),
+        ("Camera.back_project", "depth_m", ppos, False, lambda v: cam.back_project(np.array([640.0, 360.0]), v)),
+        ("triangulate", "min_angle_rad", pnn, False,
+         lambda v: estim.triangulate(rig, f["uv"][:3], min_angle_rad=v)),
+        ("triangulation_covariance", "sigma_px", ppos, False,
+         lambda v: estim.triangulation_covariance(rig, f["p"][:3], v)),
+        ("crlb_track", "sigma_px", ppos, True, lambda v: crlb("crlb_track", sigma_px=v)),
+        ("crlb_track", "g", pfin, False, lambda v: crlb("crlb_track", g=v)),
+        ("crlb_crossing", "sigma_px", ppos, True, lambda v: crlb("crlb_crossing", sigma_px=v)),
+        ("crlb_crossing", "drag_k_per_m", pnn, False, lambda v: crlb("crlb_crossing", drag_k_per_m=v)),
+        ("crlb_time_offsets", "sigma_px", ppos, True, lambda v: crlb("crlb_time_offsets", sigma_px=v)),
+        ("crlb_time_offsets", "time_offset_sd_s", ppos, True,
+         lambda v: crlb("crlb_time_offsets", time_offset_sd_s=v)),
+        ("crlb_time_offsets", "t_state_s", pfin, True, lambda v: crlb("crlb_time_offsets", t_state_s=v)),
+        ("BallisticEstimate.state_at", "t_s", pfin, False, lambda v: base_est().state_at(v)),
+        ("BallisticEstimate.crossing", "after_t_s", pfin, True, lambda v: base_est().crossing(plane, after_t_s=v)),
+        ("evaluation.wilson_interval", "k", pidx, False, lambda v: ev.wilson_interval(v, 10)),
+        ("evaluation.wilson_interval", "n", pcount, False, lambda v: ev.wilson_interval(1, v)),
+        ("evaluation.wilson_interval", "z", ppos, False, lambda v: ev.wilson_interval(3, 10, v)),
+        ("evaluation.chi2_mean_interval", "dof", pcount, False, lambda v: ev.chi2_mean_interval(v, 20)),
+        ("evaluation.chi2_mean_interval", "n", pcount, False, lambda v: ev.chi2_mean_interval(2, v)),
+        ("evaluation.chi2_mean_interval", "probability", pprob, False,
+         lambda v: ev.chi2_mean_interval(2, 20, v)),
+        ("evaluation.region_radius2", "dof", pcount, False, lambda v: ev.region_radius2(v)),
+        ("evaluation.region_radius2", "probability", pprob, False, lambda v: ev.region_radius2(2, v)),
+        ("evaluation.coverage", "probability", pprob, False, lambda v: ev.coverage([0.5, 1.0, 9.0], 2, v)),
+        ("evaluation.consistency", "probability", pprob, False, lambda v: ev.consistency([0.5, 1.0, 3.0], 2, v)),
+        ("evaluation.consistency", "dof", pcount, False, lambda v: ev.consistency([0.5, 1.0, 3.0], v)),
+        ("evaluation.bootstrap_interval", "n_boot", pcount, False,
+         lambda v: ev.bootstrap_interval([1.0, 2.0, 3.0, 4.0], np.mean, np.random.default_rng(0), v)),
+        ("evaluation.bootstrap_interval", "level", pprob, False,
+         lambda v: ev.bootstrap_interval([1.0, 2.0, 3.0, 4.0], np.mean, np.random.default_rng(0), 200, v)),
+        ("evaluation.bootstrap_rmse_interval", "n_boot", pcount, False,
+         lambda v: ev.bootstrap_rmse_interval(np.ones(5), np.random.default_rng(0), v)),
+        ("evaluation.paired_bootstrap", "n_boot", pcount, False,
+         lambda v: ev.paired_bootstrap([1.0, 2.0, 3.0], [1.5, 2.0, 2.5], np.random.default_rng(0), v)),
+        ("evaluation.efficiency", "rmse_value", pnn, False, lambda v: ev.efficiency(v, 1.0)),
+        ("evaluation.efficiency", "bound_rms", ppos, False, lambda v: ev.efficiency(1.0, v)),
+        ("recording.covariance_ellipsoid", "n_sigma", ppos, False,
+         lambda v: _rec().covariance_ellipsoid(np.eye(3) * 1e-4, v)),
+        ("recording.ellipse_points", "n", pcount, False,
+         lambda v: _rec().ellipse_points(np.zeros(2), np.eye(2), 3.0, v)),
+        ("recording.circle_in_plane", "radius_m", ppos, False,
+         lambda v: _rec().circle_in_plane(plane, np.r_[1.0, 0.0, 1.0], v)),
+        ("recording.circle_in_plane", "n", pcount, False,
+         lambda v: _rec().circle_in_plane(plane, np.r_[1.0, 0.0, 1.0], 0.1, v)),
+        ("recording.workspace_bounds", "margin_m", pnn, False, lambda v: _rec().workspace_bounds(f["p"], margin_m=v)),
+        ("jacnet.position", "tol_px", ppos, False, lambda v: net_pos(tol_px=v)),
+        ("jacnet.position", "max_cycles", pidx, False, lambda v: net_pos(max_cycles=v)),
+        ("jacnet.position", "max_extrapolation_px", ppos, True, lambda v: net_pos(max_extrapolation_px=v)),
+        ("jacnet.LearningOptions", "min_secant_px", ppos, False, lambda v: learning(min_secant_px=v)),
+        ("jacnet.LearningOptions", "insert_after_cycles", pidx, False, lambda v: learning(insert_after_cycles=v)),
+        ("jacnet.LearningOptions", "bump_factor", ppos, False, lambda v: learning(bump_factor=v)),
+        ("jacnet.LearningOptions", "bump_window", pcount, False, lambda v: learning(bump_window=v)),
+        ("jacnet.JacobianNetwork.fit", "k_neighbours", pcount, True,
+         lambda v: _jn().JacobianNetwork.fit(jacnet_fixture(samples=True), k_neighbours=v)),
+        ("flights.given_table", "z_m", pfin, False, lambda v: _fl().given_table(v)),
+        ("flights.assign_folds", "n_shots", pcount, False, lambda v: _fl().assign_folds(v, 5)),
+        ("flights.assign_folds", "n_folds", pcount, False, lambda v: _fl().assign_folds(10, v)),
+        ("flights.assign_folds", "seed", pidx, False, lambda v: _fl().assign_folds(10, 5, v)),
+        ("flights.ModelConfig", "g", pnn, False, lambda v: _fl().ModelConfig(g=v)),
+        ("flights.measured_events", "z_cross_m", pfin, False,
+         lambda v: _fl().measured_events(flights_track(), z_cross_m=v)),
+        ("flights.predict_crossing", "z_cross_m", pfin, False, lambda v: predict(z_cross_m=v)),
+        ("flights.predict_crossing", "n_frames", pcount, True, lambda v: predict(n_frames=v)),
+        ("flights.predict_crossing", "window_s", ppos, True, lambda v: predict(window_s=v)),
+    ]
+
+
+def _refined(tk: Any, track: Any, iterations: Any) -> Any:
+    for t, z in zip(track.t_s, track.uv_px):
+        tk.update(t, z)
+    return tk.refine(iterations)
+
+
+def _rec() -> Any:
+    import estim.recording
+    return estim.recording
+
+
+def _jn() -> Any:
+    import estim.jacnet
+    return estim.jacnet
+
+
+def _fl() -> Any:
+    import estim.flights
+    return estim.flights
+
+
+def jacnet_fixture(samples: bool = False) -> Any:
+    if "jacnet" not in FIX:
+        from estim.jacnet import JacobianNetwork
+        from estim.jacnet.analytic import ScaraPlant, measure_grid
+        plant = ScaraPlant.default()
+        s = measure_grid(plant, shape=(3, 4, 3), spacing_m=0.06)
+        FIX["jacnet"] = (JacobianNetwork.fit(s), plant, s)
+    net, plant, s = FIX["jacnet"]
+    return s if samples else (net, plant)
+
+
+def flights_track(dt: float = 0.008, n: int = 25) -> Any:
+    import estim
+    t = 1377.0 + np.arange(n) * dt
+    tr = np.arange(n) * 0.008
+    return estim.PointTrack(t, np.column_stack([0.1 * tr, -1.4 + 5.0 * tr, 0.4 + 1.0 * tr - 4.9 * tr ** 2]))
+
+
+def flights_priors() -> Any:
+    if "priors" not in FIX:
+        from tests.fuzz.test_fuzz_hardening import _priors
+        FIX["priors"] = _priors()
+    return FIX["priors"]
+
+
+@section
+def scalar_attacks() -> None:
+    for fname, param, kind, optional, call in scalar_targets():
+        values = HOSTILE_COUNTS if kind in ("count", "index") else HOSTILE_NUMBERS
+        for label, value in values:
+            expect = expectation(kind, optional, label)
+            add(f"api/{fname}/{param}={label}",
+                lambda ctx, call=call, value=value, expect=expect: judge(lambda: call(value), expect))
+
+# ---------------------------------------------------------------------- hostile arrays
+def _poisoned(a: np.ndarray, bad_value: float) -> np.ndarray:
+    b = np.array(a, dtype=float)
+    b.flat[b.size // 2] = bad_value
+    return b
+
+
+def _noncontiguous(a: np.ndarray) -> np.ndarray:
+    big = np.repeat(np.asarray(a, float)[..., None], 2, axis=-1)
+    return big[..., 0]
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    b = np.array(a, dtype=float)
+    b.setflags(write=False)
+    return b
+
+
+def _ragged(a: np.ndarray) -> Any:
+    rows = np.asarray(a).tolist()
+    if isinstance(rows, list) and rows and isinstance(rows[0], list):
+        return [rows[0][:-1], *rows[1:]]
+    return [rows, [1.0]]
+
+
+# (label, make(right array), expectation): "refuse", "either" or "same" (a result equal to the right one's)
+HOSTILE_ARRAYS: list[tuple[str, Callable[[np.ndarray], Any], str]] = [
+    ("None", lambda a: None, "refuse"),
+    ("empty", lambda a: np.empty((0, *np.shape(a)[1:])), "either"),
+    ("scalar", lambda a: 1.0, "refuse"),
+    ("extra-axis", lambda a: np.asarray(a)[..., None], "refuse"),
+    ("short-last-axis", lambda a: np.asarray(a)[..., :-1] if np.ndim(a) > 1 else np.asarray(a)[None, :], "refuse"),
+    ("nan-one", lambda a: _poisoned(a, math.nan), "nan"),
+    ("nan-all", lambda a: np.full(np.shape(a), math.nan), "nan"),
+    ("inf-one", lambda a: _poisoned(a, math.inf), "refuse"),
+    ("huge", lambda a: np.asarray(a, float) * 1e300 + 1e300, "either"),
+    ("text", lambda a: np.asarray(a).astype(str), "refuse"),
+    ("complex", lambda a: np.asarray(a, float) + 1j, "refuse"),
+    ("booleans", lambda a: np.asarray(a, float) > np.median(a), "refuse"),
+    ("ragged-lists", _ragged, "refuse"),
+    ("object-with-str", lambda a: np.array([*np.ravel(a)[:-1].tolist(), "x"], dtype=object).reshape(np.shape(a)),
+     "refuse"),
+    ("nested-lists", lambda a: np.asarray(a).tolist(), "same"),
+    ("float32", lambda a: np.asarray(a, np.float32), "close"),
+    ("non-contiguous", _noncontiguous, "same"),
+    ("read-only", _readonly, "same"),
+]
+
+
+def _same(x: Any, y: Any, rtol: float) -> str | None:
+    """None if `x` and `y` are equal (numbers within `rtol`), else where they differ."""
+    if isinstance(x, (tuple, list)) and isinstance(y, (tuple, list)):
+        if len(x) != len(y):
+            return f"lengths {len(x)} and {len(y)}"
+        for i, (a, b) in enumerate(zip(x, y)):
+            why = _same(a, b, rtol)
+            if why:
+                return f"[{i}] {why}"
+        return None
+    if isinstance(x, dict) and isinstance(y, dict):
+        if list(x) != list(y):
+            return f"keys {list(x)[:5]} and {list(y)[:5]}"
+        for k in x:
+            why = _same(x[k], y[k], rtol)
+            if why:
+                return f"[{k!r}] {why}"
+        return None
+    if dataclasses.is_dataclass(x) and dataclasses.is_dataclass(y):
+        for f in dataclasses.fields(x):
+            if f.name in ("info", "model", "anchors", "path"):
+                continue
+            why = _same(getattr(x, f.name), getattr(y, f.name), rtol)
+            if why:
+                return f".{f.name} {why}"
+        return None
+    try:
+        ax, ay = np.asarray(x), np.asarray(y)
+    except Exception:  # noqa: BLE001
+        return None if x == y else f"{_short(x)} != {_short(y)}"
+    if ax.dtype.kind in "biuf" and ay.dtype.kind in "biuf":
+        if ax.shape != ay.shape:
+            return f"shapes {ax.shape} and {ay.shape}"
+        if not np.allclose(ax, ay, rtol=rtol, atol=rtol * 1e-3, equal_nan=True):
+            return f"values differ by up to {float(np.nanmax(np.abs(ax - ay))):.3g}"
+        return None
+    return None if bool(np.all(ax == ay)) else f"{_short(x, 60)} != {_short(y, 60)}"
+
+
+def array_targets() -> list[tuple[str, str, np.ndarray, str, Callable[[Any], Any]]]:
+    """(function, parameter, the right array, flags, call(value)). Flags: none (None is a valid value),
+    nan (NaN is "missing" and propagates), inf (inf is a valid value), shape (other shapes are valid)."""
+    import estim
+    from estim import evaluation as ev
+    from estim.ballistic import Table
+
+    f = fixtures()
+    rig, cam, t, uv, p, pts = f["rig"], f["cams"][0], f["t"], f["uv"], f["p"], f["pts"]
+    K, T = f["K"], np.asarray(cam.T_world_cam)
+    cov = np.array([[2e-6, 1e-7, 0.0], [1e-7, 3e-6, 0.0], [0.0, 0.0, 1e-6]])
+    rec = _rec()
+
+    def track(tt: Any = OPAQUE, zz: Any = OPAQUE) -> Any:
+        tr = estim.PixelTrack(t if tt is OPAQUE else tt, uv if zz is OPAQUE else zz)
+        return estim.estimate_ballistic(rig, tr, "ekf", sigma_px=0.5).mean
+
+    def ptrack(tt: Any = OPAQUE, pp: Any = OPAQUE) -> Any:
+        tr = estim.PointTrack(t if tt is OPAQUE else tt, pts if pp is OPAQUE else pp)
+        return estim.estimate_ballistic(estim.PointModel(0.003), tr, "kf").mean
+
+    def online_z(z: Any) -> Any:
+        tk = estim.OnlineTracker(rig, "ekf", sigma_px=0.5)
+        for ti, zi in zip(t[:6], uv[:6]):
+            tk.update(ti, zi)
+        return tk.update(t[6], z).mean
+
+    return [
+        ("PixelTrack", "t_s", t, '', lambda v: track(tt=v)),
+        ("PixelTrack", "uv_px", uv, 'nan', lambda v: track(zz=v)),
+        ("PointTrack", "t_s", t, '', lambda v: ptrack(tt=v)),
+        ("PointTrack", "p_world", pts, 'nan', lambda v: ptrack(pp=v)),
+        ("OnlineTracker.update", "z", uv[6], 'nan', online_z),
+        ("Camera", "K", K, '', lambda v: estim.Camera(v, T, (1280, 720)).project(p[:3])),
+        ("Camera", "T_world_cam", T, '', lambda v: estim.Camera(K, v, (1280, 720)).project(p[:3])),
+        ("Camera", "dist", np.array([-0.2, 0.05, 0.001, 0.0, 0.0]), False,
+         lambda v: estim.Camera(K, T, (1280, 720), dist=v).project(p[:3])),
+        ("Camera.look_at", "position", np.array([0.0, -4.0, 1.5]), False,
+         lambda v: estim.Camera.look_at(K, v, (0.0, 1.0, 1.2), (1280, 720)).project(p[:3])),
+        ("Camera.look_at", "up", np.array([0.0, 0.0, 1.0]), False,
+         lambda v: estim.Camera.look_at(K, (0.0, -4.0, 1.5), (0.0, 1.0, 1.2), (1280, 720), up=v).project(p[:3])),
+        ("Camera.project", "p_world", p[:5], 'nan', lambda v: cam.project(v)),
+        ("Camera.ray_world", "uv_px", uv[:5, 0], 'nan', lambda v: cam.ray_world(v)),
+        ("Camera.undistort_px", "uv_px", uv[:5, 0], 'nan', lambda v: cam.with_dist((-0.2, 0.05, 0, 0, 0)).undistort_px(v)),
+        ("Camera.in_image", "uv_px", uv[:5, 0], 'nan', lambda v: cam.in_image(v)),
+        ("Rig.project", "p_world", p[:5], 'nan', lambda v: rig.project(v)),
+        ("Plane", "normal", np.array([1.0, 0.0, 0.0]), False,
+         lambda v: estim.Plane(np.zeros(3), v).signed_distance(p[:4])),
+        ("Plane", "point", np.array([1.0, 0.0, 0.0]), False,
+         lambda v: estim.Plane(v, np.array([1.0, 0, 0])).signed_distance(p[:4])),
+        ("Plane.signed_distance", "p_world", p[:4], 'nan inf', lambda v: f["plane"].signed_distance(v)),
+        ("Table", "normal", np.array([0.0, 0.0, 1.0]), '', lambda v: Table(np.zeros(3), v).gap(p[:3])),
+        ("Table.fit", "points_m", np.array([[-1.37, -0.76, 0.76], [1.37, -0.76, 0.76], [1.37, 0.76, 0.76],
+                                            [-1.37, 0.76, 0.76]]), False, lambda v: Table.fit(v).point_m),
+        ("triangulate", "uv_px", uv[:4], '', lambda v: estim.triangulate(rig, v)),
+        ("triangulation_covariance", "p_world", p[:4], '', lambda v: estim.triangulation_covariance(rig, v, 0.5)),
+        ("crlb_track", "t_s", t, '', lambda v: estim.crlb_track(rig, v, f["x0"], 0.5).rmse_m),
+        ("crlb_track", "state_true", f["x0"], '', lambda v: estim.crlb_track(rig, t, v, 0.5).rmse_m),
+        ("crlb_time_offsets", "t_s", t, '', lambda v: estim.crlb_time_offsets(rig, v, f["x0"], 0.5)),
+        ("estimate_ballistic", "spin", np.array([0.0, 50.0, 10.0]), False,
+         lambda v: estim.estimate_ballistic(rig, f["track"], "ukf", sigma_px=0.5, spin=v, magnus_k=1e-3).mean),
+        ("evaluation.rmse", "errors", p[:6] - p[:6].mean(0), 'shape', lambda v: ev.rmse(v)),
+        ("evaluation.nees", "errors", p[:3, :2] * 1e-3, 'nan', lambda v: ev.nees(v, np.array([np.eye(2) * 1e-6] * 3))),
+        ("evaluation.mahalanobis2", "covariance", cov, '', lambda v: ev.mahalanobis2(np.r_[1e-3, 0, 1e-3], v)),
+        ("evaluation.summary_stats", "values", np.array([1.0, 2.0, 4.0, 8.0]), 'nan inf shape', lambda v: ev.summary_stats(v)),
+        ("evaluation.in_plane", "vectors_world", p[:3], 'nan', lambda v: ev.in_plane(f["plane"], v)),
+        ("evaluation.in_plane_covariance", "cov_world", cov, '', lambda v: ev.in_plane_covariance(f["plane"], v)),
+        ("evaluation.consistency", "values", np.array([0.5, 1.2, 2.5, 1.9]), False,
+         lambda v: ev.consistency(v, 2).mean),
+        ("evaluation.coverage", "d2", np.array([0.5, 1.2, 9.5, 1.9]), 'inf shape', lambda v: ev.coverage(v, 2)),
+        ("recording.covariance_ellipsoid", "cov", cov, '', lambda v: rec.covariance_ellipsoid(v)),
+        ("recording.ellipse_points", "cov", cov[:2, :2], '', lambda v: rec.ellipse_points(np.zeros(2), v)),
+        ("recording.plane_view_mm", "p_world", p[:3], 'nan', lambda v: rec.plane_view_mm(f["plane"], v)),
+        ("jacnet.position", "target_c_px", None, '', _jacnet_target),
+        ("flights.find_table", "tracks", None, '', _find_table),
+    ]
+
+
+def _jacnet_target(v: Any) -> Any:
+    from estim.jacnet import position
+    net, plant = jacnet_fixture()
+    return position(net, v, plant).q
+
+
+def _find_table(v: Any) -> Any:
+    import estim
+    n = len(v) if isinstance(v, (list, np.ndarray)) and np.ndim(v) else 1
+    return _fl().find_table([estim.PointTrack(np.arange(n) * 0.008, v)]).point_m
+
+
+def _array_right(fname: str, right: Any) -> Any:
+    if right is not None:
+        return right
+    if fname == "jacnet.position":
+        net, plant = jacnet_fixture()
+        return plant.visual(np.asarray(net.node_q)[len(net.node_q) // 2] + 0.01)
+    t = np.arange(60) * 0.008          # a table-tennis bounce on a table at z = 0.76
+    z = np.where(t < 0.24, 1.2 - 1.83 * t, 0.76 + 1.5 * (t - 0.24) - 4.9 * (t - 0.24) ** 2) - 4.9 * np.minimum(t, 0.24) ** 2
+    return np.column_stack([0.1 * t, -1.2 + 5 * t, np.maximum(z, 0.78)])
+
+
+def _judge_array(call: Callable[[Any], Any], right: Any, value: Any, label: str, expect: str,
+                 flags: str) -> Verdict:
+    nan_in = expect == "nan"
+    if expect == "nan":
+        expect = "either" if "nan" in flags else "refuse"
+    if (label == "None" and "none" in flags) or (label == "inf-one" and "inf" in flags) or \
+            (label in ("extra-axis", "short-last-axis", "scalar") and "shape" in flags):
+        expect = "either"
+    if expect in ("same", "close"):
+        from estim.errors import EstimError
+        try:
+            want = call(right)
+        except EstimError:
+            return well("correct", "reference refused")
+        rtol = 1e-9 if expect == "same" else 1e-4
+
+        def check(got: Any) -> None:
+            why = _same(got, want, rtol)
+            if why:
+                raise Bad("wrong-answer", f"differs from the float64 array's result: {why}")
+        return judge(lambda: call(value), "either", check)
+    return judge(lambda: call(value), expect, allow_nan=nan_in and "nan" in flags)
+
+
+@section
+def array_attacks() -> None:
+    for fname, param, right, flags, call in array_targets():
+        for label, make, expect in HOSTILE_ARRAYS:
+            def run(ctx: Ctx, fname: str = fname, right: Any = right, make: Any = make, expect: str = expect,
+                    flags: str = flags, call: Any = call, label: str = label) -> Verdict:
+                r = _array_right(fname, right)
+                return _judge_array(call, r, make(r), label, expect, flags)
+            add(f"api/{fname}/{param}={label}", run)
+
+# ---------------------------------------------------------------------- messy tracks
+def _defects() -> list[tuple[str, Callable[[np.ndarray, np.ndarray, np.random.Generator], tuple], str, float]]:
+    """(name, make(t, z, rng) -> (t, z, t on the track's clock[, the same time on the truth's]),
+    expectation, tolerance [m]).
+
+    Expectations: "correct" (a usable track: the estimate must be within the tolerance of the
+    truth), "either" (refused, or within the tolerance), "refuse" (no right answer exists)."""
+    def drop(frac: float, cams: str = "any") -> Callable:
+        def make(t: np.ndarray, z: np.ndarray, rng: np.random.Generator) -> tuple:
+            z = np.array(z, float)
+            idx = rng.choice(len(t), int(frac * len(t)), replace=False)
+            if z.ndim == 3:
+                for i in idx:
+                    z[i, rng.integers(0, z.shape[1]) if cams == "one" else slice(None)] = np.nan
+            else:
+                z[idx] = np.nan
+            return t, z, 0.3
+        return make
+
+    def outliers(frac: float, size: float) -> Callable:
+        def make(t: np.ndarray, z: np.ndarray, rng: np.random.Generator) -> tuple:
+            z = np.array(z, float)
+            idx = rng.choice(np.arange(5, len(t)), max(1, int(frac * len(t))), replace=False)
+            scale = size if z.ndim == 3 else size * 0.002           # px, or m for points
+            z[idx] += rng.choice([-1.0, 1.0], z[idx].shape) * scale
+            return t, z, 0.3
+        return make
+
+    def swap(t: np.ndarray, z: np.ndarray, rng: np.random.Generator) -> tuple:
+        t = np.array(t)
+        t[[7, 8]] = t[[8, 7]]
+        return t, z, 0.3
+
+    def dup(t: np.ndarray, z: np.ndarray, rng: np.random.Generator) -> tuple:
+        t = np.array(t)
+        t[8] = t[7]
+        return t, z, 0.3
+
+    def dup_row(t: np.ndarray, z: np.ndarray, rng: np.random.Generator) -> tuple:
+        return np.insert(t, 8, t[8]), np.insert(np.asarray(z), 8, np.asarray(z)[8], axis=0), 0.3
+
+    def nan_t(t: np.ndarray, z: np.ndarray, rng: np.random.Generator) -> tuple:
+        t = np.array(t)
+        t[9] = np.nan
+        return t, z, 0.3
+
+    def keep(n: int) -> Callable:
+        return lambda t, z, rng: (t[:n], np.asarray(z)[:n], float(t[min(n, len(t)) - 1]), float(t[min(n, len(t)) - 1]))
+
+    def half_one_camera(t: np.ndarray, z: np.ndarray, rng: np.random.Generator) -> tuple:
+        z = np.array(z, float)
+        if z.ndim == 3:
+            z[: len(t) // 2, 1] = np.nan
+            z[len(t) // 2:, 0] = np.nan
+        return t, z, 0.3
+
+    return [
+        ("clean", lambda t, z, rng: (t, z, 0.3), "correct", 0.01),
+        ("dropouts-30%", drop(0.3), "correct", 0.02),
+        ("one-camera-dropouts-50%", drop(0.5, "one"), "correct", 0.02),
+        ("cameras-never-together", half_one_camera, "either", 0.05),
+        ("outliers-5%-200px", outliers(0.05, 200.0), "either", 0.03),
+        ("outliers-20%-50px", outliers(0.2, 50.0), "either", 0.05),
+        ("swapped-frames", swap, "either", 0.02),
+        ("duplicated-stamp", dup, "either", 0.02),
+        ("duplicated-row", dup_row, "either", 0.02),
+        ("nan-stamp", nan_t, "either", 0.02),
+        ("milliseconds", lambda t, z, rng: (t * 1000.0, z, 300.0, 0.3), "refuse", 0.05),
+        ("unix-epoch-stamps", lambda t, z, rng: (t + 1.7e9, z, 1.7e9 + 0.3, 0.3), "correct", 0.02),
+        ("negative-stamps", lambda t, z, rng: (t - 100.0, z, -99.7, 0.3), "correct", 0.01),
+        ("stamp-jitter-1ms", lambda t, z, rng: (t + rng.normal(0, 1e-3, t.shape) * (np.arange(t.size) > 0), z, 0.3),
+         "either", 0.05),
+        ("reversed", lambda t, z, rng: (t[::-1], np.asarray(z)[::-1], 0.3), "either", 0.02),
+        ("constant-stamps", lambda t, z, rng: (np.full_like(t, 1.0), z, 1.0, 1.0), "refuse", 0.0),
+        ("all-missing", lambda t, z, rng: (t, np.full(np.shape(z), np.nan), 0.3), "refuse", 0.0),
+        ("one-frame", keep(1), "refuse", 0.0),
+        ("two-frames", keep(2), "either", 0.05),
+        ("four-frames", keep(4), "either", 0.05),
+        ("rounded-pixels", lambda t, z, rng: (t, np.round(np.asarray(z)), 0.3), "correct", 0.02),
+        ("float32", lambda t, z, rng: (t.astype(np.float32), np.asarray(z, np.float32), 0.3), "correct", 0.02),
+        ("off-image", lambda t, z, rng: (t, np.asarray(z) + (5000.0 if np.ndim(z) == 3 else 0.0), 0.3),
+         "either", 1e9),
+        ("gross-noise", lambda t, z, rng: (t, np.asarray(z) + rng.normal(0, 30.0 if np.ndim(z) == 3 else 0.2,
+                                                                          np.shape(z)), 0.3), "either", 1e9),
+    ]
+
+
+# Flags an estimate carries when it knows it is doubtful: a result that has one is not a silent one.
+FLAGS_OF_DOUBT = {"outliers", "many_outliers", "not_converged", "inconsistent", "few_frames",
+                  "thesis_sign_assumption_violated"}
+
+
+def _run_method(method: str, sensor: Any, track: Any, online: bool) -> Any:
+    import estim
+    kw: dict[str, Any] = {"sigma_px": 0.5} if isinstance(sensor, estim.Rig) else {}
+    if not online:
+        return estim.estimate_ballistic(sensor, track, method, **kw)
+    tk = estim.OnlineTracker(sensor, method, **kw)
+    last = None
+    z_all = track.uv_px if hasattr(track, "uv_px") else track.p_world
+    for t, z in zip(track.t_s, z_all):
+        last = tk.update(t, z) or last
+    return tk.estimate or last
+
+
+def _track_attack(method: str, online: bool, points: bool, defect: tuple) -> Callable[[Ctx], Verdict]:
+    name, make, expect, tol = defect
+
+    def run(ctx: Ctx) -> Verdict:
+        import estim
+        f = fixtures()
+        t, z, t_eval, *t_truth = make(f["t"], f["pts"] if points else f["uv"], ctx.rng)
+        t_truth = t_truth[0] if t_truth else t_eval
+
+        def call() -> Any:
+            tr = estim.PointTrack(t, z) if points else estim.PixelTrack(t, z)
+            sensor = estim.PointModel(0.003) if points else f["rig"]
+            return _run_method(method, sensor, tr, online)
+
+        def check(est: Any) -> None:
+            if est is None and online and expect != "correct":
+                return                      # an online tracker that never initialised: its "no estimate"
+            if est is not None and name == "milliseconds":
+                raise Bad("wrong-answer", "stamps in milliseconds were taken as seconds: "
+                                          f"estimate at t = {est.t_s:g} s, p = {np.round(est.mean[:3], 1)} m")
+            if est is not None and set(est.flags) & FLAGS_OF_DOUBT:
+                return                      # the estimate says it is not to be trusted
+            near_truth(tol, t_truth, t_eval)(est)
+        return judge(call, "either", check)
+    return run
+
+
+@section
+def track_attacks() -> None:
+    pixel_methods = [("gtsam", False), ("kf", False), ("ekf", False), ("ukf", False), ("thesis", False),
+                     ("lsq", False), ("gtsam_drag", False), ("isam2", True), ("fixed_lag", True), ("ekf", True),
+                     ("ukf", True), ("kf", True)]
+    point_methods = [("kf", False), ("gtsam", False), ("ukf", False), ("lsq", False), ("isam2", True), ("ekf", True)]
+    for points, methods in ((False, pixel_methods), (True, point_methods)):
+        for method, online in methods:
+            for defect in _defects():
+                if points and defect[0] in ("one-camera-dropouts-50%", "cameras-never-together", "rounded-pixels",
+                                            "off-image"):
+                    continue
+                kind = ("points" if points else "pixels") + ("-online" if online else "")
+                add(f"data/{kind}/{method}/{defect[0]}", _track_attack(method, online, points, defect))
+
+# ---------------------------------------------------------------------- new features: clocks, tables, bounces
+def unsynced(delta_b_s: float, rng: np.random.Generator, lag_s: float = 0.007) -> tuple[Any, np.ndarray, np.ndarray]:
+    """(track on the cameras' own clocks, true exposure times, detected): camera b exposes `lag_s`
+    after a and its stamps + `delta_b_s` are a's clock (as tests/estim/ballistic/test_clock.py)."""
+    from estim.io.detections import CameraDetections, PixelDetections
+    f = fixtures()
+    cams, model, x0, t = f["cams"], f["model"], f["x0"], f["t"]
+    t_b = t + lag_s
+    uv_a = cams[0].project(np.array([model.propagate(x0, ti)[:3] for ti in t]))
+    uv_b = cams[1].project(np.array([model.propagate(x0, ti)[:3] for ti in t_b]))
+    n = t.size
+    files = PixelDetections((CameraDetections("a", t, uv_a + 0.5 * rng.standard_normal((n, 2))),
+                             CameraDetections("b", t_b - delta_b_s, uv_b + 0.5 * rng.standard_normal((n, 2)))))
+    t_true = np.concatenate([t, t_b])
+    detected = np.zeros((2 * n, 2), bool)
+    detected[:n, 0] = detected[n:, 1] = True
+    o = np.argsort(t_true)
+    return files.pixel_track(f["rig"]), t_true[o], detected[o]
+
+
+DELTA_S = 0.012
+
+
+def _offset_check(delta: float | None, tol_s: float = 0.003) -> Callable[[Any], None]:
+    def check(est: Any) -> None:
+        if est is None:
+            raise Bad("wrong-answer", "no estimate from a usable unsynchronised track")
+        near_truth(0.02)(est)
+        if delta is not None:
+            off = est.time_offsets
+            if off is None:
+                raise Bad("wrong-answer", "time_offsets given, but the estimate has none")
+            if abs(float(off.offsets_s[1]) - delta) > tol_s:
+                raise Bad("wrong-answer", f"camera b's offset {float(off.offsets_s[1]) * 1e3:.2f} ms, true "
+                                          f"{delta * 1e3:.2f} ms")
+    return check
+
+
+def _clock_cases() -> list[tuple[str, Any, str, str, float | None]]:
+    """(label, time_offsets, method, expectation, the offset the estimate must report)."""
+    d = DELTA_S
+    return [
+        ("estimate", "estimate", "gtsam", "correct", d),
+        ("known", [0.0, d], "gtsam", "correct", d),
+        ("known-ekf", [0.0, d], "ekf", "correct", d),
+        ("known-ukf", [0.0, d], "ukf", "correct", d),
+        ("known-array", np.array([0.0, d]), "gtsam", "correct", d),
+        ("known-tuple", (0.0, d), "lsq", "correct", d),
+        ("known-relative", [0.5, 0.5 + d], "gtsam", "either", d),
+        ("zero", "zero", "gtsam", "either", None),
+        ("None", None, "gtsam", "either", None),
+        ("estimate-kf", "estimate", "kf", "refuse", None),
+        ("estimate-ukf", "estimate", "ukf", "refuse", None),
+        ("estimate-thesis", "estimate", "thesis", "refuse", None),
+        ("bogus-word", "estimated", "gtsam", "refuse", None),
+        ("empty-word", "", "gtsam", "refuse", None),
+        ("one-number", 0.01, "gtsam", "refuse", None),
+        ("too-few", [0.0], "gtsam", "refuse", None),
+        ("too-many", [0.0, d, 0.0], "gtsam", "refuse", None),
+        ("nan", [0.0, math.nan], "gtsam", "refuse", None),
+        ("inf", [0.0, math.inf], "gtsam", "refuse", None),
+        ("milliseconds", [0.0, 12.0], "gtsam", "refuse", None),
+        ("text-numbers", ["0", "0.012"], "gtsam", "refuse", None),
+        ("booleans", [False, True], "gtsam", "refuse", None),
+        ("complex", [0.0, 0.012 + 1j], "gtsam", "refuse", None),
+        ("dict", {"a": 0.0, "b": d}, "gtsam", "either", d),
+        ("nested", [[0.0, d]], "gtsam", "refuse", None),
+        ("object", OPAQUE, "gtsam", "refuse", None),
+        ("set", {0.0, d}, "gtsam", "refuse", None),
+    ]
+
+
+def _clock_attack(label: str, offsets: Any, method: str, expect: str, delta: float | None,
+                  online: bool) -> Callable[[Ctx], Verdict]:
+    def run(ctx: Ctx) -> Verdict:
+        import estim
+        track, _, _ = unsynced(DELTA_S, ctx.rng)
+        rig = fixtures()["rig"]
+        if online:
+            m = {"gtsam": "isam2", "lsq": "kf", "thesis": "fixed_lag"}.get(method, method)
+
+            def call() -> Any:
+                tk = estim.OnlineTracker(rig, m, sigma_px=0.5, time_offsets=offsets)
+                for t, z in zip(track.t_s, track.uv_px):
+                    tk.update(t, z)
+                return tk.refine(2) if m == "isam2" else tk.flush()
+        else:
+            def call() -> Any:
+                return estim.estimate_ballistic(rig, track, method, sigma_px=0.5, time_offsets=offsets)
+        if expect == "refuse":
+            return judge(call, "refuse")
+        check = _offset_check(delta, 0.003 if label == "estimate" else 1e-9)
+        if expect == "either" and delta is None:
+            check = near_truth(0.2)     # one clock assumed: off by the 12 ms, so only roughly right
+        return judge(call, "either", check)
+    return run
+
+
+def _bounce_flight(rng: np.random.Generator, table_z: float = 0.76) -> tuple[Any, Any, np.ndarray, Any]:
+    """(rig, track, true states, table) of a flight that bounces on a level table (tests/test_cli_track.py)."""
+    import estim
+    from estim.ballistic.models import BallisticModel
+    K = np.array([[900.0, 0.0, 640.0], [0.0, 900.0, 360.0], [0.0, 0.0, 1.0]])
+    cams = (estim.Camera.look_at(K, (2.0, 0.0, 2.0), (0.0, 0.0, 0.8), (1280, 720), name="a"),
+            estim.Camera.look_at(K, (-2.0, 0.5, 2.2), (0.0, 0.3, 0.8), (1280, 720), name="b"))
+    x0 = np.array([0.05, -1.2, 1.0, 0.2, 4.0, 1.0])
+    t = np.arange(0.0, 0.5, 1.0 / 100.0)
+    table = estim.Table.level(table_z)
+    model = BallisticModel(table=table)
+    states = np.array([model.propagate_state(x0, ti) for ti in t])
+    rig = estim.Rig(list(cams))
+    uv = np.stack([c.project(states[:, :3]) for c in cams], axis=1) + 0.5 * rng.standard_normal((t.size, 2, 2))
+    return rig, estim.PixelTrack(t, uv), states, table
+
+
+def _bounce_attack(method: str, bounce: Callable[[Any], Any], expect: str, online: bool = False,
+                   tol: float = 0.02) -> Callable[[Ctx], Verdict]:
+    def run(ctx: Ctx) -> Verdict:
+        import estim
+        rig, track, states, table = _bounce_flight(ctx.rng)
+
+        def call() -> Any:
+            b = bounce(table)
+            if online:
+                tk = estim.OnlineTracker(rig, method, sigma_px=0.5, bounce=b)
+                for t, z in zip(track.t_s, track.uv_px):
+                    tk.update(t, z)
+                return tk.estimate
+            return estim.estimate_ballistic(rig, track, method, sigma_px=0.5, bounce=b)
+
+        def check(est: Any) -> None:
+            if est is None:
+                raise Bad("wrong-answer", "no estimate through the bounce")
+            t_end = float(track.t_s[-1])
+            mean, cov = est.state_at(t_end)
+            err = float(np.linalg.norm(np.asarray(mean)[:3] - states[-1, :3]))
+            sd = float(np.sqrt(np.trace(np.asarray(cov)[:3, :3])))
+            if err > tol and err > 5 * sd and not set(est.flags) & FLAGS_OF_DOUBT:
+                raise Bad("wrong-answer", f"after the bounce the estimate is {err:.3g} m off (sd {sd:.2g} m)")
+        return judge(call, "refuse" if expect == "refuse" else "either", None if expect == "refuse" else check)
+    return run
+
+
+@section
+def feature_attacks() -> None:
+    for online in (False, True):
+        for label, offsets, method, expect, delta in _clock_cases():
+            where = "OnlineTracker" if online else "estimate_ballistic"
+            add(f"feature/{where}/time_offsets={label}",
+                _clock_attack(label, offsets, method, expect, delta, online))
+
+    def level(z: float, **kw: Any) -> Callable[[Any], Any]:
+        import estim
+        return lambda table: estim.Table.level(z, **kw)
+
+    def physical(**kw: Any) -> Callable[[Any], Any]:
+        from estim.ballistic import PhysicalBounce
+        return lambda table: table.with_bounce(PhysicalBounce(**kw))
+
+    bounce_cases: list[tuple[str, str, Callable[[Any], Any], str, bool]] = [
+        ("gtsam-table", "gtsam", lambda tb: tb, "correct", False),
+        ("ekf-table", "ekf", lambda tb: tb, "correct", False),
+        ("ukf-table", "ukf", lambda tb: tb, "correct", False),
+        ("gtsam_bounce-table", "gtsam_bounce", lambda tb: tb, "correct", False),
+        ("isam2-table", "isam2", lambda tb: tb, "correct", True),
+        ("ekf-online-table", "ekf", lambda tb: tb, "correct", True),
+        ("gtsam-restitution-estimate", "gtsam", physical(restitution="estimate"), "correct", False),
+        ("ukf-restitution-estimate", "ukf", physical(restitution="estimate"), "refuse", False),
+        ("isam2-restitution-estimate", "isam2", physical(restitution="estimate"), "refuse", True),
+        ("kf-table", "kf", lambda tb: tb, "refuse", False),
+        ("lsq-table", "lsq", lambda tb: tb, "refuse", False),
+        ("thesis-table", "thesis", lambda tb: tb, "refuse", False),
+        ("gtsam_bounce-no-table", "gtsam_bounce", lambda tb: None, "refuse", False),
+        ("table-as-text", "gtsam", lambda tb: "z=0.76", "refuse", False),
+        ("table-as-number", "gtsam", lambda tb: 0.76, "refuse", False),
+        ("table-as-plane", "gtsam", lambda tb: fixtures()["plane"], "refuse", False),
+        ("wrong-height", "gtsam", level(0.0), "either", False),
+        ("tiny-table", "gtsam", level(0.76, size_m=(0.01, 0.01)), "either", False),
+        ("restitution-word", "gtsam", physical(restitution="estimated"), "refuse", False),
+        ("restitution-above-1", "gtsam", physical(restitution=1.5), "refuse", False),
+        ("friction-negative", "gtsam", physical(friction=-0.1), "refuse", False),
+        ("restitution-nan", "ekf", physical(restitution=math.nan), "refuse", False),
+    ]
+    for label, method, make, expect, online in bounce_cases:
+        add(f"feature/bounce/{label}", _bounce_attack(method, make, expect, online, tol=0.03))
+
+    import estim
+    table_args: list[tuple[str, Callable[[], Any], str]] = [
+        ("zero-normal", lambda: estim.Table(np.zeros(3), np.zeros(3)), "refuse"),
+        ("nan-normal", lambda: estim.Table(np.zeros(3), [0.0, math.nan, 1.0]), "refuse"),
+        ("text-normal", lambda: estim.Table(np.zeros(3), ["0", "0", "1"]), "refuse"),
+        ("complex-normal", lambda: estim.Table(np.zeros(3), [0, 0, 1 + 1j]), "refuse"),
+        ("2d-normal", lambda: estim.Table(np.zeros(3), [0.0, 1.0]), "refuse"),
+        ("text-point", lambda: estim.Table(["0", "0", "0.76"], [0, 0, 1]), "refuse"),
+        ("bool-point", lambda: estim.Table([True, False, True], [0, 0, 1]), "refuse"),
+        ("negative-size", lambda: estim.Table(np.zeros(3), [0, 0, 1], size_m=(-2.74, 1.525)), "refuse"),
+        ("zero-size", lambda: estim.Table(np.zeros(3), [0, 0, 1], size_m=(0.0, 0.0)), "refuse"),
+        ("nan-size", lambda: estim.Table(np.zeros(3), [0, 0, 1], size_m=(math.nan, 1.0)), "refuse"),
+        ("one-size", lambda: estim.Table(np.zeros(3), [0, 0, 1], size_m=2.74), "refuse"),
+        ("text-size", lambda: estim.Table(np.zeros(3), [0, 0, 1], size_m=("2.74", "1.525")), "refuse"),
+        ("zero-radius", lambda: estim.Table(np.zeros(3), [0, 0, 1], ball_radius_m=0.0), "refuse"),
+        ("radius-text", lambda: estim.Table(np.zeros(3), [0, 0, 1], ball_radius_m="0.02"), "refuse"),
+        ("length-axis-parallel", lambda: estim.Table(np.zeros(3), [0, 0, 1], length_axis=[0, 0, 2]), "refuse"),
+        ("bounce-not-a-model", lambda: estim.Table(np.zeros(3), [0, 0, 1], bounce="physical"), "refuse"),
+        ("downward-normal", lambda: estim.Table(np.zeros(3), [0, 0, -1]).gap(np.r_[0, 0, 1.0]), "either"),
+        ("tilted", lambda: estim.Table(np.zeros(3), [0.1, 0, 1]).gap(np.r_[0, 0, 1.0]), "either"),
+        ("level-text", lambda: estim.Table.level("0.76"), "refuse"),
+        ("level-bool", lambda: estim.Table.level(True), "refuse"),
+        ("level-center-nan", lambda: estim.Table.level(0.76, center_xy=(math.nan, 0.0)), "refuse"),
+        ("level-center-short", lambda: estim.Table.level(0.76, center_xy=(0.0,)), "refuse"),
+        ("fit-two-points", lambda: estim.Table.fit([[0, 0, 0.76], [1, 0, 0.76]]), "refuse"),
+        ("fit-collinear", lambda: estim.Table.fit([[0, 0, 0.76], [1, 0, 0.76], [2, 0, 0.76], [3, 0, 0.76]]),
+         "refuse"),
+        ("fit-nan", lambda: estim.Table.fit([[0, 0, 0.76], [1, 0, math.nan], [0, 1, 0.76], [1, 1, 0.76]]),
+         "refuse"),
+        ("with-bounce-text", lambda: estim.Table.level(0.76).with_bounce("physical"), "refuse"),
+        ("on_table-nan", lambda: estim.Table.level(0.76).on_table([math.nan, 0.0, 0.76]), "either"),
+        ("to_table-text", lambda: estim.Table.level(0.76).to_table(["1", "2", "3"]), "refuse"),
+        ("gap-short", lambda: estim.Table.level(0.76).gap([1.0, 2.0]), "refuse"),
+    ]
+    for label, call, expect in table_args:
+        add(f"feature/Table/{label}", lambda ctx, call=call, expect=expect: judge(call, expect))
+
+    def crlb_off(**kw: Any) -> Callable[[Ctx], Verdict]:
+        def run(ctx: Ctx) -> Verdict:
+            f = fixtures()
+            _, t_true, detected = unsynced(DELTA_S, ctx.rng)
+            args = {"sensor": f["rig"], "t_s": t_true, "state_true": f["x0"], "sigma_px": 0.5,
+                    "detected": detected, "t_state_s": 0.0, "time_offset_sd_s": 0.02}
+            expect = kw.pop("_expect", "refuse")
+            args.update(kw)
+
+            def check(bound: Any) -> None:
+                b = np.asarray(bound)
+                if b.shape != (2, 2) or b[0, 0] != 0.0 or not b[1, 1] > 0 or np.sqrt(b[1, 1]) > 0.02:
+                    raise Bad("wrong-answer", f"the offsets' bound is {b.tolist()}")
+            return judge(lambda: _crlb_time_offsets(**args), expect, check)
+        return run
+
+    crlb_cases: dict[str, dict[str, Any]] = {
+        "valid": {"_expect": "correct"},
+        "points-sensor": {"sensor": estim.PointModel(0.003)},
+        "one-camera": {"sensor": estim.Rig([fixtures()["cams"][0]]), "detected": None},
+        "detected-wrong-shape": {"detected": np.ones((3, 2), bool)},
+        "detected-none-seen": {"detected": np.zeros((60, 2), bool)},
+        "detected-one-camera": {"detected": np.column_stack([np.ones(60, bool), np.zeros(60, bool)])},
+        "detected-text": {"detected": np.full((60, 2), "yes")},
+        "t-unsorted": {"t_s": np.r_[0.1, 0.0, np.arange(2, 60) * 0.01]},
+        "t-milliseconds": {"t_s": np.arange(60) * 10.0},
+        "t-empty": {"t_s": np.empty(0), "detected": None},
+        "state-short": {"state_true": np.zeros(5)},
+        "state-nan": {"state_true": np.r_[np.nan, 0, 1, 3, 2, 3]},
+        "sigma-none-rig": {"sigma_px": None, "_expect": "either"},
+        "sd-negative": {"time_offset_sd_s": -0.01},
+        "sd-seconds-huge": {"time_offset_sd_s": 1e6},
+    }
+    for label, kw in crlb_cases.items():
+        add(f"feature/crlb_time_offsets/{label}", crlb_off(**kw))
+
+
+def _crlb_time_offsets(sensor: Any, t_s: Any, state_true: Any, sigma_px: Any, **kw: Any) -> Any:
+    import estim
+    return estim.crlb_time_offsets(sensor, t_s, state_true, sigma_px, **kw)
+
+# ---------------------------------------------------------------------- damaged files
+def fixture_files() -> Path:
+    """A folder of valid files of every kind a loader reads (built once, in the parent)."""
+    if "files" in FIX:
+        return FIX["files"]
+    import estim
+    from estim.flights import SavedPriors, save_priors
+    from estim.io import save_detections, save_rig
+    from estim.io.detections import PixelDetections, PointDetections
+    from estim.jacnet import save_samples
+
+    f = fixtures()
+    d = Path(tempfile.mkdtemp(prefix="estim-campaign-files-"))
+    save_detections(PixelDetections.from_track(f["rig"], f["track"]), d / "pixels.csv")
+    t = f["t"]
+    save_detections(PointDetections({"s1": estim.PointTrack(t, f["pts"]),
+                                     "s2": estim.PointTrack(t + 5.0, f["pts"] + [0.0, 0.1, 0.0])}), d / "points.csv")
+    save_rig(f["rig"], d / "rig.toml")
+    left = estim.Camera(f["K"], np.eye(4), (1280, 720), name="left")
+    T = np.eye(4)
+    T[0, 3] = 0.3
+    stereo = estim.Rig([left, estim.Camera(f["K"], T, (1280, 720), name="right")])
+    save_rig(stereo, d / "camchain.yaml", "kalibr")
+    save_rig(stereo, d / "stereo.yml", "opencv-stereo")
+    one = estim.Rig([f["cams"][0]])
+    save_rig(one, d / "cam.yml", "opencv")
+    save_rig(one, d / "cam.xml", "opencv")
+    save_rig(one, d / "ros.yaml", "ros")
+    save_priors(SavedPriors(flights_priors(), 20, None, 0.25), d / "priors.json")
+    net, _, samples = FIX["jacnet"]
+    save_samples(samples, d / "samples.npz")
+    net.save(d / "network.npz")
+    shutil.copy(LUND, d / "dataset.npz")
+    shutil.copy(ROOT / "sim" / "scenarios" / "tennis.toml", d / "scenario.toml")
+    FIX["files"] = d
+    return d
+
+
+def _loaders() -> dict[str, tuple[str, Callable[[Path], Any]]]:
+    """Loader name -> (fixture file, load(path))."""
+    def det(p: Path) -> Any:
+        from estim.io import load_detections
+        return load_detections(p)
+
+    def rig(p: Path) -> Any:
+        from estim.io import load_rig
+        return load_rig(p)
+
+    def priors(p: Path) -> Any:
+        from estim.flights import load_priors
+        return load_priors(p)
+
+    def scenario(p: Path) -> Any:
+        from sim.scenario import load_scenario
+        return load_scenario(p)
+
+    def dataset(p: Path) -> Any:
+        from estim.io import load_dataset
+        return load_dataset(p)
+
+    def samples(p: Path) -> Any:
+        from estim.jacnet import load_samples
+        return load_samples(p)[0]
+
+    def network(p: Path) -> Any:
+        from estim.jacnet import JacobianNetwork
+        return JacobianNetwork.load(p)
+
+    return {"detections-pixels": ("pixels.csv", det), "detections-points": ("points.csv", det),
+            "rig-toml": ("rig.toml", rig), "rig-kalibr": ("camchain.yaml", rig),
+            "rig-opencv-stereo": ("stereo.yml", rig), "rig-opencv-yaml": ("cam.yml", rig),
+            "rig-opencv-xml": ("cam.xml", rig), "rig-ros": ("ros.yaml", rig), "priors": ("priors.json", priors),
+            "scenario": ("scenario.toml", scenario), "dataset": ("dataset.npz", dataset),
+            "jacnet-samples": ("samples.npz", samples), "jacnet-network": ("network.npz", network)}
+
+
+def _swap_number(text: str, new: str) -> str:
+    """`text` with its first decimal number after the first line replaced by `new`."""
+    start = text.find("\n") + 1
+    m = re.search(r"(?<![\w.])-?\d+\.\d+(?:e-?\d+)?", text[start:])
+    return text if m is None else text[: start + m.start()] + new + text[start + m.end():]
+
+
+# (label, make(text) -> bytes, expectation): "same" (read equal to the original or refused),
+# "either" (refused, or a result that is finite)
+TEXT_DAMAGE: list[tuple[str, Callable[[str], bytes], str]] = [
+    ("bom", lambda s: b"\xef\xbb\xbf" + s.encode(), "same"),
+    ("crlf", lambda s: s.replace("\n", "\r\n").encode(), "same"),
+    ("bom-crlf", lambda s: b"\xef\xbb\xbf" + s.replace("\n", "\r\n").encode(), "same"),
+    ("cr-only", lambda s: s.replace("\n", "\r").encode(), "either"),
+    ("trailing-blank-lines", lambda s: (s + "\n\n\n").encode(), "same"),
+    ("trailing-spaces", lambda s: s.replace("\n", "   \n").encode(), "either"),
+    ("utf16", lambda s: s.encode("utf-16"), "either"),
+    ("latin1-byte", lambda s: s.replace("\n", "\n# caf\xe9\n", 1).encode("latin-1", "replace") if "#" in s
+     else (s[:-1] + "\xe9\n").encode("latin-1", "replace"), "either"),
+    ("invalid-utf8", lambda s: s.encode()[: len(s) // 2] + b"\xff\xfe\xc3" + s.encode()[len(s) // 2:], "either"),
+    ("nul-byte", lambda s: s.encode()[: len(s) // 2] + b"\x00" + s.encode()[len(s) // 2:], "either"),
+    ("truncated-10%", lambda s: s.encode()[: len(s) // 10], "either"),
+    ("truncated-50%", lambda s: s.encode()[: len(s) // 2], "either"),
+    ("truncated-90%", lambda s: s.encode()[: 9 * len(s) // 10], "either"),
+    ("truncated-last-byte", lambda s: s.encode()[:-2], "either"),
+    ("empty", lambda s: b"", "either"),
+    ("whitespace-only", lambda s: b" \n\t\n  \n", "either"),
+    ("first-line-only", lambda s: s.splitlines()[0].encode() + b"\n", "either"),
+    ("doubled", lambda s: (s + s).encode(), "either"),
+    ("garbage", lambda s: bytes(np.random.default_rng(len(s)).integers(0, 256, 4096, dtype=np.uint8)), "either"),
+    ("gzip", lambda s: __import__("gzip").compress(s.encode()), "either"),
+    ("huge-line", lambda s: (s + "x" * 3_000_000 + "\n").encode(), "either"),
+    ("deep-nesting", lambda s: (s + "\nz = " + "[" * 50_000 + "]" * 50_000 + "\n").encode(), "either"),
+    ("number-nan", lambda s: _swap_number(s, "nan").encode(), "either"),
+    ("number-inf", lambda s: _swap_number(s, "inf").encode(), "either"),
+    ("number-1e999", lambda s: _swap_number(s, "1e999").encode(), "either"),
+    ("number-text", lambda s: _swap_number(s, '"12"').encode(), "either"),
+    ("number-decimal-comma", lambda s: _swap_number(s, "1,5").encode(), "either"),
+    ("number-huge", lambda s: _swap_number(s, "1e300").encode(), "either"),
+]
+
+
+def _csv_rows(text: str) -> tuple[list[str], list[list[str]]]:
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    return lines[0].split(","), [ln.split(",") for ln in lines[1:]]
+
+
+def _csv(header: list[str], rows: list[list[str]], sep: str = ",") -> bytes:
+    return ("\n".join(sep.join(r) for r in [header, *rows]) + "\n").encode()
+
+
+def _drop_column(name: str) -> Callable[[str], bytes]:
+    def make(s: str) -> bytes:
+        h, rows = _csv_rows(s)
+        if name not in h:
+            return s.encode()
+        i = h.index(name)
+        return _csv(h[:i] + h[i + 1:], [r[:i] + r[i + 1:] for r in rows])
+    return make
+
+
+def _reorder(s: str) -> bytes:
+    h, rows = _csv_rows(s)
+    order = list(range(len(h)))[::-1]
+    return _csv([h[i] for i in order], [[r[i] for i in order] for r in rows])
+
+
+def _edit_rows(fn: Callable[[list[str], list[list[str]]], list[list[str]]]) -> Callable[[str], bytes]:
+    def make(s: str) -> bytes:
+        h, rows = _csv_rows(s)
+        return _csv(h, fn(h, [list(r) for r in rows]))
+    return make
+
+
+def _times(scale: float) -> Callable[[list[str], list[list[str]]], list[list[str]]]:
+    def fn(h: list[str], rows: list[list[str]]) -> list[list[str]]:
+        i = h.index("t_s")
+        for r in rows:
+            r[i] = repr(float(r[i]) * scale)
+        return rows
+    return fn
+
+
+def _blank_field(h: list[str], rows: list[list[str]]) -> list[list[str]]:
+    rows[3][-1] = ""
+    return rows
+
+
+CSV_DAMAGE: list[tuple[str, Callable[[str], bytes], str]] = [
+    *[(f"missing-{c}", _drop_column(c), "either") for c in ("t_s", "camera", "u_px", "v_px", "x_m", "z_m")],
+    ("extra-column", lambda s: s.replace("\n", ",7\n").replace(",7\n", ",extra\n", 1).encode(), "same"),
+    ("reordered-columns", _reorder, "same"),
+    ("semicolons", lambda s: s.replace(",", ";").encode(), "either"),
+    ("tabs", lambda s: s.replace(",", "\t").encode(), "either"),
+    ("quoted-fields", lambda s: "\n".join(",".join(f'"{c}"' for c in ln.split(",")) for ln in s.splitlines())
+     .encode() + b"\n", "same"),
+    ("duplicated-row", _edit_rows(lambda h, r: r[:5] + [r[4]] + r[5:]), "either"),
+    ("unsorted-rows", _edit_rows(lambda h, r: r[:4] + [r[5], r[4]] + r[6:]), "either"),
+    ("milliseconds", _edit_rows(_times(1000.0)), "either"),
+    ("blank-field", _edit_rows(_blank_field), "either"),
+    ("short-row", _edit_rows(lambda h, r: r[:3] + [r[3][:-1]] + r[4:]), "either"),
+    ("long-row", _edit_rows(lambda h, r: r[:3] + [r[3] + ["9"]] + r[4:]), "either"),
+    ("header-repeated", lambda s: (s + s.splitlines()[0] + "\n").encode(), "either"),
+    ("comment-line", lambda s: s.replace("\n", "\n# a comment\n", 1).encode(), "either"),
+    ("header-case", lambda s: s.replace("t_s", "T_S", 1).encode(), "either"),
+    ("header-spaces", lambda s: s.replace(",", ", ", s.find("\n")).encode() if False else
+     (s.splitlines()[0].replace(",", " , ") + "\n" + s.split("\n", 1)[1]).encode(), "either"),
+    ("formula-injection", lambda s: s.replace("\na,", "\n=cmd|' /C calc'!A0,", 1).encode(), "either"),
+]
+
+
+def _npz_damage() -> list[tuple[str, Callable[[bytes, Path], bytes], str]]:
+    import zipfile
+
+    def rezip(fn: Callable[[zipfile.ZipFile, zipfile.ZipFile], None]) -> Callable[[bytes, Path], bytes]:
+        def make(data: bytes, tmp: Path) -> bytes:
+            src = zipfile.ZipFile(io.BytesIO(data))
+            buf = io.BytesIO()
+            with zipfile.ZipFile(buf, "w") as dst:
+                fn(src, dst)
+            return buf.getvalue()
+        return make
+
+    def drop_first(src: Any, dst: Any) -> None:
+        for n in src.namelist()[1:]:
+            dst.writestr(n, src.read(n))
+
+    def pickled(src: Any, dst: Any) -> None:
+        names = src.namelist()
+        for n in names[1:]:
+            dst.writestr(n, src.read(n))
+        b = io.BytesIO()
+        np.save(b, np.array([{"evil": 1}], dtype=object), allow_pickle=True)
+        dst.writestr(names[0], b.getvalue())
+
+    def as_text(src: Any, dst: Any) -> None:
+        names = src.namelist()
+        for n in names[1:]:
+            dst.writestr(n, src.read(n))
+        b = io.BytesIO()
+        np.save(b, np.array(["x", "y"]))
+        dst.writestr(names[0], b.getvalue())
+
+    def flip(data: bytes, tmp: Path) -> bytes:
+        b = bytearray(data)
+        for i in range(len(b) // 3, len(b) // 3 + 64):
+            b[i] ^= 0xFF
+        return bytes(b)
+
+    return [
+        ("truncated-10%", lambda d, t: d[: len(d) // 10], "either"),
+        ("truncated-50%", lambda d, t: d[: len(d) // 2], "either"),
+        ("truncated-99%", lambda d, t: d[: 99 * len(d) // 100], "either"),
+        ("empty", lambda d, t: b"", "either"),
+        ("garbage", lambda d, t: bytes(np.random.default_rng(7).integers(0, 256, 4096, dtype=np.uint8)), "either"),
+        ("text", lambda d, t: b"this is not a zip file\n", "either"),
+        ("flipped-bytes", flip, "either"),
+        ("member-missing", rezip(drop_first), "either"),
+        ("member-pickled", rezip(pickled), "either"),
+        ("member-text", rezip(as_text), "either"),
+        ("plain-npy", lambda d, t: _npy(np.zeros(3)), "either"),
+        ("gzip", lambda d, t: __import__("gzip").compress(d), "either"),
+        ("doubled", lambda d, t: d + d, "either"),
+    ]
+
+
+def _npy(a: np.ndarray) -> bytes:
+    b = io.BytesIO()
+    np.save(b, a)
+    return b.getvalue()
+
+
+def _file_attack(loader: str, label: str, make: Callable[..., bytes], expect: str,
+                 binary: bool) -> Callable[[Ctx], Verdict]:
+    def run(ctx: Ctx) -> Verdict:
+        name, load = _loaders()[loader]
+        src = fixture_files() / name
+        orig = ctx.dir / "orig"
+        orig.mkdir()
+        shutil.copy(src, orig / name)
+        data = src.read_bytes()
+        target = ctx.dir / name
+        target.write_bytes(make(data, ctx.dir) if binary else make(data.decode("utf-8")))
+        if expect == "same":
+            try:
+                want = load(orig / name)
+            except Exception as exc:  # noqa: BLE001
+                return raw(exc)
+
+            def check(got: Any) -> None:
+                why = _same(got, want, 1e-12)
+                if why:
+                    raise Bad("wrong-answer", f"read differently from the original: {why}")
+            return judge(lambda: load(target), "either", check)
+        return judge(lambda: load(target), "either")
+    return run
+
+
+def _path_attacks() -> list[tuple[str, Callable[[Ctx, str, Callable[[Path], Any]], Any], str]]:
+    """(label, make(ctx, fixture name, load) -> the call's result, expectation)."""
+    def missing(ctx: Ctx, name: str, load: Callable) -> Any:
+        return load(ctx.dir / ("nope_" + name))
+
+    def folder(ctx: Ctx, name: str, load: Callable) -> Any:
+        (ctx.dir / name).mkdir()
+        return load(ctx.dir / name)
+
+    def fifo(ctx: Ctx, name: str, load: Callable) -> Any:
+        os.mkfifo(ctx.dir / name)
+        return load(ctx.dir / name)
+
+    def dev_zero(ctx: Ctx, name: str, load: Callable) -> Any:
+        os.symlink("/dev/zero", ctx.dir / name)
+        return load(ctx.dir / name)
+
+    def loop(ctx: Ctx, name: str, load: Callable) -> Any:
+        os.symlink(ctx.dir / name, ctx.dir / name)
+        return load(ctx.dir / name)
+
+    def link(ctx: Ctx, name: str, load: Callable) -> Any:
+        os.symlink(fixture_files() / name, ctx.dir / name)
+        return load(ctx.dir / name)
+
+    def unreadable(ctx: Ctx, name: str, load: Callable) -> Any:
+        p = ctx.dir / name
+        shutil.copy(fixture_files() / name, p)
+        os.chmod(p, 0)
+        as_nobody()
+        return load(p)
+
+    def renamed(ctx: Ctx, name: str, load: Callable) -> Any:
+        p = ctx.dir / (Path(name).stem + ".txt")
+        shutil.copy(fixture_files() / name, p)
+        return load(p)
+
+    def upper(ctx: Ctx, name: str, load: Callable) -> Any:
+        p = ctx.dir / (Path(name).stem + Path(name).suffix.upper())
+        shutil.copy(fixture_files() / name, p)
+        return load(p)
+
+    return [
+        ("missing", missing, "refuse"), ("folder", folder, "refuse"), ("fifo", fifo, "refuse"),
+        ("dev-zero", dev_zero, "refuse"), ("symlink-loop", loop, "refuse"), ("symlink", link, "either"),
+        ("unreadable", unreadable, "refuse"), ("other-suffix", renamed, "either"),
+        ("upper-case-suffix", upper, "either"),
+        ("path-none", lambda ctx, name, load: load(None), "refuse"),
+        ("path-int", lambda ctx, name, load: load(3), "refuse"),
+        ("path-bytes", lambda ctx, name, load: load(str(fixture_files() / name).encode()), "either"),
+        ("path-empty", lambda ctx, name, load: load(""), "refuse"),
+        ("path-nul", lambda ctx, name, load: load(str(ctx.dir / "a\x00b")), "refuse"),
+    ]
+
+
+NOBODY = 65534
+
+
+def as_nobody() -> None:
+    """Drop root in this (forked) process: permission bits then apply, as for a user."""
+    if os.geteuid() == 0:
+        # what the standard library imports lazily: the interpreter's own files may be root's only
+        import encodings.cp437  # noqa: F401
+        import encodings.idna  # noqa: F401
+        import importlib.readers  # noqa: F401
+        os.setgid(NOBODY)
+        os.setuid(NOBODY)
+
+
+@section
+def file_attacks() -> None:
+    for loader, (name, _) in _loaders().items():
+        binary = name.endswith(".npz")
+        damages = _npz_damage() if binary else TEXT_DAMAGE + (CSV_DAMAGE if name.endswith(".csv") else [])
+        for label, make, expect in damages:
+            if label.startswith("missing-") and ((label[8:] in ("camera", "u_px", "v_px")) != ("pixels" in loader)
+                                                 and label != "missing-t_s"):
+                continue
+            add(f"files/{loader}/{label}", _file_attack(loader, label, make, expect, binary))
+        for label, make_path, expect in _path_attacks():
+            def run(ctx: Ctx, name: str = name, loader: str = loader, make_path: Any = make_path,
+                    expect: str = expect) -> Verdict:
+                load = _loaders()[loader][1]
+                return judge(lambda: make_path(ctx, name, load), expect)
+            add(f"files/{loader}/{label}", run)
+
+# ---------------------------------------------------------------------- writes: existing files, folders, limits
+def _writers() -> dict[str, tuple[str, Callable[[Path, bool], Any], Callable[[Path], Any] | None]]:
+    """Writer name -> (file name, write(path, overwrite), read(path) for the round trip)."""
+    import estim
+    from estim.io.detections import PixelDetections, PointDetections
+
+    f = fixtures()
+
+    def dataset(p: Path, ow: bool) -> Any:
+        from estim.io import load_dataset, save_dataset
+        return save_dataset(load_dataset(LUND), p, overwrite=ow)
+
+    def pixels(p: Path, ow: bool) -> Any:
+        from estim.io import save_detections
+        return save_detections(PixelDetections.from_track(f["rig"], f["track"]), p, overwrite=ow)
+
+    def points(p: Path, ow: bool) -> Any:
+        from estim.io import save_detections
+        return save_detections(PointDetections({"s": estim.PointTrack(f["t"], f["pts"])}), p, overwrite=ow)
+
+    def rig(p: Path, ow: bool) -> Any:
+        from estim.io import save_rig
+        return save_rig(f["rig"], p, overwrite=ow)
+
+    def comparison(p: Path, ow: bool) -> Any:
+        from estim.evaluation import Setup, TrueThrow, compare_estimators, write_json
+        c = compare_estimators([TrueThrow(f["track"], f["x0"])], Setup(f["rig"], f["plane"], 0.5, 9.82),
+                               ["ekf"], scenario="campaign")
+        return write_json(c, p, overwrite=ow)
+
+    def priors(p: Path, ow: bool) -> Any:
+        from estim.flights import SavedPriors, save_priors
+        return save_priors(SavedPriors(flights_priors(), 20, None, 0.25), p, overwrite=ow)
+
+    def samples(p: Path, ow: bool) -> Any:
+        from estim.jacnet import save_samples
+        return save_samples(jacnet_fixture(samples=True), p, overwrite=ow)
+
+    def network(p: Path, ow: bool) -> Any:
+        return jacnet_fixture()[0].save(p, overwrite=ow)
+
+    def recording(p: Path, ow: bool) -> Any:
+        from estim.io import load_dataset
+        from estim.recording import write_dataset_recording
+        return write_dataset_recording(load_dataset(LUND), p, overwrite=ow)
+
+    def json_atomic(p: Path, ow: bool) -> Any:
+        from estim.io.atomic import write_json_atomic
+        return write_json_atomic(p, {"a": list(range(2000))}, overwrite=ow)
+
+    def read(kind: str) -> Callable[[Path], Any]:
+        def r(p: Path) -> Any:
+            if kind == "dataset":
+                from estim.io import load_dataset
+                return load_dataset(p)
+            if kind in ("pixels", "points"):
+                from estim.io import load_detections
+                return load_detections(p)
+            if kind == "rig":
+                from estim.io import load_rig
+                return load_rig(p)
+            if kind == "priors":
+                from estim.flights import load_priors
+                return load_priors(p)
+            if kind == "samples":
+                from estim.jacnet import load_samples
+                return load_samples(p)[0]
+            if kind == "network":
+                from estim.jacnet import JacobianNetwork
+                return JacobianNetwork.load(p)
+            if kind == "recording":
+                from estim.recording import entity_data_rows
+                rows = entity_data_rows(p)
+                if not rows:
+                    raise Bad("wrong-answer", "the recording holds no rows")
+                return rows
+            return json.loads(p.read_text(encoding="utf-8"))
+        return r
+
+    table = {"dataset": ("out.npz", dataset), "detections-pixels": ("out.csv", pixels),
+             "detections-points": ("pts.csv", points), "rig": ("rig.toml", rig), "comparison": ("c.json", comparison),
+             "priors": ("p.json", priors), "jacnet-samples": ("s.npz", samples), "jacnet-network": ("n.npz", network),
+             "recording": ("v.rrd", recording), "json-atomic": ("a.json", json_atomic)}
+    kinds = {"dataset": "dataset", "detections-pixels": "pixels", "detections-points": "points", "rig": "rig",
+             "comparison": "json", "priors": "priors", "jacnet-samples": "samples", "jacnet-network": "network",
+             "recording": "recording", "json-atomic": "json"}
+    return {k: (name, w, read(kinds[k])) for k, (name, w) in table.items()}
+
+
+PRECIOUS = b"the user's precious file\n"
+FSIZE_LIMIT = 200      # bytes: ulimit -f for the writes (every output here is larger)
+
+
+def snapshot(folder: Path) -> dict[str, Any]:
+    """Every path under `folder` and what it is: bytes of a file, a link's target, "<dir>"."""
+    out: dict[str, Any] = {}
+    for p in sorted(folder.rglob("*")):
+        key = str(p.relative_to(folder))
+        if p.is_symlink():
+            out[key] = ("link", os.readlink(p))
+        elif p.is_dir():
+            out[key] = "<dir>"
+        else:
+            with contextlib.suppress(OSError):
+                out[key] = p.read_bytes()
+    return out
+
+
+def _changes(before: dict[str, Any], after: dict[str, Any], allowed: set[str] = frozenset()) -> list[str]:
+    """What changed from `before` to `after` beyond the `allowed` paths (temporaries are never allowed)."""
+    changes = []
+    for k in sorted(set(before) | set(after)):
+        if k in allowed and ".tmp" not in k:
+            continue
+        if before.get(k, "<none>") != after.get(k, "<none>"):
+            what = "removed" if k not in after else "created" if k not in before else "changed"
+            changes.append(f"{k} {what}")
+    return changes
+
+
+def _write_attack(writer: str, case: str) -> Callable[[Ctx], Verdict]:
+    def run(ctx: Ctx) -> Verdict:
+        import resource
+        name, write, read = _writers()[writer]
+        d = ctx.dir
+        target = d / name
+        ow = False
+        expect = "refuse"
+        allowed: set[str] = set()
+        if case == "new":
+            expect, allowed = "correct", {name}
+        elif case == "exists":
+            target.write_bytes(PRECIOUS)
+        elif case == "exists-overwrite":
+            target.write_bytes(PRECIOUS)
+            ow, expect, allowed = True, "correct", {name}
+        elif case == "missing-folder":
+            target = d / "no" / "such" / name
+        elif case == "parent-is-file":
+            (d / "afile").write_bytes(PRECIOUS)
+            target = d / "afile" / name
+        elif case == "target-is-folder":
+            target.mkdir()
+            (target / "inside").write_bytes(PRECIOUS)
+            ow = True
+        elif case == "unwritable-folder":
+            sub = d / "ro"
+            sub.mkdir()
+            os.chmod(sub, 0o555)
+            target = sub / name
+        elif case in ("file-size-limit", "file-size-limit-overwrite"):
+            if case.endswith("overwrite"):
+                target.write_bytes(PRECIOUS)
+                ow = True
+        elif case == "symlink-to-precious":
+            (d / "precious").write_bytes(PRECIOUS)
+            os.symlink(d / "precious", target)
+        elif case == "symlink-to-precious-overwrite":
+            (d / "precious").write_bytes(PRECIOUS)
+            os.symlink(d / "precious", target)
+            ow, expect, allowed = True, "correct", {name}
+        elif case == "dangling-symlink":
+            os.symlink(d / "nowhere", target)
+        elif case == "path-none":
+            target = None
+        elif case == "path-nul":
+            target = d / "a\x00b"
+        elif case == "name-is-dot":
+            target = d / "."
+        before = snapshot(d)
+        if case == "unwritable-folder":
+            as_nobody()
+        limited = case.startswith("file-size-limit")
+        if limited:
+            soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+            resource.setrlimit(resource.RLIMIT_FSIZE, (FSIZE_LIMIT, hard))
+        try:
+            v = judge(lambda: write(target, ow), "refuse" if expect == "refuse" else "either")
+        finally:
+            if limited:
+                resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+        changes = _changes(before, snapshot(d), allowed if v.kind != "refused" else set())
+        if changes:
+            return bad("data-loss", f"{v.kind} ({v.detail[:120]}), and then: {', '.join(changes)[:300]}")
+        if v.cls == "well" and expect == "correct" and read is not None:
+            back = judge(lambda: read(target))
+            if back.kind != "correct":
+                return bad("wrong-answer", f"written, but not read back: {back.detail}")
+            if case == "symlink-to-precious-overwrite" and (d / "precious").read_bytes() != PRECIOUS:
+                return bad("data-loss", "overwriting a symlink wrote through it into the file it points to")
+        return v
+    return run
+
+
+WRITE_CASES = ["new", "exists", "exists-overwrite", "missing-folder", "parent-is-file", "target-is-folder",
+               "unwritable-folder", "file-size-limit", "file-size-limit-overwrite", "symlink-to-precious",
+               "symlink-to-precious-overwrite", "dangling-symlink", "path-none", "path-nul", "name-is-dot"]
+
+
+@section
+def write_attacks() -> None:
+    for writer in _writers():
+        for case in WRITE_CASES:
+            add(f"writes/{writer}/{case}", _write_attack(writer, case))
+
+# SECTIONS-END
+
+if __name__ == "__main__":
+    raise SystemExit(main())
