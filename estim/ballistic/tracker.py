@@ -223,7 +223,8 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
                 return
             gate, point = self._gate_frame(frame, rows, p, P_pp)
             self._n_outliers += gate.n_refused
-            nis = backend.update(frame, gate.rows, gate.nis, point) if gate.accepted else None
+            accepted = gate.accepted
+            nis = backend.update(frame, gate.rows, gate.nis, point) if accepted else None
         except np.linalg.LinAlgError:          # a covariance no longer positive definite (a UKF's sigma points)
             self._numerical_restart(frame)
             return
@@ -233,11 +234,13 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
             self._numerical_restart(frame)
             return
         if nis is not None:
-            self._refused = []
+            if self._refused:
+                self._refused = []
             self._n_used += 1
-            self._nis.append(float(nis))
-            self._nis_sum += self._nis[-1]
-        elif not gate.accepted:
+            value = float(nis)
+            self._nis.append(value)
+            self._nis_sum += value
+        elif not accepted:
             self._refused.append(frame)
             if self.restarts.after_refused(len(self._refused)) and self._reinitialise():
                 return
