@@ -9,7 +9,8 @@ lund2002 rig, 30 ms frames, sigma 0.5 px (what the issue's figures use). Rows:
   <= 250 us, drag-estimating <= 1.5 ms);
 - the same linear Kalman filter done with filterpy alone on the same
   triangulated points (what our kf adds: the gate, the triangulation, the
-  estimate value), and pykalman's filter_update, when installed;
+  estimate value), pykalman's filter_update and Stone Soup's KalmanPredictor +
+  KalmanUpdater on the same points, when installed (the test extras install both);
 - batch smoothing of one 20-frame throw (kf/RTS, gtsam; pykalman's smoother),
   and its growth with 20 / 200 / 2000 frames, drag estimated too;
 - the efficiency of gtsam and kf on 3-D points (sigma 3 mm): crossing RMSE over
@@ -140,7 +141,20 @@ def _peer_rows(rig: estim.Rig, t: np.ndarray, tracks: list[np.ndarray], passes: 
     alone = float(np.median([_filterpy_alone(rig, t, [uv]) for _ in range(passes)]))
     ours_px = float(np.median([_online_costs(rig, "kf", t, [uv]) for _ in range(passes)]))
     peers_px = float(np.median([_cv2_filterpy(rig, t, uv, R) for _ in range(passes)]))
-    return [
+    p_world = np.array([q.p_world for q in points])
+    others = []
+    for name, measure in (("pykalman", lambda: _pykalman(t, p_world, R)),
+                          ("stonesoup", lambda: _stonesoup(t, p_world, R))):
+        first = measure()
+        if first is None:
+            continue
+        per_step = float(np.median([first[0] if isinstance(first, tuple) else first] +
+                                   [(lambda m: m[0] if isinstance(m, tuple) else m)(measure())
+                                    for _ in range(passes - 1)]))
+        others.append(BenchRow(f"kf_points_over_{name}", ours_pts / per_step, "x",
+                               f"PointModel kf {1e6 * ours_pts:.0f} us vs {name} predict + update "
+                               f"{1e6 * per_step:.0f} us on the same points, medians of {passes} passes"))
+    return others + [
         BenchRow("kf_points_over_filterpy", ours_pts / alone, "x",
                  f"PointModel kf {1e6 * ours_pts:.0f} us vs filterpy predict + update {1e6 * alone:.0f} us on the "
                  f"same points, medians of {passes} passes (target <= 1.5)"),
@@ -169,6 +183,51 @@ def _pykalman(t: np.ndarray, points: np.ndarray, R: np.ndarray) -> tuple[float, 
         costs.append(time.perf_counter() - t0)
     smooth = best_of(lambda: kf.smooth(points), 3)
     return float(np.median(costs)), smooth
+
+
+def _stonesoup(t: np.ndarray, points: np.ndarray, R: np.ndarray) -> float | None:
+    """Stone Soup's KalmanPredictor + KalmanUpdater of the same [p, v, a_z] filter on the same points:
+    the median per step [s] (the Detection made outside the timing), or None if not installed."""
+    try:
+        import datetime
+
+        from stonesoup.models.base import TimeVariantModel
+        from stonesoup.models.measurement.linear import LinearGaussian
+        from stonesoup.models.transition.linear import LinearGaussianTransitionModel
+        from stonesoup.predictor.kalman import KalmanPredictor
+        from stonesoup.types.detection import Detection
+        from stonesoup.types.hypothesis import SingleHypothesis
+        from stonesoup.types.state import GaussianState
+        from stonesoup.updater.kalman import KalmanUpdater
+    except ImportError:
+        return None
+
+    class Gravity(LinearGaussianTransitionModel, TimeVariantModel):
+        """The exact gravity step of the [p, v, a_z] state (a Stone Soup transition model)."""
+
+        @property
+        def ndim_state(self) -> int:
+            return 7
+
+        def matrix(self, time_interval: datetime.timedelta, **kwargs: object) -> np.ndarray:
+            return gravity_state_transition(time_interval.total_seconds())
+
+        def covar(self, time_interval: datetime.timedelta, **kwargs: object) -> np.ndarray:
+            return np.zeros((7, 7))
+
+    measurement = LinearGaussian(ndim_state=7, mapping=(0, 1, 2), noise_covar=R)
+    predictor, updater = KalmanPredictor(Gravity()), KalmanUpdater(measurement)
+    start = datetime.datetime(2026, 1, 1)
+    state = GaussianState(np.r_[points[0], X0[3:], -9.82].reshape(-1, 1),
+                          np.diag([1e-4] * 3 + [1e-2] * 3 + [0.0]), timestamp=start)
+    costs = []
+    for ti, z in zip(t[1:], points[1:]):
+        stamp = start + datetime.timedelta(seconds=float(ti - t[0]))
+        detection = Detection(z.reshape(-1, 1), timestamp=stamp, measurement_model=measurement)
+        t0 = time.perf_counter()
+        state = updater.update(SingleHypothesis(predictor.predict(state, timestamp=stamp), detection))
+        costs.append(time.perf_counter() - t0)
+    return float(np.median(costs))
 
 
 def _point_efficiency(methods: tuple[str, ...], n_throws: int, rng: np.random.Generator) -> dict[str, float]:
@@ -214,6 +273,10 @@ def run_estimator_bench(quick: bool = False) -> BenchReport:
     else:
         rows.append(BenchRow("pykalman filter_update (same points)", 1e6 * pyk[0], "us/update"))
         rows.append(BenchRow("pykalman smooth, one 20-frame throw", 1e3 * pyk[1], "ms"))
+    soup = _stonesoup(t, np.array([q.p_world for q in pts]), pts[len(pts) // 2].R)
+    rows.append(BenchRow("Stone Soup predict + update (same points)", float("nan") if soup is None else 1e6 * soup,
+                         "us/update", "not installed (pip install stonesoup)" if soup is None else
+                         "KalmanPredictor + KalmanUpdater, the same [p, v, a_z] filter"))
     track = estim.StereoTrack(t, tracks[0])
     for method in ("kf", "gtsam"):
         c = best_of(lambda m=method: estim.estimate_ballistic(rig, track, m), 3 if quick else 7)
