@@ -143,14 +143,12 @@ def _peer_rows(rig: estim.Rig, t: np.ndarray, tracks: list[np.ndarray], passes: 
     peers_px = float(np.median([_cv2_filterpy(rig, t, uv, R) for _ in range(passes)]))
     p_world = np.array([q.p_world for q in points])
     others = []
-    for name, measure in (("pykalman", lambda: _pykalman(t, p_world, R)),
+    for name, measure in (("pykalman", lambda: (_pykalman(t, p_world, R) or (None,))[0]),
                           ("stonesoup", lambda: _stonesoup(t, p_world, R))):
         first = measure()
         if first is None:
-            continue
-        per_step = float(np.median([first[0] if isinstance(first, tuple) else first] +
-                                   [(lambda m: m[0] if isinstance(m, tuple) else m)(measure())
-                                    for _ in range(passes - 1)]))
+            continue                                  # not installed
+        per_step = float(np.median([first] + [measure() for _ in range(passes - 1)]))
         others.append(BenchRow(f"kf_points_over_{name}", ours_pts / per_step, "x",
                                f"PointModel kf {1e6 * ours_pts:.0f} us vs {name} predict + update "
                                f"{1e6 * per_step:.0f} us on the same points, medians of {passes} passes"))
