@@ -230,6 +230,14 @@ def as_int(value: Any, name: str, *, min: int | None = None, max: int | None = N
     return n
 
 
+def as_probability(value: Any, name: str) -> float:
+    """A probability strictly between 0 and 1 (a level, a coverage): `as_float`'s rules, then the range."""
+    p = as_float(value, name)
+    if not 0.0 < p < 1.0:
+        raise InvalidInputError(f"{name} must be in (0, 1), got {_describe(value)}")
+    return p
+
+
 def as_bool(value: Any, name: str) -> bool:
     """`value` as a bool: only ``True``/``False`` (or numpy's); ``1``, ``"yes"`` and ``None`` are refused."""
     if value is True or value is False:  # fast path

@@ -24,11 +24,13 @@ from scipy.stats import chi2
 
 from estim.errors import InvalidInputError
 from estim.typing import ArrayLike, FloatArray
-from estim.validation import as_int
+from estim.validation import as_float, as_int, as_probability, to_float
 
 Z_95 = 1.959963984540054  # the standard normal's 97.5 % quantile
 N_BOOTSTRAP = 2000  # resamples of `bootstrap_interval` and `bootstrap_rmse_interval`
 N_BOOTSTRAP_PAIRED = 10_000  # resamples of `paired_bootstrap`
+MAX_BOOTSTRAP = 10_000_000  # more resamples than this is a typo (and an (n_boot, N) index array beyond memory)
+MAX_DOF = 1_000_000_000  # the largest chi-square degrees of freedom (dimension x runs) the intervals take
 
 
 def wilson_interval(k: int, n: int, z: float = Z_95) -> tuple[float, float]:
@@ -36,7 +38,10 @@ def wilson_interval(k: int, n: int, z: float = Z_95) -> tuple[float, float]:
 
     ``(p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)`` with p = k / n.
     """
-    if n < 1 or not 0 <= k <= n:
+    k = as_int(k, "k", min=0)
+    n = as_int(n, "n", min=1)
+    z = as_float(z, "z", positive=True)
+    if k > n:
         raise InvalidInputError(f"wilson_interval needs 0 <= k <= n and n >= 1, got k={k}, n={n}")
     p = k / n
     denom = 1.0 + z * z / n
@@ -65,9 +70,16 @@ def bootstrap_distribution(values: ArrayLike, statistic: Callable[[FloatArray], 
     -------
     array, shape (n_boot,)
     """
-    v = np.asarray(values, dtype=np.float64)
+    v = to_float(values, "values")
     if v.ndim < 1 or v.shape[0] == 0:
         raise InvalidInputError(f"a bootstrap needs at least one run, got shape {v.shape}")
+    if not np.isfinite(v).all():
+        raise InvalidInputError("a bootstrap needs finite values (leave the runs without one out)")
+    n_boot = as_int(n_boot, "n_boot", min=1, max=MAX_BOOTSTRAP)
+    if not isinstance(rng, np.random.Generator):
+        raise InvalidInputError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    if not callable(statistic):
+        raise InvalidInputError(f"statistic must be a function of the resamples, got {type(statistic).__name__}")
     idx = rng.integers(0, v.shape[0], size=(n_boot, v.shape[0]))
     return np.asarray(statistic(v[idx]), dtype=np.float64)
 
@@ -77,8 +89,7 @@ def bootstrap_interval(values: ArrayLike, statistic: Callable[[FloatArray], Floa
                        level: float = 0.95) -> tuple[float, float]:
     """Percentile-bootstrap interval of `statistic` over the runs `values` (`bootstrap_distribution`):
     the (1 -+ level)/2 quantiles of the resampled statistic."""
-    if not 0.0 < level < 1.0:
-        raise InvalidInputError(f"level must be in (0, 1), got {level!r}")
+    level = as_probability(level, "level")
     stats = bootstrap_distribution(values, statistic, rng, n_boot)
     lo, hi = np.quantile(stats, [(1 - level) / 2, (1 + level) / 2])
     return float(lo), float(hi)
@@ -98,7 +109,7 @@ def bootstrap_rmse_interval(errors_m: FloatArray, rng: np.random.Generator, n_bo
                             level: float = 0.95) -> tuple[float, float]:
     """Percentile-bootstrap interval of the RMSE of `errors_m` (N,) [m]: resample the
     throws with replacement `n_boot` times and take the RMSE's (1 -+ level)/2 quantiles."""
-    e = np.asarray(errors_m, dtype=np.float64)
+    e = to_float(errors_m, "errors_m")
     if e.ndim != 1 or e.size == 0 or not np.isfinite(e).all():
         raise InvalidInputError("errors_m must be a non-empty (N,) array of finite errors")
     return bootstrap_interval(e, rms_of_resamples, rng, n_boot, level)
@@ -119,9 +130,11 @@ def paired_bootstrap(a: ArrayLike, b: ArrayLike, rng: np.random.Generator,
         The median of the differences and the 2.5 % and 97.5 % percentiles of the
         resampled medians.
     """
-    diff = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
-    if diff.ndim != 1 or diff.size == 0:
-        raise InvalidInputError(f"paired_bootstrap needs two (N,) arrays with N >= 1, got shape {diff.shape}")
+    fa, fb = to_float(a, "a"), to_float(b, "b")
+    if fa.ndim != 1 or fa.shape != fb.shape or fa.size == 0:
+        raise InvalidInputError(f"paired_bootstrap needs two (N,) arrays of one length N >= 1, got shapes "
+                                f"{fa.shape} and {fb.shape}")
+    diff = fa - fb
     meds = bootstrap_distribution(diff, median_of_resamples, rng, n_boot)
     lo, hi = np.percentile(meds, [2.5, 97.5])
     return float(np.median(diff)), float(lo), float(hi)
@@ -133,7 +146,9 @@ def summary_stats(values: ArrayLike) -> dict[str, Any]:
     Returns ``{"n": int, "median", "mean", "p90"}``; with no finite value the three
     statistics are None (the form of a JSON report).
     """
-    x = np.asarray(values, dtype=np.float64)
+    if values is None:
+        raise InvalidInputError("summary_stats needs an array of values, got None")
+    x = np.ravel(to_float(values, "values"))
     x = x[np.isfinite(x)]
     if x.size == 0:
         return {"n": 0, "median": None, "mean": None, "p90": None}
@@ -143,9 +158,8 @@ def summary_stats(values: ArrayLike) -> dict[str, Any]:
 
 def region_radius2(dof: int, probability: float = 0.95) -> float:
     """The squared Mahalanobis radius of the Gaussian region of `dof` dimensions that holds `probability`."""
-    dof = as_int(dof, "dof", min=1)
-    if not 0.0 < probability < 1.0:
-        raise InvalidInputError(f"probability must be in (0, 1), got {probability!r}")
+    dof = as_int(dof, "dof", min=1, max=MAX_DOF)
+    probability = as_probability(probability, "probability")
     return float(chi2.ppf(probability, dof))
 
 
@@ -165,8 +179,13 @@ def coverage(d2: ArrayLike, dof: int, probability: float = 0.95) -> float | None
     float or None
         Near `probability` for a calibrated predictor; None when no entry is finite.
     """
-    d = np.asarray(d2, dtype=np.float64)
+    if d2 is None:
+        raise InvalidInputError("coverage needs the squared distances d2 (N,), got None")
+    d = np.ravel(to_float(d2, "d2"))
+    if (d < 0).any():
+        raise InvalidInputError("d2 are squared distances: they cannot be negative")
+    r2 = region_radius2(dof, probability)
     ok = np.isfinite(d)
     if not ok.any():
         return None
-    return float(np.mean(d[ok] <= region_radius2(dof, probability)))
+    return float(np.mean(d[ok] <= r2))

@@ -57,7 +57,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from estim.errors import InvalidInputError
-from estim.jacnet.network import JacobianNetwork
+from estim.jacnet.network import JacobianNetwork, check_visual_range
 from estim.jacnet.position import PositioningResult, measure
 from estim.typing import ArrayLike, FloatArray
 from estim.validation import as_bool, as_float_array, as_int, as_positive
@@ -209,6 +209,7 @@ class LearningNetwork:
         if not callable(plant):
             raise InvalidInputError(f"plant must be callable q -> c, got {type(plant).__name__}")
         target = as_float_array(target_c_px, "target_c_px", (self.dim_visual,))
+        check_visual_range(target, "target_c_px")
         tol = as_positive(tol_px, "tol_px")
         max_cycles = as_int(max_cycles, "max_cycles", min=0)
         dist, node = self._tree.query(target)

@@ -66,6 +66,19 @@ def _local_radius(points: FloatArray, k: int) -> FloatArray:
     return np.asarray(d)[:, -1] if np.ndim(d) == 2 else np.full(n, float(d))
 
 
+# Visual coordinates [px] whose squared norm is beyond this make the distances to the nodes overflow
+# (the nearest-node search then finds no node): no camera sees that far.
+MAX_VISUAL_SQ = 1e300
+
+
+def check_visual_range(c: FloatArray, name: str) -> None:
+    """Refuse visual targets (N, dv) or (dv,) so far out that no nearest node can be found."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        inside = (np.square(c).sum(axis=-1) < MAX_VISUAL_SQ).all()
+    if not inside:
+        raise InvalidInputError(f"{name} is too far out (|c| beyond 1e150 px) to find a nearest node")
+
+
 @dataclass(frozen=True, eq=False)
 class JacobianNetwork:
     """A fitted network of visuo-motor Jacobians (read-only).
@@ -250,6 +263,7 @@ class JacobianNetwork:
         if metric == "euclidean" and self._is_plain_point(c_px):
             return self.nearest_point(c_px)  # type: ignore[arg-type,return-value]
         c, single = as_points(c_px, "c_px", self.dim_visual)
+        check_visual_range(c, "c_px")
         if metric == "euclidean":
             d, idx = self._tree.query(c)
             idx, d = np.asarray(idx, dtype=np.int64), np.asarray(d, dtype=np.float64)
@@ -306,6 +320,7 @@ class JacobianNetwork:
         if metric == "euclidean" and self._is_plain_point(c_px):
             return self.motor_for_point(c_px)[0]  # type: ignore[arg-type]
         c, single = as_points(c_px, "c_px", self.dim_visual)
+        check_visual_range(c, "c_px")
         idx, _ = self.nearest(c, metric, motor_metric=motor_metric, k_candidates=k_candidates)
         # eq. 13 (Valencia 1996), sign corrected: q = q0 + J0 (c - c0)
         q = self.node_q[idx] + np.einsum("mav,mv->ma", self.node_J[idx], c - self.node_c_px[idx])
@@ -320,7 +335,7 @@ class JacobianNetwork:
         """
         return (type(c_px) is np.ndarray and c_px.dtype == np.float64  # type: ignore[union-attr]
                 and c_px.shape == (self.node_c_px.shape[1],)  # type: ignore[union-attr]
-                and math.isfinite(sum(c_px.tolist())))  # type: ignore[union-attr]
+                and sum(v * v for v in c_px.tolist()) < MAX_VISUAL_SQ)  # type: ignore[union-attr]
 
     def lookup_grid(self) -> CellIndex:
         """The single-point lookup grid (`estim.jacnet.lookup.CellIndex`), built on first use.

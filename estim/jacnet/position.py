@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from estim.errors import InvalidInputError
-from estim.jacnet.network import JacobianNetwork
+from estim.jacnet.network import JacobianNetwork, check_visual_range
 from estim.typing import ArrayLike, FloatArray
 from estim.validation import as_float_array, as_int, as_positive
 
@@ -144,6 +144,7 @@ def position(
     if not callable(plant):
         raise InvalidInputError(f"plant must be callable q -> c, got {type(plant).__name__}")
     target = as_float_array(target_c_px, "target_c_px", (net.dim_visual,))
+    check_visual_range(target, "target_c_px")
     tol = as_positive(tol_px, "tol_px")
     max_cycles = as_int(max_cycles, "max_cycles", min=0)
     q, node = net.motor_for_point(target)  # eq. 13 (Valencia 1996), sign corrected

@@ -31,7 +31,7 @@ from estim.recording.entities import (
     check_name,
     time_columns,
 )
-from estim.recording.scene import set_frame_time
+from estim.recording.scene import polyline_segments, set_frame_time
 from estim.recording.series import log_scalar_series
 from estim.recording.style import (
     CAPTURE_COLOR,
@@ -41,7 +41,7 @@ from estim.recording.style import (
     estimator_color,
 )
 from estim.typing import ArrayLike, FloatArray
-from estim.validation import as_float_array, as_positive, readonly_copy
+from estim.validation import as_float_array, as_positive, readonly_copy, to_float
 
 
 def estimate_color(name_or_index: str | int) -> tuple[int, int, int]:
@@ -58,6 +58,7 @@ def covariance_ellipsoid(cov: ArrayLike, n_sigma: float = 3.0) -> tuple[FloatArr
     from scipy.spatial.transform import Rotation
 
     c = as_float_array(cov, "cov", (3, 3))
+    n_sigma = as_positive(n_sigma, "n_sigma")
     w, V = np.linalg.eigh(0.5 * (c + c.T))
     if np.linalg.det(V) < 0:
         V[:, 0] = -V[:, 0]
@@ -68,6 +69,8 @@ def ellipse_points(center: ArrayLike, cov: ArrayLike, n_sigma: float = 3.0, n: i
     """Closed polyline (n + 1, 2) of the n-sigma ellipse of a 2x2 covariance around `center` (2,)."""
     c = as_float_array(center, "center", (2,))
     P = as_float_array(cov, "cov", (2, 2))
+    n_sigma = as_positive(n_sigma, "n_sigma")
+    n = polyline_segments(n)
     w, V = np.linalg.eigh(0.5 * (P + P.T))
     a = np.linspace(0.0, 2.0 * np.pi, n + 1)
     unit = np.stack([np.cos(a), np.sin(a)], axis=1) * (n_sigma * np.sqrt(np.clip(w, 0.0, None)))[None]
@@ -211,7 +214,13 @@ def plane_axes_label(plane: Plane) -> str:
 def plane_view_mm(plane: Plane, p_world: ArrayLike) -> FloatArray:
     """Catch-plane view coordinates (N, 2) [mm] of world points (N, 3): ``(1e3 a, -1e3 b)`` with
     (a, b) the in-plane coordinates (`Plane.basis`; (y, z) for x = const), so that +z is up."""
-    p = np.atleast_2d(np.asarray(p_world, dtype=np.float64))
+    if not isinstance(plane, Plane):
+        raise InvalidInputError(f"plane must be an estim.Plane, got {type(plane).__name__}")
+    p = np.atleast_2d(to_float(p_world, "p_world"))
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise InvalidInputError(f"p_world must be (N, 3) or (3,) [m], got shape {np.shape(p_world)}")
+    if np.isinf(p).any():
+        raise InvalidInputError("p_world holds inf values")
     ab = p @ plane.basis()
     return 1e3 * ab * np.array([1.0, -1.0])
 

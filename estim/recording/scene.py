@@ -48,7 +48,7 @@ from estim.recording.style import (
 )
 from estim.tracks import PixelTrack, StereoTrack
 from estim.typing import ArrayLike, FloatArray
-from estim.validation import as_float_array, as_positive
+from estim.validation import as_float, as_float_array, as_int, as_positive, to_float
 
 
 # ---------------------------------------------------------------------- static scene
@@ -164,7 +164,15 @@ def log_ground_grid(rec: rr.RecordingStream, x_range_m: tuple[float, float], y_r
 def workspace_bounds(*points: ArrayLike | None, margin_m: float = 0.4) -> tuple[FloatArray, FloatArray]:
     """Axis-aligned bounds (lo (3,), hi (3,)) [m] of the finite rows of `points` (each (N, 3) or (3,)),
     widened by `margin_m`; the floor z = 0 is always inside."""
-    rows = [np.atleast_2d(np.asarray(p, dtype=np.float64)) for p in points if p is not None]
+    margin_m = as_float(margin_m, "margin_m", min=0.0)
+    rows = []
+    for i, p in enumerate(points):
+        if p is None:
+            continue
+        r = np.atleast_2d(to_float(p, f"points[{i}]"))
+        if r.size and (r.ndim != 2 or r.shape[1] != 3):
+            raise InvalidInputError(f"points[{i}] must be (N, 3) or (3,) [m], got shape {np.shape(p)}")
+        rows.append(r)
     allp = np.vstack([r for r in rows if r.size] + [np.zeros((1, 3))])
     allp = allp[np.isfinite(allp).all(axis=1)]
     lo, hi = allp.min(axis=0) - margin_m, allp.max(axis=0) + margin_m
@@ -209,10 +217,22 @@ def log_plane(rec: rr.RecordingStream, point: ArrayLike, normal: ArrayLike, size
 
 def circle_in_plane(plane: Plane, center: ArrayLike, radius_m: float, n: int = 64) -> FloatArray:
     """Closed polyline (n + 1, 3) [m] of the circle of `radius_m` around `center` in `plane`."""
+    if not isinstance(plane, Plane):
+        raise InvalidInputError(f"plane must be an estim.Plane, got {type(plane).__name__}")
     c = as_float_array(center, "center", (3,))
+    radius_m = as_positive(radius_m, "radius_m")
+    n = polyline_segments(n)
     e1, e2 = plane.basis().T
     a = np.linspace(0.0, 2.0 * np.pi, n + 1)
     return c[None] + radius_m * (np.cos(a)[:, None] * e1[None] + np.sin(a)[:, None] * e2[None])
+
+
+MAX_POLYLINE_SEGMENTS = 100_000
+
+
+def polyline_segments(n: object, name: str = "n") -> int:
+    """The number of segments of a closed polyline (a circle, an ellipse): an integer in [3, 100000]."""
+    return as_int(n, name, min=3, max=MAX_POLYLINE_SEGMENTS)
 
 
 def log_true_crossing(rec: rr.RecordingStream, plane: Plane, p_world: ArrayLike, *,

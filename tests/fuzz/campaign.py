@@ -860,7 +860,8 @@ def _same(x: Any, y: Any, rtol: float) -> str | None:
 
 def array_targets() -> list[tuple[str, str, np.ndarray, str, Callable[[Any], Any]]]:
     """(function, parameter, the right array, flags, call(value)). Flags: none (None is a valid value),
-    nan (NaN is "missing" and propagates), inf (inf is a valid value), shape (other shapes are valid)."""
+    nan (NaN is "missing" and propagates), nanout (NaN pixels are the documented "not visible"),
+    inf (inf is a valid value), infout (a result beyond float range is inf), shape (other shapes are valid)."""
     import estim
     from estim import evaluation as ev
     from estim.ballistic import Table
@@ -891,43 +892,43 @@ def array_targets() -> list[tuple[str, str, np.ndarray, str, Callable[[Any], Any
         ("PointTrack", "t_s", t, '', lambda v: ptrack(tt=v)),
         ("PointTrack", "p_world", pts, 'nan', lambda v: ptrack(pp=v)),
         ("OnlineTracker.update", "z", uv[6], 'nan', online_z),
-        ("Camera", "K", K, '', lambda v: estim.Camera(v, T, (1280, 720)).project(p[:3])),
-        ("Camera", "T_world_cam", T, '', lambda v: estim.Camera(K, v, (1280, 720)).project(p[:3])),
-        ("Camera", "dist", np.array([-0.2, 0.05, 0.001, 0.0, 0.0]), False,
+        ("Camera", "K", K, 'nanout', lambda v: estim.Camera(v, T, (1280, 720)).project(p[:3])),
+        ("Camera", "T_world_cam", T, 'nanout', lambda v: estim.Camera(K, v, (1280, 720)).project(p[:3])),
+        ("Camera", "dist", np.array([-0.2, 0.05, 0.001, 0.0, 0.0]), 'none nanout',
          lambda v: estim.Camera(K, T, (1280, 720), dist=v).project(p[:3])),
-        ("Camera.look_at", "position", np.array([0.0, -4.0, 1.5]), False,
+        ("Camera.look_at", "position", np.array([0.0, -4.0, 1.5]), 'nanout',
          lambda v: estim.Camera.look_at(K, v, (0.0, 1.0, 1.2), (1280, 720)).project(p[:3])),
-        ("Camera.look_at", "up", np.array([0.0, 0.0, 1.0]), False,
+        ("Camera.look_at", "up", np.array([0.0, 0.0, 1.0]), 'nanout',
          lambda v: estim.Camera.look_at(K, (0.0, -4.0, 1.5), (0.0, 1.0, 1.2), (1280, 720), up=v).project(p[:3])),
-        ("Camera.project", "p_world", p[:5], 'nan', lambda v: cam.project(v)),
+        ("Camera.project", "p_world", p[:5], 'nan nanout', lambda v: cam.project(v)),
         ("Camera.ray_world", "uv_px", uv[:5, 0], 'nan', lambda v: cam.ray_world(v)),
         ("Camera.undistort_px", "uv_px", uv[:5, 0], 'nan', lambda v: cam.with_dist((-0.2, 0.05, 0, 0, 0)).undistort_px(v)),
         ("Camera.in_image", "uv_px", uv[:5, 0], 'nan', lambda v: cam.in_image(v)),
-        ("Rig.project", "p_world", p[:5], 'nan', lambda v: rig.project(v)),
-        ("Plane", "normal", np.array([1.0, 0.0, 0.0]), False,
+        ("Rig.project", "p_world", p[:5], 'nan nanout', lambda v: rig.project(v)),
+        ("Plane", "normal", np.array([1.0, 0.0, 0.0]), '',
          lambda v: estim.Plane(np.zeros(3), v).signed_distance(p[:4])),
-        ("Plane", "point", np.array([1.0, 0.0, 0.0]), False,
+        ("Plane", "point", np.array([1.0, 0.0, 0.0]), '',
          lambda v: estim.Plane(v, np.array([1.0, 0, 0])).signed_distance(p[:4])),
         ("Plane.signed_distance", "p_world", p[:4], 'nan inf', lambda v: f["plane"].signed_distance(v)),
         ("Table", "normal", np.array([0.0, 0.0, 1.0]), '', lambda v: Table(np.zeros(3), v).gap(p[:3])),
         ("Table.fit", "points_m", np.array([[-1.37, -0.76, 0.76], [1.37, -0.76, 0.76], [1.37, 0.76, 0.76],
-                                            [-1.37, 0.76, 0.76]]), False, lambda v: Table.fit(v).point_m),
+                                            [-1.37, 0.76, 0.76]]), "", lambda v: Table.fit(v).point_m),
         ("triangulate", "uv_px", uv[:4], '', lambda v: estim.triangulate(rig, v)),
-        ("triangulation_covariance", "p_world", p[:4], '', lambda v: estim.triangulation_covariance(rig, v, 0.5)),
+        ("triangulation_covariance", "p_world", p[:4], 'nan', lambda v: estim.triangulation_covariance(rig, v, 0.5)),
         ("crlb_track", "t_s", t, '', lambda v: estim.crlb_track(rig, v, f["x0"], 0.5).rmse_m),
         ("crlb_track", "state_true", f["x0"], '', lambda v: estim.crlb_track(rig, t, v, 0.5).rmse_m),
         ("crlb_time_offsets", "t_s", t, '', lambda v: estim.crlb_time_offsets(rig, v, f["x0"], 0.5)),
-        ("estimate_ballistic", "spin", np.array([0.0, 50.0, 10.0]), False,
+        ("estimate_ballistic", "spin", np.array([0.0, 50.0, 10.0]), 'none',
          lambda v: estim.estimate_ballistic(rig, f["track"], "ukf", sigma_px=0.5, spin=v, magnus_k=1e-3).mean),
         ("evaluation.rmse", "errors", p[:6] - p[:6].mean(0), 'shape', lambda v: ev.rmse(v)),
-        ("evaluation.nees", "errors", p[:3, :2] * 1e-3, 'nan', lambda v: ev.nees(v, np.array([np.eye(2) * 1e-6] * 3))),
+        ("evaluation.nees", "errors", p[:3, :2] * 1e-3, 'nan infout', lambda v: ev.nees(v, np.array([np.eye(2) * 1e-6] * 3))),
         ("evaluation.mahalanobis2", "covariance", cov, '', lambda v: ev.mahalanobis2(np.r_[1e-3, 0, 1e-3], v)),
         ("evaluation.summary_stats", "values", np.array([1.0, 2.0, 4.0, 8.0]), 'nan inf shape', lambda v: ev.summary_stats(v)),
         ("evaluation.in_plane", "vectors_world", p[:3], 'nan', lambda v: ev.in_plane(f["plane"], v)),
         ("evaluation.in_plane_covariance", "cov_world", cov, '', lambda v: ev.in_plane_covariance(f["plane"], v)),
-        ("evaluation.consistency", "values", np.array([0.5, 1.2, 2.5, 1.9]), False,
+        ("evaluation.consistency", "values", np.array([0.5, 1.2, 2.5, 1.9]), 'shape',
          lambda v: ev.consistency(v, 2).mean),
-        ("evaluation.coverage", "d2", np.array([0.5, 1.2, 9.5, 1.9]), 'inf shape', lambda v: ev.coverage(v, 2)),
+        ("evaluation.coverage", "d2", np.array([0.5, 1.2, 9.5, 1.9]), 'nan inf shape', lambda v: ev.coverage(v, 2)),
         ("recording.covariance_ellipsoid", "cov", cov, '', lambda v: rec.covariance_ellipsoid(v)),
         ("recording.ellipse_points", "cov", cov[:2, :2], '', lambda v: rec.ellipse_points(np.zeros(2), v)),
         ("recording.plane_view_mm", "p_world", p[:3], 'nan', lambda v: rec.plane_view_mm(f["plane"], v)),
@@ -944,7 +945,7 @@ def _jacnet_target(v: Any) -> Any:
 
 def _find_table(v: Any) -> Any:
     import estim
-    n = len(v) if isinstance(v, (list, np.ndarray)) and np.ndim(v) else 1
+    n = len(v) if isinstance(v, list) or (isinstance(v, np.ndarray) and v.ndim) else 1
     return _fl().find_table([estim.PointTrack(np.arange(n) * 0.008, v)]).point_m
 
 
@@ -980,7 +981,9 @@ def _judge_array(call: Callable[[Any], Any], right: Any, value: Any, label: str,
             if why:
                 raise Bad("wrong-answer", f"differs from the float64 array's result: {why}")
         return judge(lambda: call(value), "either", check)
-    return judge(lambda: call(value), expect, allow_nan=nan_in and "nan" in flags)
+    allow = (nan_in and "nan" in flags) or "nanout" in flags or (label == "inf-one" and "inf" in flags) or \
+        (label == "huge" and "infout" in flags)
+    return judge(lambda: call(value), expect, allow_nan=allow)
 
 
 @section
@@ -1740,7 +1743,7 @@ def as_nobody() -> None:
     """Drop root in this (forked) process: permission bits then apply, as for a user."""
     if os.geteuid() == 0:
         # what the standard library imports lazily: the interpreter's own files may be root's only
-        import encodings.cp437  # noqa: F401
+        import encodings.cp437
         import encodings.idna  # noqa: F401
         import importlib.readers  # noqa: F401
         os.setgid(NOBODY)
@@ -1866,6 +1869,8 @@ def snapshot(folder: Path) -> dict[str, Any]:
             out[key] = ("link", os.readlink(p))
         elif p.is_dir():
             out[key] = "<dir>"
+        elif not p.is_file():
+            out[key] = "<special>"      # a named pipe: reading it would wait for a writer
         else:
             with contextlib.suppress(OSError):
                 out[key] = p.read_bytes()
@@ -1968,6 +1973,390 @@ def write_attacks() -> None:
     for writer in _writers():
         for case in WRITE_CASES:
             add(f"writes/{writer}/{case}", _write_attack(writer, case))
+
+# ---------------------------------------------------------------------- the command line
+OUTPUT_FLAGS = ("--out", "--json", "--rrd", "--csv", "--png", "--out-dir")
+SLOW_COMMANDS = {"jacnet tower": 60.0, "flights table-tennis": 60.0, "bench bounce": 30.0}
+
+
+def _tt_points(path: Path, n_shots: int) -> None:
+    """The first `n_shots` of the bundled table-tennis flights as a points file in metres."""
+    import csv
+    src = ROOT / "datasets" / "table_tennis_125hz" / "trajectories.csv"
+    out, shots = ["shot_id,t_s,x_m,y_m,z_m"], []
+    with open(src, encoding="utf-8") as fh:
+        rows = csv.reader(fh)
+        next(rows)
+        for r in rows:
+            if r[0] not in shots:
+                shots.append(r[0])
+            if len(shots) > n_shots:
+                break
+            out.append(",".join([r[0], r[1], *(repr(float(v) / 1000.0) for v in r[2:5])]))
+    path.write_text("\n".join(out) + "\n", encoding="utf-8")
+
+
+def cli_bases() -> dict[str, list[str]]:
+    """A valid, fast command line of every command (outputs in the scratch folder)."""
+    F = fixture_files()
+    if not (F / "tt.csv").exists():
+        _tt_points(F / "tt.csv", 24)
+    return {
+        "scenarios": ["scenarios"],
+        "estimators": ["estimators"],
+        "dataset make": ["dataset", "make", "tennis", "--analytic", "--quiet", "--throws", "1", "--out", "d.npz"],
+        "dataset info": ["dataset", "info", str(LUND)],
+        "rig show": ["rig", "show", str(F / "rig.toml")],
+        "rig view": ["rig", "view", str(F / "rig.toml"), "--rrd", "r.rrd"],
+        "rig convert": ["rig", "convert", str(F / "rig.toml"), "--out", "conv.toml", "--format", "toml"],
+        "view": ["view", str(LUND), "--rrd", "v.rrd"],
+        "track": ["track", "--rig", str(F / "rig.toml"), "--detections", str(F / "pixels.csv"), "--json", "t.json",
+                  "--quiet"],
+        "bench sim": ["bench", "sim", "--quick", "--quiet", "--json", "b.json"],
+        "bench estimators": ["bench", "estimators", "--quick", "--quiet", "--json", "b.json"],
+        "bench jacnet": ["bench", "jacnet", "--quick", "--quiet", "--json", "b.json"],
+        "bench geometry": ["bench", "geometry", "--quick", "--quiet", "--json", "b.json"],
+        "bench bounce": ["bench", "bounce", "--quick", "--quiet", "--json", "b.json"],
+        "compare": ["compare", "tennis", "--throws", "2", "--analytic", "--quiet", "--json", "c.json"],
+        "catch": ["catch", "--analytic", "--throws", "1", "--quiet", "--json", "k.json"],
+        "design rig": ["design", "rig", "--throws", "1", "--design-throws", "1", "--starts", "1", "--maxiter", "1",
+                       "--quiet", "--json", "dr.json"],
+        "jacnet tower": ["jacnet", "tower", "--blocks", "2", "--runs", "1", "--quiet", "--json", "jt.json"],
+        "jacnet learn": ["jacnet", "learn", "--positionings", "5", "--quiet", "--json", "jl.json"],
+        "sweep": ["sweep", "tennis", "--vary", "sigma_px=0.5,1", "--throws", "1", "--analytic", "--quiet", "--csv",
+                  "s.csv"],
+        "flights table-tennis": ["flights", "table-tennis", "--backend", "lm", "--quiet", "--json", "f.json"],
+        "flights evaluate": ["flights", "evaluate", str(F / "tt.csv"), "--folds", "2", "--backend", "lm", "--quiet",
+                             "--json", "fe.json"],
+        "flights learn": ["flights", "learn", str(F / "tt.csv"), "--out", "pl.json", "--quiet"],
+        "flights predict": ["flights", "predict", str(F / "tt.csv"), "--priors", str(F / "priors.json"), "--json",
+                            "fp.json", "--quiet"],
+        "demo": ["demo", "--out-dir", "dd", "--quiet"],
+    }
+
+
+def cli_options() -> dict[str, list[tuple[str, Any]]]:
+    """Every leaf command's options (walked from `estim_cli.app.build_parser`): (flag or positional, action)."""
+    from estim_cli.app import build_parser
+
+    out: dict[str, list[tuple[str, Any]]] = {}
+
+    def walk(p: argparse.ArgumentParser, prefix: list[str]) -> None:
+        subs = [a for a in p._actions if isinstance(a, argparse._SubParsersAction)]
+        if not subs:
+            out[" ".join(prefix)] = [((a.option_strings or [a.dest])[0], a) for a in p._actions
+                                     if a.dest != "help"]
+        for s in subs:
+            for name, sp in s.choices.items():
+                walk(sp, [*prefix, name])
+    walk(build_parser(), [])
+    return out
+
+
+def _scratch(d: Path) -> None:
+    """What a user's folder holds: files the commands must never change without --force."""
+    (d / "afile").write_bytes(PRECIOUS)
+    (d / "adir").mkdir()
+    (d / "adir" / "keep").write_bytes(PRECIOUS)
+    (d / "notes.txt").write_text("not a dataset\n", encoding="utf-8")
+    (d / "latin1.toml").write_bytes('name = "caf\u00e9"\n'.encode("latin-1"))
+    (d / "bad.toml").write_text("schema = [", encoding="utf-8")
+    for ext in ("npz", "json", "rrd", "csv", "png", "toml", "yaml"):
+        (d / f"old.{ext}").write_bytes(PRECIOUS)
+    (d / "trunc.npz").write_bytes(LUND.read_bytes()[:5000])
+    (d / "ro").mkdir()
+    os.chmod(d / "ro", 0o555)
+    os.mkfifo(d / "pipe.csv")
+
+
+def _suffix(flag: str, base: list[str]) -> str:
+    if flag in base:
+        name = base[base.index(flag) + 1]
+        return Path(name).suffix or ""
+    return {"--json": ".json", "--rrd": ".rrd", "--csv": ".csv", "--png": ".png", "--out": ".npz"}.get(flag, "")
+
+
+INT_VALUES = [("x", "x", "refuse"), ("empty", "", "refuse"), ("fraction", "1.5", "refuse"), ("neg", "-1", "refuse"),
+              ("zero", "0", "count"), ("exp", "1e3", "refuse"), ("hex", "0x10", "refuse"),
+              ("huge", "99999999999999999999", "either")]
+FLOAT_VALUES = [("nan", "nan", "refuse"), ("inf", "inf", "refuse"), ("-inf", "-inf", "refuse"),
+                ("text", "abc", "refuse"), ("empty", "", "refuse"), ("1e400", "1e400", "refuse"),
+                ("neg", "-1", "either"), ("zero", "0", "either"), ("tiny", "1e-300", "either"),
+                ("comma", "0,5", "refuse")]
+STR_VALUES = [("empty", "", "either"), ("comma", ",", "either"), ("bogus", "bogus", "either"),
+              ("space", "   ", "either"), ("nan", "nan", "either")]
+# What a string option must refuse (every one of these values is wrong for it)
+STR_REFUSE = {"--estimator", "--estimators", "--format", "--shot", "--table", "--plane", "--vary", "--region",
+              "--scenario", "scenario", "--scheduler"}
+INPUT_VALUES = [("missing", "missing.csv", "refuse"), ("folder", "adir", "refuse"), ("text", "notes.txt", "refuse"),
+                ("fifo", "pipe.csv", "refuse"), ("empty", "", "refuse"), ("dev-zero", "/dev/zero", "refuse"),
+                ("truncated", "trunc.npz", "refuse")]
+COUNT_MAY_BE_ZERO = {"--seed"}
+SPECIAL_VALUES: dict[str, list[tuple[str, str, str]]] = {
+    "--table": [("z-text", "z=abc", "refuse"), ("z-nan", "z=nan", "refuse"), ("x-axis", "x=1", "refuse"),
+                ("file", "table.toml", "refuse"), ("z-inf", "z=inf", "refuse"), ("z-ok", "z=0.76", "either"),
+                ("auto", "auto", "either")],
+    "--plane": [("y-inf", "y=inf", "refuse"), ("w-axis", "w=1", "refuse"), ("no-value", "y=", "refuse"),
+                ("y-ok", "y=1.0", "either"), ("two", "y=1,x=2", "refuse")],
+    "--vary": [("unknown", "nope=1", "refuse"), ("no-values", "sigma_px=", "refuse"), ("neg", "sigma_px=-1", "refuse"),
+               ("nan", "sigma_px=nan", "refuse"), ("double-comma", "sigma_px=1,,2", "refuse"),
+               ("no-equals", "sigma_px", "refuse"), ("huge-rate", "rate_hz=1e9", "refuse")],
+    "--scheduler": [("unreachable", "tcp://127.0.0.1:9", "refuse"), ("garbage", "not an address", "refuse")],
+    "--estimator": [("unknown", "bogus", "refuse"), ("empty", "", "refuse"), ("commas", "gtsam,,ukf", "refuse"),
+                    ("bounce-without-table", "gtsam_bounce", "refuse"), ("case", "GTSAM", "either"),
+                    ("spaces", " gtsam ", "either")],
+    "--estimators": [("unknown", "bogus", "refuse"), ("empty", "", "refuse"), ("commas", "ekf,,ukf", "refuse"),
+                     ("repeat", "ekf,ekf", "either")],
+    "--time-offsets": [("estimate", "estimate", "either"), ("bogus", "bogus", "refuse"), ("empty", "", "refuse")],
+    "--clock-offsets-ms": [("ok", "20", "either"), ("neg", "-20", "either"), ("seconds-huge", "1e9", "refuse"),
+                           ("nan", "nan", "refuse"), ("text", "x", "refuse"), ("list", "20,30", "refuse")],
+}
+
+
+def _values_for(cmd: str, flag: str, action: Any, base: list[str]) -> list[tuple[str, list[str], str]]:
+    """(label, the arguments to add, expectation) for one option of one command."""
+    if isinstance(action, (argparse._StoreTrueAction, argparse._StoreConstAction)):
+        return [("twice", [flag, flag], "either")]
+    positional = not flag.startswith("-")
+    values: list[tuple[str, str, str]]
+    if flag in SPECIAL_VALUES and not (flag == "--estimator" and cmd == "sweep"):
+        values = SPECIAL_VALUES[flag]
+    elif action.choices:
+        values = [("bogus", "bogus", "refuse"), ("empty", "", "refuse"), ("upper", str(action.choices[0]).upper(),
+                                                                               "refuse")]
+    elif action.type is int:
+        values = [(lab, v, ("either" if flag in COUNT_MAY_BE_ZERO else "refuse") if e == "count" else e)
+                  for lab, v, e in INT_VALUES]
+    elif action.type is float:
+        values = FLOAT_VALUES
+    elif action.type is Path and flag in OUTPUT_FLAGS:
+        ext = _suffix(flag, base)
+        values = [("missing-folder", f"nodir/x{ext}", "refuse"), ("folder", "adir", "refuse"),
+                  ("existing", f"old{ext}" if ext else "afile", "refuse"), ("wrong-suffix", "x.wrong", "either"),
+                  ("parent-is-file", f"afile/x{ext}", "refuse"), ("empty", "", "refuse"),
+                  ("unwritable-folder", f"ro/x{ext}", "refuse"), ("upper-suffix", f"x{ext.upper()}", "either")]
+    elif action.type is Path:
+        values = INPUT_VALUES
+    elif positional and flag == "scenario":
+        values = [("unknown", "nope", "refuse"), ("empty", "", "refuse"), ("text-file", "notes.txt", "refuse"),
+                  ("dataset", str(LUND), "refuse"), ("latin1", "latin1.toml", "refuse"),
+                  ("broken-toml", "bad.toml", "refuse"), ("folder", "adir", "refuse")]
+    else:
+        values = [(lab, v, "refuse" if flag in STR_REFUSE and e == "either" and lab != "space" else e)
+                  for lab, v, e in STR_VALUES]
+    out = []
+    for label, value, expect in values:
+        if action.nargs == 2:
+            args = [flag, value, value] if not positional else [value, value]
+        else:
+            args = [flag, value] if not positional else [value]
+        out.append((label, args, expect))
+    return out
+
+
+def _with(base: list[str], cmd: str, flag: str, args: list[str], action: Any) -> list[str]:
+    """`base` with `flag` set to `args` (replacing its value there, or the positional)."""
+    words = cmd.split()
+    head, rest = base[: len(words)], list(base[len(words):])
+    if not flag.startswith("-"):                         # a positional: replace the first one
+        n_pos = 1
+        if rest and not rest[0].startswith("-"):
+            rest = rest[n_pos:]
+        return [*head, *args, *rest]
+    if flag in rest and not isinstance(action, (argparse._StoreTrueAction, argparse._StoreConstAction)):
+        i = rest.index(flag)
+        width = 3 if action.nargs == 2 else 2
+        rest = rest[:i] + rest[i + width:]
+    if isinstance(action, argparse._StoreTrueAction) and flag in rest:
+        rest.remove(flag)
+    return [*head, *rest, *args]
+
+
+def run_cli(argv: list[str], drop_root: bool = False) -> tuple[int | None, str, str, BaseException | None]:
+    """(status, stdout, stderr, the exception that escaped `main` or None), run in this process."""
+    from estim_cli.app import main as estim_main
+    out, err = io.StringIO(), io.StringIO()
+    if drop_root:
+        as_nobody()
+    exc: BaseException | None = None
+    rc: int | None = None
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), warnings.catch_warnings():
+        warnings.simplefilter("default")
+        try:
+            rc = estim_main(argv)
+        except SystemExit as e:
+            rc = e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
+        except BaseException as e:  # noqa: BLE001 - a traceback for the user
+            exc = e
+    return rc, out.getvalue(), err.getvalue(), exc
+
+
+def outputs_of(argv: list[str]) -> list[str]:
+    return [argv[i + 1] for i, a in enumerate(argv[:-1]) if a in OUTPUT_FLAGS]
+
+
+def check_outputs(d: Path, argv: list[str]) -> None:
+    """Raise `Bad` if an output a successful command names is missing or not whole."""
+    for name in outputs_of(argv):
+        p = d / name
+        if name.endswith(("/", "dd")) or "--out-dir" in argv and name == argv[argv.index("--out-dir") + 1]:
+            if not p.is_dir() or not any(p.iterdir()):
+                raise Bad("wrong-answer", f"status 0 but the folder {name} is missing or empty")
+            continue
+        if p.is_dir():
+            if not any(p.iterdir()):
+                raise Bad("wrong-answer", f"status 0 but the folder {name} is empty")
+            continue
+        if not p.is_file() or p.stat().st_size == 0:
+            raise Bad("wrong-answer", f"status 0 but {name} is missing or empty")
+        data = p.read_bytes()
+        suffix = p.suffix.lower()
+        if suffix == ".json":
+            try:
+                json.loads(data)
+            except ValueError as exc:
+                raise Bad("wrong-answer", f"{name} is not JSON: {exc}") from None
+        elif suffix == ".png" and not data.startswith(b"\x89PNG"):
+            raise Bad("wrong-answer", f"{name} is not a PNG")
+        elif suffix == ".npz":
+            import zipfile
+            try:
+                zipfile.ZipFile(p).testzip()
+            except (zipfile.BadZipFile, OSError) as exc:
+                raise Bad("wrong-answer", f"{name} is not a whole npz: {exc}") from None
+
+
+def cli_verdict(d: Path, argv: list[str], expect: str, before: dict[str, Any],
+                rc: int | None, out: str, err: str, exc: BaseException | None,
+                extra_check: Callable[[Path, str], None] | None = None) -> Verdict:
+    after = snapshot(d)
+    shown = " ".join(argv)
+    if exc is not None:
+        if isinstance(exc, KeyboardInterrupt):
+            return bad("raw-exception", f"estim {shown}: KeyboardInterrupt escaped main")
+        return bad("raw-exception", f"estim {shown}: {type(exc).__name__}: {_short(str(exc), 200)} [{_where(exc)}]")
+    if "Traceback (most recent call last)" in err:
+        return bad("cli-output", f"estim {shown}: a traceback on stderr: {err.strip().splitlines()[-1][:200]}")
+    temps = [k for k in after if ".tmp" in Path(k).name and k not in before]
+    if temps:
+        return bad("data-loss", f"estim {shown}: status {rc}, temporaries left: {temps[:3]}")
+    if rc == 2:
+        lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+        if len(lines) != 1 or not lines[0].startswith("estim: error: "):
+            return bad("cli-output", f"estim {shown}: status 2 with stderr {err.strip()[-300:]!r}")
+        changes = _changes(before, after)
+        if changes:
+            return bad("data-loss", f"estim {shown}: status 2 ({lines[0][:120]}), but {', '.join(changes)[:200]}")
+        return well("refused", lines[0][:200])
+    if rc != 0:
+        return bad("cli-output", f"estim {shown}: status {rc}; stderr {err.strip()[-300:]!r}")
+    allowed = {str(Path(n)) for n in outputs_of(argv)}
+    allowed |= {k for k in after for n in allowed if k.startswith(n + "/")}
+    if "--force" not in argv:
+        allowed = {k for k in allowed if k not in before or k.startswith(tuple(n + "/" for n in allowed))}
+    changes = _changes(before, after, allowed)
+    if changes:
+        return bad("data-loss", f"estim {shown}: status 0, but {', '.join(changes)[:300]}")
+    if expect == "refuse":
+        return bad("silent-accept", f"estim {shown}: status 0; stdout {out.strip()[-160:]!r}")
+    try:
+        check_outputs(d, argv)
+        if extra_check is not None:
+            extra_check(d, out)
+    except Bad as b:
+        return bad(b.kind, f"estim {shown}: {b.detail}")
+    return well("correct", f"status 0: {out.strip()[-120:]!r}")
+
+
+def _cli_attack(argv: list[str], expect: str, drop_root: bool = False,
+                extra_check: Callable[[Path, str], None] | None = None) -> Callable[[Ctx], Verdict]:
+    def run(ctx: Ctx) -> Verdict:
+        _scratch(ctx.dir)
+        before = snapshot(ctx.dir)
+        rc, out, err, exc = run_cli(argv, drop_root=drop_root)
+        return cli_verdict(ctx.dir, argv, expect, before, rc, out, err, exc, extra_check)
+    return run
+
+
+def _track_json_check(want_offsets: bool) -> Callable[[Path, str], None]:
+    def check(d: Path, out: str) -> None:
+        data = json.loads((d / "t.json").read_text(encoding="utf-8"))
+        states = data.get("states") or []
+        if not states:
+            raise Bad("wrong-answer", "the track JSON holds no states")
+        t0 = states[len(states) // 2]
+        p = np.asarray(t0["p_world"], float)
+        err = float(np.linalg.norm(p - truth_at(float(t0["t_s"]))[:3]))
+        if not err < 0.02:
+            raise Bad("wrong-answer", f"the tracked position at t = {t0['t_s']:.3f} s is {err:.3g} m off")
+        if want_offsets and set(data.get("time_offsets_s", {})) != {"a", "b"}:
+            raise Bad("wrong-answer", f"--time-offsets estimate, but time_offsets_s = {data.get('time_offsets_s')}")
+    return check
+
+
+@section
+def cli_attacks() -> None:
+    bases = cli_bases()
+    options = cli_options()
+    for cmd, base in bases.items():
+        timeout = SLOW_COMMANDS.get(cmd, TIMEOUT_S)
+        heavy = cmd in SLOW_COMMANDS
+        add(f"cli/{cmd}/valid", _cli_attack(base, "either",
+                                            extra_check=_track_json_check(False) if cmd == "track" else None),
+            timeout_s=timeout, heavy=heavy)
+        add(f"cli/{cmd}/help", _cli_attack([*cmd.split(), "--help"], "either"))
+        add(f"cli/{cmd}/unknown-option", _cli_attack([*base, "--bogus-option"], "refuse"))
+        for flag, action in options[cmd]:
+            if flag in ("--force", "--quiet", "--spawn", "--render", "--images", "--render-once"):
+                continue                 # --render renders with pybullet (minutes); --spawn opens a viewer
+            for label, args, expect in _values_for(cmd, flag, action, base):
+                argv = _with(base, cmd, flag, args, action)
+                drop = label == "unwritable-folder"
+                add(f"cli/{cmd}/{flag.lstrip('-')}={label}", _cli_attack(argv, expect, drop_root=drop),
+                    timeout_s=timeout, heavy=heavy)
+        if any(f in base for f in OUTPUT_FLAGS):
+            flag = next(f for f in base if f in OUTPUT_FLAGS)
+            ext = _suffix(flag, base)
+            argv = _with(base, cmd, flag, [flag, f"old{ext}"], dict(options[cmd])[flag])
+            add(f"cli/{cmd}/{flag.lstrip('-')}=existing+force", _cli_attack([*argv, "--force"], "either"),
+                timeout_s=timeout, heavy=heavy)
+    # the command line as a whole
+    for label, argv, expect in [("no-arguments", [], "refuse"), ("unknown-command", ["bogus"], "refuse"),
+                                ("only-an-option", ["--throws", "3"], "refuse"), ("empty-word", [""], "refuse"),
+                                ("help", ["--help"], "either"), ("dataset-alone", ["dataset"], "refuse"),
+                                ("track-nothing", ["track"], "refuse")]:
+        add(f"cli/estim/{label}", _cli_attack(argv, expect))
+    # the new features end to end
+    F = fixture_files()
+    add("cli/track/time-offsets=estimate+isam2",
+        _cli_attack(["track", "--rig", str(F / "rig.toml"), "--detections", str(F / "pixels.csv"), "--time-offsets",
+                     "estimate", "--estimator", "isam2", "--json", "t.json", "--quiet"], "either",
+                    extra_check=_track_json_check(True)))
+    add("cli/track/time-offsets=estimate",
+        _cli_attack(["track", "--rig", str(F / "rig.toml"), "--detections", str(F / "pixels.csv"), "--time-offsets",
+                     "estimate", "--json", "t.json", "--quiet"], "either", extra_check=_track_json_check(True)))
+    add("cli/track/time-offsets=estimate+ekf",
+        _cli_attack(["track", "--rig", str(F / "rig.toml"), "--detections", str(F / "pixels.csv"), "--time-offsets",
+                     "estimate", "--estimator", "ekf", "--json", "t.json", "--quiet"], "refuse"))
+    add("cli/track/time-offsets=estimate+points",
+        _cli_attack(["track", "--detections", str(F / "points.csv"), "--shot", "s1", "--time-offsets", "estimate",
+                     "--json", "t.json", "--quiet"], "either"))
+    add("cli/track/points-shot=s1",
+        _cli_attack(["track", "--detections", str(F / "points.csv"), "--shot", "s1", "--json", "t.json",
+                     "--quiet"], "either", extra_check=_track_json_check(False)))
+    add("cli/track/points-several-shots-no-shot",
+        _cli_attack(["track", "--detections", str(F / "points.csv"), "--json", "t.json", "--quiet"], "refuse"))
+    add("cli/track/pixels-without-rig",
+        _cli_attack(["track", "--detections", str(F / "pixels.csv"), "--json", "t.json", "--quiet"], "refuse"))
+    add("cli/track/rig-twice",
+        _cli_attack(["track", "--rig", str(F / "rig.toml"), "--rig", str(F / "rig.toml"), "--detections",
+                     str(F / "pixels.csv"), "--quiet"], "refuse"))
+    add("cli/compare/clock-offsets-ms=20+throws=2",
+        _cli_attack(["compare", "tennis", "--clock-offsets-ms", "20", "--throws", "2", "--quiet", "--json", "c.json"],
+                    "either"), timeout_s=30.0)
+    add("cli/compare/clock-offsets-ms=20+lund2002",
+        _cli_attack(["compare", "lund2002", "--clock-offsets-ms", "20", "--throws", "2", "--quiet"], "either"),
+        timeout_s=30.0)
 
 # SECTIONS-END
 

@@ -15,12 +15,15 @@ import re
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 from estim.errors import DatasetError, InvalidInputError
 from estim.geometry.camera import Camera, Rig
 from estim.io.atomic import write_text_atomic
 from estim.io.rigs import detect, kalibr, opencv, ros
 from estim.io.rigs import toml as toml_format
 from estim.io.rigs.common import RigFile, as_path, read_text, rig_from
+from estim.validation import as_int
 
 _SAFE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]*")
 RIG_SUFFIXES = (".toml", ".yml", ".yaml", ".xml", ".json")
@@ -49,6 +52,7 @@ def load_rig_file(path_or_paths: PathLike | Sequence[PathLike], *, size_px: tupl
     RigFile
         The rig (cameras in file order), its format, the paths, Kalibr's time shifts.
     """
+    size_px = _check_size(size_px)
     if isinstance(path_or_paths, (str, os.PathLike)):
         paths = (as_path(path_or_paths),)
     elif isinstance(path_or_paths, Sequence) and path_or_paths:
@@ -66,6 +70,20 @@ def load_rig_file(path_or_paths: PathLike | Sequence[PathLike], *, size_px: tupl
     except RecursionError:  # the parsers and the readers recurse into nested lists and mappings
         raise DatasetError(f"{', '.join(map(str, paths))}: lists or mappings nested too deeply for a rig file") \
             from None
+
+
+def _check_size(size_px: object) -> tuple[int, int] | None:
+    """`size_px` as (width, height) of positive integers [px], or None; checked also when the files
+    carry their own size (a wrong size is the user's mistake whether or not it is used)."""
+    if size_px is None:
+        return None
+    items = size_px.tolist() if isinstance(size_px, np.ndarray) else size_px
+    if not isinstance(items, (list, tuple)) or len(items) != 2:
+        raise InvalidInputError(f"size_px must be (width, height) [px], got {size_px!r}")
+    w, h = (as_int(v, "size_px") for v in items)
+    if w < 1 or h < 1:
+        raise InvalidInputError(f"size_px must be (width, height) > 0 [px], got {size_px!r}")
+    return (w, h)
 
 
 def _read(paths: tuple[Path, ...], texts: list[str], size_px: tuple[int, int] | None) -> RigFile:
