@@ -14,9 +14,10 @@ import numpy as np
 from estim.ballistic.crossing import Crossing
 from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.registry import CausalEstimator
-from estim.errors import GeometryError
+from estim.errors import GeometryError, InvalidInputError
 from estim.geometry.plane import Plane
 from estim.typing import FloatArray
+from estim.validation import to_float
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,17 @@ def run_causally(tracker: CausalEstimator, t_s: FloatArray, z: FloatArray, plane
     An update that returns the very estimate of the frame before (a batch method
     on a frame with no detection) reuses that frame's prediction.
     """
+    if not callable(getattr(tracker, "update", None)):
+        raise InvalidInputError(f"tracker must have an update(t_s, z) method (an estim.OnlineTracker), got "
+                                f"{type(tracker).__name__}")
+    if not isinstance(plane, Plane):
+        raise InvalidInputError(f"plane must be an estim.Plane, got {type(plane).__name__}")
+    t = to_float(t_s, "t_s")
+    if t.ndim != 1:
+        raise InvalidInputError(f"t_s must be (N,) [s], got shape {t.shape}")
+    if len(z) != t.size:
+        raise InvalidInputError(f"z must hold one measurement per time, got {len(z)} for {t.size} times")
+    t_s = t
     n = len(t_s)
     out: list[Prediction | None] = [None] * n
     cost = np.zeros(n)

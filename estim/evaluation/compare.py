@@ -34,7 +34,7 @@ from estim.evaluation.metrics import chi2_mean_interval, efficiency, in_plane, i
 from estim.evaluation.results import Comparison, EstimatorResult, ThrowPredictions
 from estim.geometry.plane import Plane
 from estim.typing import ArrayLike, FloatArray
-from estim.validation import as_float
+from estim.validation import as_float, as_float_array
 
 THESIS_FIRST_SAMPLE = 6  # predictions from sample 6 on (Lund 2002, section 9)
 
@@ -175,8 +175,11 @@ class Contender:
 def default_contenders(drag_k_per_m: float = 0.0, spin_radps: ArrayLike | None = None) -> tuple[Contender, ...]:
     """`registry.default_estimators` for a flight with this drag and spin, and (with either) the
     batch smoother given the true constants ("gtsam_known_drag", "gtsam_known_spin", ...)."""
+    drag_k_per_m = as_float(drag_k_per_m, "drag_k_per_m", min=0.0)
+    if spin_radps is not None:
+        spin_radps = as_float_array(spin_radps, "spin_radps", (3,))
     has_drag = drag_k_per_m > 0
-    has_spin = spin_radps is not None and bool(np.any(np.asarray(spin_radps, dtype=np.float64)))
+    has_spin = spin_radps is not None and bool(np.any(spin_radps))
     rows = [Contender.of(s) for s in registry.default_estimators(has_drag=has_drag, has_spin=has_spin)]
     if has_drag or has_spin:
         name = "gtsam_known" + ("_drag" if has_drag else "") + ("_spin" if has_spin else "")

@@ -20,9 +20,9 @@ import numpy as np
 from scipy.stats import chi2
 
 from estim.errors import InvalidInputError
+from estim.evaluation.stats import MAX_DOF
 from estim.geometry.plane import Plane
 from estim.typing import ArrayLike, FloatArray
-from estim.evaluation.stats import MAX_DOF
 from estim.validation import as_float, as_int, as_probability, to_float
 
 if TYPE_CHECKING:
@@ -160,9 +160,12 @@ def crossing_error_m(predicted: Crossing | None, truth: Crossing | None) -> floa
     NaN when either is None: no estimate yet, a predicted path that misses the plane
     (`estim.evaluation.causal.predict` gives None then), or a true flight that never reaches it.
     """
+    for name, c in (("predicted", predicted), ("truth", truth)):
+        if c is not None and not hasattr(c, "p_world"):
+            raise InvalidInputError(f"{name} must be an estim.Crossing or None, got {type(c).__name__}")
     if predicted is None or truth is None:
         return float("nan")
-    return float(np.linalg.norm(predicted.p_world - truth.p_world))
+    return float(np.linalg.norm(np.asarray(predicted.p_world, float) - np.asarray(truth.p_world, float)))
 
 
 def efficiency(rmse_value: float, bound_rms: float) -> float:

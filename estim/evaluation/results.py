@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from estim.ballistic.crossing import Crossing
+from estim.errors import InvalidInputError
 from estim.evaluation.causal import Prediction
 from estim.io.atomic import write_json_atomic
 from estim.typing import FloatArray
@@ -129,4 +130,6 @@ class Comparison:
 
 def write_json(comparison: Comparison, path: Path, overwrite: bool = False) -> None:
     """`comparison.as_dict()` as JSON, written atomically; an existing file only with `overwrite`."""
+    if not isinstance(comparison, Comparison):
+        raise InvalidInputError(f"comparison must be an estim.evaluation.Comparison, got {type(comparison).__name__}")
     write_json_atomic(path, comparison.as_dict(), overwrite=overwrite, what="comparison")

@@ -306,6 +306,8 @@ def load_detections(path: str | os.PathLike[str], rig: Rig | None = None) -> Pix
     """
     if not isinstance(path, (str, os.PathLike)) or not str(path):
         raise DatasetError(f"path must be a path, got {type(path).__name__} {path!r}")
+    if rig is not None and not isinstance(rig, Rig):
+        raise InvalidInputError(f"rig must be an estim.Rig (or None), got {type(rig).__name__}")
     path = Path(path)
     header, rows = _read_parquet(path) if path.suffix.lower() in (".parquet", ".pq") else _read_csv(path)
     layout = _layout(path, header)

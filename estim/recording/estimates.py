@@ -41,7 +41,7 @@ from estim.recording.style import (
     estimator_color,
 )
 from estim.typing import ArrayLike, FloatArray
-from estim.validation import as_float_array, as_positive, readonly_copy, to_float
+from estim.validation import as_float_array, as_int, as_positive, readonly_copy, to_float
 
 
 def estimate_color(name_or_index: str | int) -> tuple[int, int, int]:
@@ -50,7 +50,7 @@ def estimate_color(name_or_index: str | int) -> tuple[int, int, int]:
     if isinstance(name_or_index, str):
         return estimator_color(name_or_index)
     colors = list(ESTIMATOR_COLORS.values())
-    return colors[int(name_or_index) % len(colors)]
+    return colors[as_int(name_or_index, "name_or_index") % len(colors)]
 
 
 def covariance_ellipsoid(cov: ArrayLike, n_sigma: float = 3.0) -> tuple[FloatArray, FloatArray]:

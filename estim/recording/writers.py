@@ -35,7 +35,7 @@ from estim.recording.scene import log_ground_grid, log_rig, log_stereo_track, lo
 from estim.recording.series import log_scalar_series
 from estim.recording.streams import recording_to
 from estim.recording.style import ARM_COLOR, estimator_color
-from estim.tracks import StereoTrack
+from estim.tracks import PixelTrack, StereoTrack
 from estim.typing import ArrayLike, FloatArray
 from estim.validation import as_float_array, readonly_copy
 
@@ -108,6 +108,11 @@ def write_throw_recording(
     spawn: bool = False,
 ) -> Path | None:
     """Write one throw (rig, images, detections, truth) with `default_blueprint`; returns the path written."""
+    if not isinstance(rig, StereoRig):
+        raise InvalidInputError(f"rig must be an estim.StereoRig, got {type(rig).__name__}")
+    if not isinstance(track, PixelTrack) or track.n_cameras != 2:
+        raise InvalidInputError(f"track must be a two-camera estim.PixelTrack (StereoTrack), got "
+                                f"{type(track).__name__}")
     p = None if p_world_true is None else as_float_array(p_world_true, "p_world_true", (track.n_frames, 3),
                                                          allow_nan=True)
     bounds = workspace_bounds(rig.cam_a.c_world, rig.cam_b.c_world, p)
@@ -159,6 +164,8 @@ def write_dataset_recording(
     Path or None
         The file written, if any.
     """
+    if not isinstance(dataset, Dataset):
+        raise InvalidInputError(f"dataset must be an estim.io.Dataset, got {type(dataset).__name__}")
     content = dataset.metadata.get("scenario", {}).get("content", {})
     catch = content.get("catch", {})
     plane = Plane.x_equals(float(catch["plane_x_m"])) if isinstance(catch.get("plane_x_m"), (int, float)) else None

@@ -172,7 +172,9 @@ def judge(fn: Callable[[], Any], expect: str = "either", check: Callable[[Any], 
         return raw(exc)
     if expect == "refuse":
         return bad("silent-accept", f"returned {_short(value)}")
-    why = None if allow_nan else finite_tree(value)
+    flags = getattr(value, "flags", ())
+    flagged = isinstance(flags, (tuple, list, set, frozenset)) and bool(set(flags) & FLAGS_OF_DOUBT)
+    why = None if allow_nan or flagged else finite_tree(value)
     if why:
         return bad("silent-nan", f"returned {why}")
     if check is not None:
@@ -1085,7 +1087,7 @@ def _defects() -> list[tuple[str, Callable[[np.ndarray, np.ndarray, np.random.Ge
 
 # Flags an estimate carries when it knows it is doubtful: a result that has one is not a silent one.
 FLAGS_OF_DOUBT = {"outliers", "many_outliers", "not_converged", "inconsistent", "few_frames",
-                  "thesis_sign_assumption_violated"}
+                  "thesis_sign_assumption_violated", "not_visible", "diverging", "max_cycles", "outside_region"}
 
 
 def _run_method(method: str, sensor: Any, track: Any, online: bool) -> Any:
@@ -2357,6 +2359,434 @@ def cli_attacks() -> None:
     add("cli/compare/clock-offsets-ms=20+lund2002",
         _cli_attack(["compare", "lund2002", "--clock-offsets-ms", "20", "--throws", "2", "--quiet"], "either"),
         timeout_s=30.0)
+
+# ---------------------------------------------------------------------- processes: Ctrl-C, two writers, ulimit -f
+def _estim_proc(argv: list[str], cwd: Path) -> Any:
+    import subprocess
+    env = dict(os.environ, MPLBACKEND="Agg", PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
+    return subprocess.Popen([sys.executable, "-m", "estim_cli", *argv], cwd=cwd, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def _temporaries(folder: Path) -> list[str]:
+    return [str(p.relative_to(folder)) for p in folder.rglob("*") if ".tmp" in p.name]
+
+
+def _signal_attack(argv: list[str], sig: int, when: str, old: str | None) -> Callable[[Ctx], Verdict]:
+    """Send `sig` to a real `estim` process: once a temporary output appears ("mid-write"), or
+    0.3 s after the start ("early", still importing). With `old`, that output existed and --force
+    is given: it must stay whole (the old bytes, or the whole new file)."""
+    status = {signal.SIGINT: 130, signal.SIGTERM: 143}[sig]
+
+    def run(ctx: Ctx) -> Verdict:
+        d = ctx.dir
+        if old is not None:
+            (d / old).write_bytes(PRECIOUS)
+        before = snapshot(d)
+        proc = _estim_proc(argv, d)
+        sent, t_end = False, time.monotonic() + 30.0
+        if when == "early":
+            time.sleep(0.3)
+            proc.send_signal(sig)
+            sent = True
+        while not sent and time.monotonic() < t_end and proc.poll() is None:
+            if _temporaries(d):
+                proc.send_signal(sig)
+                sent = True
+                break
+            time.sleep(0.002)
+        try:
+            _, err = proc.communicate(timeout=30)
+        except Exception:  # noqa: BLE001
+            proc.kill()
+            return bad("hang", f"estim {' '.join(argv)} did not end 30 s after the signal")
+        shown = f"estim {' '.join(argv)} ({signal.Signals(sig).name} {when})"
+        if "Traceback" in err:
+            return bad("cli-output", f"{shown}: a traceback: {err.strip().splitlines()[-1][:200]}")
+        if _temporaries(d):
+            return bad("data-loss", f"{shown}: temporaries left: {_temporaries(d)}")
+        if proc.returncode not in (status, 0):
+            return bad("cli-output", f"{shown}: status {proc.returncode}; {err.strip()[-200:]!r}")
+        if old is not None:
+            data = (d / old).read_bytes() if (d / old).is_file() else None
+            if data is None:
+                return bad("data-loss", f"{shown}: the old {old} is gone")
+            if data != PRECIOUS and proc.returncode == status and len(data) < 64:
+                return bad("data-loss", f"{shown}: {old} holds {len(data)} bytes, neither the old nor a whole new file")
+        if proc.returncode == status:
+            changes = _changes(before, snapshot(d))
+            if changes and old is None:
+                return bad("data-loss", f"{shown}: interrupted, yet {', '.join(changes)[:200]}")
+            if not sent:
+                return well("correct", "finished before the signal")
+            return well("refused", f"status {status}: {err.strip()[-120:]!r}")
+        return well("correct", "finished before the signal arrived (status 0, outputs whole)")
+    return run
+
+
+def _race_attack(argv: list[str], output: str, force: bool) -> Callable[[Ctx], Verdict]:
+    """Two `estim` processes write the same output at once: without --force exactly one succeeds and
+    the other is refused; with --force both succeed; the file is whole either way."""
+    def run(ctx: Ctx) -> Verdict:
+        d = ctx.dir
+        args = [*argv, "--force"] if force else argv
+        procs = [_estim_proc(args, d) for _ in range(2)]
+        outs = []
+        for p in procs:
+            try:
+                outs.append(p.communicate(timeout=PROCESS_TIMEOUT_S - 5))
+            except Exception:  # noqa: BLE001
+                for q in procs:
+                    q.kill()
+                return bad("hang", f"estim {' '.join(args)} (two at once) did not end")
+        codes = sorted(p.returncode for p in procs)
+        shown = f"two of estim {' '.join(args)}"
+        errs = " | ".join(e.strip()[-160:] for _, e in outs)
+        if any("Traceback" in e for _, e in outs):
+            return bad("cli-output", f"{shown}: a traceback: {errs}")
+        if _temporaries(d):
+            return bad("data-loss", f"{shown}: temporaries left: {_temporaries(d)}")
+        want = [0, 0] if force else [0, 2]
+        if codes != want and not (not force and codes == [0, 0]):
+            return bad("cli-output", f"{shown}: statuses {codes}, expected {want}: {errs}")
+        if not force and codes == [0, 0]:
+            return bad("data-loss", f"{shown}: both succeeded without --force (one replaced the other's file)")
+        try:
+            check_outputs(d, args)
+        except Bad as b:
+            return bad(b.kind, f"{shown}: {b.detail}")
+        return well("correct", f"statuses {codes}; {output} whole")
+    return run
+
+
+def _fsize_attack(argv: list[str], old: str | None) -> Callable[[Ctx], Verdict]:
+    """`estim` under ``ulimit -f`` (RLIMIT_FSIZE, a few hundred bytes): one line, status 2, nothing
+    half-written, and (with --force) the old file untouched."""
+    def run(ctx: Ctx) -> Verdict:
+        import resource
+        d = ctx.dir
+        args = list(argv)
+        if old is not None:
+            (d / old).write_bytes(PRECIOUS)
+            args.append("--force")
+        before = snapshot(d)
+        soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (FSIZE_LIMIT, hard))
+        try:
+            rc, out, err, exc = run_cli(args)
+        finally:
+            resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+        v = cli_verdict(d, args, "refuse", before, rc, out, err, exc)
+        if v.kind == "silent-accept":
+            written = [n for n in outputs_of(args) if (d / n).is_file()]
+            sizes = {n: (d / n).stat().st_size for n in written}
+            if any(s > FSIZE_LIMIT for s in sizes.values()):
+                return bad("wrong-answer", f"status 0 under ulimit -f {FSIZE_LIMIT} B with outputs {sizes}?")
+            return bad("data-loss", f"estim {' '.join(args)}: status 0 under ulimit -f {FSIZE_LIMIT} B: outputs "
+                                    f"{sizes} cannot be whole")
+        return v
+    return run
+
+
+@section
+def process_attacks() -> None:
+    F = fixture_files()
+    writes: list[tuple[str, list[str], str]] = [
+        ("view-rrd", ["view", str(LUND), "--rrd", "v.rrd"], "v.rrd"),
+        ("dataset-make-npz", ["dataset", "make", "tennis", "--analytic", "--quiet", "--throws", "3", "--out", "d.npz"],
+         "d.npz"),
+        ("sweep-csv", ["sweep", "tennis", "--vary", "sigma_px=0.5,1", "--throws", "1", "--analytic", "--quiet",
+                       "--csv", "s.csv"], "s.csv"),
+        ("sweep-png", ["sweep", "tennis", "--vary", "sigma_px=0.5,1", "--throws", "1", "--analytic", "--quiet",
+                       "--png", "s.png"], "s.png"),
+        ("compare-json", ["compare", "tennis", "--throws", "2", "--analytic", "--quiet", "--json", "c.json"],
+         "c.json"),
+        ("rig-convert", ["rig", "convert", str(F / "rig.toml"), "--out", "conv.toml", "--format", "toml"],
+         "conv.toml"),
+        ("track-rrd", ["track", "--rig", str(F / "rig.toml"), "--detections", str(F / "pixels.csv"), "--rrd", "t.rrd",
+                       "--quiet"], "t.rrd"),
+        ("track-json", ["track", "--rig", str(F / "rig.toml"), "--detections", str(F / "pixels.csv"), "--json",
+                        "t.json", "--quiet"], "t.json"),
+        ("flights-learn", ["flights", "learn", str(F / "tt.csv"), "--out", "pl.json", "--quiet"], "pl.json"),
+        ("catch-rrd", ["catch", "--analytic", "--throws", "1", "--quiet", "--rrd", "k.rrd"], "k.rrd"),
+        ("bench-geometry-json", ["bench", "geometry", "--quick", "--quiet", "--json", "b.json"], "b.json"),
+        ("jacnet-learn-json", ["jacnet", "learn", "--positionings", "5", "--quiet", "--json", "jl.json"], "jl.json"),
+    ]
+    for label, argv, output in writes:
+        add(f"process/ulimit-f/{label}", _fsize_attack(argv, None), timeout_s=20.0)
+        add(f"process/ulimit-f/{label}+force", _fsize_attack(argv, output), timeout_s=20.0)
+    for label, argv, output in writes[:8]:
+        add(f"process/sigint-mid-write/{label}", _signal_attack(argv, signal.SIGINT, "mid-write", None),
+            timeout_s=PROCESS_TIMEOUT_S, heavy=True)
+        add(f"process/sigint-mid-write/{label}+force",
+            _signal_attack([*argv, "--force"], signal.SIGINT, "mid-write", output), timeout_s=PROCESS_TIMEOUT_S,
+            heavy=True)
+    for label, argv, output in writes[:3]:
+        add(f"process/sigterm-mid-write/{label}+force",
+            _signal_attack([*argv, "--force"], signal.SIGTERM, "mid-write", output), timeout_s=PROCESS_TIMEOUT_S,
+            heavy=True)
+        add(f"process/sigint-early/{label}", _signal_attack(argv, signal.SIGINT, "early", None),
+            timeout_s=PROCESS_TIMEOUT_S, heavy=True)
+    for label, argv, output in [writes[0], writes[1], writes[2], writes[4], writes[7]]:
+        add(f"process/two-writers/{label}", _race_attack(argv, output, False), timeout_s=PROCESS_TIMEOUT_S,
+            heavy=True)
+        add(f"process/two-writers/{label}+force", _race_attack(argv, output, True), timeout_s=PROCESS_TIMEOUT_S,
+            heavy=True)
+
+# ---------------------------------------------------------------------- objects: wrong types and odd combinations
+def _object_cases() -> list[tuple[str, Callable[[], Any], str]]:
+    """(id, call, expectation) of calls that mix the library's objects wrongly."""
+    import estim
+    from estim import evaluation as ev
+    from estim.io import CameraDetections, PixelDetections, PointDetections, camera_from_dict, camera_to_dict
+
+    f = fixtures()
+    rig, cams, track, points, plane, K = f["rig"], f["cams"], f["track"], f["points"], f["plane"], f["K"]
+    d = camera_to_dict(cams[0])
+
+    def edited(**kw: Any) -> dict[str, Any]:
+        return {**d, **kw}
+
+    def without(key: str) -> dict[str, Any]:
+        return {k: v for k, v in d.items() if k != key}
+
+    det = PixelDetections.from_track(rig, track)
+    other = estim.Rig([estim.Camera.look_at(K, (0.0, -4.0, 1.5), (0.0, 1.0, 1.2), (1280, 720), name="x"),
+                       estim.Camera.look_at(K, (3.5, -1.0, 1.8), (0.0, 1.0, 1.2), (1280, 720), name="y")])
+
+    def est() -> Any:
+        return estim.estimate_ballistic(rig, track, "ekf", sigma_px=0.5)
+    setup = ev.Setup(rig, plane, 0.5, 9.82)
+    throw = ev.TrueThrow(track, f["x0"])
+    return [
+        ("estimate_ballistic/sensor=None", lambda: estim.estimate_ballistic(None, track), "refuse"),
+        ("estimate_ballistic/sensor=camera", lambda: estim.estimate_ballistic(cams[0], track), "refuse"),
+        ("estimate_ballistic/sensor=list-of-cameras", lambda: estim.estimate_ballistic(list(cams), track, "ekf",
+                                                                                       sigma_px=0.5), "either"),
+        ("estimate_ballistic/track=None", lambda: estim.estimate_ballistic(rig, None), "refuse"),
+        ("estimate_ballistic/track=array", lambda: estim.estimate_ballistic(rig, f["uv"]), "refuse"),
+        ("estimate_ballistic/points-to-rig", lambda: estim.estimate_ballistic(rig, points), "refuse"),
+        ("estimate_ballistic/pixels-to-point-model", lambda: estim.estimate_ballistic(estim.PointModel(), track),
+         "refuse"),
+        ("estimate_ballistic/three-camera-track-two-camera-rig",
+         lambda: estim.estimate_ballistic(rig, estim.PixelTrack(f["t"], np.concatenate([f["uv"], f["uv"][:, :1]], 1))),
+         "refuse"),
+        ("estimate_ballistic/method=None", lambda: estim.estimate_ballistic(rig, track, None), "refuse"),
+        ("estimate_ballistic/method=online-isam2", lambda: estim.estimate_ballistic(rig, track, "isam2"), "refuse"),
+        ("estimate_ballistic/method=kf_drag", lambda: estim.estimate_ballistic(rig, track, "kf_drag"), "refuse"),
+        ("estimate_ballistic/method=GTSAM", lambda: estim.estimate_ballistic(rig, track, "GTSAM"), "refuse"),
+        ("estimate_ballistic/method=gtsam_spin-no-magnus", lambda: estim.estimate_ballistic(rig, track, "gtsam_spin"),
+         "refuse"),
+        ("estimate_ballistic/drag=estimate+gtsam_drag",
+         lambda: estim.estimate_ballistic(rig, track, "gtsam_drag", drag="estimate"), "either"),
+        ("estimate_ballistic/drag=0.1+gtsam_drag", lambda: estim.estimate_ballistic(rig, track, "gtsam_drag", drag=0.1),
+         "refuse"),
+        ("estimate_ballistic/robust=huber+ukf", lambda: estim.estimate_ballistic(rig, track, "ukf", robust="huber"),
+         "refuse"),
+        ("estimate_ballistic/robust=bogus", lambda: estim.estimate_ballistic(rig, track, robust="bogus"), "refuse"),
+        ("estimate_ballistic/prior=dict", lambda: estim.estimate_ballistic(rig, track, "ukf_drag", prior={}), "refuse"),
+        ("estimate_ballistic/policy=dict", lambda: estim.estimate_ballistic(rig, track, policy={}), "refuse"),
+        ("estimate_ballistic/sigma_px+point-model",
+         lambda: estim.estimate_ballistic(estim.PointModel(), points, "kf", sigma_px=0.5), "either"),
+        ("OnlineTracker/method=thesis", lambda: estim.OnlineTracker(rig, "thesis"), "refuse"),
+        ("OnlineTracker/update-backwards", lambda: _online_backwards(rig, track), "either"),
+        ("OnlineTracker/update-same-time", lambda: _online_same(rig, track), "either"),
+        ("OnlineTracker/update-cov-with-pixels",
+         lambda: estim.OnlineTracker(rig, "ekf", sigma_px=0.5).update(0.0, f["uv"][0], cov=np.eye(3)), "refuse"),
+        ("OnlineTracker/update-points-bad-cov",
+         lambda: estim.OnlineTracker(estim.PointModel(), "kf").update(0.0, f["pts"][0], cov=-np.eye(3)), "refuse"),
+        ("OnlineTracker/update-after-reset", lambda: _online_reset(rig, track), "either"),
+        ("Rig/empty", lambda: estim.Rig([]), "refuse"),
+        ("Rig/not-cameras", lambda: estim.Rig(["a", "b"]), "refuse"),
+        ("Rig/duplicate-names", lambda: estim.Rig([cams[0], cams[0]]), "refuse"),
+        ("StereoRig/one-camera", lambda: estim.StereoRig(cams[0], None), "refuse"),
+        ("StereoRig/same-centre", lambda: estim.triangulate(estim.StereoRig(cams[0], cams[0].with_dist(None)
+                                                                            if False else
+                                                                            estim.Camera(K, cams[0].T_world_cam,
+                                                                                         (1280, 720), name="c")),
+                                                            np.stack([f["uv"][3, 0]] * 2)), "refuse"),
+        ("Camera/size-zero", lambda: estim.Camera(K, np.eye(4), (0, 720)), "refuse"),
+        ("Camera/size-float", lambda: estim.Camera(K, np.eye(4), (1280.5, 720)), "refuse"),
+        ("Camera/size-huge", lambda: estim.Camera(K, np.eye(4), (10**9, 10**9)), "either"),
+        ("Camera/K-singular", lambda: estim.Camera(np.zeros((3, 3)), np.eye(4), (1280, 720)), "refuse"),
+        ("Camera/K-negative-focal", lambda: estim.Camera(np.diag([-800.0, 800.0, 1.0]), np.eye(4), (1280, 720)),
+         "refuse"),
+        ("Camera/T-not-rigid", lambda: estim.Camera(K, np.diag([2.0, 1.0, 1.0, 1.0]), (1280, 720)), "refuse"),
+        ("Camera/T-reflection", lambda: estim.Camera(K, np.diag([-1.0, 1.0, 1.0, 1.0]), (1280, 720)), "refuse"),
+        ("Camera/T-bottom-row", lambda: estim.Camera(K, np.r_[np.eye(4)[:3], [[0, 0, 1.0, 1.0]]], (1280, 720)),
+         "refuse"),
+        ("Camera/dist-4", lambda: estim.Camera(K, np.eye(4), (1280, 720), dist=[0.1, 0.0, 0.0, 0.0]), "either"),
+        ("Camera/dist-3", lambda: estim.Camera(K, np.eye(4), (1280, 720), dist=[0.1, 0.0, 0.0]), "refuse"),
+        ("Camera/name-None", lambda: estim.Camera(K, np.eye(4), (1280, 720), name=None), "refuse"),
+        ("Camera.look_at/target=position", lambda: estim.Camera.look_at(K, (0, 0, 1), (0, 0, 1), (1280, 720)),
+         "refuse"),
+        ("Camera.look_at/up-parallel", lambda: estim.Camera.look_at(K, (0, 0, 5), (0, 0, 1), (1280, 720)), "refuse"),
+        ("Camera.from_opencv/rvec-short", lambda: estim.Camera.from_opencv(K, [0.1, 0.2], [0, 0, 0], (1280, 720)),
+         "refuse"),
+        ("Camera.back_project/depth-shape", lambda: cams[0].back_project(f["uv"][:3, 0], [1.0, 2.0]), "refuse"),
+        ("camera_from_dict/missing-K", lambda: camera_from_dict(without("K")), "refuse"),
+        ("camera_from_dict/size-text", lambda: camera_from_dict(edited(size_px=["1280", "720"])), "refuse"),
+        ("camera_from_dict/size-bool", lambda: camera_from_dict(edited(size_px=[True, 720])), "refuse"),
+        ("camera_from_dict/K-nested-wrong", lambda: camera_from_dict(edited(K=[[1, 2], [3, 4]])), "refuse"),
+        ("camera_from_dict/name-number", lambda: camera_from_dict(edited(name=7)), "refuse"),
+        ("camera_from_dict/not-a-dict", lambda: camera_from_dict([1, 2]), "refuse"),
+        ("camera_from_dict/round-trip", lambda: _round(camera_from_dict(camera_to_dict(cams[1])), cams[1]), "either"),
+        ("PixelDetections.pixel_track/other-rig", lambda: det.pixel_track(other), "refuse"),
+        ("PixelDetections.pixel_track/tol-negative", lambda: det.pixel_track(rig, -1.0), "refuse"),
+        ("PixelDetections/duplicate-camera",
+         lambda: PixelDetections((CameraDetections("a", [0.0], [[1.0, 2.0]]), CameraDetections("a", [0.1], [[1.0, 2.0]]))),
+         "refuse"),
+        ("CameraDetections/name-empty", lambda: CameraDetections("", [0.0], [[1.0, 2.0]]), "refuse"),
+        ("CameraDetections/sigma-zero", lambda: CameraDetections("a", [0.0], [[1.0, 2.0]], [0.0]), "refuse"),
+        ("CameraDetections/decreasing", lambda: CameraDetections("a", [0.1, 0.0], [[1.0, 2.0], [1.0, 2.0]]), "refuse"),
+        ("PointDetections/not-tracks", lambda: PointDetections({"a": f["pts"]}), "refuse"),
+        ("PointDetections/key-number", lambda: PointDetections({3: points}), "refuse"),
+        ("save_detections/not-detections", lambda: _save_det(track), "refuse"),
+        ("save_rig/not-a-rig", lambda: _save_rig("rig"), "refuse"),
+        ("save_rig/format-bogus", lambda: _save_rig(rig, "bogus"), "refuse"),
+        ("save_rig/kalibr-skew", lambda: _save_rig(estim.Rig([estim.Camera(np.array([[800.0, 5.0, 640.0],
+                                                                                      [0, 800.0, 360.0],
+                                                                                      [0, 0, 1.0]]), np.eye(4),
+                                                                            (1280, 720), name="s")]), "kalibr"),
+         "refuse"),
+        ("save_dataset/not-a-dataset", lambda: _save_ds({}), "refuse"),
+        ("evaluation.predict/None", lambda: ev.predict(None, plane), "either"),
+        ("evaluation.predict/plane-text", lambda: ev.predict(est(), "x=1"), "refuse"),
+        ("evaluation.crossing_error_m/None", lambda: ev.crossing_error_m(None, None), "nan-ok"),
+        ("evaluation.crossing_error_m/text", lambda: ev.crossing_error_m("a", "b"), "refuse"),
+        ("evaluation.evaluate_throw/contender-bogus", lambda: ev.evaluate_throw(throw, setup, ["bogus"]), "refuse"),
+        ("evaluation.evaluate_throw/contenders-empty", lambda: ev.evaluate_throw(throw, setup, []), "either"),
+        ("evaluation.evaluate_throw/ekf", lambda: ev.evaluate_throw(throw, setup, ["ekf"]), "nan-ok"),
+        ("evaluation.compare_estimators/no-throws", lambda: ev.compare_estimators([], setup, ["ekf"]), "refuse"),
+        ("evaluation.compare_estimators/throw-not-truethrow", lambda: ev.compare_estimators([track], setup, ["ekf"]),
+         "refuse"),
+        ("evaluation.Setup/sensor-text", lambda: ev.evaluate_throw(throw, ev.Setup("rig", plane, 0.5, 9.82), ["ekf"]),
+         "refuse"),
+        ("evaluation.Setup/plane-none", lambda: ev.evaluate_throw(throw, ev.Setup(rig, None, 0.5, 9.82), ["ekf"]),
+         "refuse"),
+        ("evaluation.TrueThrow/state-short", lambda: ev.evaluate_throw(ev.TrueThrow(track, np.zeros(5)), setup, ["ekf"]),
+         "refuse"),
+        ("evaluation.run_causally/tracker-text", lambda: ev.run_causally("ekf", f["t"], f["uv"], plane), "refuse"),
+        ("evaluation.default_contenders/drag-negative", lambda: ev.default_contenders(-0.1), "refuse"),
+        ("evaluation.write_json/not-comparison", lambda: ev.write_json({}, Path("x.json")), "refuse"),
+        ("recording.check_recording_path/npz", lambda: _rec().check_recording_path("x.npz"), "refuse"),
+        ("recording.check_recording_path/none", lambda: _rec().check_recording_path(None), "refuse"),
+        ("recording.estimate_color/None", lambda: _rec().estimate_color(None), "refuse"),
+        ("recording.estimate_color/negative", lambda: _rec().estimate_color(-1), "either"),
+        ("recording.write_throw_recording/track-text",
+         lambda: _rec().write_throw_recording("t.rrd", f["stereo"], "track"), "refuse"),
+        ("recording.write_throw_recording/rig-text",
+         lambda: _rec().write_throw_recording("t.rrd", "rig", track), "refuse"),
+        ("recording.write_dataset_recording/not-a-dataset", lambda: _rec().write_dataset_recording({}, "d.rrd"),
+         "refuse"),
+        ("jacnet.JacobianNetwork.fit/method-bogus",
+         lambda: _jn().JacobianNetwork.fit(jacnet_fixture(samples=True), "bogus"), "refuse"),
+        ("jacnet.JacobianNetwork.fit/not-samples", lambda: _jn().JacobianNetwork.fit({}), "refuse"),
+        ("jacnet.position/plant-text", lambda: _jn().position(jacnet_fixture()[0], np.zeros(3), "plant"), "refuse"),
+        ("jacnet.position/plant-nan", lambda: _jn().position(jacnet_fixture()[0],
+                                                             jacnet_fixture()[1].visual(np.zeros(3)),
+                                                             lambda q: np.full(3, np.nan)), "either"),
+        ("jacnet.LearningNetwork/not-a-network", lambda: _jn().LearningNetwork("net"), "refuse"),
+        ("jacnet.GridSamples/mismatched", lambda: _jn().GridSamples(np.zeros((4, 3)), np.zeros((5, 3)),
+                                                                   np.zeros((4, 3, 3)), np.zeros((4, 3, 3))), "refuse"),
+        ("flights.learn_priors/not-prepared", lambda: _fl().learn_priors("data"), "refuse"),
+        ("flights.predict_crossing/priors-text", lambda: _fl().predict_crossing(flights_track(), "priors"), "refuse"),
+        ("flights.predict_crossing/backend-bogus",
+         lambda: _fl().predict_crossing(flights_track(), flights_priors(), backend="bogus"), "refuse"),
+        ("flights.predict_crossing/one-frame",
+         lambda: _fl().predict_crossing(flights_track(n=1), flights_priors(), backend="lm"), "refuse"),
+        ("flights.predict_crossing/epoch-stamps",
+         lambda: _fl().predict_crossing(_epoch(flights_track()), flights_priors(), backend="lm"), "either"),
+        ("flights.prepare/not-data", lambda: _fl().prepare("data"), "refuse"),
+        ("flights.find_table/empty", lambda: _fl().find_table([]), "refuse"),
+        ("flights.save_priors/not-saved", lambda: _fl().save_priors(flights_priors(), "p.json"), "refuse"),
+        ("flights.with_folds/folds-zero", lambda: _fl().with_folds(_tt(), 0), "refuse"),
+        ("flights.run_benchmark/not-prepared", lambda: _fl().run_benchmark("prep"), "refuse"),
+        ("io.load_detections/rig-text", lambda: _io().load_detections(fixture_files() / "pixels.csv", rig="rig"),
+         "refuse"),
+        ("io.load_detections/rig-other-names", lambda: _io().load_detections(fixture_files() / "pixels.csv",
+                                                                              rig=other), "refuse"),
+        ("io.load_rig/empty-list", lambda: _io().load_rig([]), "refuse"),
+        ("io.load_rig/mixed-formats", lambda: _io().load_rig([fixture_files() / "cam.yml", fixture_files() / "ros.yaml"]),
+         "refuse"),
+        ("io.load_rig/toml-twice", lambda: _io().load_rig([fixture_files() / "rig.toml"] * 2), "refuse"),
+        ("io.load_rig/size-px-text", lambda: _io().load_rig(fixture_files() / "rig.toml", size_px=("640", "480")),
+         "refuse"),
+    ]
+
+
+def _io() -> Any:
+    import estim.io
+    return estim.io
+
+
+def _tt() -> Any:
+    from estim.io.flights import load_table_tennis
+    return load_table_tennis()
+
+
+def _epoch(track: Any) -> Any:
+    import estim
+    return estim.PointTrack(np.asarray(track.t_s) + 1.7e9, track.p_world)
+
+
+def _round(got: Any, want: Any) -> Any:
+    why = _same(got, want, 1e-12)
+    if why:
+        raise Bad("wrong-answer", f"camera_to_dict -> camera_from_dict changed the camera: {why}")
+    return got.project(fixtures()["p"][:3])
+
+
+def _save_det(obj: Any) -> Any:
+    from estim.io import save_detections
+    return save_detections(obj, "x.csv")
+
+
+def _save_rig(obj: Any, fmt: str | None = None) -> Any:
+    from estim.io import save_rig
+    return save_rig(obj, "x.yaml" if fmt == "kalibr" else "x.toml", fmt)
+
+
+def _save_ds(obj: Any) -> Any:
+    from estim.io import save_dataset
+    return save_dataset(obj, "x.npz")
+
+
+def _online_backwards(rig: Any, track: Any) -> Any:
+    import estim
+    tk = estim.OnlineTracker(rig, "ekf", sigma_px=0.5)
+    for t, z in zip(track.t_s[:10], track.uv_px[:10]):
+        tk.update(t, z)
+    return tk.update(track.t_s[5], track.uv_px[5])
+
+
+def _online_same(rig: Any, track: Any) -> Any:
+    import estim
+    tk = estim.OnlineTracker(rig, "isam2", sigma_px=0.5)
+    for t, z in zip(track.t_s[:10], track.uv_px[:10]):
+        tk.update(t, z)
+    return tk.update(track.t_s[9], track.uv_px[9])
+
+
+def _online_reset(rig: Any, track: Any) -> Any:
+    import estim
+    tk = estim.OnlineTracker(rig, "isam2", sigma_px=0.5)
+    for t, z in zip(track.t_s, track.uv_px):
+        tk.update(t, z)
+    tk.reset()
+    est = None
+    for t, z in zip(track.t_s, track.uv_px):
+        est = tk.update(t, z) or est
+    near_truth(0.02)(est)
+    return est
+
+
+@section
+def object_attacks() -> None:
+    for name, call, expect in _object_cases():
+        # "nan-ok": NaN is the documented "none" of the result (no prediction before the first frames)
+        add(f"objects/{name}", lambda ctx, call=call, expect=expect: judge(call, "either" if expect == "nan-ok"
+                                                                          else expect, allow_nan=expect == "nan-ok"))
 
 # SECTIONS-END
 
