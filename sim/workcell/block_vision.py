@@ -8,13 +8,18 @@ pad, which cut holes into a held block's blob), and the visual target is that
 axis' horizontal coordinate at the height of the block's top (the blob's top
 row). The block's orientation in the image is the slope of the edge A-B of a
 polygon fitted to the blob: A is the hull's top-most vertex (the far top corner
-of the box), B one of its two neighbours on the simplified hull (sides shorter
-than 5 px, or flat and short, merged first: a corner's tip, trimmed by the
-threshold; the two edges from A are the two horizontal directions of the box's
-top). Each edge's angle is
-refined by a total-least-squares line through the blob's boundary pixels along
-the middle of the edge (the corners' anti-aliasing left out), refitted with the
-band of pixels following the fitted line.
+of the box), B the first vertex on either side of it on the simplified hull at
+least 8 px from A (sides shorter than 5 px, or flat and short, merged first, and
+a shorter side at A passed over: a corner's tip, trimmed by the threshold; the
+two edges from A are the two horizontal directions of the box's top). Each
+edge's angle is refined by a total-least-squares line through the blob's
+boundary pixels along the middle of the edge (the corners' anti-aliasing left
+out), refitted with the band of pixels following the fitted line. With
+``subpixel`` (images whose edge pixels' grey is the part of them the block
+covers) it is then fitted again to the edge's grey-level crossings, to a
+fraction of a pixel: measured against the projected truth over 25 scenes, the
+image angle of edges within 60 deg of horizontal to 0.05 deg (median), 0.7 deg
+(99 %), where the binary edge gives 1.2 and 8 deg.
 
 `find_blocks` works on a whole image or on a window of it (`offset_uv_px`: the
 window's top-left pixel); blobs that touch the window's border are returned with
@@ -42,7 +47,9 @@ _EIGHT = np.ones((3, 3), dtype=bool)
 _MIN_EDGE_PX = 5.0
 #: Shortest edge from the top vertex A [px]: a shorter side there is a trimmed corner's tip.
 _MIN_EDGE_FROM_A_PX = 8.0
-SUBPIXEL = False
+#: Least scatter [px] of an edge's grey-level crossings taken for its standard error (straight crossings
+#: of a rendered edge can line up closer than the edge is known).
+_MIN_CROSSING_SIGMA_PX = 0.02
 
 
 def wrap_line_angle(a: float | FloatArray) -> float | FloatArray:
@@ -137,6 +144,10 @@ class BlockBlob:
         The simplified hull polygon [px], counter-clockwise in (u, v).
     edge_angles_rad : array (2,)
         Angles of the two edges from the top vertex A, wrapped to (-pi/2, pi/2] [rad].
+    edge_ends_uv_px : array (2, 2)
+        Where they end: the hull vertices B before and after A (past a trimmed corner's tip) [px].
+    edge_sigma_rad : array (2,)
+        Standard errors of the two angles [rad] (``subpixel``: from the grey-level crossings' scatter).
     area_px : int
     bbox_px : (u0, v0, u1, v1)
         Inclusive pixel bounds.
@@ -148,6 +159,8 @@ class BlockBlob:
     top_v_px: float
     hull_uv_px: FloatArray
     edge_angles_rad: FloatArray
+    edge_ends_uv_px: FloatArray
+    edge_sigma_rad: FloatArray
     area_px: int
     bbox_px: tuple[int, int, int, int]
     cut: bool
@@ -156,11 +169,6 @@ class BlockBlob:
     def target_uv_px(self) -> FloatArray:
         """The paper's visual target: the axis' u at the block's top v [px], (2,)."""
         return np.array([self.centre_uv_px[0], self.top_v_px])
-
-    def edge_nearest(self, angle_rad: float) -> float:
-        """Of the two edge angles, the one closest (modulo pi) to `angle_rad` [rad]."""
-        d = np.abs(wrap_line_angle(self.edge_angles_rad - angle_rad))
-        return float(self.edge_angles_rad[int(np.argmin(d))])
 
 
 def _edge_angle(boundary_uv: FloatArray, a: FloatArray, b: FloatArray, iterations: int = 3) -> float:
@@ -210,22 +218,23 @@ def _edge_extent(boundary_uv: FloatArray, a: FloatArray, d: FloatArray, gap_px: 
 
 
 def _edge_angle_grey(level: FloatArray, boundary_uv: FloatArray, centre: FloatArray, a: FloatArray, angle: float,
-                     toward: FloatArray, half_px: int = 3, iterations: int = 3) -> float:
+                     toward: FloatArray, half_px: int = 3, iterations: int = 3) -> tuple[float, float | None]:
     """Angle of the edge from `a` at `angle` (the binary fit, pointing towards `toward`) from the grey image:
     across the edge's middle (20-80 % of its length, `_edge_extent`), each pixel column (an edge nearer
     horizontal) or row (nearer vertical) crossing it gives the edge's position as the sum of the normalised
     grey levels `level` (0 black .. 1 white) over `half_px` pixels either side of the current line (a pixel's
     grey is the part of it the block covers, so their sum is the covered length); a total-least-squares line
     through those positions, refitted `iterations` times. Profiles with anything but black at their outer end
-    and white at their inner end (a corner, another blob) are left out; `angle` is returned where fewer
-    than 4 are clean."""
+    and white at their inner end (a corner, another blob) are left out. Returns the angle [rad] and its
+    standard error [rad] (the positions' scatter about the line over their spread along it); `angle` and
+    None where fewer than 4 profiles are clean."""
     h, w = level.shape
     d = np.array([math.cos(angle), math.sin(angle)])
     if d @ (toward - a) < 0:
         d = -d
     length = max(float(np.linalg.norm(toward - a)), _edge_extent(boundary_uv, a, d))
     anchor = a.astype(np.float64)
-    out = angle
+    out: tuple[float, float | None] = (angle, None)
     for _ in range(iterations):
         horizontal = abs(d[0]) >= abs(d[1])
         ax, ox = (0, 1) if horizontal else (1, 0)  # step along axis `ax`, read the profile along `ox`
@@ -250,9 +259,10 @@ def _edge_angle_grey(level: FloatArray, boundary_uv: FloatArray, centre: FloatAr
             return out
         pts_a = np.array(pts, dtype=np.float64)
         anchor = pts_a.mean(axis=0)
-        _, _, vt = np.linalg.svd(pts_a - anchor, full_matrices=False)
+        _, sv, vt = np.linalg.svd(pts_a - anchor, full_matrices=False)
         d = vt[0] if vt[0] @ d >= 0 else -vt[0]
-        out = float(wrap_line_angle(math.atan2(d[1], d[0])))
+        scatter = max(float(sv[1]) / math.sqrt(max(len(pts) - 2, 1)), _MIN_CROSSING_SIGMA_PX)
+        out = (float(wrap_line_angle(math.atan2(d[1], d[0]))), scatter / float(sv[0]))
     return out
 
 
@@ -263,7 +273,7 @@ def find_blocks(
     min_area_px: int = 40,
     offset_uv_px: tuple[int, int] = (0, 0),
     top_rows: int | None = None,
-    subpixel: bool = SUBPIXEL,
+    subpixel: bool = False,
 ) -> tuple[BlockBlob, ...]:
     """White blobs of a camera image (module docstring), largest first.
 
@@ -280,6 +290,10 @@ def find_blocks(
     top_rows : int, optional
         For a stack of blocks: the hull (centre, edges) of each blob's top `top_rows`
         rows only, i.e. of the top block when `top_rows` is one block's height in the image.
+    subpixel : bool
+        Refine the edges' angles on the grey image (`_edge_angle_grey`): for images whose edge
+        pixels' grey says how much of them the block covers (a pixel-integrating sensor,
+        `sim.workcell.tower.BlockEyes.fine`).
     """
     img = check_image(image, "image")
     if isinstance(threshold, bool) or not (0 < float(threshold) <= 255):
@@ -313,18 +327,23 @@ def find_blocks(
         a = poly[top]
         ends = np.array([_edge_end(poly, top, -1), _edge_end(poly, top, +1)])
         angles = np.array([_edge_angle(pts, a, ends[0]), _edge_angle(pts, a, ends[1])])
+        # a binary edge L px long: its angle to about half a pixel over L
+        sigmas = np.array([0.5 / max(float(np.linalg.norm(e - a)), 1.0) for e in ends])
         if subpixel:
             if level is None:
                 g = img.min(axis=2).astype(np.float64)
                 black = float(np.median(g[~mask])) if (~mask).any() else 0.0
                 level = np.clip((g - black) / (255.0 - black), 0.0, 1.0)
             c = _polygon_centroid(pts[hull.vertices])
-            angles = np.array([_edge_angle_grey(level, pts, c, a, angles[0], ends[0]),
-                               _edge_angle_grey(level, pts, c, a, angles[1], ends[1])])
+            for j in (0, 1):
+                ang, sig = _edge_angle_grey(level, pts, c, a, angles[j], ends[j])
+                if sig is not None:
+                    angles[j], sigmas[j] = ang, sig
         cut = rows.start == 0 or cols.start == 0 or rows.stop == h or cols.stop == w
         out.append(BlockBlob(
             centre_uv_px=_polygon_centroid(pts[hull.vertices]) + off, top_v_px=float(rows.start) + off[1],
-            hull_uv_px=poly + off, edge_angles_rad=angles, area_px=area,
+            hull_uv_px=poly + off, edge_angles_rad=angles, edge_ends_uv_px=ends + off, edge_sigma_rad=sigmas,
+            area_px=area,
             bbox_px=(int(cols.start + off[0]), int(rows.start + off[1]), int(cols.stop - 1 + off[0]),
                      int(rows.stop - 1 + off[1])), cut=bool(cut)))
     out.sort(key=lambda b: -b.area_px)

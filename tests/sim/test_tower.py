@@ -13,8 +13,8 @@ from estim_cli import main
 from sim.workcell import Workcell
 from sim.workcell.block_vision import find_blocks
 from sim.workcell.blocks import GRIPPER_URDF, BlockScene, BlockSpec
-from sim.workcell.tower import yaw_difference_rad
 from sim.workcell.measure import GridSpec
+from sim.workcell.tower import yaw_difference_rad
 
 COARSE = GridSpec(shape=(3, 9, 4), spacing_m=0.1, origin_world=(0.25, -0.4, 0.05))
 
@@ -80,31 +80,120 @@ def test_block_detection_finds_the_true_blob_centres_within_a_pixel(scene):
             assert abs(blob.top_v_px - uv[:, 1].min()) < 2.0  # a sharp corner: the threshold trims its tip
 
 
+@pytest.fixture(scope="module")
+def coarse_network():
+    from sim.workcell.tower import measure_network
+
+    return measure_network(0, COARSE)
+
+
+def _top_corners(pose: np.ndarray, spec: BlockSpec) -> np.ndarray:
+    """Truth (tests only): the four corners of a block's top face, in order round it [m]."""
+    x, y, z, yaw = pose
+    R = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
+    c = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]) * 0.5 * spec.side_m @ R.T + [x, y]
+    return np.column_stack([c, np.full(4, z + 0.5 * spec.height_m)])
+
+
+def test_sub_pixel_edges_on_pixel_integrating_images_follow_the_projected_truth(scene):
+    """The top edges from A of each block, fitted to the grey levels of a pixel-integrating window
+    (`BlockEyes.fine`), against the projected truth (the edge's chord over its middle): a fraction of the
+    binary edge's error."""
+    from sim.workcell.block_vision import wrap_line_angle
+    from sim.workcell.tower import BlockEyes
+
+    cell = scene.cell
+    cell.set_joints(cell.command(np.array([0.45, -1.9, 1.2])))
+    eyes = BlockEyes(cell)
+    images = eyes.full()
+    fine_err, binary_err = [], []
+    for pose in scene.block_poses():
+        tc = _top_corners(pose, scene.spec)
+        for i, cam in enumerate(cell.cameras):
+            uv = cam.project(tc)
+            centre = cam.project(pose[:3])
+            coarse = min(find_blocks(images[i]), key=lambda b: np.linalg.norm(b.centre_uv_px - centre))
+            fine = eyes.fine(i, coarse)
+            a = int(np.argmin(uv[:, 1]))
+            for nb in ((a - 1) % 4, (a + 1) % 4):
+                p, q = cam.project(tc[a] + 0.15 * (tc[nb] - tc[a])), cam.project(tc[a] + 0.85 * (tc[nb] - tc[a]))
+                true = math.atan2(q[1] - p[1], q[0] - p[0])
+                if abs(wrap_line_angle(true)) > math.radians(60.0):
+                    continue  # a steep edge runs into the box's vertical edge (the task leaves it to others)
+                for blob, errs in ((fine, fine_err), (coarse, binary_err)):
+                    errs.append(min(abs(math.degrees(wrap_line_angle(e - true))) for e in blob.edge_angles_rad))
+                assert all(s > 0 for s in fine.edge_sigma_rad)
+    assert len(fine_err) >= 6
+    assert max(fine_err) < 0.6 and np.median(fine_err) < 0.2, fine_err  # measured: 0.05 median over 25 scenes
+    assert np.median(binary_err) > 3 * np.median(fine_err), (binary_err, fine_err)
+
+
+def test_the_heading_field_reads_a_lines_image_angle_both_ways():
+    """Fitted to LED-line sightings at several headings (as `measure_network` takes them: nodes where the
+    end point stays while the wrist turns), the field gives the image angle of a horizontal line of any
+    heading anywhere, and back the heading from an angle (truth: the cameras)."""
+    from sim.workcell.block_vision import wrap_line_angle
+    from sim.workcell.cameras import default_cameras
+    from sim.workcell.tower import HeadingField
+
+    rng = np.random.default_rng(0)
+    xs, ys, zs = np.meshgrid(np.arange(0.25, 0.46, 0.05), np.arange(-0.4, 0.41, 0.05), np.arange(0.02, 0.41, 0.05),
+                             indexing="ij")
+    nodes = np.column_stack([xs.ravel(), ys.ravel(), zs.ravel()])
+    headings = np.radians(np.arange(0.0, 180.0, 30.0))
+    for cam in default_cameras():
+        rows = []
+        for k, p in enumerate(nodes):
+            for psi in headings:
+                h = 0.025 * np.array([math.cos(psi), math.sin(psi), 0.0])
+                a, b = cam.project(np.array([p + h, p - h])) + rng.normal(0.0, 0.3, (2, 2))
+                d = a - b
+                rows.append((*(0.5 * (a + b)), math.atan2(d[1], d[0]), psi, float(np.linalg.norm(d)), k))
+        r = np.array(rows)
+        field = HeadingField.fit(r[:, :2], r[:, 2], r[:, 3], r[:, 4], r[:, 5])
+        errs = []
+        for x, y, psi in [(0.3, -0.25, 0.2), (0.36, 0.0, 1.0), (0.42, 0.25, 2.5), (0.3, 0.2, -0.7)]:
+            p = np.array([x, y, 0.03])
+            h = 0.001 * np.array([math.cos(psi), math.sin(psi), 0.0])
+            a, b = cam.project(np.array([p + h, p - h]))
+            true = math.atan2(a[1] - b[1], a[0] - b[0])
+            uv = 0.5 * (a + b)
+            errs.append(abs(math.degrees(wrap_line_angle(field.angle_at(uv, psi) - true))))
+            back = field.heading(uv, true)  # the heading modulo a half turn
+            assert abs(math.degrees(wrap_line_angle(back - psi))) < 0.5 / max(abs(field.gain(uv, psi)), 0.3)
+        assert max(errs) < 0.4, errs  # deg; a sighting's own noise is about 1.5 deg
+
+
 # (scene seed, block): block 1 of scene 3; block 0 of scene 2, whose far corner in the left image is an obtuse
 # one that the threshold trims into a flat run: its "edge" from A used to come out exactly horizontal (45 deg
 # off the block's edge; towers had 10-35 deg yaw outliers from such corners)
 @pytest.mark.parametrize("scene_seed, k", [(3, 1), (2, 0)])
-def test_led_line_and_block_edge_alignment_converges(scene_seed, k):
+def test_the_wrist_turns_to_the_heading_of_the_blocks_edges(coarse_network, scene_seed, k):
     from sim.workcell.plant import WorkcellPlant
     from sim.workcell.tower import BlockEyes, TowerTask
 
     with Workcell(urdf_path=str(GRIPPER_URDF)) as cell:
         scene = BlockScene(cell, 3, np.random.default_rng(scene_seed))
-        task = TowerTask.__new__(TowerTask)  # the wrist loop alone, on this scene (it uses pixels and the wrist only)
+        task = TowerTask.__new__(TowerTask)  # the wrist alone, on this scene (it uses pixels and the wrist only)
         task.cell, task.scene, task.eyes, task.recorder, task.cycles = cell, scene, BlockEyes(cell), None, []
+        task.tn, task.headings = coarse_network, []
         task.rng = np.random.default_rng(0)
         task.plant = WorkcellPlant(cell, "rendered", task.rng)
         cell.set_joints(cell.command(np.array([0.45, -1.9, 1.2])))
         images = task.eyes.full()
         pose = scene.block_poses()[k]
         top = np.array([pose[0], pose[1], 2 * pose[2]])
-        pair = [min(find_blocks(images[i]), key=lambda b: np.linalg.norm(b.centre_uv_px - cam.project(top)))
+        pair = [task.eyes.fine(i, min(find_blocks(images[i]), key=lambda b: np.linalg.norm(b.centre_uv_px
+                                                                                           - cam.project(top))))
                 for i, cam in enumerate(cell.cameras)]  # block k's blobs (test set-up: truth picks them)
         assert all(abs(e) > 1e-6 for b in pair for e in b.edge_angles_rad)  # no flat run taken for an edge
         q = _hover_over(scene, k, 0.02)
-        yaw = task.align_wrist(q, (pair[0], pair[1]), task.led_turn(q, (pair[0], pair[1])))
-        world = yaw_difference_rad(yaw, pose[3], scene.spec)  # LED line against the block's edge, modulo 90 deg
-        assert abs(math.degrees(world)) < 3.0
+        est = task.align_wrist(q, (pair[0], pair[1]))
+        used = [e for e in est.edges if e[4]]
+        assert len(used) >= 2 and math.degrees(est.spread_rad) < 1.0, est.edges
+        world = yaw_difference_rad(cell.gripper_yaw_rad, pose[3], scene.spec)  # LED line against the edge, mod 90
+        assert abs(math.degrees(world)) < 1.0
+        assert all(d is not None for d in task.leds_seen())  # the heading kept is one both cameras see
 
 
 def test_yaw_errors_are_taken_modulo_the_square_top():
@@ -139,17 +228,74 @@ def test_the_vertical_field_follows_the_image_of_a_vertical_line():
 
 
 @pytest.mark.slow
-def test_a_tower_of_three_blocks_from_pixels_and_motor_counts():
-    from sim.workcell.tower import build_tower, measure_network
+def test_a_tower_of_three_blocks_from_pixels_and_motor_counts(coarse_network):
+    from sim.workcell.tower import build_tower
 
-    tn = measure_network(0, COARSE)
-    run = build_tower(3, 1, network=tn)
+    run = build_tower(3, 1, network=coarse_network)
     assert run.completed, run.failure
-    # the issue's targets are 3 mm and 3 deg on average (measured over 20 towers of 4 on the full grid: about
-    # 1.4 mm and 2.4 deg, README); on this coarse grid 3.0 and 1.4 mm, 3.2 and 2.5 deg: this guards against
-    # regressions (the drift-corrected descent left up to 12 mm here)
-    assert len(run.offset_mm) == 2 and max(run.offset_mm) < 5.0 and max(run.yaw_deg) < 6.0, run
+    assert run.failure == run.failure_kind == "" and run.failure_block is None
+    # the limits of the full grid's towers (5 mm, 5 deg) hold on this coarse grid too
+    assert len(run.offset_mm) == 2 and run.within_limits, run
     assert all(c <= 6 for c in run.cycles)
+    assert len(run.heading_sigma_rad) == 4 and max(run.heading_sigma_rad) < math.radians(1.0)
+
+
+@pytest.fixture(scope="module")
+def full_network():
+    from sim.workcell.tower import measure_network
+
+    return measure_network(0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [3, 7])
+def test_seeded_towers_of_four_on_the_full_grid_meet_the_limits(full_network, seed):
+    """Two towers of 4 with the paper's grid, as ``estim jacnet tower`` builds them: every placed block within
+    5 mm and 5 deg of the block below (measured over 50 fresh seeds: README)."""
+    from sim.workcell.tower import build_tower
+
+    run = build_tower(4, seed, network=full_network)
+    assert run.completed and run.within_limits, run
+    assert max(run.offset_mm) <= 5.0 and max(run.yaw_deg) <= 5.0
+
+
+def test_a_missed_grasp_is_reported_with_its_block_and_stage(coarse_network, monkeypatch):
+    from sim.workcell.tower import build_tower
+
+    monkeypatch.setattr(BlockScene, "grasp", lambda self, contact_m=0.001: None)  # the suction fails
+    run = build_tower(3, 1, network=coarse_network)
+    assert not run.completed and not run.within_limits
+    assert (run.failure_kind, run.failure_block, run.failure_stage) == ("grasp_missed", 2, "pick")
+    assert run.failure.startswith("block 2, pick: ") and run.offset_mm == ()
+    d = run.as_dict()
+    assert (d["failure_kind"], d["failure_block"], d["failure_stage"]) == ("grasp_missed", 2, "pick")
+
+
+def test_a_toppled_tower_is_reported_as_such(coarse_network, monkeypatch):
+    """The release pushes the block off the tower (a stand-in for one that slid off): the truth sees the tower
+    fall, the run stops there and says so."""
+    from sim.workcell.tower import build_tower
+
+    release = BlockScene.release
+
+    def shove(self, settle_s=0.5):
+        block = self.held
+        release(self, settle_s)
+        c = self.cell.client
+        pos, orn = c.getBasePositionAndOrientation(block)
+        c.resetBasePositionAndOrientation(block, (pos[0] + 0.06, pos[1], pos[2]), orn)
+        self.settle(0.5)
+
+    monkeypatch.setattr(BlockScene, "release", shove)
+    run = build_tower(3, 1, network=coarse_network)
+    assert not run.completed
+    assert (run.failure_kind, run.failure_block, run.failure_stage) == ("tower_toppled", 2, "place")
+    assert len(run.offset_mm) == 1 and run.offset_mm[0] > 25.0  # scored where it fell
+    from sim.workcell.tower import TowerReport
+
+    report = TowerReport((run,), 0.0, 0.0)
+    assert report.failures == {"tower_toppled": 1} and report.as_dict()["failures"] == {"tower_toppled": 1}
+    assert "[tower_toppled] block 2, place" in report.table()
 
 
 @pytest.mark.slow
@@ -169,7 +315,9 @@ def test_cli_jacnet_tower_writes_the_json_keys_and_refuses_to_overwrite(tmp_path
     assert any(v.kind == "3D" and v.origin.strip("/") == "world" for v in views.values()), views
     d = json.loads(out.read_text())
     assert set(d) >= {"runs", "completion_rate"}
-    assert set(d["runs"][0]) >= {"seed", "completed", "blocks", "offset_mm", "yaw_deg"}
+    assert set(d) >= {"within_limits_rate", "failures", "limits"}
+    assert set(d["runs"][0]) >= {"seed", "completed", "blocks", "offset_mm", "yaw_deg", "failure", "failure_kind",
+                                 "failure_block", "failure_stage", "within_limits", "outside_limits"}
     assert d["runs"][0]["blocks"] == 2 and len(d["runs"][0]["offset_mm"]) <= 1
     assert main(["jacnet", "tower", "--runs", "1", "--json", str(out)]) == 2  # exists, no --force
     assert "already exists" in capsys.readouterr().err

@@ -2,7 +2,7 @@
 
 `BlockEyes` renders the workcell's cameras (no supersampling: blobs need no sub-pixel canvas)
 and finds the block blobs (`sim.workcell.block_vision.find_blocks`); the functions below pick
-and pair blobs, and read a block's visual target and its top edges off them [px].
+and pair blobs, and read where a block's top edges lie [px].
 """
 
 from __future__ import annotations
@@ -25,12 +25,31 @@ from sim.workcell.block_vision import BlockBlob, find_blocks
 from sim.workcell.cell import Workcell
 from sim.workcell.tower.maps import TowerNetwork
 
-__all__ = ["BlockEyes", "TaskFailed", "edge_length", "edge_middle", "nearest_blob", "pair_blobs", "union_bbox",
-           "visual_target"]
+__all__ = ["FAILURE_KINDS", "BlockEyes", "TaskFailed", "edge_middle", "nearest_blob", "pair_blobs", "union_bbox"]
+
+
+#: Why a tower task stopped (`TaskFailed.kind`, `sim.workcell.tower.TowerRun.failure_kind`).
+FAILURE_KINDS = {
+    "blocks_not_found": "fewer blocks found in both images than the tower needs",
+    "leds_not_seen": "the LEDs not seen in both images while positioning",
+    "edges_unreadable": "no edge of a block's top read in either image (no heading for the wrist)",
+    "no_contact": "the column went down to its limit without the pad (or the held block) touching",
+    "grasp_missed": "the pad touched nothing it could hold",
+    "blobs_not_apart": "the held block's blob never came apart from the tower's over the sweep",
+    "tower_not_seen": "the tower's blob not found where it stood",
+    "out_of_reach": "a move outside the arm's joint or column limits",
+    "tower_toppled": "after a release a block stood more than half a block height from its place (truth)",
+}
 
 
 class TaskFailed(EstimError):
-    """The tower task could not go on (a block or the LEDs not seen, no contact, ...)."""
+    """The tower task could not go on; `kind` is one of `FAILURE_KINDS`."""
+
+    def __init__(self, message: str, kind: str):
+        if kind not in FAILURE_KINDS:
+            raise ValueError(f"unknown failure kind {kind!r}")
+        super().__init__(message)
+        self.kind = kind
 
 
 _NEAR_M, _FAR_M = 0.02, 5.0
@@ -81,7 +100,8 @@ class BlockEyes:
         if not found:
             return blob
         b = min(found, key=lambda b: float(np.linalg.norm(b.target_uv_px - blob.target_uv_px)))
-        return replace(blob, hull_uv_px=b.hull_uv_px, edge_angles_rad=b.edge_angles_rad)
+        return replace(blob, hull_uv_px=b.hull_uv_px, edge_angles_rad=b.edge_angles_rad, edge_ends_uv_px=b.edge_ends_uv_px,
+                       edge_sigma_rad=b.edge_sigma_rad)
 
     def _render(self, i: int, window: tuple[int, int, int, int], s: int) -> NDArray[np.uint8]:
         """Image pixels ``[u0, u1) x [v0, v1)`` of camera `i`, `s` x `s` points a pixel (class docstring):
@@ -149,7 +169,7 @@ def nearest_blob(blobs: tuple[BlockBlob, ...], uv: FloatArray, exclude: BlockBlo
     raises `TaskFailed` where there is none."""
     cands = [b for b in blobs if exclude is None or np.linalg.norm(b.centre_uv_px - exclude.centre_uv_px) > 3.0]
     if not cands:
-        raise TaskFailed("no block blob where one was expected")
+        raise TaskFailed("no block blob where one was expected", "tower_not_seen")
     return min(cands, key=lambda b: float(np.linalg.norm(b.centre_uv_px - uv)))
 
 
@@ -176,22 +196,8 @@ def pair_blobs(tn: TowerNetwork, left: tuple[BlockBlob, ...], right: tuple[Block
     return pairs
 
 
-def visual_target(blobs: tuple[BlockBlob, BlockBlob], raise_px: float) -> FloatArray:
-    """The visual target (u_axis_l, u_axis_r, mean v_top - raise_px) of a block's blobs [px]."""
-    return np.array([blobs[0].centre_uv_px[0], blobs[1].centre_uv_px[0],
-                     0.5 * (blobs[0].top_v_px + blobs[1].top_v_px) - raise_px])
-
-
-def edge_length(blob: BlockBlob, k: int) -> float:
-    """Length of the blob's edge k (see `edge_middle`) [px]."""
-    hull = blob.hull_uv_px
-    a = int(np.argmin(hull[:, 1]))
-    return float(np.linalg.norm(hull[(a - 1 if k == 0 else a + 1) % len(hull)] - hull[a]))
-
-
 def edge_middle(blob: BlockBlob, k: int) -> FloatArray:
-    """The middle of the blob's edge k (`BlockBlob.edge_angles_rad`: A to the hull's vertex before, k = 0,
-    or after, k = 1, the top vertex A) [px]."""
+    """The middle of the blob's edge k (`BlockBlob.edge_angles_rad`: from the top vertex A to its end
+    `BlockBlob.edge_ends_uv_px` before, k = 0, or after, k = 1, A on the hull) [px]."""
     hull = blob.hull_uv_px
-    a = int(np.argmin(hull[:, 1]))
-    return 0.5 * (hull[a] + hull[(a - 1 if k == 0 else a + 1) % len(hull)])
+    return 0.5 * (hull[int(np.argmin(hull[:, 1]))] + blob.edge_ends_uv_px[k])

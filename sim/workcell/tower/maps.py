@@ -7,12 +7,14 @@ camera, gives the image maps the task uses in place of any camera calibration:
 - `TableMap`: a point's left-image position -> its right-image position on the grid's lowest
   layer (a quadratic fit through the lowest nodes' image pairs); it pairs each block's blobs.
 - `VerticalField`: where each camera images a vertical line (a cubic fit of du/dv).
-- `VanishingPoint`: where the images of one horizontal direction meet (the LED line seen at
-  several column heights), and `line_turn`, how such a line's image turns between two points.
+- `HeadingField`: the image angle of a horizontal line of each heading of the wrist, anywhere in
+  each image (the LED line seen at every node at several headings of the wrist); read backwards,
+  the wrist heading at which the LED line would lie along a block's edge seen there.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass
@@ -27,38 +29,14 @@ from sim.workcell.blocks import GRIPPER_URDF
 from sim.workcell.cell import Workcell
 from sim.workcell.measure import GridSpec, measure_grid
 
-__all__ = ["TableMap", "TowerNetwork", "VanishingPoint", "VerticalField", "line_turn", "measure_network"]
+__all__ = ["HeadingField", "TableMap", "TowerNetwork", "VerticalField", "measure_network"]
+
+#: Wrist headings at which the LED line is seen at every node to fit the `HeadingField` [rad].
+_FIELD_HEADINGS_RAD = np.radians(np.arange(0.0, 180.0, 30.0))
+#: Column offsets [m] of extra heading poses below the grid's lowest layer (the blocks' edges lie lower).
+_FIELD_BELOW_M = (0.015, 0.03)
 
 _S3 = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0], [0, 0.5, 0, 0.5]])  # (u_l, v_l, u_r, v_r) -> (u_l, u_r, mean v)
-
-
-@dataclass(frozen=True, eq=False)
-class VanishingPoint:
-    """Where the images of one horizontal direction meet (homogeneous, in coordinates centred at `origin`
-    and divided by `scale`): the LED line seen at several column heights, a fixed wrist."""
-
-    h: FloatArray
-    origin: FloatArray
-    scale: float
-
-    @classmethod
-    def fit(cls, uv_px: FloatArray, angle_rad: FloatArray) -> VanishingPoint:
-        m = uv_px.mean(axis=0)
-        x = (uv_px - m) / 100.0
-        s, c = np.sin(angle_rad), np.cos(angle_rad)
-        lines = np.column_stack([s, -c, c * x[:, 1] - s * x[:, 0]])  # n . (p - x) = 0, n = (sin, -cos)
-        return cls(np.linalg.svd(lines)[2][-1], m, 100.0)
-
-    def angle_at(self, uv_px: FloatArray) -> float:
-        """Image angle [rad] of the direction's line through `uv_px`."""
-        x = (np.asarray(uv_px) - self.origin) / self.scale
-        d = self.h[:2] - self.h[2] * x
-        return float(wrap_line_angle(math.atan2(d[1], d[0])))
-
-
-def line_turn(vp: VanishingPoint, from_uv: FloatArray, to_uv: FloatArray) -> float:
-    """How much the image of a line of the vanishing point's direction turns from one point to another [rad]."""
-    return float(wrap_line_angle(vp.angle_at(to_uv) - vp.angle_at(from_uv)))
 
 
 def _quad(uv: FloatArray) -> FloatArray:
@@ -112,7 +90,7 @@ class VerticalField:
         for key in np.unique(keys, axis=0):
             idx = np.where((keys == key).all(axis=1))[0]
             idx = idx[np.argsort(node_q[idx, 0])]
-            for a, b in zip(idx[:-1], idx[1:]):
+            for a, b in itertools.pairwise(idx):
                 d = node_uv_px[b] - node_uv_px[a]
                 if abs(d[1]) > 1.0:
                     mids.append(0.5 * (node_uv_px[a] + node_uv_px[b]))
@@ -138,13 +116,79 @@ class VerticalField:
 
 
 @dataclass(frozen=True, eq=False)
+class HeadingField:
+    """Where one camera images horizontal lines of each wrist heading: the image direction, at image point p,
+    of a horizontal line of heading psi (the wrist's, in its motor terms) is ``M(p) (cos psi, sin psi)``.
+
+    For a pinhole camera M(p) is exact and affine in p (the image of a direction runs from p to its vanishing
+    point, whatever the depth); the lens' distortion multiplies it by its own Jacobian. Fitted (`fit`) to the
+    LED line seen at every node of the measured grid at several wrist headings (`measure_network`): at each
+    node, where the end point stays put while the wrist turns, the sightings give M there up to its scale,
+    ``n(theta) . M h(psi) = 0`` (SVD, each row weighted by the LED spots' separation, the angle's precision),
+    taken of unit norm and one sign; each of its four entries is then a cubic in (u, v) over the nodes (a
+    single fit of M's polynomials to all sightings at once is not posed: M times any polynomial fits as
+    well, and the noise picks one that passes through zero). `rms_rad`: the sightings' residual angle.
+    Measured against the projected truth: within 0.1 deg (median), 0.3 deg (90 %), 0.6 deg (99 %), from
+    sightings of 0.3 px analytic noise.
+    """
+
+    coef: FloatArray  # (10, 2, 2)
+    rms_rad: float
+
+    @classmethod
+    def fit(cls, uv_px: FloatArray, angle_rad: FloatArray, heading_rad: FloatArray, sep_px: FloatArray,
+            node: FloatArray) -> HeadingField:
+        """From sightings: the LED line's middle (N, 2) [px], its image angle (N,) [rad], the wrist heading
+        (N,) [rad], the spots' separation (N,) [px] and the node (pose) each was seen at (N,) (at least 3
+        headings a node)."""
+        n = np.column_stack([-np.sin(angle_rad), np.cos(angle_rad)])
+        h = np.column_stack([np.cos(heading_rad), np.sin(heading_rad)])
+        rows = (n[:, :, None] * h[:, None, :]).reshape(len(n), 4) * np.asarray(sep_px)[:, None]
+        ms, ps = [], []
+        for k in np.unique(node):
+            idx = np.nonzero(node == k)[0]
+            if len(idx) >= 3:
+                ms.append(np.linalg.svd(rows[idx])[2][-1])
+                ps.append(uv_px[idx].mean(axis=0))
+        if len(ms) < 20:
+            raise GeometryError(f"the LED line seen at {len(ms)} nodes at 3 headings or more: too few for a heading field")
+        m = np.array(ms)
+        m *= np.where(m @ m[len(m) // 2] < 0.0, -1.0, 1.0)[:, None]  # one sign (M and -M are the same directions)
+        coef, *_ = np.linalg.lstsq(_cubic(np.array(ps)), m, rcond=None)
+        coef = coef.reshape(10, 2, 2)
+        d = np.einsum("nk,kab,nb->na", _cubic(uv_px), coef, h)
+        res = wrap_line_angle(np.arctan2(d[:, 1], d[:, 0]) - angle_rad)
+        return cls(coef, float(np.sqrt(np.mean(np.square(res)))))
+
+    def _m(self, uv_px: FloatArray) -> FloatArray:
+        return np.einsum("k,kab->ab", _cubic(np.atleast_2d(np.asarray(uv_px, dtype=np.float64)))[0], self.coef)
+
+    def angle_at(self, uv_px: FloatArray, heading_rad: float) -> float:
+        """Image angle [rad] at `uv_px` of a horizontal line of wrist heading `heading_rad`."""
+        d = self._m(uv_px) @ np.array([math.cos(heading_rad), math.sin(heading_rad)])
+        return float(wrap_line_angle(math.atan2(d[1], d[0])))
+
+    def heading(self, uv_px: FloatArray, angle_rad: float) -> float:
+        """The wrist heading [rad] (modulo pi) whose horizontal lines run at image angle `angle_rad` at `uv_px`."""
+        w = self._m(uv_px).T @ np.array([-math.sin(angle_rad), math.cos(angle_rad)])
+        return float(wrap_line_angle(math.atan2(w[0], -w[1])))
+
+    def gain(self, uv_px: FloatArray, heading_rad: float, step_rad: float = 1e-3) -> float:
+        """How fast the image angle at `uv_px` turns with the heading there [-]."""
+        return float(wrap_line_angle(self.angle_at(uv_px, heading_rad + step_rad)
+                                     - self.angle_at(uv_px, heading_rad - step_rad))) / (2 * step_rad)
+
+
+@dataclass(frozen=True, eq=False)
 class TowerNetwork:
-    """The gripper arm's network (3 visual coordinates), its `TableMap` and each camera's `VerticalField`."""
+    """The gripper arm's network (3 visual coordinates), its `TableMap`, each camera's `VerticalField` and
+    `HeadingField`."""
 
     network: JacobianNetwork
     table_map: TableMap
     measure_s: float
     vertical: tuple[VerticalField, VerticalField]
+    heading: tuple[HeadingField, HeadingField]
 
 
 def measure_network(seed: int = 0, grid: GridSpec | None = None) -> TowerNetwork:
@@ -154,10 +198,37 @@ def measure_network(seed: int = 0, grid: GridSpec | None = None) -> TowerNetwork
     with Workcell(urdf_path=str(GRIPPER_URDF), n_visual=4) as cell:
         m = measure_grid(cell, grid, "analytic", rng=np.random.default_rng([seed, 40]), on_missing="drop",
                          progress=False)
-    s4 = m.samples
+        s4 = m.samples
+        heading = _measure_headings(cell, s4, np.random.default_rng([seed, 43]))
     s3 = GridSamples(s4.node_c_px @ _S3.T, s4.node_q, s4.probe_c_px @ _S3.T, s4.probe_q, grid_index=s4.grid_index)
     net = JacobianNetwork.fit(s3, method="factor_graph")
     low = s4.grid_index[:, 2] == s4.grid_index[:, 2].min()
     tmap = TableMap.fit(s4.node_c_px[low, :2], s4.node_c_px[low, 2:])
     vertical = (VerticalField.fit(s4.node_c_px[:, :2], s4.node_q), VerticalField.fit(s4.node_c_px[:, 2:], s4.node_q))
-    return TowerNetwork(net, tmap, time.perf_counter() - t0, vertical)
+    return TowerNetwork(net, tmap, time.perf_counter() - t0, vertical, heading)
+
+
+def _measure_headings(cell: Workcell, s4: GridSamples, rng: np.random.Generator) -> tuple[HeadingField, HeadingField]:
+    """The LED line seen (analytic mode) at every node, and below the lowest layer (`_FIELD_BELOW_M`, where
+    the blocks' edges lie), at each of `_FIELD_HEADINGS_RAD`: each camera's `HeadingField`."""
+    low = s4.grid_index[:, 2] == s4.grid_index[:, 2].min()
+    qs = [s4.node_q] + [s4.node_q[low] - np.array([dz, 0.0, 0.0]) for dz in _FIELD_BELOW_M]
+    sights: list[list[tuple]] = [[], []]
+    yaw = cell.gripper_yaw_rad
+    for k, q in enumerate(np.concatenate(qs)):
+        for psi in _FIELD_HEADINGS_RAD:
+            cell.gripper_yaw_rad = float(psi)
+            try:
+                cell.move(q, rng)
+            except GeometryError:
+                continue
+            for i, d in enumerate(cell.observe("analytic", rng).detections):
+                if d.visible:
+                    sep = float(np.linalg.norm(np.diff(d.spots_uv_px, axis=0)))
+                    sights[i].append((*d.uv_px, d.angle_rad, psi, sep, k))
+    cell.gripper_yaw_rad = yaw
+    fields = []
+    for i in (0, 1):
+        a = np.array(sights[i]).reshape(-1, 6)
+        fields.append(HeadingField.fit(a[:, :2], a[:, 2], a[:, 3], a[:, 4], a[:, 5]))
+    return fields[0], fields[1]

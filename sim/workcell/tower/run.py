@@ -17,7 +17,7 @@ from estim.errors import GeometryError
 from estim.validation import as_int
 from sim.workcell.block_vision import find_blocks
 from sim.workcell.blocks import BlockSpec
-from sim.workcell.tower.eyes import TaskFailed, nearest_blob, pair_blobs, union_bbox, visual_target
+from sim.workcell.tower.eyes import TaskFailed, nearest_blob, pair_blobs, union_bbox
 from sim.workcell.tower.maps import TowerNetwork, measure_network
 from sim.workcell.tower.score import TowerReport, TowerRun, block_under, tower_standing, yaw_difference_rad
 from sim.workcell.tower.task import TowerTask
@@ -64,15 +64,15 @@ def build_tower(
     offsets: list[float] = []
     yaws: list[float] = []
     snaps: dict[str, np.ndarray] = {}
-    failure = ""
+    failure, kind, failed_block = "", "", None
     tower_ids: list[int] = []
-    stage = "first images"
+    stage, block_no = "first images", None
     try:
         task.park()
         images = task.eyes.full()
         pairs = pair_blobs(tn, find_blocks(images[0]), find_blocks(images[1]))
         if len(pairs) < n_blocks:
-            raise TaskFailed(f"found {len(pairs)} of {n_blocks} blocks in both images")
+            raise TaskFailed(f"found {len(pairs)} of {n_blocks} blocks in both images", "blocks_not_found")
         pairs = [(task.eyes.fine(0, p[0]), task.eyes.fine(1, p[1])) for p in pairs]  # the edges, sub-pixel
         centre = np.array([319.5, 239.5])
         base = min(pairs, key=lambda p: float(np.linalg.norm(p[0].centre_uv_px - centre)))
@@ -87,24 +87,19 @@ def build_tower(
             if keep_snapshots and k == 0:
                 snaps["pick"] = images
             # ---- pick
-            stage = "pick"
+            stage, block_no = "pick", k + 2
             task.cell.gripper_yaw_rad = math.pi / 2
-            q, _ = task.goto(visual_target(block, hover_px))
-            task.try_align(q, block)
-            touching = lambda: task.scene.touching() is not None  # noqa: E731
-            q = task.descend_until(q, touching)
-            # align again just above the block (the LED line 2 cm over its edge: little perspective between them)
-            q[0] += 0.005
-            task.try_align(q, block, task.led_turn(q, block))
-            q = task.descend_until(q, touching)
+            q = task.goto_above(block, hover_px)
+            task.align_wrist(q, block)
+            q = task.descend_until(q, lambda: task.scene.touching() is not None)
             held = task.scene.grasp()
             if held is None:
-                raise TaskFailed("the pad touched nothing it could hold")
+                raise TaskFailed("the pad touched nothing it could hold", "grasp_missed")
             q[0] += 0.2  # lift (motor counts)
             task.move(q)
             # ---- place
             stage = "place"
-            touch = lambda: task.scene.gap_between_m(held, tower_ids[-1]) <= 0.0015  # noqa: E731
+            touch = lambda held=held: task.scene.gap_between_m(held, tower_ids[-1]) <= 0.0015
             task.place(tower, block_rows, place_hover_px, centre_tol_px, touch)
             # ---- score (truth)
             poses = task.scene.block_poses()
@@ -113,6 +108,8 @@ def build_tower(
             offsets.append(1e3 * float(np.linalg.norm(placed[:2] - below[:2])))
             yaws.append(abs(math.degrees(yaw_difference_rad(placed[3], below[3], task.scene.spec))))
             tower_ids.append(held)
+            if not tower_standing(task, tower_ids):  # scoring: a fallen tower is not built on
+                raise TaskFailed("the tower toppled when the block was let go", "tower_toppled")
             # ---- the new tower, seen with the arm parked
             stage = "seeing the tower"
             task.park()
@@ -127,16 +124,18 @@ def build_tower(
         if keep_snapshots:
             snaps["end"] = task.eyes.full()
     except (TaskFailed, GeometryError) as exc:
-        failure = f"block {len(offsets) + 2}, {stage}: {exc}"
-
+        kind = exc.kind if isinstance(exc, TaskFailed) else "out_of_reach"
+        failed_block = block_no
+        failure = f"{stage}: {exc}" if block_no is None else f"block {block_no}, {stage}: {exc}"
     finally:
         standing = tower_standing(task, tower_ids)
         task.close()
-    completed = not failure and len(offsets) == n_blocks - 1 and standing
     if not failure and not standing:
-        failure = "the tower did not stand"
+        kind, failure = "tower_toppled", "the tower did not stand"
+    completed = not failure and len(offsets) == n_blocks - 1
     return TowerRun(seed, bool(completed), n_blocks, tuple(offsets), tuple(yaws), tuple(task.cycles),
-                    time.perf_counter() - t0, failure, snaps)
+                    time.perf_counter() - t0, failure, snaps, kind, failed_block, stage if failure else "",
+                    tuple(h.sigma_rad for h in task.headings))
 
 
 def run_towers(n_blocks: int = 4, runs: int = 5, seed: int = 0, *, recorder_factory: Any = None,

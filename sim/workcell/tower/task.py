@@ -1,15 +1,17 @@
-"""The tower task's controller: positioning, the wrist servo, the sweep over the tower and the place.
+"""The tower task's controller: positioning, the wrist's heading, the sweep over the tower and the place.
 
 `TowerTask` holds one cell with its blocks and works in pixels and motor counts only
 (`sim.workcell.tower`, steps 2 and 3 of the package docstring): `goto` positions the end point
-(`estim.jacnet.position`), `align_wrist` turns the wrist until the LED line's image is parallel
-to a block's edge, `sweep` moves the column over the tower, and `place` puts the held block on it.
+(`estim.jacnet.position`) and `goto_above` on a block's vertical axis, `align_wrist` turns the wrist
+to the heading at which the LED line would lie along a block's edges (`HeadingField`), `sweep` moves
+the column over the tower, and `place` puts the held block on it.
 
 One idea, so one module despite its length: the tower task's controller.
 """
 
 from __future__ import annotations
 
+import cmath
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -20,15 +22,15 @@ from scipy.spatial import cKDTree
 from estim.errors import GeometryError
 from estim.jacnet import position
 from estim.typing import FloatArray
-from sim.workcell.block_vision import BlockBlob, find_blocks, wrap_line_angle
+from sim.workcell.block_vision import BlockBlob, find_blocks
 from sim.workcell.blocks import GRIPPER_URDF, BlockScene, BlockSpec
 from sim.workcell.cell import Workcell
 from sim.workcell.leds import LedDetection
 from sim.workcell.plant import WorkcellPlant
-from sim.workcell.tower.eyes import BlockEyes, TaskFailed, edge_length, edge_middle, union_bbox, visual_target
-from sim.workcell.tower.maps import TowerNetwork, VanishingPoint, line_turn
+from sim.workcell.tower.eyes import BlockEyes, TaskFailed, edge_middle, union_bbox
+from sim.workcell.tower.maps import TowerNetwork
 
-__all__ = ["PARK_Q", "Look", "Sweep", "TowerTask"]
+__all__ = ["PARK_Q", "HeadingEstimate", "Look", "TowerTask"]
 
 #: Fixed motor counts where the arm hides no block from either camera (column [m], shoulder, elbow [rad]).
 PARK_Q = np.array([0.45, -1.9, 1.2])
@@ -37,47 +39,76 @@ PARK_Q = np.array([0.45, -1.9, 1.2])
 #: Black image rows that must part the held block's blob from the tower's for the two to be told apart
 #: (a row of anti-aliasing on each side and one of black).
 _MIN_GAP_ROWS = 3
-#: Column steps of the sweep over the tower [m] and how many go up: about 30 px of image height, over
-#: which the track of the held block's blob and the turn of the LED line's image are fitted.
+#: Column steps of the sweep over the tower [m].
 _SWEEP_STEP_M = 0.006
 _SWEEP_STEPS = 8
 #: Most blob-centring corrections over the tower, and the largest step of one [px] (the hover over the
-#: tower's visual target leaves the held block within about 10 px of it).
+#: tower's vertical leaves the held block within a few pixels of it).
 _CENTRE_STEPS = 6
 _CENTRE_MAX_STEP_PX = 20.0
-#: Image angle beyond which an edge from the top vertex is not trusted for the wrist [rad].
+#: The centring compares the hulls of the held block's and the tower's top block's top rows, this fraction
+#: of a block's image height: the hull of a stack's top rows is not centred on its top block (measured: a
+#: pixel off, 3 mm), but two alike blocks' alike parts are off alike.
+_CENTRE_ROWS = 0.6
+#: Sightings averaged, at the same motor counts, before the centring is taken as done (the arm's
+#: repeatability moves the blobs by about 0.3 px at each move).
+_CENTRE_CONFIRM = 3
+#: Image angle beyond which an edge from the top vertex is not trusted for the heading where another is [rad]:
+#: a steep edge runs into the box's vertical edge below it.
 _STEEP_EDGE_RAD = math.radians(60.0)
-#: Wrist turn that measures how fast each image's LED line turns with the wrist [rad].
-_WRIST_PROBE_RAD = 0.05
+#: The heading field's error of an image angle [rad] (measured against the truth: 0.1-0.3 deg), added to each
+#: edge's own standard error.
+_FIELD_SIGMA_RAD = math.radians(0.2)
+#: An edge's heading further than this [rad] and 3 standard errors from the others' is left out (while three or
+#: more remain).
+_HEADING_OUTLIER_RAD = math.radians(0.5)
+_QUARTER = math.pi / 2
+
+
+def _quarter(a: float) -> float:
+    """An angle modulo a quarter turn (the square top's symmetry), in [-pi/4, pi/4) [rad]."""
+    return (a + math.pi / 4) % _QUARTER - math.pi / 4
+
+
+@dataclass(frozen=True, eq=False)
+class HeadingEstimate:
+    """The wrist heading at which the LED line lies along a block's edges (`TowerTask.heading_of`).
+
+    Attributes
+    ----------
+    heading_rad : float
+        Modulo a quarter turn (the square top), in [-pi/4, pi/4) [rad].
+    sigma_rad : float
+        Its standard error [rad].
+    edges : tuple of (image, edge, heading [rad], sigma [rad], used)
+        Every edge's own reading.
+    """
+
+    heading_rad: float
+    sigma_rad: float
+    edges: tuple[tuple[int, int, float, float, bool], ...]
+
+    @property
+    def spread_rad(self) -> float:
+        """The largest difference between two used edges' headings [rad] (modulo a quarter turn)."""
+        h = [e[2] for e in self.edges if e[4]]
+        return max((abs(_quarter(a - b)) for a in h for b in h), default=0.0)
 
 
 @dataclass(frozen=True, eq=False)
 class Look:
-    """The held block's blob and the tower's top block's blob (top rows), both images."""
+    """The held block's blob, both blobs' tops (the hull of their top rows, `_CENTRE_ROWS`) and the rows
+    between them, both images."""
 
     held: tuple[BlockBlob, BlockBlob]
     top: tuple[BlockBlob, BlockBlob]
     gap_rows: tuple[int, int]
+    held_top: tuple[BlockBlob, BlockBlob]
 
     @property
     def apart(self) -> bool:
         """Whether both images show at least `_MIN_GAP_ROWS` black rows between the two blobs."""
         return min(self.gap_rows) >= _MIN_GAP_ROWS
-
-
-@dataclass(eq=False)
-class Sweep:
-    """What the column sweep over the tower saw (`TowerTask.sweep`)."""
-
-    looks: list[Look]
-    leds: list[list[LedDetection | None]]
-
-    def vanishing_point(self, i: int) -> VanishingPoint | None:
-        """The LED line's vanishing point in image `i` (0 left, 1 right); None where fewer than 3 were seen."""
-        d = [ds[i] for ds in self.leds if ds[i] is not None]
-        if len(d) < 3:
-            return None
-        return VanishingPoint.fit(np.array([x.uv_px for x in d]), np.array([x.angle_rad for x in d]))
 
 
 class TowerTask:
@@ -115,7 +146,7 @@ class TowerTask:
         self.eyes = BlockEyes(self.cell)
         self.plant = WorkcellPlant(self.cell, "rendered", self.rng)
         self.cycles: list[int] = []
-        self.aligned_failures = 0
+        self.headings: list[HeadingEstimate] = []
         self.recorder = recorder
         self.step = 0
         self._motor_tree: tuple | None = None
@@ -144,90 +175,122 @@ class TowerTask:
                 self.cycles.append(r.cycles)
                 self.log("goto", target_c)
                 return np.array(r.q), np.array(r.c_px)
-        raise TaskFailed(f"LEDs not seen while positioning ({self.plant.last_reason})")
+        raise TaskFailed(f"LEDs not seen while positioning ({self.plant.last_reason})", "leds_not_seen")
+
+    def goto_above(self, blobs: tuple[BlockBlob, BlockBlob], raise_px: float, tol_px: float = 0.5,
+                   rounds: int = 4) -> FloatArray:
+        """Position the end point on the block's vertical axis, `raise_px` above its top in the images: in each
+        image on the image of the vertical (`VerticalField`) through the blob's hull centre (measured: within
+        0.6 px of the block centre's image), at the row where the LEDs are seen, corrected through the
+        network's Jacobian until within `tol_px` in both images; then the column alone takes the pad down onto
+        the middle of the block. (The block's axis u at its top raised, "the same u", is not a vertical: the
+        cameras look down and their lenses bend lines; measured: the pad 3-33 mm off the block's centre, and
+        a pick that missed the block.) Returns the motor counts."""
+        field = self.tn.vertical
+        v = [b.top_v_px - raise_px for b in blobs]
+        q, _ = self.goto(np.array([field[0].u_at(blobs[0].centre_uv_px, v[0]),
+                                   field[1].u_at(blobs[1].centre_uv_px, v[1]), 0.5 * (v[0] + v[1])]))
+        for _ in range(rounds):
+            seen = self.leds_seen()
+            if seen[0] is None or seen[1] is None:
+                break
+            du = np.array([field[i].u_at(blobs[i].centre_uv_px, seen[i].uv_px[1]) - seen[i].uv_px[0] for i in (0, 1)])
+            if np.abs(du).max() < tol_px:
+                break
+            q_next = q + self.jacobian_at(q) @ np.array([du[0], du[1], 0.0])
+            try:
+                self.cell.command(q_next)
+            except GeometryError:
+                break
+            q = q_next
+            self.measure(q)
+        return q
 
     def park(self) -> None:
         self.move(PARK_Q)
 
     # --------------------------------------------------------------- vision
-    def align_wrist(self, q: FloatArray, blobs: tuple[BlockBlob, BlockBlob], turn: Any = None,
-                    tol_deg: float = 0.15) -> float:
-        """Turn the wrist until the LED line's image slope equals the slope of the block's edge A-B in both images.
+    def heading_of(self, blobs: tuple[BlockBlob, BlockBlob]) -> HeadingEstimate:
+        """The wrist heading at which the LED line would lie along the block's top edges (modulo a quarter turn).
 
-        First in one image (`rough_align`); then (`_fine_align`) on both images' mean error in wrist terms,
-        in each image the edge of the two from A that needs the smaller turn (the top is square: either is
-        an alignment). `turn(i, detection, k)` [rad] may add a perspective correction to image i's LED
-        angle for edge k (`place`, `led_turn`). Returns the wrist's gripper yaw; raises `TaskFailed` where
-        no image sees the LED line.
-        """
-        turn = (lambda i, d, k: 0.0) if turn is None else turn
-        if not self.rough_align(q, blobs):
-            raise TaskFailed("the LED line could not be aligned with the block's edge in either image")
-        if not self._fine_align(q, blobs, turn, tol_deg):
-            return self.cell.gripper_yaw_rad
+        Each edge from A in each image (`BlockBlob.edge_angles_rad`, sub-pixel on `BlockEyes.fine` images) is
+        read through that camera's `HeadingField` at the edge's middle: the heading whose horizontal lines run
+        at the edge's angle there; its standard error is the edge's and the field's over how fast the image
+        angle turns with the heading there. Steep edges (`_STEEP_EDGE_RAD`: they run into the box's vertical
+        edge) are left out where another is not steep; the rest are averaged modulo a quarter turn with
+        inverse-variance weights, leaving out the farthest from the others' while it lies more than
+        `_HEADING_OUTLIER_RAD` and three standard errors off and three or more remain. Raises `TaskFailed`
+        where no edge can be read."""
+        reads = []
+        for i in (0, 1):
+            field = self.tn.heading[i]
+            for k in (0, 1):
+                theta = float(blobs[i].edge_angles_rad[k])
+                mid = edge_middle(blobs[i], k)
+                psi = field.heading(mid, theta)
+                g = abs(field.gain(mid, psi))
+                if not math.isfinite(psi) or g < 0.05:
+                    continue
+                sigma = math.hypot(float(blobs[i].edge_sigma_rad[k]), _FIELD_SIGMA_RAD) / g
+                reads.append([i, k, _quarter(psi), sigma, abs(theta) < _STEEP_EDGE_RAD])
+        if not reads:
+            raise TaskFailed("the block's edges could not be read in either image", "edges_unreadable")
+        use = [r for r in reads if r[4]] or reads
+        for r in reads:
+            r[4] = r in use
+
+        def mean(rs: list) -> tuple[float, float]:
+            z = sum(cmath.exp(4j * r[2]) / r[3] ** 2 for r in rs)
+            return cmath.phase(z) / 4.0, sum(1.0 / r[3] ** 2 for r in rs) ** -0.5
+
+        m, sigma = mean(use)
+        while len(use) >= 3:
+            dev = [(abs(_quarter(r[2] - m)), r) for r in use]
+            d, worst = max(dev, key=lambda x: x[0] / math.hypot(x[1][3], sigma))
+            if d <= max(_HEADING_OUTLIER_RAD, 3.0 * math.hypot(worst[3], sigma)):
+                break
+            worst[4] = False
+            use = [r for r in use if r is not worst]
+            m, sigma = mean(use)
+        return HeadingEstimate(_quarter(m), sigma, tuple((r[0], r[1], r[2], r[3], bool(r[4])) for r in reads))
+
+    def align_wrist(self, q: FloatArray, blobs: tuple[BlockBlob, BlockBlob], choose_heading: bool = True
+                    ) -> HeadingEstimate:
+        """Turn the wrist to the heading nearest to its own at which the LED line lies along the block's edges
+        (`heading_of`), then, with `choose_heading`, to the better of it and the heading a quarter turn on
+        (`choose_heading`). The heading is a motor count: no feedback is needed to hold it. Returns the
+        estimate; raises `TaskFailed` where no edge can be read."""
+        est = self.heading_of(blobs)
+        self.cell.gripper_yaw_rad += _quarter(est.heading_rad - self.cell.gripper_yaw_rad)
+        if choose_heading:
+            self.choose_heading(q)
+        else:
+            self.measure(q)
+        self.headings.append(est)
         self.log("align", None)
-        return self.cell.gripper_yaw_rad
+        return est
 
-    def _fine_align(self, q: FloatArray, blobs: tuple[BlockBlob, BlockBlob], turn: Any, tol_deg: float) -> bool:
-        """The wrist servo on both images (`align_wrist`): each image's angle error divided by how fast its
-        LED line turns with the wrist (measured by a small turn), so that an image seeing the line nearly
-        end-on (it turns fast) and one seeing it across (slowly) speak in wrist terms, and the two averaged
-        with inverse-variance weights (a longer edge, and a faster-turning image, weigh more).
-        In each image the edge from A that needs the smaller wrist turn. Leaves the wrist at the best angle
-        tried; returns whether it is aligned (within 2 deg)."""
+    def choose_heading(self, q: FloatArray) -> None:
+        """Keep the wrist's heading or turn it a quarter turn (both lay the LED line along an edge of the square
+        top), whichever shows the LED spots farther apart in the image that shows them nearer together: the LEDs
+        then stay apart in both images while the end point is positioned and the held block followed (where
+        the LED line points towards a camera, the rod in front of the far LED hides part of it)."""
+        def spread() -> float:
+            self.measure(q)
+            return min(float(np.linalg.norm(np.diff(d.spots_uv_px, axis=0))) if d is not None else 0.0
+                       for d in self.leds_seen())
+
         w0 = self.cell.gripper_yaw_rad
-        seen0 = self.leds_seen()
-        self.cell.gripper_yaw_rad = w0 + _WRIST_PROBE_RAD
-        self.measure(q)
-        seen1 = self.leds_seen()
-        self.cell.gripper_yaw_rad = w0
-        gains: list[float | None] = [None, None]
-        for i in (0, 1):
-            if seen0[i] is not None and seen1[i] is not None:
-                g = float(wrap_line_angle(seen1[i].angle_rad - seen0[i].angle_rad)) / _WRIST_PROBE_RAD
-                gains[i] = g if abs(g) > 0.1 else None
-        ks = [0, 0]
-        for i in (0, 1):
-            if gains[i] is not None:
-                d = [float(wrap_line_angle(seen0[i].angle_rad + turn(i, seen0[i], k) - e)) / gains[i]
-                     for k, e in enumerate(blobs[i].edge_angles_rad)]
-                ks[i] = int(np.argmin(np.abs(d)))
-        used = [i for i in (0, 1) if gains[i] is not None]
-        # a steep edge from A (within 30 deg of the image's vertical) runs into the box's vertical edge
-        # below it (measured: errors of 10-35 deg there): where the other image's edge is not steep, that
-        # image decides alone
-        flat = [i for i in used if abs(blobs[i].edge_angles_rad[ks[i]]) < _STEEP_EDGE_RAD]
-        used = flat or used
-        if not used:
-            return False
-        edges = [float(blobs[i].edge_angles_rad[ks[i]]) for i in (0, 1)]
-        # inverse-variance weights: an edge L px long in a binary image has its angle to about 1 / L [rad],
-        # which is 1 / (L |g|) of wrist turn where that image's LED line turns g times as fast as the wrist
-        weight = [(edge_length(blobs[i], ks[i]) * gains[i]) ** 2 if i in used else 0.0 for i in (0, 1)]
-
-        def error() -> float | None:
-            es = [(weight[i], float(wrap_line_angle(d.angle_rad + turn(i, d, ks[i]) - edges[i])) / gains[i])
-                  for i, d in enumerate(self.leds_seen()) if d is not None and i in used]
-            return sum(w * e for w, e in es) / sum(w for w, _ in es) if es else None
-
-        return self.servo_wrist(q, error, tol_rad=math.radians(tol_deg)) <= math.radians(2.0)
-
-    def try_align(self, q: FloatArray, blobs: tuple[BlockBlob, BlockBlob], turn: Any = None) -> bool:
-        """`align_wrist`, or, where no image shows the LED line near the edge's slope, the wrist as it was
-        (the block is then placed with that yaw error, which the report shows)."""
-        yaw = self.cell.gripper_yaw_rad
-        try:
-            self.align_wrist(q, blobs, turn)
-            return True
-        except TaskFailed:
-            self.cell.gripper_yaw_rad = yaw
-            self.aligned_failures += 1
-            return False
+        s0 = spread()
+        self.cell.gripper_yaw_rad = w0 + _QUARTER
+        if spread() <= s0:
+            self.cell.gripper_yaw_rad = w0
+            self.measure(q)
 
     # --------------------------------------------------------------- place (pixels, motor counts)
     def look_pair(self, tower: tuple[BlockBlob, BlockBlob], block_rows: list[int], held_uv: FloatArray) -> Look:
         """Render windows round the tower and the held block in both images; find both blobs."""
-        held, top, gaps = [], [], []
+        held, top, gaps, held_top = [], [], [], []
         for i in (0, 1):
             g = held_uv[i]
             box = union_bbox(tower[i].bbox_px, (int(g[0]) - 20, int(g[1]) - 20, int(g[0]) + 20, int(g[1]) + 20))
@@ -244,14 +307,17 @@ class TowerTask:
             if h is t:  # one blob: the held block's image touches the tower's
                 held.append(h)
                 top.append(t)
+                held_top.append(h)
                 gaps.append(-1)
                 continue
-            tops = find_blocks(img, offset_uv_px=off, top_rows=block_rows[i])
-            tt = min(tops, key=lambda b: abs(b.bbox_px[1] - t.bbox_px[1]) + abs(b.centre_uv_px[0] - t.centre_uv_px[0]))
+            # the same top rows of both (the blocks are alike and turned alike: their hulls' biases cancel)
+            rows = max(3, round(_CENTRE_ROWS * block_rows[i]))
+            tops = {b.bbox_px: b for b in find_blocks(img, offset_uv_px=off, top_rows=rows)}
             held.append(h)
-            top.append(tt)
+            top.append(tops.get(t.bbox_px, t))
+            held_top.append(tops.get(h.bbox_px, h))
             gaps.append(t.bbox_px[1] - h.bbox_px[3] - 1)
-        return Look((held[0], held[1]), (top[0], top[1]), (gaps[0], gaps[1]))
+        return Look((held[0], held[1]), (top[0], top[1]), (gaps[0], gaps[1]), (held_top[0], held_top[1]))
 
     def held_guess(self, fallback: FloatArray) -> FloatArray:
         """Where the held block's blob should be in each image (2, 2) [px]: at its offset from the LEDs as
@@ -280,12 +346,10 @@ class TowerTask:
         return [d if d.visible else None for d in obs.detections]
 
     def sweep(self, q: FloatArray, tower: tuple[BlockBlob, BlockBlob], block_rows: list[int],
-              held_uv: FloatArray) -> tuple[FloatArray, Sweep]:
-        """Move the column (only) up and down over the tower at a fixed wrist; returns the lowest motor counts
-        where the held block's blob is still apart from the tower's in both images, and what was seen."""
-        looks: list[Look] = []
-        leds: list[list[LedDetection | None]] = []
-
+              held_uv: FloatArray) -> tuple[FloatArray, Look]:
+        """Move the column (only) over the tower: up until the held block's blob is apart from the tower's in
+        both images, then down to the lowest height where they still are; returns its motor counts and what
+        was seen there."""
         def at(qq: FloatArray) -> Look:
             self.measure(qq)  # the move, and the LEDs
             look = self.look_pair(tower, block_rows, self.held_guess(held_uv))
@@ -301,119 +365,50 @@ class TowerTask:
             qq[0] += _SWEEP_STEP_M
             look = at(qq)
         else:
-            raise TaskFailed("the held block's blob does not come apart from the tower's")
-        q_start = qq.copy()
-        looks.append(look)
-        leds.append(self.leds_seen())
-        for _ in range(_SWEEP_STEPS):  # up ...
-            qq[0] += _SWEEP_STEP_M
-            looks.append(at(qq))
-            leds.append(self.leds_seen())
-        q_low = q_start.copy()
-        qq = q_start.copy()
-        held_uv[:] = [b.centre_uv_px for b in looks[0].held]
-        for _ in range(4 * _SWEEP_STEPS):  # ... and down until the two blobs are about to touch
+            raise TaskFailed("the held block's blob does not come apart from the tower's", "blobs_not_apart")
+        q_low, low = qq.copy(), look
+        for _ in range(4 * _SWEEP_STEPS):  # down until the two blobs are about to touch
             qq[0] -= _SWEEP_STEP_M
             look = at(qq)
             if not look.apart:
                 break
-            looks.append(look)
-            leds.append(self.leds_seen())
-            q_low = qq.copy()
+            q_low, low = qq.copy(), look
         self.move(q_low)
-        return q_low, Sweep(looks, leds)
-
-    def led_turn(self, q: FloatArray, blobs: tuple[BlockBlob, BlockBlob]) -> Any:
-        """The column (only) up `_SWEEP_STEPS` steps and back: the LED line's vanishing point in each image,
-        and from it ``turn(i, detection, k)``: how much the LED line's image turns from where it is to the
-        middle of the block's edge k in image i [rad] (for `align_wrist`)."""
-        leds = []
-        qq = q.copy()
-        for _ in range(_SWEEP_STEPS // 2 + 1):
-            self.measure(qq)
-            leds.append(self.leds_seen())
-            qq[0] += _SWEEP_STEP_M
-        self.move(q)
-        vps = [Sweep([], leds).vanishing_point(i) for i in (0, 1)]
-
-        def turn(i: int, d: LedDetection, k: int) -> float:
-            return 0.0 if vps[i] is None else line_turn(vps[i], d.uv_px, edge_middle(blobs[i], k))
-
-        return turn
-
-    def servo_wrist(self, q: FloatArray, error: Any, tol_rad: float = math.radians(0.15),
-                    max_steps: int = 12) -> float:
-        """Secant iteration on the wrist until ``error()`` [rad] (None where unmeasurable) is 0.
-
-        Leaves the wrist at the best angle tried; returns its |error| [rad] (inf where none was measurable)."""
-        cell = self.cell
-        w0 = cell.gripper_yaw_rad
-        self.measure(q)
-        e0 = error()
-        if e0 is None:
-            return math.inf
-        if abs(e0) < tol_rad:
-            return abs(e0)
-        w1 = w0 - math.copysign(min(0.1, abs(e0)), e0)
-        best = (abs(e0), w0)
-        for _ in range(max_steps):
-            for _ in range(4):
-                cell.gripper_yaw_rad = w1
-                self.measure(q)
-                e1 = error()
-                if e1 is not None:
-                    break
-                w1 = 0.5 * (w0 + w1)  # not measurable there: back off towards the last good angle
-            else:
-                break
-            best = min(best, (abs(e1), w1))
-            if abs(e1) < tol_rad:
-                return abs(e1)
-            slope = (e1 - e0) / (w1 - w0) if w1 != w0 else 1.0
-            if not math.isfinite(slope) or abs(slope) < 0.05:
-                slope = 1.0
-            w0, e0, w1 = w1, e1, w1 + float(np.clip(-e1 / slope, -0.6, 0.6))
-        cell.gripper_yaw_rad = best[1]
-        self.measure(q)
-        return best[0]
+        return q_low, low
 
     def place(self, tower: tuple[BlockBlob, BlockBlob], block_rows: list[int], hover_px: float,
               centre_tol_px: float, touch: Any) -> None:
         """Put the held block on the tower (module docstring, step 3) and release it."""
-        q, _ = self.goto(visual_target(tower, hover_px))
-        # 1. turn the wrist: the LED line parallel to the tower's top edge in one image
-        self.rough_align(q, tower)
-        # 2. the column up and down: the lowest height where the held block's blob is apart from the
-        #    tower's, and how the LED line's image turns with height (perspective)
+        q = self.goto_above(tower, hover_px)
+        # 1. the wrist to the tower's top edges' heading (the held block turns with it: it was picked at its own)
+        self.align_wrist(q, tower)
+        # 2. the column down to the lowest height where the held block's blob is apart from the tower's
         self._held_off = np.array([[0.0, 15.0], [0.0, 15.0]])  # the block hangs below the LEDs
         self._held_first = [True, True]
         held_uv = self.held_guess(np.stack([b.centre_uv_px for b in tower]) - np.array([0.0, 30.0]))
-        q, sw = self.sweep(q, tower, block_rows, held_uv)
-        # 3. the wrist again, each image's LED line carried down to the tower's top face: it turns towards the
-        #    vanishing point of its direction, which the sweep measured
-        top = tower  # seen with the arm parked (`build_tower`): nothing over it, its edges sub-pixel
-        vps = [sw.vanishing_point(i) for i in (0, 1)]
-
-        def turn(i: int, d: LedDetection, k: int) -> float:  # from the LEDs to the middle of edge k
-            return 0.0 if vps[i] is None else line_turn(vps[i], d.uv_px, edge_middle(top[i], k))
-
-        self.try_align(q, top, turn)
-        # 4. centre the held block's blob on the image of the tower's vertical (`VerticalField`) in both
+        q, low = self.sweep(q, tower, block_rows, held_uv)
+        # 3. centre the held block's blob on the image of the tower's vertical (`VerticalField`) in both
         #    images: a visual servo on the blobs, each correction turned into motor counts by the network's
         #    Jacobian; the column is not moved, so the held block stays above where it is centred
         field = self.tn.vertical
-        held_uv = np.stack([b.centre_uv_px for b in sw.looks[-1].held])
+        held_uv = np.stack([b.centre_uv_px for b in low.held])
         corrections = 0
         q = q.copy()
-        for _ in range(_CENTRE_STEPS + 4):
+        seen: list[FloatArray] = []  # du at the present motor counts
+        for _ in range(_CENTRE_STEPS * _CENTRE_CONFIRM + 4):
             self.measure(q)
             look = self.look_pair(tower, block_rows, self.held_guess(held_uv))
             if not look.apart:  # the arm's repeatability brought it too near: up a little
                 q[0] += 0.5 * _SWEEP_STEP_M
+                seen = []
                 continue
             held_uv = np.stack([b.centre_uv_px for b in look.held])
-            du = np.array([field[i].u_at(look.top[i].centre_uv_px, held_uv[i][1]) - held_uv[i][0] for i in (0, 1)])
+            seen.append(np.array([field[i].u_at(look.top[i].centre_uv_px, look.held_top[i].centre_uv_px[1])
+                                  - look.held_top[i].centre_uv_px[0] for i in (0, 1)]))
             self.log("centre", None)
+            du = np.mean(seen, axis=0)
+            if np.abs(du).max() < centre_tol_px and len(seen) < _CENTRE_CONFIRM:
+                continue  # within the tolerance once: look again from here (the arm lands a little apart each time)
             if np.abs(du).max() < centre_tol_px or corrections == _CENTRE_STEPS:
                 break
             # a step no larger than the hover leaves (a blob taken for another would throw the arm)
@@ -424,9 +419,10 @@ class TowerTask:
             except GeometryError:
                 break
             q = q_next
+            seen = []
             corrections += 1
         self.cycles.append(corrections)
-        # 5. down by the column until the blocks touch, and let go
+        # 4. down by the column until the blocks touch, and let go
         q = self.descend_until(q, touch)
         self.scene.release()
         q[0] += 0.1
@@ -441,27 +437,6 @@ class TowerTask:
         _, i = tree.query(np.asarray(q) / scale)
         return np.asarray(self.net.node_J[int(i)])
 
-    def rough_align(self, q: FloatArray, tower: tuple[BlockBlob, BlockBlob]) -> bool:
-        """Wrist servo, LED line against the tower's top edge in one image (the one where the LEDs lie farther
-        apart, the other where they do not show), no perspective correction: the start for `place`."""
-        self.measure(q)
-        seen = self.leds_seen()
-        order = sorted((i for i in (0, 1) if seen[i] is not None),
-                       key=lambda i: -float(np.linalg.norm(np.diff(seen[i].spots_uv_px, axis=0))))
-        order += [i for i in (0, 1) if i not in order]
-        edges: list[float | None] = [None, None]
-
-        def error() -> float | None:
-            s = self.leds_seen()
-            for i in order:
-                if s[i] is not None:
-                    if edges[i] is None:
-                        edges[i] = tower[i].edge_nearest(float(s[i].angle_rad))
-                    return float(wrap_line_angle(s[i].angle_rad - edges[i]))
-            return None
-
-        return self.servo_wrist(q, error, tol_rad=math.radians(1.0)) < math.radians(10.0)
-
     def descend_until(self, q: FloatArray, touching: Any, max_m: float = 0.3, step_m: float = 0.0005) -> FloatArray:
         """Lower the column `step_m` at a time until `touching()`; returns the motor counts reached."""
         q = q.copy()
@@ -472,7 +447,7 @@ class TowerTask:
             if q[0] < self.cell.geometry.column_limits_m[0]:
                 break
             self.move(q)
-        raise TaskFailed("no contact while going down")
+        raise TaskFailed("no contact while going down", "no_contact")
 
     def log(self, what: str, target: FloatArray | None) -> None:
         """Hand the stage `what` (and the visual target [px], if any) to the recorder, if there is one."""
