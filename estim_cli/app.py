@@ -43,7 +43,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run one command. A user error prints one line ``estim: error: ...`` (the library's own
     message) and returns 2; Ctrl-C returns 130 and SIGTERM exits 143, both leaving no output
     half-written. argparse's own errors exit 2 through `SystemExit`."""
-    args = build_parser().parse_args(argv)
+    try:  # building the parser imports every command module: a Ctrl-C there is a clean exit too
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt:
+        _quiet_after_interrupt()
+        print("estim: interrupted", file=sys.stderr)
+        return 130
     try:
         with sigterm_raises(), contextlib.ExitStack() as stack:
             check_common_args(args)
@@ -55,9 +60,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"estim: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        _quiet_after_interrupt()
         print("estim: interrupted; no output was left half-written", file=sys.stderr)
         return 130
     except OSError as exc:  # a disk full, a file vanished: the user's to fix, not a traceback
         where = f": {exc.filename}" if exc.filename else ""
         print(f"estim: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return 2
+
+
+def _quiet_after_interrupt() -> None:
+    """After a Ctrl-C the process only cleans up and exits: objects cut off halfway through their
+    construction (a pybullet client interrupted while connecting) may fail in their destructors,
+    and Python would print each as "Exception ignored in ...", a traceback after the one line."""
+    sys.unraisablehook = lambda unraisable: None

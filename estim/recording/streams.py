@@ -14,6 +14,7 @@ global recording, which estim never creates, and silently does nothing.
 from __future__ import annotations
 
 import contextlib
+import errno
 import logging
 import os
 import socket
@@ -208,12 +209,43 @@ def open_outputs(
             raise EstimError(f"cannot open the Rerun viewer: {error}")
     sinks: list[rr.FileSink | rr.GrpcSink] = []
     if tmp is not None:
+        try:
+            _probe_room(tmp, out)
+        except BaseException as exc:
+            stack.__exit__(type(exc), exc, exc.__traceback__)   # removes the temporary file, publishes nothing
+            raise
         sinks.append(rr.FileSink(tmp))
     if url is not None:
         sinks.append(rr.GrpcSink(url))
-    rec.set_sinks(*sinks, default_blueprint=blueprint)
+    # the blueprint is sent once the sinks are set, not with them: a file writer that fails while
+    # `set_sinks` writes (a file-size limit, a full disk) leaves `set_sinks` waiting for it for ever
+    rec.set_sinks(*sinks)
+    if blueprint is not None:
+        rec.send_blueprint(blueprint, make_active=False, make_default=True)
     _OUTPUTS[rec] = _Outputs(stack, out, tmp, url, error)
     return out
+
+
+PROBE_BYTES = 16 * 1024   # more than the header Rerun writes while its sinks are set (about 1.2 KiB)
+
+
+def _probe_room(tmp: Path, out: Path) -> None:
+    """Write and drop `PROBE_BYTES` in the temporary file: a file-size limit (``ulimit -f``) or a
+    full disk below that shows here, as a `DatasetError`. Rerun's file writer meets it otherwise
+    while `set_sinks` writes the header, and its thread then dies with `set_sinks` waiting for it
+    for ever (a limit met later ends the writer with an error that `finish` reports)."""
+    try:
+        with open(tmp, "r+b") as fh:
+            try:
+                fh.write(bytes(PROBE_BYTES))
+                fh.flush()
+            finally:
+                fh.seek(0)
+                fh.truncate()
+    except OSError as exc:
+        why = "the file is larger than this process may write (ulimit -f?)" if exc.errno == errno.EFBIG \
+            else exc.strerror or str(exc)
+        raise DatasetError(f"cannot write the recording {out}: {why}; nothing was written") from None
 
 
 def verify_rrd(path: str | Path) -> None:

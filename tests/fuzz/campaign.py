@@ -314,6 +314,7 @@ def run_attacks(attacks: list[Attack], jobs: int = 2, progress: bool = True,
 
 
 def _cleanup(folder: Path) -> None:
+    undo_unwritable(folder)
     for p in [folder, *folder.rglob("*")]:
         with contextlib.suppress(OSError):
             if p.is_dir() and not p.is_symlink():
@@ -378,6 +379,13 @@ def fixtures() -> dict[str, Any]:
                uv=uv, pts=pts, model=model, track=estim.PixelTrack(t, uv), points=estim.PointTrack(t, pts),
                plane=estim.Plane.x_equals(1.0))
     return FIX
+
+
+def remove_fixtures() -> None:
+    """Remove the fixture files' folder (`fixture_files`), made once per run."""
+    folder = FIX.pop("files", None)
+    if folder is not None:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def truth_at(t_s: float) -> np.ndarray:
@@ -468,7 +476,10 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(a.id for a in attacks))
         print(f"{len(attacks)} attacks", file=sys.stderr)
         return 0
-    results = run_attacks(attacks, jobs=args.jobs, timeout_scale=args.timeout_scale)
+    try:
+        results = run_attacks(attacks, jobs=args.jobs, timeout_scale=args.timeout_scale)
+    finally:
+        remove_fixtures()
     report = summarise(results)
     print(f"{report['attacks']} attacks: {report['well']} handled well, {report['bad']} bad "
           f"({100 * (report['well_fraction'] or 0):.2f} % well)")
@@ -1739,6 +1750,32 @@ def _path_attacks() -> list[tuple[str, Callable[[Ctx, str, Callable[[Path], Any]
 
 
 NOBODY = 65534
+IMMUTABLE_MARK = ".campaign-immutable"
+
+
+def make_unwritable(folder: Path) -> bool:
+    """Make `folder` unwritable even for root: ``chattr +i`` where the file system allows it (True),
+    else mode 0555 (False: the attack must then drop root with `as_nobody`)."""
+    import subprocess
+    os.chmod(folder, 0o555)
+    try:
+        done = subprocess.run(["chattr", "+i", str(folder)], check=False, capture_output=True,
+                              timeout=5).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        done = False
+    if done:
+        with open(folder.parent / IMMUTABLE_MARK, "a", encoding="utf-8") as fh:
+            fh.write(str(folder) + "\n")
+    return done
+
+
+def undo_unwritable(scratch: Path) -> None:
+    import subprocess
+    mark = scratch / IMMUTABLE_MARK
+    if mark.is_file():
+        for line in mark.read_text(encoding="utf-8").splitlines():
+            with contextlib.suppress(OSError, subprocess.SubprocessError):
+                subprocess.run(["chattr", "-i", line], check=False, capture_output=True, timeout=5)
 
 
 def as_nobody() -> None:
@@ -1898,6 +1935,7 @@ def _write_attack(writer: str, case: str) -> Callable[[Ctx], Verdict]:
         d = ctx.dir
         target = d / name
         ow = False
+        immutable = False
         expect = "refuse"
         allowed: set[str] = set()
         if case == "new":
@@ -1919,7 +1957,7 @@ def _write_attack(writer: str, case: str) -> Callable[[Ctx], Verdict]:
         elif case == "unwritable-folder":
             sub = d / "ro"
             sub.mkdir()
-            os.chmod(sub, 0o555)
+            immutable = make_unwritable(sub)
             target = sub / name
         elif case in ("file-size-limit", "file-size-limit-overwrite"):
             if case.endswith("overwrite"):
@@ -1941,7 +1979,7 @@ def _write_attack(writer: str, case: str) -> Callable[[Ctx], Verdict]:
         elif case == "name-is-dot":
             target = d / "."
         before = snapshot(d)
-        if case == "unwritable-folder":
+        if case == "unwritable-folder" and not immutable:
             as_nobody()
         limited = case.startswith("file-size-limit")
         if limited:
@@ -1978,7 +2016,13 @@ def write_attacks() -> None:
 
 # ---------------------------------------------------------------------- the command line
 OUTPUT_FLAGS = ("--out", "--json", "--rrd", "--csv", "--png", "--out-dir")
-SLOW_COMMANDS = {"jacnet tower": 60.0, "flights table-tennis": 60.0, "bench bounce": 30.0}
+# Commands whose valid run takes seconds even in their quick form get a deadline of a few times that
+# (a run that takes longer is a hang); of the slowest only the attacks that must be refused (and one
+# valid run) are made.
+COMMAND_DEADLINES = {"jacnet tower": 90.0, "jacnet learn": 30.0, "bench bounce": 30.0, "flights evaluate": 20.0,
+                     "compare": 20.0, "design rig": 20.0}
+SLOW_COMMANDS = {"jacnet tower"}
+LONG_FLAGS = {"--ablations"}    # a valid run with it is the five benchmarks, a minute
 
 
 def _tt_points(path: Path, n_shots: int) -> None:
@@ -1998,11 +2042,31 @@ def _tt_points(path: Path, n_shots: int) -> None:
     path.write_text("\n".join(out) + "\n", encoding="utf-8")
 
 
+def _tt_small(folder: Path, n_shots: int) -> None:
+    """The bundled table-tennis data folder cut to its first `n_shots` shots (the benchmark in seconds)."""
+    import csv
+    src = ROOT / "datasets" / "table_tennis_125hz"
+    folder.mkdir()
+    with open(src / "shot_index.csv", encoding="utf-8") as fh:
+        keep = {r[0] for r in list(csv.reader(fh))[1: n_shots + 1]}
+    for name in ("shot_index.csv", "trajectories.csv", "crossing_errors.csv", "latency.csv"):
+        with open(src / name, encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+        with open(folder / name, "w", encoding="utf-8", newline="") as fh:
+            w = csv.writer(fh, lineterminator="\n")
+            w.writerow(rows[0])
+            w.writerows(r for r in rows[1:] if r[0] in keep)
+    for name in ("paired_bootstrap_ci.csv", "table_corners.csv", "LICENSE", "README.md", "SOURCE_README.md"):
+        shutil.copy(src / name, folder / name)
+
+
 def cli_bases() -> dict[str, list[str]]:
     """A valid, fast command line of every command (outputs in the scratch folder)."""
     F = fixture_files()
     if not (F / "tt.csv").exists():
         _tt_points(F / "tt.csv", 24)
+    if not (F / "tt-small").exists():
+        _tt_small(F / "tt-small", 60)
     return {
         "scenarios": ["scenarios"],
         "estimators": ["estimators"],
@@ -2027,7 +2091,8 @@ def cli_bases() -> dict[str, list[str]]:
         "jacnet learn": ["jacnet", "learn", "--positionings", "5", "--quiet", "--json", "jl.json"],
         "sweep": ["sweep", "tennis", "--vary", "sigma_px=0.5,1", "--throws", "1", "--analytic", "--quiet", "--csv",
                   "s.csv"],
-        "flights table-tennis": ["flights", "table-tennis", "--backend", "lm", "--quiet", "--json", "f.json"],
+        "flights table-tennis": ["flights", "table-tennis", "--backend", "lm", "--data", str(F / "tt-small"),
+                                 "--quiet", "--json", "f.json"],
         "flights evaluate": ["flights", "evaluate", str(F / "tt.csv"), "--folds", "2", "--backend", "lm", "--quiet",
                              "--json", "fe.json"],
         "flights learn": ["flights", "learn", str(F / "tt.csv"), "--out", "pl.json", "--quiet"],
@@ -2055,7 +2120,7 @@ def cli_options() -> dict[str, list[tuple[str, Any]]]:
     return out
 
 
-def _scratch(d: Path) -> None:
+def _scratch(d: Path) -> bool:
     """What a user's folder holds: files the commands must never change without --force."""
     (d / "afile").write_bytes(PRECIOUS)
     (d / "adir").mkdir()
@@ -2067,8 +2132,9 @@ def _scratch(d: Path) -> None:
         (d / f"old.{ext}").write_bytes(PRECIOUS)
     (d / "trunc.npz").write_bytes(LUND.read_bytes()[:5000])
     (d / "ro").mkdir()
-    os.chmod(d / "ro", 0o555)
+    immutable = make_unwritable(d / "ro")
     os.mkfifo(d / "pipe.csv")
+    return immutable
 
 
 def _suffix(flag: str, base: list[str]) -> str:
@@ -2131,6 +2197,9 @@ def _values_for(cmd: str, flag: str, action: Any, base: list[str]) -> list[tuple
                   for lab, v, e in INT_VALUES]
     elif action.type is float:
         values = FLOAT_VALUES
+    elif flag == "--out-dir":
+        values = [("missing-folder", "nodir/x", "either"), ("folder", "adir", "either"), ("a-file", "afile", "refuse"),
+                  ("empty", "", "refuse"), ("unwritable-folder", "ro/x", "refuse")]
     elif action.type is Path and flag in OUTPUT_FLAGS:
         ext = _suffix(flag, base)
         values = [("missing-folder", f"nodir/x{ext}", "refuse"), ("folder", "adir", "refuse"),
@@ -2254,8 +2323,9 @@ def cli_verdict(d: Path, argv: list[str], expect: str, before: dict[str, Any],
         return bad("cli-output", f"estim {shown}: status {rc}; stderr {err.strip()[-300:]!r}")
     allowed = {str(Path(n)) for n in outputs_of(argv)}
     allowed |= {k for k in after for n in allowed if k.startswith(n + "/")}
-    if "--force" not in argv:
-        allowed = {k for k in allowed if k not in before or k.startswith(tuple(n + "/" for n in allowed))}
+    allowed |= {str(p) for n in list(allowed) for p in Path(n).parents if str(p) != "." and str(p) not in before}
+    if "--force" not in argv:      # then a file the user had may not change, in an output folder neither
+        allowed = {k for k in allowed if k not in before or before[k] == "<dir>"}
     changes = _changes(before, after, allowed)
     if changes:
         return bad("data-loss", f"estim {shown}: status 0, but {', '.join(changes)[:300]}")
@@ -2273,9 +2343,9 @@ def cli_verdict(d: Path, argv: list[str], expect: str, before: dict[str, Any],
 def _cli_attack(argv: list[str], expect: str, drop_root: bool = False,
                 extra_check: Callable[[Path, str], None] | None = None) -> Callable[[Ctx], Verdict]:
     def run(ctx: Ctx) -> Verdict:
-        _scratch(ctx.dir)
+        immutable = _scratch(ctx.dir)
         before = snapshot(ctx.dir)
-        rc, out, err, exc = run_cli(argv, drop_root=drop_root)
+        rc, out, err, exc = run_cli(argv, drop_root=drop_root and not immutable)
         return cli_verdict(ctx.dir, argv, expect, before, rc, out, err, exc, extra_check)
     return run
 
@@ -2301,7 +2371,7 @@ def cli_attacks() -> None:
     bases = cli_bases()
     options = cli_options()
     for cmd, base in bases.items():
-        timeout = SLOW_COMMANDS.get(cmd, TIMEOUT_S)
+        timeout = COMMAND_DEADLINES.get(cmd, TIMEOUT_S)
         heavy = cmd in SLOW_COMMANDS
         add(f"cli/{cmd}/valid", _cli_attack(base, "either",
                                             extra_check=_track_json_check(False) if cmd == "track" else None),
@@ -2312,11 +2382,14 @@ def cli_attacks() -> None:
             if flag in ("--force", "--quiet", "--spawn", "--render", "--images", "--render-once"):
                 continue                 # --render renders with pybullet (minutes); --spawn opens a viewer
             for label, args, expect in _values_for(cmd, flag, action, base):
+                if heavy and expect != "refuse":
+                    continue
                 argv = _with(base, cmd, flag, args, action)
                 drop = label == "unwritable-folder"
+                long_run = flag in LONG_FLAGS and expect != "refuse"
                 add(f"cli/{cmd}/{flag.lstrip('-')}={label}", _cli_attack(argv, expect, drop_root=drop),
-                    timeout_s=timeout, heavy=heavy)
-        if any(f in base for f in OUTPUT_FLAGS):
+                    timeout_s=max(timeout, 90.0) if long_run else timeout, heavy=heavy or long_run)
+        if any(f in base for f in OUTPUT_FLAGS) and not heavy:
             flag = next(f for f in base if f in OUTPUT_FLAGS)
             ext = _suffix(flag, base)
             argv = _with(base, cmd, flag, [flag, f"old{ext}"], dict(options[cmd])[flag])
@@ -2328,6 +2401,16 @@ def cli_attacks() -> None:
                                 ("help", ["--help"], "either"), ("dataset-alone", ["dataset"], "refuse"),
                                 ("track-nothing", ["track"], "refuse")]:
         add(f"cli/estim/{label}", _cli_attack(argv, expect))
+    # an output folder that already holds the outputs: nothing the user had may change without --force
+    def demo_into_full_folder(ctx: Ctx) -> Verdict:
+        _scratch(ctx.dir)
+        (ctx.dir / "adir" / "catch.json").write_bytes(PRECIOUS)
+        (ctx.dir / "adir" / "catch.rrd").write_bytes(PRECIOUS)
+        before = snapshot(ctx.dir)
+        argv = ["demo", "--out-dir", "adir", "--quiet"]
+        rc, out, err, exc = run_cli(argv)
+        return cli_verdict(ctx.dir, argv, "either", before, rc, out, err, exc)
+    add("cli/demo/out-dir=holds-the-outputs", demo_into_full_folder)
     # the new features end to end
     F = fixture_files()
     add("cli/track/time-offsets=estimate+isam2",
@@ -2377,6 +2460,9 @@ def _signal_attack(argv: list[str], sig: int, when: str, old: str | None) -> Cal
     0.3 s after the start ("early", still importing). With `old`, that output existed and --force
     is given: it must stay whole (the old bytes, or the whole new file)."""
     status = {signal.SIGINT: 130, signal.SIGTERM: 143}[sig]
+    # Exiting by the signal itself is the same status to a shell (128 + n): CPython does so after a
+    # Ctrl-C that landed in code it ran through PyRun_String (pybind11 modules), even once caught.
+    died_of = -int(sig)
 
     def run(ctx: Ctx) -> Verdict:
         d = ctx.dir
@@ -2405,6 +2491,8 @@ def _signal_attack(argv: list[str], sig: int, when: str, old: str | None) -> Cal
             return bad("cli-output", f"{shown}: a traceback: {err.strip().splitlines()[-1][:200]}")
         if _temporaries(d):
             return bad("data-loss", f"{shown}: temporaries left: {_temporaries(d)}")
+        if proc.returncode == died_of:
+            proc.returncode = status
         if proc.returncode not in (status, 0):
             return bad("cli-output", f"{shown}: status {proc.returncode}; {err.strip()[-200:]!r}")
         if old is not None:
