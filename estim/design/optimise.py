@@ -300,11 +300,17 @@ def design_rig(
     x0 = search.parameters_of(reference) if ref is not None and ref.feasible else None
     starts = []
     with tqdm(total=n_starts * maxiter, desc="design", unit="gen", disable=not progress) as bar:
+
+        def generation_done(*_: object, **__: object) -> None:
+            # Returns None on purpose: a callback returning True stops differential_evolution,
+            # and tqdm's update returns True whenever it redraws.
+            bar.update(1)
+
         for i, child in enumerate(np.random.SeedSequence(seed).spawn(n_starts)):
             res = differential_evolution(search.penalised, search.bounds, maxiter=maxiter, popsize=popsize, tol=1e-8,
                                          rng=np.random.default_rng(child), polish=False, vectorized=True,
                                          updating="deferred", init="latinhypercube", x0=x0,
-                                         callback=lambda *_, **__: bar.update(1))
+                                         callback=generation_done)
             bar.update((i + 1) * maxiter - bar.n)               # a start that converged early
             starts.append((float(res.fun), np.asarray(res.x)))
     best_f, best_x = min(starts, key=lambda s: s[0])

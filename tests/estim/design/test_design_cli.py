@@ -96,3 +96,23 @@ def test_catch_takes_a_rig_file(tmp_path, capsys):
     assert caught == {"designed": True, "away": False}
     assert main(["catch", "--rig", str(tmp_path / "missing.toml"), "--analytic"]) == 2
     assert "missing.toml" in capsys.readouterr().err
+
+
+def test_the_progress_bar_changes_no_design(tmp_path, monkeypatch, capsys):
+    """The same design with and without --quiet (a progress callback must never stop the search): the
+    bar redraws at every generation here, and tqdm's update returns True when it redraws."""
+    import functools
+
+    from tqdm import tqdm
+
+    import estim.design.optimise as optimise
+
+    monkeypatch.setattr(optimise, "tqdm", functools.partial(tqdm, mininterval=0.0, miniters=1))
+    monkeypatch.chdir(tmp_path)
+    for name, extra in (("quiet", ["--quiet"]), ("loud", [])):
+        assert main(["design", "rig", "--scenario", "lund2002", "--objective", "final", "--sigma-px", "0.5",
+                     "--maxiter", "30", "--starts", "1", "--json",
+                     f"{name}.json", *extra]) == 0
+    capsys.readouterr()
+    quiet, loud = (json.loads((tmp_path / f"{n}.json").read_text()) for n in ("quiet", "loud"))
+    assert quiet["cameras"] == loud["cameras"]
