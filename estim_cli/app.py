@@ -63,6 +63,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         _quiet_after_interrupt()
         print("estim: interrupted; no output was left half-written", file=sys.stderr)
         return 130
+    except SystemExit as exc:
+        if exc.code == 143:  # SIGTERM (`sigterm_raises`): the same clean-up as a Ctrl-C
+            _quiet_after_interrupt()
+        raise
     except OSError as exc:  # a disk full, a file vanished: the user's to fix, not a traceback
         where = f": {exc.filename}" if exc.filename else ""
         print(f"estim: error: {exc.strerror or exc}{where}", file=sys.stderr)
@@ -70,7 +74,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _quiet_after_interrupt() -> None:
-    """After a Ctrl-C the process only cleans up and exits: objects cut off halfway through their
-    construction (a pybullet client interrupted while connecting) may fail in their destructors,
-    and Python would print each as "Exception ignored in ...", a traceback after the one line."""
+    """After a Ctrl-C or SIGTERM the process only cleans up and exits: objects cut off halfway (a
+    pybullet client interrupted while connecting, a zip member interrupted while it was closed) may
+    fail in their destructors, and Python would print each as "Exception ignored in ...", a
+    traceback after the one line."""
     sys.unraisablehook = lambda unraisable: None

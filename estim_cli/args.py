@@ -116,8 +116,6 @@ def check_common_args(args: argparse.Namespace) -> None:
     in seconds, not after a long import."""
     from estim.io.dataset import MAX_THROWS
 
-    check_numbers(args)
-    check_executor_args(args)
     if getattr(args, "throws", None) is not None:
         as_int(args.throws, "--throws", min=1, max=MAX_THROWS)
     if getattr(args, "seed", None) is not None:
@@ -128,3 +126,5 @@ def check_common_args(args: argparse.Namespace) -> None:
         value = getattr(args, name, None)
         if value is not None and any(not part.strip() for part in value.split(",")):
             raise EstimError(f"--{name} must be one or more comma-separated names, got {value!r}")
+    check_numbers(args)          # after the checks above, which name their own limits
+    check_executor_args(args)

@@ -62,15 +62,19 @@ def write_npz(path: str | Path, arrays: dict[str, np.ndarray], metadata: dict[st
     except (TypeError, ValueError) as exc:
         raise DatasetError(f"the metadata of a {what} must be JSON without NaN/inf: {exc}") from None
     members[METADATA_MEMBER] = np.frombuffer(meta_bytes, dtype=np.uint8)
-    with atomic_output(path, overwrite=overwrite, what=what) as tmp:
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as zf:
-            for key in sorted(members):
-                info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_DATE)
-                info.compress_type = zipfile.ZIP_DEFLATED
-                info.external_attr = 0o644 << 16
-                buf = io.BytesIO()
-                np.lib.format.write_array(buf, members[key], allow_pickle=False)
-                zf.writestr(info, buf.getvalue())
+    with atomic_output(path, overwrite=overwrite, what=what) as tmp, open(tmp, "wb") as fh:
+        # Closed by hand only when every member is written: a Ctrl-C or SIGTERM that lands inside a
+        # member's write leaves the zip with an open writing handle, and closing it then raises a
+        # ValueError in place of the interrupt (the unfinished file is removed by `atomic_output`).
+        zf = zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6)
+        for key in sorted(members):
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_DATE)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            buf = io.BytesIO()
+            np.lib.format.write_array(buf, members[key], allow_pickle=False)
+            zf.writestr(info, buf.getvalue())
+        zf.close()
     return path
 
 

@@ -1249,7 +1249,12 @@ def _clock_attack(label: str, offsets: Any, method: str, expect: str, delta: flo
             return judge(call, "refuse")
         check = _offset_check(delta, 0.003 if label == "estimate" else 1e-9)
         if expect == "either" and delta is None:
-            check = near_truth(0.2)     # one clock assumed: off by the 12 ms, so only roughly right
+            rough = near_truth(0.2)     # one clock assumed: off by the 12 ms, so only roughly right
+
+            def check(est: Any) -> None:
+                if est is None and online:
+                    return              # no frame seen by two cameras at once: the tracker never starts
+                rough(est)
         return judge(call, "either", check)
     return run
 
@@ -1390,8 +1395,8 @@ def feature_attacks() -> None:
 
             def check(bound: Any) -> None:
                 b = np.asarray(bound)
-                if b.shape != (2, 2) or b[0, 0] != 0.0 or not b[1, 1] > 0 or np.sqrt(b[1, 1]) > 0.02:
-                    raise Bad("wrong-answer", f"the offsets' bound is {b.tolist()}")
+                if b.shape != (2, 2) or b[0, 0] != 0.0 or not b[1, 1] > 0 or np.sqrt(b[1, 1]) > 0.02 * (1 + 1e-9):
+                    raise Bad("wrong-answer", f"the offsets' bound is {b.tolist()} (above its prior, 0.02 s)")
             return judge(lambda: _crlb_time_offsets(**args), expect, check)
         return run
 
@@ -1401,7 +1406,8 @@ def feature_attacks() -> None:
         "one-camera": {"sensor": estim.Rig([fixtures()["cams"][0]]), "detected": None},
         "detected-wrong-shape": {"detected": np.ones((3, 2), bool)},
         "detected-none-seen": {"detected": np.zeros((60, 2), bool)},
-        "detected-one-camera": {"detected": np.column_stack([np.ones(60, bool), np.zeros(60, bool)])},
+        "detected-one-camera": {"detected": np.column_stack([np.ones(60, bool), np.zeros(60, bool)]),
+                                "_expect": "either"},    # camera b unseen: its offset keeps its prior
         "detected-text": {"detected": np.full((60, 2), "yes")},
         "t-unsorted": {"t_s": np.r_[0.1, 0.0, np.arange(2, 60) * 0.01]},
         "t-milliseconds": {"t_s": np.arange(60) * 10.0},
@@ -2609,7 +2615,7 @@ def process_attacks() -> None:
         add(f"process/sigint-mid-write/{label}+force",
             _signal_attack([*argv, "--force"], signal.SIGINT, "mid-write", output), timeout_s=PROCESS_TIMEOUT_S,
             heavy=True)
-    for label, argv, output in writes[:3]:
+    for label, argv, output in [*writes[:3], writes[4], writes[6]]:
         add(f"process/sigterm-mid-write/{label}+force",
             _signal_attack([*argv, "--force"], signal.SIGTERM, "mid-write", output), timeout_s=PROCESS_TIMEOUT_S,
             heavy=True)
