@@ -11,7 +11,7 @@ from scipy.spatial import ConvexHull
 
 from estim_cli import main
 from sim.workcell import Workcell
-from sim.workcell.block_vision import find_blocks
+from sim.workcell.block_vision import BlockBlob, find_blocks
 from sim.workcell.blocks import GRIPPER_URDF, BlockScene, BlockSpec
 from sim.workcell.measure import GridSpec
 from sim.workcell.tower import yaw_difference_rad
@@ -335,3 +335,40 @@ def test_the_camera_turning_loop_centres_the_tip():
             c = centre_on_tip(cell, base, tol_px=0.5)
             assert np.all(np.linalg.norm(c.offset_px, axis=1) < 0.5), c
             assert c.turns <= 20 and np.abs(c.angles_rad).max() > 0.01  # it did turn
+
+
+def _blob(u0: int, v0: int, u1: int, v1: int) -> BlockBlob:
+    hull = np.array([[u0, v1], [u1, v1], [u1, v0], [u0, v0]], dtype=float)
+    return BlockBlob(np.array([0.5 * (u0 + u1), 0.5 * (v0 + v1)]), float(v0), hull, np.zeros(2), hull[2:], np.ones(2),
+                     (u1 - u0 + 1) * (v1 - v0 + 1), (u0, v0, u1, v1), False)
+
+
+def test_the_base_is_chosen_where_no_other_block_stands_behind_the_held_blocks():
+    """`_clutter` counts the blobs along the image of the base's vertical, up by the tower's height and the hover:
+    there the held block's blob would merge with theirs (a tower that failed so: a block set down beside it)."""
+    from types import SimpleNamespace
+
+    from sim.workcell.tower import VerticalField
+    from sim.workcell.tower.run import _clutter
+
+    upright = VerticalField(np.zeros(10), 0.0)  # verticals imaged as columns (slope 0)
+    tn = SimpleNamespace(vertical=(upright, upright))
+    base = _blob(300, 300, 327, 327)
+    behind = _blob(310, 200, 337, 227)  # 100 px up, overlapping the base's columns
+    aside = _blob(360, 200, 387, 227)  # as high, 30 px clear of them
+    low = _blob(300, 340, 327, 367)  # in front of the base (below it in the image): never behind a held block
+    far = _blob(300, 40, 327, 67)  # above a tower of 4 and the hover
+    assert _clutter(tn, (base, base), ((base, aside, low, far), (base, aside)), 4, 40.0) == 0
+    assert _clutter(tn, (base, base), ((base, behind), (base, aside)), 4, 40.0) == 1
+    assert _clutter(tn, (base, base), ((base, behind), (base, behind)), 4, 40.0) == 2
+
+
+@pytest.mark.slow
+def test_a_tower_whose_held_blocks_would_meet_another_blocks_image_is_built_elsewhere():
+    """Seed 203 with the network of seed 200: the block nearest the image's centre had another behind its
+    tower in the right image; the held block's blob merged with it, and the centring set the block down
+    beside the tower ("no contact"). The base is now chosen clear of it."""
+    from sim.workcell.tower import build_tower, measure_network
+
+    run = build_tower(4, 203, network=measure_network(200))
+    assert run.completed and run.within_limits, run

@@ -36,6 +36,7 @@ FAILURE_KINDS = {
     "no_contact": "the column went down to its limit without the pad (or the held block) touching",
     "grasp_missed": "the pad touched nothing it could hold",
     "blobs_not_apart": "the held block's blob never came apart from the tower's over the sweep",
+    "held_not_seen": "the held block's blob not told from another block's (merged with it) over the sweep",
     "tower_not_seen": "the tower's blob not found where it stood",
     "out_of_reach": "a move outside the arm's joint or column limits",
     "tower_toppled": "after a release a block stood more than half a block height from its place (truth)",

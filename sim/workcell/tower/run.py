@@ -15,7 +15,7 @@ import numpy as np
 
 from estim.errors import GeometryError
 from estim.validation import as_int
-from sim.workcell.block_vision import find_blocks
+from sim.workcell.block_vision import BlockBlob, find_blocks
 from sim.workcell.blocks import BlockSpec
 from sim.workcell.tower.eyes import TaskFailed, nearest_blob, pair_blobs, union_bbox
 from sim.workcell.tower.maps import TowerNetwork, measure_network
@@ -75,11 +75,14 @@ def build_tower(
             raise TaskFailed(f"found {len(pairs)} of {n_blocks} blocks in both images", "blocks_not_found")
         pairs = [(task.eyes.fine(0, p[0]), task.eyes.fine(1, p[1])) for p in pairs]  # the edges, sub-pixel
         centre = np.array([319.5, 239.5])
-        base = min(pairs, key=lambda p: float(np.linalg.norm(p[0].centre_uv_px - centre)))
+        blobs = (find_blocks(images[0]), find_blocks(images[1]))
+        base = min(pairs, key=lambda p: (_clutter(tn, p, blobs, n_blocks, place_hover_px),
+                                         float(np.linalg.norm(p[0].centre_uv_px - centre))))
         tower = base
         tower_ids = [block_under(task, base)]  # scoring only
         # a block's height in each image [rows]: the top block of the tower is the blob's top that many rows
         block_rows = [base[i].bbox_px[3] - base[i].bbox_px[1] + 1 for i in (0, 1)]
+        task.block_area_px = [base[0].area_px, base[1].area_px]
         rest = [p for p in pairs if p is not base]
         rest.sort(key=lambda p: float(np.linalg.norm(p[0].centre_uv_px - base[0].centre_uv_px)))
         task.log("scene", None)
@@ -136,6 +139,33 @@ def build_tower(
     return TowerRun(seed, bool(completed), n_blocks, tuple(offsets), tuple(yaws), tuple(task.cycles),
                     time.perf_counter() - t0, failure, snaps, kind, failed_block, stage if failure else "",
                     tuple(h.sigma_rad for h in task.headings))
+
+
+def _clutter(tn: TowerNetwork, pair: tuple[BlockBlob, BlockBlob], blobs: tuple[tuple[BlockBlob, ...], ...],
+             n_blocks: int, hover_px: float) -> int:
+    """How many other blobs lie, in either image, where the held blocks will be seen over a tower built on
+    `pair`: along the image of the vertical through its centre (`VerticalField`), from its top up by the
+    tower's height and a block's and the hover, as wide as the block and 4 px more on each side. A held block's
+    blob that meets another's there merges with it (measured: a centring thrown off, a block set down beside
+    the tower); the base is chosen where there are none."""
+    count = 0
+    for i in (0, 1):
+        b = pair[i]
+        rows = b.bbox_px[3] - b.bbox_px[1] + 1
+        half = 0.5 * (b.bbox_px[2] - b.bbox_px[0]) + 4.0
+        v_lo, v_hi = b.top_v_px, b.top_v_px - n_blocks * rows - hover_px
+        for o in blobs[i]:
+            if np.linalg.norm(o.centre_uv_px - b.centre_uv_px) < 3.0:
+                continue  # the base itself
+            v0, v1 = max(o.bbox_px[1], v_hi), min(o.bbox_px[3], v_lo)
+            if v0 > v1:
+                continue
+            for v in np.linspace(v0, v1, 5):
+                u = tn.vertical[i].u_at(b.centre_uv_px, float(v))
+                if o.bbox_px[0] - 1 <= u + half and u - half <= o.bbox_px[2] + 1:
+                    count += 1
+                    break
+    return count
 
 
 def run_towers(n_blocks: int = 4, runs: int = 5, seed: int = 0, *, recorder_factory: Any = None,

@@ -45,7 +45,11 @@ _SWEEP_STEPS = 8
 #: Most blob-centring corrections over the tower, and the largest step of one [px] (the hover over the
 #: tower's vertical leaves the held block within a few pixels of it).
 _CENTRE_STEPS = 6
-_CENTRE_MAX_STEP_PX = 20.0
+_CENTRE_MAX_STEP_PX = 8.0
+#: The held block's blob is not trusted further than this from where it was expected [px], or with an area
+#: outside these fractions of one block's (it is nearer the cameras, and the rod cuts into it).
+_HELD_JUMP_PX = 8.0
+_HELD_AREA_RATIO = (0.6, 1.6)
 #: The centring compares the hulls of the held block's and the tower's top block's top rows, this fraction
 #: of a block's image height: the hull of a stack's top rows is not centred on its top block (measured: a
 #: pixel off, 3 mm), but two alike blocks' alike parts are off alike.
@@ -104,11 +108,17 @@ class Look:
     top: tuple[BlockBlob, BlockBlob]
     gap_rows: tuple[int, int]
     held_top: tuple[BlockBlob, BlockBlob]
+    trusted: bool = True
 
     @property
     def apart(self) -> bool:
         """Whether both images show at least `_MIN_GAP_ROWS` black rows between the two blobs."""
         return min(self.gap_rows) >= _MIN_GAP_ROWS
+
+    @property
+    def clear(self) -> bool:
+        """Apart, and the held block's blob is the held block's alone in both images (`TowerTask.look_pair`)."""
+        return self.apart and self.trusted
 
 
 class TowerTask:
@@ -133,6 +143,10 @@ class TowerTask:
         The `Workcell`, its `BlockScene`, the `BlockEyes` and the rendered-mode `WorkcellPlant`.
     cycles : list of int
         Feedback corrections of every positioning made.
+    headings : list of HeadingEstimate
+        Every wrist heading set (`align_wrist`), picks and places in turn.
+    block_area_px : list of int
+        One block's blob area in each image [px] (set by `build_tower`), to tell the held block's blob.
     step : int
         Stages logged so far.
     """
@@ -147,6 +161,7 @@ class TowerTask:
         self.plant = WorkcellPlant(self.cell, "rendered", self.rng)
         self.cycles: list[int] = []
         self.headings: list[HeadingEstimate] = []
+        self.block_area_px = [0, 0]  # one block's blob area in each image (`build_tower`: the base's)
         self.recorder = recorder
         self.step = 0
         self._motor_tree: tuple | None = None
@@ -185,7 +200,7 @@ class TowerTask:
         network's Jacobian until within `tol_px` in both images; then the column alone takes the pad down onto
         the middle of the block. (The block's axis u at its top raised, "the same u", is not a vertical: the
         cameras look down and their lenses bend lines; measured: the pad 3-33 mm off the block's centre, and
-        a pick that missed the block.) Returns the motor counts."""
+        a pick that missed the block; on the vertical, 0.3-2.5 mm.) Returns the motor counts."""
         field = self.tn.vertical
         v = [b.top_v_px - raise_px for b in blobs]
         q, _ = self.goto(np.array([field[0].u_at(blobs[0].centre_uv_px, v[0]),
@@ -289,8 +304,13 @@ class TowerTask:
 
     # --------------------------------------------------------------- place (pixels, motor counts)
     def look_pair(self, tower: tuple[BlockBlob, BlockBlob], block_rows: list[int], held_uv: FloatArray) -> Look:
-        """Render windows round the tower and the held block in both images; find both blobs."""
+        """Render windows round the tower and the held block in both images; find both blobs.
+
+        The held block's blob is trusted where it lies within `_HELD_JUMP_PX` of where it was expected and its
+        area is that of one block (`block_area_px`, the base's, within `_HELD_AREA_RATIO`): not merged with,
+        nor taken for, another block's that stands behind it in an image."""
         held, top, gaps, held_top = [], [], [], []
+        trusted = True
         for i in (0, 1):
             g = held_uv[i]
             box = union_bbox(tower[i].bbox_px, (int(g[0]) - 20, int(g[1]) - 20, int(g[0]) + 20, int(g[1]) + 20))
@@ -304,6 +324,10 @@ class TowerTask:
                     + abs(b.centre_uv_px[0] - tower[i].centre_uv_px[0]))
             others = [b for b in found if b is not t and np.linalg.norm(b.centre_uv_px - g) < 40.0]
             h = min(others, key=lambda b: float(np.linalg.norm(b.centre_uv_px - g))) if others else t
+            lo, hi = _HELD_AREA_RATIO
+            if h is not t and (np.linalg.norm(h.centre_uv_px - g) > _HELD_JUMP_PX
+                               or not lo * self.block_area_px[i] <= h.area_px <= hi * self.block_area_px[i]):
+                trusted = False
             if h is t:  # one blob: the held block's image touches the tower's
                 held.append(h)
                 top.append(t)
@@ -317,7 +341,7 @@ class TowerTask:
             top.append(tops.get(t.bbox_px, t))
             held_top.append(tops.get(h.bbox_px, h))
             gaps.append(t.bbox_px[1] - h.bbox_px[3] - 1)
-        return Look((held[0], held[1]), (top[0], top[1]), (gaps[0], gaps[1]), (held_top[0], held_top[1]))
+        return Look((held[0], held[1]), (top[0], top[1]), (gaps[0], gaps[1]), (held_top[0], held_top[1]), trusted)
 
     def held_guess(self, fallback: FloatArray) -> FloatArray:
         """Where the held block's blob should be in each image (2, 2) [px]: at its offset from the LEDs as
@@ -332,7 +356,7 @@ class TowerTask:
         """Keep the held blob's offset from the LEDs (it changes slowly, with perspective; a jump of more than
         5 px is a blob taken for another, and is not kept)."""
         for i, d in enumerate(self.leds_seen()):
-            if d is not None and look.gap_rows[i] >= 0:
+            if d is not None and look.gap_rows[i] >= 0 and look.trusted:
                 off = look.held[i].centre_uv_px - d.uv_px
                 if self._held_first[i] or np.linalg.norm(off - self._held_off[i]) < 5.0:
                     self._held_off[i] = off
@@ -360,17 +384,19 @@ class TowerTask:
         qq = q.copy()
         look = at(qq)
         for _ in range(2 * _SWEEP_STEPS):  # the held block's image must be clear of the tower's to start
-            if look.apart:
+            if look.clear:
                 break
             qq[0] += _SWEEP_STEP_M
             look = at(qq)
         else:
+            if look.apart:
+                raise TaskFailed("the held block's blob not told from another block's over the sweep", "held_not_seen")
             raise TaskFailed("the held block's blob does not come apart from the tower's", "blobs_not_apart")
         q_low, low = qq.copy(), look
         for _ in range(4 * _SWEEP_STEPS):  # down until the two blobs are about to touch
             qq[0] -= _SWEEP_STEP_M
             look = at(qq)
-            if not look.apart:
+            if not look.clear:
                 break
             q_low, low = qq.copy(), look
         self.move(q_low)
@@ -398,7 +424,7 @@ class TowerTask:
         for _ in range(_CENTRE_STEPS * _CENTRE_CONFIRM + 4):
             self.measure(q)
             look = self.look_pair(tower, block_rows, self.held_guess(held_uv))
-            if not look.apart:  # the arm's repeatability brought it too near: up a little
+            if not look.clear:  # the arm's repeatability brought it too near: up a little
                 q[0] += 0.5 * _SWEEP_STEP_M
                 seen = []
                 continue
