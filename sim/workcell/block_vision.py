@@ -17,9 +17,9 @@ boundary pixels along the middle of the edge (the corners' anti-aliasing left
 out), refitted with the band of pixels following the fitted line. With
 ``subpixel`` (images whose edge pixels' grey is the part of them the block
 covers) it is then fitted again to the edge's grey-level crossings, to a
-fraction of a pixel: measured against the projected truth over 25 scenes, the
-image angle of edges within 60 deg of horizontal to 0.05 deg (median), 0.7 deg
-(99 %), where the binary edge gives 1.2 and 8 deg.
+fraction of a pixel: measured against the projected truth over 25 scenes (315
+edges within 60 deg of horizontal), the image angle to 0.04 deg (median), 0.12 deg
+(90 %), 0.7 deg (99 %), where the binary edge gives 1.1, 3.0 and 6.1 deg.
 
 `find_blocks` works on a whole image or on a window of it (`offset_uv_px`: the
 window's top-left pixel); blobs that touch the window's border are returned with
