@@ -162,8 +162,10 @@ def motion_of(method: str, allowed: tuple[str, ...], g: object, drag: object, sp
 def _spin_vector(spin: object) -> tuple[float, float, float]:
     """A known spin omega (3,) [rad/s], refusing strings and booleans as numbers."""
     items = spin.tolist() if isinstance(spin, np.ndarray) else spin
-    if isinstance(items, (list, tuple)) and any(isinstance(c, (bool, str, np.bool_)) for c in items):
-        raise InvalidInputError(f"spin must be a vector omega of 3 numbers [rad/s], got {spin!r}")
+    if isinstance(items, (list, tuple)) and any(isinstance(c, (bool, str, np.bool_, complex)) for c in items):
+        raise InvalidInputError(f"spin must be a vector omega of 3 real numbers [rad/s], got {spin!r}")
+    if isinstance(spin, np.ndarray) and not np.issubdtype(spin.dtype, np.number) or np.iscomplexobj(spin):
+        raise InvalidInputError(f"spin must be a vector omega of 3 real numbers [rad/s], got {spin!r}")
     try:
         w = np.asarray(spin, dtype=np.float64)
     except (TypeError, ValueError):

@@ -39,6 +39,7 @@ from estim.validation import as_float, as_float_array, readonly_copy
 
 DEFAULT_TIME_OFFSET_SD_S = 0.02   # prior standard deviation of an unknown clock offset [s]
 MAX_TIME_OFFSET_S = 1.0           # offsets (and their prior sd) beyond this are not one flight's clocks [s]
+MIN_TIME_OFFSET_SD_S = 1e-9       # a prior sd below a nanosecond is a known offset (give it as one) [s]
 MERGE_TOL_S = 1e-9                # stamps closer than this on the reference clock are one frame [s]
 SCAN_SIGMAS = 3.0                 # the epipolar scan covers +-3 prior sd
 SCAN_STEPS = 121                  # ... in this many steps
@@ -113,6 +114,15 @@ class TimeOffsets:
         return f"TimeOffsets({parts})"
 
 
+def check_time_offset_sd(time_offset_sd_s: object) -> float:
+    """The prior sd of an estimated clock offset [s], in [`MIN_TIME_OFFSET_SD_S`, `MAX_TIME_OFFSET_S`]."""
+    sd = as_float(time_offset_sd_s, "time_offset_sd_s", positive=True)
+    if not MIN_TIME_OFFSET_SD_S <= sd <= MAX_TIME_OFFSET_S:
+        raise InvalidInputError(f"time_offset_sd_s must be in [{MIN_TIME_OFFSET_SD_S:g}, {MAX_TIME_OFFSET_S:g}] s "
+                                f"(a nanosecond to the clocks of one flight), got {time_offset_sd_s!r}")
+    return sd
+
+
 def check_clock(time_offsets: object, time_offset_sd_s: object, n_cameras: int | None) -> ClockOption | None:
     """The checked ``time_offsets`` argument of the estimators: None (the frames as given: one clock,
     cameras exposed together), "zero" (one clock, each camera's detections at their own stamps:
@@ -129,10 +139,7 @@ def check_clock(time_offsets: object, time_offset_sd_s: object, n_cameras: int |
         if time_offsets != "estimate":
             raise InvalidInputError(f"time_offsets must be None, 'zero', 'estimate' or {n_cameras} offsets [s], "
                                     f"got {time_offsets!r}")
-        sd = as_float(time_offset_sd_s, "time_offset_sd_s", positive=True)
-        if sd > MAX_TIME_OFFSET_S:
-            raise InvalidInputError(f"time_offset_sd_s must be <= {MAX_TIME_OFFSET_S:g} s (clocks of one flight), "
-                                    f"got {time_offset_sd_s!r}")
+        sd = check_time_offset_sd(time_offset_sd_s)
         if n_cameras < 2:
             raise InvalidInputError("time_offsets='estimate' needs two cameras or more: the first is the reference "
                                     "clock, so one camera has no offset to estimate")

@@ -36,7 +36,7 @@ from estim.ballistic.sensors.base import Frame
 from estim.errors import GeometryError, InvalidInputError
 from estim.geometry.plane import Plane
 from estim.typing import ArrayLike, FloatArray
-from estim.validation import as_float, as_float_array
+from estim.validation import as_float_array
 
 
 def fisher_information(
@@ -153,12 +153,18 @@ def _bound(sensor: object, t_s: ArrayLike, state_true: ArrayLike, sigma_px: floa
         if C0.size:
             info[6:dim, 6:dim] += np.linalg.inv(C0)
     if n_offsets and time_offset_sd_s is not None:
-        sd = as_float(time_offset_sd_s, "time_offset_sd_s", positive=True)
-        info[dim:, dim:] += np.eye(n_offsets) / sd**2
+        from estim.ballistic.clock import check_time_offset_sd
+
+        info[dim:, dim:] += np.eye(n_offsets) / check_time_offset_sd(time_offset_sd_s) ** 2
     # Rank on the diagonally scaled information: positions (~1e7 per m^2) and spin (~1e-3 per
     # (rad/s)^2) differ by ten orders of magnitude, which an absolute tolerance calls singular.
     d = np.sqrt(np.clip(np.diag(info), 0.0, None))
-    if not (d > 0).all() or np.linalg.matrix_rank(info / np.outer(d, d), tol=1e-9) < info.shape[0]:
+    try:
+        singular = not (np.isfinite(info).all() and (d > 0).all()) or \
+            np.linalg.matrix_rank(info / np.outer(d, d), tol=1e-9) < info.shape[0]
+    except np.linalg.LinAlgError:
+        singular = True
+    if singular:
         raise GeometryError(f"the {int(mask.sum())} observation(s) do not determine the state: "
                             "the Fisher information is singular (too few frames?)")
     cov = np.linalg.inv(info)

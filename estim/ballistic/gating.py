@@ -51,6 +51,8 @@ DEFAULT_GATE_PROBABILITY = 0.9999
 MANY_OUTLIERS_SHARE = 0.25
 
 
+MAX_POLICY_COUNT = 10_000   # frames: a consensus window or a run of refusals beyond any one flight's
+
 @dataclass(frozen=True)
 class OutlierPolicy:
     """How every backend treats doubtful measurements (module docstring).
@@ -80,7 +82,8 @@ class OutlierPolicy:
         if not 0.0 < p <= 1.0:
             raise InvalidInputError(f"gate_probability must be in (0, 1] (1 = no gating), got {self.gate_probability!r}")
         for name, low in (("max_refused_in_a_row", 1), ("n_init_frames", 3), ("init_window", 3)):
-            object.__setattr__(self, name, as_int(getattr(self, name), name, min=low))
+            # the consensus looks at init_window frames: beyond MAX_POLICY_COUNT it would never finish
+            object.__setattr__(self, name, as_int(getattr(self, name), name, min=low, max=MAX_POLICY_COUNT))
         g = as_float(self.max_gap_s, "max_gap_s", finite=False)
         if not g > 0.0:
             raise InvalidInputError(f"max_gap_s must be > 0 [s] (inf: never), got {self.max_gap_s!r}")

@@ -402,9 +402,13 @@ def process_noise(dt_s: float, q_m2ps3: float, dim: int = STATE_DIM) -> FloatArr
 def check_process_noise(process_noise_q: object) -> float:
     """`process_noise_q` as a float q >= 0 [m^2/s^3], or `InvalidInputError`."""
     q = as_float(process_noise_q, "process_noise_q [m^2/s^3]", finite=False)
-    if not (math.isfinite(q) and q >= 0.0):
-        raise InvalidInputError(f"process_noise_q must be finite and >= 0 [m^2/s^3], got {process_noise_q!r}")
+    if not (math.isfinite(q) and 0.0 <= q <= MAX_PROCESS_NOISE_Q):
+        raise InvalidInputError(f"process_noise_q must be in [0, {MAX_PROCESS_NOISE_Q:g}] [m^2/s^3] (beyond it the "
+                                f"motion model says nothing), got {process_noise_q!r}")
     return q
+
+
+MAX_PROCESS_NOISE_Q = 1e6     # [m^2/s^3]: a white acceleration of 1000 m/s^2 per root second
 
 
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)

@@ -252,6 +252,9 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         refine = getattr(self.backend, "refine", None)
         if refine is None:
             raise InvalidInputError(f"the {self.backend.name!r} backend has no refine step")
+        from estim.validation import as_int
+
+        iterations = as_int(iterations, "iterations", min=0, max=100)
         if not self._started:
             return None
         refine(iterations)

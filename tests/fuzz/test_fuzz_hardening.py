@@ -91,7 +91,7 @@ def test_predict_crossing_refuses_a_bad_height(priors, z):
         predict_crossing(_track(), priors, z_cross_m=z, backend="lm")
 
 
-@pytest.mark.parametrize("n", [True, False, 20.5, -1, 0, "20", None])
+@pytest.mark.parametrize("n", [True, False, 20.5, -1, 0, "20"])   # None: the default count
 def test_predict_crossing_refuses_a_bad_frame_count(priors, n):
     with within(20), pytest.raises(InvalidInputError, match="n_frames"):
         predict_crossing(_track(), priors, n_frames=n, backend="lm")
