@@ -95,6 +95,8 @@ def check_executor_args(args: argparse.Namespace) -> None:
     address = getattr(args, "scheduler", None)
     if address is None:
         return
+    if workers is not None:
+        raise EstimError("give --workers or --scheduler, not both")
     text = str(address).strip()
     m = re.fullmatch(r"(?:(tcp|tls|ws|wss)://)?(\[[0-9a-fA-F:]+\]|[A-Za-z0-9._-]+):(\d{1,5})/?", text)
     if not m or not 0 < int(m.group(3)) < 65536:
