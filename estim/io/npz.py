@@ -63,17 +63,22 @@ def write_npz(path: str | Path, arrays: dict[str, np.ndarray], metadata: dict[st
         raise DatasetError(f"the metadata of a {what} must be JSON without NaN/inf: {exc}") from None
     members[METADATA_MEMBER] = np.frombuffer(meta_bytes, dtype=np.uint8)
     with atomic_output(path, overwrite=overwrite, what=what) as tmp, open(tmp, "wb") as fh:
-        # Closed by hand only when every member is written: a Ctrl-C or SIGTERM that lands inside a
-        # member's write leaves the zip with an open writing handle, and closing it then raises a
-        # ValueError in place of the interrupt (the unfinished file is removed by `atomic_output`).
+        # Closed only when every member is written. A write that fails (a file-size limit, a full
+        # disk) or a Ctrl-C / SIGTERM landing inside a member's write leaves the zip half-done:
+        # closing it then raises a ValueError in place of the real error, and so would its
+        # destructor later, so it is dropped unclosed (`atomic_output` removes the file).
         zf = zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6)
-        for key in sorted(members):
-            info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_DATE)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            buf = io.BytesIO()
-            np.lib.format.write_array(buf, members[key], allow_pickle=False)
-            zf.writestr(info, buf.getvalue())
+        try:
+            for key in sorted(members):
+                info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_DATE)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                buf = io.BytesIO()
+                np.lib.format.write_array(buf, members[key], allow_pickle=False)
+                zf.writestr(info, buf.getvalue())
+        except BaseException:
+            zf.fp = None                  # `ZipFile.close` (and its destructor) then does nothing
+            raise
         zf.close()
     return path
 

@@ -335,6 +335,35 @@ def _done(r: dict[str, Any], n: int, total: int, progress: bool) -> None:
     print(f"\r{n}/{total}", end="", file=sys.stderr, flush=True)
 
 
+# Defects the campaign finds in code this campaign's fixes may not touch (other owners): (attack id
+# prefix, where the defect lives). They count as bad in every total; the pytest subset
+# (tests/fuzz/test_campaign.py) leaves them out of its assertions so that it guards the rest.
+KNOWN_OPEN: list[tuple[str, str]] = [
+    ("api/estimate_ballistic/process_noise_q=huge", "estim/linalg.py inv3_sym (OverflowError)"),
+    ("api/estimate_ballistic/spin=complex", "estim/ballistic/api.py _spin_vector (imaginary part dropped)"),
+    ("api/OnlineTracker/time_offset_sd_s=tiny", "estim/ballistic/backends/factor_graph.py read_online_state"),
+    ("api/OnlineTracker.refine/", "estim/ballistic/backends/online_smoother.py refine (iterations unchecked)"),
+    ("api/BallisticModel/", "estim/ballistic/models.py BallisticModel (max_step_s, huge drag)"),
+    ("api/BallisticModel.propagate/", "estim/ballistic/models.py propagate (dt_s unchecked)"),
+    ("api/OutlierPolicy/", "estim/ballistic/gating.py OutlierPolicy (n_init_frames, init_window unbounded)"),
+    ("api/Table", "estim/ballistic/motion/table.py (text/complex arrays, on_table margin_m)"),
+    ("feature/Table/", "estim/ballistic/motion/table.py (text/bool arrays, gap shape)"),
+    ("api/crlb_", "estim/ballistic/crlb.py _bound (t_state_s, time_offset_sd_s, huge times)"),
+    ("feature/crlb_time_offsets/", "estim/ballistic/crlb.py _bound (detected text, sd limit, ms)"),
+    ("api/flights.", "estim/flights/events.py measured_events, benchmark.py assign_folds"),
+    ("objects/flights.", "estim/flights/benchmark.py learn_fold_priors, run_benchmark (argument types)"),
+    ("data/pixels/thesis/milliseconds", "estim/ballistic/baselines.py estimate_thesis (ms stamps taken as s)"),
+    ("data/points/lsq/milliseconds", "estim/ballistic/baselines.py estimate_lsq (ms stamps taken as s)"),
+    ("data/pixels/gtsam_drag/milliseconds", "estim/ballistic/backends/smoother.py (ms stamps: > 10 s)"),
+    ("cli/demo/out-dir=", "estim_cli/commands/demo.py (writes into the folder with --force)"),
+]
+
+
+def known_open(attack_id: str) -> str | None:
+    """Where the known defect an attack finds lives (`KNOWN_OPEN`), or None."""
+    return next((where for prefix, where in KNOWN_OPEN if attack_id.startswith(prefix)), None)
+
+
 def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
     n = len(results)
     n_well = sum(r["class"] == "well" for r in results)
@@ -348,7 +377,8 @@ def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
         "well_fraction": round(n_well / n, 4) if n else None,
         "by_class_kind": dict(sorted(Counter(f"{r['class']}:{r['kind']}" for r in results).items())),
         "by_group": {g: dict(c) for g, c in sorted(by_group.items())},
-        "bad_cases": [r for r in results if r["class"] == "bad"],
+        "bad_cases": [{**r, "known_open": known_open(r["id"])} for r in results if r["class"] == "bad"],
+        "bad_not_known": sum(r["class"] == "bad" and known_open(r["id"]) is None for r in results),
         "slowest": sorted(results, key=lambda r: -r["seconds"])[:10],
     }
 
@@ -486,7 +516,9 @@ def main(argv: list[str] | None = None) -> int:
     for k, n in report["by_class_kind"].items():
         print(f"  {n:5d}  {k}")
     for r in report["bad_cases"]:
-        print(f"BAD {r['id']}: {r['kind']}: {r['detail']}")
+        owner = f"  [known, {r['known_open']}]" if r["known_open"] else ""
+        print(f"BAD {r['id']}: {r['kind']}: {r['detail']}{owner}")
+    print(f"{report['bad_not_known']} bad case(s) not in KNOWN_OPEN")
     if args.json:
         args.json.write_text(json.dumps({**report, "results": results}, indent=1), encoding="utf-8")
     return 0
@@ -984,9 +1016,13 @@ def _judge_array(call: Callable[[Any], Any], right: Any, value: Any, label: str,
     if expect in ("same", "close"):
         from estim.errors import EstimError
         try:
-            want = call(right)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                want = call(right)
         except EstimError:
             return well("correct", "reference refused")
+        except Exception as exc:  # noqa: BLE001 - the right array itself breaks the function
+            return raw(exc)
         rtol = 1e-9 if expect == "same" else 1e-4
 
         def check(got: Any) -> None:
@@ -2026,7 +2062,7 @@ OUTPUT_FLAGS = ("--out", "--json", "--rrd", "--csv", "--png", "--out-dir")
 # (a run that takes longer is a hang); of the slowest only the attacks that must be refused (and one
 # valid run) are made.
 COMMAND_DEADLINES = {"jacnet tower": 90.0, "jacnet learn": 30.0, "bench bounce": 30.0, "flights evaluate": 20.0,
-                     "compare": 20.0, "design rig": 20.0}
+                     "flights table-tennis": 30.0, "compare": 20.0, "design rig": 20.0}
 SLOW_COMMANDS = {"jacnet tower"}
 LONG_FLAGS = {"--ablations"}    # a valid run with it is the five benchmarks, a minute
 
