@@ -372,3 +372,24 @@ def test_a_tower_whose_held_blocks_would_meet_another_blocks_image_is_built_else
 
     run = build_tower(4, 203, network=measure_network(200))
     assert run.completed and run.within_limits, run
+
+
+@pytest.mark.parametrize("scene_seed", [5016, 5041])
+def test_the_table_map_pairs_each_blocks_blobs_in_the_two_images(coarse_network, scene_seed):
+    """The map is fitted 2 cm over the table, where the blocks' centres are (fitted 5 cm over it, it put the
+    right blobs 15-19 px off, and nearest-first pairing crossed two blocks' blobs in these scenes: a tower
+    that found 3 of its 4 blocks, and one that picked a block 2 cm off its centre)."""
+    from sim.workcell.tower import BlockEyes
+    from sim.workcell.tower.eyes import pair_blobs
+
+    with Workcell(urdf_path=str(GRIPPER_URDF)) as cell:
+        scene = BlockScene(cell, 4, np.random.default_rng([scene_seed, 42]))
+        cell.set_joints(cell.command(np.array([0.45, -1.9, 1.2])))
+        images = BlockEyes(cell).full()
+        pairs = pair_blobs(coarse_network, find_blocks(images[0]), find_blocks(images[1]))
+        assert len(pairs) == 4
+        for pose in scene.block_poses():  # truth: each block's centre projected
+            left, right = (cam.project(pose[:3]) for cam in cell.cameras)
+            a, b = min(pairs, key=lambda p: np.linalg.norm(p[0].centre_uv_px - left))
+            assert np.linalg.norm(a.centre_uv_px - left) < 1.0 and np.linalg.norm(b.centre_uv_px - right) < 1.0
+            assert np.linalg.norm(coarse_network.table_map(a.centre_uv_px)[0] - b.centre_uv_px) < 5.0

@@ -6,8 +6,8 @@ the wrist turns. Its network of Jacobians is measured once in a block-free cell
 (`measure_network`: the paper's 5 x 17 x 8 grid, analytic LED detection, fitted
 by the factor graph); the same measurement, kept per camera, gives three image maps
 in place of any camera calibration: a map from a point's left-image position to its
-right-image position on the grid's lowest layer (`TableMap`), which pairs each block's
-blobs in the two images; where each camera images a vertical line (`VerticalField`:
+right-image position near the table (`TableMap`: the end point seen 2 cm over it), which
+pairs each block's blobs in the two images (one assignment for all); where each camera images a vertical line (`VerticalField`:
 nodes whose motor counts differ only in the column); and the image angle of a
 horizontal line of each wrist heading anywhere in each image (`HeadingField`: the LED
 line seen at every node at six headings of the wrist). No Cartesian coordinate of a

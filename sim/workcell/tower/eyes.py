@@ -12,6 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 from scipy import ndimage
+from scipy.optimize import linear_sum_assignment
 
 from sim.quiet import c_output_silenced
 
@@ -180,21 +181,17 @@ def union_bbox(*boxes: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
     return int(b[:, 0].min()), int(b[:, 1].min()), int(b[:, 2].max()), int(b[:, 3].max())
 
 
-def pair_blobs(tn: TowerNetwork, left: tuple[BlockBlob, ...], right: tuple[BlockBlob, ...]
-               ) -> list[tuple[BlockBlob, BlockBlob]]:
-    """Match each left blob with the right blob nearest to where the table map predicts it."""
-    pairs = []
-    used: set[int] = set()
-    for b in left:
-        pred = tn.table_map(b.centre_uv_px)[0]
-        d = [(float(np.linalg.norm(r.centre_uv_px - pred)), k) for k, r in enumerate(right) if k not in used]
-        if not d:
-            continue
-        dist, k = min(d)
-        if dist < 40.0:
-            used.add(k)
-            pairs.append((b, right[k]))
-    return pairs
+def pair_blobs(tn: TowerNetwork, left: tuple[BlockBlob, ...], right: tuple[BlockBlob, ...],
+               max_px: float = 12.0) -> list[tuple[BlockBlob, BlockBlob]]:
+    """Pair left and right blobs: the one assignment (`scipy.optimize.linear_sum_assignment`) that makes the
+    summed distances from each right blob to where the table map predicts it least, pairs further than
+    `max_px` left out. (Each left blob taking its nearest right blob in turn could take another block's.)"""
+    if not left or not right:
+        return []
+    pred = tn.table_map(np.array([b.centre_uv_px for b in left]))
+    d = np.linalg.norm(pred[:, None, :] - np.array([r.centre_uv_px for r in right])[None], axis=2)
+    rows, cols = linear_sum_assignment(np.minimum(d, 10.0 * max_px))
+    return [(left[i], right[j]) for i, j in zip(rows, cols) if d[i, j] < max_px]
 
 
 def edge_middle(blob: BlockBlob, k: int) -> FloatArray:

@@ -4,8 +4,9 @@
 grid, analytic LED detection, fitted by the factor graph). The same measurement, kept per
 camera, gives the image maps the task uses in place of any camera calibration:
 
-- `TableMap`: a point's left-image position -> its right-image position on the grid's lowest
-  layer (a quadratic fit through the lowest nodes' image pairs); it pairs each block's blobs.
+- `TableMap`: a point's left-image position -> its right-image position near the table (a
+  cubic fit through the end point's image pairs 3 cm below the grid's lowest layer, 2 cm over
+  the table, where the blocks' centres are); it pairs each block's blobs.
 - `VerticalField`: where each camera images a vertical line (a cubic fit of du/dv).
 - `HeadingField`: the image angle of a horizontal line of each heading of the wrist, anywhere in
   each image (the LED line seen at every node at several headings of the wrist); read backwards,
@@ -39,32 +40,29 @@ _FIELD_BELOW_M = (0.015, 0.03)
 _S3 = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0], [0, 0.5, 0, 0.5]])  # (u_l, v_l, u_r, v_r) -> (u_l, u_r, mean v)
 
 
-def _quad(uv: FloatArray) -> FloatArray:
-    u, v = uv[:, 0] / 640.0, uv[:, 1] / 480.0
-    return np.column_stack([np.ones_like(u), u, v, u * u, u * v, v * v])
+def _cubic(uv: FloatArray) -> FloatArray:
+    u, v = (uv[:, 0] - 320.0) / 320.0, (uv[:, 1] - 240.0) / 240.0
+    return np.column_stack([u**i * v**j for i in range(4) for j in range(4 - i)])
 
 
 @dataclass(frozen=True, eq=False)
 class TableMap:
-    """Left-image point -> right-image point on the grid's lowest layer (quadratic fit, module docstring)."""
+    """Left-image point -> right-image point near the table (a cubic in (u, v), module docstring; rms 0.4 px
+    over the image pairs, where a quadratic leaves 2.6). (Fitted on the grid's lowest layer, 5 cm over the
+    table, it put the blocks' right blobs 15-19 px off, and paired two blocks' blobs crosswise.)"""
 
-    coef: FloatArray  # (6, 2)
+    coef: FloatArray  # (10, 2)
     rms_px: float
 
     @classmethod
     def fit(cls, uv_left: FloatArray, uv_right: FloatArray) -> TableMap:
-        A = _quad(uv_left)
+        A = _cubic(uv_left)
         coef, *_ = np.linalg.lstsq(A, uv_right, rcond=None)
         rms = float(np.sqrt(np.mean((A @ coef - uv_right) ** 2)))
         return cls(coef, rms)
 
     def __call__(self, uv_left: FloatArray) -> FloatArray:
-        return _quad(np.atleast_2d(uv_left)) @ self.coef
-
-
-def _cubic(uv: FloatArray) -> FloatArray:
-    u, v = (uv[:, 0] - 320.0) / 320.0, (uv[:, 1] - 240.0) / 240.0
-    return np.column_stack([u**i * v**j for i in range(4) for j in range(4 - i)])
+        return _cubic(np.atleast_2d(uv_left)) @ self.coef
 
 
 @dataclass(frozen=True, eq=False)
@@ -199,36 +197,49 @@ def measure_network(seed: int = 0, grid: GridSpec | None = None) -> TowerNetwork
         m = measure_grid(cell, grid, "analytic", rng=np.random.default_rng([seed, 40]), on_missing="drop",
                          progress=False)
         s4 = m.samples
-        heading = _measure_headings(cell, s4, np.random.default_rng([seed, 43]))
+        heading, table_pairs = _measure_headings(cell, s4, np.random.default_rng([seed, 43]))
     s3 = GridSamples(s4.node_c_px @ _S3.T, s4.node_q, s4.probe_c_px @ _S3.T, s4.probe_q, grid_index=s4.grid_index)
     net = JacobianNetwork.fit(s3, method="factor_graph")
-    low = s4.grid_index[:, 2] == s4.grid_index[:, 2].min()
-    tmap = TableMap.fit(s4.node_c_px[low, :2], s4.node_c_px[low, 2:])
+    if len(table_pairs) < 12:
+        raise GeometryError(f"the end point seen by both cameras at {len(table_pairs)} of the lowest poses: too few "
+                            "to map the table from one image to the other")
+    tmap = TableMap.fit(table_pairs[:, :2], table_pairs[:, 2:])
     vertical = (VerticalField.fit(s4.node_c_px[:, :2], s4.node_q), VerticalField.fit(s4.node_c_px[:, 2:], s4.node_q))
     return TowerNetwork(net, tmap, time.perf_counter() - t0, vertical, heading)
 
 
-def _measure_headings(cell: Workcell, s4: GridSamples, rng: np.random.Generator) -> tuple[HeadingField, HeadingField]:
+def _measure_headings(cell: Workcell, s4: GridSamples, rng: np.random.Generator
+                      ) -> tuple[tuple[HeadingField, HeadingField], FloatArray]:
     """The LED line seen (analytic mode) at every node, and below the lowest layer (`_FIELD_BELOW_M`, where
-    the blocks' edges lie), at each of `_FIELD_HEADINGS_RAD`: each camera's `HeadingField`."""
+    the blocks' edges lie), at each of `_FIELD_HEADINGS_RAD`: each camera's `HeadingField`; and the end point's
+    image pairs (M, 4) (u_l, v_l, u_r, v_r) [px] at the lowest of those poses, seen by both cameras (the
+    heading's mean: the end point stays while the wrist turns), nearest the blocks' centres' height."""
     low = s4.grid_index[:, 2] == s4.grid_index[:, 2].min()
     qs = [s4.node_q] + [s4.node_q[low] - np.array([dz, 0.0, 0.0]) for dz in _FIELD_BELOW_M]
+    lowest = len(qs[0]) + (len(qs) - 2) * int(low.sum())  # the first pose of the lowest layer
     sights: list[list[tuple]] = [[], []]
+    pairs = []
     yaw = cell.gripper_yaw_rad
     for k, q in enumerate(np.concatenate(qs)):
+        both = []
         for psi in _FIELD_HEADINGS_RAD:
             cell.gripper_yaw_rad = float(psi)
             try:
                 cell.move(q, rng)
             except GeometryError:
                 continue
-            for i, d in enumerate(cell.observe("analytic", rng).detections):
+            dets = cell.observe("analytic", rng).detections
+            for i, d in enumerate(dets):
                 if d.visible:
                     sep = float(np.linalg.norm(np.diff(d.spots_uv_px, axis=0)))
                     sights[i].append((*d.uv_px, d.angle_rad, psi, sep, k))
+            if k >= lowest and all(d.visible for d in dets):
+                both.append(np.concatenate([dets[0].uv_px, dets[1].uv_px]))
+        if both:
+            pairs.append(np.mean(both, axis=0))
     cell.gripper_yaw_rad = yaw
     fields = []
     for i in (0, 1):
         a = np.array(sights[i]).reshape(-1, 6)
         fields.append(HeadingField.fit(a[:, :2], a[:, 2], a[:, 3], a[:, 4], a[:, 5]))
-    return fields[0], fields[1]
+    return (fields[0], fields[1]), np.array(pairs).reshape(-1, 4)

@@ -46,8 +46,9 @@ _SWEEP_STEPS = 8
 #: tower's vertical leaves the held block within a few pixels of it).
 _CENTRE_STEPS = 6
 _CENTRE_MAX_STEP_PX = 8.0
-#: The held block's blob is not trusted further than this from where it was expected [px], or with an area
-#: outside these fractions of one block's (it is nearer the cameras, and the rod cuts into it).
+#: The held block's blob is not trusted further than this from where it was expected [px] (2.5 times as far
+#: before its offset from the LEDs is first seen), or with an area outside these fractions of one block's
+#: (it is nearer the cameras, and the rod cuts into it).
 _HELD_JUMP_PX = 8.0
 _HELD_AREA_RATIO = (0.6, 1.6)
 #: The centring compares the hulls of the held block's and the tower's top block's top rows, this fraction
@@ -162,6 +163,8 @@ class TowerTask:
         self.cycles: list[int] = []
         self.headings: list[HeadingEstimate] = []
         self.block_area_px = [0, 0]  # one block's blob area in each image (`build_tower`: the base's)
+        self._held_off = np.array([[0.0, 15.0], [0.0, 15.0]])  # the held blob's offset from the LEDs [px]
+        self._held_first = [True, True]
         self.recorder = recorder
         self.step = 0
         self._motor_tree: tuple | None = None
@@ -325,7 +328,8 @@ class TowerTask:
             others = [b for b in found if b is not t and np.linalg.norm(b.centre_uv_px - g) < 40.0]
             h = min(others, key=lambda b: float(np.linalg.norm(b.centre_uv_px - g))) if others else t
             lo, hi = _HELD_AREA_RATIO
-            if h is not t and (np.linalg.norm(h.centre_uv_px - g) > _HELD_JUMP_PX
+            jump = _HELD_JUMP_PX if not self._held_first[i] else 2.5 * _HELD_JUMP_PX  # where it hangs not yet seen
+            if h is not t and (np.linalg.norm(h.centre_uv_px - g) > jump
                                or not lo * self.block_area_px[i] <= h.area_px <= hi * self.block_area_px[i]):
                 trusted = False
             if h is t:  # one blob: the held block's image touches the tower's
