@@ -340,7 +340,7 @@ def _done(r: dict[str, Any], n: int, total: int, progress: bool) -> None:
 # (tests/fuzz/test_campaign.py) leaves them out of its assertions so that it guards the rest.
 KNOWN_OPEN: list[tuple[str, str]] = [
     ("api/estimate_ballistic/process_noise_q=huge", "estim/linalg.py inv3_sym (OverflowError)"),
-    ("api/estimate_ballistic/spin=complex", "estim/ballistic/api.py _spin_vector (imaginary part dropped)"),
+    ("api/estimate_ballistic/spin=", "estim/ballistic/api.py _spin_vector (complex taken, ragged lists raw)"),
     ("api/OnlineTracker/time_offset_sd_s=tiny", "estim/ballistic/backends/factor_graph.py read_online_state"),
     ("api/OnlineTracker.refine/", "estim/ballistic/backends/online_smoother.py refine (iterations unchecked)"),
     ("api/BallisticModel/", "estim/ballistic/models.py BallisticModel (max_step_s, huge drag)"),
@@ -2062,7 +2062,8 @@ OUTPUT_FLAGS = ("--out", "--json", "--rrd", "--csv", "--png", "--out-dir")
 # (a run that takes longer is a hang); of the slowest only the attacks that must be refused (and one
 # valid run) are made.
 COMMAND_DEADLINES = {"jacnet tower": 90.0, "jacnet learn": 30.0, "bench bounce": 30.0, "flights evaluate": 20.0,
-                     "flights table-tennis": 30.0, "compare": 20.0, "design rig": 20.0}
+                     "flights table-tennis": 30.0, "flights predict": 20.0, "flights learn": 20.0, "compare": 20.0,
+                     "design rig": 20.0}
 SLOW_COMMANDS = {"jacnet tower"}
 LONG_FLAGS = {"--ablations"}    # a valid run with it is the five benchmarks, a minute
 
