@@ -6,8 +6,9 @@
 
 Each attack runs in a fresh process forked from this one (so a crash, a hang or a change of
 directory cannot leak into the next), in its own scratch folder, under a deadline
-(`TIMEOUT_S`, 10 s; a few that start interpreters get `PROCESS_TIMEOUT_S`); the process is
-killed at the deadline and the attack is a hang. The attacks are generated from tables
+(`TIMEOUT_S`, 10 s; the commands whose valid run takes seconds get `COMMAND_DEADLINES`, the
+attacks that start interpreters `PROCESS_TIMEOUT_S`); the process group is killed at the deadline
+and the attack is a hang. The attacks are generated from tables
 (hostile values per kind of argument, damaged variants per file, options per command), so
 each has a stable id, e.g. ``api/estimate_ballistic/sigma_px=nan``, and the seed of its random
 numbers is the CRC-32 of that id: the same attacks, with the same data, on every run.
@@ -22,10 +23,12 @@ Each ends in one class:
   (a value that must be refused was taken), ``silent-nan`` / ``wrong-answer`` (a result that
   is not finite or not near the truth), ``data-loss`` (a file the user had changed or removed,
   or a temporary left behind), ``cli-output`` (a command's status is not 0/2/130 or its error is
-  not one line), ``hang`` (killed at the deadline) or ``crash`` (the process died).
+  not one line), ``hang`` (killed at the deadline) or ``crash`` (the process died); ``harness``
+  is a defect of the campaign itself (none is expected).
 
 The report (``--json``) holds the totals by class, kind and group, and every attack with
-its verdict; the bad ones are printed. docs/hardening.md describes the campaign.
+its verdict; the bad ones are printed, each with the file of a known open defect
+(`KNOWN_OPEN`). docs/hardening.md describes the campaign and its totals.
 """
 
 from __future__ import annotations
@@ -339,17 +342,13 @@ def _done(r: dict[str, Any], n: int, total: int, progress: bool) -> None:
 # prefix, where the defect lives). They count as bad in every total; the pytest subset
 # (tests/fuzz/test_campaign.py) leaves them out of its assertions so that it guards the rest.
 KNOWN_OPEN: list[tuple[str, str]] = [
-    ("api/estimate_ballistic/process_noise_q=huge", "estim/linalg.py inv3_sym (OverflowError)"),
     ("api/estimate_ballistic/spin=", "estim/ballistic/api.py _spin_vector (complex taken, ragged lists raw)"),
-    ("api/OnlineTracker/time_offset_sd_s=tiny", "estim/ballistic/backends/factor_graph.py read_online_state"),
-    ("api/OnlineTracker.refine/", "estim/ballistic/backends/online_smoother.py refine (iterations unchecked)"),
     ("api/BallisticModel/", "estim/ballistic/models.py BallisticModel (max_step_s, huge drag)"),
     ("api/BallisticModel.propagate/", "estim/ballistic/models.py propagate (dt_s unchecked)"),
-    ("api/OutlierPolicy/", "estim/ballistic/gating.py OutlierPolicy (n_init_frames, init_window unbounded)"),
     ("api/Table", "estim/ballistic/motion/table.py (text/complex arrays, on_table margin_m)"),
     ("feature/Table/", "estim/ballistic/motion/table.py (text/bool arrays, gap shape)"),
-    ("api/crlb_", "estim/ballistic/crlb.py _bound (t_state_s, time_offset_sd_s, huge times)"),
-    ("feature/crlb_time_offsets/", "estim/ballistic/crlb.py _bound (detected text, sd limit, ms)"),
+    ("api/crlb_", "estim/ballistic/crlb.py _bound (t_state_s unchecked; times near 1e300 overflow)"),
+    ("feature/crlb_time_offsets/", "estim/ballistic/crlb.py _bound (detected of text taken, ms times)"),
     ("api/flights.", "estim/flights/events.py measured_events, benchmark.py assign_folds"),
     ("objects/flights.", "estim/flights/benchmark.py learn_fold_priors, run_benchmark (argument types)"),
     ("data/pixels/thesis/milliseconds", "estim/ballistic/baselines.py estimate_thesis (ms stamps taken as s)"),
@@ -656,7 +655,7 @@ def scalar_targets() -> list[tuple[str, str, str, bool, Callable[[Any], Any]]]:
         ("OnlineTracker", "time_offset_sd_s", ppos, False,
          lambda v: online(sigma_px=0.5, time_offsets="estimate", time_offset_sd_s=v)),
         ("OnlineTracker.update", "t_s", pfin, False, update_t),
-        ("OnlineTracker.refine", "iterations", pcount, False,
+        ("OnlineTracker.refine", "iterations", pidx, False,
          lambda v: _refined(estim.OnlineTracker(rig, "isam2", sigma_px=0.5), track, v)),
         ("PointModel", "sigma_m", ppos, False,
          lambda v: estim.estimate_ballistic(estim.PointModel(sigma_m=v), points, "kf")),
@@ -1643,8 +1642,8 @@ CSV_DAMAGE: list[tuple[str, Callable[[str], bytes], str]] = [
     ("header-repeated", lambda s: (s + s.splitlines()[0] + "\n").encode(), "either"),
     ("comment-line", lambda s: s.replace("\n", "\n# a comment\n", 1).encode(), "either"),
     ("header-case", lambda s: s.replace("t_s", "T_S", 1).encode(), "either"),
-    ("header-spaces", lambda s: s.replace(",", ", ", s.find("\n")).encode() if False else
-     (s.splitlines()[0].replace(",", " , ") + "\n" + s.split("\n", 1)[1]).encode(), "either"),
+    ("header-spaces", lambda s: (s.splitlines()[0].replace(",", " , ") + "\n" + s.split("\n", 1)[1]).encode(),
+     "either"),
     ("formula-injection", lambda s: s.replace("\na,", "\n=cmd|' /C calc'!A0,", 1).encode(), "either"),
 ]
 
@@ -2731,11 +2730,9 @@ def _object_cases() -> list[tuple[str, Callable[[], Any], str]]:
         ("Rig/not-cameras", lambda: estim.Rig(["a", "b"]), "refuse"),
         ("Rig/duplicate-names", lambda: estim.Rig([cams[0], cams[0]]), "refuse"),
         ("StereoRig/one-camera", lambda: estim.StereoRig(cams[0], None), "refuse"),
-        ("StereoRig/same-centre", lambda: estim.triangulate(estim.StereoRig(cams[0], cams[0].with_dist(None)
-                                                                            if False else
-                                                                            estim.Camera(K, cams[0].T_world_cam,
-                                                                                         (1280, 720), name="c")),
-                                                            np.stack([f["uv"][3, 0]] * 2)), "refuse"),
+        ("StereoRig/same-centre", lambda: estim.triangulate(
+            estim.StereoRig(cams[0], estim.Camera(K, cams[0].T_world_cam, (1280, 720), name="c")),
+            np.stack([f["uv"][3, 0]] * 2)), "refuse"),
         ("Camera/size-zero", lambda: estim.Camera(K, np.eye(4), (0, 720)), "refuse"),
         ("Camera/size-float", lambda: estim.Camera(K, np.eye(4), (1280.5, 720)), "refuse"),
         ("Camera/size-huge", lambda: estim.Camera(K, np.eye(4), (10**9, 10**9)), "either"),
