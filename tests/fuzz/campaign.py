@@ -498,17 +498,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--list", action="store_true", help="print the attack ids and stop")
     ap.add_argument("--timeout-scale", type=float, default=1.0, help="multiply every deadline (a slow machine)")
     args = ap.parse_args(argv)
-    os.environ.setdefault("XDG_CONFIG_HOME", tempfile.mkdtemp(prefix="estim-campaign-xdg-"))
-    _import_everything()
-    attacks = select(build(), args.only, args.quick)
-    if args.list:
-        print("\n".join(a.id for a in attacks))
-        print(f"{len(attacks)} attacks", file=sys.stderr)
-        return 0
+    xdg = None
+    if "XDG_CONFIG_HOME" not in os.environ:     # the rerun CLI writes its config there, not in ~/.config
+        xdg = tempfile.mkdtemp(prefix="estim-campaign-xdg-")
+        os.environ["XDG_CONFIG_HOME"] = xdg
     try:
+        _import_everything()
+        attacks = select(build(), args.only, args.quick)
+        if args.list:
+            print("\n".join(a.id for a in attacks))
+            print(f"{len(attacks)} attacks", file=sys.stderr)
+            return 0
         results = run_attacks(attacks, jobs=args.jobs, timeout_scale=args.timeout_scale)
     finally:
         remove_fixtures()
+        if xdg is not None:
+            shutil.rmtree(xdg, ignore_errors=True)
     report = summarise(results)
     print(f"{report['attacks']} attacks: {report['well']} handled well, {report['bad']} bad "
           f"({100 * (report['well_fraction'] or 0):.2f} % well)")
