@@ -3,7 +3,7 @@
 The `Tracker`'s initiator starts the graph from its inlier frames, and every later
 frame is gated against the prediction before its factors enter the graph, so an
 outlier never reaches ISAM2 (a robust kernel cannot save a state that already took
-one). The graph holds one Vector6 X(k) = [p; v] per frame (`factor_graph.StateFactors`):
+one). The graph holds one Vector6 X(k) = [p; v] per frame (`online_factors.StateFactors`):
 each frame's measured rows enter as one factor linear in X(k), linearised at the
 prediction; the gravity step is one linear factor, drag and spin one Python factor.
 The gravity-only graph is linear: ISAM2 (QR) solves it exactly without
@@ -30,6 +30,7 @@ import numpy as np
 from gtsam.symbol_shorthand import K, W, X
 
 from estim.ballistic.backends import factor_graph as fg
+from estim.ballistic.backends import online_factors
 from estim.ballistic.backends.clock_factors import ClockFactors, ClockSetup
 from estim.ballistic.capabilities import check_robust
 from estim.ballistic.clock import TimeOffsets
@@ -107,7 +108,7 @@ class SmootherBackend:
     def reset(self) -> None:
         params = gtsam.ISAM2Params()
         params.setFactorization("QR")
-        self._factors = fg.StateFactors(self.sensor, self.model, self.layout, self.q, self.robust)
+        self._factors = online_factors.StateFactors(self.sensor, self.model, self.layout, self.q, self.robust)
         if self._factors.linear and self.robust is None and getattr(self, "_clock", None) is None:
             # Every factor is linear in the X(k) (gravity, frames as points or rows linearised at
             # the prediction): ISAM2 solves the graph exactly, and relinearising would change nothing.
@@ -259,7 +260,7 @@ class SmootherBackend:
                 stamps[W(0)] = t_s
             self._solver.update(graph, values, stamps, remove)
             result = self._solver.getISAM2Result()
-        self._x_last = fg.read_online_state(self._isam, k, self.layout, self._factors.per_frame)
+        self._x_last = online_factors.read_online_state(self._isam, k, self.layout, self._factors.per_frame)
         self._k, self._t_k = k, t_s
         return list(result.getNewFactorsIndices())
 

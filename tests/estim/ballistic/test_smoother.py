@@ -12,15 +12,15 @@ from gtsam.symbol_shorthand import K, P, V, X
 from scipy.stats import chi2
 
 import estim
-from estim.ballistic.backends import factor_graph, online_smoother, smoother, warm_start
+from estim.ballistic.backends import factor_graph, online_factors, online_smoother, smoother, warm_start
 from estim.ballistic.backends.factor_graph import Q_FLOOR_M2PS3, gravity_dynamics_factors
+from estim.ballistic.backends.gtsam_sensors import gtsam_camera
 from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.models import BallisticModel, ParamLayout, process_noise
 from estim.ballistic.parts import Motion
-from estim.ballistic.tracker import Tracker
 from estim.ballistic.sensors import PixelModel
-from estim.ballistic.backends.gtsam_sensors import gtsam_camera
 from estim.ballistic.sensors.pixels import undistorted_measurement as _undistorted_measurement
+from estim.ballistic.tracker import Tracker
 from estim.errors import InvalidInputError
 from tests.conftest import thesis_throw
 
@@ -198,7 +198,7 @@ def _x_values(xs, extra=None):
 
 def test_online_gravity_step_is_the_exact_whitened_q(rig):
     dt, q = 0.03, 0.7
-    factors = factor_graph.StateFactors(PixelModel(rig, 0.5), GRAVITY, ParamLayout(), q, None)
+    factors = online_factors.StateFactors(PixelModel(rig, 0.5), GRAVITY, ParamLayout(), q, None)
     f = factors.dynamics(0, 1, dt)
     x1 = GRAVITY.propagate(X0, dt)
     assert f.error(_x_values([X0, x1])) == pytest.approx(0.0, abs=1e-20)
@@ -214,7 +214,7 @@ def test_online_gravity_step_is_the_exact_whitened_q(rig):
 def test_online_drag_step_jacobians_match_finite_differences(rig, estimate_drag):
     dt, k = 0.03, 0.0204
     model = BallisticModel(G, k)
-    f = factor_graph.StateFactors(PixelModel(rig, 0.5), model, ParamLayout(drag=estimate_drag), 1e-3,
+    f = online_factors.StateFactors(PixelModel(rig, 0.5), model, ParamLayout(drag=estimate_drag), 1e-3,
                                   None).dynamics(0, 1, dt)
     x1 = model.propagate(X0, dt) + 1e-3
 
@@ -245,7 +245,7 @@ def test_online_measurement_is_the_frame_linearised_at_the_prediction(rig, cams)
     uv[[c for c in range(2) if c not in cams]] = np.nan
     frame = estim.ballistic.sensors.Frame(0.21, uv)
     rows = sensor.rows(frame)
-    f = factor_graph.StateFactors(sensor, GRAVITY, ParamLayout(), 1e-8, None).measurement(0, frame, rows, x_pred)
+    f = online_factors.StateFactors(sensor, GRAVITY, ParamLayout(), 1e-8, None).measurement(0, frame, rows, x_pred)
     H = sensor.jacobian(x_pred[:3])[rows]
     y = sensor.flat(frame)[rows] - sensor.h(x_pred[:3])[rows]
     A, b = f.linearize(_x_values([x_pred])).jacobian()        # whitened: |A dx - b|^2
