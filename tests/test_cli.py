@@ -92,6 +92,30 @@ def test_argparse_errors_are_one_line_too(work, capsys, argv):
     assert len(lines) == 1 and lines[0].startswith("estim: error: "), lines
 
 
+def test_demo_replaces_what_it_wrote_and_nothing_else(work, capsys):
+    assert main(["demo", "--out-dir", "d", "--quiet"]) == 0
+    assert main(["demo", "--out-dir", "d", "--quiet"]) == 0          # its own files: replaced
+    (work / "d" / "catch.json").write_bytes(b"the user's notes")
+    capsys.readouterr()
+    assert main(["demo", "--out-dir", "d", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "d/catch.json is not what the last `estim demo` wrote there; pass --force" in err
+    assert (work / "d" / "catch.json").read_bytes() == b"the user's notes"
+    (work / "e").mkdir()
+    (work / "e" / "catch.rrd").write_bytes(b"precious")               # a folder the demo never wrote
+    assert main(["demo", "--out-dir", "e", "--quiet"]) == 2
+    assert (work / "e" / "catch.rrd").read_bytes() == b"precious" and not (work / "e" / "catch.json").exists()
+    assert main(["demo", "--out-dir", "d", "--quiet", "--force"]) == 0
+    assert json.loads((work / "d" / "catch.json").read_text())["scenario"] == "lund2002"
+
+
+def test_demo_refuses_an_empty_folder_name(work, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["demo", "--out-dir", ""])
+    assert exc.value.code == 2 and "an empty folder name" in capsys.readouterr().err
+    assert not (work / "catch.json").exists()
+
+
 def test_dataset_make_info_view_and_force(work, capsys):
     assert main(["dataset", "make", "tennis", "--analytic", "--throws", "2", "--out", "t.npz", "--quiet"]) == 0
     first = (work / "t.npz").read_bytes()
@@ -153,7 +177,7 @@ def test_read_only_folder_is_refused_before_the_run(work, capsys):
 
 def _sys_is_unwritable() -> bool:
     try:
-        open("/sys/.estim-probe", "w").close()  # noqa: SIM115
+        open("/sys/.estim-probe", "w").close()
     except OSError:
         return True
     os.unlink("/sys/.estim-probe")
