@@ -52,7 +52,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with sigterm_raises(), contextlib.ExitStack() as stack:
             check_common_args(args)
-            return args.run(args, Outputs(stack, force=getattr(args, "force", False)))
+            status = args.run(args, Outputs(stack, force=getattr(args, "force", False)))
+            sys.stdout.flush()  # a closed pipe fails here, where it is caught, not at exit
+            return status
     except OutputExistsError as exc:
         print(f"estim: error: {exc.path} already exists; add --force to overwrite it", file=sys.stderr)
         return 2
@@ -67,10 +69,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         if exc.code == 143:  # SIGTERM (`sigterm_raises`): the same clean-up as a Ctrl-C
             _quiet_after_interrupt()
         raise
+    except BrokenPipeError:  # `estim scenarios | head`: the reader has gone, which is no error of ours
+        _stdout_to_devnull()
+        return 141                # 128 + SIGPIPE, as a command killed by the signal reports
     except OSError as exc:  # a disk full, a file vanished: the user's to fix, not a traceback
         where = f": {exc.filename}" if exc.filename else ""
         print(f"estim: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return 2
+
+
+def _stdout_to_devnull() -> None:
+    """Point stdout at /dev/null, so that the interpreter's last flush at exit does not fail again on
+    the closed pipe (the recipe of Python's documentation of `signal`, "Note on SIGPIPE")."""
+    import os
+
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
 
 
 def _quiet_after_interrupt() -> None:

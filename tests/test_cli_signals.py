@@ -67,6 +67,16 @@ def test_interrupted_new_output_leaves_nothing_and_a_rerun_works(tmp_path):
         assert not out.exists() and "estim: interrupted" in err and "Traceback" not in err
     assert _temporaries(tmp_path) == []
     rerun = subprocess.run([sys.executable, "-m", "estim_cli", "view", str(LUND), "--rrd", str(out), "--force"],
-                           cwd=ROOT, capture_output=True, text=True, timeout=120)
+                           check=False, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert rerun.returncode == 0, rerun.stderr
     assert out.stat().st_size > 100_000 and _temporaries(tmp_path) == []
+
+
+def test_a_reader_that_goes_away_is_no_error():
+    """`estim scenarios | head -1`: the pipe closes under the command; no traceback, no error line."""
+    proc = subprocess.Popen([sys.executable, "-m", "estim_cli", "scenarios"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    proc.stdout.close()                                    # the reader is gone before the first line
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141, err
+    assert err == "", err
