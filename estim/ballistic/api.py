@@ -55,7 +55,7 @@ from estim.ballistic.clock import (
 )
 from estim.ballistic.estimate import BallisticEstimate
 from estim.ballistic.gating import OutlierPolicy
-from estim.ballistic.models import DEFAULT_G, BallisticModel, ParamLayout, check_process_noise
+from estim.ballistic.models import DEFAULT_G, MAX_DRAG_K_PER_M, BallisticModel, ParamLayout, check_process_noise
 from estim.ballistic.motion.table import Table
 from estim.ballistic.parts import Motion
 from estim.ballistic.priors import ParamPrior
@@ -64,7 +64,7 @@ from estim.ballistic.sensors.base import Frame
 from estim.ballistic.tracker import Tracker
 from estim.errors import InvalidInputError
 from estim.typing import ArrayLike
-from estim.validation import as_float
+from estim.validation import as_float, to_float
 
 BATCH_METHODS = caps.BATCH_BACKENDS
 ONLINE_METHODS = caps.ONLINE_BACKENDS
@@ -129,8 +129,9 @@ def motion_of(method: str, allowed: tuple[str, ...], g: object, drag: object, sp
             raise InvalidInputError(f"method {method!r} estimates the drag constant, so drag cannot also be given "
                                     f"as {drag!r}; use method {backend!r} with a known k")
         k = _number(drag, f"drag must be a finite k >= 0 [1/m], None or 'estimate', got {drag!r}")
-        if not math.isfinite(k) or k < 0:
-            raise InvalidInputError(f"drag must be a finite k >= 0 [1/m], None or 'estimate', got {drag!r}")
+        if not (math.isfinite(k) and 0 <= k <= MAX_DRAG_K_PER_M):
+            raise InvalidInputError(f"drag must be a finite k in [0, {MAX_DRAG_K_PER_M:g}] [1/m] (a ball's is about "
+                                    f"0.1), None or 'estimate', got {drag!r}")
     omega = (0.0, 0.0, 0.0)
     if isinstance(spin, str):
         if spin != "estimate":
@@ -160,16 +161,12 @@ def motion_of(method: str, allowed: tuple[str, ...], g: object, drag: object, sp
 
 
 def _spin_vector(spin: object) -> tuple[float, float, float]:
-    """A known spin omega (3,) [rad/s], refusing strings and booleans as numbers."""
+    """A known spin omega (3,) [rad/s], refusing strings, booleans and complex values as numbers
+    (a list mixing them with numbers too) and ragged nested lists."""
     items = spin.tolist() if isinstance(spin, np.ndarray) else spin
     if isinstance(items, (list, tuple)) and any(isinstance(c, (bool, str, np.bool_, complex)) for c in items):
         raise InvalidInputError(f"spin must be a vector omega of 3 real numbers [rad/s], got {spin!r}")
-    if isinstance(spin, np.ndarray) and not np.issubdtype(spin.dtype, np.number) or np.iscomplexobj(spin):
-        raise InvalidInputError(f"spin must be a vector omega of 3 real numbers [rad/s], got {spin!r}")
-    try:
-        w = np.asarray(spin, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"spin must be a vector omega (3,) [rad/s], got {spin!r}") from None
+    w = to_float(spin, "spin (a vector omega [rad/s])")
     if w.shape != (3,) or not np.isfinite(w).all():
         raise InvalidInputError(f"spin must be 3 finite numbers [rad/s], got {spin!r}")
     return tuple(float(c) for c in w)

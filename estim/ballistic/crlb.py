@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estim.ballistic.crossing import Crossing, crossing_of_state
+from estim.ballistic.crossing import MAX_HORIZON_S, Crossing, crossing_of_state
 from estim.ballistic.models import DEFAULT_G, BallisticModel, ParamLayout
 from estim.ballistic.motion.table import Table
 from estim.ballistic.priors import ParamPrior
@@ -36,7 +36,7 @@ from estim.ballistic.sensors.base import Frame
 from estim.errors import GeometryError, InvalidInputError
 from estim.geometry.plane import Plane
 from estim.typing import ArrayLike, FloatArray
-from estim.validation import as_float_array
+from estim.validation import as_float, as_float_array
 
 
 def fisher_information(
@@ -123,19 +123,24 @@ def _bound(sensor: object, t_s: ArrayLike, state_true: ArrayLike, sigma_px: floa
     if table is not None and not isinstance(table, Table):
         raise InvalidInputError(f"table must be an estim.Table or None, got {type(table).__name__}")
     model = BallisticModel(g, drag_k_per_m, magnus_k=magnus_k,
-                           spin_radps=(0.0, 0.0, 0.0) if spin_radps is None else tuple(np.asarray(spin_radps, float)),
-                           table=table)
+                           spin_radps=(0.0, 0.0, 0.0) if spin_radps is None else spin_radps, table=table)
     layout = ParamLayout(bool(estimate_drag), bool(estimate_spin))
     if t.size == 0:
         raise InvalidInputError("t_s is empty: a bound needs the frames' times [s]")
     if not (np.diff(t) > 0).all():
         raise InvalidInputError("t_s must increase strictly (frame times in order) [s]")
     shape = (t.shape[0], len(s.groups)) if len(s.groups) > 1 else (t.shape[0],)
-    mask = np.ones(shape, bool) if detected is None else np.asarray(detected, dtype=bool)
-    if mask.shape != shape:
-        raise InvalidInputError(f"detected must have shape {shape}, got {mask.shape}")
+    mask = np.ones(shape, bool) if detected is None else _detected(detected, shape)
     covs = None if cov_world is None else as_float_array(cov_world, "cov_world", (t.shape[0], 3, 3))
-    t0 = float(t[0]) if t_state_s is None else float(t_state_s)
+    if isinstance(t_state_s, np.ndarray) and t_state_s.ndim > 0:
+        raise InvalidInputError(f"t_state_s must be one time [s], got an array of shape {t_state_s.shape}")
+    t0 = float(t[0]) if t_state_s is None else as_float(t_state_s, "t_state_s [s]")
+    with np.errstate(over="ignore"):
+        far = float(np.abs(t - t0).max())
+    if not far <= MAX_HORIZON_S:
+        raise InvalidInputError(f"t_s reaches {far:g} s from the true state's time t_state_s = {t0:g} s; a bound "
+                                f"propagates it at most {MAX_HORIZON_S:g} s (a ball flight lasts seconds: are the "
+                                "times in seconds, not milliseconds?)")
     x_aug = model.full_state(x0, ParamLayout())[layout.full_index]
     n_offsets = 0
     if estimate_time_offsets:
@@ -176,6 +181,22 @@ def _bound(sensor: object, t_s: ArrayLike, state_true: ArrayLike, sigma_px: floa
     return t, model, layout, x_aug, cov[:dim, :dim], t0, cov_offsets
 
 
+def _detected(detected: ArrayLike, shape: tuple[int, ...]) -> np.ndarray:
+    """`detected` as a boolean array of `shape`: True where an observation (camera) saw the ball.
+    Numbers and text are not booleans (1, "yes" are refused, as by `as_bool`)."""
+    try:
+        mask = np.asarray(detected)
+    except (TypeError, ValueError):           # ragged nested lists
+        raise InvalidInputError(f"detected must be a boolean array of shape {shape}, got "
+                                f"{type(detected).__name__}") from None
+    if mask.dtype.kind != "b":
+        raise InvalidInputError(f"detected must be booleans (True where a camera saw the ball) of shape {shape}, "
+                                f"got {mask.dtype} values")
+    if mask.shape != shape:
+        raise InvalidInputError(f"detected must have shape {shape}, got {mask.shape}")
+    return mask
+
+
 def crlb_crossing(
     sensor: object,
     t_s: ArrayLike,
@@ -203,9 +224,10 @@ def crlb_crossing(
     ----------
     sensor : Rig, StereoRig, PixelModel, PointModel or any `SensorModel`
     t_s : array, shape (N,)
-        Frame times [s] of the measurements the estimator sees.
+        Frame times [s] of the measurements the estimator sees, increasing, each within
+        `crossing.MAX_HORIZON_S` of `t_state_s` (times in milliseconds are refused).
     state_true : array, shape (6,)
-        True [p_world, v_world] at `t_state_s` (default ``t_s[0]``).
+        True [p_world, v_world] at `t_state_s` [s] (default ``t_s[0]``).
     sigma_px : float or None
         Pixel noise standard deviation [px] for a rig (None for a sensor model).
     plane : Plane
@@ -216,7 +238,8 @@ def crlb_crossing(
     estimate_drag, estimate_spin : bool
         Count k / omega as unknown too (the bound of estimators that estimate them).
     detected : array of bool, shape (N, n_groups), or (N,) for a sensor of one group, optional
-        Which observation (camera) saw the ball in which frame (dropouts carry no information).
+        Which observation (camera) saw the ball in which frame (dropouts carry no information);
+        booleans only (0/1 or text are refused).
     cov_world : array, shape (N, 3, 3), optional
         Per-frame point covariances (`PointModel`).
     prior : ParamPrior, optional

@@ -52,13 +52,21 @@ from estim.ballistic.motion.table import Table
 from estim.errors import InvalidInputError
 from estim.linalg import skew
 from estim.typing import ArrayLike, FloatArray
-from estim.validation import as_float
+from estim.validation import as_float, as_float_array, to_float
 
 __all__ = [
-    "DEFAULT_G", "DEFAULT_MAX_STEP_S", "DRAG_LAYOUT", "FULL_DIM", "GRAVITY_LAYOUT", "STATE_DIM", "BallisticModel",
-    "ParamLayout", "check_process_noise", "gravity_input", "process_noise", "transition_matrix",
+    "DEFAULT_G", "DEFAULT_MAX_STEP_S", "DRAG_LAYOUT", "FULL_DIM", "GRAVITY_LAYOUT", "MAX_DRAG_K_PER_M",
+    "MAX_PROPAGATION_S", "MAX_STEP_RANGE_S", "STATE_DIM", "BallisticModel", "ParamLayout", "check_dt",
+    "check_process_noise", "gravity_input", "process_noise", "transition_matrix",
 ]
 DEFAULT_MAX_STEP_S = 0.015   # RK4 step bound: 2 steps per 30 ms frame; error ~1e-10 m for sport balls
+MAX_STEP_RANGE_S = (1e-4, 0.1)   # max_step_s allowed [s]: finer is round-off, coarser no longer RK4-accurate
+MAX_DRAG_K_PER_M = 10.0      # [1/m]: a terminal speed of 1 m/s (a balloon falls faster); a ball is ~0.1
+# Every propagation spans at most this [s] (either sign): no ball flight lasts a minute. It bounds the
+# RK4 steps of one call (MAX_PROPAGATION_S / MAX_STEP_RANGE_S[0]) and refuses times in milliseconds.
+# It is above twice `crossing.MAX_HORIZON_S`: a crossing search runs to that horizon from a state
+# up to that horizon away from the first frame.
+MAX_PROPAGATION_S = 60.0
 E_Z = np.array([0.0, 0.0, 1.0])
 _I3 = np.eye(3)
 
@@ -133,18 +141,15 @@ class BallisticModel:
             object.__setattr__(self, name, as_float(getattr(self, name), name, finite=False))
         if not (math.isfinite(self.g) and self.g >= 0.0):
             raise InvalidInputError(f"g must be finite and >= 0, got {self.g!r}")
-        if not (math.isfinite(self.drag_k_per_m) and self.drag_k_per_m >= 0.0):
-            raise InvalidInputError(f"drag_k_per_m must be finite and >= 0, got {self.drag_k_per_m!r}")
-        if not (math.isfinite(self.max_step_s) and self.max_step_s > 0.0):
-            raise InvalidInputError(f"max_step_s must be > 0, got {self.max_step_s!r}")
+        if not (math.isfinite(self.drag_k_per_m) and 0.0 <= self.drag_k_per_m <= MAX_DRAG_K_PER_M):
+            raise InvalidInputError(f"drag_k_per_m must be in [0, {MAX_DRAG_K_PER_M:g}] [1/m] (a ball's is about "
+                                    f"0.1), got {self.drag_k_per_m!r}")
+        lo, hi = MAX_STEP_RANGE_S
+        if not (math.isfinite(self.max_step_s) and lo <= self.max_step_s <= hi):
+            raise InvalidInputError(f"max_step_s must be in [{lo:g}, {hi:g}] [s], got {self.max_step_s!r}")
         if not (math.isfinite(self.magnus_k) and self.magnus_k >= 0.0):
             raise InvalidInputError(f"magnus_k must be finite and >= 0, got {self.magnus_k!r}")
-        try:
-            w = np.asarray(self.spin_radps, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise InvalidInputError(f"spin_radps must be 3 numbers [rad/s], got {self.spin_radps!r}") from None
-        if w.shape != (3,) or not np.isfinite(w).all() or w.dtype == bool:
-            raise InvalidInputError(f"spin_radps must be 3 finite numbers [rad/s], got {self.spin_radps!r}")
+        w = as_float_array(self.spin_radps, "spin_radps [rad/s]", (3,))
         object.__setattr__(self, "spin_radps", tuple(float(c) for c in w))
         if self.table is not None and not isinstance(self.table, Table):
             raise InvalidInputError(f"table must be an estim.Table, got {type(self.table).__name__}")
@@ -171,10 +176,10 @@ class BallisticModel:
         return np.array([0.0, 0.0, -self.g])
 
     def with_drag(self, drag_k_per_m: float) -> BallisticModel:
-        return replace(self, drag_k_per_m=float(drag_k_per_m))
+        return replace(self, drag_k_per_m=drag_k_per_m)    # checked by __post_init__
 
     def with_spin(self, spin_radps: ArrayLike) -> BallisticModel:
-        return replace(self, spin_radps=tuple(float(c) for c in np.asarray(spin_radps, dtype=np.float64)))
+        return replace(self, spin_radps=spin_radps)
 
     def with_table(self, table: Table | None) -> BallisticModel:
         """This model bouncing on `table` (None: in free flight)."""
@@ -199,6 +204,7 @@ class BallisticModel:
 
     def propagate_state(self, x_aug: FloatArray, dt_s: float, layout: ParamLayout = GRAVITY_LAYOUT) -> FloatArray:
         """The augmented state (..., layout.dim) after `dt_s` [s] (parameters constant)."""
+        dt_s = check_dt(dt_s)
         x_aug = np.asarray(x_aug, dtype=np.float64)
         z = self.full_state(x_aug, layout)
         if self._gravity_only(z):
@@ -211,6 +217,7 @@ class BallisticModel:
     def propagate_state_jacobian(self, x_aug: FloatArray, dt_s: float,
                                  layout: ParamLayout = GRAVITY_LAYOUT) -> tuple[FloatArray, FloatArray]:
         """(x_aug', d x_aug'/d x_aug) for one augmented state; exact for the discrete map."""
+        dt_s = check_dt(dt_s)
         x_aug = np.asarray(x_aug, dtype=np.float64)
         z = self.full_state(x_aug, layout)
         if self._gravity_only(z):
@@ -235,7 +242,7 @@ class BallisticModel:
         vectorised pass: ((M, dim), (M, dim, dim)). The same RK4 map and exact Jacobian; every
         state takes the step count of the longest dt (the step bound still holds for each)."""
         z = self.full_state(np.asarray(x_aug, dtype=np.float64), layout)
-        dt = np.broadcast_to(np.asarray(dt_s, dtype=np.float64), z.shape[:1])
+        dt = np.broadcast_to(_check_spans(dt_s, "dt_s"), z.shape[:1])
         z0 = z
         n_steps = self._steps(float(np.abs(dt).max()))
         h = dt / n_steps
@@ -262,7 +269,7 @@ class BallisticModel:
         `propagate_state_jacobian_batch` of the same state repeated takes O(T x span) once
         members must take the table's event path one by one."""
         x_aug = np.asarray(x_aug, dtype=np.float64)
-        tau = np.asarray(t_rel_s, dtype=np.float64)
+        tau = _check_spans(t_rel_s, "t_rel_s")
         dim = layout.dim
         if self.table is None:
             states, Phi = self.propagate_state_jacobian_batch(np.repeat(x_aug[None], tau.shape[0], axis=0), tau, layout)
@@ -300,7 +307,7 @@ class BallisticModel:
         if self.table is None:
             return []
         found: list[events.BounceEvent] = []
-        self._through_table(self.full_state(np.asarray(x_aug, dtype=np.float64), layout), float(dt_s), True, found)
+        self._through_table(self.full_state(np.asarray(x_aug, dtype=np.float64), layout), check_dt(dt_s), True, found)
         return found
 
     def _gravity_only(self, z: FloatArray) -> bool:
@@ -341,15 +348,29 @@ class BallisticModel:
 
     # ------------------------------------------------------------------ the [p, v] interface
     def propagate(self, x: FloatArray, dt_s: float, drag_k_per_m: float | None = None) -> FloatArray:
-        """The state after `dt_s` [s] (may be negative: backwards). x: (6,) or (N, 6).
+        """The state after `dt_s` [s] (may be negative: backwards; at most `MAX_PROPAGATION_S`
+        either way). x: (6,) or (N, 6).
 
         `drag_k_per_m` overrides the model's k (any sign: filters that hold k in
-        their state may pass it slightly below 0, see `_UkfBackend`)."""
+        their state may pass it slightly below 0, see `_UkfBackend`).
+
+        Raises
+        ------
+        InvalidInputError
+            `dt_s` is not a finite real number (a string, a bool, None, an array or a complex
+            is refused) or is beyond the horizon; or the RK4 result is not finite (steps of
+            `max_step_s` too long for the drag at the ball's speed).
+        """
         if drag_k_per_m is None:
-            return self.propagate_state(x, dt_s)
-        x = np.asarray(x, dtype=np.float64)
-        aug = np.concatenate([x, np.full(x.shape[:-1] + (1,), float(drag_k_per_m))], axis=-1)
-        return self.propagate_state(aug, dt_s, DRAG_LAYOUT)[..., :6]
+            out = self.propagate_state(x, dt_s)
+        else:
+            x = np.asarray(x, dtype=np.float64)
+            k = as_float(drag_k_per_m, "drag_k_per_m")
+            aug = np.concatenate([x, np.full(x.shape[:-1] + (1,), k)], axis=-1)
+            out = self.propagate_state(aug, dt_s, DRAG_LAYOUT)[..., :6]
+        if self.drag_k_per_m or self.magnus_k or drag_k_per_m is not None:   # RK4: may be unstable
+            self._check_result(out, x, dt_s, drag_k_per_m)
+        return out
 
     def propagate_with_jacobian(
         self, x: FloatArray, dt_s: float, drag_k_per_m: float | None = None
@@ -360,10 +381,51 @@ class BallisticModel:
         hold k in their state. At k = 0 (and no spin) the map is the exact
         drag-free one and dx'/dk has the closed form of `_drag_sensitivity_at_zero`.
         """
-        k = self.drag_k_per_m if drag_k_per_m is None else float(drag_k_per_m)
+        k = self.drag_k_per_m if drag_k_per_m is None else as_float(drag_k_per_m, "drag_k_per_m")
         x_aug = np.append(np.asarray(x, dtype=np.float64), k)
         x_new, Phi = self.propagate_state_jacobian(x_aug, dt_s, DRAG_LAYOUT)
+        self._check_result(x_new, x, dt_s, k)
         return x_new[:6], Phi[:6, :6], Phi[:6, 6]
+
+    def _check_result(self, out: FloatArray, x: ArrayLike, dt_s: float, drag_k_per_m: float | None) -> None:
+        """`InvalidInputError` if a state propagated by the [p, v] interface is not finite."""
+        total = sum(out.tolist()) if out.ndim == 1 else out.sum()     # a Python sum: the cheapest test of one state
+        if math.isfinite(total) or np.isfinite(out).all():
+            return
+        x = np.asarray(x, dtype=np.float64)
+        if not np.isfinite(x).all():
+            raise InvalidInputError(f"x holds NaN or inf: {x.tolist()}")
+        k = self.drag_k_per_m if drag_k_per_m is None else drag_k_per_m
+        speed = float(np.linalg.norm(x[..., 3:6], axis=-1).max())
+        raise InvalidInputError(f"the state after dt_s = {float(dt_s):g} s is not finite: RK4 steps of max_step_s = "
+                                f"{self.max_step_s:g} s are unstable for drag_k_per_m = {k:g} [1/m] at {speed:.3g} m/s "
+                                "(give a smaller max_step_s)")
+
+
+def check_dt(dt_s: object, name: str = "dt_s") -> float:
+    """`dt_s` [s] of one propagation as a float, within +-`MAX_PROPAGATION_S`, or `InvalidInputError`
+    (`as_float`'s rules: no bool, string, complex, array, NaN or inf). Cheap for a float: it is on
+    the filters' per-frame path."""
+    if isinstance(dt_s, float) and -MAX_PROPAGATION_S <= dt_s <= MAX_PROPAGATION_S:   # fast path (np.float64 too)
+        return dt_s
+    if isinstance(dt_s, np.ndarray) and dt_s.ndim > 0:
+        raise InvalidInputError(f"{name} must be one time span [s], got an array of shape {dt_s.shape}")
+    dt = as_float(dt_s, f"{name} [s]")
+    if abs(dt) > MAX_PROPAGATION_S:
+        raise InvalidInputError(f"{name} = {dt:g} s is beyond the {MAX_PROPAGATION_S:g} s a propagation may span "
+                                "(no ball flight lasts as long: are the times in seconds?)")
+    return dt
+
+
+def _check_spans(dt_s: ArrayLike, name: str) -> FloatArray:
+    """Time spans [s] as a float64 array, each finite and within +-`MAX_PROPAGATION_S` (`check_dt`)."""
+    dt = to_float(dt_s, name)
+    if dt.size and not float(np.abs(dt).max()) <= MAX_PROPAGATION_S:
+        if not np.isfinite(dt).all():
+            raise InvalidInputError(f"{name} holds NaN or inf")
+        raise InvalidInputError(f"{name} reaches {float(np.abs(dt).max()):g} s, beyond the {MAX_PROPAGATION_S:g} s "
+                                "a propagation may span (no ball flight lasts as long: are the times in seconds?)")
+    return dt
 
 
 def transition_matrix(dt_s: float) -> FloatArray:

@@ -22,7 +22,7 @@ import numpy as np
 
 from estim.errors import InsufficientDataError, InvalidInputError
 from estim.typing import ArrayLike, FloatArray
-from estim.validation import as_float
+from estim.validation import as_float, as_float_array, to_float
 
 if TYPE_CHECKING:
     from estim.ballistic.motion.bounce import BounceModel
@@ -34,16 +34,21 @@ BALL_RADIUS_M = 0.02             # a 40 mm table-tennis ball [m]
 
 
 def _unit(vector: object, name: str) -> FloatArray:
-    try:
-        v = np.asarray(vector, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name} must be 3 numbers, got {vector!r}") from None
-    if v.shape != (3,) or np.asarray(vector).dtype == bool:
+    v = to_float(vector, name)        # text, booleans and complex values are not numbers
+    if v.shape != (3,):
         raise InvalidInputError(f"{name} must be 3 numbers, got {vector!r}")
     n = float(np.linalg.norm(v))
     if not (np.isfinite(v).all() and math.isfinite(n)) or n < 1e-12:
         raise InvalidInputError(f"{name} must be finite and non-zero, got {vector!r}")
     return v / n
+
+
+def _points(p: ArrayLike, name: str) -> FloatArray:
+    """Points (..., 3) as float64 (NaN passes: a missing point stays missing), or `InvalidInputError`."""
+    arr = to_float(p, name)
+    if arr.ndim == 0 or arr.shape[-1] != 3:
+        raise InvalidInputError(f"{name} must be a point (3,) or points (..., 3) [m], got shape {arr.shape}")
+    return arr
 
 
 def _size(size_m: object) -> tuple[float, float]:
@@ -92,12 +97,7 @@ class Table:
     def __post_init__(self) -> None:
         from estim.ballistic.motion.bounce import BounceModel, PhysicalBounce
 
-        try:
-            p = np.asarray(self.point_m, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise InvalidInputError(f"point_m must be 3 numbers [m], got {self.point_m!r}") from None
-        if p.shape != (3,) or not np.isfinite(p).all():
-            raise InvalidInputError(f"point_m must be 3 finite numbers [m], got {self.point_m!r}")
+        p = as_float_array(self.point_m, "point_m [m]", (3,))
         n = _unit(self.normal, "normal")
         size = _size(self.size_m)
         r = as_float(self.ball_radius_m, "ball_radius_m [m]")
@@ -149,12 +149,7 @@ class Table:
         radius above the surface. `size_m` None: an unbounded plane (every contact counts).
         The normal points up (world +z side).
         """
-        try:
-            p = np.asarray(points_m, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise InvalidInputError("points_m must be an (N, 3) array of numbers [m]") from None
-        if p.ndim != 2 or p.shape[1] != 3 or not np.isfinite(p).all():
-            raise InvalidInputError(f"points_m must be a finite (N, 3) array [m], got shape {p.shape}")
+        p = as_float_array(points_m, "points_m [m]", (None, 3))
         if p.shape[0] < 3:
             raise InsufficientDataError(f"points_m has {p.shape[0]} points; a plane needs 3")
         c = p.mean(axis=0)
@@ -183,7 +178,7 @@ class Table:
 
     def gap(self, p_world: ArrayLike) -> FloatArray:
         """The ball centre's signed height above the contact plane [m] for points (..., 3) (0 at contact)."""
-        return np.asarray(p_world, dtype=np.float64) @ self.normal - self.contact_offset_m
+        return _points(p_world, "p_world") @ self.normal - self.contact_offset_m
 
     def bounced_between(self, v_before: ArrayLike, v_after: ArrayLike) -> bool:
         """Whether a ball with velocity `v_before` [m/s] and later `v_after` bounced in between: its
@@ -192,18 +187,19 @@ class Table:
 
     def to_table(self, p_world: ArrayLike) -> FloatArray:
         """Points (..., 3) in the table frame [m]."""
-        return (np.asarray(p_world, dtype=np.float64) - self.point_m) @ self.axes
+        return (_points(p_world, "p_world") - self.point_m) @ self.axes
 
     def to_world(self, p_table: ArrayLike) -> FloatArray:
         """Points (..., 3) of the table frame in world [m]."""
-        return np.asarray(p_table, dtype=np.float64) @ self.axes.T + self.point_m
+        return _points(p_table, "p_table") @ self.axes.T + self.point_m
 
     def on_table(self, p_world: ArrayLike, margin_m: float = 0.0) -> bool | np.ndarray:
         """Whether the foot of each point (..., 3) on the playing surface lies on the table
-        (grown by `margin_m` [m] on every side)."""
+        (grown by `margin_m` [m] >= 0 on every side)."""
+        margin = as_float(margin_m, "margin_m [m]", min=0.0)
         q = self.to_table(p_world)
-        inside = (np.abs(q[..., 1]) <= 0.5 * self.size_m[0] + margin_m) & \
-            (np.abs(q[..., 0]) <= 0.5 * self.size_m[1] + margin_m)
+        inside = (np.abs(q[..., 1]) <= 0.5 * self.size_m[0] + margin) & \
+            (np.abs(q[..., 0]) <= 0.5 * self.size_m[1] + margin)
         return bool(inside) if np.ndim(inside) == 0 else inside
 
     def corners_world(self) -> FloatArray:
