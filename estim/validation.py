@@ -43,6 +43,11 @@ def _bad_element(arr: np.ndarray) -> Any:
     return None
 
 
+def _holds_bool(value: list | tuple) -> bool:
+    """Whether a (nested) list or tuple holds a Python or numpy boolean."""
+    return any(isinstance(v, (bool, np.bool_)) or (isinstance(v, (list, tuple)) and _holds_bool(v)) for v in value)
+
+
 def to_float(value: ArrayLike, name: str) -> FloatArray:
     """`value` as a float64 array, or `InvalidInputError` if it is not numeric.
 
@@ -58,6 +63,8 @@ def to_float(value: ArrayLike, name: str) -> FloatArray:
         raise InvalidInputError(f"{name} must be numeric, got {type(value).__name__}: {exc}") from None
     kind = raw.dtype.kind
     if kind in _NUMERIC_KINDS:
+        if isinstance(value, (list, tuple)) and _holds_bool(value):   # numpy takes [True, 0.5] as [1.0, 0.5]
+            raise InvalidInputError(f"{name} must be numeric, holds a boolean ({_describe(value)})")
         return raw.astype(np.float64, copy=False)
     if kind == "b":
         raise InvalidInputError(f"{name} must be numeric, got booleans ({_describe(value)})")

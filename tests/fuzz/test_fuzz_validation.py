@@ -86,3 +86,11 @@ def test_huge_integers_are_not_finite_floats(count_case):
         ok, exc = outcome(f, 10**400, "x")
         assert not ok and "finite" in str(exc) and len(str(exc)) < 80
     assert as_int(10**400, "n") == 10**400
+
+
+def test_a_boolean_mixed_into_numbers_is_refused(count_case):
+    count_case()
+    for value in ([True, 0.0, 1.0], (1, np.bool_(False)), [[1.0, 2.0], [False, 1.0]]):
+        ok, exc = outcome(to_float, value, "spin_radps")
+        assert not ok and "spin_radps must be numeric, holds a boolean" in str(exc)
+    assert to_float([1, 2.5, np.float32(3)], "x").tolist() == [1.0, 2.5, 3.0]
