@@ -276,6 +276,7 @@ class BallisticModel:
             return states, (Phi if jacobian else None)
         z0 = self.full_state(x_aug, layout)
         idx = layout.full_index
+        sub = np.ix_(idx, idx)
         out = np.empty((tau.shape[0], dim))
         jac = np.empty((tau.shape[0], dim, dim)) if jacobian else None
         for order in (np.flatnonzero(tau >= 0.0)[np.argsort(tau[tau >= 0.0], kind="stable")],
@@ -291,7 +292,7 @@ class BallisticModel:
                     t_now = float(tau[i])
                 out[i] = z[idx]
                 if jacobian:
-                    jac[i] = J[np.ix_(idx, idx)]
+                    jac[i] = J[sub]
         return out, jac
 
     def _through_table(self, z: FloatArray, dt_s: float, jacobian: bool,

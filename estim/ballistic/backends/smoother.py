@@ -261,7 +261,8 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
         start, n_refused = initial_trajectory(sensor, frames, model, layout, prior, policy)
         sensor_factors = SensorFactors(sensor, robust)
     resume_out = Resume(start, n_refused, frames[0].t_s, len(frames), sensor_factors)
-    n_observations = sum(int(r[g].all()) for r in rows for g in sensor.groups)
+    used = np.array(rows, dtype=bool).reshape(len(rows), -1)
+    n_observations = sum(int(used[:, g].all(axis=1).sum()) for g in sensor.groups)
     q = fg.q_effective(process_noise_q, sensor.noise_scale(), sensor.noise_unit)
     gates = chi2_gates(policy.gate_probability, range(0, sensor.dim + 1))
     x_ref, t_ref = start.x, start.t_ref_s
