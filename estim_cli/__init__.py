@@ -32,7 +32,7 @@
     estim flights evaluate FILE [--table auto|z=Z] [--window-s S | --frames N] [--z-cross-m Z] [--json OUT]
                                                       the same on any file of recorded flights (points format)
     estim flights learn FILE --out PRIORS.json / estim flights predict --priors PRIORS.json FILE
-    estim demo [--out-dir out]                        the main job: `estim catch` of lund2002 into out/
+    estim demo [--out-dir out] [--force]              the main job: `estim catch` of lund2002 into out/
 
 A package of its own, beside `estim` and `sim`: `estim` never imports the simulator, and
 the commands that need only `estim` (`flights`, `track`, `bench estimators`, `bench geometry`,
