@@ -27,6 +27,16 @@ The equation's error is the pixel error times the projective depth
 unweighted solution (one re-weighted solve; the result is then the
 first-order maximum-likelihood estimate), and the covariance is
 ``sigma^2 (A^T W A)^-1``.
+
+Both check their measurements as the batch smoother checks its solution: where the
+weighted fit with gravity of those they keep leaves a chi-square far beyond its degrees of
+freedom (outliers kept without ``robust``, a noise larger than stated), the estimate is
+flagged "inconsistent" (`inconsistent_flag`). Where the measurements they start from are
+such a fit, and besides a parabola of another acceleration than gravity (a nested-model
+F-test of the fit with a free acceleration against the fit with gravity's), and no frames
+of the track agree on a trajectory (the other estimators' consensus start, which refuses
+such tracks), they are no ballistic flight in the units given (times in milliseconds: a
+millionth of g) and the baseline refuses (`check_flight`).
 """
 
 from __future__ import annotations
@@ -48,6 +58,80 @@ from estim.tracks import PixelTrack, PointTrack
 from estim.typing import FloatArray
 
 THESIS_MIN_SAMPLES = 6
+INCONSISTENT_SIGMAS = 20.0      # the "inconsistent" flag: chi-square this many sigmas over its dof
+
+
+def chi2_inconsistent(chi2: float, dof: int) -> bool:
+    """A fit far beyond what the noise explains: its chi-square over its degrees of freedom by
+    more than `INCONSISTENT_SIGMAS` standard deviations (sqrt(2 dof)); NaN counts as beyond.
+    The rule of the batch methods' "inconsistent" flag (`backends.smoother`)."""
+    dof = max(int(dof), 1)
+    return not chi2 <= dof + INCONSISTENT_SIGMAS * math.sqrt(2.0 * dof)
+
+
+def _fit_chi2(H: FloatArray, y: FloatArray) -> tuple[float, FloatArray]:
+    """The least-squares fit of whitened rows: (its chi-square, the solution)."""
+    x = np.linalg.lstsq(H, y, rcond=None)[0]
+    return float(np.sum((H @ x - y) ** 2)), x
+
+
+def gravity_test_points(tau: FloatArray, p: FloatArray, C: FloatArray, g: float) -> tuple[float, float, FloatArray, int]:
+    """The parabola through 3-D points p (n, 3) at times tau (n,) with covariances C (n, 3, 3), fitted
+    twice by weighted least squares: with the acceleration gravity's and free.
+    Returns (chi-square with gravity, chi-square free, the free acceleration (3,), its dof)."""
+    L = np.linalg.cholesky(np.linalg.inv(C))                          # W = L L^T: whiten by L^T
+    Lt = L.swapaxes(-1, -2)
+    eye = np.broadcast_to(np.eye(3), C.shape)
+    H = np.concatenate([eye, tau[:, None, None] * eye, 0.5 * tau[:, None, None] ** 2 * eye], axis=2)  # (n, 3, 9)
+    Hw = (Lt @ H).reshape(-1, 9)
+    y = p.copy()
+    y_free = (Lt @ y[..., None]).reshape(-1)
+    y[:, 2] += 0.5 * g * tau**2
+    chi2_gravity, _ = _fit_chi2(Hw[:, :6], (Lt @ y[..., None]).reshape(-1))
+    chi2_free, x = _fit_chi2(Hw, y_free)
+    return chi2_gravity, chi2_free, x[6:], 3 * len(tau) - 9
+
+
+def inconsistent_flag(gravity_test: tuple[float, float, FloatArray, int]) -> tuple[str, ...]:
+    """("inconsistent",) when the weighted fit with gravity of a baseline's measurements has a
+    chi-square far beyond its degrees of freedom (`chi2_inconsistent`), else ().
+    `gravity_test` (`gravity_test_points`): the chi-squares of the weighted fits with gravity's
+    acceleration and with a free one, the free acceleration, and the free fit's dof. (The
+    weighted fit, not the thesis's unweighted regression: its residuals are not the noise's
+    to explain, their chi-square runs to several times the dof on clean tracks.)"""
+    return ("inconsistent",) if chi2_inconsistent(gravity_test[0], gravity_test[3] + 3) else ()
+
+
+def check_flight(sensor: PixelModel | PointModel, track: PixelTrack | PointTrack, model: BallisticModel,
+                 policy: OutlierPolicy, name: str, gravity_test: tuple[float, float, FloatArray, int]) -> None:
+    """Refuse (`InsufficientDataError`) measurements that are no ballistic flight in the units
+    given: their fit with gravity is inconsistent (`inconsistent_flag`), they contradict gravity
+    itself (the nested-model F-test of the free acceleration, on 3 and dof degrees of freedom,
+    fails at ``policy.gate_probability``), and no frames of the track agree on a trajectory
+    (the consensus start of the other estimators, `init.initial_trajectory`, finds none).
+
+    A noise larger than stated leaves the F-statistic near 1 (both fits suffer alike);
+    outliers can bend the free acceleration, but the frames between them agree; times in
+    milliseconds make the track a parabola of a millionth of g that no frames of it agree with.
+    """
+    chi2_gravity, chi2_free, a_free, dof_free = gravity_test
+    if not inconsistent_flag(gravity_test) or dof_free <= 0 or policy.gate_probability >= 1.0:
+        return
+    from scipy.stats import f as f_dist
+
+    f_stat = (chi2_gravity - chi2_free) / 3.0 / max(chi2_free / dof_free, 1e-300)
+    if f_stat <= float(f_dist.ppf(policy.gate_probability, 3, dof_free)):
+        return
+    frames = [f for f in sensor.frames(track) if sensor.rows(f).any()]
+    try:
+        initial_trajectory(sensor, frames, model, ParamLayout(), None, policy, name=name)
+    except InsufficientDataError as exc:
+        a, g = float(np.linalg.norm(a_free)), model.g
+        scale = f", it moves as if they were {math.sqrt(g / a):.3g} times too large" if a > 0.0 and g > 0.0 else ""
+        raise InsufficientDataError(
+            f"the '{name}' fit leaves a chi-square of {chi2_gravity:.3g} on {dof_free + 3} degree(s) of freedom, the "
+            f"track's own acceleration ({a:.3g} m/s^2) contradicts gravity ({g:g} m/s^2), and {exc}: no ballistic "
+            f"flight in these units (are the times in seconds{scale}?)") from None
 
 
 # ---------------------------------------------------------------------- the thesis
@@ -138,6 +222,9 @@ def estimate_thesis(sensor: PixelModel | Rig, track: PixelTrack, *, sigma_px: fl
     keep &= np.isfinite(C_all).all(axis=(1, 2))
     gate3 = chi2_gates(policy.gate_probability, (3,))[3]
     n_flagged = int((~keep).sum())
+    if int(keep.sum()) >= min_samples:         # the measurements the fit starts from: a flight?
+        check_flight(sensor, track, model, policy, "thesis",
+                     gravity_test_points(t_all[keep] - t0, X_all[keep], C_all[keep], model.g))
     for _ in range(n):
         if int(keep.sum()) < min_samples:
             raise InsufficientDataError(f"{int(keep.sum())} consistent frame(s) left; the thesis's regression "
@@ -155,10 +242,10 @@ def estimate_thesis(sensor: PixelModel | Rig, track: PixelTrack, *, sigma_px: fl
         worst = np.flatnonzero(keep)[int(np.argmax(np.where(bad, d2, -1.0)))]
         keep[worst] = False                                   # remove the worst, fit again
         n_flagged += 1
+    flags = list(inconsistent_flag(gravity_test_points(tau, X, C, model.g)))
     params = thesis_parameters(theta)                                                  # eq. 8.12-8.14
     v, th, ph = params["v"], params["theta"], params["phi"]
     v0 = np.array([-v * math.cos(th) * math.sin(ph), -v * math.cos(th) * math.cos(ph), v * math.sin(th)])
-    flags = []
     if not np.allclose(v0, theta[1], atol=1e-9 * max(v, 1.0)):
         flags.append("thesis_sign_assumption_violated")
     if n_flagged and robust is None:
@@ -222,6 +309,18 @@ def _solve_pixel_lsq(A: FloatArray, b: FloatArray, dt: FloatArray, p3: FloatArra
     return x, np.einsum("ij,ij->i", p3[:, :3], X) + p3[:, 3]
 
 
+def _gravity_test_pixels(A: FloatArray, b: FloatArray, dt: FloatArray, lam: FloatArray, sigma_px: float,
+                         g: float) -> tuple[float, float, FloatArray, int]:
+    """`gravity_test_points` for the pixel equations (`_pixel_equations`), weighted by 1/lambda:
+    the free acceleration adds the columns c[:3] dt^2 / 2 (c[:3] = A[:, :3]) and takes gravity's
+    term out of b."""
+    w = 1.0 / (lam * sigma_px)
+    A_free = np.column_stack([A, 0.5 * A[:, :3] * dt[:, None] ** 2]) * w[:, None]
+    chi2_gravity, _ = _fit_chi2(A * w[:, None], b * w)
+    chi2_free, x = _fit_chi2(A_free, (b - 0.5 * g * A[:, 2] * dt**2) * w)
+    return chi2_gravity, chi2_free, x[6:], len(b) - 9
+
+
 def estimate_lsq(sensor: PixelModel | PointModel | Rig, track: PixelTrack | PointTrack, *,
                  sigma_px: float | None = None, model: BallisticModel | None = None, reweight: bool = True,
                  robust: str | None = None,
@@ -255,9 +354,14 @@ def estimate_lsq(sensor: PixelModel | PointModel | Rig, track: PixelTrack | Poin
             and ((use & consensus[0]).sum(axis=1) >= 2).any():
         n_flagged = int((use & ~consensus[0]).sum())
         use &= consensus[0]
+    first = True
     while True:
         A, b, dt, p3, who = _pixel_equations(rig, track, use, t_ref, model.g)
         x, lam = _solve_pixel_lsq(A, b, dt, p3, model.g, reweight)
+        gravity_test = _gravity_test_pixels(A, b, dt, lam, sigma_px, model.g)
+        if first:                              # the measurements the fit starts from: a flight?
+            check_flight(sensor, track, model, policy, "lsq", gravity_test)
+            first = False
         residual_px = (A @ x - b) / lam
         d2 = np.zeros(use.shape)
         np.add.at(d2, (who[:, 0], who[:, 1]), (residual_px / sigma_px) ** 2)
@@ -276,9 +380,10 @@ def estimate_lsq(sensor: PixelModel | PointModel | Rig, track: PixelTrack | Poin
         raise InsufficientDataError(f"the {len(b)} pixel equations do not determine the 6 state parameters "
                                     "(too few frames, or a degenerate geometry)")
     cov = sigma_px**2 * np.linalg.inv(info_matrix)
+    inconsistent = inconsistent_flag(gravity_test)
     many, share = outlier_flags(n_flagged, n_observations)
     flags = (("few_frames",) if seen.sum() < THESIS_MIN_SAMPLES else ()) + \
-        (("outliers",) if n_flagged and robust is None else ()) + many
+        (("outliers",) if n_flagged and robust is None else ()) + inconsistent + many
     return BallisticEstimate("lsq", t_ref, x, 0.5 * (cov + cov.T), model, t_first_s=t_ref,
                              n_frames=int(use.any(axis=1).sum()),
                              info={"rms_residual_px": float(np.sqrt(np.mean(residual_px**2))), "n_equations": len(b),
@@ -301,9 +406,14 @@ def _estimate_lsq_points(sensor: PointModel, track: PointTrack, model: Ballistic
     t_ref = float(t[0])
     n_flagged = 0
     while True:
+        gravity_test = gravity_test_points(t[keep] - t_ref, p[keep], R[keep], model.g)
+        if keep.all():                         # the measurements the fit starts from: a flight?
+            check_flight(sensor, track, model, policy, "lsq", gravity_test)
         W = np.linalg.inv(R[keep])
         x, P, _ = fit_state(model, ParamLayout(), None, t[keep] - t_ref, p[keep], W)
-        pred = np.array([model.propagate_state(x, float(tau)) for tau in t - t_ref])[:, :3]
+        tau = (t - t_ref)[:, None]
+        pred = x[None, :3] + tau * x[None, 3:6]                  # the parabola at every point (gravity only)
+        pred[:, 2] -= 0.5 * model.g * tau[:, 0] ** 2
         r = p - pred
         d2 = np.einsum("ni,ni->n", r, np.linalg.solve(R, r[:, :, None])[:, :, 0])
         bad = keep & (d2 > gate3)
@@ -314,8 +424,9 @@ def _estimate_lsq_points(sensor: PointModel, track: PointTrack, model: Ballistic
         n_flagged += 1
         if keep.sum() < 2:
             raise InsufficientDataError("too few consistent points left for 'lsq' after removing outliers")
+    inconsistent = inconsistent_flag(gravity_test)
     flags = (("few_frames",) if keep.sum() < THESIS_MIN_SAMPLES else ()) + \
-        (("outliers",) if n_flagged and robust is None else ())
+        (("outliers",) if n_flagged and robust is None else ()) + inconsistent
     return BallisticEstimate("lsq", t_ref, x, P, model, t_first_s=t_ref, n_frames=int(keep.sum()),
                              info={"outliers_rejected": n_flagged, "n_rejected": n_flagged, "reinitialised": 0},
                              flags=flags)

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from estim.ballistic.crossing import MAX_HORIZON_S
 from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.priors import DEFAULT_PRIOR, ParamPrior
 from estim.ballistic.sensors.base import TriangulatedPoint, chi2_gates
@@ -222,11 +223,18 @@ class RobustInitialiser:
                     W: FloatArray) -> list[tuple[np.ndarray, FloatArray]]:
         """For every pair (i, j) of the window, in `itertools.combinations` order: the trajectory
         through the two points and each point's Mahalanobis distance to it (module docstring),
-        as (inliers, d2). Pairs whose fit is singular are left out."""
+        as (inliers, d2). Pairs whose fit is singular are left out; with drag or spin, so are
+        pairs more than `crossing.MAX_HORIZON_S` apart, and a point that far from a pair's
+        reference agrees with none (no flight is carried further; RK4 over such spans costs
+        seconds for times in milliseconds, and overflows)."""
         n = len(t)
         gate3 = self._gates[3]
         pairs = list(itertools.combinations(range(n), 2))
         out = []
+        if not fixed.is_linear:
+            pairs = [(i, j) for i, j in pairs if abs(t[j] - t[i]) <= MAX_HORIZON_S]
+            if not pairs:
+                return []
         if fixed.is_linear:
             # Gravity only, in closed form for all pairs at once. Two points fix [p, v] exactly:
             # from point j (tau = t - t_j), p = p_j and v = (b_i - p_j) / tau_i with
@@ -263,11 +271,14 @@ class RobustInitialiser:
                 x, P, _ = fit_state(fixed, ParamLayout(), None, t[[i, j]] - t[j], p[[i, j]], W[[i, j]])
             except np.linalg.LinAlgError:
                 continue
-            xm, Phi = fixed.propagate_state_jacobian_batch(np.repeat(x[None], n, axis=0), t - t[j], ParamLayout())
+            near = np.abs(t - t[j]) <= MAX_HORIZON_S
+            d2 = np.full(n, np.inf)
+            xm, Phi = fixed.propagate_state_jacobian_batch(np.repeat(x[None], int(near.sum()), axis=0),
+                                                           t[near] - t[j], ParamLayout())
             J = Phi[:, :3, :]
-            S = R + np.einsum("mki,ij,mlj->mkl", J, P, J)
-            r = p - xm[:, :3]
-            d2 = np.einsum("mk,mk->m", r, np.linalg.solve(S, r[..., None])[..., 0])
+            S = R[near] + np.einsum("mki,ij,mlj->mkl", J, P, J)
+            r = p[near] - xm[:, :3]
+            d2[near] = np.einsum("mk,mk->m", r, np.linalg.solve(S, r[..., None])[..., 0])
             out.append((d2 <= gate3, d2))
         return out
 
@@ -290,6 +301,7 @@ class RobustInitialiser:
         b[..., 2] += 0.5 * fixed.g * tau2.reshape(nq, 2) ** 2
         AtW = A.swapaxes(-1, -2) @ W2
         x = np.linalg.solve((AtW @ A).sum(axis=1), (AtW @ b[..., None]).sum(axis=1))[..., 0]
+        gate3 = self._gates[3]
         for _ in range(GN_ITERATIONS):
             xi, Phi = fixed.propagate_state_jacobian_batch(np.repeat(x, 2, axis=0), tau2, layout)
             J = Phi[:, :3, :].reshape(nq, 2, 3, 6)
@@ -298,16 +310,33 @@ class RobustInitialiser:
             info = (JtW @ J).sum(axis=1)
             step = np.linalg.solve(info, (JtW @ r[..., None]).sum(axis=1))[..., 0]
             x = x + step
-            if np.abs(step).max() < 1e-10:
+            finite = np.isfinite(x).all(axis=1)
+            if not finite.any():
+                # Every pair's flight overflowed (a span far beyond what the drag allows: times in
+                # milliseconds): none agrees with anything, and more steps would cost as much.
+                return [(np.zeros(n, dtype=bool), np.full(n, np.inf)) for _ in range(nq)]
+            if np.abs(step[finite]).max() < 1e-10:      # (an overflowed pair agrees with nothing)
                 break
         P = np.linalg.inv(info)
         tau = (t[None, :] - t[pick[:, 1]][:, None]).reshape(-1)              # every point from each pair
+        near = np.abs(tau) <= MAX_HORIZON_S
+        if not near.all():                    # some points beyond the horizon of their pair: agree with none
+            d2 = np.full(nq * n, np.inf)
+            xm, Phi = fixed.propagate_state_jacobian_batch(np.repeat(x, n, axis=0)[near], tau[near], layout)
+            J = Phi[:, :3, :]
+            S = np.broadcast_to(R[None], (nq, n, 3, 3)).reshape(-1, 3, 3)[near] \
+                + J @ np.repeat(P, n, axis=0)[near] @ J.swapaxes(-1, -2)
+            r = np.broadcast_to(p[None], (nq, n, 3)).reshape(-1, 3)[near] - xm[:, :3]
+            d2[near] = (r * np.linalg.solve(S, r[..., None])[..., 0]).sum(axis=-1)
+            d2 = np.where(np.isfinite(d2), d2, np.inf).reshape(nq, n)
+            return [(d2[q] <= gate3, d2[q]) for q in range(nq)]
         xm, Phi = fixed.propagate_state_jacobian_batch(np.repeat(x, n, axis=0), tau, layout)
         J = Phi[:, :3, :].reshape(nq, n, 3, 6)
         S = R[None] + J @ P[:, None] @ J.swapaxes(-1, -2)
         r = p[None] - xm[:, :3].reshape(nq, n, 3)
         d2 = (r * np.linalg.solve(S, r[..., None])[..., 0]).sum(axis=-1)
-        gate3 = self._gates[3]
+        if not finite.all():
+            d2 = np.where(np.isfinite(d2), d2, np.inf)
         return [(d2[q] <= gate3, d2[q]) for q in range(nq)]
 
     def _fixed_model(self) -> BallisticModel:

@@ -79,6 +79,7 @@ from estim.parallel import ExecutorSpec, executor_scope, parallel_map
 from estim.validation import as_float, as_int
 
 N_FOLDS = 5
+MAX_SHOTS = 10_000_000  # shots `assign_folds` deals out: a file of flights holds far fewer (bounds its memory)
 N_BOOTSTRAP = 10_000
 SKIP_STATUSES = ("too_few_frames", "bounce_in_window", "no_fit")
 DEFAULT_CONFIG = ModelConfig()
@@ -153,7 +154,7 @@ def assign_folds(n_shots: int, n_folds: int = N_FOLDS, seed: int = 0) -> np.ndar
     into contiguous folds, the first ``n_shots % n_folds`` one shot larger (scikit-learn's
     shuffled KFold layout). On the table-tennis data's 166 evaluated shots in file order, 5
     folds and seed 0 are the source's ``cv_fold``."""
-    n_shots = as_int(n_shots, "n_shots", min=1)
+    n_shots = as_int(n_shots, "n_shots", min=1, max=MAX_SHOTS)
     n_folds = as_int(n_folds, "n_folds", min=2)
     seed = as_int(seed, "seed", min=0)
     if n_folds > n_shots:
@@ -229,6 +230,37 @@ def prepare(data: FlightData, shots: Sequence[Shot] | None = None, *, g: float =
                     level_z)
 
 
+def _check_prepared(prep: object) -> Prepared:
+    """`prep` when it is a `Prepared` (made by `prepare`), or `InvalidInputError`."""
+    if not isinstance(prep, Prepared):
+        raise InvalidInputError(f"prep must be the Prepared of benchmark.prepare(data), got {type(prep).__name__}")
+    return prep
+
+
+def _check_config(config: object) -> ModelConfig:
+    """`config` when it is a `ModelConfig`, or `InvalidInputError`."""
+    if not isinstance(config, ModelConfig):
+        raise InvalidInputError(f"config must be an estim.flights ModelConfig, got {type(config).__name__}")
+    return config
+
+
+def _check_backend(backend: object) -> str:
+    if not (isinstance(backend, str) and backend in BACKENDS):
+        raise InvalidInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    return backend
+
+
+def _iterable(values: object, name: str, what: str) -> list:
+    """The items of `values` (any iterable but a string or a mapping), or `InvalidInputError`."""
+    if isinstance(values, (str, bytes, dict)):
+        raise InvalidInputError(f"{name} must be a sequence of {what}, got {type(values).__name__} {values!r}")
+    try:
+        return list(values)  # type: ignore[call-overload]
+    except TypeError:
+        raise InvalidInputError(f"{name} must be a sequence of {what}, got {type(values).__name__} "
+                                f"{values!r}") from None
+
+
 def _frames_or_seconds(n_frames: int | None, window_s: float | None) -> tuple[int | None, float | None]:
     if n_frames is not None and window_s is not None:
         raise InvalidInputError(f"give n_frames or window_s, not both (got {n_frames!r} and {window_s!r})")
@@ -249,6 +281,9 @@ def learn_fold_priors(prep: Prepared, fold: int | None, n_frames: int | None = N
     InsufficientDataError
         Fewer than 10 training shots with whole-flight fits, or none to calibrate on.
     """
+    prep, config = _check_prepared(prep), _check_config(config)
+    if fold is not None:
+        fold = as_int(fold, "fold", min=0)
     if config.g != prep.g:
         raise InvalidInputError(f"config.g = {config.g} m/s^2 but the shots were prepared with g = {prep.g} m/s^2: "
                                 "call prepare(..., g=config.g)")
@@ -307,13 +342,12 @@ def run_benchmark(prep: Prepared, *, n_frames: int | None = None, backend: str =
     predictions are the same on any executor (the latencies are measured where the fold ran).
     `seed` seeds the paired bootstrap of the summary.
     """
-    if backend not in BACKENDS:
-        raise InvalidInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    prep, config, backend = _check_prepared(prep), _check_config(config), _check_backend(backend)
     n_frames, window_s = _frames_or_seconds(n_frames, window_s)
     seed = as_int(seed, "seed", min=0)
     if folds is None:
         folds = sorted({int(s.cv_fold) for s in prep.shots if s.cv_fold is not None})
-    folds = tuple(int(f) for f in folds)
+    folds = tuple(as_int(f, f"folds[{k}]", min=0) for k, f in enumerate(_iterable(folds, "folds", "fold numbers")))
     if not folds:
         raise InsufficientDataError("the prepared shots have no folds (RecordedFlights: use with_folds)")
     t_start = time.perf_counter()
@@ -334,7 +368,7 @@ def run_benchmark(prep: Prepared, *, n_frames: int | None = None, backend: str =
 
 def preparation_summary(prep: Prepared) -> dict:
     """The table and the whole-flight fits of a preparation, for a summary."""
-    t = prep.table
+    t = _check_prepared(prep).table
     return {
         "table": {"given": prep.table_given, "point_m": [float(v) for v in t.point_m],
                   "normal": [float(v) for v in t.normal], "tilt_deg": table_tilt_deg(t)},
@@ -484,6 +518,11 @@ def run_ablations(prep: Prepared, *, n_frames: int | None = None, backend: str =
                   names: Sequence[str] = tuple(ABLATIONS), executor: ExecutorSpec = None,
                   window_s: float | None = None, seed: int = 0) -> dict[str, BenchmarkResult]:
     """`run_benchmark` once per `ABLATIONS` entry (on one cluster when `executor` starts one)."""
+    _check_prepared(prep)
+    names = tuple(_iterable(names, "names", "ablation names"))
+    unknown = [n for n in names if not (isinstance(n, str) and n in ABLATIONS)]
+    if unknown:
+        raise InvalidInputError(f"names must be among {tuple(ABLATIONS)}, got {unknown[0]!r}")
     with executor_scope(executor) as ex:
         return {name: run_benchmark(prep, n_frames=n_frames, window_s=window_s, backend=backend,
                                     config=ABLATIONS[name], executor=ex, seed=seed)
@@ -500,8 +539,7 @@ def predict_all(prep: Prepared, priors: FlightPriors, *, n_frames: int | None = 
                 backend: str = "gtsam", seed: int = 0) -> BenchmarkResult:
     """Every prepared shot predicted with the same `priors` (learned elsewhere), scored where its
     measured flight has the crossing."""
-    if backend not in BACKENDS:
-        raise InvalidInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    prep, backend = _check_prepared(prep), _check_backend(backend)
     if not isinstance(priors, FlightPriors):
         raise InvalidInputError(f"priors must be a FlightPriors, got {type(priors).__name__}")
     n_frames, window_s = _frames_or_seconds(n_frames, window_s)

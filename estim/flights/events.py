@@ -187,6 +187,11 @@ def crossing_height(table: Table, z_cross_m: float | None) -> float:
 def measured_events(track: PointTrack, z_cross_m: float = CROSSING_Z_M, table: Table | None = None) -> MeasuredEvents:
     """The first bounce on `table` (default `BUNDLED_TABLE`, the level z = 0 of the table-tennis data) and
     the rising crossing of z = `z_cross_m` [m] after it in a measured track."""
+    if not isinstance(track, PointTrack):
+        raise InvalidInputError(f"track must be an estim.PointTrack, got {type(track).__name__}")
+    if table is not None and not isinstance(table, Table):
+        raise InvalidInputError(f"table must be an estim Table or None, got {type(table).__name__}")
+    z_cross_m = as_float(z_cross_m, "z_cross_m [m]")
     p = track.p_world
     table = BUNDLED_TABLE if table is None else table
     ib = first_bounce_index(p[:, 2], track.t_s, heights_above(table, p))

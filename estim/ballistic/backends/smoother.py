@@ -34,6 +34,7 @@ from estim.ballistic.backends import factor_graph as fg
 from estim.ballistic.backends.clock_factors import ClockFactors, ClockSetup
 from estim.ballistic.backends.gtsam_sensors import SensorFactors
 from estim.ballistic.backends.warm_start import filtered_start, gravity_start
+from estim.ballistic.baselines import chi2_inconsistent
 from estim.ballistic.capabilities import check_robust
 from estim.ballistic.clock import TimeOffsets
 from estim.ballistic.estimate import Anchor, BallisticEstimate
@@ -53,7 +54,6 @@ GN_RELATIVE_TOL = 1e-9        # Gauss-Newton stops when the error falls by less 
 GN_STEP_TOL = 1e-6            # ... or after a step with no entry longer [m, m/s, 1/m, rad/s]: convergence is
                               # quadratic near the optimum, so the gap left is far smaller than the step
 CONTINUATION_Q_M2PS3 = 0.1     # first-stage process noise when parameters are estimated [m^2/s^3]
-INCONSISTENT_SIGMAS = 20.0      # the "inconsistent" flag: chi-square this many sigmas over its dof
 BATCH_CARRY_SPAN_S = 2.0        # batch start carried in one vectorised pass up to this span [s]
 
 
@@ -438,10 +438,10 @@ def _carried(model: BallisticModel, layout: ParamLayout, x_ref: FloatArray, t_re
 
 def _inconsistent(final_error: float, n_rows: int, dim: int) -> bool:
     """A solution far beyond what the noise explains: twice gtsam's error (the chi-square) over its
-    degrees of freedom by more than `INCONSISTENT_SIGMAS` standard deviations (a start in the wrong
-    basin that the solver could not leave, not a few outliers)."""
-    dof = max(n_rows - dim, 1)
-    return not 2.0 * final_error <= dof + INCONSISTENT_SIGMAS * math.sqrt(2.0 * dof)
+    n_rows - dim degrees of freedom by more than `baselines.INCONSISTENT_SIGMAS` standard
+    deviations (`baselines.chi2_inconsistent`, the rule of every batch method: a start in the
+    wrong basin that the solver could not leave, not a few outliers)."""
+    return chi2_inconsistent(2.0 * final_error, n_rows - dim)
 
 
 def _observations_flagged(sensor: SensorModel, flagged: BoolArray) -> int:
