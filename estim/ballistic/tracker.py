@@ -25,10 +25,11 @@ from estim.ballistic.estimate import Anchor, BallisticEstimate
 from estim.ballistic.gating import Gate, OutlierPolicy
 from estim.ballistic.init import InitResult, RobustInitialiser
 from estim.ballistic.init_pixels import MAX_WINDOW, PixelInitialiser
+from estim.ballistic.models import MAX_PROPAGATION_S
 from estim.ballistic.parts import Backend, Gater, Initiator, Motion, RestartPolicy, Restarts
 from estim.ballistic.sensors import PixelModel
 from estim.ballistic.sensors.base import Frame, SensorModel, sensor_model
-from estim.errors import InvalidInputError
+from estim.errors import EstimError, InvalidInputError
 from estim.typing import BoolArray, FloatArray
 from estim.validation import as_float
 
@@ -203,18 +204,20 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         rows = self.sensor.rows(frame)
         if not _any(rows):
             self._n_missing += 1
-            if self._started and backend.coast(t):
+            if self._started and not self._throw_over(t) and self._coasted(t):
                 x, P, t_state, extra = backend.state()
-                if not _all_finite(x, P):
-                    raise InvalidInputError(f"{self.name}: the state became non-finite (NaN or inf)")
-                self._defer_estimate(x, P, t_state, extra)
+                if _all_finite(x, P):          # else diverged without data: the estimate is held
+                    self._defer_estimate(x, P, t_state, extra)
             return
         if (self._started and self._t_last_measured is not None
                 and self.restarts.after_gap(t - self._t_last_measured)):
             self._new_throw()                                 # a gap: a new throw begins
-        self._t_last_measured = t
+        previous, self._t_last_measured = self._t_last_measured, t
         if not self._started:
             self._offer(frame)
+            return
+        if previous is not None and abs(t - previous) > MAX_PROPAGATION_S:
+            self._numerical_restart(frame)                    # no flight carries that far (restarts off)
             return
         try:
             p, P_pp = backend.predict(t)
@@ -226,6 +229,11 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
             accepted = gate.accepted
             nis = backend.update(frame, gate.rows, gate.nis, point) if accepted else None
         except np.linalg.LinAlgError:          # a covariance no longer positive definite (a UKF's sigma points)
+            self._numerical_restart(frame)
+            return
+        except ValueError as exc:              # filterpy on diverged sigma points: "must not contain infs or NaNs"
+            if isinstance(exc, EstimError):
+                raise
             self._numerical_restart(frame)
             return
         backend.end_frame()
@@ -299,6 +307,21 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
         result = self.initiator.try_initialise()
         if result is not None:
             self._start(result)
+
+    def _throw_over(self, t_s: float) -> bool:
+        """Whether the restart policy's gap has passed since the last measured frame: the throw is
+        over (its next detection starts a new one), so its estimate is held, not carried on."""
+        return self._t_last_measured is not None and self.restarts.after_gap(t_s - self._t_last_measured)
+
+    def _coasted(self, t_s: float) -> bool:
+        """Predict the backend through a frame without detections; False (the estimate held) when it
+        cannot be carried that far: beyond the model's horizon, or diverging (a filter's drag sigma
+        points below zero grow without bound over a minute of coasting)."""
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):
+                return bool(self.backend.coast(t_s))
+        except (ValueError, np.linalg.LinAlgError):
+            return False
 
     def _start(self, result: InitResult) -> None:
         times = set(result.inlier_times_s)

@@ -183,6 +183,38 @@ def test_restarts_are_a_part_too(rig):
     assert runs["never"].info["reinitialised"] == 0 and runs["patient"].info["reinitialised"] == 0
 
 
+@pytest.mark.parametrize(("method", "restarts"), [(m, "default") for m in ("kf", "ukf_drag", "ekf_drag", "isam2_drag")]
+                         + [(m, "never") for m in ("kf", "ukf_drag", "ekf_drag")])
+def test_a_minute_without_detections_between_throws(rig, method, restarts):
+    """A live stream: a throw, 75 s of frames without the ball, a second throw. The tracker holds the
+    first throw's estimate once it is over (or, never restarting, once it cannot be carried further:
+    a drag-estimating UKF's sigma points diverged to a raw filterpy ValueError) and tracks the second
+    (never restarting, from scratch: no flight is carried past the model's 60 s horizon)."""
+    uv = _uv(rig, np.random.default_rng(7))
+    sensor = estim.PixelModel(rig, 0.5)
+    spec = estim.ballistic.registry.parse(method)
+    tracker = spec.make_tracker(rig, sigma_px=0.5) if restarts == "default" else None
+    if tracker is None:
+        motion = Motion(layout=ParamLayout(drag=spec.estimate_drag))
+        tracker = Tracker(sensor, motion, FilterBackend(spec.backend, sensor, motion), restarts=NO_RESTARTS)
+    with np.errstate(all="raise"):                     # no overflow reaches the user either
+        for t0 in (0.0, 75.0):
+            for tt, z in zip(T, uv):
+                tracker.update(t0 + tt, z)
+            if t0 == 0.0:
+                first = tracker.estimate
+                for tt in np.arange(0.6, 75.0, 0.5):
+                    tracker.update(tt, np.full((2, 2), np.nan))
+                held = tracker.estimate
+                assert held is not None and np.isfinite(held.p_world).all()
+                if restarts == "default":
+                    assert held.t_s - first.t_s <= 1.0          # coasted only until the throw was over
+    est = tracker.estimate
+    assert est is not None and est.t_s == pytest.approx(75.0 + T[-1])
+    truth = thesis_throw(T[-1:])[0]
+    assert np.linalg.norm(est.p_world - truth) < 0.05    # never restarting too: 75 s is past any flight
+
+
 def test_parts_that_break_the_protocol_are_named(rig):
     sensor = estim.PixelModel(rig, 0.5)
     motion = Motion()
