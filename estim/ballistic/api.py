@@ -62,7 +62,7 @@ from estim.ballistic.priors import ParamPrior
 from estim.ballistic.sensors import PixelModel, PointModel, SensorModel, as_sensor
 from estim.ballistic.sensors.base import Frame
 from estim.ballistic.tracker import Tracker
-from estim.errors import InvalidInputError
+from estim.errors import InsufficientDataError, InvalidInputError
 from estim.typing import ArrayLike
 from estim.validation import as_float, to_float
 
@@ -275,11 +275,15 @@ def estimate_ballistic(
     InvalidInputError
         Bad arguments.
     InsufficientDataError
-        Too few usable frames for the method.
+        Too few usable frames for the method; or, for the methods that fit one flight (all but
+        kf, ekf and ukf, which start afresh after a gap), measured frames further apart than
+        ``policy.max_gap_s`` (`check_one_flight`).
     """
     a = assemble(method, BATCH_METHODS, sensor, sigma_px=sigma_px, g=g, drag=drag, spin=spin, magnus_k=magnus_k,
                  robust=robust, process_noise_q=process_noise_q, prior=prior, policy=policy, bounce=bounce)
-    a.sensor.frames(track)  # the track type must match the sensor
+    frames = a.sensor.frames(track)  # the track type must match the sensor
+    if a.backend not in ("kf", "ekf", "ukf"):      # the filters start afresh after a gap (their batch too)
+        check_one_flight(a.sensor, frames, a.policy, method if isinstance(method, str) else a.backend)
     clock = check_clock(time_offsets, time_offset_sd_s,
                         a.sensor.n_cameras if isinstance(a.sensor, PixelModel) else None)
     setup = None
@@ -298,6 +302,25 @@ def estimate_ballistic(
         n = len(clock.known_s)
         est = dataclasses.replace(est, time_offsets=TimeOffsets(a.sensor.rig.names, clock.known_s, np.zeros((n, n))))
     return est
+
+
+def check_one_flight(sensor: SensorModel, frames: list[Frame], policy: OutlierPolicy, name: str) -> None:
+    """Refuse (`InsufficientDataError`) a track whose measured frames have a gap longer than
+    ``policy.max_gap_s``: there a new throw begins (`OutlierPolicy`), and a batch method fits one
+    trajectory to all of them. (Times in milliseconds make every gap a thousand times too long.)"""
+    if not math.isfinite(policy.max_gap_s):
+        return
+    t = np.array([f.t_s for f in frames if sensor.rows(f).any()])
+    if t.size < 2:
+        return
+    gaps = np.diff(t)
+    k = int(np.argmax(gaps))
+    if gaps[k] > policy.max_gap_s:
+        raise InsufficientDataError(
+            f"the track's measured frames have a gap of {gaps[k]:.4g} s (t = {t[k]:.6g} s to {t[k + 1]:.6g} s), longer "
+            f"than OutlierPolicy.max_gap_s = {policy.max_gap_s:g} s: a new throw begins there, and {name!r} fits one "
+            f"flight. Split the track at the gap, pass policy=OutlierPolicy(max_gap_s=...) for one long occlusion, "
+            f"or check that the times are in seconds")
 
 
 def _estimate(a: Assembly, track: Any, clock: Any) -> BallisticEstimate:

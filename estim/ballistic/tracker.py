@@ -209,9 +209,12 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
                 if _all_finite(x, P):          # else diverged without data: the estimate is held
                     self._defer_estimate(x, P, t_state, extra)
             return
-        if (self._started and self._t_last_measured is not None
-                and self.restarts.after_gap(t - self._t_last_measured)):
-            self._new_throw()                                 # a gap: a new throw begins
+        if self._t_last_measured is not None and self.restarts.after_gap(t - self._t_last_measured):
+            if self._started:
+                self._new_throw()                             # a gap: a new throw begins
+            else:                                             # the frames before it were another throw's
+                self.initiator.reset()
+                self._window = []
         previous, self._t_last_measured = self._t_last_measured, t
         if not self._started:
             self._offer(frame)

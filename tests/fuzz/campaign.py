@@ -341,21 +341,7 @@ def _done(r: dict[str, Any], n: int, total: int, progress: bool) -> None:
 # Defects the campaign finds in code this campaign's fixes may not touch (other owners): (attack id
 # prefix, where the defect lives). They count as bad in every total; the pytest subset
 # (tests/fuzz/test_campaign.py) leaves them out of its assertions so that it guards the rest.
-KNOWN_OPEN: list[tuple[str, str]] = [
-    ("api/estimate_ballistic/spin=", "estim/ballistic/api.py _spin_vector (complex taken, ragged lists raw)"),
-    ("api/BallisticModel/", "estim/ballistic/models.py BallisticModel (max_step_s, huge drag)"),
-    ("api/BallisticModel.propagate/", "estim/ballistic/models.py propagate (dt_s unchecked)"),
-    ("api/Table", "estim/ballistic/motion/table.py (text/complex arrays, on_table margin_m)"),
-    ("feature/Table/", "estim/ballistic/motion/table.py (text/bool arrays, gap shape)"),
-    ("api/crlb_", "estim/ballistic/crlb.py _bound (t_state_s unchecked; times near 1e300 overflow)"),
-    ("feature/crlb_time_offsets/", "estim/ballistic/crlb.py _bound (detected of text taken, ms times)"),
-    ("api/flights.", "estim/flights/events.py measured_events, benchmark.py assign_folds"),
-    ("objects/flights.", "estim/flights/benchmark.py learn_fold_priors, run_benchmark (argument types)"),
-    ("data/pixels/thesis/milliseconds", "estim/ballistic/baselines.py estimate_thesis (ms stamps taken as s)"),
-    ("data/points/lsq/milliseconds", "estim/ballistic/baselines.py estimate_lsq (ms stamps taken as s)"),
-    ("data/pixels/gtsam_drag/milliseconds", "estim/ballistic/backends/smoother.py (ms stamps: > 10 s)"),
-    ("cli/demo/out-dir=", "estim_cli/commands/demo.py (writes into the folder with --force)"),
-]
+KNOWN_OPEN: list[tuple[str, str]] = []
 
 
 def known_open(attack_id: str) -> str | None:
@@ -1098,6 +1084,16 @@ def _defects() -> list[tuple[str, Callable[[np.ndarray, np.ndarray, np.random.Ge
     def keep(n: int) -> Callable:
         return lambda t, z, rng: (t[:n], np.asarray(z)[:n], float(t[min(n, len(t)) - 1]), float(t[min(n, len(t)) - 1]))
 
+    def second_throw(empty_frames: bool) -> Callable:
+        """The throw, then the same throw 75 s later (with frames that see nothing between them):
+        a batch that fits one flight refuses it; a filter or tracker starts afresh and gets the second."""
+        def make(t: np.ndarray, z: np.ndarray, rng: np.random.Generator) -> tuple:
+            z = np.asarray(z, float)
+            gap_t = np.arange(t[-1] + 0.5, 75.0, 0.5) if empty_frames else np.zeros(0)
+            gap_z = np.full((gap_t.size,) + z.shape[1:], np.nan)
+            return np.r_[t, gap_t, t + 75.0], np.concatenate([z, gap_z, z]), 75.3, 0.3
+        return make
+
     def half_one_camera(t: np.ndarray, z: np.ndarray, rng: np.random.Generator) -> tuple:
         z = np.array(z, float)
         if z.ndim == 3:
@@ -1117,6 +1113,9 @@ def _defects() -> list[tuple[str, Callable[[np.ndarray, np.ndarray, np.random.Ge
         ("duplicated-row", dup_row, "either", 0.02),
         ("nan-stamp", nan_t, "either", 0.02),
         ("milliseconds", lambda t, z, rng: (t * 1000.0, z, 300.0, 0.3), "refuse", 0.05),
+        ("milliseconds-at-250hz", lambda t, z, rng: (t * 200.0, z, 60.0, 0.3), "refuse", 0.05),  # frames 4 "s" apart
+        ("second-throw-75s-later", second_throw(False), "either", 0.02),
+        ("empty-minute-between-throws", second_throw(True), "either", 0.02),
         ("unix-epoch-stamps", lambda t, z, rng: (t + 1.7e9, z, 1.7e9 + 0.3, 0.3), "correct", 0.02),
         ("negative-stamps", lambda t, z, rng: (t - 100.0, z, -99.7, 0.3), "correct", 0.01),
         ("stamp-jitter-1ms", lambda t, z, rng: (t + rng.normal(0, 1e-3, t.shape) * (np.arange(t.size) > 0), z, 0.3),

@@ -4,6 +4,7 @@ estimators' consensus start refuses it fast."""
 
 from __future__ import annotations
 
+import math
 import re
 import time
 
@@ -20,6 +21,7 @@ from estim.ballistic.baselines import (
     gravity_test_points,
 )
 from estim.ballistic.crossing import MAX_HORIZON_S
+from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.init import RobustInitialiser
 from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.sensors import PointModel
@@ -66,8 +68,11 @@ def test_the_gravity_test_finds_the_tracks_own_acceleration():
 @pytest.mark.parametrize("method", ["thesis", "lsq"])
 def test_pixels_in_milliseconds_are_no_estimate(rig, method, robust):
     track = estim.StereoTrack(T * 1000.0, _pixels(rig))
-    with pytest.raises(estim.EstimError) as err:
-        estim.estimate_ballistic(rig, track, method, sigma_px=0.5, robust=robust)
+    with pytest.raises(estim.InsufficientDataError, match="gap of 30 s .* times are in seconds"):
+        estim.estimate_ballistic(rig, track, method, sigma_px=0.5, robust=robust)   # every gap a new throw
+    with pytest.raises(estim.EstimError) as err:        # told that one flight has gaps of 30 s: still refused
+        estim.estimate_ballistic(rig, track, method, sigma_px=0.5, robust=robust,
+                                 policy=OutlierPolicy(max_gap_s=math.inf))
     if method == "thesis":      # ('lsq' finds its solution behind a camera first)
         assert isinstance(err.value, estim.InsufficientDataError)
         assert "contradicts gravity" in str(err.value) and "times in seconds" in str(err.value)
@@ -78,7 +83,8 @@ def test_pixels_in_milliseconds_are_no_estimate(rig, method, robust):
 def test_points_in_milliseconds_are_refused(robust):
     track = estim.PointTrack(T * 1000.0, _points())
     with pytest.raises(estim.InsufficientDataError, match="times in seconds"):
-        estim.estimate_ballistic(PointModel(SIGMA_M), track, "lsq", robust=robust)
+        estim.estimate_ballistic(PointModel(SIGMA_M), track, "lsq", robust=robust,
+                                 policy=OutlierPolicy(max_gap_s=math.inf))
 
 
 def test_the_refusal_names_the_consensus_too(rig):
@@ -146,9 +152,11 @@ def test_dropouts_are_not_flagged(rig):
 def test_drag_estimators_refuse_milliseconds_fast(rig, method):
     track = estim.StereoTrack(T * 1000.0, _pixels(rig))
     t0 = time.perf_counter()
-    with pytest.raises(estim.InsufficientDataError, match="agree on a trajectory"):
+    with pytest.raises(estim.InsufficientDataError, match="agree on a trajectory|gap of 30 s"):
         estim.estimate_ballistic(rig, track, method, sigma_px=0.5)
-    assert time.perf_counter() - t0 < 5.0          # was over 10 s (RK4 over 40-60 s spans, every try)
+    with pytest.raises(estim.InsufficientDataError, match="agree on a trajectory"):    # no gap refusal
+        estim.estimate_ballistic(rig, track, method, sigma_px=0.5, policy=OutlierPolicy(max_gap_s=math.inf))
+    assert time.perf_counter() - t0 < 10.0         # was over 20 s (RK4 over 40-60 s spans, every try)
 
 
 def test_the_drag_consensus_tests_no_pair_beyond_the_horizon():
