@@ -46,7 +46,7 @@ import math
 import numpy as np
 
 from estim.ballistic.estimate import BallisticEstimate
-from estim.ballistic.gating import OutlierPolicy, gate_against_start, outlier_flags
+from estim.ballistic.gating import OutlierPolicy, chi2_inconsistent, gate_against_start, outlier_flags
 from estim.ballistic.init import fit_state, initial_trajectory
 from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.sensors import PixelModel, PointModel, as_sensor
@@ -58,17 +58,6 @@ from estim.tracks import PixelTrack, PointTrack
 from estim.typing import FloatArray
 
 THESIS_MIN_SAMPLES = 6
-INCONSISTENT_SIGMAS = 20.0      # the "inconsistent" flag: chi-square this many sigmas over its dof
-
-
-def chi2_inconsistent(chi2: float, dof: int) -> bool:
-    """A fit far beyond what the noise explains: its chi-square over its degrees of freedom by
-    more than `INCONSISTENT_SIGMAS` standard deviations (sqrt(2 dof)); NaN counts as beyond.
-    The rule of the batch methods' "inconsistent" flag (`backends.smoother`)."""
-    dof = max(int(dof), 1)
-    return not chi2 <= dof + INCONSISTENT_SIGMAS * math.sqrt(2.0 * dof)
-
-
 def _fit_chi2(H: FloatArray, y: FloatArray) -> tuple[float, FloatArray]:
     """The least-squares fit of whitened rows: (its chi-square, the solution)."""
     x = np.linalg.lstsq(H, y, rcond=None)[0]

@@ -247,3 +247,14 @@ def outlier_flags(n_refused: int, n_observations: int) -> tuple[tuple[str, ...],
     and the refused share."""
     share = n_refused / n_observations if n_observations else 0.0
     return (("many_outliers",) if share > MANY_OUTLIERS_SHARE else ()), share
+
+
+INCONSISTENT_SIGMAS = 20.0      # the "inconsistent" flag: chi-square this many sigmas over its dof
+
+
+def chi2_inconsistent(chi2: float, dof: int) -> bool:
+    """A fit far beyond what the noise explains: its chi-square over its degrees of freedom by
+    more than `INCONSISTENT_SIGMAS` standard deviations (sqrt(2 dof)); NaN counts as beyond.
+    The rule of every batch method's "inconsistent" flag (`backends.smoother`, `baselines`)."""
+    dof = max(int(dof), 1)
+    return not chi2 <= dof + INCONSISTENT_SIGMAS * math.sqrt(2.0 * dof)

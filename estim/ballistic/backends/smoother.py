@@ -34,11 +34,10 @@ from estim.ballistic.backends import factor_graph as fg
 from estim.ballistic.backends.clock_factors import ClockFactors, ClockSetup
 from estim.ballistic.backends.gtsam_sensors import SensorFactors
 from estim.ballistic.backends.warm_start import filtered_start, gravity_start
-from estim.ballistic.baselines import chi2_inconsistent
 from estim.ballistic.capabilities import check_robust
 from estim.ballistic.clock import TimeOffsets
 from estim.ballistic.estimate import Anchor, BallisticEstimate
-from estim.ballistic.gating import OutlierPolicy, gate_against_start, outlier_flags
+from estim.ballistic.gating import OutlierPolicy, chi2_inconsistent, gate_against_start, outlier_flags
 from estim.ballistic.init import InitResult, initial_trajectory
 from estim.ballistic.models import BallisticModel, ParamLayout, check_process_noise
 from estim.ballistic.parts import Motion
@@ -438,8 +437,8 @@ def _carried(model: BallisticModel, layout: ParamLayout, x_ref: FloatArray, t_re
 
 def _inconsistent(final_error: float, n_rows: int, dim: int) -> bool:
     """A solution far beyond what the noise explains: twice gtsam's error (the chi-square) over its
-    n_rows - dim degrees of freedom by more than `baselines.INCONSISTENT_SIGMAS` standard
-    deviations (`baselines.chi2_inconsistent`, the rule of every batch method: a start in the
+    n_rows - dim degrees of freedom by more than `gating.INCONSISTENT_SIGMAS` standard
+    deviations (`gating.chi2_inconsistent`, the rule of every batch method: a start in the
     wrong basin that the solver could not leave, not a few outliers)."""
     return chi2_inconsistent(2.0 * final_error, n_rows - dim)
 

@@ -13,15 +13,9 @@ import pytest
 
 import estim
 from estim.ballistic.backends.smoother import _inconsistent
-from estim.ballistic.baselines import (
-    INCONSISTENT_SIGMAS,
-    chi2_inconsistent,
-    estimate_lsq,
-    estimate_thesis,
-    gravity_test_points,
-)
+from estim.ballistic.baselines import estimate_lsq, estimate_thesis, gravity_test_points
 from estim.ballistic.crossing import MAX_HORIZON_S
-from estim.ballistic.gating import OutlierPolicy
+from estim.ballistic.gating import INCONSISTENT_SIGMAS, OutlierPolicy, chi2_inconsistent
 from estim.ballistic.init import RobustInitialiser
 from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.sensors import PointModel
