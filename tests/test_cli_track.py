@@ -106,6 +106,27 @@ def test_point_detections_need_no_rig(flight, tmp_path, capsys):
     assert _position_errors_m(out, states).max() < 0.01
 
 
+def test_two_throws_in_one_file_and_max_gap(tmp_path, capsys):
+    """Two throws 75 s apart in one point file: the batch refuses them, naming the gap and
+    --max-gap-s; a causal estimator starts afresh and reports the second throw."""
+    model = BallisticModel()
+    x0 = np.array([0.0, -1.0, 1.0, 0.5, 3.0, 2.0])
+    p = np.array([model.propagate_state(x0, t)[:3] for t in T_S[:30]])
+    t = np.r_[T_S[:30], T_S[:30] + 75.0]
+    rng = np.random.default_rng(3)
+    save_detections(PointDetections({"": estim.PointTrack(t, np.concatenate([p, p]) + 0.003 * rng.standard_normal((60, 3)))}),
+                    tmp_path / "two.csv")
+    base = ["track", "--detections", tmp_path / "two.csv", "--sigma-m", "0.003"]
+    status, _, err = _run(capsys, [*base, "--estimator", "gtsam"])
+    assert status == 2 and "gap of 74.71 s" in err and "--max-gap-s" in err, err
+    status, _, err = _run(capsys, [*base, "--estimator", "kf", "--json", tmp_path / "kf.json"])
+    assert status == 0, err
+    last = json.loads((tmp_path / "kf.json").read_text())["states"][-1]
+    assert last["t_s"] == pytest.approx(75.0 + T_S[29]) and np.linalg.norm(np.array(last["p_world"]) - p[-1]) < 0.01
+    status, _, err = _run(capsys, [*base, "--estimator", "gtsam", "--max-gap-s", "-1"])
+    assert status == 2 and "--max-gap-s" in err, err
+
+
 def test_cameras_off_by_a_fraction_of_a_frame_share_frames(flight, tmp_path, capsys):
     """Camera b's stamps 2 ms late (a fifth of a frame): the same frames, the stamps of camera a."""
     folder, _, _ = flight

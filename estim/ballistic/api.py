@@ -319,7 +319,8 @@ def check_one_flight(sensor: SensorModel, frames: list[Frame], policy: OutlierPo
         raise InsufficientDataError(
             f"the track's measured frames have a gap of {gaps[k]:.4g} s (t = {t[k]:.6g} s to {t[k + 1]:.6g} s), longer "
             f"than OutlierPolicy.max_gap_s = {policy.max_gap_s:g} s: a new throw begins there, and {name!r} fits one "
-            f"flight. Split the track at the gap, pass policy=OutlierPolicy(max_gap_s=...) for one long occlusion, "
+            f"flight. Split the track at the gap, pass policy=OutlierPolicy(max_gap_s=...) (estim track: --max-gap-s) "
+            f"for one long occlusion, "
             f"or check that the times are in seconds")
 
 

@@ -23,7 +23,6 @@ smoother re-run on the frames so far) is the one adapter `BatchTracker`.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -34,9 +33,11 @@ import numpy as np
 from estim.ballistic import capabilities as caps
 from estim.ballistic.api import OnlineTracker, estimate_ballistic
 from estim.ballistic.estimate import BallisticEstimate
+from estim.ballistic.gating import OutlierPolicy
 from estim.ballistic.tracker import Tracker  # noqa: F401 - the assembled tracker, beside its protocol
 from estim.errors import InsufficientDataError, InvalidInputError
 from estim.typing import ArrayLike, FloatArray
+from estim.validation import as_float, to_float
 
 BATCH_BACKENDS: tuple[str, ...] = caps.BATCH_BACKENDS
 ONLINE_BACKENDS: tuple[str, ...] = caps.ONLINE_BACKENDS
@@ -139,7 +140,8 @@ class EstimatorSpec:
     # ------------------------------------------------------------------ arguments of the backends
     def _options(self, sigma_px: float | None, g: float | None, drag: object, spin: object,
                  magnus_k: float | None, bounce: object = None, prior: object = None,
-                 time_offsets: object = None, time_offset_sd_s: float | None = None) -> dict[str, Any]:
+                 time_offsets: object = None, time_offset_sd_s: float | None = None,
+                 policy: object = None) -> dict[str, Any]:
         """The keyword arguments of `estimate_ballistic` / `OnlineTracker` for this spec."""
         if self.bounce and bounce is None:
             raise InvalidInputError(f"{self.name!r} tracks through a bounce: give the table, bounce=estim.Table(...)")
@@ -170,12 +172,15 @@ class EstimatorSpec:
             opts["time_offset_sd_s"] = time_offset_sd_s
         if prior is not None:
             opts["prior"] = prior
+        if policy is not None:
+            opts["policy"] = policy
         return opts
 
     def make_tracker(self, sensor: object, *, sigma_px: float | None = None, g: float | None = None,
                      drag: float | None = None, spin: ArrayLike | None = None,
                      magnus_k: float | None = None, bounce: object = None, prior: object = None,
-                     time_offsets: object = None, time_offset_sd_s: float | None = None) -> CausalEstimator:
+                     time_offsets: object = None, time_offset_sd_s: float | None = None,
+                     policy: object = None) -> CausalEstimator:
         """A fresh causal estimator of this spec.
 
         Parameters
@@ -199,13 +204,16 @@ class EstimatorSpec:
         time_offsets, time_offset_sd_s : optional
             The cameras' clocks (`estimate_ballistic`): "zero", "estimate" (gtsam, isam2) or
             known offsets [s], and the prior sd of estimated ones [s].
+        policy : OutlierPolicy, optional
+            The gate, the start and the gap that begins a new throw (`estim.ballistic.OutlierPolicy`).
 
         Returns
         -------
         CausalEstimator
             An `OnlineTracker` (a `tracker.Tracker`) for an online spec, a `BatchTracker` for a batch one.
         """
-        opts = self._options(sigma_px, g, drag, spin, magnus_k, bounce, prior, time_offsets, time_offset_sd_s)
+        opts = self._options(sigma_px, g, drag, spin, magnus_k, bounce, prior, time_offsets, time_offset_sd_s,
+                             policy)
         if self.online:
             return OnlineTracker(sensor, self.name, **opts)  # type: ignore[return-value]
         if time_offsets is not None:
@@ -216,7 +224,8 @@ class EstimatorSpec:
     def estimate(self, sensor: object, track: object, *, sigma_px: float | None = None, g: float | None = None,
                  drag: float | None = None, spin: ArrayLike | None = None,
                  magnus_k: float | None = None, bounce: object = None, prior: object = None,
-                 time_offsets: object = None, time_offset_sd_s: float | None = None) -> BallisticEstimate:
+                 time_offsets: object = None, time_offset_sd_s: float | None = None,
+                 policy: object = None) -> BallisticEstimate:
         """The estimate from a whole track (arguments as `make_tracker`).
 
         A batch backend solves once (`estimate_ballistic`); an online-only backend
@@ -227,12 +236,13 @@ class EstimatorSpec:
         InsufficientDataError
             Too few frames for this estimator.
         """
-        opts = self._options(sigma_px, g, drag, spin, magnus_k, bounce, prior, time_offsets, time_offset_sd_s)
+        opts = self._options(sigma_px, g, drag, spin, magnus_k, bounce, prior, time_offsets, time_offset_sd_s,
+                             policy)
         if self.backend in BATCH_BACKENDS:
             return estimate_ballistic(sensor, track, self.name, **opts)
         tracker = self.make_tracker(sensor, sigma_px=sigma_px, g=g, drag=drag, spin=spin, magnus_k=magnus_k,
                                     bounce=bounce, prior=prior, time_offsets=time_offsets,
-                                    time_offset_sd_s=time_offset_sd_s)
+                                    time_offset_sd_s=time_offset_sd_s, policy=policy)
         est = None
         for t_s, z in zip(*track_arrays(track)):
             est = tracker.update(float(t_s), z)
@@ -365,6 +375,7 @@ class BatchTracker:
         self._z: list[FloatArray] = []
         self._estimate: BallisticEstimate | None = None
         self._resume: Any = None
+        self._t_measured: float | None = None
 
     def _solve(self, track: object) -> BallisticEstimate:
         """`estimate_ballistic` on the frames so far. The "gtsam" backend keeps the consensus start
@@ -397,18 +408,25 @@ class BatchTracker:
         return len(self._t)
 
     def update(self, t_s: float, z: ArrayLike) -> BallisticEstimate | None:
-        """Add one frame: `t_s` [s], `z` pixels (n_cams, 2) [px] (NaN = not seen) or a point (3,) [m]."""
-        t = float(t_s)
-        if not math.isfinite(t):
-            raise InvalidInputError(f"t_s must be finite, got {t_s!r}")
+        """Add one frame: `t_s` [s], `z` pixels (n_cams, 2) [px] (NaN = not seen) or a point (3,) [m].
+
+        A measured frame further than the policy's ``max_gap_s`` after the last measured one
+        begins a new throw (`OutlierPolicy`): the frames before it are forgotten."""
+        t = as_float(t_s, "t_s")
         if self._t and t <= self._t[-1]:
             raise InvalidInputError(f"t_s must increase: got {t} after {self._t[-1]}")
-        zz = np.asarray(z, dtype=np.float64)
+        zz = to_float(z, "z")
         if self._z and zz.shape != self._z[0].shape:
             raise InvalidInputError(f"z must have the shape of the earlier frames {self._z[0].shape}, got {zz.shape}")
+        measured = bool(np.isfinite(zz).any())
+        if measured:
+            policy = self._options.get("policy") or OutlierPolicy()
+            if self._t_measured is not None and t - self._t_measured > policy.max_gap_s:
+                self.reset()                                     # a new throw
+            self._t_measured = t
         self._t.append(t)
         self._z.append(zz.copy())
-        if not np.isfinite(zz).any():
+        if not measured:
             return self._estimate  # nothing new to solve with
         try:
             self._estimate = self._solve(_track_of(self._t, self._z))

@@ -62,6 +62,9 @@ def add_parser(sub: Subcommands) -> None:
                    help="prior standard deviation of each estimated clock offset [s] (default 0.02)")
     p.add_argument("--table", metavar="z=Z", help="a level ITTF table whose playing surface is at height Z [m]")
     p.add_argument("--plane", metavar="AXIS=VALUE", help="report the crossing of the plane x=X, y=Y or z=Z [m]")
+    p.add_argument("--max-gap-s", type=float, metavar="S",
+                   help="measured frames further apart begin a new throw (default 0.5 s): a batch estimator "
+                        "refuses such a track, a causal one starts afresh; raise it for one long occlusion")
     p.add_argument("--magnus-k", type=float, metavar="K",
                    help="the ball's Magnus constant k_M (needed by the _spin estimators)")
     p.add_argument("--json", type=Path, help="write the estimate as JSON")
@@ -141,6 +144,10 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
     rig = load_rig_file(args.rig).rig if args.rig else None
     detections = load_detections(args.detections, rig=rig)
     options: dict[str, Any] = {"bounce": table}
+    if args.max_gap_s is not None:
+        from estim.ballistic import OutlierPolicy
+
+        options["policy"] = OutlierPolicy(max_gap_s=as_float(args.max_gap_s, "--max-gap-s", positive=True))
     if args.magnus_k is not None:
         options["magnus_k"] = args.magnus_k
     if isinstance(detections, PixelDetections):

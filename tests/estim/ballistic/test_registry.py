@@ -104,6 +104,28 @@ def test_defaults_of_compare_and_catch():
     assert registry.best_estimator(has_drag=True, has_spin=True).name == "ukf_drag_spin"
 
 
+@pytest.mark.parametrize("name", ["lsq", "gtsam"])
+def test_batch_tracker_starts_afresh_after_a_gap(rig, track, name):
+    """Two throws 75 s apart: the second is solved alone (estimate_ballistic refuses them together),
+    and with a policy that allows the gap, the frames of both are one track."""
+    tracker = registry.parse(name).make_tracker(rig, sigma_px=0.5)
+    for t0 in (0.0, 75.0):
+        for t, z in zip(track.t_s, track.uv_px):
+            tracker.update(t0 + t, z)
+    assert tracker.n_frames == track.n_frames
+    ref = estim.estimate_ballistic(rig, track, name, sigma_px=0.5)
+    np.testing.assert_allclose(tracker.estimate.state_at(75.3)[0], ref.state_at(0.3)[0], atol=1e-6)
+    with pytest.raises(estim.InsufficientDataError, match="gap of 7[0-9.]* s"):
+        estim.estimate_ballistic(rig, estim.StereoTrack(np.r_[track.t_s, track.t_s + 75.0],
+                                                        np.concatenate([track.uv_px, track.uv_px])), name, sigma_px=0.5)
+    patient = registry.parse(name).make_tracker(rig, sigma_px=0.5, policy=estim.ballistic.OutlierPolicy(max_gap_s=100.0))
+    patient.update(0.0, track.uv_px[0])
+    patient.update(75.0, track.uv_px[1])
+    assert patient.n_frames == 2
+    with pytest.raises(estim.InvalidInputError, match="t_s"):
+        tracker.update("76.0", track.uv_px[0])                # text is no time
+
+
 @pytest.mark.parametrize("name", ["thesis", "lsq", "gtsam"])
 def test_batch_tracker_is_estimate_ballistic_on_the_frames_so_far(rig, track, name):
     """Re-run on the frames so far (with a missed frame: not re-solved, the same estimate)."""
