@@ -13,7 +13,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from typing import Any
 
 try:  # importing estim takes a second: Ctrl-C then is a clean exit too (nothing is written yet)
     from estim.errors import EstimError, OutputExistsError
@@ -50,10 +51,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("estim: interrupted", file=sys.stderr)
         return 130
     try:
-        with sigterm_raises(), contextlib.ExitStack() as stack:
+        with sigterm_raises(), _too_late_to_interrupt() as commit, contextlib.ExitStack() as stack:
             check_common_args(args)
             status = args.run(args, Outputs(stack, force=getattr(args, "force", False)))
             sys.stdout.flush()  # a closed pipe fails here, where it is caught, not at exit
+            commit.begin()      # the stack now publishes every output: a Ctrl-C can no longer stop it
             return status
     except OutputExistsError as exc:
         print(f"estim: error: {exc.path} already exists; add --force to overwrite it", file=sys.stderr)
@@ -76,6 +78,32 @@ def main(argv: Sequence[str] | None = None) -> int:
         where = f": {exc.filename}" if exc.filename else ""
         print(f"estim: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return 2
+
+
+class _Commit:
+    """`_too_late_to_interrupt`'s switch: `begin` holds SIGINT and SIGTERM back from then on."""
+
+    def __init__(self) -> None:
+        self.deferral: Any = None
+
+    def begin(self) -> None:
+        from estim.io.atomic import hold_signals
+
+        self.deferral = hold_signals()
+
+
+@contextlib.contextmanager
+def _too_late_to_interrupt() -> Iterator[_Commit]:
+    """Once the command has run (`_Commit.begin`), its outputs are published together as the
+    command's stack closes; a Ctrl-C or SIGTERM that comes then is too late to stop them, so it is
+    dropped and the command ends as it would have a moment earlier, its outputs whole. (Handled, it
+    would report an interruption after the files were in place.)"""
+    commit = _Commit()
+    try:
+        yield commit
+    finally:
+        if commit.deferral is not None:
+            commit.deferral.drop()             # the signals that came while publishing
 
 
 def _stdout_to_devnull() -> None:

@@ -49,10 +49,18 @@ class Outputs:
         return self.stack.enter_context(atomic_output(path, overwrite=self.force, what=str(path), create=False))
 
     def write_json(self, path: Path | None, as_json: object) -> None:
-        """Write `as_json` to `path` atomically and say so (nothing to do for ``None``)."""
-        if path is not None:
-            write_json_atomic(path, as_json, overwrite=self.force)
-            print(f"wrote {path}")
+        """Write `as_json` for `path`, published with the command's other outputs when it succeeds,
+        and say so once it is (nothing to do for ``None``)."""
+        if path is None:
+            return
+
+        def say(exc_type: object, *_: object) -> bool:
+            if exc_type is None:
+                print(f"wrote {path}")
+            return False
+
+        self.stack.push(say)                       # runs after the publish below (the stack unwinds LIFO)
+        write_json_atomic(self.staged(path), as_json)
 
     @staticmethod
     def say_recording(path: Path | None) -> None:

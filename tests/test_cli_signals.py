@@ -80,3 +80,23 @@ def test_a_reader_that_goes_away_is_no_error():
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=60) == 141, err
     assert err == "", err
+
+
+def test_a_ctrl_c_while_the_outputs_are_published_is_too_late_to_stop_them():
+    """Once the command has run, `main` publishes its staged outputs together; a SIGINT then is
+    dropped (handled, it reported an interruption with the files already in place). Before
+    `begin` and after the block, Ctrl-C is a KeyboardInterrupt as ever."""
+    from estim.io.atomic import hold_signals
+    from estim_cli.app import _too_late_to_interrupt
+
+    with _too_late_to_interrupt() as commit:
+        commit.begin()
+        signal.raise_signal(signal.SIGINT)                  # recorded, not raised
+        published = True
+    assert published and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with pytest.raises(KeyboardInterrupt), _too_late_to_interrupt():
+        signal.raise_signal(signal.SIGINT)                  # before begin: an interruption
+    held = hold_signals()
+    signal.raise_signal(signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt):
+        held.release()                                      # delivered once released

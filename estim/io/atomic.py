@@ -36,7 +36,7 @@ from typing import Any
 
 from estim.errors import DatasetError, InvalidInputError, OutputExistsError
 
-__all__ = ["atomic_output", "check_output_path", "output_path", "sigterm_raises", "write_json_atomic",
+__all__ = ["atomic_output", "check_output_path", "hold_signals", "output_path", "sigterm_raises", "write_json_atomic",
            "write_text_atomic"]
 
 _TMP_SUFFIX = ".tmp"
@@ -145,6 +145,17 @@ class _Deferral:
         pending, self._pending = self._pending, []
         for sig in dict.fromkeys(pending):
             signal.raise_signal(sig)
+
+    def drop(self) -> None:
+        """Put the handlers back and forget what came meanwhile (too late to act on)."""
+        self._pending.clear()
+        self.release()
+
+
+def hold_signals() -> _Deferral:
+    """SIGINT and SIGTERM recorded from now on, not acted on, until the result's ``release()``
+    (delivered then) or ``drop()`` (forgotten). A no-op off the main thread."""
+    return _Deferral()
 
 
 @contextlib.contextmanager

@@ -43,8 +43,8 @@ def run_make(args: argparse.Namespace, outputs: Outputs) -> int:
         raise DatasetError("--images needs rendered detections (--render)")
     ds = make_dataset(scenario, seed=args.seed, n_throws=args.throws, mode=mode, keep_images=args.images,
                       progress=not args.quiet, executor=executor(args))
-    path = save_dataset(ds, args.out, overwrite=args.force)
-    print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB): {ds}")
+    staged = save_dataset(ds, outputs.staged(args.out))      # published when the command succeeds
+    print(f"wrote {args.out} ({staged.stat().st_size / 1024:.0f} KiB): {ds}")
     return 0
 
 

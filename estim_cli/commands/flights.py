@@ -208,8 +208,8 @@ def run_learn(args: argparse.Namespace, outputs: Outputs) -> int:
     data = _load(args.file)
     prep = prepare(data, table=table, z_cross_m=z_cross)
     priors = learn_priors(prep, n_frames=n_frames, window_s=window_s)
-    save_priors(SavedPriors(priors, n_frames, window_s, prep.z_cross_m, prep.table_given, str(args.file)), args.out,
-                overwrite=args.force)
+    save_priors(SavedPriors(priors, n_frames, window_s, prep.z_cross_m, prep.table_given, str(args.file)),
+                outputs.staged(args.out))                       # published when the command succeeds
     if not args.quiet:
         fits = preparation_summary(prep)["whole_flight_fits"]
         why = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in fits["skipped"].items()) or "none"

@@ -98,7 +98,11 @@ def run_convert(args: argparse.Namespace, outputs: Outputs) -> int:
 
     format_for(args.out, args.format)  # a bad --format or suffix fails before anything is read
     rig_file = _load(args)
-    for path in save_rig(rig_file.rig, args.out, args.format, overwrite=args.force,
+    if args.out.suffix:     # one file: staged, published when the command succeeds
+        save_rig(rig_file.rig, outputs.staged(args.out), args.format, time_shift_s=rig_file.time_shift_s)
+        print(f"wrote {args.out}")
+        return 0
+    for path in save_rig(rig_file.rig, args.out, args.format, overwrite=args.force,   # a folder of files
                          time_shift_s=rig_file.time_shift_s):
         print(f"wrote {path}")
     return 0

@@ -69,11 +69,13 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
     print(result.table())
     n = len(result.points) * result.n_throws
     print(f"{len(result.points)} points x {result.n_throws} throws = {n} throws in {wall_s:.1f} s wall time")
-    write_outputs(result, csv_path=args.csv, png_path=args.png, rrd_path=args.rrd, overwrite=args.force)
+    # every output staged: published together when the command succeeds
+    write_outputs(result, csv_path=outputs.staged(args.csv), png_path=outputs.staged(args.png),
+                  rrd_path=outputs.staged(args.rrd), overwrite=False)
     if args.json is not None:
         from estim.io.atomic import write_json_atomic
 
-        write_json_atomic(args.json, result.as_dict(), overwrite=args.force)
+        write_json_atomic(outputs.staged(args.json), result.as_dict())
     for path, _ in files.values():
         if path is not None:
             print(f"wrote {path}")
