@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import signal
 import sys
+import threading
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -43,7 +45,19 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one command. A user error prints one line ``estim: error: ...`` (the library's own
     message) and returns 2; Ctrl-C returns 130 and SIGTERM exits 143, both leaving no output
-    half-written. argparse's own errors exit 2 through `SystemExit`."""
+    half-written. argparse's own errors exit 2 through `SystemExit`.
+
+    Run as the program (`argv` None), a Ctrl-C once the command has returned is ignored: the
+    interpreter is only shutting down (joining the threads Rerun, tqdm or Dask started), and a
+    KeyboardInterrupt there printed a traceback after the command had finished."""
+    status = _run(argv)
+    if argv is None and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return status
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    """`main` without its exit."""
     try:  # building the parser imports every command module: a Ctrl-C there is a clean exit too
         args = build_parser().parse_args(argv)
     except KeyboardInterrupt:
