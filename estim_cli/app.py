@@ -51,6 +51,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     interpreter is only shutting down (joining the threads Rerun, tqdm or Dask started), and a
     KeyboardInterrupt there printed a traceback after the command had finished."""
     status = _run(argv)
+    try:                        # what was said once the outputs were published ("wrote ...")
+        sys.stdout.flush()
+    except BrokenPipeError:
+        _stdout_to_devnull()
     if argv is None and threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     return status
