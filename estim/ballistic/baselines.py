@@ -58,6 +58,8 @@ from estim.tracks import PixelTrack, PointTrack
 from estim.typing import FloatArray
 
 THESIS_MIN_SAMPLES = 6
+
+
 def _fit_chi2(H: FloatArray, y: FloatArray) -> tuple[float, FloatArray]:
     """The least-squares fit of whitened rows: (its chi-square, the solution)."""
     x = np.linalg.lstsq(H, y, rcond=None)[0]

@@ -319,24 +319,15 @@ class RobustInitialiser:
                 break
         P = np.linalg.inv(info)
         tau = (t[None, :] - t[pick[:, 1]][:, None]).reshape(-1)              # every point from each pair
-        near = np.abs(tau) <= MAX_HORIZON_S
-        if not near.all():                    # some points beyond the horizon of their pair: agree with none
-            d2 = np.full(nq * n, np.inf)
-            xm, Phi = fixed.propagate_state_jacobian_batch(np.repeat(x, n, axis=0)[near], tau[near], layout)
-            J = Phi[:, :3, :]
-            S = np.broadcast_to(R[None], (nq, n, 3, 3)).reshape(-1, 3, 3)[near] \
-                + J @ np.repeat(P, n, axis=0)[near] @ J.swapaxes(-1, -2)
-            r = np.broadcast_to(p[None], (nq, n, 3)).reshape(-1, 3)[near] - xm[:, :3]
-            d2[near] = (r * np.linalg.solve(S, r[..., None])[..., 0]).sum(axis=-1)
-            d2 = np.where(np.isfinite(d2), d2, np.inf).reshape(nq, n)
-            return [(d2[q] <= gate3, d2[q]) for q in range(nq)]
-        xm, Phi = fixed.propagate_state_jacobian_batch(np.repeat(x, n, axis=0), tau, layout)
-        J = Phi[:, :3, :].reshape(nq, n, 3, 6)
-        S = R[None] + J @ P[:, None] @ J.swapaxes(-1, -2)
-        r = p[None] - xm[:, :3].reshape(nq, n, 3)
-        d2 = (r * np.linalg.solve(S, r[..., None])[..., 0]).sum(axis=-1)
-        if not finite.all():
-            d2 = np.where(np.isfinite(d2), d2, np.inf)
+        near = np.abs(tau) <= MAX_HORIZON_S          # a point beyond its pair's horizon agrees with none
+        xm, Phi = fixed.propagate_state_jacobian_batch(np.repeat(x, n, axis=0)[near], tau[near], layout)
+        J = Phi[:, :3, :]
+        S = np.broadcast_to(R[None], (nq, n, 3, 3)).reshape(-1, 3, 3)[near] \
+            + J @ np.repeat(P, n, axis=0)[near] @ J.swapaxes(-1, -2)
+        r = np.broadcast_to(p[None], (nq, n, 3)).reshape(-1, 3)[near] - xm[:, :3]
+        d2 = np.full(nq * n, np.inf)
+        d2[near] = (r * np.linalg.solve(S, r[..., None])[..., 0]).sum(axis=-1)
+        d2 = np.where(np.isfinite(d2), d2, np.inf).reshape(nq, n)          # (an overflowed pair agrees with none)
         return [(d2[q] <= gate3, d2[q]) for q in range(nq)]
 
     def _fixed_model(self) -> BallisticModel:

@@ -366,6 +366,7 @@ class BatchTracker:
             raise InvalidInputError(f"BatchTracker needs a batch backend ({', '.join(BATCH_BACKENDS)}), "
                                     f"got {spec.backend!r}")
         self.spec, self.sensor, self._options = spec, sensor, dict(options)
+        self._max_gap_s = (self._options.get("policy") or OutlierPolicy()).max_gap_s   # a new throw after it
         self._gtsam_args: tuple | None = None
         self.reset()
 
@@ -420,8 +421,7 @@ class BatchTracker:
             raise InvalidInputError(f"z must have the shape of the earlier frames {self._z[0].shape}, got {zz.shape}")
         measured = bool(np.isfinite(zz).any())
         if measured:
-            policy = self._options.get("policy") or OutlierPolicy()
-            if self._t_measured is not None and t - self._t_measured > policy.max_gap_s:
+            if self._t_measured is not None and t - self._t_measured > self._max_gap_s:
                 self.reset()                                     # a new throw
             self._t_measured = t
         self._t.append(t)

@@ -209,7 +209,7 @@ class Tracker(metaclass=abc.ABCMeta):   # ABCMeta for `__subclasshook__` (docstr
                 if _all_finite(x, P):          # else diverged without data: the estimate is held
                     self._defer_estimate(x, P, t_state, extra)
             return
-        if self._t_last_measured is not None and self.restarts.after_gap(t - self._t_last_measured):
+        if self._throw_over(t):
             if self._started:
                 self._new_throw()                             # a gap: a new throw begins
             else:                                             # the frames before it were another throw's
