@@ -26,6 +26,7 @@ from estim.geometry.plane import Plane
 from estim.typing import FloatArray
 
 MAX_HORIZON_S = 10.0
+ON_PLANE_TOL_M = 1e-4     # the crossing point carried from the state must lie this close to the plane
 
 
 @dataclass(frozen=True, eq=False)
@@ -161,6 +162,16 @@ def crossing_of_state(
     else:
         tau = _first_root_numeric(mean, plane, model, layout, tau_min)
     x_c, Phi = model.propagate_state_jacobian(mean, tau, layout)
+    off_m = float(plane.signed_distance(x_c[:3]))
+    if not abs(off_m) <= ON_PLANE_TOL_M:
+        # The root was found carrying the state from the bracket's start, the point carrying it
+        # from the state itself; the two paths differ only when carrying it back in time met a
+        # bounce the forward flight does not retrace (the table's impact is not invertible
+        # everywhere: a wild state that meets it sliding).
+        raise GeometryError(f"the crossing {tau:+.3f} s from the state cannot be placed: carried back in time the "
+                            f"trajectory meets a bounce that the forward flight does not retrace (the point "
+                            f"found lies {off_m:.3g} m off the plane); look ahead only (after_t_s = the "
+                            "state's time) or check the estimate's flags")
     n = plane.normal
     n_v = float(n @ x_c[3:6])
     if abs(n_v) < 1e-9:

@@ -39,6 +39,7 @@ from estim.ballistic.sensors.base import Frame
 from estim.typing import FloatArray
 
 MIN_SIDE_FRAMES = 3
+RESCUE_SIDE_FRAMES = 2       # a batch that did not converge from the free-flight start tries bounces this close
 SIDE_SPAN_S = 0.1           # [s] of frames each side of a candidate bounce
 JUMP_OVER_MEDIAN = 2.0      # a candidate's image-velocity jump over the track's median jump
 LM_ITERATIONS = 30
@@ -63,24 +64,26 @@ def _quadratic(t: FloatArray, q: FloatArray) -> FloatArray:
     return np.linalg.lstsq(A, q, rcond=None)[0]
 
 
-def _image_bounces(t: FloatArray, q: FloatArray, every_gap: bool = False) -> list[tuple]:
+def _image_bounces(t: FloatArray, q: FloatArray, every_gap: bool = False,
+                   min_side: int = MIN_SIDE_FRAMES) -> list[tuple]:
     """Candidate bounces in an image track, in time order: (index of the last frame before, time
     [s], image point (2,) [px]) (step 1).
 
     At each gap between frames k and k+1, quadratics in time fitted to the `m` frames on each
-    side (those within `SIDE_SPAN_S`, at least `MIN_SIDE_FRAMES` + 1) give the image velocity at
+    side (those within `SIDE_SPAN_S`, at least `min_side` + 1) give the image velocity at
     the gap's middle; a bounce is a jump in it. A candidate is a gap whose jump is the largest
     within m / 2 frames and over `JUMP_OVER_MEDIAN` times the track's median jump; its time and
     image point are where the two quadratics meet. `every_gap`: every gap, largest jump first
-    (sparse frames, where the jump of four-frame quadratics is lost in their noise)."""
+    (sparse frames, where the jump of four-frame quadratics is lost in their noise). A gap has
+    `min_side` frames on each side at least."""
     n = t.shape[0]
-    if n < 2 * MIN_SIDE_FRAMES:
+    if n < 2 * min_side:
         return []
     dt = float(np.median(np.diff(t)))
-    m = max(MIN_SIDE_FRAMES + 1, round(SIDE_SPAN_S / dt) if dt > 0 else 0)
+    m = max(min_side + 1, round(SIDE_SPAN_S / dt) if dt > 0 else 0)
     jump = np.zeros(n)
     fits: dict[int, tuple[FloatArray, FloatArray, float]] = {}
-    for k in range(MIN_SIDE_FRAMES - 1, n - MIN_SIDE_FRAMES):
+    for k in range(min_side - 1, n - min_side):
         t_mid = 0.5 * (t[k] + t[k + 1])
         c1 = _quadratic(t[max(0, k + 1 - m):k + 1] - t_mid, q[max(0, k + 1 - m):k + 1])
         c2 = _quadratic(t[k + 1:k + 1 + m] - t_mid, q[k + 1:k + 1 + m])
@@ -140,9 +143,11 @@ def _weakest_velocity(frames: list[Frame], cam: object, cam_index: int, t_b: flo
 
 
 def bounce_start(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
-                 prior: ParamPrior | None) -> InitResult | None:
+                 prior: ParamPrior | None, min_side_frames: int = MIN_SIDE_FRAMES) -> InitResult | None:
     """Steps 1-5 of the module docstring for a `PixelModel` and a model with a table, on the
-    camera that saw the most frames (the fit of step 5 uses every camera's rows)."""
+    camera that saw the most frames (the fit of step 5 uses every camera's rows). A candidate
+    bounce has `min_side_frames` frames on each side at least (`RESCUE_SIDE_FRAMES`: the retry of
+    a batch that did not converge, whose track may end a frame or two after its bounce)."""
     table = model.table
     if table is None:
         return None
@@ -152,7 +157,7 @@ def bounce_start(sensor: object, frames: list[Frame], model: BallisticModel, lay
     c_best = int(np.argmax(counts))
     cam = sensor.rig.cameras[c_best]
     seen = [f for f in frames if np.isfinite(f.z.reshape(n_cams, 2)[c_best]).all()]
-    if len(seen) < 2 * MIN_SIDE_FRAMES:
+    if len(seen) < 2 * min_side_frames:
         return None
     t = np.array([f.t_s for f in seen])
     q = np.array([f.z.reshape(n_cams, 2)[c_best] for f in seen])
@@ -160,8 +165,8 @@ def bounce_start(sensor: object, frames: list[Frame], model: BallisticModel, lay
     sparse_track = float(np.median(np.diff(t))) > DENSE_GAP_S
     # the candidates, then (should none fit) the other gaps by their jump: every one at a sparse
     # rate, the largest `FALLBACK_GAPS` at a dense one
-    fallback = _image_bounces(t, q, every_gap=True)
-    for k, t_b, q_b, c1, c2, t_mid in _image_bounces(t, q) + (fallback if sparse_track
+    fallback = _image_bounces(t, q, every_gap=True, min_side=min_side_frames)
+    for k, t_b, q_b, c1, c2, t_mid in _image_bounces(t, q, min_side=min_side_frames) + (fallback if sparse_track
                                                               else fallback[:FALLBACK_GAPS]):
         if k in tried:
             continue
@@ -176,11 +181,13 @@ def bounce_start(sensor: object, frames: list[Frame], model: BallisticModel, lay
         for t_c in times:
             tc = float(t_c) - t_mid
             q_c = q_b if t_c == t_b else np.array([1.0, tc, tc * tc]) @ c1
-            found = _start_at(sensor, near, seen, cam, c_best, model, layout, prior, k, float(t_c), q_c)
+            found = _start_at(sensor, near, seen, cam, c_best, model, layout, prior, k, float(t_c), q_c,
+                              min_side_frames)
             if found is not None and (best is None or found[0] < best[0]):
                 best = found
         if best is not None:
-            result = refine_through_bounce(sensor, frames, model, layout, prior, best[1], best[2])
+            result = refine_through_bounce(sensor, frames, model, layout, prior, best[1], best[2],
+                                           min_side_frames=min_side_frames)
             if result is not None and not _bounces_before(model, layout, result, frames[0].t_s):
                 return result
     return None
@@ -203,7 +210,7 @@ def _bounces_before(model: BallisticModel, layout: ParamLayout, result: InitResu
 def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: object, cam_index: int,
               model: BallisticModel,
               layout: ParamLayout, prior: ParamPrior, k: int, t_b: float,
-              q_b: FloatArray) -> tuple[float, FloatArray, float] | None:
+              q_b: FloatArray, min_side: int = MIN_SIDE_FRAMES) -> tuple[float, FloatArray, float] | None:
     """Steps 2-4 for one candidate bounce at `t_b` and image point `q_b`: (the whole track's
     chi-square, the start state, its time), or None when the point is not on the table."""
     table = model.table
@@ -218,8 +225,8 @@ def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: objec
         return None                                       # (far views place it along the ray only roughly)
     # step 3, on the frames within SIDE_SPAN_S before the bounce (a constant acceleration over them)
     before = [f for f in seen[:k + 1] if f.t_s >= t_b - SIDE_SPAN_S]
-    if len(before) < MIN_SIDE_FRAMES + 1:
-        before = seen[max(0, k - MIN_SIDE_FRAMES):k + 1]
+    if len(before) < min_side + 1:
+        before = seen[max(0, k - min_side):k + 1]
     k_drag = max(prior.drag_mean_per_m, 0.0) if layout.drag else model.drag_k_per_m
     gravity = np.array([0.0, 0.0, -model.g])
     incoming = _side_fit(before, cam, cam_index, p_b, t_b, gravity)
@@ -285,7 +292,7 @@ def _cost(sensor: object, frames: list[Frame], model: BallisticModel, layout: Pa
 
 def refine_through_bounce(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
                           prior: ParamPrior, x: FloatArray, t_ref_s: float, *,
-                          spin_starts: bool = True) -> InitResult | None:
+                          spin_starts: bool = True, min_side_frames: int = MIN_SIDE_FRAMES) -> InitResult | None:
     """Step 5: Levenberg-damped Gauss-Newton of the state at `t_ref_s` (just before the bounce),
     with the priors, on growing windows of frames: those up to `REFINE_WINDOWS_S` after the
     bounce, each fit gated (a wrong candidate bounce fails early), then the whole track.
@@ -300,7 +307,7 @@ def refine_through_bounce(sensor: object, frames: list[Frame], model: BallisticM
     start that has seen the bounce, a filter's)."""
     best: InitResult | None = None
     for x0 in (_spin_starts(x, layout, prior, model.table.normal) if spin_starts else [x]):
-        result = _windows(sensor, frames, model, layout, prior, x0, t_ref_s)
+        result = _windows(sensor, frames, model, layout, prior, x0, t_ref_s, min_side_frames)
         if result is not None and (best is None or result.chi2_fit < best.chi2_fit):
             best = result
             if _passes(sensor, frames, layout, result.chi2_fit, GOOD_FIT_SIGMAS):
@@ -327,13 +334,14 @@ def _spin_starts(x: FloatArray, layout: ParamLayout, prior: ParamPrior, normal: 
 
 
 def _windows(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout, prior: ParamPrior,
-             x: FloatArray, t_ref_s: float) -> InitResult | None:
-    """The growing windows of `refine_through_bounce` from one start."""
+             x: FloatArray, t_ref_s: float, min_side: int = MIN_SIDE_FRAMES) -> InitResult | None:
+    """The growing windows of `refine_through_bounce` from one start (each with `min_side`
+    frames after the bounce at least)."""
     result = None
     after = [f.t_s for f in frames if f.t_s > t_ref_s]
     for span in REFINE_WINDOWS_S:
-        # at least MIN_SIDE_FRAMES after the bounce in a window
-        end = max(t_ref_s + span, after[min(MIN_SIDE_FRAMES, len(after)) - 1] if after else t_ref_s)
+        # at least min_side frames after the bounce in a window
+        end = max(t_ref_s + span, after[min(min_side, len(after)) - 1] if after else t_ref_s)
         window = [f for f in frames if f.t_s <= end]
         result = _refine_layout(sensor, window, model, layout, prior, x, t_ref_s)
         if result is None or not _passes(sensor, window, layout, result.chi2_fit):

@@ -246,20 +246,25 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
                              process_noise_q: float = 0.0, robust: str | None = None,
                              policy: OutlierPolicy = OutlierPolicy(),
                              resume: Resume | None = None,
-                             clock: ClockSetup | None = None) -> tuple[BallisticEstimate, Resume]:
+                             clock: ClockSetup | None = None,
+                             _start: InitResult | None = None) -> tuple[BallisticEstimate, Resume]:
     """`estimate_gtsam`, with the consensus start of `resume` when it comes from the same
-    track's first frames; also returns the `Resume` of this solve."""
+    track's first frames; also returns the `Resume` of this solve. (`_start`: the start of
+    `_rescued`'s second solve.)"""
     check_robust(robust)
     process_noise_q = check_process_noise(process_noise_q)
     measured = [(f, r) for f in sensor.frames(track) for r in (sensor.rows(f),) if r.any()]
     frames, rows = [f for f, _ in measured], [r for _, r in measured]
-    if resume is not None and frames and resume.first_t_s == frames[0].t_s and resume.n_frames <= len(frames) \
+    if _start is not None:
+        start, n_refused, sensor_factors = _start, 0, SensorFactors(sensor, robust)
+    elif resume is not None and frames and resume.first_t_s == frames[0].t_s and resume.n_frames <= len(frames) \
             and resume.factors.sensor is sensor and resume.factors.robust == robust:
         start, n_refused, sensor_factors = resume.start, resume.n_refused, resume.factors
     else:
         start, n_refused = initial_trajectory(sensor, frames, model, layout, prior, policy)
         sensor_factors = SensorFactors(sensor, robust)
     resume_out = Resume(start, n_refused, frames[0].t_s, len(frames), sensor_factors)
+    measured_frames = frames
     used = np.array(rows, dtype=bool).reshape(len(rows), -1)
     n_observations = sum(int(used[:, g].all(axis=1).sum()) for g in sensor.groups)
     q = fg.q_effective(process_noise_q, sensor.noise_scale(), sensor.noise_unit)
@@ -370,11 +375,45 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
     flags.extend(many)
     info = {"iterations": iterations, "initial_error": errors["initial"],
             "final_error": errors["final"], "n_factors": int(graph.size()), "q_m2ps3": q,
-            "outliers_rejected": n_refused + start.n_outliers + n_obs_flagged, "reinitialised": 0,
+            "outliers_rejected": n_refused + start.n_outliers + n_obs_flagged, "reinitialised": int(_start is not None),
             "n_rejected": n_refused + start.n_outliers + n_obs_flagged, "outlier_share": share}
     est = smoothed_estimate(Motion(model, layout).method_name("gtsam"), model, layout, frames[n].t_s, x, cov,
                             frames[0].t_s, len(frames), info, tuple(flags), anchors, offsets)
+    if not converged and _start is None:
+        rescued = _rescued(sensor, track, measured_frames, start, model=model, layout=layout, prior=prior,
+                           process_noise_q=process_noise_q, robust=robust, policy=policy, clock=clock)
+        if rescued is not None:
+            return rescued, resume_out
     return est, resume_out
+
+
+def _rescued(sensor: SensorModel, track: object, frames: list[Frame], tried: InitResult,
+             **options: Any) -> BallisticEstimate | None:
+    """A solve from the start `tried` that did not converge, again from the start through the
+    bounce that allows a bounce `RESCUE_SIDE_FRAMES` frames before the track's end, when that is
+    another start; kept only when it converges (else None).
+
+    One camera over a table: a track that ends a frame or two after its bounce (at 25 Hz, the
+    100 ms a robot waits after it) has too few frames after it for `bounce_start`, so it starts
+    as a free flight, whose depth rests on gravity alone, or from an earlier candidate bounce;
+    from a wrong depth the graph through the table may not converge. The frames after the
+    bounce, even two, fix the depth."""
+    from estim.ballistic.init import starts_from_pixels
+    from estim.ballistic.init_bounce import RESCUE_SIDE_FRAMES, bounce_start
+
+    model, policy = options["model"], options["policy"]
+    one_camera = getattr(sensor, "n_cameras", 0) == 1
+    if model.table is None or not one_camera or not starts_from_pixels(sensor, frames, policy.n_init_frames):
+        return None
+    start = bounce_start(sensor, frames, model, options["layout"], options["prior"],
+                         min_side_frames=RESCUE_SIDE_FRAMES)
+    if start is None or (start.t_ref_s == tried.t_ref_s and np.array_equal(start.x, tried.x)):
+        return None
+    try:
+        est, _ = estimate_gtsam_resumable(sensor, track, _start=start, **options)
+    except ConvergenceError:
+        return None
+    return None if "not_converged" in est.flags else est
 
 
 def _time_offsets(sensor: SensorModel, result: gtsam.Values, clock: ClockSetup, cov_s2: FloatArray) -> TimeOffsets:

@@ -84,3 +84,26 @@ def test_ball_moving_away_never_crosses():
     x[3] = 6.3
     with pytest.raises(GeometryError, match="never crosses"):
         crossing_of_state(BallisticModel(9.82), 0.0, x, np.zeros((6, 6)), PLANE)
+
+
+def test_a_crossing_behind_a_bounce_the_forward_flight_does_not_retrace_is_refused():
+    """A wild state (a 25 Hz one-camera batch that did not converge): carried back to its first
+    frame it meets the table sliding at 50 m/s, a bounce that carrying it forward again does not
+    retrace, so the root found forward from the first frame (y = 1.67 m) and the point carried
+    from the state differ by metres. Refused; never a point off the plane."""
+    from estim.ballistic.motion.table import Table
+
+    magnus = BallisticModel(9.82, 0.0, magnus_k=5.585e-3, table=Table.level(0.76))
+    x = np.array([-4.650205027949047, -5.475709392250191, 3.769830465523379, -12.098530018213342,
+                  -18.439326059083808, 8.662256181578568, 0.09509939372865775, -265.9548355475303,
+                  -260.4642074370386, 315.56782634434546])
+    plane = Plane(np.array([0.0, 1.67, 0.0]), np.array([0.0, 1.0, 0.0]))
+    with pytest.raises(GeometryError, match="does not retrace"):
+        crossing_of_state(magnus, 0.4, x, np.eye(10) * 1e-4, plane, after_t_s=0.0)
+    # ahead only: no crossing (the ball flies away from the plane)
+    with pytest.raises(GeometryError, match="never crosses"):
+        crossing_of_state(magnus, 0.4, x, np.eye(10) * 1e-4, plane)
+    # a state of a real flight, carried back through its own bounce: on the plane
+    c = crossing_of_state(magnus, 0.0, np.array([0.05, -1.5, 1.0, 0.2, 5.0, 1.0, 0.14, -300.0, 20.0, 30.0]),
+                          np.eye(10) * 1e-6, plane)
+    assert abs(c.p_world[1] - 1.67) < 1e-6       # (the root and the point: one path, two RK4 step grids)
