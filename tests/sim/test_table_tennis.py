@@ -18,7 +18,8 @@ from sim.table_tennis import TableSpec, TableTennisWorld, table_tennis_ball
 from sim.table_tennis.bounce_check import compare_bounces
 from sim.table_tennis.truth import TableTennisThrow
 
-NAMES = ("table_tennis", "table_tennis_1cam", "table_tennis_3cam", "table_tennis_1cam_25hz")
+NAMES = ("table_tennis", "table_tennis_1cam", "table_tennis_3cam", "table_tennis_1cam_25hz",
+         "table_tennis_1cam_25hz_side", "table_tennis_1cam_25hz_corner")
 HALF_LENGTH, HALF_WIDTH = 1.37, 0.7625
 
 
@@ -31,7 +32,8 @@ def flights():
 # ---------------------------------------------------------------------- scenarios
 @pytest.mark.parametrize("name, n_cams, rate_hz, sigma", [
     ("table_tennis", 2, 150.0, 0.5), ("table_tennis_1cam", 1, 120.0, 1.0), ("table_tennis_3cam", 3, 180.0, 0.5),
-    ("table_tennis_1cam_25hz", 1, 25.0, 2.0)])
+    ("table_tennis_1cam_25hz", 1, 25.0, 2.0), ("table_tennis_1cam_25hz_side", 1, 25.0, 2.0),
+    ("table_tennis_1cam_25hz_corner", 1, 25.0, 2.0)])
 def test_the_table_tennis_scenarios_load_with_their_table(name, n_cams, rate_hz, sigma):
     s = load_scenario(name)
     assert len(s.cameras) == n_cams and s.rate_hz == pytest.approx(rate_hz) and s.noise.sigma_px == sigma
@@ -48,7 +50,7 @@ def test_the_table_tennis_scenarios_load_with_their_table(name, n_cams, rate_hz,
     r = s.ball.radius_m  # k_M = rho A r / (2 m), the derivation of tennis_topspin.toml
     assert s.ball.magnus_k == pytest.approx(s.ball.air_density_kgpm3 * s.ball.area_m2 * r / (2 * s.ball.mass_kg),
                                             rel=1e-3)
-    if name.endswith("25hz"):
+    if "25hz" in name:
         assert s.n_frames == 28
 
 
