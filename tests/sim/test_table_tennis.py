@@ -227,3 +227,25 @@ def test_a_25hz_batch_cut_two_frames_after_its_bounce_is_solved_again_from_the_b
     assert any(abs(b.t_s - th.t_bounce_s) < 0.02 for b in est.bounces)
     c = est.crossing(s.catch_plane)
     assert np.linalg.norm(c.p_world - th.p_plane_world) < 0.15
+
+
+def test_a_25hz_batch_that_settles_in_a_wrong_basin_is_solved_again_from_the_bounce():
+    """The broadcast camera losing 15 % of its frames: one flight cut 100 ms after its bounce (two
+    frames seen after it) converged to a fit 10^7 beyond its degrees of freedom, flagged
+    inconsistent, with a crossing 0.89 m off and a 3 cm sigma (NEES ~950). Solved again from the
+    start through the bounce: consistent, the crossing within a few centimetres."""
+    from sim.table_tennis.compare import estimator_options
+
+    raw = copy.deepcopy(load_scenario("table_tennis_1cam_25hz").raw)
+    raw["noise"]["dropout_probability"] = 0.15
+    s = parse_scenario(raw, "dropout.toml")
+    th = next(iter_throws(s, 0, 30, "analytic", throw_indices=[10]))
+    t, z = np.asarray(th.t_s), np.asarray(th.track.uv_px)
+    cut = t <= th.t_bounce_s + 0.1
+    est = estim.estimate_ballistic(s.rig, estim.PixelTrack(t[cut], z[cut]), "gtsam_drag_spin_bounce",
+                                   **estimator_options(s))
+    assert "inconsistent" not in est.flags and "not_converged" not in est.flags and est.info["reinitialised"] == 1
+    c = est.crossing(s.catch_plane)
+    err = c.p_world - th.p_plane_world
+    assert np.linalg.norm(err) < 0.1
+    assert err @ np.linalg.pinv(c.cov_p) @ err < 20.0

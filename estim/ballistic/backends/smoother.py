@@ -379,7 +379,7 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
             "n_rejected": n_refused + start.n_outliers + n_obs_flagged, "outlier_share": share}
     est = smoothed_estimate(Motion(model, layout).method_name("gtsam"), model, layout, frames[n].t_s, x, cov,
                             frames[0].t_s, len(frames), info, tuple(flags), anchors, offsets)
-    if not converged and _start is None:
+    if (not converged or "inconsistent" in flags) and _start is None:
         rescued = _rescued(sensor, track, measured_frames, start, model=model, layout=layout, prior=prior,
                            process_noise_q=process_noise_q, robust=robust, policy=policy, clock=clock)
         if rescued is not None:
@@ -389,15 +389,16 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
 
 def _rescued(sensor: SensorModel, track: object, frames: list[Frame], tried: InitResult,
              **options: Any) -> BallisticEstimate | None:
-    """A solve from the start `tried` that did not converge, again from the start through the
-    bounce that allows a bounce `RESCUE_SIDE_FRAMES` frames before the track's end, when that is
-    another start; kept only when it converges (else None).
+    """A solve from the start `tried` that did not converge, or converged to an inconsistent fit
+    (a chi-square far beyond its degrees of freedom: a wrong basin), again from the start through
+    the bounce that allows a bounce `RESCUE_SIDE_FRAMES` frames before the track's end, when that
+    is another start; kept only when it converges to a consistent fit (else None).
 
     One camera over a table: a track that ends a frame or two after its bounce (at 25 Hz, the
     100 ms a robot waits after it) has too few frames after it for `bounce_start`, so it starts
     as a free flight, whose depth rests on gravity alone, or from an earlier candidate bounce;
-    from a wrong depth the graph through the table may not converge. The frames after the
-    bounce, even two, fix the depth."""
+    from a wrong depth the graph through the table may not converge, or settle in a wrong
+    basin. The frames after the bounce, even two, fix the depth."""
     from estim.ballistic.init import starts_from_pixels
     from estim.ballistic.init_bounce import RESCUE_SIDE_FRAMES, bounce_start
 
@@ -413,7 +414,7 @@ def _rescued(sensor: SensorModel, track: object, frames: list[Frame], tried: Ini
         est, _ = estimate_gtsam_resumable(sensor, track, _start=start, **options)
     except ConvergenceError:
         return None
-    return None if "not_converged" in est.flags else est
+    return None if "not_converged" in est.flags or "inconsistent" in est.flags else est
 
 
 def _time_offsets(sensor: SensorModel, result: gtsam.Values, clock: ClockSetup, cov_s2: FloatArray) -> TimeOffsets:
