@@ -249,3 +249,20 @@ def test_a_25hz_batch_that_settles_in_a_wrong_basin_is_solved_again_from_the_bou
     err = c.p_world - th.p_plane_world
     assert np.linalg.norm(err) < 0.1
     assert err @ np.linalg.pinv(c.cov_p) @ err < 20.0
+
+
+def test_a_batch_whose_solution_has_no_covariance_is_a_clear_error():
+    """The side broadcast camera with 3 % gross outliers, a Cauchy kernel: the solve of one flight
+    ends where gtsam cannot compute the covariance (IndeterminateLinearSystemException, a raw
+    RuntimeError from gtsam). Now a ConvergenceError that says so."""
+    from sim.table_tennis.compare import estimator_options
+
+    raw = copy.deepcopy(load_scenario("table_tennis_1cam_25hz_side").raw)
+    raw["noise"]["outlier_probability"] = 0.03
+    s = parse_scenario(raw, "outliers.toml")
+    th = next(iter_throws(s, 0, 12, "analytic", throw_indices=[3]))
+    t, z = np.asarray(th.t_s), np.asarray(th.track.uv_px)
+    full = t <= th.t_plane_s
+    with np.errstate(all="ignore"), pytest.raises(estim.ConvergenceError, match="covariance cannot be computed"):
+        estim.estimate_ballistic(s.rig, estim.PixelTrack(t[full], z[full]), "gtsam_drag_spin_bounce",
+                                 robust="cauchy", **estimator_options(s))

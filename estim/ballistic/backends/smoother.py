@@ -356,7 +356,14 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
     keys = fg.covariance_keys(n, layout, per_frame) + ([] if clock is None else clock.keys)
     cov = _root_covariance(trees["last"], keys) if trees["last"] is not None else None
     if cov is None:
-        cov = fg.joint_marginal_covariance(graph, result, keys)
+        try:
+            cov = fg.joint_marginal_covariance(graph, result, keys)
+        except RuntimeError as exc:      # gtsam's IndeterminateLinearSystemException at the solution
+            raise ConvergenceError(f"gtsam{layout.suffix}: the solution's covariance cannot be computed "
+                                   f"({str(exc).strip().splitlines()[0]}): the solve ended where the track does "
+                                   "not determine the state (flags of the solve: "
+                                   f"{'converged' if converged else 'not converged'}; most frames outliers, "
+                                   "or a wrong basin)") from None
     offsets = None
     if clock is not None:
         offsets = _time_offsets(sensor, result, clock, cov[layout.dim:, layout.dim:])
