@@ -225,3 +225,28 @@ def test_ignoring_the_clock_offset_is_worse(unsynced, tmp_path, capsys):
     status, _, err = _run(capsys, ["track", "--rig", folder / "rig.toml", "--detections", folder / "unsynced.csv",
                                    "--table", f"z={TABLE_Z_M}", "--json", tmp_path / "z.json", "--quiet"])
     assert status == 2 and "that agree on a trajectory" in err, err
+
+
+def test_robust_removes_gross_outliers(flight, tmp_path, capsys):
+    """Four detections 40-80 px off: without a kernel the batch flags them and is pulled off;
+    --robust huber removes them (the causal filters gate each frame and refuse the option)."""
+    folder, states, _ = flight
+    rig = estim.Rig(list(CAMS))
+    uv = np.stack([c.project(states[:, :3]) for c in CAMS], axis=1) + 0.5 * np.random.default_rng(1).standard_normal(
+        (T_S.size, 2, 2))
+    for k, off in ((5, 60.0), (17, -45.0), (29, 80.0), (41, 40.0)):
+        uv[k, k % 2] += off
+    save_detections(PixelDetections.from_track(rig, estim.PixelTrack(T_S, uv)), tmp_path / "outliers.csv")
+    base = ["track", "--rig", folder / "rig.toml", "--detections", tmp_path / "outliers.csv", "--table",
+            f"z={TABLE_Z_M}", "--quiet"]
+    status, _, err = _run(capsys, [*base, "--json", tmp_path / "plain.json"])
+    assert status == 0, err
+    plain = json.loads((tmp_path / "plain.json").read_text())
+    assert "outliers" in plain["flags"]
+    status, _, err = _run(capsys, [*base, "--robust", "huber", "--json", tmp_path / "robust.json"])
+    assert status == 0, err
+    robust = json.loads((tmp_path / "robust.json").read_text())
+    assert "outliers" not in robust["flags"] and robust["info"]["outliers_rejected"] >= 4
+    assert _position_errors_m(robust, states).max() < 0.01 < _position_errors_m(plain, states).max()
+    status, _, err = _run(capsys, [*base, "--robust", "huber", "--estimator", "ukf_bounce"])
+    assert status == 2 and "robust" in err and err.count("\n") == 1, err

@@ -65,6 +65,9 @@ def add_parser(sub: Subcommands) -> None:
     p.add_argument("--max-gap-s", type=float, metavar="S",
                    help="measured frames further apart begin a new throw (default 0.5 s): a batch estimator "
                         "refuses such a track, a causal one starts afresh; raise it for one long occlusion")
+    p.add_argument("--robust", choices=("huber", "cauchy"),
+                   help="a robust kernel on the detections, and those that fail the gate then removed "
+                        "(batch estimators gtsam, thesis, lsq; the causal ones gate each frame anyway)")
     p.add_argument("--magnus-k", type=float, metavar="K",
                    help="the ball's Magnus constant k_M (needed by the _spin estimators)")
     p.add_argument("--json", type=Path, help="write the estimate as JSON")
@@ -111,12 +114,12 @@ def _table(text: str | None):  # -> estim.Table | None
     return Table.level(z)
 
 
-def _spec(name: str | None, table: Any):  # -> EstimatorSpec
+def _spec(name: str | None, table: Any, robust: str | None = None):  # -> EstimatorSpec
     from estim.ballistic import registry
 
     if name is None:
         name = DEFAULT_ESTIMATOR + ("_bounce" if table is not None else "")
-    spec = registry.parse(name.strip())
+    spec = registry.parse(name.strip(), robust=robust)
     if spec.bounce and table is None:
         raise EstimError(f"--estimator {spec.name} tracks through a bounce: give the table, --table z=Z "
                          "(the playing surface's height [m])")
@@ -133,7 +136,7 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
 
     table = _table(args.table)
     plane = _plane(args.plane)
-    spec = _spec(args.estimator, table)
+    spec = _spec(args.estimator, table, args.robust)
     if args.sigma_m is not None:
         as_float(args.sigma_m, "--sigma-m", positive=True)
     if args.magnus_k is not None:
