@@ -39,7 +39,8 @@ from estim.ballistic.sensors.base import Frame
 from estim.typing import FloatArray
 
 MIN_SIDE_FRAMES = 3
-RESCUE_SIDE_FRAMES = 2       # a batch that did not converge from the free-flight start tries bounces this close
+RESCUE_SIDE_FRAMES = 2      # a batch that did not converge, or fit inconsistently, is retried with bounces this
+                            # close to the track's end (`smoother._rescued`)
 SIDE_SPAN_S = 0.1           # [s] of frames each side of a candidate bounce
 JUMP_OVER_MEDIAN = 2.0      # a candidate's image-velocity jump over the track's median jump
 LM_ITERATIONS = 30
@@ -147,7 +148,8 @@ def bounce_start(sensor: object, frames: list[Frame], model: BallisticModel, lay
     """Steps 1-5 of the module docstring for a `PixelModel` and a model with a table, on the
     camera that saw the most frames (the fit of step 5 uses every camera's rows). A candidate
     bounce has `min_side_frames` frames on each side at least (`RESCUE_SIDE_FRAMES`: the retry of
-    a batch that did not converge, whose track may end a frame or two after its bounce)."""
+    a batch that did not converge or fit inconsistently, whose track may end a frame or two after
+    its bounce)."""
     table = model.table
     if table is None:
         return None
@@ -166,8 +168,8 @@ def bounce_start(sensor: object, frames: list[Frame], model: BallisticModel, lay
     # the candidates, then (should none fit) the other gaps by their jump: every one at a sparse
     # rate, the largest `FALLBACK_GAPS` at a dense one
     fallback = _image_bounces(t, q, every_gap=True, min_side=min_side_frames)
-    for k, t_b, q_b, c1, c2, t_mid in _image_bounces(t, q, min_side=min_side_frames) + (fallback if sparse_track
-                                                              else fallback[:FALLBACK_GAPS]):
+    candidates = _image_bounces(t, q, min_side=min_side_frames)
+    for k, t_b, q_b, c1, c2, t_mid in candidates + (fallback if sparse_track else fallback[:FALLBACK_GAPS]):
         if k in tried:
             continue
         tried.add(k)
