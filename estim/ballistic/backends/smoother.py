@@ -406,13 +406,12 @@ def _rescued(sensor: SensorModel, track: object, frames: list[Frame], tried: Ini
     as a free flight, whose depth rests on gravity alone, or from an earlier candidate bounce;
     from a wrong depth the graph through the table may not converge, or settle in a wrong
     basin. The frames after the bounce, even two, fix the depth."""
-    from estim.ballistic.init import starts_from_pixels
     from estim.ballistic.init_bounce import RESCUE_SIDE_FRAMES, bounce_start
+    from estim.ballistic.sensors import PixelModel
 
-    model, policy = options["model"], options["policy"]
-    one_camera = getattr(sensor, "n_cameras", 0) == 1
-    if model.table is None or not one_camera or not starts_from_pixels(sensor, frames, policy.n_init_frames):
-        return None
+    model = options["model"]
+    if model.table is None or not (isinstance(sensor, PixelModel) and sensor.n_cameras == 1):
+        return None                                   # (where `initial_trajectory` tries `bounce_start`)
     start = bounce_start(sensor, frames, model, options["layout"], options["prior"],
                          min_side_frames=RESCUE_SIDE_FRAMES)
     if start is None or (start.t_ref_s == tried.t_ref_s and np.array_equal(start.x, tried.x)):
