@@ -31,11 +31,13 @@ import math
 
 import numpy as np
 
+from estim.ballistic.gating import DEFAULT_GATE_PROBABILITY
+from estim.ballistic.image_outliers import suspect_frames
 from estim.ballistic.init import InitResult
 from estim.ballistic.init_pixels import ray_normals
 from estim.ballistic.models import BallisticModel, ParamLayout
 from estim.ballistic.priors import DEFAULT_PRIOR, ParamPrior
-from estim.ballistic.sensors.base import Frame
+from estim.ballistic.sensors.base import Frame, chi2_gates
 from estim.typing import FloatArray
 
 MIN_SIDE_FRAMES = 3
@@ -149,14 +151,66 @@ def bounce_start(sensor: object, frames: list[Frame], model: BallisticModel, lay
     camera that saw the most frames (the fit of step 5 uses every camera's rows). A candidate
     bounce has `min_side_frames` frames on each side at least (`RESCUE_SIDE_FRAMES`: the retry of
     a batch that did not converge or fit inconsistently, whose track may end a frame or two after
-    its bounce)."""
-    table = model.table
-    if table is None:
+    its bounce).
+
+    Gross outliers: the search runs first without the frames of that camera's image track that no
+    stretch of their neighbours agrees with (`image_outliers.suspect_frames`); the start it gives
+    is then fitted again to every frame it explains (`_with_explained`), the rest counted in
+    `n_outliers` and left out of `inlier_times_s`. Of several suspects, each alone is then left
+    out; when no cleaned track gives a start, or none is suspect, the whole track is searched."""
+    if model.table is None:
         return None
     prior = prior or DEFAULT_PRIOR
     n_cams = sensor.rig.n_cameras
     counts = [sum(bool(np.isfinite(f.z.reshape(n_cams, 2)[c]).all()) for f in frames) for c in range(n_cams)]
     c_best = int(np.argmax(counts))
+    seen = [f for f in frames if np.isfinite(f.z.reshape(n_cams, 2)[c_best]).all()]
+    if len(seen) < 2 * min_side_frames:
+        return None
+    q = np.array([f.z.reshape(n_cams, 2)[c_best] for f in seen])
+    suspect = suspect_frames(np.array([f.t_s for f in seen]), q, sensor.noise_scale())
+    suspects = [f.t_s for f, s in zip(seen, suspect) if s]
+    # without every suspect; then, of several, without each one alone (a frame just after the bounce
+    # next to a false detection has only it for a neighbour on its side, and is suspect too)
+    for dropped in ([set(suspects)] if suspects else []) + ([{t_s} for t_s in suspects] if len(suspects) > 1 else []):
+        clean = [f for f in frames if f.t_s not in dropped]
+        result = _search(sensor, clean, model, layout, prior, min_side_frames, c_best)
+        # (without the frames after its bounce, a track fits a flight that misses the table, at a
+        # depth from gravity alone: no start through a bounce)
+        if result is not None and _bounces_within(model, layout, result, clean[-1].t_s):
+            return _with_explained(sensor, frames, model, layout, prior, result)
+    return _search(sensor, frames, model, layout, prior, min_side_frames, c_best)
+
+
+def _with_explained(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
+                    prior: ParamPrior, result: InitResult) -> InitResult:
+    """The start `result` of a track without its suspect frames, fitted again (step 5) to every
+    frame whose reprojection chi-square at it is within the gate (`gating.DEFAULT_GATE_PROBABILITY`);
+    `result` itself when that fit does not pass."""
+    tau = np.array([f.t_s for f in frames]) - result.t_ref_s
+    z = np.array([sensor.flat(f) for f in frames])
+    with np.errstate(all="ignore"):
+        states = model.trajectory(result.x, tau, layout, jacobian=False)[0]
+        h = sensor.h_and_jacobian_batch(states[:, :3])[0]
+    used = np.isfinite(z)
+    r = np.where(used, z - h, 0.0) / sensor.noise_scale()
+    d2 = (r * r).sum(axis=1)
+    gates = chi2_gates(DEFAULT_GATE_PROBABILITY, range(0, z.shape[1] + 1))
+    explained = [f for f, d, u in zip(frames, d2, used) if np.isfinite(d) and d <= gates[int(u.sum())]]
+    n_out = len(frames) - len(explained)
+    refit = _refine_layout(sensor, explained, model, layout, prior, result.x, result.t_ref_s)
+    if refit is None or not _passes(sensor, explained, layout, refit.chi2_fit):
+        refit, n_out = result, len(frames) - len(result.inlier_times_s)
+    out = InitResult(refit.x, refit.P, refit.t_ref_s, refit.inlier_times_s, n_out, refit.chi2_fit)
+    object.__setattr__(out, "whole_track", True)
+    return out
+
+
+def _search(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout, prior: ParamPrior,
+            min_side_frames: int, c_best: int) -> InitResult | None:
+    """Steps 1-5 over `frames`, the bounce found in camera `c_best`'s image track (`bounce_start`)."""
+    table = model.table
+    n_cams = sensor.rig.n_cameras
     cam = sensor.rig.cameras[c_best]
     seen = [f for f in frames if np.isfinite(f.z.reshape(n_cams, 2)[c_best]).all()]
     if len(seen) < 2 * min_side_frames:
@@ -193,6 +247,12 @@ def bounce_start(sensor: object, frames: list[Frame], model: BallisticModel, lay
             if result is not None and not _bounces_before(model, layout, result, frames[0].t_s):
                 return result
     return None
+
+
+def _bounces_within(model: BallisticModel, layout: ParamLayout, result: InitResult, t_last_s: float) -> bool:
+    """Whether the fitted flight bounces on the table between its reference and `t_last_s`."""
+    with np.errstate(all="ignore"):
+        return bool(model.bounce_events(result.x, t_last_s - result.t_ref_s, layout))
 
 
 def _bounces_before(model: BallisticModel, layout: ParamLayout, result: InitResult, t_first_s: float) -> bool:

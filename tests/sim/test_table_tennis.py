@@ -251,18 +251,53 @@ def test_a_25hz_batch_that_settles_in_a_wrong_basin_is_solved_again_from_the_bou
     assert err @ np.linalg.pinv(c.cov_p) @ err < 20.0
 
 
-def test_a_batch_whose_solution_has_no_covariance_is_a_clear_error():
-    """The side broadcast camera with 3 % gross outliers, a Cauchy kernel: the solve of one flight
-    ends where gtsam cannot compute the covariance (IndeterminateLinearSystemException, a raw
-    RuntimeError from gtsam). Now a ConvergenceError that says so."""
-    from sim.table_tennis.compare import estimator_options
-
+def _side_view_with_outliers():
     raw = copy.deepcopy(load_scenario("table_tennis_1cam_25hz_side").raw)
     raw["noise"]["outlier_probability"] = 0.03
-    s = parse_scenario(raw, "outliers.toml")
+    return parse_scenario(raw, "outliers.toml")
+
+
+def test_a_batch_whose_solution_has_no_covariance_is_a_clear_error(monkeypatch):
+    """The side broadcast camera with 3 % gross outliers, a Cauchy kernel, and the start through the
+    bounce as it was before it left suspect frames out (a false detection just after the bounce
+    among its frames): the solve of one flight ends where gtsam cannot compute the covariance
+    (IndeterminateLinearSystemException, a raw RuntimeError from gtsam). Now a ConvergenceError
+    that says so."""
+    from estim.ballistic import init_bounce
+    from sim.table_tennis.compare import estimator_options
+
+    monkeypatch.setattr(init_bounce, "suspect_frames", lambda t_s, uv_px, sigma_px: np.zeros(len(t_s), bool))
+    s = _side_view_with_outliers()
     th = next(iter_throws(s, 0, 12, "analytic", throw_indices=[3]))
     t, z = np.asarray(th.t_s), np.asarray(th.track.uv_px)
     full = t <= th.t_plane_s
     with np.errstate(all="ignore"), pytest.raises(estim.ConvergenceError, match="covariance cannot be computed"):
         estim.estimate_ballistic(s.rig, estim.PixelTrack(t[full], z[full]), "gtsam_drag_spin_bounce",
                                  robust="cauchy", **estimator_options(s))
+
+
+@pytest.mark.parametrize("index, frame", [(3, 9), (7, 0), (8, 10)])
+@pytest.mark.parametrize("robust", ["huber", "cauchy"])
+def test_one_false_detection_no_longer_moves_the_one_camera_flight(index, frame, robust):
+    """The side broadcast camera with 3 % gross outliers: one false detection (367-567 px off) just
+    after the bounce or at the first frame. Before, the start through the bounce fitted it: the
+    flights came out 3-6 m off (one unflagged), or the covariance could not be computed. Now
+    the search leaves the suspect frame out: the flight within 20 cm of the world's over its
+    frames (the same flights without outliers: 5-14 cm), the frame refused."""
+    from estim.ballistic.image_outliers import suspect_frames
+    from sim.table_tennis.compare import estimator_options
+
+    s = _side_view_with_outliers()
+    th = next(iter_throws(s, 0, 12, "analytic", throw_indices=[index]))
+    t, z = np.asarray(th.t_s), np.asarray(th.track.uv_px)
+    full = t <= th.t_plane_s
+    off = np.linalg.norm(z[full, 0] - visible_projection(s.cameras[0], th.p_world_true[full]), axis=-1)
+    assert np.flatnonzero(off > 50.0).tolist() == [frame]            # the one false detection
+    assert suspect_frames(t[full], z[full, 0], 2.0)[frame]
+    with np.errstate(all="ignore"):
+        est = estim.estimate_ballistic(s.rig, estim.PixelTrack(t[full], z[full]), "gtsam_drag_spin_bounce",
+                                       robust=robust, **estimator_options(s))
+    p = np.array([est.state_at(float(ti))[0][:3] for ti in t[full]])
+    assert np.linalg.norm(p - th.p_world_true[full], axis=1).mean() < 0.2
+    assert not set(est.flags) & {"inconsistent", "not_converged", "many_outliers"}
+    assert est.info["outliers_rejected"] == 1           # the one detection, counted once

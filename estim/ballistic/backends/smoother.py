@@ -382,8 +382,9 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
     flags.extend(many)
     info = {"iterations": iterations, "initial_error": errors["initial"],
             "final_error": errors["final"], "n_factors": int(graph.size()), "q_m2ps3": q,
-            "outliers_rejected": n_refused + start.n_outliers + n_obs_flagged, "reinitialised": int(_start is not None),
-            "n_rejected": n_refused + start.n_outliers + n_obs_flagged, "outlier_share": share}
+            # (the batch tests every frame itself, those its start refused among them: counted once)
+            "outliers_rejected": n_obs_flagged, "reinitialised": int(_start is not None),
+            "n_rejected": n_obs_flagged, "outlier_share": share}
     est = smoothed_estimate(Motion(model, layout).method_name("gtsam"), model, layout, frames[n].t_s, x, cov,
                             frames[0].t_s, len(frames), info, tuple(flags), anchors, offsets)
     if (not converged or "inconsistent" in flags) and _start is None:
