@@ -35,11 +35,8 @@ MEDIAN_CHI2_RADIUS = 1.1774  # the median of a 2-D standard normal's radius, sqr
 MIN_FRAMES = 5              # fewer frames than this: nothing is suspect (too little to compare with)
 
 
-def _stretches(i: int, n: int) -> list[list[int]]:
-    """The neighbour sets L2, L3, R2, R3, M2, M4 of frame `i` of `n` (module docstring), those that exist."""
-    out = [list(range(i - 2, i)), list(range(i - 3, i)), list(range(i + 1, i + 3)), list(range(i + 1, i + 4)),
-           [i - 1, i + 1], [i - 2, i - 1, i + 1, i + 2]]
-    return [s for s in out if s[0] >= 0 and s[-1] < n]
+# each neighbour stretch as offsets from the frame (module docstring): L2, L3, R2, R3, M2, M4
+STRETCHES = ((-2, -1), (-3, -2, -1), (1, 2), (1, 2, 3), (-1, 1), (-2, -1, 1, 2))
 
 
 def whitened_residuals(t_s: FloatArray, uv_px: FloatArray, sigma_px: float) -> FloatArray:
@@ -51,19 +48,24 @@ def whitened_residuals(t_s: FloatArray, uv_px: FloatArray, sigma_px: float) -> F
     q = np.asarray(uv_px, dtype=np.float64).reshape(-1, 2)
     n = t.shape[0]
     out = np.full(n, np.inf)
-    for i in range(n):
-        for idx in _stretches(i, n):
-            tau = t[idx] - t[i]
-            degree = min(2, len(idx) - 1)
-            A = np.vander(tau, degree + 1, increasing=True)          # value at t_i: the constant term
-            AtA = A.T @ A
-            try:
-                coef = np.linalg.solve(AtA, A.T @ q[idx])
-                leverage = float(np.linalg.solve(AtA, np.eye(degree + 1)[0])[0])
-            except np.linalg.LinAlgError:                             # repeated times
-                continue
-            d = float(np.linalg.norm(q[i] - coef[0])) / (sigma_px * np.sqrt(1.0 + leverage))
-            out[i] = min(out[i], d)
+    for offsets in STRETCHES:
+        off = np.array(offsets)
+        i = np.arange(max(0, -off[0]), n - max(0, off[-1]))        # the frames this stretch exists for
+        if i.size == 0:
+            continue
+        idx = i[:, None] + off[None, :]                              # (k, m)
+        tau = t[idx] - t[i][:, None]
+        degree = min(2, off.size - 1)
+        A = tau[:, :, None] ** np.arange(degree + 1)                 # value at t_i: the constant term
+        AtA = np.einsum("kmi,kmj->kij", A, A)
+        ok = np.abs(np.linalg.det(AtA)) > 1e-300                     # (repeated times: no prediction)
+        if not ok.any():
+            continue
+        AtA, A, idx, i = AtA[ok], A[ok], idx[ok], i[ok]
+        coef = np.linalg.solve(AtA, np.einsum("kmi,kmc->kic", A, q[idx]))
+        leverage = np.linalg.inv(AtA)[:, 0, 0]
+        d = np.linalg.norm(q[i] - coef[:, 0, :], axis=1) / (sigma_px * np.sqrt(1.0 + leverage))
+        out[i] = np.minimum(out[i], d)
     return out
 
 
