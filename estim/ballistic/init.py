@@ -378,9 +378,9 @@ def initial_trajectory(sensor: Any, frames: list, model: BallisticModel, layout:
     if starts_from_pixels(sensor, frames, policy.n_init_frames):
         # one camera, or cameras that never see a frame together (clocks of their own)
         if model.table is not None and sensor.n_cameras == 1:
-            from estim.ballistic.init_bounce import bounce_start
+            from estim.ballistic.init_bounce import bounce_start, thinned
 
-            result = bounce_start(sensor, frames, model, layout, prior)
+            result = bounce_start(sensor, thinned(frames, model.max_step_s), model, layout, prior)
             if result is not None:
                 return result, 0
         # no bounce the table could fix the depth with: a free-flight start from the first frames

@@ -145,6 +145,18 @@ def _weakest_velocity(frames: list[Frame], cam: object, cam_index: int, t_b: flo
     return np.linalg.svd(np.array(A))[2][-1]
 
 
+def thinned(frames: list[Frame], max_step_s: float) -> list[Frame]:
+    """A batch's frames for its start through the bounce: at dense rates every k-th one (and the
+    last), k the most frames within one RK4 step `max_step_s`, so each span between them is one
+    step. The start needs the basin, not the optimum (the graph over every frame finds that),
+    and each evaluation of the flight costs a step per span: at 250 Hz a third of the cost."""
+    if len(frames) < 3:
+        return frames
+    dt = float(np.median(np.diff([f.t_s for f in frames])))
+    k = max(1, int(max_step_s / dt)) if dt > 0.0 else 1
+    return frames if k == 1 else frames[::k] + ([frames[-1]] if (len(frames) - 1) % k else [])
+
+
 def bounce_start(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
                  prior: ParamPrior | None, min_side_frames: int = MIN_SIDE_FRAMES) -> InitResult | None:
     """Steps 1-5 of the module docstring for a `PixelModel` and a model with a table, on the

@@ -327,7 +327,10 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
             def soft() -> gtsam.NonlinearFactorGraph:
                 return build(CONTINUATION_Q_M2PS3, rows_used)[0]
         try:
-            result, iterations, e1, converged, tree = _solve_graph(graph, initial, ordering, soft)
+            # (a wild trial step of the solver may overflow the dynamics: its error is then not
+            # finite and the step refused, with no warning to the user)
+            with np.errstate(over="ignore", invalid="ignore"):
+                result, iterations, e1, converged, tree = _solve_graph(graph, initial, ordering, soft)
         except RuntimeError as exc:          # gtsam's IndeterminateLinearSystemException and kin
             raise ConvergenceError(f"gtsam{layout.suffix}: the factor graph cannot be solved "
                                    f"({str(exc).strip().splitlines()[0]}): the track does not determine the "
@@ -407,13 +410,13 @@ def _rescued(sensor: SensorModel, track: object, frames: list[Frame], tried: Ini
     as a free flight, whose depth rests on gravity alone, or from an earlier candidate bounce;
     from a wrong depth the graph through the table may not converge, or settle in a wrong
     basin. The frames after the bounce, even two, fix the depth."""
-    from estim.ballistic.init_bounce import RESCUE_SIDE_FRAMES, bounce_start
+    from estim.ballistic.init_bounce import RESCUE_SIDE_FRAMES, bounce_start, thinned
     from estim.ballistic.sensors import PixelModel
 
     model = options["model"]
     if model.table is None or not (isinstance(sensor, PixelModel) and sensor.n_cameras == 1):
         return None                                   # (where `initial_trajectory` tries `bounce_start`)
-    start = bounce_start(sensor, frames, model, options["layout"], options["prior"],
+    start = bounce_start(sensor, thinned(frames, model.max_step_s), model, options["layout"], options["prior"],
                          min_side_frames=RESCUE_SIDE_FRAMES)
     if start is None or (start.t_ref_s == tried.t_ref_s and np.array_equal(start.x, tried.x)):
         return None

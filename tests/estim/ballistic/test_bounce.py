@@ -303,3 +303,26 @@ def test_the_restitution_is_estimated_with_its_prior(truth):
                                  bounce=table)
     with pytest.raises(InvalidInputError, match="restitution"):
         PhysicalBounce("fit")
+
+
+def test_a_dense_batch_starts_from_every_third_frame_and_ends_where_the_full_start_ends(monkeypatch):
+    """One camera at 250 Hz (the flight of `estim bench bounce`): the start through the bounce is
+    fitted to every third frame (one RK4 step each), the graph to all 150; started from the fit
+    to every frame, it ends at the same solution."""
+    from estim.ballistic import init_bounce
+    from estim.bench import bounce as bench
+
+    from estim.ballistic.sensors.base import Frame
+
+    frames = [Frame(0.004 * i, np.zeros(2)) for i in range(150)]
+    assert init_bounce.thinned(frames, 0.015) == frames[::3] + [frames[149]]       # 12 ms apart, and the last
+    assert init_bounce.thinned(frames[:148], 0.015)[-1] is frames[147]
+    assert init_bounce.thinned(frames, 0.006) == frames                           # 120 Hz and slower: all
+    rig = estim.Rig(bench.CAMERAS[:1])
+    track = bench._track(bench.CAMERAS[:1], 250.0, 150, 1.0)
+    fast = estim.estimate_ballistic(rig, track, "gtsam", **bench._options(1.0))
+    monkeypatch.setattr(init_bounce, "thinned", lambda frames, max_step_s: frames)
+    full = estim.estimate_ballistic(rig, track, "gtsam", **bench._options(1.0))
+    assert not fast.flags and not full.flags
+    np.testing.assert_allclose(fast.mean[:6], full.mean[:6], atol=1e-5)
+    np.testing.assert_allclose(fast.cov[:6, :6], full.cov[:6, :6], rtol=1e-3, atol=1e-12)
