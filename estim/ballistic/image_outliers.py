@@ -71,14 +71,28 @@ def whitened_residuals(t_s: FloatArray, uv_px: FloatArray, sigma_px: float) -> F
 
 def suspect_frames(t_s: FloatArray, uv_px: FloatArray, sigma_px: float) -> BoolArray:
     """The frames of an image track whose detections no stretch of their neighbours agrees with
-    (module docstring): a boolean (n,). None are suspect in a track of fewer than `MIN_FRAMES`."""
+    (module docstring): a boolean (n,). None are suspect in a track of fewer than `MIN_FRAMES`.
+
+    In rounds: every frame beyond the threshold, then the test again on the frames left, whose
+    stretches a false detection no longer spoils (one just after a bounce, next to a worse one,
+    is found in the second round); at most a third of the frames are suspect."""
     t = np.asarray(t_s, dtype=np.float64)
+    q = np.asarray(uv_px, dtype=np.float64).reshape(-1, 2)
     n = t.shape[0]
+    suspect = np.zeros(n, dtype=bool)
     if n < MIN_FRAMES or not sigma_px > 0.0:
-        return np.zeros(n, dtype=bool)
-    d = whitened_residuals(t, uv_px, sigma_px)
-    finite = d[np.isfinite(d)]
-    if finite.size == 0:
-        return np.zeros(n, dtype=bool)
-    typical = max(1.0, float(np.median(finite)) / MEDIAN_CHI2_RADIUS)
-    return np.isfinite(d) & (d > SUSPECT_SIGMAS * typical)
+        return suspect
+    typical = None
+    while True:
+        left = np.flatnonzero(~suspect)
+        d = whitened_residuals(t[left], q[left], sigma_px)
+        finite = np.isfinite(d)
+        if not finite.any():
+            break
+        if typical is None:         # the scale of the whole track's residuals, kept over the rounds
+            typical = max(1.0, float(np.median(d[finite])) / MEDIAN_CHI2_RADIUS)
+        new = left[finite & (d > SUSPECT_SIGMAS * typical)]
+        if new.size == 0 or suspect.sum() + new.size > n // 3:
+            break
+        suspect[new] = True
+    return suspect
