@@ -46,8 +46,6 @@ RESCUE_SIDE_FRAMES = 2      # a batch that did not converge, or fit inconsistent
 SIDE_SPAN_S = 0.1           # [s] of frames each side of a candidate bounce
 JUMP_OVER_MEDIAN = 2.0      # a candidate's image-velocity jump over the track's median jump
 LM_ITERATIONS = 30
-LM_CHI2_TOL = 1e-2          # a chi-square drop below this ends step 5's iterations (it moves the state by
-                            # about a tenth of its sigma: the start needs the basin, the graph finds the optimum)
 REFINE_WINDOWS_S = (0.05, 0.15)   # [s] after the bounce: the growing windows of step 5
 START_MARGIN_M = 0.3         # [m] a candidate bounce this far off the table is still tried
 CONTACT_SEARCH_STEPS = 9     # contact times tried across the frame gap of a candidate bounce
@@ -488,7 +486,7 @@ def _levenberg(cost_and_jacobian, x: FloatArray, frames: list[Frame], t_ref_s: f
         trial = x + step
         c_new, A_new, g_new, _ = cost_and_jacobian(trial)
         if math.isfinite(c_new) and c_new < cost:
-            converged = cost - c_new < LM_CHI2_TOL
+            converged = cost - c_new < 1e-9 * cost
             x, cost, A, g = trial, c_new, A_new, g_new
             damping = max(damping / 10.0, 1e-9)
             if converged:

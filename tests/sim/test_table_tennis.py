@@ -212,9 +212,8 @@ def test_a_25hz_batch_cut_two_frames_after_its_bounce_is_solved_again_from_the_b
     """One camera at 25 Hz, the frames up to 100 ms after the bounce: two or three after it, too few
     for the start through the bounce to tell it, so the batch starts from a free flight or an
     earlier candidate and does not converge (the crossing was 25 m and 1 m off, flagged only).
-    Solved again from the start that allows a bounce two frames from the end (or, since the
-    start's iterations stop at a chi-square change of 0.01, converged from the first start):
-    converged, the bounce found, the crossing where the world's is."""
+    Solved again from the start that allows a bounce two frames from the end: converged, the
+    bounce found, the crossing where the world's is."""
     from sim.table_tennis.compare import estimator_options
 
     s = load_scenario(name)
@@ -224,7 +223,7 @@ def test_a_25hz_batch_cut_two_frames_after_its_bounce_is_solved_again_from_the_b
     assert (t[cut] > th.t_bounce_s).sum() in (2, 3)
     est = estim.estimate_ballistic(s.rig, estim.PixelTrack(t[cut], z[cut]), "gtsam_drag_spin_bounce",
                                    **estimator_options(s))
-    assert "not_converged" not in est.flags and "inconsistent" not in est.flags
+    assert "not_converged" not in est.flags and est.info["reinitialised"] == 1
     assert any(abs(b.t_s - th.t_bounce_s) < 0.02 for b in est.bounces)
     c = est.crossing(s.catch_plane)
     assert np.linalg.norm(c.p_world - th.p_plane_world) < 0.15
