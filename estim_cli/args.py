@@ -124,6 +124,8 @@ def check_common_args(args: argparse.Namespace) -> None:
         as_int(args.seed, "--seed", min=0)
     if getattr(args, "sigma_px", None) is not None:
         as_float(args.sigma_px, "--sigma-px", positive=True)
+    if getattr(args, "outlier_probability", None) is not None:
+        as_float(args.outlier_probability, "--outlier-probability", min=0.0, max=1.0)
     for name in ("estimator", "estimators"):
         value = getattr(args, name, None)
         if value is not None and any(not part.strip() for part in value.split(",")):

@@ -166,7 +166,8 @@ def pixel_start(sensor: object, frames: list[Frame], model: BallisticModel, layo
     gates = chi2_gates(1.0 - (1.0 - gate_probability) / max(n_obs, 1), {2})
     n_dropped = 0
     for _ in range(max(n_obs - 6, 1)):
-        x, J, r = _gauss_newton(sensor, fixed, x, tau, z, used, n)
+        with np.errstate(over="ignore", invalid="ignore"):    # a diverging step on wild data: refused below
+            x, J, r = _gauss_newton(sensor, fixed, x, tau, z, used, n)
         if x is None:
             return None
         d2 = np.stack([(r[:, g] ** 2).sum(axis=1) for g in groups], axis=1) / sigma**2   # (N, n_groups)

@@ -17,6 +17,10 @@ def add_parser(sub: Subcommands) -> None:
     cmp_.add_argument("--seed", type=int, default=0)
     add_mode_options(cmp_)
     cmp_.add_argument("--sigma-px", type=float, help="override the scenario's pixel noise [px]")
+    cmp_.add_argument("--outlier-probability", type=float, metavar="P", help="override the scenario's share of "
+                      "gross outliers (a detection replaced by a pixel uniform over the image)")
+    cmp_.add_argument("--robust", choices=("huber", "cauchy"), help="table-tennis scenarios: a robust kernel on "
+                      "the detections of the batch estimators (gtsam), those that fail the gate then removed")
     cmp_.add_argument("--rig", type=Path, help="replace the scenario's cameras by a rig file (estim.io.load_rig: "
                       "e.g. `estim design rig --out`)")
     cmp_.add_argument("--estimators", help="estimator names <backend>[_drag][_spin] or rows of the default table "
@@ -46,6 +50,13 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
     scenario = load_scenario(args.scenario)
     if args.sigma_px is not None:
         scenario = scenario.with_noise(sigma_px=args.sigma_px)
+    if args.outlier_probability is not None:
+        scenario = scenario.with_noise(outlier_probability=args.outlier_probability)
+    if args.robust is not None and scenario.table is None:
+        from estim.errors import InvalidInputError
+
+        raise InvalidInputError("--robust is for the table-tennis comparison (a scenario with a table); "
+                                "`estim track --robust` runs one track of any scenario")
     if args.rig is not None:
         import dataclasses
 
@@ -85,6 +96,15 @@ def _run_table_tennis(args: argparse.Namespace, outputs: Outputs, scenario: obje
     if not (math.isfinite(args.after_bounce_s) and args.after_bounce_s >= 0.0):
         raise InvalidInputError(f"--after-bounce-s must be a finite time >= 0 [s], got {args.after_bounce_s}")
     estimators = None if args.estimators is None else [n.strip() for n in args.estimators.split(",")]
+    if args.robust is not None:
+        from estim.ballistic import registry
+        from sim.table_tennis.compare import DEFAULT_ESTIMATORS
+
+        estimators = [registry.parse(n, robust=args.robust) for n in (estimators or DEFAULT_ESTIMATORS)]
+        causal = [s.name for s in estimators if s.online]
+        if causal:
+            raise InvalidInputError(f"--robust: {', '.join(causal)} gate each frame as it comes and take no kernel; "
+                                    "the batch estimators do (e.g. --estimators gtsam_drag_spin_bounce)")
     result = compare_table_tennis(scenario, n_throws=args.throws, seed=args.seed, mode=args.mode,
                                   estimators=estimators, after_bounce_s=args.after_bounce_s, progress=not args.quiet)
     print(result.table())

@@ -156,6 +156,8 @@ def _run(spec: registry.EstimatorSpec, scenario: Scenario, t_s: FloatArray, z: F
 
     opts = estimator_options(scenario)
     if spec.backend in registry.BATCH_BACKENDS and not spec.online:
+        if spec.robust is not None:
+            opts["robust"] = spec.robust
         track = registry.track_of(t_s, z)
         t0 = time.perf_counter()
         est = estim.estimate_ballistic(scenario.rig, track, spec.name, **opts)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -301,3 +302,30 @@ def test_one_false_detection_no_longer_moves_the_one_camera_flight(index, frame,
     assert np.linalg.norm(p - th.p_world_true[full], axis=1).mean() < 0.2
     assert not set(est.flags) & {"inconsistent", "not_converged", "many_outliers"}
     assert est.info["outliers_rejected"] == 1           # the one detection, counted once
+
+
+def test_the_comparison_passes_the_kernel_to_the_batch_and_the_outliers_to_the_scenario(tmp_path):
+    """`estim compare ... --outlier-probability P --robust huber`: the scenario's detections get the
+    outliers, the batch estimator the kernel (its flight then holds no flagged detection)."""
+    import json
+
+    from estim.ballistic import registry
+    from estim_cli import main
+    from sim.table_tennis.compare import _run
+
+    s = _side_view_with_outliers()
+    th = next(iter_throws(s, 0, 12, "analytic", throw_indices=[8]))
+    t, z = np.asarray(th.t_s), np.asarray(th.track.uv_px)
+    full = t <= th.t_plane_s
+    with np.errstate(all="ignore"):
+        plain = _run(registry.parse("gtsam_drag_spin_bounce"), s, t[full], z[full])[0]
+        robust = _run(registry.parse("gtsam_drag_spin_bounce", robust="huber"), s, t[full], z[full])[0]
+    assert "outliers" in plain.flags and "outliers" not in robust.flags
+    out = tmp_path / "c.json"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)        # (a diverging start on wild data is refused quietly)
+        assert main(["compare", "table_tennis_1cam_25hz_side", "--throws", "1", "--analytic", "--outlier-probability",
+                     "1", "--robust", "huber", "--estimators", "gtsam_drag_spin_bounce", "--quiet", "--json",
+                     str(out)]) == 0
+    row = json.loads(out.read_text())["estimators"]["gtsam_drag_spin_bounce"]
+    assert row["n_failed"] == 1          # every detection false: the comparison saw them
