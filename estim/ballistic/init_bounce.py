@@ -201,9 +201,12 @@ def _with_explained(sensor: object, frames: list[Frame], model: BallisticModel, 
     `result` itself when that fit does not pass."""
     tau = np.array([f.t_s for f in frames]) - result.t_ref_s
     z = np.array([sensor.flat(f) for f in frames])
-    with np.errstate(all="ignore"):
-        states = model.trajectory(result.x, tau, layout, jacobian=False)[0]
-        h = sensor.h_and_jacobian_batch(states[:, :3])[0]
+    try:
+        with np.errstate(all="ignore"):
+            states = model.trajectory(result.x, tau, layout, jacobian=False)[0]
+            h = sensor.h_and_jacobian_batch(states[:, :3])[0]
+    except (np.linalg.LinAlgError, ValueError):          # (a flight the frames' span cannot carry)
+        return result
     used = np.isfinite(z)
     r = np.where(used, z - h, 0.0) / sensor.noise_scale()
     d2 = (r * r).sum(axis=1)
