@@ -199,19 +199,13 @@ def _with_explained(sensor: object, frames: list[Frame], model: BallisticModel, 
     """The start `result` of a track without its suspect frames, fitted again (step 5) to every
     frame whose reprojection chi-square at it is within the gate (`gating.DEFAULT_GATE_PROBABILITY`);
     `result` itself when that fit does not pass."""
-    tau = np.array([f.t_s for f in frames]) - result.t_ref_s
-    z = np.array([sensor.flat(f) for f in frames])
-    try:
-        with np.errstate(all="ignore"):
-            states = model.trajectory(result.x, tau, layout, jacobian=False)[0]
-            h = sensor.h_and_jacobian_batch(states[:, :3])[0]
-    except (np.linalg.LinAlgError, ValueError):          # (a flight the frames' span cannot carry)
+    r = _residuals(sensor, frames, model, layout, result.x, result.t_ref_s)
+    if r is None:                                        # (a flight the frames' span cannot carry)
         return result
-    used = np.isfinite(z)
-    r = np.where(used, z - h, 0.0) / sensor.noise_scale()
     d2 = (r * r).sum(axis=1)
-    gates = chi2_gates(DEFAULT_GATE_PROBABILITY, range(0, z.shape[1] + 1))
-    explained = [f for f, d, u in zip(frames, d2, used) if np.isfinite(d) and d <= gates[int(u.sum())]]
+    n_rows = [int(sensor.rows(f).sum()) for f in frames]
+    gates = chi2_gates(DEFAULT_GATE_PROBABILITY, range(0, r.shape[1] + 1))
+    explained = [f for f, d, m in zip(frames, d2, n_rows) if np.isfinite(d) and d <= gates[m]]
     n_out = len(frames) - len(explained)
     refit = _refine_layout(sensor, explained, model, layout, prior, result.x, result.t_ref_s)
     if refit is None or not _passes(sensor, explained, layout, refit.chi2_fit):
@@ -347,10 +341,10 @@ def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: objec
     return best[0], best[1], t_ref
 
 
-def _cost(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout, prior: ParamPrior,
-          x: FloatArray, t_ref_s: float) -> float:
-    """The reprojection chi-square (with the priors) of the state `x` at `t_ref_s` on `frames` (inf
-    when the flight cannot be evaluated)."""
+def _residuals(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout,
+               x: FloatArray, t_ref_s: float) -> FloatArray | None:
+    """The whitened reprojection residuals (N, dim) of the state `x` at `t_ref_s` on `frames`, 0
+    where a frame has no measurement; None when the flight cannot be evaluated."""
     tau = np.array([f.t_s for f in frames]) - t_ref_s
     z = np.array([sensor.flat(f) for f in frames])
     try:
@@ -358,8 +352,17 @@ def _cost(sensor: object, frames: list[Frame], model: BallisticModel, layout: Pa
             states = model.trajectory(x, tau, layout, jacobian=False)[0]
             h = sensor.h_and_jacobian_batch(states[:, :3])[0]
     except (np.linalg.LinAlgError, ValueError):
+        return None
+    return np.where(np.isfinite(z), z - h, 0.0) / sensor.noise_scale()
+
+
+def _cost(sensor: object, frames: list[Frame], model: BallisticModel, layout: ParamLayout, prior: ParamPrior,
+          x: FloatArray, t_ref_s: float) -> float:
+    """The reprojection chi-square (with the priors) of the state `x` at `t_ref_s` on `frames` (inf
+    when the flight cannot be evaluated)."""
+    r = _residuals(sensor, frames, model, layout, x, t_ref_s)
+    if r is None:
         return math.inf
-    r = np.where(np.isfinite(z), z - h, 0.0) / sensor.noise_scale()
     cost = float((r * r).sum())
     if layout.dim > 6:
         dp = x[6:] - prior.mean(layout)
