@@ -59,6 +59,7 @@ GOOD_FIT_SIGMAS = 2.0       # a spin hypothesis fitting this well ends the searc
 BOUNCE_BEFORE_TOL_S = 0.01  # [s] a bounce this close before the reference is the reference's own
 CHI2_SIGMAS = 6.0           # a start's chi-square may exceed its dof by this many standard deviations
 MAX_SPIN_RADPS = 1200.0     # a start's spin is clipped here (about 190 rev/s, beyond any stroke)
+STATE_DOF = 6               # [p, v]: the unknowns without a prior (drag and spin each bring theirs)
 
 
 def _quadratic(t: FloatArray, q: FloatArray) -> FloatArray:
@@ -208,7 +209,7 @@ def _with_explained(sensor: object, frames: list[Frame], model: BallisticModel, 
     explained = [f for f, d, m in zip(frames, d2, n_rows) if np.isfinite(d) and d <= gates[m]]
     n_out = len(frames) - len(explained)
     refit = _refine_layout(sensor, explained, model, layout, prior, result.x, result.t_ref_s)
-    if refit is None or not _passes(sensor, explained, layout, refit.chi2_fit):
+    if refit is None or not _passes(sensor, explained, refit.chi2_fit):
         refit, n_out = result, len(frames) - len(result.inlier_times_s)
     out = InitResult(refit.x, refit.P, refit.t_ref_s, refit.inlier_times_s, n_out, refit.chi2_fit)
     object.__setattr__(out, "whole_track", True)
@@ -227,6 +228,9 @@ def _search(sensor: object, frames: list[Frame], model: BallisticModel, layout: 
     t = np.array([f.t_s for f in seen])
     q = np.array([f.z.reshape(n_cams, 2)[c_best] for f in seen])
     tried = set()
+    # the first candidate that passes the gate may be a wrong bounce that a short track cannot refuse:
+    # the candidates are tried until one fits within GOOD_FIT_SIGMAS, and the best fit is kept
+    found_best: InitResult | None = None
     sparse_track = float(np.median(np.diff(t))) > DENSE_GAP_S
     # the candidates, then (should none fit) the other gaps by their jump: every one at a sparse
     # rate, the largest `FALLBACK_GAPS` at a dense one
@@ -253,9 +257,12 @@ def _search(sensor: object, frames: list[Frame], model: BallisticModel, layout: 
         if best is not None:
             result = refine_through_bounce(sensor, frames, model, layout, prior, best[1], best[2],
                                            min_side_frames=min_side_frames)
-            if result is not None and not _bounces_before(model, layout, result, frames[0].t_s):
-                return result
-    return None
+            if result is not None and not _bounces_before(model, layout, result, frames[0].t_s) \
+                    and (found_best is None or result.chi2_fit < found_best.chi2_fit):
+                found_best = result
+                if _passes(sensor, frames, result.chi2_fit, GOOD_FIT_SIGMAS):
+                    break                     # a fit the noise explains: no later candidate can beat it much
+    return found_best
 
 
 def _bounces_within(model: BallisticModel, layout: ParamLayout, result: InitResult, t_last_s: float) -> bool:
@@ -390,7 +397,7 @@ def refine_through_bounce(sensor: object, frames: list[Frame], model: BallisticM
         result = _windows(sensor, frames, model, layout, prior, x0, t_ref_s, min_side_frames)
         if result is not None and (best is None or result.chi2_fit < best.chi2_fit):
             best = result
-            if _passes(sensor, frames, layout, result.chi2_fit, GOOD_FIT_SIGMAS):
+            if _passes(sensor, frames, result.chi2_fit, GOOD_FIT_SIGMAS):
                 break                      # a fit the noise explains: the other hypotheses cannot beat it much
     return best
 
@@ -424,20 +431,25 @@ def _windows(sensor: object, frames: list[Frame], model: BallisticModel, layout:
         end = max(t_ref_s + span, after[min(min_side, len(after)) - 1] if after else t_ref_s)
         window = [f for f in frames if f.t_s <= end]
         result = _refine_layout(sensor, window, model, layout, prior, x, t_ref_s)
-        if result is None or not _passes(sensor, window, layout, result.chi2_fit):
+        if result is None or not _passes(sensor, window, result.chi2_fit):
             return None
         x = result.x
         if len(window) == len(frames):
             return result
     result = _refine_layout(sensor, frames, model, layout, prior, x, t_ref_s)
-    return result if result is not None and _passes(sensor, frames, layout, result.chi2_fit) else None
+    return result if result is not None and _passes(sensor, frames, result.chi2_fit) else None
 
 
-def _passes(sensor: object, frames: list[Frame], layout: ParamLayout, chi2: float,
+def _passes(sensor: object, frames: list[Frame], chi2: float,
             sigmas: float = CHI2_SIGMAS) -> bool:
-    """The fit's chi-square within `sigmas` standard deviations of its degrees of freedom."""
+    """The fit's chi-square within `sigmas` standard deviations of its degrees of freedom.
+
+    The chi-square holds the priors' terms (`_cost`): each estimated parameter brings a prior row
+    as well as an unknown, so the degrees of freedom are the observations less the 6 of [p, v]
+    (counting only the observations, a short track's fit through the bounce with a spin far from
+    the prior's mean was refused: 8 frames at 25 Hz, 14 rows, gated at 4 dof instead of 8)."""
     n_obs = int(np.isfinite(np.array([sensor.flat(f) for f in frames])).sum())
-    dof = max(n_obs - layout.dim, 1)
+    dof = max(n_obs - STATE_DOF, 1)
     return math.isfinite(chi2) and chi2 <= dof + sigmas * math.sqrt(2.0 * dof)
 
 

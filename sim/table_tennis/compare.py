@@ -40,6 +40,7 @@ from estim.evaluation.metrics import chi2_mean_interval, in_plane, in_plane_cova
 from estim.typing import FloatArray
 from sim.generate import iter_throws
 from sim.scenario import Scenario
+from sim.table_tennis.uneven_stamps import check_jitter, iter_uneven_throws
 
 FAIL_M = 1.0
 AFTER_BOUNCE_S = 0.1
@@ -106,10 +107,14 @@ class TableTennisComparison:
     after_bounce_s: float
     results: tuple[EstimatorSummary, ...]
     per_flight: dict[str, list[FlightResult]] = field(default_factory=dict, repr=False)
+    stamp_jitter: float = 0.0          # of the frame period (`sim.table_tennis.uneven_stamps`); 0: a fixed clock
 
     def table(self) -> str:
-        head = (f"{self.scenario}: {self.n_throws} flights (seed {self.seed}, {self.mode}); crossing of the hitting "
-                f"plane predicted {1e3 * self.after_bounce_s:.0f} ms after the bounce, reconstruction over the flight")
+        stamps = f", frames up to {100 * self.stamp_jitter:.0f} % of the period early or late" \
+            if self.stamp_jitter else ""
+        head = (f"{self.scenario}: {self.n_throws} flights (seed {self.seed}, {self.mode}{stamps}); crossing of the "
+                f"hitting plane predicted {1e3 * self.after_bounce_s:.0f} ms after the bounce, reconstruction over "
+                "the flight")
         cols = ("estimator", "fail", "cross RMSE", "CRLB", "ratio", "NEES", "3-D RMSE", "crlb_track", "ratio",
                 "mean 3-D", "bounce dt", "bounce pt", "in 3s", "cost")
         units = ("", "", "mm", "mm", "", "", "mm", "mm", "", "mm", "ms", "mm", "", "ms")
@@ -138,7 +143,7 @@ class TableTennisComparison:
             return x
 
         return {"scenario": self.scenario, "seed": self.seed, "mode": self.mode, "n_throws": self.n_throws,
-                "after_bounce_s": self.after_bounce_s,
+                "after_bounce_s": self.after_bounce_s, "stamp_jitter": self.stamp_jitter,
                 "estimators": {r.name: {k: clean(getattr(r, k)) for k in r.__dataclass_fields__ if k != "name"}
                                | {"failed_share": clean(r.failed_share)} for r in self.results}}
 
@@ -282,8 +287,11 @@ def _summary(name: str, flights: list[FlightResult]) -> EstimatorSummary:
 
 def compare_table_tennis(scenario: Scenario, *, n_throws: int = 20, seed: int = 0, mode: str | None = None,
                          estimators: Sequence[str | registry.EstimatorSpec] | None = None,
-                         after_bounce_s: float = AFTER_BOUNCE_S, progress: bool = True) -> TableTennisComparison:
-    """The comparison of the module docstring over `n_throws` seeded flights of `scenario`."""
+                         after_bounce_s: float = AFTER_BOUNCE_S, progress: bool = True,
+                         stamp_jitter: float = 0.0) -> TableTennisComparison:
+    """The comparison of the module docstring over `n_throws` seeded flights of `scenario`;
+    `stamp_jitter` > 0: the same flights at uneven frame times, each frame up to that fraction of
+    the period early or late (`sim.table_tennis.uneven_stamps`, analytic detections)."""
     if scenario.table is None:
         raise InvalidInputError(f"scenario {scenario.name!r} has no table: use sim.compare.compare")
     specs = [e if isinstance(e, registry.EstimatorSpec) else registry.parse(e)
@@ -293,12 +301,15 @@ def compare_table_tennis(scenario: Scenario, *, n_throws: int = 20, seed: int = 
             raise InvalidInputError(f"{spec.name!r} does not track through a bounce: use a _bounce estimator "
                                     f"(e.g. {DEFAULT_ESTIMATORS[0]})")
     mode = mode or scenario.noise.mode
+    stamp_jitter = check_jitter(stamp_jitter)
+    throws = iter_uneven_throws(scenario, seed, n_throws, stamp_jitter, mode) if stamp_jitter > 0.0 else \
+        iter_throws(scenario, seed, n_throws, mode)
     per: dict[str, list[FlightResult]] = {s.name: [] for s in specs}
-    for throw in tqdm(iter_throws(scenario, seed, n_throws, mode), total=n_throws, desc=f"compare {scenario.name}",
-                      unit="flight", disable=not progress):
+    for throw in tqdm(throws, total=n_throws, desc=f"compare {scenario.name}", unit="flight", disable=not progress):
         if not throw.bounces or not math.isfinite(throw.t_plane_s):
             continue
         for name, r in evaluate_flight(throw, scenario, specs, after_bounce_s).items():
             per[name].append(r)
     results = tuple(_summary(s.name, per[s.name]) for s in specs)
-    return TableTennisComparison(scenario.name, int(seed), mode, n_throws, after_bounce_s, results, per)
+    return TableTennisComparison(scenario.name, int(seed), mode, n_throws, after_bounce_s, results, per,
+                                 stamp_jitter)

@@ -209,12 +209,13 @@ def test_every_table_tennis_scenario_renders_and_detects():
 
 
 @pytest.mark.parametrize("name, index", [("table_tennis_1cam_25hz_corner", 36), ("table_tennis_1cam_25hz", 46)])
-def test_a_25hz_batch_cut_two_frames_after_its_bounce_is_solved_again_from_the_bounce(name, index):
-    """One camera at 25 Hz, the frames up to 100 ms after the bounce: two or three after it, too few
-    for the start through the bounce to tell it, so the batch starts from a free flight or an
-    earlier candidate and does not converge (the crossing was 25 m and 1 m off, flagged only).
-    Solved again from the start that allows a bounce two frames from the end: converged, the
-    bounce found, the crossing where the world's is."""
+def test_a_25hz_batch_cut_two_frames_after_its_bounce_finds_the_bounce_from_its_first_start(name, index):
+    """One camera at 25 Hz, the frames up to 100 ms after the bounce: two or three after it. These
+    flights once started from a free flight (the crossing 25 m and 1 m off, flagged only), then
+    needed the restart from a bounce two frames from the end. Since the start's gate counts the
+    priors' rows in its degrees of freedom and keeps the best-fitting bounce candidate
+    (`init_bounce._passes`, `_search`), the first start finds the bounce: converged, no restart,
+    the crossing where the world's is. (The restart itself is held by the wrong-basin test below.)"""
     from sim.table_tennis.compare import estimator_options
 
     s = load_scenario(name)
@@ -224,7 +225,7 @@ def test_a_25hz_batch_cut_two_frames_after_its_bounce_is_solved_again_from_the_b
     assert (t[cut] > th.t_bounce_s).sum() in (2, 3)
     est = estim.estimate_ballistic(s.rig, estim.PixelTrack(t[cut], z[cut]), "gtsam_drag_spin_bounce",
                                    **estimator_options(s))
-    assert "not_converged" not in est.flags and est.info["reinitialised"] == 1
+    assert "not_converged" not in est.flags and est.info["reinitialised"] == 0
     assert any(abs(b.t_s - th.t_bounce_s) < 0.02 for b in est.bounces)
     c = est.crossing(s.catch_plane)
     assert np.linalg.norm(c.p_world - th.p_plane_world) < 0.15
@@ -261,13 +262,15 @@ def _side_view_with_outliers():
 def test_a_batch_whose_solution_has_no_covariance_is_a_clear_error(monkeypatch):
     """The side broadcast camera with 3 % gross outliers, a Cauchy kernel, and the start through the
     bounce as it was before it left suspect frames out (a false detection just after the bounce
-    among its frames): the solve of one flight ends where gtsam cannot compute the covariance
-    (IndeterminateLinearSystemException, a raw RuntimeError from gtsam). Now a ConvergenceError
-    that says so."""
+    among its frames) and before its gate counted the priors' rows (its dof the observations less
+    all 10 estimated parameters): the solve of one flight ends where gtsam cannot compute the
+    covariance (IndeterminateLinearSystemException, a raw RuntimeError from gtsam). Now a
+    ConvergenceError that says so."""
     from estim.ballistic import init_bounce
     from sim.table_tennis.compare import estimator_options
 
     monkeypatch.setattr(init_bounce, "suspect_frames", lambda t_s, uv_px, sigma_px: np.zeros(len(t_s), bool))
+    monkeypatch.setattr(init_bounce, "STATE_DOF", 10)
     s = _side_view_with_outliers()
     th = next(iter_throws(s, 0, 12, "analytic", throw_indices=[3]))
     t, z = np.asarray(th.t_s), np.asarray(th.track.uv_px)

@@ -378,7 +378,7 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
     if not converged:
         flags.append("not_converged")
     n_rows = int(sum(int(r.sum()) for r in rows))
-    if _inconsistent(errors["final"], n_rows, layout.dim):
+    if _inconsistent(errors["final"], n_rows):
         flags.append("inconsistent")
     n_obs_flagged = _observations_flagged(sensor, flagged) + n_pre
     many, share = outlier_flags(n_obs_flagged, n_observations)
@@ -485,12 +485,14 @@ def _carried(model: BallisticModel, layout: ParamLayout, x_ref: FloatArray, t_re
     return out  # type: ignore[return-value]
 
 
-def _inconsistent(final_error: float, n_rows: int, dim: int) -> bool:
+def _inconsistent(final_error: float, n_rows: int) -> bool:
     """A solution far beyond what the noise explains: twice gtsam's error (the chi-square) over its
-    n_rows - dim degrees of freedom by more than `gating.INCONSISTENT_SIGMAS` standard
-    deviations (`gating.chi2_inconsistent`, the rule of every batch method: a start in the
-    wrong basin that the solver could not leave, not a few outliers)."""
-    return chi2_inconsistent(2.0 * final_error, n_rows - dim)
+    degrees of freedom by more than `gating.INCONSISTENT_SIGMAS` standard deviations
+    (`gating.chi2_inconsistent`, the rule of every batch method: a start in the wrong basin that
+    the solver could not leave, not a few outliers). The error holds the parameters' priors,
+    a row for each estimated parameter, and the dynamics, a row for each state after the first:
+    n_rows less the 6 of the first [p, v] (a clock offset brings its prior too)."""
+    return chi2_inconsistent(2.0 * final_error, n_rows - 6)
 
 
 def _observations_flagged(sensor: SensorModel, flagged: BoolArray) -> int:

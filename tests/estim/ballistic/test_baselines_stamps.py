@@ -39,8 +39,8 @@ def test_the_rule_is_the_smoothers():
     for dof in (1, 6, 54, 1000):
         edge = dof + INCONSISTENT_SIGMAS * np.sqrt(2.0 * dof)
         assert not chi2_inconsistent(edge, dof) and chi2_inconsistent(edge * 1.001, dof)
-        assert _inconsistent(edge / 2.0, dof + 6, 6) == chi2_inconsistent(edge, dof) is False
-        assert _inconsistent(edge * 1.001 / 2.0, dof + 6, 6)
+        assert _inconsistent(edge / 2.0, dof + 6) == chi2_inconsistent(edge, dof) is False
+        assert _inconsistent(edge * 1.001 / 2.0, dof + 6)
     assert chi2_inconsistent(float("nan"), 10)
     assert not chi2_inconsistent(0.5, 0)         # no dof left: one, as the smoother counts
 

@@ -1,0 +1,87 @@
+"""Uneven frame times in the table-tennis world (`sim.table_tennis.uneven_stamps`): the frames
+are the world's own at their times, the order is kept, and the comparison runs on them."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from estim.errors import InvalidInputError
+from sim.generate import iter_throws
+from sim.scenario import load_scenario
+from sim.table_tennis.compare import compare_table_tennis
+from sim.table_tennis.uneven_stamps import (MAX_JITTER, dense_scenario, iter_uneven_throws, substeps_of,
+                                            uneven_frames)
+
+SIDE = "table_tennis_1cam_25hz_side"
+
+
+@pytest.mark.parametrize("jitter", [0.0, 0.25, MAX_JITTER])
+def test_the_frames_keep_their_order_and_stay_within_the_jitter(jitter):
+    m, n = 40, 28
+    idx = uneven_frames(n, m, jitter, np.random.default_rng(3))
+    assert np.all(np.diff(idx) > 0)                        # in time order, none twice
+    nominal = np.arange(n) * m
+    assert len(idx) == n and np.all(np.abs(idx - nominal) <= jitter * m + 0.5)
+    if jitter == 0.0:
+        np.testing.assert_array_equal(idx, nominal)
+
+
+def test_the_dense_flight_is_the_scenarios_own_at_every_frame():
+    """At no jitter the frames are the scenario's frames: the same physics steps, the same truth."""
+    s = load_scenario(SIDE)
+    own = next(iter_throws(s, 4, 1, "analytic"))
+    dense = next(iter_throws(dense_scenario(s), 4, 1, "analytic"))
+    m = substeps_of(s)
+    assert m == 40 and dense_scenario(s).n_frames == 27 * 40 + 1
+    np.testing.assert_allclose(dense.t_s[::m], own.t_s, atol=1e-12)
+    np.testing.assert_allclose(dense.p_world_true[::m], own.p_world_true, atol=1e-9)
+    assert dense.t_bounce_s == pytest.approx(own.t_bounce_s, abs=1e-12)
+    np.testing.assert_allclose(dense.p_plane_world, own.p_plane_world, atol=1e-9)
+
+
+def test_uneven_throws_are_the_same_flights_at_other_times():
+    s = load_scenario(SIDE)
+    own = list(iter_throws(s, 2, 2, "analytic"))
+    uneven = list(iter_uneven_throws(s, 2, 2, 0.3))
+    for a, b in zip(own, uneven):
+        np.testing.assert_allclose(b.p0_world, a.p0_world)
+        np.testing.assert_allclose(b.spin_radps, a.spin_radps)
+        assert b.t_bounce_s == pytest.approx(a.t_bounce_s, abs=1e-12)
+        gaps = np.diff(b.t_s)
+        assert gaps.min() >= 0.04 * (1 - 2 * 0.3) - 1e-9 and gaps.max() <= 0.04 * (1 + 2 * 0.3) + 1e-9
+        assert gaps.std() > 3e-3                            # uneven: not the 40 ms clock
+        assert b.uv_px.shape == (len(b.t_s), 1, 2) and b.p_world_true.shape == (len(b.t_s), 3)
+
+
+def test_the_comparison_runs_on_uneven_frames(tmp_path):
+    from estim_cli import main
+
+    out = tmp_path / "c.json"
+    assert main(["compare", SIDE, "--throws", "2", "--analytic", "--stamp-jitter", "0.3", "--estimators",
+                 "gtsam_drag_spin_bounce", "--quiet", "--json", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert d["stamp_jitter"] == 0.3
+    row = d["estimators"]["gtsam_drag_spin_bounce"]
+    assert row["n_failed"] == 0 and row["mean_3d_mm"] < 300.0
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"stamp_jitter": 0.5}, "must be <= 0.45"),
+    ({"stamp_jitter": -0.1}, "must be >= 0"),
+    ({"stamp_jitter": "0.2"}, "stamp jitter"),
+    ({"stamp_jitter": float("nan")}, "stamp jitter"),
+    ({"stamp_jitter": 0.2, "mode": "render"}, "analytic detections"),
+])
+def test_bad_jitter_is_refused_before_any_flight(kwargs, match):
+    with pytest.raises(InvalidInputError, match=match):
+        compare_table_tennis(load_scenario(SIDE), n_throws=1, progress=False, **kwargs)
+
+
+def test_the_command_refuses_jitter_where_it_has_no_meaning(capsys):
+    from estim_cli import main
+
+    assert main(["compare", "tennis", "--throws", "1", "--stamp-jitter", "0.2", "--quiet"]) == 2
+    assert "--stamp-jitter is for the table-tennis comparison" in capsys.readouterr().err
