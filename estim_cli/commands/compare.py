@@ -29,6 +29,9 @@ def add_parser(sub: Subcommands) -> None:
                       "hitting-plane crossing from the frames up to this long after the bounce [s] (default 0.1)")
     cmp_.add_argument("--stamp-jitter", type=float, metavar="F", help="table-tennis scenarios, analytic: uneven "
                       "frame times, each frame exposed up to F x the frame period early or late (0 to 0.45)")
+    cmp_.add_argument("--from-bounce-s", type=float, metavar="S", help="table-tennis scenarios: each track starts "
+                      "S seconds before its bounce, its first frames close to the table (a camera that picks the "
+                      "ball up late)")
     cmp_.add_argument("--clock-offsets-ms", type=float, metavar="M", help="cameras without a shared clock: each "
                       "camera's clock off by an unknown offset in +-M ms, estimated, known and ignored "
                       "(gtsam and isam2; analytic detections)")
@@ -65,11 +68,12 @@ def run(args: argparse.Namespace, outputs: Outputs) -> int:
         from estim.io import load_rig
 
         scenario = dataclasses.replace(scenario, cameras=tuple(load_rig(args.rig).cameras))
-    if args.stamp_jitter is not None and (scenario.table is None or args.clock_offsets_ms is not None):
-        from estim.errors import InvalidInputError
+    for flag, value in (("--stamp-jitter", args.stamp_jitter), ("--from-bounce-s", args.from_bounce_s)):
+        if value is not None and (scenario.table is None or args.clock_offsets_ms is not None):
+            from estim.errors import InvalidInputError
 
-        raise InvalidInputError("--stamp-jitter is for the table-tennis comparison (a scenario with a table), "
-                                "without --clock-offsets-ms")
+            raise InvalidInputError(f"{flag} is for the table-tennis comparison (a scenario with a table), "
+                                    "without --clock-offsets-ms")
     if args.clock_offsets_ms is not None:
         return _run_clocks(args, outputs, scenario)
     if scenario.table is not None:
@@ -114,7 +118,7 @@ def _run_table_tennis(args: argparse.Namespace, outputs: Outputs, scenario: obje
                                     "the batch estimators do (e.g. --estimators gtsam_drag_spin_bounce)")
     result = compare_table_tennis(scenario, n_throws=args.throws, seed=args.seed, mode=args.mode,
                                   estimators=estimators, after_bounce_s=args.after_bounce_s, progress=not args.quiet,
-                                  stamp_jitter=args.stamp_jitter or 0.0)
+                                  stamp_jitter=args.stamp_jitter or 0.0, from_bounce_s=args.from_bounce_s)
     print(result.table())
     outputs.write_json(args.json, result.as_dict())
     return 0

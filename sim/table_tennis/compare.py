@@ -38,9 +38,10 @@ from estim.ballistic.priors import ParamPrior
 from estim.errors import EstimError, InvalidInputError
 from estim.evaluation.metrics import chi2_mean_interval, in_plane, in_plane_covariance
 from estim.typing import FloatArray
+from estim.validation import as_float
 from sim.generate import iter_throws
 from sim.scenario import Scenario
-from sim.table_tennis.uneven_stamps import check_jitter, iter_uneven_throws
+from sim.table_tennis.uneven_stamps import at_frames, check_jitter, iter_uneven_throws
 
 FAIL_M = 1.0
 AFTER_BOUNCE_S = 0.1
@@ -108,10 +109,13 @@ class TableTennisComparison:
     results: tuple[EstimatorSummary, ...]
     per_flight: dict[str, list[FlightResult]] = field(default_factory=dict, repr=False)
     stamp_jitter: float = 0.0          # of the frame period (`sim.table_tennis.uneven_stamps`); 0: a fixed clock
+    from_bounce_s: float | None = None  # [s] each track starts this long before its bounce; None: at release
 
     def table(self) -> str:
         stamps = f", frames up to {100 * self.stamp_jitter:.0f} % of the period early or late" \
             if self.stamp_jitter else ""
+        if self.from_bounce_s is not None:
+            stamps += f", each track from {1e3 * self.from_bounce_s:.0f} ms before its bounce"
         head = (f"{self.scenario}: {self.n_throws} flights (seed {self.seed}, {self.mode}{stamps}); crossing of the "
                 f"hitting plane predicted {1e3 * self.after_bounce_s:.0f} ms after the bounce, reconstruction over "
                 "the flight")
@@ -144,6 +148,7 @@ class TableTennisComparison:
 
         return {"scenario": self.scenario, "seed": self.seed, "mode": self.mode, "n_throws": self.n_throws,
                 "after_bounce_s": self.after_bounce_s, "stamp_jitter": self.stamp_jitter,
+                "from_bounce_s": self.from_bounce_s,
                 "estimators": {r.name: {k: clean(getattr(r, k)) for k in r.__dataclass_fields__ if k != "name"}
                                | {"failed_share": clean(r.failed_share)} for r in self.results}}
 
@@ -288,10 +293,12 @@ def _summary(name: str, flights: list[FlightResult]) -> EstimatorSummary:
 def compare_table_tennis(scenario: Scenario, *, n_throws: int = 20, seed: int = 0, mode: str | None = None,
                          estimators: Sequence[str | registry.EstimatorSpec] | None = None,
                          after_bounce_s: float = AFTER_BOUNCE_S, progress: bool = True,
-                         stamp_jitter: float = 0.0) -> TableTennisComparison:
+                         stamp_jitter: float = 0.0, from_bounce_s: float | None = None) -> TableTennisComparison:
     """The comparison of the module docstring over `n_throws` seeded flights of `scenario`;
     `stamp_jitter` > 0: the same flights at uneven frame times, each frame up to that fraction of
-    the period early or late (`sim.table_tennis.uneven_stamps`, analytic detections)."""
+    the period early or late (`sim.table_tennis.uneven_stamps`, analytic detections);
+    `from_bounce_s`: each track starts that long [s] before its bounce, its first frames close to
+    the table (a camera that picks the ball up late), the truth and the bounds of the same frames."""
     if scenario.table is None:
         raise InvalidInputError(f"scenario {scenario.name!r} has no table: use sim.compare.compare")
     specs = [e if isinstance(e, registry.EstimatorSpec) else registry.parse(e)
@@ -302,14 +309,19 @@ def compare_table_tennis(scenario: Scenario, *, n_throws: int = 20, seed: int = 
                                     f"(e.g. {DEFAULT_ESTIMATORS[0]})")
     mode = mode or scenario.noise.mode
     stamp_jitter = check_jitter(stamp_jitter)
+    if from_bounce_s is not None:
+        from_bounce_s = as_float(from_bounce_s, "from_bounce_s (how long before its bounce a track starts) [s]",
+                                 min=0.0)
     throws = iter_uneven_throws(scenario, seed, n_throws, stamp_jitter, mode) if stamp_jitter > 0.0 else \
         iter_throws(scenario, seed, n_throws, mode)
     per: dict[str, list[FlightResult]] = {s.name: [] for s in specs}
     for throw in tqdm(throws, total=n_throws, desc=f"compare {scenario.name}", unit="flight", disable=not progress):
         if not throw.bounces or not math.isfinite(throw.t_plane_s):
             continue
+        if from_bounce_s is not None:
+            throw = at_frames(throw, np.flatnonzero(np.asarray(throw.t_s) >= throw.t_bounce_s - from_bounce_s))
         for name, r in evaluate_flight(throw, scenario, specs, after_bounce_s).items():
             per[name].append(r)
     results = tuple(_summary(s.name, per[s.name]) for s in specs)
     return TableTennisComparison(scenario.name, int(seed), mode, n_throws, after_bounce_s, results, per,
-                                 stamp_jitter)
+                                 stamp_jitter, from_bounce_s)

@@ -85,3 +85,29 @@ def test_the_command_refuses_jitter_where_it_has_no_meaning(capsys):
 
     assert main(["compare", "tennis", "--throws", "1", "--stamp-jitter", "0.2", "--quiet"]) == 2
     assert "--stamp-jitter is for the table-tennis comparison" in capsys.readouterr().err
+
+
+def test_a_track_that_starts_close_to_the_table_is_compared_from_there(tmp_path):
+    """`from_bounce_s`: each track from that long before its bounce (a camera that picks the ball up
+    late, its first frames close to the table); the flights are solved from those frames alone."""
+    from estim_cli import main
+
+    out = tmp_path / "c.json"
+    assert main(["compare", SIDE, "--throws", "2", "--analytic", "--from-bounce-s", "0.25", "--estimators",
+                 "gtsam_drag_spin_bounce", "--quiet", "--json", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert d["from_bounce_s"] == 0.25
+    row = d["estimators"]["gtsam_drag_spin_bounce"]
+    assert row["n_flights"] == 2 and row["n_failed"] == 0 and row["mean_3d_mm"] < 300.0
+    one = {"n_throws": 1, "progress": False, "estimators": ["gtsam_drag_spin_bounce"]}
+    late = compare_table_tennis(load_scenario(SIDE), from_bounce_s=0.25, **one)
+    whole = compare_table_tennis(load_scenario(SIDE), **one)
+    # the late track's frames are a subset of the whole one's: less information, a wider bound
+    assert late.results[0].crossing_bound_mm > whole.results[0].crossing_bound_mm
+
+
+@pytest.mark.parametrize("value, match", [(-0.1, "must be >= 0"), ("0.2", "from_bounce_s"),
+                                          (float("nan"), "from_bounce_s")])
+def test_a_bad_late_start_is_refused_before_any_flight(value, match):
+    with pytest.raises(InvalidInputError, match=match):
+        compare_table_tennis(load_scenario(SIDE), n_throws=1, progress=False, from_bounce_s=value)
