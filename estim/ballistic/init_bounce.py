@@ -231,6 +231,7 @@ def _search(sensor: object, frames: list[Frame], model: BallisticModel, layout: 
     # the first candidate that passes the gate may be a wrong bounce that a short track cannot refuse:
     # the candidates are tried until one fits within GOOD_FIT_SIGMAS, and the best fit is kept
     found_best: InitResult | None = None
+    grazing: InitResult | None = None         # the best fit that meets the table before the second frame
     sparse_track = float(np.median(np.diff(t))) > DENSE_GAP_S
     # the candidates, then (should none fit) the other gaps by their jump: every one at a sparse
     # rate, the largest `FALLBACK_GAPS` at a dense one
@@ -257,11 +258,23 @@ def _search(sensor: object, frames: list[Frame], model: BallisticModel, layout: 
         if best is not None:
             result = refine_through_bounce(sensor, frames, model, layout, prior, best[1], best[2],
                                            min_side_frames=min_side_frames)
-            if result is not None and not _bounces_before(model, layout, result, frames[0].t_s) \
-                    and (found_best is None or result.chi2_fit < found_best.chi2_fit):
+            if result is None:
+                continue
+            before = _first_bounce_before(model, layout, result, frames[0].t_s)
+            if before is not None:
+                if before < frames[1].t_s and (grazing is None or result.chi2_fit < grazing.chi2_fit):
+                    grazing = result
+                continue
+            if found_best is None or result.chi2_fit < found_best.chi2_fit:
                 found_best = result
                 if _passes(sensor, frames, result.chi2_fit, GOOD_FIT_SIGMAS):
                     break                     # a fit the noise explains: no later candidate can beat it much
+    # a track whose first frame is close to the table: a fit carried back may graze it before the
+    # second frame (one camera's depth is loose at the far end); no better start than that one
+    # (a free flight from gravity alone lands metres off)
+    if found_best is None and grazing is not None:
+        object.__setattr__(grazing, "grazes_table", True)     # (read by the batch: `smoother._rescued`)
+        return grazing
     return found_best
 
 
@@ -271,18 +284,22 @@ def _bounces_within(model: BallisticModel, layout: ParamLayout, result: InitResu
         return bool(model.bounce_events(result.x, t_last_s - result.t_ref_s, layout))
 
 
-def _bounces_before(model: BallisticModel, layout: ParamLayout, result: InitResult, t_first_s: float) -> bool:
-    """Whether the fitted flight, carried back to the first frame and forward again, bounces before
-    its reference: then the fit went past an earlier bounce (a later candidate, the first one
-    missed) on a path that meets the table one way and not the other (at its edge, or through a
-    rolling bounce's inverse), and a batch graph started from it does not converge."""
+def _first_bounce_before(model: BallisticModel, layout: ParamLayout, result: InitResult,
+                         t_first_s: float) -> float | None:
+    """The time [s] of the first bounce of the fitted flight, carried back to the first frame and
+    forward again, before its reference, or None. Such a fit went past an earlier bounce (a later
+    candidate, the first one missed) on a path that meets the table one way and not the other (at
+    its edge, or through a rolling bounce's inverse), and a batch graph started from it does not
+    converge; or, met before the second frame, the fit grazes the table at a track's start close
+    to it (`_search`)."""
     span = t_first_s - result.t_ref_s
     if span >= -BOUNCE_BEFORE_TOL_S:
-        return False
+        return None
     x_first = model.trajectory(result.x, np.array([span]), layout, jacobian=False)[0][0]
     # (the reference sits a frame before its bounce: a bounce met carrying forward within
     # BOUNCE_BEFORE_TOL_S of it is that bounce, reached a step sooner)
-    return bool(model.bounce_events(x_first, -span - BOUNCE_BEFORE_TOL_S, layout))
+    events = model.bounce_events(x_first, -span - BOUNCE_BEFORE_TOL_S, layout)
+    return t_first_s + float(events[0].t_rel_s) if events else None
 
 
 def _start_at(sensor: object, frames: list[Frame], seen: list[Frame], cam: object, cam_index: int,

@@ -231,6 +231,27 @@ def test_a_25hz_batch_cut_two_frames_after_its_bounce_finds_the_bounce_from_its_
     assert np.linalg.norm(c.p_world - th.p_plane_world) < 0.15
 
 
+def test_a_start_that_grazes_the_table_is_checked_against_the_start_from_the_bounce():
+    """Behind the end, cut 100 ms after its bounce (two frames after it): no candidate with three
+    frames on each side; the one fit found, carried back, grazes the table before the second frame
+    (a phantom bounce at the start and the real one 24 ms early: the crossing 0.19 m off, NEES 15).
+    Such a start is solved again from the start that allows a bounce two frames from the end, and
+    the better fit kept: the crossing within 0.1 m, its NEES a few."""
+    from sim.table_tennis.compare import estimator_options
+
+    s = load_scenario("table_tennis_1cam_25hz")
+    th = next(iter_throws(s, 0, 37, "analytic", throw_indices=[36]))
+    t, z = np.asarray(th.t_s), np.asarray(th.track.uv_px)
+    cut = t <= th.t_bounce_s + 0.1
+    est = estim.estimate_ballistic(s.rig, estim.PixelTrack(t[cut], z[cut]), "gtsam_drag_spin_bounce",
+                                   **estimator_options(s))
+    assert est.info["reinitialised"] == 1 and not est.flags
+    assert [abs(b.t_s - th.t_bounce_s) < 0.02 for b in est.bounces] == [True]
+    c = est.crossing(s.catch_plane)
+    err = c.p_world - th.p_plane_world
+    assert np.linalg.norm(err) < 0.1 and err @ np.linalg.pinv(c.cov_p) @ err < 6.0
+
+
 def test_a_25hz_batch_that_settles_in_a_wrong_basin_is_solved_again_from_the_bounce():
     """The broadcast camera losing 15 % of its frames: one flight cut 100 ms after its bounce (two
     frames seen after it) converged to a fit 10^7 beyond its degrees of freedom, flagged

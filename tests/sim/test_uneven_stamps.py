@@ -111,3 +111,25 @@ def test_a_track_that_starts_close_to_the_table_is_compared_from_there(tmp_path)
 def test_a_bad_late_start_is_refused_before_any_flight(value, match):
     with pytest.raises(InvalidInputError, match=match):
         compare_table_tennis(load_scenario(SIDE), n_throws=1, progress=False, from_bounce_s=value)
+
+
+def test_a_flight_whose_first_frame_is_close_to_the_table_starts_through_its_bounce():
+    """Behind the end, uneven stamps: a flight whose first frame is 12 cm above the table. Every fit
+    through the bounce, carried back, grazed the table before the second frame (one camera's depth
+    is loose at the far end), and was refused as a fit past an earlier bounce: the batch started
+    from a free flight and ended 0.3-1.6 m off, flagged inconsistent. The best such fit is now the
+    start: consistent, the crossing within a few centimetres."""
+    import estim
+    from sim.table_tennis.compare import estimator_options
+
+    s = load_scenario("table_tennis_1cam_25hz")
+    th = list(iter_uneven_throws(s, 0, 12, 0.25, "analytic"))[11]
+    t, z = np.asarray(th.t_s), np.asarray(th.track.uv_px)
+    assert th.p_world_true[0, 2] - s.table.point_m[2] < 0.15
+    seen = t <= th.t_plane_s
+    est = estim.estimate_ballistic(s.rig, estim.PixelTrack(t[seen], z[seen]), "gtsam_drag_spin_bounce",
+                                   **estimator_options(s))
+    assert "inconsistent" not in est.flags and "not_converged" not in est.flags
+    assert any(abs(b.t_s - th.t_bounce_s) < 0.01 for b in est.bounces)
+    c = est.crossing(s.catch_plane)
+    assert np.linalg.norm(c.p_world - th.p_plane_world) < 0.05

@@ -390,10 +390,14 @@ def estimate_gtsam_resumable(sensor: SensorModel, track: object, *, model: Balli
             "n_rejected": n_obs_flagged, "outlier_share": share}
     est = smoothed_estimate(Motion(model, layout).method_name("gtsam"), model, layout, frames[n].t_s, x, cov,
                             frames[0].t_s, len(frames), info, tuple(flags), anchors, offsets)
-    if (not converged or "inconsistent" in flags) and _start is None:
+    failed = not converged or "inconsistent" in flags
+    # a start that grazes the table before the second frame (`init_bounce._search`) may be a wrong
+    # hypothesis that fits: the rescue's start is tried too, and the better fit kept
+    grazing = bool(getattr(start, "grazes_table", False))
+    if (failed or grazing) and _start is None:
         rescued = _rescued(sensor, track, measured_frames, start, model=model, layout=layout, prior=prior,
                            process_noise_q=process_noise_q, robust=robust, policy=policy, clock=clock)
-        if rescued is not None:
+        if rescued is not None and (failed or rescued.info["final_error"] < est.info["final_error"]):
             return rescued, resume_out
     return est, resume_out
 
