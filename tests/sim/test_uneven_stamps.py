@@ -56,15 +56,20 @@ def test_uneven_throws_are_the_same_flights_at_other_times():
         assert b.uv_px.shape == (len(b.t_s), 1, 2) and b.p_world_true.shape == (len(b.t_s), 3)
 
 
-def test_the_comparison_runs_on_uneven_frames(tmp_path):
+def _compare_two_flights(tmp_path, flag: str, value: str) -> tuple[dict, dict]:
+    """`estim compare` of two side-view flights with `flag value`: the JSON, and its batch's row."""
     from estim_cli import main
 
     out = tmp_path / "c.json"
-    assert main(["compare", SIDE, "--throws", "2", "--analytic", "--stamp-jitter", "0.3", "--estimators",
+    assert main(["compare", SIDE, "--throws", "2", "--analytic", flag, value, "--estimators",
                  "gtsam_drag_spin_bounce", "--quiet", "--json", str(out)]) == 0
     d = json.loads(out.read_text())
+    return d, d["estimators"]["gtsam_drag_spin_bounce"]
+
+
+def test_the_comparison_runs_on_uneven_frames(tmp_path):
+    d, row = _compare_two_flights(tmp_path, "--stamp-jitter", "0.3")
     assert d["stamp_jitter"] == 0.3
-    row = d["estimators"]["gtsam_drag_spin_bounce"]
     assert row["n_failed"] == 0 and row["mean_3d_mm"] < 300.0
 
 
@@ -90,14 +95,8 @@ def test_the_command_refuses_jitter_where_it_has_no_meaning(capsys):
 def test_a_track_that_starts_close_to_the_table_is_compared_from_there(tmp_path):
     """`from_bounce_s`: each track from that long before its bounce (a camera that picks the ball up
     late, its first frames close to the table); the flights are solved from those frames alone."""
-    from estim_cli import main
-
-    out = tmp_path / "c.json"
-    assert main(["compare", SIDE, "--throws", "2", "--analytic", "--from-bounce-s", "0.25", "--estimators",
-                 "gtsam_drag_spin_bounce", "--quiet", "--json", str(out)]) == 0
-    d = json.loads(out.read_text())
+    d, row = _compare_two_flights(tmp_path, "--from-bounce-s", "0.25")
     assert d["from_bounce_s"] == 0.25
-    row = d["estimators"]["gtsam_drag_spin_bounce"]
     assert row["n_flights"] == 2 and row["n_failed"] == 0 and row["mean_3d_mm"] < 300.0
     one = {"n_throws": 1, "progress": False, "estimators": ["gtsam_drag_spin_bounce"]}
     late = compare_table_tennis(load_scenario(SIDE), from_bounce_s=0.25, **one)
