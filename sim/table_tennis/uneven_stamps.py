@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 
@@ -66,9 +66,11 @@ def at_frames(throw: TableTennisThrow, idx: np.ndarray) -> TableTennisThrow:
 
 
 def iter_uneven_throws(scenario: Scenario, seed: int, n_throws: int, jitter: float,
-                       mode: str | None = None) -> Iterator[TableTennisThrow]:
+                       mode: str | None = None,
+                       throw_indices: Sequence[int] | None = None) -> Iterator[TableTennisThrow]:
     """The throws of `iter_throws(scenario, seed, n_throws)` (the same releases, spins and bounces),
-    each seen at uneven frame times of `jitter` (module docstring)."""
+    each seen at uneven frame times of `jitter` (module docstring); `throw_indices` picks a subset,
+    a throw the same, with the same stamps, whichever subset it is made in."""
     jitter = check_jitter(jitter)
     if (mode or scenario.noise.mode) != "analytic":
         raise InvalidInputError("uneven frame times take analytic detections (--analytic): a rendered flight "
@@ -78,5 +80,8 @@ def iter_uneven_throws(scenario: Scenario, seed: int, n_throws: int, jitter: flo
                                 "table-tennis scenarios")
     m = substeps_of(scenario)
     rng = np.random.default_rng(np.random.SeedSequence((int(seed), JITTER_SEED_TAG)))
-    for throw in iter_throws(dense_scenario(scenario), seed, n_throws, "analytic"):
-        yield at_frames(throw, uneven_frames(scenario.n_frames, m, jitter, rng))
+    stamps = [uneven_frames(scenario.n_frames, m, jitter, rng) for _ in range(int(n_throws))]  # every throw's, in order
+    picked = range(int(n_throws)) if throw_indices is None else throw_indices
+    for i, throw in zip(picked, iter_throws(dense_scenario(scenario), seed, n_throws, "analytic",
+                                            throw_indices=throw_indices)):
+        yield at_frames(throw, stamps[i])

@@ -54,6 +54,9 @@ def test_uneven_throws_are_the_same_flights_at_other_times():
         assert gaps.min() >= 0.04 * (1 - 2 * 0.3) - 1e-9 and gaps.max() <= 0.04 * (1 + 2 * 0.3) + 1e-9
         assert gaps.std() > 3e-3                            # uneven: not the 40 ms clock
         assert b.uv_px.shape == (len(b.t_s), 1, 2) and b.p_world_true.shape == (len(b.t_s), 3)
+    alone = next(iter_uneven_throws(s, 2, 2, 0.3, throw_indices=[1]))    # a subset: the same throw, the same stamps
+    np.testing.assert_array_equal(alone.t_s, uneven[1].t_s)
+    np.testing.assert_array_equal(alone.uv_px, uneven[1].uv_px)
 
 
 def _compare_two_flights(tmp_path, flag: str, value: str) -> tuple[dict, dict]:
@@ -112,17 +115,19 @@ def test_a_bad_late_start_is_refused_before_any_flight(value, match):
         compare_table_tennis(load_scenario(SIDE), n_throws=1, progress=False, from_bounce_s=value)
 
 
+@pytest.mark.slow
 def test_a_flight_whose_first_frame_is_close_to_the_table_starts_through_its_bounce():
     """Behind the end, uneven stamps: a flight whose first frame is 12 cm above the table. Every fit
     through the bounce, carried back, grazed the table before the second frame (one camera's depth
     is loose at the far end), and was refused as a fit past an earlier bounce: the batch started
     from a free flight and ended 0.3-1.6 m off, flagged inconsistent. The best such fit is now the
-    start: consistent, the crossing within a few centimetres."""
+    start: consistent, the crossing within a few centimetres. (About 30 s: no candidate passes
+    outright, so every gap is searched, and again in the retry; docs/hardening.md.)"""
     import estim
     from sim.table_tennis.compare import estimator_options
 
     s = load_scenario("table_tennis_1cam_25hz")
-    th = list(iter_uneven_throws(s, 0, 12, 0.25, "analytic"))[11]
+    th = next(iter_uneven_throws(s, 0, 12, 0.25, "analytic", throw_indices=[11]))
     t, z = np.asarray(th.t_s), np.asarray(th.track.uv_px)
     assert th.p_world_true[0, 2] - s.table.point_m[2] < 0.15
     seen = t <= th.t_plane_s
