@@ -25,7 +25,7 @@ import numpy as np
 
 from estim.errors import InvalidInputError
 from estim.validation import as_float
-from sim.generate import PHYSICS_HZ, iter_throws
+from sim.generate import PHYSICS_HZ, check_generation, iter_throws
 from sim.scenario import Scenario
 from sim.table_tennis.truth import TableTennisThrow
 
@@ -78,10 +78,11 @@ def iter_uneven_throws(scenario: Scenario, seed: int, n_throws: int, jitter: flo
     if scenario.table is None:
         raise InvalidInputError(f"scenario {scenario.name!r} has no table: uneven frame times are for the "
                                 "table-tennis scenarios")
+    _, seed, n_throws, _ = check_generation(scenario, seed, n_throws, "analytic")
     m = substeps_of(scenario)
-    rng = np.random.default_rng(np.random.SeedSequence((int(seed), JITTER_SEED_TAG)))
-    stamps = [uneven_frames(scenario.n_frames, m, jitter, rng) for _ in range(int(n_throws))]  # every throw's, in order
-    picked = range(int(n_throws)) if throw_indices is None else throw_indices
+    rng = np.random.default_rng(np.random.SeedSequence((seed, JITTER_SEED_TAG)))
+    stamps = [uneven_frames(scenario.n_frames, m, jitter, rng) for _ in range(n_throws)]  # every throw's, in order
+    picked = range(n_throws) if throw_indices is None else throw_indices
     for i, throw in zip(picked, iter_throws(dense_scenario(scenario), seed, n_throws, "analytic",
                                             throw_indices=throw_indices)):
         yield at_frames(throw, stamps[i])

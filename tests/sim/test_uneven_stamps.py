@@ -88,6 +88,12 @@ def test_bad_jitter_is_refused_before_any_flight(kwargs, match):
         compare_table_tennis(load_scenario(SIDE), n_throws=1, progress=False, **kwargs)
 
 
+@pytest.mark.parametrize("n_throws", ["3", -1, 2.5])
+def test_a_bad_throw_count_is_refused_clearly(n_throws):
+    with pytest.raises(InvalidInputError, match="n_throws"):
+        next(iter_uneven_throws(load_scenario(SIDE), 0, n_throws, 0.2))
+
+
 def test_the_command_refuses_jitter_where_it_has_no_meaning(capsys):
     from estim_cli import main
 
