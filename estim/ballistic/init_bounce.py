@@ -464,7 +464,7 @@ def _passes(sensor: object, frames: list[Frame], chi2: float,
     The chi-square holds the priors' terms (`_cost`): each estimated parameter brings a prior row
     as well as an unknown, so the degrees of freedom are the observations less the 6 of [p, v]
     (counting only the observations, a short track's fit through the bounce with a spin far from
-    the prior's mean was refused: 8 frames at 25 Hz, 14 rows, gated at 4 dof instead of 8)."""
+    the prior's mean was refused: 14 rows (7 frames at 25 Hz) gated at 4 dof instead of 8)."""
     n_obs = int(np.isfinite(np.array([sensor.flat(f) for f in frames])).sum())
     dof = max(n_obs - STATE_DOF, 1)
     return math.isfinite(chi2) and chi2 <= dof + sigmas * math.sqrt(2.0 * dof)
