@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import functools
 import importlib.metadata
-import math
 import platform
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -28,7 +27,7 @@ from sim.analytic import analytic_track, corrupt_track, track_from_images
 from sim.scenario import Scenario
 from sim.table_tennis.truth import TableTennisThrow
 from sim.table_tennis.world import TableTennisFlight, TableTennisWorld
-from sim.world import Flight, ThrowWorld
+from sim.world import Flight, ThrowWorld, substeps_per_frame
 
 MODES = ("render", "analytic")
 MAX_IMAGE_BYTES = 8 * 2**30  # [bytes] of rendered images `make_dataset` keeps in memory
@@ -205,7 +204,7 @@ def make_dataset(
         "mode": mode,
         "images": bool(keep_images and mode == "render"),
         "physics": {"engine": "pybullet", "min_physics_hz": PHYSICS_HZ,
-                    "substeps_per_frame": math.ceil(PHYSICS_HZ * scenario.frame_period_s - 1e-9),
+                    "substeps_per_frame": substeps_per_frame(PHYSICS_HZ, scenario.frame_period_s),
                     "integrator": "semi-implicit Euler started as leapfrog (sim/world.py)",
                     "g_mps2": scenario.g},
         "generator": f"estim {estim.__version__} sim.generate.make_dataset",

@@ -85,6 +85,13 @@ def check_rgb(rgb: object, name: str) -> tuple[int, int, int]:
     return (int(values[0]), int(values[1]), int(values[2]))
 
 
+def substeps_per_frame(min_physics_hz: float, frame_period_s: float) -> int:
+    """Physics steps per frame of `frame_period_s` [s] for a world stepping at `min_physics_hz` at
+    least: the one rule of every world and of the metadata that records it."""
+    period = as_positive(frame_period_s, "frame_period_s")
+    return max(1, math.ceil(min_physics_hz * period - 1e-9))
+
+
 @dataclass(frozen=True)
 class BallSpec:
     """A ball: size, mass, colour, quadratic air drag and the Magnus constant.
@@ -350,8 +357,7 @@ class ThrowWorld:
     # ------------------------------------------------------------------ physics
     def substeps_for(self, frame_period_s: float) -> int:
         """Physics steps per frame of `frame_period_s` [s]: at least `min_physics_hz`."""
-        period = as_positive(frame_period_s, "frame_period_s")
-        return max(1, math.ceil(self.min_physics_hz * period - 1e-9))
+        return substeps_per_frame(self.min_physics_hz, frame_period_s)
 
     def _air_force_n(self, v_world: FloatArray) -> FloatArray:
         """Drag plus Magnus force [N] at velocity `v_world` [m/s] (zero in still air without spin)."""

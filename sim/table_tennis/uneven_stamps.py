@@ -18,7 +18,6 @@ Analytic detections only: a rendered flight would render every physics step.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Iterator, Sequence
 
 import numpy as np
@@ -28,6 +27,7 @@ from estim.validation import as_float
 from sim.generate import PHYSICS_HZ, check_generation, iter_throws
 from sim.scenario import Scenario
 from sim.table_tennis.truth import TableTennisThrow
+from sim.world import substeps_per_frame
 
 MAX_JITTER = 0.45       # of the frame period: below 1/2, so that two frames never swap
 JITTER_SEED_TAG = 0x57A    # the jitter's generator: SeedSequence((seed, tag)), apart from the throws' own
@@ -39,8 +39,8 @@ def check_jitter(jitter: object) -> float:
 
 
 def substeps_of(scenario: Scenario) -> int:
-    """Physics steps per frame of `scenario` (`ThrowWorld.substeps_for` with the simulator's rate)."""
-    return max(1, math.ceil(PHYSICS_HZ * scenario.frame_period_s - 1e-9))
+    """Physics steps per frame of `scenario` in the simulator's world (`sim.world.substeps_per_frame`)."""
+    return substeps_per_frame(PHYSICS_HZ, scenario.frame_period_s)
 
 
 def dense_scenario(scenario: Scenario) -> Scenario:
