@@ -12,7 +12,7 @@ from estim.errors import InvalidInputError
 from sim.generate import iter_throws
 from sim.scenario import load_scenario
 from sim.table_tennis.compare import compare_table_tennis
-from sim.table_tennis.uneven_stamps import (MAX_JITTER, dense_scenario, iter_uneven_throws, substeps_of,
+from sim.table_tennis.uneven_stamps import (MAX_JITTER, at_frames, dense_scenario, iter_uneven_throws, substeps_of,
                                             uneven_frames)
 
 SIDE = "table_tennis_1cam_25hz_side"
@@ -143,3 +143,25 @@ def test_a_flight_whose_first_frame_is_close_to_the_table_starts_through_its_bou
     assert any(abs(b.t_s - th.t_bounce_s) < 0.01 for b in est.bounces)
     c = est.crossing(s.catch_plane)
     assert np.linalg.norm(c.p_world - th.p_plane_world) < 0.05
+
+
+def test_a_short_track_whose_first_candidate_fits_a_free_flight_searches_on_to_its_bounce():
+    """From the side, uneven stamps, the track picked up 0.2 s before its bounce: 8 frames at 25 Hz.
+    The first candidate's fit left the table, a free flight 3.3 m off at another depth that the
+    8 frames fit within the noise (chi-square 16), and it ended the search: the estimate had no
+    bounce and was not flagged. A fit that does not bounce within the frames now ends no search;
+    the true bounce (chi-square 6) is the start."""
+    import estim
+    from sim.table_tennis.compare import estimator_options
+
+    s = load_scenario("table_tennis_1cam_25hz_side")
+    th = next(iter_uneven_throws(s, 0, 30, 0.25, "analytic", throw_indices=[13]))
+    th = at_frames(th, np.flatnonzero(np.asarray(th.t_s) >= th.t_bounce_s - 0.2))
+    t, z = np.asarray(th.t_s), np.asarray(th.track.uv_px)
+    seen = t <= th.t_plane_s
+    assert seen.sum() == 8
+    est = estim.estimate_ballistic(s.rig, estim.PixelTrack(t[seen], z[seen]), "gtsam_drag_spin_bounce",
+                                   **estimator_options(s))
+    assert any(abs(b.t_s - th.t_bounce_s) < 0.02 for b in est.bounces)
+    p = np.array([est.state_at(float(ti))[0][:3] for ti in t[seen]])
+    assert np.linalg.norm(p - th.p_world_true[seen], axis=1).mean() < 0.1
