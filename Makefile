@@ -18,12 +18,15 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/estim demo   # the catch of lund2002: out/catch.rrd, out/catch.json
 
-# The whole suite, slow tests and notebooks included (nbmake executes notebooks/*.ipynb).
+# The whole suite, slow tests and notebooks included (nbmake executes notebooks/*.ipynb), on JOBS
+# worker processes (pytest-xdist; JOBS=0: in make's own pytest process, the tests in file order).
+JOBS ?= 2
+
 test: $(STAMP)
-	XDG_CONFIG_HOME=$(CURDIR)/.venv/xdg MPLBACKEND=Agg $(BIN)/python -m pytest --nbmake tests notebooks
+	XDG_CONFIG_HOME=$(CURDIR)/.venv/xdg MPLBACKEND=Agg $(BIN)/python -m pytest -n $(JOBS) --nbmake tests notebooks
 
 test-fast: $(STAMP)
-	XDG_CONFIG_HOME=$(CURDIR)/.venv/xdg MPLBACKEND=Agg $(BIN)/python -m pytest -m "not slow" tests
+	XDG_CONFIG_HOME=$(CURDIR)/.venv/xdg MPLBACKEND=Agg $(BIN)/python -m pytest -n $(JOBS) -m "not slow" tests
 
 bench: $(STAMP)
 	$(BIN)/estim bench sim

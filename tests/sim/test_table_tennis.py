@@ -197,15 +197,28 @@ def test_the_broadcast_camera_finds_the_ball_in_its_rendered_flight():
     assert np.isfinite(err).mean() >= 0.95 and np.nanmax(err) < 2.0, err
 
 
-@pytest.mark.slow
-def test_every_table_tennis_scenario_renders_and_detects():
-    for name in NAMES:
-        s = load_scenario(name).with_noise(sigma_px=0.0)
-        th = make_dataset(s, seed=1, n_throws=1, mode="render").throws[0]
-        upto = th.t_s <= th.t_plane_s
-        for i, cam in enumerate(s.cameras):
-            err = np.linalg.norm(th.uv_px[:, i] - visible_projection(cam, th.p_world_true), axis=-1)[upto]
-            assert np.isfinite(err).mean() >= 0.95 and np.nanmax(err) < 2.0, (name, cam.name)
+RENDERED_FRAMES = 10      # per scenario, spread over the flight to the hitting plane
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_table_tennis_scenario_renders_and_detects(name):
+    """Every camera of every scenario finds the ball in pybullet's images over the whole flight
+    (frames spread from the release to the hitting plane, each camera's lighting and detection;
+    rendering every frame of each scenario took about 4 minutes, and the dataset's render path is
+    held by the broadcast camera's test above)."""
+    s = load_scenario(name)
+    th = next(iter_throws(s, 1, 1, "analytic"))
+    last = int(np.flatnonzero(th.t_s <= th.t_plane_s)[-1])
+    frames = np.unique(np.linspace(0, last, RENDERED_FRAMES).astype(int))
+    with TableTennisWorld(s.ball, s.table_spec, s.rig, lighting=s.render.lighting) as world:
+        images = []
+        for k in frames:
+            world.place_ball(th.p_world_true[k])
+            images.append(world.render_frame())
+    track = track_from_images(np.stack(images), th.t_s[frames], s.ball.rgb, mode=s.render.detection)
+    for i, cam in enumerate(s.cameras):
+        err = np.linalg.norm(track.uv_px[:, i] - visible_projection(cam, th.p_world_true[frames]), axis=-1)
+        assert np.isfinite(err).sum() >= len(frames) - 1 and np.nanmax(err) < 2.0, (name, cam.name, err)
 
 
 @pytest.mark.parametrize("name, index", [("table_tennis_1cam_25hz_corner", 36), ("table_tennis_1cam_25hz", 46)])
