@@ -232,7 +232,6 @@ def _search(sensor: object, frames: list[Frame], model: BallisticModel, layout: 
     # the candidates are tried until one fits within GOOD_FIT_SIGMAS, and the best fit is kept
     found_best: InitResult | None = None
     grazing: InitResult | None = None         # the best fit that meets the table before the second frame
-    free: InitResult | None = None            # the best fit that does not bounce within the frames
     sparse_track = float(np.median(np.diff(t))) > DENSE_GAP_S
     # the candidates, then (should none fit) the other gaps by their jump: every one at a sparse
     # rate, the largest `FALLBACK_GAPS` at a dense one
@@ -266,24 +265,22 @@ def _search(sensor: object, frames: list[Frame], model: BallisticModel, layout: 
                 if before < frames[1].t_s and (grazing is None or result.chi2_fit < grazing.chi2_fit):
                     grazing = result
                 continue
-            if not _bounces_within(model, layout, result, frames[-1].t_s):
-                # a short track's fit may leave the table altogether, a free flight at another depth
-                # (at 25 Hz, 8 frames from the side: 3.3 m off, chi-square 16 against the true
-                # bounce's 6): a start only should no candidate bounce, and no end to the search
-                if free is None or result.chi2_fit < free.chi2_fit:
-                    free = result
-                continue
             if found_best is None or result.chi2_fit < found_best.chi2_fit:
                 found_best = result
-                if _passes(sensor, frames, result.chi2_fit, GOOD_FIT_SIGMAS):
-                    break                     # a fit the noise explains: no later candidate can beat it much
+                # a fit the noise explains ends the search (no later candidate can beat it much), unless
+                # it leaves the table altogether: a short track may fit a free flight at another depth
+                # (at 25 Hz, 8 frames from the side: 3.3 m off at chi-square 16; the true bounce, next
+                # in line, 6)
+                if _passes(sensor, frames, result.chi2_fit, GOOD_FIT_SIGMAS) and \
+                        _bounces_within(model, layout, result, frames[-1].t_s):
+                    break
     # a track whose first frame is close to the table: a fit carried back may graze it before the
     # second frame (one camera's depth is loose at the far end); no better start than that one
     # (a free flight from gravity alone lands metres off)
     if found_best is None and grazing is not None:
         object.__setattr__(grazing, "grazes_table", True)     # (read by the batch: `smoother._rescued`)
         return grazing
-    return found_best if found_best is not None else free
+    return found_best
 
 
 def _bounces_within(model: BallisticModel, layout: ParamLayout, result: InitResult, t_last_s: float) -> bool:
