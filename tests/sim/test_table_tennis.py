@@ -173,16 +173,22 @@ def test_a_dataset_keeps_the_bounce_truth(tmp_path):
 
 
 # ---------------------------------------------------------------------- rendering
-def test_rendered_detections_are_the_projections(flights):
-    s = load_scenario("table_tennis")
-    th = flights[0]
-    frames = np.linspace(0, int(th.t_plane_s * s.rate_hz), 6).astype(int)
+def _rendered_track(s, th, frames: np.ndarray) -> estim.PixelTrack:
+    """The ball of flight `th` placed at `frames` in the pybullet world of scenario `s`, rendered by
+    its cameras and detected as the scenario detects it."""
     with TableTennisWorld(s.ball, s.table_spec, s.rig, lighting=s.render.lighting) as world:
         images = []
         for k in frames:
             world.place_ball(th.p_world_true[k])
             images.append(world.render_frame())
-    track = track_from_images(np.stack(images), th.t_s[frames], s.ball.rgb, mode=s.render.detection)
+    return track_from_images(np.stack(images), th.t_s[frames], s.ball.rgb, mode=s.render.detection)
+
+
+def test_rendered_detections_are_the_projections(flights):
+    s = load_scenario("table_tennis")
+    th = flights[0]
+    frames = np.linspace(0, int(th.t_plane_s * s.rate_hz), 6).astype(int)
+    track = _rendered_track(s, th, frames)
     proj = np.stack([visible_projection(cam, th.p_world_true[frames]) for cam in s.cameras], axis=1)
     err = np.linalg.norm(track.uv_px - proj, axis=-1)
     assert np.isfinite(err).all() and err.max() < 1.5, err
@@ -210,12 +216,7 @@ def test_every_table_tennis_scenario_renders_and_detects(name):
     th = next(iter_throws(s, 1, 1, "analytic"))
     last = int(np.flatnonzero(th.t_s <= th.t_plane_s)[-1])
     frames = np.unique(np.linspace(0, last, RENDERED_FRAMES).astype(int))
-    with TableTennisWorld(s.ball, s.table_spec, s.rig, lighting=s.render.lighting) as world:
-        images = []
-        for k in frames:
-            world.place_ball(th.p_world_true[k])
-            images.append(world.render_frame())
-    track = track_from_images(np.stack(images), th.t_s[frames], s.ball.rgb, mode=s.render.detection)
+    track = _rendered_track(s, th, frames)
     for i, cam in enumerate(s.cameras):
         err = np.linalg.norm(track.uv_px[:, i] - visible_projection(cam, th.p_world_true[frames]), axis=-1)
         assert np.isfinite(err).sum() >= len(frames) - 1 and np.nanmax(err) < 2.0, (name, cam.name, err)
