@@ -486,7 +486,21 @@ def _refine_layout(sensor: object, frames: list[Frame], model: BallisticModel, l
     mean_p, cov_p = prior.mean(layout), prior.cov(layout)
     W_p = np.linalg.inv(cov_p) if dim > 6 else np.zeros((0, 0))
 
-    def cost_and_jacobian(x: FloatArray) -> tuple[float, FloatArray, FloatArray, FloatArray]:
+    def residual_cost(x: FloatArray, r: FloatArray) -> float:
+        cost = float(r @ r)
+        if dim > 6:
+            dp = x[6:] - mean_p
+            cost += float(dp @ W_p @ dp)
+        return cost
+
+    def cost_only(x: FloatArray) -> float:
+        # the same states and cost as `cost_and_jacobian`, bit for bit (the Jacobian-free RK4 is the
+        # same map, `motion.rk4`; tested), at a fifth of its price: a refused trial step needs no more
+        states = model.trajectory(x, tau, layout, jacobian=False)[0]
+        h = sensor.h_and_jacobian_batch(states[:, :3])[0]
+        return residual_cost(x, (np.where(used, z - h, 0.0) / sigma).reshape(-1))
+
+    def cost_and_jacobian(x: FloatArray) -> tuple[float, FloatArray, FloatArray]:
         states, Phi = model.trajectory(x, tau, layout)
         h, H = sensor.h_and_jacobian_batch(states[:, :3])
         r = np.where(used, z - h, 0.0) / sigma
@@ -495,28 +509,32 @@ def _refine_layout(sensor: object, frames: list[Frame], model: BallisticModel, l
         r = r.reshape(-1)
         g = J.T @ r
         A = J.T @ J
-        cost = float(r @ r)
         if dim > 6:
-            dp = x[6:] - mean_p
-            cost += float(dp @ W_p @ dp)
             A[6:, 6:] += W_p
-            g[6:] -= W_p @ dp
-        return cost, A, g, r
+            g[6:] -= W_p @ (x[6:] - mean_p)
+        return residual_cost(x, r), A, g
 
-    def guarded(x: FloatArray):
+    def guarded(f, x: FloatArray):
         try:
-            return cost_and_jacobian(x)
+            return f(x)
         except (np.linalg.LinAlgError, ValueError):      # a trial state the flight cannot carry
-            return math.inf, None, None, None
+            return None
 
     with np.errstate(all="ignore"):           # a wild trial step may overflow: it is refused below
-        return _levenberg(guarded, x, frames, t_ref_s)
+        return _levenberg(lambda x: guarded(cost_only, x), lambda x: guarded(cost_and_jacobian, x),
+                          x, frames, t_ref_s)
 
 
-def _levenberg(cost_and_jacobian, x: FloatArray, frames: list[Frame], t_ref_s: float) -> InitResult | None:
-    cost, A, g, _ = cost_and_jacobian(x)
-    if not math.isfinite(cost):
+def _levenberg(cost_only, cost_and_jacobian, x: FloatArray, frames: list[Frame],
+               t_ref_s: float) -> InitResult | None:
+    """Levenberg-damped Gauss-Newton from `x`: `cost_only(x)` -> cost, `cost_and_jacobian(x)` ->
+    (cost, J^T J with the priors, the gradient); either None where the flight cannot be carried.
+    A trial step is scored by its cost alone; J^T J and the gradient are computed at the steps
+    taken (about half the trials)."""
+    first = cost_and_jacobian(x)
+    if first is None or not math.isfinite(first[0]):
         return None
+    cost, A, g = first
     damping = 1e-3
     for _ in range(LM_ITERATIONS):
         try:
@@ -524,10 +542,15 @@ def _levenberg(cost_and_jacobian, x: FloatArray, frames: list[Frame], t_ref_s: f
         except np.linalg.LinAlgError:
             return None
         trial = x + step
-        c_new, A_new, g_new, _ = cost_and_jacobian(trial)
-        if math.isfinite(c_new) and c_new < cost:
+        c_new = cost_only(trial)
+        taken = c_new is not None and math.isfinite(c_new) and c_new < cost
+        if taken:                           # (the same cost again, with J^T J and the gradient)
+            full = cost_and_jacobian(trial)
+            taken = full is not None and math.isfinite(full[0]) and full[0] < cost
+        if taken:
+            c_new = full[0]
             converged = cost - c_new < 1e-9 * cost
-            x, cost, A, g = trial, c_new, A_new, g_new
+            x, cost, A, g = trial, c_new, full[1], full[2]
             damping = max(damping / 10.0, 1e-9)
             if converged:
                 break

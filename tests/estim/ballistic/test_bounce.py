@@ -149,6 +149,19 @@ def test_batched_and_single_propagation_agree_through_bounces(truth):
     assert np.allclose(Phi[40], model.propagate_state_jacobian(X0, T[40], LAYOUT)[1], atol=1e-6)
 
 
+def test_the_flight_without_its_jacobian_is_the_same_map_bit_for_bit(truth):
+    """The start's fit through the bounce scores its trial steps without the Jacobian and takes
+    them with it (`init_bounce._levenberg`): both must be one map, to the last bit, forwards and
+    backwards through both bounces, at uneven times, with a learned bounce as with the physical one."""
+    model, _, _ = truth
+    t = np.array([0.0, 0.013, 0.05, -0.031, 0.2, 0.21, 0.333, -0.12, 0.52, 0.7])
+    learned = model.with_table(estim.Table.level(0.76, bounce=LinearBounce.physical(0.9, 0.4)))
+    for m in (model, learned):
+        with_jacobian, Phi = m.trajectory(X0, t, LAYOUT)
+        assert Phi is not None and len(m.bounce_events(X0, 0.7, LAYOUT)) == 2
+        np.testing.assert_array_equal(m.trajectory(X0, t, LAYOUT, jacobian=False)[0], with_jacobian)
+
+
 def test_a_ball_past_the_edge_falls_through_and_a_high_ball_never_bounces():
     model = BallisticModel(table=TABLE)
     x_edge = np.array([0.0, 1.2, 1.0, 0.0, 3.0, 0.0])        # lands beyond the end line
