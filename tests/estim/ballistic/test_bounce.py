@@ -151,15 +151,20 @@ def test_batched_and_single_propagation_agree_through_bounces(truth):
 
 def test_the_flight_without_its_jacobian_is_the_same_map_bit_for_bit(truth):
     """The start's fit through the bounce scores its trial steps without the Jacobian and takes
-    them with it (`init_bounce._levenberg`): both must be one map, to the last bit, forwards and
-    backwards through both bounces, at uneven times, with a learned bounce as with the physical one."""
+    them with it (`init_bounce._levenberg`): both must be one map, to the last bit, forwards
+    through both bounces and backwards through them from after the second, at uneven times, with a
+    learned bounce as with the physical one."""
     model, _, _ = truth
     t = np.array([0.0, 0.013, 0.05, -0.031, 0.2, 0.21, 0.333, -0.12, 0.52, 0.7])
     learned = model.with_table(estim.Table.level(0.76, bounce=LinearBounce.physical(0.9, 0.4)))
     for m in (model, learned):
-        with_jacobian, Phi = m.trajectory(X0, t, LAYOUT)
-        assert Phi is not None and len(m.bounce_events(X0, 0.7, LAYOUT)) == 2
-        np.testing.assert_array_equal(m.trajectory(X0, t, LAYOUT, jacobian=False)[0], with_jacobian)
+        assert len(m.bounce_events(X0, 0.7, LAYOUT)) == 2
+        after = m.propagate_state(X0, 0.7, LAYOUT)
+        assert len(m.bounce_events(after, -0.7, LAYOUT)) == 2                  # back through both
+        for x, times in ((X0, t), (after, t - 0.7)):
+            with_jacobian, Phi = m.trajectory(x, times, LAYOUT)
+            assert Phi is not None
+            np.testing.assert_array_equal(m.trajectory(x, times, LAYOUT, jacobian=False)[0], with_jacobian)
 
 
 def test_a_ball_past_the_edge_falls_through_and_a_high_ball_never_bounces():
