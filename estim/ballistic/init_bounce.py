@@ -486,6 +486,9 @@ def _refine_layout(sensor: object, frames: list[Frame], model: BallisticModel, l
     mean_p, cov_p = prior.mean(layout), prior.cov(layout)
     W_p = np.linalg.inv(cov_p) if dim > 6 else np.zeros((0, 0))
 
+    def whitened(h: FloatArray) -> FloatArray:
+        return (np.where(used, z - h, 0.0) / sigma).reshape(-1)
+
     def residual_cost(x: FloatArray, r: FloatArray) -> float:
         cost = float(r @ r)
         if dim > 6:
@@ -498,15 +501,14 @@ def _refine_layout(sensor: object, frames: list[Frame], model: BallisticModel, l
         # same map, `motion.rk4`; tested), at a fifth of its price: a refused trial step needs no more
         states = model.trajectory(x, tau, layout, jacobian=False)[0]
         h = sensor.h_and_jacobian_batch(states[:, :3])[0]
-        return residual_cost(x, (np.where(used, z - h, 0.0) / sigma).reshape(-1))
+        return residual_cost(x, whitened(h))
 
     def cost_and_jacobian(x: FloatArray) -> tuple[float, FloatArray, FloatArray]:
         states, Phi = model.trajectory(x, tau, layout)
         h, H = sensor.h_and_jacobian_batch(states[:, :3])
-        r = np.where(used, z - h, 0.0) / sigma
+        r = whitened(h)
         J = (H @ Phi[:, :3, :]) / sigma                                  # (N, m, dim)
         J = np.where(used[:, :, None], J, 0.0).reshape(-1, dim)
-        r = r.reshape(-1)
         g = J.T @ r
         A = J.T @ J
         if dim > 6:
@@ -543,11 +545,9 @@ def _levenberg(cost_only, cost_and_jacobian, x: FloatArray, frames: list[Frame],
             return None
         trial = x + step
         c_new = cost_only(trial)
-        taken = c_new is not None and math.isfinite(c_new) and c_new < cost
-        if taken:                           # (the same cost again, with J^T J and the gradient)
-            full = cost_and_jacobian(trial)
-            taken = full is not None and math.isfinite(full[0]) and full[0] < cost
-        if taken:
+        # a step that lowers the cost is evaluated again (the same cost) with J^T J and the gradient
+        full = cost_and_jacobian(trial) if c_new is not None and c_new < cost else None
+        if full is not None and math.isfinite(full[0]) and full[0] < cost:
             c_new = full[0]
             converged = cost - c_new < 1e-9 * cost
             x, cost, A, g = trial, c_new, full[1], full[2]
