@@ -23,7 +23,7 @@ its state after [p, v]: the augmented state is x_aug = [p, v, (k), (omega)]
 propagation works on the full 10-vector z = [p, v, k, omega], the parameters
 not estimated taken from the model, and selects the rows and columns of the
 layout: one integrator and one Jacobian for every combination. One state takes
-the Python-float forms (`rk4_one`, `rk4_one_jacobian`: the filters' per-frame path),
+the compiled one-state forms (`rk4_one`, `rk4_one_jacobian`: the filters' per-frame path),
 several states the numpy form (`rk4_step`).
 """
 

@@ -3,7 +3,7 @@
 - `dynamics`: the acceleration a = -k |v| v + k_M (omega x v) - g e_z and its derivatives; `DEFAULT_G`,
   the gravity every model and command uses unless given `g`;
 - `rk4`: one classical RK4 on the full state [p, v, k, omega] with the exact Jacobian of the
-  discrete map, batched in numpy (`rk4_step`, `propagate`) and for one state on Python floats
+  discrete map, batched in numpy (`rk4_step`, `propagate`) and for one state compiled by numba
   (`rk4_one`, `rk4_one_jacobian`).
 
 `estim.ballistic.models.BallisticModel` (the estimators' motion model) and `estim.flights`

@@ -13,10 +13,11 @@ Two forms of the one integrator:
 
 - `rk4_step`: numpy, any number of states at once (each with its own step), with or
   without phi;
-- `rk4_one` (without phi) and `rk4_one_jacobian` (with it): one state on Python floats.
-  The per-frame paths of the online filters, the numeric crossing search and a single
-  flight's fit propagate one state hundreds of times, where numpy's per-call overhead
-  would dominate. They compute the same stages in the same order.
+- `rk4_one` (without phi) and `rk4_one_jacobian` (with it): one state, compiled by numba
+  (`rk4_kernels`). The per-frame paths of the online filters, the numeric crossing search,
+  a single flight's fit and the bounce search propagate one state thousands of times,
+  where numpy's per-call overhead would dominate. They compute the same stages in the
+  same order.
 
 `propagate` carries states to a list of output times with either form.
 
@@ -30,6 +31,7 @@ import math
 
 import numpy as np
 
+from estim.ballistic.motion import rk4_kernels
 from estim.ballistic.motion.dynamics import DEFAULT_G, acceleration, acceleration_jacobians
 from estim.typing import FloatArray
 
@@ -118,7 +120,7 @@ def full_jacobian(phi: FloatArray) -> FloatArray:
 def propagate(z0: FloatArray, t_rel_s: FloatArray, *, g: float = DEFAULT_G, magnus_k: float = 0.0,
               max_step_s: float, sensitivities: bool = False) -> tuple[FloatArray, FloatArray | None]:
     """M flights from time 0 to the output times `t_rel_s`, by `rk4_step` (one flight: by the
-    Python-float `rk4_one` / `rk4_one_jacobian`, the same map).
+    compiled `rk4_one` / `rk4_one_jacobian`, the same map).
 
     Parameters
     ----------
@@ -180,113 +182,26 @@ def _propagate_one(z: FloatArray, t_rel_s: FloatArray, g: float, magnus_k: float
 
 
 def rk4_one(z: FloatArray, h_s: float, n_steps: int, g: float = DEFAULT_G, magnus_k: float = 0.0) -> FloatArray:
-    """`rk4_step` `n_steps` times on one full state (10,) in Python floats: z after n_steps * h_s [s].
+    """`rk4_step` `n_steps` times on one full state (10,): z after n_steps * h_s [s].
 
-    The same stages as `rk4_step` (k1 at z, k2 at z + h/2 k1, k3 at z + h/2 k2, k4 at z + h k3)."""
-    px, py, pz, vx, vy, vz, k, wx, wy, wz = z.tolist()
-    km = magnus_k
-    h = h_s
+    The same stages as `rk4_step` (k1 at z, k2 at z + h/2 k1, k3 at z + h/2 k2, k4 at z + h k3),
+    compiled (`rk4_kernels`)."""
+    one, _ = rk4_kernels.compiled()
+    return one(np.ascontiguousarray(z, dtype=np.float64), float(h_s), int(n_steps), float(g), float(magnus_k))
 
-    def accel(ux: float, uy: float, uz: float) -> tuple[float, float, float]:
-        s = -k * math.sqrt(ux * ux + uy * uy + uz * uz)
-        return (s * ux + km * (wy * uz - wz * uy), s * uy + km * (wz * ux - wx * uz),
-                s * uz + km * (wx * uy - wy * ux) - g)
 
-    hh, h6 = 0.5 * h, h / 6.0
-    for _ in range(n_steps):
-        a1x, a1y, a1z = accel(vx, vy, vz)                    # k1 = (v, a(v))
-        v2x, v2y, v2z = vx + hh * a1x, vy + hh * a1y, vz + hh * a1z
-        a2x, a2y, a2z = accel(v2x, v2y, v2z)                 # k2 at z + h/2 k1
-        v3x, v3y, v3z = vx + hh * a2x, vy + hh * a2y, vz + hh * a2z
-        a3x, a3y, a3z = accel(v3x, v3y, v3z)                 # k3 at z + h/2 k2
-        v4x, v4y, v4z = vx + h * a3x, vy + h * a3y, vz + h * a3z
-        a4x, a4y, a4z = accel(v4x, v4y, v4z)                 # k4 at z + h k3
-        px += h6 * (vx + 2.0 * v2x + 2.0 * v3x + v4x)
-        py += h6 * (vy + 2.0 * v2y + 2.0 * v3y + v4y)
-        pz += h6 * (vz + 2.0 * v2z + 2.0 * v3z + v4z)
-        vx += h6 * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
-        vy += h6 * (a1y + 2.0 * a2y + 2.0 * a3y + a4y)
-        vz += h6 * (a1z + 2.0 * a2z + 2.0 * a3z + a4z)
-    return np.array([px, py, pz, vx, vy, vz, k, wx, wy, wz])
+_PHI_START = initial_phi(1)[0]          # read only: the kernel copies what it integrates
 
 
 def rk4_one_jacobian(z: FloatArray, h_s: float, n_steps: int, g: float = DEFAULT_G, magnus_k: float = 0.0,
                      phi: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
-    """`rk4_step` with phi, `n_steps` times on one full state (10,) in Python floats.
+    """`rk4_step` with phi, `n_steps` times on one full state (10,), compiled (`rk4_kernels`).
 
     `phi` (6, 10) is d[p, v]/d z0 at the start, as this integrator makes it (default: the
     identity's first 6 rows).
     Returns z' (10,) and phi' (6, 10), the same stages and derivatives as `rk4_step`. The
     columns of p0 stay [I; 0] (the acceleration does not depend on p), so only the 7 columns
     of (v0, k, omega) are integrated."""
-    px, py, pz, vx, vy, vz, k, wx, wy, wz = z.tolist()
-    km = magnus_k
-    h = h_s
-    hh, h6 = 0.5 * h, h / 6.0
-    # columns j = 0..6 of phi for z0 entries 3..9: P[j] = dp/dz0_j, V[j] = dv/dz0_j (3 floats each)
-    if phi is None:
-        P = [[0.0, 0.0, 0.0] for _ in range(7)]
-        V = [[1.0 if i == j else 0.0 for i in range(3)] for j in range(7)]
-    else:
-        P = phi[0:3, 3:].T.tolist()
-        V = phi[3:6, 3:].T.tolist()
-
-    def stage(ux: float, uy: float, uz: float, Vs: list) -> tuple:
-        """a(u) and d(dv/dz0)/dt = A Vs + G for the 7 columns (dp/dt = Vs)."""
-        s = math.sqrt(ux * ux + uy * uy + uz * uz)
-        ks = -k * s
-        ax = ks * ux + km * (wy * uz - wz * uy)
-        ay = ks * uy + km * (wz * ux - wx * uz)
-        az = ks * uz + km * (wx * uy - wy * ux) - g
-        c = -k / s if s > 0.0 else 0.0
-        # A = da/dv = c u u^T + ks I + km [w]x
-        a00, a01, a02 = c * ux * ux + ks, c * ux * uy - km * wz, c * ux * uz + km * wy
-        a10, a11, a12 = c * uy * ux + km * wz, c * uy * uy + ks, c * uy * uz - km * wx
-        a20, a21, a22 = c * uz * ux - km * wy, c * uz * uy + km * wx, c * uz * uz + ks
-        dV = [[a00 * q0 + a01 * q1 + a02 * q2, a10 * q0 + a11 * q1 + a12 * q2, a20 * q0 + a21 * q1 + a22 * q2]
-              for q0, q1, q2 in Vs]
-        # G: da/dk = -|u| u (column 3), da/domega = -km [u]x (columns 4..6)
-        d = dV[3]
-        d[0] -= s * ux
-        d[1] -= s * uy
-        d[2] -= s * uz
-        dV[4][1] -= km * uz
-        dV[4][2] += km * uy
-        dV[5][0] += km * uz
-        dV[5][2] -= km * ux
-        dV[6][0] -= km * uy
-        dV[6][1] += km * ux
-        return ax, ay, az, dV
-
-    def moved(X: list, c: float, D: list) -> list:
-        return [[x0 + c * d0, x1 + c * d1, x2 + c * d2] for (x0, x1, x2), (d0, d1, d2) in zip(X, D)]
-
-    for _ in range(n_steps):
-        a1x, a1y, a1z, D1 = stage(vx, vy, vz, V)                        # k1 at z
-        V2 = moved(V, hh, D1)
-        v2x, v2y, v2z = vx + hh * a1x, vy + hh * a1y, vz + hh * a1z
-        a2x, a2y, a2z, D2 = stage(v2x, v2y, v2z, V2)                    # k2 at z + h/2 k1
-        V3 = moved(V, hh, D2)
-        v3x, v3y, v3z = vx + hh * a2x, vy + hh * a2y, vz + hh * a2z
-        a3x, a3y, a3z, D3 = stage(v3x, v3y, v3z, V3)                    # k3 at z + h/2 k2
-        V4 = moved(V, h, D3)
-        v4x, v4y, v4z = vx + h * a3x, vy + h * a3y, vz + h * a3z
-        a4x, a4y, a4z, D4 = stage(v4x, v4y, v4z, V4)                    # k4 at z + h k3
-        # dp/dt = v: the position columns advance by the stages' velocity columns
-        P = [[p0 + h6 * (q0 + 2.0 * r0 + 2.0 * s0 + t0), p1 + h6 * (q1 + 2.0 * r1 + 2.0 * s1 + t1),
-              p2 + h6 * (q2 + 2.0 * r2 + 2.0 * s2 + t2)]
-             for (p0, p1, p2), (q0, q1, q2), (r0, r1, r2), (s0, s1, s2), (t0, t1, t2) in zip(P, V, V2, V3, V4)]
-        V = [[x0 + h6 * (b0 + 2.0 * c0 + 2.0 * d0 + e0), x1 + h6 * (b1 + 2.0 * c1 + 2.0 * d1 + e1),
-              x2 + h6 * (b2 + 2.0 * c2 + 2.0 * d2 + e2)]
-             for (x0, x1, x2), (b0, b1, b2), (c0, c1, c2), (d0, d1, d2), (e0, e1, e2) in zip(V, D1, D2, D3, D4)]
-        px += h6 * (vx + 2.0 * v2x + 2.0 * v3x + v4x)
-        py += h6 * (vy + 2.0 * v2y + 2.0 * v3y + v4y)
-        pz += h6 * (vz + 2.0 * v2z + 2.0 * v3z + v4z)
-        vx += h6 * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
-        vy += h6 * (a1y + 2.0 * a2y + 2.0 * a3y + a4y)
-        vz += h6 * (a1z + 2.0 * a2z + 2.0 * a3z + a4z)
-    phi = np.zeros((STATE_DIM, FULL_DIM))
-    phi[0, 0] = phi[1, 1] = phi[2, 2] = 1.0
-    phi[0:3, 3:] = np.array(P).T
-    phi[3:6, 3:] = np.array(V).T
-    return np.array([px, py, pz, vx, vy, vz, k, wx, wy, wz]), phi
+    _, jac = rk4_kernels.compiled()
+    phi0 = _PHI_START if phi is None else np.ascontiguousarray(phi, dtype=np.float64)
+    return jac(np.ascontiguousarray(z, dtype=np.float64), float(h_s), int(n_steps), float(g), float(magnus_k), phi0)

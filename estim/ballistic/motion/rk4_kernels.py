@@ -1,0 +1,161 @@
+"""The one-state RK4 kernels of `rk4` (`rk4_one`, `rk4_one_jacobian`), compiled by numba.
+
+The single-state paths (the online filters' per-frame propagation, the crossing search, a
+single flight's fits and the bounce search) carry one state through thousands of RK4
+steps, one call at a time, where numpy's per-call overhead dominates a step of
+~100 floating-point operations. These kernels are that arithmetic, written as scalar
+code numba compiles (`numba.njit`); called from Python uncompiled they compute the same.
+
+Why compiled and not numpy: a step of one state is too small for numpy to pay (each
+array call costs about as much as the whole step). Why by hand and not scipy.integrate:
+the Jacobian must be the derivative of exactly this map (`rk4`).
+
+**The same map, to the last bit.** Each expression is the one `rk4_step` evaluates, in
+the same order (``c * ux * ux + ks`` is ``(c * ux) * ux + ks`` in both). numba compiles
+without fast-math, and LLVM fuses no multiply-add then, so every operation rounds as
+Python's does: `tests/estim/ballistic/test_rk4_kernels.py` checks the compiled kernels
+against these functions run by the interpreter, bit for bit.
+
+numba is imported at the first propagation, not with estim (it takes ~0.5 s to import);
+the compiled code is cached on disk (numba's ``cache=True``: beside this file, or in
+numba's user cache when that is read-only). ``NUMBA_DISABLE_JIT=1`` runs the same
+functions uncompiled.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from estim.typing import FloatArray
+
+
+def rk4_one_kernel(z: FloatArray, h: float, n_steps: int, g: float, km: float) -> FloatArray:
+    """`n_steps` RK4 steps of `h` [s] on one full state z (10,) [p, v, k, omega]: z' (10,).
+
+    Stages k1 at z, k2 at z + h/2 k1, k3 at z + h/2 k2, k4 at z + h k3, on
+    dv/dt = a(v) = -k |v| v + km (omega x v) - g e_z (eq. (1) of `dynamics`)."""
+    px, py, pz, vx, vy, vz = z[0], z[1], z[2], z[3], z[4], z[5]
+    k, wx, wy, wz = z[6], z[7], z[8], z[9]
+    hh, h6 = 0.5 * h, h / 6.0
+    a = np.empty((4, 3))          # the stages' accelerations
+    u = np.empty((4, 3))          # the stages' velocities
+    for _ in range(n_steps):
+        for i in range(4):
+            if i == 0:
+                ux, uy, uz = vx, vy, vz
+            else:
+                c = h if i == 3 else hh
+                ux, uy, uz = vx + c * a[i - 1, 0], vy + c * a[i - 1, 1], vz + c * a[i - 1, 2]
+            s = -k * math.sqrt(ux * ux + uy * uy + uz * uz)
+            u[i, 0], u[i, 1], u[i, 2] = ux, uy, uz
+            a[i, 0] = s * ux + km * (wy * uz - wz * uy)
+            a[i, 1] = s * uy + km * (wz * ux - wx * uz)
+            a[i, 2] = s * uz + km * (wx * uy - wy * ux) - g
+        px += h6 * (u[0, 0] + 2.0 * u[1, 0] + 2.0 * u[2, 0] + u[3, 0])
+        py += h6 * (u[0, 1] + 2.0 * u[1, 1] + 2.0 * u[2, 1] + u[3, 1])
+        pz += h6 * (u[0, 2] + 2.0 * u[1, 2] + 2.0 * u[2, 2] + u[3, 2])
+        vx += h6 * (a[0, 0] + 2.0 * a[1, 0] + 2.0 * a[2, 0] + a[3, 0])
+        vy += h6 * (a[0, 1] + 2.0 * a[1, 1] + 2.0 * a[2, 1] + a[3, 1])
+        vz += h6 * (a[0, 2] + 2.0 * a[1, 2] + 2.0 * a[2, 2] + a[3, 2])
+    out = np.empty(10)
+    out[0], out[1], out[2], out[3], out[4], out[5] = px, py, pz, vx, vy, vz
+    out[6], out[7], out[8], out[9] = k, wx, wy, wz
+    return out
+
+
+def rk4_one_jacobian_kernel(z: FloatArray, h: float, n_steps: int, g: float, km: float,
+                            phi0: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """`rk4_one_kernel` with the derivatives: (z' (10,), phi' (6, 10)), phi = d[p, v]/d z0
+    from phi0 (6, 10) at the start.
+
+    Of phi only the 7 columns of z0_j = (v0, k, omega) are integrated, P[j] = dp/dz0_j and
+    V[j] = dv/dz0_j: the columns of p0 stay [I; 0] (a does not depend on p). The stages
+    integrate them with the state:
+    dP/dt = V, dV/dt = A V + G, with A = da/dv = c u u^T - k|u| I + km [omega]x (c = -k/|u|)
+    and G = da/d(k, omega) = [-|u| u | -km [u]x] on the columns of k and omega."""
+    px, py, pz, vx, vy, vz = z[0], z[1], z[2], z[3], z[4], z[5]
+    k, wx, wy, wz = z[6], z[7], z[8], z[9]
+    hh, h6 = 0.5 * h, h / 6.0
+    P = np.empty((7, 3))
+    V = np.empty((7, 3))
+    for j in range(7):
+        for r in range(3):
+            P[j, r] = phi0[r, 3 + j]
+            V[j, r] = phi0[3 + r, 3 + j]
+    a = np.empty((4, 3))
+    u = np.empty((4, 3))
+    Vs = np.empty((4, 7, 3))      # the stages' columns
+    D = np.empty((4, 7, 3))       # their derivatives
+    for _ in range(n_steps):
+        for i in range(4):
+            if i == 0:
+                ux, uy, uz = vx, vy, vz
+                for j in range(7):
+                    Vs[0, j, 0], Vs[0, j, 1], Vs[0, j, 2] = V[j, 0], V[j, 1], V[j, 2]
+            else:
+                c = h if i == 3 else hh
+                ux, uy, uz = vx + c * a[i - 1, 0], vy + c * a[i - 1, 1], vz + c * a[i - 1, 2]
+                for j in range(7):
+                    Vs[i, j, 0] = V[j, 0] + c * D[i - 1, j, 0]
+                    Vs[i, j, 1] = V[j, 1] + c * D[i - 1, j, 1]
+                    Vs[i, j, 2] = V[j, 2] + c * D[i - 1, j, 2]
+            u[i, 0], u[i, 1], u[i, 2] = ux, uy, uz
+            s = math.sqrt(ux * ux + uy * uy + uz * uz)
+            ks = -k * s
+            a[i, 0] = ks * ux + km * (wy * uz - wz * uy)
+            a[i, 1] = ks * uy + km * (wz * ux - wx * uz)
+            a[i, 2] = ks * uz + km * (wx * uy - wy * ux) - g
+            cu = -k / s if s > 0.0 else 0.0
+            a00, a01, a02 = cu * ux * ux + ks, cu * ux * uy - km * wz, cu * ux * uz + km * wy
+            a10, a11, a12 = cu * uy * ux + km * wz, cu * uy * uy + ks, cu * uy * uz - km * wx
+            a20, a21, a22 = cu * uz * ux - km * wy, cu * uz * uy + km * wx, cu * uz * uz + ks
+            for j in range(7):
+                q0, q1, q2 = Vs[i, j, 0], Vs[i, j, 1], Vs[i, j, 2]
+                D[i, j, 0] = a00 * q0 + a01 * q1 + a02 * q2
+                D[i, j, 1] = a10 * q0 + a11 * q1 + a12 * q2
+                D[i, j, 2] = a20 * q0 + a21 * q1 + a22 * q2
+            D[i, 3, 0] -= s * ux          # da/dk = -|u| u
+            D[i, 3, 1] -= s * uy
+            D[i, 3, 2] -= s * uz
+            D[i, 4, 1] -= km * uz         # da/domega = -km [u]x
+            D[i, 4, 2] += km * uy
+            D[i, 5, 0] += km * uz
+            D[i, 5, 2] -= km * ux
+            D[i, 6, 0] -= km * uy
+            D[i, 6, 1] += km * ux
+        for j in range(7):
+            for r in range(3):
+                P[j, r] = P[j, r] + h6 * (Vs[0, j, r] + 2.0 * Vs[1, j, r] + 2.0 * Vs[2, j, r] + Vs[3, j, r])
+                V[j, r] = V[j, r] + h6 * (D[0, j, r] + 2.0 * D[1, j, r] + 2.0 * D[2, j, r] + D[3, j, r])
+        px += h6 * (u[0, 0] + 2.0 * u[1, 0] + 2.0 * u[2, 0] + u[3, 0])
+        py += h6 * (u[0, 1] + 2.0 * u[1, 1] + 2.0 * u[2, 1] + u[3, 1])
+        pz += h6 * (u[0, 2] + 2.0 * u[1, 2] + 2.0 * u[2, 2] + u[3, 2])
+        vx += h6 * (a[0, 0] + 2.0 * a[1, 0] + 2.0 * a[2, 0] + a[3, 0])
+        vy += h6 * (a[0, 1] + 2.0 * a[1, 1] + 2.0 * a[2, 1] + a[3, 1])
+        vz += h6 * (a[0, 2] + 2.0 * a[1, 2] + 2.0 * a[2, 2] + a[3, 2])
+    out = np.empty(10)
+    out[0], out[1], out[2], out[3], out[4], out[5] = px, py, pz, vx, vy, vz
+    out[6], out[7], out[8], out[9] = k, wx, wy, wz
+    phi = np.zeros((6, 10))
+    phi[0, 0] = phi[1, 1] = phi[2, 2] = 1.0
+    for j in range(7):
+        for r in range(3):
+            phi[r, 3 + j] = P[j, r]
+            phi[3 + r, 3 + j] = V[j, r]
+    return out, phi
+
+
+_COMPILED: tuple | None = None
+
+
+def compiled() -> tuple:
+    """(rk4_one_kernel, rk4_one_jacobian_kernel) compiled by numba (imported, and the code
+    compiled or read from the cache, on the first call)."""
+    global _COMPILED
+    if _COMPILED is None:
+        import numba
+
+        _COMPILED = (numba.njit(cache=True)(rk4_one_kernel), numba.njit(cache=True)(rk4_one_jacobian_kernel))
+    return _COMPILED
