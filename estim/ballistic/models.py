@@ -279,20 +279,25 @@ class BallisticModel:
         sub = np.ix_(idx, idx)
         out = np.empty((tau.shape[0], dim))
         jac = np.empty((tau.shape[0], dim, dim)) if jacobian else None
-        for order in (np.flatnonzero(tau >= 0.0)[np.argsort(tau[tau >= 0.0], kind="stable")],
-                      np.flatnonzero(tau < 0.0)[np.argsort(-tau[tau < 0.0], kind="stable")]):
+        orders = (np.flatnonzero(tau >= 0.0)[np.argsort(tau[tau >= 0.0], kind="stable")],
+                  np.flatnonzero(tau < 0.0)[np.argsort(-tau[tau < 0.0], kind="stable")])
+        if not jacobian:                      # the same passes, each in one call (`events.propagate_to_times`)
+            for order in orders:
+                if order.size:
+                    out[order] = events.propagate_to_times(z0, tau[order], self.table, g=self.g,
+                                                           magnus_k=self.magnus_k, max_step_s=self.max_step_s)[:, idx]
+            return out, None
+        for order in orders:
             z, t_now = z0, 0.0
             J = np.eye(FULL_DIM)
             for i in order:
                 span = float(tau[i]) - t_now
                 if span != 0.0:
-                    z, Ji = self._through_table(z, span, jacobian)
-                    if jacobian:
-                        J = Ji @ J
+                    z, Ji = self._through_table(z, span, True)
+                    J = Ji @ J
                     t_now = float(tau[i])
                 out[i] = z[idx]
-                if jacobian:
-                    jac[i] = J[sub]
+                jac[i] = J[sub]
         return out, jac
 
     def _through_table(self, z: FloatArray, dt_s: float, jacobian: bool,

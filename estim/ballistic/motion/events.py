@@ -30,8 +30,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from estim.ballistic.motion import rk4_kernels
 from estim.ballistic.motion.dynamics import DEFAULT_G, acceleration
-from estim.ballistic.motion.rk4 import FULL_DIM, full_jacobian, rk4_one, rk4_one_jacobian, step_count
+from estim.ballistic.motion.rk4 import FULL_DIM, full_jacobian, initial_phi, rk4_one, rk4_one_jacobian, step_count
 from estim.ballistic.motion.table import Table
 from estim.typing import FloatArray
 
@@ -60,17 +61,22 @@ def _rate(z: FloatArray, g: float, magnus_k: float) -> FloatArray:
     return out
 
 
-def _reset(table: Table, z: FloatArray, inverse: bool) -> tuple[FloatArray, FloatArray]:
-    """The bounce (or its inverse) on the full state z (10,) and its Jacobian DR (10, 10)."""
+def _reset(table: Table, z: FloatArray, inverse: bool, jacobian: bool = True) -> tuple[FloatArray, FloatArray | None]:
+    """The bounce (or its inverse) on the full state z (10,) and its Jacobian DR (10, 10) (None
+    unless `jacobian`)."""
     bounce, axes, r = table.bounce, table.axes, table.ball_radius_m
     out = z.copy()
     if inverse:
         v, w = bounce.inverse_world(z[3:6], z[7:10], axes, r)
-        J = np.linalg.pinv(bounce.jacobian_world(v, w, axes, r))
     else:
         v, w = bounce.in_world(z[3:6], z[7:10], axes, r)
-        J = bounce.jacobian_world(z[3:6], z[7:10], axes, r)
     out[3:6], out[7:10] = v, w
+    if not jacobian:
+        return out, None
+    if inverse:
+        J = np.linalg.pinv(bounce.jacobian_world(v, w, axes, r))
+    else:
+        J = bounce.jacobian_world(z[3:6], z[7:10], axes, r)
     DR = np.eye(FULL_DIM)
     idx = np.array([3, 4, 5, 7, 8, 9])
     DR[np.ix_(idx, idx)] = J
@@ -131,7 +137,7 @@ def step(z0: FloatArray, h: float, table: Table, g: float = DEFAULT_G, magnus_k:
             return z1, (full_jacobian(phi) if jacobian else None), None
     if not table.on_table(zc[0:3]):
         return z1, (full_jacobian(phi) if jacobian else None), None          # past the edge: no bounce
-    z_plus, DR = _reset(table, zc, inverse)
+    z_plus, DR = _reset(table, zc, inverse, jacobian)
     rest = h - tau
     if jacobian:
         z2, phi2 = rk4_one_jacobian(z_plus, rest, 1, g, magnus_k) if rest != 0.0 else (z_plus, None)
@@ -153,6 +159,11 @@ def step(z0: FloatArray, h: float, table: Table, g: float = DEFAULT_G, magnus_k:
     return z2, None, BounceEvent(tau, zc, z_plus)
 
 
+EVENT_MARGIN_M = 1e-9   # [m] steps whose gap to the contact plane is within this of a decision go to `step`
+_EYE = np.eye(FULL_DIM)
+_PHI_START = initial_phi(1)[0]
+
+
 def propagate_one(z0: FloatArray, dt_s: float, table: Table, *, g: float = DEFAULT_G, magnus_k: float = 0.0,
                   max_step_s: float, jacobian: bool = False,
                   events: list[BounceEvent] | None = None) -> tuple[FloatArray, FloatArray | None]:
@@ -161,20 +172,74 @@ def propagate_one(z0: FloatArray, dt_s: float, table: Table, *, g: float = DEFAU
     their derivatives with respect to z0 when `jacobian`)."""
     n_steps = max(1, step_count(dt_s, max_step_s))
     h = dt_s / n_steps
-    z = np.asarray(z0, dtype=np.float64)
-    J = np.eye(FULL_DIM) if jacobian else None
+    z = np.ascontiguousarray(z0, dtype=np.float64)
+    if not jacobian:
+        return _propagate_free(z, h, n_steps, table, g, magnus_k, events), None
+    # A step clear of the table (`rk4_kernels.clear_of_plane`) is the plain RK4 step `step` takes;
+    # any other goes to `step`.
+    jacobian_step = rk4_kernels.compiled()[3]
+    n, c, r = table.normal, table.contact_offset_m, table.ball_radius_m
+    h, g, magnus_k = float(h), float(g), float(magnus_k)
+    J = _EYE.copy()
     for i in range(n_steps):
-        z, Ji, event = step(z, h, table, g, magnus_k, jacobian)
-        if event is not None and events is not None:
-            t = i * h + event.t_rel_s
-            if jacobian:
-                events.append(BounceEvent(t, event.z_before, event.z_after, event.dt_dz0 @ J,
+        z1, phi, clear = jacobian_step(z, h, g, magnus_k, _PHI_START, n, c, r, EVENT_MARGIN_M)
+        if clear:
+            z, Ji = z1, full_jacobian(phi)
+        else:
+            z, Ji, event = step(z, h, table, g, magnus_k, True)
+            if event is not None and events is not None:
+                events.append(BounceEvent(i * h + event.t_rel_s, event.z_before, event.z_after, event.dt_dz0 @ J,
                                           event.dz_before_dz0 @ J))
-            else:
-                events.append(BounceEvent(t, event.z_before, event.z_after))
-        if jacobian:
-            J = Ji @ J
+        J = Ji @ J
     return z, J
+
+
+def _propagate_free(z: FloatArray, h: float, n_steps: int, table: Table, g: float, magnus_k: float,
+                    events: list[BounceEvent] | None) -> FloatArray:
+    """`propagate_one` without the Jacobian: the steps clear of the table in one compiled call
+    (`rk4_kernels.free_steps_kernel`), each other step by `step`. The same map as `step` on
+    every step: a clear step is the plain RK4 step `step` would take, and the margin leaves
+    every step near a decision of `step` to it."""
+    free = rk4_kernels.compiled()[2]
+    n, c, r = table.normal, table.contact_offset_m, table.ball_radius_m
+    h, g, magnus_k = float(h), float(g), float(magnus_k)
+    i = 0
+    while True:
+        z, done = free(z, h, n_steps - i, g, magnus_k, n, c, r, EVENT_MARGIN_M)
+        i += done
+        if i >= n_steps:
+            return z
+        z, _, event = step(z, h, table, g, magnus_k, False)
+        if event is not None and events is not None:
+            events.append(BounceEvent(i * h + event.t_rel_s, event.z_before, event.z_after))
+        i += 1
+        if i >= n_steps:
+            return z
+
+
+def propagate_to_times(z0: FloatArray, t_s: FloatArray, table: Table, *, g: float = DEFAULT_G,
+                       magnus_k: float = 0.0, max_step_s: float) -> FloatArray:
+    """One full state z0 (10,) at time 0 carried to the times t_s (T,) [s] in turn (each span as
+    `propagate_one` takes it), through every bounce on `table`: the states (T, 10).
+
+    `propagate_one` without the Jacobian, span after span, with the steps clear of the table
+    of every span in one compiled call (`rk4_kernels.free_flight_kernel`): the same map."""
+    flight = rk4_kernels.compiled()[4]
+    t_s = np.ascontiguousarray(t_s, dtype=np.float64)
+    n, c, r = table.normal, table.contact_offset_m, table.ball_radius_m
+    g, magnus_k, max_step_s = float(g), float(magnus_k), float(max_step_s)
+    out = np.empty((t_s.shape[0], FULL_DIM))
+    z, t_now, k = np.ascontiguousarray(z0, dtype=np.float64), 0.0, 0
+    while True:
+        z, t_now, k, i = flight(z, t_now, t_s, k, max_step_s, g, magnus_k, n, c, r, EVENT_MARGIN_M, out)
+        if k >= t_s.shape[0]:
+            return out
+        span = float(t_s[k]) - t_now          # the rest of this span from step i: `step` first
+        n_steps = max(1, step_count(span, max_step_s))
+        z = _propagate_free(z, span / n_steps, n_steps - i, table, g, magnus_k, None)
+        out[k] = z
+        t_now = float(t_s[k])
+        k += 1
 
 
 def crossing_mask(table: Table, p_start: FloatArray, p_end: FloatArray) -> np.ndarray:

@@ -113,8 +113,11 @@ def full_jacobian(phi: FloatArray) -> FloatArray:
     """The (..., 10, 10) Jacobian d z/d z0 from phi = d[p, v]/d z0 (..., 6, 10): parameter rows [0 | I]."""
     out = np.zeros(phi.shape[:-2] + (FULL_DIM, FULL_DIM))
     out[..., :STATE_DIM, :] = phi
-    out[..., STATE_DIM:, STATE_DIM:] = np.eye(FULL_DIM - STATE_DIM)
+    out[..., STATE_DIM:, STATE_DIM:] = _I_PARAMS
     return out
+
+
+_I_PARAMS = np.eye(FULL_DIM - STATE_DIM)
 
 
 def propagate(z0: FloatArray, t_rel_s: FloatArray, *, g: float = DEFAULT_G, magnus_k: float = 0.0,
@@ -186,7 +189,7 @@ def rk4_one(z: FloatArray, h_s: float, n_steps: int, g: float = DEFAULT_G, magnu
 
     The same stages as `rk4_step` (k1 at z, k2 at z + h/2 k1, k3 at z + h/2 k2, k4 at z + h k3),
     compiled (`rk4_kernels`)."""
-    one, _ = rk4_kernels.compiled()
+    one = rk4_kernels.compiled()[0]
     return one(np.ascontiguousarray(z, dtype=np.float64), float(h_s), int(n_steps), float(g), float(magnus_k))
 
 
@@ -202,6 +205,6 @@ def rk4_one_jacobian(z: FloatArray, h_s: float, n_steps: int, g: float = DEFAULT
     Returns z' (10,) and phi' (6, 10), the same stages and derivatives as `rk4_step`. The
     columns of p0 stay [I; 0] (the acceleration does not depend on p), so only the 7 columns
     of (v0, k, omega) are integrated."""
-    _, jac = rk4_kernels.compiled()
+    jac = rk4_kernels.compiled()[1]
     phi0 = _PHI_START if phi is None else np.ascontiguousarray(phi, dtype=np.float64)
     return jac(np.ascontiguousarray(z, dtype=np.float64), float(h_s), int(n_steps), float(g), float(magnus_k), phi0)

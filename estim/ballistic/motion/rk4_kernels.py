@@ -147,15 +147,81 @@ def rk4_one_jacobian_kernel(z: FloatArray, h: float, n_steps: int, g: float, km:
     return out, phi
 
 
+def free_steps_kernel(z: FloatArray, h: float, n_steps: int, g: float, km: float, normal: FloatArray,
+                      offset_m: float, radius_m: float, margin_m: float) -> tuple[FloatArray, int]:
+    """Up to `n_steps` RK4 steps of `h` [s] on z (10,) while each step is clear of a table's
+    contact plane n . p = `offset_m`: (z', the steps taken).
+
+    A step is clear when the ball's gap to the plane is above `margin_m` [m] at both ends, or
+    below -(`radius_m` + `margin_m`) at its start: `motion.events.step` then meets no bounce
+    in it and takes the plain RK4 step, this one. The first step that is not clear is left
+    to `events.step` (the margin keeps the two decisions apart from the rounding of n . p)."""
+    out = z.copy()
+    for i in range(n_steps):
+        nxt = rk4_one_kernel(out, h, 1, g, km)
+        if not clear_of_plane(out, nxt, normal, offset_m, radius_m, margin_m):
+            return out, i
+        out = nxt
+    return out, n_steps
+
+
+def free_flight_kernel(z: FloatArray, t_now_s: float, t_s: FloatArray, k0: int, max_step_s: float, g: float,
+                       km: float, normal: FloatArray, offset_m: float, radius_m: float, margin_m: float,
+                       out: FloatArray) -> tuple[FloatArray, float, int, int]:
+    """z (10,) at `t_now_s` [s] carried to the times t_s[k0:] in turn, each span in equal RK4 steps
+    of at most `max_step_s` (`rk4.step_count`, at least one), writing the state at t_s[k] into
+    out[k] (10,) while every step is clear of the contact plane (`clear_of_plane`).
+
+    Returns (z, t_now_s, k, i): stopped before step i of the span to t_s[k], with z at that
+    step's start and t_now_s the span's start; k = len(t_s) when every time is reached."""
+    cur = z.copy()
+    for k in range(k0, t_s.shape[0]):
+        span = t_s[k] - t_now_s
+        if span != 0.0:
+            n = max(1, max(0, math.ceil(abs(span) / max_step_s - 1e-9)))
+            h = span / n
+            for i in range(n):
+                nxt = rk4_one_kernel(cur, h, 1, g, km)
+                if not clear_of_plane(cur, nxt, normal, offset_m, radius_m, margin_m):
+                    return cur, t_now_s, k, i
+                cur = nxt
+            t_now_s = t_s[k]
+        out[k, :] = cur
+    return cur, t_now_s, t_s.shape[0], 0
+
+
+def jacobian_step_kernel(z: FloatArray, h: float, g: float, km: float, phi0: FloatArray, normal: FloatArray,
+                         offset_m: float, radius_m: float, margin_m: float) -> tuple[FloatArray, FloatArray, bool]:
+    """One step of `rk4_one_jacobian_kernel` and whether it is clear of the contact plane (as in
+    `free_steps_kernel`): (z' (10,), phi' (6, 10), clear)."""
+    nxt, phi = rk4_one_jacobian_kernel(z, h, 1, g, km, phi0)
+    return nxt, phi, clear_of_plane(z, nxt, normal, offset_m, radius_m, margin_m)
+
+
+def clear_of_plane(z0: FloatArray, z1: FloatArray, normal: FloatArray, offset_m: float, radius_m: float,
+                   margin_m: float) -> bool:
+    """Whether the step z0 -> z1 is clear of the contact plane n . p = `offset_m`: the gap above
+    `margin_m` at both ends, or below -(`radius_m` + `margin_m`) at the start."""
+    gap0 = normal[0] * z0[0] + normal[1] * z0[1] + normal[2] * z0[2] - offset_m
+    gap1 = normal[0] * z1[0] + normal[1] * z1[1] + normal[2] * z1[2] - offset_m
+    return (gap0 > margin_m and gap1 > margin_m) or gap0 < -radius_m - margin_m
+
+
 _COMPILED: tuple | None = None
 
 
 def compiled() -> tuple:
-    """(rk4_one_kernel, rk4_one_jacobian_kernel) compiled by numba (imported, and the code
-    compiled or read from the cache, on the first call)."""
+    """(rk4_one_kernel, rk4_one_jacobian_kernel, free_steps_kernel, jacobian_step_kernel,
+    free_flight_kernel) compiled by numba
+    (imported, and the code compiled or read from the cache, on the first call)."""
     global _COMPILED
     if _COMPILED is None:
         import numba
+        from numba.extending import register_jitable
 
-        _COMPILED = (numba.njit(cache=True)(rk4_one_kernel), numba.njit(cache=True)(rk4_one_jacobian_kernel))
+        for f in (rk4_one_kernel, rk4_one_jacobian_kernel, clear_of_plane):
+            register_jitable(f)          # compiled where a kernel calls it; a call from Python stays Python
+        _COMPILED = tuple(numba.njit(cache=True)(f)
+                          for f in (rk4_one_kernel, rk4_one_jacobian_kernel, free_steps_kernel, jacobian_step_kernel,
+                                    free_flight_kernel))
     return _COMPILED

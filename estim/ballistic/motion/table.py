@@ -14,6 +14,7 @@ the edge (`estim.ballistic.motion.events`).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -171,9 +172,10 @@ class Table:
     def bounded(self) -> bool:
         return math.isfinite(self.size_m[0]) or math.isfinite(self.size_m[1])
 
-    @property
+    @functools.cached_property
     def contact_offset_m(self) -> float:
-        """n . p of a ball centre at contact: the contact plane is n . p = this."""
+        """n . p of a ball centre at contact: the contact plane is n . p = this. (Cached: the
+        table is immutable, and every propagation step through it reads this.)"""
         return float(self.normal @ self.point_m) + self.ball_radius_m
 
     def gap(self, p_world: ArrayLike) -> FloatArray:

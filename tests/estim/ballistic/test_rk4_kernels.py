@@ -1,10 +1,13 @@
-"""The compiled one-state RK4 kernels are the interpreted ones, bit for bit (`motion.rk4_kernels`)."""
+"""The compiled one-state RK4 kernels are the interpreted ones, and the compiled free flight is
+`events.step`'s, bit for bit (`motion.rk4_kernels`)."""
 
 import numpy as np
 import pytest
 
-from estim.ballistic.motion import rk4_kernels
-from estim.ballistic.motion.rk4 import initial_phi, rk4_one, rk4_one_jacobian, rk4_step
+from estim.ballistic.models import BallisticModel, ParamLayout
+from estim.ballistic.motion import events, rk4_kernels
+from estim.ballistic.motion.rk4 import initial_phi, rk4_one, rk4_one_jacobian, rk4_step, step_count
+from estim.ballistic.motion.table import BALL_RADIUS_M, ITTF_SIZE_M, Table
 
 SCALE = np.array([1.0, 1.0, 1.0, 10.0, 10.0, 10.0, 0.2, 300.0, 300.0, 300.0])   # [m, m/s, 1/m, rad/s]
 
@@ -33,7 +36,7 @@ def _states(rng: np.random.Generator, n: int) -> list[tuple]:
 
 
 def test_the_compiled_kernels_are_the_interpreted_ones_bit_for_bit():
-    one, jac = rk4_kernels.compiled()
+    one, jac = rk4_kernels.compiled()[:2]
     for z, h, n, g, km, phi in _states(np.random.default_rng(5), 600):
         phi0 = initial_phi(1)[0] if phi is None else phi
         with np.errstate(all="ignore"):      # numpy's scalars warn on the non-finite cases, compiled code does not
@@ -94,3 +97,84 @@ def test_zero_steps_return_the_start_and_a_copy(n_steps):
     if n_steps == 0:
         np.testing.assert_array_equal(out, z)
         np.testing.assert_array_equal(rk4_one_jacobian(z, 0.01, 0)[1], initial_phi(1)[0])
+
+
+def _stepwise(z, dt_s, table, km, jacobian, max_step_s=0.015, g=9.81):
+    """`events.propagate_one` as it was written: `events.step` on every step."""
+    n_steps = max(1, step_count(dt_s, max_step_s))
+    h = dt_s / n_steps
+    found = []
+    J = np.eye(10)
+    for i in range(n_steps):
+        z, Ji, event = events.step(z, h, table, g, km, jacobian)
+        if event is not None:
+            found.append((i * h + event.t_rel_s, event.z_before, event.z_after) +
+                         ((event.dt_dz0 @ J, event.dz_before_dz0 @ J) if jacobian else (None, None)))
+        if jacobian:
+            J = Ji @ J
+    return z, (J if jacobian else None), found
+
+
+@pytest.mark.parametrize("jacobian", [False, True])
+def test_the_clear_steps_leave_every_bounce_to_the_event_step_bit_for_bit(jacobian):
+    # Balls on and under the contact plane, at rest on it, past the edges, on a tilted table,
+    # forwards and backwards: the compiled clear steps and `events.step` give one map.
+    tilted = Table(np.array([0.2, -0.1, 0.7]), np.array([0.03, -0.02, 1.0]) / np.linalg.norm([0.03, -0.02, 1.0]),
+                   ITTF_SIZE_M, None, None, BALL_RADIUS_M)
+    tables = (Table.level(0.76), Table.level(0.0, (2.0, 1.0)), tilted)
+    rng = np.random.default_rng(10)
+    n_bounces = 0
+    for trial in range(900):
+        table = tables[trial % 3]
+        z = np.zeros(10)
+        z[0:2] = rng.uniform(-1.6, 1.6, 2)
+        z[2] = table.contact_offset_m + float(rng.choice([rng.uniform(-0.05, 0.6), 0.0, -0.01, 1e-12]))
+        z[3:6] = rng.normal(size=3) * (3.0, 5.0, 3.0)
+        if trial % 17 == 0:
+            z[3:6] = 0.0
+        z[6] = rng.choice([0.0, 0.14])
+        z[7:] = rng.normal(size=3) * 200.0
+        dt = float(rng.choice([1.0, -1.0]) * rng.uniform(0.0, 0.8))
+        km = float(rng.choice([0.0, 0.0013]))
+        found = []
+        with np.errstate(all="ignore"):         # the wildest spins overflow, in both alike
+            z_new, J = events.propagate_one(z, dt, table, g=9.81, magnus_k=km, max_step_s=0.015,
+                                            jacobian=jacobian, events=found)
+            z_ref, J_ref, ref = _stepwise(z, dt, table, km, jacobian)
+        np.testing.assert_array_equal(z_new, z_ref)
+        np.testing.assert_array_equal(J, J_ref)
+        assert len(found) == len(ref)
+        for event, (t, before, after, dt_dz0, dz_dz0) in zip(found, ref):
+            assert event.t_rel_s == t
+            np.testing.assert_array_equal(event.z_before, before)
+            np.testing.assert_array_equal(event.z_after, after)
+            np.testing.assert_array_equal(event.dt_dz0, dt_dz0)
+            np.testing.assert_array_equal(event.dz_before_dz0, dz_dz0)
+        n_bounces += len(ref)
+    assert n_bounces > 300          # the cases reach the table
+
+
+def test_a_flight_to_many_times_is_span_after_span_of_the_event_steps_bit_for_bit():
+    # `BallisticModel.trajectory` without the Jacobian (one compiled call per pass) against the
+    # spans carried one by one through `events.step`: uneven, repeated and zero times, both ways.
+    rng = np.random.default_rng(11)
+    for trial in range(150):
+        table = Table.level(0.76) if trial % 2 else Table.level(0.0, (2.0, 1.0))
+        model = BallisticModel(drag_k_per_m=0.14, magnus_k=0.0013, table=table,
+                               max_step_s=float(rng.choice([0.015, 0.004])))
+        x = np.r_[rng.uniform(-1.0, 1.0, 2), table.contact_offset_m + rng.uniform(0.0, 0.5),
+                  rng.normal(size=3) * (2.0, 4.0, 2.0), 0.14, rng.normal(size=3) * 150.0]
+        times = np.round(rng.uniform(-0.6, 0.9, int(rng.integers(1, 30))), int(rng.integers(2, 6)))
+        times[rng.random(times.shape) < 0.1] = 0.0
+        states, _ = model.trajectory(x, times, ParamLayout(True, True), jacobian=False)
+        ref = np.empty_like(states)
+        for sign in (1.0, -1.0):
+            picked = np.flatnonzero(times >= 0.0) if sign > 0 else np.flatnonzero(times < 0.0)
+            z, t_now = model.full_state(x, ParamLayout(True, True)), 0.0
+            for i in picked[np.argsort(sign * times[picked], kind="stable")]:
+                if times[i] != t_now:
+                    z = _stepwise(z, float(times[i]) - t_now, table, model.magnus_k, False, model.max_step_s, model.g)[0]
+                    t_now = float(times[i])
+                ref[i] = z
+        np.testing.assert_array_equal(states, ref)
+        np.testing.assert_array_equal(states, model.trajectory(x, times, ParamLayout(True, True))[0])
