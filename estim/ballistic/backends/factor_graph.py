@@ -227,6 +227,7 @@ def chunked_spin_dynamics_factor(k0: int, dts_s: FloatArray, model: BallisticMod
     k_idx, w_sl, dim = layout.k_index, layout.spin_slice, layout.dim
     sel = np.r_[0:6, np.arange(dim)[w_sl]]                   # the [p, v, omega] rows of the augmented state
     n_state_keys = 3 * (M + 1)
+    steps = np.arange(M)
     memo: list = []
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> FloatArray:
@@ -249,17 +250,13 @@ def chunked_spin_dynamics_factor(k0: int, dts_s: FloatArray, model: BallisticMod
             memo[:] = [key, e, Phi]
         if jacobians is not None:
             LPhi = L_inv @ Phi[:, sel, :]                    # (M, 9, dim)
+            # blocks[j, b, m]: the rows of step m in d e / d (P, V, W)(j) (b = 0, 1, 2)
+            blocks = np.zeros((M + 1, 3, M, 9, 3))
+            blocks[steps + 1, :, steps] = L_inv.reshape(M, 9, 3, 3).transpose(0, 2, 1, 3)   # frame j ends step j-1
+            blocks[steps, :, steps] = 0.0 - LPhi[:, :, sel].reshape(M, 9, 3, 3).transpose(0, 2, 1, 3)  # j starts j
             for j in range(M + 1):
-                blocks = [np.zeros((9 * M, 3)) for _ in range(3)]
-                if j >= 1:                                   # frame j is the 'next' state of step j-1
-                    Lj = L_inv[j - 1]
-                    for b in range(3):
-                        blocks[b][9 * (j - 1):9 * j] = Lj[:, 3 * b:3 * b + 3]
-                if j < M:                                    # frame j starts step j
-                    blocks[0][9 * j:9 * (j + 1)] -= LPhi[j, :, 0:3]
-                    blocks[1][9 * j:9 * (j + 1)] -= LPhi[j, :, 3:6]
-                    blocks[2][9 * j:9 * (j + 1)] -= LPhi[j, :, w_sl]
-                jacobians[3 * j], jacobians[3 * j + 1], jacobians[3 * j + 2] = blocks
+                for b in range(3):
+                    jacobians[3 * j + b] = blocks[j, b].reshape(9 * M, 3)
             if layout.drag:
                 jacobians[n_state_keys] = -LPhi[:, :, k_idx].reshape(9 * M, 1)
         return e
@@ -293,6 +290,7 @@ def chunked_dynamics_factor(k0: int, dts_s: FloatArray, model: BallisticModel, l
     top = np.vstack([_I3, np.zeros((3, 3))])
     bottom = np.vstack([np.zeros((3, 3)), _I3])
     Lt, Lb = L_inv @ top, L_inv @ bottom                    # (M, 6, 3): whitened d e_j / d P(j+1), V(j+1)
+    steps = np.arange(M)
     # The last evaluation (the RK4 pass computes the Jacobian anyway): Gauss-Newton asks for the
     # error at new values and then linearises there, which then costs no second pass.
     memo: list = []
@@ -319,17 +317,14 @@ def chunked_dynamics_factor(k0: int, dts_s: FloatArray, model: BallisticModel, l
             memo[:] = [key, e, Phi]
         if jacobians is not None:
             LPhi = L_inv @ Phi[:, :6, :]                     # (M, 6, dim): whitened d f_j / d x_aug(j)
+            # blocks[j, b, m]: the rows of step m in d e / d (P, V)(j) (b = 0, 1)
+            blocks = np.zeros((M + 1, 2, M, 6, 3))
+            blocks[steps + 1, 0, steps] = Lt                 # x(j) is the 'next' state of step j-1
+            blocks[steps + 1, 1, steps] = Lb
+            blocks[steps, :, steps] = -LPhi[:, :, 0:6].reshape(M, 6, 2, 3).transpose(0, 2, 1, 3)   # x(j) starts j
             for j in range(M + 1):
-                Jp = np.zeros((6 * M, 3))
-                Jv = np.zeros((6 * M, 3))
-                if j >= 1:                                   # x(j) is the 'next' state of step j-1
-                    Jp[6 * (j - 1):6 * j] = Lt[j - 1]
-                    Jv[6 * (j - 1):6 * j] = Lb[j - 1]
-                if j < M:                                    # x(j) starts step j
-                    Jp[6 * j:6 * (j + 1)] = -LPhi[j, :, 0:3]
-                    Jv[6 * j:6 * (j + 1)] = -LPhi[j, :, 3:6]
-                jacobians[2 * j] = Jp
-                jacobians[2 * j + 1] = Jv
+                jacobians[2 * j] = blocks[j, 0].reshape(6 * M, 3)
+                jacobians[2 * j + 1] = blocks[j, 1].reshape(6 * M, 3)
             i = n_state_keys
             if layout.drag:
                 jacobians[i] = -LPhi[:, :, k_idx].reshape(6 * M, 1)

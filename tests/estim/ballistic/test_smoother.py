@@ -8,7 +8,7 @@ import dataclasses
 import gtsam
 import numpy as np
 import pytest
-from gtsam.symbol_shorthand import K, P, V, X
+from gtsam.symbol_shorthand import K, P, V, W, X
 from scipy.stats import chi2
 
 import estim
@@ -684,6 +684,46 @@ def test_chunked_dynamics_factor_is_the_sum_of_single_steps(layout):
         H1 = g1.linearize(values).hessian()[0]
         H2 = g2.linearize(values).hessian()[0]
         np.testing.assert_allclose(H1, H2, rtol=1e-7, atol=1e-9 * np.abs(H2).max())
+
+
+@pytest.mark.parametrize("drag", [False, True])
+def test_chunked_spin_factor_jacobian_is_the_derivative_of_its_error(drag):
+    """The spin held per frame (through a bounce): the chunk's whitened Jacobian blocks, frame by
+    frame and for k, are the central differences of its whitened error."""
+    model = BallisticModel(G, 0.0204, magnus_k=1.2e-3, table=estim.Table.level(0.0))
+    layout = ParamLayout(drag, True)
+    dts = np.array([0.03, 0.02, 0.035, 0.025])
+    rng = np.random.default_rng(4)
+    x = np.r_[0.0, 0.0, 1.5, 1.0, 4.0, 2.0, [0.025] if drag else [], -160.0, 30.0, 5.0]   # well above the table
+    values = gtsam.Values()
+    for k in range(len(dts) + 1):
+        xk = model.propagate_state(x, float(np.sum(dts[:k])), layout) + np.r_[rng.normal(0, 1e-3, 6),
+                                                                               np.zeros(layout.dim - 6)]
+        factor_graph.insert_state(values, k, xk)
+        values.insert(W(k), xk[layout.spin_slice] + rng.normal(0, 1.0, 3))
+    if drag:
+        values.insert(K(0), 0.025)
+    factor = factor_graph.chunked_spin_dynamics_factor(0, dts, model, layout, 1e-3)
+    A = factor.linearize(values).augmentedJacobian()[:, :-1]
+    e0 = factor.unwhitenedError(values)
+    assert e0.shape == (9 * len(dts),)
+    col, eps = 0, 1e-6
+    for key in factor.keys():
+        dim = 1 if key == K(0) else 3
+        for i in range(dim):
+            errs = []
+            for sign in (1.0, -1.0):
+                delta = gtsam.VectorValues()          # a step on this one coordinate, by gtsam's retract
+                for other in factor.keys():
+                    d = np.zeros(1 if other == K(0) else 3)
+                    if other == key:
+                        d[i] = sign * eps
+                    delta.insert(other, d)
+                errs.append(factor.unwhitenedError(values.retract(delta)))
+            np.testing.assert_allclose(A[:, col], (errs[0] - errs[1]) / (2 * eps), rtol=1e-5,
+                                       atol=1e-6 * np.abs(A).max())
+            col += 1
+    assert col == A.shape[1]
 
 
 def test_resumed_batch_is_the_cold_solve(rig):
