@@ -177,7 +177,7 @@ def propagate_one(z0: FloatArray, dt_s: float, table: Table, *, g: float = DEFAU
         return _propagate_free(z, h, n_steps, table, g, magnus_k, events), None
     # A step clear of the table (`rk4_kernels.clear_of_plane`) is the plain RK4 step `step` takes;
     # any other goes to `step`.
-    jacobian_step = rk4_kernels.compiled()[3]
+    jacobian_step = rk4_kernels.compiled().jacobian_step
     n, c, r = table.normal, table.contact_offset_m, table.ball_radius_m
     h, g, magnus_k = float(h), float(g), float(magnus_k)
     J = _EYE.copy()
@@ -188,8 +188,8 @@ def propagate_one(z0: FloatArray, dt_s: float, table: Table, *, g: float = DEFAU
         else:
             z, Ji, event = step(z, h, table, g, magnus_k, True)
             if event is not None and events is not None:
-                events.append(BounceEvent(i * h + event.t_rel_s, event.z_before, event.z_after, event.dt_dz0 @ J,
-                                          event.dz_before_dz0 @ J))
+                events.append(BounceEvent(i * h + event.t_rel_s, event.z_before, event.z_after,
+                                          event.dt_dz0 @ J, event.dz_before_dz0 @ J))
         J = Ji @ J
     return z, J
 
@@ -200,7 +200,7 @@ def _propagate_free(z: FloatArray, h: float, n_steps: int, table: Table, g: floa
     (`rk4_kernels.free_steps_kernel`), each other step by `step`. The same map as `step` on
     every step: a clear step is the plain RK4 step `step` would take, and the margin leaves
     every step near a decision of `step` to it."""
-    free = rk4_kernels.compiled()[2]
+    free = rk4_kernels.compiled().free_steps
     n, c, r = table.normal, table.contact_offset_m, table.ball_radius_m
     h, g, magnus_k = float(h), float(g), float(magnus_k)
     i = 0
@@ -224,7 +224,7 @@ def propagate_to_times(z0: FloatArray, t_s: FloatArray, table: Table, *, g: floa
 
     `propagate_one` without the Jacobian, span after span, with the steps clear of the table
     of every span in one compiled call (`rk4_kernels.free_flight_kernel`): the same map."""
-    flight = rk4_kernels.compiled()[4]
+    flight = rk4_kernels.compiled().free_flight
     t_s = np.ascontiguousarray(t_s, dtype=np.float64)
     n, c, r = table.normal, table.contact_offset_m, table.ball_radius_m
     g, magnus_k, max_step_s = float(g), float(magnus_k), float(max_step_s)

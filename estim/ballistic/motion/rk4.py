@@ -189,7 +189,7 @@ def rk4_one(z: FloatArray, h_s: float, n_steps: int, g: float = DEFAULT_G, magnu
 
     The same stages as `rk4_step` (k1 at z, k2 at z + h/2 k1, k3 at z + h/2 k2, k4 at z + h k3),
     compiled (`rk4_kernels`)."""
-    one = rk4_kernels.compiled()[0]
+    one = rk4_kernels.compiled().rk4_one
     return one(np.ascontiguousarray(z, dtype=np.float64), float(h_s), int(n_steps), float(g), float(magnus_k))
 
 
@@ -205,6 +205,6 @@ def rk4_one_jacobian(z: FloatArray, h_s: float, n_steps: int, g: float = DEFAULT
     Returns z' (10,) and phi' (6, 10), the same stages and derivatives as `rk4_step`. The
     columns of p0 stay [I; 0] (the acceleration does not depend on p), so only the 7 columns
     of (v0, k, omega) are integrated."""
-    jac = rk4_kernels.compiled()[1]
+    jac = rk4_kernels.compiled().rk4_one_jacobian
     phi0 = _PHI_START if phi is None else np.ascontiguousarray(phi, dtype=np.float64)
     return jac(np.ascontiguousarray(z, dtype=np.float64), float(h_s), int(n_steps), float(g), float(magnus_k), phi0)

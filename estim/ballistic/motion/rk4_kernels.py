@@ -1,10 +1,17 @@
-"""The one-state RK4 kernels of `rk4` (`rk4_one`, `rk4_one_jacobian`), compiled by numba.
+"""The one-state RK4 of `rk4` (`rk4_one`, `rk4_one_jacobian`) and the free flight between
+bounces of `events`, compiled by numba.
 
 The single-state paths (the online filters' per-frame propagation, the crossing search, a
 single flight's fits and the bounce search) carry one state through thousands of RK4
 steps, one call at a time, where numpy's per-call overhead dominates a step of
 ~100 floating-point operations. These kernels are that arithmetic, written as scalar
 code numba compiles (`numba.njit`); called from Python uncompiled they compute the same.
+
+- `rk4_one_kernel`, `rk4_one_jacobian_kernel`: n RK4 steps of one full state, without and
+  with phi = d[p, v]/d z0;
+- `free_steps_kernel`, `free_flight_kernel`, `jacobian_step_kernel`: the steps clear of a
+  table's contact plane (`clear_of_plane`), one span, a track of spans, or one step with
+  phi. A step that is not clear is handed back: `events.step` decides whether it bounces.
 
 Why compiled and not numpy: a step of one state is too small for numpy to pay (each
 array call costs about as much as the whole step). Why by hand and not scipy.integrate:
@@ -14,7 +21,8 @@ the Jacobian must be the derivative of exactly this map (`rk4`).
 the same order (``c * ux * ux + ks`` is ``(c * ux) * ux + ks`` in both). numba compiles
 without fast-math, and LLVM fuses no multiply-add then, so every operation rounds as
 Python's does: `tests/estim/ballistic/test_rk4_kernels.py` checks the compiled kernels
-against these functions run by the interpreter, bit for bit.
+against these functions run by the interpreter, and the clear steps against `events.step`
+on every step, bit for bit.
 
 numba is imported at the first propagation, not with estim (it takes ~0.5 s to import);
 the compiled code is cached on disk (numba's ``cache=True``: beside this file, or in
@@ -25,6 +33,7 @@ functions uncompiled.
 from __future__ import annotations
 
 import math
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -207,13 +216,22 @@ def clear_of_plane(z0: FloatArray, z1: FloatArray, normal: FloatArray, offset_m:
     return (gap0 > margin_m and gap1 > margin_m) or gap0 < -radius_m - margin_m
 
 
-_COMPILED: tuple | None = None
+class Kernels(NamedTuple):
+    """The kernels of this module, compiled."""
+
+    rk4_one: Callable
+    rk4_one_jacobian: Callable
+    free_steps: Callable
+    jacobian_step: Callable
+    free_flight: Callable
 
 
-def compiled() -> tuple:
-    """(rk4_one_kernel, rk4_one_jacobian_kernel, free_steps_kernel, jacobian_step_kernel,
-    free_flight_kernel) compiled by numba
-    (imported, and the code compiled or read from the cache, on the first call)."""
+_COMPILED: Kernels | None = None
+
+
+def compiled() -> Kernels:
+    """The kernels compiled by numba (imported, and the code compiled or read from its cache, on
+    the first call)."""
     global _COMPILED
     if _COMPILED is None:
         import numba
@@ -221,7 +239,6 @@ def compiled() -> tuple:
 
         for f in (rk4_one_kernel, rk4_one_jacobian_kernel, clear_of_plane):
             register_jitable(f)          # compiled where a kernel calls it; a call from Python stays Python
-        _COMPILED = tuple(numba.njit(cache=True)(f)
-                          for f in (rk4_one_kernel, rk4_one_jacobian_kernel, free_steps_kernel, jacobian_step_kernel,
-                                    free_flight_kernel))
+        _COMPILED = Kernels(*(numba.njit(cache=True)(f) for f in (
+            rk4_one_kernel, rk4_one_jacobian_kernel, free_steps_kernel, jacobian_step_kernel, free_flight_kernel)))
     return _COMPILED
