@@ -45,12 +45,13 @@ def rk4_one_kernel(z: FloatArray, h: float, n_steps: int, g: float, km: float) -
 
     Stages k1 at z, k2 at z + h/2 k1, k3 at z + h/2 k2, k4 at z + h k3, on
     dv/dt = a(v) = -k |v| v + km (omega x v) - g e_z (eq. (1) of `dynamics`)."""
-    px, py, pz, vx, vy, vz = z[0], z[1], z[2], z[3], z[4], z[5]
+    out = z.copy()
     k, wx, wy, wz = z[6], z[7], z[8], z[9]
     hh, h6 = 0.5 * h, h / 6.0
     a = np.empty((4, 3))          # the stages' accelerations
     u = np.empty((4, 3))          # the stages' velocities
     for _ in range(n_steps):
+        vx, vy, vz = out[3], out[4], out[5]
         for i in range(4):
             if i == 0:
                 ux, uy, uz = vx, vy, vz
@@ -62,15 +63,7 @@ def rk4_one_kernel(z: FloatArray, h: float, n_steps: int, g: float, km: float) -
             a[i, 0] = s * ux + km * (wy * uz - wz * uy)
             a[i, 1] = s * uy + km * (wz * ux - wx * uz)
             a[i, 2] = s * uz + km * (wx * uy - wy * ux) - g
-        px += h6 * (u[0, 0] + 2.0 * u[1, 0] + 2.0 * u[2, 0] + u[3, 0])
-        py += h6 * (u[0, 1] + 2.0 * u[1, 1] + 2.0 * u[2, 1] + u[3, 1])
-        pz += h6 * (u[0, 2] + 2.0 * u[1, 2] + 2.0 * u[2, 2] + u[3, 2])
-        vx += h6 * (a[0, 0] + 2.0 * a[1, 0] + 2.0 * a[2, 0] + a[3, 0])
-        vy += h6 * (a[0, 1] + 2.0 * a[1, 1] + 2.0 * a[2, 1] + a[3, 1])
-        vz += h6 * (a[0, 2] + 2.0 * a[1, 2] + 2.0 * a[2, 2] + a[3, 2])
-    out = np.empty(10)
-    out[0], out[1], out[2], out[3], out[4], out[5] = px, py, pz, vx, vy, vz
-    out[6], out[7], out[8], out[9] = k, wx, wy, wz
+        advance_state(out, u, a, h6)
     return out
 
 
@@ -84,7 +77,7 @@ def rk4_one_jacobian_kernel(z: FloatArray, h: float, n_steps: int, g: float, km:
     integrate them with the state:
     dP/dt = V, dV/dt = A V + G, with A = da/dv = c u u^T - k|u| I + km [omega]x (c = -k/|u|)
     and G = da/d(k, omega) = [-|u| u | -km [u]x] on the columns of k and omega."""
-    px, py, pz, vx, vy, vz = z[0], z[1], z[2], z[3], z[4], z[5]
+    out = z.copy()
     k, wx, wy, wz = z[6], z[7], z[8], z[9]
     hh, h6 = 0.5 * h, h / 6.0
     P = np.empty((7, 3))
@@ -98,6 +91,7 @@ def rk4_one_jacobian_kernel(z: FloatArray, h: float, n_steps: int, g: float, km:
     Vs = np.empty((4, 7, 3))      # the stages' columns
     D = np.empty((4, 7, 3))       # their derivatives
     for _ in range(n_steps):
+        vx, vy, vz = out[3], out[4], out[5]
         for i in range(4):
             if i == 0:
                 ux, uy, uz = vx, vy, vz
@@ -138,15 +132,7 @@ def rk4_one_jacobian_kernel(z: FloatArray, h: float, n_steps: int, g: float, km:
             for r in range(3):
                 P[j, r] = P[j, r] + h6 * (Vs[0, j, r] + 2.0 * Vs[1, j, r] + 2.0 * Vs[2, j, r] + Vs[3, j, r])
                 V[j, r] = V[j, r] + h6 * (D[0, j, r] + 2.0 * D[1, j, r] + 2.0 * D[2, j, r] + D[3, j, r])
-        px += h6 * (u[0, 0] + 2.0 * u[1, 0] + 2.0 * u[2, 0] + u[3, 0])
-        py += h6 * (u[0, 1] + 2.0 * u[1, 1] + 2.0 * u[2, 1] + u[3, 1])
-        pz += h6 * (u[0, 2] + 2.0 * u[1, 2] + 2.0 * u[2, 2] + u[3, 2])
-        vx += h6 * (a[0, 0] + 2.0 * a[1, 0] + 2.0 * a[2, 0] + a[3, 0])
-        vy += h6 * (a[0, 1] + 2.0 * a[1, 1] + 2.0 * a[2, 1] + a[3, 1])
-        vz += h6 * (a[0, 2] + 2.0 * a[1, 2] + 2.0 * a[2, 2] + a[3, 2])
-    out = np.empty(10)
-    out[0], out[1], out[2], out[3], out[4], out[5] = px, py, pz, vx, vy, vz
-    out[6], out[7], out[8], out[9] = k, wx, wy, wz
+        advance_state(out, u, a, h6)
     phi = np.zeros((6, 10))
     phi[0, 0] = phi[1, 1] = phi[2, 2] = 1.0
     for j in range(7):
@@ -154,6 +140,14 @@ def rk4_one_jacobian_kernel(z: FloatArray, h: float, n_steps: int, g: float, km:
             phi[r, 3 + j] = P[j, r]
             phi[3 + r, 3 + j] = V[j, r]
     return out, phi
+
+
+def advance_state(x: FloatArray, u: FloatArray, a: FloatArray, h6: float) -> None:
+    """The RK4 update of [p, v] in the full state x (10,), in place, from the stages' velocities
+    u (4, 3) and accelerations a (4, 3): x += h/6 (k1 + 2 k2 + 2 k3 + k4)."""
+    for r in range(3):
+        x[r] = x[r] + h6 * (u[0, r] + 2.0 * u[1, r] + 2.0 * u[2, r] + u[3, r])
+        x[3 + r] = x[3 + r] + h6 * (a[0, r] + 2.0 * a[1, r] + 2.0 * a[2, r] + a[3, r])
 
 
 def free_steps_kernel(z: FloatArray, h: float, n_steps: int, g: float, km: float, normal: FloatArray,
@@ -237,7 +231,7 @@ def compiled() -> Kernels:
         import numba
         from numba.extending import register_jitable
 
-        for f in (rk4_one_kernel, rk4_one_jacobian_kernel, clear_of_plane):
+        for f in (advance_state, rk4_one_kernel, rk4_one_jacobian_kernel, clear_of_plane):
             register_jitable(f)          # compiled where a kernel calls it; a call from Python stays Python
         _COMPILED = Kernels(*(numba.njit(cache=True)(f) for f in (
             rk4_one_kernel, rk4_one_jacobian_kernel, free_steps_kernel, jacobian_step_kernel, free_flight_kernel)))
