@@ -182,9 +182,9 @@ def propagate_one(z0: FloatArray, dt_s: float, table: Table, *, g: float = DEFAU
     h, g, magnus_k = float(h), float(g), float(magnus_k)
     J = _EYE.copy()
     for i in range(n_steps):
-        z1, phi, clear = jacobian_step(z, h, g, magnus_k, _PHI_START, n, c, r, EVENT_MARGIN_M)
+        z1, J1, clear = jacobian_step(z, h, g, magnus_k, _PHI_START, n, c, r, EVENT_MARGIN_M)
         if clear:
-            z, Ji = z1, full_jacobian(phi)
+            z, Ji = z1, J1
         else:
             z, Ji, event = step(z, h, table, g, magnus_k, True)
             if event is not None and events is not None:

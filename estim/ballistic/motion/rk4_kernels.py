@@ -196,9 +196,14 @@ def free_flight_kernel(z: FloatArray, t_now_s: float, t_s: FloatArray, k0: int, 
 def jacobian_step_kernel(z: FloatArray, h: float, g: float, km: float, phi0: FloatArray, normal: FloatArray,
                          offset_m: float, radius_m: float, margin_m: float) -> tuple[FloatArray, FloatArray, bool]:
     """One step of `rk4_one_jacobian_kernel` and whether it is clear of the contact plane (as in
-    `free_steps_kernel`): (z' (10,), phi' (6, 10), clear)."""
+    `free_steps_kernel`): (z' (10,), the full Jacobian d z'/d z (10, 10) as `rk4.full_jacobian`
+    makes it from phi', clear)."""
     nxt, phi = rk4_one_jacobian_kernel(z, h, 1, g, km, phi0)
-    return nxt, phi, clear_of_plane(z, nxt, normal, offset_m, radius_m, margin_m)
+    J = np.zeros((10, 10))
+    J[:6, :] = phi
+    for r in range(6, 10):
+        J[r, r] = 1.0
+    return nxt, J, clear_of_plane(z, nxt, normal, offset_m, radius_m, margin_m)
 
 
 def clear_of_plane(z0: FloatArray, z1: FloatArray, normal: FloatArray, offset_m: float, radius_m: float,
