@@ -181,7 +181,7 @@ def free_flight_kernel(z: FloatArray, t_now_s: float, t_s: FloatArray, k0: int, 
     for k in range(k0, t_s.shape[0]):
         span = t_s[k] - t_now_s
         if span != 0.0:
-            n = max(1, max(0, math.ceil(abs(span) / max_step_s - 1e-9)))
+            n = max(1, math.ceil(abs(span) / max_step_s - 1e-9))          # `rk4.step_count`, at least 1
             h = span / n
             for i in range(n):
                 nxt = rk4_one_kernel(cur, h, 1, g, km)
