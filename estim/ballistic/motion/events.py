@@ -32,7 +32,7 @@ import numpy as np
 
 from estim.ballistic.motion import rk4_kernels
 from estim.ballistic.motion.dynamics import DEFAULT_G, acceleration
-from estim.ballistic.motion.rk4 import FULL_DIM, full_jacobian, initial_phi, rk4_one, rk4_one_jacobian, step_count
+from estim.ballistic.motion.rk4 import FULL_DIM, PHI_START, full_jacobian, rk4_one, rk4_one_jacobian, step_count
 from estim.ballistic.motion.table import Table
 from estim.typing import FloatArray
 
@@ -161,7 +161,6 @@ def step(z0: FloatArray, h: float, table: Table, g: float = DEFAULT_G, magnus_k:
 
 EVENT_MARGIN_M = 1e-9   # [m] steps whose gap to the contact plane is within this of a decision go to `step`
 _EYE = np.eye(FULL_DIM)
-_PHI_START = initial_phi(1)[0]
 
 
 def propagate_one(z0: FloatArray, dt_s: float, table: Table, *, g: float = DEFAULT_G, magnus_k: float = 0.0,
@@ -182,7 +181,7 @@ def propagate_one(z0: FloatArray, dt_s: float, table: Table, *, g: float = DEFAU
     h, g, magnus_k = float(h), float(g), float(magnus_k)
     J = _EYE.copy()
     for i in range(n_steps):
-        z1, J1, clear = jacobian_step(z, h, g, magnus_k, _PHI_START, n, c, r, EVENT_MARGIN_M)
+        z1, J1, clear = jacobian_step(z, h, g, magnus_k, PHI_START, n, c, r, EVENT_MARGIN_M)
         if clear:
             z, Ji = z1, J1
         else:
@@ -204,17 +203,15 @@ def _propagate_free(z: FloatArray, h: float, n_steps: int, table: Table, g: floa
     n, c, r = table.normal, table.contact_offset_m, table.ball_radius_m
     h, g, magnus_k = float(h), float(g), float(magnus_k)
     i = 0
-    while True:
+    while i < n_steps:
         z, done = free(z, h, n_steps - i, g, magnus_k, n, c, r, EVENT_MARGIN_M)
         i += done
-        if i >= n_steps:
-            return z
-        z, _, event = step(z, h, table, g, magnus_k, False)
-        if event is not None and events is not None:
-            events.append(BounceEvent(i * h + event.t_rel_s, event.z_before, event.z_after))
-        i += 1
-        if i >= n_steps:
-            return z
+        if i < n_steps:                    # step i is not clear: `step` decides
+            z, _, event = step(z, h, table, g, magnus_k, False)
+            if event is not None and events is not None:
+                events.append(BounceEvent(i * h + event.t_rel_s, event.z_before, event.z_after))
+            i += 1
+    return z
 
 
 def propagate_to_times(z0: FloatArray, t_s: FloatArray, table: Table, *, g: float = DEFAULT_G,

@@ -193,7 +193,7 @@ def rk4_one(z: FloatArray, h_s: float, n_steps: int, g: float = DEFAULT_G, magnu
     return one(np.ascontiguousarray(z, dtype=np.float64), float(h_s), int(n_steps), float(g), float(magnus_k))
 
 
-_PHI_START = initial_phi(1)[0]          # read only: the kernel copies what it integrates
+PHI_START = initial_phi(1)[0]          # phi at the start of a propagation; read only (kernels copy it)
 
 
 def rk4_one_jacobian(z: FloatArray, h_s: float, n_steps: int, g: float = DEFAULT_G, magnus_k: float = 0.0,
@@ -206,5 +206,5 @@ def rk4_one_jacobian(z: FloatArray, h_s: float, n_steps: int, g: float = DEFAULT
     columns of p0 stay [I; 0] (the acceleration does not depend on p), so only the 7 columns
     of (v0, k, omega) are integrated."""
     jac = rk4_kernels.compiled().rk4_one_jacobian
-    phi0 = _PHI_START if phi is None else np.ascontiguousarray(phi, dtype=np.float64)
+    phi0 = PHI_START if phi is None else np.ascontiguousarray(phi, dtype=np.float64)
     return jac(np.ascontiguousarray(z, dtype=np.float64), float(h_s), int(n_steps), float(g), float(magnus_k), phi0)
